@@ -1,0 +1,139 @@
+use std::any::Any;
+use std::marker::PhantomData;
+use std::sync::Arc;
+
+use crate::{Device, Error, Result};
+
+/// A backend's own buffer object. Backends downcast through [`Buffer::backend`].
+pub trait BufferHandle: Any + Send + Sync + std::fmt::Debug {
+    fn as_any(&self) -> &dyn Any;
+}
+
+/// An untyped device allocation of `size` bytes (a multiple of 4).
+#[derive(Clone, Debug)]
+pub struct Buffer {
+    handle: Arc<dyn BufferHandle>,
+    size: u64,
+}
+
+impl Buffer {
+    /// For backends: wrap their own buffer object.
+    pub fn from_handle(handle: Arc<dyn BufferHandle>, size: u64) -> Self {
+        Self { handle, size }
+    }
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+    /// For backends: their own buffer object, or `ForeignObject` if the
+    /// buffer belongs to another backend.
+    pub fn backend<T: BufferHandle>(&self) -> Result<&T> {
+        self.handle.as_any().downcast_ref::<T>().ok_or(Error::ForeignObject("buffer"))
+    }
+    /// Check that `[offset, offset + len)` lies in the buffer and is 4-byte aligned.
+    pub fn check_range(&self, offset: u64, len: u64) -> Result<()> {
+        let end = offset.checked_add(len);
+        if end.is_none_or(|e| e > self.size) {
+            return Err(Error::BufferRange(format!(
+                "bytes {offset}..{} of a {}-byte buffer",
+                offset.saturating_add(len),
+                self.size
+            )));
+        }
+        if offset % 4 != 0 || len % 4 != 0 {
+            return Err(Error::BufferRange(format!(
+                "offset {offset} and length {len} must be multiples of 4"
+            )));
+        }
+        Ok(())
+    }
+    /// Same allocation (identity, not contents).
+    pub fn same(&self, other: &Buffer) -> bool {
+        Arc::ptr_eq(&self.handle, &other.handle)
+    }
+}
+
+/// A [`Buffer`] holding `len` values of `T`.
+#[derive(Debug)]
+pub struct TypedBuffer<T: bytemuck::Pod> {
+    buffer: Buffer,
+    len: usize,
+    _t: PhantomData<T>,
+}
+
+impl<T: bytemuck::Pod> Clone for TypedBuffer<T> {
+    fn clone(&self) -> Self {
+        Self { buffer: self.buffer.clone(), len: self.len, _t: PhantomData }
+    }
+}
+
+impl<T: bytemuck::Pod> TypedBuffer<T> {
+    fn bytes_for(len: usize) -> Result<u64> {
+        let elem = std::mem::size_of::<T>();
+        if elem % 4 != 0 {
+            return Err(Error::BufferRange(format!(
+                "element size {elem} is not a multiple of 4 bytes"
+            )));
+        }
+        // Zero-length buffers cannot be bound on every API: keep at least one element.
+        Ok((len.max(1) * elem) as u64)
+    }
+
+    /// Allocate `len` elements (contents unspecified).
+    pub fn new(device: &dyn Device, len: usize) -> Result<Self> {
+        let buffer = device.alloc(Self::bytes_for(len)?)?;
+        Ok(Self { buffer, len, _t: PhantomData })
+    }
+
+    /// Allocate and upload.
+    pub fn from_slice(device: &dyn Device, data: &[T]) -> Result<Self> {
+        let b = Self::new(device, data.len())?;
+        if !data.is_empty() {
+            device.write(&b.buffer, 0, bytemuck::cast_slice(data))?;
+        }
+        Ok(b)
+    }
+
+    /// Allocate `len` zeroed elements.
+    pub fn zeroed(device: &dyn Device, len: usize) -> Result<Self> {
+        let b = Self::new(device, len)?;
+        device.submit(
+            &[crate::Command::Fill { buffer: &b.buffer, offset: 0, size: b.buffer.size(), value: 0 }],
+            crate::SubmitOptions::default(),
+        )?;
+        Ok(b)
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    pub fn buffer(&self) -> &Buffer {
+        &self.buffer
+    }
+
+    /// Overwrite the contents from `data` (which must have `len` elements).
+    pub fn write(&self, device: &dyn Device, data: &[T]) -> Result<()> {
+        if data.len() != self.len {
+            return Err(Error::BufferRange(format!(
+                "writing {} elements into a buffer of {}",
+                data.len(),
+                self.len
+            )));
+        }
+        if data.is_empty() {
+            return Ok(());
+        }
+        device.write(&self.buffer, 0, bytemuck::cast_slice(data))
+    }
+
+    /// Download all elements.
+    pub fn read(&self, device: &dyn Device) -> Result<Vec<T>> {
+        let mut out = vec![T::zeroed(); self.len];
+        if !out.is_empty() {
+            device.read(&self.buffer, 0, bytemuck::cast_slice_mut(&mut out))?;
+        }
+        Ok(out)
+    }
+}

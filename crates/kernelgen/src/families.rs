@@ -1,0 +1,38 @@
+//! The kernel sources, compiled into the binary: one WGSL file per kernel family
+//! under `kernels/` at the workspace root. No backend has its own copy.
+
+/// One `.wgsl` file: a family of related entry points sharing helpers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KernelSource {
+    /// The file stem; also the name `yamata kernels --emit` takes.
+    pub family: &'static str,
+    /// The WGSL text.
+    pub wgsl: &'static str,
+}
+
+macro_rules! family {
+    ($name:ident, $file:literal) => {
+        pub const $name: KernelSource = KernelSource {
+            family: $file,
+            wgsl: include_str!(concat!("../../../kernels/", $file, ".wgsl")),
+        };
+    };
+}
+
+family!(PRIMITIVES, "primitives");
+family!(REDUCE, "reduce");
+family!(SCAN, "scan");
+family!(VOLUME_RENDER, "volume_render");
+
+/// Every kernel family, for listing, snapshot tests and `yamata kernels`.
+pub const ALL: &[KernelSource] = &[PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER];
+
+/// Look a family up by name.
+pub fn by_name(name: &str) -> crate::Result<KernelSource> {
+    ALL.iter().copied().find(|k| k.family == name).ok_or_else(|| {
+        crate::Error::UnknownFamily(
+            name.to_string(),
+            ALL.iter().map(|k| k.family).collect::<Vec<_>>().join(", "),
+        )
+    })
+}

@@ -1,0 +1,223 @@
+//! Parse + validate + specialize one kernel family, and reflect its entry points.
+
+use std::collections::BTreeMap;
+
+use naga::valid::{Capabilities, ModuleInfo, ValidationFlags, Validator};
+use naga::{AddressSpace, ShaderStage, StorageAccess, TypeInner};
+
+use crate::interface::{Binding, BindingKind, EntryInterface};
+use crate::{Error, KernelSource, Result};
+
+/// Values for a family's WGSL `override` constants, by name. Overrides not
+/// named keep the default written in the source.
+pub type Specialization = BTreeMap<String, f64>;
+
+/// Capabilities kernels may use. Float atomics are the only extension: the
+/// backends check the device has them before building a kernel that uses them
+/// (OpenCL emulates them, see [`crate::opencl`]).
+pub(crate) fn capabilities() -> Capabilities {
+    Capabilities::SHADER_FLOAT32_ATOMIC
+}
+
+/// A kernel family after parsing, validation and specialization: the input to
+/// every target writer.
+#[derive(Debug, Clone)]
+pub struct CompiledFamily {
+    source: KernelSource,
+    spec: Specialization,
+    module: naga::Module,
+    info: ModuleInfo,
+}
+
+impl CompiledFamily {
+    pub fn new(source: &KernelSource, spec: &Specialization) -> Result<Self> {
+        let family = source.family.to_string();
+        let path = format!("kernels/{}.wgsl", source.family);
+        let module = naga::front::wgsl::parse_str(source.wgsl).map_err(|e| Error::Parse {
+            family: family.clone(),
+            message: e.emit_to_string_with_path(source.wgsl, &path),
+        })?;
+        let info = Validator::new(ValidationFlags::all(), capabilities())
+            .validate(&module)
+            .map_err(|e| Error::Validate {
+                family: family.clone(),
+                message: e.emit_to_string_with_path(source.wgsl, &path),
+            })?;
+        let constants: naga::back::PipelineConstants =
+            spec.iter().map(|(k, v)| (k.clone(), *v)).collect();
+        let (module, info) =
+            naga::back::pipeline_constants::process_overrides(&module, &info, None, &constants)
+                .map_err(|e| Error::Specialize { family: family.clone(), message: e.to_string() })?;
+        Ok(Self {
+            source: *source,
+            spec: spec.clone(),
+            module: module.into_owned(),
+            info: info.into_owned(),
+        })
+    }
+
+    pub fn source(&self) -> &KernelSource {
+        &self.source
+    }
+    pub fn family(&self) -> &'static str {
+        self.source.family
+    }
+    pub fn specialization(&self) -> &Specialization {
+        &self.spec
+    }
+    /// The specialized IR (no overrides left).
+    pub fn module(&self) -> &naga::Module {
+        &self.module
+    }
+    pub fn info(&self) -> &ModuleInfo {
+        &self.info
+    }
+
+    /// WGSL for wgpu: the source text itself; wgpu applies
+    /// [`specialization`](Self::specialization) as pipeline constants.
+    pub fn wgsl(&self) -> &'static str {
+        self.source.wgsl
+    }
+
+    /// Names of the compute entry points, in source order.
+    pub fn entry_points(&self) -> Vec<&str> {
+        self.module
+            .entry_points
+            .iter()
+            .filter(|ep| ep.stage == ShaderStage::Compute)
+            .map(|ep| ep.name.as_str())
+            .collect()
+    }
+
+    pub(crate) fn entry_index(&self, entry: &str) -> Result<usize> {
+        self.module
+            .entry_points
+            .iter()
+            .position(|ep| ep.name == entry && ep.stage == ShaderStage::Compute)
+            .ok_or_else(|| Error::UnknownEntry { family: self.family().into(), entry: entry.into() })
+    }
+
+    /// Reflect one entry point's launch interface.
+    pub fn interface(&self, entry: &str) -> Result<EntryInterface> {
+        let index = self.entry_index(entry)?;
+        let ep = &self.module.entry_points[index];
+        let fn_info = self.info.get_entry_point(index);
+        let bad = |message: String| Error::Interface {
+            family: self.family().into(),
+            entry: entry.into(),
+            message,
+        };
+        let mut layouter = naga::proc::Layouter::default();
+        layouter
+            .update(self.module.to_ctx())
+            .map_err(|e| bad(format!("type layout: {e}")))?;
+
+        let mut bindings = Vec::new();
+        let mut workgroup_memory_bytes = 0u64;
+        let mut uses_float_atomics = false;
+        for (handle, var) in self.module.global_variables.iter() {
+            if fn_info[handle].is_empty() {
+                continue;
+            }
+            let name = var.name.clone().unwrap_or_default();
+            let ty = &self.module.types[var.ty].inner;
+            if contains_float_atomic(&self.module, var.ty) {
+                uses_float_atomics = true;
+            }
+            let kind = match var.space {
+                AddressSpace::WorkGroup => {
+                    workgroup_memory_bytes += u64::from(layouter[var.ty].size);
+                    continue;
+                }
+                AddressSpace::Private | AddressSpace::Function => continue,
+                AddressSpace::Uniform => BindingKind::Uniform,
+                AddressSpace::Storage { access } => {
+                    if access.contains(StorageAccess::STORE) {
+                        BindingKind::StorageReadWrite
+                    } else {
+                        BindingKind::StorageRead
+                    }
+                }
+                other => return Err(bad(format!("`{name}` is in unsupported address space {other:?}"))),
+            };
+            let rb = var
+                .binding
+                .as_ref()
+                .ok_or_else(|| bad(format!("`{name}` has no @binding")))?;
+            if rb.group != 0 {
+                return Err(bad(format!("`{name}` is in @group({}); kernels use @group(0) only", rb.group)));
+            }
+            let (min_size, runtime_array_stride) = match *ty {
+                TypeInner::Array { base, size: naga::ArraySize::Dynamic, stride } => {
+                    let _ = base;
+                    (u64::from(stride), Some(stride))
+                }
+                TypeInner::Struct { ref members, .. }
+                    if members.last().is_some_and(|m| {
+                        matches!(
+                            self.module.types[m.ty].inner,
+                            TypeInner::Array { size: naga::ArraySize::Dynamic, .. }
+                        )
+                    }) =>
+                {
+                    return Err(bad(format!(
+                        "`{name}` is a struct ending in a runtime array; bind a plain `array<T>` instead"
+                    )));
+                }
+                _ => (u64::from(layouter[var.ty].size), None),
+            };
+            bindings.push(Binding {
+                binding: rb.binding,
+                name,
+                kind,
+                min_size,
+                runtime_array_stride,
+                atomic: contains_atomic(&self.module, var.ty),
+            });
+        }
+        bindings.sort_by_key(|b| b.binding);
+        if let Some(w) = bindings.windows(2).find(|w| w[0].binding == w[1].binding) {
+            return Err(bad(format!("two variables at @binding({})", w[0].binding)));
+        }
+        if bindings.iter().filter(|b| b.kind == BindingKind::Uniform).count() > 1 {
+            return Err(bad("more than one var<uniform>; put all parameters in one struct".into()));
+        }
+        Ok(EntryInterface {
+            family: self.family().into(),
+            entry: entry.into(),
+            workgroup_size: ep.workgroup_size,
+            bindings,
+            workgroup_memory_bytes,
+            uses_float_atomics,
+        })
+    }
+
+    /// Source line (1-based) of a span, for error messages.
+    pub(crate) fn line_of(&self, span: naga::Span) -> u32 {
+        if span.is_defined() {
+            span.location(self.source.wgsl).line_number
+        } else {
+            0
+        }
+    }
+}
+
+fn contains_atomic(module: &naga::Module, ty: naga::Handle<naga::Type>) -> bool {
+    match module.types[ty].inner {
+        TypeInner::Atomic(_) => true,
+        TypeInner::Array { base, .. } => contains_atomic(module, base),
+        TypeInner::Struct { ref members, .. } => members.iter().any(|m| contains_atomic(module, m.ty)),
+        _ => false,
+    }
+}
+
+fn contains_float_atomic(module: &naga::Module, ty: naga::Handle<naga::Type>) -> bool {
+    match module.types[ty].inner {
+        TypeInner::Atomic(s) => s.kind == naga::ScalarKind::Float,
+        TypeInner::Array { base, .. } => contains_float_atomic(module, base),
+        TypeInner::Struct { ref members, .. } => {
+            members.iter().any(|m| contains_float_atomic(module, m.ty))
+        }
+        _ => false,
+    }
+}

@@ -1,0 +1,1 @@
+pub(super) fn write(_f: &crate::CompiledFamily) -> crate::Result<super::OpenClProgram> { Err(crate::Error::OpenClUnsupported{family:String::new(),function:String::new(),line:0,construct:"writer in progress".into()}) }
