@@ -1,1 +1,23 @@
+//! The wgpu backend: WGSL straight from `kernels/`, on whatever wgpu runs on
+//! (Vulkan here — lavapipe on CPUs — and Metal or DX12 elsewhere).
+//!
+//! - [`adapter`]: find adapters, open one device each, report capabilities;
+//! - [`buffer`]: storage buffers, uploads through the queue, downloads
+//!   through mapped staging buffers;
+//! - [`kernel`]: compute pipelines with explicit layouts from kernelgen's
+//!   reflected interface, cached per (family, entry, specialization);
+//! - [`submit`]: a command list as one submission, with timestamps;
+//! - [`errors`]: wgpu's error scopes and device loss as `yamata_compute::Error`
+//!   (wgpu would otherwise panic on errors nobody captures).
 
+pub mod adapter;
+pub mod buffer;
+pub mod device;
+mod errors;
+pub mod kernel;
+mod submit;
+
+pub use adapter::devices;
+pub use buffer::WgpuBuffer;
+pub use device::WgpuDevice;
+pub use kernel::WgpuKernel;
