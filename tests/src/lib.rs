@@ -1,1 +1,16 @@
+//! The cross-backend conformance suite: every kernel on every available
+//! backend, on the same seeded inputs, against the plain-Rust reference
+//! (f64), with tolerances from a stated error model ([`tolerance`]).
+//!
+//! One library, two drivers: `cargo test` (tests/conformance.rs, one test per
+//! case per backend) and `yamata conformance [--json]` (one table).
 
+pub mod cases;
+pub mod compare;
+pub mod inputs;
+pub mod report;
+pub mod tolerance;
+
+pub use cases::{Case, CASES};
+pub use compare::Comparison;
+pub use report::{Report, Row};

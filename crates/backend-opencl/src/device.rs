@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use cl3::command_queue::CL_QUEUE_PROFILING_ENABLE;
 use cl3::memory::CL_MEM_READ_WRITE;
-use cl3::types::{cl_platform_id, CL_BLOCKING};
+use cl3::types::CL_BLOCKING;
 use yamata_compute::{
     Buffer, BufferHandle, Command, Device, DeviceInfo, Error, Kernel, KernelSource, Result,
     Specialization, SubmitOptions, SubmitReport,
@@ -83,18 +83,25 @@ pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 impl OpenClDevice {
-    pub(crate) fn new(_platform: cl_platform_id, device: DeviceId, info: DeviceInfo) -> Result<Self> {
-        let context = cl3::context::create_context(&[device.0], std::ptr::null(), None, std::ptr::null_mut())
-            .cl("clCreateContext")?;
+    pub(crate) fn new(device: DeviceId, info: DeviceInfo) -> Result<Self> {
+        let context =
+            cl3::context::create_context(&[device.0], std::ptr::null(), None, std::ptr::null_mut())
+                .cl("clCreateContext")?;
         let context = Arc::new(ContextObject::from_raw(context));
-        let properties = if info.caps.timestamps { CL_QUEUE_PROFILING_ENABLE } else { 0 };
+        let properties = if info.caps.timestamps {
+            CL_QUEUE_PROFILING_ENABLE
+        } else {
+            0
+        };
         // clCreateCommandQueue (1.2 API; deprecated, still present, in 2.0+)
         // so one call works on every OpenCL version. In-order: no
         // CL_QUEUE_OUT_OF_ORDER_EXEC_MODE_ENABLE.
         // SAFETY: `device` is the context's device.
         #[allow(deprecated)]
-        let queue = unsafe { cl3::command_queue::create_command_queue(context.raw(), device.0, properties) }
-            .cl("clCreateCommandQueue")?;
+        let queue = unsafe {
+            cl3::command_queue::create_command_queue(context.raw(), device.0, properties)
+        }
+        .cl("clCreateCommandQueue")?;
         Ok(Self {
             cache: Mutex::new(KernelCache::default()),
             queue: Mutex::new(QueueObject::from_raw(queue)),
@@ -115,7 +122,11 @@ impl OpenClDevice {
     }
 
     /// A launchable kernel for `interface.entry` of a program built here.
-    pub fn kernel_from_program(&self, program: &Arc<BuiltProgram>, interface: EntryInterface) -> Result<Kernel> {
+    pub fn kernel_from_program(
+        &self,
+        program: &Arc<BuiltProgram>,
+        interface: EntryInterface,
+    ) -> Result<Kernel> {
         if !Arc::ptr_eq(&program.context, &self.context) {
             return Err(Error::ForeignObject("program"));
         }
@@ -134,7 +145,9 @@ impl OpenClDevice {
 
     /// A byte offset or length as the driver's `size_t`.
     pub(crate) fn host_size(v: u64) -> Result<usize> {
-        usize::try_from(v).map_err(|_| Error::BufferRange(format!("{v} bytes do not fit this host's address space")))
+        usize::try_from(v).map_err(|_| {
+            Error::BufferRange(format!("{v} bytes do not fit this host's address space"))
+        })
     }
 }
 
@@ -145,21 +158,36 @@ impl Device for OpenClDevice {
 
     fn alloc(&self, bytes: u64) -> Result<Buffer> {
         if bytes == 0 || bytes % 4 != 0 {
-            return Err(Error::BufferRange(format!("allocation of {bytes} bytes: must be a non-zero multiple of 4")));
+            return Err(Error::BufferRange(format!(
+                "allocation of {bytes} bytes: must be a non-zero multiple of 4"
+            )));
         }
-        let oom = || Error::OutOfMemory { device: self.name().to_string(), bytes };
+        let oom = || Error::OutOfMemory {
+            device: self.name().to_string(),
+            bytes,
+        };
         if bytes > self.info.caps.max_buffer_bytes {
             return Err(oom());
         }
         let size = Self::host_size(bytes)?;
         // SAFETY: no host pointer is given, so none is read.
-        let mem = unsafe { cl3::memory::create_buffer(self.context.raw(), CL_MEM_READ_WRITE, size, std::ptr::null_mut()) };
+        let mem = unsafe {
+            cl3::memory::create_buffer(
+                self.context.raw(),
+                CL_MEM_READ_WRITE,
+                size,
+                std::ptr::null_mut(),
+            )
+        };
         let mem = match mem {
             Ok(mem) => MemObject::from_raw(mem),
             Err(code) if is_out_of_memory(code) => return Err(oom()),
             Err(code) => return Err(cl_error("clCreateBuffer", code)),
         };
-        let handle = OpenClBuffer { mem, context: Arc::clone(&self.context) };
+        let handle = OpenClBuffer {
+            mem,
+            context: Arc::clone(&self.context),
+        };
         Ok(Buffer::from_handle(Arc::new(handle), bytes))
     }
 
@@ -235,7 +263,9 @@ impl Device for OpenClDevice {
             }
         };
         let kernel = program.kernel(interface)?;
-        cache.kernels.insert((key, entry.to_string()), kernel.clone());
+        cache
+            .kernels
+            .insert((key, entry.to_string()), kernel.clone());
         Ok(kernel)
     }
 

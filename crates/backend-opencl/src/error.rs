@@ -7,9 +7,9 @@
 //! is an ordinary error value here and needs no `catch_unwind`.
 
 use cl3::error_codes::{
-    error_text, DLOPEN_FUNCTION_NOT_AVAILABLE, DLOPEN_RUNTIME_LOAD_FAILED, CL_INVALID_BUFFER_SIZE,
-    CL_MEM_OBJECT_ALLOCATION_FAILURE, CL_OUT_OF_HOST_MEMORY, CL_OUT_OF_RESOURCES,
-    CL_PLATFORM_NOT_FOUND_KHR,
+    error_text, CL_INVALID_BUFFER_SIZE, CL_MEM_OBJECT_ALLOCATION_FAILURE, CL_OUT_OF_HOST_MEMORY,
+    CL_OUT_OF_RESOURCES, CL_PLATFORM_NOT_FOUND_KHR, DLOPEN_FUNCTION_NOT_AVAILABLE,
+    DLOPEN_RUNTIME_LOAD_FAILED,
 };
 use cl3::types::cl_int;
 use yamata_compute::{BackendKind, Error};
@@ -58,15 +58,20 @@ pub(crate) fn code_name(code: cl_int) -> String {
 /// A failed OpenCL call `call` (the C function's name, for the message).
 pub(crate) fn cl_error(call: &str, code: cl_int) -> Error {
     match code {
-        DLOPEN_RUNTIME_LOAD_FAILED => {
-            missing_library(library_load_failure().unwrap_or_else(|| format!("{call}: dlopen failed")))
-        }
+        DLOPEN_RUNTIME_LOAD_FAILED => missing_library(
+            library_load_failure().unwrap_or_else(|| format!("{call}: dlopen failed")),
+        ),
         DLOPEN_FUNCTION_NOT_AVAILABLE => Error::Driver {
             backend: BackendKind::OpenCl,
-            message: format!("the loaded {LIBRARY} has no `{call}` (an OpenCL 1.2 loader is needed)"),
+            message: format!(
+                "the loaded {LIBRARY} has no `{call}` (an OpenCL 1.2 loader is needed)"
+            ),
         },
         CL_PLATFORM_NOT_FOUND_KHR => no_device(format!("{call}: no OpenCL platform is installed")),
-        _ => Error::Driver { backend: BackendKind::OpenCl, message: format!("{call} failed: {}", code_name(code)) },
+        _ => Error::Driver {
+            backend: BackendKind::OpenCl,
+            message: format!("{call} failed: {}", code_name(code)),
+        },
     }
 }
 
@@ -74,7 +79,10 @@ pub(crate) fn cl_error(call: &str, code: cl_int) -> Error {
 pub(crate) fn is_out_of_memory(code: cl_int) -> bool {
     matches!(
         code,
-        CL_MEM_OBJECT_ALLOCATION_FAILURE | CL_OUT_OF_RESOURCES | CL_OUT_OF_HOST_MEMORY | CL_INVALID_BUFFER_SIZE
+        CL_MEM_OBJECT_ALLOCATION_FAILURE
+            | CL_OUT_OF_RESOURCES
+            | CL_OUT_OF_HOST_MEMORY
+            | CL_INVALID_BUFFER_SIZE
     )
 }
 
@@ -110,7 +118,9 @@ mod tests {
     #[test]
     fn no_platform_is_no_device_naming_the_package() {
         match cl_error("clGetPlatformIDs", CL_PLATFORM_NOT_FOUND_KHR) {
-            Error::NoDevice { reason, .. } => assert!(reason.contains("pocl-opencl-icd"), "{reason}"),
+            Error::NoDevice { reason, .. } => {
+                assert!(reason.contains("pocl-opencl-icd"), "{reason}")
+            }
             other => panic!("expected NoDevice, got {other:?}"),
         }
     }
@@ -118,6 +128,9 @@ mod tests {
     #[test]
     fn other_codes_name_the_call_and_code() {
         let e = cl_error("clFinish", -5).to_string();
-        assert!(e.contains("clFinish") && e.contains("CL_OUT_OF_RESOURCES"), "{e}");
+        assert!(
+            e.contains("clFinish") && e.contains("CL_OUT_OF_RESOURCES"),
+            "{e}"
+        );
     }
 }

@@ -7,11 +7,11 @@
 //!   `Error::NoDevice`.
 //! - Kernels: `kernelgen` writes one OpenCL C 1.2 program per (family,
 //!   specialization); it is built once (`-cl-std=CL1.2`, no fast-math) and
-//!   each entry point's `__kernel` is made once ([`device`]).
+//!   each entry point's `__kernel` is made once (src/device.rs).
 //! - A dispatch sets the `__kernel`'s arguments in the writer's order
 //!   (`OpenClArg`: buffers, the parameter block by value, runtime array
 //!   lengths) and enqueues an NDRange of `groups * workgroup_size`
-//!   ([`submit`]).
+//!   (src/submit.rs).
 //!
 //! Float atomics: OpenCL 1.2 has none; the writer emulates f32 `atomicAdd`
 //! with a compare-exchange loop, so every kernel builds here, and
@@ -25,7 +25,7 @@ mod program;
 mod query;
 mod submit;
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use cl3::device::CL_DEVICE_TYPE_ALL;
 use cl3::error_codes::CL_PLATFORM_NOT_FOUND_KHR;
@@ -39,19 +39,32 @@ use crate::program::DeviceId;
 
 /// Every usable OpenCL device, as the device API sees them.
 pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
-    Ok(opencl_devices()?.into_iter().map(|d| d as Arc<dyn Device>).collect())
+    Ok(opencl_devices()?
+        .into_iter()
+        .map(|d| d as Arc<dyn Device>)
+        .collect())
 }
 
 /// Every usable OpenCL device, with this backend's own extras
 /// ([`OpenClDevice::build_program`]).
 pub fn opencl_devices() -> Result<Vec<Arc<OpenClDevice>>> {
+    // One enumeration at a time per process. PoCL (3.1 and later) checks
+    // its `init_in_progress` flag outside its init lock, so a second thread
+    // calling clGetDeviceIDs during the first one's driver initialisation
+    // gets CL_SUCCESS and half-initialised devices, and then crashes in
+    // clGetDeviceInfo (seen here as a SIGSEGV in strlen when tests ran in
+    // parallel). Serialising enumeration avoids it on every driver.
+    static ENUMERATION: Mutex<()> = Mutex::new(());
+    let _one_at_a_time = device::lock(&ENUMERATION);
     if let Some(detail) = library_load_failure() {
         return Err(missing_library(detail));
     }
     let platforms = match cl3::platform::get_platform_ids() {
         Ok(p) => p,
         // ocl-icd's answer when no ICD is registered (/etc/OpenCL/vendors).
-        Err(CL_PLATFORM_NOT_FOUND_KHR) => return Err(no_device("no OpenCL platform is registered")),
+        Err(CL_PLATFORM_NOT_FOUND_KHR) => {
+            return Err(no_device("no OpenCL platform is registered"))
+        }
         Err(code) => return Err(cl_error("clGetPlatformIDs", code)),
     };
     if platforms.is_empty() {
@@ -71,7 +84,7 @@ pub fn opencl_devices() -> Result<Vec<Arc<OpenClDevice>>> {
         for id in ids {
             let device = DeviceId(id);
             let made = capabilities::describe(platform, id).and_then(|d| match d {
-                Ok(description) => OpenClDevice::new(platform, device, description).map(Some),
+                Ok(description) => OpenClDevice::new(device, description).map(Some),
                 Err(reason) => {
                     skipped.push(reason);
                     Ok(None)

@@ -4,8 +4,12 @@
 use std::ffi::CString;
 use std::sync::{Arc, Mutex};
 
-use cl3::error_codes::{CL_BUILD_PROGRAM_FAILURE, CL_COMPILER_NOT_AVAILABLE, CL_INVALID_BUILD_OPTIONS};
-use cl3::kernel::{CL_KERNEL_COMPILE_WORK_GROUP_SIZE, CL_KERNEL_NUM_ARGS, CL_KERNEL_WORK_GROUP_SIZE};
+use cl3::error_codes::{
+    CL_BUILD_PROGRAM_FAILURE, CL_COMPILER_NOT_AVAILABLE, CL_INVALID_BUILD_OPTIONS,
+};
+use cl3::kernel::{
+    CL_KERNEL_COMPILE_WORK_GROUP_SIZE, CL_KERNEL_NUM_ARGS, CL_KERNEL_WORK_GROUP_SIZE,
+};
 use cl3::program::CL_PROGRAM_BUILD_LOG;
 use cl3::types::cl_device_id;
 use yamata_compute::{Error, Kernel, KernelHandle, Result};
@@ -53,8 +57,9 @@ impl BuiltProgram {
         name: &str,
         program: &OpenClProgram,
     ) -> Result<Arc<Self>> {
-        let raw = cl3::program::create_program_with_source(context.raw(), &[program.source.as_str()])
-            .cl("clCreateProgramWithSource")?;
+        let raw =
+            cl3::program::create_program_with_source(context.raw(), &[program.source.as_str()])
+                .cl("clCreateProgramWithSource")?;
         let built = ProgramObject::from_raw(raw);
         let status = cl3::program::build_program(
             built.raw(),
@@ -66,7 +71,10 @@ impl BuiltProgram {
         let log = cl3::program::get_program_build_data(built.raw(), device.0, CL_PROGRAM_BUILD_LOG)
             .map(|bytes| string(&bytes));
         if let Err(code) = status {
-            if !matches!(code, CL_BUILD_PROGRAM_FAILURE | CL_INVALID_BUILD_OPTIONS | CL_COMPILER_NOT_AVAILABLE) {
+            if !matches!(
+                code,
+                CL_BUILD_PROGRAM_FAILURE | CL_INVALID_BUILD_OPTIONS | CL_COMPILER_NOT_AVAILABLE
+            ) {
                 return Err(cl_error("clBuildProgram", code));
             }
             let log = match log {
@@ -121,8 +129,14 @@ impl BuiltProgram {
             .kernels
             .iter()
             .find(|k| k.entry == interface.entry)
-            .ok_or_else(|| self.mismatch(&full_name, format!("the program has no `__kernel` `{}`", interface.entry)))?;
-        let args = plan_arguments(&interface, &declared.args).map_err(|why| self.mismatch(&full_name, why))?;
+            .ok_or_else(|| {
+                self.mismatch(
+                    &full_name,
+                    format!("the program has no `__kernel` `{}`", interface.entry),
+                )
+            })?;
+        let args = plan_arguments(&interface, &declared.args)
+            .map_err(|why| self.mismatch(&full_name, why))?;
 
         let c_name = CString::new(interface.entry.as_str())
             .map_err(|_| self.mismatch(&full_name, "entry name contains NUL".into()))?;
@@ -132,12 +146,16 @@ impl BuiltProgram {
 
         let num_args = unsigned(
             "CL_KERNEL_NUM_ARGS",
-            &cl3::kernel::get_kernel_data(kernel.raw(), CL_KERNEL_NUM_ARGS).cl("clGetKernelInfo")?,
+            &cl3::kernel::get_kernel_data(kernel.raw(), CL_KERNEL_NUM_ARGS)
+                .cl("clGetKernelInfo")?,
         )?;
         if num_args != args.len() as u64 {
             return Err(self.mismatch(
                 &full_name,
-                format!("the `__kernel` takes {num_args} arguments, its argument list names {}", args.len()),
+                format!(
+                    "the `__kernel` takes {num_args} arguments, its argument list names {}",
+                    args.len()
+                ),
             ));
         }
         let work_group_info = |param, what| {
@@ -145,8 +163,18 @@ impl BuiltProgram {
                 .cl(&format!("clGetKernelWorkGroupInfo({what})"))
         };
         // reqd_work_group_size, if the source declares one ([0, 0, 0] if not).
-        let compiled = sizes("CL_KERNEL_COMPILE_WORK_GROUP_SIZE", &work_group_info(CL_KERNEL_COMPILE_WORK_GROUP_SIZE, "CL_KERNEL_COMPILE_WORK_GROUP_SIZE")?)?;
-        let wanted: Vec<u64> = interface.workgroup_size.iter().map(|&v| u64::from(v)).collect();
+        let compiled = sizes(
+            "CL_KERNEL_COMPILE_WORK_GROUP_SIZE",
+            &work_group_info(
+                CL_KERNEL_COMPILE_WORK_GROUP_SIZE,
+                "CL_KERNEL_COMPILE_WORK_GROUP_SIZE",
+            )?,
+        )?;
+        let wanted: Vec<u64> = interface
+            .workgroup_size
+            .iter()
+            .map(|&v| u64::from(v))
+            .collect();
         if compiled.iter().any(|&v| v != 0) && compiled != wanted {
             return Err(self.mismatch(
                 &full_name,
@@ -154,7 +182,10 @@ impl BuiltProgram {
             ));
         }
         // A kernel's own limit can be below the device's (registers, local memory).
-        let limit = unsigned("CL_KERNEL_WORK_GROUP_SIZE", &work_group_info(CL_KERNEL_WORK_GROUP_SIZE, "CL_KERNEL_WORK_GROUP_SIZE")?)?;
+        let limit = unsigned(
+            "CL_KERNEL_WORK_GROUP_SIZE",
+            &work_group_info(CL_KERNEL_WORK_GROUP_SIZE, "CL_KERNEL_WORK_GROUP_SIZE")?,
+        )?;
         if u64::from(interface.invocations()) > limit {
             return Err(Error::Unsupported {
                 device: self.device_name.clone(),
@@ -166,7 +197,11 @@ impl BuiltProgram {
             });
         }
 
-        let handle = OpenClKernelHandle { kernel: Mutex::new(kernel), args, program: Arc::clone(self) };
+        let handle = OpenClKernelHandle {
+            kernel: Mutex::new(kernel),
+            args,
+            program: Arc::clone(self),
+        };
         Ok(Kernel::from_handle(Arc::new(handle), interface))
     }
 }
@@ -183,12 +218,17 @@ pub(crate) enum ArgSource {
 }
 
 /// Map the writer's argument list onto the dispatch's buffers and params.
-fn plan_arguments(interface: &EntryInterface, args: &[OpenClArg]) -> std::result::Result<Vec<ArgSource>, String> {
+fn plan_arguments(
+    interface: &EntryInterface,
+    args: &[OpenClArg],
+) -> std::result::Result<Vec<ArgSource>, String> {
     let storage_index = |binding: u32| {
         interface
             .storage_bindings()
             .position(|b| b.binding == binding)
-            .ok_or_else(|| format!("@binding({binding}) is not a storage binding of the entry point"))
+            .ok_or_else(|| {
+                format!("@binding({binding}) is not a storage binding of the entry point")
+            })
     };
     args.iter()
         .map(|arg| match *arg {
@@ -239,7 +279,14 @@ mod tests {
     use yamata_kernelgen::{Binding, BindingKind};
 
     fn binding(binding: u32, kind: BindingKind, min_size: u64, stride: Option<u32>) -> Binding {
-        Binding { binding, name: format!("b{binding}"), kind, min_size, runtime_array_stride: stride, atomic: false }
+        Binding {
+            binding,
+            name: format!("b{binding}"),
+            kind,
+            min_size,
+            runtime_array_stride: stride,
+            atomic: false,
+        }
     }
 
     fn interface() -> EntryInterface {
@@ -264,8 +311,14 @@ mod tests {
             &[
                 OpenClArg::Buffer { binding: 3 },
                 OpenClArg::Buffer { binding: 0 },
-                OpenClArg::Uniform { binding: 1, size: 8 },
-                OpenClArg::ArrayLength { binding: 3, stride: 16 },
+                OpenClArg::Uniform {
+                    binding: 1,
+                    size: 8,
+                },
+                OpenClArg::ArrayLength {
+                    binding: 3,
+                    stride: 16,
+                },
             ],
         );
         assert_eq!(
@@ -274,7 +327,10 @@ mod tests {
                 ArgSource::Buffer { index: 1 },
                 ArgSource::Buffer { index: 0 },
                 ArgSource::Params,
-                ArgSource::ArrayLength { index: 1, stride: 16 },
+                ArgSource::ArrayLength {
+                    index: 1,
+                    stride: 16
+                },
             ])
         );
     }
@@ -284,7 +340,21 @@ mod tests {
         let i = interface();
         assert!(plan_arguments(&i, &[OpenClArg::Buffer { binding: 1 }]).is_err());
         assert!(plan_arguments(&i, &[OpenClArg::Buffer { binding: 7 }]).is_err());
-        assert!(plan_arguments(&i, &[OpenClArg::Uniform { binding: 1, size: 4 }]).is_err());
-        assert!(plan_arguments(&i, &[OpenClArg::ArrayLength { binding: 0, stride: 8 }]).is_err());
+        assert!(plan_arguments(
+            &i,
+            &[OpenClArg::Uniform {
+                binding: 1,
+                size: 4
+            }]
+        )
+        .is_err());
+        assert!(plan_arguments(
+            &i,
+            &[OpenClArg::ArrayLength {
+                binding: 0,
+                stride: 8
+            }]
+        )
+        .is_err());
     }
 }

@@ -26,7 +26,9 @@ pub(crate) fn string(bytes: &[u8]) -> String {
 /// `size_t`, `cl_bitfield`), native endian.
 pub(crate) fn unsigned(what: &str, bytes: &[u8]) -> Result<u64> {
     match bytes.len() {
-        4 => Ok(u64::from(u32::from_ne_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]))),
+        4 => Ok(u64::from(u32::from_ne_bytes([
+            bytes[0], bytes[1], bytes[2], bytes[3],
+        ]))),
         8 => {
             let mut b = [0u8; 8];
             b.copy_from_slice(bytes);
@@ -48,25 +50,49 @@ pub(crate) fn int(what: &str, bytes: &[u8]) -> Result<i32> {
 pub(crate) fn sizes(what: &str, bytes: &[u8]) -> Result<Vec<u64>> {
     let width = std::mem::size_of::<usize>();
     if bytes.len() % width != 0 {
-        return Err(short(what, bytes.len(), bytes.len().next_multiple_of(width)));
+        return Err(short(
+            what,
+            bytes.len(),
+            bytes.len().next_multiple_of(width),
+        ));
     }
-    bytes.chunks_exact(width).map(|c| unsigned(what, c)).collect()
+    bytes
+        .chunks_exact(width)
+        .map(|c| unsigned(what, c))
+        .collect()
 }
 
-pub(crate) fn device_bytes(device: cl_device_id, param: cl_device_info, what: &str) -> Result<Vec<u8>> {
+pub(crate) fn device_bytes(
+    device: cl_device_id,
+    param: cl_device_info,
+    what: &str,
+) -> Result<Vec<u8>> {
     cl3::device::get_device_data(device, param).cl(&format!("clGetDeviceInfo({what})"))
 }
 
-pub(crate) fn device_string(device: cl_device_id, param: cl_device_info, what: &str) -> Result<String> {
+pub(crate) fn device_string(
+    device: cl_device_id,
+    param: cl_device_info,
+    what: &str,
+) -> Result<String> {
     Ok(string(&device_bytes(device, param, what)?))
 }
 
-pub(crate) fn device_unsigned(device: cl_device_id, param: cl_device_info, what: &str) -> Result<u64> {
+pub(crate) fn device_unsigned(
+    device: cl_device_id,
+    param: cl_device_info,
+    what: &str,
+) -> Result<u64> {
     unsigned(what, &device_bytes(device, param, what)?)
 }
 
-pub(crate) fn platform_string(platform: cl_platform_id, param: cl_platform_info, what: &str) -> Result<String> {
-    let bytes = cl3::platform::get_platform_data(platform, param).cl(&format!("clGetPlatformInfo({what})"))?;
+pub(crate) fn platform_string(
+    platform: cl_platform_id,
+    param: cl_platform_info,
+    what: &str,
+) -> Result<String> {
+    let bytes = cl3::platform::get_platform_data(platform, param)
+        .cl(&format!("clGetPlatformInfo({what})"))?;
     Ok(string(&bytes))
 }
 
@@ -86,10 +112,16 @@ mod tests {
     fn decodes() {
         assert_eq!(string(b"PoCL\0junk"), "PoCL");
         assert_eq!(unsigned("x", &7u32.to_ne_bytes()).ok(), Some(7));
-        assert_eq!(unsigned("x", &(1u64 << 40).to_ne_bytes()).ok(), Some(1 << 40));
+        assert_eq!(
+            unsigned("x", &(1u64 << 40).to_ne_bytes()).ok(),
+            Some(1 << 40)
+        );
         assert!(unsigned("x", &[1, 2]).is_err());
         assert_eq!(version_after("OpenCL C 1.2 PoCL", "OpenCL C"), Some((1, 2)));
-        assert_eq!(version_after("OpenCL 3.0 PoCL HSTR", "OpenCL"), Some((3, 0)));
+        assert_eq!(
+            version_after("OpenCL 3.0 PoCL HSTR", "OpenCL"),
+            Some((3, 0))
+        );
         assert_eq!(version_after("garbage", "OpenCL"), None);
     }
 }

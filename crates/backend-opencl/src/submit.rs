@@ -9,9 +9,13 @@
 
 use std::ffi::c_void;
 
-use cl3::event::{CL_EVENT_COMMAND_EXECUTION_STATUS, CL_PROFILING_COMMAND_END, CL_PROFILING_COMMAND_START};
+use cl3::event::{
+    CL_EVENT_COMMAND_EXECUTION_STATUS, CL_PROFILING_COMMAND_END, CL_PROFILING_COMMAND_START,
+};
 use cl3::types::{cl_command_queue, cl_mem, cl_uint};
-use yamata_compute::{validate_command, BackendKind, Command, Error, Result, SubmitOptions, SubmitReport};
+use yamata_compute::{
+    validate_command, BackendKind, Command, Error, Result, SubmitOptions, SubmitReport,
+};
 
 use crate::device::{lock, OpenClDevice};
 use crate::error::{code_name, ClResultExt};
@@ -37,7 +41,12 @@ impl OpenClDevice {
                 self.own(src)?;
                 self.own(dst).map(drop)
             }
-            Command::Dispatch { kernel, buffers, groups, .. } => {
+            Command::Dispatch {
+                kernel,
+                buffers,
+                groups,
+                ..
+            } => {
                 let handle = kernel.backend::<OpenClKernelHandle>()?;
                 if !std::sync::Arc::ptr_eq(&handle.program.context, &self.context) {
                     return Err(Error::ForeignObject("kernel"));
@@ -65,7 +74,11 @@ impl OpenClDevice {
         }
     }
 
-    pub(crate) fn run_commands(&self, commands: &[Command<'_>], options: SubmitOptions) -> Result<SubmitReport> {
+    pub(crate) fn run_commands(
+        &self,
+        commands: &[Command<'_>],
+        options: SubmitOptions,
+    ) -> Result<SubmitReport> {
         for cmd in commands {
             self.check(cmd)?;
         }
@@ -92,13 +105,18 @@ impl OpenClDevice {
 
         for (i, event) in events.iter().enumerate() {
             if let Some(event) = event {
-                let bytes = cl3::event::get_event_data(event.raw(), CL_EVENT_COMMAND_EXECUTION_STATUS)
-                    .cl("clGetEventInfo(CL_EVENT_COMMAND_EXECUTION_STATUS)")?;
+                let bytes =
+                    cl3::event::get_event_data(event.raw(), CL_EVENT_COMMAND_EXECUTION_STATUS)
+                        .cl("clGetEventInfo(CL_EVENT_COMMAND_EXECUTION_STATUS)")?;
                 let status = int("CL_EVENT_COMMAND_EXECUTION_STATUS", &bytes)?;
                 if status < 0 {
                     return Err(Error::Driver {
                         backend: BackendKind::OpenCl,
-                        message: format!("command {i} ({}) failed on the device: {}", command_name(&commands[i]), code_name(status)),
+                        message: format!(
+                            "command {i} ({}) failed on the device: {}",
+                            command_name(&commands[i]),
+                            code_name(status)
+                        ),
                     });
                 }
             }
@@ -117,7 +135,12 @@ impl OpenClDevice {
     /// Enqueue one (checked) command; `None` for a command with nothing to do.
     fn enqueue(&self, queue: cl_command_queue, cmd: &Command<'_>) -> Result<Option<EventObject>> {
         let event = match *cmd {
-            Command::Fill { buffer, offset, size, value } => {
+            Command::Fill {
+                buffer,
+                offset,
+                size,
+                value,
+            } => {
                 if size == 0 {
                     return Ok(None);
                 }
@@ -138,7 +161,13 @@ impl OpenClDevice {
                 }
                 .cl("clEnqueueFillBuffer")?
             }
-            Command::Copy { src, src_offset, dst, dst_offset, size } => {
+            Command::Copy {
+                src,
+                src_offset,
+                dst,
+                dst_offset,
+                size,
+            } => {
                 if size == 0 {
                     return Ok(None);
                 }
@@ -158,7 +187,12 @@ impl OpenClDevice {
                 }
                 .cl("clEnqueueCopyBuffer")?
             }
-            Command::Dispatch { kernel, buffers, params, groups } => {
+            Command::Dispatch {
+                kernel,
+                buffers,
+                params,
+                groups,
+            } => {
                 let handle = kernel.backend::<OpenClKernelHandle>()?;
                 let wg = kernel.workgroup_size();
                 let local = wg.map(|v| v as usize);
@@ -177,21 +211,30 @@ impl OpenClDevice {
                     let set = |size: usize, value: *const c_void| {
                         // SAFETY: `value` points at `size` readable bytes,
                         // which clSetKernelArg copies.
-                        unsafe { cl3::kernel::set_kernel_arg(k.raw(), index, size, value) }.cl("clSetKernelArg")
+                        unsafe { cl3::kernel::set_kernel_arg(k.raw(), index, size, value) }
+                            .cl("clSetKernelArg")
                     };
                     match *source {
                         ArgSource::Buffer { index: b } => {
                             let mem: cl_mem = self.own(buffer(b)?)?.mem.raw();
-                            set(std::mem::size_of::<cl_mem>(), std::ptr::from_ref(&mem).cast())?;
+                            set(
+                                std::mem::size_of::<cl_mem>(),
+                                std::ptr::from_ref(&mem).cast(),
+                            )?;
                         }
                         ArgSource::Params => set(params.len(), params.as_ptr().cast())?,
                         ArgSource::ArrayLength { index: b, stride } => {
                             let len = buffer(b)?.size() / u64::from(stride);
                             let len = cl_uint::try_from(len).map_err(|_| Error::InvalidLaunch {
                                 kernel: kernel.name(),
-                                reason: format!("buffer {b} holds {len} elements; array lengths are 32-bit"),
+                                reason: format!(
+                                    "buffer {b} holds {len} elements; array lengths are 32-bit"
+                                ),
                             })?;
-                            set(std::mem::size_of::<cl_uint>(), std::ptr::from_ref(&len).cast())?;
+                            set(
+                                std::mem::size_of::<cl_uint>(),
+                                std::ptr::from_ref(&len).cast(),
+                            )?;
                         }
                     }
                 }

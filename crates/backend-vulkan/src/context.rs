@@ -37,8 +37,8 @@ impl DeviceContext {
 
         // Enable exactly the optional features the probe found.
         let f = physical.features;
-        let mut float16 = vk::PhysicalDeviceShaderFloat16Int8Features::default()
-            .shader_float16(f.shader_float16);
+        let mut float16 =
+            vk::PhysicalDeviceShaderFloat16Int8Features::default().shader_float16(f.shader_float16);
         let mut storage16 = vk::PhysicalDevice16BitStorageFeatures::default()
             .storage_buffer16_bit_access(f.storage_buffer_16bit);
         let mut atomic_float = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default()
@@ -80,7 +80,12 @@ impl DeviceContext {
                 return Err(driver_msg(format!("creating the memory allocator: {e}")));
             }
         };
-        Ok(Self { device, physical, allocator: Mutex::new(Some(allocator)), _instance: instance })
+        Ok(Self {
+            device,
+            physical,
+            allocator: Mutex::new(Some(allocator)),
+            _instance: instance,
+        })
     }
 
     /// The allocator, for one allocation or free.

@@ -31,7 +31,11 @@ impl VulkanDevice {
     pub(crate) fn new(instance: Arc<Instance>, physical: PhysicalDevice) -> Result<Self> {
         let ctx = Arc::new(DeviceContext::new(instance, physical)?);
         let submitter = Mutex::new(Submitter::new(&ctx)?);
-        Ok(Self { ctx, submitter, kernels: Mutex::new(HashMap::new()) })
+        Ok(Self {
+            ctx,
+            submitter,
+            kernels: Mutex::new(HashMap::new()),
+        })
     }
 
     fn own<'a>(&self, buffer: &'a Buffer) -> Result<&'a VulkanBuffer> {

@@ -8,12 +8,18 @@ use yamata_compute::{BackendKind, Error};
 
 /// A driver call failed: `what` names the call, for the message.
 pub(crate) fn driver(what: &str, result: vk::Result) -> Error {
-    Error::Driver { backend: BackendKind::Vulkan, message: format!("{what}: {result}") }
+    Error::Driver {
+        backend: BackendKind::Vulkan,
+        message: format!("{what}: {result}"),
+    }
 }
 
 /// A driver failure that is not tied to one `vk::Result`.
 pub(crate) fn driver_msg(message: impl Into<String>) -> Error {
-    Error::Driver { backend: BackendKind::Vulkan, message: message.into() }
+    Error::Driver {
+        backend: BackendKind::Vulkan,
+        message: message.into(),
+    }
 }
 
 /// Allocating `bytes` failed with `result`: out-of-memory codes become
@@ -21,7 +27,10 @@ pub(crate) fn driver_msg(message: impl Into<String>) -> Error {
 pub(crate) fn alloc_failed(device: &str, bytes: u64, what: &str, result: vk::Result) -> Error {
     match result {
         vk::Result::ERROR_OUT_OF_DEVICE_MEMORY | vk::Result::ERROR_OUT_OF_HOST_MEMORY => {
-            Error::OutOfMemory { device: device.to_string(), bytes }
+            Error::OutOfMemory {
+                device: device.to_string(),
+                bytes,
+            }
         }
         other => driver(what, other),
     }
@@ -35,9 +44,10 @@ pub(crate) fn allocator_failed(
     error: gpu_allocator::AllocationError,
 ) -> Error {
     match error {
-        gpu_allocator::AllocationError::OutOfMemory => {
-            Error::OutOfMemory { device: device.to_string(), bytes }
-        }
+        gpu_allocator::AllocationError::OutOfMemory => Error::OutOfMemory {
+            device: device.to_string(),
+            bytes,
+        },
         other => driver_msg(format!("allocating {bytes} bytes: {other}")),
     }
 }

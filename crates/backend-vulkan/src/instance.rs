@@ -30,8 +30,10 @@ pub(crate) const MIN_API: u32 = vk::API_VERSION_1_1;
 /// How to open Vulkan. [`InstanceOptions::from_env`] is what [`crate::devices`] uses.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct InstanceOptions {
-    /// Enable `VK_LAYER_KHRONOS_validation` if it is installed (a warning is
-    /// logged and the instance runs without it otherwise).
+    /// Enable `VK_LAYER_KHRONOS_validation`, with synchronization
+    /// validation, if it is installed (a warning is logged and the instance
+    /// runs without it otherwise). Its messages go to `tracing`; errors are
+    /// counted by [`crate::validation_error_count`].
     pub validation: bool,
     /// Load this loader library instead of the system's `libvulkan.so.1`.
     pub library: Option<PathBuf>,
@@ -87,12 +89,21 @@ impl Instance {
             0,
         );
 
-        let validation = options.validation && validation_available(&entry)?;
+        let layer = if options.validation {
+            validation_support(&entry)?
+        } else {
+            None
+        };
+        let validation = layer.is_some();
+        let sync_validation = layer.is_some_and(|l| l.features);
         let mut layers: Vec<*const std::ffi::c_char> = Vec::new();
         let mut extensions: Vec<*const std::ffi::c_char> = Vec::new();
         if validation {
             layers.push(validation::LAYER_NAME.as_ptr());
             extensions.push(ash::ext::debug_utils::NAME.as_ptr());
+        }
+        if sync_validation {
+            extensions.push(ash::ext::validation_features::NAME.as_ptr());
         }
 
         let app = vk::ApplicationInfo::default()
@@ -106,8 +117,16 @@ impl Instance {
             .application_info(&app)
             .enabled_layer_names(&layers)
             .enabled_extension_names(&extensions);
+        // Synchronization validation too: the layer then checks every
+        // barrier this backend records (or forgets to).
+        let enabled_features = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+        let mut features =
+            vk::ValidationFeaturesEXT::default().enabled_validation_features(&enabled_features);
         if validation {
             create = create.push_next(&mut messenger_info);
+        }
+        if sync_validation {
+            create = create.push_next(&mut features);
         }
         // SAFETY: the create info and everything it points to live until the call returns.
         let instance = unsafe { entry.create_instance(&create, None) }.map_err(|e| match e {
@@ -123,7 +142,8 @@ impl Instance {
         let debug = if validation {
             let utils = ash::ext::debug_utils::Instance::new(&entry, &instance);
             // SAFETY: valid instance with VK_EXT_debug_utils enabled.
-            match unsafe { utils.create_debug_utils_messenger(&validation::messenger_info(), None) } {
+            match unsafe { utils.create_debug_utils_messenger(&validation::messenger_info(), None) }
+            {
                 Ok(m) => {
                     validation::mark_active();
                     Some((utils, m))
@@ -140,9 +160,15 @@ impl Instance {
         tracing::debug!(
             api = %version_string(api_version),
             validation,
+            sync_validation,
             "created Vulkan instance"
         );
-        Ok(Self { instance, api_version, debug, _entry: entry })
+        Ok(Self {
+            instance,
+            api_version,
+            debug,
+            _entry: entry,
+        })
     }
 }
 
@@ -182,32 +208,49 @@ fn load_entry(library: Option<OsString>) -> Result<ash::Entry> {
     })
 }
 
+/// What the installed validation layer offers.
+#[derive(Clone, Copy, Debug)]
+struct ValidationSupport {
+    /// VK_EXT_validation_features, to turn synchronization validation on.
+    features: bool,
+}
+
 /// The layer and the debug-utils extension are both needed; without either,
-/// log why and run unvalidated.
-fn validation_available(entry: &ash::Entry) -> Result<bool> {
+/// log why and run unvalidated (`None`).
+fn validation_support(entry: &ash::Entry) -> Result<Option<ValidationSupport>> {
     // SAFETY: plain queries on a valid entry.
     let layers = unsafe { entry.enumerate_instance_layer_properties() }
         .map_err(|e| driver("vkEnumerateInstanceLayerProperties", e))?;
-    let has_layer = layers
-        .iter()
-        .any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == validation::LAYER_NAME));
+    let has_layer = layers.iter().any(|l| {
+        l.layer_name_as_c_str()
+            .is_ok_and(|n| n == validation::LAYER_NAME)
+    });
     if !has_layer {
         tracing::warn!(
             "{VALIDATION_ENV}=1 but {} is not installed (apt-get install vulkan-validationlayers); running without it",
             validation::LAYER_NAME.to_string_lossy()
         );
-        return Ok(false);
+        return Ok(None);
     }
-    // The layer itself provides VK_EXT_debug_utils; ask it and the loader.
-    let has_utils = [None, Some(validation::LAYER_NAME)].into_iter().any(|layer| {
-        // SAFETY: plain query on a valid entry.
-        unsafe { entry.enumerate_instance_extension_properties(layer) }
-            .is_ok_and(|exts| exts.iter().any(|e| has_name(e, ash::ext::debug_utils::NAME)))
-    });
-    if !has_utils {
-        tracing::warn!("validation requested but VK_EXT_debug_utils is missing; running without it");
+    // The layer itself provides both extensions; ask it and the loader.
+    let has = |name: &CStr| {
+        [None, Some(validation::LAYER_NAME)]
+            .into_iter()
+            .any(|layer| {
+                // SAFETY: plain query on a valid entry.
+                unsafe { entry.enumerate_instance_extension_properties(layer) }
+                    .is_ok_and(|exts| exts.iter().any(|e| has_name(e, name)))
+            })
+    };
+    if !has(ash::ext::debug_utils::NAME) {
+        tracing::warn!(
+            "validation requested but VK_EXT_debug_utils is missing; running without it"
+        );
+        return Ok(None);
     }
-    Ok(has_utils)
+    Ok(Some(ValidationSupport {
+        features: has(ash::ext::validation_features::NAME),
+    }))
 }
 
 pub(crate) fn has_name(ext: &vk::ExtensionProperties, name: &CStr) -> bool {

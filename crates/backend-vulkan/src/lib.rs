@@ -46,12 +46,11 @@ pub fn devices() -> Result<Vec<Arc<dyn yamata_compute::Device>>> {
 pub fn devices_with(options: &InstanceOptions) -> Result<Vec<Arc<dyn yamata_compute::Device>>> {
     let instance = Arc::new(instance::Instance::new(options)?);
     // SAFETY: a valid instance.
-    let handles = unsafe { instance.instance.enumerate_physical_devices() }.map_err(|e| {
-        Error::NoDevice {
+    let handles =
+        unsafe { instance.instance.enumerate_physical_devices() }.map_err(|e| Error::NoDevice {
             backend: BackendKind::Vulkan,
             reason: format!("vkEnumeratePhysicalDevices: {e}"),
-        }
-    })?;
+        })?;
     let mut devices: Vec<Arc<dyn yamata_compute::Device>> = Vec::new();
     let mut skipped = Vec::new();
     for handle in handles {

@@ -74,7 +74,12 @@ impl VulkanBuffer {
         // the buffer's requirements.
         let bound =
             unsafe { device.bind_buffer_memory(buffer, allocation.memory(), allocation.offset()) };
-        let this = Self { ctx: Arc::clone(ctx), buffer, allocation: Some(allocation), size };
+        let this = Self {
+            ctx: Arc::clone(ctx),
+            buffer,
+            allocation: Some(allocation),
+            size,
+        };
         // On failure `this` drops, which destroys the buffer and frees the memory.
         bound.map_err(|e| alloc_failed(ctx.name(), size, "vkBindBufferMemory", e))?;
         Ok(this)
@@ -82,7 +87,13 @@ impl VulkanBuffer {
 
     /// A device-local storage buffer for [`yamata_compute::Buffer`].
     pub(crate) fn storage(ctx: &Arc<DeviceContext>, size: u64) -> Result<Self> {
-        Self::new(ctx, size, STORAGE_USAGE, MemoryLocation::GpuOnly, "yamata storage buffer")
+        Self::new(
+            ctx,
+            size,
+            STORAGE_USAGE,
+            MemoryLocation::GpuOnly,
+            "yamata storage buffer",
+        )
     }
 
     pub(crate) fn size(&self) -> u64 {
@@ -146,10 +157,15 @@ impl HostBuffer {
         location: MemoryLocation,
         name: &'static str,
     ) -> Self {
-        Self { usage, location, name, buffer: None }
+        Self {
+            usage,
+            location,
+            name,
+            buffer: None,
+        }
     }
 
-    /// A buffer of at least `size` bytes (reallocated, doubling, when the
+    /// A buffer of at least `size` bytes (reallocated, larger, when the
     /// current one is smaller). Only call between submissions: the old
     /// buffer is destroyed at once.
     pub(crate) fn at_least(
@@ -160,16 +176,29 @@ impl HostBuffer {
         let current = self.buffer.as_ref().map_or(0, VulkanBuffer::size);
         if current < size {
             self.buffer = None;
-            let grown = size.max(current.saturating_mul(2)).max(64 << 10);
-            self.buffer = Some(VulkanBuffer::new(ctx, grown, self.usage, self.location, self.name)?);
+            // Doubling amortises growth; past the staging chunk size only
+            // what is asked for (transfers never ask for more than a chunk).
+            let doubled = current
+                .saturating_mul(2)
+                .min(crate::submission::MAX_STAGING_BYTES);
+            let grown = size.max(doubled).max(64 << 10);
+            self.buffer = Some(VulkanBuffer::new(
+                ctx,
+                grown,
+                self.usage,
+                self.location,
+                self.name,
+            )?);
         }
-        self.buffer.as_mut().ok_or_else(|| driver_msg("host buffer missing"))
+        self.buffer
+            .as_mut()
+            .ok_or_else(|| driver_msg("host buffer missing"))
     }
 }
 
 /// Check `bytes` is a size [`yamata_compute::Device::alloc`] accepts.
 pub(crate) fn check_alloc_size(ctx: &DeviceContext, bytes: u64) -> Result<()> {
-    if bytes == 0 || bytes % 4 != 0 {
+    if bytes == 0 || bytes & 3 != 0 {
         return Err(yamata_compute::Error::BufferRange(format!(
             "buffer size {bytes} must be a non-zero multiple of 4"
         )));
@@ -177,7 +206,10 @@ pub(crate) fn check_alloc_size(ctx: &DeviceContext, bytes: u64) -> Result<()> {
     if bytes > ctx.physical.info.caps.max_buffer_bytes {
         // Larger than one storage binding or allocation can be: the device
         // cannot hold it however much memory is free.
-        return Err(yamata_compute::Error::OutOfMemory { device: ctx.name().into(), bytes });
+        return Err(yamata_compute::Error::OutOfMemory {
+            device: ctx.name().into(),
+            bytes,
+        });
     }
     Ok(())
 }

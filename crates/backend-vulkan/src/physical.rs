@@ -116,7 +116,9 @@ impl PhysicalDevice {
 
         let limits = &props.limits;
         let subgroup_size = (subgroup.subgroup_size > 0
-            && subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE))
+            && subgroup
+                .supported_stages
+                .contains(vk::ShaderStageFlags::COMPUTE))
         .then_some(subgroup.subgroup_size);
         // Timestamps are per queue family: zero valid bits means none.
         let timestamps = family.timestamp_valid_bits > 0 && limits.timestamp_period > 0.0;
@@ -134,7 +136,10 @@ impl PhysicalDevice {
                 .driver_info_as_c_str()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            format!("{dname} {dinfo}, Vulkan {}", version_string(props.api_version))
+            format!(
+                "{dname} {dinfo}, Vulkan {}",
+                version_string(props.api_version)
+            )
         } else {
             format!(
                 "driver version {:#x}, Vulkan {}",

@@ -36,12 +36,14 @@ impl VulkanKernel {
         let interface = family.interface(entry)?;
         check_supported(&interface, &ctx.physical.info.caps, ctx.name())?;
         let words = family.spirv(entry, SpirvOptions::default())?;
-        let compile_error = |what: &str, result: vk::Result| Error::Compile {
+        let compile_error = |what: &str, result: vk::Result| {
+            Error::Compile {
             device: ctx.name().into(),
             kernel: format!("{}::{entry}", source.family),
             target: "SPIR-V 1.3 (Vulkan)".into(),
             generated: generated_description(source, entry, spec, words.len()),
             log: format!("{what} failed: {result} (Vulkan drivers give no compiler log; run with YAMATA_VULKAN_VALIDATION=1 for the validation layer's view)"),
+        }
         };
 
         let mut kernel = Self {
@@ -89,8 +91,9 @@ impl VulkanKernel {
             .stage(vk::ShaderStageFlags::COMPUTE)
             .module(kernel.shader)
             .name(&entry_name);
-        let pipeline_info =
-            [vk::ComputePipelineCreateInfo::default().stage(stage).layout(kernel.pipeline_layout)];
+        let pipeline_info = [vk::ComputePipelineCreateInfo::default()
+            .stage(stage)
+            .layout(kernel.pipeline_layout)];
         // SAFETY: module and layout are valid and match (the layout was
         // made from the module's own reflected bindings).
         let pipelines = unsafe {
@@ -99,7 +102,10 @@ impl VulkanKernel {
         .map_err(|(_, e)| compile_error("vkCreateComputePipelines", e))?;
         kernel.pipeline = pipelines.first().copied().unwrap_or_default();
         if kernel.pipeline == vk::Pipeline::null() {
-            return Err(compile_error("vkCreateComputePipelines", vk::Result::ERROR_UNKNOWN));
+            return Err(compile_error(
+                "vkCreateComputePipelines",
+                vk::Result::ERROR_UNKNOWN,
+            ));
         }
         Ok((kernel, interface))
     }
@@ -190,5 +196,52 @@ impl fmt::Debug for VulkanKernel {
 impl KernelHandle for VulkanKernel {
     fn as_any(&self) -> &dyn std::any::Any {
         self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use yamata_compute::{Capabilities, Error, Specialization};
+    use yamata_kernelgen::families::{PRIMITIVES, REDUCE};
+
+    use super::check_supported;
+
+    fn caps(float_atomics: bool) -> Capabilities {
+        Capabilities {
+            subgroup_size: Some(32),
+            max_workgroup_invocations: 1024,
+            max_workgroup_size: [1024, 1024, 64],
+            max_workgroups: [65535; 3],
+            shared_memory_bytes: 32 << 10,
+            max_buffer_bytes: 1 << 30,
+            float_atomics,
+            f16: false,
+            cooperative_matrix: false,
+            timestamps: true,
+        }
+    }
+
+    /// No device here lacks float atomics, so the refusal is checked on
+    /// made-up capabilities.
+    #[test]
+    fn float_atomic_kernels_need_float_atomics() {
+        let family = yamata_kernelgen::compile(&REDUCE, &Specialization::new()).unwrap();
+        let sum = family.interface("sum").unwrap();
+        assert!(sum.uses_float_atomics);
+        assert!(check_supported(&sum, &caps(true), "test").is_ok());
+        let err = check_supported(&sum, &caps(false), "test").unwrap_err();
+        assert!(
+            matches!(&err, Error::Unsupported { feature, .. } if feature.contains("float atomics")),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn oversized_workgroups_are_refused() {
+        let spec: Specialization = [("WORKGROUP_SIZE".to_string(), 2048.0)].into();
+        let family = yamata_kernelgen::compile(&PRIMITIVES, &spec).unwrap();
+        let axpy = family.interface("axpy").unwrap();
+        let err = check_supported(&axpy, &caps(true), "test").unwrap_err();
+        assert!(matches!(err, Error::Unsupported { .. }), "{err}");
     }
 }

@@ -39,8 +39,19 @@ pub(crate) enum Resolved<'a> {
         params: &'a [u8],
         groups: [u32; 3],
     },
-    Fill { buffer: &'a VulkanBuffer, offset: u64, size: u64, value: u32 },
-    Copy { src: &'a VulkanBuffer, src_offset: u64, dst: &'a VulkanBuffer, dst_offset: u64, size: u64 },
+    Fill {
+        buffer: &'a VulkanBuffer,
+        offset: u64,
+        size: u64,
+        value: u32,
+    },
+    Copy {
+        src: &'a VulkanBuffer,
+        src_offset: u64,
+        dst: &'a VulkanBuffer,
+        dst_offset: u64,
+        size: u64,
+    },
 }
 
 impl<'a> Resolved<'a> {
@@ -53,7 +64,12 @@ impl<'a> Resolved<'a> {
             Ok(vb)
         };
         Ok(match *cmd {
-            Command::Dispatch { kernel, buffers, params, groups } => {
+            Command::Dispatch {
+                kernel,
+                buffers,
+                params,
+                groups,
+            } => {
                 let vk_kernel = kernel.backend::<VulkanKernel>()?;
                 if !Arc::ptr_eq(&vk_kernel.ctx, ctx) {
                     return Err(Error::ForeignObject("kernel"));
@@ -76,10 +92,24 @@ impl<'a> Resolved<'a> {
                     groups,
                 }
             }
-            Command::Fill { buffer: b, offset, size, value } => {
-                Resolved::Fill { buffer: buffer(b)?, offset, size, value }
-            }
-            Command::Copy { src, src_offset, dst, dst_offset, size } => Resolved::Copy {
+            Command::Fill {
+                buffer: b,
+                offset,
+                size,
+                value,
+            } => Resolved::Fill {
+                buffer: buffer(b)?,
+                offset,
+                size,
+                value,
+            },
+            Command::Copy {
+                src,
+                src_offset,
+                dst,
+                dst_offset,
+                size,
+            } => Resolved::Copy {
                 src: buffer(src)?,
                 src_offset,
                 dst: buffer(dst)?,
@@ -154,7 +184,10 @@ impl Submitter {
 
     /// Record with `record`, submit, and wait. The command buffer is reset
     /// first, so one that an earlier error left half-recorded is fine.
-    fn run(&mut self, record: impl FnOnce(&ash::Device, vk::CommandBuffer) -> Result<()>) -> Result<()> {
+    fn run(
+        &mut self,
+        record: impl FnOnce(&ash::Device, vk::CommandBuffer) -> Result<()>,
+    ) -> Result<()> {
         let device = &self.ctx.device;
         let cb = self.command_buffer;
         // SAFETY: the command buffer is not pending (every submission is
@@ -166,15 +199,21 @@ impl Submitter {
                 .map_err(|e| driver("vkResetCommandBuffer", e))?;
             let begin = vk::CommandBufferBeginInfo::default()
                 .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
-            device.begin_command_buffer(cb, &begin).map_err(|e| driver("vkBeginCommandBuffer", e))?;
+            device
+                .begin_command_buffer(cb, &begin)
+                .map_err(|e| driver("vkBeginCommandBuffer", e))?;
         }
         record(device, cb)?;
         let cbs = [cb];
         let submit = [vk::SubmitInfo::default().command_buffers(&cbs)];
         // SAFETY: as above; the fence is unsignalled after the reset.
         unsafe {
-            device.end_command_buffer(cb).map_err(|e| driver("vkEndCommandBuffer", e))?;
-            device.reset_fences(&[self.fence]).map_err(|e| driver("vkResetFences", e))?;
+            device
+                .end_command_buffer(cb)
+                .map_err(|e| driver("vkEndCommandBuffer", e))?;
+            device
+                .reset_fences(&[self.fence])
+                .map_err(|e| driver("vkResetFences", e))?;
             device
                 .queue_submit(self.ctx.queue(), &submit, self.fence)
                 .map_err(|e| driver("vkQueueSubmit", e))?;
@@ -302,7 +341,14 @@ impl Submitter {
         self.descriptors.prepare(device, need)?;
         let mut sets = Vec::with_capacity(commands.len());
         for (cmd, uniform_offset) in commands.iter().zip(&offsets) {
-            let Resolved::Dispatch { kernel, interface, buffers, params, .. } = cmd else {
+            let Resolved::Dispatch {
+                kernel,
+                interface,
+                buffers,
+                params,
+                ..
+            } = cmd
+            else {
                 sets.push(vk::DescriptorSet::null());
                 continue;
             };
@@ -372,11 +418,20 @@ impl Submitter {
                     if let Some(pool) = query_pool {
                         // Bottom of pipe: written once everything before
                         // has finished, so begin..end is this command alone.
-                        device.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, 2 * i);
+                        device.cmd_write_timestamp(
+                            cb,
+                            vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                            pool,
+                            2 * i,
+                        );
                     }
                     match *cmd {
                         Resolved::Dispatch { kernel, groups, .. } => {
-                            device.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, kernel.pipeline);
+                            device.cmd_bind_pipeline(
+                                cb,
+                                vk::PipelineBindPoint::COMPUTE,
+                                kernel.pipeline,
+                            );
                             if *set != vk::DescriptorSet::null() {
                                 device.cmd_bind_descriptor_sets(
                                     cb,
@@ -391,24 +446,46 @@ impl Submitter {
                         }
                         // Zero-byte fills and copies are valid commands that do nothing;
                         // Vulkan requires a non-zero size, so record nothing.
-                        Resolved::Fill { buffer, offset, size, value } if size > 0 => {
+                        Resolved::Fill {
+                            buffer,
+                            offset,
+                            size,
+                            value,
+                        } if size > 0 => {
                             device.cmd_fill_buffer(cb, buffer.buffer, offset, size, value);
                         }
-                        Resolved::Copy { src, src_offset, dst, dst_offset, size } if size > 0 => {
-                            let region = [vk::BufferCopy { src_offset, dst_offset, size }];
+                        Resolved::Copy {
+                            src,
+                            src_offset,
+                            dst,
+                            dst_offset,
+                            size,
+                        } if size > 0 => {
+                            let region = [vk::BufferCopy {
+                                src_offset,
+                                dst_offset,
+                                size,
+                            }];
                             device.cmd_copy_buffer(cb, src.buffer, dst.buffer, &region);
                         }
                         Resolved::Fill { .. } | Resolved::Copy { .. } => {}
                     }
                     if let Some(pool) = query_pool {
-                        device.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, 2 * i + 1);
+                        device.cmd_write_timestamp(
+                            cb,
+                            vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                            pool,
+                            2 * i + 1,
+                        );
                     }
                 }
             }
             Ok(())
         })?;
 
-        let Some(pool) = query_pool else { return Ok(None) };
+        let Some(pool) = query_pool else {
+            return Ok(None);
+        };
         if commands.is_empty() {
             return Ok(Some(Vec::new()));
         }
@@ -424,7 +501,11 @@ impl Submitter {
         }
         .map_err(|e| driver("vkGetQueryPoolResults", e))?;
         let bits = ctx.physical.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let mask = if bits >= 64 {
+            u64::MAX
+        } else {
+            (1u64 << bits) - 1
+        };
         let period = f64::from(ctx.physical.timestamp_period);
         Ok(Some(
             ticks
@@ -484,7 +565,9 @@ unsafe fn full_barrier(device: &ash::Device, cb: vk::CommandBuffer) {
 /// [`MAX_STAGING_BYTES`].
 fn chunks(len: usize) -> impl Iterator<Item = (usize, usize)> {
     let step = MAX_STAGING_BYTES as usize;
-    (0..len).step_by(step).map(move |start| (start, step.min(len - start)))
+    (0..len)
+        .step_by(step)
+        .map(move |start| (start, step.min(len - start)))
 }
 
 /// Descriptors one submission needs.
@@ -510,7 +593,9 @@ impl DescriptorNeed {
         }
     }
     fn fits_in(&self, capacity: &DescriptorNeed) -> bool {
-        self.sets <= capacity.sets && self.storage <= capacity.storage && self.uniform <= capacity.uniform
+        self.sets <= capacity.sets
+            && self.storage <= capacity.storage
+            && self.uniform <= capacity.uniform
     }
 }
 
@@ -529,8 +614,10 @@ impl DescriptorArena {
         }
         if self.pool != vk::DescriptorPool::null() && need.fits_in(&self.capacity) {
             // SAFETY: no set from the pool is in use (the last submission was waited for).
-            return unsafe { device.reset_descriptor_pool(self.pool, vk::DescriptorPoolResetFlags::empty()) }
-                .map_err(|e| driver("vkResetDescriptorPool", e));
+            return unsafe {
+                device.reset_descriptor_pool(self.pool, vk::DescriptorPoolResetFlags::empty())
+            }
+            .map_err(|e| driver("vkResetDescriptorPool", e));
         }
         // SAFETY: as above.
         unsafe { self.destroy(device) };
@@ -541,10 +628,18 @@ impl DescriptorArena {
             uniform: grow(need.uniform, self.capacity.uniform),
         };
         let sizes = [
-            vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: capacity.storage },
-            vk::DescriptorPoolSize { ty: vk::DescriptorType::UNIFORM_BUFFER, descriptor_count: capacity.uniform },
+            vk::DescriptorPoolSize {
+                ty: vk::DescriptorType::STORAGE_BUFFER,
+                descriptor_count: capacity.storage,
+            },
+            vk::DescriptorPoolSize {
+                ty: vk::DescriptorType::UNIFORM_BUFFER,
+                descriptor_count: capacity.uniform,
+            },
         ];
-        let info = vk::DescriptorPoolCreateInfo::default().max_sets(capacity.sets).pool_sizes(&sizes);
+        let info = vk::DescriptorPoolCreateInfo::default()
+            .max_sets(capacity.sets)
+            .pool_sizes(&sizes);
         // SAFETY: valid device and create info.
         self.pool = unsafe { device.create_descriptor_pool(&info, None) }
             .map_err(|e| driver("vkCreateDescriptorPool", e))?;
@@ -552,9 +647,15 @@ impl DescriptorArena {
         Ok(())
     }
 
-    fn allocate(&mut self, device: &ash::Device, layout: vk::DescriptorSetLayout) -> Result<vk::DescriptorSet> {
+    fn allocate(
+        &mut self,
+        device: &ash::Device,
+        layout: vk::DescriptorSetLayout,
+    ) -> Result<vk::DescriptorSet> {
         let layouts = [layout];
-        let info = vk::DescriptorSetAllocateInfo::default().descriptor_pool(self.pool).set_layouts(&layouts);
+        let info = vk::DescriptorSetAllocateInfo::default()
+            .descriptor_pool(self.pool)
+            .set_layouts(&layouts);
         // SAFETY: the pool was sized for this submission by `prepare`.
         unsafe { device.allocate_descriptor_sets(&info) }
             .map_err(|e| driver("vkAllocateDescriptorSets", e))?

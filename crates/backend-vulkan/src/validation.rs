@@ -78,3 +78,59 @@ unsafe extern "system" fn on_message(
     // VK_FALSE: never abort the call that triggered the message.
     vk::FALSE
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use ash::vk;
+
+    use crate::context::DeviceContext;
+    use crate::instance::{Instance, InstanceOptions};
+    use crate::physical::PhysicalDevice;
+
+    /// The counter really counts: a deliberate misuse (a buffer with no
+    /// usage flags, VUID-VkBufferCreateInfo-usage-requiredbitmask) must be
+    /// reported. Without this, "zero errors" in the other tests could mean
+    /// the messenger was never wired up.
+    #[test]
+    fn a_deliberate_misuse_is_counted() {
+        let options = InstanceOptions {
+            validation: true,
+            library: None,
+        };
+        let Ok(instance) = Instance::new(&options) else {
+            eprintln!("skipping: no Vulkan");
+            return;
+        };
+        if !super::validation_layer_active() {
+            eprintln!("skipping: validation layer not installed");
+            return;
+        }
+        let instance = Arc::new(instance);
+        // SAFETY: valid instance.
+        let handles = unsafe { instance.instance.enumerate_physical_devices() }.unwrap_or_default();
+        let Some(physical) = handles
+            .into_iter()
+            .find_map(|h| PhysicalDevice::probe(&instance, h).ok())
+        else {
+            eprintln!("skipping: no usable device");
+            return;
+        };
+        let ctx = DeviceContext::new(Arc::clone(&instance), physical).expect("device");
+        let before = super::validation_error_count();
+        let info = vk::BufferCreateInfo::default()
+            .size(16)
+            .usage(vk::BufferUsageFlags::empty());
+        // SAFETY: deliberately invalid usage flags; the layer reports it and
+        // the CPU driver used in tests creates the buffer anyway.
+        if let Ok(buffer) = unsafe { ctx.device.create_buffer(&info, None) } {
+            // SAFETY: unused buffer of this device.
+            unsafe { ctx.device.destroy_buffer(buffer, None) };
+        }
+        assert!(
+            super::validation_error_count() > before,
+            "the misuse was not reported"
+        );
+    }
+}

@@ -23,6 +23,11 @@ fn wanted_features() -> wgpu::Features {
 /// Every adapter of every backend this wgpu build has (Vulkan, Metal, DX12:
 /// whichever the platform offers), opened as a device if it runs compute.
 pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
+    Ok(open_all()?.into_iter().map(|d| d as Arc<dyn Device>).collect())
+}
+
+/// [`devices`], as the concrete type (for code that needs wgpu itself).
+pub fn open_all() -> Result<Vec<Arc<WgpuDevice>>> {
     // Every compiled-in backend by default; `from_env` lets WGPU_BACKEND,
     // WGPU_VALIDATION and WGPU_DEBUG steer wgpu as documented upstream.
     if wgpu::Instance::enabled_backend_features().is_empty() {
@@ -40,14 +45,14 @@ pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
         return Err(Error::NoDevice {
             backend: BackendKind::Wgpu,
             reason: format!(
-                "wgpu found no adapter (backends built in: {:?}); install libvulkan1 \
+                "wgpu found no adapter (backends tried: {}); install libvulkan1 \
                  mesa-vulkan-drivers (Vulkan; lavapipe runs on any CPU), or a GPU driver \
                  for Vulkan, Metal or DX12",
-                wgpu::Instance::enabled_backend_features()
+                backend_names(backends & wgpu::Instance::enabled_backend_features())
             ),
         });
     }
-    let mut devices: Vec<Arc<dyn Device>> = Vec::new();
+    let mut devices = Vec::new();
     let mut skipped = Vec::new();
     for adapter in adapters {
         let info = adapter.get_info();
@@ -75,6 +80,15 @@ pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
         });
     }
     Ok(devices)
+}
+
+fn backend_names(backends: wgpu::Backends) -> String {
+    let names: Vec<String> = backends.iter_names().map(|(name, _)| name.to_lowercase()).collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
 }
 
 fn open(adapter: &wgpu::Adapter) -> Result<WgpuDevice> {
@@ -110,8 +124,9 @@ fn open(adapter: &wgpu::Adapter) -> Result<WgpuDevice> {
                 "wgpu: requesting {features:?} on {} failed ({first}); retrying without optional features",
                 info.name
             );
-            request(wgpu::Features::empty())
-                .map_err(|e| crate::errors::driver(format!("request_device on {}: {e}", info.name)))?
+            request(wgpu::Features::empty()).map_err(|e| {
+                crate::errors::driver(format!("request_device on {}: {e}", info.name))
+            })?
         }
     };
     let granted = device.features();
@@ -135,7 +150,11 @@ fn open(adapter: &wgpu::Adapter) -> Result<WgpuDevice> {
 }
 
 /// Capabilities as granted to the device (not merely advertised).
-fn capabilities(info: &wgpu::AdapterInfo, granted: wgpu::Features, limits: &wgpu::Limits) -> Capabilities {
+fn capabilities(
+    info: &wgpu::AdapterInfo,
+    granted: wgpu::Features,
+    limits: &wgpu::Limits,
+) -> Capabilities {
     // wgpu reports a range [min, max] of subgroup widths (Vulkan subgroup
     // size control). Only a fixed width is a fact a kernel can rely on; a
     // range (e.g. AMD RDNA: 32..64) or the unknown default is reported as None.
@@ -154,7 +173,9 @@ fn capabilities(info: &wgpu::AdapterInfo, granted: wgpu::Features, limits: &wgpu
         shared_memory_bytes: u64::from(limits.max_compute_workgroup_storage_size),
         // Every yamata buffer is bound as a storage buffer, so the binding
         // limit is the one that matters.
-        max_buffer_bytes: limits.max_storage_buffer_binding_size.min(limits.max_buffer_size),
+        max_buffer_bytes: limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size),
         float_atomics: granted.contains(wgpu::Features::SHADER_FLOAT32_ATOMIC),
         f16: granted.contains(wgpu::Features::SHADER_F16),
         cooperative_matrix: granted.contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX),

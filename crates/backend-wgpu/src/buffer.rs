@@ -7,11 +7,15 @@
 
 use std::any::Any;
 use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 use yamata_compute::{Buffer, BufferHandle, Error, Result};
 
 use crate::device::WgpuDevice;
-use crate::errors::{driver, wait, ErrorScope};
+use crate::errors::{driver, poll_once, wait, ErrorScope};
+
+/// How long a finished submission's mapping callback may take to arrive.
+const MAP_CALLBACK_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// The wgpu buffer behind a `yamata_compute::Buffer`.
 #[derive(Debug)]
@@ -62,7 +66,10 @@ impl WgpuDevice {
         match scope.pop() {
             None => {}
             Some(wgpu::Error::OutOfMemory { .. }) => {
-                return Err(Error::OutOfMemory { device: self.info.name.clone(), bytes })
+                return Err(Error::OutOfMemory {
+                    device: self.info.name.clone(),
+                    bytes,
+                })
             }
             Some(e) => {
                 return Err(driver(format!(
@@ -71,7 +78,10 @@ impl WgpuDevice {
                 )))
             }
         }
-        let handle = WgpuBuffer { buffer, device_id: self.id };
+        let handle = WgpuBuffer {
+            buffer,
+            device_id: self.id,
+        };
         Ok(Buffer::from_handle(std::sync::Arc::new(handle), bytes))
     }
 
@@ -109,16 +119,24 @@ impl WgpuDevice {
         });
         let mut encoder = self
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("yamata read") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("yamata read"),
+            });
         encoder.copy_buffer_to_buffer(source, offset, &staging, 0, len);
         let index = self.queue.submit([encoder.finish()]);
         match scope.pop() {
             None => {}
             Some(wgpu::Error::OutOfMemory { .. }) => {
-                return Err(Error::OutOfMemory { device: self.info.name.clone(), bytes: len })
+                return Err(Error::OutOfMemory {
+                    device: self.info.name.clone(),
+                    bytes: len,
+                })
             }
             Some(e) => {
-                return Err(driver(format!("downloading a buffer: {}", crate::errors::describe(&e))))
+                return Err(driver(format!(
+                    "downloading a buffer: {}",
+                    crate::errors::describe(&e)
+                )))
             }
         }
         self.map_and_copy(&staging, index, out)
@@ -141,12 +159,33 @@ impl WgpuDevice {
             let _ = tx.send(result);
         });
         scope.check("mapping a readback buffer")?;
-        // The wait runs the mapping callback before it returns.
         wait(&self.device, &self.lost, index)?;
-        match rx.try_recv() {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(driver(format!("mapping a readback buffer: {e}"))),
-            Err(_) => return Err(driver("mapping a readback buffer: the mapping never completed")),
+        // The mapping callback runs inside *some* thread's poll: usually the
+        // wait above, but when threads share the device another thread's
+        // poll may have collected it and be about to run it. So wait for it
+        // a little, polling, rather than assume it has run.
+        let deadline = Instant::now() + MAP_CALLBACK_TIMEOUT;
+        loop {
+            match rx.try_recv() {
+                Ok(Ok(())) => break,
+                Ok(Err(e)) => return Err(driver(format!("mapping a readback buffer: {e}"))),
+                Err(mpsc::TryRecvError::Disconnected) => {
+                    return Err(driver(
+                        "mapping a readback buffer: wgpu dropped the mapping request",
+                    ))
+                }
+                Err(mpsc::TryRecvError::Empty) if Instant::now() > deadline => {
+                    return Err(driver(
+                        "mapping a readback buffer: the mapping never completed",
+                    ))
+                }
+                Err(mpsc::TryRecvError::Empty) => {
+                    self.lost.check()?;
+                    // Non-blocking: the work is done, only callbacks are left.
+                    poll_once(&self.device);
+                    std::thread::yield_now();
+                }
+            }
         }
         let result = match staging.get_mapped_range(0..len) {
             Ok(view) => {

@@ -14,7 +14,10 @@ use std::sync::{Arc, Mutex, PoisonError};
 use yamata_compute::{BackendKind, Error, Result};
 
 pub(crate) fn driver(message: impl Into<String>) -> Error {
-    Error::Driver { backend: BackendKind::Wgpu, message: message.into() }
+    Error::Driver {
+        backend: BackendKind::Wgpu,
+        message: message.into(),
+    }
 }
 
 /// The three error scopes (validation, internal, out of memory) pushed
@@ -35,7 +38,11 @@ impl ErrorScope {
         let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let internal = device.push_error_scope(wgpu::ErrorFilter::Internal);
         let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        Self { validation, internal, out_of_memory }
+        Self {
+            validation,
+            internal,
+            out_of_memory,
+        }
     }
 
     /// The error caught, if any. Out of memory wins over the others because
@@ -112,13 +119,27 @@ impl LostState {
 /// wgpu 30 returns timeouts as errors but turns any other device error
 /// during a poll (device loss) into a panic (`handle_error_fatal`); that
 /// panic is caught here and becomes `Error::Driver`, as the API promises.
-pub(crate) fn wait(device: &wgpu::Device, lost: &LostState, index: wgpu::SubmissionIndex) -> Result<()> {
+pub(crate) fn wait(
+    device: &wgpu::Device,
+    lost: &LostState,
+    index: wgpu::SubmissionIndex,
+) -> Result<()> {
     let poll = catch_unwind(AssertUnwindSafe(|| {
-        device.poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: None })
+        device.poll(wgpu::PollType::Wait {
+            submission_index: Some(index),
+            timeout: None,
+        })
     }));
     match poll {
         Ok(Ok(_status)) => lost.check(),
-        Ok(Err(e)) => Err(driver(format!("waiting for the device: {e}"))),
+        Ok(Err(e)) => {
+            // A destroyed device refuses the wait before wgpu notices it is
+            // lost; one plain poll runs the device-lost callback, so this
+            // and every later call report the loss.
+            poll_once(device);
+            lost.check()?;
+            Err(driver(format!("waiting for the device: {e}")))
+        }
         Err(panic) => {
             let message = panic
                 .downcast_ref::<String>()
@@ -129,4 +150,10 @@ pub(crate) fn wait(device: &wgpu::Device, lost: &LostState, index: wgpu::Submiss
             Err(driver(format!("waiting for the device: {message}")))
         }
     }
+}
+
+/// One non-blocking poll (runs ready callbacks). Panics inside wgpu's poll
+/// are caught as in [`wait`]; the next check of `lost` reports a dead device.
+pub(crate) fn poll_once(device: &wgpu::Device) {
+    let _ = catch_unwind(AssertUnwindSafe(|| device.poll(wgpu::PollType::Poll)));
 }

@@ -17,7 +17,7 @@ mod errors;
 pub mod kernel;
 mod submit;
 
-pub use adapter::devices;
+pub use adapter::{devices, open_all};
 pub use buffer::WgpuBuffer;
 pub use device::WgpuDevice;
 pub use kernel::WgpuKernel;

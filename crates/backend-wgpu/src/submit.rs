@@ -47,14 +47,25 @@ impl WgpuDevice {
         };
         let mut encoder = self
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("yamata submit") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("yamata submit"),
+            });
         // Temporary buffers; wgpu keeps them alive while the GPU uses them,
         // holding them here just makes that obvious.
         let mut temporaries = Vec::new();
         for (i, cmd) in commands.iter().enumerate() {
-            self.record(&mut encoder, cmd, i, params.as_ref(), timestamps.as_ref(), &mut temporaries)?;
+            self.record(
+                &mut encoder,
+                cmd,
+                i,
+                params.as_ref(),
+                timestamps.as_ref(),
+                &mut temporaries,
+            )?;
         }
-        let readback = timestamps.as_ref().map(|t| t.resolve(&self.device, &mut encoder));
+        let readback = timestamps
+            .as_ref()
+            .map(|t| t.resolve(&self.device, &mut encoder));
         let index = self.queue.submit([encoder.finish()]);
         if let Some(e) = scope.pop() {
             return Err(match e {
@@ -62,13 +73,20 @@ impl WgpuDevice {
                     device: self.info.name.clone(),
                     bytes: temporaries.iter().map(wgpu::Buffer::size).sum(),
                 },
-                e => driver(format!("recording or submitting commands: {}", describe(&e))),
+                e => driver(format!(
+                    "recording or submitting commands: {}",
+                    describe(&e)
+                )),
             });
         }
 
         let Some((timestamps, readback)) = timestamps.zip(readback) else {
             wait(&self.device, &self.lost, index)?;
-            return Ok(SubmitReport::default());
+            // Asked for and supported, but nothing was measurable (fills and
+            // copies without encoder timestamps): still one entry per command.
+            let measured = options.timestamps && self.info.caps.timestamps;
+            let command_ns = if measured { vec![None; commands.len()] } else { Vec::new() };
+            return Ok(SubmitReport { command_ns });
         };
         let mut raw = vec![0u8; readback.size() as usize];
         self.map_and_copy(&readback, index, &mut raw)?;
@@ -92,7 +110,9 @@ impl WgpuDevice {
     /// Every buffer and kernel must belong to this device.
     fn check_owned(&self, cmd: &Command<'_>) -> Result<()> {
         match *cmd {
-            Command::Dispatch { kernel, buffers, .. } => {
+            Command::Dispatch {
+                kernel, buffers, ..
+            } => {
                 self.own_kernel(kernel)?;
                 for b in buffers {
                     self.own_buffer(b)?;
@@ -140,7 +160,8 @@ impl WgpuDevice {
             for (cmd, offset) in commands.iter().zip(&offsets) {
                 if let (Command::Dispatch { params, .. }, Some(offset)) = (cmd, offset) {
                     let start = *offset as usize;
-                    view.slice(start..start + params.len()).copy_from_slice(params);
+                    view.slice(start..start + params.len())
+                        .copy_from_slice(params);
                 }
             }
         }
@@ -159,7 +180,12 @@ impl WgpuDevice {
     ) -> Result<()> {
         let pair = timestamps.and_then(|t| Some((t, t.pair(index)?)));
         match *cmd {
-            Command::Dispatch { kernel, buffers, params: bytes, groups } => {
+            Command::Dispatch {
+                kernel,
+                buffers,
+                params: bytes,
+                groups,
+            } => {
                 let k = self.own_kernel(kernel)?;
                 let mut storage = buffers.iter();
                 let mut entries = Vec::with_capacity(kernel.interface().bindings.len());
@@ -167,7 +193,9 @@ impl WgpuDevice {
                     let resource = if binding.kind == BindingKind::Uniform {
                         let offset = params.and_then(|p| p.offsets[index]);
                         let (Some(p), Some(offset)) = (params, offset) else {
-                            return Err(driver("internal: no parameter block recorded for a dispatch"));
+                            return Err(driver(
+                                "internal: no parameter block recorded for a dispatch",
+                            ));
                         };
                         wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                             buffer: &p.buffer,
@@ -176,12 +204,15 @@ impl WgpuDevice {
                         })
                     } else {
                         // validate_command checked the count; this cannot run dry.
-                        let b = storage
-                            .next()
-                            .ok_or_else(|| driver("internal: fewer buffers than storage bindings"))?;
+                        let b = storage.next().ok_or_else(|| {
+                            driver("internal: fewer buffers than storage bindings")
+                        })?;
                         self.own_buffer(b)?.as_entire_binding()
                     };
-                    entries.push(wgpu::BindGroupEntry { binding: binding.binding, resource });
+                    entries.push(wgpu::BindGroupEntry {
+                        binding: binding.binding,
+                        resource,
+                    });
                 }
                 let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
                     label: None,
@@ -190,17 +221,24 @@ impl WgpuDevice {
                 });
                 let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: None,
-                    timestamp_writes: pair.map(|(t, (begin, end))| wgpu::ComputePassTimestampWrites {
-                        query_set: t.set(begin),
-                        beginning_of_pass_write_index: Some(t.local(begin)),
-                        end_of_pass_write_index: Some(t.local(end)),
+                    timestamp_writes: pair.map(|(t, (begin, end))| {
+                        wgpu::ComputePassTimestampWrites {
+                            query_set: t.set(begin),
+                            beginning_of_pass_write_index: Some(t.local(begin)),
+                            end_of_pass_write_index: Some(t.local(end)),
+                        }
                     }),
                 });
                 pass.set_pipeline(&k.pipeline);
                 pass.set_bind_group(0, &bind_group, &[]);
                 pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
             }
-            Command::Fill { buffer, offset, size, value } => {
+            Command::Fill {
+                buffer,
+                offset,
+                size,
+                value,
+            } => {
                 let target = self.own_buffer(buffer)?;
                 if let Some((t, (begin, _))) = pair {
                     encoder.write_timestamp(t.set(begin), t.local(begin));
@@ -218,8 +256,13 @@ impl WgpuDevice {
                         mapped_at_creation: true,
                     });
                     if let Ok(mut view) = pattern.get_mapped_range_mut(..) {
-                        let bytes: Vec<u8> =
-                            value.to_le_bytes().iter().copied().cycle().take(chunk as usize).collect();
+                        let bytes: Vec<u8> = value
+                            .to_le_bytes()
+                            .iter()
+                            .copied()
+                            .cycle()
+                            .take(chunk as usize)
+                            .collect();
                         view.slice(..).copy_from_slice(&bytes);
                     }
                     pattern.unmap();
@@ -236,7 +279,13 @@ impl WgpuDevice {
                     encoder.write_timestamp(t.set(end), t.local(end));
                 }
             }
-            Command::Copy { src, src_offset, dst, dst_offset, size } => {
+            Command::Copy {
+                src,
+                src_offset,
+                dst,
+                dst_offset,
+                size,
+            } => {
                 let (from, to) = (self.own_buffer(src)?, self.own_buffer(dst)?);
                 if let Some((t, (begin, _))) = pair {
                     encoder.write_timestamp(t.set(begin), t.local(begin));
@@ -290,7 +339,9 @@ impl Timestamps {
     /// Dispatches are timed by compute-pass timestamps (`TIMESTAMP_QUERY`);
     /// fills and copies only with `TIMESTAMP_QUERY_INSIDE_ENCODERS`.
     fn plan(device: &wgpu::Device, commands: &[Command<'_>]) -> Option<Self> {
-        let encoder_writes = device.features().contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS);
+        let encoder_writes = device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS);
         let mut count = 0u32;
         let first: Vec<Option<u32>> = commands
             .iter()
@@ -319,7 +370,11 @@ impl Timestamps {
     }
 
     fn pair(&self, command: usize) -> Option<(u32, u32)> {
-        self.first.get(command).copied().flatten().map(|b| (b, b + 1))
+        self.first
+            .get(command)
+            .copied()
+            .flatten()
+            .map(|b| (b, b + 1))
     }
 
     fn set(&self, query: u32) -> &wgpu::QuerySet {
@@ -343,7 +398,12 @@ impl Timestamps {
             let first = s as u32 * wgpu::QUERY_SET_MAX_QUERIES;
             let n = (self.count - first).min(wgpu::QUERY_SET_MAX_QUERIES);
             // first * 8 is a multiple of 32 KiB, so of QUERY_RESOLVE_BUFFER_ALIGNMENT.
-            encoder.resolve_query_set(set, 0..n, &resolved, u64::from(first) * u64::from(wgpu::QUERY_SIZE));
+            encoder.resolve_query_set(
+                set,
+                0..n,
+                &resolved,
+                u64::from(first) * u64::from(wgpu::QUERY_SIZE),
+            );
         }
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("yamata timestamps readback"),

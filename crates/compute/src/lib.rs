@@ -17,6 +17,8 @@ pub mod buffer;
 pub mod device;
 pub mod error;
 pub mod launch;
+pub mod ops;
+pub mod recording;
 
 pub use buffer::{Buffer, BufferHandle, TypedBuffer};
 pub use device::{
@@ -25,5 +27,6 @@ pub use device::{
 };
 pub use error::{Error, Result};
 pub use launch::{groups_for, validate_command};
+pub use recording::Recording;
 pub use yamata_kernelgen as kernelgen;
 pub use yamata_kernelgen::{EntryInterface, KernelSource, Specialization};

@@ -35,14 +35,20 @@ pub fn fill(out: &mut [f32], value: f32) {
 /// one f32 ulp off the correctly rounded fma.
 pub fn axpy(a: f32, x: &[f32], y: &[f32]) -> Vec<f64> {
     let a = f64::from(a);
-    x.iter().zip(y).map(|(&x, &y)| a * f64::from(x) + f64::from(y)).collect()
+    x.iter()
+        .zip(y)
+        .map(|(&x, &y)| a * f64::from(x) + f64::from(y))
+        .collect()
 }
 
 /// `|a x_i| + |y_i|` per element: the magnitude an error bound on
 /// [`axpy`] scales with (the result itself can cancel to zero).
 pub fn axpy_magnitude(a: f32, x: &[f32], y: &[f32]) -> Vec<f64> {
     let a = f64::from(a);
-    x.iter().zip(y).map(|(&x, &y)| (a * f64::from(x)).abs() + f64::from(y).abs()).collect()
+    x.iter()
+        .zip(y)
+        .map(|(&x, &y)| (a * f64::from(x)).abs() + f64::from(y).abs())
+        .collect()
 }
 
 #[cfg(test)]
@@ -58,15 +64,14 @@ mod tests {
 
     #[test]
     fn axpy_is_exact_where_f32_would_round() {
-        // a*x = 1 + 1.5 * 2^-23 + 2^-47 exactly (fits f64); y = -1 leaves
-        // 1.5 * 2^-23 + 2^-47, where an unfused f32 multiply would first round
-        // the product to 1 + 2^-22 and return 2^-22.
+        // a*x = (1 + 2^-23)(1 - 2^-24) = 1 + 2^-24 - 2^-47 exactly (fits f64);
+        // y = -1 leaves 2^-24 - 2^-47, where an unfused f32 multiply would
+        // first round the product to 1 and return 0.
         let a = 1.0 + f32::EPSILON;
-        let x = 1.0 + f32::EPSILON / 2.0;
+        let x = 1.0 - f32::EPSILON / 2.0;
         let got = axpy(a, &[x], &[-1.0]);
-        let want = (1.0 + f64::from(f32::EPSILON)) * (1.0 + f64::from(f32::EPSILON) / 2.0) - 1.0;
-        assert_eq!(got, [want]);
-        assert!(want > 1.49 * f64::from(f32::EPSILON));
+        assert_eq!(got, [2f64.powi(-24) - 2f64.powi(-47)]);
+        assert_eq!(a * x - 1.0, 0.0);
     }
 
     #[test]

@@ -36,7 +36,11 @@ pub fn sum(values: &[f32]) -> f64 {
         let t = total + v;
         // Whichever operand is larger keeps its bits; the smaller one's lost
         // bits are exactly recovered by this subtraction.
-        compensation += if total.abs() >= v.abs() { (total - t) + v } else { (v - t) + total };
+        compensation += if total.abs() >= v.abs() {
+            (total - t) + v
+        } else {
+            (v - t) + total
+        };
         total = t;
     }
     if total.is_finite() {
@@ -50,7 +54,11 @@ pub fn sum(values: &[f32]) -> f64 {
 /// [`sum`] together with `sum |x_i|` and the number of terms.
 pub fn summation(values: &[f32]) -> Summation {
     let abs_sum = values.iter().map(|&v| f64::from(v).abs()).sum();
-    Summation { sum: sum(values), abs_sum, terms: values.len() }
+    Summation {
+        sum: sum(values),
+        abs_sum,
+        terms: values.len(),
+    }
 }
 
 #[cfg(test)]
@@ -60,7 +68,14 @@ mod tests {
     #[test]
     fn empty_sum_is_zero() {
         assert_eq!(sum(&[]), 0.0);
-        assert_eq!(summation(&[]), Summation { sum: 0.0, abs_sum: 0.0, terms: 0 });
+        assert_eq!(
+            summation(&[]),
+            Summation {
+                sum: 0.0,
+                abs_sum: 0.0,
+                terms: 0
+            }
+        );
     }
 
     #[test]

@@ -60,11 +60,17 @@ pub fn scan_blocks(input: &[u32], block_size: usize) -> BlockScan {
     let mut block_sums = Vec::with_capacity(input.len().div_ceil(block_size));
     for block in input.chunks(block_size) {
         let within = exclusive_scan(block);
-        let total = within.last().zip(block.last()).map_or(0, |(&s, &v)| s.wrapping_add(v));
+        let total = within
+            .last()
+            .zip(block.last())
+            .map_or(0, |(&s, &v)| s.wrapping_add(v));
         scanned.extend(within);
         block_sums.push(total);
     }
-    BlockScan { scanned, block_sums }
+    BlockScan {
+        scanned,
+        block_sums,
+    }
 }
 
 /// Phase 3: `data_i += offsets[i / block_size]` (mod 2^32). Elements whose
@@ -88,7 +94,10 @@ pub fn add_block_offsets(data: &mut [u32], offsets: &[u32], block_size: usize) {
 /// them would not terminate), so `block_size` is at least 2 here.
 pub fn exclusive_scan_by_blocks(input: &[u32], block_size: usize) -> Vec<u32> {
     let block_size = block_size.max(2);
-    let BlockScan { mut scanned, block_sums } = scan_blocks(input, block_size);
+    let BlockScan {
+        mut scanned,
+        block_sums,
+    } = scan_blocks(input, block_size);
     if block_sums.len() > 1 {
         let offsets = exclusive_scan_by_blocks(&block_sums, block_size);
         add_block_offsets(&mut scanned, &offsets, block_size);
@@ -118,7 +127,13 @@ mod tests {
         let empty = scan_blocks(&[], 4);
         assert!(empty.scanned.is_empty() && empty.block_sums.is_empty());
         // Block size 0 means 1: every element is its own block.
-        assert_eq!(scan_blocks(&[4, 5], 0), BlockScan { scanned: vec![0, 0], block_sums: vec![4, 5] });
+        assert_eq!(
+            scan_blocks(&[4, 5], 0),
+            BlockScan {
+                scanned: vec![0, 0],
+                block_sums: vec![4, 5]
+            }
+        );
         // Totals wrap too.
         assert_eq!(scan_blocks(&[u32::MAX, 3], 2).block_sums, [2]);
     }
@@ -147,7 +162,13 @@ mod tests {
         for &block in &[0usize, 2, 3, 4, 7, 32, 256] {
             for &len in &[0usize, 1, 2, 3, 31, 32, 33, 255, 256, 257, 1000, 4097] {
                 let input: Vec<u32> = (0..len)
-                    .map(|i| if i % 5 == 0 { u32::MAX - (next() as u32 % 3) } else { next() as u32 % 100 })
+                    .map(|i| {
+                        if i % 5 == 0 {
+                            u32::MAX - (next() as u32 % 3)
+                        } else {
+                            next() as u32 % 100
+                        }
+                    })
                     .collect();
                 assert_eq!(
                     exclusive_scan_by_blocks(&input, block),

@@ -25,14 +25,20 @@ pub fn device() -> Option<Arc<OpenClDevice>> {
 }
 
 pub fn upload<T: bytemuck::Pod>(device: &dyn Device, data: &[T]) -> yamata_compute::Buffer {
-    let b = device.alloc((std::mem::size_of_val(data) as u64).max(4)).expect("alloc");
-    device.write(&b, 0, bytemuck::cast_slice(data)).expect("write");
+    let b = device
+        .alloc((std::mem::size_of_val(data) as u64).max(4))
+        .expect("alloc");
+    device
+        .write(&b, 0, bytemuck::cast_slice(data))
+        .expect("write");
     b
 }
 
 pub fn download<T: bytemuck::Pod>(device: &dyn Device, buffer: &yamata_compute::Buffer) -> Vec<T> {
     let mut out = vec![T::zeroed(); buffer.size() as usize / std::mem::size_of::<T>()];
-    device.read(buffer, 0, bytemuck::cast_slice_mut(&mut out)).expect("read");
+    device
+        .read(buffer, 0, bytemuck::cast_slice_mut(&mut out))
+        .expect("read");
     out
 }
 

@@ -104,7 +104,10 @@ pub fn numeric_gradient(
         let h = linear_step(bg[ch]);
         *d = central(&mut work, &mut bg, Var::Background(ch), h);
     }
-    RayBackward { samples: out, background: d_background }
+    RayBackward {
+        samples: out,
+        background: d_background,
+    }
 }
 
 /// One differentiable input of a ray.
@@ -170,7 +173,12 @@ pub fn compare(
         .flat_map(|s| s.color)
         .chain(background)
         .fold(0.0f64, |m, c| m.max(c.abs()));
-    let mut worst = GradientDiscrepancy { scaled_error: 0.0, worst: None, analytic: 0.0, numeric: 0.0 };
+    let mut worst = GradientDiscrepancy {
+        scaled_error: 0.0,
+        worst: None,
+        analytic: 0.0,
+        numeric: 0.0,
+    };
     let mut consider = |var: Var, a: f64, b: f64, natural: f64| {
         let scale = a.abs().max(b.abs()).max(natural);
         let err = if a == b {
@@ -190,20 +198,29 @@ pub fn compare(
             };
         }
     };
-    let n = samples.len().min(analytic.samples.len()).min(numeric.samples.len());
-    for i in 0..n {
-        let (a, b) = (analytic.samples[i], numeric.samples[i]);
-        let natural_sigma = samples[i].delta.abs() * (g_color_1 * 2.0 * max_color + grad.opacity.abs());
+    for (i, ((a, b), s)) in analytic
+        .samples
+        .iter()
+        .zip(&numeric.samples)
+        .zip(samples)
+        .enumerate()
+    {
+        let natural_sigma = s.delta.abs() * (g_color_1 * 2.0 * max_color + grad.opacity.abs());
         consider(Var::Sigma(i), a.sigma, b.sigma, natural_sigma);
         for ch in 0..3 {
             consider(Var::Color(i, ch), a.color[ch], b.color[ch], g_color_inf);
         }
     }
+    for ch in 0..3 {
+        consider(
+            Var::Background(ch),
+            analytic.background[ch],
+            numeric.background[ch],
+            g_color_inf,
+        );
+    }
     if analytic.samples.len() != numeric.samples.len() {
         worst.scaled_error = f64::INFINITY;
-    }
-    for ch in 0..3 {
-        consider(Var::Background(ch), analytic.background[ch], numeric.background[ch], g_color_inf);
     }
     worst
 }
@@ -215,7 +232,12 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     /// FD check of one ray; returns the discrepancy.
-    fn check(samples: &[Sample], background: [f32; 3], min_t: f32, grad: OutputGradient) -> GradientDiscrepancy {
+    fn check(
+        samples: &[Sample],
+        background: [f32; 3],
+        min_t: f32,
+        grad: OutputGradient,
+    ) -> GradientDiscrepancy {
         let f = forward(samples, background, min_t);
         let s64: Vec<SampleF64> = samples.iter().map(|&s| s.into()).collect();
         let analytic = backward_f64(&s64, &f.state(), &grad);
@@ -224,14 +246,18 @@ mod tests {
         compare(&analytic, &numeric, &s64, bg, &grad)
     }
 
-    // The FD error model above gives ~1e-10; 1e-7 leaves room for the
-    // exp/expm1 rounding of long rays without hiding a wrong formula (a
-    // wrong term is an O(1) scaled error).
-    const TOLERANCE: f64 = 1e-7;
+    // The error model in the module docs predicts ~4e-11 (measured: at most
+    // 8e-11 over these tests); 1e-8 leaves room for the exp/expm1 rounding
+    // of long rays, and a wrong term is an O(1) scaled error.
+    const TOLERANCE: f64 = 1e-8;
 
     fn random_grad(rng: &mut impl Rng) -> OutputGradient {
         OutputGradient {
-            color: [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)],
+            color: [
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+            ],
             opacity: rng.random_range(-2.0..2.0),
         }
     }
@@ -259,10 +285,17 @@ mod tests {
                     random_sample(&mut rng, sigma, delta)
                 })
                 .collect();
-            let bg = [rng.random_range(0.0..1.0), rng.random_range(0.0..1.0), rng.random_range(0.0..1.0)];
+            let bg = [
+                rng.random_range(0.0..1.0),
+                rng.random_range(0.0..1.0),
+                rng.random_range(0.0..1.0),
+            ];
             let min_t = if case % 2 == 0 { 0.0 } else { 1e-2 };
             let d = check(&samples, bg, min_t, random_grad(&mut rng));
-            assert!(d.scaled_error <= TOLERANCE, "case {case}: {d:?} for {samples:?}");
+            assert!(
+                d.scaled_error <= TOLERANCE,
+                "case {case}: {d:?} for {samples:?}"
+            );
         }
     }
 
@@ -275,7 +308,9 @@ mod tests {
             for &delta in &deltas {
                 for &min_t in &[0.0f32, 1e-4] {
                     // A uniform ray and a ray mixing this sample with ordinary ones.
-                    let uniform: Vec<Sample> = (0..4).map(|_| random_sample(&mut rng, sigma, delta)).collect();
+                    let uniform: Vec<Sample> = (0..4)
+                        .map(|_| random_sample(&mut rng, sigma, delta))
+                        .collect();
                     let mixed: Vec<Sample> = (0..5)
                         .map(|k| {
                             if k % 2 == 0 {
@@ -308,7 +343,9 @@ mod tests {
         assert_eq!(f.samples_used, 2);
         let s64: Vec<SampleF64> = samples.iter().map(|&s| s.into()).collect();
         let numeric = numeric_gradient(&s64, f.samples_used, [0.5; 3], &grad);
-        assert!(numeric.samples[2..].iter().all(|g| *g == SampleGradient::default()));
+        assert!(numeric.samples[2..]
+            .iter()
+            .all(|g| *g == SampleGradient::default()));
         assert!(check(&samples, [0.5; 3], 1e-4, grad).scaled_error <= TOLERANCE);
     }
 
@@ -317,7 +354,10 @@ mod tests {
         // The check must be able to fail: drop the T_final dL/dopacity term.
         let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
         let samples: Vec<Sample> = (0..4).map(|_| random_sample(&mut rng, 1.0, 0.5)).collect();
-        let grad = OutputGradient { color: [0.0; 3], opacity: 1.0 };
+        let grad = OutputGradient {
+            color: [0.0; 3],
+            opacity: 1.0,
+        };
         let f = forward(&samples, [0.0; 3], 0.0);
         let s64: Vec<SampleF64> = samples.iter().map(|&s| s.into()).collect();
         let mut wrong = backward_f64(&s64, &f.state(), &grad);
@@ -331,12 +371,20 @@ mod tests {
         // And a NaN is never "within tolerance".
         let mut nan = numeric.clone();
         nan.background[1] = f64::NAN;
-        assert_eq!(compare(&numeric, &nan, &s64, [0.0; 3], &grad).scaled_error, f64::INFINITY);
+        assert_eq!(
+            compare(&numeric, &nan, &s64, [0.0; 3], &grad).scaled_error,
+            f64::INFINITY
+        );
     }
 
     #[test]
     fn steps_follow_the_optical_depth() {
-        let s = SampleF64 { sigma: 2.0, color: [0.0; 3], delta: 1e-8, t: 0.0 };
+        let s = SampleF64 {
+            sigma: 2.0,
+            color: [0.0; 3],
+            delta: 1e-8,
+            t: 0.0,
+        };
         assert!((sigma_step(&s) - RELATIVE_STEP * 1e8).abs() < 1e-6);
         let zero_delta = SampleF64 { delta: 0.0, ..s };
         assert_eq!(sigma_step(&zero_delta), RELATIVE_STEP * 2.0);

@@ -139,7 +139,10 @@ pub struct OutputGradient {
 
 impl From<ResultGrad> for OutputGradient {
     fn from(g: ResultGrad) -> Self {
-        Self { color: [f64::from(g.r), f64::from(g.g), f64::from(g.b)], opacity: f64::from(g.opacity) }
+        Self {
+            color: [f64::from(g.r), f64::from(g.g), f64::from(g.b)],
+            opacity: f64::from(g.opacity),
+        }
     }
 }
 
@@ -174,11 +177,19 @@ pub struct RayBackward {
 /// Forward of one ray: `samples` are the ray's samples, in order.
 pub fn forward(samples: &[Sample], background: [f32; 3], min_transmittance: f32) -> RayForward {
     let samples: Vec<SampleF64> = samples.iter().map(|&s| s.into()).collect();
-    forward_f64(&samples, background.map(f64::from), f64::from(min_transmittance))
+    forward_f64(
+        &samples,
+        background.map(f64::from),
+        f64::from(min_transmittance),
+    )
 }
 
 /// [`forward`] on f64 inputs.
-pub fn forward_f64(samples: &[SampleF64], background: [f64; 3], min_transmittance: f64) -> RayForward {
+pub fn forward_f64(
+    samples: &[SampleF64],
+    background: [f64; 3],
+    min_transmittance: f64,
+) -> RayForward {
     let mut transmittance = 1.0f64;
     let mut color = [0.0f64; 3];
     let mut depth = 0.0f64;
@@ -232,7 +243,11 @@ pub fn backward(samples: &[Sample], state: &ForwardState, grad: &OutputGradient)
 }
 
 /// [`backward`] on f64 inputs.
-pub fn backward_f64(samples: &[SampleF64], state: &ForwardState, grad: &OutputGradient) -> RayBackward {
+pub fn backward_f64(
+    samples: &[SampleF64],
+    state: &ForwardState,
+    grad: &OutputGradient,
+) -> RayBackward {
     let used = state.samples_used.min(samples.len());
     let mut out = Vec::with_capacity(samples.len());
     let mut transmittance = 1.0f64;
@@ -242,9 +257,9 @@ pub fn backward_f64(samples: &[SampleF64], state: &ForwardState, grad: &OutputGr
         let weight = transmittance * alpha_of(x);
         let t_next = transmittance * (-x).exp();
         let mut d_sigma_color = 0.0;
-        for ch in 0..3 {
-            accumulated[ch] += weight * s.color[ch];
-            let suffix = state.color[ch] - accumulated[ch];
+        for (ch, acc) in accumulated.iter_mut().enumerate() {
+            *acc += weight * s.color[ch];
+            let suffix = state.color[ch] - *acc;
             d_sigma_color += (t_next * s.color[ch] - suffix) * grad.color[ch];
         }
         out.push(SampleGradient {
@@ -255,7 +270,10 @@ pub fn backward_f64(samples: &[SampleF64], state: &ForwardState, grad: &OutputGr
     }
     // Samples past early termination did not contribute.
     out.resize(samples.len(), SampleGradient::default());
-    RayBackward { samples: out, background: grad.color.map(|g| state.transmittance * g) }
+    RayBackward {
+        samples: out,
+        background: grad.color.map(|g| state.transmittance * g),
+    }
 }
 
 /// A ray whose samples or per-ray data are not in the buffers given.
@@ -271,12 +289,21 @@ impl fmt::Display for LayoutError {
 impl std::error::Error for LayoutError {}
 
 /// The samples of ray number `index`, or why they are not in `samples`.
-pub fn ray_samples(samples: &[Sample], rays: &[RayRange], index: usize) -> Result<&[Sample], LayoutError> {
-    let ray = rays
-        .get(index)
-        .ok_or_else(|| LayoutError(format!("ray {index} is not in the {} rays given", rays.len())))?;
+pub fn ray_samples<'s>(
+    samples: &'s [Sample],
+    rays: &[RayRange],
+    index: usize,
+) -> Result<&'s [Sample], LayoutError> {
+    let ray = rays.get(index).ok_or_else(|| {
+        LayoutError(format!(
+            "ray {index} is not in the {} rays given",
+            rays.len()
+        ))
+    })?;
     let first = ray.first as usize;
-    let end = first.checked_add(ray.count as usize).filter(|&e| e <= samples.len());
+    let end = first
+        .checked_add(ray.count as usize)
+        .filter(|&e| e <= samples.len());
     end.map(|end| &samples[first..end]).ok_or_else(|| {
         LayoutError(format!(
             "ray {index} has samples {first}..{first}+{}, beyond the {} samples given",
@@ -306,7 +333,11 @@ pub fn forward_rays(
 ) -> Result<Vec<RayForward>, LayoutError> {
     (0..rays.len())
         .map(|i| {
-            Ok(forward(ray_samples(samples, rays, i)?, ray_background(background, i)?, min_transmittance))
+            Ok(forward(
+                ray_samples(samples, rays, i)?,
+                ray_background(background, i)?,
+                min_transmittance,
+            ))
         })
         .collect()
 }
@@ -328,7 +359,13 @@ pub fn backward_rays(
         )));
     }
     (0..rays.len())
-        .map(|i| Ok(backward(ray_samples(samples, rays, i)?, &states[i], &grads[i])))
+        .map(|i| {
+            Ok(backward(
+                ray_samples(samples, rays, i)?,
+                &states[i],
+                &grads[i],
+            ))
+        })
         .collect()
 }
 
@@ -337,7 +374,14 @@ mod tests {
     use super::*;
 
     fn sample(sigma: f32, rgb: [f32; 3], delta: f32, t: f32) -> Sample {
-        Sample { sigma, r: rgb[0], g: rgb[1], b: rgb[2], delta, t }
+        Sample {
+            sigma,
+            r: rgb[0],
+            g: rgb[1],
+            b: rgb[2],
+            delta,
+            t,
+        }
     }
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -348,7 +392,10 @@ mod tests {
     fn empty_ray_shows_the_background() {
         let f = forward(&[], [0.25, 0.5, 0.75], 1e-4);
         assert_eq!(f.color, [0.25, 0.5, 0.75]);
-        assert_eq!((f.opacity, f.depth, f.transmittance, f.samples_used), (0.0, 0.0, 1.0, 0));
+        assert_eq!(
+            (f.opacity, f.depth, f.transmittance, f.samples_used),
+            (0.0, 0.0, 1.0, 0)
+        );
         assert_eq!(f.termination_margin, f64::INFINITY);
     }
 
@@ -357,8 +404,9 @@ mod tests {
         // N equal samples: T_final = exp(-N x), C = (1 - T_final) c + T_final bg,
         // depth = sum_i exp(-(i-1) x) (1 - exp(-x)) t_i.
         let (sigma, delta, n) = (0.7f32, 0.3f32, 10);
-        let samples: Vec<Sample> =
-            (0..n).map(|i| sample(sigma, [1.0, 0.5, 0.0], delta, i as f32)).collect();
+        let samples: Vec<Sample> = (0..n)
+            .map(|i| sample(sigma, [1.0, 0.5, 0.0], delta, i as f32))
+            .collect();
         let f = forward(&samples, [0.0, 0.0, 1.0], 0.0);
         let x = f64::from(sigma) * f64::from(delta);
         let t_final = (-(n as f64) * x).exp();
@@ -367,7 +415,9 @@ mod tests {
         assert!(close(f.color[0], 1.0 - t_final, 1e-14));
         assert!(close(f.color[1], 0.5 * (1.0 - t_final), 1e-14));
         assert!(close(f.color[2], t_final, 1e-14));
-        let depth: f64 = (0..n).map(|i| (-(i as f64) * x).exp() * (1.0 - (-x).exp()) * i as f64).sum();
+        let depth: f64 = (0..n)
+            .map(|i| (-(i as f64) * x).exp() * (1.0 - (-x).exp()) * i as f64)
+            .sum();
         assert!(close(f.depth, depth, 1e-14));
         assert!(close(f.optical_depth, n as f64 * x, 1e-14));
         assert_eq!(f.samples_used, n);
@@ -385,13 +435,20 @@ mod tests {
     fn early_termination_stops_after_the_crossing_sample() {
         // Each sample multiplies T by exp(-1): T = e^-1, e^-2, ...; with
         // threshold 0.1 the third sample (T = e^-3 ~ 0.0498) is the first below.
-        let samples: Vec<Sample> = (0..6).map(|i| sample(1.0, [1.0, 0.0, 0.0], 1.0, i as f32)).collect();
+        let samples: Vec<Sample> = (0..6)
+            .map(|i| sample(1.0, [1.0, 0.0, 0.0], 1.0, i as f32))
+            .collect();
         let f = forward(&samples, [0.0; 3], 0.1);
         assert_eq!(f.samples_used, 3);
         assert!(close(f.transmittance, (-3.0f64).exp(), 1e-15));
         assert!(close(f.optical_depth, 3.0, 1e-15));
         // Closest decision: |e^-2 - 0.1| / 0.1 = 0.353..., vs |e^-3 - 0.1| / 0.1 = 0.502...
-        assert!(close(f.termination_margin, ((-2.0f64).exp() - 0.1).abs() / 0.1, 1e-14));
+        let m = f64::from(0.1f32);
+        assert!(close(
+            f.termination_margin,
+            ((-2.0f64).exp() - m).abs() / m,
+            1e-14
+        ));
         // Disabled: all samples.
         assert_eq!(forward(&samples, [0.0; 3], 0.0).samples_used, 6);
     }
@@ -399,28 +456,49 @@ mod tests {
     #[test]
     fn non_finite_samples() {
         // sigma = inf with delta > 0 is fully opaque: finite output.
-        let opaque = forward(&[sample(f32::INFINITY, [0.2, 0.4, 0.6], 0.5, 2.0)], [1.0; 3], 1e-4);
+        let opaque = forward(
+            &[sample(f32::INFINITY, [0.2, 0.4, 0.6], 0.5, 2.0)],
+            [1.0; 3],
+            1e-4,
+        );
         assert_eq!(opaque.color, [0.2, 0.4, 0.6].map(|v: f32| f64::from(v)));
-        assert_eq!((opaque.transmittance, opaque.opacity, opaque.samples_used), (0.0, 1.0, 1));
+        assert_eq!(
+            (opaque.transmittance, opaque.opacity, opaque.samples_used),
+            (0.0, 1.0, 1)
+        );
         // A NaN makes the ray NaN and never terminates it.
-        let s = [sample(f32::NAN, [1.0; 3], 1.0, 0.0), sample(1.0, [1.0; 3], 1.0, 1.0)];
+        let s = [
+            sample(f32::NAN, [1.0; 3], 1.0, 0.0),
+            sample(1.0, [1.0; 3], 1.0, 1.0),
+        ];
         let nan = forward(&s, [0.0; 3], 1e-4);
         assert!(nan.color.iter().all(|c| c.is_nan()) && nan.transmittance.is_nan());
         assert_eq!(nan.samples_used, 2);
         // inf * 0 is NaN, as in the kernel.
-        assert!(forward(&[sample(f32::INFINITY, [1.0; 3], 0.0, 0.0)], [0.0; 3], 0.0).opacity.is_nan());
+        assert!(
+            forward(&[sample(f32::INFINITY, [1.0; 3], 0.0, 0.0)], [0.0; 3], 0.0)
+                .opacity
+                .is_nan()
+        );
     }
 
     #[test]
     fn backward_zeroes_unused_samples() {
-        let samples: Vec<Sample> = (0..5).map(|i| sample(3.0, [0.5, 0.5, 0.5], 1.0, i as f32)).collect();
+        let samples: Vec<Sample> = (0..5)
+            .map(|i| sample(3.0, [0.5, 0.5, 0.5], 1.0, i as f32))
+            .collect();
         let f = forward(&samples, [0.1, 0.2, 0.3], 0.01);
         assert_eq!(f.samples_used, 2);
-        let g = OutputGradient { color: [1.0, -1.0, 0.5], opacity: 2.0 };
+        let g = OutputGradient {
+            color: [1.0, -1.0, 0.5],
+            opacity: 2.0,
+        };
         let b = backward(&samples, &f.state(), &g);
         assert_eq!(b.samples.len(), 5);
         assert!(b.samples[..2].iter().all(|s| s.sigma != 0.0));
-        assert!(b.samples[2..].iter().all(|s| *s == SampleGradient::default()));
+        assert!(b.samples[2..]
+            .iter()
+            .all(|s| *s == SampleGradient::default()));
         assert_eq!(b.background, [1.0, -1.0, 0.5].map(|v| v * f.transmittance));
         // Reading samples_used past the ray's count is clamped to the count.
         let mut state = f.state();
@@ -435,25 +513,39 @@ mod tests {
         let s = sample(0.5, [0.8, 0.2, 0.4], 2.0, 1.0);
         let bg = [0.1f32, 0.9, 0.3];
         let f = forward(&[s], bg, 0.0);
-        let g = OutputGradient { color: [1.0, 2.0, 3.0], opacity: -1.0 };
+        let g = OutputGradient {
+            color: [1.0, 2.0, 3.0],
+            opacity: -1.0,
+        };
         let b = backward(&[s], &f.state(), &g);
         let e = (-1.0f64).exp();
         let c = [s.r, s.g, s.b].map(f64::from);
         let bg = bg.map(f64::from);
-        let want: f64 = 2.0 * e * ((0..3).map(|k| (c[k] - bg[k]) * g.color[k]).sum::<f64>() + g.opacity);
-        assert!(close(b.samples[0].sigma, want, 1e-14), "{} vs {want}", b.samples[0].sigma);
+        let want: f64 =
+            2.0 * e * ((0..3).map(|k| (c[k] - bg[k]) * g.color[k]).sum::<f64>() + g.opacity);
+        assert!(
+            close(b.samples[0].sigma, want, 1e-14),
+            "{} vs {want}",
+            b.samples[0].sigma
+        );
         assert!(close(b.samples[0].color[1], (1.0 - e) * 2.0, 1e-14));
     }
 
     #[test]
     fn batch_layout_errors_are_reported() {
         let samples = [Sample::default(); 4];
-        let rays = [RayRange { first: 1, count: 3 }, RayRange { first: 3, count: 2 }];
+        let rays = [
+            RayRange { first: 1, count: 3 },
+            RayRange { first: 3, count: 2 },
+        ];
         let err = forward_rays(&samples, &rays, &[0.0; 6], 0.0).unwrap_err();
         assert!(err.0.contains("ray 1"), "{err}");
         let err = forward_rays(&samples, &rays[..1], &[0.0; 2], 0.0).unwrap_err();
         assert!(err.0.contains("background"), "{err}");
-        let overflow = [RayRange { first: u32::MAX, count: u32::MAX }];
+        let overflow = [RayRange {
+            first: u32::MAX,
+            count: u32::MAX,
+        }];
         assert!(forward_rays(&samples, &overflow, &[0.0; 3], 0.0).is_err());
         let ok = forward_rays(&samples, &rays[..1], &[0.0; 3], 0.0).unwrap();
         assert_eq!(ok[0].samples_used, 3);

@@ -1,0 +1,736 @@
+//! The backend with hand-written OpenCL C that follows the OpenCL C writer's
+//! argument convention (buffers, the uniform block by value, runtime array
+//! lengths), launched through real kernel interfaces reflected by kernelgen
+//! where there is one. These test the backend independently of the writer.
+
+mod common;
+
+use std::sync::Arc;
+
+use common::{device, download, upload, values};
+use yamata_backend_opencl::OpenClDevice;
+use yamata_compute::{BackendKind, Command, Device, DeviceType, Error, Kernel, SubmitOptions};
+use yamata_kernelgen::families::{PRIMITIVES, REDUCE};
+use yamata_kernelgen::{
+    Binding, BindingKind, EntryInterface, OpenClArg, OpenClKernel, OpenClProgram, Specialization,
+};
+
+fn spec(workgroup: u32) -> Specialization {
+    [("WORKGROUP_SIZE".to_string(), f64::from(workgroup))]
+        .into_iter()
+        .collect()
+}
+
+fn program(source: &str, kernels: &[(&str, Vec<OpenClArg>)]) -> OpenClProgram {
+    OpenClProgram {
+        source: source.to_string(),
+        kernels: kernels
+            .iter()
+            .map(|(entry, args)| OpenClKernel {
+                entry: entry.to_string(),
+                args: args.clone(),
+            })
+            .collect(),
+    }
+}
+
+fn build(
+    device: &OpenClDevice,
+    name: &str,
+    p: &OpenClProgram,
+    interface: EntryInterface,
+) -> Kernel {
+    let built = device.build_program(name, p).expect("build");
+    device
+        .kernel_from_program(&built, interface)
+        .expect("kernel")
+}
+
+const AXPY: &str = r#"
+typedef struct { uint n; float a; } AxpyParams;
+
+__kernel __attribute__((reqd_work_group_size(64, 1, 1)))
+void axpy(__global const float* x, __global float* y, AxpyParams p, uint y_len) {
+    uint stride = (uint)get_num_groups(0) * 64u;
+    uint n = min(p.n, y_len);
+    for (uint i = (uint)get_global_id(0); i < n; i += stride) {
+        y[i] = fma(p.a, x[i], y[i]);
+    }
+}
+"#;
+
+fn axpy_kernel(device: &OpenClDevice) -> Kernel {
+    let interface = yamata_kernelgen::compile(&PRIMITIVES, &spec(64))
+        .unwrap()
+        .interface("axpy")
+        .unwrap();
+    assert_eq!(interface.workgroup_size, [64, 1, 1]);
+    let p = program(
+        AXPY,
+        &[(
+            "axpy",
+            vec![
+                OpenClArg::Buffer { binding: 0 },
+                OpenClArg::Buffer { binding: 1 },
+                OpenClArg::Uniform {
+                    binding: 2,
+                    size: 8,
+                },
+                OpenClArg::ArrayLength {
+                    binding: 1,
+                    stride: 4,
+                },
+            ],
+        )],
+    );
+    build(device, "axpy", &p, interface)
+}
+
+fn axpy_params(n: u32, a: f32) -> Vec<u8> {
+    [n.to_ne_bytes(), a.to_ne_bytes()].concat()
+}
+
+#[test]
+fn device_info_is_honest() {
+    let Some(d) = device() else { return };
+    let info = d.info();
+    assert_eq!(info.backend, BackendKind::OpenCl);
+    assert!(!info.name.is_empty());
+    let caps = &info.caps;
+    assert_eq!(caps.subgroup_size, None);
+    assert!(!caps.float_atomics, "OpenCL 1.2 has no float atomics");
+    assert!(!caps.cooperative_matrix);
+    assert!(
+        caps.timestamps,
+        "every OpenCL device supports profiling queues"
+    );
+    assert!(caps.max_workgroup_invocations >= 1);
+    assert!(caps.max_workgroup_size.iter().all(|&s| s >= 1));
+    // OpenCL 1.2 minimums: 16 KiB local memory on full profile, 128 MiB allocations.
+    assert!(caps.shared_memory_bytes >= 16 * 1024, "{caps:?}");
+    assert!(caps.max_buffer_bytes >= 128 << 20, "{caps:?}");
+    if info.driver.contains("PoCL") && info.name.starts_with("pthread") {
+        // This machine's PoCL: a CPU device without fp16 (measured with clinfo).
+        assert_eq!(info.device_type, DeviceType::Cpu);
+        assert!(!caps.f16);
+    }
+    println!("{info:#?}");
+}
+
+#[test]
+fn axpy_matches_plain_rust_exactly() {
+    let Some(d) = device() else { return };
+    let kernel = axpy_kernel(&d);
+    let n = 1000;
+    let (x, y) = (values(n, 1), values(n, 2));
+    let (bx, by) = (upload(&*d, &x), upload(&*d, &y));
+    // 4 groups of 64 < 1000 items: the kernel's grid-stride loop covers the rest.
+    let params = axpy_params(n as u32, 0.75);
+    d.submit(
+        &[Command::Dispatch {
+            kernel: &kernel,
+            buffers: &[&bx, &by],
+            params: &params,
+            groups: [4, 1, 1],
+        }],
+        SubmitOptions::default(),
+    )
+    .unwrap();
+    let got: Vec<f32> = download(&*d, &by);
+    // OpenCL's fma and Rust's mul_add are both correctly rounded.
+    let want: Vec<f32> = x
+        .iter()
+        .zip(&y)
+        .map(|(x, y)| 0.75f32.mul_add(*x, *y))
+        .collect();
+    assert_eq!(got, want);
+}
+
+const SUM: &str = r#"
+typedef struct { uint n; } SumParams;
+
+// f32 atomic add as a compare-exchange loop on the bits (what the writer emits).
+void atomic_add_f32(volatile __global float* p, float v) {
+    volatile __global uint* bits = (volatile __global uint*)p;
+    uint seen = *bits;
+    uint expected;
+    do {
+        expected = seen;
+        seen = atomic_cmpxchg(bits, expected, as_uint(as_float(expected) + v));
+    } while (seen != expected);
+}
+
+__kernel __attribute__((reqd_work_group_size(64, 1, 1)))
+void sum(__global const float* input, __global float* out, SumParams p) {
+    __local float partial[64];
+    uint lid = (uint)get_local_id(0);
+    uint stride = (uint)get_num_groups(0) * 64u;
+    float acc = 0.0f;
+    for (uint i = (uint)get_global_id(0); i < p.n; i += stride) {
+        acc += input[i];
+    }
+    partial[lid] = acc;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (uint step = 32u; step > 0u; step /= 2u) {
+        if (lid < step) {
+            partial[lid] += partial[lid + step];
+        }
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+    if (lid == 0u) {
+        atomic_add_f32(out, partial[0]);
+    }
+}
+"#;
+
+#[test]
+fn float_atomic_sum_through_local_memory() {
+    let Some(d) = device() else { return };
+    let interface = yamata_kernelgen::compile(&REDUCE, &spec(64))
+        .unwrap()
+        .interface("sum")
+        .unwrap();
+    assert!(interface.uses_float_atomics);
+    assert_eq!(interface.workgroup_memory_bytes, 64 * 4);
+    let p = program(
+        SUM,
+        &[(
+            "sum",
+            vec![
+                OpenClArg::Buffer { binding: 0 },
+                OpenClArg::Buffer { binding: 1 },
+                OpenClArg::Uniform {
+                    binding: 2,
+                    size: 4,
+                },
+            ],
+        )],
+    );
+    let kernel = build(&d, "sum", &p, interface);
+    let n = 10_000usize;
+    let x = values(n, 3);
+    let input = upload(&*d, &x);
+    let out = d.alloc(4).unwrap();
+    let params = (n as u32).to_ne_bytes();
+    // Zero the result and sum in one submission: the dispatch must see the fill.
+    d.submit(
+        &[
+            Command::Fill {
+                buffer: &out,
+                offset: 0,
+                size: 4,
+                value: 0,
+            },
+            Command::Dispatch {
+                kernel: &kernel,
+                buffers: &[&input, &out],
+                params: &params,
+                groups: [8, 1, 1],
+            },
+        ],
+        SubmitOptions::default(),
+    )
+    .unwrap();
+    let got: Vec<f32> = download(&*d, &out);
+    let want: f64 = x.iter().map(|&v| f64::from(v)).sum();
+    // f32 summation of n values in [-1, 1): error bound ~ n * eps * sum|x|,
+    // far looser than this; the order differs from the host's, so not exact.
+    let bound = (n as f64) * f64::from(f32::EPSILON) * 1.0;
+    assert!(
+        (f64::from(got[0]) - want).abs() < bound,
+        "got {} want {want}",
+        got[0]
+    );
+}
+
+const LENGTH: &str = r#"
+typedef struct { uint n; float value; } FillParams;
+
+__kernel __attribute__((reqd_work_group_size(32, 1, 1)))
+void fill(__global float* out, FillParams p, uint out_len) {
+    uint i = (uint)get_global_id(0);
+    if (i < out_len) {
+        out[i] = p.value + (float)out_len;
+    }
+}
+"#;
+
+#[test]
+fn array_length_is_buffer_size_over_stride() {
+    let Some(d) = device() else { return };
+    let interface = yamata_kernelgen::compile(&PRIMITIVES, &spec(32))
+        .unwrap()
+        .interface("fill")
+        .unwrap();
+    let p = program(
+        LENGTH,
+        &[(
+            "fill",
+            vec![
+                OpenClArg::Buffer { binding: 0 },
+                OpenClArg::Uniform {
+                    binding: 1,
+                    size: 8,
+                },
+                OpenClArg::ArrayLength {
+                    binding: 0,
+                    stride: 4,
+                },
+            ],
+        )],
+    );
+    let kernel = build(&d, "fill", &p, interface);
+    let out = d.alloc(4 * 40).unwrap();
+    let params = [0u32.to_ne_bytes(), 0.5f32.to_ne_bytes()].concat();
+    d.submit(
+        &[Command::Dispatch {
+            kernel: &kernel,
+            buffers: &[&out],
+            params: &params,
+            groups: [2, 1, 1],
+        }],
+        SubmitOptions::default(),
+    )
+    .unwrap();
+    let got: Vec<f32> = download(&*d, &out);
+    assert_eq!(got, vec![40.5f32; 40]);
+}
+
+fn storage(binding: u32, kind: BindingKind) -> Binding {
+    Binding {
+        binding,
+        name: format!("b{binding}"),
+        kind,
+        min_size: 4,
+        runtime_array_stride: Some(4),
+        atomic: false,
+    }
+}
+
+fn grid_interface() -> EntryInterface {
+    EntryInterface {
+        family: "hand".into(),
+        entry: "grid".into(),
+        workgroup_size: [4, 2, 1],
+        bindings: vec![storage(0, BindingKind::StorageReadWrite)],
+        workgroup_memory_bytes: 0,
+        uses_float_atomics: false,
+    }
+}
+
+const GRID: &str = r#"
+__kernel __attribute__((reqd_work_group_size(4, 2, 1)))
+void grid(__global uint* out) {
+    uint x = (uint)get_global_id(0);
+    uint y = (uint)get_global_id(1);
+    uint width = (uint)get_global_size(0);
+    out[y * width + x] = x + 1000u * y + 1000000u * (uint)get_num_groups(1);
+}
+"#;
+
+#[test]
+fn two_dimensional_grid_is_groups_times_workgroup() {
+    let Some(d) = device() else { return };
+    let p = program(GRID, &[("grid", vec![OpenClArg::Buffer { binding: 0 }])]);
+    let kernel = build(&d, "grid", &p, grid_interface());
+    // 3 x 5 groups of 4 x 2 = 12 x 10 invocations.
+    let out = d.alloc(4 * 12 * 10).unwrap();
+    d.submit(
+        &[Command::Dispatch {
+            kernel: &kernel,
+            buffers: &[&out],
+            params: &[],
+            groups: [3, 5, 1],
+        }],
+        SubmitOptions::default(),
+    )
+    .unwrap();
+    let got: Vec<u32> = download(&*d, &out);
+    let want: Vec<u32> = (0..10)
+        .flat_map(|y| (0..12).map(move |x| x + 1000 * y + 5_000_000))
+        .collect();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn fill_copy_and_chained_commands() {
+    let Some(d) = device() else { return };
+    let kernel = axpy_kernel(&d);
+    let n = 64usize;
+    let a = d.alloc(4 * n as u64).unwrap();
+    let b = d.alloc(4 * n as u64).unwrap();
+    let params = axpy_params(n as u32, 2.0);
+    // a = 1.5; b = 0.25 (first half) ... ; b += 2a; copy b's first 16 floats into a's tail.
+    d.submit(
+        &[
+            Command::Fill {
+                buffer: &a,
+                offset: 0,
+                size: 4 * n as u64,
+                value: 1.5f32.to_bits(),
+            },
+            Command::Fill {
+                buffer: &b,
+                offset: 0,
+                size: 4 * n as u64,
+                value: 0.25f32.to_bits(),
+            },
+            Command::Fill {
+                buffer: &b,
+                offset: 4 * 32,
+                size: 4 * 32,
+                value: 1.0f32.to_bits(),
+            },
+            Command::Dispatch {
+                kernel: &kernel,
+                buffers: &[&a, &b],
+                params: &params,
+                groups: [1, 1, 1],
+            },
+            Command::Copy {
+                src: &b,
+                src_offset: 0,
+                dst: &a,
+                dst_offset: 4 * 48,
+                size: 4 * 16,
+            },
+        ],
+        SubmitOptions::default(),
+    )
+    .unwrap();
+    let got_b: Vec<f32> = download(&*d, &b);
+    let want_b: Vec<f32> = (0..n).map(|i| if i < 32 { 3.25 } else { 4.0 }).collect();
+    assert_eq!(got_b, want_b);
+    let got_a: Vec<f32> = download(&*d, &a);
+    let want_a: Vec<f32> = (0..n).map(|i| if i < 48 { 1.5 } else { 3.25 }).collect();
+    assert_eq!(got_a, want_a);
+
+    // Partial reads and writes at offsets.
+    d.write(&a, 8, bytemuck::cast_slice(&[7.0f32, 8.0]))
+        .unwrap();
+    let mut two = [0f32; 3];
+    d.read(&a, 4, bytemuck::cast_slice_mut(&mut two)).unwrap();
+    assert_eq!(two, [1.5, 7.0, 8.0]);
+}
+
+#[test]
+fn fill_pattern_is_32_bit() {
+    let Some(d) = device() else { return };
+    let b = d.alloc(16).unwrap();
+    d.submit(
+        &[Command::Fill {
+            buffer: &b,
+            offset: 0,
+            size: 16,
+            value: 0xDEAD_BEEF,
+        }],
+        SubmitOptions::default(),
+    )
+    .unwrap();
+    d.submit(
+        &[Command::Fill {
+            buffer: &b,
+            offset: 4,
+            size: 8,
+            value: 0x0102_0304,
+        }],
+        SubmitOptions::default(),
+    )
+    .unwrap();
+    let got: Vec<u32> = download(&*d, &b);
+    assert_eq!(got, [0xDEAD_BEEF, 0x0102_0304, 0x0102_0304, 0xDEAD_BEEF]);
+}
+
+#[test]
+fn timestamps_one_per_command() {
+    let Some(d) = device() else { return };
+    let kernel = axpy_kernel(&d);
+    let n = 1 << 16;
+    let x = upload(&*d, &values(n, 4));
+    let y = upload(&*d, &values(n, 5));
+    let params = axpy_params(n as u32, 1.0);
+    let commands = [
+        Command::Fill {
+            buffer: &y,
+            offset: 0,
+            size: 4 * n as u64,
+            value: 0,
+        },
+        Command::Dispatch {
+            kernel: &kernel,
+            buffers: &[&x, &y],
+            params: &params,
+            groups: [16, 1, 1],
+        },
+        Command::Copy {
+            src: &y,
+            src_offset: 0,
+            dst: &x,
+            dst_offset: 0,
+            size: 4 * n as u64,
+        },
+        Command::Fill {
+            buffer: &y,
+            offset: 0,
+            size: 0,
+            value: 0,
+        },
+    ];
+    let report = d
+        .submit(&commands, SubmitOptions { timestamps: true })
+        .unwrap();
+    assert_eq!(report.command_ns.len(), commands.len());
+    // A dispatch over 64K floats takes some time; a zero-byte fill is not run.
+    assert!(
+        report.command_ns[1].is_some_and(|ns| ns > 0),
+        "{:?}",
+        report.command_ns
+    );
+    assert!(
+        report.command_ns[..3].iter().all(Option::is_some),
+        "{:?}",
+        report.command_ns
+    );
+    assert_eq!(report.command_ns[3], None);
+    let untimed = d.submit(&commands, SubmitOptions::default()).unwrap();
+    assert!(untimed.command_ns.is_empty());
+}
+
+#[test]
+fn wrong_buffer_count_is_invalid_launch() {
+    let Some(d) = device() else { return };
+    let kernel = axpy_kernel(&d);
+    let x = d.alloc(64).unwrap();
+    let before = upload(&*d, &[1.0f32; 16]);
+    let params = axpy_params(16, 1.0);
+    // A valid fill before the bad dispatch: nothing may run if any command is invalid.
+    let err = d
+        .submit(
+            &[
+                Command::Fill {
+                    buffer: &before,
+                    offset: 0,
+                    size: 64,
+                    value: 0,
+                },
+                Command::Dispatch {
+                    kernel: &kernel,
+                    buffers: &[&x],
+                    params: &params,
+                    groups: [1, 1, 1],
+                },
+            ],
+            SubmitOptions::default(),
+        )
+        .unwrap_err();
+    assert!(matches!(err, Error::InvalidLaunch { .. }), "{err}");
+    assert_eq!(download::<f32>(&*d, &before), vec![1.0; 16]);
+
+    let err = d
+        .submit(
+            &[Command::Dispatch {
+                kernel: &kernel,
+                buffers: &[&x, &before],
+                params: &params[..4],
+                groups: [1, 1, 1],
+            }],
+            SubmitOptions::default(),
+        )
+        .unwrap_err();
+    assert!(matches!(err, Error::InvalidLaunch { .. }), "{err}");
+
+    // A grid whose invocation ids would not fit in u32.
+    let err = d
+        .submit(
+            &[Command::Dispatch {
+                kernel: &kernel,
+                buffers: &[&x, &before],
+                params: &params,
+                groups: [u32::MAX, 1, 1],
+            }],
+            SubmitOptions::default(),
+        )
+        .unwrap_err();
+    assert!(matches!(err, Error::InvalidLaunch { .. }), "{err}");
+}
+
+#[test]
+fn out_of_range_access_is_buffer_range() {
+    let Some(d) = device() else { return };
+    let b = d.alloc(16).unwrap();
+    let mut out = [0u8; 8];
+    assert!(matches!(
+        d.read(&b, 12, &mut out),
+        Err(Error::BufferRange(_))
+    ));
+    assert!(matches!(
+        d.read(&b, 2, &mut out[..4]),
+        Err(Error::BufferRange(_))
+    ));
+    assert!(matches!(
+        d.write(&b, 16, &[0u8; 4]),
+        Err(Error::BufferRange(_))
+    ));
+    assert!(matches!(
+        d.write(&b, u64::MAX - 2, &[0u8; 4]),
+        Err(Error::BufferRange(_))
+    ));
+    let fill = Command::Fill {
+        buffer: &b,
+        offset: 8,
+        size: 12,
+        value: 0,
+    };
+    assert!(matches!(
+        d.submit(&[fill], SubmitOptions::default()),
+        Err(Error::BufferRange(_))
+    ));
+    let copy = Command::Copy {
+        src: &b,
+        src_offset: 0,
+        dst: &b,
+        dst_offset: 4,
+        size: 8,
+    };
+    assert!(matches!(
+        d.submit(&[copy], SubmitOptions::default()),
+        Err(Error::BufferRange(_))
+    ));
+    assert!(matches!(d.alloc(0), Err(Error::BufferRange(_))));
+    assert!(matches!(d.alloc(6), Err(Error::BufferRange(_))));
+    let too_big = d.info().caps.max_buffer_bytes + 4;
+    assert!(matches!(d.alloc(too_big), Err(Error::OutOfMemory { .. })));
+}
+
+#[test]
+fn objects_of_another_device_are_refused() {
+    let Some(d) = device() else { return };
+    // A second enumeration makes a second context: its objects are foreign here.
+    let other = yamata_backend_opencl::opencl_devices().unwrap().remove(0);
+    let mine = d.alloc(64).unwrap();
+    let theirs = other.alloc(64).unwrap();
+    let mut out = [0u8; 4];
+    assert!(matches!(
+        d.read(&theirs, 0, &mut out),
+        Err(Error::ForeignObject(_))
+    ));
+    let copy = Command::Copy {
+        src: &theirs,
+        src_offset: 0,
+        dst: &mine,
+        dst_offset: 0,
+        size: 4,
+    };
+    assert!(matches!(
+        d.submit(&[copy], SubmitOptions::default()),
+        Err(Error::ForeignObject(_))
+    ));
+    let kernel = axpy_kernel(&other);
+    let params = axpy_params(16, 1.0);
+    let b2 = d.alloc(64).unwrap();
+    let dispatch = Command::Dispatch {
+        kernel: &kernel,
+        buffers: &[&mine, &b2],
+        params: &params,
+        groups: [1, 1, 1],
+    };
+    assert!(matches!(
+        d.submit(&[dispatch], SubmitOptions::default()),
+        Err(Error::ForeignObject(_))
+    ));
+}
+
+#[test]
+fn compile_error_carries_source_and_log() {
+    let Some(d) = device() else { return };
+    let source = "__kernel void broken(__global float* out) { out[0] = undefined_name; }";
+    let p = program(
+        source,
+        &[("broken", vec![OpenClArg::Buffer { binding: 0 }])],
+    );
+    match d.build_program("broken", &p) {
+        Err(Error::Compile {
+            generated,
+            log,
+            target,
+            ..
+        }) => {
+            assert_eq!(generated, source);
+            assert!(log.contains("undefined_name"), "log: {log}");
+            assert!(target.contains("OpenCL C"));
+        }
+        other => panic!("expected a compile error, got {other:?}"),
+    }
+}
+
+#[test]
+fn argument_list_disagreeing_with_the_kernel_is_refused() {
+    let Some(d) = device() else { return };
+    // The `__kernel` takes one argument; the list names two.
+    let p = program(
+        GRID,
+        &[(
+            "grid",
+            vec![
+                OpenClArg::Buffer { binding: 0 },
+                OpenClArg::ArrayLength {
+                    binding: 0,
+                    stride: 4,
+                },
+            ],
+        )],
+    );
+    let built = d.build_program("grid", &p).unwrap();
+    let err = d.kernel_from_program(&built, grid_interface()).unwrap_err();
+    assert!(matches!(err, Error::Compile { .. }), "{err}");
+
+    // reqd_work_group_size (4, 2, 1) against an interface saying (8, 1, 1).
+    let p = program(GRID, &[("grid", vec![OpenClArg::Buffer { binding: 0 }])]);
+    let built = d.build_program("grid", &p).unwrap();
+    let mut wrong = grid_interface();
+    wrong.workgroup_size = [8, 1, 1];
+    let err = d.kernel_from_program(&built, wrong).unwrap_err();
+    assert!(
+        matches!(err, Error::Compile { ref log, .. } if log.contains("reqd_work_group_size")),
+        "{err}"
+    );
+
+    // An entry the program does not declare.
+    let mut missing = grid_interface();
+    missing.entry = "nowhere".into();
+    assert!(d.kernel_from_program(&built, missing).is_err());
+}
+
+#[test]
+fn concurrent_submits_of_one_kernel() {
+    let Some(d) = device() else { return };
+    let kernel = Arc::new(axpy_kernel(&d));
+    let threads: Vec<_> = (0..4u32)
+        .map(|t| {
+            let (d, kernel) = (Arc::clone(&d), Arc::clone(&kernel));
+            std::thread::spawn(move || {
+                let n = 512usize;
+                let x = upload(&*d, &vec![t as f32; n]);
+                let y = upload(&*d, &vec![1.0f32; n]);
+                let params = axpy_params(n as u32, 1.0);
+                for _ in 0..20 {
+                    d.submit(
+                        &[Command::Dispatch {
+                            kernel: &kernel,
+                            buffers: &[&x, &y],
+                            params: &params,
+                            groups: [2, 1, 1],
+                        }],
+                        SubmitOptions::default(),
+                    )
+                    .unwrap();
+                }
+                let got: Vec<f32> = download(&*d, &y);
+                assert_eq!(got, vec![1.0 + 20.0 * t as f32; n], "thread {t}");
+            })
+        })
+        .collect();
+    for t in threads {
+        t.join().unwrap();
+    }
+}

@@ -1,0 +1,85 @@
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use yamata_kernelgen::{families, Specialization, SpirvOptions};
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Target {
+    /// What wgpu gets.
+    Wgsl,
+    /// What Vulkan gets, as a commented hex dump of the words.
+    Spirv,
+    /// What OpenCL gets.
+    Opencl,
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Target to emit.
+    #[arg(long, value_enum)]
+    emit: Option<Target>,
+    /// Kernel family (a file in kernels/); omit to list them.
+    name: Option<String>,
+    /// Entry point (SPIR-V is per entry point; default: all).
+    #[arg(long)]
+    entry: Option<String>,
+    /// Override constant, NAME=VALUE (repeatable).
+    #[arg(long = "set", value_parser = parse_override)]
+    overrides: Vec<(String, f64)>,
+}
+
+fn parse_override(s: &str) -> Result<(String, f64), String> {
+    let (k, v) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected NAME=VALUE"))?;
+    let v: f64 = v.parse().map_err(|_| format!("`{s}`: `{v}` is not a number"))?;
+    Ok((k.to_string(), v))
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let Some(name) = args.name else {
+        for f in families::ALL {
+            let fam = yamata_kernelgen::compile(f, &Specialization::new())?;
+            println!("{:<16} {}", f.family, fam.entry_points().join(", "));
+        }
+        return Ok(ExitCode::SUCCESS);
+    };
+    let source = families::by_name(&name)?;
+    let spec: Specialization = args.overrides.into_iter().collect();
+    let fam = yamata_kernelgen::compile(&source, &spec)?;
+    let entries: Vec<String> = match &args.entry {
+        Some(e) => {
+            fam.interface(e)?;
+            vec![e.clone()]
+        }
+        None => fam.entry_points().into_iter().map(String::from).collect(),
+    };
+    match args.emit.unwrap_or(Target::Wgsl) {
+        Target::Wgsl => {
+            if !spec.is_empty() {
+                let s: Vec<_> = spec.iter().map(|(k, v)| format!("{k}={v}")).collect();
+                println!("// pipeline constants: {}", s.join(", "));
+            }
+            print!("{}", fam.wgsl());
+        }
+        Target::Opencl => print!("{}", fam.opencl()?.source),
+        Target::Spirv => {
+            for e in &entries {
+                let words = fam.spirv(e, SpirvOptions::default()).with_context(|| format!("entry `{e}`"))?;
+                if words.len() < 5 {
+                    bail!("entry `{e}`: SPIR-V module is truncated");
+                }
+                println!(
+                    "; SPIR-V {}.{} for {name}::{e}: {} words, id bound {}",
+                    (words[1] >> 16) & 0xff,
+                    (words[1] >> 8) & 0xff,
+                    words.len(),
+                    words[3]
+                );
+                for chunk in words.chunks(8) {
+                    let line: Vec<String> = chunk.iter().map(|w| format!("{w:08x}")).collect();
+                    println!("{}", line.join(" "));
+                }
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,441 @@
+//! The cpu device's kernels: one Rust implementation per entry point of
+//! `kernels/*.wgsl`, each with exactly that entry point's contract, computed
+//! by the oracle (f64 where it matters) and stored in the kernel's layouts.
+//!
+//! A dispatch is handled in two steps, so every check that needs only the
+//! launch (parameters, grid, buffer sizes) happens before anything in the
+//! submission runs:
+//! - [`plan`]: decode the parameter block and check every index the kernel
+//!   would touch against the buffers' sizes. Where a GPU would read or write
+//!   out of bounds (robust buffer access makes that "some value" or a
+//!   dropped write, differently per API), the cpu device refuses the launch
+//!   with [`Error::InvalidLaunch`]: an oracle must not guess;
+//! - [`Plan::run`]: compute and store. Checks that depend on buffer contents
+//!   (a ray's sample range) happen here, before the command writes anything.
+//!
+//! Grid semantics: the element-wise kernels loop over the grid (grid-stride),
+//! so their results do not depend on `groups.x`. Workgroups along y or z
+//! would redo the x work (racing read-modify-writes in `axpy`, extra atomic
+//! adds in `sum`), which no caller means: 1-D kernels must be launched with
+//! `groups = [g, 1, 1]`. The scan kernels number blocks `x + y * groups.x`
+//! (2-D, for more than 65535 blocks) and ignore z: they must have
+//! `groups.z = 1`; which blocks exist *is* observable (every dispatched block
+//! writes its `block_sums` entry, zero past `n`), and is reproduced.
+
+use yamata_compute::kernelgen::BindingKind;
+use yamata_compute::{Buffer, EntryInterface, Error, KernelHandle, Result};
+
+use super::memory::Bindings;
+use crate::primitives::{self, AxpyParams, FillParams};
+use crate::reduce::{self, SumParams};
+use crate::scan::{self, OffsetParams, ScanParams};
+use crate::volume_render::{
+    self, ForwardState, LayoutError, OutputGradient, RayRange, RayResult, RenderParams, ResultGrad,
+    Sample, SampleGrad,
+};
+
+/// The entry points the cpu device implements.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Entry {
+    Fill,
+    Axpy,
+    Sum,
+    ScanBlocks,
+    AddBlockOffsets,
+    RenderForward,
+    RenderBackward,
+}
+
+use BindingKind::{StorageRead as R, StorageReadWrite as RW};
+
+impl Entry {
+    pub(crate) fn find(family: &str, entry: &str) -> Option<Entry> {
+        Some(match (family, entry) {
+            ("primitives", "fill") => Entry::Fill,
+            ("primitives", "axpy") => Entry::Axpy,
+            ("reduce", "sum") => Entry::Sum,
+            ("scan", "scan_blocks") => Entry::ScanBlocks,
+            ("scan", "add_block_offsets") => Entry::AddBlockOffsets,
+            ("volume_render", "forward") => Entry::RenderForward,
+            ("volume_render", "backward") => Entry::RenderBackward,
+            _ => return None,
+        })
+    }
+
+    /// The storage bindings (access, array stride) and parameter block size
+    /// this implementation was written for.
+    fn expected(self) -> (&'static [(BindingKind, u32)], usize) {
+        use std::mem::size_of;
+        match self {
+            Entry::Fill => (&[(RW, 4)], size_of::<FillParams>()),
+            Entry::Axpy => (&[(R, 4), (RW, 4)], size_of::<AxpyParams>()),
+            Entry::Sum => (&[(R, 4), (RW, 4)], size_of::<SumParams>()),
+            Entry::ScanBlocks => (&[(R, 4), (RW, 4), (RW, 4)], size_of::<ScanParams>()),
+            Entry::AddBlockOffsets => (&[(RW, 4), (R, 4)], size_of::<OffsetParams>()),
+            Entry::RenderForward => (
+                &[(R, 24), (R, 8), (R, 4), (RW, 32)],
+                size_of::<RenderParams>(),
+            ),
+            Entry::RenderBackward => (
+                &[(R, 24), (R, 8), (R, 32), (R, 16), (RW, 16), (RW, 4)],
+                size_of::<RenderParams>(),
+            ),
+        }
+    }
+
+    /// Whether the reflected interface is the one this implementation was
+    /// written for (so an edited kernel fails loudly here instead of being
+    /// run with a stale contract); `Err` says how it differs.
+    pub(crate) fn check_interface(self, iface: &EntryInterface) -> std::result::Result<(), String> {
+        let (bindings, params) = self.expected();
+        let got: Vec<(BindingKind, Option<u32>)> = iface
+            .storage_bindings()
+            .map(|b| (b.kind, b.runtime_array_stride))
+            .collect();
+        let want: Vec<(BindingKind, Option<u32>)> =
+            bindings.iter().map(|&(k, s)| (k, Some(s))).collect();
+        if got != want {
+            return Err(format!(
+                "storage bindings {got:?}, implemented for {want:?}"
+            ));
+        }
+        if iface.uniform_size() != params as u64 {
+            return Err(format!(
+                "a {}-byte parameter block, implemented for {params} bytes",
+                iface.uniform_size()
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A cpu kernel: which implementation to run.
+#[derive(Debug)]
+pub(crate) struct CpuKernel {
+    /// The [`super::CpuDevice`] that built it.
+    pub(crate) device: u64,
+    pub(crate) entry: Entry,
+}
+
+impl KernelHandle for CpuKernel {
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
+
+/// A dispatch decoded and checked against its buffers' sizes.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Plan {
+    Fill {
+        n: usize,
+        value: f32,
+    },
+    Axpy {
+        n: usize,
+        a: f32,
+    },
+    Sum {
+        n: usize,
+    },
+    /// `covered`: elements the dispatched blocks reach (`min(n, blocks * block)`).
+    ScanBlocks {
+        covered: usize,
+        block: usize,
+        blocks: usize,
+    },
+    AddBlockOffsets {
+        covered: usize,
+        block: usize,
+    },
+    RenderForward {
+        n_rays: usize,
+        min_transmittance: f32,
+    },
+    RenderBackward {
+        n_rays: usize,
+    },
+}
+
+/// Elements of `stride` bytes in a buffer.
+fn elements(buffer: &Buffer, stride: u64) -> u64 {
+    buffer.size() / stride
+}
+
+/// Decode and check one dispatch of `entry`. `buffers` and `params` have
+/// passed `validate_command` (count, sizes, strides, parameter size).
+pub(crate) fn plan(
+    entry: Entry,
+    kernel: &str,
+    iface: &EntryInterface,
+    buffers: &[&Buffer],
+    params: &[u8],
+    groups: [u32; 3],
+) -> Result<Plan> {
+    let bad = |reason: String| Error::InvalidLaunch {
+        kernel: kernel.into(),
+        reason,
+    };
+    let (bindings, _) = entry.expected();
+    if buffers.len() != bindings.len() {
+        return Err(bad(format!(
+            "{} buffers for {} bindings",
+            buffers.len(),
+            bindings.len()
+        )));
+    }
+    let len = |slot: usize| elements(buffers[slot], u64::from(bindings[slot].1));
+    // An index range `0..need` the kernel touches in binding `slot`.
+    let fits = |slot: usize, need: u64, what: &str| -> Result<()> {
+        let have = len(slot);
+        if need > have {
+            let name = iface
+                .storage_bindings()
+                .nth(slot)
+                .map_or("?", |b| b.name.as_str());
+            return Err(bad(format!(
+                "{what}: the kernel would access `{name}` up to element {need}, it has {have}"
+            )));
+        }
+        Ok(())
+    };
+    let one_dimensional = || -> Result<()> {
+        if groups[1] != 1 || groups[2] != 1 {
+            return Err(bad(format!(
+                "grid {groups:?}: this kernel loops over groups.x only; workgroups along y or z would redo its work"
+            )));
+        }
+        Ok(())
+    };
+    let two_dimensional = || -> Result<()> {
+        if groups[2] != 1 {
+            return Err(bad(format!(
+                "grid {groups:?}: scan blocks are numbered x + y * groups.x; workgroups along z would race on them"
+            )));
+        }
+        Ok(())
+    };
+    let decode = |what: &str| -> Error {
+        bad(format!(
+            "the {}-byte parameter block is not a {what}",
+            params.len()
+        ))
+    };
+    let block = iface.invocations() as usize;
+    Ok(match entry {
+        Entry::Fill => {
+            one_dimensional()?;
+            let p: FillParams =
+                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("FillParams"))?;
+            fits(0, u64::from(p.n), "n")?;
+            Plan::Fill {
+                n: p.n as usize,
+                value: p.value,
+            }
+        }
+        Entry::Axpy => {
+            one_dimensional()?;
+            let p: AxpyParams =
+                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("AxpyParams"))?;
+            fits(0, u64::from(p.n), "n")?;
+            fits(1, u64::from(p.n), "n")?;
+            Plan::Axpy {
+                n: p.n as usize,
+                a: p.a,
+            }
+        }
+        Entry::Sum => {
+            one_dimensional()?;
+            if !block.is_power_of_two() {
+                return Err(bad(format!(
+                    "WORKGROUP_SIZE {block} is not a power of two: the kernel's tree reduction would drop partial sums"
+                )));
+            }
+            let p: SumParams =
+                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("SumParams"))?;
+            fits(0, u64::from(p.n), "n")?;
+            fits(1, 1, "the result")?;
+            Plan::Sum { n: p.n as usize }
+        }
+        Entry::ScanBlocks | Entry::AddBlockOffsets => {
+            two_dimensional()?;
+            let n = if entry == Entry::ScanBlocks {
+                let p: ScanParams =
+                    bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("ScanParams"))?;
+                p.n
+            } else {
+                let p: OffsetParams =
+                    bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("OffsetParams"))?;
+                p.n
+            };
+            let blocks = u64::from(groups[0]) * u64::from(groups[1]);
+            let covered = u64::from(n).min(blocks * block as u64);
+            if entry == Entry::ScanBlocks {
+                fits(0, covered, "n")?;
+                fits(1, covered, "n")?;
+                fits(2, blocks, "one block sum per dispatched block")?;
+                Plan::ScanBlocks {
+                    covered: covered as usize,
+                    block,
+                    blocks: blocks as usize,
+                }
+            } else {
+                fits(0, covered, "n")?;
+                fits(
+                    1,
+                    covered.div_ceil(block as u64),
+                    "one offset per block holding elements below n",
+                )?;
+                Plan::AddBlockOffsets {
+                    covered: covered as usize,
+                    block,
+                }
+            }
+        }
+        Entry::RenderForward | Entry::RenderBackward => {
+            one_dimensional()?;
+            let p: RenderParams =
+                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("RenderParams"))?;
+            let n = u64::from(p.n_rays);
+            if entry == Entry::RenderForward {
+                fits(1, n, "n_rays")?;
+                fits(2, 3 * n, "3 background floats per ray")?;
+                fits(3, n, "n_rays")?;
+                Plan::RenderForward {
+                    n_rays: n as usize,
+                    min_transmittance: p.min_transmittance,
+                }
+            } else {
+                fits(1, n, "n_rays")?;
+                fits(2, n, "n_rays")?;
+                fits(3, n, "n_rays")?;
+                fits(5, 3 * n, "3 background gradients per ray")?;
+                Plan::RenderBackward { n_rays: n as usize }
+            }
+        }
+    })
+}
+
+/// `&slice[..n]`, `n` already checked by [`plan`] (an error, not a panic, if not).
+fn prefix<'s, T>(slice: &'s [T], n: usize, kernel: &str) -> Result<&'s [T]> {
+    slice.get(..n).ok_or_else(|| short(kernel, n, slice.len()))
+}
+
+fn prefix_mut<'s, T>(slice: &'s mut [T], n: usize, kernel: &str) -> Result<&'s mut [T]> {
+    let len = slice.len();
+    slice.get_mut(..n).ok_or_else(|| short(kernel, n, len))
+}
+
+fn short(kernel: &str, n: usize, len: usize) -> Error {
+    Error::InvalidLaunch {
+        kernel: kernel.into(),
+        reason: format!("{n} elements needed, the buffer has {len}"),
+    }
+}
+
+impl Plan {
+    /// Run the planned dispatch on its bindings (slots in binding order).
+    pub(crate) fn run(self, kernel: &str, mut b: Bindings<'_>) -> Result<()> {
+        let layout = |e: LayoutError| Error::InvalidLaunch {
+            kernel: kernel.into(),
+            reason: e.0,
+        };
+        match self {
+            Plan::Fill { n, value } => {
+                primitives::fill(prefix_mut(b.write::<f32>(0)?, n, kernel)?, value);
+            }
+            Plan::Axpy { n, a } => {
+                let x = prefix(b.read::<f32>(0)?, n, kernel)?;
+                let y = prefix_mut(b.write::<f32>(1)?, n, kernel)?;
+                let updated = primitives::axpy(a, x, y);
+                for (y, v) in y.iter_mut().zip(updated) {
+                    *y = v as f32;
+                }
+            }
+            Plan::Sum { n } => {
+                // The kernel atomically adds each workgroup's sum into a
+                // result the caller zeroed: the result is *added to*.
+                let values = prefix(b.read::<f32>(0)?, n, kernel)?;
+                let out = prefix_mut(b.write::<f32>(1)?, 1, kernel)?;
+                out[0] = (f64::from(out[0]) + reduce::sum(values)) as f32;
+            }
+            Plan::ScanBlocks {
+                covered,
+                block,
+                blocks,
+            } => {
+                let input = prefix(b.read::<u32>(0)?, covered, kernel)?;
+                let scanned = scan::scan_blocks(input, block);
+                prefix_mut(b.write::<u32>(1)?, covered, kernel)?.copy_from_slice(&scanned.scanned);
+                // Every dispatched block writes its total; blocks wholly past
+                // n scanned only zeros.
+                let sums = prefix_mut(b.write::<u32>(2)?, blocks, kernel)?;
+                sums.fill(0);
+                for (s, v) in sums.iter_mut().zip(scanned.block_sums) {
+                    *s = v;
+                }
+            }
+            Plan::AddBlockOffsets { covered, block } => {
+                let data = prefix_mut(b.write::<u32>(0)?, covered, kernel)?;
+                let offsets = b.read::<u32>(1)?;
+                scan::add_block_offsets(data, offsets, block);
+            }
+            Plan::RenderForward {
+                n_rays,
+                min_transmittance,
+            } => {
+                let samples = b.read::<Sample>(0)?;
+                let rays = prefix(b.read::<RayRange>(1)?, n_rays, kernel)?;
+                let background = prefix(b.read::<f32>(2)?, 3 * n_rays, kernel)?;
+                // All rays are checked (and computed) before anything is written.
+                let rendered =
+                    volume_render::forward_rays(samples, rays, background, min_transmittance)
+                        .map_err(layout)?;
+                let results = prefix_mut(b.write::<RayResult>(3)?, n_rays, kernel)?;
+                for (out, f) in results.iter_mut().zip(&rendered) {
+                    *out = f.to_result();
+                }
+            }
+            Plan::RenderBackward { n_rays } => {
+                let samples = b.read::<Sample>(0)?;
+                let rays = prefix(b.read::<RayRange>(1)?, n_rays, kernel)?;
+                let results = prefix(b.read::<RayResult>(2)?, n_rays, kernel)?;
+                let grads = prefix(b.read::<ResultGrad>(3)?, n_rays, kernel)?;
+                let grad_samples = b.write::<SampleGrad>(4)?;
+                let grad_background = prefix_mut(b.write::<f32>(5)?, 3 * n_rays, kernel)?;
+                // The kernel reads C, T_final and samples_used from the
+                // forward's results buffer (f32), as given.
+                let states: Vec<ForwardState> = results.iter().map(|&r| r.into()).collect();
+                let grads: Vec<OutputGradient> = grads.iter().map(|&g| g.into()).collect();
+                let computed =
+                    volume_render::backward_rays(samples, rays, &states, &grads).map_err(layout)?;
+                for (i, ray) in rays.iter().enumerate() {
+                    let first = ray.first as usize;
+                    if first + ray.count as usize > grad_samples.len() {
+                        return Err(layout(LayoutError(format!(
+                            "ray {i} has samples {first}..{first}+{}, beyond the {} sample gradients given",
+                            ray.count,
+                            grad_samples.len()
+                        ))));
+                    }
+                }
+                for ((ray, g), bg) in rays
+                    .iter()
+                    .zip(&computed)
+                    .zip(grad_background.chunks_exact_mut(3))
+                {
+                    // In range: checked above.
+                    let dst = grad_samples
+                        .get_mut(ray.first as usize..)
+                        .unwrap_or_default();
+                    for (out, s) in dst.iter_mut().zip(&g.samples) {
+                        *out = s.to_grad();
+                    }
+                    for (out, v) in bg.iter_mut().zip(g.background) {
+                        *out = v as f32;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}

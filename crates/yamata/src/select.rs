@@ -1,0 +1,142 @@
+//! Run-time backend selection: `--backend auto|vulkan|wgpu|opencl|cpu`, or
+//! the `YAMATA_BACKEND` environment variable.
+//!
+//! Drivers are loaded at run time, so a machine without one gets a clear
+//! one-line reason per backend (naming the missing library and the package to
+//! install), never a crash, and `auto` falls through to the next backend.
+
+use std::sync::Arc;
+
+use yamata_compute::{BackendKind, Device, DeviceType, Error, Result};
+
+/// What the user asked for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// The best device of any backend (see [`select`]).
+    Auto,
+    Only(BackendKind),
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if s.eq_ignore_ascii_case("auto") {
+            Ok(BackendChoice::Auto)
+        } else {
+            s.parse::<BackendKind>()
+                .map(BackendChoice::Only)
+                .map_err(|_| format!("unknown backend `{s}` (expected auto, vulkan, wgpu, opencl or cpu)"))
+        }
+    }
+}
+
+impl std::fmt::Display for BackendChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BackendChoice::Auto => f.write_str("auto"),
+            BackendChoice::Only(b) => write!(f, "{b}"),
+        }
+    }
+}
+
+/// One backend's devices, or why it has none.
+pub struct BackendStatus {
+    pub backend: BackendKind,
+    /// Whether this build includes the backend (its cargo feature).
+    pub compiled_in: bool,
+    pub devices: Result<Vec<Arc<dyn Device>>>,
+}
+
+fn not_compiled(backend: BackendKind) -> Error {
+    Error::NoDevice {
+        backend,
+        reason: format!("this build leaves it out; rebuild with `--features {backend}`"),
+    }
+}
+
+/// Open every device of one backend.
+pub fn probe(backend: BackendKind) -> Result<Vec<Arc<dyn Device>>> {
+    match backend {
+        #[cfg(feature = "vulkan")]
+        BackendKind::Vulkan => yamata_backend_vulkan::devices(),
+        #[cfg(feature = "wgpu")]
+        BackendKind::Wgpu => yamata_backend_wgpu::devices(),
+        #[cfg(feature = "opencl")]
+        BackendKind::OpenCl => yamata_backend_opencl::devices(),
+        BackendKind::Cpu => yamata_reference::devices(),
+        #[allow(unreachable_patterns)]
+        other => Err(not_compiled(other)),
+    }
+}
+
+/// Whether a backend is compiled into this build.
+pub fn compiled_in(backend: BackendKind) -> bool {
+    match backend {
+        BackendKind::Vulkan => cfg!(feature = "vulkan"),
+        BackendKind::Wgpu => cfg!(feature = "wgpu"),
+        BackendKind::OpenCl => cfg!(feature = "opencl"),
+        BackendKind::Cpu => true,
+    }
+}
+
+/// Every backend, in [`BackendKind::ALL`] order.
+pub fn probe_all() -> Vec<BackendStatus> {
+    BackendKind::ALL
+        .into_iter()
+        .map(|backend| BackendStatus { backend, compiled_in: compiled_in(backend), devices: probe(backend) })
+        .collect()
+}
+
+/// How much `auto` prefers a device: real GPUs first (discrete, then
+/// integrated), native APIs before portability layers; among devices that
+/// run on the CPU (lavapipe, PoCL), OpenCL first: it was measured ~16x faster
+/// than lavapipe on the same machine (DESIGN.md section 2). The plain-Rust
+/// reference is the last resort.
+fn preference(device: &dyn Device) -> u32 {
+    let info = device.info();
+    let kind = match info.device_type {
+        DeviceType::DiscreteGpu => 400,
+        DeviceType::IntegratedGpu => 300,
+        DeviceType::VirtualGpu | DeviceType::Other => 200,
+        DeviceType::Cpu => 100,
+    };
+    let api = match (info.backend, info.device_type) {
+        (BackendKind::Cpu, _) => return 0,
+        (BackendKind::OpenCl, DeviceType::Cpu) => 30,
+        (BackendKind::Vulkan, _) => 30,
+        (BackendKind::Wgpu, _) => 20,
+        (BackendKind::OpenCl, _) => 10,
+    };
+    kind + api
+}
+
+/// Pick a device. `Only(b)` gives b's first device or b's reason;
+/// `Auto` gives the most preferred device over all backends, logging (at
+/// info level) why each unavailable backend was skipped.
+pub fn select(choice: BackendChoice) -> Result<Arc<dyn Device>> {
+    match choice {
+        BackendChoice::Only(backend) => {
+            let devices = probe(backend)?;
+            devices
+                .into_iter()
+                .next()
+                .ok_or(Error::NoDevice { backend, reason: "the driver lists no device".into() })
+        }
+        BackendChoice::Auto => {
+            let mut best: Option<Arc<dyn Device>> = None;
+            for status in probe_all() {
+                match status.devices {
+                    Ok(devices) => {
+                        for d in devices {
+                            if best.as_ref().is_none_or(|b| preference(d.as_ref()) > preference(b.as_ref())) {
+                                best = Some(d);
+                            }
+                        }
+                    }
+                    Err(e) => tracing::info!("auto: skipping {}: {e}", status.backend),
+                }
+            }
+            best.ok_or(Error::NoDevice { backend: BackendKind::Cpu, reason: "no backend has a device".into() })
+        }
+    }
+}

@@ -1,0 +1,110 @@
+//! The cases: one per kernel (or per property of a kernel), each run on one
+//! device and compared with the reference.
+
+mod primitives;
+mod reduce;
+mod scan;
+mod volume_render;
+
+use std::sync::Arc;
+
+use yamata::{BackendKind, Device};
+
+use crate::report::{Report, Row, Unavailable};
+use crate::Comparison;
+
+/// One checked property of one kernel: its name in the table, and the
+/// comparison (plus a note on anything else it checked).
+pub struct Outcome {
+    pub kernel: String,
+    pub comparison: Comparison,
+    pub note: String,
+}
+
+impl Outcome {
+    pub fn new(kernel: impl Into<String>, comparison: Comparison) -> Self {
+        Self { kernel: kernel.into(), comparison, note: String::new() }
+    }
+    pub fn with_note(mut self, note: impl Into<String>) -> Self {
+        self.note = note.into();
+        self
+    }
+}
+
+/// A case yields outcomes or a device error (which is a failure too).
+pub type CaseResult = Result<Vec<Outcome>, yamata::Error>;
+
+pub struct Case {
+    /// Also the prefix of its rows' kernel names.
+    pub name: &'static str,
+    pub run: fn(&dyn Device) -> CaseResult,
+}
+
+pub const CASES: &[Case] = &[
+    Case { name: "primitives.fill", run: primitives::fill },
+    Case { name: "primitives.axpy", run: primitives::axpy },
+    Case { name: "reduce.sum", run: reduce::sum },
+    Case { name: "scan.exclusive", run: scan::exclusive },
+    Case { name: "volume_render.forward", run: volume_render::forward },
+    Case { name: "volume_render.backward", run: volume_render::backward },
+    Case { name: "volume_render.stress", run: volume_render::stress },
+    Case { name: "volume_render.non_finite", run: volume_render::non_finite },
+];
+
+pub fn case(name: &str) -> Option<&'static Case> {
+    CASES.iter().find(|c| c.name == name)
+}
+
+/// Run one case on one device into table rows.
+pub fn run_case(case: &Case, device: &dyn Device) -> Vec<Row> {
+    let info = device.info();
+    let (backend, dev) = (info.backend.to_string(), info.name.clone());
+    match (case.run)(device) {
+        Ok(outcomes) => outcomes
+            .iter()
+            .map(|o| Row::from_comparison(&o.kernel, &backend, &dev, &o.comparison, &o.note))
+            .collect(),
+        Err(e) => vec![Row::failure(case.name, &backend, &dev, e.to_string())],
+    }
+}
+
+/// Whether every backend is required (CI): a missing backend is then a failure.
+pub fn every_backend_required() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
+}
+
+/// Open the devices of `backends` (all when empty): the first device of each
+/// backend, plus the reasons for those that have none.
+pub fn open_devices(backends: &[BackendKind]) -> (Vec<Arc<dyn Device>>, Vec<Unavailable>) {
+    let wanted: Vec<BackendKind> = if backends.is_empty() { BackendKind::ALL.to_vec() } else { backends.to_vec() };
+    let mut devices = Vec::new();
+    let mut unavailable = Vec::new();
+    for backend in wanted {
+        match yamata::probe(backend) {
+            Ok(list) if !list.is_empty() => devices.push(list[0].clone()),
+            Ok(_) => unavailable.push(Unavailable {
+                backend: backend.to_string(),
+                reason: "no device".into(),
+                required: every_backend_required(),
+            }),
+            Err(e) => unavailable.push(Unavailable {
+                backend: backend.to_string(),
+                reason: e.to_string(),
+                required: every_backend_required(),
+            }),
+        }
+    }
+    (devices, unavailable)
+}
+
+/// The whole suite over the given backends (all when empty).
+pub fn run_all(backends: &[BackendKind], filter: Option<&str>) -> Report {
+    let (devices, unavailable) = open_devices(backends);
+    let mut rows = Vec::new();
+    for case in CASES.iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))) {
+        for d in &devices {
+            rows.extend(run_case(case, d.as_ref()));
+        }
+    }
+    Report { rows, unavailable }
+}
