@@ -55,7 +55,9 @@ fn scan_blocks(@builtin(workgroup_id) wg: vec3<u32>,
     if (i < scan_params.n) {
         scan_out[i] = tile[lid] - value; // inclusive -> exclusive
     }
-    if (lid == WORKGROUP_SIZE - 1u) {
+    // A 2-D grid may have more workgroups than blocks: only real blocks
+    // (at least one, for n = 0) have a total.
+    if (lid == WORKGROUP_SIZE - 1u && block * WORKGROUP_SIZE < max(scan_params.n, 1u)) {
         block_sums[block] = tile[lid];
     }
 }

@@ -50,12 +50,25 @@ struct RenderParams {
     min_transmittance: f32,
 }
 
-// alpha = 1 - exp(-x), accurate where exp(-x) rounds to 1 in f32: below
-// x = 1e-3 the Taylor series x - x^2/2 + x^3/6 (truncation error < x^4/24,
-// under 5e-14 relative) replaces the cancelling subtraction.
+// alpha = 1 - exp(-x) without cancellation. For small x, 1 - exp(-x)
+// subtracts two nearly equal numbers and multiplies exp's rounding error by
+// exp(-x) / (1 - exp(-x)) ~ 1/x (100x at x = 0.01). Below x = 0.5 the Taylor
+// series x - x^2/2! + x^3/3! - ... is used instead, in Horner form
+// x (1 - x/2 (1 - x/3 (1 - ... (1 - x/10)))); the first omitted term is
+// x^11/11! < 1.2e-11 relative at x = 0.5. From 0.5 up the amplification is
+// at most 1.55.
 fn alpha_of(x: f32) -> f32 {
-    if (x < 1e-3) {
-        return x * (1.0 - x * (0.5 - x * (1.0 / 6.0)));
+    if (x < 0.5) {
+        var h = 1.0 - x * (1.0 / 10.0);
+        h = 1.0 - x * (1.0 / 9.0) * h;
+        h = 1.0 - x * (1.0 / 8.0) * h;
+        h = 1.0 - x * (1.0 / 7.0) * h;
+        h = 1.0 - x * (1.0 / 6.0) * h;
+        h = 1.0 - x * (1.0 / 5.0) * h;
+        h = 1.0 - x * (1.0 / 4.0) * h;
+        h = 1.0 - x * (1.0 / 3.0) * h;
+        h = 1.0 - x * 0.5 * h;
+        return x * h;
     }
     return 1.0 - exp(-x);
 }

@@ -37,7 +37,8 @@ impl Comparison {
                 continue;
             }
             let err = if g == w { 0.0 } else { (g - w).abs() };
-            let bad = err.is_nan() || err > b;
+            // A NaN bound is a bug in the model, never a free pass.
+            let bad = err.is_nan() || b.is_nan() || err > b;
             if !err.is_nan() {
                 c.max_abs = c.max_abs.max(err);
                 if w != 0.0 {

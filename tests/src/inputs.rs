@@ -20,6 +20,6 @@ pub fn uniform_u32(rng: &mut Pcg64, n: usize, below: u32) -> Vec<u32> {
 }
 
 /// Log-uniform in [lo, hi): densities and step sizes span decades.
-pub fn log_uniform(rng: &mut Pcg64, lo: f64, hi: f64) -> f32 {
+pub fn log_uniform(rng: &mut impl Rng, lo: f64, hi: f64) -> f32 {
     (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp() as f32
 }

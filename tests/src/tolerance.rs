@@ -35,34 +35,74 @@ pub fn sum(n: u64, groups: u32, workgroup: u32, sum_abs: f64) -> f64 {
     k * U * sum_abs
 }
 
+/// Results below f32's smallest normal number may be flushed to zero
+/// (GPUs commonly flush denormals): every bound on a quantity of natural size
+/// `scale` includes `UNDERFLOW * scale`. It is 1.2e-38, so it never hides a
+/// real error.
+pub const UNDERFLOW: f64 = f32::MIN_POSITIVE as f64;
+
+/// Optical depth as the model sees it: capped at 20 (see the module docs);
+/// a non-finite one (NaN input) counts as the cap.
+fn capped(x: f64) -> f64 {
+    if x.is_finite() { x.clamp(0.0, 20.0) } else { 20.0 }
+}
+
 /// Relative error of the transmittance after samples with optical depths
 /// `x_j = sigma_j delta_j`: per sample, x is rounded (perturbing exp(-x) by
 /// x u), exp adds 2(3 + 2x) u and the product one more u:
 /// (7 + 5 min(x, 20)) u per sample.
 pub fn transmittance_rel(xs: impl IntoIterator<Item = f64>) -> f64 {
-    xs.into_iter().map(|x| (7.0 + 5.0 * x.clamp(0.0, 20.0)) * U).sum()
+    xs.into_iter().map(|x| (7.0 + 5.0 * capped(x)) * U).sum()
+}
+
+/// Relative error of alpha = 1 - exp(-x) as the kernel computes it: the
+/// Taylor branch (x < 0.5) is a 10-term Horner evaluation, about 2 u per
+/// term; above it exp's error is amplified by exp(-x) / (1 - exp(-x)) <= 1.55.
+pub fn alpha_rel(x: f64) -> f64 {
+    if x < 0.5 {
+        20.0 * U
+    } else {
+        (1.55 * 2.0 * (3.0 + 2.0 * capped(x)) + 2.0) * U
+    }
+}
+
+/// The largest alpha error over samples.
+pub fn max_alpha_rel(xs: impl IntoIterator<Item = f64>) -> f64 {
+    xs.into_iter().map(alpha_rel).fold(0.0, f64::max)
 }
 
 /// Absolute error of a composited quantity (a color channel or depth)
 /// `sum_i w_i v_i + T_final bg` over `n` samples with |v| <= `scale`
-/// (and |bg| <= `scale`): each weight carries the transmittance's relative
-/// error plus alpha's (3 u), and the running sum adds n more roundings.
-pub fn composite(n: usize, t_rel: f64, scale: f64) -> f64 {
-    (t_rel + (n as f64 + 4.0) * U) * scale.max(f64::MIN_POSITIVE) + U
+/// (and |bg| <= `scale`): each weight w_i = T_i alpha_i carries the
+/// transmittance's and alpha's relative errors and one rounding, and the
+/// running sum adds n more roundings; the sum of weights is at most 1.
+pub fn composite(n: usize, t_rel: f64, alpha_rel: f64, scale: f64) -> f64 {
+    (t_rel + alpha_rel + (n as f64 + 2.0) * U + UNDERFLOW) * scale + UNDERFLOW
 }
 
 /// dL/dc_i = w_i g: the weight's error plus one rounding.
-pub fn grad_color(weight: f64, t_rel: f64, g: f64) -> f64 {
-    (t_rel + 4.0 * U) * (weight * g).abs() + f64::MIN_POSITIVE
+pub fn grad_color(weight: f64, t_rel: f64, alpha_rel: f64, g: f64) -> f64 {
+    (t_rel + alpha_rel + 2.0 * U) * (weight * g).abs() + UNDERFLOW * g.abs()
 }
 
 /// dL/dsigma_i = delta_i ((T_{i+1} c_i - S_i) . g + T_final g_o), with the
 /// suffix S_i = C - accumulated_i: both C and the running sum carry the
-/// composite error `composite_err`, the product T_{i+1} c_i its transmittance
-/// error; three more roundings for the dot product and delta.
-pub fn grad_sigma(delta: f64, composite_err: f64, t_rel: f64, g_abs_sum: f64, t_final: f64, g_o: f64) -> f64 {
-    delta.abs() * ((2.0 * composite_err + t_rel + 4.0 * U) * g_abs_sum + (t_rel + 2.0 * U) * (t_final * g_o).abs())
-        + f64::MIN_POSITIVE
+/// composite error `composite_err`, the product T_{i+1} c_i the
+/// transmittance error (|c| <= `scale`); three more roundings for the dot
+/// product and delta.
+#[allow(clippy::too_many_arguments)]
+pub fn grad_sigma(
+    delta: f64,
+    composite_err: f64,
+    t_rel: f64,
+    scale: f64,
+    g_abs_sum: f64,
+    t_final: f64,
+    g_o: f64,
+) -> f64 {
+    let natural = delta.abs() * (2.0 * scale * g_abs_sum + g_o.abs());
+    delta.abs() * ((2.0 * composite_err + (t_rel + 4.0 * U) * scale) * g_abs_sum + (t_rel + 2.0 * U) * (t_final * g_o).abs())
+        + UNDERFLOW * natural
 }
 
 /// Central differences in f64 with step h: truncation h^2/6 |f'''| and

@@ -23,7 +23,10 @@ fn wanted_features() -> wgpu::Features {
 /// Every adapter of every backend this wgpu build has (Vulkan, Metal, DX12:
 /// whichever the platform offers), opened as a device if it runs compute.
 pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
-    Ok(open_all()?.into_iter().map(|d| d as Arc<dyn Device>).collect())
+    Ok(open_all()?
+        .into_iter()
+        .map(|d| d as Arc<dyn Device>)
+        .collect())
 }
 
 /// [`devices`], as the concrete type (for code that needs wgpu itself).
@@ -83,7 +86,10 @@ pub fn open_all() -> Result<Vec<Arc<WgpuDevice>>> {
 }
 
 fn backend_names(backends: wgpu::Backends) -> String {
-    let names: Vec<String> = backends.iter_names().map(|(name, _)| name.to_lowercase()).collect();
+    let names: Vec<String> = backends
+        .iter_names()
+        .map(|(name, _)| name.to_lowercase())
+        .collect();
     if names.is_empty() {
         "none".into()
     } else {
@@ -97,11 +103,13 @@ fn open(adapter: &wgpu::Adapter) -> Result<WgpuDevice> {
     // The adapter's own limits, so kernels get the shared memory, buffer
     // sizes and workgroup counts the hardware has, not WebGPU's defaults.
     let limits = adapter.limits();
-    let request = |features: wgpu::Features| {
+    let request = |features: wgpu::Features, limits: &wgpu::Limits| {
         let experimental = if features.intersects(wgpu::Features::all_experimental_mask()) {
-            // SAFETY: the only experimental feature requested is cooperative
-            // matrices, which no yamata code path calls into unless a kernel
-            // uses them; enabling it is the documented opt-in.
+            // SAFETY: the opt-in acknowledges that experimental wgpu APIs may
+            // be buggy. The only one requested is cooperative matrices, and
+            // nothing in yamata uses it (kernelgen's validator does not
+            // accept cooperative-matrix WGSL): it is enabled so that
+            // `Capabilities::cooperative_matrix` describes the device honestly.
             unsafe { wgpu::ExperimentalFeatures::enabled() }
         } else {
             wgpu::ExperimentalFeatures::disabled()
@@ -115,19 +123,34 @@ fn open(adapter: &wgpu::Adapter) -> Result<WgpuDevice> {
             trace: wgpu::Trace::Off,
         }))
     };
-    let (device, queue) = match request(features) {
-        Ok(pair) => pair,
-        // An optional feature the adapter advertises but cannot enable must
-        // not cost the whole device: retry with none.
-        Err(first) => {
-            tracing::warn!(
-                "wgpu: requesting {features:?} on {} failed ({first}); retrying without optional features",
-                info.name
-            );
-            request(wgpu::Features::empty()).map_err(|e| {
-                crate::errors::driver(format!("request_device on {}: {e}", info.name))
-            })?
+    // An optional feature or limit the adapter advertises but cannot grant
+    // must not cost the whole device: retry without features, then with
+    // the limits every compute-capable adapter has.
+    let attempts = [
+        (features, limits.clone()),
+        (wgpu::Features::empty(), limits),
+        (wgpu::Features::empty(), wgpu::Limits::downlevel_defaults()),
+    ];
+    let mut failures = Vec::new();
+    let mut opened = None;
+    for (features, limits) in &attempts {
+        match request(*features, limits) {
+            Ok(pair) => {
+                opened = Some(pair);
+                break;
+            }
+            Err(e) => {
+                tracing::warn!("wgpu: request_device on {} failed: {e}", info.name);
+                failures.push(e.to_string());
+            }
         }
+    }
+    let Some((device, queue)) = opened else {
+        return Err(crate::errors::driver(format!(
+            "request_device on {}: {}",
+            info.name,
+            failures.join("; ")
+        )));
     };
     let granted = device.features();
     let limits = device.limits();

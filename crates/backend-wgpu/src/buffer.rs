@@ -43,6 +43,7 @@ impl WgpuDevice {
 
     pub(crate) fn alloc_buffer(&self, bytes: u64) -> Result<Buffer> {
         self.lost.check()?;
+        #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; MSRV is 1.85
         if bytes == 0 || bytes % 4 != 0 {
             return Err(Error::BufferRange(format!(
                 "allocation of {bytes} bytes: the size must be a non-zero multiple of 4"

@@ -9,6 +9,12 @@
 //! - [`submit`]: a command list as one submission, with timestamps;
 //! - [`errors`]: wgpu's error scopes and device loss as `yamata_compute::Error`
 //!   (wgpu would otherwise panic on errors nobody captures).
+//!
+//! Debugging: `WGPU_VALIDATION=1 WGPU_DEBUG=1 RUST_LOG=warn cargo test` runs
+//! the tests under the Khronos validation layer, synchronization validation
+//! included (Debian bookworm's layer then only complains "Invalid source
+//! language operand: 10": it predates WGSL as a SPIR-V source language).
+//! `WGPU_BACKEND=vulkan|metal|dx12` restricts the backends tried.
 
 pub mod adapter;
 pub mod buffer;

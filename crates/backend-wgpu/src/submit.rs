@@ -85,7 +85,11 @@ impl WgpuDevice {
             // Asked for and supported, but nothing was measurable (fills and
             // copies without encoder timestamps): still one entry per command.
             let measured = options.timestamps && self.info.caps.timestamps;
-            let command_ns = if measured { vec![None; commands.len()] } else { Vec::new() };
+            let command_ns = if measured {
+                vec![None; commands.len()]
+            } else {
+                Vec::new()
+            };
             return Ok(SubmitReport { command_ns });
         };
         let mut raw = vec![0u8; readback.size() as usize];

@@ -5,7 +5,9 @@ mod common;
 
 use common::{device, download, raw, uniform_f32, upload, words};
 use yamata_compute::kernelgen::families::PRIMITIVES;
-use yamata_compute::{BackendKind, Command, Device, Error, Specialization, SubmitOptions, TypedBuffer};
+use yamata_compute::{
+    BackendKind, Command, Device, Error, Specialization, SubmitOptions, TypedBuffer,
+};
 
 #[test]
 fn reports_a_wgpu_device_with_sane_capabilities() {
@@ -240,12 +242,15 @@ fn many_timestamped_commands_span_several_query_sets() {
         return;
     }
     // 2100 dispatches need 4200 queries: more than one query set holds.
+    // Dispatch i fills the first 2100 - i elements with i, so element j ends
+    // as 2099 - j only if every dispatch read its own parameter block.
+    let n = 2100u32;
     let fill = device
         .kernel(&PRIMITIVES, "fill", &Specialization::new())
         .unwrap();
-    let out = TypedBuffer::<f32>::new(&*device, 256).unwrap();
-    let params: Vec<Vec<u8>> = (0..2100u32)
-        .map(|i| words(&[256, (i as f32).to_bits()]))
+    let out = TypedBuffer::<f32>::new(&*device, n as usize).unwrap();
+    let params: Vec<Vec<u8>> = (0..n)
+        .map(|i| words(&[n - i, (i as f32).to_bits()]))
         .collect();
     let bound = [raw(&out)];
     let commands: Vec<_> = params
@@ -260,10 +265,12 @@ fn many_timestamped_commands_span_several_query_sets() {
     let report = device
         .submit(&commands, SubmitOptions { timestamps: true })
         .unwrap();
-    assert_eq!(report.command_ns.len(), 2100);
+    assert_eq!(report.command_ns.len(), n as usize);
     assert!(report.command_ns.iter().all(Option::is_some));
-    // The last dispatch's parameters (its own uniform offset) won.
-    assert!(download(&*device, &out).iter().all(|&v| v == 2099.0));
+    let got = download(&*device, &out);
+    for (j, &v) in got.iter().enumerate() {
+        assert_eq!(v, (n - 1 - j as u32) as f32, "element {j}");
+    }
 }
 
 #[test]
@@ -440,7 +447,12 @@ fn a_lost_device_gives_errors_not_panics() {
     device.wgpu_device().destroy();
     // WebGPU reports a loss at the next wait, not at the destroy: the first
     // submission fails, and from then on every call does.
-    let fill = [Command::Fill { buffer: &buf, offset: 0, size: 64, value: 0 }];
+    let fill = [Command::Fill {
+        buffer: &buf,
+        offset: 0,
+        size: 64,
+        value: 0,
+    }];
     let first = device.submit(&fill, SubmitOptions::default()).unwrap_err();
     assert!(matches!(first, Error::Driver { .. }), "{first}");
     let mut out = [0u8; 16];
@@ -448,12 +460,16 @@ fn a_lost_device_gives_errors_not_panics() {
         device.alloc(64).map(|_| ()),
         device.write(&buf, 0, &[0; 16]),
         device.read(&buf, 0, &mut out),
-        device.kernel(&PRIMITIVES, "fill", &Specialization::new()).map(|_| ()),
+        device
+            .kernel(&PRIMITIVES, "fill", &Specialization::new())
+            .map(|_| ()),
         device.submit(&fill, SubmitOptions::default()).map(|_| ()),
     ];
     for (i, r) in results.iter().enumerate() {
         match r {
-            Err(Error::Driver { message, .. }) => assert!(message.contains("lost"), "call {i}: {message}"),
+            Err(Error::Driver { message, .. }) => {
+                assert!(message.contains("lost"), "call {i}: {message}")
+            }
             other => panic!("call {i} on a destroyed device: {other:?}"),
         }
     }

@@ -1,22 +1,8 @@
 //! Oracle for `kernels/primitives.wgsl`: element-wise fill and axpy.
 
-/// Parameter block of `primitives::fill` (WGSL `FillParams`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct FillParams {
-    /// Elements to write: `out[0..n]`.
-    pub n: u32,
-    pub value: f32,
-}
-
-/// Parameter block of `primitives::axpy` (WGSL `AxpyParams`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct AxpyParams {
-    /// Elements to update: `y[0..n]`.
-    pub n: u32,
-    pub a: f32,
-}
+/// The parameter blocks of `primitives::fill` and `primitives::axpy`
+/// (`n` elements; `value` / `a`), the device API's own host types.
+pub use yamata_compute::ops::primitives::{AxpyParams, FillParams};
 
 /// `out[i] = value` for every element of `out` (the kernel's `out[0..n]`).
 pub fn fill(out: &mut [f32], value: f32) {

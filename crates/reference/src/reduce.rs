@@ -1,12 +1,7 @@
 //! Oracle for `kernels/reduce.wgsl`: the sum of an f32 array.
 
-/// Parameter block of `reduce::sum` (WGSL `SumParams`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct SumParams {
-    /// Elements to sum: `in[0..n]`.
-    pub n: u32,
-}
+/// The parameter block of `reduce::sum` (`n` elements), the device API's own host type.
+pub use yamata_compute::ops::reduce::SumParams;
 
 /// A sum and what an error bound on an f32 reduction of it needs.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -14,13 +14,8 @@
 //! [`exclusive_scan_by_blocks`] composes the three exactly as a host would,
 //! which [`exclusive_scan`] must equal for every block size.
 
-/// Parameter block of `scan::scan_blocks` (WGSL `ScanParams`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct ScanParams {
-    /// Elements to scan: `in[0..n]`.
-    pub n: u32,
-}
+/// The parameter block of `scan::scan_blocks` (`n` elements), the device API's own host type.
+pub use yamata_compute::ops::scan::ScanParams;
 
 /// Parameter block of `scan::add_block_offsets` (WGSL `OffsetParams`).
 #[repr(C)]

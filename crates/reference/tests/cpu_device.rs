@@ -245,16 +245,19 @@ fn invalid_launches() {
     );
     assert!(r.contains("axpy_x"), "{r}");
 
-    // Scan: block sums must hold one entry per dispatched block; z is not a block axis.
+    // Scan: block sums must hold one entry per block below n (a 2-D grid may
+    // have spare workgroups, which write nothing); z is not a block axis.
     let scan_k = kernel_with(&d, families::SCAN, "scan_blocks", 4);
     let data = TypedBuffer::<u32>::zeroed(&d, 16).unwrap();
     let out = TypedBuffer::<u32>::zeroed(&d, 16).unwrap();
     let sums = TypedBuffer::<u32>::zeroed(&d, 3).unwrap();
+    let short_sums = TypedBuffer::<u32>::zeroed(&d, 2).unwrap();
     let sp = ScanParams { n: 12 };
     let bufs = [data.buffer(), out.buffer(), sums.buffer()];
     assert!(dispatch(&d, &scan_k, &bufs, bytemuck::bytes_of(&sp), [3, 1, 1]).is_ok());
+    assert!(dispatch(&d, &scan_k, &bufs, bytemuck::bytes_of(&sp), [2, 2, 1]).is_ok());
     assert!(matches!(
-        dispatch(&d, &scan_k, &bufs, bytemuck::bytes_of(&sp), [2, 2, 1]),
+        dispatch(&d, &scan_k, &[data.buffer(), out.buffer(), short_sums.buffer()], bytemuck::bytes_of(&sp), [3, 1, 1]),
         Err(Error::InvalidLaunch { .. })
     ));
     assert!(matches!(

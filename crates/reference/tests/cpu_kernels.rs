@@ -144,11 +144,11 @@ fn scan_blocks_follows_the_block_contract() {
             "groups {groups:?}"
         );
         assert_eq!(&got[10..], &[0xdead_beef; 2], "past n is untouched");
-        // Every dispatched block writes its total (0 for the one past n); the
-        // fifth entry is no block's.
+        // Every block holding elements below n writes its total; spare
+        // workgroups of the grid and the fifth entry write nothing.
         assert_eq!(
             sums.read(&d).unwrap(),
-            [10, 26, 19, 0, 0xdead_beef],
+            [10, 26, 19, 0xdead_beef, 0xdead_beef],
             "groups {groups:?}"
         );
     }

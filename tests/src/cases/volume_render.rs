@@ -180,17 +180,18 @@ fn compare_forward(rays: &Rays, results: &[RayResult]) -> ([Comparison; 4], usiz
         let samples = rays.ray(i);
         let n = f.samples_used;
         let t_rel = tolerance::transmittance_rel(x_values(samples, n));
-        let err_c = tolerance::composite(n, t_rel, color_scale(samples, rays.background(i)));
+        let a_rel = tolerance::max_alpha_rel(x_values(samples, n));
+        let err_c = tolerance::composite(n, t_rel, a_rel, color_scale(samples, rays.background(i)));
         got_c.extend([r.r, r.g, r.b].map(f64::from));
         want_c.extend(f.color);
         bound_c.extend([err_c; 3]);
-        let err_t = f.transmittance * t_rel + tolerance::U;
+        let err_t = f.transmittance * t_rel + tolerance::U + tolerance::UNDERFLOW;
         got_o.extend([f64::from(r.opacity), f64::from(r.transmittance)]);
         want_o.extend([f.opacity, f.transmittance]);
         bound_o.extend([err_t + tolerance::U, err_t]);
         got_d.push(f64::from(r.depth));
         want_d.push(f.depth);
-        bound_d.push(tolerance::composite(n, t_rel, depth_scale(samples)));
+        bound_d.push(tolerance::composite(n, t_rel, a_rel, depth_scale(samples)));
         got_n.push(f64::from(r.samples_used));
         want_n.push(n as f64);
     }
@@ -217,7 +218,9 @@ fn compare_backward(rays: &Rays, grads: &[OutputGradient], run: &DeviceRun) -> [
         let b = oracle::backward(samples, &f.state(), &grads[i]);
         let n = f.samples_used;
         let t_rel = tolerance::transmittance_rel(x_values(samples, n));
-        let err_c = tolerance::composite(n, t_rel, color_scale(samples, rays.background(i)));
+        let a_rel = tolerance::max_alpha_rel(x_values(samples, n));
+        let scale = color_scale(samples, rays.background(i));
+        let err_c = tolerance::composite(n, t_rel, a_rel, scale);
         let g = &grads[i];
         let g_abs: f64 = g.color.iter().map(|v| v.abs()).sum();
         let first = rays.ranges[i][0] as usize;
@@ -227,7 +230,7 @@ fn compare_backward(rays: &Rays, grads: &[OutputGradient], run: &DeviceRun) -> [
             got_s.push(f64::from(d[0]));
             want_s.push(w.sigma);
             bound_s.push(if k < n {
-                tolerance::grad_sigma(f64::from(s.delta), err_c, t_rel, g_abs, f.transmittance, g.opacity)
+                tolerance::grad_sigma(f64::from(s.delta), err_c, t_rel, scale, g_abs, f.transmittance, g.opacity)
             } else {
                 tolerance::EXACT
             });
@@ -236,13 +239,17 @@ fn compare_backward(rays: &Rays, grads: &[OutputGradient], run: &DeviceRun) -> [
                 want_c.push(w.color[ch]);
                 // w_i = dL/dc_i / g: recover the weight for its bound.
                 let weight = if g.color[ch] != 0.0 { w.color[ch] / g.color[ch] } else { 1.0 };
-                bound_c.push(if k < n { tolerance::grad_color(weight, t_rel, g.color[ch]) } else { tolerance::EXACT });
+                bound_c.push(if k < n {
+                    tolerance::grad_color(weight, t_rel, tolerance::alpha_rel(f64::from(s.sigma * s.delta)), g.color[ch])
+                } else {
+                    tolerance::EXACT
+                });
             }
         }
         for ch in 0..3 {
             got_c.push(f64::from(run.grad_background[3 * i + ch]));
             want_c.push(b.background[ch]);
-            bound_c.push((f.transmittance * t_rel + tolerance::U) * g.color[ch].abs());
+            bound_c.push((f.transmittance * t_rel + tolerance::U + tolerance::UNDERFLOW) * g.color[ch].abs());
         }
     }
     [Comparison::new(&got_s, &want_s, &bound_s), Comparison::new(&got_c, &want_c, &bound_c)]

@@ -272,11 +272,14 @@ pub(crate) fn plan(
             if entry == Entry::ScanBlocks {
                 fits(0, covered, "n")?;
                 fits(1, covered, "n")?;
-                fits(2, blocks, "one block sum per dispatched block")?;
+                // Only workgroups holding a real block write a total (at
+                // least one, for n = 0); a 2-D grid may have spare ones.
+                let written = u64::from(n.max(1)).div_ceil(block as u64).min(blocks);
+                fits(2, written, "one block total per block holding elements below n")?;
                 Plan::ScanBlocks {
                     covered: covered as usize,
                     block,
-                    blocks: blocks as usize,
+                    blocks: written as usize,
                 }
             } else {
                 fits(0, covered, "n")?;
@@ -366,8 +369,7 @@ impl Plan {
                 let input = prefix(b.read::<u32>(0)?, covered, kernel)?;
                 let scanned = scan::scan_blocks(input, block);
                 prefix_mut(b.write::<u32>(1)?, covered, kernel)?.copy_from_slice(&scanned.scanned);
-                // Every dispatched block writes its total; blocks wholly past
-                // n scanned only zeros.
+                // Every real block writes its total.
                 let sums = prefix_mut(b.write::<u32>(2)?, blocks, kernel)?;
                 sums.fill(0);
                 for (s, v) in sums.iter_mut().zip(scanned.block_sums) {

@@ -4,7 +4,7 @@
 //! Buffers are host memory. Kernels are compiled through `kernelgen` exactly
 //! as for a GPU (so a launch is validated against the same reflected
 //! interface) and then mapped, by `family::entry`, to a Rust implementation of
-//! that entry point's contract that calls the oracle ([`entries`]). A kernel
+//! that entry point's contract that calls the oracle (module `entries`). A kernel
 //! the cpu device has no implementation for is [`Error::Unsupported`].
 //!
 //! Commands run one after another on the calling thread; "device time" is

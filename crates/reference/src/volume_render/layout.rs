@@ -2,20 +2,10 @@
 //! exactly the WGSL layouts (every field 4 bytes, no padding), so a slice of
 //! them is the buffer's bytes (`bytemuck::cast_slice`).
 
-/// One sample along a ray (WGSL `Sample`, 24 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct Sample {
-    /// Density, >= 0 in a NeRF (not enforced by the kernel).
-    pub sigma: f32,
-    pub r: f32,
-    pub g: f32,
-    pub b: f32,
-    /// Length of the segment the sample stands for.
-    pub delta: f32,
-    /// Distance along the ray (for depth).
-    pub t: f32,
-}
+// `Sample`, `RayResult` and `RenderParams` are the device API's own host
+// types (`yamata_compute::ops::volume_render`), re-exported so the oracle
+// takes exactly what a caller uploads: one type per WGSL struct in the tree.
+pub use yamata_compute::ops::volume_render::{RayResult, RenderParams, Sample};
 
 /// Which samples belong to a ray (WGSL `vec2<u32>` in `fw_rays`/`bw_rays`, 8 bytes).
 #[repr(C)]
@@ -25,34 +15,6 @@ pub struct RayRange {
     pub first: u32,
     /// Number of samples.
     pub count: u32,
-}
-
-/// What the forward writes per ray (WGSL `RayResult`, 32 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct RayResult {
-    /// Composited color, background included.
-    pub r: f32,
-    pub g: f32,
-    pub b: f32,
-    /// `1 - transmittance`.
-    pub opacity: f32,
-    /// `sum_i w_i t_i` (not normalised by opacity).
-    pub depth: f32,
-    /// Transmittance after the last sample used.
-    pub transmittance: f32,
-    /// Samples marched before early termination (or all of them).
-    pub samples_used: u32,
-    pub pad: u32,
-}
-
-/// Parameter block of `volume_render::forward` and `backward` (WGSL `RenderParams`, 8 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct RenderParams {
-    pub n_rays: u32,
-    /// Early termination threshold; 0 disables it.
-    pub min_transmittance: f32,
 }
 
 /// The loss gradient w.r.t. one ray's outputs (WGSL `vec4<f32>` in

@@ -1,0 +1,69 @@
+//! `yamata devices` on a machine without GPU drivers: one clear line per
+//! backend naming what is missing and the package to install, exit 0, and the
+//! CPU reference still runs. The drivers are hidden from this process only:
+//! libvulkan is pointed at a path that does not exist, the Vulkan loader
+//! (used by wgpu) at no driver manifest, and the OpenCL ICD loader at no
+//! vendor directory.
+
+use std::process::Command;
+
+fn without_drivers(args: &[&str]) -> std::process::Output {
+    let empty = std::env::temp_dir().join("yamata-no-drivers");
+    let _ = std::fs::create_dir_all(&empty);
+    Command::new(env!("CARGO_BIN_EXE_yamata"))
+        .args(args)
+        .env("YAMATA_VULKAN_LIBRARY", "/nonexistent/libvulkan.so.1")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("OCL_ICD_VENDORS", &empty)
+        .env("NODEVICE_SELECT", "1")
+        .env_remove("YAMATA_BACKEND")
+        .output()
+        .expect("the yamata binary runs")
+}
+
+#[test]
+fn devices_explains_every_missing_backend_and_keeps_the_cpu() {
+    let out = without_drivers(&["devices"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}\n{stdout}\n{stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let line = |backend: &str| {
+        stdout
+            .lines()
+            .find(|l| l.starts_with(backend))
+            .unwrap_or_else(|| panic!("no line for {backend}:\n{stdout}"))
+            .to_string()
+    };
+    let vulkan = line("vulkan");
+    assert!(vulkan.contains("unavailable") && vulkan.contains("libvulkan.so.1") && vulkan.contains("apt-get install"), "{vulkan}");
+    let wgpu = line("wgpu");
+    assert!(wgpu.contains("unavailable") && wgpu.contains("mesa-vulkan-drivers"), "{wgpu}");
+    let opencl = line("opencl");
+    assert!(opencl.contains("unavailable") && opencl.contains("pocl-opencl-icd"), "{opencl}");
+    assert!(line("cpu").contains("yamata reference"), "{stdout}");
+}
+
+#[test]
+fn devices_json_marks_missing_backends_unavailable() {
+    let out = without_drivers(&["devices", "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    let list = v.as_array().expect("an array of backends");
+    let by = |name: &str| list.iter().find(|b| b["backend"] == name).cloned().unwrap_or_default();
+    for b in ["vulkan", "wgpu", "opencl"] {
+        assert_eq!(by(b)["available"], false, "{b}: {}", by(b));
+        assert!(by(b)["reason"].as_str().is_some_and(|r| !r.is_empty()));
+    }
+    assert_eq!(by("cpu")["available"], true);
+}
+
+#[test]
+fn auto_falls_through_to_the_cpu_reference() {
+    // Nothing but the reference is left; the suite must still run on it.
+    let out = without_drivers(&["conformance", "--backend", "cpu", "--filter", "primitives"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("primitives.axpy") && stdout.contains(" cpu "), "{stdout}");
+}
