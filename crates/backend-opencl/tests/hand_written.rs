@@ -9,6 +9,8 @@ use std::sync::Arc;
 
 use common::{device, download, upload, values};
 use yamata_backend_opencl::OpenClDevice;
+use yamata_compute::ops::primitives::{AxpyParams, FillParams};
+use yamata_compute::ops::reduce::SumParams;
 use yamata_compute::{BackendKind, Command, Device, DeviceType, Error, Kernel, SubmitOptions};
 use yamata_kernelgen::families::{PRIMITIVES, REDUCE};
 use yamata_kernelgen::{
@@ -87,7 +89,7 @@ fn axpy_kernel(device: &OpenClDevice) -> Kernel {
 }
 
 fn axpy_params(n: u32, a: f32) -> Vec<u8> {
-    [n.to_ne_bytes(), a.to_ne_bytes()].concat()
+    bytemuck::bytes_of(&AxpyParams { n, a }).to_vec()
 }
 
 #[test]
@@ -211,7 +213,7 @@ fn float_atomic_sum_through_local_memory() {
     let x = values(n, 3);
     let input = upload(&*d, &x);
     let out = d.alloc(4).unwrap();
-    let params = (n as u32).to_ne_bytes();
+    let params = SumParams { n: n as u32 };
     // Zero the result and sum in one submission: the dispatch must see the fill.
     d.submit(
         &[
@@ -224,7 +226,7 @@ fn float_atomic_sum_through_local_memory() {
             Command::Dispatch {
                 kernel: &kernel,
                 buffers: &[&input, &out],
-                params: &params,
+                params: bytemuck::bytes_of(&params),
                 groups: [8, 1, 1],
             },
         ],
@@ -232,7 +234,7 @@ fn float_atomic_sum_through_local_memory() {
     )
     .unwrap();
     let got: Vec<f32> = download(&*d, &out);
-    let want: f64 = x.iter().map(|&v| f64::from(v)).sum();
+    let want = yamata_reference::reduce::sum(&x);
     // f32 summation of n values in [-1, 1): error bound ~ n * eps * sum|x|,
     // far looser than this; the order differs from the host's, so not exact.
     let bound = (n as f64) * f64::from(f32::EPSILON) * 1.0;
@@ -281,12 +283,12 @@ fn array_length_is_buffer_size_over_stride() {
     );
     let kernel = build(&d, "fill", &p, interface);
     let out = d.alloc(4 * 40).unwrap();
-    let params = [0u32.to_ne_bytes(), 0.5f32.to_ne_bytes()].concat();
+    let params = FillParams { n: 0, value: 0.5 };
     d.submit(
         &[Command::Dispatch {
             kernel: &kernel,
             buffers: &[&out],
-            params: &params,
+            params: bytemuck::bytes_of(&params),
             groups: [2, 1, 1],
         }],
         SubmitOptions::default(),

@@ -1,21 +1,28 @@
 //! The real kernels (kernels/*.wgsl) through kernelgen's OpenCL C writer,
-//! checked against plain Rust computed here.
+//! checked against the `yamata-reference` oracles.
 
 mod common;
 
+use bytemuck::bytes_of;
 use common::{device, download, upload, values};
+use yamata_compute::ops::primitives::{AxpyParams, FillParams};
+use yamata_compute::ops::reduce::SumParams;
+use yamata_compute::ops::scan::ScanParams;
+use yamata_compute::ops::volume_render::{RayResult, RenderParams, Sample};
 use yamata_compute::{Command, Device, SubmitOptions};
 use yamata_kernelgen::families::{PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER};
 use yamata_kernelgen::Specialization;
+use yamata_reference::scan::{exclusive_scan, scan_blocks, OffsetParams};
+use yamata_reference::volume_render::{
+    backward_rays, forward_rays, ForwardState, OutputGradient, RayForward, RayRange, ResultGrad,
+    SampleGrad,
+};
+use yamata_reference::{primitives, reduce};
 
 fn spec(workgroup: u32) -> Specialization {
     [("WORKGROUP_SIZE".to_string(), f64::from(workgroup))]
         .into_iter()
         .collect()
-}
-
-fn params(words: &[u32]) -> Vec<u8> {
-    words.iter().flat_map(|w| w.to_ne_bytes()).collect()
 }
 
 fn run(d: &dyn Device, commands: &[Command<'_>]) {
@@ -30,7 +37,10 @@ fn fill_writes_n_elements_and_no_more() {
         .unwrap();
     assert_eq!(kernel.workgroup_size(), [256, 1, 1]);
     let out = d.alloc(4 * 1200).unwrap();
-    let p = params(&[1000, 3.5f32.to_bits()]);
+    let p = FillParams {
+        n: 1000,
+        value: 3.5,
+    };
     run(
         &*d,
         &[
@@ -44,15 +54,14 @@ fn fill_writes_n_elements_and_no_more() {
             Command::Dispatch {
                 kernel: &kernel,
                 buffers: &[&out],
-                params: &p,
+                params: bytes_of(&p),
                 groups: [2, 1, 1],
             },
         ],
     );
     let got: Vec<f32> = download(&*d, &out);
-    let want: Vec<f32> = (0..1200)
-        .map(|i| if i < 1000 { 3.5 } else { -1.0 })
-        .collect();
+    let mut want = vec![-1.0f32; 1200];
+    primitives::fill(&mut want[..1000], 3.5);
     assert_eq!(got, want);
 }
 
@@ -65,13 +74,13 @@ fn axpy_matches_mul_add_exactly() {
     let (x, y) = (values(n, 10), values(n, 11));
     let (bx, by) = (upload(&*d, &x), upload(&*d, &y));
     let a = -1.25f32;
-    let p = params(&[n as u32, a.to_bits()]);
+    let p = AxpyParams { n: n as u32, a };
     run(
         &*d,
         &[Command::Dispatch {
             kernel: &kernel,
             buffers: &[&bx, &by],
-            params: &p,
+            params: bytes_of(&p),
             groups: [7, 1, 1],
         }],
     );
@@ -96,13 +105,13 @@ fn wrong_buffer_count_through_a_real_kernel() {
         .kernel(&PRIMITIVES, "axpy", &Specialization::new())
         .unwrap();
     let x = d.alloc(64).unwrap();
-    let p = params(&[16, 1.0f32.to_bits()]);
+    let p = AxpyParams { n: 16, a: 1.0 };
     let err = d
         .submit(
             &[Command::Dispatch {
                 kernel: &kernel,
                 buffers: &[&x],
-                params: &p,
+                params: bytes_of(&p),
                 groups: [1, 1, 1],
             }],
             SubmitOptions::default(),
@@ -125,13 +134,13 @@ fn specializations_are_cached_apart() {
     assert_eq!(again.workgroup_size(), [32, 1, 1]);
     let out = d.alloc(4 * 300).unwrap();
     for (kernel, value) in [(&small, 1.0f32), (&large, 2.0), (&again, 3.0)] {
-        let p = params(&[300, value.to_bits()]);
+        let p = FillParams { n: 300, value };
         run(
             &*d,
             &[Command::Dispatch {
                 kernel,
                 buffers: &[&out],
-                params: &p,
+                params: bytes_of(&p),
                 groups: [1, 1, 1],
             }],
         );
@@ -155,7 +164,7 @@ fn sum_with_emulated_float_atomics() {
     let input = upload(&*d, &x);
     let out = d.alloc(4).unwrap();
     let groups = 16u32;
-    let p = params(&[n as u32]);
+    let p = SumParams { n: n as u32 };
     run(
         &*d,
         &[
@@ -168,14 +177,15 @@ fn sum_with_emulated_float_atomics() {
             Command::Dispatch {
                 kernel: &kernel,
                 buffers: &[&input, &out],
-                params: &p,
+                params: bytes_of(&p),
                 groups: [groups, 1, 1],
             },
         ],
     );
     let got = f64::from(download::<f32>(&*d, &out)[0]);
-    let want: f64 = x.iter().map(|&v| f64::from(v)).sum();
-    let abs_sum: f64 = x.iter().map(|&v| f64::from(v).abs()).sum();
+    let reduce::Summation {
+        sum: want, abs_sum, ..
+    } = reduce::summation(&x);
     // Recursive summation bound |err| <= k eps sum|x|, with k the longest
     // chain of f32 additions: the per-invocation serial sum (n / invocations),
     // the tree (log2 256 = 8) and the per-group atomics (groups).
@@ -207,73 +217,39 @@ fn three_phase_exclusive_scan_is_exact() {
     let bin = upload(&*d, &input);
     let bout = d.alloc(4 * n as u64).unwrap();
     let bsums = d.alloc(4 * blocks as u64).unwrap();
-    let p = params(&[n as u32]);
+    let p = ScanParams { n: n as u32 };
     run(
         &*d,
         &[Command::Dispatch {
             kernel: &blocks_kernel,
             buffers: &[&bin, &bout, &bsums],
-            params: &p,
+            params: bytes_of(&p),
             groups,
         }],
     );
 
     let sums: Vec<u32> = download(&*d, &bsums);
-    let want_sums: Vec<u32> = input.chunks(wg as usize).map(|c| c.iter().sum()).collect();
-    assert_eq!(sums, want_sums);
+    assert_eq!(sums, scan_blocks(&input, wg as usize).block_sums);
     // Phase 2 on the host (one level suffices for 12 blocks).
-    let offsets: Vec<u32> = sums
-        .iter()
-        .scan(0u32, |acc, &s| Some(std::mem::replace(acc, *acc + s)))
-        .collect();
-    let boffsets = upload(&*d, &offsets);
+    let boffsets = upload(&*d, &exclusive_scan(&sums));
+    let p = OffsetParams { n: n as u32 };
     run(
         &*d,
         &[Command::Dispatch {
             kernel: &offsets_kernel,
             buffers: &[&bout, &boffsets],
-            params: &p,
+            params: bytes_of(&p),
             groups,
         }],
     );
 
     let got: Vec<u32> = download(&*d, &bout);
-    let want: Vec<u32> = input
-        .iter()
-        .scan(0u32, |acc, &v| Some(std::mem::replace(acc, *acc + v)))
-        .collect();
-    assert_eq!(got, want);
-}
-
-/// `struct Sample` of volume_render.wgsl.
-#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
-#[repr(C)]
-struct Sample {
-    sigma: f32,
-    r: f32,
-    g: f32,
-    b: f32,
-    delta: f32,
-    t: f32,
-}
-
-/// `struct RayResult` of volume_render.wgsl.
-#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
-#[repr(C)]
-struct RayResult {
-    r: f32,
-    g: f32,
-    b: f32,
-    opacity: f32,
-    depth: f32,
-    transmittance: f32,
-    samples_used: u32,
-    pad: u32,
+    assert_eq!(got, exclusive_scan(&input));
 }
 
 struct Scene {
     samples: Vec<Sample>,
-    rays: Vec<[u32; 2]>,
+    rays: Vec<RayRange>,
     background: Vec<f32>,
 }
 
@@ -314,7 +290,7 @@ fn scene() -> Scene {
             });
             t += delta;
         }
-        rays.push([first, count]);
+        rays.push(RayRange { first, count });
     }
     let background = (0..rays.len() * 3).map(|_| next()).collect();
     Scene {
@@ -324,42 +300,18 @@ fn scene() -> Scene {
     }
 }
 
-fn alpha_of(x: f64) -> f64 {
-    1.0 - (-x).exp()
-}
-
 /// Volume rendering in f64 (NeRF eq. 3, with early termination).
-fn render_reference(s: &Scene, min_transmittance: f64) -> Vec<([f64; 6], u32)> {
-    s.rays
-        .iter()
-        .enumerate()
-        .map(|(ray, &[first, count])| {
-            let (mut t, mut c, mut depth, mut used) = (1.0f64, [0.0f64; 3], 0.0f64, 0u32);
-            for k in 0..count {
-                let smp = s.samples[(first + k) as usize];
-                let x = f64::from(smp.sigma) * f64::from(smp.delta);
-                let w = t * alpha_of(x);
-                for (ch, v) in c.iter_mut().zip([smp.r, smp.g, smp.b]) {
-                    *ch += w * f64::from(v);
-                }
-                depth += w * f64::from(smp.t);
-                t *= (-x).exp();
-                used = k + 1;
-                // The f32 kernel must take the same branch: stay clear of the threshold.
-                assert!(
-                    (t - min_transmittance).abs() > 0.5 * min_transmittance,
-                    "ray {ray} is too close to the threshold"
-                );
-                if t < min_transmittance {
-                    break;
-                }
-            }
-            for (ch, bg) in c.iter_mut().zip(&s.background[3 * ray..3 * ray + 3]) {
-                *ch += t * f64::from(*bg);
-            }
-            ([c[0], c[1], c[2], 1.0 - t, depth, t], used)
-        })
-        .collect()
+fn render_reference(s: &Scene, min_transmittance: f32) -> Vec<RayForward> {
+    let rays = forward_rays(&s.samples, &s.rays, &s.background, min_transmittance).unwrap();
+    for (ray, f) in rays.iter().enumerate() {
+        // The f32 kernel must take the same branch: every transmittance
+        // compared with the threshold stays clear of it.
+        assert!(
+            f.termination_margin > 0.5,
+            "ray {ray} is too close to the threshold"
+        );
+    }
+    rays
 }
 
 #[test]
@@ -370,33 +322,45 @@ fn volume_render_forward_matches_f64() {
         .unwrap();
     let s = scene();
     let min_transmittance = 1e-4f32;
-    let want = render_reference(&s, f64::from(min_transmittance));
+    let want = render_reference(&s, min_transmittance);
     let bs = upload(&*d, &s.samples);
     let br = upload(&*d, &s.rays);
     let bb = upload(&*d, &s.background);
     let bout = d
         .alloc((std::mem::size_of::<RayResult>() * s.rays.len()) as u64)
         .unwrap();
-    let p = params(&[s.rays.len() as u32, min_transmittance.to_bits()]);
+    let p = RenderParams {
+        n_rays: s.rays.len() as u32,
+        min_transmittance,
+    };
     run(
         &*d,
         &[Command::Dispatch {
             kernel: &kernel,
             buffers: &[&bs, &br, &bb, &bout],
-            params: &p,
+            params: bytes_of(&p),
             groups: [1, 1, 1],
         }],
     );
     let got: Vec<RayResult> = download(&*d, &bout);
     assert_eq!(got.len(), want.len());
-    for (ray, (g, (w, used))) in got.iter().zip(&want).enumerate() {
-        assert_eq!(g.samples_used, *used, "ray {ray}");
+    for (ray, (g, w)) in got.iter().zip(&want).enumerate() {
+        assert_eq!(g.samples_used as usize, w.samples_used, "ray {ray}");
+        let used = w.samples_used as u32;
         let g6 = [g.r, g.g, g.b, g.opacity, g.depth, g.transmittance];
+        let w6 = [
+            w.color[0],
+            w.color[1],
+            w.color[2],
+            w.opacity,
+            w.depth,
+            w.transmittance,
+        ];
         // Error model: each sample adds a few f32 roundings (exp, products,
         // sums) to values of order 1 (depth: of order t <= 6), so allow
         // 4 ulp per sample used, plus the background term. (Measured here:
         // under 2 ulp.)
-        for (i, (gv, wv)) in g6.iter().zip(w).enumerate() {
+        for (i, (gv, wv)) in g6.iter().zip(&w6).enumerate() {
             let scale = if i == 4 { 8.0 } else { 1.0 };
             let bound = 4.0 * f64::from(used + 1) * f64::from(f32::EPSILON) * scale;
             assert!(
@@ -426,8 +390,13 @@ fn volume_render_backward_matches_f64() {
     let s = scene();
     let min_transmittance = 1e-4f32;
     let n_rays = s.rays.len();
-    let grad_results: Vec<[f32; 4]> = (0..n_rays)
-        .map(|i| [0.3 + 0.1 * i as f32, -0.5, 0.25, 0.7])
+    let grad_results: Vec<ResultGrad> = (0..n_rays)
+        .map(|i| ResultGrad {
+            r: 0.3 + 0.1 * i as f32,
+            g: -0.5,
+            b: 0.25,
+            opacity: 0.7,
+        })
         .collect();
     let bs = upload(&*d, &s.samples);
     let br = upload(&*d, &s.rays);
@@ -438,7 +407,10 @@ fn volume_render_backward_matches_f64() {
     let bgr = upload(&*d, &grad_results);
     let bgs = d.alloc((16 * s.samples.len()) as u64).unwrap();
     let bgb = d.alloc((12 * n_rays) as u64).unwrap();
-    let p = params(&[n_rays as u32, min_transmittance.to_bits()]);
+    let p = RenderParams {
+        n_rays: n_rays as u32,
+        min_transmittance,
+    };
     // Forward then backward in one submission: backward reads forward's results.
     run(
         &*d,
@@ -446,47 +418,43 @@ fn volume_render_backward_matches_f64() {
             Command::Dispatch {
                 kernel: &forward,
                 buffers: &[&bs, &br, &bb, &bres],
-                params: &p,
+                params: bytes_of(&p),
                 groups: [1, 1, 1],
             },
             Command::Dispatch {
                 kernel: &backward,
                 buffers: &[&bs, &br, &bres, &bgr, &bgs, &bgb],
-                params: &p,
+                params: bytes_of(&p),
                 groups: [1, 1, 1],
             },
         ],
     );
-    let got_samples: Vec<[f32; 4]> = download(&*d, &bgs);
+    let got_samples: Vec<SampleGrad> = download(&*d, &bgs);
     let got_bg: Vec<f32> = download(&*d, &bgb);
 
     // Reference: dL/dc_i = T_i alpha_i dL/dC;
-    // dL/dsigma_i = delta_i ((T_{i+1} c_i - S_i) . dL/dC + T_final dL/dopacity).
-    let fw = render_reference(&s, f64::from(min_transmittance));
-    for (ray, &[first, count]) in s.rays.iter().enumerate() {
-        let (out, used) = fw[ray];
-        let dc = grad_results[ray].map(f64::from);
-        let t_final = out[5];
-        let mut t = 1.0f64;
-        let mut acc = [0.0f64; 3];
-        for k in 0..count {
-            let smp = s.samples[(first + k) as usize];
+    // dL/dsigma_i = delta_i ((T_{i+1} c_i - S_i) . dL/dC + T_final dL/dopacity),
+    // from the f64 forward.
+    let fw = render_reference(&s, min_transmittance);
+    let states: Vec<ForwardState> = fw.iter().map(RayForward::state).collect();
+    let grads: Vec<OutputGradient> = grad_results.iter().map(|&g| g.into()).collect();
+    let bw = backward_rays(&s.samples, &s.rays, &states, &grads).unwrap();
+    for (ray, (&RayRange { first, count }, want_ray)) in s.rays.iter().zip(&bw).enumerate() {
+        let used = fw[ray].samples_used as u32;
+        assert_eq!(want_ray.samples.len(), count as usize);
+        for (k, want) in want_ray.samples.iter().enumerate() {
+            let k = k as u32;
             let got = got_samples[(first + k) as usize];
             if k >= used {
-                assert_eq!(got, [0.0; 4], "ray {ray} sample {k} is past termination");
+                assert_eq!(
+                    got,
+                    SampleGrad::default(),
+                    "ray {ray} sample {k} is past termination"
+                );
                 continue;
             }
-            let c = [smp.r, smp.g, smp.b].map(f64::from);
-            let x = f64::from(smp.sigma) * f64::from(smp.delta);
-            let w = t * alpha_of(x);
-            let t_next = t * (-x).exp();
-            let mut dot = 0.0;
-            for ch in 0..3 {
-                acc[ch] += w * c[ch];
-                dot += (t_next * c[ch] - (out[ch] - acc[ch])) * dc[ch];
-            }
-            let d_sigma = f64::from(smp.delta) * (dot + t_final * dc[3]);
-            let want = [d_sigma, w * dc[0], w * dc[1], w * dc[2]];
+            let got = [got.sigma, got.r, got.g, got.b];
+            let want = [want.sigma, want.color[0], want.color[1], want.color[2]];
             for (i, (g, w)) in got.iter().zip(want).enumerate() {
                 // The suffix C - accumulated carries the forward's error in C
                 // and the backward's in the running sum (each ~4 ulp per
@@ -498,10 +466,8 @@ fn volume_render_backward_matches_f64() {
                     "ray {ray} sample {k} field {i}: got {g}, want {w}"
                 );
             }
-            t = t_next;
         }
-        for ch in 0..3 {
-            let want = t_final * dc[ch];
+        for (ch, &want) in want_ray.background.iter().enumerate() {
             let g = f64::from(got_bg[3 * ray + ch]);
             assert!(
                 (g - want).abs() <= 64.0 * f64::from(f32::EPSILON),

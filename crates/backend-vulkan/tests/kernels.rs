@@ -1,12 +1,19 @@
 //! Real kernels from `kernels/*.wgsl`, through kernelgen's SPIR-V, on the
-//! first Vulkan device, checked against plain Rust.
+//! first Vulkan device, checked against the `yamata-reference` oracles.
 
 mod common;
 
-use bytemuck::{Pod, Zeroable};
-use common::{assert_no_validation_errors, bytes, device, Rng};
+use bytemuck::bytes_of;
+use common::{assert_no_validation_errors, device, Rng};
 use yamata_compute::kernelgen::families::{PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER};
+use yamata_compute::ops::primitives::{AxpyParams, FillParams};
+use yamata_compute::ops::reduce::SumParams;
+use yamata_compute::ops::scan::ScanParams;
+use yamata_compute::ops::volume_render::{RayResult, RenderParams, Sample};
 use yamata_compute::{groups_for, Command, Specialization, SubmitOptions, TypedBuffer};
+use yamata_reference::scan::{exclusive_scan, scan_blocks, BlockScan, OffsetParams};
+use yamata_reference::volume_render::{forward_rays, RayRange};
+use yamata_reference::{primitives, reduce};
 
 #[test]
 fn axpy_matches_rust() {
@@ -21,13 +28,7 @@ fn axpy_matches_rust() {
     let k = dev
         .kernel(&PRIMITIVES, "axpy", &Specialization::new())
         .unwrap();
-    #[repr(C)]
-    #[derive(Clone, Copy, Pod, Zeroable)]
-    struct Params {
-        n: u32,
-        a: f32,
-    }
-    let params = Params { n: n as u32, a };
+    let params = AxpyParams { n: n as u32, a };
     // Two workgroups of 256 for 1000 items: the grid-stride loop must cover the rest.
     let groups = [groups_for(n as u64, k.workgroup_size()[0], 2), 1, 1];
     assert_eq!(groups[0], 2);
@@ -35,21 +36,26 @@ fn axpy_matches_rust() {
         &[Command::Dispatch {
             kernel: &k,
             buffers: &[xb.buffer(), yb.buffer()],
-            params: bytemuck::bytes_of(&params),
+            params: bytes_of(&params),
             groups,
         }],
         SubmitOptions::default(),
     )
     .unwrap();
     let got = yb.read(&*dev).unwrap();
+    let want = primitives::axpy(a, &x, &y);
+    let u = f64::from(f32::EPSILON) / 2.0;
     for i in 0..n {
-        let want = a.mul_add(x[i], y[i]);
-        // fma or a separate multiply and add: at most one rounding apart.
-        let tol = 2.0 * f32::EPSILON * (a * x[i]).abs().max(want.abs());
+        // fma (one rounding of the exact a x + y: <= u |want|) or a separate
+        // multiply and add (the product's rounding, <= u |a x|, then the
+        // sum's, <= u (|want| + u |a x|)); `want` itself is within an f64 ulp.
+        let ax = (f64::from(a) * f64::from(x[i])).abs();
+        let tol = u * ((1.0 + u) * ax + want[i].abs()) + f64::EPSILON * want[i].abs();
         assert!(
-            (got[i] - want).abs() <= tol,
-            "y[{i}] = {} want {want}",
-            got[i]
+            (f64::from(got[i]) - want[i]).abs() <= tol,
+            "y[{i}] = {} want {}",
+            got[i],
+            want[i]
         );
     }
     assert_no_validation_errors();
@@ -62,13 +68,7 @@ fn fill_kernel_after_fill_command() {
     let k = dev
         .kernel(&PRIMITIVES, "fill", &Specialization::new())
         .unwrap();
-    #[repr(C)]
-    #[derive(Clone, Copy, Pod, Zeroable)]
-    struct Params {
-        n: u32,
-        value: f32,
-    }
-    let params = Params { n: 300, value: 2.5 };
+    let params = FillParams { n: 300, value: 2.5 };
     // The command fills all 400 with -1.0, the kernel then overwrites 300:
     // the kernel must see (and win over) the command's writes.
     dev.submit(
@@ -82,7 +82,7 @@ fn fill_kernel_after_fill_command() {
             Command::Dispatch {
                 kernel: &k,
                 buffers: &[out.buffer()],
-                params: bytemuck::bytes_of(&params),
+                params: bytes_of(&params),
                 groups: [1, 1, 1],
             },
         ],
@@ -115,7 +115,7 @@ fn reduce_sum_matches_f64() {
     assert!(k.interface().uses_float_atomics);
     let wg = k.workgroup_size()[0];
     let groups = groups_for(n as u64, wg, 64);
-    let params = [n as u32];
+    let params = SumParams { n: n as u32 };
     // Zero the result, then sum into it, in one submission: the dispatch
     // must see the fill (the buffer held 12345 before).
     let report = dev
@@ -130,7 +130,7 @@ fn reduce_sum_matches_f64() {
                 Command::Dispatch {
                     kernel: &k,
                     buffers: &[input.buffer(), out.buffer()],
-                    params: bytes(&params),
+                    params: bytes_of(&params),
                     groups: [groups, 1, 1],
                 },
             ],
@@ -138,8 +138,9 @@ fn reduce_sum_matches_f64() {
         )
         .unwrap();
     let got = f64::from(out.read(&*dev).unwrap()[0]);
-    let want: f64 = x.iter().map(|&v| f64::from(v)).sum();
-    let abs_sum: f64 = x.iter().map(|&v| f64::from(v).abs()).sum();
+    let reduce::Summation {
+        sum: want, abs_sum, ..
+    } = reduce::summation(&x);
     // Recursive summation error bound (Higham): gamma_k * sum |x|, with k the
     // longest chain of f32 additions: the strided loop, the log2(W) tree
     // levels, and one atomic add per workgroup.
@@ -159,21 +160,6 @@ fn reduce_sum_matches_f64() {
         assert!(report.command_ns[0].is_some());
     }
     assert_no_validation_errors();
-}
-
-/// Exclusive prefix sum within each block of `block` elements, and the block totals.
-fn scan_reference(x: &[u32], block: usize) -> (Vec<u32>, Vec<u32>) {
-    let mut out = Vec::with_capacity(x.len());
-    let mut totals = Vec::new();
-    for chunk in x.chunks(block) {
-        let mut acc = 0u32;
-        for &v in chunk {
-            out.push(acc);
-            acc = acc.wrapping_add(v);
-        }
-        totals.push(acc);
-    }
-    (out, totals)
 }
 
 #[test]
@@ -201,14 +187,17 @@ fn scan_blocks_and_full_scan() {
         &[Command::Dispatch {
             kernel: &scan,
             buffers: &[input.buffer(), out.buffer(), block_sums.buffer()],
-            params: bytes(&[n as u32]),
+            params: bytes_of(&ScanParams { n: n as u32 }),
             groups: [blocks as u32, 1, 1],
         }],
         SubmitOptions::default(),
     )
     .unwrap();
-    let (want_blocks, want_totals) = scan_reference(&x, block);
-    assert_eq!(out.read(&*dev).unwrap(), want_blocks);
+    let BlockScan {
+        scanned,
+        block_sums: want_totals,
+    } = scan_blocks(&x, block);
+    assert_eq!(out.read(&*dev).unwrap(), scanned);
     assert_eq!(block_sums.read(&*dev).unwrap(), want_totals);
 
     // All three phases in one submission, each reading the one before:
@@ -224,7 +213,7 @@ fn scan_blocks_and_full_scan() {
             Command::Dispatch {
                 kernel: &scan,
                 buffers: &[input.buffer(), out.buffer(), block_sums.buffer()],
-                params: bytes(&[n as u32]),
+                params: bytes_of(&ScanParams { n: n as u32 }),
                 groups: [blocks as u32, 1, 1],
             },
             Command::Dispatch {
@@ -234,76 +223,26 @@ fn scan_blocks_and_full_scan() {
                     block_offsets.buffer(),
                     grand_total.buffer(),
                 ],
-                params: bytes(&[blocks as u32]),
+                params: bytes_of(&ScanParams { n: blocks as u32 }),
                 groups: [1, 1, 1],
             },
             Command::Dispatch {
                 kernel: &add,
                 buffers: &[out.buffer(), block_offsets.buffer()],
-                params: bytes(&[n as u32]),
+                params: bytes_of(&OffsetParams { n: n as u32 }),
                 groups: [blocks as u32, 1, 1],
             },
         ],
         SubmitOptions::default(),
     )
     .unwrap();
-    let (want_full, want_total) = scan_reference(&x, n);
-    assert_eq!(out.read(&*dev).unwrap(), want_full);
-    assert_eq!(grand_total.read(&*dev).unwrap(), want_total);
+    assert_eq!(out.read(&*dev).unwrap(), exclusive_scan(&x));
+    // The total of the whole input, taken as one block.
+    assert_eq!(
+        grand_total.read(&*dev).unwrap(),
+        scan_blocks(&x, n).block_sums
+    );
     assert_no_validation_errors();
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-struct Sample {
-    sigma: f32,
-    r: f32,
-    g: f32,
-    b: f32,
-    delta: f32,
-    t: f32,
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-struct RayResult {
-    r: f32,
-    g: f32,
-    b: f32,
-    opacity: f32,
-    depth: f32,
-    transmittance: f32,
-    samples_used: u32,
-    pad: u32,
-}
-
-/// NeRF eq. 3 in f64, with the kernel's early termination.
-fn render_reference(
-    samples: &[Sample],
-    bg: [f32; 3],
-    min_t: f64,
-) -> ([f64; 3], f64, f64, f64, u32) {
-    let mut t_ray = 1.0f64;
-    let mut c = [0.0f64; 3];
-    let mut depth = 0.0;
-    let mut used = 0;
-    for (k, s) in samples.iter().enumerate() {
-        let x = f64::from(s.sigma) * f64::from(s.delta);
-        let w = t_ray * (1.0 - (-x).exp());
-        for (ch, v) in c.iter_mut().zip([s.r, s.g, s.b]) {
-            *ch += w * f64::from(v);
-        }
-        depth += w * f64::from(s.t);
-        t_ray *= (-x).exp();
-        used = k as u32 + 1;
-        if t_ray < min_t {
-            break;
-        }
-    }
-    for (ch, b) in c.iter_mut().zip(bg) {
-        *ch += t_ray * f64::from(b);
-    }
-    (c, 1.0 - t_ray, depth, t_ray, used)
 }
 
 #[test]
@@ -317,7 +256,10 @@ fn volume_render_forward_matches_rust() {
     let mut samples = Vec::new();
     let mut rays = Vec::new();
     for (ray, &count) in counts.iter().enumerate() {
-        rays.push([samples.len() as u32, count as u32]);
+        rays.push(RayRange {
+            first: samples.len() as u32,
+            count: count as u32,
+        });
         for k in 0..count {
             let dense = ray == 4;
             samples.push(Sample {
@@ -340,28 +282,26 @@ fn volume_render_forward_matches_rust() {
     let rb = TypedBuffer::from_slice(&*dev, &rays).unwrap();
     let bb = TypedBuffer::from_slice(&*dev, &background).unwrap();
     let out = TypedBuffer::<RayResult>::new(&*dev, counts.len()).unwrap();
-    let params: [u32; 2] = [counts.len() as u32, min_t.to_bits()];
+    let params = RenderParams {
+        n_rays: counts.len() as u32,
+        min_transmittance: min_t,
+    };
     dev.submit(
         &[Command::Dispatch {
             kernel: &k,
             buffers: &[sb.buffer(), rb.buffer(), bb.buffer(), out.buffer()],
-            params: bytes(&params),
+            params: bytes_of(&params),
             groups: [1, 1, 1],
         }],
         SubmitOptions::default(),
     )
     .unwrap();
     let got = out.read(&*dev).unwrap();
-    for (ray, res) in got.iter().enumerate() {
-        let [first, count] = rays[ray];
-        let s = &samples[first as usize..(first + count) as usize];
-        let bg = [
-            background[3 * ray],
-            background[3 * ray + 1],
-            background[3 * ray + 2],
-        ];
-        let (c, opacity, depth, t_final, used) = render_reference(s, bg, f64::from(min_t));
-        assert_eq!(res.samples_used, used, "ray {ray}");
+    // NeRF eq. 3 in f64, with the kernel's early termination.
+    let want = forward_rays(&samples, &rays, &background, min_t).unwrap();
+    assert_eq!(got.len(), want.len());
+    for (ray, (res, w)) in got.iter().zip(&want).enumerate() {
+        assert_eq!(res.samples_used as usize, w.samples_used, "ray {ray}");
         // f32 accumulation over <= 40 samples of values <= ~2.5.
         let close = |g: f32, w: f64, what: &str| {
             assert!(
@@ -369,12 +309,12 @@ fn volume_render_forward_matches_rust() {
                 "ray {ray} {what}: {g} vs {w}"
             );
         };
-        close(res.r, c[0], "r");
-        close(res.g, c[1], "g");
-        close(res.b, c[2], "b");
-        close(res.opacity, opacity, "opacity");
-        close(res.depth, depth, "depth");
-        close(res.transmittance, t_final, "transmittance");
+        close(res.r, w.color[0], "r");
+        close(res.g, w.color[1], "g");
+        close(res.b, w.color[2], "b");
+        close(res.opacity, w.opacity, "opacity");
+        close(res.depth, w.depth, "depth");
+        close(res.transmittance, w.transmittance, "transmittance");
     }
     assert_eq!(got[0].samples_used, 0);
     assert_eq!(

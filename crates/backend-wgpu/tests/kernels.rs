@@ -1,13 +1,21 @@
 //! Real kernels from `kernels/*.wgsl`, through kernelgen, on the wgpu
-//! device, checked against plain Rust.
+//! device, checked against the `yamata-reference` oracles.
 
 mod common;
 
-use common::{device, download, raw, uniform_f32, upload, words};
+use bytemuck::bytes_of;
+use common::{device, download, raw, uniform_f32, upload};
 use yamata_compute::kernelgen::families::{PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER};
+use yamata_compute::ops::primitives::{AxpyParams, FillParams};
+use yamata_compute::ops::reduce::SumParams;
+use yamata_compute::ops::scan::ScanParams;
+use yamata_compute::ops::volume_render::{RayResult, RenderParams, Sample};
 use yamata_compute::{
     groups_for, Command, Device, Error, Specialization, SubmitOptions, TypedBuffer,
 };
+use yamata_reference::reduce;
+use yamata_reference::scan::{exclusive_scan, scan_blocks, BlockScan, OffsetParams};
+use yamata_reference::volume_render::{forward_rays, RayRange};
 
 fn spec(pairs: &[(&str, f64)]) -> Specialization {
     pairs.iter().map(|(k, v)| (k.to_string(), *v)).collect()
@@ -28,13 +36,13 @@ fn axpy_case(device: &dyn Device, spec: &Specialization, n: usize, groups: u32) 
     let a = -1.75f32;
     let xb = upload(device, &x);
     let yb = upload(device, &y0);
-    let params = words(&[n as u32, a.to_bits()]);
+    let params = AxpyParams { n: n as u32, a };
     run(
         device,
         &[Command::Dispatch {
             kernel: &kernel,
             buffers: &[raw(&xb), raw(&yb)],
-            params: &params,
+            params: bytes_of(&params),
             groups: [groups, 1, 1],
         }],
     );
@@ -87,13 +95,16 @@ fn fill_kernel_writes_every_element() {
         .kernel(&PRIMITIVES, "fill", &Specialization::new())
         .unwrap();
     let out = upload(&*device, &vec![0.0f32; n + 3]);
-    let params = words(&[n as u32, 2.5f32.to_bits()]);
+    let params = FillParams {
+        n: n as u32,
+        value: 2.5,
+    };
     run(
         &*device,
         &[Command::Dispatch {
             kernel: &kernel,
             buffers: &[raw(&out)],
-            params: &params,
+            params: bytes_of(&params),
             groups: [2, 1, 1],
         }],
     );
@@ -108,7 +119,9 @@ fn device_sum(device: &dyn Device, data: &[f32], groups: u32) -> Result<f32, Err
     let input = upload(device, data);
     // Garbage first: the Fill in the submission must clear it.
     let out = upload(device, &[12345.0f32]);
-    let params = words(&[data.len() as u32]);
+    let params = SumParams {
+        n: data.len() as u32,
+    };
     device.submit(
         &[
             Command::Fill {
@@ -120,7 +133,7 @@ fn device_sum(device: &dyn Device, data: &[f32], groups: u32) -> Result<f32, Err
             Command::Dispatch {
                 kernel: &kernel,
                 buffers: &[raw(&input), raw(&out)],
-                params: &params,
+                params: bytes_of(&params),
                 groups: [groups, 1, 1],
             },
         ],
@@ -137,7 +150,7 @@ fn sum_of_small_integers_is_exact() {
     let data: Vec<f32> = (0..100_000u32)
         .map(|i| (i.wrapping_mul(2654435761) >> 30) as f32)
         .collect();
-    let want: f64 = data.iter().map(|&v| f64::from(v)).sum();
+    let want = reduce::sum(&data);
     match device_sum(&*device, &data, 37) {
         Ok(got) => assert_eq!(f64::from(got), want),
         Err(Error::Unsupported { .. }) => assert!(!device.info().caps.float_atomics),
@@ -150,7 +163,9 @@ fn sum_matches_f64_within_the_rounding_bound() {
     let Some(device) = device() else { return };
     let n = 100_000usize;
     let data = uniform_f32(n, 7);
-    let want: f64 = data.iter().map(|&v| f64::from(v)).sum();
+    let reduce::Summation {
+        sum: want, abs_sum, ..
+    } = reduce::summation(&data);
     let groups = 16u32;
     let got = match device_sum(&*device, &data, groups) {
         Ok(v) => f64::from(v),
@@ -167,7 +182,7 @@ fn sum_matches_f64_within_the_rounding_bound() {
     let per_invocation = n.div_ceil(groups as usize * 256) as f64;
     let m = per_invocation + 8.0 + f64::from(groups);
     let u = 2f64.powi(-24);
-    let bound = m * u / (1.0 - m * u) * want;
+    let bound = m * u / (1.0 - m * u) * abs_sum;
     assert!(
         (got - want).abs() <= bound,
         "sum {got} vs {want}: error {} > bound {bound}",
@@ -175,21 +190,6 @@ fn sum_matches_f64_within_the_rounding_bound() {
     );
     // And the bound is tight enough to catch a lost element (mean 0.5).
     assert!(bound < 0.25, "bound {bound} too loose to be a test");
-}
-
-/// Exclusive scan of each `block`-sized block, and the block totals.
-fn scan_reference(data: &[u32], block: usize) -> (Vec<u32>, Vec<u32>) {
-    let mut out = Vec::with_capacity(data.len());
-    let mut sums = Vec::new();
-    for chunk in data.chunks(block) {
-        let mut acc = 0u32;
-        for &v in chunk {
-            out.push(acc);
-            acc = acc.wrapping_add(v);
-        }
-        sums.push(acc);
-    }
-    (out, sums)
 }
 
 fn scan_case(device: &dyn Device, workgroup: u32) {
@@ -212,11 +212,14 @@ fn scan_case(device: &dyn Device, workgroup: u32) {
         &[Command::Dispatch {
             kernel: &kernel,
             buffers: &[raw(&input), raw(&out), raw(&sums)],
-            params: &words(&[n as u32]),
+            params: bytes_of(&ScanParams { n: n as u32 }),
             groups: [blocks as u32, 1, 1],
         }],
     );
-    let (want, want_sums) = scan_reference(&data, block);
+    let BlockScan {
+        scanned: want,
+        block_sums: want_sums,
+    } = scan_blocks(&data, block);
     assert_eq!(
         download(device, &out),
         want,
@@ -268,94 +271,26 @@ fn full_scan_in_one_submission() {
             Command::Dispatch {
                 kernel: &scan,
                 buffers: &[raw(&input), raw(&out), raw(&sums)],
-                params: &words(&[n as u32]),
+                params: bytes_of(&ScanParams { n: n as u32 }),
                 groups: [blocks as u32, 1, 1],
             },
             Command::Dispatch {
                 kernel: &scan,
                 buffers: &[raw(&sums), raw(&offsets), raw(&total)],
-                params: &words(&[blocks as u32]),
+                params: bytes_of(&ScanParams { n: blocks as u32 }),
                 groups: [1, 1, 1],
             },
             Command::Dispatch {
                 kernel: &add,
                 buffers: &[raw(&out), raw(&offsets)],
-                params: &words(&[n as u32]),
+                params: bytes_of(&OffsetParams { n: n as u32 }),
                 groups: [blocks as u32, 1, 1],
             },
         ],
     );
-    let mut want = Vec::with_capacity(n);
-    let mut acc = 0u32;
-    for &v in &data {
-        want.push(acc);
-        acc += v;
-    }
-    assert_eq!(download(&*device, &out), want);
-    assert_eq!(download(&*device, &total), vec![acc]);
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Sample {
-    sigma: f32,
-    r: f32,
-    g: f32,
-    b: f32,
-    delta: f32,
-    t: f32,
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-struct RayResult {
-    r: f32,
-    g: f32,
-    b: f32,
-    opacity: f32,
-    depth: f32,
-    transmittance: f32,
-    samples_used: u32,
-    pad: u32,
-}
-
-/// NeRF eq. 3 in f64, with the kernel's early termination rule.
-fn render_reference(
-    samples: &[Sample],
-    first: usize,
-    count: usize,
-    bg: [f64; 3],
-    min_t: f64,
-) -> ([f64; 6], u32) {
-    let mut t = 1.0f64;
-    let mut c = [0.0f64; 3];
-    let mut depth = 0.0;
-    let mut used = 0;
-    for k in 0..count {
-        let s = samples[first + k];
-        let x = f64::from(s.sigma) * f64::from(s.delta);
-        let w = t * (1.0 - (-x).exp());
-        c[0] += w * f64::from(s.r);
-        c[1] += w * f64::from(s.g);
-        c[2] += w * f64::from(s.b);
-        depth += w * f64::from(s.t);
-        t *= (-x).exp();
-        used = k as u32 + 1;
-        if t < min_t {
-            break;
-        }
-    }
-    (
-        [
-            c[0] + t * bg[0],
-            c[1] + t * bg[1],
-            c[2] + t * bg[2],
-            1.0 - t,
-            depth,
-            t,
-        ],
-        used,
-    )
+    assert_eq!(download(&*device, &out), exclusive_scan(&data));
+    // The total of the whole input, taken as one block.
+    assert_eq!(download(&*device, &total), scan_blocks(&data, n).block_sums);
 }
 
 #[test]
@@ -371,7 +306,10 @@ fn volume_render_forward_matches_rust() {
     let mut q = noise.iter().copied();
     let mut next = || q.next().unwrap();
     for (ray, &count) in counts.iter().enumerate() {
-        rays.push([samples.len() as u32, count as u32]);
+        rays.push(RayRange {
+            first: samples.len() as u32,
+            count: count as u32,
+        });
         let mut t = 0.1f32;
         for k in 0..count {
             let delta = 0.05 + 0.1 * next();
@@ -405,18 +343,31 @@ fn volume_render_forward_matches_rust() {
         &[Command::Dispatch {
             kernel: &kernel,
             buffers: &[raw(&sb), raw(&rb), raw(&bb), raw(&out)],
-            params: &words(&[counts.len() as u32, min_t.to_bits()]),
+            params: bytes_of(&RenderParams {
+                n_rays: counts.len() as u32,
+                min_transmittance: min_t,
+            }),
             groups: [1, 1, 1],
         }],
     );
     let got = download(&*device, &out);
-    for (ray, &count) in counts.iter().enumerate() {
-        let bg = [0, 1, 2].map(|c| f64::from(background[3 * ray + c]));
-        let (want, used) =
-            render_reference(&samples, rays[ray][0] as usize, count, bg, f64::from(min_t));
-        let g = got[ray];
-        assert_eq!(g.samples_used, used, "ray {ray}: samples used");
+    // NeRF eq. 3 in f64, with the kernel's early termination rule.
+    let reference = forward_rays(&samples, &rays, &background, min_t).unwrap();
+    assert_eq!(got.len(), reference.len());
+    for (ray, (g, r)) in got.iter().zip(&reference).enumerate() {
+        assert_eq!(
+            g.samples_used as usize, r.samples_used,
+            "ray {ray}: samples used"
+        );
         let values = [g.r, g.g, g.b, g.opacity, g.depth, g.transmittance];
+        let want = [
+            r.color[0],
+            r.color[1],
+            r.color[2],
+            r.opacity,
+            r.depth,
+            r.transmittance,
+        ];
         for (i, (&v, &w)) in values.iter().zip(&want).enumerate() {
             // f32 with ~30 samples: a few ulp per step, far under 1e-5.
             assert!(

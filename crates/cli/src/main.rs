@@ -1,6 +1,23 @@
 //! `yamata`: instant NeRF on every GPU API.
 
+/// Append a line to a command's output (commands return their output, so
+/// `main` can write it once and treat a closed pipe, as in `| head`, as done).
+macro_rules! outln {
+    ($out:expr, $($arg:tt)*) => {{
+        use std::fmt::Write as _;
+        let _ = writeln!($out, $($arg)*);
+    }};
+}
+macro_rules! outp {
+    ($out:expr, $($arg:tt)*) => {{
+        use std::fmt::Write as _;
+        let _ = write!($out, $($arg)*);
+    }};
+}
+
 mod commands;
+
+use std::io::Write as _;
 
 use std::process::ExitCode;
 
@@ -9,6 +26,10 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "yamata", version, about = "Instant neural radiance fields on Vulkan, wgpu, OpenCL and the CPU")]
 struct Cli {
+    /// Backend for commands that use one device: auto picks the best device
+    /// and falls through past backends whose driver is missing.
+    #[arg(long, global = true, env = "YAMATA_BACKEND", value_parser = clap::value_parser!(yamata::BackendChoice))]
+    backend: Option<yamata::BackendChoice>,
     #[command(subcommand)]
     command: Command,
 }
@@ -24,6 +45,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Mesa's Vulkan device-select layer prints "XDG_RUNTIME_DIR is invalid"
+    // on every start without one (DESIGN.md section 2); it only reorders
+    // devices, which `--backend` does for us. Set before any thread exists.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() && std::env::var_os("NODEVICE_SELECT").is_none() {
+        std::env::set_var("NODEVICE_SELECT", "1");
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("YAMATA_LOG")
@@ -33,12 +60,22 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Devices(a) => commands::devices::run(a),
+        Command::Devices(a) => commands::devices::run(a, cli.backend),
         Command::Kernels(a) => commands::kernels::run(a),
-        Command::Conformance(a) => commands::conformance::run(a),
+        Command::Conformance(a) => commands::conformance::run(a, cli.backend),
     };
     match result {
-        Ok(code) => code,
+        Ok((output, code)) => {
+            let mut stdout = std::io::stdout().lock();
+            match stdout.write_all(output.as_bytes()).and_then(|()| stdout.flush()) {
+                Ok(()) => code,
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => code,
+                Err(e) => {
+                    eprintln!("error: writing the output: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

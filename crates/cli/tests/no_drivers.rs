@@ -43,6 +43,8 @@ fn devices_explains_every_missing_backend_and_keeps_the_cpu() {
     let opencl = line("opencl");
     assert!(opencl.contains("unavailable") && opencl.contains("pocl-opencl-icd"), "{opencl}");
     assert!(line("cpu").contains("yamata reference"), "{stdout}");
+    // auto fell through every missing backend to the reference.
+    assert!(line("selected").contains("selected (auto): cpu"), "{stdout}");
 }
 
 #[test]
@@ -50,20 +52,46 @@ fn devices_json_marks_missing_backends_unavailable() {
     let out = without_drivers(&["devices", "--json"]);
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
-    let list = v.as_array().expect("an array of backends");
+    let list = v["backends"].as_array().expect("an array of backends");
     let by = |name: &str| list.iter().find(|b| b["backend"] == name).cloned().unwrap_or_default();
     for b in ["vulkan", "wgpu", "opencl"] {
         assert_eq!(by(b)["available"], false, "{b}: {}", by(b));
         assert!(by(b)["reason"].as_str().is_some_and(|r| !r.is_empty()));
     }
     assert_eq!(by("cpu")["available"], true);
+    assert_eq!(v["selected"]["backend"], "cpu");
 }
 
 #[test]
 fn auto_falls_through_to_the_cpu_reference() {
-    // Nothing but the reference is left; the suite must still run on it.
-    let out = without_drivers(&["conformance", "--backend", "cpu", "--filter", "primitives"]);
+    // Nothing but the reference is left: `auto` runs the suite on it.
+    let out = without_drivers(&["conformance", "--backend", "auto", "--filter", "primitives"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("primitives.axpy") && stdout.contains(" cpu "), "{stdout}");
+}
+
+#[test]
+fn an_explicit_backend_without_its_driver_is_a_clear_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_yamata"))
+        .args(["conformance", "--filter", "primitives"])
+        .env("YAMATA_BACKEND", "vulkan")
+        .env("YAMATA_VULKAN_LIBRARY", "/nonexistent/libvulkan.so.1")
+        .output()
+        .expect("the yamata binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("libvulkan.so.1") && stderr.contains("apt-get install") && !stderr.contains("panicked"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+}
+
+#[test]
+fn an_unknown_backend_name_is_rejected() {
+    let out = Command::new(env!("CARGO_BIN_EXE_yamata"))
+        .args(["devices", "--backend", "metal"])
+        .output()
+        .expect("the yamata binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("unknown backend `metal`"), "{stderr}");
 }

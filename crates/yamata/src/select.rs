@@ -88,10 +88,10 @@ pub fn probe_all() -> Vec<BackendStatus> {
 }
 
 /// How much `auto` prefers a device: real GPUs first (discrete, then
-/// integrated), native APIs before portability layers; among devices that
-/// run on the CPU (lavapipe, PoCL), OpenCL first: it was measured ~16x faster
-/// than lavapipe on the same machine (DESIGN.md section 2). The plain-Rust
-/// reference is the last resort.
+/// integrated), and on them Vulkan, then wgpu, then OpenCL; among devices
+/// that run on the CPU (lavapipe, PoCL), OpenCL first: it was measured ~16x
+/// faster than lavapipe on the same machine (DESIGN.md section 2). The
+/// plain-Rust reference is the last resort.
 fn preference(device: &dyn Device) -> u32 {
     let info = device.info();
     let kind = match info.device_type {
@@ -100,12 +100,11 @@ fn preference(device: &dyn Device) -> u32 {
         DeviceType::VirtualGpu | DeviceType::Other => 200,
         DeviceType::Cpu => 100,
     };
-    let api = match (info.backend, info.device_type) {
+    let api = match (info.backend, info.device_type == DeviceType::Cpu) {
         (BackendKind::Cpu, _) => return 0,
-        (BackendKind::OpenCl, DeviceType::Cpu) => 30,
-        (BackendKind::Vulkan, _) => 30,
+        (BackendKind::OpenCl, true) | (BackendKind::Vulkan, false) => 30,
         (BackendKind::Wgpu, _) => 20,
-        (BackendKind::OpenCl, _) => 10,
+        (BackendKind::Vulkan, true) | (BackendKind::OpenCl, false) => 10,
     };
     kind + api
 }

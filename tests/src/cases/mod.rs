@@ -100,9 +100,14 @@ pub fn open_devices(backends: &[BackendKind]) -> (Vec<Arc<dyn Device>>, Vec<Unav
 /// The whole suite over the given backends (all when empty).
 pub fn run_all(backends: &[BackendKind], filter: Option<&str>) -> Report {
     let (devices, unavailable) = open_devices(backends);
+    run_on(&devices, unavailable, filter)
+}
+
+/// The suite on the given devices.
+pub fn run_on(devices: &[Arc<dyn Device>], unavailable: Vec<Unavailable>, filter: Option<&str>) -> Report {
     let mut rows = Vec::new();
     for case in CASES.iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))) {
-        for d in &devices {
+        for d in devices {
             rows.extend(run_case(case, d.as_ref()));
         }
     }

@@ -1,26 +1,33 @@
 use std::process::ExitCode;
 
-use yamata::BackendKind;
+use yamata::BackendChoice;
+use yamata_conformance::cases;
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
-    /// Only these backends (repeatable; default: every backend).
-    #[arg(long = "backend", value_parser = clap::value_parser!(BackendKind))]
-    backends: Vec<BackendKind>,
     /// Only cases whose name contains this.
     #[arg(long)]
     filter: Option<String>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let report = yamata_conformance::cases::run_all(&args.backends, args.filter.as_deref());
+/// Without `--backend` (or `YAMATA_BACKEND`), every backend; with it, the
+/// one device that choice selects (`auto`: the best available).
+pub fn run(args: Args, backend: Option<BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    let mut out = String::new();
+    let report = match backend {
+        None => cases::run_all(&[], args.filter.as_deref()),
+        Some(choice) => {
+            let device = yamata::select(choice)?;
+            cases::run_on(&[device], Vec::new(), args.filter.as_deref())
+        }
+    };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!(out, "{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", report.table());
+        outp!(out, "{}", report.table());
     }
-    Ok(if report.passed() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok((out, if report.passed() { ExitCode::SUCCESS } else { ExitCode::FAILURE }))
 }

@@ -33,10 +33,12 @@ fn yes(b: bool) -> &'static str {
     if b { "yes" } else { "no" }
 }
 
-pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    let mut out = String::new();
+    let choice = backend.unwrap_or(yamata::BackendChoice::Auto);
     let statuses = yamata::probe_all();
     if args.json {
-        let out: Vec<_> = statuses
+        let backends: Vec<_> = statuses
             .iter()
             .map(|s| match &s.devices {
                 Ok(ds) => json!({
@@ -54,19 +56,23 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 }),
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(ExitCode::SUCCESS);
+        let selected = match yamata::select(choice) {
+            Ok(d) => json!({ "choice": choice.to_string(), "backend": d.info().backend.to_string(), "device": d.info().name }),
+            Err(e) => json!({ "choice": choice.to_string(), "error": e.to_string() }),
+        };
+        outln!(out, "{}", serde_json::to_string_pretty(&json!({ "backends": backends, "selected": selected }))?);
+        return Ok((out, ExitCode::SUCCESS));
     }
     for s in &statuses {
         match &s.devices {
-            Err(e) => println!("{:<7} unavailable: {e}", s.backend.to_string()),
-            Ok(ds) if ds.is_empty() => println!("{:<7} no devices", s.backend.to_string()),
+            Err(e) => outln!(out, "{:<7} unavailable: {e}", s.backend.to_string()),
+            Ok(ds) if ds.is_empty() => outln!(out, "{:<7} no devices", s.backend.to_string()),
             Ok(ds) => {
                 for d in ds {
                     let i = d.info();
                     let c = &i.caps;
-                    println!("{:<7} {} ({}, {})", s.backend.to_string(), i.name, i.device_type, i.driver);
-                    println!(
+                    outln!(out, "{:<7} {} ({}, {})", s.backend.to_string(), i.name, i.device_type, i.driver);
+                    outln!(out, 
                         "        subgroup {}, workgroup <= {} invocations {:?}, {} KiB shared, buffers <= {} MiB",
                         c.subgroup_size.map_or("n/a".to_string(), |v| v.to_string()),
                         c.max_workgroup_invocations,
@@ -74,7 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         c.shared_memory_bytes / 1024,
                         c.max_buffer_bytes >> 20
                     );
-                    println!(
+                    outln!(out, 
                         "        float atomics {}, f16 {}, cooperative matrix {}, timestamps {}",
                         yes(c.float_atomics),
                         yes(c.f16),
@@ -85,5 +91,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    Ok(ExitCode::SUCCESS)
+    match yamata::select(choice) {
+        Ok(d) => outln!(out, "\nselected ({choice}): {} {}", d.info().backend, d.info().name),
+        Err(e) => outln!(out, "\nselected ({choice}): none: {e}"),
+    }
+    Ok((out, ExitCode::SUCCESS))
 }

@@ -34,13 +34,14 @@ fn parse_override(s: &str) -> Result<(String, f64), String> {
     Ok((k.to_string(), v))
 }
 
-pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
+    let mut out = String::new();
     let Some(name) = args.name else {
         for f in families::ALL {
             let fam = yamata_kernelgen::compile(f, &Specialization::new())?;
-            println!("{:<16} {}", f.family, fam.entry_points().join(", "));
+            outln!(out, "{:<16} {}", f.family, fam.entry_points().join(", "));
         }
-        return Ok(ExitCode::SUCCESS);
+        return Ok((out, ExitCode::SUCCESS));
     };
     let source = families::by_name(&name)?;
     let spec: Specialization = args.overrides.into_iter().collect();
@@ -56,18 +57,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Target::Wgsl => {
             if !spec.is_empty() {
                 let s: Vec<_> = spec.iter().map(|(k, v)| format!("{k}={v}")).collect();
-                println!("// pipeline constants: {}", s.join(", "));
+                outln!(out, "// pipeline constants: {}", s.join(", "));
             }
-            print!("{}", fam.wgsl());
+            outp!(out, "{}", fam.wgsl());
         }
-        Target::Opencl => print!("{}", fam.opencl()?.source),
+        Target::Opencl => outp!(out, "{}", fam.opencl()?.source),
         Target::Spirv => {
             for e in &entries {
                 let words = fam.spirv(e, SpirvOptions::default()).with_context(|| format!("entry `{e}`"))?;
                 if words.len() < 5 {
                     bail!("entry `{e}`: SPIR-V module is truncated");
                 }
-                println!(
+                outln!(out, 
                     "; SPIR-V {}.{} for {name}::{e}: {} words, id bound {}",
                     (words[1] >> 16) & 0xff,
                     (words[1] >> 8) & 0xff,
@@ -76,10 +77,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 );
                 for chunk in words.chunks(8) {
                     let line: Vec<String> = chunk.iter().map(|w| format!("{w:08x}")).collect();
-                    println!("{}", line.join(" "));
+                    outln!(out, "{}", line.join(" "));
                 }
             }
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok((out, ExitCode::SUCCESS))
 }
