@@ -10,7 +10,10 @@ const SAMPLES_PER_RAY: usize = 64;
 
 /// A deterministic, varied batch: densities that let most rays march to the
 /// end (so the work is the full 64 samples), colors in [0, 1].
-fn inputs() -> (Vec<Sample>, Vec<[u32; 2]>, Vec<f32>, Vec<[f32; 4]>) {
+/// Samples, ray ranges, backgrounds and output gradients.
+type Inputs = (Vec<Sample>, Vec<[u32; 2]>, Vec<f32>, Vec<[f32; 4]>);
+
+fn inputs() -> Inputs {
     let mut state = 0x2545_f491_4f6c_dd1du64;
     let mut next = move || {
         state ^= state << 13;

@@ -87,8 +87,8 @@ impl Report {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{:<40} {:<8} {:>9} {:>11} {:>11} {:>11} {:>9}  {}",
-            "kernel", "backend", "elements", "max abs err", "max rel err", "bound", "err/bound", "pass"
+            "{:<40} {:<8} {:>9} {:>11} {:>11} {:>11} {:>9}  pass",
+            "kernel", "backend", "elements", "max abs err", "max rel err", "bound", "err/bound"
         );
         for r in &self.rows {
             let _ = writeln!(

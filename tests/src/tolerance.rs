@@ -7,6 +7,7 @@
 //! - one rounded operation: |fl(a op b) - a op b| <= u |a op b|;
 //! - a sum evaluated as a tree of depth k: |error| <= k u sum|x_i|;
 //! - a product of k rounded factors: relative error <= k u.
+//!
 //! Transcendentals: OpenCL C guarantees exp to 3 ulp; Vulkan's SPIR-V
 //! precision table allows 3 + 2|x| ulp. We use the Vulkan bound everywhere,
 //! i.e. 2 (3 + 2|x|) u, and cap |x| at 20 in it: beyond that exp(-x) < 3e-9,

@@ -157,7 +157,7 @@ impl Device for OpenClDevice {
     }
 
     fn alloc(&self, bytes: u64) -> Result<Buffer> {
-        if bytes == 0 || bytes % 4 != 0 {
+        if bytes == 0 || !bytes.is_multiple_of(4) {
             return Err(Error::BufferRange(format!(
                 "allocation of {bytes} bytes: must be a non-zero multiple of 4"
             )));

@@ -49,7 +49,7 @@ pub(crate) fn int(what: &str, bytes: &[u8]) -> Result<i32> {
 /// An array of `size_t`.
 pub(crate) fn sizes(what: &str, bytes: &[u8]) -> Result<Vec<u64>> {
     let width = std::mem::size_of::<usize>();
-    if bytes.len() % width != 0 {
+    if !bytes.len().is_multiple_of(width) {
         return Err(short(
             what,
             bytes.len(),

@@ -39,7 +39,7 @@ impl Buffer {
                 self.size
             )));
         }
-        if offset % 4 != 0 || len % 4 != 0 {
+        if !offset.is_multiple_of(4) || !len.is_multiple_of(4) {
             return Err(Error::BufferRange(format!(
                 "offset {offset} and length {len} must be multiples of 4"
             )));
@@ -69,7 +69,7 @@ impl<T: bytemuck::Pod> Clone for TypedBuffer<T> {
 impl<T: bytemuck::Pod> TypedBuffer<T> {
     fn bytes_for(len: usize) -> Result<u64> {
         let elem = std::mem::size_of::<T>();
-        if elem % 4 != 0 {
+        if !elem.is_multiple_of(4) {
             return Err(Error::BufferRange(format!(
                 "element size {elem} is not a multiple of 4 bytes"
             )));

@@ -80,6 +80,7 @@ pub fn validate_command(cmd: &Command<'_>, caps: &Capabilities) -> Result<()> {
                     params.len()
                 )));
             }
+            #[allow(clippy::needless_range_loop)] // three parallel arrays
             for axis in 0..3 {
                 if groups[axis] == 0 || groups[axis] > caps.max_workgroups[axis] {
                     return Err(bad(format!(

@@ -277,6 +277,7 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     // (over the samples the device used), on the first rays: this checks the
     // analytic formula itself, not only its f32 evaluation.
     let (mut got, mut want, mut bound) = (Vec::new(), Vec::new(), Vec::new());
+    #[allow(clippy::needless_range_loop)] // i indexes rays, results and grads
     for i in 0..64.min(rays.len()) {
         let samples: Vec<SampleF64> = rays.ray(i).iter().map(|&s| SampleF64::from(s)).collect();
         let bg = rays.background(i).map(f64::from);
