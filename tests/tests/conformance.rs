@@ -40,6 +40,27 @@ macro_rules! conformance {
             #[test] fn volume_render_backward() { run($kind, "volume_render.backward") }
             #[test] fn volume_render_stress() { run($kind, "volume_render.stress") }
             #[test] fn volume_render_non_finite() { run($kind, "volume_render.non_finite") }
+            #[test] fn spherical_harmonics_encode() { run($kind, "spherical_harmonics.encode") }
+            #[test] fn spherical_harmonics_stress() { run($kind, "spherical_harmonics.stress") }
+            #[test] fn loss_l2() { run($kind, "loss.l2") }
+            #[test] fn loss_huber() { run($kind, "loss.huber") }
+            #[test] fn loss_gradient_fd() { run($kind, "loss.gradient_fd") }
+            #[test] fn loss_stress() { run($kind, "loss.stress") }
+            #[test] fn adam_step() { run($kind, "adam.step") }
+            #[test] fn adam_multi_step() { run($kind, "adam.multi_step") }
+            #[test] fn adam_stress() { run($kind, "adam.stress") }
+            #[test] fn hash_grid_levels() { run($kind, "hash_grid.levels") }
+            #[test] fn hash_grid_forward() { run($kind, "hash_grid.forward") }
+            #[test] fn hash_grid_backward() { run($kind, "hash_grid.backward") }
+            #[test] fn hash_grid_finite_difference() { run($kind, "hash_grid.finite_difference") }
+            #[test] fn hash_grid_stress() { run($kind, "hash_grid.stress") }
+            #[test] fn hash_grid_non_finite() { run($kind, "hash_grid.non_finite") }
+            #[test] fn mlp_forward() { run($kind, "mlp.forward") }
+            #[test] fn mlp_backward() { run($kind, "mlp.backward") }
+            #[test] fn mlp_finite_difference() { run($kind, "mlp.finite_difference") }
+            #[test] fn mlp_stress() { run($kind, "mlp.stress") }
+            #[test] fn network_glue() { run($kind, "network.glue") }
+            #[test] fn network_fit_batch() { run($kind, "network.fit_batch") }
         }
     )*};
 }
@@ -63,6 +84,27 @@ fn every_case_is_tested_per_backend() {
         "volume_render.backward",
         "volume_render.stress",
         "volume_render.non_finite",
+        "spherical_harmonics.encode",
+        "spherical_harmonics.stress",
+        "loss.l2",
+        "loss.huber",
+        "loss.gradient_fd",
+        "loss.stress",
+        "adam.step",
+        "adam.multi_step",
+        "adam.stress",
+        "hash_grid.levels",
+        "hash_grid.forward",
+        "hash_grid.backward",
+        "hash_grid.finite_difference",
+        "hash_grid.stress",
+        "hash_grid.non_finite",
+        "mlp.forward",
+        "mlp.backward",
+        "mlp.finite_difference",
+        "mlp.stress",
+        "network.glue",
+        "network.fit_batch",
     ];
     let registered: Vec<_> = cases::CASES.iter().map(|c| c.name).collect();
     assert_eq!(registered, tested);

@@ -138,7 +138,7 @@ impl BuiltProgram {
         let args = plan_arguments(&interface, &declared.args)
             .map_err(|why| self.mismatch(&full_name, why))?;
 
-        let c_name = CString::new(interface.entry.as_str())
+        let c_name = CString::new(declared.function.as_str())
             .map_err(|_| self.mismatch(&full_name, "entry name contains NUL".into()))?;
         let kernel = KernelObject::from_raw(
             cl3::kernel::create_kernel(self.program.raw(), &c_name).cl("clCreateKernel")?,

@@ -30,6 +30,7 @@ fn program(source: &str, kernels: &[(&str, Vec<OpenClArg>)]) -> OpenClProgram {
             .iter()
             .map(|(entry, args)| OpenClKernel {
                 entry: entry.to_string(),
+                function: entry.to_string(),
                 args: args.clone(),
             })
             .collect(),

@@ -476,3 +476,21 @@ fn volume_render_backward_matches_f64() {
         }
     }
 }
+
+#[test]
+fn entry_named_like_an_opencl_builtin_runs() {
+    // `step` is an OpenCL C built-in, so the writer names the `__kernel`
+    // `step_`; the backend must create it by that name.
+    let Some(d) = device() else { return };
+    const SOURCE: yamata_kernelgen::KernelSource = yamata_kernelgen::KernelSource {
+        family: "probe_step",
+        wgsl: "@group(0) @binding(0) var<storage, read_write> out: array<f32>;\n\
+               @compute @workgroup_size(4)\n\
+               fn step(@builtin(global_invocation_id) gid: vec3<u32>) { out[gid.x] = f32(gid.x) + 0.5; }\n",
+    };
+    let kernel = d.kernel(&SOURCE, "step", &Specialization::new()).unwrap();
+    let out = d.alloc(4 * 8).unwrap();
+    run(&*d, &[Command::Dispatch { kernel: &kernel, buffers: &[&out], params: &[], groups: [2, 1, 1] }]);
+    let got: Vec<f32> = download(&*d, &out);
+    assert_eq!(got, (0..8).map(|i| i as f32 + 0.5).collect::<Vec<_>>());
+}

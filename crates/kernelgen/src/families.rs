@@ -23,9 +23,16 @@ family!(PRIMITIVES, "primitives");
 family!(REDUCE, "reduce");
 family!(SCAN, "scan");
 family!(VOLUME_RENDER, "volume_render");
+family!(HASH_GRID, "hash_grid");
+family!(SPHERICAL_HARMONICS, "spherical_harmonics");
+family!(MLP, "mlp");
+family!(LOSS, "loss");
+family!(ADAM, "adam");
+family!(NETWORK, "network");
 
 /// Every kernel family, for listing, snapshot tests and `yamata kernels`.
-pub const ALL: &[KernelSource] = &[PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER];
+pub const ALL: &[KernelSource] =
+    &[PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER, HASH_GRID, SPHERICAL_HARMONICS, MLP, LOSS, ADAM, NETWORK];
 
 /// Look a family up by name.
 pub fn by_name(name: &str) -> crate::Result<KernelSource> {

@@ -66,3 +66,19 @@ fn helpers_receive_the_globals_they_use() {
     assert!(c.contains(", data, data_len, scratch)"), "{c}");
     assert!(c.contains("convert_float(data_len)"), "{c}");
 }
+
+#[test]
+fn entry_points_named_like_opencl_builtins_get_a_legal_kernel_name() {
+    // `step` is an OpenCL C built-in: the `__kernel` is renamed, and the
+    // program says so (backends create the kernel by `function`).
+    let src = KernelSource {
+        family: "probe",
+        wgsl: "@group(0) @binding(0) var<storage, read_write> out: array<f32>;\n\
+               @compute @workgroup_size(1)\n\
+               fn step() { out[0] = 1.0; }\n",
+    };
+    let program = compile(&src, &Specialization::new()).unwrap().opencl().unwrap();
+    let k = program.kernel("step").expect("the entry point is still found by its WGSL name");
+    assert_ne!(k.function, "step");
+    assert!(program.source.contains(&format!("void {}(", k.function)), "{}", program.source);
+}

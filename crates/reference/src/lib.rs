@@ -18,10 +18,16 @@
 //!
 //! The oracle is not a fast path: it is written to be obviously right.
 
+pub mod adam;
 pub mod cpu;
+pub mod hash_grid;
+pub mod mlp;
+pub mod network;
+pub mod loss;
 pub mod primitives;
 pub mod reduce;
 pub mod scan;
+pub mod spherical_harmonics;
 pub mod volume_render;
 
 use std::sync::Arc;

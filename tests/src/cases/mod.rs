@@ -1,9 +1,15 @@
 //! The cases: one per kernel (or per property of a kernel), each run on one
 //! device and compared with the reference.
 
+mod adam;
+mod hash_grid;
+mod loss;
+mod mlp;
+pub mod network;
 mod primitives;
 mod reduce;
 mod scan;
+mod spherical_harmonics;
 mod volume_render;
 
 use std::sync::Arc;
@@ -49,6 +55,27 @@ pub const CASES: &[Case] = &[
     Case { name: "volume_render.backward", run: volume_render::backward },
     Case { name: "volume_render.stress", run: volume_render::stress },
     Case { name: "volume_render.non_finite", run: volume_render::non_finite },
+    Case { name: "spherical_harmonics.encode", run: spherical_harmonics::encode },
+    Case { name: "spherical_harmonics.stress", run: spherical_harmonics::stress },
+    Case { name: "loss.l2", run: loss::l2 },
+    Case { name: "loss.huber", run: loss::huber },
+    Case { name: "loss.gradient_fd", run: loss::gradient_fd },
+    Case { name: "loss.stress", run: loss::stress },
+    Case { name: "adam.step", run: adam::step },
+    Case { name: "adam.multi_step", run: adam::multi_step },
+    Case { name: "adam.stress", run: adam::stress },
+    Case { name: "hash_grid.levels", run: hash_grid::levels },
+    Case { name: "hash_grid.forward", run: hash_grid::forward },
+    Case { name: "hash_grid.backward", run: hash_grid::backward },
+    Case { name: "hash_grid.finite_difference", run: hash_grid::finite_differences },
+    Case { name: "hash_grid.stress", run: hash_grid::stress },
+    Case { name: "hash_grid.non_finite", run: hash_grid::non_finite },
+    Case { name: "mlp.forward", run: mlp::forward },
+    Case { name: "mlp.backward", run: mlp::backward },
+    Case { name: "mlp.finite_difference", run: mlp::finite_differences },
+    Case { name: "mlp.stress", run: mlp::stress },
+    Case { name: "network.glue", run: network::glue },
+    Case { name: "network.fit_batch", run: network::fit_batch },
 ];
 
 pub fn case(name: &str) -> Option<&'static Case> {

@@ -19,8 +19,13 @@ pub struct OpenClProgram {
 /// One `__kernel` of an [`OpenClProgram`].
 #[derive(Clone, Debug)]
 pub struct OpenClKernel {
-    /// Entry point name; also the `__kernel` function's name.
+    /// Entry point name (what [`OpenClProgram::kernel`] looks up).
     pub entry: String,
+    /// The `__kernel` function's name in the source, for `clCreateKernel`:
+    /// the entry point's name unless that is reserved in OpenCL C (a C
+    /// keyword or a built-in such as `step` or `main`), which the writer's
+    /// namer changes (`step_`).
+    pub function: String,
     /// Arguments in order (see [`OpenClArg`]).
     pub args: Vec<OpenClArg>,
 }

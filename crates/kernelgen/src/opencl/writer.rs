@@ -840,7 +840,7 @@ impl<'a> Writer<'a> {
         self.write_locals(&mut ctx)?;
         self.write_block(&mut ctx, &ep.function.body)?;
         self.out.push_str("}\n\n");
-        Ok(OpenClKernel { entry: ep.name.clone(), args })
+        Ok(OpenClKernel { entry: ep.name.clone(), function: kname, args })
     }
 
     fn builtin(&self, b: naga::BuiltIn, entry: &str) -> Result<String> {

@@ -23,9 +23,15 @@
 //! writes its `block_sums` entry, zero past `n`), and is reproduced.
 
 use yamata_compute::kernelgen::BindingKind;
-use yamata_compute::{Buffer, EntryInterface, Error, KernelHandle, Result};
+use yamata_compute::{Buffer, EntryInterface, Error, KernelHandle, Result, Specialization};
 
+use super::hash_grid_entries::{self, HashGridPlan};
+use super::network_entries::{self, GlueParams, GluePlan};
 use super::memory::Bindings;
+use super::sh_loss_adam_entries::{self, ShLossAdamPlan};
+use super::mlp_entries::{self, MlpPlan};
+use crate::hash_grid::EncodeParams;
+use crate::mlp::MlpParams;
 use crate::primitives::{self, AxpyParams, FillParams};
 use crate::reduce::{self, SumParams};
 use crate::scan::{self, OffsetParams, ScanParams};
@@ -44,6 +50,19 @@ pub(crate) enum Entry {
     AddBlockOffsets,
     RenderForward,
     RenderBackward,
+    ShEncode,
+    Loss,
+    AdamStep,
+    MlpForward,
+    MlpForwardNaive,
+    MlpBackward,
+    MlpBackwardNaive,
+    MlpReduceSlices,
+    HashForward,
+    HashBackward,
+    HashBackwardAtomic,
+    GlueForward,
+    GlueBackward,
 }
 
 use BindingKind::{StorageRead as R, StorageReadWrite as RW};
@@ -58,6 +77,19 @@ impl Entry {
             ("scan", "add_block_offsets") => Entry::AddBlockOffsets,
             ("volume_render", "forward") => Entry::RenderForward,
             ("volume_render", "backward") => Entry::RenderBackward,
+            ("spherical_harmonics", "encode") => Entry::ShEncode,
+            ("loss", "loss") => Entry::Loss,
+            ("adam", "update") => Entry::AdamStep,
+            ("mlp", "forward") => Entry::MlpForward,
+            ("mlp", "forward_naive") => Entry::MlpForwardNaive,
+            ("mlp", "backward") => Entry::MlpBackward,
+            ("mlp", "backward_naive") => Entry::MlpBackwardNaive,
+            ("mlp", "reduce_slices") => Entry::MlpReduceSlices,
+            ("hash_grid", "forward") => Entry::HashForward,
+            ("hash_grid", "backward") => Entry::HashBackward,
+            ("hash_grid", "backward_atomic") => Entry::HashBackwardAtomic,
+            ("network", "forward") => Entry::GlueForward,
+            ("network", "backward") => Entry::GlueBackward,
             _ => return None,
         })
     }
@@ -67,6 +99,27 @@ impl Entry {
     fn expected(self) -> (&'static [(BindingKind, u32)], usize) {
         use std::mem::size_of;
         match self {
+            Entry::MlpForward | Entry::MlpForwardNaive => {
+                (&[(R, 4), (R, 4), (RW, 4), (RW, 4)], size_of::<MlpParams>())
+            }
+            Entry::MlpBackward | Entry::MlpBackwardNaive => (
+                &[(R, 4), (R, 4), (R, 4), (R, 4), (RW, 4), (RW, 4)],
+                size_of::<MlpParams>(),
+            ),
+            Entry::MlpReduceSlices => (&[(R, 4), (RW, 4)], size_of::<MlpParams>()),
+            // positions, levels, table (forward) or encoding gradients
+            // (backward), encodings (forward) or the gradient table (backward).
+            Entry::HashForward | Entry::HashBackward | Entry::HashBackwardAtomic => {
+                (&[(R, 4), (R, 16), (R, 4), (RW, 4)], size_of::<EncodeParams>())
+            }
+            Entry::GlueForward => (&[(R, 4), (R, 4), (RW, 4), (RW, 4)], size_of::<GlueParams>()),
+            Entry::GlueBackward => (&[(R, 4), (R, 4), (R, 4), (RW, 4)], size_of::<GlueParams>()),
+            Entry::ShEncode => (&[(R, 4), (RW, 4)], size_of::<crate::spherical_harmonics::ShParams>()),
+            Entry::Loss => (
+                &[(R, 4), (R, 4), (R, 4), (RW, 4), (RW, 4)],
+                size_of::<crate::loss::LossParams>(),
+            ),
+            Entry::AdamStep => (&[(RW, 4), (RW, 4), (RW, 4), (RW, 4)], size_of::<crate::adam::AdamParams>()),
             Entry::Fill => (&[(RW, 4)], size_of::<FillParams>()),
             Entry::Axpy => (&[(R, 4), (RW, 4)], size_of::<AxpyParams>()),
             Entry::Sum => (&[(R, 4), (RW, 4)], size_of::<SumParams>()),
@@ -115,6 +168,9 @@ pub(crate) struct CpuKernel {
     /// The [`super::CpuDevice`] that built it.
     pub(crate) device: u64,
     pub(crate) entry: Entry,
+    /// The override values it was built with (as given: overrides not named
+    /// keep the source's default), for entries whose contract depends on them.
+    pub(crate) spec: Specialization,
 }
 
 impl KernelHandle for CpuKernel {
@@ -154,6 +210,14 @@ pub(crate) enum Plan {
     RenderBackward {
         n_rays: usize,
     },
+    /// `kernels/{spherical_harmonics,loss,adam}.wgsl` (see `sh_loss_adam_entries`).
+    ShLossAdam(ShLossAdamPlan),
+    /// `kernels/mlp.wgsl` (see `mlp_entries`).
+    Mlp(MlpPlan),
+    /// `kernels/hash_grid.wgsl` (see `hash_grid_entries`).
+    HashGrid(HashGridPlan),
+    /// `kernels/network.wgsl` (see `network_entries`).
+    Glue(GluePlan),
 }
 
 /// Elements of `stride` bytes in a buffer.
@@ -167,6 +231,7 @@ pub(crate) fn plan(
     entry: Entry,
     kernel: &str,
     iface: &EntryInterface,
+    spec: &Specialization,
     buffers: &[&Buffer],
     params: &[u8],
     groups: [u32; 3],
@@ -222,6 +287,32 @@ pub(crate) fn plan(
     };
     let block = iface.invocations() as usize;
     Ok(match entry {
+        Entry::ShEncode | Entry::Loss | Entry::AdamStep => {
+            one_dimensional()?;
+            Plan::ShLossAdam(sh_loss_adam_entries::plan(entry, params, block, &fits, &bad)?)
+        }
+        Entry::MlpForward
+        | Entry::MlpForwardNaive
+        | Entry::MlpBackward
+        | Entry::MlpBackwardNaive
+        | Entry::MlpReduceSlices => {
+            one_dimensional()?;
+            let p: MlpParams =
+                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("MlpParams"))?;
+            Plan::Mlp(mlp_entries::plan(entry, &p, spec, groups, block, &fits, &bad)?)
+        }
+        Entry::GlueForward | Entry::GlueBackward => {
+            one_dimensional()?;
+            let p: GlueParams =
+                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("GlueParams"))?;
+            Plan::Glue(network_entries::plan(entry, &p, spec, &fits)?)
+        }
+        Entry::HashForward | Entry::HashBackward | Entry::HashBackwardAtomic => {
+            one_dimensional()?;
+            let p: EncodeParams =
+                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("EncodeParams"))?;
+            Plan::HashGrid(hash_grid_entries::plan(entry, &p, spec, &fits, &bad)?)
+        }
         Entry::Fill => {
             one_dimensional()?;
             let p: FillParams =
@@ -343,6 +434,10 @@ impl Plan {
             reason: e.0,
         };
         match self {
+            Plan::Mlp(p) => p.run(kernel, b)?,
+            Plan::HashGrid(p) => p.run(kernel, b)?,
+            Plan::Glue(p) => p.run(kernel, b)?,
+            Plan::ShLossAdam(p) => p.run(kernel, b)?,
             Plan::Fill { n, value } => {
                 primitives::fill(prefix_mut(b.write::<f32>(0)?, n, kernel)?, value);
             }

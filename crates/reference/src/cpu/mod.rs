@@ -11,7 +11,11 @@
 //! host wall-clock time of each command.
 
 mod entries;
+mod hash_grid_entries;
+mod network_entries;
 mod memory;
+mod sh_loss_adam_entries;
+mod mlp_entries;
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -155,6 +159,7 @@ impl CpuDevice {
                     cpu.entry,
                     &name,
                     kernel.interface(),
+                    &cpu.spec,
                     buffers,
                     params,
                     groups,
@@ -321,6 +326,7 @@ impl Device for CpuDevice {
             Arc::new(CpuKernel {
                 device: self.id,
                 entry: implementation,
+                spec: spec.clone(),
             }),
             iface,
         );

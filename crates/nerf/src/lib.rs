@@ -1,0 +1,8 @@
+//! `nerf`: the radiance field. Speaks only the `compute` device API, so it
+//! runs on every backend.
+//!
+//! [`model`]: the learnable part of instant NeRF as separate components
+//! configured by JSON in the style of tiny-cuda-nn: encodings (hash grid,
+//! spherical harmonics), networks (fully fused MLP), losses and optimizers.
+
+pub mod model;

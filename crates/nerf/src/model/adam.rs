@@ -1,0 +1,399 @@
+//! Adam, fused on the device (`kernels/adam.wgsl`): one dispatch per
+//! parameter group per step reads params, grads and both moments, writes the
+//! updated three and clears the gradients for the next step.
+//!
+//! Per element at step t = 1, 2, ... (tiny-cuda-nn's `adam_step`):
+//!
+//! ```text
+//! g  = grad + l2_reg p                          (groups with `l2_reg: true`: MLP weights)
+//! m  = beta1 m + (1 - beta1) g
+//! v  = beta2 v + (1 - beta2) g^2
+//! p -= lr_t m / (sqrt(v) + eps),   lr_t = lr sqrt(1 - beta2^t) / (1 - beta1^t)
+//! ```
+//!
+//! - The bias correction is folded into `lr_t`, computed here in f64 from
+//!   the step counter and passed to the kernel (eps is not bias-corrected,
+//!   as in tiny-cuda-nn). Unlike tiny-cuda-nn, whose sparse parameters each
+//!   count their own steps, there is one counter per optimizer: an entry of
+//!   a sparse group that was skipped k times is corrected as of step t, not
+//!   t - k (the correction only matters in the first ~100 steps).
+//! - The second-moment buffer holds `r = sqrt(v)`, so gradients from 1e-30
+//!   to 1e30 stay finite (see the kernel's header).
+//! - Sparse groups (the hash table, `sparse: true`): elements whose gradient
+//!   is exactly 0 are left untouched (param and moments).
+//! - Gradients: every non-zero gradient element is set to 0 by the step, so
+//!   the buffers are ready for the next accumulation.
+//!
+//! Config (tiny-cuda-nn style):
+//! `{"otype": "Adam", "learning_rate": 1e-2, "beta1": 0.9, "beta2": 0.99, "epsilon": 1e-15, "l2_reg": 1e-6}`
+//! (every field but `otype` optional, with these instant-ngp defaults).
+//! The learning rate can be changed per step ([`Adam::set_learning_rate`]);
+//! a decay schedule belongs to the trainer.
+
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+
+use bytemuck::{Pod, Zeroable};
+use serde_json::Value;
+use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Specialization, TypedBuffer};
+use yamata_kernelgen::families::ADAM;
+
+/// The kernel's parameter block (WGSL `AdamParams`, 32 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct AdamParams {
+    pub n: u32,
+    /// 1: skip elements whose gradient is exactly 0.
+    pub sparse: u32,
+    /// The bias-corrected learning rate of this step ([`bias_corrected_lr`]).
+    pub lr_t: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub epsilon: f32,
+    /// L2 regularisation added to the gradient (0: none).
+    pub weight_decay: f32,
+    pub pad: u32,
+}
+
+/// `lr sqrt(1 - beta2^t) / (1 - beta1^t)` in f64 (t >= 1).
+pub fn bias_corrected_lr(lr: f64, beta1: f64, beta2: f64, t: u64) -> f64 {
+    let t = t as f64;
+    lr * (1.0 - beta2.powf(t)).sqrt() / (1.0 - beta1.powf(t))
+}
+
+/// A bad configuration; every variant names the field.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum AdamConfigError {
+    #[error("Adam config is not valid JSON: {0}")]
+    Json(String),
+    #[error("Adam config must be a JSON object, got {0}")]
+    NotAnObject(String),
+    #[error("Adam config: unknown field `{0}` (known: {fields})", fields = FIELDS.join(", "))]
+    UnknownField(String),
+    #[error("Adam config: missing field `{0}`")]
+    Missing(&'static str),
+    #[error("Adam config: field `{field}` is {got}; expected {expected}")]
+    Invalid { field: &'static str, got: String, expected: String },
+}
+
+const FIELDS: [&str; 6] = ["otype", "learning_rate", "beta1", "beta2", "epsilon", "l2_reg"];
+
+/// Adam's hyperparameters (instant-ngp's defaults).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamConfig {
+    pub learning_rate: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub epsilon: f32,
+    /// Weight decay added to the gradients of groups with `l2_reg: true`.
+    pub l2_reg: f32,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        Self { learning_rate: 1e-2, beta1: 0.9, beta2: 0.99, epsilon: 1e-15, l2_reg: 1e-6 }
+    }
+}
+
+fn describe(v: &Value) -> String {
+    let s = v.to_string();
+    if s.chars().count() > 40 {
+        format!("{}...", s.chars().take(40).collect::<String>())
+    } else {
+        s
+    }
+}
+
+impl AdamConfig {
+    pub fn from_json(text: &str) -> std::result::Result<Self, AdamConfigError> {
+        let v: Value = serde_json::from_str(text).map_err(|e| AdamConfigError::Json(e.to_string()))?;
+        Self::from_value(&v)
+    }
+
+    pub fn from_value(v: &Value) -> std::result::Result<Self, AdamConfigError> {
+        let map = v.as_object().ok_or_else(|| AdamConfigError::NotAnObject(describe(v)))?;
+        if let Some(unknown) = map.keys().find(|k| !FIELDS.contains(&k.as_str())) {
+            return Err(AdamConfigError::UnknownField(unknown.clone()));
+        }
+        match map.get("otype") {
+            None => return Err(AdamConfigError::Missing("otype")),
+            Some(Value::String(s)) if s.eq_ignore_ascii_case("Adam") => {}
+            Some(other) => {
+                return Err(AdamConfigError::Invalid { field: "otype", got: describe(other), expected: "\"Adam\"".into() })
+            }
+        }
+        let d = Self::default();
+        let number = |field: &'static str, default: f32| -> std::result::Result<f32, AdamConfigError> {
+            match map.get(field) {
+                None => Ok(default),
+                Some(v) => v.as_f64().map(|x| x as f32).ok_or_else(|| AdamConfigError::Invalid {
+                    field,
+                    got: describe(v),
+                    expected: "a number".into(),
+                }),
+            }
+        };
+        let config = Self {
+            learning_rate: number("learning_rate", d.learning_rate)?,
+            beta1: number("beta1", d.beta1)?,
+            beta2: number("beta2", d.beta2)?,
+            epsilon: number("epsilon", d.epsilon)?,
+            l2_reg: number("l2_reg", d.l2_reg)?,
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// learning_rate and l2_reg finite and >= 0; beta1, beta2 in [0, 1);
+    /// epsilon finite and > 0 (it keeps the step finite where the second
+    /// moment is 0).
+    pub fn validate(&self) -> std::result::Result<(), AdamConfigError> {
+        let check = |field: &'static str, v: f32, ok: bool, expected: &str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(AdamConfigError::Invalid { field, got: v.to_string(), expected: expected.into() })
+            }
+        };
+        let lr = self.learning_rate;
+        check("learning_rate", lr, lr.is_finite() && lr >= 0.0, "a finite number >= 0")?;
+        check("beta1", self.beta1, (0.0..1.0).contains(&self.beta1), "a number in [0, 1)")?;
+        check("beta2", self.beta2, (0.0..1.0).contains(&self.beta2), "a number in [0, 1)")?;
+        check("epsilon", self.epsilon, self.epsilon.is_finite() && self.epsilon > 0.0, "a finite number > 0")?;
+        check("l2_reg", self.l2_reg, self.l2_reg.is_finite() && self.l2_reg >= 0.0, "a finite number >= 0")?;
+        Ok(())
+    }
+
+    pub fn to_value(&self) -> Value {
+        serde_json::json!({
+            "otype": "Adam",
+            "learning_rate": self.learning_rate,
+            "beta1": self.beta1,
+            "beta2": self.beta2,
+            "epsilon": self.epsilon,
+            "l2_reg": self.l2_reg,
+        })
+    }
+}
+
+/// One group of parameters the optimizer updates: its buffers (shared with
+/// the model component that owns them) and how it is treated.
+#[derive(Clone, Debug)]
+pub struct ParamGroup {
+    /// For messages.
+    pub name: String,
+    /// `len` f32 parameters.
+    pub params: Buffer,
+    /// `len` f32 gradients (accumulated by the backward; cleared by the step).
+    pub grads: Buffer,
+    pub len: u32,
+    /// Apply the config's `l2_reg` (MLP weights: true; the hash table: false).
+    pub l2_reg: bool,
+    /// Lazy update: skip elements whose gradient is exactly 0 (the hash table).
+    pub sparse: bool,
+}
+
+impl ParamGroup {
+    /// MLP weights: dense, with weight decay.
+    pub fn mlp(name: impl Into<String>, params: Buffer, grads: Buffer, len: u32) -> Self {
+        Self { name: name.into(), params, grads, len, l2_reg: true, sparse: false }
+    }
+
+    /// A hash table: sparse, no weight decay.
+    pub fn hash_table(name: impl Into<String>, params: Buffer, grads: Buffer, len: u32) -> Self {
+        Self { name: name.into(), params, grads, len, l2_reg: false, sparse: true }
+    }
+}
+
+/// Why an optimizer could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum AdamError {
+    #[error(transparent)]
+    Config(#[from] AdamConfigError),
+    #[error("Adam parameter group `{group}`: {reason}")]
+    Group { group: String, reason: String },
+    #[error(transparent)]
+    Device(#[from] Error),
+}
+
+struct Group {
+    spec: ParamGroup,
+    m: TypedBuffer<f32>,
+    /// sqrt(v).
+    r: TypedBuffer<f32>,
+}
+
+/// The optimizer: moments for each group and the step counter.
+///
+/// Recording a step borrows the optimizer (the recording refers to its
+/// kernel and moment buffers), so the counter and the learning rate are
+/// interior-mutable: many steps, each with its own learning rate, can be
+/// recorded into one submission.
+pub struct Adam {
+    kernel: Kernel,
+    config: AdamConfig,
+    /// f32 bits of the current learning rate.
+    learning_rate: AtomicU32,
+    /// Steps recorded so far.
+    steps: AtomicU64,
+    groups: Vec<Group>,
+}
+
+impl Adam {
+    /// Moments start at 0, the counter at 0 (the first recorded step is t = 1).
+    pub fn new(device: &dyn Device, config: AdamConfig, groups: Vec<ParamGroup>) -> std::result::Result<Self, AdamError> {
+        config.validate()?;
+        let mut out = Vec::with_capacity(groups.len());
+        for spec in groups {
+            let bad = |reason: String| AdamError::Group { group: spec.name.clone(), reason };
+            let need = u64::from(spec.len) * 4;
+            if spec.params.size() < need || spec.grads.size() < need {
+                return Err(bad(format!(
+                    "{} parameters need {need} bytes; params has {}, grads {}",
+                    spec.len,
+                    spec.params.size(),
+                    spec.grads.size()
+                )));
+            }
+            if spec.params.same(&spec.grads) {
+                return Err(bad("params and grads are the same buffer".into()));
+            }
+            let m = TypedBuffer::zeroed(device, spec.len as usize)?;
+            let r = TypedBuffer::zeroed(device, spec.len as usize)?;
+            out.push(Group { spec, m, r });
+        }
+        Ok(Self {
+            kernel: device.kernel(&ADAM, "update", &Specialization::new())?,
+            learning_rate: AtomicU32::new(config.learning_rate.to_bits()),
+            steps: AtomicU64::new(0),
+            config,
+            groups: out,
+        })
+    }
+
+    pub fn config(&self) -> AdamConfig {
+        self.config
+    }
+
+    /// The learning rate the next recorded step uses.
+    pub fn learning_rate(&self) -> f32 {
+        f32::from_bits(self.learning_rate.load(Ordering::Relaxed))
+    }
+
+    /// Set the learning rate for the steps recorded from now on (the
+    /// trainer's decay schedule calls this); finite and >= 0.
+    pub fn set_learning_rate(&self, lr: f32) -> std::result::Result<(), AdamConfigError> {
+        if !(lr.is_finite() && lr >= 0.0) {
+            return Err(AdamConfigError::Invalid {
+                field: "learning_rate",
+                got: lr.to_string(),
+                expected: "a finite number >= 0".into(),
+            });
+        }
+        self.learning_rate.store(lr.to_bits(), Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Steps recorded so far (the last recorded step's t).
+    pub fn step(&self) -> u64 {
+        self.steps.load(Ordering::Relaxed)
+    }
+
+    /// Set the counter (restoring a checkpoint): the next step is `steps + 1`.
+    pub fn set_step(&self, steps: u64) {
+        self.steps.store(steps, Ordering::Relaxed);
+    }
+
+    pub fn groups(&self) -> impl Iterator<Item = &ParamGroup> {
+        self.groups.iter().map(|g| &g.spec)
+    }
+
+    /// The moment buffers of group `index`: (m, r = sqrt(v)).
+    pub fn moments(&self, index: usize) -> Option<(&TypedBuffer<f32>, &TypedBuffer<f32>)> {
+        self.groups.get(index).map(|g| (&g.m, &g.r))
+    }
+
+    /// The parameter block group `index` gets at step `t` with learning rate `lr`.
+    pub fn params_for(&self, index: usize, t: u64, lr: f32) -> Option<AdamParams> {
+        let g = self.groups.get(index)?;
+        let c = &self.config;
+        Some(AdamParams {
+            n: g.spec.len,
+            sparse: u32::from(g.spec.sparse),
+            lr_t: bias_corrected_lr(f64::from(lr), f64::from(c.beta1), f64::from(c.beta2), t.max(1)) as f32,
+            beta1: c.beta1,
+            beta2: c.beta2,
+            epsilon: c.epsilon,
+            weight_decay: if g.spec.l2_reg { c.l2_reg } else { 0.0 },
+            pad: 0,
+        })
+    }
+
+    /// Record one step of every group (one dispatch each) at the current
+    /// learning rate, and advance the counter: submit what you record.
+    /// Returns the step's t.
+    pub fn record_step<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) -> u64 {
+        let t = self.steps.fetch_add(1, Ordering::Relaxed) + 1;
+        let lr = self.learning_rate();
+        for (i, g) in self.groups.iter().enumerate() {
+            if g.spec.len == 0 {
+                continue;
+            }
+            if let Some(params) = self.params_for(i, t, lr) {
+                rec.dispatch_items(
+                    device,
+                    &self.kernel,
+                    &[&g.spec.params, &g.spec.grads, g.m.buffer(), g.r.buffer()],
+                    &params,
+                    u64::from(g.spec.len),
+                );
+            }
+        }
+        t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_reads_tcnn_json_and_names_bad_fields() {
+        let c = AdamConfig::from_json(
+            r#"{"otype":"Adam","learning_rate":1e-2,"beta1":0.9,"beta2":0.99,"epsilon":1e-15,"l2_reg":1e-6}"#,
+        )
+        .unwrap();
+        assert_eq!(c, AdamConfig::default());
+        assert_eq!(AdamConfig::from_json(r#"{"otype":"adam"}"#), Ok(AdamConfig::default()));
+        assert_eq!(AdamConfig::from_value(&c.to_value()), Ok(c));
+        for (json, field) in [
+            (r#"{"otype":"Adam","beta1":1.0}"#, "beta1"),
+            (r#"{"otype":"Adam","beta2":-0.1}"#, "beta2"),
+            (r#"{"otype":"Adam","epsilon":0}"#, "epsilon"),
+            (r#"{"otype":"Adam","learning_rate":-1}"#, "learning_rate"),
+            (r#"{"otype":"Adam","l2_reg":"big"}"#, "l2_reg"),
+            (r#"{"otype":"Sgd"}"#, "otype"),
+        ] {
+            match AdamConfig::from_json(json) {
+                Err(AdamConfigError::Invalid { field: f, .. }) => assert_eq!(f, field, "{json}"),
+                other => panic!("{json}: {other:?}"),
+            }
+        }
+        assert_eq!(AdamConfig::from_json(r#"{"otype":"Adam","lr":1}"#), Err(AdamConfigError::UnknownField("lr".into())));
+        assert_eq!(AdamConfig::from_json(r#"{"beta1":0.9}"#), Err(AdamConfigError::Missing("otype")));
+    }
+
+    #[test]
+    fn bias_correction_matches_the_formula() {
+        let (b1, b2) = (f64::from(0.9f32), f64::from(0.99f32));
+        for t in [1u64, 2, 10, 1000, 100_000] {
+            let want = 1e-2 * (1.0 - b2.powi(t as i32)).sqrt() / (1.0 - b1.powi(t as i32));
+            assert!((bias_corrected_lr(1e-2, b1, b2, t) - want).abs() <= 1e-15 * want, "t = {t}");
+        }
+    }
+
+    #[test]
+    fn parameter_block_is_32_bytes_as_the_kernel_reflects() {
+        let fam = yamata_kernelgen::compile(&ADAM, &Specialization::new()).unwrap();
+        assert_eq!(fam.interface("update").unwrap().uniform_size(), std::mem::size_of::<AdamParams>() as u64);
+    }
+}

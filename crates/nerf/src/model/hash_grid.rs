@@ -1,0 +1,609 @@
+//! The multiresolution hash encoding (instant-ngp) on the device: the host
+//! side of `kernels/hash_grid.wgsl`.
+//!
+//! Configured like tiny-cuda-nn:
+//!
+//! ```json
+//! {"otype": "HashGrid", "n_levels": 16, "n_features_per_level": 2,
+//!  "log2_hashmap_size": 19, "base_resolution": 16, "max_resolution": 2048}
+//! ```
+//!
+//! (`per_level_scale` instead of `max_resolution`; every field optional, the
+//! defaults are instant-ngp's NeRF grid for `aabb_scale = 1`;
+//! `"interpolation": "Linear"` is the only interpolation.)
+//!
+//! Layouts (what composing code needs):
+//! - positions: `f32 x 3` per point in the unit cube (normalise by the
+//!   scene's box first); coordinates outside [0, 1] are clamped to it;
+//! - encoding: `f32`, point-major, `out[p * L*F + level * F + f]`
+//!   ([`HashGrid::output_width`] = `L*F` floats per point);
+//! - parameters ([`HashGrid::params`]): one `f32` table, level-major: level
+//!   `l` holds `size_l` entries from entry `offset_l`, entry `e`'s feature
+//!   `f` at `(offset_l + e) * F + f` ([`HashGrid::levels`]);
+//! - gradients ([`HashGrid::grads`]): the same layout; every backward *adds*
+//!   into it, so clear it between steps ([`HashGrid::record_zero_grads`] or
+//!   the optimizer's fused clear).
+//!
+//! The level math (see `crates/reference/src/hash_grid.rs`, which checks
+//! it): growth `b = exp(ln(Nmax/Nmin) / (L-1))`, `scale_l = Nmin b^l - 1`
+//! (f64, rounded to f32), `V_l = ceil(scale_l) + 2` vertices per axis, a
+//! level is dense (`size_l = V_l^3`, direct indexing) where `V_l^3 <= T`,
+//! hashed (`size_l = T = 2^log2_hashmap_size`, instant-ngp's xor-of-primes
+//! hash) otherwise. The per-level description goes to the kernels in a small
+//! storage buffer ([`LevelInfo`]); `F` (`N_FEATURES`) is a kernel override,
+//! the point and level counts are in the parameter block.
+
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use yamata_compute::kernelgen::families::HASH_GRID;
+use yamata_compute::{Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
+
+/// One level as the kernels read it (WGSL `LevelInfo`, 16 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LevelInfo {
+    /// First entry of the level in the table.
+    pub offset: u32,
+    /// Entries in the level: `V^3` when dense, `T` when hashed.
+    pub size: u32,
+    /// `Nmin b^l - 1`: a coordinate maps to `x * scale + 0.5` grid units.
+    pub scale: f32,
+    /// `V` (vertices per axis) for a dense level, 0 for a hashed one.
+    pub dense_side: u32,
+}
+
+/// The kernels' parameter block (WGSL `EncodeParams`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct EncodeParams {
+    pub n_points: u32,
+    pub n_levels: u32,
+}
+
+/// Invocations per workgroup = points per tile.
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Half-width of the uniform initialisation (instant-ngp: +-1e-4).
+pub const INIT_RANGE: f32 = 1e-4;
+/// instant-ngp's finest resolution per unit of `aabb_scale`.
+pub const MAX_RESOLUTION_PER_AABB_SCALE: f64 = 2048.0;
+
+/// Errors of the hash grid: a bad configuration (naming the field), a bad
+/// call, or the device's.
+#[derive(Debug, thiserror::Error)]
+pub enum HashGridError {
+    #[error("hash grid config: `{field}`: {reason}")]
+    Config { field: String, reason: String },
+    #[error("hash grid config: {0}")]
+    Json(String),
+    #[error("hash grid: {0}")]
+    Call(String),
+    #[error(transparent)]
+    Device(#[from] yamata_compute::Error),
+}
+
+pub type Result<T> = std::result::Result<T, HashGridError>;
+
+fn config_error(field: &str, reason: impl Into<String>) -> HashGridError {
+    HashGridError::Config { field: field.to_string(), reason: reason.into() }
+}
+
+/// The hash grid's hyper-parameters (tiny-cuda-nn's `HashGrid` encoding
+/// config). Exactly one of `max_resolution` and `per_level_scale` sets the
+/// growth; neither means `max_resolution = 2048`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "serde_json::Value")]
+pub struct HashGridConfig {
+    pub otype: String,
+    pub n_levels: u32,
+    pub n_features_per_level: u32,
+    pub log2_hashmap_size: u32,
+    pub base_resolution: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_resolution: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub per_level_scale: Option<f64>,
+    pub interpolation: String,
+}
+
+impl Default for HashGridConfig {
+    fn default() -> Self {
+        Self::instant_ngp(1.0)
+    }
+}
+
+const FIELDS: &[&str] = &[
+    "otype",
+    "n_levels",
+    "n_features_per_level",
+    "log2_hashmap_size",
+    "base_resolution",
+    "max_resolution",
+    "per_level_scale",
+    "interpolation",
+];
+
+impl TryFrom<Value> for HashGridConfig {
+    type Error = HashGridError;
+
+    /// Field by field, so every error names its field; then [`Self::validate`].
+    fn try_from(value: Value) -> Result<Self> {
+        let Value::Object(map) = value else {
+            return Err(HashGridError::Json(format!("expected a JSON object, got {value}")));
+        };
+        if let Some(unknown) = map.keys().find(|k| !FIELDS.contains(&k.as_str())) {
+            return Err(config_error(unknown, format!("unknown field; the fields are {}", FIELDS.join(", "))));
+        }
+        let mut c = HashGridConfig { max_resolution: None, per_level_scale: None, ..Self::default() };
+        let string = |field: &'static str| -> Result<Option<String>> {
+            match map.get(field) {
+                None => Ok(None),
+                Some(Value::String(s)) => Ok(Some(s.clone())),
+                Some(other) => Err(config_error(field, format!("expected a string, got {other}"))),
+            }
+        };
+        let uint = |field: &'static str| -> Result<Option<u32>> {
+            match map.get(field) {
+                None => Ok(None),
+                Some(v) => v
+                    .as_u64()
+                    .and_then(|u| u32::try_from(u).ok())
+                    .map(Some)
+                    .ok_or_else(|| config_error(field, format!("expected a non-negative integer, got {v}"))),
+            }
+        };
+        let number = |field: &'static str| -> Result<Option<f64>> {
+            match map.get(field) {
+                None => Ok(None),
+                Some(v) => v.as_f64().map(Some).ok_or_else(|| config_error(field, format!("expected a number, got {v}"))),
+            }
+        };
+        if let Some(v) = string("otype")? {
+            c.otype = v;
+        }
+        if let Some(v) = uint("n_levels")? {
+            c.n_levels = v;
+        }
+        if let Some(v) = uint("n_features_per_level")? {
+            c.n_features_per_level = v;
+        }
+        if let Some(v) = uint("log2_hashmap_size")? {
+            c.log2_hashmap_size = v;
+        }
+        if let Some(v) = number("base_resolution")? {
+            c.base_resolution = v;
+        }
+        c.max_resolution = number("max_resolution")?;
+        c.per_level_scale = number("per_level_scale")?;
+        if c.max_resolution.is_none() && c.per_level_scale.is_none() {
+            c.max_resolution = Some(MAX_RESOLUTION_PER_AABB_SCALE);
+        }
+        if let Some(v) = string("interpolation")? {
+            c.interpolation = v;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+impl HashGridConfig {
+    /// instant-ngp's NeRF grid: 16 levels x 2 features, T = 2^19, from 16
+    /// to `2048 aabb_scale`.
+    pub fn instant_ngp(aabb_scale: f64) -> Self {
+        Self {
+            otype: "HashGrid".into(),
+            n_levels: 16,
+            n_features_per_level: 2,
+            log2_hashmap_size: 19,
+            base_resolution: 16.0,
+            max_resolution: Some(MAX_RESOLUTION_PER_AABB_SCALE * aabb_scale),
+            per_level_scale: None,
+            interpolation: "Linear".into(),
+        }
+    }
+
+    /// Parse and validate a JSON config.
+    pub fn from_json(json: &str) -> Result<Self> {
+        let value: Value = serde_json::from_str(json).map_err(|e| HashGridError::Json(e.to_string()))?;
+        Self::try_from(value)
+    }
+
+    /// Check every field (the error names the first bad one).
+    pub fn validate(&self) -> Result<()> {
+        if self.otype != "HashGrid" {
+            return Err(config_error("otype", format!("\"{}\"; this encoding is \"HashGrid\"", self.otype)));
+        }
+        if !(1..=32).contains(&self.n_levels) {
+            return Err(config_error("n_levels", format!("{}; takes 1..=32", self.n_levels)));
+        }
+        if ![1, 2, 4, 8].contains(&self.n_features_per_level) {
+            return Err(config_error(
+                "n_features_per_level",
+                format!("{}; takes 1, 2, 4 or 8", self.n_features_per_level),
+            ));
+        }
+        if !(1..=30).contains(&self.log2_hashmap_size) {
+            return Err(config_error("log2_hashmap_size", format!("{}; takes 1..=30", self.log2_hashmap_size)));
+        }
+        if !(self.base_resolution.is_finite() && self.base_resolution >= 1.0) {
+            return Err(config_error("base_resolution", format!("{}; must be a number >= 1", self.base_resolution)));
+        }
+        match (self.max_resolution, self.per_level_scale) {
+            (Some(_), Some(_)) => {
+                return Err(config_error(
+                    "per_level_scale",
+                    "given together with max_resolution; give one of them (the growth follows from either)",
+                ))
+            }
+            (None, None) => return Err(config_error("max_resolution", "neither it nor per_level_scale is given")),
+            (Some(m), None) => {
+                if !(m.is_finite() && m >= self.base_resolution) {
+                    return Err(config_error(
+                        "max_resolution",
+                        format!("{m}; must be a number >= base_resolution ({})", self.base_resolution),
+                    ));
+                }
+            }
+            (None, Some(b)) => {
+                if !(b.is_finite() && b >= 1.0) {
+                    return Err(config_error("per_level_scale", format!("{b}; must be a number >= 1")));
+                }
+            }
+        }
+        if self.interpolation != "Linear" {
+            return Err(config_error(
+                "interpolation",
+                format!("\"{}\"; only \"Linear\" is implemented", self.interpolation),
+            ));
+        }
+        // The finest level's scale must stay a finite f32.
+        let finest = self.scale(self.n_levels - 1);
+        if !finest.is_finite() {
+            return Err(config_error(
+                if self.per_level_scale.is_some() { "per_level_scale" } else { "max_resolution" },
+                format!("the finest level's scale {finest} is not a finite f32"),
+            ));
+        }
+        let entries = self.layout().1;
+        let floats = entries * u64::from(self.n_features_per_level);
+        if floats > u64::from(u32::MAX) {
+            return Err(config_error(
+                "log2_hashmap_size",
+                format!("the table would hold {floats} floats, beyond the kernels' u32 indices"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The growth factor between levels: `per_level_scale`, or
+    /// `exp(ln(max_resolution / base_resolution) / (n_levels - 1))`.
+    pub fn growth(&self) -> f64 {
+        match (self.per_level_scale, self.max_resolution) {
+            (Some(b), _) => b,
+            (None, Some(m)) if self.n_levels > 1 => ((m / self.base_resolution).ln() / f64::from(self.n_levels - 1)).exp(),
+            _ => 1.0,
+        }
+    }
+
+    /// `scale_l = Nmin b^l - 1`, computed in f64 and rounded to f32.
+    pub fn scale(&self, level: u32) -> f32 {
+        (self.base_resolution * self.growth().powf(f64::from(level)) - 1.0) as f32
+    }
+
+    /// Levels and the total number of entries (u64: checked by [`Self::validate`]).
+    fn layout(&self) -> (Vec<LevelInfo>, u64) {
+        let t = 1u64 << self.log2_hashmap_size;
+        let mut offset = 0u64;
+        let levels = (0..self.n_levels)
+            .map(|l| {
+                let scale = self.scale(l);
+                let side = f64::from(scale).ceil() as u64 + 2;
+                let vertices = side.saturating_mul(side).saturating_mul(side);
+                let (size, dense_side) = if vertices <= t { (vertices, side as u32) } else { (t, 0) };
+                let level = LevelInfo { offset: offset as u32, size: size as u32, scale, dense_side };
+                offset += size;
+                level
+            })
+            .collect();
+        (levels, offset)
+    }
+
+    /// The level table the kernels read.
+    pub fn levels(&self) -> Vec<LevelInfo> {
+        self.layout().0
+    }
+
+    /// Parameters (table floats): entries x features.
+    pub fn n_params(&self) -> usize {
+        (self.layout().1 * u64::from(self.n_features_per_level)) as usize
+    }
+
+    /// Encoding floats per point: `n_levels * n_features_per_level`.
+    pub fn output_width(&self) -> u32 {
+        self.n_levels * self.n_features_per_level
+    }
+}
+
+/// How the backward scatters into the gradient table. Both give the same
+/// sums up to the order of the f32 additions.
+///
+/// Measured (`benches/benches/hash_grid.rs`, 2^18 points, default grid, this
+/// repository's 2-core CI machine): with native float atomics (lavapipe,
+/// through Vulkan and wgpu) the merge's barriers cost more than the atomics
+/// it saves (merged 0.3-0.5x atomic's speed); where float atomics are a
+/// compare-exchange loop (PoCL) merging ray-ordered points is 1.7x faster
+/// (random points: 0.86x). [`BackwardMode::for_device`] picks by that.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackwardMode {
+    /// Runs of consecutive points of a workgroup's tile in the same cell
+    /// (samples along a ray, at coarse levels) are summed in workgroup
+    /// memory first: one atomic per run, vertex and feature (`backward` in
+    /// the kernel).
+    Merged,
+    /// One atomic per contribution (`backward_atomic`).
+    Atomic,
+}
+
+impl BackwardMode {
+    /// [`BackwardMode::Atomic`] where the device has native float atomics,
+    /// [`BackwardMode::Merged`] where they are emulated.
+    pub fn for_device(device: &dyn Device) -> Self {
+        if device.info().caps.float_atomics {
+            BackwardMode::Atomic
+        } else {
+            BackwardMode::Merged
+        }
+    }
+}
+
+/// The hash grid on one device: its kernels, the level table, the parameter
+/// table and its gradient.
+pub struct HashGrid {
+    config: HashGridConfig,
+    levels: Vec<LevelInfo>,
+    forward: Kernel,
+    backward: Kernel,
+    backward_atomic: Kernel,
+    mode: BackwardMode,
+    level_buffer: TypedBuffer<LevelInfo>,
+    params: TypedBuffer<f32>,
+    grads: TypedBuffer<f32>,
+}
+
+impl HashGrid {
+    /// Validate the config, build the kernels and allocate the tables (the
+    /// parameters uninitialised: call [`Self::init`]; the gradient zeroed).
+    /// The backward mode is [`BackwardMode::for_device`].
+    pub fn new(device: &dyn Device, config: HashGridConfig) -> Result<Self> {
+        config.validate()?;
+        let spec: Specialization = [
+            ("N_FEATURES".to_string(), f64::from(config.n_features_per_level)),
+            ("WORKGROUP_SIZE".to_string(), f64::from(WORKGROUP_SIZE)),
+        ]
+        .into();
+        let levels = config.levels();
+        let n = config.n_params();
+        Ok(Self {
+            forward: device.kernel(&HASH_GRID, "forward", &spec)?,
+            backward: device.kernel(&HASH_GRID, "backward", &spec)?,
+            backward_atomic: device.kernel(&HASH_GRID, "backward_atomic", &spec)?,
+            mode: BackwardMode::for_device(device),
+            level_buffer: TypedBuffer::from_slice(device, &levels)?,
+            params: TypedBuffer::new(device, n)?,
+            grads: TypedBuffer::zeroed(device, n)?,
+            levels,
+            config,
+        })
+    }
+
+    pub fn config(&self) -> &HashGridConfig {
+        &self.config
+    }
+    pub fn levels(&self) -> &[LevelInfo] {
+        &self.levels
+    }
+    /// The level table on the device (`LevelInfo` per level).
+    pub fn level_buffer(&self) -> &Buffer {
+        self.level_buffer.buffer()
+    }
+    /// Parameter floats (the table's length).
+    pub fn n_params(&self) -> usize {
+        self.params.len()
+    }
+    /// Encoding floats per point.
+    pub fn output_width(&self) -> u32 {
+        self.config.output_width()
+    }
+    /// The parameter table (`n_params` f32), for the optimizer.
+    pub fn params(&self) -> &Buffer {
+        self.params.buffer()
+    }
+    /// The gradient table (`n_params` f32, the table's layout).
+    pub fn grads(&self) -> &Buffer {
+        self.grads.buffer()
+    }
+    pub fn backward_mode(&self) -> BackwardMode {
+        self.mode
+    }
+    pub fn set_backward_mode(&mut self, mode: BackwardMode) {
+        self.mode = mode;
+    }
+
+    /// Parameters uniform in +-1e-4 (instant-ngp) from a seeded PCG.
+    pub fn init(&self, device: &dyn Device, seed: u64) -> Result<()> {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let table: Vec<f32> = (0..self.n_params()).map(|_| rng.random_range(-INIT_RANGE..INIT_RANGE)).collect();
+        Ok(self.params.write(device, &table)?)
+    }
+
+    /// Upload a whole parameter table.
+    pub fn write_params(&self, device: &dyn Device, table: &[f32]) -> Result<()> {
+        Ok(self.params.write(device, table)?)
+    }
+    pub fn read_params(&self, device: &dyn Device) -> Result<Vec<f32>> {
+        Ok(self.params.read(device)?)
+    }
+    pub fn read_grads(&self, device: &dyn Device) -> Result<Vec<f32>> {
+        Ok(self.grads.read(device)?)
+    }
+
+    /// Record clearing the gradient table.
+    pub fn record_zero_grads<'a>(&'a self, rec: &mut Recording<'a>) {
+        rec.fill(self.grads.buffer(), 0);
+    }
+
+    fn check_call(&self, positions: &Buffer, n: u32, per_point: &Buffer, what: &str) -> Result<EncodeParams> {
+        let width = u64::from(self.output_width());
+        let outputs = u64::from(n) * width;
+        if outputs > u64::from(u32::MAX) || u64::from(n) > u64::from(u32::MAX - WORKGROUP_SIZE) {
+            return Err(HashGridError::Call(format!(
+                "{n} points x {width} floats overflow the kernels' u32 indices"
+            )));
+        }
+        if positions.size() < 12 * u64::from(n) {
+            return Err(HashGridError::Call(format!(
+                "positions: {n} points need {} bytes, the buffer has {}",
+                12 * u64::from(n),
+                positions.size()
+            )));
+        }
+        if per_point.size() < 4 * outputs {
+            return Err(HashGridError::Call(format!(
+                "{what}: {n} points x {width} floats need {} bytes, the buffer has {}",
+                4 * outputs,
+                per_point.size()
+            )));
+        }
+        Ok(EncodeParams { n_points: n, n_levels: self.config.n_levels })
+    }
+
+    /// Tiles of `WORKGROUP_SIZE` points x levels: the items a dispatch covers.
+    fn items(&self, n: u32) -> u64 {
+        u64::from(n).div_ceil(u64::from(WORKGROUP_SIZE)) * u64::from(self.config.n_levels) * u64::from(WORKGROUP_SIZE)
+    }
+
+    /// Record the encoding of `n` points: `out` gets `output_width` floats
+    /// per point (point-major). Nothing is recorded for `n = 0`.
+    pub fn record_forward<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        out: &'a Buffer,
+    ) -> Result<()> {
+        let params = self.check_call(positions, n, out, "out")?;
+        if n > 0 {
+            rec.dispatch_items(
+                device,
+                &self.forward,
+                &[positions, self.level_buffer.buffer(), self.params.buffer(), out],
+                &params,
+                self.items(n),
+            );
+        }
+        Ok(())
+    }
+
+    /// Record the backward for `dL/dencoding = d_out` (the encoding's
+    /// layout): the table gradient is *added* into [`Self::grads`].
+    pub fn record_backward<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        d_out: &'a Buffer,
+    ) -> Result<()> {
+        let params = self.check_call(positions, n, d_out, "d_out")?;
+        let kernel = match self.mode {
+            BackwardMode::Merged => &self.backward,
+            BackwardMode::Atomic => &self.backward_atomic,
+        };
+        if n > 0 {
+            rec.dispatch_items(
+                device,
+                kernel,
+                &[positions, self.level_buffer.buffer(), d_out, self.grads.buffer()],
+                &params,
+                self.items(n),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(json: &str) -> String {
+        match HashGridConfig::from_json(json) {
+            Err(HashGridError::Config { field, .. }) => field,
+            Err(e) => format!("other: {e}"),
+            Ok(c) => format!("ok: {c:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_are_instant_ngps() {
+        let c = HashGridConfig::from_json(r#"{"otype":"HashGrid"}"#).unwrap();
+        assert_eq!(c, HashGridConfig::default());
+        assert_eq!(c.output_width(), 32);
+        let levels = c.levels();
+        assert_eq!(levels.len(), 16);
+        assert_eq!(levels[0], LevelInfo { offset: 0, size: 17 * 17 * 17, scale: 15.0, dense_side: 17 });
+        assert!((f64::from(levels[15].scale) - 2047.0).abs() < 1e-3);
+        assert_eq!(levels[15].size, 1 << 19);
+        let full = c.config_json_roundtrip();
+        assert_eq!(full, c);
+    }
+
+    impl HashGridConfig {
+        fn config_json_roundtrip(&self) -> Self {
+            let s = serde_json::to_string(self).unwrap();
+            serde_json::from_str(&s).unwrap()
+        }
+    }
+
+    #[test]
+    fn tiny_cuda_nn_style_configs_parse() {
+        let c = HashGridConfig::from_json(
+            r#"{"otype":"HashGrid","n_levels":8,"n_features_per_level":4,"log2_hashmap_size":15,
+                "base_resolution":16,"per_level_scale":1.5}"#,
+        )
+        .unwrap();
+        assert_eq!(c.growth(), 1.5);
+        assert_eq!(c.max_resolution, None);
+        assert_eq!(c.n_params(), c.levels().iter().map(|l| l.size as usize).sum::<usize>() * 4);
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        assert_eq!(field_of(r#"{"otype":"Frequency"}"#), "otype");
+        assert_eq!(field_of(r#"{"n_levels":0}"#), "n_levels");
+        assert_eq!(field_of(r#"{"n_levels":2.5}"#), "n_levels");
+        assert_eq!(field_of(r#"{"n_features_per_level":3}"#), "n_features_per_level");
+        assert_eq!(field_of(r#"{"n_features_per_level":"two"}"#), "n_features_per_level");
+        assert_eq!(field_of(r#"{"log2_hashmap_size":31}"#), "log2_hashmap_size");
+        assert_eq!(field_of(r#"{"base_resolution":0.5}"#), "base_resolution");
+        assert_eq!(field_of(r#"{"max_resolution":8}"#), "max_resolution");
+        assert_eq!(field_of(r#"{"per_level_scale":0.9}"#), "per_level_scale");
+        assert_eq!(field_of(r#"{"per_level_scale":2,"max_resolution":4096}"#), "per_level_scale");
+        assert_eq!(field_of(r#"{"interpolation":"Smoothstep"}"#), "interpolation");
+        assert_eq!(field_of(r#"{"per_level_scale":1e30}"#), "per_level_scale");
+        assert_eq!(field_of(r#"{"n_levls":16}"#), "n_levls");
+        assert!(matches!(HashGridConfig::from_json("[1]"), Err(HashGridError::Json(_))));
+        assert!(matches!(HashGridConfig::from_json("{"), Err(HashGridError::Json(_))));
+        // Through serde (a composed config): the message still names the field.
+        let e = serde_json::from_str::<HashGridConfig>(r#"{"n_levels":99}"#).unwrap_err().to_string();
+        assert!(e.contains("n_levels"), "{e}");
+    }
+
+    #[test]
+    fn huge_tables_are_refused() {
+        let c = HashGridConfig { log2_hashmap_size: 30, n_features_per_level: 8, ..HashGridConfig::default() };
+        assert!(matches!(c.validate(), Err(HashGridError::Config { field, .. }) if field == "log2_hashmap_size"));
+    }
+}

@@ -1,0 +1,717 @@
+//! The fully fused MLP (`kernels/mlp.wgsl`): tiny-cuda-nn's `FullyFusedMLP`
+//! on every backend, plus the naive one-sample-per-invocation baseline.
+//!
+//! Network: `n_input_dims` -> `n_hidden_layers` x (`n_neurons`, ReLU) ->
+//! `n_output_dims` with the output activation; no biases. Shapes are
+//! compile-time (WGSL overrides), so one [`Mlp`] builds its own kernels.
+//!
+//! Data layouts (every buffer is `f32`, row-major per sample):
+//! - input `x[s * n_input_dims + k]`, output `y[s * n_output_dims + j]`,
+//!   dL/dy like y, dL/dx like x;
+//! - parameters ([`Mlp::params_buffer`]) and their gradients
+//!   ([`Mlp::grads_buffer`]): the layers one after another, layer `l` a
+//!   row-major `[out_l x in_l]` matrix (`y = W x`): `[W x I]`, then
+//!   `n_hidden_layers - 1` of `[W x W]`, then `[O x W]` with the real O (no
+//!   padding); [`Mlp::n_params`] floats;
+//! - the training record ([`Mlp::record_buffer`], written by
+//!   [`Mlp::record_forward`], read by [`Mlp::record_backward`]):
+//!   [`Mlp::record_len`] = `H W + O` floats per sample: the post-ReLU
+//!   activations of each hidden layer, then the output's pre-activation.
+//!
+//! Output activations: `None`, `Sigmoid`, `Exponential` (tiny-cuda-nn's
+//! names). `Exponential` is instant-ngp's `trunc_exp`: the forward is the
+//! plain exp (overflowing to +inf above z = 88.7), the backward uses
+//! `exp(clamp(z, -15, 15))` as nerfacc / redpill do, so logits of +-100 give
+//! finite gradients (it is the true derivative for |z| <= 15 only).
+//!
+//! The backward *adds* dL/dW to the gradient buffer (clear it with
+//! [`Mlp::record_zero_grads`] or the optimizer's pass) and writes dL/dx when
+//! asked for. How the per-tile weight gradients are combined is
+//! [`WeightGradReduction`].
+
+use std::collections::BTreeMap;
+
+use bytemuck::{Pod, Zeroable};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use yamata_compute::{groups_for, Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
+use yamata_kernelgen::families::MLP;
+
+/// Hidden widths the kernels support.
+pub const WIDTHS: [u32; 4] = [16, 32, 64, 128];
+/// Largest input or output width (the tiles live in workgroup memory:
+/// 3 x 16 x max(I, W, O) floats in the backward, 24 KiB at 128).
+pub const MAX_IO_DIMS: u32 = 128;
+/// Largest number of hidden layers accepted (a sanity bound, not a kernel limit).
+pub const MAX_HIDDEN_LAYERS: u32 = 64;
+/// Samples per tile of the tiled kernels (`ROWS` in the WGSL).
+pub const TILE_ROWS: u32 = 16;
+/// Invocations per workgroup of the naive kernels.
+pub const NAIVE_WORKGROUP_SIZE: u32 = 64;
+/// `|z|` beyond which the exponential output's gradient is clamped.
+pub const EXP_GRAD_CLAMP: f32 = 15.0;
+
+/// The WGSL `MlpParams` (16 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct MlpParams {
+    pub n_rows: u32,
+    pub store_activations: u32,
+    pub want_d_input: u32,
+    pub n_slices: u32,
+}
+
+/// `otype`: which kernels run the network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum MlpKind {
+    /// The tiled kernels (tiny-cuda-nn's name).
+    FullyFusedMLP,
+    /// The one-sample-per-invocation baseline (same results, for benches).
+    NaiveMLP,
+}
+
+impl MlpKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            MlpKind::FullyFusedMLP => "FullyFusedMLP",
+            MlpKind::NaiveMLP => "NaiveMLP",
+        }
+    }
+}
+
+/// Hidden-layer activation. Only ReLU is implemented.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Activation {
+    ReLU,
+}
+
+/// Output activation (tiny-cuda-nn's names).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum OutputActivation {
+    None,
+    Sigmoid,
+    /// `trunc_exp` (see the module docs).
+    Exponential,
+}
+
+impl OutputActivation {
+    pub const ALL: [OutputActivation; 3] =
+        [OutputActivation::None, OutputActivation::Sigmoid, OutputActivation::Exponential];
+
+    /// The `OUTPUT_ACTIVATION` override value.
+    pub fn id(self) -> u32 {
+        match self {
+            OutputActivation::None => 0,
+            OutputActivation::Sigmoid => 1,
+            OutputActivation::Exponential => 2,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputActivation::None => "None",
+            OutputActivation::Sigmoid => "Sigmoid",
+            OutputActivation::Exponential => "Exponential",
+        }
+    }
+}
+
+/// A bad MLP configuration; every variant names the field.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum MlpConfigError {
+    #[error("MLP config is not valid JSON: {0}")]
+    Json(String),
+    #[error("MLP config must be a JSON object, got {0}")]
+    NotAnObject(String),
+    #[error("MLP config: unknown field `{0}` (known: {fields})", fields = FIELDS.join(", "))]
+    UnknownField(String),
+    #[error("MLP config: missing field `{0}`")]
+    Missing(&'static str),
+    #[error("MLP config: field `{field}` is {got}; expected {expected}")]
+    Invalid { field: &'static str, got: String, expected: String },
+}
+
+const FIELDS: [&str; 7] =
+    ["otype", "n_input_dims", "n_output_dims", "n_neurons", "n_hidden_layers", "activation", "output_activation"];
+
+/// The network's JSON configuration, tiny-cuda-nn style, plus the input and
+/// output widths (which tiny-cuda-nn passes separately):
+///
+/// ```json
+/// {"otype": "FullyFusedMLP", "n_input_dims": 32, "n_output_dims": 16,
+///  "n_neurons": 64, "n_hidden_layers": 1,
+///  "activation": "ReLU", "output_activation": "None"}
+/// ```
+///
+/// `otype`: `FullyFusedMLP` or `NaiveMLP`; `n_neurons`: 16, 32, 64 or 128;
+/// `n_hidden_layers`: 1..=64; `n_input_dims`, `n_output_dims`: 1..=128;
+/// `activation`: `ReLU` (the default); `output_activation`: `None` (the
+/// default), `Sigmoid` or `Exponential`. Names are matched
+/// case-insensitively, as tiny-cuda-nn does. Unknown fields are errors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "Value", into = "Value")]
+pub struct MlpConfig {
+    pub otype: MlpKind,
+    pub n_input_dims: u32,
+    pub n_output_dims: u32,
+    pub n_neurons: u32,
+    pub n_hidden_layers: u32,
+    pub activation: Activation,
+    pub output_activation: OutputActivation,
+}
+
+fn describe(v: &Value) -> String {
+    let s = v.to_string();
+    if s.len() > 40 { format!("{}...", &s[..40]) } else { s }
+}
+
+fn name_field<T: Copy>(
+    map: &serde_json::Map<String, Value>,
+    field: &'static str,
+    choices: &[(&str, T)],
+    default: Option<T>,
+) -> Result<T, MlpConfigError> {
+    let expected = || choices.iter().map(|(n, _)| format!("\"{n}\"")).collect::<Vec<_>>().join(", ");
+    match map.get(field) {
+        None => default.ok_or(MlpConfigError::Missing(field)),
+        Some(Value::String(s)) => choices
+            .iter()
+            .find(|(n, _)| n.eq_ignore_ascii_case(s))
+            .map(|&(_, v)| v)
+            .ok_or_else(|| MlpConfigError::Invalid { field, got: format!("\"{s}\""), expected: expected() }),
+        Some(other) => Err(MlpConfigError::Invalid { field, got: describe(other), expected: expected() }),
+    }
+}
+
+fn int_field(
+    map: &serde_json::Map<String, Value>,
+    field: &'static str,
+    check: impl Fn(u64) -> bool,
+    expected: &str,
+) -> Result<u32, MlpConfigError> {
+    let v = map.get(field).ok_or(MlpConfigError::Missing(field))?;
+    let bad = || MlpConfigError::Invalid { field, got: describe(v), expected: expected.to_string() };
+    let n = v.as_u64().ok_or_else(bad)?;
+    if !check(n) {
+        return Err(bad());
+    }
+    u32::try_from(n).map_err(|_| bad())
+}
+
+impl MlpConfig {
+    /// A tiled network with ReLU hidden layers.
+    pub fn new(
+        n_input_dims: u32,
+        n_output_dims: u32,
+        n_neurons: u32,
+        n_hidden_layers: u32,
+        output_activation: OutputActivation,
+    ) -> Self {
+        Self {
+            otype: MlpKind::FullyFusedMLP,
+            n_input_dims,
+            n_output_dims,
+            n_neurons,
+            n_hidden_layers,
+            activation: Activation::ReLU,
+            output_activation,
+        }
+    }
+
+    pub fn from_json(text: &str) -> Result<Self, MlpConfigError> {
+        let v: Value = serde_json::from_str(text).map_err(|e| MlpConfigError::Json(e.to_string()))?;
+        Self::from_value(&v)
+    }
+
+    pub fn from_value(v: &Value) -> Result<Self, MlpConfigError> {
+        let map = v.as_object().ok_or_else(|| MlpConfigError::NotAnObject(describe(v)))?;
+        if let Some(unknown) = map.keys().find(|k| !FIELDS.contains(&k.as_str())) {
+            return Err(MlpConfigError::UnknownField(unknown.clone()));
+        }
+        let config = Self {
+            otype: name_field(
+                map,
+                "otype",
+                &[("FullyFusedMLP", MlpKind::FullyFusedMLP), ("NaiveMLP", MlpKind::NaiveMLP)],
+                None,
+            )?,
+            n_input_dims: int_field(map, "n_input_dims", |n| (1..=u64::from(MAX_IO_DIMS)).contains(&n), "an integer in 1..=128")?,
+            n_output_dims: int_field(map, "n_output_dims", |n| (1..=u64::from(MAX_IO_DIMS)).contains(&n), "an integer in 1..=128")?,
+            n_neurons: int_field(map, "n_neurons", |n| WIDTHS.iter().any(|&w| u64::from(w) == n), "16, 32, 64 or 128")?,
+            n_hidden_layers: int_field(
+                map,
+                "n_hidden_layers",
+                |n| (1..=u64::from(MAX_HIDDEN_LAYERS)).contains(&n),
+                "an integer in 1..=64",
+            )?,
+            activation: name_field(map, "activation", &[("ReLU", Activation::ReLU)], Some(Activation::ReLU))?,
+            output_activation: name_field(
+                map,
+                "output_activation",
+                &[
+                    ("None", OutputActivation::None),
+                    ("Sigmoid", OutputActivation::Sigmoid),
+                    ("Exponential", OutputActivation::Exponential),
+                ],
+                Some(OutputActivation::None),
+            )?,
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Check the values (for configs built in code).
+    pub fn validate(&self) -> Result<(), MlpConfigError> {
+        let invalid = |field: &'static str, got: u32, expected: &str| {
+            Err(MlpConfigError::Invalid { field, got: got.to_string(), expected: expected.to_string() })
+        };
+        if !WIDTHS.contains(&self.n_neurons) {
+            return invalid("n_neurons", self.n_neurons, "16, 32, 64 or 128");
+        }
+        if !(1..=MAX_HIDDEN_LAYERS).contains(&self.n_hidden_layers) {
+            return invalid("n_hidden_layers", self.n_hidden_layers, "an integer in 1..=64");
+        }
+        if !(1..=MAX_IO_DIMS).contains(&self.n_input_dims) {
+            return invalid("n_input_dims", self.n_input_dims, "an integer in 1..=128");
+        }
+        if !(1..=MAX_IO_DIMS).contains(&self.n_output_dims) {
+            return invalid("n_output_dims", self.n_output_dims, "an integer in 1..=128");
+        }
+        Ok(())
+    }
+
+    /// The JSON form (what [`MlpConfig::from_value`] reads back).
+    pub fn to_value(&self) -> Value {
+        serde_json::json!({
+            "otype": self.otype.name(),
+            "n_input_dims": self.n_input_dims,
+            "n_output_dims": self.n_output_dims,
+            "n_neurons": self.n_neurons,
+            "n_hidden_layers": self.n_hidden_layers,
+            "activation": "ReLU",
+            "output_activation": self.output_activation.name(),
+        })
+    }
+
+    /// Floats of parameters: `W I + (H - 1) W W + O W`.
+    pub fn n_params(&self) -> usize {
+        let (i, w, h, o) = self.dims();
+        w * i + (h - 1) * w * w + o * w
+    }
+
+    /// Floats of training record per sample: `H W + O`.
+    pub fn record_len(&self) -> usize {
+        let (_, w, h, o) = self.dims();
+        h * w + o
+    }
+
+    /// Forward flops per sample, counting a multiply-add as 2: `2 n_params`.
+    pub fn forward_flops_per_row(&self) -> u64 {
+        2 * self.n_params() as u64
+    }
+
+    /// (I, W, H, O).
+    fn dims(&self) -> (usize, usize, usize, usize) {
+        (
+            self.n_input_dims as usize,
+            self.n_neurons as usize,
+            self.n_hidden_layers.max(1) as usize,
+            self.n_output_dims as usize,
+        )
+    }
+
+    /// `(out, in)` of each weight matrix.
+    pub fn layer_shapes(&self) -> Vec<(usize, usize)> {
+        let (i, w, h, o) = self.dims();
+        (0..=h).map(|l| (if l == h { o } else { w }, if l == 0 { i } else { w })).collect()
+    }
+
+    /// The kernel build's override values.
+    pub fn specialization(&self) -> Specialization {
+        let mut s = BTreeMap::new();
+        s.insert("IN_DIM".to_string(), f64::from(self.n_input_dims));
+        s.insert("WIDTH".to_string(), f64::from(self.n_neurons));
+        s.insert("HIDDEN_LAYERS".to_string(), f64::from(self.n_hidden_layers));
+        s.insert("OUT_DIM".to_string(), f64::from(self.n_output_dims));
+        s.insert("OUTPUT_ACTIVATION".to_string(), f64::from(self.output_activation.id()));
+        s
+    }
+}
+
+impl TryFrom<Value> for MlpConfig {
+    type Error = MlpConfigError;
+    fn try_from(v: Value) -> Result<Self, MlpConfigError> {
+        Self::from_value(&v)
+    }
+}
+
+impl From<MlpConfig> for Value {
+    fn from(c: MlpConfig) -> Value {
+        c.to_value()
+    }
+}
+
+/// Weights as tiny-cuda-nn initialises them: each layer's matrix Xavier
+/// (Glorot) uniform, `U(-s, s)` with `s = sqrt(6 / (fan_in + fan_out))`
+/// (tiny-cuda-nn uses its padded widths for fan-in/out; this uses the real
+/// ones), from a PCG64 stream seeded with `seed`. Deterministic per seed.
+pub fn xavier_uniform(config: &MlpConfig, seed: u64) -> Vec<f32> {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(config.n_params());
+    for (n_out, n_in) in config.layer_shapes() {
+        let s = (6.0 / (n_in + n_out) as f64).sqrt() as f32;
+        out.extend((0..n_out * n_in).map(|_| rng.random_range(-s..=s)));
+    }
+    out
+}
+
+/// How the backward combines the weight gradients of its tiles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WeightGradReduction {
+    /// Each tile reduces its rows in registers, then one float atomic per
+    /// weight per tile adds into the gradient buffer (contended).
+    Atomic,
+    /// At most this many workgroups, each with its own zeroed slice of a
+    /// scratch buffer (uncontended atomics), then a second pass
+    /// (`reduce_slices`) adds the slices into the gradients.
+    Slices(u32),
+}
+
+/// Measured on the CPU backends (lavapipe, PoCL, cpu): `Atomic` is faster
+/// there (see the crate's bench notes in `benches/benches/mlp.rs`).
+pub const DEFAULT_REDUCTION: WeightGradReduction = WeightGradReduction::Atomic;
+
+#[derive(Debug, thiserror::Error)]
+pub enum MlpError {
+    #[error(transparent)]
+    Config(#[from] MlpConfigError),
+    #[error(transparent)]
+    Device(#[from] yamata_compute::Error),
+    #[error("MLP batch of {n} rows exceeds the max_batch of {max} the network was created with")]
+    BatchTooLarge { n: u32, max: u32 },
+    #[error("MLP {what}: the buffer has {have} bytes, {need} are needed")]
+    BufferTooSmall { what: &'static str, need: u64, have: u64 },
+    #[error("MLP parameters: {got} values given, the network has {want}")]
+    ParamCount { got: usize, want: usize },
+    #[error("MLP: WeightGradReduction::Slices needs at least one slice")]
+    NoSlices,
+}
+
+/// A network on one device: its kernels, parameters, gradients and the
+/// training record for up to `max_batch` samples.
+pub struct Mlp {
+    config: MlpConfig,
+    max_batch: u32,
+    forward: Kernel,
+    backward: Kernel,
+    reduce: Kernel,
+    params: TypedBuffer<f32>,
+    grads: TypedBuffer<f32>,
+    record: TypedBuffer<f32>,
+    /// Bound as dL/dx when none is asked for (never written).
+    unused_d_input: TypedBuffer<f32>,
+    reduction: WeightGradReduction,
+    slices: Option<TypedBuffer<f32>>,
+    max_groups: Option<u32>,
+}
+
+fn check_size(what: &'static str, buffer: &Buffer, floats: u64) -> Result<(), MlpError> {
+    let need = 4 * floats;
+    if buffer.size() < need {
+        return Err(MlpError::BufferTooSmall { what, need, have: buffer.size() });
+    }
+    Ok(())
+}
+
+impl Mlp {
+    /// Build the kernels and allocate (zeroed parameters and gradients; call
+    /// [`Mlp::init`] or [`Mlp::set_params`]).
+    pub fn new(device: &dyn Device, config: &MlpConfig, max_batch: u32) -> Result<Self, MlpError> {
+        config.validate()?;
+        let spec = config.specialization();
+        let (fw, bw) = match config.otype {
+            MlpKind::FullyFusedMLP => ("forward", "backward"),
+            MlpKind::NaiveMLP => ("forward_naive", "backward_naive"),
+        };
+        let n_params = config.n_params();
+        Ok(Self {
+            config: *config,
+            max_batch,
+            forward: device.kernel(&MLP, fw, &spec)?,
+            backward: device.kernel(&MLP, bw, &spec)?,
+            reduce: device.kernel(&MLP, "reduce_slices", &spec)?,
+            params: TypedBuffer::zeroed(device, n_params)?,
+            grads: TypedBuffer::zeroed(device, n_params)?,
+            record: TypedBuffer::new(device, max_batch as usize * config.record_len())?,
+            unused_d_input: TypedBuffer::new(device, 1)?,
+            reduction: WeightGradReduction::Atomic,
+            slices: None,
+            max_groups: None,
+        }
+        .with_default_reduction(device)?)
+    }
+
+    fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self, MlpError> {
+        self.set_weight_grad_reduction(device, DEFAULT_REDUCTION)?;
+        Ok(self)
+    }
+
+    pub fn config(&self) -> &MlpConfig {
+        &self.config
+    }
+    pub fn max_batch(&self) -> u32 {
+        self.max_batch
+    }
+    pub fn n_params(&self) -> usize {
+        self.config.n_params()
+    }
+    /// Floats of training record per sample.
+    pub fn record_len(&self) -> usize {
+        self.config.record_len()
+    }
+    /// The parameters (for the optimizer), layout in the module docs.
+    pub fn params_buffer(&self) -> &Buffer {
+        self.params.buffer()
+    }
+    /// dL/dparameters, same layout (the backward adds into it).
+    pub fn grads_buffer(&self) -> &Buffer {
+        self.grads.buffer()
+    }
+    /// The training record of the last [`Mlp::record_forward`].
+    pub fn record_buffer(&self) -> &Buffer {
+        self.record.buffer()
+    }
+    pub fn weight_grad_reduction(&self) -> WeightGradReduction {
+        self.reduction
+    }
+
+    /// Choose how the backward combines weight gradients (allocates the
+    /// slices for [`WeightGradReduction::Slices`]).
+    pub fn set_weight_grad_reduction(&mut self, device: &dyn Device, mode: WeightGradReduction) -> Result<(), MlpError> {
+        self.slices = match mode {
+            WeightGradReduction::Atomic => None,
+            WeightGradReduction::Slices(0) => return Err(MlpError::NoSlices),
+            WeightGradReduction::Slices(s) => Some(TypedBuffer::new(device, s as usize * self.n_params())?),
+        };
+        self.reduction = mode;
+        Ok(())
+    }
+
+    /// Cap the workgroups of every dispatch (`None`: as many as cover the
+    /// batch, up to the device's limit). The kernels loop over the grid, so
+    /// results do not depend on it; tests use it to exercise that loop.
+    pub fn set_max_workgroups(&mut self, cap: Option<u32>) {
+        self.max_groups = cap.map(|c| c.max(1));
+    }
+
+    /// Initialise the parameters ([`xavier_uniform`] with `seed`).
+    pub fn init(&self, device: &dyn Device, seed: u64) -> Result<(), MlpError> {
+        self.set_params(device, &xavier_uniform(&self.config, seed))
+    }
+
+    pub fn set_params(&self, device: &dyn Device, params: &[f32]) -> Result<(), MlpError> {
+        if params.len() != self.n_params() {
+            return Err(MlpError::ParamCount { got: params.len(), want: self.n_params() });
+        }
+        Ok(self.params.write(device, params)?)
+    }
+
+    pub fn params(&self, device: &dyn Device) -> Result<Vec<f32>, MlpError> {
+        Ok(self.params.read(device)?)
+    }
+
+    pub fn grads(&self, device: &dyn Device) -> Result<Vec<f32>, MlpError> {
+        Ok(self.grads.read(device)?)
+    }
+
+    /// Record clearing the weight gradients.
+    pub fn record_zero_grads<'a>(&'a self, rec: &mut Recording<'a>) {
+        rec.fill(self.grads.buffer(), 0);
+    }
+
+    /// Workgroups for `n` samples, at most `cap` (before the device limit).
+    fn groups(&self, device: &dyn Device, n: u32, cap: Option<u32>) -> u32 {
+        let per_group = match self.config.otype {
+            MlpKind::FullyFusedMLP => TILE_ROWS,
+            MlpKind::NaiveMLP => NAIVE_WORKGROUP_SIZE,
+        };
+        let limit = device.info().caps.max_workgroups[0];
+        let cap = [cap, self.max_groups].into_iter().flatten().fold(limit, u32::min);
+        groups_for(u64::from(n), per_group, cap)
+    }
+
+    fn check_io(&self, input: &Buffer, n: u32, output: &Buffer, output_what: &'static str) -> Result<(), MlpError> {
+        check_size("input", input, u64::from(n) * u64::from(self.config.n_input_dims))?;
+        check_size(output_what, output, u64::from(n) * u64::from(self.config.n_output_dims))
+    }
+
+    fn check_batch(&self, n: u32) -> Result<(), MlpError> {
+        if n > self.max_batch {
+            return Err(MlpError::BatchTooLarge { n, max: self.max_batch });
+        }
+        Ok(())
+    }
+
+    fn record_forward_pass<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        input: &'a Buffer,
+        n: u32,
+        output: &'a Buffer,
+        store: bool,
+    ) -> Result<(), MlpError> {
+        self.check_io(input, n, output, "output")?;
+        let params = MlpParams { n_rows: n, store_activations: u32::from(store), ..Default::default() };
+        let groups = self.groups(device, n, None);
+        rec.dispatch(&self.forward, &[input, self.params.buffer(), output, self.record.buffer()], &params, [groups, 1, 1]);
+        Ok(())
+    }
+
+    /// Record the inference forward: `output` (n x O) from `input` (n x I).
+    /// Any batch size; the training record is not touched.
+    pub fn record_inference<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        input: &'a Buffer,
+        n: u32,
+        output: &'a Buffer,
+    ) -> Result<(), MlpError> {
+        self.record_forward_pass(rec, device, input, n, output, false)
+    }
+
+    /// Record the training forward: `output` as inference, and the training
+    /// record the backward reads (`n <= max_batch`).
+    pub fn record_forward<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        input: &'a Buffer,
+        n: u32,
+        output: &'a Buffer,
+    ) -> Result<(), MlpError> {
+        self.check_batch(n)?;
+        self.record_forward_pass(rec, device, input, n, output, true)
+    }
+
+    /// Record the backward of the last training forward over the same
+    /// `input` and `n`: adds dL/dW to the gradients, and writes dL/dx
+    /// (n x I) into `d_input` when given. `d_output` is dL/dy (n x O).
+    pub fn record_backward<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        input: &'a Buffer,
+        n: u32,
+        d_output: &'a Buffer,
+        d_input: Option<&'a Buffer>,
+    ) -> Result<(), MlpError> {
+        self.check_batch(n)?;
+        self.check_io(input, n, d_output, "dL/doutput")?;
+        if let Some(d) = d_input {
+            check_size("dL/dinput", d, u64::from(n) * u64::from(self.config.n_input_dims))?;
+        }
+        let d_in = d_input.unwrap_or(self.unused_d_input.buffer());
+        let mut params = MlpParams { n_rows: n, want_d_input: u32::from(d_input.is_some()), n_slices: 1, ..Default::default() };
+        match (&self.reduction, &self.slices) {
+            (WeightGradReduction::Slices(s), Some(slices)) => {
+                let groups = self.groups(device, n, Some(*s));
+                params.n_slices = groups;
+                rec.fill(slices.buffer(), 0);
+                rec.dispatch(
+                    &self.backward,
+                    &[input, self.params.buffer(), self.record.buffer(), d_output, slices.buffer(), d_in],
+                    &params,
+                    [groups, 1, 1],
+                );
+                rec.dispatch_items(device, &self.reduce, &[slices.buffer(), self.grads.buffer()], &params, self.n_params() as u64);
+            }
+            _ => {
+                let groups = self.groups(device, n, None);
+                rec.dispatch(
+                    &self.backward,
+                    &[input, self.params.buffer(), self.record.buffer(), d_output, self.grads.buffer(), d_in],
+                    &params,
+                    [groups, 1, 1],
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_round_trips_and_names_bad_fields() {
+        let text = r#"{"otype":"FullyFusedMLP","n_neurons":64,"n_hidden_layers":1,"activation":"ReLU",
+                       "output_activation":"Exponential","n_input_dims":32,"n_output_dims":16}"#;
+        let c = MlpConfig::from_json(text).unwrap();
+        assert_eq!(c, MlpConfig::new(32, 16, 64, 1, OutputActivation::Exponential));
+        assert_eq!(MlpConfig::from_value(&c.to_value()).unwrap(), c);
+        let via_serde: MlpConfig = serde_json::from_str(text).unwrap();
+        assert_eq!(via_serde, c);
+        assert_eq!(serde_json::to_value(c).unwrap(), c.to_value());
+        // Defaults and case-insensitive names.
+        let c = MlpConfig::from_json(r#"{"otype":"fullyfusedmlp","n_neurons":16,"n_hidden_layers":2,"n_input_dims":3,"n_output_dims":3}"#).unwrap();
+        assert_eq!(c.output_activation, OutputActivation::None);
+        assert_eq!(c.activation, Activation::ReLU);
+
+        let field_of = |text: &str| match MlpConfig::from_json(text) {
+            Err(MlpConfigError::Invalid { field, .. }) => field.to_string(),
+            Err(MlpConfigError::Missing(field)) => field.to_string(),
+            Err(MlpConfigError::UnknownField(f)) => f,
+            other => panic!("{other:?}"),
+        };
+        let base = |k: &str, v: &str| {
+            let mut m = serde_json::json!({"otype":"FullyFusedMLP","n_neurons":64,"n_hidden_layers":1,
+                "n_input_dims":32,"n_output_dims":16});
+            if v.is_empty() {
+                m.as_object_mut().unwrap().remove(k);
+            } else {
+                m[k] = serde_json::from_str(v).unwrap();
+            }
+            m.to_string()
+        };
+        assert_eq!(field_of(&base("n_neurons", "48")), "n_neurons");
+        assert_eq!(field_of(&base("n_neurons", "\"64\"")), "n_neurons");
+        assert_eq!(field_of(&base("n_hidden_layers", "0")), "n_hidden_layers");
+        assert_eq!(field_of(&base("n_input_dims", "129")), "n_input_dims");
+        assert_eq!(field_of(&base("n_output_dims", "0")), "n_output_dims");
+        assert_eq!(field_of(&base("activation", "\"Tanh\"")), "activation");
+        assert_eq!(field_of(&base("output_activation", "\"Softplus\"")), "output_activation");
+        assert_eq!(field_of(&base("otype", "\"CutlassMLP\"")), "otype");
+        assert_eq!(field_of(&base("otype", "")), "otype");
+        assert_eq!(field_of(&base("n_neurons", "")), "n_neurons");
+        assert_eq!(field_of(&base("n_neuron", "64")), "n_neuron");
+        let e = MlpConfig::from_json(&base("n_neurons", "48")).unwrap_err().to_string();
+        assert!(e.contains("n_neurons") && e.contains("48"), "{e}");
+        assert!(serde_json::from_str::<MlpConfig>(&base("n_neurons", "48")).unwrap_err().to_string().contains("n_neurons"));
+        assert!(MlpConfig::from_json("[1]").is_err());
+        assert!(MlpConfig::from_json("{").is_err());
+        assert!(MlpConfig::new(3, 3, 48, 1, OutputActivation::None).validate().is_err());
+    }
+
+    #[test]
+    fn xavier_bounds_and_layout() {
+        let c = MlpConfig::new(32, 16, 64, 2, OutputActivation::None);
+        assert_eq!(c.n_params(), 64 * 32 + 64 * 64 + 16 * 64);
+        assert_eq!(c.record_len(), 2 * 64 + 16);
+        assert_eq!(c.layer_shapes(), vec![(64, 32), (64, 64), (16, 64)]);
+        let w = xavier_uniform(&c, 7);
+        assert_eq!(w.len(), c.n_params());
+        assert_eq!(w, xavier_uniform(&c, 7));
+        let mut off = 0;
+        for (o, i) in c.layer_shapes() {
+            let s = (6.0 / (o + i) as f64).sqrt() as f32;
+            let layer = &w[off..off + o * i];
+            assert!(layer.iter().all(|v| v.abs() <= s));
+            assert!(layer.iter().any(|v| v.abs() > 0.5 * s));
+            off += o * i;
+        }
+    }
+}

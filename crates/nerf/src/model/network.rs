@@ -1,0 +1,373 @@
+//! The instant-NGP radiance network, composed from the components
+//! (Mueller et al. 2022, section 5.4; DESIGN.md section 5):
+//!
+//! ```text
+//! position (unit cube) -> hash grid (L*F = 32) -> density MLP (32 -> 64 -> 16) = d
+//! sigma = trunc_exp(d_0)
+//! direction -> SH degree 4 (16) ; [SH | d] (32) -> color MLP (32 -> 64 -> 64 -> 3, sigmoid) = rgb
+//! ```
+//!
+//! Training keeps every intermediate on the device (the MLPs' records, the
+//! encodings, the glue's inputs) and the backward runs the chain in reverse:
+//! dL/drgb -> color MLP -> dL/d[SH | d] -> glue (+ dL/dsigma via trunc_exp)
+//! -> density MLP -> dL/dencoding -> hash grid table gradient. Nothing
+//! round-trips through the host; a whole step is one recording.
+//!
+//! Configured with instant-ngp's NeRF JSON layout:
+//! `{"encoding": {HashGrid}, "network": {density MLP}, "dir_encoding":
+//! {SphericalHarmonics}, "rgb_network": {color MLP}}`; the MLPs' input and
+//! output widths follow from the composition and may be left out.
+
+use serde_json::{json, Value};
+use yamata_compute::kernelgen::families::NETWORK;
+use yamata_compute::{Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
+
+use super::adam::ParamGroup;
+use super::hash_grid::{HashGrid, HashGridConfig, HashGridError};
+use super::mlp::{Mlp, MlpConfig, MlpConfigError, MlpError, OutputActivation};
+use super::spherical_harmonics::{ShConfig, ShConfigError, SphericalHarmonics};
+
+/// Width of the density MLP's output (sigma's logit + 15 geometry features).
+pub const DENSITY_OUTPUT_WIDTH: u32 = 16;
+
+#[derive(Debug, thiserror::Error)]
+pub enum NetworkError {
+    #[error("network config: {0}")]
+    Json(String),
+    #[error("network config: missing `{0}`")]
+    Missing(&'static str),
+    #[error("network config `encoding`: {0}")]
+    Encoding(#[from] HashGridError),
+    #[error("network config `dir_encoding`: {0}")]
+    DirEncoding(#[from] ShConfigError),
+    #[error("network config: {0}")]
+    MlpConfig(#[from] MlpConfigError),
+    #[error("network config `{field}`: {reason}")]
+    Shape { field: &'static str, reason: String },
+    #[error(transparent)]
+    Mlp(#[from] MlpError),
+    #[error(transparent)]
+    Device(#[from] yamata_compute::Error),
+    #[error("network batch of {n} rows exceeds the max_batch of {max}")]
+    BatchTooLarge { n: u32, max: u32 },
+}
+
+type Result<T> = std::result::Result<T, NetworkError>;
+
+/// The four components' configs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetworkConfig {
+    pub encoding: HashGridConfig,
+    pub dir_encoding: ShConfig,
+    pub density: MlpConfig,
+    pub color: MlpConfig,
+}
+
+impl NetworkConfig {
+    /// instant-ngp's NeRF network for a scene of the given `aabb_scale`.
+    pub fn instant_ngp(aabb_scale: f64) -> Self {
+        let encoding = HashGridConfig::instant_ngp(aabb_scale);
+        let dir_encoding = ShConfig::default();
+        Self {
+            density: MlpConfig::new(encoding.output_width(), DENSITY_OUTPUT_WIDTH, 64, 1, OutputActivation::None),
+            color: MlpConfig::new(
+                dir_encoding.output_width() + DENSITY_OUTPUT_WIDTH,
+                3,
+                64,
+                2,
+                OutputActivation::Sigmoid,
+            ),
+            encoding,
+            dir_encoding,
+        }
+    }
+
+    /// Parse instant-ngp's layout (see the module docs).
+    pub fn from_json(text: &str) -> Result<Self> {
+        let v: Value = serde_json::from_str(text).map_err(|e| NetworkError::Json(e.to_string()))?;
+        let part = |key: &'static str| v.get(key).cloned().ok_or(NetworkError::Missing(key));
+        let encoding = HashGridConfig::try_from(part("encoding")?)?;
+        let dir_encoding = ShConfig::from_value(&part("dir_encoding")?)?;
+        // The MLPs' widths follow from the composition.
+        let with_dims = |mut m: Value, key: &'static str, input: u32, output: u32| -> Result<MlpConfig> {
+            let map = m.as_object_mut().ok_or(NetworkError::Shape { field: key, reason: "not an object".into() })?;
+            map.entry("n_input_dims").or_insert(json!(input));
+            map.entry("n_output_dims").or_insert(json!(output));
+            MlpConfig::from_value(&m).map_err(NetworkError::from)
+        };
+        let density = with_dims(part("network")?, "network", encoding.output_width(), DENSITY_OUTPUT_WIDTH)?;
+        let color = with_dims(
+            part("rgb_network")?,
+            "rgb_network",
+            dir_encoding.output_width() + DENSITY_OUTPUT_WIDTH,
+            3,
+        )?;
+        let c = Self { encoding, dir_encoding, density, color };
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The components must fit together.
+    pub fn validate(&self) -> Result<()> {
+        let shape = |field: &'static str, reason: String| Err(NetworkError::Shape { field, reason });
+        if self.density.n_input_dims != self.encoding.output_width() {
+            return shape(
+                "network.n_input_dims",
+                format!("{}, but the encoding gives {}", self.density.n_input_dims, self.encoding.output_width()),
+            );
+        }
+        if self.density.n_output_dims != DENSITY_OUTPUT_WIDTH {
+            return shape("network.n_output_dims", format!("{}; the glue expects {DENSITY_OUTPUT_WIDTH}", self.density.n_output_dims));
+        }
+        let color_in = self.dir_encoding.output_width() + DENSITY_OUTPUT_WIDTH;
+        if self.color.n_input_dims != color_in {
+            return shape("rgb_network.n_input_dims", format!("{}, but SH + density give {color_in}", self.color.n_input_dims));
+        }
+        if self.color.n_output_dims != 3 {
+            return shape("rgb_network.n_output_dims", format!("{}; a color has 3", self.color.n_output_dims));
+        }
+        Ok(())
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+struct GlueParams {
+    n: u32,
+}
+
+/// The network on one device, with scratch for batches up to `max_batch`.
+pub struct NerfNetwork {
+    config: NetworkConfig,
+    max_batch: u32,
+    hash: HashGrid,
+    sh: SphericalHarmonics,
+    density: Mlp,
+    color: Mlp,
+    glue_forward: Kernel,
+    glue_backward: Kernel,
+    encoded: TypedBuffer<f32>,
+    density_out: TypedBuffer<f32>,
+    sh_out: TypedBuffer<f32>,
+    color_in: TypedBuffer<f32>,
+    d_color_in: TypedBuffer<f32>,
+    d_density_out: TypedBuffer<f32>,
+    d_encoded: TypedBuffer<f32>,
+}
+
+impl NerfNetwork {
+    /// Build every component, initialise the parameters from `seed`, and
+    /// zero the gradients.
+    pub fn new(device: &dyn Device, config: NetworkConfig, max_batch: u32, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let hash = HashGrid::new(device, config.encoding.clone())?;
+        hash.init(device, seed)?;
+        let sh = SphericalHarmonics::new(device, config.dir_encoding)?;
+        let density = Mlp::new(device, &config.density, max_batch)?;
+        density.init(device, seed.wrapping_add(1))?;
+        let color = Mlp::new(device, &config.color, max_batch)?;
+        color.init(device, seed.wrapping_add(2))?;
+        let spec: Specialization = [
+            ("DENSITY_WIDTH".to_string(), f64::from(DENSITY_OUTPUT_WIDTH)),
+            ("SH_WIDTH".to_string(), f64::from(sh.output_width())),
+        ]
+        .into();
+        let rows = max_batch.max(1) as usize;
+        let color_width = config.color.n_input_dims as usize;
+        let net = Self {
+            glue_forward: device.kernel(&NETWORK, "forward", &spec)?,
+            glue_backward: device.kernel(&NETWORK, "backward", &spec)?,
+            encoded: TypedBuffer::new(device, rows * hash.output_width() as usize)?,
+            density_out: TypedBuffer::new(device, rows * DENSITY_OUTPUT_WIDTH as usize)?,
+            sh_out: TypedBuffer::new(device, rows * sh.output_width() as usize)?,
+            color_in: TypedBuffer::new(device, rows * color_width)?,
+            d_color_in: TypedBuffer::new(device, rows * color_width)?,
+            d_density_out: TypedBuffer::new(device, rows * DENSITY_OUTPUT_WIDTH as usize)?,
+            d_encoded: TypedBuffer::new(device, rows * hash.output_width() as usize)?,
+            config,
+            max_batch,
+            hash,
+            sh,
+            density,
+            color,
+        };
+        let mut rec = Recording::new();
+        net.record_zero_grads(&mut rec);
+        rec.submit(device, Default::default())?;
+        Ok(net)
+    }
+
+    pub fn config(&self) -> &NetworkConfig {
+        &self.config
+    }
+    pub fn max_batch(&self) -> u32 {
+        self.max_batch
+    }
+    pub fn hash_grid(&self) -> &HashGrid {
+        &self.hash
+    }
+    pub fn density_mlp(&self) -> &Mlp {
+        &self.density
+    }
+    pub fn color_mlp(&self) -> &Mlp {
+        &self.color
+    }
+
+    /// Parameters of all components.
+    pub fn n_params(&self) -> usize {
+        self.hash.n_params() + self.density.n_params() + self.color.n_params()
+    }
+
+    /// The optimizer's groups: the hash table sparse and without weight
+    /// decay, the MLP weights dense with it (instant-ngp).
+    pub fn param_groups(&self) -> Vec<ParamGroup> {
+        vec![
+            ParamGroup::hash_table("hash grid", self.hash.params().clone(), self.hash.grads().clone(), self.hash.n_params() as u32),
+            ParamGroup::mlp(
+                "density MLP",
+                self.density.params_buffer().clone(),
+                self.density.grads_buffer().clone(),
+                self.density.n_params() as u32,
+            ),
+            ParamGroup::mlp(
+                "color MLP",
+                self.color.params_buffer().clone(),
+                self.color.grads_buffer().clone(),
+                self.color.n_params() as u32,
+            ),
+        ]
+    }
+
+    pub fn record_zero_grads<'a>(&'a self, rec: &mut Recording<'a>) {
+        self.hash.record_zero_grads(rec);
+        self.density.record_zero_grads(rec);
+        self.color.record_zero_grads(rec);
+    }
+
+    fn check(&self, n: u32) -> Result<()> {
+        if n > self.max_batch {
+            return Err(NetworkError::BatchTooLarge { n, max: self.max_batch });
+        }
+        Ok(())
+    }
+
+    fn record_pass<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        batch: NetworkBatch<'a>,
+        training: bool,
+    ) -> Result<()> {
+        self.check(batch.n)?;
+        let n = batch.n;
+        if n == 0 {
+            return Ok(());
+        }
+        self.hash.record_forward(rec, device, batch.positions, n, self.encoded.buffer())?;
+        if training {
+            self.density.record_forward(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
+        } else {
+            self.density.record_inference(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
+        }
+        self.sh.record(rec, device, batch.directions, self.sh_out.buffer(), n)?;
+        rec.dispatch_items(
+            device,
+            &self.glue_forward,
+            &[self.density_out.buffer(), self.sh_out.buffer(), batch.sigma, self.color_in.buffer()],
+            &GlueParams { n },
+            u64::from(n),
+        );
+        if training {
+            self.color.record_forward(rec, device, self.color_in.buffer(), n, batch.rgb)?;
+        } else {
+            self.color.record_inference(rec, device, self.color_in.buffer(), n, batch.rgb)?;
+        }
+        Ok(())
+    }
+
+    /// Inference: sigma (n) and rgb (n x 3) for `n` points (<= max_batch).
+    pub fn record_inference<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, batch: NetworkBatch<'a>) -> Result<()> {
+        self.record_pass(rec, device, batch, false)
+    }
+
+    /// Training forward: as inference, keeping what the backward needs.
+    pub fn record_forward<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, batch: NetworkBatch<'a>) -> Result<()> {
+        self.record_pass(rec, device, batch, true)
+    }
+
+    /// Backward of the last training forward over the same `positions` and
+    /// `n`: from dL/dsigma (n) and dL/drgb (n x 3), *adds* every parameter's
+    /// gradient into the components' gradient buffers.
+    pub fn record_backward<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        d_sigma: &'a Buffer,
+        d_rgb: &'a Buffer,
+    ) -> Result<()> {
+        self.check(n)?;
+        if n == 0 {
+            return Ok(());
+        }
+        self.color.record_backward(rec, device, self.color_in.buffer(), n, d_rgb, Some(self.d_color_in.buffer()))?;
+        rec.dispatch_items(
+            device,
+            &self.glue_backward,
+            &[self.density_out.buffer(), d_sigma, self.d_color_in.buffer(), self.d_density_out.buffer()],
+            &GlueParams { n },
+            u64::from(n),
+        );
+        self.density.record_backward(
+            rec,
+            device,
+            self.encoded.buffer(),
+            n,
+            self.d_density_out.buffer(),
+            Some(self.d_encoded.buffer()),
+        )?;
+        self.hash.record_backward(rec, device, positions, n, self.d_encoded.buffer())?;
+        Ok(())
+    }
+}
+
+/// The buffers of one batch through the network.
+#[derive(Clone, Copy)]
+pub struct NetworkBatch<'a> {
+    /// f32 x 3 per point, in the unit cube.
+    pub positions: &'a Buffer,
+    /// f32 x 3 per point, unit vectors.
+    pub directions: &'a Buffer,
+    pub n: u32,
+    /// Output: f32 per point.
+    pub sigma: &'a Buffer,
+    /// Output: f32 x 3 per point.
+    pub rgb: &'a Buffer,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn instant_ngp_json_parses_and_shapes_are_checked() {
+        let text = r#"{
+            "encoding": {"otype": "HashGrid", "n_levels": 16, "n_features_per_level": 2,
+                         "log2_hashmap_size": 19, "base_resolution": 16},
+            "network": {"otype": "FullyFusedMLP", "n_neurons": 64, "n_hidden_layers": 1,
+                        "activation": "ReLU", "output_activation": "None"},
+            "dir_encoding": {"otype": "SphericalHarmonics", "degree": 4},
+            "rgb_network": {"otype": "FullyFusedMLP", "n_neurons": 64, "n_hidden_layers": 2,
+                            "activation": "ReLU", "output_activation": "Sigmoid"}
+        }"#;
+        let c = NetworkConfig::from_json(text).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(c.density.n_input_dims, 32);
+        assert_eq!(c.color.n_input_dims, 32);
+        let missing = NetworkConfig::from_json(r#"{"encoding": {}}"#).unwrap_err().to_string();
+        assert!(missing.contains("dir_encoding"), "{missing}");
+        let wrong = text.replace(r#""n_neurons": 64, "n_hidden_layers": 2"#, r#""n_neurons": 64, "n_hidden_layers": 2, "n_input_dims": 7"#);
+        let e = NetworkConfig::from_json(&wrong).unwrap_err().to_string();
+        assert!(e.contains("rgb_network.n_input_dims"), "{e}");
+    }
+}

@@ -1,0 +1,84 @@
+//! The cpu device's `hash_grid` entry points (`kernels/hash_grid.wgsl`),
+//! computed by the f64 oracle [`crate::hash_grid`] and stored in the
+//! kernels' f32 layouts.
+//!
+//! `backward` (workgroup-merged) and `backward_atomic` have one contract:
+//! the gradient table gets every point's contributions *added* (the caller
+//! zeroed it); the cpu device adds the f64 sum of each table float's
+//! contributions once. Floats no contribution reaches are left untouched.
+//! `N_FEATURES` comes from the build's override values (the WGSL default
+//! where not given).
+//!
+//! Checked before running: the parameter block against the buffers (3 n
+//! positions, n_levels levels, n L F encodings or gradients). Checked when
+//! running, before anything is written: the level table's contents (every
+//! index the kernel can form inside its level, every level inside the table),
+//! where a GPU would read or write out of bounds.
+
+use yamata_compute::{Error, Result, Specialization};
+
+use super::entries::Entry;
+use super::memory::Bindings;
+use crate::hash_grid::{self, EncodeParams, GridError, LevelInfo};
+
+/// A decoded, checked dispatch of a `hash_grid` entry.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct HashGridPlan {
+    forward: bool,
+    n_points: usize,
+    n_levels: usize,
+    features: usize,
+}
+
+/// Decode and check one dispatch. `fits(slot, need, what)` checks that
+/// binding `slot` has `need` elements; `bad` makes a launch error.
+pub(crate) fn plan(
+    entry: Entry,
+    p: &EncodeParams,
+    spec: &Specialization,
+    fits: &dyn Fn(usize, u64, &str) -> Result<()>,
+    bad: &dyn Fn(String) -> Error,
+) -> Result<HashGridPlan> {
+    let features = hash_grid::n_features(spec).map_err(|e| bad(e.0))?;
+    let n = u64::from(p.n_points);
+    let levels = u64::from(p.n_levels);
+    let outputs = n * levels * features as u64;
+    // The kernel indexes outputs (and counts tiles) in u32.
+    if outputs > u64::from(u32::MAX) || n > u64::from(u32::MAX) - 1024 {
+        return Err(bad(format!("{n} points x {levels} levels x {features} features overflow the kernel's u32 indices")));
+    }
+    fits(0, 3 * n, "3 position floats per point")?;
+    fits(1, levels, "n_levels level descriptions")?;
+    let forward = entry == Entry::HashForward;
+    fits(if forward { 3 } else { 2 }, outputs, "n_points x n_levels x N_FEATURES encodings")?;
+    Ok(HashGridPlan { forward, n_points: n as usize, n_levels: levels as usize, features })
+}
+
+impl HashGridPlan {
+    pub(crate) fn run(self, kernel: &str, mut b: Bindings<'_>) -> Result<()> {
+        let grid = |e: GridError| Error::InvalidLaunch { kernel: kernel.into(), reason: e.0 };
+        let short = |what: &str| Error::InvalidLaunch { kernel: kernel.into(), reason: format!("{what}: buffer too short") };
+        let positions = b.read::<f32>(0)?.get(..3 * self.n_points).ok_or_else(|| short("positions"))?;
+        let levels = b.read::<LevelInfo>(1)?.get(..self.n_levels).ok_or_else(|| short("levels"))?;
+        let outputs = self.n_points * self.n_levels * self.features;
+        if self.forward {
+            let table = b.read::<f32>(2)?;
+            let enc = hash_grid::forward(levels, self.features, table, positions).map_err(grid)?;
+            let out = b.write::<f32>(3)?.get_mut(..outputs).ok_or_else(|| short("encodings"))?;
+            for (o, v) in out.iter_mut().zip(&enc) {
+                *o = *v as f32;
+            }
+        } else {
+            let d_out = b.read::<f32>(2)?.get(..outputs).ok_or_else(|| short("encoding gradients"))?;
+            let grad = b.write::<f32>(3)?;
+            let add = hash_grid::backward(levels, self.features, grad.len(), positions, d_out).map_err(grid)?;
+            for (g, a) in grad.iter_mut().zip(&add) {
+                // NaN != 0: a NaN contribution is added.
+                if *a != 0.0 {
+                    *g = (f64::from(*g) + a) as f32;
+                }
+            }
+        }
+        Ok(())
+    }
+}

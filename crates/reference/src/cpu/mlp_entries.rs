@@ -1,0 +1,158 @@
+//! The cpu device's `mlp` entry points (`kernels/mlp.wgsl`), computed by the
+//! f64 oracle [`crate::mlp`] and stored in the kernels' f32 layouts.
+//!
+//! The tiled and the naive kernels have one contract, so they share one
+//! implementation here. The network's shape comes from the kernel build's
+//! override values (all five shape overrides must be given explicitly).
+//!
+//! Weight gradients: the GPU kernels add each workgroup's contribution into
+//! slice `workgroup_id % n_slices` of the gradient buffer; only the sum over
+//! slices is meaningful (that is what `reduce_slices` and every caller use),
+//! so the cpu device adds the whole batch's gradient into slice 0.
+
+use yamata_compute::{Error, Result, Specialization};
+
+use super::entries::Entry;
+use super::memory::Bindings;
+use crate::mlp::{self, MlpParams, MlpShape, ROWS};
+
+/// A decoded, checked dispatch of an `mlp` entry.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum MlpPlan {
+    Forward { shape: MlpShape, n: usize, store: bool },
+    Backward { shape: MlpShape, n: usize, want_d_input: bool },
+    ReduceSlices { n_params: usize, n_slices: usize },
+}
+
+/// Decode and check one dispatch. `fits(slot, need, what)` checks that
+/// binding `slot` has `need` elements; `bad` makes a launch error.
+pub(crate) fn plan(
+    entry: Entry,
+    p: &MlpParams,
+    spec: &Specialization,
+    groups: [u32; 3],
+    block: usize,
+    fits: &dyn Fn(usize, u64, &str) -> Result<()>,
+    bad: &dyn Fn(String) -> Error,
+) -> Result<MlpPlan> {
+    let shape = MlpShape::from_overrides(spec).map_err(|e| bad(format!("the network's shape: {e}")))?;
+    let n = p.n_rows as usize;
+    let n64 = u64::from(p.n_rows);
+    let per_row = |width: usize| n64 * width as u64;
+    let n_params = shape.n_params() as u64;
+    // Workgroups that get work: a tile (tiled) or a sample (naive) each.
+    let per_group = match entry {
+        Entry::MlpForward | Entry::MlpBackward => {
+            if block != shape.width {
+                return Err(bad(format!(
+                    "workgroup size {block}: the tiled kernels run WIDTH = {} invocations",
+                    shape.width
+                )));
+            }
+            ROWS
+        }
+        _ => block.max(1),
+    };
+    let busy_groups = n64.div_ceil(per_group as u64).min(u64::from(groups[0]));
+    Ok(match entry {
+        Entry::MlpForward | Entry::MlpForwardNaive => {
+            fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
+            fits(1, n_params, "the network's parameters")?;
+            fits(2, per_row(shape.output), "n_rows x OUT_DIM outputs")?;
+            let store = p.store_activations != 0;
+            if store {
+                fits(3, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
+            }
+            MlpPlan::Forward { shape, n, store }
+        }
+        Entry::MlpBackward | Entry::MlpBackwardNaive => {
+            fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
+            fits(1, n_params, "the network's parameters")?;
+            fits(2, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
+            fits(3, per_row(shape.output), "n_rows x OUT_DIM output gradients")?;
+            let slices = u64::from(p.n_slices.max(1)).min(busy_groups);
+            fits(4, slices * n_params, "one gradient slice per busy workgroup, up to n_slices")?;
+            let want_d_input = p.want_d_input != 0;
+            if want_d_input {
+                fits(5, per_row(shape.input), "n_rows x IN_DIM input gradients")?;
+            }
+            MlpPlan::Backward { shape, n, want_d_input }
+        }
+        Entry::MlpReduceSlices => {
+            fits(0, u64::from(p.n_slices) * n_params, "n_slices x N_PARAMS slices")?;
+            fits(1, n_params, "the network's parameter gradients")?;
+            MlpPlan::ReduceSlices { n_params: n_params as usize, n_slices: p.n_slices as usize }
+        }
+        other => return Err(bad(format!("{other:?} is not an mlp entry"))),
+    })
+}
+
+fn short(kernel: &str, n: usize, len: usize) -> Error {
+    Error::InvalidLaunch { kernel: kernel.into(), reason: format!("{n} elements needed, the buffer has {len}") }
+}
+
+fn prefix<'s>(slice: &'s [f32], n: usize, kernel: &str) -> Result<&'s [f32]> {
+    slice.get(..n).ok_or_else(|| short(kernel, n, slice.len()))
+}
+
+fn prefix_mut<'s>(slice: &'s mut [f32], n: usize, kernel: &str) -> Result<&'s mut [f32]> {
+    let len = slice.len();
+    slice.get_mut(..n).ok_or_else(|| short(kernel, n, len))
+}
+
+impl MlpPlan {
+    pub(crate) fn run(self, kernel: &str, mut b: Bindings<'_>) -> Result<()> {
+        match self {
+            MlpPlan::Forward { shape, n, store } => {
+                let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
+                let w = prefix(b.read::<f32>(1)?, shape.n_params(), kernel)?;
+                let fwd = mlp::forward(&shape, w, x, n);
+                let out = prefix_mut(b.write::<f32>(2)?, n * shape.output, kernel)?;
+                for (dst, f) in out.chunks_exact_mut(shape.output).zip(&fwd) {
+                    for (d, &y) in dst.iter_mut().zip(&f.y) {
+                        *d = y as f32;
+                    }
+                }
+                if store {
+                    let rec = prefix_mut(b.write::<f32>(3)?, n * shape.record(), kernel)?;
+                    for (dst, f) in rec.chunks_exact_mut(shape.record()).zip(&fwd) {
+                        for (d, v) in dst.iter_mut().zip(f.record()) {
+                            *d = v as f32;
+                        }
+                    }
+                }
+            }
+            MlpPlan::Backward { shape, n, want_d_input } => {
+                let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
+                let w = prefix(b.read::<f32>(1)?, shape.n_params(), kernel)?;
+                let rec = prefix(b.read::<f32>(2)?, n * shape.record(), kernel)?;
+                let dy = prefix(b.read::<f32>(3)?, n * shape.output, kernel)?;
+                let bw = mlp::backward(&shape, w, x, rec, dy, n);
+                if n > 0 {
+                    // Slice 0 holds the whole batch (module docs).
+                    let dw = prefix_mut(b.write::<f32>(4)?, shape.n_params(), kernel)?;
+                    for (d, &g) in dw.iter_mut().zip(&bw.d_weights) {
+                        *d = (f64::from(*d) + g) as f32;
+                    }
+                }
+                if want_d_input {
+                    let dx = prefix_mut(b.write::<f32>(5)?, n * shape.input, kernel)?;
+                    for (dst, s) in dx.chunks_exact_mut(shape.input).zip(&bw.samples) {
+                        for (d, &g) in dst.iter_mut().zip(&s.d_input) {
+                            *d = g as f32;
+                        }
+                    }
+                }
+            }
+            MlpPlan::ReduceSlices { n_params, n_slices } => {
+                let slices = prefix(b.read::<f32>(0)?, n_slices * n_params, kernel)?;
+                let dw = prefix_mut(b.write::<f32>(1)?, n_params, kernel)?;
+                for (p, d) in dw.iter_mut().enumerate() {
+                    let sum: f64 = (0..n_slices).map(|i| f64::from(slices[i * n_params + p])).sum();
+                    *d = (f64::from(*d) + sum) as f32;
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,197 @@
+//! The cpu device's entry points of three small families, computed by their
+//! f64 oracles and stored in the kernels' f32 layouts:
+//! - `spherical_harmonics::encode` ([`crate::spherical_harmonics`]);
+//! - `loss::loss` ([`crate::loss`]): the gradient is stored, the loss is
+//!   *added* to `loss_out[0]` (the kernel adds each workgroup's share with a
+//!   float atomic into a result the caller zeroed);
+//! - `adam::update` ([`crate::adam`]): skipped elements are not written, a
+//!   gradient is cleared only where it was non-zero (exactly the kernel's
+//!   writes).
+
+use yamata_compute::{Error, Result};
+
+use super::entries::Entry;
+use super::memory::Bindings;
+use crate::adam::{self, AdamParams};
+use crate::loss::{self, Kind, LossParams, Shape};
+use crate::spherical_harmonics::{self as sh, ShParams};
+
+/// A decoded, checked dispatch of one of these entries.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum ShLossAdamPlan {
+    Sh(ShParams),
+    Loss { params: LossParams, kind: Kind },
+    Adam(AdamParams),
+}
+
+/// Decode and check one dispatch: every index the kernel touches must lie
+/// in its binding (`fits(slot, need, what)`: binding `slot` has `need`
+/// elements), and parameters outside the kernel's contract are refused
+/// (`bad`). Grid semantics: all three are 1-D grid-stride loops whose
+/// results do not depend on `groups.x` (checked by the caller).
+pub(crate) fn plan(
+    entry: Entry,
+    params: &[u8],
+    block: usize,
+    fits: &dyn Fn(usize, u64, &str) -> Result<()>,
+    bad: &dyn Fn(String) -> Error,
+) -> Result<ShLossAdamPlan> {
+    let decode = |what: &str| bad(format!("the {}-byte parameter block is not a {what}", params.len()));
+    match entry {
+        Entry::ShEncode => {
+            let p: ShParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("ShParams"))?;
+            if !(1..=sh::MAX_DEGREE).contains(&p.degree) {
+                return Err(bad(format!("degree {}: the kernel evaluates 1..={} bands", p.degree, sh::MAX_DEGREE)));
+            }
+            let width = sh::width(p.degree) as u64;
+            if p.n > 1 && u64::from(p.out_offset) + width > u64::from(p.out_stride) {
+                return Err(bad(format!(
+                    "output rows of stride {} with {width} values at offset {} overlap: invocations would race",
+                    p.out_stride, p.out_offset
+                )));
+            }
+            if p.n > 0 {
+                let last = u64::from(p.n - 1);
+                fits(0, last * u64::from(p.in_stride) + 3, "3 floats per direction at in_stride")?;
+                fits(1, last * u64::from(p.out_stride) + u64::from(p.out_offset) + width, "the output rows")?;
+            }
+            Ok(ShLossAdamPlan::Sh(p))
+        }
+        Entry::Loss => {
+            if !block.is_power_of_two() {
+                return Err(bad(format!(
+                    "WORKGROUP_SIZE {block} is not a power of two: the kernel's tree reduction would drop partial sums"
+                )));
+            }
+            let p: LossParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("LossParams"))?;
+            let kind = Kind::from_params(&p).ok_or_else(|| bad(format!("loss kind {} (0 = L2, 1 = Huber)", p.kind)))?;
+            if let Kind::Huber { delta } = kind {
+                if !(delta > 0.0 && delta.is_finite()) {
+                    return Err(bad(format!("Huber delta {delta}: must be finite and > 0")));
+                }
+            }
+            let total = u64::from(p.n_rows) * u64::from(p.channels);
+            if total >= 1 << 24 {
+                return Err(bad(format!("{total} elements: f32(N C) is exact only below 2^24")));
+            }
+            if p.n_rows > 0 && p.channels > 0 {
+                if p.pred_stride < p.channels || p.grad_stride < p.channels {
+                    return Err(bad(format!(
+                        "strides pred {} / grad {} below {} channels: rows would overlap",
+                        p.pred_stride, p.grad_stride, p.channels
+                    )));
+                }
+                let last = u64::from(p.n_rows - 1);
+                fits(0, last * u64::from(p.pred_stride) + u64::from(p.channels), "pred rows")?;
+                fits(1, total, "n_rows x channels targets")?;
+                if p.weighted != 0 {
+                    fits(2, u64::from(p.n_rows), "one weight per row")?;
+                }
+                fits(3, last * u64::from(p.grad_stride) + u64::from(p.channels), "grad rows")?;
+            }
+            fits(4, 1, "the loss")?;
+            Ok(ShLossAdamPlan::Loss { params: p, kind })
+        }
+        Entry::AdamStep => {
+            let p: AdamParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("AdamParams"))?;
+            for slot in 0..4 {
+                fits(slot, u64::from(p.n), "n elements of params, grads and both moments")?;
+            }
+            Ok(ShLossAdamPlan::Adam(p))
+        }
+        other => Err(bad(format!("{other:?} is not a spherical_harmonics, loss or adam entry"))),
+    }
+}
+
+fn short(kernel: &str, what: &str) -> Error {
+    Error::InvalidLaunch { kernel: kernel.into(), reason: format!("{what}: the buffer is shorter than planned") }
+}
+
+impl ShLossAdamPlan {
+    /// Run the planned dispatch on its bindings (slots in binding order).
+    pub(crate) fn run(self, kernel: &str, mut b: Bindings<'_>) -> Result<()> {
+        match self {
+            ShLossAdamPlan::Sh(p) => {
+                let (n, in_stride, out_stride, offset) =
+                    (p.n as usize, p.in_stride as usize, p.out_stride as usize, p.out_offset as usize);
+                if n == 0 {
+                    return Ok(());
+                }
+                let dirs = b.read::<f32>(0)?;
+                let reach = (n - 1) * in_stride + 3;
+                let dirs = dirs.get(..reach).ok_or_else(|| short(kernel, "directions"))?;
+                let values = sh::encode_batch(dirs, n, in_stride, p.degree);
+                let out = b.write::<f32>(1)?;
+                for (s, row) in values.iter().enumerate() {
+                    let at = s * out_stride + offset;
+                    let dst = out.get_mut(at..at + row.len()).ok_or_else(|| short(kernel, "outputs"))?;
+                    for (o, v) in dst.iter_mut().zip(row) {
+                        *o = v.value as f32;
+                    }
+                }
+            }
+            ShLossAdamPlan::Loss { params: p, kind } => {
+                let shape = Shape {
+                    n_rows: p.n_rows as usize,
+                    channels: p.channels as usize,
+                    pred_stride: p.pred_stride as usize,
+                };
+                let (pred, target) = (b.read::<f32>(0)?, b.read::<f32>(1)?);
+                let weight = if p.weighted != 0 { Some(b.read::<f32>(2)?) } else { None };
+                let total = shape.n_rows * shape.channels;
+                if total > 0
+                    && (pred.len() < (shape.n_rows - 1) * shape.pred_stride + shape.channels
+                        || target.len() < total
+                        || weight.is_some_and(|w| w.len() < shape.n_rows))
+                {
+                    return Err(short(kernel, "pred, target or weight"));
+                }
+                let eval = if total > 0 {
+                    Some(loss::evaluate(kind, shape, pred, target, weight))
+                } else {
+                    None
+                };
+                let grad = b.write::<f32>(3)?;
+                if let Some(eval) = &eval {
+                    let gs = p.grad_stride as usize;
+                    if grad.len() < (shape.n_rows - 1) * gs + shape.channels {
+                        return Err(short(kernel, "grad"));
+                    }
+                    for (e, &g) in eval.grad.iter().enumerate() {
+                        let (r, c) = (e / shape.channels, e % shape.channels);
+                        grad[r * gs + c] = g as f32;
+                    }
+                }
+                let out = b.write::<f32>(4)?;
+                let first = out.first_mut().ok_or_else(|| short(kernel, "loss"))?;
+                // Added to, as the kernel's atomics do.
+                *first = (f64::from(*first) + eval.map_or(0.0, |e| e.loss)) as f32;
+            }
+            ShLossAdamPlan::Adam(p) => {
+                let n = p.n as usize;
+                let param = b.write::<f32>(0)?;
+                let grad = b.write::<f32>(1)?;
+                let m = b.write::<f32>(2)?;
+                let r = b.write::<f32>(3)?;
+                if [param.len(), grad.len(), m.len(), r.len()].iter().any(|&l| l < n) {
+                    return Err(short(kernel, "params, grads or moments"));
+                }
+                // Element by element (no per-element record kept: groups
+                // have millions of parameters).
+                for i in 0..n {
+                    let u = adam::step(&p, adam::Element { param: param[i], grad: grad[i], m: m[i], r: r[i] });
+                    if u.skipped {
+                        continue;
+                    }
+                    param[i] = u.param as f32;
+                    m[i] = u.m as f32;
+                    r[i] = u.r as f32;
+                    if grad[i] != 0.0 || grad[i].is_nan() {
+                        grad[i] = 0.0;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,272 @@
+// Multiresolution hash encoding (instant-ngp, Mueller et al. 2022), forward
+// and backward. The math and the layouts, which crates/nerf/src/model/hash_grid.rs
+// and the oracle crates/reference/src/hash_grid.rs follow exactly:
+//
+// Positions: 3 f32 per point, in the unit cube (the caller normalises by the
+// scene's box). Each coordinate is clamped to [0, 1] first, so a point
+// outside the cube is encoded as the nearest point on its surface. A NaN
+// coordinate is kept (not clamped): its weights are NaN, so the point's
+// encoding is NaN at every level (propagated, not hidden), and the backward
+// adds NaN into the entries of the cell at coordinate 0 along that axis.
+//
+// Levels l = 0..L-1, described by the host in `levels` (LevelInfo):
+//   scale_l = Nmin b^l - 1 (rounded to f32 on the host), b = exp(ln(Nmax/Nmin)/(L-1))
+//   per axis: p = x scale_l + 0.5, cell = floor(p), frac = p - cell
+//   (tiny-cuda-nn's pos_fract); the point's cell has the 8 vertices
+//   cell + {0,1}^3, vertex v weighted by prod_d (v_d ? frac_d : 1 - frac_d).
+//   Vertices per axis: V_l = ceil(scale_l) + 2 (cell <= ceil(scale_l) for
+//   x <= 1, plus its upper vertex), i.e. tiny-cuda-nn's grid resolution + 1.
+//   Dense level (V_l^3 <= T): size_l = V_l^3, entry = x + V (y + V z).
+//   Hashed level: size_l = T = 2^log2T, entry = (x ^ y*2654435761 ^ z*805459861) mod T
+//   (u32 wrapping products; mod is `& (T - 1)`).
+//   Levels are stored one after another: level l's entry e is table entry
+//   offset_l + e, its feature f is table[(offset_l + e) F + f].
+// Output, point-major: out[p (L F) + l F + f] = sum_v w_v table[(offset_l + entry(v)) F + f].
+//
+// Backward: d table[(offset_l + entry(v)) F + f] += w_v dL/dout[p (L F) + l F + f]
+// into a gradient table of the table's layout that the caller zeroed
+// (accumulating: several backwards add up). dL/dposition is not computed.
+//
+// Work split (both directions): a workgroup handles a tile of WORKGROUP_SIZE
+// consecutive points at one level (tiles ordered level-major, grid-stride over
+// tiles), so a workgroup reads one level's part of the table, as
+// tiny-cuda-nn does. `backward` first merges, in workgroup memory, the
+// contributions of consecutive points of the tile that fall in the same
+// cell (at coarse levels consecutive samples of a ray share a few cells):
+// one invocation per run sums the members' w_v g_f and issues the 8 F
+// atomics. `backward_atomic` issues every contribution as its own
+// atomic. Both skip contributions that are exactly zero (adding +-0 to a
+// zeroed or accumulated sum changes nothing).
+
+override WORKGROUP_SIZE: u32 = 64u;
+// Features per level: 1, 2, 4 or 8 (the host checks).
+override N_FEATURES: u32 = 2u;
+// Size of the private accumulators (N_FEATURES <= MAX_FEATURES).
+const MAX_FEATURES: u32 = 8u;
+
+const PRIME_Y: u32 = 2654435761u;
+const PRIME_Z: u32 = 805459861u;
+
+struct LevelInfo {
+    // First entry of the level in the table.
+    offset: u32,
+    // Entries of the level: V^3 when dense, T (a power of two) when hashed.
+    size: u32,
+    // scale_l = Nmin b^l - 1.
+    scale: f32,
+    // V (vertices per axis) for a dense level, 0 for a hashed one.
+    dense_side: u32,
+}
+
+struct EncodeParams {
+    n_points: u32,
+    n_levels: u32,
+}
+
+// One axis of a point's cell.
+struct Axis {
+    cell: u32,
+    frac: f32,
+}
+
+fn locate(x: f32, level: LevelInfo) -> Axis {
+    let is_nan = !(x == x);
+    let c = select(clamp(x, 0.0, 1.0), x, is_nan);
+    let p = c * level.scale + 0.5;
+    let fl = floor(p);
+    var cell = u32(select(fl, 0.0, is_nan));
+    if (level.dense_side != 0u) {
+        // Never smaller for x in [0, 1] (cell <= ceil(scale) = V - 2); keeps
+        // the index inside the level whatever the float unit does.
+        cell = min(cell, level.dense_side - 2u);
+    }
+    return Axis(cell, p - fl);
+}
+
+fn entry_index(level: LevelInfo, x: u32, y: u32, z: u32) -> u32 {
+    if (level.dense_side != 0u) {
+        return x + level.dense_side * (y + level.dense_side * z);
+    }
+    return (x ^ (y * PRIME_Y) ^ (z * PRIME_Z)) & (level.size - 1u);
+}
+
+// Trilinear weight of corner c (bit 0: x, bit 1: y, bit 2: z), multiplied
+// in axis order as tiny-cuda-nn does.
+fn corner_weight(c: u32, ax: Axis, ay: Axis, az: Axis) -> f32 {
+    let wx = select(1.0 - ax.frac, ax.frac, (c & 1u) != 0u);
+    let wy = select(1.0 - ay.frac, ay.frac, (c & 2u) != 0u);
+    let wz = select(1.0 - az.frac, az.frac, (c & 4u) != 0u);
+    return wx * wy * wz;
+}
+
+// First table float of corner c's entry.
+fn corner_base(c: u32, level: LevelInfo, ax: Axis, ay: Axis, az: Axis) -> u32 {
+    let e = entry_index(level, ax.cell + (c & 1u), ay.cell + ((c >> 1u) & 1u), az.cell + (c >> 2u));
+    return (level.offset + e) * N_FEATURES;
+}
+
+@group(0) @binding(0) var<storage, read> fw_positions: array<f32>;
+@group(0) @binding(1) var<storage, read> fw_levels: array<LevelInfo>;
+@group(0) @binding(2) var<storage, read> fw_table: array<f32>;
+@group(0) @binding(3) var<storage, read_write> fw_out: array<f32>;
+@group(0) @binding(4) var<uniform> fw_params: EncodeParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn forward(@builtin(local_invocation_index) lid: u32,
+           @builtin(workgroup_id) wid: vec3<u32>,
+           @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_points;
+    let tiles_per_level = (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let n_tiles = tiles_per_level * fw_params.n_levels;
+    let width = fw_params.n_levels * N_FEATURES;
+    var acc: array<f32, MAX_FEATURES>;
+    for (var t = wid.x; t < n_tiles; t += groups.x) {
+        let l = t / tiles_per_level;
+        let p = (t - l * tiles_per_level) * WORKGROUP_SIZE + lid;
+        if (p >= n) {
+            continue;
+        }
+        let level = fw_levels[l];
+        let ax = locate(fw_positions[3u * p], level);
+        let ay = locate(fw_positions[3u * p + 1u], level);
+        let az = locate(fw_positions[3u * p + 2u], level);
+        for (var f = 0u; f < N_FEATURES; f++) {
+            acc[f] = 0.0;
+        }
+        for (var c = 0u; c < 8u; c++) {
+            let w = corner_weight(c, ax, ay, az);
+            let base = corner_base(c, level, ax, ay, az);
+            for (var f = 0u; f < N_FEATURES; f++) {
+                acc[f] += w * fw_table[base + f];
+            }
+        }
+        let out = p * width + l * N_FEATURES;
+        for (var f = 0u; f < N_FEATURES; f++) {
+            fw_out[out + f] = acc[f];
+        }
+    }
+}
+
+@group(0) @binding(0) var<storage, read> bw_positions: array<f32>;
+@group(0) @binding(1) var<storage, read> bw_levels: array<LevelInfo>;
+@group(0) @binding(2) var<storage, read> bw_d_out: array<f32>;
+@group(0) @binding(3) var<storage, read_write> bw_grad: array<atomic<f32>>;
+@group(0) @binding(4) var<uniform> bw_params: EncodeParams;
+
+// Every contribution is its own atomic add.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn backward_atomic(@builtin(local_invocation_index) lid: u32,
+                   @builtin(workgroup_id) wid: vec3<u32>,
+                   @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = bw_params.n_points;
+    let tiles_per_level = (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let n_tiles = tiles_per_level * bw_params.n_levels;
+    let width = bw_params.n_levels * N_FEATURES;
+    for (var t = wid.x; t < n_tiles; t += groups.x) {
+        let l = t / tiles_per_level;
+        let p = (t - l * tiles_per_level) * WORKGROUP_SIZE + lid;
+        if (p >= n) {
+            continue;
+        }
+        let level = bw_levels[l];
+        let ax = locate(bw_positions[3u * p], level);
+        let ay = locate(bw_positions[3u * p + 1u], level);
+        let az = locate(bw_positions[3u * p + 2u], level);
+        let g_base = p * width + l * N_FEATURES;
+        for (var c = 0u; c < 8u; c++) {
+            let w = corner_weight(c, ax, ay, az);
+            let base = corner_base(c, level, ax, ay, az);
+            for (var f = 0u; f < N_FEATURES; f++) {
+                let v = w * bw_d_out[g_base + f];
+                if (!(v == 0.0)) {
+                    atomicAdd(&bw_grad[base + f], v);
+                }
+            }
+        }
+    }
+}
+
+// Per invocation of the tile: its cell (x, y, z, 1), or (0, 0, 0, 0) for an
+// invocation past the last point; its 8 corner weights; its F gradients.
+var<workgroup> wg_cell: array<vec4<u32>, WORKGROUP_SIZE>;
+var<workgroup> wg_weight: array<f32, WORKGROUP_SIZE * 8u>;
+var<workgroup> wg_d_out: array<f32, WORKGROUP_SIZE * N_FEATURES>;
+
+// Both are valid cells (w = 1) and the same one.
+fn same_cell(a: vec4<u32>, b: vec4<u32>) -> bool {
+    return a.w == 1u && b.w == 1u && a.x == b.x && a.y == b.y && a.z == b.z;
+}
+
+// Contributions of consecutive points of the tile that share a cell (a run:
+// samples along a ray, at a level coarse enough) are summed in workgroup
+// memory first: the run's first invocation (its "leader") adds up
+// sum_j w_{j,v} g_{j,f} over the run's members j in invocation order and
+// issues one atomic per (vertex, feature). Points in the same cell but not
+// consecutive are separate runs (finding them costs O(WORKGROUP_SIZE) per
+// invocation; a run costs one comparison).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn backward(@builtin(local_invocation_index) lid: u32,
+            @builtin(workgroup_id) wid: vec3<u32>,
+            @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = bw_params.n_points;
+    let tiles_per_level = (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let n_tiles = tiles_per_level * bw_params.n_levels;
+    let width = bw_params.n_levels * N_FEATURES;
+    var acc: array<f32, 64>; // 8 corners x MAX_FEATURES
+    // The loop bounds depend only on the workgroup and the parameters, so
+    // every invocation of a workgroup reaches the barriers together.
+    for (var t = wid.x; t < n_tiles; t += groups.x) {
+        let l = t / tiles_per_level;
+        let p = (t - l * tiles_per_level) * WORKGROUP_SIZE + lid;
+        let level = bw_levels[l];
+        var key = vec4<u32>(0u, 0u, 0u, 0u);
+        var ax = Axis(0u, 0.0);
+        var ay = Axis(0u, 0.0);
+        var az = Axis(0u, 0.0);
+        if (p < n) {
+            ax = locate(bw_positions[3u * p], level);
+            ay = locate(bw_positions[3u * p + 1u], level);
+            az = locate(bw_positions[3u * p + 2u], level);
+            key = vec4<u32>(ax.cell, ay.cell, az.cell, 1u);
+            for (var c = 0u; c < 8u; c++) {
+                wg_weight[lid * 8u + c] = corner_weight(c, ax, ay, az);
+            }
+            let g_base = p * width + l * N_FEATURES;
+            for (var f = 0u; f < N_FEATURES; f++) {
+                wg_d_out[lid * N_FEATURES + f] = bw_d_out[g_base + f];
+            }
+        }
+        wg_cell[lid] = key;
+        workgroupBarrier();
+        // A run's leader: the first invocation, or one whose predecessor is
+        // in another cell (or past the last point).
+        let previous = wg_cell[max(lid, 1u) - 1u];
+        if (p < n && (lid == 0u || !same_cell(previous, key))) {
+            for (var k = 0u; k < 8u * MAX_FEATURES; k++) {
+                acc[k] = 0.0;
+            }
+            for (var j = lid; j < WORKGROUP_SIZE; j++) {
+                if (!same_cell(wg_cell[j], key)) {
+                    break;
+                }
+                for (var c = 0u; c < 8u; c++) {
+                    let w = wg_weight[j * 8u + c];
+                    for (var f = 0u; f < N_FEATURES; f++) {
+                        acc[c * MAX_FEATURES + f] += w * wg_d_out[j * N_FEATURES + f];
+                    }
+                }
+            }
+            for (var c = 0u; c < 8u; c++) {
+                let base = corner_base(c, level, ax, ay, az);
+                for (var f = 0u; f < N_FEATURES; f++) {
+                    let v = acc[c * MAX_FEATURES + f];
+                    if (!(v == 0.0)) {
+                        atomicAdd(&bw_grad[base + f], v);
+                    }
+                }
+            }
+        }
+        // The next tile overwrites the workgroup arrays.
+        workgroupBarrier();
+    }
+}

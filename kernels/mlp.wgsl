@@ -1,0 +1,479 @@
+// Fully fused MLP (tiny-cuda-nn's FullyFusedMLP; the seed's "thread-group
+// matrix multiplication"), forward and backward, plus a naive
+// one-sample-per-invocation baseline with exactly the same contract.
+//
+// Network (no biases, as tiny-cuda-nn): input width I = IN_DIM, H =
+// HIDDEN_LAYERS >= 1 hidden layers of width W = WIDTH with ReLU, output width
+// O = OUT_DIM with the output activation OUTPUT_ACTIVATION:
+//   a_0 = x,  a_l = relu(W_{l-1} a_{l-1}) for l = 1..H,  z = W_H a_H,  y = act(z)
+//   act: 0 none (y = z), 1 sigmoid (y = 1 / (1 + exp(-z))), 2 exp (y = exp(z),
+//   "trunc_exp": the forward is the plain exp, overflowing to +inf above 88.7).
+//
+// Layouts (all f32, row-major per sample):
+// - input  x[s * I + k], output y[s * O + j], dL/dy like y, dL/dx like x;
+// - weights: layers consecutive, layer l a row-major [out_l x in_l] matrix
+//   (y = W x): [W x I] at 0, then H - 1 of [W x W], then [O x W];
+//   N_PARAMS = W I + (H - 1) W W + O W floats. Weight gradients alike.
+// - training record, RECORD = H W + O floats per sample s:
+//   act[s * RECORD + (l - 1) * W + k] = a_l[k] (post-ReLU, l = 1..H),
+//   act[s * RECORD + H * W + j] = z[j] (the output's pre-activation).
+//
+// Backward (from dL/dy and the stored record, nothing recomputed):
+//   d_{H+1} = dL/dz = dL/dy * act'(z), with act' = 1 (none),
+//     sigmoid(z) sigmoid(-z) (sigmoid; both factors rounding-accurate, no
+//     cancellation in 1 - y, finite at any z), exp(clamp(z, -15, 15)) (exp:
+//     the clamped "trunc_exp" gradient of nerfacc / redpill, so logits of
+//     +-100 give finite gradients; the true derivative for |z| <= 15 only);
+//   dL/dW_l += d_{l+1} a_l^T           (summed over the batch)
+//   d_l = (W_l^T d_{l+1}) * [a_l > 0]   (l = H..1; relu'(z) = [a > 0])
+//   dL/dx = W_0^T d_1                   (optional: params.want_d_input)
+// Weight gradients are *added* (zero them before a batch); dL/dx is written.
+//
+// Tiled kernels: a workgroup of W invocations owns a tile of ROWS = 16
+// samples. Activations of the tile live in workgroup memory across all
+// layers, feature-major: tile[k * 4 + q] is a vec4 of rows 4q..4q+3 of
+// feature k. For each layer an invocation owns output neuron j (j, j + W,
+// ... when a layer is wider than W) and keeps the 16 outputs of that neuron
+// in four vec4 registers, so every weight is read from global memory once
+// per tile and used 16 times, against four vec4 loads from workgroup
+// memory. The backward reduces each weight's gradient over the tile's rows
+// (four vec4 dot products) and adds it with one float atomic per weight per
+// tile into "slice" (workgroup_id % n_slices) of the gradient buffer:
+// n_slices = 1 adds straight into the gradients; n_slices = groups gives
+// every workgroup its own (zeroed) slice, summed by `reduce_slices` in a
+// second pass.
+//
+// Grid: tiles (tiled) or samples (naive) are grid-strided over groups.x.
+
+// Network shape (compile-time).
+override IN_DIM: u32 = 32u;
+override WIDTH: u32 = 64u;
+override HIDDEN_LAYERS: u32 = 1u;
+override OUT_DIM: u32 = 16u;
+override OUTPUT_ACTIVATION: u32 = 0u;
+override NAIVE_WORKGROUP_SIZE: u32 = 64u;
+override REDUCE_WORKGROUP_SIZE: u32 = 256u;
+
+// Samples per tile: the register block of every invocation, four vec4s
+// (the tiled kernels are written for exactly 4 quads).
+const ROWS: u32 = 16u;
+const QUADS: u32 = 4u;
+// Widest layer the naive kernel holds in private memory.
+const NAIVE_MAX_DIM: u32 = 128u;
+// |z| beyond which the exp output's gradient is clamped.
+const EXP_GRAD_CLAMP: f32 = 15.0;
+
+override MAX_DIM: u32 = max(max(IN_DIM, WIDTH), OUT_DIM);
+// One tile of activations: MAX_DIM features x QUADS vec4s.
+override TILE: u32 = QUADS * MAX_DIM;
+override RECORD: u32 = HIDDEN_LAYERS * WIDTH + OUT_DIM;
+override N_PARAMS: u32 = WIDTH * IN_DIM + (HIDDEN_LAYERS - 1u) * WIDTH * WIDTH + OUT_DIM * WIDTH;
+
+struct MlpParams {
+    n_rows: u32,
+    // forward: write the training record.
+    store_activations: u32,
+    // backward: write dL/dx.
+    want_d_input: u32,
+    // backward: gradient slices (>= 1); reduce_slices: slices to sum.
+    n_slices: u32,
+}
+
+fn layer_in(l: u32) -> u32 {
+    return select(WIDTH, IN_DIM, l == 0u);
+}
+
+fn layer_out(l: u32) -> u32 {
+    return select(WIDTH, OUT_DIM, l == HIDDEN_LAYERS);
+}
+
+fn layer_offset(l: u32) -> u32 {
+    if (l == 0u) {
+        return 0u;
+    }
+    return WIDTH * IN_DIM + (l - 1u) * WIDTH * WIDTH;
+}
+
+fn sigmoid(z: f32) -> f32 {
+    // exp(-z) = +inf for z < -88.7 gives 0, exp(-z) -> 0 gives 1: never NaN.
+    return 1.0 / (1.0 + exp(-z));
+}
+
+fn output_activation(z: f32) -> f32 {
+    if (OUTPUT_ACTIVATION == 1u) {
+        return sigmoid(z);
+    }
+    if (OUTPUT_ACTIVATION == 2u) {
+        return exp(z);
+    }
+    return z;
+}
+
+// d act / dz as the backward uses it (see the header).
+fn output_derivative(z: f32) -> f32 {
+    if (OUTPUT_ACTIVATION == 1u) {
+        return sigmoid(z) * sigmoid(-z);
+    }
+    if (OUTPUT_ACTIVATION == 2u) {
+        return exp(clamp(z, -EXP_GRAD_CLAMP, EXP_GRAD_CLAMP));
+    }
+    return 1.0;
+}
+
+// ---------------------------------------------------------------- forward
+
+@group(0) @binding(0) var<storage, read> fw_input: array<f32>;
+@group(0) @binding(1) var<storage, read> fw_weights: array<f32>;
+@group(0) @binding(2) var<storage, read_write> fw_output: array<f32>;
+@group(0) @binding(3) var<storage, read_write> fw_record: array<f32>;
+@group(0) @binding(4) var<uniform> fw_params: MlpParams;
+
+// Two tiles: a layer reads one and writes the other.
+var<workgroup> fw_tile: array<vec4<f32>, 2u * TILE>;
+
+// x[row0 + r][k], 0 past the batch.
+fn fw_x(row0: u32, rows: u32, r: u32, k: u32) -> f32 {
+    if (r < rows) {
+        return fw_input[(row0 + r) * IN_DIM + k];
+    }
+    return 0.0;
+}
+
+// Store rows 4q..4q+3 (those in the batch) of record column `col`.
+fn fw_store_record(row0: u32, rows: u32, q: u32, col: u32, v: vec4<f32>) {
+    let r = 4u * q;
+    if (r < rows) { fw_record[(row0 + r) * RECORD + col] = v.x; }
+    if (r + 1u < rows) { fw_record[(row0 + r + 1u) * RECORD + col] = v.y; }
+    if (r + 2u < rows) { fw_record[(row0 + r + 2u) * RECORD + col] = v.z; }
+    if (r + 3u < rows) { fw_record[(row0 + r + 3u) * RECORD + col] = v.w; }
+}
+
+// Store rows 4q..4q+3 of output j: y = act(z), and z in the record.
+fn fw_store_output(row0: u32, rows: u32, q: u32, j: u32, z: vec4<f32>, store: bool) {
+    let r = 4u * q;
+    if (r < rows) { fw_output[(row0 + r) * OUT_DIM + j] = output_activation(z.x); }
+    if (r + 1u < rows) { fw_output[(row0 + r + 1u) * OUT_DIM + j] = output_activation(z.y); }
+    if (r + 2u < rows) { fw_output[(row0 + r + 2u) * OUT_DIM + j] = output_activation(z.z); }
+    if (r + 3u < rows) { fw_output[(row0 + r + 3u) * OUT_DIM + j] = output_activation(z.w); }
+    if (store) {
+        fw_store_record(row0, rows, q, HIDDEN_LAYERS * WIDTH + j, z);
+    }
+}
+
+@compute @workgroup_size(WIDTH)
+fn forward(@builtin(local_invocation_index) lid: u32,
+           @builtin(workgroup_id) wid: vec3<u32>,
+           @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_rows;
+    let store = fw_params.store_activations != 0u;
+    let n_tiles = (n + ROWS - 1u) / ROWS;
+    for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
+        let row0 = tile * ROWS;
+        let rows = min(ROWS, n - row0);
+        // The input tile; rows past the batch are zero (and never stored).
+        for (var e = lid; e < IN_DIM * QUADS; e += WIDTH) {
+            let k = e / QUADS;
+            let r = 4u * (e % QUADS);
+            fw_tile[e] = vec4<f32>(fw_x(row0, rows, r, k), fw_x(row0, rows, r + 1u, k),
+                                   fw_x(row0, rows, r + 2u, k), fw_x(row0, rows, r + 3u, k));
+        }
+        workgroupBarrier();
+        var src = 0u;
+        for (var l = 0u; l <= HIDDEN_LAYERS; l++) {
+            let dst = TILE - src;
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            for (var j = lid; j < n_out; j += WIDTH) {
+                // z[r][j] = sum_k W[j][k] a[r][k] for the tile's 16 rows.
+                var z0 = vec4<f32>(0.0);
+                var z1 = vec4<f32>(0.0);
+                var z2 = vec4<f32>(0.0);
+                var z3 = vec4<f32>(0.0);
+                for (var k = 0u; k < n_in; k++) {
+                    let w = fw_weights[w0 + j * n_in + k];
+                    let t = src + k * QUADS;
+                    z0 += w * fw_tile[t];
+                    z1 += w * fw_tile[t + 1u];
+                    z2 += w * fw_tile[t + 2u];
+                    z3 += w * fw_tile[t + 3u];
+                }
+                if (l < HIDDEN_LAYERS) {
+                    let t = dst + j * QUADS;
+                    let a0 = max(z0, vec4<f32>(0.0));
+                    let a1 = max(z1, vec4<f32>(0.0));
+                    let a2 = max(z2, vec4<f32>(0.0));
+                    let a3 = max(z3, vec4<f32>(0.0));
+                    fw_tile[t] = a0;
+                    fw_tile[t + 1u] = a1;
+                    fw_tile[t + 2u] = a2;
+                    fw_tile[t + 3u] = a3;
+                    if (store) {
+                        let col = l * WIDTH + j;
+                        fw_store_record(row0, rows, 0u, col, a0);
+                        fw_store_record(row0, rows, 1u, col, a1);
+                        fw_store_record(row0, rows, 2u, col, a2);
+                        fw_store_record(row0, rows, 3u, col, a3);
+                    }
+                } else {
+                    fw_store_output(row0, rows, 0u, j, z0, store);
+                    fw_store_output(row0, rows, 1u, j, z1, store);
+                    fw_store_output(row0, rows, 2u, j, z2, store);
+                    fw_store_output(row0, rows, 3u, j, z3, store);
+                }
+            }
+            // The layer's output is complete, and its input no longer read.
+            workgroupBarrier();
+            src = dst;
+        }
+    }
+}
+
+// The baseline: one invocation per sample, weights and inputs read from
+// global memory by every invocation, the activation vector in private memory.
+@compute @workgroup_size(NAIVE_WORKGROUP_SIZE)
+fn forward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_rows;
+    let store = fw_params.store_activations != 0u;
+    let stride = groups.x * NAIVE_WORKGROUP_SIZE;
+    // Outside the loop, as in `forward`.
+    var h: array<f32, NAIVE_MAX_DIM>;
+    var next: array<f32, NAIVE_MAX_DIM>;
+    for (var s = gid.x; s < n; s += stride) {
+        for (var k = 0u; k < IN_DIM; k++) {
+            h[k] = fw_input[s * IN_DIM + k];
+        }
+        for (var l = 0u; l <= HIDDEN_LAYERS; l++) {
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            for (var j = 0u; j < n_out; j++) {
+                var acc = 0.0;
+                for (var k = 0u; k < n_in; k++) {
+                    acc += fw_weights[w0 + j * n_in + k] * h[k];
+                }
+                if (l < HIDDEN_LAYERS) {
+                    let a = max(acc, 0.0);
+                    next[j] = a;
+                    if (store) {
+                        fw_record[s * RECORD + l * WIDTH + j] = a;
+                    }
+                } else {
+                    fw_output[s * OUT_DIM + j] = output_activation(acc);
+                    if (store) {
+                        fw_record[s * RECORD + HIDDEN_LAYERS * WIDTH + j] = acc;
+                    }
+                }
+            }
+            for (var j = 0u; j < n_out; j++) {
+                h[j] = next[j];
+            }
+        }
+    }
+}
+
+// --------------------------------------------------------------- backward
+
+@group(0) @binding(0) var<storage, read> bw_input: array<f32>;
+@group(0) @binding(1) var<storage, read> bw_weights: array<f32>;
+@group(0) @binding(2) var<storage, read> bw_record: array<f32>;
+@group(0) @binding(3) var<storage, read> bw_d_output: array<f32>;
+@group(0) @binding(4) var<storage, read_write> bw_d_weights: array<atomic<f32>>;
+@group(0) @binding(5) var<storage, read_write> bw_d_input: array<f32>;
+@group(0) @binding(6) var<uniform> bw_params: MlpParams;
+
+// Two tiles of d (a layer reads d_{l+1} and writes d_l), one of a_l; the
+// forward's feature-major vec4 layout.
+var<workgroup> bw_delta: array<vec4<f32>, 2u * TILE>;
+var<workgroup> bw_act: array<vec4<f32>, TILE>;
+
+// d_{H+1}[r][j] = dL/dy * act'(z), 0 past the batch.
+fn bw_output_grad(row0: u32, rows: u32, r: u32, j: u32) -> f32 {
+    if (r < rows) {
+        let z = bw_record[(row0 + r) * RECORD + HIDDEN_LAYERS * WIDTH + j];
+        return bw_d_output[(row0 + r) * OUT_DIM + j] * output_derivative(z);
+    }
+    return 0.0;
+}
+
+// a_l[r][k]: the input (l = 0) or the stored hidden activation, 0 past the batch.
+fn bw_layer_input(l: u32, row0: u32, rows: u32, r: u32, k: u32) -> f32 {
+    if (r < rows) {
+        if (l == 0u) {
+            return bw_input[(row0 + r) * IN_DIM + k];
+        }
+        return bw_record[(row0 + r) * RECORD + (l - 1u) * WIDTH + k];
+    }
+    return 0.0;
+}
+
+// g where a > 0, else 0 (relu'(z) = [a > 0]), per component.
+fn relu_mask(g: vec4<f32>, a: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(select(0.0, g.x, a.x > 0.0), select(0.0, g.y, a.y > 0.0),
+                     select(0.0, g.z, a.z > 0.0), select(0.0, g.w, a.w > 0.0));
+}
+
+// dL/dx for rows 4q..4q+3 (those in the batch) of input k.
+fn bw_store_d_input(row0: u32, rows: u32, q: u32, k: u32, v: vec4<f32>) {
+    let r = 4u * q;
+    if (r < rows) { bw_d_input[(row0 + r) * IN_DIM + k] = v.x; }
+    if (r + 1u < rows) { bw_d_input[(row0 + r + 1u) * IN_DIM + k] = v.y; }
+    if (r + 2u < rows) { bw_d_input[(row0 + r + 2u) * IN_DIM + k] = v.z; }
+    if (r + 3u < rows) { bw_d_input[(row0 + r + 3u) * IN_DIM + k] = v.w; }
+}
+
+@compute @workgroup_size(WIDTH)
+fn backward(@builtin(local_invocation_index) lid: u32,
+            @builtin(workgroup_id) wid: vec3<u32>,
+            @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = bw_params.n_rows;
+    let want_d_input = bw_params.want_d_input != 0u;
+    let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
+    let n_tiles = (n + ROWS - 1u) / ROWS;
+    for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
+        let row0 = tile * ROWS;
+        let rows = min(ROWS, n - row0);
+        for (var e = lid; e < OUT_DIM * QUADS; e += WIDTH) {
+            let j = e / QUADS;
+            let r = 4u * (e % QUADS);
+            bw_delta[e] = vec4<f32>(bw_output_grad(row0, rows, r, j), bw_output_grad(row0, rows, r + 1u, j),
+                                    bw_output_grad(row0, rows, r + 2u, j), bw_output_grad(row0, rows, r + 3u, j));
+        }
+        var cur = 0u;
+        for (var step = 0u; step <= HIDDEN_LAYERS; step++) {
+            let l = HIDDEN_LAYERS - step;
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            for (var e = lid; e < n_in * QUADS; e += WIDTH) {
+                let k = e / QUADS;
+                let r = 4u * (e % QUADS);
+                bw_act[e] = vec4<f32>(bw_layer_input(l, row0, rows, r, k), bw_layer_input(l, row0, rows, r + 1u, k),
+                                      bw_layer_input(l, row0, rows, r + 2u, k), bw_layer_input(l, row0, rows, r + 3u, k));
+            }
+            workgroupBarrier();
+            // dL/dW_l[j][k] += sum_r d[r][j] a[r][k]: one atomic per weight per tile.
+            for (var e = lid; e < n_out * n_in; e += WIDTH) {
+                let j = e / n_in;
+                let k = e % n_in;
+                let d = cur + j * QUADS;
+                let a = k * QUADS;
+                let g = dot(bw_delta[d], bw_act[a]) + dot(bw_delta[d + 1u], bw_act[a + 1u])
+                      + dot(bw_delta[d + 2u], bw_act[a + 2u]) + dot(bw_delta[d + 3u], bw_act[a + 3u]);
+                if (g != 0.0) {
+                    atomicAdd(&bw_d_weights[slice + w0 + e], g);
+                }
+            }
+            // d_l[r][k] = (sum_j W[j][k] d[r][j]) [a[r][k] > 0], or dL/dx at l = 0.
+            let nxt = TILE - cur;
+            if (l > 0u || want_d_input) {
+                for (var k = lid; k < n_in; k += WIDTH) {
+                    var p0 = vec4<f32>(0.0);
+                    var p1 = vec4<f32>(0.0);
+                    var p2 = vec4<f32>(0.0);
+                    var p3 = vec4<f32>(0.0);
+                    for (var j = 0u; j < n_out; j++) {
+                        let w = bw_weights[w0 + j * n_in + k];
+                        let t = cur + j * QUADS;
+                        p0 += w * bw_delta[t];
+                        p1 += w * bw_delta[t + 1u];
+                        p2 += w * bw_delta[t + 2u];
+                        p3 += w * bw_delta[t + 3u];
+                    }
+                    if (l > 0u) {
+                        let a = k * QUADS;
+                        let t = nxt + k * QUADS;
+                        bw_delta[t] = relu_mask(p0, bw_act[a]);
+                        bw_delta[t + 1u] = relu_mask(p1, bw_act[a + 1u]);
+                        bw_delta[t + 2u] = relu_mask(p2, bw_act[a + 2u]);
+                        bw_delta[t + 3u] = relu_mask(p3, bw_act[a + 3u]);
+                    } else {
+                        bw_store_d_input(row0, rows, 0u, k, p0);
+                        bw_store_d_input(row0, rows, 1u, k, p1);
+                        bw_store_d_input(row0, rows, 2u, k, p2);
+                        bw_store_d_input(row0, rows, 3u, k, p3);
+                    }
+                }
+            }
+            // d_l is complete; a_l and d_{l+1} are no longer read.
+            workgroupBarrier();
+            cur = nxt;
+        }
+    }
+}
+
+// The baseline backward: one invocation per sample, one atomic per weight
+// per sample.
+@compute @workgroup_size(NAIVE_WORKGROUP_SIZE)
+fn backward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
+                  @builtin(workgroup_id) wid: vec3<u32>,
+                  @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = bw_params.n_rows;
+    let want_d_input = bw_params.want_d_input != 0u;
+    let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
+    let stride = groups.x * NAIVE_WORKGROUP_SIZE;
+    // Outside the loop, as in `forward`.
+    var d: array<f32, NAIVE_MAX_DIM>;
+    var prev: array<f32, NAIVE_MAX_DIM>;
+    for (var s = gid.x; s < n; s += stride) {
+        for (var j = 0u; j < OUT_DIM; j++) {
+            let z = bw_record[s * RECORD + HIDDEN_LAYERS * WIDTH + j];
+            d[j] = bw_d_output[s * OUT_DIM + j] * output_derivative(z);
+        }
+        for (var step = 0u; step <= HIDDEN_LAYERS; step++) {
+            let l = HIDDEN_LAYERS - step;
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            for (var k = 0u; k < n_in; k++) {
+                var a = 0.0;
+                if (l == 0u) {
+                    a = bw_input[s * IN_DIM + k];
+                } else {
+                    a = bw_record[s * RECORD + (l - 1u) * WIDTH + k];
+                }
+                for (var j = 0u; j < n_out; j++) {
+                    let g = d[j] * a;
+                    if (g != 0.0) {
+                        atomicAdd(&bw_d_weights[slice + w0 + j * n_in + k], g);
+                    }
+                }
+                if (l > 0u || want_d_input) {
+                    var acc = 0.0;
+                    for (var j = 0u; j < n_out; j++) {
+                        acc += bw_weights[w0 + j * n_in + k] * d[j];
+                    }
+                    if (l > 0u) {
+                        prev[k] = select(0.0, acc, a > 0.0);
+                    } else {
+                        bw_d_input[s * IN_DIM + k] = acc;
+                    }
+                }
+            }
+            for (var k = 0u; k < n_in; k++) {
+                d[k] = prev[k];
+            }
+        }
+    }
+}
+
+// ------------------------------------------------------ slice reduction
+
+@group(0) @binding(0) var<storage, read> rd_slices: array<f32>;
+@group(0) @binding(1) var<storage, read_write> rd_d_weights: array<f32>;
+@group(0) @binding(2) var<uniform> rd_params: MlpParams;
+
+// dL/dW[p] += sum_i slices[i * N_PARAMS + p], i = 0..n_slices.
+@compute @workgroup_size(REDUCE_WORKGROUP_SIZE)
+fn reduce_slices(@builtin(global_invocation_id) gid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * REDUCE_WORKGROUP_SIZE;
+    for (var p = gid.x; p < N_PARAMS; p += stride) {
+        var g = 0.0;
+        for (var i = 0u; i < rd_params.n_slices; i++) {
+            g += rd_slices[i * N_PARAMS + p];
+        }
+        rd_d_weights[p] += g;
+    }
+}

@@ -1,0 +1,368 @@
+//! Adam against the f64 oracle: one step of a dense (weight-decayed) and a
+//! sparse group from random state; many steps recorded into one submission
+//! (each compared from the device's own previous state, captured by copies
+//! after every step); and the stress set: 10^4 steps of zero gradients
+//! (parameters and moments bit-exactly unchanged), gradients from 1e-38 to
+//! 3e38 (finite parameters and moments, steps as the oracle's).
+
+use rand::Rng;
+use yamata::{Buffer, Device, Recording, SubmitOptions, TypedBuffer};
+use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
+use yamata_reference::adam::{self as oracle, AdamParams, Element};
+
+use super::{CaseResult, Outcome};
+use crate::compare::{u32_to_f64, Comparison};
+use crate::{inputs, tolerance};
+
+/// One group's four buffers as host vectors.
+#[derive(Clone, Debug)]
+struct State {
+    param: Vec<f32>,
+    grad: Vec<f32>,
+    m: Vec<f32>,
+    r: Vec<f32>,
+}
+
+fn signed(rng: &mut impl Rng, v: f32) -> f32 {
+    if rng.random_bool(0.5) { v } else { -v }
+}
+
+/// Random state: gradients over eight decades with a third exact zeros (a
+/// few -0.0); moments over seven decades with |m| <= r, a tenth fresh (0).
+fn random_state(rng: &mut impl Rng, n: usize) -> State {
+    let mut s = State { param: Vec::new(), grad: Vec::new(), m: Vec::new(), r: Vec::new() };
+    for _ in 0..n {
+        s.param.push(rng.random_range(-1.0..1.0));
+        let g = match rng.random_range(0..10) {
+            0..=2 => 0.0,
+            3 => -0.0,
+            _ => {
+                let g = inputs::log_uniform(rng, 1e-6, 1e2);
+                signed(rng, g)
+            }
+        };
+        s.grad.push(g);
+        // As in a real run, |m| <= r (r = 0 only with m = 0: fresh moments).
+        let scale = if rng.random_bool(0.1) { 0.0 } else { inputs::log_uniform(rng, 1e-6, 1e1) };
+        let m = scale * rng.random_range(0.0..1.0f32);
+        s.m.push(signed(rng, m));
+        s.r.push(scale);
+    }
+    s
+}
+
+fn reference_params(p: yamata_nerf::model::adam::AdamParams) -> AdamParams {
+    bytemuck::cast(p)
+}
+
+/// Compare one group's step: (param + moments, gradient buffer after).
+fn compare_step(p: &AdamParams, before: &State, after: &State) -> (Comparison, Comparison) {
+    let (b1, b2) = (f64::from(p.beta1), f64::from(p.beta2));
+    let (mut got, mut want, mut bound) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut got_g, mut want_g) = (Vec::new(), Vec::new());
+    for i in 0..p.n as usize {
+        let u = oracle::step(p, Element { param: before.param[i], grad: before.grad[i], m: before.m[i], r: before.r[i] });
+        let (e_p, e_m, e_r) = tolerance::adam_step(&u, b1, b2);
+        got.extend([after.param[i], after.m[i], after.r[i]].map(f64::from));
+        want.extend([u.param, u.m, u.r]);
+        bound.extend([e_p, e_m, e_r]);
+        got_g.push(f64::from(after.grad[i]));
+        want_g.push(u.grad_after);
+    }
+    (Comparison::new(&got, &want, &bound), Comparison::uniform(&got_g, &want_g, tolerance::EXACT))
+}
+
+/// Device buffers of a group, owned here and shared with the optimizer.
+struct Buffers {
+    param: TypedBuffer<f32>,
+    grad: TypedBuffer<f32>,
+}
+
+fn upload(device: &dyn Device, s: &State) -> Result<Buffers, yamata::Error> {
+    Ok(Buffers { param: TypedBuffer::from_slice(device, &s.param)?, grad: TypedBuffer::from_slice(device, &s.grad)? })
+}
+
+fn optimizer(device: &dyn Device, groups: Vec<ParamGroup>) -> Result<Adam, yamata::Error> {
+    Adam::new(device, AdamConfig::default(), groups).map_err(|e| yamata::Error::InvalidLaunch {
+        kernel: "adam::update".into(),
+        reason: e.to_string(),
+    })
+}
+
+fn read_state(device: &dyn Device, adam: &Adam, index: usize, b: &Buffers) -> Result<State, yamata::Error> {
+    let (m, r) = moments(adam, index)?;
+    Ok(State { param: b.param.read(device)?, grad: b.grad.read(device)?, m: m.read(device)?, r: r.read(device)? })
+}
+
+fn moments(adam: &Adam, index: usize) -> Result<(&TypedBuffer<f32>, &TypedBuffer<f32>), yamata::Error> {
+    adam.moments(index).ok_or_else(|| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: format!("no group {index}") })
+}
+
+fn set_moments(device: &dyn Device, adam: &Adam, index: usize, s: &State) -> Result<(), yamata::Error> {
+    let (m, r) = moments(adam, index)?;
+    m.write(device, &s.m)?;
+    r.write(device, &s.r)
+}
+
+fn params_at(adam: &Adam, index: usize, t: u64, lr: f32) -> Result<AdamParams, yamata::Error> {
+    adam.params_for(index, t, lr)
+        .map(reference_params)
+        .ok_or_else(|| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: format!("no group {index}") })
+}
+
+/// The two groups every case uses: MLP weights (dense, weight decay) and a
+/// hash table (sparse, none).
+fn two_groups(device: &dyn Device, states: &[State; 2]) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
+    let bufs = [upload(device, &states[0])?, upload(device, &states[1])?];
+    let groups = vec![
+        ParamGroup::mlp("mlp", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), states[0].param.len() as u32),
+        ParamGroup::hash_table("hash", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), states[1].param.len() as u32),
+    ];
+    let adam = optimizer(device, groups)?;
+    for (i, s) in states.iter().enumerate() {
+        set_moments(device, &adam, i, s)?;
+    }
+    Ok((adam, bufs))
+}
+
+const GROUPS: [&str; 2] = ["dense+decay", "sparse"];
+
+pub fn step(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("adam.step");
+    let states = [random_state(&mut rng, 4099), random_state(&mut rng, 5003)];
+    let (adam, bufs) = two_groups(device, &states)?;
+    adam.set_step(2);
+    let mut rec = Recording::new();
+    let t = adam.record_step(&mut rec, device);
+    rec.submit(device, SubmitOptions::default())?;
+    let mut rows = Vec::new();
+    let mut cleared = Comparison::default();
+    for (i, name) in GROUPS.iter().enumerate() {
+        let after = read_state(device, &adam, i, &bufs[i])?;
+        let p = params_at(&adam, i, t, adam.learning_rate())?;
+        let (values, grads) = compare_step(&p, &states[i], &after);
+        rows.push(
+            Outcome::new(format!("adam.step {name}: params, m, sqrt(v)"), values)
+                .with_note(format!("{} elements, t = {t}, a third zero gradients", p.n)),
+        );
+        cleared = cleared.merge(grads);
+    }
+    rows.push(Outcome::new("adam.step gradients cleared", cleared).with_note("exact"));
+    Ok(rows)
+}
+
+/// Record `steps` steps into one submission: before step k the gradients
+/// are copied in from `grads[k]` and the learning rate set to `lrs[k]`;
+/// after it params and moments are copied out. Returns, per step and group,
+/// the state after it (with the gradient buffer as the next copy overwrote
+/// it unknown, except after the last step).
+fn run_history(
+    device: &dyn Device,
+    adam: &Adam,
+    bufs: &[Buffers; 2],
+    grads: &[[TypedBuffer<f32>; 2]],
+    lrs: &[f32],
+) -> Result<(Vec<[State; 2]>, Vec<[AdamParams; 2]>), yamata::Error> {
+    let steps = grads.len();
+    let len = |i: usize| bufs[i].param.len();
+    let mut history: Vec<[[TypedBuffer<f32>; 3]; 2]> = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let mut per_group = Vec::new();
+        for i in 0..2 {
+            per_group.push([TypedBuffer::new(device, len(i))?, TypedBuffer::new(device, len(i))?, TypedBuffer::new(device, len(i))?]);
+        }
+        let [a, b]: [[TypedBuffer<f32>; 3]; 2] = per_group.try_into().map_err(|_| yamata::Error::InvalidLaunch {
+            kernel: "adam::update".into(),
+            reason: "history buffers".into(),
+        })?;
+        history.push([a, b]);
+    }
+    let moment_bufs: Vec<(&TypedBuffer<f32>, &TypedBuffer<f32>)> = (0..2).map(|i| moments(adam, i)).collect::<Result<_, _>>()?;
+    let mut params = Vec::with_capacity(steps);
+    let mut rec = Recording::new();
+    for k in 0..steps {
+        for i in 0..2 {
+            rec.copy(grads[k][i].buffer(), bufs[i].grad.buffer(), bufs[i].grad.buffer().size());
+        }
+        adam.set_learning_rate(lrs[k]).map_err(|e| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: e.to_string() })?;
+        let t = adam.record_step(&mut rec, device);
+        params.push([params_at(adam, 0, t, lrs[k])?, params_at(adam, 1, t, lrs[k])?]);
+        for i in 0..2 {
+            let sources: [&Buffer; 3] = [bufs[i].param.buffer(), moment_bufs[i].0.buffer(), moment_bufs[i].1.buffer()];
+            for (src, dst) in sources.iter().zip(&history[k][i]) {
+                rec.copy(src, dst.buffer(), src.size());
+            }
+        }
+    }
+    rec.submit(device, SubmitOptions::default())?;
+    let mut out = Vec::with_capacity(steps);
+    for (k, h) in history.iter().enumerate() {
+        let mut states = Vec::new();
+        for i in 0..2 {
+            let grad = if k + 1 == steps { bufs[i].grad.read(device)? } else { Vec::new() };
+            states.push(State { param: h[i][0].read(device)?, grad, m: h[i][1].read(device)?, r: h[i][2].read(device)? });
+        }
+        out.push([states[0].clone(), states[1].clone()]);
+    }
+    Ok((out, params))
+}
+
+/// Compare every step of a history against the oracle applied to the
+/// device's own previous state. Returns per group (values, finite) and the
+/// final gradient check.
+fn compare_history(
+    initial: &[State; 2],
+    grads: &[[Vec<f32>; 2]],
+    history: &[[State; 2]],
+    params: &[[AdamParams; 2]],
+) -> ([Comparison; 2], [Comparison; 2], Comparison) {
+    let mut values = [Comparison::default(), Comparison::default()];
+    let mut finite = [Comparison::default(), Comparison::default()];
+    let mut cleared = Comparison::default();
+    for (k, after) in history.iter().enumerate() {
+        for i in 0..2 {
+            let prev = if k == 0 { &initial[i] } else { &history[k - 1][i] };
+            let before = State { grad: grads[k][i].clone(), ..prev.clone() };
+            let mut after_i = after[i].clone();
+            let last = k + 1 == history.len();
+            if !last {
+                // The gradient buffer is overwritten before it is seen; the
+                // final one is checked.
+                after_i.grad = before.grad.clone();
+            }
+            let (v, g) = compare_step(&params[k][i], &before, &after_i);
+            values[i] = std::mem::take(&mut values[i]).merge(v);
+            if last {
+                cleared = cleared.merge(g);
+            }
+            let mut f = Comparison { elements: 3 * after_i.param.len(), ..Default::default() };
+            for (j, v) in after_i.param.iter().chain(&after_i.m).chain(&after_i.r).enumerate() {
+                if !v.is_finite() {
+                    f.failures += 1;
+                    f.first_failure.get_or_insert(format!("step {} value {j}: {v}", k + 1));
+                }
+            }
+            finite[i] = std::mem::take(&mut finite[i]).merge(f);
+        }
+    }
+    (values, finite, cleared)
+}
+
+pub fn multi_step(device: &dyn Device) -> CaseResult {
+    const STEPS: usize = 8;
+    let mut rng = inputs::rng("adam.multi_step");
+    let states = [random_state(&mut rng, 1031), random_state(&mut rng, 2053)];
+    let (adam, bufs) = two_groups(device, &states)?;
+    let grads: Vec<[Vec<f32>; 2]> =
+        (0..STEPS).map(|_| [random_state(&mut rng, 1031).grad, random_state(&mut rng, 2053).grad]).collect();
+    let grad_bufs: Vec<[TypedBuffer<f32>; 2]> = grads
+        .iter()
+        .map(|g| Ok([TypedBuffer::from_slice(device, &g[0])?, TypedBuffer::from_slice(device, &g[1])?]))
+        .collect::<Result<_, yamata::Error>>()?;
+    // A decaying schedule, set per step through the optimizer's hook.
+    let lrs: Vec<f32> = (0..STEPS).map(|k| 1e-2 * 0.8f32.powi(k as i32)).collect();
+    let (history, params) = run_history(device, &adam, &bufs, &grad_bufs, &lrs)?;
+    let (values, _, cleared) = compare_history(&states, &grads, &history, &params);
+    let [dense, sparse] = values;
+    Ok(vec![
+        Outcome::new(format!("adam.multi_step {}", GROUPS[0]), dense)
+            .with_note(format!("{STEPS} steps in one submission, lr decayed per step")),
+        Outcome::new(format!("adam.multi_step {}", GROUPS[1]), sparse).with_note("each step vs the oracle from the device's state"),
+        Outcome::new("adam.multi_step gradients cleared", cleared).with_note("exact"),
+    ])
+}
+
+/// Bits of a state's params and moments, for exact comparison.
+fn bits(s: &State) -> Vec<f64> {
+    let b: Vec<u32> = s.param.iter().chain(&s.m).chain(&s.r).chain(&s.grad).map(|v| v.to_bits()).collect();
+    u32_to_f64(&b)
+}
+
+pub fn stress(device: &dyn Device) -> CaseResult {
+    const N: usize = 1000;
+    const SUBMISSIONS: usize = 10;
+    const STEPS_PER_SUBMISSION: usize = 1000;
+    let mut rng = inputs::rng("adam.stress");
+    let mut rows = Vec::new();
+
+    // 10^4 steps of zero gradients. Dense group from fresh moments without
+    // weight decay: m = r = 0 and p - lr_t 0 / (0 + eps) = p, exactly.
+    // Sparse group with weight decay on and non-zero moments: every element
+    // skipped, nothing written.
+    let fresh = State { param: random_state(&mut rng, N).param, grad: vec![0.0; N], m: vec![0.0; N], r: vec![0.0; N] };
+    let mut busy = random_state(&mut rng, N);
+    busy.grad = (0..N).map(|i| if i % 7 == 0 { -0.0 } else { 0.0 }).collect();
+    let bufs = [upload(device, &fresh)?, upload(device, &busy)?];
+    let groups = vec![
+        ParamGroup { l2_reg: false, ..ParamGroup::mlp("dense", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), N as u32) },
+        ParamGroup { l2_reg: true, ..ParamGroup::hash_table("sparse", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), N as u32) },
+    ];
+    let adam = optimizer(device, groups)?;
+    set_moments(device, &adam, 1, &busy)?;
+    for _ in 0..SUBMISSIONS {
+        let mut rec = Recording::new();
+        for _ in 0..STEPS_PER_SUBMISSION {
+            adam.record_step(&mut rec, device);
+        }
+        rec.submit(device, SubmitOptions::default())?;
+    }
+    for (i, (name, before)) in [("dense, fresh moments", &fresh), ("sparse, weight decay on", &busy)].into_iter().enumerate() {
+        let after = read_state(device, &adam, i, &bufs[i])?;
+        rows.push(
+            Outcome::new(format!("adam.stress zero gradients x 10^4: {name}"), Comparison::uniform(&bits(&after), &bits(before), tolerance::EXACT))
+                .with_note(format!("{} steps in {SUBMISSIONS} submissions; bit-exact", adam.step())),
+        );
+    }
+
+    // Gradients from 1e-38 to 3e38, constant over 16 steps recorded into one
+    // submission, each step compared from the device's own state; every
+    // parameter and moment must stay finite.
+    const STEPS: usize = 16;
+    let scales = [1e-30f32, -1e-30, 1e30, -1e30, 3e38, -3e38, 1e-38, 1.0, 0.0];
+    let extreme = |rng: &mut rand_pcg::Pcg64, n: usize| {
+        let mut s = random_state(rng, n);
+        s.grad = (0..n).map(|i| scales[i % scales.len()]).collect();
+        s.m = vec![0.0; n];
+        s.r = vec![0.0; n];
+        s
+    };
+    let states = [extreme(&mut rng, 999), extreme(&mut rng, 1001)];
+    let (adam, bufs) = two_groups(device, &states)?;
+    let grads: Vec<[Vec<f32>; 2]> = (0..STEPS).map(|_| [states[0].grad.clone(), states[1].grad.clone()]).collect();
+    let grad_bufs: Vec<[TypedBuffer<f32>; 2]> = grads
+        .iter()
+        .map(|g| Ok([TypedBuffer::from_slice(device, &g[0])?, TypedBuffer::from_slice(device, &g[1])?]))
+        .collect::<Result<_, yamata::Error>>()?;
+    let (history, params) = run_history(device, &adam, &bufs, &grad_bufs, &[1e-2; STEPS])?;
+    let (values, finite, cleared) = compare_history(&states, &grads, &history, &params);
+    for i in 0..2 {
+        rows.push(
+            Outcome::new(format!("adam.stress |g| 1e-38..3e38 {}", GROUPS[i]), values[i].clone())
+                .with_note(format!("{STEPS} steps, each vs the oracle")),
+        );
+        rows.push(Outcome::new(format!("adam.stress |g| 1e-38..3e38 {} finite", GROUPS[i]), finite[i].clone()).with_note("no NaN/Inf"));
+    }
+    rows.push(Outcome::new("adam.stress gradients cleared", cleared).with_note("exact"));
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    /// The host wrappers' parameter blocks are byte for byte the cpu
+    /// device's (each side is also checked against the kernel's reflection).
+    #[test]
+    fn host_and_oracle_parameter_blocks_agree() {
+        use yamata_nerf::model::{adam as h_adam, loss as h_loss, spherical_harmonics as h_sh};
+        use yamata_reference::{adam as r_adam, loss as r_loss, spherical_harmonics as r_sh};
+        let a = h_adam::AdamParams { n: 1, sparse: 2, lr_t: 3.0, beta1: 4.0, beta2: 5.0, epsilon: 6.0, weight_decay: 7.0, pad: 8 };
+        let b = r_adam::AdamParams { n: 1, sparse: 2, lr_t: 3.0, beta1: 4.0, beta2: 5.0, epsilon: 6.0, weight_decay: 7.0, pad: 8 };
+        assert_eq!(bytemuck::bytes_of(&a), bytemuck::bytes_of(&b));
+        let a = h_loss::LossParams { n_rows: 1, channels: 2, pred_stride: 3, grad_stride: 4, kind: 5, weighted: 6, delta: 7.0, pad: 8 };
+        let b = r_loss::LossParams { n_rows: 1, channels: 2, pred_stride: 3, grad_stride: 4, kind: 5, weighted: 6, delta: 7.0, pad: 8 };
+        assert_eq!(bytemuck::bytes_of(&a), bytemuck::bytes_of(&b));
+        assert_eq!((h_loss::KIND_L2, h_loss::KIND_HUBER), (r_loss::KIND_L2, r_loss::KIND_HUBER));
+        let a = h_sh::ShParams { n: 1, degree: 2, in_stride: 3, out_stride: 4, out_offset: 5, pad: [6, 7, 8] };
+        let b = r_sh::ShParams { n: 1, degree: 2, in_stride: 3, out_stride: 4, out_offset: 5, pad: [6, 7, 8] };
+        assert_eq!(bytemuck::bytes_of(&a), bytemuck::bytes_of(&b));
+    }
+}

@@ -1,0 +1,500 @@
+//! The fully fused MLP (`kernels/mlp.wgsl`, host side
+//! `yamata_nerf::model::mlp`): forward (inference and training record) and
+//! backward of the tiled and the naive kernels against the f64 oracle, with
+//! the bounds of `tolerance.rs` (section "MLP"); the device's gradient
+//! against central differences; stress inputs.
+
+use rand::Rng;
+use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
+use yamata_nerf::model::mlp::{
+    xavier_uniform, Activation, Mlp, MlpConfig, MlpError, MlpKind, OutputActivation as HostActivation,
+    WeightGradReduction, TILE_ROWS,
+};
+use yamata_reference::mlp::{self as oracle, finite_difference, MlpShape, OutputActivation};
+
+use super::{CaseResult, Outcome};
+use crate::compare::Comparison;
+use crate::{inputs, tolerance};
+
+/// Every width, every output activation, inputs and outputs narrower and
+/// wider than the hidden layers (the first: I and O > W, so layers wrap over
+/// the workgroup's invocations), one and several hidden layers. Few shapes on
+/// purpose: each is a kernel build, and a cold PoCL build costs ~0.5 s per
+/// entry point.
+const SHAPES: [MlpShape; 4] = [
+    MlpShape { input: 20, width: 16, hidden_layers: 3, output: 24, activation: OutputActivation::None },
+    MlpShape { input: 3, width: 32, hidden_layers: 1, output: 3, activation: OutputActivation::Sigmoid },
+    MlpShape { input: 32, width: 64, hidden_layers: 2, output: 16, activation: OutputActivation::Exp },
+    MlpShape { input: 32, width: 128, hidden_layers: 2, output: 3, activation: OutputActivation::Sigmoid },
+];
+
+/// W = 16 with the exp output: the central-difference check and the
+/// exp-logit stress.
+const EXP16: MlpShape =
+    MlpShape { input: 16, width: 16, hidden_layers: 1, output: 16, activation: OutputActivation::Exp };
+
+/// The naive kernel runs the narrowest and the widest shape (it holds a
+/// layer in private memory, up to 128).
+const NAIVE_SHAPES: [usize; 2] = [0, 3];
+
+/// Not a multiple of the 16-row tile: two full tiles and a partial one.
+const BATCH: usize = 45;
+
+fn label(shape: &MlpShape) -> String {
+    format!(
+        "I={} W={} H={} O={} {}",
+        shape.input,
+        shape.width,
+        shape.hidden_layers,
+        shape.output,
+        shape.activation.name()
+    )
+}
+
+pub fn config(shape: &MlpShape, otype: MlpKind) -> MlpConfig {
+    MlpConfig {
+        otype,
+        n_input_dims: shape.input as u32,
+        n_output_dims: shape.output as u32,
+        n_neurons: shape.width as u32,
+        n_hidden_layers: shape.hidden_layers as u32,
+        activation: Activation::ReLU,
+        output_activation: match shape.activation {
+            OutputActivation::None => HostActivation::None,
+            OutputActivation::Sigmoid => HostActivation::Sigmoid,
+            OutputActivation::Exp => HostActivation::Exponential,
+        },
+    }
+}
+
+fn device_error(e: MlpError) -> yamata::Error {
+    match e {
+        MlpError::Device(e) => e,
+        other => yamata::Error::InvalidLaunch { kernel: "mlp".into(), reason: other.to_string() },
+    }
+}
+
+/// One batch: weights, inputs and output gradients.
+struct Problem {
+    shape: MlpShape,
+    weights: Vec<f32>,
+    x: Vec<f32>,
+    dy: Vec<f32>,
+    n: usize,
+}
+
+impl Problem {
+    /// Xavier weights, inputs uniform in +-`x_scale`, dL/dy uniform in +-1.
+    fn random(case: &str, shape: MlpShape, n: usize, x_scale: f32) -> Self {
+        let mut rng = inputs::rng(&format!("{case} {}", label(&shape)));
+        let weights = xavier_uniform(&config(&shape, MlpKind::FullyFusedMLP), rng.random());
+        let x = inputs::uniform_f32(&mut rng, n * shape.input, -x_scale, x_scale);
+        let dy = inputs::uniform_f32(&mut rng, n * shape.output, -1.0, 1.0);
+        Self { shape, weights, x, dy, n }
+    }
+}
+
+/// How a run is launched.
+#[derive(Clone, Copy)]
+struct Variant {
+    otype: MlpKind,
+    reduction: WeightGradReduction,
+    max_groups: Option<u32>,
+    want_d_input: bool,
+}
+
+impl Variant {
+    const TILED: Variant =
+        Variant { otype: MlpKind::FullyFusedMLP, reduction: WeightGradReduction::Atomic, max_groups: None, want_d_input: true };
+    const NAIVE: Variant = Variant { otype: MlpKind::NaiveMLP, ..Variant::TILED };
+
+    fn name(&self) -> String {
+        let mut s = match self.otype {
+            MlpKind::FullyFusedMLP => "tiled".to_string(),
+            MlpKind::NaiveMLP => "naive".to_string(),
+        };
+        if let WeightGradReduction::Slices(k) = self.reduction {
+            s += &format!(", {k} slices");
+        }
+        if let Some(g) = self.max_groups {
+            s += &format!(", {g} groups");
+        }
+        if !self.want_d_input {
+            s += ", no dL/dx";
+        }
+        s
+    }
+
+    /// Gradient slices the backward adds into (for the summation depth).
+    fn slices(&self, n: usize) -> usize {
+        match self.reduction {
+            WeightGradReduction::Atomic => 1,
+            WeightGradReduction::Slices(k) => (k as usize).min(n.div_ceil(TILE_ROWS as usize)).max(1),
+        }
+    }
+}
+
+/// What the device produced: inference output, training output, record,
+/// weight gradients and dL/dx (empty when not asked for).
+struct Run {
+    y_inference: Vec<f32>,
+    y_train: Vec<f32>,
+    record: Vec<f32>,
+    grads: Vec<f32>,
+    d_input: Vec<f32>,
+}
+
+fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamata::Error> {
+    let n = p.n as u32;
+    let mut mlp = Mlp::new(device, &config(&p.shape, v.otype), n).map_err(device_error)?;
+    mlp.set_params(device, &p.weights).map_err(device_error)?;
+    mlp.set_weight_grad_reduction(device, v.reduction).map_err(device_error)?;
+    mlp.set_max_workgroups(v.max_groups);
+    let x = TypedBuffer::from_slice(device, &p.x)?;
+    let dy = TypedBuffer::from_slice(device, &p.dy)?;
+    // Poisoned, so anything the kernels forget to write shows up.
+    let y_inf = TypedBuffer::from_slice(device, &vec![f32::NAN; p.n * p.shape.output])?;
+    let y_train = TypedBuffer::from_slice(device, &vec![f32::NAN; p.n * p.shape.output])?;
+    let d_x = TypedBuffer::from_slice(device, &vec![f32::NAN; p.n * p.shape.input])?;
+    let mut rec = Recording::new();
+    mlp.record_zero_grads(&mut rec);
+    mlp.record_inference(&mut rec, device, x.buffer(), n, y_inf.buffer()).map_err(device_error)?;
+    mlp.record_forward(&mut rec, device, x.buffer(), n, y_train.buffer()).map_err(device_error)?;
+    let d_x_arg = if v.want_d_input { Some(d_x.buffer()) } else { None };
+    mlp.record_backward(&mut rec, device, x.buffer(), n, dy.buffer(), d_x_arg).map_err(device_error)?;
+    rec.submit(device, SubmitOptions::default())?;
+    let mut full_record = vec![0u8; 4 * p.n * p.shape.record()];
+    if !full_record.is_empty() {
+        device.read(mlp.record_buffer(), 0, &mut full_record)?;
+    }
+    Ok(Run {
+        y_inference: y_inf.read(device)?,
+        y_train: y_train.read(device)?,
+        record: bytemuck::cast_slice(&full_record).to_vec(),
+        grads: mlp.grads(device).map_err(device_error)?,
+        d_input: if v.want_d_input { d_x.read(device)? } else { Vec::new() },
+    })
+}
+
+fn abs(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|x| x.abs()).collect()
+}
+
+/// ln of f32's largest finite value: exp overflows to +inf above it.
+const LN_F32_MAX: f64 = 88.722_839_111_672_99;
+
+/// Growing (got, want, bound) lists.
+#[derive(Default)]
+struct Rows {
+    got: Vec<f64>,
+    want: Vec<f64>,
+    bound: Vec<f64>,
+}
+
+impl Rows {
+    fn push(&mut self, got: f32, want: f64, bound: f64) {
+        self.got.push(f64::from(got));
+        self.want.push(want);
+        self.bound.push(bound);
+    }
+    fn comparison(&self) -> Comparison {
+        Comparison::new(&self.got, &self.want, &self.bound)
+    }
+}
+
+/// The forward against the f64 oracle: (outputs of both passes, training
+/// record), and how many outputs sat on exp's overflow threshold within
+/// their error bound (either inf or the finite value is right there).
+fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison, usize) {
+    let shape = &p.shape;
+    let w = oracle::to_f64(&p.weights);
+    let abs_w = abs(&w);
+    let act = shape.activation.id();
+    let (mut ys, mut recs) = (Rows::default(), Rows::default());
+    let mut at_threshold = 0;
+    for s in 0..p.n {
+        let xs = oracle::to_f64(&p.x[s * shape.input..(s + 1) * shape.input]);
+        let f = oracle::forward_sample(shape, &w, &xs);
+        let mut abs_a = abs(&xs);
+        let mut e = vec![0.0; shape.input];
+        let rec = &run.record[s * shape.record()..(s + 1) * shape.record()];
+        for l in 0..shape.n_layers() {
+            let (n_out, n_in) = (shape.layer_out(l), shape.layer_in(l));
+            let e_z = tolerance::mlp_layer(shape.layer(&abs_w, l), n_out, n_in, &abs_a, &e);
+            if l < shape.hidden_layers {
+                for j in 0..n_out {
+                    recs.push(rec[l * shape.width + j], f.hidden[l][j], e_z[j]);
+                }
+                abs_a = abs(&f.hidden[l]);
+                e = e_z;
+            } else {
+                let z = f.z();
+                for j in 0..n_out {
+                    recs.push(rec[shape.hidden_layers * shape.width + j], z[j], e_z[j]);
+                    let bound = tolerance::mlp_output(act, z[j], e_z[j]);
+                    for y in [&run.y_inference, &run.y_train] {
+                        let got = y[s * shape.output + j];
+                        let mut want = f.y[j];
+                        if shape.activation == OutputActivation::Exp {
+                            if (z[j] - LN_F32_MAX).abs() <= e_z[j] {
+                                at_threshold += 1;
+                                if got.is_infinite() {
+                                    want = f64::INFINITY;
+                                }
+                            } else if z[j] > LN_F32_MAX {
+                                want = f64::INFINITY; // the f32 result of exp(z)
+                            }
+                        }
+                        ys.push(got, want, bound);
+                    }
+                }
+            }
+        }
+    }
+    (ys.comparison(), recs.comparison(), at_threshold)
+}
+
+/// The backward's comparisons with the oracle, and their per-element bounds.
+struct BackwardCheck {
+    dw: Comparison,
+    dx: Comparison,
+    dw_bounds: Vec<f64>,
+    /// Empty when dL/dx was not asked for.
+    dx_bounds: Vec<f64>,
+}
+
+/// The backward against the oracle evaluated on the device's record.
+fn compare_backward(p: &Problem, run: &Run, slices: usize) -> BackwardCheck {
+    let shape = &p.shape;
+    let w = oracle::to_f64(&p.weights);
+    let abs_w = abs(&w);
+    let act = shape.activation.id();
+    let b = oracle::backward(shape, &p.weights, &p.x, &run.record, &p.dy, p.n);
+    // Per sample and layer: |d| and its error bound.
+    let mut errs: Vec<Vec<Vec<f64>>> = Vec::with_capacity(p.n);
+    let mut dx = Rows::default();
+    for s in 0..p.n {
+        let (hidden, z) = oracle::split_record(shape, &oracle::to_f64(&run.record[s * shape.record()..(s + 1) * shape.record()]));
+        let sb = &b.samples[s];
+        let mut e = vec![Vec::new(); shape.n_layers()];
+        let h = shape.hidden_layers;
+        e[h] = (0..shape.output)
+            .map(|j| tolerance::mlp_output_gradient(act, z[j], sb.deltas[h][j], f64::from(p.dy[s * shape.output + j])))
+            .collect();
+        for l in (0..shape.n_layers()).rev() {
+            let pe = tolerance::mlp_layer_transposed(
+                shape.layer(&abs_w, l),
+                shape.layer_out(l),
+                shape.layer_in(l),
+                &abs(&sb.deltas[l]),
+                &e[l],
+            );
+            if l > 0 {
+                // The mask [a > 0] is exact (the same record on both sides).
+                e[l - 1] = pe.iter().zip(&hidden[l - 1]).map(|(&v, &a)| if a > 0.0 { v } else { 0.0 }).collect();
+            } else if !run.d_input.is_empty() {
+                for k in 0..shape.input {
+                    dx.push(run.d_input[s * shape.input + k], sb.d_input[k], pe[k]);
+                }
+            }
+        }
+        errs.push(e);
+    }
+    let depth = tolerance::mlp_weight_grad_depth(p.n, TILE_ROWS as usize, slices);
+    let mut dw = Rows::default();
+    let mut bounds = Vec::with_capacity(shape.n_params());
+    for l in 0..shape.n_layers() {
+        let (n_out, n_in, off) = (shape.layer_out(l), shape.layer_in(l), shape.layer_offset(l));
+        for j in 0..n_out {
+            for k in 0..n_in {
+                let terms = (0..p.n).map(|s| {
+                    let a = if l == 0 {
+                        f64::from(p.x[s * shape.input + k])
+                    } else {
+                        f64::from(run.record[s * shape.record() + (l - 1) * shape.width + k])
+                    };
+                    (b.samples[s].deltas[l][j].abs(), errs[s][l][j], a.abs())
+                });
+                let bound = tolerance::mlp_weight_grad(terms, depth);
+                let i = off + j * n_in + k;
+                dw.push(run.grads[i], b.d_weights[i], bound);
+                bounds.push(bound);
+            }
+        }
+    }
+    BackwardCheck { dw: dw.comparison(), dx: dx.comparison(), dw_bounds: bounds, dx_bounds: dx.bound }
+}
+
+/// Every value finite.
+fn all_finite(what: &str, values: &[f32]) -> Comparison {
+    let mut c = Comparison { elements: values.len(), ..Default::default() };
+    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        c.failures = values.iter().filter(|v| !v.is_finite()).count();
+        c.first_failure = Some(format!("{what}[{i}] = {v}"));
+    }
+    c
+}
+
+pub fn forward(device: &dyn Device) -> CaseResult {
+    let mut out = Vec::new();
+    let mut runs: Vec<(MlpShape, usize, Variant)> = Vec::new();
+    for shape in SHAPES {
+        runs.push((shape, BATCH, Variant::TILED));
+    }
+    for i in NAIVE_SHAPES {
+        runs.push((SHAPES[i], BATCH, Variant::NAIVE));
+    }
+    // The grid-stride loop over tiles: 13 tiles on 2 workgroups.
+    runs.push((SHAPES[2], 200, Variant { max_groups: Some(2), ..Variant::TILED }));
+    for (shape, n, v) in runs {
+        let p = Problem::random("mlp.forward", shape, n, 1.0);
+        let run = run_device(device, &p, v)?;
+        let (y, rec, at) = compare_forward(&p, &run);
+        let note = format!("n={n}; inference and training outputs{}", if at > 0 { format!("; {at} at exp overflow") } else { String::new() });
+        out.push(Outcome::new(format!("mlp.forward {} {}", label(&shape), v.name()), y).with_note(note));
+        out.push(Outcome::new(format!("mlp.forward record {} {}", label(&shape), v.name()), rec));
+    }
+    Ok(out)
+}
+
+pub fn backward(device: &dyn Device) -> CaseResult {
+    let mut out = Vec::new();
+    let mut runs: Vec<(MlpShape, usize, Variant)> = Vec::new();
+    for shape in SHAPES {
+        runs.push((shape, BATCH, Variant::TILED));
+    }
+    for i in NAIVE_SHAPES {
+        runs.push((SHAPES[i], BATCH, Variant::NAIVE));
+    }
+    // The second-pass reduction, with workgroups looping over several tiles,
+    // and without dL/dx.
+    let slices = Variant { reduction: WeightGradReduction::Slices(3), ..Variant::TILED };
+    runs.push((SHAPES[0], 200, slices));
+    runs.push((SHAPES[3], 200, Variant { want_d_input: false, ..slices }));
+    runs.push((SHAPES[2], 200, Variant { max_groups: Some(3), want_d_input: false, ..Variant::TILED }));
+    for (shape, n, v) in runs {
+        let p = Problem::random("mlp.backward", shape, n, 1.0);
+        let run = run_device(device, &p, v)?;
+        let BackwardCheck { dw, dx, .. } = compare_backward(&p, &run, v.slices(n));
+        let what = if v.want_d_input { "dL/dW, dL/dx" } else { "dL/dW" };
+        out.push(
+            Outcome::new(format!("mlp.backward {} {}", label(&shape), v.name()), dw.merge(dx))
+                .with_note(format!("n={n}; {what}; oracle on the device's record")),
+        );
+    }
+    Ok(out)
+}
+
+/// The device's gradient against central differences of the f64 network
+/// (W = 16 with none and exp, W = 32 with sigmoid): |device - FD| <= |device - A(record)| (the
+/// model bound) + |A(record) - A(exact)| (the f32 record's effect, computed
+/// in f64) + the difference quotient's error (tolerance::finite_difference).
+pub fn finite_differences(device: &dyn Device) -> CaseResult {
+    let mut out = Vec::new();
+    for shape in [SHAPES[0], EXP16, SHAPES[1]] {
+        let p = Problem::random("mlp.finite_difference", shape, 5, 1.0);
+        let run = run_device(device, &p, Variant::TILED)?;
+        let BackwardCheck { dw_bounds, dx_bounds, .. } = compare_backward(&p, &run, 1);
+        let at_record = oracle::backward(&shape, &p.weights, &p.x, &run.record, &p.dy, p.n);
+        let exact = oracle::backward_exact(&shape, &p.weights, &p.x, &p.dy, p.n);
+        let (w, x, dy) = (oracle::to_f64(&p.weights), oracle::to_f64(&p.x), oracle::to_f64(&p.dy));
+        let fd_w = finite_difference::weight_gradient(&shape, &w, &x, p.n, &dy);
+        let fd_x = finite_difference::input_gradient(&shape, &w, &x, p.n, &dy);
+        let mut rows = Rows::default();
+        let mut kinks = 0;
+        for (i, fd) in fd_w.iter().enumerate() {
+            let Some(fd) = fd else {
+                kinks += 1;
+                continue;
+            };
+            let shift = (at_record.d_weights[i] - exact.d_weights[i]).abs();
+            rows.push(run.grads[i], *fd, dw_bounds[i] + shift + tolerance::finite_difference(exact.d_weights[i]));
+        }
+        for (i, fd) in fd_x.iter().enumerate() {
+            let Some(fd) = fd else {
+                kinks += 1;
+                continue;
+            };
+            let (s, k) = (i / shape.input, i % shape.input);
+            let shift = (at_record.samples[s].d_input[k] - exact.samples[s].d_input[k]).abs();
+            rows.push(run.d_input[i], *fd, dx_bounds[i] + shift + tolerance::finite_difference(exact.samples[s].d_input[k]));
+        }
+        out.push(
+            Outcome::new(format!("mlp.backward vs central diff {}", label(&shape)), rows.comparison())
+                .with_note(format!("f64 central differences, n={}; {kinks} at a ReLU kink skipped", p.n)),
+        );
+    }
+    Ok(out)
+}
+
+pub fn stress(device: &dyn Device) -> CaseResult {
+    let mut out = Vec::new();
+    // Inputs of magnitude 1e3: logits in the thousands (sigmoid saturates,
+    // exp overflows to +inf), gradients scaled up alike.
+    for (shape, v) in [(SHAPES[0], Variant::TILED), (SHAPES[1], Variant::TILED), (SHAPES[2], Variant::TILED), (SHAPES[3], Variant::NAIVE)] {
+        {
+            let p = Problem::random("mlp.stress", shape, BATCH, 1e3);
+            let run = run_device(device, &p, v)?;
+            let (y, rec, at) = compare_forward(&p, &run);
+            let BackwardCheck { dw, dx, .. } = compare_backward(&p, &run, 1);
+            let finite = all_finite("dL/dW", &run.grads).merge(all_finite("dL/dx", &run.d_input));
+            out.push(
+                Outcome::new(format!("mlp.stress inputs 1e3 {} {}", label(&shape), v.name()), y.merge(rec).merge(dw).merge(dx).merge(finite))
+                    .with_note(format!("forward, record, backward; finite gradients{}", if at > 0 { format!("; {at} at exp overflow") } else { String::new() })),
+            );
+        }
+    }
+    // All weights 0: y = act(0), every gradient exactly 0.
+    for shape in [SHAPES[0], SHAPES[1], EXP16] {
+        let activation = shape.activation;
+        let mut p = Problem::random("mlp.stress zero", shape, BATCH, 1.0);
+        p.weights.iter_mut().for_each(|w| *w = 0.0);
+        let run = run_device(device, &p, Variant::TILED)?;
+        let (y, rec, _) = compare_forward(&p, &run);
+        let BackwardCheck { dw, dx, .. } = compare_backward(&p, &run, 1);
+        let zero = Comparison::uniform(
+            &run.grads.iter().chain(&run.d_input).map(|&g| f64::from(g)).collect::<Vec<_>>(),
+            &vec![0.0; run.grads.len() + run.d_input.len()],
+            tolerance::EXACT,
+        );
+        out.push(
+            Outcome::new(format!("mlp.stress zero weights {}", activation.name()), y.merge(rec).merge(dw).merge(dx).merge(zero))
+                .with_note("y = act(0); gradients exactly 0"),
+        );
+    }
+    // Exp output at logits +-100, +-50, +-15 (exact: the products are exact
+    // in f32): the forward overflows to +inf / underflows, the clamped
+    // backward stays finite.
+    let shape = EXP16;
+    let mut weights = vec![0.0f32; shape.n_params()];
+    for j in 0..shape.width {
+        weights[j * shape.input] = 1.0; // a_1 = x_0 for every neuron
+    }
+    let off = shape.layer_offset(1);
+    for o in 0..shape.output {
+        for k in 0..shape.width {
+            weights[off + o * shape.width + k] = if o % 2 == 0 { 6.25 } else { -6.25 }; // z = +-100 x_0
+        }
+    }
+    let mut x = vec![0.0f32; 3 * shape.input];
+    for (s, x0) in [1.0f32, 0.5, 0.15].into_iter().enumerate() {
+        x[s * shape.input] = x0;
+    }
+    let mut rng = inputs::rng("mlp.stress exp");
+    let dy = inputs::uniform_f32(&mut rng, 3 * shape.output, -1.0, 1.0);
+    let p = Problem { shape, weights, x, dy, n: 3 };
+    let run = run_device(device, &p, Variant::TILED)?;
+    let naive = run_device(device, &p, Variant::NAIVE)?;
+    let mut c = Comparison::default();
+    for r in [&run, &naive] {
+        let (y, rec, _) = compare_forward(&p, r);
+        let BackwardCheck { dw, dx, .. } = compare_backward(&p, r, 1);
+        c = c.merge(y).merge(rec).merge(dw).merge(dx).merge(all_finite("dL/dW", &r.grads)).merge(all_finite("dL/dx", &r.d_input));
+    }
+    let infinite = run.y_train.iter().filter(|v| v.is_infinite()).count();
+    out.push(
+        Outcome::new("mlp.stress exp logits +-100", c)
+            .with_note(format!("tiled and naive; {infinite} outputs +inf (exp(100)); gradients finite (clamp 15)")),
+    );
+    Ok(out)
+}
