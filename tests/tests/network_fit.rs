@@ -5,8 +5,10 @@
 //! Tolerance model: each backend evaluates the same f32 operations in its
 //! own order (atomics, fused multiply-adds, exp), so after the first step the
 //! parameters differ by rounding (~1e-7 relative), and Adam's normalised
-//! steps amplify such differences only slowly at first. Over the first
-//! AGREE_STEPS steps the losses must agree to AGREE_REL relative; later the
+//! steps amplify such differences only slowly at first (measured here: at
+//! most 3e-7 relative over 10 steps between lavapipe, PoCL and the f64
+//! reference). Over the first AGREE_STEPS steps the losses must agree to
+//! AGREE_REL relative, 30x above that; later the
 //! trajectories may drift apart (training is chaotic), which is why only
 //! the fall of the loss is asserted there (tests/src/cases/network.rs).
 
@@ -14,7 +16,7 @@ use yamata::BackendKind;
 use yamata_conformance::cases::{every_backend_required, network};
 
 const AGREE_STEPS: usize = 10;
-const AGREE_REL: f64 = 1e-3;
+const AGREE_REL: f64 = 1e-5;
 
 #[test]
 fn early_loss_curves_agree_across_backends() {

@@ -78,8 +78,11 @@ impl Tracked {
     pub fn exact(c: f64) -> Self {
         Self { value: c, magnitude: c.abs(), roundings: 0, flush_sensitivity: 0.0 }
     }
+}
 
-    pub fn mul(self, o: Self) -> Self {
+impl std::ops::Mul for Tracked {
+    type Output = Self;
+    fn mul(self, o: Self) -> Self {
         Self {
             value: self.value * o.value,
             magnitude: self.magnitude * o.magnitude,
@@ -87,8 +90,11 @@ impl Tracked {
             flush_sensitivity: self.flush_sensitivity * o.magnitude + o.flush_sensitivity * self.magnitude + 1.0,
         }
     }
+}
 
-    pub fn add(self, o: Self) -> Self {
+impl std::ops::Add for Tracked {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
         Self {
             value: self.value + o.value,
             magnitude: self.magnitude + o.magnitude,
@@ -96,52 +102,57 @@ impl Tracked {
             flush_sensitivity: self.flush_sensitivity + o.flush_sensitivity + 1.0,
         }
     }
+}
 
-    pub fn sub(self, o: Self) -> Self {
-        Self { value: self.value - o.value, ..self.add(o) }
+impl std::ops::Sub for Tracked {
+    type Output = Self;
+    fn sub(self, o: Self) -> Self {
+        Self { value: self.value - o.value, ..self + o }
     }
+}
 
-    /// Negation is exact.
-    pub fn neg(self) -> Self {
+/// Negation is exact.
+impl std::ops::Neg for Tracked {
+    type Output = Self;
+    fn neg(self) -> Self {
         Self { value: -self.value, ..self }
     }
 }
 
 /// The encoding of one direction at `degree` (1..=4) bands, with the
-/// kernel's expression structure (see `kernels/spherical_harmonics.wgsl`).
+/// kernel's expression structure (see `kernels/spherical_harmonics.wgsl`;
+/// Rust evaluates `a * b * c` as `(a * b) * c`, as WGSL does). The
+/// constants are tiny-cuda-nn's literals, digit for digit.
 /// Degrees above 4 are evaluated as 4 (the kernel's polynomials stop there);
 /// the cpu device refuses them.
+#[allow(clippy::excessive_precision)]
 pub fn encode_tracked(dir: [f64; 3], degree: u32) -> Vec<Tracked> {
     let [x, y, z] = dir.map(Tracked::input);
     let c = Tracked::constant;
     let n = Tracked::exact;
-    let xy = x.mul(y);
-    let xz = x.mul(z);
-    let yz = y.mul(z);
-    let x2 = x.mul(x);
-    let y2 = y.mul(y);
-    let z2 = z.mul(z);
+    let (xy, xz, yz) = (x * y, x * z, y * z);
+    let (x2, y2, z2) = (x * x, y * y, z * z);
     let mut out = vec![c(0.282_094_791_773_878_14)];
     if degree >= 2 {
-        out.push(c(-0.488_602_511_902_919_87).mul(y));
-        out.push(c(0.488_602_511_902_919_87).mul(z));
-        out.push(c(-0.488_602_511_902_919_87).mul(x));
+        out.push(c(-0.488_602_511_902_919_87) * y);
+        out.push(c(0.488_602_511_902_919_87) * z);
+        out.push(c(-0.488_602_511_902_919_87) * x);
     }
     if degree >= 3 {
-        out.push(c(1.092_548_430_592_079_2).mul(xy));
-        out.push(c(-1.092_548_430_592_079_2).mul(yz));
-        out.push(c(0.946_174_695_757_559_97).mul(z2).sub(c(0.315_391_565_252_519_99)));
-        out.push(c(-1.092_548_430_592_079_2).mul(xz));
-        out.push(c(0.546_274_215_296_039_59).mul(x2).sub(c(0.546_274_215_296_039_59).mul(y2)));
+        out.push(c(1.092_548_430_592_079_2) * xy);
+        out.push(c(-1.092_548_430_592_079_2) * yz);
+        out.push(c(0.946_174_695_757_559_97) * z2 - c(0.315_391_565_252_519_99));
+        out.push(c(-1.092_548_430_592_079_2) * xz);
+        out.push(c(0.546_274_215_296_039_59) * x2 - c(0.546_274_215_296_039_59) * y2);
     }
     if degree >= 4 {
-        out.push(c(0.590_043_589_926_643_52).mul(y).mul(n(-3.0).mul(x2).add(y2)));
-        out.push(c(2.890_611_442_640_553_8).mul(xy).mul(z));
-        out.push(c(0.457_045_799_464_465_72).mul(y).mul(n(1.0).sub(n(5.0).mul(z2))));
-        out.push(c(0.373_176_332_590_115_4).mul(z).mul(n(5.0).mul(z2).sub(n(3.0))));
-        out.push(c(0.457_045_799_464_465_72).mul(x).mul(n(1.0).sub(n(5.0).mul(z2))));
-        out.push(c(1.445_305_721_320_276_9).mul(z).mul(x2.sub(y2)));
-        out.push(c(0.590_043_589_926_643_52).mul(x).mul(x2.neg().add(n(3.0).mul(y2))));
+        out.push(c(0.590_043_589_926_643_52) * y * (n(-3.0) * x2 + y2));
+        out.push(c(2.890_611_442_640_553_8) * xy * z);
+        out.push(c(0.457_045_799_464_465_72) * y * (n(1.0) - n(5.0) * z2));
+        out.push(c(0.373_176_332_590_115_4) * z * (n(5.0) * z2 - n(3.0)));
+        out.push(c(0.457_045_799_464_465_72) * x * (n(1.0) - n(5.0) * z2));
+        out.push(c(1.445_305_721_320_276_9) * z * (x2 - y2));
+        out.push(c(0.590_043_589_926_643_52) * x * (-x2 + n(3.0) * y2));
     }
     out
 }
@@ -304,7 +315,7 @@ mod tests {
         let g = gram(
             |d| {
                 let mut v = encode(d, 4);
-                v[6] -= 0.315_391_565_252_519_99 * 1e-6;
+                v[6] -= 0.315_391_565_252_52 * 1e-6;
                 v
             },
             16,
@@ -355,13 +366,13 @@ mod tests {
     fn tracking_counts_roundings_and_magnitudes() {
         // c * (x - y): magnitude |c| (|x| + |y|); each term c x carries the
         // constant's, the subtraction's and the product's rounding.
-        let t = Tracked::constant(2.0).mul(Tracked::input(1.0).sub(Tracked::input(3.0)));
+        let t = Tracked::constant(2.0) * (Tracked::input(1.0) - Tracked::input(3.0));
         assert_eq!(t.value, -4.0);
         assert_eq!(t.magnitude, 8.0);
         assert_eq!(t.roundings, 3);
-        // (c x) y: c, x y's... product of products: 1 + (0 + 0 + 1) + 1.
-        let xy = Tracked::input(0.5).mul(Tracked::input(0.25));
-        assert_eq!(Tracked::constant(3.0).mul(xy).roundings, 3);
+        // c (x y): the constant's factor, x y's and the product's: 1 + 1 + 1.
+        let xy = Tracked::input(0.5) * Tracked::input(0.25);
+        assert_eq!((Tracked::constant(3.0) * xy).roundings, 3);
         // Flush sensitivity: the inputs and the subtraction (1 each) are
         // scaled by |c| = 2 in the product, which adds its own 1.
         assert_eq!(t.flush_sensitivity, 2.0 * 3.0 + 1.0);

@@ -151,6 +151,9 @@ pub fn step(device: &dyn Device) -> CaseResult {
     Ok(rows)
 }
 
+/// Per step: both groups' state after it, and the parameter blocks it used.
+type History = (Vec<[State; 2]>, Vec<[AdamParams; 2]>);
+
 /// Record `steps` steps into one submission: before step k the gradients
 /// are copied in from `grads[k]` and the learning rate set to `lrs[k]`;
 /// after it params and moments are copied out. Returns, per step and group,
@@ -162,7 +165,7 @@ fn run_history(
     bufs: &[Buffers; 2],
     grads: &[[TypedBuffer<f32>; 2]],
     lrs: &[f32],
-) -> Result<(Vec<[State; 2]>, Vec<[AdamParams; 2]>), yamata::Error> {
+) -> Result<History, yamata::Error> {
     let steps = grads.len();
     let len = |i: usize| bufs[i].param.len();
     let mut history: Vec<[[TypedBuffer<f32>; 3]; 2]> = Vec::with_capacity(steps);

@@ -180,8 +180,10 @@ fn abs(v: &[f64]) -> Vec<f64> {
     v.iter().map(|x| x.abs()).collect()
 }
 
-/// ln of f32's largest finite value: exp overflows to +inf above it.
-const LN_F32_MAX: f64 = 88.722_839_111_672_99;
+/// ln of f32's largest finite value (88.72): exp overflows to +inf above it.
+fn ln_f32_max() -> f64 {
+    f64::from(f32::MAX).ln()
+}
 
 /// Growing (got, want, bound) lists.
 #[derive(Default)]
@@ -236,12 +238,12 @@ fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison, usize) {
                         let got = y[s * shape.output + j];
                         let mut want = f.y[j];
                         if shape.activation == OutputActivation::Exp {
-                            if (z[j] - LN_F32_MAX).abs() <= e_z[j] {
+                            if (z[j] - ln_f32_max()).abs() <= e_z[j] {
                                 at_threshold += 1;
                                 if got.is_infinite() {
                                     want = f64::INFINITY;
                                 }
-                            } else if z[j] > LN_F32_MAX {
+                            } else if z[j] > ln_f32_max() {
                                 want = f64::INFINITY; // the f32 result of exp(z)
                             }
                         }
@@ -264,6 +266,7 @@ struct BackwardCheck {
 }
 
 /// The backward against the oracle evaluated on the device's record.
+#[allow(clippy::needless_range_loop)] // sample, layer and neuron index several arrays at once
 fn compare_backward(p: &Problem, run: &Run, slices: usize) -> BackwardCheck {
     let shape = &p.shape;
     let w = oracle::to_f64(&p.weights);

@@ -329,11 +329,12 @@ impl HashGridConfig {
 /// sums up to the order of the f32 additions.
 ///
 /// Measured (`benches/benches/hash_grid.rs`, 2^18 points, default grid, this
-/// repository's 2-core CI machine): with native float atomics (lavapipe,
-/// through Vulkan and wgpu) the merge's barriers cost more than the atomics
-/// it saves (merged 0.3-0.5x atomic's speed); where float atomics are a
-/// compare-exchange loop (PoCL) merging ray-ordered points is 1.7x faster
-/// (random points: 0.86x). [`BackwardMode::for_device`] picks by that.
+/// repository's 2-core machine, interleaved runs): with native float
+/// atomics (lavapipe, through Vulkan and wgpu) the merge's barriers cost
+/// more than the atomics it saves (merged runs at 0.35-0.6x atomic's speed);
+/// where float atomics are a compare-exchange loop (PoCL) merging is 1.7x
+/// faster on ray-ordered points and 1.16x on uniformly random ones. No GPU
+/// was measured. [`BackwardMode::for_device`] picks by that.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BackwardMode {
     /// Runs of consecutive points of a workgroup's tile in the same cell

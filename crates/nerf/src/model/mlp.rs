@@ -378,8 +378,12 @@ pub enum WeightGradReduction {
     Slices(u32),
 }
 
-/// Measured on the CPU backends (lavapipe, PoCL, cpu): `Atomic` is faster
-/// there (see the crate's bench notes in `benches/benches/mlp.rs`).
+/// The default. Measured (`cargo bench -p yamata-benches --bench mlp`, width
+/// 64, 2^16 rows, training step, 64 slices) on this project's CPU machine:
+/// PoCL 7.65e4 rows/s atomic vs 7.01e4 slices, lavapipe (Vulkan) 2.18e4 vs
+/// 2.08e4, wgpu on lavapipe 1.45e4 vs 1.52e4 (within run-to-run noise), cpu
+/// 4.20e4 vs 3.89e4: `Atomic` everywhere measured. Not measured on a GPU,
+/// where contention on the atomics could change the answer.
 pub const DEFAULT_REDUCTION: WeightGradReduction = WeightGradReduction::Atomic;
 
 #[derive(Debug, thiserror::Error)]
@@ -435,7 +439,7 @@ impl Mlp {
             MlpKind::NaiveMLP => ("forward_naive", "backward_naive"),
         };
         let n_params = config.n_params();
-        Ok(Self {
+        Self {
             config: *config,
             max_batch,
             forward: device.kernel(&MLP, fw, &spec)?,
@@ -449,7 +453,7 @@ impl Mlp {
             slices: None,
             max_groups: None,
         }
-        .with_default_reduction(device)?)
+        .with_default_reduction(device)
     }
 
     fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self, MlpError> {
