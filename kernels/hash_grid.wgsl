@@ -11,7 +11,7 @@
 //
 // Levels l = 0..L-1, described by the host in `levels` (LevelInfo):
 //   scale_l = Nmin b^l - 1 (rounded to f32 on the host), b = exp(ln(Nmax/Nmin)/(L-1))
-//   per axis: p = x scale_l + 0.5, cell = floor(p), frac = p - cell
+//   per axis: p = clamp(x, 0, 1) scale_l + 0.5, cell = floor(p), frac = p - cell
 //   (tiny-cuda-nn's pos_fract); the point's cell has the 8 vertices
 //   cell + {0,1}^3, vertex v weighted by prod_d (v_d ? frac_d : 1 - frac_d).
 //   Vertices per axis: V_l = ceil(scale_l) + 2 (cell <= ceil(scale_l) for

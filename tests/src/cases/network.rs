@@ -192,7 +192,8 @@ pub fn fit_batch(device: &dyn Device) -> CaseResult {
     let last = curve.last().copied().unwrap_or(f64::NAN);
     let mut c = Comparison { elements: curve.len(), ..Default::default() };
     // Pass: finite everywhere and last <= first / 10.
-    if !curve.iter().all(|v| v.is_finite()) || !(last * FIT_REDUCTION <= first) {
+    let fell = last * FIT_REDUCTION <= first; // false for NaN as well
+    if !curve.iter().all(|v| v.is_finite()) || !fell {
         c.failures = 1;
         c.first_failure = Some(format!("loss {first:.4e} -> {last:.4e} (needs a {FIT_REDUCTION}x fall)"));
     }
