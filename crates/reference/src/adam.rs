@@ -17,8 +17,8 @@
 use bytemuck::{Pod, Zeroable};
 
 /// The kernel's parameter block (WGSL `AdamParams`, 32 bytes), as the cpu
-/// device decodes it (the host wrapper `yamata_nerf::model::adam` has its
-/// own copy; the conformance crate checks they agree byte for byte).
+/// device decodes it and the host wrapper (`yamata_nerf::model::adam`)
+/// re-exports it: one Rust type per WGSL struct.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct AdamParams {

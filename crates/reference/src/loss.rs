@@ -18,8 +18,8 @@
 use bytemuck::{Pod, Zeroable};
 
 /// The kernel's parameter block (WGSL `LossParams`, 32 bytes), as the cpu
-/// device decodes it (the host wrapper `yamata_nerf::model::loss` has its
-/// own copy; the conformance crate checks they agree byte for byte).
+/// device decodes it and the host wrapper (`yamata_nerf::model::loss`)
+/// re-exports it: one Rust type per WGSL struct.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct LossParams {

@@ -18,9 +18,9 @@
 use bytemuck::{Pod, Zeroable};
 
 /// The kernel's parameter block (WGSL `ShParams`, 32 bytes), as the cpu
-/// device decodes it. The host wrapper (`yamata_nerf::model::spherical_harmonics`)
-/// has its own copy of this layout; both are checked against the kernel's
-/// reflected interface and against each other in the conformance crate.
+/// device decodes it and the host wrapper
+/// (`yamata_nerf::model::spherical_harmonics`) re-exports it; it is checked
+/// against the kernel's reflected interface.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct ShParams {

@@ -348,24 +348,3 @@ pub fn stress(device: &dyn Device) -> CaseResult {
     rows.push(Outcome::new("adam.stress gradients cleared", cleared).with_note("exact"));
     Ok(rows)
 }
-
-#[cfg(test)]
-mod tests {
-    /// The host wrappers' parameter blocks are byte for byte the cpu
-    /// device's (each side is also checked against the kernel's reflection).
-    #[test]
-    fn host_and_oracle_parameter_blocks_agree() {
-        use yamata_nerf::model::{adam as h_adam, loss as h_loss, spherical_harmonics as h_sh};
-        use yamata_reference::{adam as r_adam, loss as r_loss, spherical_harmonics as r_sh};
-        let a = h_adam::AdamParams { n: 1, sparse: 2, lr_t: 3.0, beta1: 4.0, beta2: 5.0, epsilon: 6.0, weight_decay: 7.0, pad: 8 };
-        let b = r_adam::AdamParams { n: 1, sparse: 2, lr_t: 3.0, beta1: 4.0, beta2: 5.0, epsilon: 6.0, weight_decay: 7.0, pad: 8 };
-        assert_eq!(bytemuck::bytes_of(&a), bytemuck::bytes_of(&b));
-        let a = h_loss::LossParams { n_rows: 1, channels: 2, pred_stride: 3, grad_stride: 4, kind: 5, weighted: 6, delta: 7.0, pad: 8 };
-        let b = r_loss::LossParams { n_rows: 1, channels: 2, pred_stride: 3, grad_stride: 4, kind: 5, weighted: 6, delta: 7.0, pad: 8 };
-        assert_eq!(bytemuck::bytes_of(&a), bytemuck::bytes_of(&b));
-        assert_eq!((h_loss::KIND_L2, h_loss::KIND_HUBER), (r_loss::KIND_L2, r_loss::KIND_HUBER));
-        let a = h_sh::ShParams { n: 1, degree: 2, in_stride: 3, out_stride: 4, out_offset: 5, pad: [6, 7, 8] };
-        let b = r_sh::ShParams { n: 1, degree: 2, in_stride: 3, out_stride: 4, out_offset: 5, pad: [6, 7, 8] };
-        assert_eq!(bytemuck::bytes_of(&a), bytemuck::bytes_of(&b));
-    }
-}

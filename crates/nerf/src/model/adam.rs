@@ -32,33 +32,16 @@
 
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
-use bytemuck::{Pod, Zeroable};
 use serde_json::Value;
 use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Specialization, TypedBuffer};
 use yamata_kernelgen::families::ADAM;
 
-/// The kernel's parameter block (WGSL `AdamParams`, 32 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct AdamParams {
-    pub n: u32,
-    /// 1: skip elements whose gradient is exactly 0.
-    pub sparse: u32,
-    /// The bias-corrected learning rate of this step ([`bias_corrected_lr`]).
-    pub lr_t: f32,
-    pub beta1: f32,
-    pub beta2: f32,
-    pub epsilon: f32,
-    /// L2 regularisation added to the gradient (0: none).
-    pub weight_decay: f32,
-    pub pad: u32,
-}
+/// The kernel's parameter block: one Rust type per WGSL struct, shared with
+/// the cpu device that decodes it.
+pub use yamata_reference::adam::AdamParams;
 
-/// `lr sqrt(1 - beta2^t) / (1 - beta1^t)` in f64 (t >= 1).
-pub fn bias_corrected_lr(lr: f64, beta1: f64, beta2: f64, t: u64) -> f64 {
-    let t = t as f64;
-    lr * (1.0 - beta2.powf(t)).sqrt() / (1.0 - beta1.powf(t))
-}
+
+pub use yamata_reference::adam::bias_corrected_lr;
 
 /// A bad configuration; every variant names the field.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]

@@ -40,27 +40,11 @@ use serde_json::Value;
 use yamata_compute::kernelgen::families::HASH_GRID;
 use yamata_compute::{Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
 
-/// One level as the kernels read it (WGSL `LevelInfo`, 16 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct LevelInfo {
-    /// First entry of the level in the table.
-    pub offset: u32,
-    /// Entries in the level: `V^3` when dense, `T` when hashed.
-    pub size: u32,
-    /// `Nmin b^l - 1`: a coordinate maps to `x * scale + 0.5` grid units.
-    pub scale: f32,
-    /// `V` (vertices per axis) for a dense level, 0 for a hashed one.
-    pub dense_side: u32,
-}
+/// The kernel's parameter block(s): one Rust type per WGSL struct, shared
+/// with the cpu device that decodes them.
+pub use yamata_reference::hash_grid::{LevelInfo, EncodeParams};
 
-/// The kernels' parameter block (WGSL `EncodeParams`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct EncodeParams {
-    pub n_points: u32,
-    pub n_levels: u32,
-}
+
 
 /// Invocations per workgroup = points per tile.
 pub const WORKGROUP_SIZE: u32 = 64;

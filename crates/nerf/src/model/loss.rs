@@ -25,29 +25,16 @@
 //! Config (tiny-cuda-nn style): `{"otype": "Huber", "delta": 0.1}` or
 //! `{"otype": "L2"}`.
 
-use bytemuck::{Pod, Zeroable};
 use serde_json::Value;
 use yamata_compute::{groups_for, Buffer, Device, Error, Kernel, Recording, Result, Specialization, TypedBuffer};
 use yamata_kernelgen::families::LOSS;
 
-/// The kernel's parameter block (WGSL `LossParams`, 32 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct LossParams {
-    pub n_rows: u32,
-    pub channels: u32,
-    pub pred_stride: u32,
-    pub grad_stride: u32,
-    /// [`KIND_L2`] or [`KIND_HUBER`].
-    pub kind: u32,
-    /// 0: every row weighs 1 (the weight buffer is not read); else `weight[r]`.
-    pub weighted: u32,
-    pub delta: f32,
-    pub pad: u32,
-}
+/// The kernel's parameter block: one Rust type per WGSL struct, shared with
+/// the cpu device that decodes it.
+pub use yamata_reference::loss::LossParams;
 
-pub const KIND_L2: u32 = 0;
-pub const KIND_HUBER: u32 = 1;
+
+pub use yamata_reference::loss::{KIND_HUBER, KIND_L2};
 
 /// instant-ngp's Huber threshold.
 pub const DEFAULT_HUBER_DELTA: f32 = 0.1;

@@ -31,13 +31,16 @@
 
 use std::collections::BTreeMap;
 
-use bytemuck::{Pod, Zeroable};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use yamata_compute::{groups_for, Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
 use yamata_kernelgen::families::MLP;
+
+/// The kernel's parameter block: one Rust type per WGSL struct, shared with
+/// the cpu device that decodes it.
+pub use yamata_reference::mlp::MlpParams;
 
 /// Hidden widths the kernels support.
 pub const WIDTHS: [u32; 4] = [16, 32, 64, 128];
@@ -53,15 +56,6 @@ pub const NAIVE_WORKGROUP_SIZE: u32 = 64;
 /// `|z|` beyond which the exponential output's gradient is clamped.
 pub const EXP_GRAD_CLAMP: f32 = 15.0;
 
-/// The WGSL `MlpParams` (16 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct MlpParams {
-    pub n_rows: u32,
-    pub store_activations: u32,
-    pub want_d_input: u32,
-    pub n_slices: u32,
-}
 
 /// `otype`: which kernels run the network.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

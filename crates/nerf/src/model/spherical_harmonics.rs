@@ -13,22 +13,14 @@
 //!
 //! Config (tiny-cuda-nn style): `{"otype": "SphericalHarmonics", "degree": 4}`.
 
-use bytemuck::{Pod, Zeroable};
 use serde_json::Value;
 use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, Specialization};
 use yamata_kernelgen::families::SPHERICAL_HARMONICS;
 
-/// The kernel's parameter block (WGSL `ShParams`, 32 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct ShParams {
-    pub n: u32,
-    pub degree: u32,
-    pub in_stride: u32,
-    pub out_stride: u32,
-    pub out_offset: u32,
-    pub pad: [u32; 3],
-}
+/// The kernel's parameter block: one Rust type per WGSL struct, shared with
+/// the cpu device that decodes it.
+pub use yamata_reference::spherical_harmonics::ShParams;
+
 
 /// Degrees (bands) the kernel evaluates.
 pub const DEGREES: std::ops::RangeInclusive<u32> = 1..=4;
