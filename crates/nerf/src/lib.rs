@@ -4,5 +4,9 @@
 //! [`model`]: the learnable part of instant NeRF as separate components
 //! configured by JSON in the style of tiny-cuda-nn: encodings (hash grid,
 //! spherical harmonics), networks (fully fused MLP), losses and optimizers.
+//!
+//! [`dataset`]: NeRF-synthetic and instant-ngp loaders, validation, backgrounds.
 
+pub mod dataset;
 pub mod model;
+pub mod scene;

@@ -1,0 +1,88 @@
+//! NeRF-synthetic / Blender: `<dir>/transforms_<split>.json`.
+
+use std::path::Path;
+
+use super::*;
+
+/// Loads one split of a NeRF-synthetic scene. `fx = fy = 0.5 * w / tan(0.5 *
+/// camera_angle_x)`, principal point at the image center; `file_path` gets
+/// `.png` appended (unless it already ends in `.png`) and is resolved
+/// relative to `dir`.
+pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Dataset> {
+    let file = dir.join(format!("transforms_{}.json", split.name()));
+    let file = file.as_path();
+    let json = read_json(file)?;
+    let angle = req_num(file, &json, "camera_angle_x")?;
+    if !(angle > 0.0 && angle < std::f32::consts::PI) {
+        return Err(field_err(
+            file,
+            "camera_angle_x",
+            format!("{angle} is not in (0, pi)"),
+        ));
+    }
+    let frames = match json.get("frames") {
+        None => return Err(field_err(file, "frames", "missing")),
+        Some(f) => f
+            .as_array()
+            .ok_or_else(|| field_err(file, "frames", "not an array"))?,
+    };
+    if frames.is_empty() {
+        return Err(field_err(file, "frames", "zero frames"));
+    }
+    let mut images = Vec::with_capacity(frames.len());
+    let mut poses = Vec::with_capacity(frames.len());
+    let mut fields = Vec::with_capacity(frames.len());
+    for (i, frame) in frames.iter().enumerate() {
+        let fp_field = format!("frames[{i}].file_path");
+        let rel = match frame.get("file_path") {
+            None => return Err(field_err(file, &fp_field, "missing")),
+            Some(v) => v
+                .as_str()
+                .ok_or_else(|| field_err(file, &fp_field, "not a string"))?,
+        };
+        let tm_field = format!("frames[{i}].transform_matrix");
+        let pose = match frame.get("transform_matrix") {
+            None => return Err(field_err(file, &tm_field, "missing")),
+            Some(v) => parse_pose(file, &tm_field, v)?,
+        };
+        let mut path = dir.join(rel);
+        if !rel.to_ascii_lowercase().ends_with(".png") {
+            path = dir.join(format!("{rel}.png"));
+        }
+        images.push(load_image(file, &fp_field, &path)?);
+        poses.push(pose);
+        fields.push(fp_field);
+    }
+    let (full_w, _) = check_sizes(file, &images, &fields)?;
+    let n = opts.downscale.max(1);
+    if n > 1 {
+        images = images
+            .into_iter()
+            .zip(&fields)
+            .map(|(img, field)| downscale_image(file, field, img, n))
+            .collect::<Result<_>>()?;
+    }
+    let (width, height) = (images[0].width, images[0].height);
+    // Focal length from the full-resolution width, then scaled like the image.
+    let f = 0.5 * full_w as f32 / (0.5 * angle).tan() / n as f32;
+    let cameras = poses
+        .into_iter()
+        .map(|c2w| Camera {
+            c2w,
+            fx: f,
+            fy: f,
+            cx: width as f32 * 0.5,
+            cy: height as f32 * 0.5,
+            distortion: Distortion::default(),
+        })
+        .collect();
+    Ok(Dataset {
+        width,
+        height,
+        images,
+        cameras,
+        aabb_scale: 1.0,
+        scale: 1.0,
+        offset: [0.0; 3],
+    })
+}

@@ -1,0 +1,419 @@
+//! Loader tests over tiny fixture datasets written into temp dirs.
+
+use std::path::Path;
+
+use serde_json::json;
+
+use super::*;
+
+fn write_rgba8(path: &Path, w: u32, h: u32, px: impl Fn(u32, u32) -> [u8; 4]) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    image::RgbaImage::from_fn(w, h, |x, y| image::Rgba(px(x, y)))
+        .save(path)
+        .unwrap();
+}
+
+fn write_rgb16(path: &Path, w: u32, h: u32, px: impl Fn(u32, u32) -> [u16; 3]) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(w, h, |x, y| image::Rgb(px(x, y)))
+        .save(path)
+        .unwrap();
+}
+
+fn pose(angle: f32, t: [f32; 3]) -> serde_json::Value {
+    let (s, c) = angle.sin_cos();
+    json!([
+        [c, 0.0, s, t[0]],
+        [0.0, 1.0, 0.0, t[1]],
+        [-s, 0.0, c, t[2]],
+        [0.0, 0.0, 0.0, 1.0]
+    ])
+}
+
+fn write_json(path: &Path, v: &serde_json::Value) {
+    std::fs::write(path, serde_json::to_string_pretty(v).unwrap()).unwrap();
+}
+
+/// A 2-frame 4x2 Blender scene; returns the JSON so tests can break it.
+fn blender_fixture(dir: &Path) -> serde_json::Value {
+    write_rgba8(&dir.join("train/r_0.png"), 4, 2, |x, y| {
+        [(x * 60) as u8, (y * 100) as u8, 7, 255 - (x * 50) as u8]
+    });
+    write_rgba8(&dir.join("train/r_1.png"), 4, 2, |_, _| [10, 20, 30, 0]);
+    let v = json!({
+        "camera_angle_x": 0.69,
+        "frames": [
+            {"file_path": "./train/r_0", "rotation": 0.01, "transform_matrix": pose(0.3, [0.0, 1.0, 4.0])},
+            {"file_path": "./train/r_1", "rotation": 0.01, "transform_matrix": pose(-1.0, [2.0, 0.0, 3.0])},
+        ]
+    });
+    write_json(&dir.join("transforms_train.json"), &v);
+    v
+}
+
+fn assert_err(err: DatasetError, file: &str, field: &str) {
+    let msg = err.to_string();
+    assert!(!msg.contains('\n'), "not one line: {msg}");
+    assert!(msg.contains(file), "`{msg}` does not name file {file}");
+    assert!(msg.contains(field), "`{msg}` does not name field {field}");
+}
+
+fn blender_err(edit: impl FnOnce(&Path, &mut serde_json::Value)) -> DatasetError {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut v = blender_fixture(tmp.path());
+    edit(tmp.path(), &mut v);
+    write_json(&tmp.path().join("transforms_train.json"), &v);
+    load_blender(tmp.path(), Split::Train, LoadOptions::default()).unwrap_err()
+}
+
+#[test]
+fn blender_round_trip() {
+    let tmp = tempfile::tempdir().unwrap();
+    blender_fixture(tmp.path());
+    let d = load_blender(tmp.path(), Split::Train, LoadOptions::default()).unwrap();
+    assert_eq!(
+        (d.width, d.height, d.images.len(), d.cameras.len()),
+        (4, 2, 2, 2)
+    );
+    let px = |x: usize, y: usize| &d.images[0].rgba[(y * 4 + x) * 4..][..4];
+    let want = [120.0 / 255.0, 100.0 / 255.0, 7.0 / 255.0, 155.0 / 255.0];
+    for (a, b) in px(2, 1).iter().zip(want) {
+        assert!((a - b).abs() < 1e-6);
+    }
+    let f = 0.5 * 4.0 / (0.5f32 * 0.69).tan();
+    let cam = d.cameras[1];
+    assert!((cam.fx - f).abs() < 1e-4 && (cam.fy - f).abs() < 1e-4);
+    assert_eq!((cam.cx, cam.cy), (2.0, 1.0));
+    assert_eq!(cam.c2w[0][3], 2.0);
+    assert!((cam.c2w[0][0] - (-1.0f32).cos()).abs() < 1e-6);
+    assert_eq!(cam.distortion, Distortion::default());
+    assert_eq!(d.images[1].rgba[3], 0.0);
+}
+
+#[test]
+fn blender_downscale_box_filter() {
+    let tmp = tempfile::tempdir().unwrap();
+    blender_fixture(tmp.path());
+    let d = load_blender(tmp.path(), Split::Train, LoadOptions { downscale: 2 }).unwrap();
+    assert_eq!((d.width, d.height), (2, 1));
+    // Block x in {0,1}, y in {0,1} of image 0: alpha mean of 255, 205 (twice).
+    let a = d.images[0].rgba[3];
+    assert!((a - (255.0 + 205.0) / 2.0 / 255.0).abs() < 1e-5);
+    // Red, premultiplied mean: (0 * 255 + 60 * 205) / (255 + 205).
+    let r = d.images[0].rgba[0];
+    assert!((r - 60.0 * 205.0 / 460.0 / 255.0).abs() < 1e-5);
+    // Fully transparent image: color 0, alpha 0.
+    assert_eq!(&d.images[1].rgba[..4], &[0.0; 4]);
+    let f = 0.5 * 4.0 / (0.5f32 * 0.69).tan() / 2.0;
+    assert!((d.cameras[0].fx - f).abs() < 1e-4);
+    assert_eq!((d.cameras[0].cx, d.cameras[0].cy), (1.0, 0.5));
+}
+
+#[test]
+fn sixteen_bit_rgb_decodes_with_opaque_alpha() {
+    let tmp = tempfile::tempdir().unwrap();
+    blender_fixture(tmp.path());
+    write_rgb16(&tmp.path().join("train/r_1.png"), 4, 2, |x, _| {
+        [x as u16 * 1000, 65535, 0]
+    });
+    let d = load_blender(tmp.path(), Split::Train, LoadOptions::default()).unwrap();
+    let px = &d.images[1].rgba[3 * 4..][..4];
+    assert!((px[0] - 3000.0 / 65535.0).abs() < 1e-6);
+    assert_eq!((px[1], px[2], px[3]), (1.0, 0.0, 1.0));
+}
+
+#[test]
+fn background_composite() {
+    let img = Image {
+        width: 2,
+        height: 1,
+        rgba: vec![0.5, 0.2, 1.0, 0.5, 0.3, 0.3, 0.3, 1.0],
+        path: "x".into(),
+    };
+    let w = Background::White.composite(&img, 0);
+    assert_eq!(w, vec![0.75, 0.6, 1.0, 0.3, 0.3, 0.3]);
+    let b = Background::Black.composite(&img, 0);
+    assert_eq!(b, vec![0.25, 0.1, 0.5, 0.3, 0.3, 0.3]);
+    let r1 = Background::Random.composite(&img, 7);
+    assert_eq!(r1, Background::Random.composite(&img, 7));
+    assert_eq!(&r1[3..], &[0.3, 0.3, 0.3]);
+    assert!(r1[..3].iter().all(|&c| (0.0..=1.0).contains(&c)));
+    assert_eq!("black".parse::<Background>(), Ok(Background::Black));
+    assert!("grey".parse::<Background>().is_err());
+}
+
+fn ngp_fixture(dir: &Path) -> serde_json::Value {
+    let mut frames = Vec::new();
+    for i in 0..4u32 {
+        let name = format!("images/{i:03}.png");
+        write_rgba8(&dir.join(&name), 6, 4, |x, _| {
+            [(i * 50) as u8, x as u8, 0, 255]
+        });
+        frames.push(
+            json!({"file_path": name, "transform_matrix": pose(i as f32, [i as f32, 0.0, 0.0])}),
+        );
+    }
+    let v = json!({
+        "fl_x": 5.0, "fl_y": 5.5, "cx": 3.1, "cy": 1.9, "w": 6, "h": 4,
+        "k1": 0.01, "k2": -0.02, "p1": 0.001, "p2": -0.002,
+        "aabb_scale": 4, "scale": 0.5, "offset": [0.5, 0.4, 0.3],
+        "frames": frames,
+    });
+    write_json(&dir.join("transforms.json"), &v);
+    v
+}
+
+fn ngp_err(edit: impl FnOnce(&mut serde_json::Value)) -> DatasetError {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut v = ngp_fixture(tmp.path());
+    edit(&mut v);
+    let file = tmp.path().join("transforms.json");
+    write_json(&file, &v);
+    load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap_err()
+}
+
+#[test]
+fn ngp_round_trip_and_splits() {
+    let tmp = tempfile::tempdir().unwrap();
+    ngp_fixture(tmp.path());
+    let file = tmp.path().join("transforms.json");
+    let o = LoadOptions::default();
+    let all = load_ngp(&file, Split::Train, NgpSplit::All, o).unwrap();
+    assert_eq!((all.width, all.height, all.images.len()), (6, 4, 4));
+    let c = all.cameras[2];
+    assert_eq!((c.fx, c.fy, c.cx, c.cy), (5.0, 5.5, 3.1, 1.9));
+    assert_eq!(
+        c.distortion,
+        Distortion {
+            k1: 0.01,
+            k2: -0.02,
+            p1: 0.001,
+            p2: -0.002
+        }
+    );
+    assert_eq!(c.c2w[0][3], 2.0);
+    assert_eq!(
+        (all.aabb_scale, all.scale, all.offset),
+        (4.0, 0.5, [0.5, 0.4, 0.3])
+    );
+    assert!((all.images[2].rgba[0] - 100.0 / 255.0).abs() < 1e-6);
+
+    let train = load_ngp(&file, Split::Train, NgpSplit::EveryNth(2), o).unwrap();
+    let test = load_ngp(&file, Split::Test, NgpSplit::EveryNth(2), o).unwrap();
+    let xs = |d: &Dataset| d.cameras.iter().map(|c| c.c2w[0][3]).collect::<Vec<_>>();
+    assert_eq!((xs(&train), xs(&test)), (vec![0.0, 2.0], vec![1.0, 3.0]));
+    let test = load_ngp(&file, Split::Val, NgpSplit::HeldOutFraction(0.25), o).unwrap();
+    assert_eq!(xs(&test), vec![3.0]);
+
+    let half = load_ngp(
+        &file,
+        Split::Train,
+        NgpSplit::All,
+        LoadOptions { downscale: 2 },
+    )
+    .unwrap();
+    assert_eq!((half.width, half.height), (3, 2));
+    assert_eq!((half.cameras[0].fx, half.cameras[0].cx), (2.5, 1.55));
+}
+
+#[test]
+fn ngp_defaults_from_camera_angle() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut v = ngp_fixture(tmp.path());
+    let o = v.as_object_mut().unwrap();
+    for k in [
+        "fl_x",
+        "fl_y",
+        "cx",
+        "cy",
+        "w",
+        "h",
+        "k1",
+        "k2",
+        "p1",
+        "p2",
+        "aabb_scale",
+        "scale",
+        "offset",
+    ] {
+        o.remove(k);
+    }
+    o.insert("camera_angle_x".into(), json!(1.0));
+    let file = tmp.path().join("transforms.json");
+    write_json(&file, &v);
+    let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    let c = d.cameras[0];
+    let f = 3.0 / 0.5f32.tan();
+    assert!((c.fx - f).abs() < 1e-5 && c.fy == c.fx);
+    assert_eq!(
+        (c.cx, c.cy, d.aabb_scale, d.scale, d.offset),
+        (3.0, 2.0, 1.0, 0.33, [0.5; 3])
+    );
+}
+
+// ---- malformed inputs: one line, names the file and the field -------------
+
+#[test]
+fn err_missing_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let e = load_blender(tmp.path(), Split::Val, LoadOptions::default()).unwrap_err();
+    assert_err(e, "transforms_val.json", "cannot read file");
+}
+
+#[test]
+fn err_bad_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(
+        tmp.path().join("transforms_train.json"),
+        "{\"frames\": [,]}",
+    )
+    .unwrap();
+    let e = load_blender(tmp.path(), Split::Train, LoadOptions::default()).unwrap_err();
+    assert_err(e, "transforms_train.json", "bad JSON");
+}
+
+#[test]
+fn err_missing_field() {
+    let e = blender_err(|_, v| {
+        v.as_object_mut().unwrap().remove("camera_angle_x");
+    });
+    assert_err(e, "transforms_train.json", "`camera_angle_x`: missing");
+    let e = blender_err(|_, v| {
+        v["frames"][1]
+            .as_object_mut()
+            .unwrap()
+            .remove("transform_matrix");
+    });
+    assert_err(
+        e,
+        "transforms_train.json",
+        "`frames[1].transform_matrix`: missing",
+    );
+    let e = blender_err(|_, v| {
+        v["frames"][0].as_object_mut().unwrap().remove("file_path");
+    });
+    assert_err(e, "transforms_train.json", "`frames[0].file_path`: missing");
+    let e = ngp_err(|v| {
+        v.as_object_mut().unwrap().remove("fl_x");
+    });
+    assert_err(e, "transforms.json", "`fl_x`: missing");
+}
+
+#[test]
+fn err_non_finite() {
+    let e = blender_err(|_, v| v["camera_angle_x"] = json!(1e300));
+    assert_err(e, "transforms_train.json", "`camera_angle_x`: not finite");
+    let e = blender_err(|_, v| v["frames"][0]["transform_matrix"][1][3] = json!(-1e300));
+    assert_err(
+        e,
+        "transforms_train.json",
+        "`frames[0].transform_matrix[1][3]`: not finite",
+    );
+    let e = ngp_err(|v| v["k1"] = json!(1e39));
+    assert_err(e, "transforms.json", "`k1`: not finite");
+    let e = ngp_err(|v| v["fl_y"] = json!("five"));
+    assert_err(e, "transforms.json", "`fl_y`: not a number");
+}
+
+#[test]
+fn err_matrix_not_4x4() {
+    let e = blender_err(|_, v| {
+        v["frames"][1]["transform_matrix"]
+            .as_array_mut()
+            .unwrap()
+            .pop();
+    });
+    assert_err(
+        e,
+        "transforms_train.json",
+        "`frames[1].transform_matrix`: not a 4x4 matrix",
+    );
+    let e = blender_err(|_, v| {
+        v["frames"][0]["transform_matrix"][2]
+            .as_array_mut()
+            .unwrap()
+            .pop();
+    });
+    assert_err(
+        e,
+        "transforms_train.json",
+        "`frames[0].transform_matrix`: not a 4x4 matrix",
+    );
+}
+
+#[test]
+fn err_last_row() {
+    let e = blender_err(|_, v| v["frames"][1]["transform_matrix"][3] = json!([0, 0, 0.1, 1]));
+    assert_err(
+        e,
+        "transforms_train.json",
+        "`frames[1].transform_matrix`: last row",
+    );
+}
+
+#[test]
+fn err_not_orthonormal() {
+    let e = blender_err(|_, v| v["frames"][0]["transform_matrix"][0][0] = json!(2.0));
+    assert_err(
+        e,
+        "transforms_train.json",
+        "`frames[0].transform_matrix`: rotation not orthonormal",
+    );
+    let e = ngp_err(|v| v["frames"][3]["transform_matrix"][1][0] = json!(0.1));
+    assert_err(
+        e,
+        "transforms.json",
+        "`frames[3].transform_matrix`: rotation not orthonormal",
+    );
+}
+
+#[test]
+fn err_not_invertible() {
+    let e = blender_err(|_, v| {
+        v["frames"][1]["transform_matrix"] =
+            json!([[1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    });
+    assert_err(
+        e,
+        "transforms_train.json",
+        "`frames[1].transform_matrix`: not invertible",
+    );
+}
+
+#[test]
+fn err_image_size_mismatch() {
+    let e = blender_err(|dir, _| write_rgba8(&dir.join("train/r_1.png"), 3, 2, |_, _| [0; 4]));
+    assert_err(e, "transforms_train.json", "`frames[1].file_path`: image");
+    let msg = blender_err(|dir, _| write_rgba8(&dir.join("train/r_1.png"), 3, 2, |_, _| [0; 4]))
+        .to_string();
+    assert!(
+        msg.contains("r_1.png") && msg.contains("3x2 differs from 4x2"),
+        "{msg}"
+    );
+    let e = ngp_err(|v| v["w"] = json!(7));
+    assert_err(e, "transforms.json", "`w`: 7 does not match image size 6x4");
+}
+
+#[test]
+fn err_zero_frames() {
+    let e = blender_err(|_, v| v["frames"] = json!([]));
+    assert_err(e, "transforms_train.json", "`frames`: zero frames");
+    let e = ngp_err(|v| v["frames"] = json!([]));
+    assert_err(e, "transforms.json", "`frames`: zero frames");
+}
+
+#[test]
+fn err_unreadable_image() {
+    let e = blender_err(|dir, _| std::fs::remove_file(dir.join("train/r_0.png")).unwrap());
+    assert_err(e, "transforms_train.json", "`frames[0].file_path`: image");
+    let msg =
+        blender_err(|dir, _| std::fs::remove_file(dir.join("train/r_0.png")).unwrap()).to_string();
+    assert!(
+        msg.contains("r_0.png") && msg.contains("cannot read"),
+        "{msg}"
+    );
+    let e = blender_err(|dir, _| std::fs::write(dir.join("train/r_1.png"), b"not a png").unwrap());
+    assert_err(e, "transforms_train.json", "`frames[1].file_path`: image");
+    let e = ngp_err(|v| v["frames"][2]["file_path"] = json!("images/missing.png"));
+    assert_err(e, "transforms.json", "`frames[2].file_path`: image");
+}

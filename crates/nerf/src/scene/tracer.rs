@@ -1,0 +1,337 @@
+//! The independent reference renderer: an analytic ray tracer in plain f64.
+//!
+//! Spheres and axis-aligned boxes with procedural textures (checker, stripes,
+//! gradient, all functions of the world position), Lambertian shading from
+//! one fixed directional light plus ambient, and hard shadows. Everything is
+//! deterministic: no randomness lives here.
+
+/// A 3-vector in world space.
+pub type V3 = [f64; 3];
+
+pub(crate) fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+pub(crate) fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+pub(crate) fn scale(a: V3, s: f64) -> V3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+pub(crate) fn dot(a: V3, b: V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+pub(crate) fn cross(a: V3, b: V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+pub(crate) fn normalize(a: V3) -> V3 {
+    scale(a, 1.0 / dot(a, a).sqrt())
+}
+fn lerp(a: V3, b: V3, t: f64) -> V3 {
+    add(scale(a, 1.0 - t), scale(b, t))
+}
+
+/// A ray `origin + t * dir`, `t > 0`. `dir` need not be unit length, but
+/// distances are in units of `|dir|`.
+#[derive(Clone, Copy, Debug)]
+pub struct Ray {
+    pub origin: V3,
+    pub dir: V3,
+}
+
+impl Ray {
+    pub fn at(&self, t: f64) -> V3 {
+        add(self.origin, scale(self.dir, t))
+    }
+}
+
+/// Analytic geometry.
+#[derive(Clone, Copy, Debug)]
+pub enum Shape {
+    Sphere {
+        center: V3,
+        radius: f64,
+    },
+    /// Axis-aligned box between `min` and `max`.
+    Box {
+        min: V3,
+        max: V3,
+    },
+}
+
+/// Nearest hits closer than this are ignored (self-intersection guard).
+pub const T_EPS: f64 = 1e-9;
+
+impl Shape {
+    /// Nearest intersection `t > T_EPS` and the outward unit normal there.
+    pub fn intersect(&self, ray: &Ray) -> Option<(f64, V3)> {
+        match *self {
+            Shape::Sphere { center, radius } => {
+                let oc = sub(ray.origin, center);
+                let a = dot(ray.dir, ray.dir);
+                let half_b = dot(oc, ray.dir);
+                let c = dot(oc, oc) - radius * radius;
+                let disc = half_b * half_b - a * c;
+                if disc < 0.0 || a == 0.0 {
+                    return None;
+                }
+                let sq = disc.sqrt();
+                let mut t = (-half_b - sq) / a;
+                if t <= T_EPS {
+                    t = (-half_b + sq) / a;
+                    if t <= T_EPS {
+                        return None;
+                    }
+                }
+                let n = scale(sub(ray.at(t), center), 1.0 / radius);
+                Some((t, n))
+            }
+            Shape::Box { min, max } => {
+                let mut t0 = f64::NEG_INFINITY;
+                let mut t1 = f64::INFINITY;
+                let (mut axis0, mut axis1) = (0usize, 0usize);
+                for i in 0..3 {
+                    if ray.dir[i] == 0.0 {
+                        if ray.origin[i] < min[i] || ray.origin[i] > max[i] {
+                            return None;
+                        }
+                        continue;
+                    }
+                    let inv = 1.0 / ray.dir[i];
+                    let (mut a, mut b) = (
+                        (min[i] - ray.origin[i]) * inv,
+                        (max[i] - ray.origin[i]) * inv,
+                    );
+                    if a > b {
+                        std::mem::swap(&mut a, &mut b);
+                    }
+                    if a > t0 {
+                        t0 = a;
+                        axis0 = i;
+                    }
+                    if b < t1 {
+                        t1 = b;
+                        axis1 = i;
+                    }
+                }
+                if t0 > t1 {
+                    return None;
+                }
+                let (t, axis) = if t0 > T_EPS {
+                    (t0, axis0)
+                } else if t1 > T_EPS {
+                    (t1, axis1)
+                } else {
+                    return None;
+                };
+                let p = ray.at(t);
+                let mid = 0.5 * (min[axis] + max[axis]);
+                let mut n = [0.0; 3];
+                n[axis] = if p[axis] > mid { 1.0 } else { -1.0 };
+                Some((t, n))
+            }
+        }
+    }
+}
+
+/// Procedural albedo from the world position.
+#[derive(Clone, Copy, Debug)]
+pub enum Texture {
+    Solid(V3),
+    /// 3-D checkerboard of cells `size` wide.
+    Checker {
+        size: f64,
+        a: V3,
+        b: V3,
+    },
+    /// Bands along `axis` (0, 1, 2) of period `period`.
+    Stripes {
+        axis: usize,
+        period: f64,
+        a: V3,
+        b: V3,
+    },
+    /// Linear blend from `a` at `from` to `b` at `to` along `axis`.
+    Gradient {
+        axis: usize,
+        from: f64,
+        to: f64,
+        a: V3,
+        b: V3,
+    },
+}
+
+impl Texture {
+    pub fn albedo(&self, p: V3) -> V3 {
+        match *self {
+            Texture::Solid(c) => c,
+            Texture::Checker { size, a, b } => {
+                let s: i64 = p.iter().map(|x| (x / size).floor() as i64).sum();
+                if s.rem_euclid(2) == 0 {
+                    a
+                } else {
+                    b
+                }
+            }
+            Texture::Stripes { axis, period, a, b } => {
+                if (p[axis] / period).rem_euclid(1.0) < 0.5 {
+                    a
+                } else {
+                    b
+                }
+            }
+            Texture::Gradient {
+                axis,
+                from,
+                to,
+                a,
+                b,
+            } => lerp(a, b, ((p[axis] - from) / (to - from)).clamp(0.0, 1.0)),
+        }
+    }
+}
+
+/// One textured object.
+#[derive(Clone, Copy, Debug)]
+pub struct Object {
+    pub shape: Shape,
+    pub texture: Texture,
+}
+
+/// A surface hit.
+#[derive(Clone, Copy, Debug)]
+pub struct Hit {
+    pub t: f64,
+    pub normal: V3,
+    pub object: usize,
+}
+
+/// A scene: objects, a directional light (unit vector towards the light),
+/// and ambient and diffuse strengths.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub objects: Vec<Object>,
+    pub light_dir: V3,
+    pub ambient: f64,
+    pub diffuse: f64,
+    pub shadows: bool,
+}
+
+impl Scene {
+    /// The built-in demo composition, inside [-1.5, 1.5]^3 (world Z up, as
+    /// in the Blender scenes): a checkered box as a pedestal, a striped
+    /// sphere on it, a gradient sphere and a checkered sphere beside it, a
+    /// small solid sphere floating above. No ground plane, so the background
+    /// is transparent.
+    pub fn builtin() -> Scene {
+        let red = [0.85, 0.2, 0.15];
+        let white = [0.95, 0.95, 0.9];
+        let blue = [0.15, 0.3, 0.85];
+        let yellow = [0.95, 0.8, 0.2];
+        let green = [0.2, 0.7, 0.3];
+        let dark = [0.1, 0.1, 0.12];
+        Scene {
+            objects: vec![
+                Object {
+                    shape: Shape::Box {
+                        min: [-0.8, -0.8, -1.0],
+                        max: [0.8, 0.8, -0.4],
+                    },
+                    // Cell size 0.32 keeps cell boundaries off the faces (no speckle).
+                    texture: Texture::Checker {
+                        size: 0.32,
+                        a: white,
+                        b: dark,
+                    },
+                },
+                Object {
+                    shape: Shape::Sphere {
+                        center: [0.0, 0.0, 0.15],
+                        radius: 0.55,
+                    },
+                    texture: Texture::Stripes {
+                        axis: 2,
+                        period: 0.25,
+                        a: red,
+                        b: white,
+                    },
+                },
+                Object {
+                    shape: Shape::Sphere {
+                        center: [0.95, -0.55, -0.6],
+                        radius: 0.4,
+                    },
+                    texture: Texture::Gradient {
+                        axis: 2,
+                        from: -1.0,
+                        to: -0.2,
+                        a: blue,
+                        b: yellow,
+                    },
+                },
+                Object {
+                    shape: Shape::Sphere {
+                        center: [-0.85, 0.75, -0.65],
+                        radius: 0.35,
+                    },
+                    texture: Texture::Checker {
+                        size: 0.15,
+                        a: green,
+                        b: white,
+                    },
+                },
+                Object {
+                    shape: Shape::Sphere {
+                        center: [0.45, 0.6, 0.95],
+                        radius: 0.2,
+                    },
+                    texture: Texture::Solid(yellow),
+                },
+            ],
+            light_dir: normalize([0.4, -0.5, 0.75]),
+            ambient: 0.25,
+            diffuse: 0.8,
+            shadows: true,
+        }
+    }
+
+    /// The nearest hit over all objects.
+    pub fn hit(&self, ray: &Ray) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        for (i, o) in self.objects.iter().enumerate() {
+            if let Some((t, normal)) = o.shape.intersect(ray) {
+                if best.is_none_or(|b| t < b.t) {
+                    best = Some(Hit {
+                        t,
+                        normal,
+                        object: i,
+                    });
+                }
+            }
+        }
+        best
+    }
+
+    /// Shaded linear RGB in [0, 1] of the first surface along `ray`, or
+    /// `None` when it escapes (transparent background).
+    pub fn shade(&self, ray: &Ray) -> Option<V3> {
+        let h = self.hit(ray)?;
+        let p = ray.at(h.t);
+        let albedo = self.objects[h.object].texture.albedo(p);
+        let mut lambert = dot(h.normal, self.light_dir).max(0.0);
+        if lambert > 0.0 && self.shadows {
+            let shadow = Ray {
+                origin: add(p, scale(h.normal, 1e-6)),
+                dir: self.light_dir,
+            };
+            if self.hit(&shadow).is_some() {
+                lambert = 0.0;
+            }
+        }
+        let k = self.ambient + self.diffuse * lambert;
+        Some(albedo.map(|c| (c * k).clamp(0.0, 1.0)))
+    }
+}
