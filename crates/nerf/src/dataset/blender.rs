@@ -33,18 +33,7 @@ pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Datas
     let mut poses = Vec::with_capacity(frames.len());
     let mut fields = Vec::with_capacity(frames.len());
     for (i, frame) in frames.iter().enumerate() {
-        let fp_field = format!("frames[{i}].file_path");
-        let rel = match frame.get("file_path") {
-            None => return Err(field_err(file, &fp_field, "missing")),
-            Some(v) => v
-                .as_str()
-                .ok_or_else(|| field_err(file, &fp_field, "not a string"))?,
-        };
-        let tm_field = format!("frames[{i}].transform_matrix");
-        let pose = match frame.get("transform_matrix") {
-            None => return Err(field_err(file, &tm_field, "missing")),
-            Some(v) => parse_pose(file, &tm_field, v)?,
-        };
+        let (fp_field, rel, pose) = frame_fields(file, i, frame)?;
         let mut path = dir.join(rel);
         if !rel.to_ascii_lowercase().ends_with(".png") {
             path = dir.join(format!("{rel}.png"));

@@ -255,6 +255,23 @@ pub(crate) fn opt_num(file: &Path, obj: &Value, field: &str) -> Result<Option<f3
     }
 }
 
+/// Frame `i`'s `file_path` (with the field's name, for later errors about
+/// its image) and its checked `transform_matrix`: the two fields both
+/// formats share.
+pub(crate) fn frame_fields<'v>(file: &Path, i: usize, frame: &'v Value) -> Result<(String, &'v str, [[f32; 4]; 3])> {
+    let fp_field = format!("frames[{i}].file_path");
+    let rel = match frame.get("file_path") {
+        None => return Err(field_err(file, &fp_field, "missing")),
+        Some(v) => v.as_str().ok_or_else(|| field_err(file, &fp_field, "not a string"))?,
+    };
+    let tm_field = format!("frames[{i}].transform_matrix");
+    let pose = match frame.get("transform_matrix") {
+        None => return Err(field_err(file, &tm_field, "missing")),
+        Some(v) => parse_pose(file, &tm_field, v)?,
+    };
+    Ok((fp_field, rel, pose))
+}
+
 /// Parses and validates a 4x4 camera-to-world matrix; returns the top 3 rows.
 pub(crate) fn parse_pose(file: &Path, field: &str, v: &Value) -> Result<[[f32; 4]; 3]> {
     let rows = v

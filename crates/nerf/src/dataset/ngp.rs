@@ -122,18 +122,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             Split::Val | Split::Test => matches!(how, NgpSplit::All) || how.held_out(i, total),
         };
         // Validate every frame's fields, load only the kept images.
-        let fp_field = format!("frames[{i}].file_path");
-        let rel = match frame.get("file_path") {
-            None => return Err(field_err(file, &fp_field, "missing")),
-            Some(v) => v
-                .as_str()
-                .ok_or_else(|| field_err(file, &fp_field, "not a string"))?,
-        };
-        let tm_field = format!("frames[{i}].transform_matrix");
-        let pose = match frame.get("transform_matrix") {
-            None => return Err(field_err(file, &tm_field, "missing")),
-            Some(v) => parse_pose(file, &tm_field, v)?,
-        };
+        let (fp_field, rel, pose) = frame_fields(file, i, frame)?;
         if keep {
             images.push(load_image(file, &fp_field, &dir.join(rel))?);
             poses.push(pose);
