@@ -20,15 +20,7 @@ pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Datas
             format!("{angle} is not in (0, pi)"),
         ));
     }
-    let frames = match json.get("frames") {
-        None => return Err(field_err(file, "frames", "missing")),
-        Some(f) => f
-            .as_array()
-            .ok_or_else(|| field_err(file, "frames", "not an array"))?,
-    };
-    if frames.is_empty() {
-        return Err(field_err(file, "frames", "zero frames"));
-    }
+    let frames = frames_of(file, &json)?;
     let mut images = Vec::with_capacity(frames.len());
     let mut poses = Vec::with_capacity(frames.len());
     let mut fields = Vec::with_capacity(frames.len());

@@ -255,6 +255,18 @@ pub(crate) fn opt_num(file: &Path, obj: &Value, field: &str) -> Result<Option<f3
     }
 }
 
+/// The non-empty `frames` array both formats have.
+pub(crate) fn frames_of<'v>(file: &Path, json: &'v Value) -> Result<&'v Vec<Value>> {
+    let frames = match json.get("frames") {
+        None => return Err(field_err(file, "frames", "missing")),
+        Some(f) => f.as_array().ok_or_else(|| field_err(file, "frames", "not an array"))?,
+    };
+    if frames.is_empty() {
+        return Err(field_err(file, "frames", "zero frames"));
+    }
+    Ok(frames)
+}
+
 /// Frame `i`'s `file_path` (with the field's name, for later errors about
 /// its image) and its checked `transform_matrix`: the two fields both
 /// formats share.

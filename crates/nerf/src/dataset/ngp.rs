@@ -48,15 +48,7 @@ impl NgpSplit {
 pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> Result<Dataset> {
     let json = read_json(file)?;
     let dir = file.parent().unwrap_or(Path::new("."));
-    let frames = match json.get("frames") {
-        None => return Err(field_err(file, "frames", "missing")),
-        Some(f) => f
-            .as_array()
-            .ok_or_else(|| field_err(file, "frames", "not an array"))?,
-    };
-    if frames.is_empty() {
-        return Err(field_err(file, "frames", "zero frames"));
-    }
+    let frames = frames_of(file, &json)?;
     let fl_x = opt_num(file, &json, "fl_x")?;
     let fl_y = opt_num(file, &json, "fl_y")?;
     let angle_x = opt_num(file, &json, "camera_angle_x")?;
