@@ -425,3 +425,99 @@ pub fn adam_step(u: &yamata_reference::adam::Update, beta1: f64, beta2: f64) -> 
     let e_p = u.lr_t.abs() * e_ratio + U * (u.lr_t * u.ratio).abs() + U * u.param.abs() + UNDERFLOW;
     (e_p, e_m, e_r)
 }
+
+// ---------------------------------------------------------------------------
+// Rays, marching and the occupancy grid (kernels/ray_march.wgsl,
+// kernels/occupancy.wgsl).
+//
+// Ray generation is a fixed expression (pixel -> normalised coordinates ->
+// 10 undistortion iterations -> rotation -> normalize -> optional NDC map)
+// with cancellations (px - cx, d - t(u), the NDC differences), so a bound
+// made of "k ulps of the result" would be wrong near them. Instead the case
+// evaluates the kernel's own expression in f64 with a running first-order
+// error bound ([`Running`], Higham 2002 section 3.3): every value carries
+// |fl(v) - v| <= e, inputs exactly (e = 0), and each operation adds the
+// propagated errors of its operands (first-order Taylor terms) plus its own
+// rounding: u |result| for + - * (correctly rounded everywhere), DIV for
+// /, SQRT for sqrt. An fma rounds once where a product and a sum round
+// twice, so a fused evaluation stays inside. The undistortion's 10
+// iterations need no separate contraction argument: the running bound
+// propagates each iterate's error through the next iteration's operations,
+// which is exactly e_{k+1} <= |dg/du| e_k + (rounding of g).
+
+/// A value of an f32 expression evaluated exactly (f64, whose own rounding
+/// is 2^-29 of f32's and ignored), and a bound on the f32 evaluation's
+/// error: |f32 result - value| <= err.
+#[derive(Clone, Copy, Debug)]
+pub struct Running {
+    pub value: f64,
+    pub err: f64,
+}
+
+impl Running {
+    /// An exact f32 input.
+    pub fn exact(v: f32) -> Self {
+        Self { value: f64::from(v), err: 0.0 }
+    }
+    /// An input already carrying an error bound.
+    pub fn with_err(value: f64, err: f64) -> Self {
+        Self { value, err }
+    }
+    pub fn add(self, o: Self) -> Self {
+        let v = self.value + o.value;
+        Self { value: v, err: self.err + o.err + U * v.abs() + UNDERFLOW }
+    }
+    pub fn sub(self, o: Self) -> Self {
+        self.add(o.neg())
+    }
+    /// Negation is exact.
+    pub fn neg(self) -> Self {
+        Self { value: -self.value, err: self.err }
+    }
+    pub fn mul(self, o: Self) -> Self {
+        let v = self.value * o.value;
+        // (a + ea)(b + eb) - ab = a eb + b ea + ea eb.
+        let e = self.value.abs() * o.err + o.value.abs() * self.err + self.err * o.err;
+        Self { value: v, err: e + U * v.abs() + UNDERFLOW }
+    }
+    /// a / b, |b| > err_b: the first-order quotient error plus DIV.
+    pub fn div(self, o: Self) -> Self {
+        let v = self.value / o.value;
+        let b = o.value.abs() - o.err; // the smallest |b| the f32 side can hold
+        let e = (self.err + v.abs() * o.err) / b.max(f64::MIN_POSITIVE);
+        Self { value: v, err: e + DIV * v.abs() + UNDERFLOW }
+    }
+    /// sqrt(a), a > err_a: |d sqrt| = e / (2 sqrt(a - e)), plus SQRT.
+    pub fn sqrt(self) -> Self {
+        let v = self.value.sqrt();
+        let lo = (self.value - self.err).max(0.0).sqrt();
+        Self { value: v, err: self.err / (v + lo).max(f64::MIN_POSITIVE) + SQRT * v + UNDERFLOW }
+    }
+}
+
+/// `normalize(v)` as v / sqrt(dot(v, v)) (or v * inverseSqrt(dot(v, v)):
+/// inverseSqrt's 2 ulp plus a product is inside SQRT + DIV).
+pub fn normalize(v: [Running; 3]) -> [Running; 3] {
+    let len = v[0].mul(v[0]).add(v[1].mul(v[1])).add(v[2].mul(v[2])).sqrt();
+    v.map(|c| c.div(len))
+}
+
+/// The marcher's t after `steps` loop iterations, relative to t:
+/// - t0 = max(slab, near), slab = (b - o) (1 / d): DIV + 2u (max exact);
+/// - the jittered start t0 + j dt(t0), dt(t0) = clamp(t0 c): 3u more;
+/// - each iteration t + dt or t + max(dt, ceil(exit / dt) dt): with the
+///   integer ceil decided the same way (a flipped ceil is a flipped decision,
+///   counted with the flipped rays), dt carries t's relative error plus u
+///   (dt = t c; the clamped dt is an exact constant), N dt one more u and
+///   the sum one more: e' <= (t'/t) e + 3u t' since N dt = t' - t and
+///   t' >= t, i.e. the relative error grows by at most 3u per iteration.
+pub fn march_t_rel(steps: usize) -> f64 {
+    DIV + 5.0 * U + 3.0 * U * steps as f64
+}
+
+/// Loop iterations of one ray bounded by what it emitted and what it
+/// skipped: every iteration either emits a sample or leaves a cell, and a
+/// straight line crosses at most 3 res + 3 cells of a res^3 grid.
+pub fn march_steps(samples: usize, grid_res: u32) -> usize {
+    samples + 3 * grid_res as usize + 3
+}

@@ -61,6 +61,13 @@ macro_rules! conformance {
             #[test] fn mlp_stress() { run($kind, "mlp.stress") }
             #[test] fn network_glue() { run($kind, "network.glue") }
             #[test] fn network_fit_batch() { run($kind, "network.fit_batch") }
+            #[test] fn ray_march_generate() { run($kind, "ray_march.generate") }
+            #[test] fn ray_march_march() { run($kind, "ray_march.march") }
+            #[test] fn ray_march_glue() { run($kind, "ray_march.glue") }
+            #[test] fn ray_march_truncate() { run($kind, "ray_march.truncate") }
+            #[test] fn occupancy_sample() { run($kind, "occupancy.sample") }
+            #[test] fn occupancy_update() { run($kind, "occupancy.update") }
+            #[test] fn occupancy_bitfield() { run($kind, "occupancy.bitfield") }
         }
     )*};
 }
@@ -105,6 +112,13 @@ fn every_case_is_tested_per_backend() {
         "mlp.stress",
         "network.glue",
         "network.fit_batch",
+        "ray_march.generate",
+        "ray_march.march",
+        "ray_march.glue",
+        "ray_march.truncate",
+        "occupancy.sample",
+        "occupancy.update",
+        "occupancy.bitfield",
     ];
     let registered: Vec<_> = cases::CASES.iter().map(|c| c.name).collect();
     assert_eq!(registered, tested);

@@ -42,6 +42,14 @@ enum Command {
     Kernels(commands::kernels::Args),
     /// Run every kernel on every backend against the reference and print one table.
     Conformance(commands::conformance::Args),
+    /// Train a radiance field on a dataset, then evaluate it and write metrics and renders.
+    Train(commands::train::TrainArgs),
+    /// Evaluate a saved run on a split (PSNR, SSIM, renders).
+    Eval(commands::render::EvalArgs),
+    /// Render a saved run along an orbit or a camera path (PNG frames and a GIF).
+    Render(commands::render::RenderArgs),
+    /// Build the built-in scene, train on it for a bounded time, and leave metrics, renders, a plot and a GIF.
+    Demo(commands::demo::DemoArgs),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +71,10 @@ fn main() -> ExitCode {
         Command::Devices(a) => commands::devices::run(a, cli.backend),
         Command::Kernels(a) => commands::kernels::run(a),
         Command::Conformance(a) => commands::conformance::run(a, cli.backend),
+        Command::Train(a) => commands::train::run(a, cli.backend),
+        Command::Eval(a) => commands::render::eval(a, cli.backend),
+        Command::Render(a) => commands::render::render(a, cli.backend),
+        Command::Demo(a) => commands::demo::run(a, cli.backend),
     };
     match result {
         Ok((output, code)) => {

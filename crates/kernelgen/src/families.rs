@@ -29,10 +29,15 @@ family!(MLP, "mlp");
 family!(LOSS, "loss");
 family!(ADAM, "adam");
 family!(NETWORK, "network");
+family!(RAY_MARCH, "ray_march");
+family!(OCCUPANCY, "occupancy");
 
 /// Every kernel family, for listing, snapshot tests and `yamata kernels`.
 pub const ALL: &[KernelSource] =
-    &[PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER, HASH_GRID, SPHERICAL_HARMONICS, MLP, LOSS, ADAM, NETWORK];
+    &[
+        PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER, HASH_GRID, SPHERICAL_HARMONICS, MLP, LOSS, ADAM, NETWORK, RAY_MARCH,
+        OCCUPANCY,
+    ];
 
 /// Look a family up by name.
 pub fn by_name(name: &str) -> crate::Result<KernelSource> {

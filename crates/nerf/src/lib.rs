@@ -7,6 +7,11 @@
 //!
 //! [`dataset`]: NeRF-synthetic and instant-ngp loaders, validation, backgrounds.
 
+pub mod checkpoint;
 pub mod dataset;
+pub mod eval;
+pub mod job;
+pub mod march;
 pub mod model;
 pub mod scene;
+pub mod train;

@@ -6,7 +6,9 @@ mod hash_grid;
 mod loss;
 mod mlp;
 pub mod network;
+mod occupancy;
 mod primitives;
+mod ray_march;
 mod reduce;
 mod scan;
 mod spherical_harmonics;
@@ -76,6 +78,13 @@ pub const CASES: &[Case] = &[
     Case { name: "mlp.stress", run: mlp::stress },
     Case { name: "network.glue", run: network::glue },
     Case { name: "network.fit_batch", run: network::fit_batch },
+    Case { name: "ray_march.generate", run: ray_march::generate },
+    Case { name: "ray_march.march", run: ray_march::march },
+    Case { name: "ray_march.glue", run: ray_march::glue },
+    Case { name: "ray_march.truncate", run: ray_march::truncate },
+    Case { name: "occupancy.sample", run: occupancy::sample },
+    Case { name: "occupancy.update", run: occupancy::update },
+    Case { name: "occupancy.bitfield", run: occupancy::bitfield },
 ];
 
 pub fn case(name: &str) -> Option<&'static Case> {

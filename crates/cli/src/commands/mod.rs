@@ -1,3 +1,6 @@
 pub mod conformance;
 pub mod devices;
 pub mod kernels;
+pub mod train;
+pub mod render;
+pub mod demo;

@@ -62,8 +62,9 @@ pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Datas
         height,
         images,
         cameras,
+        // instant-ngp's defaults for NeRF-synthetic: the box [-1.515, 1.515]^3.
         aabb_scale: 1.0,
-        scale: 1.0,
-        offset: [0.0; 3],
+        scale: 0.33,
+        offset: [0.5; 3],
     })
 }

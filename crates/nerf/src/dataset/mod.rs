@@ -137,9 +137,10 @@ pub struct Dataset {
     pub cameras: Vec<Camera>,
     /// instant-ngp `aabb_scale` (1 for Blender).
     pub aabb_scale: f32,
-    /// instant-ngp `scale` (0.33 default; 1 for Blender). Not applied to poses.
+    /// instant-ngp `scale` (0.33 default, also for Blender). Not applied to
+    /// poses: it places the scene box (`march::SceneBox::of_dataset`).
     pub scale: f32,
-    /// instant-ngp `offset` ([0.5; 3] default; 0 for Blender). Not applied.
+    /// instant-ngp `offset` ([0.5; 3] default, also for Blender). Not applied.
     pub offset: [f32; 3],
 }
 

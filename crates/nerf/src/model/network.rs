@@ -107,6 +107,16 @@ impl NetworkConfig {
         Ok(c)
     }
 
+    /// The JSON layout [`NetworkConfig::from_json`] reads.
+    pub fn to_value(&self) -> Value {
+        json!({
+            "encoding": serde_json::to_value(&self.encoding).unwrap_or(Value::Null),
+            "network": self.density.to_value(),
+            "dir_encoding": self.dir_encoding.to_value(),
+            "rgb_network": self.color.to_value(),
+        })
+    }
+
     /// The components must fit together.
     pub fn validate(&self) -> Result<()> {
         let shape = |field: &'static str, reason: String| Err(NetworkError::Shape { field, reason });
@@ -288,6 +298,34 @@ impl NerfNetwork {
     /// Inference: sigma (n) and rgb (n x 3) for `n` points (<= max_batch).
     pub fn record_inference<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, batch: NetworkBatch<'a>) -> Result<()> {
         self.record_pass(rec, device, batch, false)
+    }
+
+    /// Density only, for the occupancy grid: hash grid -> density MLP ->
+    /// sigma, without the SH encoding and the color MLP.
+    pub fn record_density<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        sigma: &'a Buffer,
+    ) -> Result<()> {
+        self.check(n)?;
+        if n == 0 {
+            return Ok(());
+        }
+        self.hash.record_forward(rec, device, positions, n, self.encoded.buffer())?;
+        self.density.record_inference(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
+        // The glue also writes the color input from the (stale) SH scratch;
+        // nothing reads it.
+        rec.dispatch_items(
+            device,
+            &self.glue_forward,
+            &[self.density_out.buffer(), self.sh_out.buffer(), sigma, self.color_in.buffer()],
+            &GlueParams { n },
+            u64::from(n),
+        );
+        Ok(())
     }
 
     /// Training forward: as inference, keeping what the backward needs.

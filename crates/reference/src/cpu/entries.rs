@@ -26,6 +26,7 @@ use yamata_compute::kernelgen::BindingKind;
 use yamata_compute::{Buffer, EntryInterface, Error, KernelHandle, Result, Specialization};
 
 use super::hash_grid_entries::{self, HashGridPlan};
+use super::march_entries::{self, MarchPlan};
 use super::network_entries::{self, GlueParams, GluePlan};
 use super::memory::Bindings;
 use super::sh_loss_adam_entries::{self, ShLossAdamPlan};
@@ -63,6 +64,16 @@ pub(crate) enum Entry {
     HashBackwardAtomic,
     GlueForward,
     GlueBackward,
+    GenerateRays,
+    MarchCount,
+    MarchWrite,
+    PackSamples,
+    UnpackGrads,
+    TruncateRays,
+    SampleCells,
+    SplatMax,
+    Decay,
+    Bitfield,
 }
 
 use BindingKind::{StorageRead as R, StorageReadWrite as RW};
@@ -90,6 +101,16 @@ impl Entry {
             ("hash_grid", "backward_atomic") => Entry::HashBackwardAtomic,
             ("network", "forward") => Entry::GlueForward,
             ("network", "backward") => Entry::GlueBackward,
+            ("ray_march", "generate_rays") => Entry::GenerateRays,
+            ("ray_march", "march_count") => Entry::MarchCount,
+            ("ray_march", "march_write") => Entry::MarchWrite,
+            ("ray_march", "pack_samples") => Entry::PackSamples,
+            ("ray_march", "unpack_grads") => Entry::UnpackGrads,
+            ("ray_march", "truncate_rays") => Entry::TruncateRays,
+            ("occupancy", "sample_cells") => Entry::SampleCells,
+            ("occupancy", "splat_max") => Entry::SplatMax,
+            ("occupancy", "decay") => Entry::Decay,
+            ("occupancy", "bitfield") => Entry::Bitfield,
             _ => return None,
         })
     }
@@ -99,6 +120,16 @@ impl Entry {
     fn expected(self) -> (&'static [(BindingKind, u32)], usize) {
         use std::mem::size_of;
         match self {
+            Entry::GenerateRays
+            | Entry::MarchCount
+            | Entry::MarchWrite
+            | Entry::PackSamples
+            | Entry::UnpackGrads
+            | Entry::TruncateRays
+            | Entry::SampleCells
+            | Entry::SplatMax
+            | Entry::Decay
+            | Entry::Bitfield => march_entries::expected(self),
             Entry::MlpForward | Entry::MlpForwardNaive => {
                 (&[(R, 4), (R, 4), (RW, 4), (RW, 4)], size_of::<MlpParams>())
             }
@@ -218,6 +249,8 @@ pub(crate) enum Plan {
     HashGrid(HashGridPlan),
     /// `kernels/network.wgsl` (see `network_entries`).
     Glue(GluePlan),
+    /// `kernels/{ray_march,occupancy}.wgsl` (see `march_entries`).
+    March(MarchPlan),
 }
 
 /// Elements of `stride` bytes in a buffer.
@@ -287,6 +320,19 @@ pub(crate) fn plan(
     };
     let block = iface.invocations() as usize;
     Ok(match entry {
+        Entry::GenerateRays
+        | Entry::MarchCount
+        | Entry::MarchWrite
+        | Entry::PackSamples
+        | Entry::UnpackGrads
+        | Entry::TruncateRays
+        | Entry::SampleCells
+        | Entry::SplatMax
+        | Entry::Decay
+        | Entry::Bitfield => {
+            one_dimensional()?;
+            Plan::March(march_entries::plan(entry, params, &fits, &bad)?)
+        }
         Entry::ShEncode | Entry::Loss | Entry::AdamStep => {
             one_dimensional()?;
             Plan::ShLossAdam(sh_loss_adam_entries::plan(entry, params, block, &fits, &bad)?)
@@ -437,6 +483,7 @@ impl Plan {
             Plan::Mlp(p) => p.run(kernel, b)?,
             Plan::HashGrid(p) => p.run(kernel, b)?,
             Plan::Glue(p) => p.run(kernel, b)?,
+            Plan::March(p) => p.run(kernel, b)?,
             Plan::ShLossAdam(p) => p.run(kernel, b)?,
             Plan::Fill { n, value } => {
                 primitives::fill(prefix_mut(b.write::<f32>(0)?, n, kernel)?, value);

@@ -12,6 +12,7 @@
 
 mod entries;
 mod hash_grid_entries;
+mod march_entries;
 mod network_entries;
 mod memory;
 mod sh_loss_adam_entries;

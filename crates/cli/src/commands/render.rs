@@ -1,0 +1,118 @@
+//! `yamata eval` and `yamata render`: a saved run, re-evaluated or rendered
+//! along a camera path.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use yamata_nerf::dataset::{Background, Split};
+use yamata_nerf::job;
+
+use super::train::{device, parse_split};
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct EvalArgs {
+    /// The run's output folder (holding checkpoint.json).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Dataset folder (default: the one the run trained on).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    #[arg(long, default_value = "test", value_parser = parse_split)]
+    pub split: Split,
+    #[arg(long, default_value = "white")]
+    pub background: Background,
+    /// Evaluate only the first N views.
+    #[arg(long)]
+    pub eval_views: Option<usize>,
+    #[arg(long, default_value_t = 1)]
+    pub downscale: u32,
+    /// Where the renders and eval.json go (default: CHECKPOINT/eval_SPLIT).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    let device = device(backend)?;
+    let (field, meta) = job::load_field(device.clone(), &args.checkpoint)?;
+    let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
+    let split = job::load_split(&data, args.split, args.downscale)?;
+    let bg = args
+        .background
+        .color()
+        .context("--background: evaluation needs white or black")?;
+    let out = args.out.clone().unwrap_or_else(|| args.checkpoint.join(format!("eval_{}", args.split.name())));
+    let e = job::evaluate(&field, &split, args.eval_views, bg, &out)?;
+    let report = serde_json::json!({
+        "backend": device.info().backend.to_string(),
+        "device": device.info().name,
+        "trained_on": meta.run.backend,
+        "steps": meta.step,
+        "split": args.split.name(),
+        "background": args.background.name(),
+        "psnr": e.psnr,
+        "ssim": e.ssim,
+        "per_view_psnr": e.per_view,
+        "samples_per_ray": e.samples_per_ray,
+        "eval_seconds": e.seconds,
+    });
+    job::write_json(&out.join("eval.json"), &report)?;
+    let mut s = String::new();
+    outln!(
+        s,
+        "{} PSNR {:.2} dB, SSIM {:.4} on {} views ({} background), {:.1} samples/ray; wrote {}",
+        args.split.name(),
+        e.psnr,
+        e.ssim,
+        e.per_view.len(),
+        args.background.name(),
+        e.samples_per_ray,
+        out.display()
+    );
+    Ok((s, ExitCode::SUCCESS))
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct RenderArgs {
+    /// The run's output folder (holding checkpoint.json).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Frames on a circle around the scene.
+    #[arg(long, conflicts_with = "path")]
+    pub orbit: Option<usize>,
+    /// A camera path: a dataset folder or transforms.json whose `test`
+    /// split (instant-ngp: every 8th frame) gives the cameras; the loader
+    /// validates its images too.
+    #[arg(long)]
+    pub path: Option<PathBuf>,
+    /// Dataset folder the orbit is fitted to (default: the run's).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    #[arg(long, default_value = "white")]
+    pub background: Background,
+    #[arg(long, default_value_t = 1)]
+    pub downscale: u32,
+    #[arg(long, default_value = "render")]
+    pub out: PathBuf,
+}
+
+pub fn render(args: RenderArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    let device = device(backend)?;
+    let (field, meta) = job::load_field(device, &args.checkpoint)?;
+    let bg = args.background.color().context("--background: rendering needs white or black")?;
+    let (cameras, w, h) = match (&args.path, args.orbit) {
+        (Some(p), _) => {
+            let ds = job::load_split(p, Split::Test, args.downscale)?;
+            (ds.cameras.clone(), ds.width, ds.height)
+        }
+        (None, n) => {
+            let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
+            let train = job::load_split(&data, Split::Train, args.downscale)?;
+            (job::orbit_cameras(&train, &field.scene, n.unwrap_or(60)), train.width, train.height)
+        }
+    };
+    let spr = job::render_path(&field, &cameras, w, h, bg, &args.out, "orbit.gif")?;
+    let mut s = String::new();
+    outln!(s, "rendered {} frames ({w}x{h}, {spr:.1} samples/ray) into {}", cameras.len(), args.out.display());
+    Ok((s, ExitCode::SUCCESS))
+}

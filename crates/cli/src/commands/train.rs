@@ -1,0 +1,271 @@
+//! `yamata train`: train a radiance field on a dataset, then evaluate it.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use yamata_nerf::dataset::{Background, Split};
+use yamata_nerf::job::{self, Budget, Metrics, Progress, TrainJob};
+use yamata_nerf::march::OccupancySettings;
+use yamata_nerf::model::adam::AdamConfig;
+use yamata_nerf::model::loss::{LossConfig, DEFAULT_HUBER_DELTA};
+use yamata_nerf::model::network::NetworkConfig;
+use yamata_nerf::train::TrainSettings;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct TrainArgs {
+    /// Dataset folder: NeRF-synthetic (transforms_train.json) or instant-ngp (transforms.json).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output folder: checkpoint, metrics.json, renders, plot.
+    #[arg(long, default_value = "runs/latest")]
+    pub out: PathBuf,
+    /// Wall-clock training budget in seconds (evaluation excluded).
+    #[arg(long, conflicts_with = "steps")]
+    pub max_seconds: Option<f64>,
+    /// Training steps instead of a time budget.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// instant-ngp-style JSON: "encoding", "network", "dir_encoding",
+    /// "rgb_network", and optionally "loss" and "optimizer".
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Continue the run saved in --out.
+    #[arg(long)]
+    pub resume: bool,
+    #[command(flatten)]
+    pub settings: SettingsArgs,
+}
+
+/// Training settings shared by `train` and `demo`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SettingsArgs {
+    /// Compacted samples per step the ray count adapts to.
+    #[arg(long, default_value_t = 1 << 16)]
+    pub batch_samples: u32,
+    /// Rays per step at most.
+    #[arg(long, default_value_t = 1 << 15)]
+    pub max_rays: u32,
+    /// March every step in the box (ablation).
+    #[arg(long)]
+    pub no_occupancy: bool,
+    /// Composite every sample (no early termination at T < 1e-4; ablation).
+    #[arg(long)]
+    pub no_early_stop: bool,
+    /// Occupancy grid cells per axis.
+    #[arg(long, default_value_t = 128)]
+    pub occupancy_res: u32,
+    /// Training background for images with alpha.
+    #[arg(long, default_value = "random")]
+    pub background: Background,
+    /// Background of the evaluation (fixed).
+    #[arg(long, default_value = "white")]
+    pub eval_background: Background,
+    /// Split evaluated at the end.
+    #[arg(long, default_value = "test", value_parser = parse_split)]
+    pub split: Split,
+    /// Evaluate only the first N views of the split.
+    #[arg(long)]
+    pub eval_views: Option<usize>,
+    /// huber or l2.
+    #[arg(long, default_value = "huber")]
+    pub loss: String,
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = 1e-2)]
+    pub lr: f32,
+    #[arg(long, default_value_t = 1337)]
+    pub seed: u64,
+    /// Forward-facing scene: march in normalised device coordinates.
+    #[arg(long)]
+    pub ndc: bool,
+    /// Integer image downscale factor.
+    #[arg(long, default_value_t = 1)]
+    pub downscale: u32,
+    /// Steps between checkpoints (always one at the end).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Points on the PSNR-vs-seconds curve.
+    #[arg(long, default_value_t = 30)]
+    pub curve_points: u32,
+    /// Test rays per curve point.
+    #[arg(long, default_value_t = 4096)]
+    pub curve_rays: u32,
+    /// Smallest march steps along the scene box's diagonal (instant-ngp: 1024, for 800 px images).
+    #[arg(long, default_value_t = 1024.0)]
+    pub steps_per_diagonal: f32,
+    /// log2 of hash-table entries per level (instant-ngp: 19).
+    #[arg(long)]
+    pub log2_hashmap_size: Option<u32>,
+}
+
+pub fn parse_split(s: &str) -> Result<Split, String> {
+    match s {
+        "train" => Ok(Split::Train),
+        "val" => Ok(Split::Val),
+        "test" => Ok(Split::Test),
+        _ => Err(format!("`{s}`: expected train, val or test")),
+    }
+}
+
+impl SettingsArgs {
+    pub fn settings(&self, config: Option<&serde_json::Value>) -> anyhow::Result<TrainSettings> {
+        let mut loss = match self.loss.to_ascii_lowercase().as_str() {
+            "huber" => LossConfig::Huber { delta: DEFAULT_HUBER_DELTA },
+            "l2" => LossConfig::L2,
+            other => anyhow::bail!("--loss `{other}`: expected huber or l2"),
+        };
+        let mut adam = AdamConfig { learning_rate: self.lr, ..AdamConfig::default() };
+        if let Some(c) = config {
+            if let Some(l) = c.get("loss") {
+                loss = LossConfig::from_value(l).context("--config `loss`")?;
+            }
+            if let Some(o) = c.get("optimizer") {
+                adam = AdamConfig::from_value(o).context("--config `optimizer`")?;
+            }
+        }
+        let s = TrainSettings {
+            batch_samples: self.batch_samples,
+            max_rays: self.max_rays,
+            occupancy: (!self.no_occupancy).then_some(OccupancySettings { res: self.occupancy_res, ..Default::default() }),
+            early_stop: !self.no_early_stop,
+            background: self.background,
+            loss,
+            adam,
+            seed: self.seed,
+            ndc: self.ndc,
+            steps_per_diagonal: self.steps_per_diagonal,
+            ..TrainSettings::default()
+        };
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+/// The network: `--config`, else instant-ngp's for the scene, with
+/// `--log2-hashmap-size` applied.
+pub fn network(config: Option<&serde_json::Value>, aabb_scale: f64, log2_t: Option<u32>) -> anyhow::Result<NetworkConfig> {
+    let mut n = match config {
+        Some(c) => NetworkConfig::from_json(&c.to_string()).context("--config")?,
+        None => NetworkConfig::instant_ngp(aabb_scale),
+    };
+    if let Some(t) = log2_t {
+        n.encoding.log2_hashmap_size = t;
+        n.encoding.validate().context("--log2-hashmap-size")?;
+    }
+    Ok(n)
+}
+
+pub fn read_config(path: Option<&PathBuf>) -> anyhow::Result<Option<serde_json::Value>> {
+    let Some(p) = path else { return Ok(None) };
+    let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    let v = serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", p.display()))?;
+    Ok(Some(v))
+}
+
+/// A progress bar on a terminal, a log line every few seconds otherwise.
+pub struct Reporter {
+    bar: Option<ProgressBar>,
+    last_log: std::time::Instant,
+}
+
+impl Reporter {
+    pub fn new() -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = ProgressBar::new(1000);
+            b.set_style(
+                ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent:>3}% {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            b
+        });
+        Self { bar, last_log: std::time::Instant::now() }
+    }
+
+    pub fn update(&mut self, p: &Progress) {
+        let psnr = p.psnr.map_or("-".to_string(), |v| format!("{v:.2} dB"));
+        let msg = format!(
+            "step {} loss {:.5} psnr {} {:.0} rays/s {:.1} samples/ray",
+            p.stats.step + 1,
+            p.stats.loss,
+            psnr,
+            p.rays_per_second,
+            p.stats.samples_per_ray()
+        );
+        match &self.bar {
+            Some(b) => {
+                b.set_position((p.fraction * 1000.0) as u64);
+                b.set_message(msg);
+            }
+            None => {
+                if self.last_log.elapsed().as_secs_f64() >= 5.0 {
+                    eprintln!("[{:7.1} s] {msg}", p.seconds);
+                    self.last_log = std::time::Instant::now();
+                }
+            }
+        }
+    }
+
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+pub fn device(backend: Option<yamata::BackendChoice>) -> anyhow::Result<Arc<dyn yamata::Device>> {
+    Ok(yamata::select(backend.unwrap_or(yamata::BackendChoice::Auto))?)
+}
+
+pub fn summary(out: &mut String, m: &Metrics, dir: &std::path::Path) {
+    outln!(out, "backend   {} ({})", m.backend, m.device);
+    outln!(out, "trained   {} steps in {:.1} s: {:.0} rays/s, {:.0} samples/s, {:.1} samples/ray", m.steps, m.train_seconds, m.rays_per_second, m.samples_per_second, m.samples_per_ray);
+    outln!(out, "{}      PSNR {:.2} dB, SSIM {:.4} on {} views, {} background", m.split, m.psnr, m.ssim, m.eval_views, m.background);
+    for (db, s) in &m.crossings {
+        match s {
+            Some(s) => outln!(out, "curve     reached {db} dB at {s:.1} s"),
+            None => outln!(out, "curve     did not reach {db} dB"),
+        }
+    }
+    outln!(out, "wrote     {}", dir.display());
+}
+
+pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    let device = device(backend)?;
+    let info = device.info().clone();
+    let config = read_config(args.config.as_ref())?;
+    let train = job::load_split(&args.data, Split::Train, args.settings.downscale)?;
+    let budget = match (args.steps, args.max_seconds) {
+        (Some(n), _) => Budget::Steps(n),
+        (None, Some(s)) => Budget::Seconds(s),
+        (None, None) => Budget::Seconds(300.0),
+    };
+    let job = TrainJob {
+        data: args.data.clone(),
+        out: args.out.clone(),
+        budget,
+        settings: args.settings.settings(config.as_ref())?,
+        network: Some(network(config.as_ref(), f64::from(train.aabb_scale), args.settings.log2_hashmap_size)?),
+        downscale: args.settings.downscale,
+        eval_split: args.settings.split,
+        eval_background: args.settings.eval_background,
+        eval_views: args.settings.eval_views,
+        checkpoint_every: args.settings.checkpoint_every,
+        curve_points: args.settings.curve_points,
+        curve_rays: args.settings.curve_rays,
+        resume: args.resume,
+        backend: info.backend.to_string(),
+        device: info.name.clone(),
+    };
+    drop(train);
+    eprintln!("training on {} ({}) into {}", info.backend, info.name, args.out.display());
+    let mut reporter = Reporter::new();
+    let metrics = job::train(device, &job, &mut |p| reporter.update(p))?;
+    reporter.finish();
+    let mut out = String::new();
+    summary(&mut out, &metrics, &args.out);
+    Ok((out, ExitCode::SUCCESS))
+}

@@ -1,0 +1,828 @@
+//! `checkpoint`: the files a trained model is saved as and read back from.
+//!
+//! A checkpoint is a pair of files in one folder `OUT`:
+//!
+//! ```text
+//! OUT/checkpoint.safetensors   the named tensors: F32 or U32, little-endian, C order
+//! OUT/checkpoint.json          {"format_version": 1,
+//!                               "weights": {"file", "bytes", "checksum", "tensors": [{name, dtype, shape}]},
+//!                               "meta": {...}}
+//! ```
+//!
+//! The tensors go to [safetensors](https://github.com/huggingface/safetensors)
+//! so any tool (Python included) can read the weights; everything else the
+//! trainer needs to resume or render (model and encoding config, dataset
+//! normalisation, step, optimiser scalars, occupancy grid metadata, backend)
+//! is free-form JSON in `meta`, readable and diffable by a person.
+//!
+//! Writing: both files are first written in full to temp files in `OUT`
+//! (same file system, so the rename is atomic, POSIX `rename(2)`) and
+//! fsynced; then the safetensors is renamed into place, then the JSON, then
+//! the folder is fsynced so the renames are durable. A crash while the
+//! (long) writes run leaves the previous pair untouched. The JSON is the
+//! commit marker: it records the byte length and the FNV-1a 64 checksum of
+//! the safetensors it belongs to, so a crash between the two renames, or a
+//! pair copied together from different saves, is reported as a mismatch
+//! instead of loading weights that do not belong to the metadata.
+//!
+//! Reading never panics on a corrupt file: every field is checked and every
+//! failure is a [`CheckpointError`] naming the file and the field.
+
+#[cfg(test)]
+mod tests;
+
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::fs;
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use safetensors::{Dtype, SafeTensorError, SafeTensors, View};
+use serde::Serialize;
+use serde_json::{Map, Value};
+
+/// The version of the layout above; `load` refuses any other.
+pub const FORMAT_VERSION: u32 = 1;
+/// The metadata file in a checkpoint folder.
+pub const JSON_FILE: &str = "checkpoint.json";
+/// The tensor file in a checkpoint folder.
+pub const WEIGHTS_FILE: &str = "checkpoint.safetensors";
+/// `weights.checksum` is this prefix and 16 lower-case hex digits, so a
+/// later version can name another hash.
+const CHECKSUM_PREFIX: &str = "fnv1a64:";
+/// safetensors keeps its own header metadata under this key, so no tensor
+/// may be called that.
+const SAFETENSORS_RESERVED: &str = "__metadata__";
+
+/// The elements of one tensor.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TensorData {
+    F32(Vec<f32>),
+    U32(Vec<u32>),
+}
+
+impl TensorData {
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        match self {
+            TensorData::F32(v) => v.len(),
+            TensorData::U32(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The safetensors dtype name: `"F32"` or `"U32"`.
+    pub fn dtype_name(&self) -> &'static str {
+        match self {
+            TensorData::F32(_) => "F32",
+            TensorData::U32(_) => "U32",
+        }
+    }
+
+    fn dtype(&self) -> Dtype {
+        match self {
+            TensorData::F32(_) => Dtype::F32,
+            TensorData::U32(_) => Dtype::U32,
+        }
+    }
+}
+
+/// A named array in a checkpoint: its shape (C order) and its elements.
+/// The product of `shape` must equal the number of elements (`[]` is a
+/// scalar holding one element); [`Checkpoint::save`] checks it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tensor {
+    pub shape: Vec<usize>,
+    pub data: TensorData,
+}
+
+impl Tensor {
+    pub fn f32(shape: Vec<usize>, data: Vec<f32>) -> Tensor {
+        Tensor {
+            shape,
+            data: TensorData::F32(data),
+        }
+    }
+
+    pub fn u32(shape: Vec<usize>, data: Vec<u32>) -> Tensor {
+        Tensor {
+            shape,
+            data: TensorData::U32(data),
+        }
+    }
+}
+
+/// Everything a checkpoint holds: free-form metadata and named tensors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checkpoint {
+    pub meta: Value,
+    pub tensors: BTreeMap<String, Tensor>,
+}
+
+/// Why a checkpoint could not be saved, loaded or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{}: not found — train with --out {} first", path.display(), dir.display())]
+    NotFound { path: PathBuf, dir: PathBuf },
+    #[error("{}: not found, but {} refers to it — the checkpoint is incomplete; train with --out {} again", path.display(), json.display(), dir.display())]
+    WeightsNotFound {
+        path: PathBuf,
+        json: PathBuf,
+        dir: PathBuf,
+    },
+    #[error("{}: cannot {op}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        op: &'static str,
+        #[source]
+        source: io::Error,
+    },
+    #[error("{}: not valid JSON: {source}", path.display())]
+    Json {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("{}: field `{field}` is missing", path.display())]
+    MissingField { path: PathBuf, field: String },
+    #[error("{}: field `{field}` must be {expected}", path.display())]
+    BadField {
+        path: PathBuf,
+        field: String,
+        expected: String,
+    },
+    #[error("{}: field `format_version` is {found}, but this build reads only version {expected}", path.display())]
+    FormatVersion {
+        path: PathBuf,
+        found: String,
+        expected: u32,
+    },
+    #[error("{} does not match {} ({what}: the JSON says {json_says}, the file has {file_has}): the pair is from different saves", weights.display(), json.display())]
+    Mismatch {
+        weights: PathBuf,
+        json: PathBuf,
+        what: &'static str,
+        json_says: String,
+        file_has: String,
+    },
+    #[error("{} and {} disagree on tensor `{name}`: the JSON lists {listed}, the weights hold {stored}", json.display(), weights.display())]
+    TensorListMismatch {
+        json: PathBuf,
+        weights: PathBuf,
+        name: String,
+        listed: String,
+        stored: String,
+    },
+    #[error("{}: not a valid safetensors file: {source}", path.display())]
+    Safetensors {
+        path: PathBuf,
+        #[source]
+        source: SafeTensorError,
+    },
+    #[error("{}: tensor `{name}` has dtype {dtype}; a checkpoint holds only F32 and U32", path.display())]
+    UnsupportedDtype {
+        path: PathBuf,
+        name: String,
+        dtype: String,
+    },
+    #[error("{WEIGHTS_FILE}: tensor `{name}` is missing")]
+    TensorMissing { name: String },
+    #[error("{WEIGHTS_FILE}: tensor `{name}` is {found}, expected {expected}")]
+    WrongDtype {
+        name: String,
+        expected: &'static str,
+        found: &'static str,
+    },
+    #[error("{WEIGHTS_FILE}: tensor `{name}` has {found} elements, expected {expected}")]
+    WrongLength {
+        name: String,
+        expected: usize,
+        found: usize,
+    },
+    #[error("{WEIGHTS_FILE}: tensor `{name}` has shape {shape:?} ({elements} elements) but {len} values")]
+    ShapeMismatch {
+        name: String,
+        shape: Vec<usize>,
+        elements: String,
+        len: usize,
+    },
+    #[error(
+        "{WEIGHTS_FILE}: tensor name `{name}` is reserved by safetensors for its header metadata"
+    )]
+    ReservedName { name: String },
+    #[error("{}: cannot serialise the tensors: {source}", path.display())]
+    Serialize {
+        path: PathBuf,
+        #[source]
+        source: SafeTensorError,
+    },
+}
+
+/// `OUT/checkpoint.json`.
+pub fn json_path(dir: &Path) -> PathBuf {
+    dir.join(JSON_FILE)
+}
+
+/// `OUT/checkpoint.safetensors`.
+pub fn weights_path(dir: &Path) -> PathBuf {
+    dir.join(WEIGHTS_FILE)
+}
+
+/// Whether `dir` holds both checkpoint files. Cheap: it does not validate
+/// them; [`Checkpoint::load`] does.
+pub fn exists(dir: &Path) -> bool {
+    json_path(dir).is_file() && weights_path(dir).is_file()
+}
+
+/// FNV-1a, 64 bit (Fowler, Noll, Vo; IETF draft-eastlake-fnv, section 2):
+/// for each byte, `h = (h ^ byte) * prime`. Not cryptographic: it detects a
+/// safetensors file from another save or a damaged one, not an adversary.
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    const OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    bytes
+        .iter()
+        .fold(OFFSET_BASIS, |h, &b| (h ^ u64::from(b)).wrapping_mul(PRIME))
+}
+
+fn checksum_string(bytes: &[u8]) -> String {
+    format!("{CHECKSUM_PREFIX}{:016x}", fnv1a64(bytes))
+}
+
+/// Product of a shape, `None` if it overflows `usize`.
+fn shape_elements(shape: &[usize]) -> Option<usize> {
+    shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d))
+}
+
+/// `F32 [2, 3]`, the way tensor-list mismatches are reported.
+fn describe(dtype: &str, shape: &[usize]) -> String {
+    format!("{dtype} {shape:?}")
+}
+
+/// A tensor as safetensors serialises it.
+struct TensorBytes<'a>(&'a Tensor);
+
+impl View for TensorBytes<'_> {
+    fn dtype(&self) -> Dtype {
+        self.0.data.dtype()
+    }
+
+    fn shape(&self) -> &[usize] {
+        &self.0.shape
+    }
+
+    /// safetensors is little-endian: on a little-endian host the elements
+    /// are already those bytes and are borrowed, elsewhere they are swapped.
+    fn data(&self) -> Cow<'_, [u8]> {
+        #[cfg(target_endian = "little")]
+        {
+            match &self.0.data {
+                TensorData::F32(v) => Cow::Borrowed(bytemuck::cast_slice(v)),
+                TensorData::U32(v) => Cow::Borrowed(bytemuck::cast_slice(v)),
+            }
+        }
+        #[cfg(not(target_endian = "little"))]
+        {
+            match &self.0.data {
+                TensorData::F32(v) => Cow::Owned(v.iter().flat_map(|x| x.to_le_bytes()).collect()),
+                TensorData::U32(v) => Cow::Owned(v.iter().flat_map(|x| x.to_le_bytes()).collect()),
+            }
+        }
+    }
+
+    fn data_len(&self) -> usize {
+        self.0.data.len() * 4
+    }
+}
+
+/// One entry of `weights.tensors` in the JSON.
+#[derive(Serialize)]
+struct TensorEntry<'a> {
+    name: &'a str,
+    dtype: &'static str,
+    shape: &'a [usize],
+}
+
+#[derive(Serialize)]
+struct WeightsEntry<'a> {
+    file: &'static str,
+    bytes: usize,
+    checksum: String,
+    tensors: Vec<TensorEntry<'a>>,
+}
+
+/// The JSON document as written; borrowed so `meta` is not copied.
+#[derive(Serialize)]
+struct JsonDoc<'a> {
+    format_version: u32,
+    weights: WeightsEntry<'a>,
+    meta: &'a Value,
+}
+
+impl Checkpoint {
+    /// A checkpoint with this metadata and no tensors yet.
+    pub fn new(meta: Value) -> Checkpoint {
+        Checkpoint {
+            meta,
+            tensors: BTreeMap::new(),
+        }
+    }
+
+    /// Adds (or replaces) a tensor.
+    pub fn insert(&mut self, name: impl Into<String>, tensor: Tensor) {
+        self.tensors.insert(name.into(), tensor);
+    }
+
+    /// Writes `dir/checkpoint.safetensors`, then `dir/checkpoint.json`,
+    /// each atomically (see the module docs), creating `dir` if needed.
+    /// Every tensor's shape is checked before anything is written.
+    pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        // `--out ""` means the current folder, which `sync_dir` must open.
+        let dir = if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        };
+        for (name, tensor) in &self.tensors {
+            if name == SAFETENSORS_RESERVED {
+                return Err(CheckpointError::ReservedName { name: name.clone() });
+            }
+            let elements = shape_elements(&tensor.shape);
+            if elements != Some(tensor.data.len()) {
+                return Err(CheckpointError::ShapeMismatch {
+                    name: name.clone(),
+                    shape: tensor.shape.clone(),
+                    elements: elements
+                        .map_or_else(|| "more than usize::MAX".to_string(), |n| n.to_string()),
+                    len: tensor.data.len(),
+                });
+            }
+        }
+
+        let weights_file = weights_path(dir);
+        let json_file = json_path(dir);
+        // Self-description for tools that see only the safetensors file.
+        let header_meta = HashMap::from([
+            ("format".to_string(), "yamata-nerf checkpoint".to_string()),
+            ("format_version".to_string(), FORMAT_VERSION.to_string()),
+        ]);
+        let bytes = safetensors::serialize(
+            self.tensors
+                .iter()
+                .map(|(name, t)| (name.as_str(), TensorBytes(t))),
+            Some(header_meta),
+        )
+        .map_err(|source| CheckpointError::Serialize {
+            path: weights_file.clone(),
+            source,
+        })?;
+
+        let doc = JsonDoc {
+            format_version: FORMAT_VERSION,
+            weights: WeightsEntry {
+                file: WEIGHTS_FILE,
+                bytes: bytes.len(),
+                checksum: checksum_string(&bytes),
+                tensors: self
+                    .tensors
+                    .iter()
+                    .map(|(name, t)| TensorEntry {
+                        name,
+                        dtype: t.data.dtype_name(),
+                        shape: &t.shape,
+                    })
+                    .collect(),
+            },
+            meta: &self.meta,
+        };
+        let mut text =
+            serde_json::to_string_pretty(&doc).map_err(|source| CheckpointError::Json {
+                path: json_file.clone(),
+                source,
+            })?;
+        text.push('\n');
+
+        fs::create_dir_all(dir).map_err(|source| CheckpointError::Io {
+            path: dir.to_path_buf(),
+            op: "create the checkpoint folder",
+            source,
+        })?;
+        // Both temp files are complete and on disk before either rename, so
+        // the window in which the pair is inconsistent is two renames long.
+        let weights = Staged::write(&weights_file, &bytes)?;
+        let json = Staged::write(&json_file, text.as_bytes())?;
+        weights.commit()?;
+        json.commit()?;
+        sync_dir(dir)
+    }
+
+    /// Reads and validates `dir/checkpoint.json` and the safetensors it
+    /// names: format version, every field, the weights' length and
+    /// checksum, the safetensors structure, dtypes, and that the JSON's
+    /// tensor list matches the file.
+    pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
+        let json_file = json_path(dir);
+        let weights_file = weights_path(dir);
+        let json_bytes = fs::read(&json_file).map_err(|source| {
+            if source.kind() == io::ErrorKind::NotFound {
+                CheckpointError::NotFound {
+                    path: json_file.clone(),
+                    dir: dir.to_path_buf(),
+                }
+            } else {
+                CheckpointError::Io {
+                    path: json_file.clone(),
+                    op: "read",
+                    source,
+                }
+            }
+        })?;
+        let doc: Value =
+            serde_json::from_slice(&json_bytes).map_err(|source| CheckpointError::Json {
+                path: json_file.clone(),
+                source,
+            })?;
+        let header = Header::parse(doc, &json_file)?;
+
+        // Compare the length before reading, so a wrong multi-gigabyte file
+        // is not read in full only to be rejected.
+        let on_disk = fs::metadata(&weights_file).map_err(|source| {
+            if source.kind() == io::ErrorKind::NotFound {
+                CheckpointError::WeightsNotFound {
+                    path: weights_file.clone(),
+                    json: json_file.clone(),
+                    dir: dir.to_path_buf(),
+                }
+            } else {
+                CheckpointError::Io {
+                    path: weights_file.clone(),
+                    op: "stat",
+                    source,
+                }
+            }
+        })?;
+        let bytes_mismatch = |file_has: u64| CheckpointError::Mismatch {
+            weights: weights_file.clone(),
+            json: json_file.clone(),
+            what: "bytes",
+            json_says: header.bytes.to_string(),
+            file_has: file_has.to_string(),
+        };
+        if on_disk.len() != header.bytes {
+            return Err(bytes_mismatch(on_disk.len()));
+        }
+        let bytes = fs::read(&weights_file).map_err(|source| CheckpointError::Io {
+            path: weights_file.clone(),
+            op: "read",
+            source,
+        })?;
+        // Checked again: the file may have been replaced since the stat.
+        if bytes.len() as u64 != header.bytes {
+            return Err(bytes_mismatch(bytes.len() as u64));
+        }
+        let checksum = checksum_string(&bytes);
+        if checksum != header.checksum {
+            return Err(CheckpointError::Mismatch {
+                weights: weights_file,
+                json: json_file,
+                what: "checksum",
+                json_says: header.checksum,
+                file_has: checksum,
+            });
+        }
+
+        let tensors = parse_weights(&bytes, &weights_file)?;
+        for (name, (dtype, shape)) in &header.tensors {
+            let stored = tensors.get(name).map(|t| (t.data.dtype_name(), &t.shape));
+            if stored != Some((dtype.as_str(), shape)) {
+                return Err(CheckpointError::TensorListMismatch {
+                    json: json_file,
+                    weights: weights_file,
+                    name: name.clone(),
+                    listed: describe(dtype, shape),
+                    stored: stored
+                        .map_or_else(|| "no such tensor".to_string(), |(d, s)| describe(d, s)),
+                });
+            }
+        }
+        if let Some((name, t)) = tensors
+            .iter()
+            .find(|(name, _)| !header.tensors.contains_key(*name))
+        {
+            return Err(CheckpointError::TensorListMismatch {
+                json: json_file,
+                weights: weights_file,
+                name: name.clone(),
+                listed: "no such tensor".to_string(),
+                stored: describe(t.data.dtype_name(), &t.shape),
+            });
+        }
+
+        Ok(Checkpoint {
+            meta: header.meta,
+            tensors,
+        })
+    }
+
+    /// The tensor called `name`.
+    pub fn tensor(&self, name: &str) -> Result<&Tensor, CheckpointError> {
+        self.tensors
+            .get(name)
+            .ok_or_else(|| CheckpointError::TensorMissing {
+                name: name.to_string(),
+            })
+    }
+
+    /// The F32 tensor `name`, which must hold exactly `expected_len` values.
+    pub fn f32(&self, name: &str, expected_len: usize) -> Result<&[f32], CheckpointError> {
+        match &self.tensor(name)?.data {
+            TensorData::F32(v) => check_len(name, v, expected_len),
+            other => Err(CheckpointError::WrongDtype {
+                name: name.to_string(),
+                expected: "F32",
+                found: other.dtype_name(),
+            }),
+        }
+    }
+
+    /// The U32 tensor `name`, which must hold exactly `expected_len` values.
+    pub fn u32(&self, name: &str, expected_len: usize) -> Result<&[u32], CheckpointError> {
+        match &self.tensor(name)?.data {
+            TensorData::U32(v) => check_len(name, v, expected_len),
+            other => Err(CheckpointError::WrongDtype {
+                name: name.to_string(),
+                expected: "U32",
+                found: other.dtype_name(),
+            }),
+        }
+    }
+}
+
+fn check_len<'a, T>(name: &str, v: &'a [T], expected: usize) -> Result<&'a [T], CheckpointError> {
+    if v.len() == expected {
+        Ok(v)
+    } else {
+        Err(CheckpointError::WrongLength {
+            name: name.to_string(),
+            expected,
+            found: v.len(),
+        })
+    }
+}
+
+/// The validated content of `checkpoint.json`.
+struct Header {
+    bytes: u64,
+    checksum: String,
+    /// name -> (dtype, shape) as listed.
+    tensors: BTreeMap<String, (String, Vec<usize>)>,
+    meta: Value,
+}
+
+impl Header {
+    fn parse(doc: Value, path: &Path) -> Result<Header, CheckpointError> {
+        let bad = |field: &str, expected: &str| CheckpointError::BadField {
+            path: path.to_path_buf(),
+            field: field.to_string(),
+            expected: expected.to_string(),
+        };
+        let Value::Object(mut top) = doc else {
+            return Err(bad("(document)", "a JSON object"));
+        };
+
+        // The version first: a later layout may differ in every other field,
+        // and "wrong version" is the useful message then.
+        let version = get(&top, "format_version", "format_version", path)?;
+        if version.as_u64() != Some(u64::from(FORMAT_VERSION)) {
+            return Err(CheckpointError::FormatVersion {
+                path: path.to_path_buf(),
+                found: version.to_string(),
+                expected: FORMAT_VERSION,
+            });
+        }
+
+        let weights = get(&top, "weights", "weights", path)?
+            .as_object()
+            .ok_or_else(|| bad("weights", "an object"))?;
+        let file = get(weights, "file", "weights.file", path)?;
+        if file.as_str() != Some(WEIGHTS_FILE) {
+            return Err(bad("weights.file", &format!("\"{WEIGHTS_FILE}\"")));
+        }
+        let bytes = get(weights, "bytes", "weights.bytes", path)?
+            .as_u64()
+            .ok_or_else(|| bad("weights.bytes", "a non-negative integer"))?;
+        let checksum = get(weights, "checksum", "weights.checksum", path)?
+            .as_str()
+            .filter(|s| s.starts_with(CHECKSUM_PREFIX))
+            .ok_or_else(|| {
+                bad(
+                    "weights.checksum",
+                    &format!("a string \"{CHECKSUM_PREFIX}<16 hex digits>\""),
+                )
+            })?
+            .to_string();
+        let list = get(weights, "tensors", "weights.tensors", path)?
+            .as_array()
+            .ok_or_else(|| bad("weights.tensors", "an array"))?;
+        let mut tensors = BTreeMap::new();
+        for (i, entry) in list.iter().enumerate() {
+            let field = |key: &str| format!("weights.tensors[{i}].{key}");
+            let entry = entry
+                .as_object()
+                .ok_or_else(|| bad(&format!("weights.tensors[{i}]"), "an object"))?;
+            let name = get(entry, "name", &field("name"), path)?
+                .as_str()
+                .ok_or_else(|| bad(&field("name"), "a string"))?;
+            let dtype = get(entry, "dtype", &field("dtype"), path)?
+                .as_str()
+                .ok_or_else(|| bad(&field("dtype"), "a string"))?;
+            let shape = get(entry, "shape", &field("shape"), path)?
+                .as_array()
+                .and_then(|dims| {
+                    dims.iter()
+                        .map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok()))
+                        .collect::<Option<Vec<usize>>>()
+                })
+                .ok_or_else(|| bad(&field("shape"), "an array of non-negative integers"))?;
+            if tensors
+                .insert(name.to_string(), (dtype.to_string(), shape))
+                .is_some()
+            {
+                return Err(bad(
+                    &field("name"),
+                    &format!("unique, but `{name}` is listed twice"),
+                ));
+            }
+        }
+
+        let meta = top
+            .remove("meta")
+            .ok_or_else(|| CheckpointError::MissingField {
+                path: path.to_path_buf(),
+                field: "meta".to_string(),
+            })?;
+        Ok(Header {
+            bytes,
+            checksum,
+            tensors,
+            meta,
+        })
+    }
+}
+
+fn get<'a>(
+    obj: &'a Map<String, Value>,
+    key: &str,
+    field: &str,
+    path: &Path,
+) -> Result<&'a Value, CheckpointError> {
+    obj.get(key).ok_or_else(|| CheckpointError::MissingField {
+        path: path.to_path_buf(),
+        field: field.to_string(),
+    })
+}
+
+/// Decodes a safetensors buffer into F32/U32 tensors; any other dtype is an
+/// error. Separate from `load` so it can be fed damaged bytes directly,
+/// past the checksum.
+fn parse_weights(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, Tensor>, CheckpointError> {
+    let file = SafeTensors::deserialize(bytes).map_err(|source| CheckpointError::Safetensors {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut tensors = BTreeMap::new();
+    for (name, view) in file.iter() {
+        // `deserialize` has checked that every tensor's byte range is
+        // exactly product(shape) * 4 bytes and lies inside the buffer, so
+        // `chunks_exact(4)` leaves no remainder and yields product(shape)
+        // values.
+        let raw = view.data();
+        let data = match view.dtype() {
+            Dtype::F32 => TensorData::F32(
+                raw.chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+            ),
+            Dtype::U32 => TensorData::U32(
+                raw.chunks_exact(4)
+                    .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+            ),
+            other => {
+                return Err(CheckpointError::UnsupportedDtype {
+                    path: path.to_path_buf(),
+                    name: name.to_string(),
+                    dtype: other.to_string(),
+                })
+            }
+        };
+        tensors.insert(
+            name.to_string(),
+            Tensor {
+                shape: view.shape().to_vec(),
+                data,
+            },
+        );
+    }
+    Ok(tensors)
+}
+
+/// Distinguishes temp files of saves running at once in one process.
+static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A complete, fsynced copy of a file's new content next to it, renamed
+/// over it by `commit`; removed again if dropped uncommitted (a failed
+/// save leaves no temp file behind).
+struct Staged {
+    temp: PathBuf,
+    dest: PathBuf,
+    committed: bool,
+}
+
+impl Staged {
+    fn write(dest: &Path, bytes: &[u8]) -> Result<Staged, CheckpointError> {
+        let dir = dest.parent().unwrap_or(Path::new("."));
+        let file_name = dest
+            .file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default();
+        // pid + counter are unique among live savers; the clock makes a
+        // collision with a stale file from a crashed process of the same pid
+        // unlikely, and `create_new` turns a collision into an error, never
+        // into writing over someone else's file.
+        let nanos = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.subsec_nanos());
+        let temp = dir.join(format!(
+            ".{file_name}.tmp-{}-{}-{nanos}",
+            std::process::id(),
+            TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
+        ));
+        let io_err = |op: &'static str| {
+            let path = temp.clone();
+            move |source| CheckpointError::Io { path, op, source }
+        };
+        let mut file = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&temp)
+            .map_err(io_err("create"))?;
+        let staged = Staged {
+            temp: temp.clone(),
+            dest: dest.to_path_buf(),
+            committed: false,
+        };
+        file.write_all(bytes).map_err(io_err("write"))?;
+        file.sync_all().map_err(io_err("fsync"))?;
+        Ok(staged)
+    }
+
+    fn commit(mut self) -> Result<(), CheckpointError> {
+        fs::rename(&self.temp, &self.dest).map_err(|source| CheckpointError::Io {
+            path: self.dest.clone(),
+            op: "replace it with the new temp file",
+            source,
+        })?;
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        if !self.committed {
+            // Best effort: the save already reports its own error.
+            let _ = fs::remove_file(&self.temp);
+        }
+    }
+}
+
+/// Makes the renames durable: on POSIX a rename is recorded in the folder,
+/// which needs its own fsync (rename(2), fsync(2) "Notes").
+#[cfg(unix)]
+fn sync_dir(dir: &Path) -> Result<(), CheckpointError> {
+    let io_err = |op| {
+        move |source| CheckpointError::Io {
+            path: dir.to_path_buf(),
+            op,
+            source,
+        }
+    };
+    fs::File::open(dir)
+        .map_err(io_err("open the folder to fsync it"))?
+        .sync_all()
+        .map_err(io_err("fsync the folder"))
+}
+
+/// Elsewhere (Windows) a folder cannot be opened and fsynced like a file:
+/// the renames stay atomic, only their durability across a power cut is
+/// left to the file system.
+#[cfg(not(unix))]
+fn sync_dir(_dir: &Path) -> Result<(), CheckpointError> {
+    Ok(())
+}

@@ -1,0 +1,440 @@
+//! A whole run, as `yamata train` / `eval` / `demo` do it: load the data,
+//! train within a budget while recording the PSNR-vs-seconds curve, save
+//! checkpoints, evaluate a split and write `metrics.json` and the renders.
+//! The CLI adds the progress bar; tests call this directly.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::Serialize;
+use yamata_compute::Device;
+
+use crate::checkpoint::{self, Checkpoint};
+use crate::dataset::{self, Background, Dataset, LoadOptions, Split};
+use crate::eval::{self, CurvePoint};
+use crate::march::{RaySource, Views};
+use crate::model::network::NetworkConfig;
+use crate::train::state::{RunInfo, RunMeta};
+use crate::train::{Field, StepStats, TrainError, TrainSettings, Trainer};
+
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error(transparent)]
+    Dataset(#[from] dataset::DatasetError),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error(transparent)]
+    Device(#[from] yamata_compute::Error),
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error(transparent)]
+    Output(#[from] eval::OutputError),
+    #[error(transparent)]
+    Metrics(#[from] eval::MetricsError),
+    #[error("{}: {msg}", path.display())]
+    File { path: PathBuf, msg: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+pub type Result<T> = std::result::Result<T, JobError>;
+
+/// NeRF-synthetic (`transforms_{train,val,test}.json`) or instant-ngp
+/// (`transforms.json`, split by holding out every 8th frame).
+pub fn load_split(data: &Path, split: Split, downscale: u32) -> Result<Dataset> {
+    let opts = LoadOptions { downscale };
+    if data.join("transforms_train.json").is_file() {
+        return Ok(dataset::load_blender(data, split, opts)?);
+    }
+    let ngp = if data.is_file() { data.to_path_buf() } else { data.join("transforms.json") };
+    if ngp.is_file() {
+        return Ok(dataset::load_ngp(&ngp, split, dataset::NgpSplit::EveryNth(8), opts)?);
+    }
+    Err(JobError::File {
+        path: data.to_path_buf(),
+        msg: "no transforms_train.json (NeRF-synthetic) or transforms.json (instant-ngp) here".into(),
+    })
+}
+
+/// When training stops.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Budget {
+    Steps(u64),
+    /// Wall-clock training seconds (curve evaluations excluded).
+    Seconds(f64),
+}
+
+impl Budget {
+    fn progress(&self, step: u64, seconds: f64) -> f64 {
+        match *self {
+            Budget::Steps(n) => step as f64 / n.max(1) as f64,
+            Budget::Seconds(s) => seconds / s.max(1e-9),
+        }
+    }
+    fn done(&self, step: u64, seconds: f64) -> bool {
+        self.progress(step, seconds) >= 1.0
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct TrainJob {
+    pub data: PathBuf,
+    pub out: PathBuf,
+    pub budget: Budget,
+    pub settings: TrainSettings,
+    /// `None`: instant-ngp's network for the scene's `aabb_scale`.
+    pub network: Option<NetworkConfig>,
+    pub downscale: u32,
+    pub eval_split: Split,
+    pub eval_background: Background,
+    /// Test images evaluated at the end (`None`: all).
+    pub eval_views: Option<usize>,
+    /// Steps between checkpoints (`None`: only at the end).
+    pub checkpoint_every: Option<u64>,
+    /// Curve points in the budget (about; at least every 10 steps apart).
+    pub curve_points: u32,
+    /// Test rays per curve point.
+    pub curve_rays: u32,
+    pub resume: bool,
+    pub backend: String,
+    pub device: String,
+}
+
+/// `metrics.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Metrics {
+    pub backend: String,
+    pub device: String,
+    pub data: String,
+    pub split: String,
+    pub background: String,
+    pub steps: u64,
+    pub train_seconds: f64,
+    pub psnr: f64,
+    pub ssim: f64,
+    pub eval_views: usize,
+    pub width: u32,
+    pub height: u32,
+    /// Mean compacted samples per ray over training.
+    pub samples_per_ray: f64,
+    /// Training rays per second (the budget's wall clock).
+    pub rays_per_second: f64,
+    pub samples_per_second: f64,
+    /// Samples per ray when rendering the evaluation views.
+    pub eval_samples_per_ray: f64,
+    pub eval_seconds: f64,
+    pub occupancy: bool,
+    pub occupied_fraction: Option<f64>,
+    pub early_stop: bool,
+    pub batch_samples: u32,
+    pub final_loss: f32,
+    /// Seconds at which the curve first reached 20, 25 and 28 dB.
+    pub crossings: Vec<(f64, Option<f64>)>,
+    pub curve: Vec<CurvePoint>,
+    pub per_view_psnr: Vec<f64>,
+}
+
+/// Progress reported to the caller (the CLI's bar).
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    pub stats: StepStats,
+    pub seconds: f64,
+    /// Last curve PSNR (test pixels).
+    pub psnr: Option<f64>,
+    pub rays_per_second: f64,
+    pub fraction: f64,
+}
+
+/// The curve's fixed test pixels: one seed for the whole run.
+const CURVE_SEED: u32 = 0x00c0_ffee;
+/// The marks the curve reports crossings of.
+pub const CURVE_MARKS_DB: [f64; 3] = [20.0, 25.0, 28.0];
+
+fn curve_psnr(field: &Field, test: &Views, rays: u32, background: [f32; 3]) -> Result<f64> {
+    let r = field.render(test, RaySource::Random { seed: CURVE_SEED }, background, rays, true)?;
+    Ok(eval::psnr(&r.rgb, &r.target)?)
+}
+
+fn background_color(b: Background) -> Result<[f32; 3]> {
+    b.color().ok_or_else(|| JobError::Invalid("evaluation needs a fixed background (white or black), not random".into()))
+}
+
+/// Train, then evaluate and write everything into `job.out`.
+pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&Progress)) -> Result<Metrics> {
+    let train = load_split(&job.data, Split::Train, job.downscale)?;
+    let test = load_split(&job.data, job.eval_split, job.downscale)?;
+    let eval_bg = background_color(job.eval_background)?;
+    std::fs::create_dir_all(&job.out).map_err(|e| JobError::File { path: job.out.clone(), msg: e.to_string() })?;
+
+    let (mut trainer, mut info) = if job.resume {
+        let ckpt = Checkpoint::load(&job.out)?;
+        let (t, meta) = Trainer::resume(device.clone(), &train, &ckpt)?;
+        (t, meta.run)
+    } else {
+        let config = job.network.clone().unwrap_or_else(|| NetworkConfig::instant_ngp(f64::from(train.aabb_scale)));
+        let t = Trainer::new(device.clone(), &train, config, job.settings.clone())?;
+        let info = RunInfo {
+            data: job.data.display().to_string(),
+            backend: job.backend.clone(),
+            device: job.device.clone(),
+            train_seconds: 0.0,
+            curve: Vec::new(),
+        };
+        (t, info)
+    };
+    let test_views = Views::upload(device.as_ref(), &test)?;
+    let curve_rays = job.curve_rays.max(1);
+
+    // Curve spacing: by time for a time budget, by steps for a step budget.
+    let every_seconds = match job.budget {
+        Budget::Seconds(s) => s / f64::from(job.curve_points.max(1)),
+        Budget::Steps(_) => f64::INFINITY,
+    };
+    let every_steps = match job.budget {
+        Budget::Steps(n) => (n / u64::from(job.curve_points.max(1))).max(1),
+        Budget::Seconds(_) => u64::MAX,
+    };
+    let mut seconds = info.train_seconds;
+    let mut last_curve = (seconds, trainer.step());
+    let (mut rays, mut samples) = (0u64, 0u64);
+    let mut last: Option<StepStats> = None;
+    let mut psnr_now = info.curve.last().map(|c| c.psnr);
+    if info.curve.is_empty() {
+        let p = curve_psnr(&trainer.field, &test_views, curve_rays, eval_bg)?;
+        info.curve.push(CurvePoint { seconds, step: trainer.step(), loss: f64::NAN, psnr: p });
+    }
+    let start_seconds = seconds;
+    while !job.budget.done(trainer.step(), seconds) {
+        trainer.set_progress(job.budget.progress(trainer.step(), seconds))?;
+        let t0 = Instant::now();
+        let stats = trainer.train_step()?;
+        seconds += t0.elapsed().as_secs_f64();
+        rays += u64::from(stats.rays);
+        samples += u64::from(stats.samples);
+        last = Some(stats);
+        let step = trainer.step();
+        let due = seconds - last_curve.0 >= every_seconds || step - last_curve.1 >= every_steps || job.budget.done(step, seconds);
+        if due && step - last_curve.1 >= 1 {
+            // Not timed: the curve's seconds are training seconds only.
+            let p = curve_psnr(&trainer.field, &test_views, curve_rays, eval_bg)?;
+            info.curve.push(CurvePoint { seconds, step, loss: f64::from(stats.loss), psnr: p });
+            psnr_now = Some(p);
+            last_curve = (seconds, step);
+        }
+        if let Some(every) = job.checkpoint_every {
+            if step % every.max(1) == 0 {
+                info.train_seconds = seconds;
+                trainer.save(&job.out, info.clone())?;
+            }
+        }
+        let run = (seconds - start_seconds).max(1e-9);
+        progress(&Progress {
+            stats,
+            seconds,
+            psnr: psnr_now,
+            rays_per_second: rays as f64 / run,
+            fraction: job.budget.progress(step, seconds).min(1.0),
+        });
+    }
+    info.train_seconds = seconds;
+    trainer.save(&job.out, info.clone())?;
+    let run = (seconds - start_seconds).max(1e-9);
+    let occupied = match &trainer.field.grid {
+        Some(g) => Some(g.occupied_fraction(device.as_ref())?),
+        None => None,
+    };
+    let eval = evaluate(&trainer.field, &test, job.eval_views, eval_bg, &job.out)?;
+    let metrics = Metrics {
+        backend: info.backend.clone(),
+        device: info.device.clone(),
+        data: info.data.clone(),
+        split: job.eval_split.name().into(),
+        background: job.eval_background.name().into(),
+        steps: trainer.step(),
+        train_seconds: seconds,
+        psnr: eval.psnr,
+        ssim: eval.ssim,
+        eval_views: eval.per_view.len(),
+        width: test.width,
+        height: test.height,
+        samples_per_ray: samples as f64 / rays.max(1) as f64,
+        rays_per_second: rays as f64 / run,
+        samples_per_second: samples as f64 / run,
+        eval_samples_per_ray: eval.samples_per_ray,
+        eval_seconds: eval.seconds,
+        occupancy: trainer.settings.occupancy.is_some(),
+        occupied_fraction: occupied,
+        early_stop: trainer.settings.early_stop,
+        batch_samples: trainer.settings.batch_samples,
+        final_loss: last.map_or(f32::NAN, |s| s.loss),
+        crossings: CURVE_MARKS_DB.iter().map(|&db| (db, eval::crossing_seconds(&info.curve, db))).collect(),
+        curve: info.curve.clone(),
+        per_view_psnr: eval.per_view,
+    };
+    write_json(&job.out.join("metrics.json"), &metrics)?;
+    eval::plot_psnr_curve(
+        &job.out.join("psnr.svg"),
+        &format!("test PSNR vs training time ({}, {})", metrics.backend, metrics.background),
+        &[(metrics.backend.clone(), metrics.curve.clone())],
+        &CURVE_MARKS_DB,
+    )?;
+    Ok(metrics)
+}
+
+/// What evaluating a split gave.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    pub psnr: f64,
+    pub ssim: f64,
+    pub per_view: Vec<f64>,
+    pub samples_per_ray: f64,
+    pub seconds: f64,
+}
+
+/// Render `views` of `split` (all, or the first `limit`), write
+/// `OUT/test/NNN.png` (prediction | ground truth), `NNN_depth.png` and
+/// `NNN_opacity.png`; PSNR is over all pixels of all views (mean squared
+/// error pooled, as nerfstudio), SSIM the mean over views.
+pub fn evaluate(field: &Field, split: &Dataset, limit: Option<usize>, background: [f32; 3], out: &Path) -> Result<Evaluation> {
+    let t0 = Instant::now();
+    let views = Views::upload(field.device.as_ref(), split)?;
+    let n = limit.unwrap_or(split.images.len()).min(split.images.len());
+    if n == 0 {
+        return Err(JobError::Invalid("the evaluation split has no images".into()));
+    }
+    let dir = out.join("test");
+    std::fs::create_dir_all(&dir).map_err(|e| JobError::File { path: dir.clone(), msg: e.to_string() })?;
+    let (w, h) = (split.width, split.height);
+    let (mut se, mut count, mut ssim_sum, mut rays, mut samples) = (0f64, 0usize, 0f64, 0u64, 0u64);
+    let mut per_view = Vec::with_capacity(n);
+    for i in 0..n {
+        let r = field.render_image(&views, i as u32, background, true)?;
+        let mse = eval::mse(&r.rgb, &r.target)?;
+        se += mse * r.rgb.len() as f64;
+        count += r.rgb.len();
+        per_view.push(eval::psnr_from_mse(mse));
+        ssim_sum += eval::ssim(&r.rgb, &r.target, w as usize, h as usize)?;
+        rays += r.rays() as u64;
+        samples += r.samples;
+        let (strip, sw) = eval::side_by_side(&r.rgb, &r.target, w, h)?;
+        eval::save_png(&dir.join(format!("{i:03}.png")), sw, h, &strip)?;
+        let (near, far) = depth_range(&r.depth, &r.opacity);
+        eval::save_png(&dir.join(format!("{i:03}_depth.png")), w, h, &eval::depth_image(&r.depth, &r.opacity, near, far)?)?;
+        eval::save_png(&dir.join(format!("{i:03}_opacity.png")), w, h, &eval::opacity_image(&r.opacity))?;
+    }
+    Ok(Evaluation {
+        psnr: eval::psnr_from_mse(se / count.max(1) as f64),
+        ssim: ssim_sum / n as f64,
+        per_view,
+        samples_per_ray: samples as f64 / rays.max(1) as f64,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The depth range of the opaque pixels (for the colormap).
+fn depth_range(depth: &[f32], opacity: &[f32]) -> (f32, f32) {
+    let mut lo = f32::INFINITY;
+    let mut hi = f32::NEG_INFINITY;
+    for (&d, &a) in depth.iter().zip(opacity) {
+        if a > 0.5 && d.is_finite() && a > 0.0 {
+            let d = d / a;
+            lo = lo.min(d);
+            hi = hi.max(d);
+        }
+    }
+    if lo < hi {
+        (lo, hi)
+    } else {
+        (0.0, 1.0)
+    }
+}
+
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| JobError::File { path: path.into(), msg: e.to_string() })?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text + "\n")
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| JobError::File { path: path.into(), msg: e.to_string() })
+}
+
+/// Load a saved run for `eval` / `render`.
+pub fn load_field(device: Arc<dyn Device>, out: &Path) -> Result<(Field, RunMeta)> {
+    let ckpt = Checkpoint::load(out)?;
+    Ok(Field::from_checkpoint(device, &ckpt)?)
+}
+
+/// `n` cameras on a circle around the scene: centered on the box, at the
+/// training cameras' mean distance and elevation, around their mean up
+/// vector (+z for NeRF-synthetic), with the first training camera's
+/// intrinsics and image size.
+pub fn orbit_cameras(train: &Dataset, scene: &crate::march::SceneBox, n: usize) -> Vec<dataset::Camera> {
+    use glam::Vec3;
+    let center = Vec3::from(scene.min).lerp(Vec3::from(scene.max), 0.5);
+    let count = train.cameras.len().max(1) as f32;
+    let mut up = Vec3::ZERO;
+    let mut radius = 0.0;
+    let mut height = 0.0;
+    let pos = |c: &dataset::Camera| Vec3::new(c.c2w[0][3], c.c2w[1][3], c.c2w[2][3]);
+    for c in &train.cameras {
+        up += Vec3::new(c.c2w[0][1], c.c2w[1][1], c.c2w[2][1]);
+    }
+    let up = up.try_normalize().unwrap_or(Vec3::Z);
+    for c in &train.cameras {
+        let d = pos(c) - center;
+        height += d.dot(up) / count;
+        radius += (d - d.dot(up) * up).length() / count;
+    }
+    // A basis of the orbit's plane.
+    let a = up.any_orthonormal_vector();
+    let b = up.cross(a);
+    let template = train.cameras.first().copied();
+    (0..n)
+        .map(|i| {
+            let phi = std::f32::consts::TAU * i as f32 / n.max(1) as f32;
+            let eye = center + up * height + (a * phi.cos() + b * phi.sin()) * radius;
+            // OpenGL camera: looks down -z, so z points from the center to the eye.
+            let z = (eye - center).try_normalize().unwrap_or(Vec3::Z);
+            let x = up.cross(z).try_normalize().unwrap_or(a);
+            let y = z.cross(x);
+            let c2w = [[x.x, y.x, z.x, eye.x], [x.y, y.y, z.y, eye.y], [x.z, y.z, z.z, eye.z]];
+            match template {
+                Some(t) => dataset::Camera { c2w, ..t },
+                None => dataset::Camera {
+                    c2w,
+                    fx: train.width as f32,
+                    fy: train.width as f32,
+                    cx: train.width as f32 * 0.5,
+                    cy: train.height as f32 * 0.5,
+                    distortion: dataset::Distortion::default(),
+                },
+            }
+        })
+        .collect()
+}
+
+/// Render `cameras` (`width x height`) to `dir/frame_NNN.png` and
+/// `dir/orbit.gif`; returns the frames' mean samples per ray.
+pub fn render_path(
+    field: &Field,
+    cameras: &[dataset::Camera],
+    width: u32,
+    height: u32,
+    background: [f32; 3],
+    dir: &Path,
+    gif_name: &str,
+) -> Result<f64> {
+    std::fs::create_dir_all(dir).map_err(|e| JobError::File { path: dir.into(), msg: e.to_string() })?;
+    let views = Views::cameras_only(field.device.as_ref(), cameras, width, height)?;
+    let mut frames = Vec::with_capacity(cameras.len());
+    let (mut rays, mut samples) = (0u64, 0u64);
+    for i in 0..cameras.len() {
+        let r = field.render_image(&views, i as u32, background, true)?;
+        eval::save_png(&dir.join(format!("frame_{i:03}.png")), width, height, &r.rgb)?;
+        rays += r.rays() as u64;
+        samples += r.samples;
+        frames.push(r.rgb);
+    }
+    eval::save_gif(&dir.join(gif_name), width, height, &frames, 80)?;
+    Ok(samples as f64 / rays.max(1) as f64)
+}

@@ -1,0 +1,253 @@
+//! `march_count` / `march_write` / `pack_samples` / `unpack_grads` of
+//! `kernels/ray_march.wgsl`: the occupancy-grid march and the stream
+//! compaction that hands only the surviving samples to the network
+//! (instant-ngp appendix E.1). Count pass -> exclusive scan of the counts
+//! (`compute::ops::scan`) -> the host reads the total (4 bytes) and sizes
+//! the network's batch -> write pass at the scanned offsets.
+
+use yamata_compute::kernelgen::families::RAY_MARCH;
+use yamata_compute::ops::scan::ExclusiveScan;
+use yamata_compute::ops::volume_render::Sample;
+use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, Specialization, TypedBuffer};
+
+use super::{CountParams, MarchParams, SceneBox};
+use yamata_reference::ray_march::TruncateParams;
+
+/// How rays are marched.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MarchSettings {
+    pub scene: SceneBox,
+    /// Smallest step: instant-ngp's sqrt(3) / 1024 of the unit cube, i.e.
+    /// 1024 steps along the box's diagonal.
+    pub min_step: f32,
+    /// Largest step (cone stepping grows up to it).
+    pub max_step: f32,
+    /// dt = clamp(t cone_angle, min_step, max_step); 0: uniform steps.
+    pub cone_angle: f32,
+    /// Samples per ray at most (instant-ngp's NERF_STEPS, 1024).
+    pub max_samples: u32,
+}
+
+/// Steps along the box's diagonal at the smallest step (instant-ngp).
+pub const STEPS_PER_DIAGONAL: f32 = 1024.0;
+
+impl MarchSettings {
+    /// instant-ngp's marching for a box: uniform steps for a unit scene,
+    /// cone angle 1/256 once the box is larger than that (`aabb_scale` > 1).
+    /// `steps_per_diagonal`: instant-ngp's [`STEPS_PER_DIAGONAL`] suits
+    /// 800-pixel images; smaller images need fewer.
+    pub fn for_scene(scene: SceneBox, aabb_scale: f32, steps_per_diagonal: f32) -> Self {
+        let min_step = scene.diagonal() / (steps_per_diagonal.max(1.0) * aabb_scale.max(1.0));
+        Self {
+            scene,
+            min_step,
+            max_step: min_step * aabb_scale.max(1.0) * 16.0,
+            cone_angle: if aabb_scale > 1.0 { 1.0 / 256.0 } else { 0.0 },
+            max_samples: 1024,
+        }
+    }
+
+    fn params(&self, n_rays: u32, capacity: u32, grid_res: u32, jitter: Option<u32>) -> MarchParams {
+        let s = &self.scene;
+        MarchParams {
+            n_rays,
+            max_samples: self.max_samples,
+            capacity,
+            grid_res,
+            aabb_min_x: s.min[0],
+            aabb_min_y: s.min[1],
+            aabb_min_z: s.min[2],
+            min_step: self.min_step,
+            aabb_max_x: s.max[0],
+            aabb_max_y: s.max[1],
+            aabb_max_z: s.max[2],
+            max_step: self.max_step,
+            cone_angle: self.cone_angle,
+            jitter: u32::from(jitter.is_some()),
+            seed: jitter.unwrap_or(0),
+            pad: 0,
+        }
+    }
+}
+
+/// The grid the march consults: its bitfield and cells per axis, or none.
+#[derive(Clone, Copy)]
+pub struct GridView<'a> {
+    pub bits: &'a Buffer,
+    /// 0: no grid (every step is a sample).
+    pub res: u32,
+}
+
+/// The march's scratch and outputs for up to `max_rays` rays and
+/// `max_samples` compacted samples.
+pub struct Marcher {
+    count: Kernel,
+    write: Kernel,
+    pack: Kernel,
+    unpack: Kernel,
+    truncate: Kernel,
+    scan: ExclusiveScan,
+    max_rays: u32,
+    max_samples: u32,
+    pub counts: TypedBuffer<u32>,
+    pub offsets: TypedBuffer<u32>,
+    /// (first, count) per ray: the compositor's `rays`.
+    pub ranges: TypedBuffer<u32>,
+    /// xyz per sample in the box's unit cube (the hash grid's input).
+    pub positions: TypedBuffer<f32>,
+    /// Unit view direction per sample (the SH encoding's input).
+    pub directions: TypedBuffer<f32>,
+    pub samples: TypedBuffer<Sample>,
+}
+
+/// What the count pass found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Marched {
+    pub n_rays: u32,
+    /// Samples the rays want.
+    pub wanted: u32,
+    /// Samples written (wanted, capped at the capacity).
+    pub samples: u32,
+}
+
+impl Marcher {
+    pub fn new(device: &dyn Device, max_rays: u32, max_samples: u32) -> Result<Self> {
+        let k = |e: &str| device.kernel(&RAY_MARCH, e, &Specialization::new());
+        let (r, s) = (max_rays.max(1) as usize, max_samples.max(1) as usize);
+        Ok(Self {
+            count: k("march_count")?,
+            write: k("march_write")?,
+            pack: k("pack_samples")?,
+            unpack: k("unpack_grads")?,
+            truncate: k("truncate_rays")?,
+            scan: ExclusiveScan::new(device, max_rays + 1)?,
+            max_rays,
+            max_samples,
+            counts: TypedBuffer::zeroed(device, r + 1)?,
+            offsets: TypedBuffer::zeroed(device, r + 1)?,
+            ranges: TypedBuffer::zeroed(device, 2 * r)?,
+            positions: TypedBuffer::zeroed(device, 3 * s)?,
+            directions: TypedBuffer::zeroed(device, 3 * s)?,
+            samples: TypedBuffer::zeroed(device, s)?,
+        })
+    }
+
+    pub fn max_rays(&self) -> u32 {
+        self.max_rays
+    }
+    pub fn max_samples(&self) -> u32 {
+        self.max_samples
+    }
+
+    fn check(&self, n_rays: u32) -> Result<()> {
+        if n_rays > self.max_rays {
+            return Err(Error::InvalidLaunch {
+                kernel: "ray_march::march_count".into(),
+                reason: format!("{n_rays} rays, the marcher was built for {}", self.max_rays),
+            });
+        }
+        Ok(())
+    }
+
+    /// Count pass and scan: afterwards `offsets[n_rays]` is the total.
+    /// `jitter`: the per-step seed of the first sample's offset (training).
+    pub fn record_count<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        rays: &'a Buffer,
+        grid: GridView<'a>,
+        settings: &MarchSettings,
+        n_rays: u32,
+        jitter: Option<u32>,
+    ) -> Result<()> {
+        self.check(n_rays)?;
+        let p = settings.params(n_rays, self.max_samples, grid.res, jitter);
+        // counts[n_rays] stays 0, so the scan's last element is the total.
+        rec.fill(self.counts.buffer(), 0);
+        rec.dispatch_items(device, &self.count, &[rays, grid.bits, self.counts.buffer()], &p, u64::from(n_rays));
+        self.scan.record(rec, self.counts.buffer(), self.offsets.buffer(), n_rays + 1)
+    }
+
+    /// Reads the count pass's total (one u32: the only read of a step
+    /// besides the loss).
+    pub fn read_total(&self, device: &dyn Device, n_rays: u32) -> Result<Marched> {
+        let mut bytes = [0u8; 4];
+        device.read(self.offsets.buffer(), 4 * u64::from(n_rays), &mut bytes)?;
+        let wanted = u32::from_le_bytes(bytes);
+        Ok(Marched { n_rays, wanted, samples: wanted.min(self.max_samples) })
+    }
+
+    /// Write pass: positions, directions, samples (delta, t) and ranges.
+    /// Must see the same rays, grid, settings and jitter as the count pass.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_write<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        rays: &'a Buffer,
+        grid: GridView<'a>,
+        settings: &MarchSettings,
+        n_rays: u32,
+        jitter: Option<u32>,
+    ) -> Result<()> {
+        self.check(n_rays)?;
+        let p = settings.params(n_rays, self.max_samples, grid.res, jitter);
+        rec.dispatch_items(
+            device,
+            &self.write,
+            &[
+                rays,
+                grid.bits,
+                self.offsets.buffer(),
+                self.ranges.buffer(),
+                self.positions.buffer(),
+                self.directions.buffer(),
+                self.samples.buffer(),
+            ],
+            &p,
+            u64::from(n_rays),
+        );
+        Ok(())
+    }
+
+    /// samples[i].(sigma, rgb) = the network's outputs, for i < n.
+    pub fn record_pack<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, sigma: &'a Buffer, rgb: &'a Buffer, n: u32) {
+        rec.dispatch_items(device, &self.pack, &[sigma, rgb, self.samples.buffer()], &CountParams { n }, u64::from(n));
+    }
+
+    /// Pull each ray's far end in to where its transmittance, from the
+    /// density `sigma` of the last written samples, drops below
+    /// `min_transmittance` (`truncate_rays`): a second march then emits no
+    /// occluded samples.
+    pub fn record_truncate<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        rays: &'a Buffer,
+        sigma: &'a Buffer,
+        n_rays: u32,
+        min_transmittance: f32,
+    ) {
+        rec.dispatch_items(
+            device,
+            &self.truncate,
+            &[self.ranges.buffer(), self.samples.buffer(), sigma, rays],
+            &TruncateParams { n_rays, min_transmittance },
+            u64::from(n_rays),
+        );
+    }
+
+    /// The compositor's (dsigma, drgb) per sample -> the network's layout.
+    pub fn record_unpack<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        grad_samples: &'a Buffer,
+        d_sigma: &'a Buffer,
+        d_rgb: &'a Buffer,
+        n: u32,
+    ) {
+        rec.dispatch_items(device, &self.unpack, &[grad_samples, d_sigma, d_rgb], &CountParams { n }, u64::from(n));
+    }
+}

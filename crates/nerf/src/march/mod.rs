@@ -1,0 +1,52 @@
+//! From pixels to the samples the network sees (instant-ngp, Mueller et al.
+//! 2022, section 5.3 and appendix E): rays generated on the device from
+//! packed pixel indices ([`rays`]), marched through the occupancy grid
+//! ([`occupancy`]) so empty space never reaches the network, and compacted
+//! by a prefix scan ([`marcher`]).
+
+pub mod marcher;
+pub mod occupancy;
+pub mod rays;
+
+pub use marcher::{GridView, MarchSettings, Marched, Marcher};
+pub use occupancy::{OccupancyGrid, OccupancySettings};
+pub use rays::{RayBackground, RayBuffers, RayGenerator, RaySource, Views};
+pub use yamata_reference::ray_march::{Camera as DeviceCamera, CountParams, MarchParams, Ray, RayGenParams};
+
+use crate::dataset::Dataset;
+
+/// The axis-aligned box the scene lives in, in world coordinates: the hash
+/// grid's unit cube and the occupancy grid cover exactly this box.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SceneBox {
+    pub min: [f32; 3],
+    pub max: [f32; 3],
+}
+
+impl SceneBox {
+    /// instant-ngp's box: its unit cube [0, 1]^3 grown to `aabb_scale`
+    /// around 0.5, mapped back to the dataset's world coordinates through
+    /// `ngp = world * scale + offset`. instant-ngp's loader also cycles the
+    /// axes (world x, y, z -> ngp z, x, y), so world axis 0 takes offset[2],
+    /// axis 1 offset[0], axis 2 offset[1]. NeRF-synthetic scenes use the
+    /// defaults (scale 0.33, offset 0.5): the box [-1.515, 1.515]^3.
+    pub fn of_dataset(ds: &Dataset) -> SceneBox {
+        let half = 0.5 * ds.aabb_scale;
+        let off = [ds.offset[2], ds.offset[0], ds.offset[1]];
+        let mut b = SceneBox { min: [0.0; 3], max: [0.0; 3] };
+        for a in 0..3 {
+            b.min[a] = (0.5 - half - off[a]) / ds.scale;
+            b.max[a] = (0.5 + half - off[a]) / ds.scale;
+        }
+        b
+    }
+
+    /// NDC space for forward-facing scenes: x, y in [-1, 1], z in [-1, 1].
+    pub fn ndc() -> SceneBox {
+        SceneBox { min: [-1.0; 3], max: [1.0; 3] }
+    }
+
+    pub fn diagonal(&self) -> f32 {
+        (0..3).map(|a| (self.max[a] - self.min[a]).powi(2)).sum::<f32>().sqrt()
+    }
+}

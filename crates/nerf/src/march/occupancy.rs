@@ -1,0 +1,187 @@
+//! The occupancy grid (instant-ngp appendix E.2): a `res`^3 density grid
+//! over the scene box and its bitfield, updated on the device every few
+//! steps from the density network: see `kernels/occupancy.wgsl`.
+
+use yamata_compute::kernelgen::families::OCCUPANCY;
+use yamata_compute::ops::reduce::Sum;
+use yamata_compute::{Device, Kernel, Recording, Result, Specialization, TypedBuffer};
+
+pub use yamata_reference::occupancy::GridParams;
+
+use super::marcher::GridView;
+use crate::model::network::{NerfNetwork, NetworkError};
+
+/// The update schedule and rule (DESIGN.md section 5).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OccupancySettings {
+    /// Cells per axis.
+    pub res: u32,
+    /// Steps between updates.
+    pub update_every: u32,
+    /// Before this step every update visits all cells; afterwards 1/4 of
+    /// the cells uniformly and 1/4 among the occupied ones.
+    pub warmup_steps: u32,
+    /// grid = max(decay grid, new).
+    pub decay: f32,
+    /// Occupied iff grid > min(threshold, mean grid).
+    pub threshold: f32,
+}
+
+impl Default for OccupancySettings {
+    fn default() -> Self {
+        Self { res: 128, update_every: 16, warmup_steps: 256, decay: 0.95, threshold: 0.01 }
+    }
+}
+
+pub struct OccupancyGrid {
+    settings: OccupancySettings,
+    sample: Kernel,
+    splat: Kernel,
+    decay: Kernel,
+    bitfield: Kernel,
+    sum: Sum,
+    /// Cells evaluated per network batch.
+    chunk: u32,
+    /// One bit per cell, cell = x + res (y + res z).
+    pub bits: TypedBuffer<u32>,
+    /// Optical thickness of a minimal step per cell (decayed maximum).
+    pub density: TypedBuffer<f32>,
+    tmp: TypedBuffer<u32>,
+    cells: TypedBuffer<u32>,
+    positions: TypedBuffer<f32>,
+    sigma: TypedBuffer<f32>,
+    total: TypedBuffer<f32>,
+    /// Updates so far (seeds each update's draws).
+    updates: std::cell::Cell<u64>,
+}
+
+impl OccupancyGrid {
+    /// A grid with every cell occupied (nothing is known yet) and zero
+    /// density; `chunk` cells go through the network at a time (at most
+    /// the network's batch).
+    pub fn new(device: &dyn Device, settings: OccupancySettings, chunk: u32) -> Result<Self> {
+        let k = |e: &str| device.kernel(&OCCUPANCY, e, &Specialization::new());
+        let n_cells = (settings.res as usize).pow(3);
+        let words = n_cells.div_ceil(32);
+        let chunk = chunk.max(32);
+        let c = chunk as usize;
+        Ok(Self {
+            settings,
+            sample: k("sample_cells")?,
+            splat: k("splat_max")?,
+            decay: k("decay")?,
+            bitfield: k("bitfield")?,
+            sum: Sum::new(device)?,
+            chunk,
+            bits: TypedBuffer::from_slice(device, &vec![u32::MAX; words])?,
+            density: TypedBuffer::zeroed(device, n_cells)?,
+            tmp: TypedBuffer::zeroed(device, n_cells)?,
+            cells: TypedBuffer::zeroed(device, c)?,
+            positions: TypedBuffer::zeroed(device, 3 * c)?,
+            sigma: TypedBuffer::zeroed(device, c)?,
+            total: TypedBuffer::zeroed(device, 1)?,
+            updates: std::cell::Cell::new(0),
+        })
+    }
+
+    pub fn settings(&self) -> &OccupancySettings {
+        &self.settings
+    }
+
+    pub fn n_cells(&self) -> u32 {
+        self.settings.res.pow(3)
+    }
+
+    pub fn view(&self) -> GridView<'_> {
+        GridView { bits: self.bits.buffer(), res: self.settings.res }
+    }
+
+    /// Whether step `step` updates the grid.
+    pub fn due(&self, step: u64) -> bool {
+        step % u64::from(self.settings.update_every.max(1)) == 0
+    }
+
+    /// Record one update at training step `step`, evaluating the density
+    /// network at a jittered point per chosen cell; `step_size` converts
+    /// density to optical thickness (the marcher's minimal step).
+    pub fn record_update<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        network: &'a NerfNetwork,
+        step: u64,
+        step_size: f32,
+        seed: u32,
+    ) -> std::result::Result<(), NetworkError> {
+        let s = self.settings;
+        let n_cells = self.n_cells();
+        let warmup = step < u64::from(s.warmup_steps);
+        // All cells during warm-up; afterwards half of them, half of those
+        // uniformly and half among the occupied cells.
+        let n_total = if warmup { n_cells } else { (n_cells / 2).max(2) };
+        let n_uniform_total = if warmup { n_cells } else { n_total / 2 };
+        self.updates.set(self.updates.get() + 1);
+        let update_seed = seed ^ (self.updates.get() as u32).wrapping_mul(0x9e37_79b9);
+        let this = self;
+        let mut done = 0u32;
+        while done < n_total {
+            let n = this.chunk.min(n_total - done);
+            let p = GridParams {
+                n,
+                res: s.res,
+                n_uniform: n_uniform_total.saturating_sub(done).min(n),
+                sequential: u32::from(warmup),
+                first_cell: done,
+                seed: update_seed ^ done.wrapping_mul(0x85eb_ca6b),
+                decay: s.decay,
+                threshold: s.threshold,
+                step_size,
+                ..GridParams::default()
+            };
+            rec.dispatch_items(
+                device,
+                &this.sample,
+                &[this.bits.buffer(), this.cells.buffer(), this.positions.buffer()],
+                &p,
+                u64::from(n),
+            );
+            network.record_density(rec, device, this.positions.buffer(), n, this.sigma.buffer())?;
+            rec.dispatch_items(device, &this.splat, &[this.cells.buffer(), this.sigma.buffer(), this.tmp.buffer()], &p, u64::from(n));
+            done += n;
+        }
+        let p = GridParams { n: n_cells, res: s.res, decay: s.decay, threshold: s.threshold, step_size, ..GridParams::default() };
+        rec.dispatch_items(device, &this.decay, &[this.tmp.buffer(), this.density.buffer()], &p, u64::from(n_cells));
+        rec.fill(this.total.buffer(), 0);
+        this.sum.record(rec, this.density.buffer(), this.total.buffer(), n_cells);
+        let words = n_cells.div_ceil(32);
+        let p = GridParams { n: words, ..p };
+        rec.dispatch_items(
+            device,
+            &this.bitfield,
+            &[this.density.buffer(), this.total.buffer(), this.bits.buffer()],
+            &p,
+            u64::from(words),
+        );
+        Ok(())
+    }
+
+    /// Fraction of occupied cells (reads the bitfield).
+    pub fn occupied_fraction(&self, device: &dyn Device) -> Result<f64> {
+        let bits = self.bits.read(device)?;
+        let n = self.n_cells() as usize;
+        let set: u64 = (0..n).filter(|&c| bits[c / 32] >> (c % 32) & 1 == 1).count() as u64;
+        Ok(set as f64 / n as f64)
+    }
+
+    /// Restore a saved grid (checkpoint).
+    pub fn restore(&self, device: &dyn Device, density: &[f32], bits: &[u32], updates: u64) -> Result<()> {
+        self.density.write(device, density)?;
+        self.bits.write(device, bits)?;
+        self.updates.set(updates);
+        Ok(())
+    }
+
+    pub fn updates(&self) -> u64 {
+        self.updates.get()
+    }
+}

@@ -1,0 +1,154 @@
+//! `generate_rays` of `kernels/ray_march.wgsl`: one ray per work item, from
+//! a random (training) or sequential (rendering) packed pixel index.
+
+use yamata_compute::kernelgen::families::RAY_MARCH;
+use yamata_compute::{Buffer, Device, Kernel, Recording, Result, Specialization, TypedBuffer};
+
+use super::{DeviceCamera, RayGenParams};
+use crate::dataset::{Camera, Dataset};
+
+/// One split's cameras and pixels on the device.
+pub struct Views {
+    pub cameras: TypedBuffer<DeviceCamera>,
+    /// RGBA8 per pixel (r in the low byte), image-major.
+    pub pixels: TypedBuffer<u32>,
+    pub n_images: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// The device layout of a camera.
+pub fn device_camera(c: &Camera) -> DeviceCamera {
+    DeviceCamera {
+        c2w: c.c2w,
+        intrinsics: [c.fx, c.fy, c.cx, c.cy],
+        distortion: [c.distortion.k1, c.distortion.k2, c.distortion.p1, c.distortion.p2],
+    }
+}
+
+/// Straight RGBA in [0, 1] -> RGBA8 packed as the kernel reads it.
+pub fn pack_rgba8(rgba: &[f32]) -> Vec<u32> {
+    let q = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u32;
+    rgba.chunks_exact(4).map(|p| q(p[0]) | q(p[1]) << 8 | q(p[2]) << 16 | q(p[3]) << 24).collect()
+}
+
+impl Views {
+    pub fn upload(device: &dyn Device, ds: &Dataset) -> Result<Views> {
+        let cameras: Vec<DeviceCamera> = ds.cameras.iter().map(device_camera).collect();
+        let mut pixels = Vec::with_capacity(ds.images.len() * (ds.width * ds.height) as usize);
+        for img in &ds.images {
+            pixels.extend(pack_rgba8(&img.rgba));
+        }
+        Ok(Views {
+            cameras: TypedBuffer::from_slice(device, &cameras)?,
+            pixels: TypedBuffer::from_slice(device, &pixels)?,
+            n_images: ds.images.len() as u32,
+            width: ds.width,
+            height: ds.height,
+        })
+    }
+
+    /// Cameras only (rendering a camera path: no ground truth).
+    pub fn cameras_only(device: &dyn Device, cameras: &[Camera], width: u32, height: u32) -> Result<Views> {
+        let cams: Vec<DeviceCamera> = cameras.iter().map(device_camera).collect();
+        let n = (width * height) as usize * cameras.len();
+        Ok(Views {
+            cameras: TypedBuffer::from_slice(device, &cams)?,
+            pixels: TypedBuffer::zeroed(device, n.max(1))?,
+            n_images: cameras.len() as u32,
+            width,
+            height,
+        })
+    }
+
+    pub fn pixels_per_image(&self) -> u32 {
+        self.width * self.height
+    }
+}
+
+/// Which rays to make.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RaySource {
+    /// Random pixels over all images, jittered inside the pixel; a hash of
+    /// `seed` and the ray's index picks them (a new seed each step).
+    Random { seed: u32 },
+    /// The pixels of image `image` in order, through their centers.
+    Image { image: u32 },
+}
+
+/// The background the targets are composited on (and the renderer adds).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RayBackground {
+    Fixed([f32; 3]),
+    /// A uniform random color per ray (drawn from the ray's hash).
+    Random,
+}
+
+pub struct RayGenerator {
+    kernel: Kernel,
+}
+
+/// Output buffers, one entry per ray.
+pub struct RayBuffers<'a> {
+    /// [`super::Ray`] per ray.
+    pub rays: &'a Buffer,
+    /// rgb per ray.
+    pub targets: &'a Buffer,
+    /// rgb per ray.
+    pub background: &'a Buffer,
+}
+
+impl RayGenerator {
+    pub fn new(device: &dyn Device) -> Result<Self> {
+        Ok(Self { kernel: device.kernel(&RAY_MARCH, "generate_rays", &Specialization::new())? })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub fn record<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        views: &'a Views,
+        source: RaySource,
+        background: RayBackground,
+        ndc: bool,
+        first: u32,
+        n_rays: u32,
+        out: RayBuffers<'a>,
+    ) {
+        // Rays first..first + n_rays of the source (a batch in chunks).
+        let (mode, image, seed) = match source {
+            RaySource::Random { seed } => (0, 0, seed),
+            RaySource::Image { image } => (1, image, 0),
+        };
+        let (bg_mode, bg) = match background {
+            RayBackground::Fixed(c) => (0, c),
+            RayBackground::Random => (1, [0.0; 3]),
+        };
+        let params = RayGenParams {
+            n_rays,
+            mode,
+            image,
+            first_pixel: first,
+            n_images: views.n_images,
+            width: views.width,
+            height: views.height,
+            seed,
+            bg_mode,
+            bg_r: bg[0],
+            bg_g: bg[1],
+            bg_b: bg[2],
+            ndc: u32::from(ndc),
+            near: 0.0,
+            far: 1.0e10,
+            pad: 0,
+        };
+        rec.dispatch_items(
+            device,
+            &self.kernel,
+            &[views.cameras.buffer(), views.pixels.buffer(), out.rays, out.targets, out.background],
+            &params,
+            u64::from(n_rays),
+        );
+    }
+}

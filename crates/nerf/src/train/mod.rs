@@ -1,0 +1,530 @@
+//! The training loop (instant-ngp, Mueller et al. 2022, section 5 and
+//! appendix E; DESIGN.md section 5). One step, all on the device:
+//!
+//! ```text
+//! generate_rays (random pixels over all images, random background)
+//!   -> march_count -> exclusive scan            | submit, read the total (4 bytes)
+//! march_write -> network forward -> pack_samples -> volume_render forward
+//!   -> loss (Huber / L2) -> volume_render backward -> unpack_grads
+//!   -> network backward -> Adam                 | submit, read the loss (4 bytes)
+//! every 16 steps: the occupancy grid update
+//! ```
+//!
+//! The ray count adapts so the compacted sample count hits
+//! `batch_samples` (instant-ngp's "rays per batch" from the measured
+//! samples per ray). The host only schedules: it reads two numbers a step.
+
+pub mod render;
+pub mod state;
+
+use std::sync::Arc;
+
+use yamata_compute::ops::volume_render::{RayBatch, RayResult, VolumeRender, DEFAULT_MIN_TRANSMITTANCE};
+use yamata_compute::{Device, Recording, TypedBuffer};
+
+use crate::dataset::{Background, Dataset};
+use crate::march::{
+    GridView, MarchSettings, Marcher, OccupancyGrid, OccupancySettings, RayBackground, RayBuffers, RayGenerator,
+    RaySource, SceneBox, Views,
+};
+use crate::model::adam::{Adam, AdamConfig, AdamError};
+use crate::model::loss::{Loss, LossBatch, LossConfig};
+use crate::model::network::{NerfNetwork, NetworkConfig, NetworkError};
+use yamata_reference::ray_march::pcg;
+
+/// Anything that stops training.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Device(#[from] yamata_compute::Error),
+    #[error(transparent)]
+    Network(#[from] NetworkError),
+    #[error(transparent)]
+    Adam(#[from] AdamError),
+    #[error("training settings: {0}")]
+    Settings(String),
+    #[error(transparent)]
+    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    #[error(transparent)]
+    Mlp(#[from] crate::model::mlp::MlpError),
+    #[error("training diverged at step {step}: the loss is {loss}")]
+    Diverged { step: u64, loss: f32 },
+}
+
+pub type Result<T> = std::result::Result<T, TrainError>;
+
+/// Everything that shapes a run besides the network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainSettings {
+    /// Compacted samples per step the ray count is adapted to.
+    pub batch_samples: u32,
+    /// Rays per step at most.
+    pub max_rays: u32,
+    /// `None`: march every step in the box (`--no-occupancy`).
+    pub occupancy: Option<OccupancySettings>,
+    /// Stop compositing a ray at T < 1e-4 (`--no-early-stop` turns it off).
+    pub early_stop: bool,
+    pub background: Background,
+    pub loss: LossConfig,
+    pub adam: AdamConfig,
+    pub seed: u64,
+    /// Forward-facing scene in NDC (`--ndc`).
+    pub ndc: bool,
+    /// Learning-rate decay: constant until this fraction of the run, then
+    /// exponential down to `lr_final_factor` x at the end ("late" decay,
+    /// as instant-ngp's step schedule, expressed in run fractions because a
+    /// run may be bounded by time).
+    pub lr_decay_start: f64,
+    pub lr_final_factor: f64,
+    /// Smallest march steps along the box's diagonal (instant-ngp: 1024).
+    pub steps_per_diagonal: f32,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        Self {
+            batch_samples: 1 << 16,
+            max_rays: 1 << 16,
+            occupancy: Some(OccupancySettings::default()),
+            early_stop: true,
+            background: Background::Random,
+            loss: LossConfig::Huber { delta: crate::model::loss::DEFAULT_HUBER_DELTA },
+            adam: AdamConfig::default(),
+            seed: 1337,
+            ndc: false,
+            lr_decay_start: 0.6,
+            lr_final_factor: 0.1,
+            steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
+        }
+    }
+}
+
+impl TrainSettings {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(TrainError::Settings(m));
+        if self.batch_samples < 64 {
+            return bad(format!("--batch-samples {} is below 64", self.batch_samples));
+        }
+        if self.max_rays < 1 {
+            return bad("max rays must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.lr_decay_start) || !(self.lr_final_factor > 0.0 && self.lr_final_factor <= 1.0) {
+            return bad(format!(
+                "learning-rate decay start {} / final factor {} out of range",
+                self.lr_decay_start, self.lr_final_factor
+            ));
+        }
+        if !(self.steps_per_diagonal >= 1.0 && self.steps_per_diagonal <= 65536.0) {
+            return bad(format!("--steps-per-diagonal {} is not in [1, 65536]", self.steps_per_diagonal));
+        }
+        if let Some(o) = &self.occupancy {
+            if o.res == 0 || o.res > 512 || o.update_every == 0 || !(0.0..1.0).contains(&o.decay) {
+                return bad(format!("occupancy grid settings out of range: {o:?}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The learning-rate factor at `progress` in [0, 1] of the run.
+    pub fn lr_factor(&self, progress: f64) -> f64 {
+        let p = progress.clamp(0.0, 1.0);
+        if p <= self.lr_decay_start || self.lr_decay_start >= 1.0 {
+            return 1.0;
+        }
+        let f = (p - self.lr_decay_start) / (1.0 - self.lr_decay_start);
+        self.lr_final_factor.powf(f)
+    }
+}
+
+/// One step's numbers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepStats {
+    pub step: u64,
+    pub loss: f32,
+    pub rays: u32,
+    /// Compacted samples that went through the network.
+    pub samples: u32,
+}
+
+impl StepStats {
+    pub fn samples_per_ray(&self) -> f64 {
+        f64::from(self.samples) / f64::from(self.rays.max(1))
+    }
+}
+
+/// Per-ray and per-sample buffers of a batch.
+pub(crate) struct BatchBuffers {
+    pub rays: TypedBuffer<crate::march::Ray>,
+    pub targets: TypedBuffer<f32>,
+    pub background: TypedBuffer<f32>,
+    pub sigma: TypedBuffer<f32>,
+    pub rgb: TypedBuffer<f32>,
+    pub results: TypedBuffer<RayResult>,
+}
+
+impl BatchBuffers {
+    pub fn new(device: &dyn Device, rays: u32, samples: u32) -> yamata_compute::Result<Self> {
+        let (r, s) = (rays.max(1) as usize, samples.max(1) as usize);
+        Ok(Self {
+            rays: TypedBuffer::zeroed(device, r)?,
+            targets: TypedBuffer::zeroed(device, 3 * r)?,
+            background: TypedBuffer::zeroed(device, 3 * r)?,
+            sigma: TypedBuffer::zeroed(device, s)?,
+            rgb: TypedBuffer::zeroed(device, 3 * s)?,
+            results: TypedBuffer::zeroed(device, r)?,
+        })
+    }
+
+    pub fn ray_buffers(&self) -> RayBuffers<'_> {
+        RayBuffers { rays: self.rays.buffer(), targets: self.targets.buffer(), background: self.background.buffer() }
+    }
+}
+
+/// The model and everything a render needs (shared by training,
+/// evaluation and `render`).
+pub struct Field {
+    pub device: Arc<dyn Device>,
+    pub network: NerfNetwork,
+    pub scene: SceneBox,
+    pub march: MarchSettings,
+    pub grid: Option<OccupancyGrid>,
+    /// The occupancy grid's unit of optical thickness: instant-ngp's
+    /// smallest step (1024 along the diagonal), whatever the march's step,
+    /// so the occupied threshold (0.01) means the same density.
+    pub grid_step: f32,
+    pub ndc: bool,
+    pub(crate) generator: RayGenerator,
+    pub(crate) marcher: Marcher,
+    pub(crate) compositor: VolumeRender,
+    pub(crate) batch: BatchBuffers,
+    /// Bound as the bitfield when there is no grid (never read).
+    pub(crate) no_grid: TypedBuffer<u32>,
+}
+
+impl Field {
+    /// A fresh model for a dataset. `max_rays` / `max_samples` size the
+    /// per-batch buffers (the network's batch is `max_samples`).
+    pub fn new(
+        device: Arc<dyn Device>,
+        config: NetworkConfig,
+        scene: SceneBox,
+        march: MarchSettings,
+        occupancy: Option<OccupancySettings>,
+        ndc: bool,
+        max_rays: u32,
+        max_samples: u32,
+        seed: u64,
+    ) -> Result<Self> {
+        let d = device.as_ref();
+        let network = NerfNetwork::new(d, config, max_samples, seed)?;
+        let grid = match occupancy {
+            Some(o) => Some(OccupancyGrid::new(d, o, max_samples)?),
+            None => None,
+        };
+        Ok(Self {
+            generator: RayGenerator::new(d)?,
+            marcher: Marcher::new(d, max_rays, max_samples)?,
+            compositor: VolumeRender::new(d)?,
+            batch: BatchBuffers::new(d, max_rays, max_samples)?,
+            no_grid: TypedBuffer::zeroed(d, 1)?,
+            grid_step: scene.diagonal() / crate::march::marcher::STEPS_PER_DIAGONAL,
+            device,
+            network,
+            scene,
+            march,
+            grid,
+            ndc,
+        })
+    }
+
+    pub fn grid_view(&self) -> GridView<'_> {
+        match &self.grid {
+            Some(g) => g.view(),
+            None => GridView { bits: self.no_grid.buffer(), res: 0 },
+        }
+    }
+
+    /// March the `n_rays` rays in the batch buffers; `rec` holds what
+    /// makes them (generation) and is submitted first. With `truncate`,
+    /// occluded samples are skipped exactly: a first march (at most
+    /// capacity / n_rays samples per ray, so it always fits) feeds the
+    /// density-only network, `truncate_rays` ends each ray where T drops
+    /// below the threshold -- where the compositor would stop -- and the
+    /// second march emits only the samples before that. A ray that does not
+    /// reach the threshold within the first march keeps its full length.
+    /// Afterwards the marcher's buffers hold the written samples.
+    pub(crate) fn march_batch<'a>(
+        &'a self,
+        mut rec: Recording<'a>,
+        n_rays: u32,
+        jitter: Option<u32>,
+        truncate: Option<f32>,
+    ) -> Result<crate::march::Marched> {
+        let dev = self.device.as_ref();
+        let rays = self.batch.rays.buffer();
+        if let Some(min_t) = truncate {
+            let first = MarchSettings {
+                max_samples: (self.max_samples() / n_rays.max(1)).clamp(1, self.march.max_samples),
+                ..self.march
+            };
+            self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter)?;
+            rec.submit(dev, Default::default())?;
+            let pass1 = self.marcher.read_total(dev, n_rays)?;
+            rec = Recording::new();
+            self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter)?;
+            self.network.record_density(&mut rec, dev, self.marcher.positions.buffer(), pass1.samples, self.batch.sigma.buffer())?;
+            self.marcher.record_truncate(&mut rec, dev, rays, self.batch.sigma.buffer(), n_rays, min_t);
+        }
+        self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
+        rec.submit(dev, Default::default())?;
+        let marched = self.marcher.read_total(dev, n_rays)?;
+        let mut rec = Recording::new();
+        self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
+        rec.submit(dev, Default::default())?;
+        Ok(marched)
+    }
+
+    pub fn max_rays(&self) -> u32 {
+        self.marcher.max_rays()
+    }
+    pub fn max_samples(&self) -> u32 {
+        self.marcher.max_samples()
+    }
+}
+
+/// A training run on one device.
+pub struct Trainer {
+    pub field: Field,
+    pub settings: TrainSettings,
+    pub views: Views,
+    adam: Adam,
+    loss: Loss,
+    grad_results: TypedBuffer<f32>,
+    grad_samples: TypedBuffer<f32>,
+    grad_background: TypedBuffer<f32>,
+    d_sigma: TypedBuffer<f32>,
+    d_rgb: TypedBuffer<f32>,
+    loss_out: TypedBuffer<f32>,
+    /// Rays of the next step.
+    n_rays: u32,
+    step: u64,
+}
+
+/// Rays of the first step: a guess of 16 samples per ray.
+const FIRST_SAMPLES_PER_RAY: u32 = 16;
+
+impl Trainer {
+    pub fn new(device: Arc<dyn Device>, train: &Dataset, config: NetworkConfig, settings: TrainSettings) -> Result<Self> {
+        settings.validate()?;
+        let d = device.as_ref();
+        let scene = if settings.ndc { SceneBox::ndc() } else { SceneBox::of_dataset(train) };
+        let aabb_scale = if settings.ndc { 1.0 } else { train.aabb_scale };
+        let march = MarchSettings::for_scene(scene, aabb_scale, settings.steps_per_diagonal);
+        // Room for twice the target: a step whose rays want more than the
+        // target (before the ray count adapts) loses nothing.
+        let max_samples = settings.batch_samples.saturating_mul(2);
+        let max_rays = settings.max_rays;
+        let field = Field::new(
+            device.clone(),
+            config,
+            scene,
+            march,
+            settings.occupancy,
+            settings.ndc,
+            max_rays,
+            max_samples,
+            settings.seed,
+        )?;
+        let adam = Adam::new(d, settings.adam, field.network.param_groups())?;
+        let loss = Loss::new(d, settings.loss)?;
+        let (r, s) = (max_rays as usize, max_samples as usize);
+        Ok(Self {
+            views: Views::upload(d, train)?,
+            adam,
+            loss,
+            grad_results: TypedBuffer::zeroed(d, 4 * r)?,
+            grad_samples: TypedBuffer::zeroed(d, 4 * s)?,
+            grad_background: TypedBuffer::zeroed(d, 3 * r)?,
+            d_sigma: TypedBuffer::zeroed(d, s)?,
+            d_rgb: TypedBuffer::zeroed(d, 3 * s)?,
+            loss_out: TypedBuffer::zeroed(d, 1)?,
+            n_rays: (settings.batch_samples / FIRST_SAMPLES_PER_RAY).clamp(1, max_rays),
+            step: 0,
+            field,
+            settings,
+        })
+    }
+
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    pub fn adam(&self) -> &Adam {
+        &self.adam
+    }
+
+    fn device(&self) -> &dyn Device {
+        self.field.device.as_ref()
+    }
+
+    /// The per-step seed: a hash of the run's seed and the step, so a run
+    /// is repeatable (and a resumed run continues the same sequence).
+    fn step_seed(&self, salt: u32) -> u32 {
+        let s = self.settings.seed;
+        pcg(pcg((s as u32) ^ pcg((s >> 32) as u32 ^ salt)) ^ self.step as u32)
+    }
+
+    /// Set the learning rate for a run `progress` in [0, 1] done.
+    pub fn set_progress(&self, progress: f64) -> Result<()> {
+        let lr = f64::from(self.settings.adam.learning_rate) * self.settings.lr_factor(progress);
+        self.adam
+            .set_learning_rate(lr as f32)
+            .map_err(|e| TrainError::Settings(e.to_string()))
+    }
+
+    /// One training step (occupancy update included when due).
+    pub fn train_step(&mut self) -> Result<StepStats> {
+        if let Some(grid) = &self.field.grid {
+            if grid.due(self.step) {
+                let mut rec = Recording::new();
+                grid.record_update(
+                    &mut rec,
+                    self.device(),
+                    &self.field.network,
+                    self.step,
+                    self.field.grid_step,
+                    self.step_seed(0x6f63),
+                )?;
+                rec.submit(self.device(), Default::default())?;
+            }
+        }
+        let stats = self.record_and_run()?;
+        self.step += 1;
+        if !stats.loss.is_finite() {
+            return Err(TrainError::Diverged { step: stats.step, loss: stats.loss });
+        }
+        // Next step's rays from this step's samples per ray (instant-ngp).
+        let per_ray = stats.samples_per_ray().max(1.0);
+        let want = (f64::from(self.settings.batch_samples) / per_ray).round() as u32;
+        self.n_rays = want.clamp(1, self.field.max_rays());
+        Ok(stats)
+    }
+
+    fn record_and_run(&self) -> Result<StepStats> {
+        let dev = self.device();
+        let f = &self.field;
+        let n_rays = self.n_rays;
+        let jitter = Some(self.step_seed(0x6a74));
+        let background = match self.settings.background.color() {
+            Some(c) => RayBackground::Fixed(c),
+            None => RayBackground::Random,
+        };
+        let mut rec = Recording::new();
+        f.generator.record(
+            &mut rec,
+            dev,
+            &self.views,
+            RaySource::Random { seed: self.step_seed(0x7261) },
+            background,
+            f.ndc,
+            0,
+            n_rays,
+            f.batch.ray_buffers(),
+        );
+        let min_t = if self.settings.early_stop { DEFAULT_MIN_TRANSMITTANCE } else { 0.0 };
+        let marched = f.march_batch(rec, n_rays, jitter, self.settings.early_stop.then_some(min_t))?;
+        let n = marched.samples;
+
+        let mut rec = Recording::new();
+        f.network.record_forward(
+            &mut rec,
+            dev,
+            crate::model::network::NetworkBatch {
+                positions: f.marcher.positions.buffer(),
+                directions: f.marcher.directions.buffer(),
+                n,
+                sigma: f.batch.sigma.buffer(),
+                rgb: f.batch.rgb.buffer(),
+            },
+        )?;
+        f.marcher.record_pack(&mut rec, dev, f.batch.sigma.buffer(), f.batch.rgb.buffer(), n);
+        let rays = RayBatch {
+            samples: f.marcher.samples.buffer(),
+            rays: f.marcher.ranges.buffer(),
+            background: f.batch.background.buffer(),
+            n_rays,
+            min_transmittance: min_t,
+        };
+        f.compositor.forward(&mut rec, dev, &rays, f.batch.results.buffer());
+        self.loss
+            .record(
+                &mut rec,
+                &LossBatch {
+                    pred: f.batch.results.buffer(),
+                    pred_stride: 8,
+                    target: f.batch.targets.buffer(),
+                    weight: None,
+                    grad: self.grad_results.buffer(),
+                    grad_stride: 4,
+                    n_rows: n_rays,
+                    channels: 3,
+                },
+                self.loss_out.buffer(),
+            )
+            .map_err(TrainError::Device)?;
+        f.compositor.backward(
+            &mut rec,
+            dev,
+            &rays,
+            f.batch.results.buffer(),
+            self.grad_results.buffer(),
+            self.grad_samples.buffer(),
+            self.grad_background.buffer(),
+        );
+        f.marcher.record_unpack(&mut rec, dev, self.grad_samples.buffer(), self.d_sigma.buffer(), self.d_rgb.buffer(), n);
+        f.network.record_backward(
+            &mut rec,
+            dev,
+            f.marcher.positions.buffer(),
+            n,
+            self.d_sigma.buffer(),
+            self.d_rgb.buffer(),
+        )?;
+        self.adam.record_step(&mut rec, dev);
+        rec.submit(dev, Default::default())?;
+        let mut bytes = [0u8; 4];
+        dev.read(self.loss_out.buffer(), 0, &mut bytes)?;
+        Ok(StepStats { step: self.step, loss: f32::from_le_bytes(bytes), rays: n_rays, samples: n })
+    }
+
+    /// Restore the step counter and the next ray count (resume).
+    pub(crate) fn restore_progress(&mut self, step: u64, n_rays: u32) {
+        self.step = step;
+        self.n_rays = n_rays.clamp(1, self.field.max_rays());
+    }
+
+    pub(crate) fn next_rays(&self) -> u32 {
+        self.n_rays
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lr_schedule_is_flat_then_decays_to_the_final_factor() {
+        let s = TrainSettings::default();
+        assert_eq!(s.lr_factor(0.0), 1.0);
+        assert_eq!(s.lr_factor(0.6), 1.0);
+        assert!((s.lr_factor(0.8) - 0.1f64.powf(0.5)).abs() < 1e-12);
+        assert!((s.lr_factor(1.0) - 0.1).abs() < 1e-12);
+        assert!((s.lr_factor(7.0) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_settings_name_the_setting() {
+        let s = TrainSettings { batch_samples: 3, ..TrainSettings::default() };
+        assert!(s.validate().unwrap_err().to_string().contains("--batch-samples"));
+    }
+}

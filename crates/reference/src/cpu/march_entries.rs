@@ -1,0 +1,515 @@
+//! The cpu device's `ray_march` and `occupancy` entry points
+//! (`kernels/ray_march.wgsl`, `kernels/occupancy.wgsl`), computed by the
+//! oracles [`crate::ray_march`] and [`crate::occupancy`] and stored in the
+//! kernels' layouts.
+//!
+//! All ten are 1-D grid-stride loops (checked by the caller): their results
+//! do not depend on `groups.x` nor on `WORKGROUP_SIZE`. `splat_max`'s atomic
+//! max makes its result independent of the order of the samples.
+//!
+//! Checked before running: every index range the parameter block implies
+//! against the buffers (for `generate_rays` that includes every camera and
+//! pixel a ray can read: all `n_images` images when training, the pixels
+//! `first_pixel ..` of `image` otherwise), and march parameters with which
+//! the kernel could loop forever (a step that is not a positive finite
+//! length). Checked when running, before anything is written: what depends
+//! on buffer contents (`splat_max`'s cells; `march_write`'s offsets, which
+//! must not make two rays write one slot; a march that stalls in f32;
+//! `truncate_rays`' sample ranges, which must lie inside the samples and
+//! densities).
+
+use yamata_compute::{Error, Result};
+
+use super::entries::Entry;
+use super::memory::Bindings;
+use crate::occupancy::{self, GridParams};
+use crate::ray_march::{self, Camera, CountParams, MarchParams, MarchWritten, Ray, RayGenParams, TruncateParams};
+use crate::volume_render::{RayRange, Sample};
+
+/// A decoded, checked dispatch of one of these entries.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum MarchPlan {
+    GenerateRays(RayGenParams),
+    MarchCount(MarchParams),
+    MarchWrite(MarchParams),
+    PackSamples(usize),
+    UnpackGrads(usize),
+    TruncateRays(TruncateParams),
+    SampleCells(GridParams),
+    SplatMax(GridParams),
+    Decay(GridParams),
+    Bitfield(GridParams),
+}
+
+/// `(bindings (access, stride), parameter block size)` of these entries
+/// (none and 0 for any other entry, which no interface matches).
+pub(crate) fn expected(entry: Entry) -> (&'static [(yamata_compute::kernelgen::BindingKind, u32)], usize) {
+    use std::mem::size_of;
+    use yamata_compute::kernelgen::BindingKind::{StorageRead as R, StorageReadWrite as RW};
+    match entry {
+        // cameras, pixels, rays, targets, backgrounds.
+        Entry::GenerateRays => (&[(R, 80), (R, 4), (RW, 48), (RW, 4), (RW, 4)], size_of::<RayGenParams>()),
+        // rays, bitfield, counts.
+        Entry::MarchCount => (&[(R, 48), (R, 4), (RW, 4)], size_of::<MarchParams>()),
+        // rays, bitfield, offsets, ranges, positions, directions, samples.
+        Entry::MarchWrite => {
+            (&[(R, 48), (R, 4), (R, 4), (RW, 8), (RW, 4), (RW, 4), (RW, 24)], size_of::<MarchParams>())
+        }
+        Entry::PackSamples => (&[(R, 4), (R, 4), (RW, 24)], size_of::<CountParams>()),
+        Entry::UnpackGrads => (&[(R, 16), (RW, 4), (RW, 4)], size_of::<CountParams>()),
+        // ranges, samples, sigma, rays.
+        Entry::TruncateRays => (&[(R, 8), (R, 24), (R, 4), (RW, 48)], size_of::<TruncateParams>()),
+        // bitfield, cells, positions.
+        Entry::SampleCells => (&[(R, 4), (RW, 4), (RW, 4)], size_of::<GridParams>()),
+        // cells, sigma, tmp (atomic f32 bits).
+        Entry::SplatMax => (&[(R, 4), (R, 4), (RW, 4)], size_of::<GridParams>()),
+        // tmp, grid.
+        Entry::Decay => (&[(RW, 4), (RW, 4)], size_of::<GridParams>()),
+        // grid, sum, bitfield.
+        Entry::Bitfield => (&[(R, 4), (R, 4), (RW, 4)], size_of::<GridParams>()),
+        _ => (&[], 0),
+    }
+}
+
+/// Decode and check one dispatch: `fits(slot, need, what)` checks that
+/// binding `slot` has `need` elements; `bad` makes a launch error.
+pub(crate) fn plan(
+    entry: Entry,
+    params: &[u8],
+    fits: &dyn Fn(usize, u64, &str) -> Result<()>,
+    bad: &dyn Fn(String) -> Error,
+) -> Result<MarchPlan> {
+    let decode = |what: &str| bad(format!("the {}-byte parameter block is not a {what}", params.len()));
+    let u32_index = |need: u64, what: &str| -> Result<()> {
+        if need > u64::from(u32::MAX) + 1 {
+            return Err(bad(format!("{what}: index {} overflows the kernel's u32", need - 1)));
+        }
+        Ok(())
+    };
+    match entry {
+        Entry::GenerateRays => {
+            let p: RayGenParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("RayGenParams"))?;
+            let n = u64::from(p.n_rays);
+            fits(2, n, "n_rays")?;
+            fits(3, 3 * n, "3 target floats per ray")?;
+            fits(4, 3 * n, "3 background floats per ray")?;
+            if n > 0 {
+                if p.width == 0 {
+                    return Err(bad("RayGenParams.width 0: the kernel divides by it".into()));
+                }
+                let area = u64::from(p.width) * u64::from(p.height);
+                u32_index(area, "RayGenParams.width x height")?;
+                if p.mode == 0 {
+                    if p.n_images == 0 || area == 0 {
+                        return Err(bad(format!(
+                            "training rays (mode 0) draw modulo n_images {} and width x height {area}: both must be > 0",
+                            p.n_images
+                        )));
+                    }
+                    let images = u64::from(p.n_images);
+                    fits(0, images, "a camera per image (n_images)")?;
+                    u32_index(images * area, "n_images x width x height pixels")?;
+                    fits(1, images * area, "n_images x width x height pixels")?;
+                } else {
+                    let end = u64::from(p.first_pixel) + n;
+                    if end > area {
+                        return Err(bad(format!(
+                            "pixels {}..{end} of image {}: the image has {}x{} pixels",
+                            p.first_pixel, p.image, p.width, p.height
+                        )));
+                    }
+                    fits(0, u64::from(p.image) + 1, "the camera of `image`")?;
+                    let last = u64::from(p.image) * area + end;
+                    u32_index(last, "the pixels of `image`")?;
+                    fits(1, last, "the pixels first_pixel.. of `image`")?;
+                }
+            }
+            Ok(MarchPlan::GenerateRays(p))
+        }
+        Entry::MarchCount | Entry::MarchWrite => {
+            let p: MarchParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("MarchParams"))?;
+            // A non-positive or non-finite step can keep a GPU in the loop forever.
+            if !(p.min_step > 0.0 && p.min_step.is_finite() && p.max_step >= p.min_step && p.max_step.is_finite()) {
+                return Err(bad(format!(
+                    "MarchParams min_step {} / max_step {}: need finite 0 < min_step <= max_step",
+                    p.min_step, p.max_step
+                )));
+            }
+            if !(p.cone_angle >= 0.0 && p.cone_angle.is_finite()) {
+                return Err(bad(format!("MarchParams.cone_angle {}: need a finite angle >= 0", p.cone_angle)));
+            }
+            let n = u64::from(p.n_rays);
+            fits(0, n, "n_rays")?;
+            if p.grid_res > 0 {
+                let words = ray_march::grid_words(p.grid_res).ok_or_else(|| {
+                    bad(format!("MarchParams.grid_res {}: res^3 cells overflow the kernel's u32 index", p.grid_res))
+                })?;
+                fits(1, words as u64, "one bit per occupancy cell (grid_res^3)")?;
+            }
+            if entry == Entry::MarchCount {
+                fits(2, n, "n_rays")?;
+                return Ok(MarchPlan::MarchCount(p));
+            }
+            fits(2, n, "n_rays")?;
+            fits(3, n, "n_rays")?;
+            if n > 0 {
+                let cap = u64::from(p.capacity);
+                fits(4, 3 * cap, "3 position floats per sample (capacity)")?;
+                fits(5, 3 * cap, "3 direction floats per sample (capacity)")?;
+                fits(6, cap, "capacity")?;
+            }
+            Ok(MarchPlan::MarchWrite(p))
+        }
+        Entry::PackSamples | Entry::UnpackGrads => {
+            let p: CountParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("CountParams"))?;
+            let n = u64::from(p.n);
+            if entry == Entry::PackSamples {
+                fits(0, n, "n sigmas")?;
+                fits(1, 3 * n, "3 rgb floats per sample")?;
+                fits(2, n, "n samples")?;
+                Ok(MarchPlan::PackSamples(p.n as usize))
+            } else {
+                fits(0, n, "n gradients")?;
+                fits(1, n, "n dL/dsigma")?;
+                fits(2, 3 * n, "3 dL/drgb floats per sample")?;
+                Ok(MarchPlan::UnpackGrads(p.n as usize))
+            }
+        }
+        Entry::TruncateRays => {
+            let p: TruncateParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("TruncateParams"))?;
+            let n = u64::from(p.n_rays);
+            fits(0, n, "n_rays ranges")?;
+            fits(3, n, "n_rays")?;
+            // The sample ranges are buffer contents: checked by the oracle
+            // when running, before any ray is written.
+            Ok(MarchPlan::TruncateRays(p))
+        }
+        Entry::SampleCells | Entry::SplatMax | Entry::Decay | Entry::Bitfield => {
+            let p: GridParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("GridParams"))?;
+            let n = u64::from(p.n);
+            let cells = || {
+                occupancy::n_cells(p.res)
+                    .ok_or_else(|| bad(format!("GridParams.res {}: res^3 overflows the kernel's u32", p.res)))
+            };
+            Ok(match entry {
+                Entry::SampleCells => {
+                    let cells = cells()?;
+                    if cells == 0 && n > 0 {
+                        return Err(bad("GridParams.res 0: the kernel draws cells modulo res^3".into()));
+                    }
+                    fits(1, n, "n cells")?;
+                    fits(2, 3 * n, "3 position floats per sample")?;
+                    if p.sequential != 1 && p.n > p.n_uniform {
+                        fits(0, u64::from(cells).div_ceil(32), "one bit per cell (res^3) for the rejection sampling")?;
+                    }
+                    MarchPlan::SampleCells(p)
+                }
+                Entry::SplatMax => {
+                    fits(0, n, "n cells")?;
+                    fits(1, n, "n sigmas")?;
+                    MarchPlan::SplatMax(p)
+                }
+                Entry::Decay => {
+                    fits(0, n, "n cells")?;
+                    fits(1, n, "n cells")?;
+                    MarchPlan::Decay(p)
+                }
+                _ => {
+                    let cells = cells()?;
+                    u32_index(32 * n, "32 cells per word")?;
+                    fits(0, (32 * n).min(u64::from(cells)), "the grid's cells below 32 n")?;
+                    fits(1, 1, "the grid's sum")?;
+                    fits(2, n, "n words")?;
+                    MarchPlan::Bitfield(p)
+                }
+            })
+        }
+        _ => Err(bad(format!("{entry:?} is not a ray_march or occupancy entry"))),
+    }
+}
+
+impl MarchPlan {
+    pub(crate) fn run(self, kernel: &str, mut b: Bindings<'_>) -> Result<()> {
+        let invalid = |reason: String| Error::InvalidLaunch { kernel: kernel.into(), reason };
+        let short = |what: &str| invalid(format!("{what}: buffer too short"));
+        match self {
+            MarchPlan::GenerateRays(p) => {
+                let n = p.n_rays as usize;
+                let g = ray_march::generate_rays(b.read::<Camera>(0)?, b.read::<u32>(1)?, &p).map_err(invalid)?;
+                b.write::<Ray>(2)?.get_mut(..n).ok_or_else(|| short("rays"))?.copy_from_slice(&g.rays);
+                b.write::<f32>(3)?.get_mut(..3 * n).ok_or_else(|| short("targets"))?.copy_from_slice(&g.targets);
+                b.write::<f32>(4)?.get_mut(..3 * n).ok_or_else(|| short("backgrounds"))?.copy_from_slice(&g.background);
+            }
+            MarchPlan::MarchCount(p) => {
+                let counts = ray_march::march_count(b.read::<Ray>(0)?, b.read::<u32>(1)?, &p).map_err(invalid)?;
+                b.write::<u32>(2)?.get_mut(..counts.len()).ok_or_else(|| short("counts"))?.copy_from_slice(&counts);
+            }
+            MarchPlan::MarchWrite(p) => {
+                let w: MarchWritten =
+                    ray_march::march_write(b.read::<Ray>(0)?, b.read::<u32>(1)?, b.read::<u32>(2)?, &p).map_err(invalid)?;
+                b.write::<RayRange>(3)?.get_mut(..w.ranges.len()).ok_or_else(|| short("ranges"))?.copy_from_slice(&w.ranges);
+                let positions = b.write::<f32>(4)?;
+                let directions = b.write::<f32>(5)?;
+                let samples = b.write::<Sample>(6)?;
+                // Every slot is below the capacity, which `plan` checked.
+                for (slot, s) in w.slots() {
+                    positions.get_mut(3 * slot..3 * slot + 3).ok_or_else(|| short("positions"))?.copy_from_slice(&s.position);
+                    directions.get_mut(3 * slot..3 * slot + 3).ok_or_else(|| short("directions"))?.copy_from_slice(&s.direction);
+                    *samples.get_mut(slot).ok_or_else(|| short("samples"))? = MarchWritten::sample(s);
+                }
+            }
+            MarchPlan::PackSamples(n) => {
+                let sigma = b.read::<f32>(0)?;
+                let rgb = b.read::<f32>(1)?;
+                let samples = b.write::<Sample>(2)?.get_mut(..n).ok_or_else(|| short("samples"))?;
+                let packed = ray_march::pack_samples(sigma, rgb, samples).map_err(invalid)?;
+                samples.copy_from_slice(&packed);
+            }
+            MarchPlan::UnpackGrads(n) => {
+                let grads = b.read::<[f32; 4]>(0)?.get(..n).ok_or_else(|| short("gradients"))?;
+                let (d_sigma, d_rgb) = ray_march::unpack_grads(grads);
+                b.write::<f32>(1)?.get_mut(..n).ok_or_else(|| short("dL/dsigma"))?.copy_from_slice(&d_sigma);
+                b.write::<f32>(2)?.get_mut(..3 * n).ok_or_else(|| short("dL/drgb"))?.copy_from_slice(&d_rgb);
+            }
+            MarchPlan::TruncateRays(p) => {
+                let (ranges, samples, sigma) = (b.read::<RayRange>(0)?, b.read::<Sample>(1)?, b.read::<f32>(2)?);
+                ray_march::truncate_rays(ranges, samples, sigma, b.write::<Ray>(3)?, &p).map_err(invalid)?;
+            }
+            MarchPlan::SampleCells(p) => {
+                let n = p.n as usize;
+                let (cells, positions) = occupancy::sample_cells(b.read::<u32>(0)?, &p).map_err(invalid)?;
+                b.write::<u32>(1)?.get_mut(..n).ok_or_else(|| short("cells"))?.copy_from_slice(&cells);
+                b.write::<f32>(2)?.get_mut(..3 * n).ok_or_else(|| short("positions"))?.copy_from_slice(&positions);
+            }
+            MarchPlan::SplatMax(p) => {
+                occupancy::splat_max(b.read::<u32>(0)?, b.read::<f32>(1)?, b.write::<u32>(2)?, &p).map_err(invalid)?;
+            }
+            MarchPlan::Decay(p) => {
+                let tmp = b.write::<u32>(0)?;
+                occupancy::decay(tmp, b.write::<f32>(1)?, &p).map_err(invalid)?;
+            }
+            MarchPlan::Bitfield(p) => {
+                let sum = *b.read::<f32>(1)?.first().ok_or_else(|| short("sum"))?;
+                let words = occupancy::bitfield(b.read::<f32>(0)?, sum, &p).map_err(invalid)?;
+                b.write::<u32>(2)?.get_mut(..words.len()).ok_or_else(|| short("bitfield"))?.copy_from_slice(&words);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use yamata_compute::kernelgen::families::{OCCUPANCY, RAY_MARCH};
+    use yamata_compute::{Command, Device, Error, Kernel, KernelSource, Specialization, SubmitOptions, TypedBuffer};
+
+    use super::*;
+    use crate::ray_march::pcg;
+    use crate::CpuDevice;
+
+    fn kernel(d: &CpuDevice, source: KernelSource, entry: &str) -> Kernel {
+        d.kernel(&source, entry, &Specialization::new()).unwrap()
+    }
+
+    fn up<T: bytemuck::Pod>(d: &CpuDevice, data: &[T]) -> TypedBuffer<T> {
+        TypedBuffer::from_slice(d, data).unwrap()
+    }
+
+    fn run(d: &CpuDevice, k: &Kernel, buffers: &[&yamata_compute::Buffer], params: &[u8]) -> Result<()> {
+        let cmd = Command::Dispatch { kernel: k, buffers, params, groups: [3, 1, 1] };
+        d.submit(&[cmd], SubmitOptions::default()).map(|_| ())
+    }
+
+    fn march_params(n_rays: u32, capacity: u32) -> MarchParams {
+        MarchParams {
+            n_rays,
+            max_samples: 64,
+            capacity,
+            grid_res: 8,
+            aabb_max_x: 1.0,
+            aabb_max_y: 1.0,
+            aabb_max_z: 1.0,
+            min_step: 1.0 / 32.0,
+            max_step: 0.1,
+            cone_angle: 0.02,
+            jitter: 1,
+            seed: 9,
+            ..Default::default()
+        }
+    }
+
+    fn rays(n: u32) -> Vec<Ray> {
+        (0..n)
+            .map(|i| {
+                let a = 0.7 * i as f32;
+                let d = [0.6 * a.cos(), 0.6 * a.sin(), -0.8];
+                Ray { origin: [0.5, 0.5, 1.2, 0.0], direction: [d[0], d[1], d[2], 10.0], view: [d[0], d[1], d[2], 0.0] }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_march_passes_store_the_oracle_and_nothing_past_the_capacity() {
+        let d = CpuDevice::new();
+        let (count_k, write_k) = (kernel(&d, RAY_MARCH, "march_count"), kernel(&d, RAY_MARCH, "march_write"));
+        let bits: Vec<u32> = (0..16).map(|i| pcg(i) | pcg(i + 7)).collect();
+        let rays = rays(12);
+        let mut p = march_params(12, 1 << 12);
+        let (ray_buf, bit_buf) = (up(&d, &rays), up(&d, &bits));
+        let counts = TypedBuffer::<u32>::zeroed(&d, 12).unwrap();
+        run(&d, &count_k, &[ray_buf.buffer(), bit_buf.buffer(), counts.buffer()], bytemuck::bytes_of(&p)).unwrap();
+        let counts = counts.read(&d).unwrap();
+        assert_eq!(counts, ray_march::march_count(&rays, &bits, &p).unwrap());
+        let offsets: Vec<u32> = counts.iter().scan(0, |s, &c| Some(std::mem::replace(s, *s + c))).collect();
+        // Cut ray 4 short; sentinels show what is written.
+        p.capacity = offsets[4] + 1;
+        let cap = p.capacity as usize;
+        let sentinel = Sample { sigma: -1.0, ..Default::default() };
+        let outs = (
+            up(&d, &[RayRange { first: 77, count: 77 }; 12]),
+            up(&d, &vec![-1.0f32; 3 * cap]),
+            up(&d, &vec![-1.0f32; 3 * cap]),
+            up(&d, &vec![sentinel; cap]),
+        );
+        let off_buf = up(&d, &offsets);
+        let bufs = [ray_buf.buffer(), bit_buf.buffer(), off_buf.buffer(), outs.0.buffer(), outs.1.buffer(), outs.2.buffer(), outs.3.buffer()];
+        run(&d, &write_k, &bufs, bytemuck::bytes_of(&p)).unwrap();
+        let w = ray_march::march_write(&rays, &bits, &offsets, &p).unwrap();
+        assert_eq!(outs.0.read(&d).unwrap(), w.ranges);
+        assert_eq!(w.ranges[4].count, 1);
+        let (pos, dir, samples) = (outs.1.read(&d).unwrap(), outs.2.read(&d).unwrap(), outs.3.read(&d).unwrap());
+        assert_eq!(w.slots().count(), cap);
+        for (slot, s) in w.slots() {
+            assert_eq!(pos[3 * slot..3 * slot + 3], s.position);
+            assert_eq!(dir[3 * slot..3 * slot + 3], s.direction);
+            assert_eq!(samples[slot], MarchWritten::sample(s));
+        }
+        // A buffer shorter than the capacity, or a step that cannot advance, is refused.
+        let small = up(&d, &vec![sentinel; cap - 1]);
+        let short = [bufs[0], bufs[1], bufs[2], bufs[3], bufs[4], bufs[5], small.buffer()];
+        assert!(matches!(run(&d, &write_k, &short, bytemuck::bytes_of(&p)), Err(Error::InvalidLaunch { .. })));
+        let still = MarchParams { min_step: 0.0, ..p };
+        assert!(matches!(run(&d, &write_k, &bufs, bytemuck::bytes_of(&still)), Err(Error::InvalidLaunch { .. })));
+    }
+
+    #[test]
+    fn generate_rays_checks_every_pixel_a_ray_can_read() {
+        let d = CpuDevice::new();
+        let k = kernel(&d, RAY_MARCH, "generate_rays");
+        let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let cams = [Camera { c2w: id, intrinsics: [4.0, 4.0, 2.0, 2.0], distortion: [0.05, 0.0, 0.0, 0.0] }; 2];
+        let pixels: Vec<u32> = (0..32).map(pcg).collect();
+        let p = RayGenParams { n_rays: 40, n_images: 2, width: 4, height: 4, seed: 1, bg_mode: 1, far: 4.0, ..Default::default() };
+        let (rays, targets, bg) = (
+            TypedBuffer::<Ray>::zeroed(&d, 40).unwrap(),
+            TypedBuffer::<f32>::zeroed(&d, 120).unwrap(),
+            TypedBuffer::<f32>::zeroed(&d, 120).unwrap(),
+        );
+        let (cam_buf, pix_buf) = (up(&d, &cams), up(&d, &pixels));
+        let bufs = [cam_buf.buffer(), pix_buf.buffer(), rays.buffer(), targets.buffer(), bg.buffer()];
+        run(&d, &k, &bufs, bytemuck::bytes_of(&p)).unwrap();
+        let g = ray_march::generate_rays(&cams, &pixels, &p).unwrap();
+        assert_eq!(rays.read(&d).unwrap(), g.rays);
+        assert_eq!(targets.read(&d).unwrap(), g.targets);
+        assert_eq!(bg.read(&d).unwrap(), g.background);
+        // Three images need 48 pixels, even if no ray happened to draw the third.
+        let three = RayGenParams { n_images: 3, ..p };
+        let cams3 = up(&d, &[cams[0]; 3]);
+        let bufs3 = [cams3.buffer(), pix_buf.buffer(), rays.buffer(), targets.buffer(), bg.buffer()];
+        assert!(matches!(run(&d, &k, &bufs3, bytemuck::bytes_of(&three)), Err(Error::InvalidLaunch { .. })));
+        // An image's pixels past its end.
+        let image = RayGenParams { n_rays: 10, mode: 1, image: 1, first_pixel: 7, ..p };
+        assert!(matches!(run(&d, &k, &bufs, bytemuck::bytes_of(&image)), Err(Error::InvalidLaunch { .. })));
+    }
+
+    #[test]
+    fn an_occupancy_update_stores_the_oracle() {
+        let d = CpuDevice::new();
+        let res = 4u32;
+        let grid_p = |n: u32| GridParams { n, res, n_uniform: 20, seed: 3, decay: 0.9, threshold: 0.5, step_size: 0.25, ..Default::default() };
+        let bits = up(&d, &[0x0f0f_0f0fu32, 0xff00_0000]);
+        let cells = TypedBuffer::<u32>::zeroed(&d, 40).unwrap();
+        let positions = TypedBuffer::<f32>::zeroed(&d, 120).unwrap();
+        let sample_k = kernel(&d, OCCUPANCY, "sample_cells");
+        run(&d, &sample_k, &[bits.buffer(), cells.buffer(), positions.buffer()], bytemuck::bytes_of(&grid_p(40))).unwrap();
+        let (want_cells, want_pos) = occupancy::sample_cells(&bits.read(&d).unwrap(), &grid_p(40)).unwrap();
+        assert_eq!(cells.read(&d).unwrap(), want_cells);
+        assert_eq!(positions.read(&d).unwrap(), want_pos);
+
+        let sigma: Vec<f32> = (0..40).map(|i| if i == 5 { f32::NAN } else { i as f32 * 0.3 }).collect();
+        let sigma_buf = up(&d, &sigma);
+        let tmp = TypedBuffer::<u32>::zeroed(&d, 64).unwrap();
+        let splat_k = kernel(&d, OCCUPANCY, "splat_max");
+        run(&d, &splat_k, &[cells.buffer(), sigma_buf.buffer(), tmp.buffer()], bytemuck::bytes_of(&grid_p(40))).unwrap();
+        let mut want_tmp = vec![0u32; 64];
+        occupancy::splat_max(&want_cells, &sigma, &mut want_tmp, &grid_p(40)).unwrap();
+        assert_eq!(tmp.read(&d).unwrap(), want_tmp);
+
+        let grid0: Vec<f32> = (0..64).map(|c| (c % 7) as f32 * 0.2).collect();
+        let grid = up(&d, &grid0);
+        run(&d, &kernel(&d, OCCUPANCY, "decay"), &[tmp.buffer(), grid.buffer()], bytemuck::bytes_of(&grid_p(64))).unwrap();
+        let mut want_grid = grid0.clone();
+        occupancy::decay(&mut want_tmp, &mut want_grid, &grid_p(64)).unwrap();
+        assert_eq!(grid.read(&d).unwrap(), want_grid);
+        assert_eq!(tmp.read(&d).unwrap(), vec![0; 64]);
+
+        let sum: f32 = want_grid.iter().sum();
+        let (sum_buf, out) = (up(&d, &[sum]), TypedBuffer::<u32>::zeroed(&d, 2).unwrap());
+        run(&d, &kernel(&d, OCCUPANCY, "bitfield"), &[grid.buffer(), sum_buf.buffer(), out.buffer()], bytemuck::bytes_of(&grid_p(2))).unwrap();
+        assert_eq!(out.read(&d).unwrap(), occupancy::bitfield(&want_grid, sum, &grid_p(2)).unwrap());
+
+        // A cell beyond the grid: refused, nothing written.
+        let bad_cells = up(&d, &[3u32, 64]);
+        let err = run(&d, &splat_k, &[bad_cells.buffer(), sigma_buf.buffer(), tmp.buffer()], bytemuck::bytes_of(&grid_p(2)));
+        assert!(matches!(err, Err(Error::InvalidLaunch { .. })));
+        assert_eq!(tmp.read(&d).unwrap(), vec![0; 64]);
+    }
+
+    #[test]
+    fn pack_and_unpack_through_the_device() {
+        let d = CpuDevice::new();
+        let samples = up(&d, &[Sample { delta: 0.5, t: 1.5, ..Default::default() }; 3]);
+        let (sigma, rgb) = (up(&d, &[1.0f32, 2.0, 3.0]), up(&d, &(0..9).map(|i| i as f32).collect::<Vec<_>>()));
+        let n = CountParams { n: 2 };
+        run(&d, &kernel(&d, RAY_MARCH, "pack_samples"), &[sigma.buffer(), rgb.buffer(), samples.buffer()], bytemuck::bytes_of(&n)).unwrap();
+        let got = samples.read(&d).unwrap();
+        assert_eq!(got[1], Sample { sigma: 2.0, r: 3.0, g: 4.0, b: 5.0, delta: 0.5, t: 1.5 });
+        assert_eq!(got[2], Sample { delta: 0.5, t: 1.5, ..Default::default() });
+        let grads = up(&d, &[[1.0f32, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]);
+        let (ds, dc) = (TypedBuffer::<f32>::zeroed(&d, 2).unwrap(), TypedBuffer::<f32>::zeroed(&d, 6).unwrap());
+        run(&d, &kernel(&d, RAY_MARCH, "unpack_grads"), &[grads.buffer(), ds.buffer(), dc.buffer()], bytemuck::bytes_of(&n)).unwrap();
+        assert_eq!(ds.read(&d).unwrap(), [1.0, 5.0]);
+        assert_eq!(dc.read(&d).unwrap(), [2.0, 3.0, 4.0, 6.0, 7.0, 8.0]);
+    }
+
+    #[test]
+    fn truncate_rays_stores_the_oracle_and_refuses_a_range_past_the_samples() {
+        let d = CpuDevice::new();
+        let k = kernel(&d, RAY_MARCH, "truncate_rays");
+        let samples: Vec<Sample> = (0..12).map(|i| Sample { delta: 0.1, t: 0.5 + 0.1 * i as f32, ..Default::default() }).collect();
+        let sigma: Vec<f32> = (0..12).map(|i| if i == 7 { 1e4 } else { 0.5 * i as f32 }).collect();
+        let ranges = [RayRange { first: 0, count: 4 }, RayRange { first: 4, count: 8 }, RayRange { first: 2, count: 0 }, RayRange { first: 0, count: 12 }];
+        let rays0 = rays(4);
+        let p = TruncateParams { n_rays: 3, min_transmittance: 1e-3 };
+        let (r_buf, s_buf, g_buf, ray_buf) = (up(&d, &ranges), up(&d, &samples), up(&d, &sigma), up(&d, &rays0));
+        let bufs = [r_buf.buffer(), s_buf.buffer(), g_buf.buffer(), ray_buf.buffer()];
+        run(&d, &k, &bufs, bytemuck::bytes_of(&p)).unwrap();
+        let mut want = rays0.clone();
+        ray_march::truncate_rays(&ranges, &samples, &sigma, &mut want, &p).unwrap();
+        let got = ray_buf.read(&d).unwrap();
+        assert_eq!(got, want);
+        // Ray 1 stops at its opaque sample 7 (t = 1.2); ray 3 is past n_rays.
+        assert_eq!(got[1].direction[3], samples[7].t + 0.05);
+        assert_eq!(got[3], rays0[3]);
+        // A range past the samples: refused before any ray is written.
+        let bad = up(&d, &[ranges[1], RayRange { first: 10, count: 3 }]);
+        let fresh = up(&d, &rays0);
+        let bufs = [bad.buffer(), s_buf.buffer(), g_buf.buffer(), fresh.buffer()];
+        let two = TruncateParams { n_rays: 2, ..p };
+        assert!(matches!(run(&d, &k, &bufs, bytemuck::bytes_of(&two)), Err(Error::InvalidLaunch { .. })));
+        assert_eq!(fresh.read(&d).unwrap(), rays0);
+        // More rays than ranges: refused by the plan.
+        let many = TruncateParams { n_rays: 5, ..p };
+        assert!(matches!(run(&d, &k, &bufs, bytemuck::bytes_of(&many)), Err(Error::InvalidLaunch { .. })));
+    }
+}

@@ -1,0 +1,925 @@
+//! Oracle for `kernels/ray_march.wgsl`: ray generation, the occupancy-grid
+//! march (count and write passes) and the sample glue. The structs are the
+//! WGSL's, byte for byte; `yamata-nerf` re-exports them.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::volume_render::{RayRange, Sample};
+
+/// `Camera`: camera-to-world rows, (fx, fy, cx, cy), (k1, k2, p1, p2). 80 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Camera {
+    pub c2w: [[f32; 4]; 3],
+    pub intrinsics: [f32; 4],
+    pub distortion: [f32; 4],
+}
+
+/// `Ray`: (origin, near), (direction, far), (unit view direction, 0). 48 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Ray {
+    pub origin: [f32; 4],
+    pub direction: [f32; 4],
+    pub view: [f32; 4],
+}
+
+/// `RayGenParams` (64 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct RayGenParams {
+    pub n_rays: u32,
+    /// 0: random training pixels over all images; 1: pixels of one image in order.
+    pub mode: u32,
+    pub image: u32,
+    pub first_pixel: u32,
+    pub n_images: u32,
+    pub width: u32,
+    pub height: u32,
+    pub seed: u32,
+    /// 0: the fixed `bg_*`; 1: a random color per ray.
+    pub bg_mode: u32,
+    pub bg_r: f32,
+    pub bg_g: f32,
+    pub bg_b: f32,
+    pub ndc: u32,
+    pub near: f32,
+    pub far: f32,
+    pub pad: u32,
+}
+
+/// `MarchParams` (64 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct MarchParams {
+    pub n_rays: u32,
+    pub max_samples: u32,
+    pub capacity: u32,
+    /// Occupancy cells per axis; 0: no grid.
+    pub grid_res: u32,
+    pub aabb_min_x: f32,
+    pub aabb_min_y: f32,
+    pub aabb_min_z: f32,
+    pub min_step: f32,
+    pub aabb_max_x: f32,
+    pub aabb_max_y: f32,
+    pub aabb_max_z: f32,
+    pub max_step: f32,
+    pub cone_angle: f32,
+    pub jitter: u32,
+    pub seed: u32,
+    pub pad: u32,
+}
+
+/// `CountParams` of `pack_samples` / `unpack_grads`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct CountParams {
+    pub n: u32,
+}
+
+/// `TruncateParams` of `truncate_rays` (8 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct TruncateParams {
+    pub n_rays: u32,
+    /// The compositor's early-termination threshold on the transmittance.
+    pub min_transmittance: f32,
+}
+
+/// The kernels' PCG hash (Jarzynski & Olano 2020).
+pub fn pcg(v: u32) -> u32 {
+    let state = v.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
+    let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
+    (word >> 22) ^ word
+}
+
+/// Uniform in [0, 1) from the hash's top 24 bits (exact in f32).
+pub fn unit_float(h: u32) -> f32 {
+    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+// ---------------------------------------------------------------------------
+// Oracle functions.
+//
+// Ray generation: the integer logic (hash chain, image and pixel choice,
+// jitter) is the kernel's, bit for bit; the geometry is computed in f64 and
+// rounded once to f32, so a backend is compared against the exact rays.
+//
+// The march is NOT computed in f64: its decisions (is this point's cell
+// occupied, is t still < t1, how many whole steps skip an empty cell) are
+// discontinuous in t, so an f64 march would legitimately disagree with every
+// f32 kernel on rays that graze a cell boundary or the box. It is computed in
+// f32 in the kernel's exact operation order instead, which reproduces a
+// kernel that rounds every operation once. A GPU may still differ on rare
+// boundary cases (its `1 / d` and `a / b` may be a few ulps off, and a driver
+// may contract `o + t d` into an fma): compare marches with that in mind.
+// ---------------------------------------------------------------------------
+
+/// Fixed-point iterations of [`undistort`] (the kernel's loop count).
+pub const UNDISTORT_ITERATIONS: usize = 10;
+
+/// What [`generate_rays`] produces for `n_rays` rays.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GeneratedRays {
+    pub rays: Vec<Ray>,
+    /// rgb per ray: the pixel's color composited on the ray's background.
+    pub targets: Vec<f32>,
+    /// rgb per ray.
+    pub background: Vec<f32>,
+    /// `(image, pixel)` each ray went through (pixel row-major in its image).
+    pub sources: Vec<(u32, u32)>,
+}
+
+/// The forward distortion model the kernel inverts (Brown-Conrady, as
+/// OpenCV): radial k1 k2, tangential p1 p2 on normalised coordinates.
+pub fn distort(u: [f64; 2], k: [f64; 4]) -> [f64; 2] {
+    let [x, y] = u;
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k[0] + r2 * k[1]);
+    [
+        x * radial + 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x),
+        y * radial + k[2] * (r2 + 2.0 * y * y) + 2.0 * k[3] * x * y,
+    ]
+}
+
+/// Inverts [`distort`] by the kernel's fixed-point iteration from `u = d`
+/// (exactly [`UNDISTORT_ITERATIONS`] steps, in f64).
+pub fn undistort(d: [f64; 2], k: [f64; 4]) -> [f64; 2] {
+    let mut u = d;
+    for _ in 0..UNDISTORT_ITERATIONS {
+        let r2 = u[0] * u[0] + u[1] * u[1];
+        let radial = 1.0 + r2 * (k[0] + r2 * k[1]);
+        let tx = 2.0 * k[2] * u[0] * u[1] + k[3] * (r2 + 2.0 * u[0] * u[0]);
+        let ty = k[2] * (r2 + 2.0 * u[1] * u[1]) + 2.0 * k[3] * u[0] * u[1];
+        u = [(d[0] - tx) / radial, (d[1] - ty) / radial];
+    }
+    u
+}
+
+/// NeRF's NDC ray (Mildenhall et al. 2020, appendix C, near plane n = 1):
+/// the ray is first moved to z = -1, then `(origin', direction')` is
+/// returned, with `t'` in [0, 1) covering z' from -1 (the near plane) to 1
+/// (infinity). `focal = (fx, fy)`, `size = (width, height)` in pixels.
+pub fn to_ndc(origin: [f64; 3], direction: [f64; 3], focal: [f64; 2], size: [f64; 2]) -> ([f64; 3], [f64; 3]) {
+    let t = -(1.0 + origin[2]) / direction[2];
+    let o = [0, 1, 2].map(|a| origin[a] + t * direction[a]);
+    let ax = -focal[0] / (0.5 * size[0]);
+    let ay = -focal[1] / (0.5 * size[1]);
+    let d = direction;
+    (
+        [ax * o[0] / o[2], ay * o[1] / o[2], 1.0 + 2.0 / o[2]],
+        [ax * (d[0] / d[2] - o[0] / o[2]), ay * (d[1] / d[2] - o[1] / o[2]), -2.0 / o[2]],
+    )
+}
+
+/// One color channel of a straight RGBA8 pixel (r in the low byte).
+fn channel(rgba: u32, shift: u32) -> f64 {
+    f64::from((rgba >> shift) & 255) / 255.0
+}
+
+/// `generate_rays` for rays `0..p.n_rays`: `cameras` one per image,
+/// `pixels` RGBA8 image-major, row-major (`width * height` per image).
+/// `Err` names the ray and the image or pixel it would read out of range (or
+/// the zero divisor of `% n_images` / `% (width height)`).
+pub fn generate_rays(cameras: &[Camera], pixels: &[u32], p: &RayGenParams) -> Result<GeneratedRays, String> {
+    let n = p.n_rays as usize;
+    let mut out = GeneratedRays {
+        rays: Vec::with_capacity(n),
+        targets: Vec::with_capacity(3 * n),
+        background: Vec::with_capacity(3 * n),
+        sources: Vec::with_capacity(n),
+    };
+    if p.width == 0 {
+        return Err("RayGenParams.width is 0 (the kernel divides by it)".into());
+    }
+    let area = p
+        .width
+        .checked_mul(p.height)
+        .ok_or_else(|| format!("RayGenParams.width {} x height {} overflows the kernel's u32", p.width, p.height))?;
+    for ray in 0..p.n_rays {
+        // The ray's index in its batch (a batch may come in chunks): the
+        // hash input in both modes and the pixel in image mode.
+        let index = p
+            .first_pixel
+            .checked_add(ray)
+            .ok_or_else(|| format!("ray {ray}: RayGenParams.first_pixel {} + ray overflows u32", p.first_pixel))?;
+        let h0 = pcg(p.seed ^ pcg(index));
+        let (image, pixel, offset) = if p.mode == 0 {
+            if p.n_images == 0 || area == 0 {
+                return Err(format!(
+                    "RayGenParams.n_images {} / width x height {area}: training mode draws modulo both, which must be > 0",
+                    p.n_images
+                ));
+            }
+            let h1 = pcg(h0);
+            let h2 = pcg(h1);
+            let h3 = pcg(h2);
+            (h0 % p.n_images, h1 % area, [unit_float(h2), unit_float(h3)])
+        } else {
+            (p.image, index, [0.5, 0.5])
+        };
+        if pixel >= area {
+            return Err(format!("ray {ray}: pixel {pixel} of image {image} is outside its {}x{} pixels", p.width, p.height));
+        }
+        let cam = cameras
+            .get(image as usize)
+            .ok_or_else(|| format!("ray {ray}: image {image} has no camera ({} given)", cameras.len()))?;
+        let index = u64::from(image) * u64::from(area) + u64::from(pixel);
+        let rgba = usize::try_from(index)
+            .ok()
+            .filter(|_| index <= u64::from(u32::MAX))
+            .and_then(|i| pixels.get(i))
+            .ok_or_else(|| {
+                format!("ray {ray}: pixel {pixel} of image {image} is word {index}, beyond the {} pixel words given", pixels.len())
+            })?;
+
+        let px = f64::from(pixel % p.width) + f64::from(offset[0]);
+        let py = f64::from(pixel / p.width) + f64::from(offset[1]);
+        let [fx, fy, cx, cy] = cam.intrinsics.map(f64::from);
+        let xy = undistort([(px - cx) / fx, (py - cy) / fy], cam.distortion.map(f64::from));
+        // OpenCV normalised coordinates have y down; the OpenGL camera looks
+        // down -z with +y up.
+        let d_cam = [xy[0], -xy[1], -1.0];
+        let world = cam.c2w.map(|row| (0..3).map(|a| f64::from(row[a]) * d_cam[a]).sum::<f64>());
+        let norm = world.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let view = world.map(|v| v / norm);
+        let mut origin = cam.c2w.map(|row| f64::from(row[3]));
+        let mut direction = view;
+        let (mut near, mut far) = (p.near, p.far);
+        if p.ndc == 1 {
+            (origin, direction) =
+                to_ndc(origin, direction, [fx, fy], [f64::from(p.width), f64::from(p.height)]);
+            (near, far) = (0.0, 1.0);
+        }
+        let v4 = |v: [f64; 3], w: f32| [v[0] as f32, v[1] as f32, v[2] as f32, w];
+        out.rays.push(Ray { origin: v4(origin, near), direction: v4(direction, far), view: v4(view, 0.0) });
+
+        let bg = if p.bg_mode == 1 {
+            let b1 = pcg(h0 ^ 0x9e37_79b9);
+            let b2 = pcg(b1);
+            let b3 = pcg(b2);
+            [unit_float(b1), unit_float(b2), unit_float(b3)]
+        } else {
+            [p.bg_r, p.bg_g, p.bg_b]
+        };
+        let a = channel(*rgba, 24);
+        for (c, shift) in [0u32, 8, 16].into_iter().enumerate() {
+            let bgc = f64::from(bg[c]);
+            out.targets.push((channel(*rgba, shift) * a + bgc * (1.0 - a)) as f32);
+            out.background.push(bg[c]);
+        }
+        out.sources.push((image, pixel));
+    }
+    Ok(out)
+}
+
+/// One sample of the march: where and with which step it was taken.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MarchedSample {
+    pub t: f32,
+    /// The step at `t` (the compositor's delta).
+    pub delta: f32,
+    /// `o + t d` in the unit cube of the box.
+    pub position: [f32; 3],
+    /// The ray's unit world view direction.
+    pub direction: [f32; 3],
+}
+
+/// What [`march_write`] writes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MarchWritten {
+    /// `(min(offset, capacity), samples written)` per ray.
+    pub ranges: Vec<RayRange>,
+    /// Every ray's written samples, rays in order: ray `r`'s go to sample
+    /// slots `ranges[r].first ..`.
+    pub samples: Vec<MarchedSample>,
+}
+
+impl MarchWritten {
+    /// `(slot, sample)` of every sample written.
+    pub fn slots(&self) -> impl Iterator<Item = (usize, &MarchedSample)> + '_ {
+        let mut it = self.samples.iter();
+        self.ranges.iter().flat_map(move |r| {
+            let first = r.first as usize;
+            (0..r.count as usize).zip(it.by_ref()).map(move |(i, s)| (first + i, s)).collect::<Vec<_>>()
+        })
+    }
+
+    /// The `Sample` the kernel stores for a marched sample (sigma and rgb zero).
+    pub fn sample(s: &MarchedSample) -> Sample {
+        Sample { sigma: 0.0, r: 0.0, g: 0.0, b: 0.0, delta: s.delta, t: s.t }
+    }
+}
+
+/// 32-bit words of a `res`^3 occupancy bitfield, `None` if the kernel's
+/// u32 cell index would overflow.
+pub fn grid_words(res: u32) -> Option<usize> {
+    let cells = u64::from(res).pow(3);
+    (cells <= u64::from(u32::MAX)).then(|| cells.div_ceil(32) as usize)
+}
+
+// The kernel's f32 helpers, operation for operation. WGSL `clamp(e, lo, hi)`
+// is `min(max(e, lo), hi)` (Rust's `f32::clamp` would panic on lo > hi).
+
+fn box_min(p: &MarchParams) -> [f32; 3] {
+    [p.aabb_min_x, p.aabb_min_y, p.aabb_min_z]
+}
+
+fn box_max(p: &MarchParams) -> [f32; 3] {
+    [p.aabb_max_x, p.aabb_max_y, p.aabb_max_z]
+}
+
+/// `dt(t) = clamp(t cone_angle, min_step, max_step)`.
+pub fn step_size(t: f32, p: &MarchParams) -> f32 {
+    (t * p.cone_angle).max(p.min_step).min(p.max_step)
+}
+
+fn grid_coord(x: [f32; 3], p: &MarchParams) -> [f32; 3] {
+    let res = p.grid_res as f32;
+    let (lo, hi) = (box_min(p), box_max(p));
+    [0, 1, 2].map(|a| ((x[a] - lo[a]) / (hi[a] - lo[a]) * res).max(0.0).min(res - 0.5))
+}
+
+/// Whether the cell of `x` is occupied (always, for `grid_res` 0). A word
+/// beyond `bits` counts as empty (the cpu device refuses such launches).
+fn occupied(x: [f32; 3], bits: &[u32], p: &MarchParams) -> bool {
+    if p.grid_res == 0 {
+        return true;
+    }
+    let c = grid_coord(x, p).map(|g| g.floor() as u32);
+    let r = p.grid_res;
+    let cell = c[0].wrapping_add(r.wrapping_mul(c[1].wrapping_add(r.wrapping_mul(c[2]))));
+    bits.get((cell >> 5) as usize).is_some_and(|w| (w >> (cell & 31)) & 1 == 1)
+}
+
+/// Distance along the ray to where it leaves the cell containing `x`.
+fn cell_exit(x: [f32; 3], d: [f32; 3], p: &MarchParams) -> f32 {
+    let g = grid_coord(x, p);
+    let (lo, hi) = (box_min(p), box_max(p));
+    let res = p.grid_res as f32;
+    let mut exit = 3.0e38f32;
+    for a in 0..3 {
+        let dg = d[a] * (res / (hi[a] - lo[a]));
+        let cell = g[a].floor();
+        if dg > 0.0 {
+            exit = exit.min((cell + 1.0 - g[a]) / dg);
+        } else if dg < 0.0 {
+            exit = exit.min((cell - g[a]) / dg);
+        }
+    }
+    exit.max(0.0)
+}
+
+/// `(first t, t1, t0 < t1)`: the slab test (Kay & Kajiya 1986) clipped to
+/// the ray's [near, far], and the jittered first sample.
+fn march_start(ray: &Ray, p: &MarchParams, index: u32) -> (f32, f32, bool) {
+    let (lo, hi) = (box_min(p), box_max(p));
+    let mut t_lo = [0.0f32; 3];
+    let mut t_hi = [0.0f32; 3];
+    for a in 0..3 {
+        let inv = 1.0 / ray.direction[a];
+        let ta = (lo[a] - ray.origin[a]) * inv;
+        let tb = (hi[a] - ray.origin[a]) * inv;
+        t_lo[a] = ta.min(tb);
+        t_hi[a] = ta.max(tb);
+    }
+    let t0 = t_lo[0].max(t_lo[1]).max(t_lo[2]).max(ray.origin[3]);
+    let t1 = t_hi[0].min(t_hi[1]).min(t_hi[2]).min(ray.direction[3]);
+    let u = if p.jitter == 1 { unit_float(pcg(p.seed ^ pcg(index ^ 0x85eb_ca6b))) } else { 0.0 };
+    (t0 + u * step_size(t0, p), t1, t0 < t1)
+}
+
+/// The march of one ray, `emit` called per sample (at most `limit`).
+/// Returns the number of samples and, if the kernel would never finish, the
+/// `t` where a step past an empty cell no longer advances in f32.
+fn march(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u32, mut emit: impl FnMut(MarchedSample)) -> (u32, Option<f32>) {
+    let (start, t1, ok) = march_start(ray, p, index);
+    if !ok {
+        return (0, None);
+    }
+    let lo = box_min(p);
+    let hi = box_max(p);
+    let extent = [0, 1, 2].map(|a| hi[a] - lo[a]);
+    let o = [ray.origin[0], ray.origin[1], ray.origin[2]];
+    let d = [ray.direction[0], ray.direction[1], ray.direction[2]];
+    let view = [ray.view[0], ray.view[1], ray.view[2]];
+    let mut n = 0u32;
+    let mut t = start;
+    while t < t1 && n < limit {
+        let x = [0, 1, 2].map(|a| o[a] + t * d[a]);
+        let hit = occupied(x, bits, p);
+        let dt = step_size(t, p);
+        let next = if hit {
+            let s = MarchedSample { t, delta: dt, position: [0, 1, 2].map(|a| (x[a] - lo[a]) / extent[a]), direction: view };
+            emit(s);
+            n += 1;
+            if t + dt == t {
+                // Every remaining iteration is this one (bounded by `limit`).
+                while n < limit {
+                    emit(s);
+                    n += 1;
+                }
+                break;
+            }
+            t + dt
+        } else {
+            let exit = cell_exit(x, d, p);
+            let next = t + dt.max((exit / dt).ceil() * dt);
+            if next == t {
+                return (n, Some(t));
+            }
+            next
+        };
+        t = next;
+    }
+    (n, None)
+}
+
+/// The samples of ray `index` (its jitter hash input), at most `limit`, in
+/// f32 in the kernel's operation order. A march the kernel would never end
+/// (a step past an empty cell that does not advance `t` in f32) ends where
+/// it stalls: [`march_count`] and [`march_write`] report it instead.
+pub fn march_ray(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u32) -> Vec<MarchedSample> {
+    let mut out = Vec::new();
+    march(ray, index, bits, p, limit, |s| out.push(s));
+    out
+}
+
+fn check_march(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<(), String> {
+    if rays.len() < p.n_rays as usize {
+        return Err(format!("MarchParams.n_rays {} but {} rays given", p.n_rays, rays.len()));
+    }
+    if p.grid_res > 0 {
+        let words = grid_words(p.grid_res)
+            .ok_or_else(|| format!("MarchParams.grid_res {}: res^3 cells overflow the kernel's u32 index", p.grid_res))?;
+        if bits.len() < words {
+            return Err(format!("MarchParams.grid_res {} needs {words} bitfield words, {} given", p.grid_res, bits.len()));
+        }
+    }
+    Ok(())
+}
+
+fn stalled(r: u32, t: f32) -> String {
+    format!("ray {r}: at t = {t} a step past an empty cell does not advance t in f32; the kernel would never finish")
+}
+
+/// `march_count`: samples per ray (at most `max_samples`).
+pub fn march_count(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<Vec<u32>, String> {
+    check_march(rays, bits, p)?;
+    (0..p.n_rays)
+        .zip(rays)
+        .map(|(r, ray)| match march(ray, r, bits, p, p.max_samples, |_| ()) {
+            (n, None) => Ok(n),
+            (_, Some(t)) => Err(stalled(r, t)),
+        })
+        .collect()
+}
+
+/// `march_write`: ray `r` writes its samples from slot `offsets[r]`, at
+/// most `min(capacity - offsets[r], max_samples)` of them (none once the
+/// offset reaches `capacity`), and its range `(min(offsets[r], capacity), n)`.
+/// `Err` if two rays would write the same slot (the kernel would race).
+pub fn march_write(rays: &[Ray], bits: &[u32], offsets: &[u32], p: &MarchParams) -> Result<MarchWritten, String> {
+    check_march(rays, bits, p)?;
+    if offsets.len() < p.n_rays as usize {
+        return Err(format!("MarchParams.n_rays {} but {} offsets given", p.n_rays, offsets.len()));
+    }
+    let mut out = MarchWritten::default();
+    for ((r, ray), &first) in (0..p.n_rays).zip(rays).zip(offsets) {
+        let room = if first < p.capacity { (p.capacity - first).min(p.max_samples) } else { 0 };
+        let (n, stall) = march(ray, r, bits, p, room, |s| out.samples.push(s));
+        if let Some(t) = stall {
+            return Err(stalled(r, t));
+        }
+        out.ranges.push(RayRange { first: first.min(p.capacity), count: n });
+    }
+    let mut written: Vec<(u32, u32, u32)> =
+        (0..p.n_rays).zip(&out.ranges).filter(|(_, g)| g.count > 0).map(|(r, g)| (g.first, g.count, r)).collect();
+    written.sort_unstable();
+    for w in written.windows(2) {
+        let ((a_first, a_count, a), (b_first, _, b)) = (w[0], w[1]);
+        if u64::from(a_first) + u64::from(a_count) > u64::from(b_first) {
+            return Err(format!("rays {a} and {b} both write sample slot {b_first} (offsets overlap): the kernel would race"));
+        }
+    }
+    Ok(out)
+}
+
+/// `pack_samples`: `samples[i]`'s sigma and rgb become network output `i`
+/// (delta and t kept), for `i < samples.len()`.
+pub fn pack_samples(sigma: &[f32], rgb: &[f32], samples: &[Sample]) -> Result<Vec<Sample>, String> {
+    let n = samples.len();
+    if sigma.len() < n || rgb.len() < 3 * n {
+        return Err(format!("{n} samples need {n} sigmas and {} rgb floats, given {} and {}", 3 * n, sigma.len(), rgb.len()));
+    }
+    Ok(samples
+        .iter()
+        .zip(sigma)
+        .zip(rgb.chunks_exact(3))
+        .map(|((s, &sigma), c)| Sample { sigma, r: c[0], g: c[1], b: c[2], ..*s })
+        .collect())
+}
+
+/// `unpack_grads`: `(dL/dsigma per sample, dL/drgb 3 per sample)` from the
+/// compositor's `(dsigma, dr, dg, db)` per sample.
+pub fn unpack_grads(grads: &[[f32; 4]]) -> (Vec<f32>, Vec<f32>) {
+    (grads.iter().map(|g| g[0]).collect(), grads.iter().flat_map(|g| [g[1], g[2], g[3]]).collect())
+}
+
+// Truncation is computed in f32 like the march, for the same reason: the
+// decision "T < min_transmittance after sample k" is discontinuous in T, so
+// an f64 transmittance would disagree with every f32 kernel (and with the
+// f32 compositor whose early stop it predicts) on rays whose T lands within
+// rounding of the threshold. The running product T *= exp(-(sigma delta))
+// is evaluated in the kernel's order, one rounding per operation; a GPU's
+// exp may be a few ulps off (Vulkan allows 3 + 2|x| ulp), which can flip the
+// decision only for such rays.
+
+/// `truncate_rays`: for each ray `r < n_rays`, the transmittance over its
+/// samples `ranges[r].first ..+ count` (`T *= exp(-(sigma_k delta_k))`, in
+/// f32, the compositor's accumulation); at the first sample `k` after which
+/// `T < min_transmittance` the ray's far (`direction[3]`) becomes
+/// `min(far, t_k + delta_k / 2)`. No other field, and no ray at or past
+/// `n_rays`, is touched. `Err` (nothing written) names the first ray whose
+/// range is not inside `samples` and `sigma`, or if fewer than `n_rays`
+/// ranges or rays are given. The whole range is checked, not only the
+/// prefix the kernel happens to read before it stops: a range past the
+/// buffers is the caller's bug whatever the densities.
+pub fn truncate_rays(ranges: &[RayRange], samples: &[Sample], sigma: &[f32], rays: &mut [Ray], p: &TruncateParams) -> Result<(), String> {
+    let n = p.n_rays as usize;
+    if ranges.len() < n || rays.len() < n {
+        return Err(format!("TruncateParams.n_rays {n} but {} ranges and {} rays given", ranges.len(), rays.len()));
+    }
+    for (r, g) in ranges[..n].iter().enumerate() {
+        let end = u64::from(g.first) + u64::from(g.count);
+        // The kernel indexes `first + k` in u32: past u32::MAX it would wrap.
+        if end > u64::from(u32::MAX) + 1 || end > samples.len() as u64 || end > sigma.len() as u64 {
+            return Err(format!(
+                "ray {r}: samples {}..{end} outside the {} samples / {} densities given",
+                g.first,
+                samples.len(),
+                sigma.len()
+            ));
+        }
+    }
+    for (g, ray) in ranges[..n].iter().zip(&mut rays[..n]) {
+        let range = g.first as usize..(g.first + g.count) as usize;
+        let mut transmittance = 1.0f32;
+        for (s, &density) in samples[range.clone()].iter().zip(&sigma[range]) {
+            transmittance *= (-(density * s.delta)).exp();
+            if transmittance < p.min_transmittance {
+                ray.direction[3] = ray.direction[3].min(s.t + 0.5 * s.delta);
+                break;
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::size_of;
+
+    #[test]
+    fn sizes_match_the_wgsl() {
+        assert_eq!(size_of::<Camera>(), 80);
+        assert_eq!(size_of::<Ray>(), 48);
+        assert_eq!(size_of::<RayGenParams>(), 64);
+        assert_eq!(size_of::<MarchParams>(), 64);
+        assert_eq!(size_of::<CountParams>(), 4);
+        assert_eq!(size_of::<TruncateParams>(), 8);
+    }
+
+    fn camera(c2w: [[f32; 4]; 3], distortion: [f32; 4]) -> Camera {
+        // 3x3 image, principal point at its center.
+        Camera { c2w, intrinsics: [2.0, 2.0, 1.5, 1.5], distortion }
+    }
+
+    fn image_params(n_rays: u32, first_pixel: u32) -> RayGenParams {
+        RayGenParams { n_rays, mode: 1, first_pixel, n_images: 1, width: 3, height: 3, near: 0.1, far: 10.0, ..Default::default() }
+    }
+
+    #[test]
+    fn the_center_pixel_looks_down_minus_z_through_the_pose() {
+        // 90 degrees about +y: camera -z goes to world -x.
+        let rot = [[0.0, 0.0, 1.0, 0.5], [0.0, 1.0, 0.0, -1.0], [-1.0, 0.0, 0.0, 2.0]];
+        let cams = [camera(rot, [0.1, 0.01, 0.001, 0.002])];
+        let g = generate_rays(&cams, &[0xff00_00ff; 9], &image_params(1, 4)).unwrap();
+        let r = g.rays[0];
+        // The center is a fixed point of the distortion (x = y = 0).
+        assert_eq!(r.direction, [-1.0, 0.0, 0.0, 10.0]);
+        assert_eq!(r.view, [-1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(r.origin, [0.5, -1.0, 2.0, 0.1]);
+        // Opaque red on the black default background.
+        assert_eq!(g.targets, [1.0, 0.0, 0.0]);
+        assert_eq!(g.sources, [(0, 4)]);
+    }
+
+    #[test]
+    fn pixels_right_and_below_the_center_go_right_and_down() {
+        let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let g = generate_rays(&[camera(id, [0.0; 4])], &[0; 9], &image_params(9, 0)).unwrap();
+        // Pixel 5: (2.5, 1.5) -> x = 0.5; pixel 7: (1.5, 2.5) -> y = 0.5, i.e. -y up.
+        let n = (1.0f64 + 0.25).sqrt();
+        let d5 = g.rays[5].view;
+        let d7 = g.rays[7].view;
+        assert!((f64::from(d5[0]) - 0.5 / n).abs() < 1e-7 && d5[1] == 0.0 && (f64::from(d5[2]) + 1.0 / n).abs() < 1e-7);
+        assert!(d7[0] == 0.0 && (f64::from(d7[1]) + 0.5 / n).abs() < 1e-7);
+    }
+
+    #[test]
+    fn undistortion_inverts_the_distortion_model() {
+        let k = [0.1, -0.05, 0.002, -0.003];
+        for i in 0..11 {
+            for j in 0..11 {
+                let u = [-0.5 + 0.1 * f64::from(i), -0.4 + 0.08 * f64::from(j)];
+                let back = undistort(distort(u, k), k);
+                assert!((back[0] - u[0]).abs() < 1e-6 && (back[1] - u[1]).abs() < 1e-6, "{u:?} -> {back:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn ndc_maps_the_near_plane_to_minus_one_and_infinity_to_one() {
+        let o = [0.1, -0.2, 0.5];
+        let n = (0.04f64 + 0.01 + 1.0).sqrt();
+        let d = [0.2 / n, 0.1 / n, -1.0 / n];
+        let (focal, size) = ([300.0, 250.0], [400.0, 300.0]);
+        let (on, dn) = to_ndc(o, d, focal, size);
+        assert!((on[2] + 1.0).abs() < 1e-12);
+        assert!((on[2] + dn[2] - 1.0).abs() < 1e-12);
+        // Every world point of the ray beyond z = -1 is on the NDC ray, at
+        // t' = 1 - o_z / z (Mildenhall et al., eq. 15, with o on the near plane).
+        for t in [1.7, 3.0, 10.0, 1e4] {
+            let p = [0, 1, 2].map(|a| o[a] + t * d[a]);
+            let ndc = [-focal[0] / (size[0] / 2.0) * p[0] / p[2], -focal[1] / (size[1] / 2.0) * p[1] / p[2], 1.0 + 2.0 / p[2]];
+            let tp = 1.0 - (-1.0) / p[2];
+            for a in 0..3 {
+                assert!((on[a] + tp * dn[a] - ndc[a]).abs() < 1e-9, "t {t} axis {a}");
+            }
+        }
+        let cams = [camera([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]], [0.0; 4])];
+        let g = generate_rays(&cams, &[0; 9], &RayGenParams { ndc: 1, ..image_params(9, 0) }).unwrap();
+        for r in &g.rays {
+            assert_eq!((r.origin[2], r.origin[3], r.direction[3]), (-1.0, 0.0, 1.0));
+            assert!((r.origin[2] + r.direction[2] - 1.0).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn training_rays_draw_valid_pixels_and_composite_on_random_backgrounds() {
+        let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let cams = [camera(id, [0.0; 4]); 2];
+        // Image 0 fully transparent, image 1 half-transparent white.
+        let pixels: Vec<u32> = (0..18).map(|i| if i < 9 { 0x00ff_ffff } else { 0x80ff_ffff }).collect();
+        let p = RayGenParams { n_rays: 64, mode: 0, n_images: 2, width: 3, height: 3, seed: 7, bg_mode: 1, near: 0.0, far: 5.0, ..Default::default() };
+        let g = generate_rays(&cams, &pixels, &p).unwrap();
+        let mut images = [0; 2];
+        for r in 0..64 {
+            let (image, pixel) = g.sources[r];
+            assert!(pixel < 9);
+            images[image as usize] += 1;
+            let a = if image == 0 { 0.0 } else { 128.0 / 255.0 };
+            for c in 0..3 {
+                let bg = f64::from(g.background[3 * r + c]);
+                assert!((0.0..1.0).contains(&bg));
+                assert!((f64::from(g.targets[3 * r + c]) - (a + bg * (1.0 - a))).abs() < 1e-7);
+            }
+        }
+        assert!(images[0] > 10 && images[1] > 10, "{images:?}");
+        assert!(generate_rays(&cams[..1], &pixels, &p).unwrap_err().contains("image 1"));
+        assert!(generate_rays(&cams, &pixels[..9], &p).unwrap_err().contains("beyond"));
+        assert!(generate_rays(&cams, &pixels, &image_params(2, 8)).unwrap_err().contains("pixel 9"));
+    }
+
+    /// A unit box, uniform steps of 1/64, no jitter.
+    fn march_params(grid_res: u32) -> MarchParams {
+        MarchParams {
+            n_rays: 1,
+            max_samples: 1024,
+            capacity: 1 << 20,
+            grid_res,
+            aabb_max_x: 1.0,
+            aabb_max_y: 1.0,
+            aabb_max_z: 1.0,
+            min_step: 1.0 / 64.0,
+            max_step: 1.0 / 64.0,
+            ..Default::default()
+        }
+    }
+
+    fn rays() -> Vec<Ray> {
+        let mut out = Vec::new();
+        for i in 0..20 {
+            let a = 0.3 * f32::from(i as u8);
+            let d = [a.cos() * 0.6, a.sin() * 0.6, -0.8];
+            out.push(Ray { origin: [0.5 + 0.02 * i as f32, 0.5, 1.5, 0.0], direction: [d[0], d[1], d[2], 100.0], view: [d[0], d[1], d[2], 0.0] });
+        }
+        out
+    }
+
+    #[test]
+    fn an_all_occupied_grid_marches_like_no_grid() {
+        let full = vec![u32::MAX; grid_words(8).unwrap()];
+        let mut total = 0;
+        for ray in rays() {
+            let free = march_ray(&ray, 0, &[], &march_params(0), 1024);
+            total += free.len();
+            assert_eq!(free, march_ray(&ray, 0, &full, &march_params(8), 1024));
+        }
+        assert!(total > 200, "{total} samples");
+    }
+
+    #[test]
+    fn an_empty_grid_gives_no_samples() {
+        let empty = vec![0; grid_words(8).unwrap()];
+        let mut p = march_params(8);
+        p.n_rays = 20;
+        assert_eq!(march_count(&rays(), &empty, &p).unwrap(), vec![0; 20]);
+    }
+
+    #[test]
+    fn samples_are_steps_of_dt_inside_the_box() {
+        let ray = rays()[0];
+        let s = march_ray(&ray, 0, &[], &march_params(0), 1024);
+        for (a, b) in s.iter().zip(&s[1..]) {
+            assert!(((b.t - a.t) - 1.0 / 64.0).abs() < 1e-6);
+            assert_eq!(a.delta, 1.0 / 64.0);
+        }
+        for x in s.iter().flat_map(|s| s.position) {
+            assert!((-1e-6..=1.0 + 1e-6).contains(&x));
+        }
+        assert_eq!(s[0].direction, [ray.view[0], ray.view[1], ray.view[2]]);
+    }
+
+    #[test]
+    fn one_occupied_cell_gives_samples_only_inside_it() {
+        let res = 4;
+        let mut bits = vec![0; grid_words(res).unwrap()];
+        let (cx, cy, cz) = (2u32, 2u32, 1u32);
+        let cell = cx + res * (cy + res * cz);
+        bits[(cell / 32) as usize] |= 1 << (cell % 32);
+        // Straight down through the cell's column, and an oblique ray.
+        let down = Ray { origin: [0.6, 0.55, 1.5, 0.0], direction: [0.0, 0.0, -1.0, 10.0], view: [0.0, 0.0, -1.0, 0.0] };
+        let n = (0.01f32 + 0.04 + 1.0).sqrt();
+        let d = [0.1 / n, 0.2 / n, -1.0 / n];
+        let oblique = Ray { origin: [0.6, 0.5, 1.0, 0.0], direction: [d[0], d[1], d[2], 10.0], view: [d[0], d[1], d[2], 0.0] };
+        for ray in [down, oblique] {
+            let s = march_ray(&ray, 0, &bits, &march_params(res), 1024);
+            assert!(s.len() >= 8, "{} samples", s.len());
+            for x in &s {
+                let c = x.position.map(|u| (u * res as f32).floor() as u32);
+                assert_eq!(c, [cx, cy, cz], "{x:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_write_pass_reproduces_the_count_pass_and_respects_the_capacity() {
+        let bits: Vec<u32> = (0..grid_words(8).unwrap() as u32).map(|i| pcg(i) | pcg(i + 99)).collect();
+        let rays = rays();
+        let mut p = march_params(8);
+        p.n_rays = rays.len() as u32;
+        p.jitter = 1;
+        p.cone_angle = 0.01;
+        p.max_step = 0.05;
+        p.seed = 3;
+        let counts = march_count(&rays, &bits, &p).unwrap();
+        let offsets: Vec<u32> = counts.iter().scan(0, |s, &c| Some(std::mem::replace(s, *s + c))).collect();
+        let total: u32 = counts.iter().sum();
+        assert!(total > 100);
+        let w = march_write(&rays, &bits, &offsets, &p).unwrap();
+        for (r, ray) in rays.iter().enumerate() {
+            assert_eq!(w.ranges[r], RayRange { first: offsets[r], count: counts[r] });
+            let expect = march_ray(ray, r as u32, &bits, &p, p.max_samples);
+            let got: Vec<_> = w.slots().filter(|(s, _)| (offsets[r]..offsets[r] + counts[r]).contains(&(*s as u32))).map(|(_, s)| *s).collect();
+            assert_eq!(got, expect);
+        }
+        // A capacity in the middle of ray 5: it keeps its first samples,
+        // later rays none, and their ranges start at the capacity.
+        p.capacity = offsets[5] + counts[5] / 2;
+        let w = march_write(&rays, &bits, &offsets, &p).unwrap();
+        assert_eq!(w.ranges[5], RayRange { first: offsets[5], count: counts[5] / 2 });
+        for r in 6..rays.len() {
+            assert_eq!(w.ranges[r], RayRange { first: p.capacity, count: 0 });
+        }
+        assert_eq!(w.samples.len() as u32, p.capacity);
+        // Overlapping offsets race in the kernel.
+        let zeros = vec![0; rays.len()];
+        assert!(march_write(&rays, &bits, &zeros, &march_params(8).with_rays(20)).unwrap_err().contains("race"));
+    }
+
+    impl MarchParams {
+        fn with_rays(mut self, n: u32) -> Self {
+            self.n_rays = n;
+            self
+        }
+    }
+
+    #[test]
+    fn a_cone_step_grows_with_t_between_its_bounds() {
+        let p = MarchParams { cone_angle: 0.01, min_step: 0.002, max_step: 0.05, ..Default::default() };
+        assert_eq!(step_size(0.1, &p), 0.002);
+        assert_eq!(step_size(1.0, &p), 0.01);
+        assert_eq!(step_size(100.0, &p), 0.05);
+    }
+
+    #[test]
+    fn a_march_that_cannot_advance_is_an_error() {
+        // A zero step: the empty cell is never left.
+        let mut p = march_params(4);
+        p.min_step = 0.0;
+        p.max_step = 0.0;
+        let bits = vec![0; grid_words(4).unwrap()];
+        assert!(march_count(&rays()[..1], &bits, &p).unwrap_err().contains("never finish"));
+    }
+
+    #[test]
+    fn pack_and_unpack_move_values_exactly() {
+        let samples = [Sample { delta: 0.5, t: 2.0, ..Default::default() }; 2];
+        let packed = pack_samples(&[1.0, 2.0], &[0.1, 0.2, 0.3, 0.4, 0.5, 0.6], &samples).unwrap();
+        assert_eq!(packed[1], Sample { sigma: 2.0, r: 0.4, g: 0.5, b: 0.6, delta: 0.5, t: 2.0 });
+        assert!(pack_samples(&[1.0], &[0.0; 6], &samples).is_err());
+        let (s, c) = unpack_grads(&[[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]);
+        assert_eq!((s, c), (vec![1.0, 5.0], vec![2.0, 3.0, 4.0, 6.0, 7.0, 8.0]));
+    }
+
+    fn truncation_input(sigma: &[f32]) -> (Vec<RayRange>, Vec<Sample>, Vec<Ray>) {
+        let samples = (0..sigma.len()).map(|k| Sample { delta: 0.25, t: 1.0 + 0.25 * k as f32, ..Default::default() }).collect();
+        let ray = Ray { origin: [0.1, 0.2, 0.3, 0.5], direction: [0.0, 0.6, 0.8, 8.0], view: [0.0, 0.6, 0.8, 0.0] };
+        (vec![RayRange { first: 0, count: sigma.len() as u32 }], samples, vec![ray])
+    }
+
+    #[test]
+    fn an_opaque_sample_truncates_right_after_itself() {
+        let sigma = [0.1, 0.2, 1e3, 0.5, 0.5];
+        let (ranges, samples, mut rays) = truncation_input(&sigma);
+        let before = rays[0];
+        truncate_rays(&ranges, &samples, &sigma, &mut rays, &TruncateParams { n_rays: 1, min_transmittance: 1e-4 }).unwrap();
+        // Sample 2 at t = 1.5, delta 0.25: far = 1.5 + 0.125.
+        assert_eq!(rays[0].direction[3], 1.625);
+        assert_eq!(Ray { direction: [0.0, 0.6, 0.8, 8.0], ..rays[0] }, before);
+        // A re-march emits samples at t < 1.625: exactly 0, 1, 2.
+        assert_eq!(samples.iter().filter(|s| s.t < rays[0].direction[3]).count(), 3);
+    }
+
+    #[test]
+    fn a_transparent_ray_and_a_zero_threshold_are_untouched() {
+        let sigma = [0.0, 0.01, 0.0, 0.02];
+        let (ranges, samples, mut rays) = truncation_input(&sigma);
+        let before = rays.clone();
+        truncate_rays(&ranges, &samples, &sigma, &mut rays, &TruncateParams { n_rays: 1, min_transmittance: 1e-4 }).unwrap();
+        assert_eq!(rays, before);
+        // Threshold 0: T >= 0 always, even after an infinite density.
+        let opaque = [f32::INFINITY, 1e30, 5.0];
+        let (ranges, samples, mut rays) = truncation_input(&opaque);
+        let before = rays.clone();
+        truncate_rays(&ranges, &samples, &opaque, &mut rays, &TruncateParams { n_rays: 1, min_transmittance: 0.0 }).unwrap();
+        assert_eq!(rays, before);
+        // With a threshold the infinite density stops at sample 0.
+        truncate_rays(&ranges, &samples, &opaque, &mut rays, &TruncateParams { n_rays: 1, min_transmittance: 1e-4 }).unwrap();
+        assert_eq!(rays[0].direction[3], 1.125);
+    }
+
+    #[test]
+    fn far_never_grows_and_rays_past_n_rays_are_left() {
+        let sigma = [1e3; 3];
+        let (mut ranges, samples, mut rays) = truncation_input(&sigma);
+        rays[0].direction[3] = 1.1;
+        ranges.push(ranges[0]);
+        rays.push(rays[0]);
+        truncate_rays(&ranges, &samples, &sigma, &mut rays, &TruncateParams { n_rays: 1, min_transmittance: 0.5 }).unwrap();
+        // t_0 + delta / 2 = 1.125 > 1.1: far stays.
+        assert_eq!(rays[0].direction[3], 1.1);
+        rays[1].direction[3] = 8.0;
+        truncate_rays(&ranges, &samples, &sigma, &mut rays, &TruncateParams { n_rays: 1, min_transmittance: 0.5 }).unwrap();
+        assert_eq!(rays[1].direction[3], 8.0);
+    }
+
+    #[test]
+    fn truncation_follows_the_f32_product_and_checks_ranges_first() {
+        // Ten samples of optical depth 0.5: T_k = exp(-0.5 (k + 1)) crosses
+        // 0.05 (ln 20 = 3.0) at k = 5 (T = exp(-3)); computed in f32 order.
+        let sigma = [2.0; 10];
+        let (ranges, samples, mut rays) = truncation_input(&sigma);
+        let mut t = 1.0f32;
+        let k = (0..10).find(|_| {
+            t *= (-0.5f32).exp();
+            t < 0.05
+        });
+        assert_eq!(k, Some(5));
+        truncate_rays(&ranges, &samples, &sigma, &mut rays, &TruncateParams { n_rays: 1, min_transmittance: 0.05 }).unwrap();
+        assert_eq!(rays[0].direction[3], samples[5].t + 0.125);
+        // Ray 1's range ends past the densities: refused, ray 0 not written.
+        let (_, _, mut fresh) = truncation_input(&sigma);
+        fresh.push(fresh[0]);
+        let bad = [ranges[0], RayRange { first: 8, count: 3 }];
+        let before = fresh.clone();
+        let err = truncate_rays(&bad, &samples, &sigma, &mut fresh, &TruncateParams { n_rays: 2, min_transmittance: 0.05 }).unwrap_err();
+        assert!(err.contains("ray 1"), "{err}");
+        assert_eq!(fresh, before);
+        assert!(truncate_rays(&bad, &samples, &sigma, &mut fresh, &TruncateParams { n_rays: 3, min_transmittance: 0.05 }).is_err());
+    }
+}

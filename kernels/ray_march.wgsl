@@ -1,0 +1,455 @@
+// Rays and ray marching: the front half of a NeRF step (instant-ngp,
+// Mueller et al. 2022, section 5.3 and appendix E.1), and the glue between
+// the network's outputs and the compositor. The oracle is
+// crates/reference/src/ray_march.rs; the host side crates/nerf/src/march/.
+//
+// generate_rays: one ray per work item from a packed pixel index.
+//   Training (mode 0): image, pixel and a sub-pixel offset drawn from a
+//   per-ray hash of (seed, first_pixel + ray) -- random pixels over all
+//   training images each step (first_pixel lets a batch come in chunks). Image (mode 1): pixel first_pixel + ray of image `image`,
+//   through its center.
+//   Pinhole (OpenGL camera: looks down -z, +y up; pixel y grows downwards):
+//     x = (px - cx) / fx, y = (py - cy) / fy        (OpenCV normalised, y down)
+//     undistort (x, y) by k1 k2 p1 p2 (fixed-point iteration, as OpenCV's
+//     undistortPoints and instant-ngp's iterative_camera_undistortion)
+//     d_cam = (x, -y, -1), d = normalize(R d_cam), o = c2w translation.
+//   NDC (NeRF, Mildenhall et al. 2020, appendix C, near plane n = 1): the
+//   ray is moved to z = -n and mapped to
+//     o' = (-fx/(W/2) o.x/o.z, -fy/(H/2) o.y/o.z, 1 + 2n/o.z)
+//     d' = (-fx/(W/2) (d.x/d.z - o.x/o.z), -fy/(H/2) (d.y/d.z - o.y/o.z), -2n/o.z)
+//   and t' in [0, 1) covers z' from -1 to 1. The view direction stays the
+//   world one.
+//   Target: the pixel's straight RGBA8 composited on the ray's background,
+//   rgb a + bg (1 - a); the background is fixed, or (bg_mode 1) a uniform
+//   random color per ray (instant-ngp's random background for alpha images).
+//
+// march_count / march_write: the same march twice (count, then write at the
+// prefix-scanned offsets), so only samples that survive reach the network.
+//   [t0, t1] = ray / box intersection, clipped to [near, far];
+//   dt(t) = clamp(t cone_angle, min_step, max_step) (cone_angle 0: uniform);
+//   t = t0 + u dt(t0), u the per-ray jitter (0 when not training);
+//   while t < t1 and fewer than max_samples: if the occupancy cell of
+//   o + t d is occupied, emit a sample (t, delta = dt) and step by dt;
+//   else jump to where the ray leaves the cell (DDA), rounded up to whole
+//   steps. grid_res 0 disables the grid (every step is a sample).
+//
+// pack_samples / unpack_grads: network (sigma, rgb) -> Sample, and the
+// compositor's per-sample gradient (dsigma, dr, dg, db) -> network layout.
+
+override WORKGROUP_SIZE: u32 = 64u;
+
+struct Camera {
+    // Rows 0..3 of the camera-to-world matrix.
+    c2w0: vec4<f32>,
+    c2w1: vec4<f32>,
+    c2w2: vec4<f32>,
+    // fx, fy, cx, cy (pixels).
+    intrinsics: vec4<f32>,
+    // k1, k2, p1, p2.
+    distortion: vec4<f32>,
+}
+
+// vec4s, so the layout is the same in WGSL and OpenCL C.
+struct Ray {
+    // xyz: origin, w: near.
+    origin: vec4<f32>,
+    // xyz: direction (unit, except in NDC), w: far.
+    direction: vec4<f32>,
+    // xyz: unit world direction (the color network's input), w: 0.
+    view: vec4<f32>,
+}
+
+struct Sample {
+    sigma: f32,
+    r: f32,
+    g: f32,
+    b: f32,
+    delta: f32,
+    t: f32,
+}
+
+struct RayGenParams {
+    n_rays: u32,
+    // 0: random training pixels; 1: pixels of one image in order.
+    mode: u32,
+    image: u32,
+    first_pixel: u32,
+    n_images: u32,
+    width: u32,
+    height: u32,
+    seed: u32,
+    // 0: the fixed background below; 1: random per ray.
+    bg_mode: u32,
+    bg_r: f32,
+    bg_g: f32,
+    bg_b: f32,
+    ndc: u32,
+    near: f32,
+    far: f32,
+    pad: u32,
+}
+
+struct MarchParams {
+    n_rays: u32,
+    max_samples: u32,
+    // Samples the output buffers hold (march_write drops samples past it).
+    capacity: u32,
+    // Occupancy cells per axis; 0: no grid.
+    grid_res: u32,
+    aabb_min_x: f32,
+    aabb_min_y: f32,
+    aabb_min_z: f32,
+    min_step: f32,
+    aabb_max_x: f32,
+    aabb_max_y: f32,
+    aabb_max_z: f32,
+    max_step: f32,
+    cone_angle: f32,
+    // 1: jitter the first sample by a per-ray random fraction of a step.
+    jitter: u32,
+    seed: u32,
+    pad: u32,
+}
+
+struct CountParams {
+    n: u32,
+}
+
+// PCG hash (Jarzynski & Olano 2020, "Hash Functions for GPU Rendering").
+fn pcg(v: u32) -> u32 {
+    let state = v * 747796405u + 2891336453u;
+    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+// Uniform in [0, 1) from the top 24 bits.
+fn unit_float(h: u32) -> f32 {
+    return f32(h >> 8u) * (1.0 / 16777216.0);
+}
+
+fn channel(rgba: u32, shift: u32) -> f32 {
+    return f32((rgba >> shift) & 255u) * (1.0 / 255.0);
+}
+
+// Inverts x_d = x (1 + k1 r^2 + k2 r^4) + (2 p1 x y + p2 (r^2 + 2 x^2)),
+// y_d = y (1 + k1 r^2 + k2 r^4) + (p1 (r^2 + 2 y^2) + 2 p2 x y) by
+// fixed-point iteration from x = x_d.
+fn undistort(d: vec2<f32>, k: vec4<f32>) -> vec2<f32> {
+    var u = d;
+    for (var i = 0u; i < 10u; i++) {
+        let r2 = u.x * u.x + u.y * u.y;
+        let radial = 1.0 + r2 * (k.x + r2 * k.y);
+        let tx = 2.0 * k.z * u.x * u.y + k.w * (r2 + 2.0 * u.x * u.x);
+        let ty = k.z * (r2 + 2.0 * u.y * u.y) + 2.0 * k.w * u.x * u.y;
+        u = vec2<f32>((d.x - tx) / radial, (d.y - ty) / radial);
+    }
+    return u;
+}
+
+@group(0) @binding(0) var<storage, read> gen_cameras: array<Camera>;
+@group(0) @binding(1) var<storage, read> gen_pixels: array<u32>;       // RGBA8 (r low byte), image-major, row-major
+@group(0) @binding(2) var<storage, read_write> gen_rays: array<Ray>;
+@group(0) @binding(3) var<storage, read_write> gen_targets: array<f32>;    // rgb per ray
+@group(0) @binding(4) var<storage, read_write> gen_background: array<f32>; // rgb per ray
+@group(0) @binding(5) var<uniform> gen_params: RayGenParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn generate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    let p = gen_params;
+    for (var ray = gid.x; ray < p.n_rays; ray += stride) {
+        // The ray's index in its batch: rays first_pixel + ray of a batch
+        // split in chunks are the rays of the whole batch.
+        let index = p.first_pixel + ray;
+        var image = p.image;
+        var pixel = index;
+        var offset = vec2<f32>(0.5, 0.5);
+        let h0 = pcg(p.seed ^ pcg(index));
+        if (p.mode == 0u) {
+            let h1 = pcg(h0);
+            let h2 = pcg(h1);
+            let h3 = pcg(h2);
+            image = h0 % p.n_images;
+            pixel = h1 % (p.width * p.height);
+            offset = vec2<f32>(unit_float(h2), unit_float(h3));
+        }
+        let px = f32(pixel % p.width) + offset.x;
+        let py = f32(pixel / p.width) + offset.y;
+        let cam = gen_cameras[image];
+        let k = cam.intrinsics;
+        let xy = undistort(vec2<f32>((px - k.z) / k.x, (py - k.w) / k.y), cam.distortion);
+        let d_cam = vec3<f32>(xy.x, -xy.y, -1.0);
+        let world = vec3<f32>(dot(cam.c2w0.xyz, d_cam), dot(cam.c2w1.xyz, d_cam), dot(cam.c2w2.xyz, d_cam));
+        let view = normalize(world);
+        var origin = vec3<f32>(cam.c2w0.w, cam.c2w1.w, cam.c2w2.w);
+        var direction = view;
+        var near = p.near;
+        var far = p.far;
+        if (p.ndc == 1u) {
+            // Move the origin to the near plane z = -1, then project.
+            let t = -(1.0 + origin.z) / direction.z;
+            let o = origin + t * direction;
+            let ax = -k.x / (0.5 * f32(p.width));
+            let ay = -k.y / (0.5 * f32(p.height));
+            origin = vec3<f32>(ax * o.x / o.z, ay * o.y / o.z, 1.0 + 2.0 / o.z);
+            direction = vec3<f32>(ax * (direction.x / direction.z - o.x / o.z),
+                                  ay * (direction.y / direction.z - o.y / o.z),
+                                  -2.0 / o.z);
+            near = 0.0;
+            far = 1.0;
+        }
+        gen_rays[ray] = Ray(vec4<f32>(origin, near), vec4<f32>(direction, far), vec4<f32>(view, 0.0));
+
+        var bg = vec3<f32>(p.bg_r, p.bg_g, p.bg_b);
+        if (p.bg_mode == 1u) {
+            let b1 = pcg(h0 ^ 0x9e3779b9u);
+            let b2 = pcg(b1);
+            let b3 = pcg(b2);
+            bg = vec3<f32>(unit_float(b1), unit_float(b2), unit_float(b3));
+        }
+        let rgba = gen_pixels[image * p.width * p.height + pixel];
+        let a = channel(rgba, 24u);
+        let rgb = vec3<f32>(channel(rgba, 0u), channel(rgba, 8u), channel(rgba, 16u));
+        let target_rgb = rgb * a + bg * (1.0 - a);
+        for (var c = 0u; c < 3u; c++) {
+            gen_targets[3u * ray + c] = target_rgb[c];
+            gen_background[3u * ray + c] = bg[c];
+        }
+    }
+}
+
+// One ray's march (shared by the count and write passes).
+struct March {
+    t: f32,
+    t1: f32,
+    ok: bool,
+}
+
+fn box_min(p: MarchParams) -> vec3<f32> {
+    return vec3<f32>(p.aabb_min_x, p.aabb_min_y, p.aabb_min_z);
+}
+
+fn box_max(p: MarchParams) -> vec3<f32> {
+    return vec3<f32>(p.aabb_max_x, p.aabb_max_y, p.aabb_max_z);
+}
+
+// Slab test (Kay & Kajiya 1986), clipped to [near, far], and the jittered
+// first sample.
+fn march_start(ray: Ray, p: MarchParams, index: u32) -> March {
+    let inv = 1.0 / ray.direction.xyz;
+    let ta = (box_min(p) - ray.origin.xyz) * inv;
+    let tb = (box_max(p) - ray.origin.xyz) * inv;
+    let lo = min(ta, tb);
+    let hi = max(ta, tb);
+    let t0 = max(max(max(lo.x, lo.y), lo.z), ray.origin.w);
+    let t1 = min(min(min(hi.x, hi.y), hi.z), ray.direction.w);
+    var u = 0.0;
+    if (p.jitter == 1u) {
+        u = unit_float(pcg(p.seed ^ pcg(index ^ 0x85ebca6bu)));
+    }
+    return March(t0 + u * step_size(t0, p), t1, t0 < t1);
+}
+
+fn step_size(t: f32, p: MarchParams) -> f32 {
+    return clamp(t * p.cone_angle, p.min_step, p.max_step);
+}
+
+// Cell of a point as grid coordinates in [0, res)^3 (clamped).
+fn grid_coord(x: vec3<f32>, p: MarchParams) -> vec3<f32> {
+    let res = f32(p.grid_res);
+    let g = (x - box_min(p)) / (box_max(p) - box_min(p)) * res;
+    return clamp(g, vec3<f32>(0.0), vec3<f32>(res - 0.5));
+}
+
+// Shared by march_count and march_write (same bindings 0 and 1).
+@group(0) @binding(0) var<storage, read> march_rays: array<Ray>;
+@group(0) @binding(1) var<storage, read> march_bits: array<u32>;   // occupancy bitfield, cell = x + R (y + R z)
+
+fn occupied(x: vec3<f32>, p: MarchParams) -> bool {
+    if (p.grid_res == 0u) {
+        return true;
+    }
+    let c = vec3<u32>(floor(grid_coord(x, p)));
+    let cell = c.x + p.grid_res * (c.y + p.grid_res * c.z);
+    return ((march_bits[cell >> 5u] >> (cell & 31u)) & 1u) == 1u;
+}
+
+// Distance along the ray to where it leaves the cell containing x.
+fn cell_exit(x: vec3<f32>, d: vec3<f32>, p: MarchParams) -> f32 {
+    let g = grid_coord(x, p);
+    let scale = f32(p.grid_res) / (box_max(p) - box_min(p));
+    let dg = d * scale;
+    let cell = floor(g);
+    // Per axis: the boundary ahead; an axis the ray does not move along
+    // (dg = 0) is never the exit.
+    let far = 3.0e38;
+    var exit = far;
+    for (var a = 0u; a < 3u; a++) {
+        if (dg[a] > 0.0) {
+            exit = min(exit, (cell[a] + 1.0 - g[a]) / dg[a]);
+        } else if (dg[a] < 0.0) {
+            exit = min(exit, (cell[a] - g[a]) / dg[a]);
+        }
+    }
+    return max(exit, 0.0);
+}
+
+// The next t: one step in an occupied cell, else past the empty cell in
+// whole steps (instant-ngp's advance_to_next_voxel).
+fn advance(t: f32, x: vec3<f32>, ray: Ray, p: MarchParams, sample: bool) -> f32 {
+    let dt = step_size(t, p);
+    if (sample) {
+        return t + dt;
+    }
+    let exit = cell_exit(x, ray.direction.xyz, p);
+    return t + max(dt, ceil(exit / dt) * dt);
+}
+
+@group(0) @binding(2) var<storage, read_write> mc_counts: array<u32>;
+@group(0) @binding(3) var<uniform> mc_params: MarchParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn march_count(@builtin(global_invocation_id) gid: vec3<u32>,
+               @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    let p = mc_params;
+    for (var r = gid.x; r < p.n_rays; r += stride) {
+        let ray = march_rays[r];
+        var m = march_start(ray, p, r);
+        var n = 0u;
+        if (m.ok) {
+            var t = m.t;
+            while (t < m.t1 && n < p.max_samples) {
+                let x = ray.origin.xyz + t * ray.direction.xyz;
+                let hit = occupied(x, p);
+                if (hit) {
+                    n += 1u;
+                }
+                t = advance(t, x, ray, p, hit);
+            }
+        }
+        mc_counts[r] = n;
+    }
+}
+
+@group(0) @binding(2) var<storage, read> mw_offsets: array<u32>;              // exclusive scan of the counts
+@group(0) @binding(3) var<storage, read_write> mw_ranges: array<vec2<u32>>;   // (first, count) per ray
+@group(0) @binding(4) var<storage, read_write> mw_positions: array<f32>;      // xyz per sample, in the unit cube of the box
+@group(0) @binding(5) var<storage, read_write> mw_directions: array<f32>;     // view xyz per sample
+@group(0) @binding(6) var<storage, read_write> mw_samples: array<Sample>;     // delta and t; sigma, rgb zero
+@group(0) @binding(7) var<uniform> mw_params: MarchParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn march_write(@builtin(global_invocation_id) gid: vec3<u32>,
+               @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    let p = mw_params;
+    let lo = box_min(p);
+    let extent = box_max(p) - lo;
+    for (var r = gid.x; r < p.n_rays; r += stride) {
+        let ray = march_rays[r];
+        let first = mw_offsets[r];
+        // Samples past the capacity are dropped: the ray keeps its first ones.
+        var room = 0u;
+        if (first < p.capacity) {
+            room = min(p.capacity - first, p.max_samples);
+        }
+        var m = march_start(ray, p, r);
+        var n = 0u;
+        if (m.ok) {
+            var t = m.t;
+            while (t < m.t1 && n < room) {
+                let x = ray.origin.xyz + t * ray.direction.xyz;
+                let hit = occupied(x, p);
+                let dt = step_size(t, p);
+                if (hit) {
+                    let s = first + n;
+                    let u = (x - lo) / extent;
+                    for (var c = 0u; c < 3u; c++) {
+                        mw_positions[3u * s + c] = u[c];
+                        mw_directions[3u * s + c] = ray.view[c];
+                    }
+                    mw_samples[s] = Sample(0.0, 0.0, 0.0, 0.0, dt, t);
+                    n += 1u;
+                }
+                t = advance(t, x, ray, p, hit);
+            }
+        }
+        mw_ranges[r] = vec2<u32>(min(first, p.capacity), n);
+    }
+}
+
+@group(0) @binding(0) var<storage, read> ps_sigma: array<f32>;
+@group(0) @binding(1) var<storage, read> ps_rgb: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ps_samples: array<Sample>;
+@group(0) @binding(3) var<uniform> ps_params: CountParams;
+
+// samples[i].(sigma, rgb) = network output i (delta and t kept).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn pack_samples(@builtin(global_invocation_id) gid: vec3<u32>,
+                @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    for (var i = gid.x; i < ps_params.n; i += stride) {
+        ps_samples[i].sigma = ps_sigma[i];
+        ps_samples[i].r = ps_rgb[3u * i];
+        ps_samples[i].g = ps_rgb[3u * i + 1u];
+        ps_samples[i].b = ps_rgb[3u * i + 2u];
+    }
+}
+
+@group(0) @binding(0) var<storage, read> ug_grads: array<vec4<f32>>;   // (dL/dsigma, dL/drgb) per sample
+@group(0) @binding(1) var<storage, read_write> ug_d_sigma: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ug_d_rgb: array<f32>;
+@group(0) @binding(3) var<uniform> ug_params: CountParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn unpack_grads(@builtin(global_invocation_id) gid: vec3<u32>,
+                @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    for (var i = gid.x; i < ug_params.n; i += stride) {
+        let g = ug_grads[i];
+        ug_d_sigma[i] = g.x;
+        ug_d_rgb[3u * i] = g.y;
+        ug_d_rgb[3u * i + 1u] = g.z;
+        ug_d_rgb[3u * i + 2u] = g.w;
+    }
+}
+
+struct TruncateParams {
+    n_rays: u32,
+    min_transmittance: f32,
+}
+
+@group(0) @binding(0) var<storage, read> tr_ranges: array<vec2<u32>>;  // (first, count) per ray
+@group(0) @binding(1) var<storage, read> tr_samples: array<Sample>;    // delta, t of the march
+@group(0) @binding(2) var<storage, read> tr_sigma: array<f32>;         // density per sample
+@group(0) @binding(3) var<storage, read_write> tr_rays: array<Ray>;
+@group(0) @binding(4) var<uniform> tr_params: TruncateParams;
+
+// Occluded samples never reach the full network: from a density-only pass
+// over a ray's samples, T_{k+1} = T_k exp(-sigma_k delta_k) exactly as the
+// compositor (volume_render.wgsl) accumulates it, and at the first sample
+// after which T < min_transmittance -- where the compositor stops -- the
+// ray's far end is pulled in to t_k + delta_k / 2. A second march of the
+// same ray then emits the same samples up to and including sample k (the
+// next one lies at t_k + delta_k or beyond) and none after it.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn truncate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    for (var r = gid.x; r < tr_params.n_rays; r += stride) {
+        let first = tr_ranges[r].x;
+        let count = tr_ranges[r].y;
+        var transmittance = 1.0;
+        for (var k = 0u; k < count; k++) {
+            let s = tr_samples[first + k];
+            transmittance *= exp(-(tr_sigma[first + k] * s.delta));
+            if (transmittance < tr_params.min_transmittance) {
+                let far = tr_rays[r].direction.w;
+                tr_rays[r].direction.w = min(far, s.t + 0.5 * s.delta);
+                break;
+            }
+        }
+    }
+}

@@ -1,0 +1,698 @@
+//! Rays and ray marching (`kernels/ray_march.wgsl`) driven directly:
+//! ray generation (training and image mode, distortion, NDC, fixed and
+//! random background) against the oracle within a running f32 error bound
+//! (`tolerance::Running`); the occupancy-grid march (count and write passes)
+//! against the oracle's march, with the decisions the kernel's rounding can
+//! flip counted and bounded; the sample glue exactly; the early-termination
+//! truncation of far against the oracle, flips allowed only where exp's
+//! rounding puts the transmittance within reach of the threshold.
+
+use rand::Rng;
+use rand_pcg::Pcg64;
+use yamata::kernelgen::families::RAY_MARCH;
+use yamata::ops::volume_render::Sample;
+use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
+use yamata_reference::ray_march::{self as oracle, Camera, CountParams, MarchParams, Ray, RayGenParams, TruncateParams};
+use yamata_reference::volume_render::RayRange;
+
+use super::{CaseResult, Outcome};
+use crate::compare::{to_f64, u32_to_f64, Comparison};
+use crate::tolerance::{self, Running, U};
+use crate::inputs;
+
+fn oracle_error(e: impl std::fmt::Display) -> yamata::Error {
+    yamata::Error::BufferRange(format!("oracle: {e}"))
+}
+
+// ---------------------------------------------------------------------------
+// generate_rays
+
+const WIDTH: u32 = 24;
+const HEIGHT: u32 = 16;
+const N_IMAGES: u32 = 3;
+
+/// A rotation from a random unit quaternion (f32 entries: the kernel's
+/// inputs, exact; orthonormality is not needed, normalize follows).
+fn rotation(rng: &mut Pcg64, spread: f32) -> [[f32; 3]; 3] {
+    let q: [f32; 4] = [1.0, rng.random_range(-spread..spread), rng.random_range(-spread..spread), rng.random_range(-spread..spread)];
+    let n = q.iter().map(|v| v * v).sum::<f32>().sqrt();
+    let [w, x, y, z] = q.map(|v| v / n);
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
+/// Cameras: for NDC forward-facing ones (near-identity rotation, centres
+/// around z = 0.3, so the near plane z = -1 is ahead); otherwise anywhere,
+/// looking anywhere. Distinct intrinsics per image.
+fn cameras(rng: &mut Pcg64, distortion: bool, forward_facing: bool) -> Vec<Camera> {
+    (0..N_IMAGES)
+        .map(|i| {
+            let r = rotation(rng, if forward_facing { 0.1 } else { 2.0 });
+            let c: [f32; 3] = if forward_facing {
+                [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(0.1..0.5)]
+            } else {
+                [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)]
+            };
+            let f = 18.0 + 3.0 * i as f32;
+            Camera {
+                c2w: [0, 1, 2].map(|row| [r[row][0], r[row][1], r[row][2], c[row]]),
+                intrinsics: [f, f * 1.05, 0.5 * WIDTH as f32 + 0.3, 0.5 * HEIGHT as f32 - 0.2],
+                distortion: if distortion { [-0.12, 0.03, 0.002, -0.0015] } else { [0.0; 4] },
+            }
+        })
+        .collect()
+}
+
+/// RGBA8 pixels, all distinct; a few fully transparent and opaque ones.
+fn pixels(rng: &mut Pcg64) -> Vec<u32> {
+    let n = (N_IMAGES * WIDTH * HEIGHT) as usize;
+    (0..n)
+        .map(|i| {
+            let rgb = rng.random::<u32>() & 0x00ff_ffff;
+            let a: u32 = match i % 17 {
+                0 => 0,
+                1 => 255,
+                _ => rng.random_range(1..255),
+            };
+            rgb | (a << 24)
+        })
+        .collect()
+}
+
+/// What the kernel's hash picks for `ray`: (image, pixel, sub-pixel offset,
+/// background). Integer hashing and unit_float are exact, so this is the
+/// kernel's own choice.
+fn pick(p: &RayGenParams, ray: u32) -> (u32, u32, [f32; 2], [f32; 3]) {
+    // The hash input is the ray's index in its whole batch, first_pixel +
+    // ray (a batch generated in chunks draws the same rays).
+    let index = p.first_pixel + ray;
+    let h0 = oracle::pcg(p.seed ^ oracle::pcg(index));
+    let (mut image, mut pixel, mut offset) = (p.image, index, [0.5f32, 0.5]);
+    if p.mode == 0 {
+        let h1 = oracle::pcg(h0);
+        let h2 = oracle::pcg(h1);
+        let h3 = oracle::pcg(h2);
+        image = h0 % p.n_images;
+        pixel = h1 % (p.width * p.height);
+        offset = [oracle::unit_float(h2), oracle::unit_float(h3)];
+    }
+    let bg = if p.bg_mode == 1 {
+        let b1 = oracle::pcg(h0 ^ 0x9e37_79b9);
+        let b2 = oracle::pcg(b1);
+        let b3 = oracle::pcg(b2);
+        [b1, b2, b3].map(oracle::unit_float)
+    } else {
+        [p.bg_r, p.bg_g, p.bg_b]
+    };
+    (image, pixel, offset, bg)
+}
+
+/// The kernel's undistortion in f64 with running error bounds.
+fn undistort(d: [Running; 2], k: [f32; 4]) -> [Running; 2] {
+    let [k1, k2, p1, p2] = k.map(Running::exact);
+    let two = Running::exact(2.0);
+    let one = Running::exact(1.0);
+    let mut u = d;
+    for _ in 0..10 {
+        let r2 = u[0].mul(u[0]).add(u[1].mul(u[1]));
+        let radial = one.add(r2.mul(k1.add(r2.mul(k2))));
+        let tx = two.mul(p1).mul(u[0]).mul(u[1]).add(p2.mul(r2.add(two.mul(u[0]).mul(u[0]))));
+        let ty = p1.mul(r2.add(two.mul(u[1]).mul(u[1]))).add(two.mul(p2).mul(u[0]).mul(u[1]));
+        u = [d[0].sub(tx).div(radial), d[1].sub(ty).div(radial)];
+    }
+    u
+}
+
+/// One ray as exact values with error bounds: origin, direction, view
+/// (xyz each), and the target rgb.
+struct ExpectedRay {
+    origin: [Running; 3],
+    direction: [Running; 3],
+    view: [Running; 3],
+    target: [Running; 3],
+}
+
+fn expected_ray(p: &RayGenParams, cams: &[Camera], pix: &[u32], ray: u32) -> ExpectedRay {
+    let (image, pixel, offset, bg) = pick(p, ray);
+    let cam = cams[image as usize];
+    let [fx, fy, cx, cy] = cam.intrinsics.map(Running::exact);
+    // f32(pixel % W) is exact (< 2^24); + offset rounds.
+    let px = Running::exact((pixel % p.width) as f32).add(Running::exact(offset[0]));
+    let py = Running::exact((pixel / p.width) as f32).add(Running::exact(offset[1]));
+    let xy = undistort([px.sub(cx).div(fx), py.sub(cy).div(fy)], cam.distortion);
+    let d_cam = [xy[0], xy[1].neg(), Running::exact(-1.0)];
+    let world: [Running; 3] = [0, 1, 2].map(|row| {
+        let r = cam.c2w[row].map(Running::exact);
+        r[0].mul(d_cam[0]).add(r[1].mul(d_cam[1])).add(r[2].mul(d_cam[2]))
+    });
+    let view = tolerance::normalize(world);
+    let mut origin = [0, 1, 2].map(|row| Running::exact(cam.c2w[row][3]));
+    let mut direction = view;
+    if p.ndc == 1 {
+        let one = Running::exact(1.0);
+        let two = Running::exact(2.0);
+        let t = one.add(origin[2]).neg().div(direction[2]);
+        let o = [0, 1, 2].map(|a| origin[a].add(t.mul(direction[a])));
+        let ax = fx.neg().div(Running::exact(0.5).mul(Running::exact(p.width as f32)));
+        let ay = fy.neg().div(Running::exact(0.5).mul(Running::exact(p.height as f32)));
+        origin = [ax.mul(o[0]).div(o[2]), ay.mul(o[1]).div(o[2]), one.add(two.div(o[2]))];
+        direction = [
+            ax.mul(direction[0].div(direction[2]).sub(o[0].div(o[2]))),
+            ay.mul(direction[1].div(direction[2]).sub(o[1].div(o[2]))),
+            two.neg().div(o[2]),
+        ];
+    }
+    let rgba = pix[(image * p.width * p.height + pixel) as usize];
+    // byte * f32(1/255): the constant is within u/255 of 1/255.
+    let inv255 = Running::with_err(1.0 / 255.0, U / 255.0);
+    let channel = |shift: u32| Running::exact(((rgba >> shift) & 255) as f32).mul(inv255);
+    let a = channel(24);
+    let one_minus_a = Running::exact(1.0).sub(a);
+    let target = [0, 8, 16].map(channel);
+    let target = [0, 1, 2].map(|c| target[c].mul(a).add(Running::exact(bg[c]).mul(one_minus_a)));
+    ExpectedRay { origin, direction, view, target }
+}
+
+struct GenConfig {
+    label: &'static str,
+    mode: u32,
+    distortion: bool,
+    ndc: bool,
+    random_bg: bool,
+    /// Training: the chunk's first ray (a batch in chunks); image: the first pixel.
+    first_pixel: u32,
+}
+
+fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::Error> {
+    let mut rng = inputs::rng(&format!("ray_march.generate {}", c.label));
+    let cams = cameras(&mut rng, c.distortion, c.ndc);
+    let pix = pixels(&mut rng);
+    let (image, first_pixel, n_rays) = if c.mode == 0 { (0, c.first_pixel, 1500) } else { (1, c.first_pixel, WIDTH * HEIGHT - c.first_pixel) };
+    let p = RayGenParams {
+        n_rays,
+        mode: c.mode,
+        image,
+        first_pixel,
+        n_images: N_IMAGES,
+        width: WIDTH,
+        height: HEIGHT,
+        seed: rng.random(),
+        bg_mode: u32::from(c.random_bg),
+        bg_r: 0.25,
+        bg_g: 0.5,
+        bg_b: 1.0,
+        ndc: u32::from(c.ndc),
+        near: 0.05,
+        far: 12.5,
+        pad: 0,
+    };
+    let k = device.kernel(&RAY_MARCH, "generate_rays", &Default::default())?;
+    let b_cams = TypedBuffer::from_slice(device, &cams)?;
+    let b_pix = TypedBuffer::from_slice(device, &pix)?;
+    let n = n_rays as usize;
+    let b_rays = TypedBuffer::<Ray>::new(device, n)?;
+    let b_targets = TypedBuffer::<f32>::new(device, 3 * n)?;
+    let b_bg = TypedBuffer::<f32>::new(device, 3 * n)?;
+    let mut rec = Recording::new();
+    rec.dispatch_items(
+        device,
+        &k,
+        &[b_cams.buffer(), b_pix.buffer(), b_rays.buffer(), b_targets.buffer(), b_bg.buffer()],
+        &p,
+        u64::from(n_rays),
+    );
+    rec.submit(device, SubmitOptions::default())?;
+    let (rays, targets, bg) = (b_rays.read(device)?, b_targets.read(device)?, b_bg.read(device)?);
+    let want = oracle::generate_rays(&cams, &pix, &p).map_err(oracle_error)?;
+
+    // Values: the oracle is the exact value rounded once to f32, the device
+    // within the running bound of the exact value: err + u |value|. Copies
+    // (near, far, view.w, the background) and the hash's integer choices
+    // are exact; the choice of image and pixel shows in the target (pixels
+    // differ by >= 1/255 in some channel, far beyond the bound) and in the
+    // direction (neighbouring pixels' differ by ~1/f).
+    let (mut got_v, mut want_v, mut bound_v) = (Vec::new(), Vec::new(), Vec::new());
+    let mut push = |g: f32, w: f32, b: f64| {
+        got_v.push(f64::from(g));
+        want_v.push(f64::from(w));
+        bound_v.push(b);
+    };
+    let mut worst_err = 0.0f64;
+    for r in 0..n {
+        let e = expected_ray(&p, &cams, &pix, r as u32);
+        let (g, w) = (&rays[r], &want.rays[r]);
+        let b = |v: &Running| v.err + U * v.value.abs();
+        for a in 0..3 {
+            push(g.origin[a], w.origin[a], b(&e.origin[a]));
+            push(g.direction[a], w.direction[a], b(&e.direction[a]));
+            push(g.view[a], w.view[a], b(&e.view[a]));
+            push(targets[3 * r + a], want.targets[3 * r + a], b(&e.target[a]));
+            push(bg[3 * r + a], want.background[3 * r + a], tolerance::EXACT);
+            worst_err = worst_err.max(e.direction[a].err / e.direction[a].value.abs().max(1e-3));
+        }
+        push(g.origin[3], w.origin[3], tolerance::EXACT);
+        push(g.direction[3], w.direction[3], tolerance::EXACT);
+        push(g.view[3], w.view[3], tolerance::EXACT);
+    }
+    let cmp = Comparison::new(&got_v, &want_v, &bound_v);
+    Ok(Outcome::new(format!("ray_march.generate {}", c.label), cmp)
+        .with_note(format!("{n} rays; running f32 bound, worst dir {:.0}u rel", worst_err / U)))
+}
+
+pub fn generate(device: &dyn Device) -> CaseResult {
+    let configs = [
+        GenConfig { label: "train", mode: 0, distortion: false, ndc: false, random_bg: true, first_pixel: 0 },
+        GenConfig { label: "train chunk+dist", mode: 0, distortion: true, ndc: false, random_bg: false, first_pixel: 1000 },
+        GenConfig { label: "image+dist+ndc", mode: 1, distortion: true, ndc: true, random_bg: false, first_pixel: 37 },
+        GenConfig { label: "image+ndc+rand bg", mode: 1, distortion: false, ndc: true, random_bg: true, first_pixel: 5 },
+    ];
+    configs.iter().map(|c| generate_one(device, c)).collect()
+}
+
+// ---------------------------------------------------------------------------
+// march_count / march_write
+
+const BOX_MIN: [f32; 3] = [-1.0, -0.5, -2.0];
+const BOX_MAX: [f32; 3] = [1.5, 1.0, 1.0];
+/// Poisoned floats past the capacity: the write must leave them.
+const SLACK: usize = 64;
+
+fn march_params(grid_res: u32, cone_angle: f32, n_rays: u32, capacity: u32, seed: u32) -> MarchParams {
+    MarchParams {
+        n_rays,
+        max_samples: 1024,
+        capacity,
+        grid_res,
+        aabb_min_x: BOX_MIN[0],
+        aabb_min_y: BOX_MIN[1],
+        aabb_min_z: BOX_MIN[2],
+        min_step: 3.0 * 1.732_050_8 / 1024.0,
+        aabb_max_x: BOX_MAX[0],
+        aabb_max_y: BOX_MAX[1],
+        aabb_max_z: BOX_MAX[2],
+        max_step: 0.05,
+        cone_angle,
+        jitter: 1,
+        seed,
+        pad: 0,
+    }
+}
+
+/// Rays from outside the box aimed at a point inside it, from inside the
+/// box, rays that miss, and near-axis-parallel ones (tiny direction
+/// components: huge slab distances, the DDA's per-axis exit).
+fn march_rays(rng: &mut Pcg64, n: usize) -> Vec<Ray> {
+    let inside = |rng: &mut Pcg64| -> [f32; 3] { [0, 1, 2].map(|a| rng.random_range(BOX_MIN[a]..BOX_MAX[a])) };
+    (0..n)
+        .map(|i| {
+            let (o, target) = match i % 8 {
+                0 => (inside(rng), inside(rng)),
+                1 => ([6.0, 5.0, 4.0], [-6.0, 5.0, 4.0]), // misses
+                _ => {
+                    let dir: [f32; 3] = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+                    let l = dir.iter().map(|v| v * v).sum::<f32>().sqrt().max(0.1);
+                    let c = inside(rng);
+                    ([0, 1, 2].map(|a| c[a] + 4.0 * dir[a] / l), inside(rng))
+                }
+            };
+            let mut d = [0, 1, 2].map(|a| target[a] - o[a]);
+            if i % 8 == 7 {
+                let a = rng.random_range(0..3);
+                d[a] = 1e-4 * d[a].signum();
+            }
+            let l = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+            let d = d.map(|v| v / l);
+            Ray { origin: [o[0], o[1], o[2], 0.05], direction: [d[0], d[1], d[2], 30.0], view: [d[0], d[1], d[2], 0.0] }
+        })
+        .collect()
+}
+
+/// Bitfield of a res^3 grid: a ball of occupied cells plus 15% noise.
+fn bitfield(rng: &mut Pcg64, res: u32) -> Vec<u32> {
+    let cells = (res as usize).pow(3);
+    let mut bits = vec![0u32; cells.div_ceil(32).max(1)];
+    for c in 0..cells {
+        let r = res as usize;
+        let p = [c % r, (c / r) % r, c / (r * r)].map(|v| (v as f64 + 0.5) / r as f64 - 0.5);
+        let ball = p.iter().map(|v| v * v).sum::<f64>() < 0.3 * 0.3;
+        if ball || rng.random_bool(0.15) {
+            bits[c / 32] |= 1 << (c % 32);
+        }
+    }
+    bits
+}
+
+struct MarchRun {
+    counts: Vec<u32>,
+    ranges: Vec<[u32; 2]>,
+    positions: Vec<f32>,
+    directions: Vec<f32>,
+    samples: Vec<Sample>,
+    offsets: Vec<u32>,
+}
+
+/// The count pass, the host's exclusive scan of the device's counts, the
+/// write pass (two submissions).
+fn run_march(device: &dyn Device, rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<MarchRun, yamata::Error> {
+    let kc = device.kernel(&RAY_MARCH, "march_count", &Default::default())?;
+    let kw = device.kernel(&RAY_MARCH, "march_write", &Default::default())?;
+    let n = rays.len();
+    let b_rays = TypedBuffer::from_slice(device, rays)?;
+    let b_bits = TypedBuffer::from_slice(device, bits)?;
+    let b_counts = TypedBuffer::from_slice(device, &vec![u32::MAX; n])?;
+    let mut rec = Recording::new();
+    rec.dispatch_items(device, &kc, &[b_rays.buffer(), b_bits.buffer(), b_counts.buffer()], p, n as u64);
+    rec.submit(device, SubmitOptions::default())?;
+    let counts = b_counts.read(device)?;
+    let mut offsets = Vec::with_capacity(n);
+    let mut total = 0u32;
+    for &c in &counts {
+        offsets.push(total);
+        total = total.saturating_add(c);
+    }
+    let cap = p.capacity as usize;
+    let b_offsets = TypedBuffer::from_slice(device, &offsets)?;
+    let b_ranges = TypedBuffer::from_slice(device, &vec![[u32::MAX; 2]; n])?;
+    let b_pos = TypedBuffer::from_slice(device, &vec![f32::NAN; 3 * (cap + SLACK)])?;
+    let b_dir = TypedBuffer::from_slice(device, &vec![f32::NAN; 3 * (cap + SLACK)])?;
+    let nan = Sample { sigma: f32::NAN, r: f32::NAN, g: f32::NAN, b: f32::NAN, delta: f32::NAN, t: f32::NAN };
+    let b_samples = TypedBuffer::from_slice(device, &vec![nan; cap + SLACK])?;
+    let mut rec = Recording::new();
+    rec.dispatch_items(
+        device,
+        &kw,
+        &[b_rays.buffer(), b_bits.buffer(), b_offsets.buffer(), b_ranges.buffer(), b_pos.buffer(), b_dir.buffer(), b_samples.buffer()],
+        p,
+        n as u64,
+    );
+    rec.submit(device, SubmitOptions::default())?;
+    Ok(MarchRun {
+        counts,
+        ranges: b_ranges.read(device)?,
+        positions: b_pos.read(device)?,
+        directions: b_dir.read(device)?,
+        samples: b_samples.read(device)?,
+        offsets,
+    })
+}
+
+/// At most this fraction of rays may take a flipped decision.
+const MAX_FLIPPED: f64 = 0.01;
+
+fn march_one(device: &dyn Device, label: &str, grid_res: u32, cone: f32, n_rays: usize, overflow: bool) -> Result<Vec<Outcome>, yamata::Error> {
+    let mut rng = inputs::rng(&format!("ray_march.march {label}"));
+    let rays = march_rays(&mut rng, n_rays);
+    let bits = bitfield(&mut rng, grid_res);
+    let mut p = march_params(grid_res, cone, n_rays as u32, u32::MAX, rng.random());
+    let want: Vec<Vec<oracle::MarchedSample>> =
+        rays.iter().enumerate().map(|(i, r)| oracle::march_ray(r, i as u32, &bits, &p, p.max_samples)).collect();
+    let total: usize = want.iter().map(Vec::len).sum();
+    p.capacity = if overflow { (total / 2) as u32 } else { total as u32 + 7 };
+    let run = run_march(device, &rays, &bits, &p)?;
+    let cap = p.capacity as usize;
+
+    // Counts: a ray may differ by one sample where f32 rounding flips a
+    // decision (t < t1, a cell boundary, the ceil of a skip); at most
+    // MAX_FLIPPED of the rays may, and never by more than one.
+    let got_n = u32_to_f64(&run.counts);
+    let want_n: Vec<f64> = want.iter().map(|w| w.len() as f64).collect();
+    let mut counts = Comparison::uniform(&got_n, &want_n, 1.0);
+    let flipped: Vec<bool> = (0..n_rays).map(|r| run.counts[r] as usize != want[r].len()).collect();
+    let n_flipped = flipped.iter().filter(|&&f| f).count();
+    let fraction = n_flipped as f64 / n_rays as f64;
+    if fraction > MAX_FLIPPED {
+        counts.failures += 1;
+        counts.first_failure.get_or_insert(format!("{n_flipped} of {n_rays} rays differ in count (> {MAX_FLIPPED})"));
+    }
+
+    // Ranges: the write pass's counts are the count pass's, clipped to the
+    // room left by the capacity; first = min(offset, capacity). Exact.
+    let (mut got_r, mut want_r) = (Vec::new(), Vec::new());
+    let mut kept = 0usize;
+    for r in 0..n_rays {
+        let first = run.offsets[r] as usize;
+        let room = if first < cap { (cap - first).min(p.max_samples as usize) } else { 0 };
+        let n = (run.counts[r] as usize).min(room);
+        kept += n;
+        got_r.extend(run.ranges[r].map(f64::from));
+        want_r.extend([first.min(cap) as f64, n as f64]);
+    }
+    // Nothing is written past the kept prefix (poison intact).
+    let kept_end = kept.min(cap);
+    let tail = |v: &[f32], w: usize| -> Vec<f64> { to_f64(&v[w * kept_end..]) };
+    let tail_pos = tail(&run.positions, 3);
+    let tail_dir = tail(&run.directions, 3);
+    let tail_s: Vec<f64> = run.samples[kept_end..].iter().flat_map(|s| [s.sigma, s.r, s.g, s.b, s.delta, s.t]).map(f64::from).collect();
+    let ranges = Comparison::uniform(&got_r, &want_r, tolerance::EXACT)
+        .merge(Comparison::uniform(&tail_pos, &vec![f64::NAN; tail_pos.len()], tolerance::EXACT))
+        .merge(Comparison::uniform(&tail_dir, &vec![f64::NAN; tail_dir.len()], tolerance::EXACT))
+        .merge(Comparison::uniform(&tail_s, &vec![f64::NAN; tail_s.len()], tolerance::EXACT));
+
+    // Samples of the rays that agree: t, delta, position within the march
+    // bound (tolerance::march_t_rel; position x = o + t d -> (x - lo) /
+    // extent through Running), view direction copied and sigma, rgb zero
+    // exactly. Both sides evaluate the same operations: 2x one's bound.
+    let (mut got_s, mut want_s, mut bound_s) = (Vec::new(), Vec::new(), Vec::new());
+    let lo = BOX_MIN.map(Running::exact);
+    let extent = [0, 1, 2].map(|a| Running::exact(BOX_MAX[a]).sub(lo[a]));
+    for r in 0..n_rays {
+        if flipped[r] {
+            continue;
+        }
+        let [first, n] = run.ranges[r];
+        let ray = &rays[r];
+        for k in 0..(n as usize).min(want[r].len()) {
+            let s = first as usize + k;
+            let w = &want[r][k];
+            let t = f64::from(w.t);
+            let e_t = t.abs() * tolerance::march_t_rel(tolerance::march_steps(k, grid_res));
+            let e_dt = if cone == 0.0 { 0.0 } else { f64::from(cone) * e_t + U * f64::from(w.delta) };
+            let d = &run.samples[s];
+            got_s.extend([d.t, d.delta, d.sigma, d.r, d.g, d.b].map(f64::from));
+            want_s.extend([w.t, w.delta, 0.0, 0.0, 0.0, 0.0].map(f64::from));
+            bound_s.extend([2.0 * e_t, 2.0 * e_dt, 0.0, 0.0, 0.0, 0.0]);
+            for a in 0..3 {
+                let da = f64::from(ray.direction[a]);
+                let x = f64::from(ray.origin[a]) + t * da;
+                let e_x = da.abs() * e_t + U * (t * da).abs() + U * x.abs();
+                let pos = Running::with_err(x, e_x).sub(lo[a]).div(extent[a]);
+                got_s.push(f64::from(run.positions[3 * s + a]));
+                want_s.push(f64::from(w.position[a]));
+                bound_s.push(2.0 * pos.err);
+                got_s.push(f64::from(run.directions[3 * s + a]));
+                want_s.push(f64::from(w.direction[a]));
+                bound_s.push(tolerance::EXACT);
+            }
+        }
+    }
+    let samples = Comparison::new(&got_s, &want_s, &bound_s);
+    let name = format!("ray_march.march {label}");
+    Ok(vec![
+        Outcome::new(format!("{name} counts"), counts).with_note(format!(
+            "{n_rays} rays, {total} samples; {n_flipped} rays flipped ({:.2}%)",
+            100.0 * fraction
+        )),
+        Outcome::new(format!("{name} ranges"), ranges).with_note(format!("capacity {cap}, kept {kept_end}; exact")),
+        Outcome::new(format!("{name} samples"), samples).with_note("agreeing rays; t, delta, position"),
+    ])
+}
+
+pub fn march(device: &dyn Device) -> CaseResult {
+    let mut out = march_one(device, "res16 cone0", 16, 0.0, 400, false)?;
+    out.extend(march_one(device, "res128 cone1/256", 128, 1.0 / 256.0, 300, false)?);
+    out.extend(march_one(device, "no grid", 0, 0.0, 200, false)?);
+    out.extend(march_one(device, "res16 overflow", 16, 1.0 / 256.0, 300, true)?);
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------
+// pack_samples / unpack_grads
+
+pub fn glue(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("ray_march.glue");
+    let n = 1001usize;
+    let mut sigma = inputs::uniform_f32(&mut rng, n, -10.0, 1e3);
+    let rgb = inputs::uniform_f32(&mut rng, 3 * n, 0.0, 1.0);
+    sigma[0] = f32::INFINITY;
+    sigma[1] = -0.0;
+    let samples: Vec<Sample> = (0..n)
+        .map(|_| Sample { sigma: -7.0, r: -7.0, g: -7.0, b: -7.0, delta: rng.random(), t: rng.random_range(0.0..10.0) })
+        .collect();
+    let mut grads: Vec<[f32; 4]> = (0..n).map(|_| [0, 1, 2, 3].map(|_| rng.random_range(-1.0..1.0))).collect();
+    grads[0] = [f32::INFINITY, f32::NEG_INFINITY, 1e-30, -0.0];
+    let kp = device.kernel(&RAY_MARCH, "pack_samples", &Default::default())?;
+    let ku = device.kernel(&RAY_MARCH, "unpack_grads", &Default::default())?;
+    let b_sigma = TypedBuffer::from_slice(device, &sigma)?;
+    let b_rgb = TypedBuffer::from_slice(device, &rgb)?;
+    let b_samples = TypedBuffer::from_slice(device, &samples)?;
+    let b_grads = TypedBuffer::from_slice(device, &grads)?;
+    // One element past n: must stay.
+    let b_d_sigma = TypedBuffer::from_slice(device, &vec![-3.0f32; n + 1])?;
+    let b_d_rgb = TypedBuffer::from_slice(device, &vec![-3.0f32; 3 * n + 3])?;
+    let params = CountParams { n: n as u32 };
+    let mut rec = Recording::new();
+    rec.dispatch_items(device, &kp, &[b_sigma.buffer(), b_rgb.buffer(), b_samples.buffer()], &params, n as u64);
+    rec.dispatch_items(device, &ku, &[b_grads.buffer(), b_d_sigma.buffer(), b_d_rgb.buffer()], &params, n as u64);
+    rec.submit(device, SubmitOptions::default())?;
+
+    let want_samples = oracle::pack_samples(&sigma, &rgb, &samples).map_err(oracle_error)?;
+    let flat = |v: &[Sample]| -> Vec<f64> { v.iter().flat_map(|s| [s.sigma, s.r, s.g, s.b, s.delta, s.t]).map(f64::from).collect() };
+    let pack = Comparison::uniform(&flat(&b_samples.read(device)?), &flat(&want_samples), tolerance::EXACT);
+    let (want_ds, want_drgb) = oracle::unpack_grads(&grads);
+    let mut want_ds = to_f64(&want_ds);
+    want_ds.push(-3.0);
+    let mut want_drgb = to_f64(&want_drgb);
+    want_drgb.extend([-3.0; 3]);
+    let unpack = Comparison::uniform(&to_f64(&b_d_sigma.read(device)?), &want_ds, tolerance::EXACT)
+        .merge(Comparison::uniform(&to_f64(&b_d_rgb.read(device)?), &want_drgb, tolerance::EXACT));
+    Ok(vec![
+        Outcome::new("ray_march.glue pack_samples", pack).with_note("exact; delta, t kept"),
+        Outcome::new("ray_march.glue unpack_grads", unpack).with_note("exact; past n untouched"),
+    ])
+}
+
+// ---------------------------------------------------------------------------
+// truncate_rays
+
+/// Rays past `n_rays` in the buffer: the kernel must leave them.
+const TRUNCATE_SLACK: usize = 8;
+
+/// Rays, their sample ranges (with gaps; some empty), samples and densities.
+/// Densities per ray kind: all zero (transparent), random log-uniform ones,
+/// a huge (1e30) or infinite one somewhere, a random mix, and rays whose
+/// constant optical depth -ln(m) / K makes T land on the threshold `m` at
+/// sample K - 1 up to rounding (where a GPU's exp may flip the decision).
+fn truncate_inputs(rng: &mut Pcg64, n: usize, m: f32) -> (Vec<RayRange>, Vec<Sample>, Vec<f32>, Vec<Ray>) {
+    let (mut ranges, mut samples, mut sigma, mut rays) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for r in 0..n + TRUNCATE_SLACK {
+        samples.extend((0..rng.random_range(0..3)).map(|_| Sample { delta: 0.5, t: -1.0, ..Default::default() }));
+        sigma.resize(samples.len(), f32::NAN);
+        let count = if r % 11 == 4 { 0 } else { rng.random_range(1..40usize) };
+        let first = samples.len() as u32;
+        let mut t = rng.random_range(0.05f32..2.0);
+        let kind = r % 6;
+        let on_threshold = rng.random_range(1..=count.max(1));
+        for k in 0..count {
+            let delta = inputs::log_uniform(rng, 1e-3, 0.1);
+            let density = match kind {
+                0 => 0.0,
+                1 => inputs::log_uniform(rng, 1e-2, 1e3),
+                2 if k == count / 2 => if r % 12 == 2 { f32::INFINITY } else { 1e30 },
+                2 => rng.random_range(0.0..2.0),
+                3 if m > 0.0 => (-(f64::from(m).ln()) / on_threshold as f64 / f64::from(delta)) as f32,
+                _ => match rng.random_range(0..4) {
+                    0 => 0.0,
+                    1 => inputs::log_uniform(rng, 1e-1, 1e4),
+                    _ => rng.random_range(0.0..30.0),
+                },
+            };
+            samples.push(Sample { sigma: -9.0, r: -9.0, g: -9.0, b: -9.0, delta, t });
+            sigma.push(density);
+            t += delta;
+        }
+        ranges.push(RayRange { first, count: count as u32 });
+        let v: [f32; 12] = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
+        // far anywhere from before the samples to past them: min(far, .) must keep the smaller.
+        let far = if r % 7 == 1 { rng.random_range(0.0..t) } else { t + rng.random_range(0.0..2.0) };
+        rays.push(Ray { origin: [v[0], v[1], v[2], v[3].abs()], direction: [v[4], v[5], v[6], far], view: [v[8], v[9], v[10], v[11]] });
+    }
+    (ranges, samples, sigma, rays)
+}
+
+/// The far values a kernel may write for one ray.
+///
+/// Error model: the oracle's T_k is the kernel's f32 product in the
+/// kernel's order. The device's T_k and the oracle's each differ from the
+/// exact product by at most `tolerance::transmittance_rel(x_0..=x_k)` T_k
+/// (x rounded, exp within Vulkan's 3 + 2x ulp, one rounding per product;
+/// the cap at x = 20 never matters here: T_k >= m needs every x_j <= -ln m,
+/// 9.2 for m = 1e-4), so they differ by at most
+/// e_k = 2 rel_k T_k + 2 UNDERFLOW (first order; rel_k < 1e-3). The device
+/// may therefore see "T_k < m" wherever T_k - e_k < m (and m > 0: a
+/// product of exps is never negative), and "T_k >= m" wherever
+/// T_k + e_k >= m. It may stop at sample j if it could see >= at every
+/// earlier sample and < at j, or keep far if it could see >= everywhere.
+fn admissible_fars(samples: &[Sample], sigma: &[f32], far: f32, m: f32) -> Vec<f32> {
+    let (mut out, mut t, mut rel) = (Vec::new(), 1.0f32, 0.0f64);
+    for (s, &density) in samples.iter().zip(sigma) {
+        let x = density * s.delta;
+        t *= (-x).exp();
+        rel += tolerance::transmittance_rel([f64::from(x)]);
+        let e = 2.0 * rel * f64::from(t) + 2.0 * tolerance::UNDERFLOW;
+        let (tk, mk) = (f64::from(t), f64::from(m));
+        if m > 0.0 && tk - e < mk {
+            // 0.5 delta is exact, so an fma contraction rounds the same.
+            out.push(far.min(s.t + 0.5 * s.delta));
+        }
+        if tk + e < mk {
+            return out;
+        }
+    }
+    out.push(far);
+    out
+}
+
+fn truncate_one(device: &dyn Device, m: f32) -> Result<Outcome, yamata::Error> {
+    let label = format!("ray_march.truncate T<{m}");
+    let mut rng = inputs::rng(&label);
+    let n = 400usize;
+    let (ranges, samples, sigma, rays) = truncate_inputs(&mut rng, n, m);
+    let p = TruncateParams { n_rays: n as u32, min_transmittance: m };
+    let k = device.kernel(&RAY_MARCH, "truncate_rays", &Default::default())?;
+    let b_ranges = TypedBuffer::from_slice(device, &ranges)?;
+    let b_samples = TypedBuffer::from_slice(device, &samples)?;
+    let b_sigma = TypedBuffer::from_slice(device, &sigma)?;
+    let b_rays = TypedBuffer::from_slice(device, &rays)?;
+    let mut rec = Recording::new();
+    rec.dispatch_items(device, &k, &[b_ranges.buffer(), b_samples.buffer(), b_sigma.buffer(), b_rays.buffer()], &p, n as u64);
+    rec.submit(device, SubmitOptions::default())?;
+    let got = b_rays.read(device)?;
+    let mut want = rays.clone();
+    oracle::truncate_rays(&ranges, &samples, &sigma, &mut want, &p).map_err(oracle_error)?;
+
+    // far: exact where the decision agrees; a ray whose device far differs
+    // passes only if it is one of its admissible far values. Every other
+    // field, and every field of the rays past n_rays, exact.
+    let (mut got_v, mut want_v) = (Vec::new(), Vec::new());
+    let (mut flipped, mut ambiguous, mut truncated, mut model_misses) = (0usize, 0usize, 0usize, 0usize);
+    for r in 0..rays.len() {
+        let (g, w) = (&got[r], &want[r]);
+        let mut w_far = w.direction[3];
+        if r < n {
+            let range = ranges[r].first as usize..(ranges[r].first + ranges[r].count) as usize;
+            let fars = admissible_fars(&samples[range.clone()], &sigma[range], rays[r].direction[3], m);
+            ambiguous += usize::from(fars.len() > 1);
+            // The oracle's own decision is admissible, or the model is wrong.
+            model_misses += usize::from(!fars.contains(&w_far));
+            truncated += usize::from(w_far != rays[r].direction[3]);
+            if g.direction[3] != w_far && fars.contains(&g.direction[3]) {
+                flipped += 1;
+                w_far = g.direction[3];
+            }
+        }
+        let fields = |ray: &Ray, far: f32| {
+            let d = ray.direction;
+            [ray.origin[0], ray.origin[1], ray.origin[2], ray.origin[3], d[0], d[1], d[2], far, ray.view[0], ray.view[1], ray.view[2], ray.view[3]]
+        };
+        got_v.extend(fields(g, g.direction[3]).map(f64::from));
+        want_v.extend(fields(w, w_far).map(f64::from));
+    }
+    let mut cmp = Comparison::uniform(&got_v, &want_v, tolerance::EXACT);
+    if model_misses > 0 {
+        cmp.failures += model_misses;
+        cmp.first_failure.get_or_insert(format!("{model_misses} rays: the oracle's far is not among the admissible ones"));
+    }
+    let n_samples: u32 = ranges[..n].iter().map(|g| g.count).sum();
+    Ok(Outcome::new(label, cmp).with_note(format!(
+        "{n} rays, {n_samples} samples, {truncated} truncated; {flipped} flips, allowed only on the {ambiguous} rays \
+         with some T_k within 2 transmittance_rel (Vulkan exp) of m; far else exact (0.5 delta exact: fma-safe), other fields exact"
+    )))
+}
+
+pub fn truncate(device: &dyn Device) -> CaseResult {
+    [1e-4, 0.3, 0.0].into_iter().map(|m| truncate_one(device, m)).collect()
+}
+
