@@ -133,6 +133,17 @@ pub struct Metrics {
     pub crossings: Vec<(f64, Option<f64>)>,
     pub curve: Vec<CurvePoint>,
     pub per_view_psnr: Vec<f64>,
+    /// The process's peak resident memory (Linux `VmHWM`), host side: on
+    /// the CPU drivers here it includes the "device" buffers.
+    pub peak_memory_bytes: Option<u64>,
+}
+
+/// Peak resident set size of this process, where the OS reports it.
+pub fn peak_memory_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }
 
 /// Progress reported to the caller (the CLI's bar).
@@ -271,6 +282,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         crossings: CURVE_MARKS_DB.iter().map(|&db| (db, eval::crossing_seconds(&info.curve, db))).collect(),
         curve: info.curve.clone(),
         per_view_psnr: eval.per_view,
+        peak_memory_bytes: peak_memory_bytes(),
     };
     write_json(&job.out.join("metrics.json"), &metrics)?;
     eval::plot_psnr_curve(
@@ -297,6 +309,19 @@ pub struct Evaluation {
 /// `NNN_opacity.png`; PSNR is over all pixels of all views (mean squared
 /// error pooled, as nerfstudio), SSIM the mean over views.
 pub fn evaluate(field: &Field, split: &Dataset, limit: Option<usize>, background: [f32; 3], out: &Path) -> Result<Evaluation> {
+    evaluate_with(field, split, limit, background, out, true)
+}
+
+/// [`evaluate`], choosing whether rays stop at T < 1e-4 (`early_stop`;
+/// off for the uniform-marching ablation).
+pub fn evaluate_with(
+    field: &Field,
+    split: &Dataset,
+    limit: Option<usize>,
+    background: [f32; 3],
+    out: &Path,
+    early_stop: bool,
+) -> Result<Evaluation> {
     let t0 = Instant::now();
     let views = Views::upload(field.device.as_ref(), split)?;
     let n = limit.unwrap_or(split.images.len()).min(split.images.len());
@@ -309,7 +334,7 @@ pub fn evaluate(field: &Field, split: &Dataset, limit: Option<usize>, background
     let (mut se, mut count, mut ssim_sum, mut rays, mut samples) = (0f64, 0usize, 0f64, 0u64, 0u64);
     let mut per_view = Vec::with_capacity(n);
     for i in 0..n {
-        let r = field.render_image(&views, i as u32, background, true)?;
+        let r = field.render_image(&views, i as u32, background, early_stop)?;
         let mse = eval::mse(&r.rgb, &r.target)?;
         se += mse * r.rgb.len() as f64;
         count += r.rgb.len();
@@ -411,6 +436,11 @@ pub fn orbit_cameras(train: &Dataset, scene: &crate::march::SceneBox, n: usize) 
             }
         })
         .collect()
+}
+
+/// The same camera for an image `s` times the size (intrinsics scaled).
+pub fn scaled_camera(c: &dataset::Camera, s: f32) -> dataset::Camera {
+    dataset::Camera { fx: c.fx * s, fy: c.fy * s, cx: c.cx * s, cy: c.cy * s, ..*c }
 }
 
 /// Render `cameras` (`width x height`) to `dir/frame_NNN.png` and

@@ -10,6 +10,8 @@ use yamata_nerf::dataset::Split;
 use yamata_nerf::job::{self, Budget, TrainJob};
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
+use yamata_nerf::train::MachineDefaults;
+
 use super::train::{device, network, summary, Reporter, SettingsArgs};
 
 #[derive(clap::Args, Clone, Debug)]
@@ -27,8 +29,11 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 60)]
     pub views: usize,
     /// Orbit frames of the GIF.
-    #[arg(long, default_value_t = 36)]
+    #[arg(long, default_value_t = 24)]
     pub orbit: usize,
+    /// Orbit frame size relative to the training images.
+    #[arg(long, default_value_t = 0.5)]
+    pub orbit_scale: f32,
     #[command(flatten)]
     pub settings: SettingsArgs,
 }
@@ -36,6 +41,7 @@ pub struct DemoArgs {
 pub fn run(args: DemoArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
     let device = device(backend)?;
     let info = device.info().clone();
+    let machine = MachineDefaults::for_device(&info);
     let scene = args.out.join("scene");
     let opts = SceneOptions { width: args.size, height: args.size, n_train: args.views, ..SceneOptions::default() };
     eprintln!("rendering the built-in scene ({0}x{0}, {1} training views) into {2}", args.size, args.views, scene.display());
@@ -44,8 +50,8 @@ pub fn run(args: DemoArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Re
         data: scene.clone(),
         out: args.out.clone(),
         budget: Budget::Seconds(args.max_seconds),
-        settings: args.settings.settings(None)?,
-        network: Some(network(None, 1.0, args.settings.log2_hashmap_size)?),
+        settings: args.settings.settings(None, &machine)?,
+        network: Some(network(None, 1.0, args.settings.log2_hashmap_size, &machine)?),
         downscale: args.settings.downscale,
         eval_split: args.settings.split,
         eval_background: args.settings.eval_background,
@@ -61,11 +67,15 @@ pub fn run(args: DemoArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Re
     let mut reporter = Reporter::new();
     let metrics = job::train(device.clone(), &job, &mut |p| reporter.update(p))?;
     reporter.finish();
+    eprintln!("evaluated {} test views: {:.2} dB", metrics.eval_views, metrics.psnr);
     let (field, _) = job::load_field(device, &args.out)?;
     let train = job::load_split(&scene, Split::Train, args.settings.downscale)?;
-    let cameras = job::orbit_cameras(&train, &field.scene, args.orbit);
+    let s = args.orbit_scale.clamp(0.05, 4.0);
+    let cameras: Vec<_> = job::orbit_cameras(&train, &field.scene, args.orbit).iter().map(|c| job::scaled_camera(c, s)).collect();
+    let (w, h) = (((train.width as f32 * s).round() as u32).max(1), ((train.height as f32 * s).round() as u32).max(1));
     let bg = args.settings.eval_background.color().unwrap_or([1.0; 3]);
-    job::render_path(&field, &cameras, train.width, train.height, bg, &args.out.join("orbit"), "orbit.gif")?;
+    eprintln!("rendering a {}-frame orbit ({w}x{h})", cameras.len());
+    job::render_path(&field, &cameras, w, h, bg, &args.out.join("orbit"), "orbit.gif")?;
     let mut out = String::new();
     summary(&mut out, &metrics, &args.out);
     outln!(out, "metrics   {}", args.out.join("metrics.json").display());

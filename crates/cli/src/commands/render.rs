@@ -27,6 +27,10 @@ pub struct EvalArgs {
     pub eval_views: Option<usize>,
     #[arg(long, default_value_t = 1)]
     pub downscale: u32,
+    /// The ablation: march every step in the box (no occupancy grid) and
+    /// composite every sample (no early termination, no occlusion skipping).
+    #[arg(long)]
+    pub uniform: bool,
     /// Where the renders and eval.json go (default: CHECKPOINT/eval_SPLIT).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -34,15 +38,19 @@ pub struct EvalArgs {
 
 pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
     let device = device(backend)?;
-    let (field, meta) = job::load_field(device.clone(), &args.checkpoint)?;
+    let (mut field, meta) = job::load_field(device.clone(), &args.checkpoint)?;
+    if args.uniform {
+        field.grid = None;
+    }
     let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
     let split = job::load_split(&data, args.split, args.downscale)?;
     let bg = args
         .background
         .color()
         .context("--background: evaluation needs white or black")?;
-    let out = args.out.clone().unwrap_or_else(|| args.checkpoint.join(format!("eval_{}", args.split.name())));
-    let e = job::evaluate(&field, &split, args.eval_views, bg, &out)?;
+    let suffix = if args.uniform { "_uniform" } else { "" };
+    let out = args.out.clone().unwrap_or_else(|| args.checkpoint.join(format!("eval_{}{suffix}", args.split.name())));
+    let e = job::evaluate_with(&field, &split, args.eval_views, bg, &out, !args.uniform)?;
     let report = serde_json::json!({
         "backend": device.info().backend.to_string(),
         "device": device.info().name,
@@ -53,6 +61,7 @@ pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         "psnr": e.psnr,
         "ssim": e.ssim,
         "per_view_psnr": e.per_view,
+        "marching": if args.uniform { "uniform (no occupancy grid, no early stop)" } else { "occupancy grid + early stop" },
         "samples_per_ray": e.samples_per_ray,
         "eval_seconds": e.seconds,
     });
@@ -60,13 +69,15 @@ pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
     let mut s = String::new();
     outln!(
         s,
-        "{} PSNR {:.2} dB, SSIM {:.4} on {} views ({} background), {:.1} samples/ray; wrote {}",
+        "{} PSNR {:.2} dB, SSIM {:.4} on {} views ({} background), {:.1} samples/ray ({}) in {:.1} s; wrote {}",
         args.split.name(),
         e.psnr,
         e.ssim,
         e.per_view.len(),
         args.background.name(),
         e.samples_per_ray,
+        if args.uniform { "uniform marching" } else { "occupancy grid + early stop" },
+        e.seconds,
         out.display()
     );
     Ok((s, ExitCode::SUCCESS))

@@ -13,7 +13,7 @@ use yamata_nerf::march::OccupancySettings;
 use yamata_nerf::model::adam::AdamConfig;
 use yamata_nerf::model::loss::{LossConfig, DEFAULT_HUBER_DELTA};
 use yamata_nerf::model::network::NetworkConfig;
-use yamata_nerf::train::TrainSettings;
+use yamata_nerf::train::{MachineDefaults, TrainSettings};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct TrainArgs {
@@ -43,21 +43,22 @@ pub struct TrainArgs {
 /// Training settings shared by `train` and `demo`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct SettingsArgs {
-    /// Compacted samples per step the ray count adapts to.
-    #[arg(long, default_value_t = 1 << 16)]
-    pub batch_samples: u32,
-    /// Rays per step at most.
-    #[arg(long, default_value_t = 1 << 15)]
-    pub max_rays: u32,
+    /// Compacted samples per step the ray count adapts to [default: 2^18
+    /// on a GPU, 2^14 on a CPU driver].
+    #[arg(long)]
+    pub batch_samples: Option<u32>,
+    /// Rays per step at most [default: 2^18 on a GPU, 2^13 on a CPU driver].
+    #[arg(long)]
+    pub max_rays: Option<u32>,
     /// March every step in the box (ablation).
     #[arg(long)]
     pub no_occupancy: bool,
     /// Composite every sample (no early termination at T < 1e-4; ablation).
     #[arg(long)]
     pub no_early_stop: bool,
-    /// Occupancy grid cells per axis.
-    #[arg(long, default_value_t = 128)]
-    pub occupancy_res: u32,
+    /// Occupancy grid cells per axis [default: 128 on a GPU, 64 on a CPU driver].
+    #[arg(long)]
+    pub occupancy_res: Option<u32>,
     /// Training background for images with alpha.
     #[arg(long, default_value = "random")]
     pub background: Background,
@@ -91,12 +92,14 @@ pub struct SettingsArgs {
     #[arg(long, default_value_t = 30)]
     pub curve_points: u32,
     /// Test rays per curve point.
-    #[arg(long, default_value_t = 4096)]
+    #[arg(long, default_value_t = 2048)]
     pub curve_rays: u32,
-    /// Smallest march steps along the scene box's diagonal (instant-ngp: 1024, for 800 px images).
-    #[arg(long, default_value_t = 1024.0)]
-    pub steps_per_diagonal: f32,
-    /// log2 of hash-table entries per level (instant-ngp: 19).
+    /// Smallest march steps along the scene box's diagonal [default:
+    /// instant-ngp's 1024 on a GPU, 256 on a CPU driver].
+    #[arg(long)]
+    pub steps_per_diagonal: Option<f32>,
+    /// log2 of hash-table entries per level [default: instant-ngp's 19 on
+    /// a GPU, 17 on a CPU driver; a --config's value wins over the default].
     #[arg(long)]
     pub log2_hashmap_size: Option<u32>,
 }
@@ -111,7 +114,7 @@ pub fn parse_split(s: &str) -> Result<Split, String> {
 }
 
 impl SettingsArgs {
-    pub fn settings(&self, config: Option<&serde_json::Value>) -> anyhow::Result<TrainSettings> {
+    pub fn settings(&self, config: Option<&serde_json::Value>, m: &MachineDefaults) -> anyhow::Result<TrainSettings> {
         let mut loss = match self.loss.to_ascii_lowercase().as_str() {
             "huber" => LossConfig::Huber { delta: DEFAULT_HUBER_DELTA },
             "l2" => LossConfig::L2,
@@ -127,16 +130,17 @@ impl SettingsArgs {
             }
         }
         let s = TrainSettings {
-            batch_samples: self.batch_samples,
-            max_rays: self.max_rays,
-            occupancy: (!self.no_occupancy).then_some(OccupancySettings { res: self.occupancy_res, ..Default::default() }),
+            batch_samples: self.batch_samples.unwrap_or(m.batch_samples),
+            max_rays: self.max_rays.unwrap_or(m.max_rays),
+            occupancy: (!self.no_occupancy)
+                .then_some(OccupancySettings { res: self.occupancy_res.unwrap_or(m.occupancy_res), ..Default::default() }),
             early_stop: !self.no_early_stop,
             background: self.background,
             loss,
             adam,
             seed: self.seed,
             ndc: self.ndc,
-            steps_per_diagonal: self.steps_per_diagonal,
+            steps_per_diagonal: self.steps_per_diagonal.unwrap_or(m.steps_per_diagonal),
             ..TrainSettings::default()
         };
         s.validate()?;
@@ -144,17 +148,26 @@ impl SettingsArgs {
     }
 }
 
-/// The network: `--config`, else instant-ngp's for the scene, with
-/// `--log2-hashmap-size` applied.
-pub fn network(config: Option<&serde_json::Value>, aabb_scale: f64, log2_t: Option<u32>) -> anyhow::Result<NetworkConfig> {
+/// The network: `--config`, else instant-ngp's for the scene with the
+/// machine's table size; `--log2-hashmap-size` wins over both.
+pub fn network(
+    config: Option<&serde_json::Value>,
+    aabb_scale: f64,
+    log2_t: Option<u32>,
+    m: &MachineDefaults,
+) -> anyhow::Result<NetworkConfig> {
     let mut n = match config {
         Some(c) => NetworkConfig::from_json(&c.to_string()).context("--config")?,
-        None => NetworkConfig::instant_ngp(aabb_scale),
+        None => {
+            let mut n = NetworkConfig::instant_ngp(aabb_scale);
+            n.encoding.log2_hashmap_size = m.log2_hashmap_size;
+            n
+        }
     };
     if let Some(t) = log2_t {
         n.encoding.log2_hashmap_size = t;
-        n.encoding.validate().context("--log2-hashmap-size")?;
     }
+    n.encoding.validate().context("--log2-hashmap-size")?;
     Ok(n)
 }
 
@@ -230,12 +243,16 @@ pub fn summary(out: &mut String, m: &Metrics, dir: &std::path::Path) {
             None => outln!(out, "curve     did not reach {db} dB"),
         }
     }
+    if let Some(b) = m.peak_memory_bytes {
+        outln!(out, "memory    {:.0} MiB peak resident", b as f64 / (1024.0 * 1024.0));
+    }
     outln!(out, "wrote     {}", dir.display());
 }
 
 pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
     let device = device(backend)?;
     let info = device.info().clone();
+    let machine = MachineDefaults::for_device(&info);
     let config = read_config(args.config.as_ref())?;
     let train = job::load_split(&args.data, Split::Train, args.settings.downscale)?;
     let budget = match (args.steps, args.max_seconds) {
@@ -247,8 +264,8 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         data: args.data.clone(),
         out: args.out.clone(),
         budget,
-        settings: args.settings.settings(config.as_ref())?,
-        network: Some(network(config.as_ref(), f64::from(train.aabb_scale), args.settings.log2_hashmap_size)?),
+        settings: args.settings.settings(config.as_ref(), &machine)?,
+        network: Some(network(config.as_ref(), f64::from(train.aabb_scale), args.settings.log2_hashmap_size, &machine)?),
         downscale: args.settings.downscale,
         eval_split: args.settings.split,
         eval_background: args.settings.eval_background,

@@ -99,6 +99,47 @@ impl Default for TrainSettings {
     }
 }
 
+/// The sizes that depend on the machine: instant-ngp's on a GPU, smaller
+/// ones where the "device" is a CPU driver (lavapipe, PoCL, the reference),
+/// which evaluates ~10^5 samples per second rather than ~10^8.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MachineDefaults {
+    pub batch_samples: u32,
+    pub max_rays: u32,
+    pub occupancy_res: u32,
+    pub steps_per_diagonal: f32,
+    pub log2_hashmap_size: u32,
+}
+
+impl MachineDefaults {
+    pub fn for_device(info: &yamata_compute::DeviceInfo) -> Self {
+        match info.device_type {
+            yamata_compute::DeviceType::Cpu => Self::CPU,
+            _ => Self::GPU,
+        }
+    }
+
+    /// instant-ngp (DESIGN.md section 5): 2^18 samples per step.
+    pub const GPU: Self = Self {
+        batch_samples: 1 << 18,
+        max_rays: 1 << 18,
+        occupancy_res: 128,
+        steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
+        log2_hashmap_size: 19,
+    };
+
+    /// Measured on the 2-core CI machine (the issue-4 note): small steps
+    /// so a 300 s budget is hundreds of steps, coarser marching for the
+    /// 200-pixel demo images, a smaller table so Adam's pass stays cheap.
+    pub const CPU: Self = Self {
+        batch_samples: 1 << 14,
+        max_rays: 1 << 13,
+        occupancy_res: 64,
+        steps_per_diagonal: 256.0,
+        log2_hashmap_size: 17,
+    };
+}
+
 impl TrainSettings {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(TrainError::Settings(m));
