@@ -73,7 +73,7 @@ fn tiny_network() -> NetworkConfig {
 /// a step, a 32^3 occupancy grid and 256 march steps along the diagonal.
 fn tiny_settings() -> TrainSettings {
     TrainSettings {
-        batch_samples: 4096,
+        batch_samples: std::env::var("TT_BATCH").map_or(4096, |v| v.parse().unwrap()),
         max_rays: 2048,
         occupancy: Some(OccupancySettings { res: 32, ..OccupancySettings::default() }),
         steps_per_diagonal: 256.0,
@@ -101,7 +101,7 @@ fn train_tiny(backend: BackendKind) {
     let run = TrainJob {
         data: scene().to_path_buf(),
         out: out.path().to_path_buf(),
-        budget: Budget::Steps(STEPS),
+        budget: Budget::Steps(std::env::var("TT_STEPS").map_or(STEPS, |v| v.parse().unwrap())),
         settings: tiny_settings(),
         network: Some(tiny_network()),
         downscale: 1,
@@ -109,7 +109,7 @@ fn train_tiny(backend: BackendKind) {
         eval_background: Background::White,
         eval_views: None,
         checkpoint_every: None,
-        curve_points: 4,
+        curve_points: 10,
         curve_rays: 512,
         resume: false,
         backend: backend.to_string(),
@@ -132,6 +132,7 @@ fn train_tiny(backend: BackendKind) {
         m.final_loss,
         m.occupied_fraction,
     );
+    for c in &m.curve { println!("  step {} {:.1}s psnr {:.2} loss {:.4}", c.step, c.seconds, c.psnr, c.loss); }
     assert_eq!(m.steps, STEPS);
     assert!(m.psnr > before.psnr);
 }

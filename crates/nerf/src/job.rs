@@ -468,3 +468,63 @@ pub fn render_path(
     eval::save_gif(&dir.join(gif_name), width, height, &frames, 80)?;
     Ok(samples as f64 / rays.max(1) as f64)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::march::SceneBox;
+
+    #[test]
+    fn orbit_cameras_circle_the_box_and_look_at_its_center() {
+        let scene = SceneBox { min: [-1.0; 3], max: [1.0; 3] };
+        let mut ds = Dataset { width: 8, height: 8, images: Vec::new(), cameras: Vec::new(), aabb_scale: 1.0, scale: 1.0, offset: [0.0; 3] };
+        // Training cameras at height 1 over the xy plane, radius 3, +z up.
+        for eye in [[3.0f32, 0.0, 1.0], [-3.0, 0.0, 1.0]] {
+            let c = orbit_like(eye);
+            ds.cameras.push(c);
+        }
+        let cams = orbit_cameras(&ds, &scene, 4);
+        assert_eq!(cams.len(), 4);
+        for c in &cams {
+            let eye = glam::Vec3::new(c.c2w[0][3], c.c2w[1][3], c.c2w[2][3]);
+            assert!((eye.z - 1.0).abs() < 1e-4, "{eye}");
+            assert!(((eye.x * eye.x + eye.y * eye.y).sqrt() - 3.0).abs() < 1e-4, "{eye}");
+            // The view direction (-z column) points at the center.
+            let forward = -glam::Vec3::new(c.c2w[0][2], c.c2w[1][2], c.c2w[2][2]);
+            assert!(forward.dot((-eye).normalize()) > 0.9999);
+            assert_eq!((c.fx, c.cx), (8.0, 4.0), "the first training camera's intrinsics");
+        }
+        let half = scaled_camera(&cams[0], 0.5);
+        assert_eq!((half.fx, half.cx, half.c2w), (4.0, 2.0, cams[0].c2w));
+    }
+
+    fn orbit_like(eye: [f32; 3]) -> dataset::Camera {
+        use glam::Vec3;
+        let e = Vec3::from(eye);
+        let z = e.normalize();
+        let x = Vec3::Z.cross(z).normalize();
+        let y = z.cross(x);
+        dataset::Camera {
+            c2w: [[x.x, y.x, z.x, e.x], [x.y, y.y, z.y, e.y], [x.z, y.z, z.z, e.z]],
+            fx: 8.0,
+            fy: 8.0,
+            cx: 4.0,
+            cy: 4.0,
+            distortion: dataset::Distortion::default(),
+        }
+    }
+
+    #[test]
+    fn a_folder_without_transforms_is_one_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = load_split(dir.path(), Split::Train, 1).unwrap_err().to_string();
+        assert!(e.contains("transforms_train.json") && e.contains("transforms.json") && !e.contains('\n'), "{e}");
+    }
+
+    #[test]
+    fn budgets_measure_progress_in_their_unit() {
+        assert_eq!(Budget::Steps(10).progress(5, 1e9), 0.5);
+        assert!(Budget::Seconds(2.0).done(0, 2.0));
+        assert!(!Budget::Seconds(2.0).done(1000, 1.0));
+    }
+}

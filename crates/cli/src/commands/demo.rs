@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use yamata_nerf::dataset::Split;
-use yamata_nerf::job::{self, Budget, TrainJob};
+use yamata_nerf::job::{self, Budget};
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
 use yamata_nerf::train::MachineDefaults;
@@ -46,23 +46,8 @@ pub fn run(args: DemoArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Re
     let opts = SceneOptions { width: args.size, height: args.size, n_train: args.views, ..SceneOptions::default() };
     eprintln!("rendering the built-in scene ({0}x{0}, {1} training views) into {2}", args.size, args.views, scene.display());
     write_nerf_synthetic(&scene, opts)?;
-    let job = TrainJob {
-        data: scene.clone(),
-        out: args.out.clone(),
-        budget: Budget::Seconds(args.max_seconds),
-        settings: args.settings.settings(None, &machine)?,
-        network: Some(network(None, 1.0, args.settings.log2_hashmap_size, &machine)?),
-        downscale: args.settings.downscale,
-        eval_split: args.settings.split,
-        eval_background: args.settings.eval_background,
-        eval_views: args.settings.eval_views,
-        checkpoint_every: args.settings.checkpoint_every,
-        curve_points: args.settings.curve_points,
-        curve_rays: args.settings.curve_rays,
-        resume: false,
-        backend: info.backend.to_string(),
-        device: info.name.clone(),
-    };
+    let network = network(None, 1.0, args.settings.log2_hashmap_size, &machine)?;
+    let job = args.settings.job(&scene, &args.out, Budget::Seconds(args.max_seconds), None, network, &info)?;
     eprintln!("training on {} ({}) for {} s", info.backend, info.name, args.max_seconds);
     let mut reporter = Reporter::new();
     let metrics = job::train(device.clone(), &job, &mut |p| reporter.update(p))?;

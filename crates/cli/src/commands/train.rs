@@ -104,6 +104,37 @@ pub struct SettingsArgs {
     pub log2_hashmap_size: Option<u32>,
 }
 
+impl SettingsArgs {
+    /// The job these settings describe (not resuming).
+    pub fn job(
+        &self,
+        data: &std::path::Path,
+        out: &std::path::Path,
+        budget: Budget,
+        config: Option<&serde_json::Value>,
+        network: NetworkConfig,
+        info: &yamata::DeviceInfo,
+    ) -> anyhow::Result<TrainJob> {
+        Ok(TrainJob {
+            data: data.to_path_buf(),
+            out: out.to_path_buf(),
+            budget,
+            settings: self.settings(config, &MachineDefaults::for_device(info))?,
+            network: Some(network),
+            downscale: self.downscale,
+            eval_split: self.split,
+            eval_background: self.eval_background,
+            eval_views: self.eval_views,
+            checkpoint_every: self.checkpoint_every,
+            curve_points: self.curve_points,
+            curve_rays: self.curve_rays,
+            resume: false,
+            backend: info.backend.to_string(),
+            device: info.name.clone(),
+        })
+    }
+}
+
 pub fn parse_split(s: &str) -> Result<Split, String> {
     match s {
         "train" => Ok(Split::Train),
@@ -260,23 +291,9 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         (None, Some(s)) => Budget::Seconds(s),
         (None, None) => Budget::Seconds(300.0),
     };
-    let job = TrainJob {
-        data: args.data.clone(),
-        out: args.out.clone(),
-        budget,
-        settings: args.settings.settings(config.as_ref(), &machine)?,
-        network: Some(network(config.as_ref(), f64::from(train.aabb_scale), args.settings.log2_hashmap_size, &machine)?),
-        downscale: args.settings.downscale,
-        eval_split: args.settings.split,
-        eval_background: args.settings.eval_background,
-        eval_views: args.settings.eval_views,
-        checkpoint_every: args.settings.checkpoint_every,
-        curve_points: args.settings.curve_points,
-        curve_rays: args.settings.curve_rays,
-        resume: args.resume,
-        backend: info.backend.to_string(),
-        device: info.name.clone(),
-    };
+    let network = network(config.as_ref(), f64::from(train.aabb_scale), args.settings.log2_hashmap_size, &machine)?;
+    let mut job = args.settings.job(&args.data, &args.out, budget, config.as_ref(), network, &info)?;
+    job.resume = args.resume;
     drop(train);
     eprintln!("training on {} ({}) into {}", info.backend, info.name, args.out.display());
     let mut reporter = Reporter::new();

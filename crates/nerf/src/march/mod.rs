@@ -50,3 +50,37 @@ impl SceneBox {
         (0..3).map(|a| (self.max[a] - self.min[a]).powi(2)).sum::<f32>().sqrt()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dataset(aabb_scale: f32, scale: f32, offset: [f32; 3]) -> Dataset {
+        Dataset { width: 1, height: 1, images: Vec::new(), cameras: Vec::new(), aabb_scale, scale, offset }
+    }
+
+    #[test]
+    fn scene_box_is_instant_ngps_unit_cube_in_world_coordinates() {
+        // NeRF-synthetic defaults: [-1.5/0.99, 1.5/0.99]^3.
+        let b = SceneBox::of_dataset(&dataset(1.0, 0.33, [0.5; 3]));
+        for a in 0..3 {
+            assert!((b.min[a] + 0.5 / 0.33).abs() < 1e-6 && (b.max[a] - 0.5 / 0.33).abs() < 1e-6, "{b:?}");
+        }
+        // aabb_scale grows the box around the center; offsets follow the axis cycle.
+        let b = SceneBox::of_dataset(&dataset(4.0, 1.0, [0.5, 0.6, 0.7]));
+        assert_eq!(b.min, [0.5 - 2.0 - 0.7, 0.5 - 2.0 - 0.5, 0.5 - 2.0 - 0.6]);
+        assert_eq!(b.max, [0.5 + 2.0 - 0.7, 0.5 + 2.0 - 0.5, 0.5 + 2.0 - 0.6]);
+        assert!((SceneBox::ndc().diagonal() - 12f32.sqrt()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn march_steps_follow_the_box_and_the_scale() {
+        let b = SceneBox { min: [0.0; 3], max: [1.0; 3] };
+        let m = MarchSettings::for_scene(b, 1.0, 1024.0);
+        assert!((m.min_step - 3f32.sqrt() / 1024.0).abs() < 1e-9);
+        assert_eq!(m.cone_angle, 0.0);
+        let big = MarchSettings::for_scene(b, 8.0, 1024.0);
+        assert_eq!(big.cone_angle, 1.0 / 256.0);
+        assert!(big.max_step > big.min_step);
+    }
+}

@@ -408,4 +408,12 @@ mod tests {
         let e = NetworkConfig::from_json(&wrong).unwrap_err().to_string();
         assert!(e.contains("rgb_network.n_input_dims"), "{e}");
     }
+
+    #[test]
+    fn config_json_round_trips() {
+        let mut c = NetworkConfig::instant_ngp(2.0);
+        c.encoding.log2_hashmap_size = 15;
+        let back = NetworkConfig::from_json(&c.to_value().to_string()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back, c);
+    }
 }
