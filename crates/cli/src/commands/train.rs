@@ -59,6 +59,10 @@ pub struct SettingsArgs {
     /// Occupancy grid cells per axis [default: 128 on a GPU, 64 on a CPU driver].
     #[arg(long)]
     pub occupancy_res: Option<u32>,
+    /// The occupancy grid's first update, in steps; every cell is marched
+    /// until then [default: 16 on a GPU, 160 on a CPU driver].
+    #[arg(long)]
+    pub occupancy_start: Option<u32>,
     /// Training background for images with alpha.
     #[arg(long, default_value = "random")]
     pub background: Background,
@@ -164,7 +168,11 @@ impl SettingsArgs {
             batch_samples: self.batch_samples.unwrap_or(m.batch_samples),
             max_rays: self.max_rays.unwrap_or(m.max_rays),
             occupancy: (!self.no_occupancy)
-                .then_some(OccupancySettings { res: self.occupancy_res.unwrap_or(m.occupancy_res), ..Default::default() }),
+                .then_some(OccupancySettings {
+                    res: self.occupancy_res.unwrap_or(m.occupancy_res),
+                    first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
+                    ..Default::default()
+                }),
             early_stop: !self.no_early_stop,
             background: self.background,
             loss,

@@ -25,11 +25,18 @@ pub struct OccupancySettings {
     pub decay: f32,
     /// Occupied iff grid > min(threshold, mean grid).
     pub threshold: f32,
+    /// The first update's step (every cell stays occupied until then).
+    #[serde(default = "default_first_update")]
+    pub first_update: u32,
+}
+
+fn default_first_update() -> u32 {
+    16
 }
 
 impl Default for OccupancySettings {
     fn default() -> Self {
-        Self { res: 128, update_every: 16, warmup_steps: 256, decay: 0.95, threshold: 0.01 }
+        Self { res: 128, update_every: 16, warmup_steps: 256, decay: 0.95, threshold: 0.01, first_update: default_first_update() }
     }
 }
 
@@ -96,9 +103,15 @@ impl OccupancyGrid {
         GridView { bits: self.bits.buffer(), res: self.settings.res }
     }
 
-    /// Whether step `step` updates the grid.
+    /// Whether step `step` updates the grid: every `update_every` steps,
+    /// but not at step 0. The untrained network's density is noise around
+    /// one value, and `min(threshold, mean)` would then cull about half the
+    /// cells at random; a culled cell gets no training signal, so a small
+    /// object there could never come back (measured: the demo scene's
+    /// floating sphere was lost). After `update_every` steps empty space has
+    /// been pushed down and the objects up.
     pub fn due(&self, step: u64) -> bool {
-        step % u64::from(self.settings.update_every.max(1)) == 0
+        step >= u64::from(self.settings.first_update) && step % u64::from(self.settings.update_every.max(1)) == 0
     }
 
     /// Record one update at training step `step`, evaluating the density

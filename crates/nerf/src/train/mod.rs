@@ -107,6 +107,8 @@ pub struct MachineDefaults {
     pub batch_samples: u32,
     pub max_rays: u32,
     pub occupancy_res: u32,
+    /// The occupancy grid's first update (see [`OccupancyGrid::due`]).
+    pub occupancy_start: u32,
     pub steps_per_diagonal: f32,
     pub log2_hashmap_size: u32,
 }
@@ -124,17 +126,22 @@ impl MachineDefaults {
         batch_samples: 1 << 18,
         max_rays: 1 << 18,
         occupancy_res: 128,
+        occupancy_start: 16,
         steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
         log2_hashmap_size: 19,
     };
 
     /// Measured on the 2-core CI machine (the issue-4 note): small steps
-    /// so a 300 s budget is hundreds of steps, coarser marching for the
-    /// 200-pixel demo images, a smaller table so Adam's pass stays cheap.
+    /// so a 300 s budget is hundreds of steps (2^13 samples beat 2^14 and
+    /// 2^15 at 60 s), coarser marching for the 200-pixel demo images, a
+    /// smaller table so Adam's pass stays cheap, and a later first grid
+    /// update: with ~400 rays a step, culling at step 16 lost the demo's
+    /// small floating sphere for good (no samples, no gradient, no return).
     pub const CPU: Self = Self {
-        batch_samples: 1 << 14,
-        max_rays: 1 << 13,
+        batch_samples: 1 << 13,
+        max_rays: 1 << 12,
         occupancy_res: 64,
+        occupancy_start: 160,
         steps_per_diagonal: 256.0,
         log2_hashmap_size: 17,
     };

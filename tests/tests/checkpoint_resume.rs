@@ -1,0 +1,225 @@
+//! Checkpoint / resume end to end (issue 4): a run interrupted after `N`
+//! steps, saved, loaded and resumed into a new `Trainer` must continue as
+//! the uninterrupted run does; broken checkpoints must be reported as
+//! errors naming what is wrong.
+//!
+//! The cpu device is deterministic (two fresh runs from one seed agree bit
+//! for bit; the check below includes that), so there the resumed losses
+//! must equal the uninterrupted run's bit for bit: any difference is state
+//! the checkpoint lost. PoCL (when available) accumulates the gradients
+//! with float atomics in an order that can vary between launches, so two
+//! runs from the same state may differ by rounding; see [`OPENCL_REL`].
+
+use std::path::Path;
+use std::sync::Arc;
+
+use yamata::BackendKind;
+use yamata_compute::Device;
+use yamata_conformance::cases::every_backend_required;
+use yamata_nerf::checkpoint::{self, Checkpoint};
+use yamata_nerf::dataset::{Dataset, Split};
+use yamata_nerf::job;
+use yamata_nerf::march::OccupancySettings;
+use yamata_nerf::model::network::NetworkConfig;
+use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
+use yamata_nerf::train::state::RunInfo;
+use yamata_nerf::train::{StepStats, TrainSettings, Trainer};
+
+/// Steps before the interruption: past the occupancy update at step 16, so
+/// the saved grid and its update counter matter.
+const N: u64 = 18;
+/// Steps after it: through the update at step 32, whose draws are seeded by
+/// the restored update counter.
+const M: u64 = 16;
+/// The learning-rate schedule runs over this many steps and decays from the
+/// middle on, so the resumed run also continues the schedule.
+const RUN: u64 = N + M;
+
+/// The PoCL resume check: relative loss difference allowed between the
+/// interrupted and the uninterrupted run, step by step. Both start from the
+/// same seed, but float atomics reorder the gradient sums, so two PoCL
+/// runs differ by rounding from the first steps on (measured, fresh run vs
+/// fresh run or vs resumed run over 34 steps: at most 1.4e-6 relative,
+/// often 0); the resume itself restores the state bit for bit (checked on
+/// the tensors). 1e-4 is 70x above that.
+const OPENCL_REL: f64 = 1e-4;
+
+fn scene() -> (tempfile::TempDir, Dataset) {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = SceneOptions { width: 24, height: 24, n_train: 8, n_val: 1, n_test: 1, seed: 3 };
+    write_nerf_synthetic(dir.path(), opts).unwrap();
+    let train = job::load_split(dir.path(), Split::Train, 1).unwrap();
+    (dir, train)
+}
+
+fn network() -> NetworkConfig {
+    let mut c = NetworkConfig::instant_ngp(1.0);
+    c.encoding.n_levels = 8;
+    c.encoding.log2_hashmap_size = 14;
+    c.encoding.max_resolution = Some(256.0);
+    c.density.n_input_dims = c.encoding.n_levels * c.encoding.n_features_per_level;
+    c
+}
+
+fn settings() -> TrainSettings {
+    TrainSettings {
+        batch_samples: 2048,
+        max_rays: 2048,
+        occupancy: Some(OccupancySettings { res: 32, ..OccupancySettings::default() }),
+        steps_per_diagonal: 256.0,
+        seed: 0xc4ec,
+        lr_decay_start: 0.5,
+        ..TrainSettings::default()
+    }
+}
+
+/// Train up to step `until`, as `job::train` does for a step budget.
+fn steps(t: &mut Trainer, until: u64) -> Vec<StepStats> {
+    let mut out = Vec::new();
+    while t.step() < until {
+        t.set_progress(t.step() as f64 / RUN as f64).unwrap();
+        out.push(t.train_step().unwrap());
+    }
+    out
+}
+
+fn device(backend: BackendKind) -> Option<Arc<dyn Device>> {
+    match yamata::probe(backend) {
+        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
+        other => {
+            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
+            assert!(!every_backend_required(), "{backend} is required in CI but unavailable: {why}");
+            eprintln!("skipping the resume check on {backend}: {why}");
+            None
+        }
+    }
+}
+
+/// The uninterrupted run's `N + M` steps, and the interrupted run's: its
+/// first `N`, then the `M` after the resume.
+fn interrupted_and_straight(device: Arc<dyn Device>, train: &Dataset, dir: &Path) -> (Vec<StepStats>, Vec<StepStats>) {
+    let mut straight = Trainer::new(device.clone(), train, network(), settings()).unwrap();
+    let whole = steps(&mut straight, RUN);
+
+    let mut first = Trainer::new(device.clone(), train, network(), settings()).unwrap();
+    let mut interrupted = steps(&mut first, N);
+    first.save(dir, RunInfo::default()).unwrap();
+    let saved = first.checkpoint(RunInfo::default()).unwrap();
+    drop(first);
+
+    let ckpt = Checkpoint::load(dir).unwrap();
+    let (mut resumed, meta) = Trainer::resume(device, train, &ckpt).unwrap();
+    assert_eq!(meta.step, N);
+    assert_eq!(resumed.step(), N);
+    // Every tensor (weights, Adam moments, grid) comes back bit for bit.
+    assert_eq!(resumed.checkpoint(RunInfo::default()).unwrap(), saved, "the resumed state differs from the saved one");
+    interrupted.extend(steps(&mut resumed, RUN));
+    (whole, interrupted)
+}
+
+fn print(backend: BackendKind, straight: &[StepStats], resumed: &[StepStats]) {
+    for (a, b) in straight.iter().zip(resumed) {
+        let at = if a.step == N { "  <- resumed here" } else { "" };
+        println!(
+            "{backend:<6} step {:>2}: straight loss {:.8e} ({} rays, {} samples), interrupted {:.8e} ({} rays, {} samples){at}",
+            a.step, a.loss, a.rays, a.samples, b.loss, b.rays, b.samples
+        );
+    }
+}
+
+#[test]
+fn cpu_resume_continues_bit_for_bit() {
+    let (_scene, train) = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let device = device(BackendKind::Cpu).expect("the cpu reference is always available");
+    let (straight, resumed) = interrupted_and_straight(device, &train, dir.path());
+    print(BackendKind::Cpu, &straight, &resumed);
+    assert_eq!(resumed.len(), RUN as usize);
+    assert_eq!(resumed, straight, "cpu: the interrupted run differs from the uninterrupted one");
+}
+
+#[test]
+fn opencl_resume_continues_within_rounding() {
+    let Some(device) = device(BackendKind::OpenCl) else { return };
+    let (_scene, train) = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let (straight, resumed) = interrupted_and_straight(device, &train, dir.path());
+    print(BackendKind::OpenCl, &straight, &resumed);
+    assert_eq!(resumed.len(), RUN as usize);
+    for (a, b) in straight.iter().zip(&resumed) {
+        assert_eq!(a.step, b.step);
+        let rel = (f64::from(a.loss) - f64::from(b.loss)).abs() / f64::from(a.loss).abs();
+        assert!(
+            rel <= OPENCL_REL,
+            "opencl step {}: resumed loss {:e} vs {:e} (rel {rel:.2e} > {OPENCL_REL:e})",
+            a.step,
+            b.loss,
+            a.loss
+        );
+    }
+}
+
+/// A saved tiny run on the cpu device, in `dir`.
+fn saved_run(train: &Dataset, dir: &Path) -> Arc<dyn Device> {
+    let device = device(BackendKind::Cpu).expect("the cpu reference is always available");
+    let mut t = Trainer::new(device.clone(), train, network(), settings()).unwrap();
+    steps(&mut t, 2);
+    t.save(dir, RunInfo::default()).unwrap();
+    device
+}
+
+#[test]
+fn a_truncated_checkpoint_is_an_error() {
+    let (_scene, train) = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let device = saved_run(&train, dir.path());
+    let weights = checkpoint::weights_path(dir.path());
+    let bytes = std::fs::read(&weights).unwrap();
+    for keep in [bytes.len() / 2, 7, 0] {
+        std::fs::write(&weights, &bytes[..keep]).unwrap();
+        let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
+        println!("truncated to {keep} bytes: {e}");
+        assert!(e.contains(checkpoint::WEIGHTS_FILE), "the error names the file: {e}");
+        let e = job::load_field(device.clone(), dir.path()).err().unwrap().to_string();
+        assert!(e.contains(checkpoint::WEIGHTS_FILE), "load_field: {e}");
+    }
+}
+
+fn edit_meta(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let path = checkpoint::json_path(dir);
+    let mut json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    edit(&mut json["meta"]);
+    std::fs::write(&path, serde_json::to_string_pretty(&json).unwrap()).unwrap();
+}
+
+fn resume_error(device: Arc<dyn Device>, train: &Dataset, dir: &Path) -> String {
+    // The pair itself is intact (the JSON's checksum covers the weights).
+    let ckpt = Checkpoint::load(dir).unwrap();
+    match Trainer::resume(device, train, &ckpt) {
+        Ok(_) => panic!("resuming a mismatched checkpoint succeeded"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn a_checkpoint_with_another_network_names_the_tensor() {
+    let (_scene, train) = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let device = saved_run(&train, dir.path());
+    // 2^15 entries per level: the saved hash table is half as long.
+    edit_meta(dir.path(), |m| m["network"]["encoding"]["log2_hashmap_size"] = 15.into());
+    let e = resume_error(device.clone(), &train, dir.path());
+    println!("log2_hashmap_size edited: {e}");
+    assert!(e.contains("hash_grid.params") && e.contains("elements"), "the error names the tensor and its length: {e}");
+    let e = job::load_field(device.clone(), dir.path()).err().unwrap().to_string();
+    assert!(e.contains("hash_grid.params"), "load_field: {e}");
+
+    // A network config that does not parse names the field.
+    edit_meta(dir.path(), |m| m["network"]["encoding"]["n_levels"] = "sixteen".into());
+    let e = resume_error(device, &train, dir.path());
+    println!("n_levels edited: {e}");
+    assert!(
+        e.contains(checkpoint::JSON_FILE) && e.contains("meta.network"),
+        "the error names the file and the field: {e}"
+    );
+}
