@@ -132,6 +132,7 @@ fn train_tiny(backend: BackendKind) {
         settings: tiny_settings(),
         network: Some(tiny_network()),
         downscale: 1,
+        ngp_split: job::DEFAULT_NGP_SPLIT,
         eval_split: Split::Test,
         eval_background: Background::White,
         eval_views: None,

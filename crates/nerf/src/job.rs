@@ -40,16 +40,26 @@ pub enum JobError {
 
 pub type Result<T> = std::result::Result<T, JobError>;
 
+/// How an instant-ngp `transforms.json` (one file) is split by default:
+/// every 8th frame is held out for val/test (the LLFF / mip-NeRF convention).
+pub const DEFAULT_NGP_SPLIT: dataset::NgpSplit = dataset::NgpSplit::EveryNth(8);
+
 /// NeRF-synthetic (`transforms_{train,val,test}.json`) or instant-ngp
-/// (`transforms.json`, split by holding out every 8th frame).
+/// (`transforms.json`, split by [`DEFAULT_NGP_SPLIT`]).
 pub fn load_split(data: &Path, split: Split, downscale: u32) -> Result<Dataset> {
+    load_split_with(data, split, downscale, DEFAULT_NGP_SPLIT)
+}
+
+/// [`load_split`] with the instant-ngp hold-out chosen (ignored for
+/// NeRF-synthetic data, which comes split).
+pub fn load_split_with(data: &Path, split: Split, downscale: u32, ngp_split: dataset::NgpSplit) -> Result<Dataset> {
     let opts = LoadOptions { downscale };
     if data.join("transforms_train.json").is_file() {
         return Ok(dataset::load_blender(data, split, opts)?);
     }
     let ngp = if data.is_file() { data.to_path_buf() } else { data.join("transforms.json") };
     if ngp.is_file() {
-        return Ok(dataset::load_ngp(&ngp, split, dataset::NgpSplit::EveryNth(8), opts)?);
+        return Ok(dataset::load_ngp(&ngp, split, ngp_split, opts)?);
     }
     Err(JobError::File {
         path: data.to_path_buf(),
@@ -86,6 +96,8 @@ pub struct TrainJob {
     /// `None`: instant-ngp's network for the scene's `aabb_scale`.
     pub network: Option<NetworkConfig>,
     pub downscale: u32,
+    /// The instant-ngp hold-out (NeRF-synthetic data comes split).
+    pub ngp_split: dataset::NgpSplit,
     pub eval_split: Split,
     pub eval_background: Background,
     /// Test images evaluated at the end (`None`: all).
@@ -173,8 +185,8 @@ fn background_color(b: Background) -> Result<[f32; 3]> {
 
 /// Train, then evaluate and write everything into `job.out`.
 pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&Progress)) -> Result<Metrics> {
-    let train = load_split(&job.data, Split::Train, job.downscale)?;
-    let test = load_split(&job.data, job.eval_split, job.downscale)?;
+    let train = load_split_with(&job.data, Split::Train, job.downscale, job.ngp_split)?;
+    let test = load_split_with(&job.data, job.eval_split, job.downscale, job.ngp_split)?;
     let eval_bg = background_color(job.eval_background)?;
     std::fs::create_dir_all(&job.out).map_err(|e| JobError::File { path: job.out.clone(), msg: e.to_string() })?;
 

@@ -8,7 +8,7 @@ use anyhow::Context;
 use yamata_nerf::dataset::{Background, Split};
 use yamata_nerf::job;
 
-use super::train::{device, parse_split};
+use super::train::{device, parse_split, HoldoutArgs};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct EvalArgs {
@@ -27,6 +27,8 @@ pub struct EvalArgs {
     pub eval_views: Option<usize>,
     #[arg(long, default_value_t = 1)]
     pub downscale: u32,
+    #[command(flatten)]
+    pub holdout: HoldoutArgs,
     /// The ablation: march every step in the box (no occupancy grid) and
     /// composite every sample (no early termination, no occlusion skipping).
     #[arg(long)]
@@ -43,7 +45,7 @@ pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         field.grid = None;
     }
     let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
-    let split = job::load_split(&data, args.split, args.downscale)?;
+    let split = job::load_split_with(&data, args.split, args.downscale, args.holdout.split()?)?;
     let bg = args
         .background
         .color()

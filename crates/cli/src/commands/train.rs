@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use yamata_nerf::dataset::{Background, Split};
+use yamata_nerf::dataset::{Background, NgpSplit, Split};
 use yamata_nerf::job::{self, Budget, Metrics, Progress, TrainJob};
 use yamata_nerf::march::OccupancySettings;
 use yamata_nerf::model::adam::AdamConfig;
@@ -33,7 +33,9 @@ pub struct TrainArgs {
     /// "rgb_network", and optionally "loss" and "optimizer".
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Continue the run saved in --out.
+    /// Continue the run saved in --out with its saved settings and
+    /// network (the flags above are then ignored); the budget counts the
+    /// whole run, the part before the checkpoint included.
     #[arg(long)]
     pub resume: bool,
     #[command(flatten)]
@@ -89,6 +91,8 @@ pub struct SettingsArgs {
     /// Integer image downscale factor.
     #[arg(long, default_value_t = 1)]
     pub downscale: u32,
+    #[command(flatten)]
+    pub holdout: HoldoutArgs,
     /// Steps between checkpoints (always one at the end).
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -126,6 +130,7 @@ impl SettingsArgs {
             settings: self.settings(config, &MachineDefaults::for_device(info))?,
             network: Some(network),
             downscale: self.downscale,
+            ngp_split: self.holdout.split()?,
             eval_split: self.split,
             eval_background: self.eval_background,
             eval_views: self.eval_views,
@@ -136,6 +141,28 @@ impl SettingsArgs {
             backend: info.backend.to_string(),
             device: info.name.clone(),
         })
+    }
+}
+
+/// How a one-file instant-ngp dataset is split into train and val/test.
+#[derive(clap::Args, Clone, Debug)]
+pub struct HoldoutArgs {
+    /// instant-ngp data: hold out every Nth frame for val/test.
+    #[arg(long, default_value_t = 8, conflicts_with = "holdout_fraction")]
+    pub holdout_every: u32,
+    /// instant-ngp data: hold out the last fraction of the frames instead.
+    #[arg(long)]
+    pub holdout_fraction: Option<f32>,
+}
+
+impl HoldoutArgs {
+    pub fn split(&self) -> anyhow::Result<NgpSplit> {
+        match self.holdout_fraction {
+            Some(f) if f > 0.0 && f < 1.0 => Ok(NgpSplit::HeldOutFraction(f)),
+            Some(f) => anyhow::bail!("--holdout-fraction {f} is not in (0, 1)"),
+            None if self.holdout_every >= 2 => Ok(NgpSplit::EveryNth(self.holdout_every)),
+            None => anyhow::bail!("--holdout-every {} must be at least 2", self.holdout_every),
+        }
     }
 }
 
@@ -293,7 +320,7 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
     let info = device.info().clone();
     let machine = MachineDefaults::for_device(&info);
     let config = read_config(args.config.as_ref())?;
-    let train = job::load_split(&args.data, Split::Train, args.settings.downscale)?;
+    let train = job::load_split_with(&args.data, Split::Train, args.settings.downscale, args.settings.holdout.split()?)?;
     let budget = match (args.steps, args.max_seconds) {
         (Some(n), _) => Budget::Steps(n),
         (None, Some(s)) => Budget::Seconds(s),

@@ -1,0 +1,89 @@
+//! The NeRF commands end to end through the binary, on the cpu backend
+//! (always there): `demo` on a tiny built-in scene, then `eval` (normal and
+//! `--uniform`), `render --orbit`, `train --resume`, and the one-line
+//! errors for a missing dataset and a missing checkpoint.
+
+use std::process::{Command, Output};
+
+fn yamata(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_yamata"))
+        .args(["--backend", "cpu"])
+        .args(args)
+        .env("NODEVICE_SELECT", "1")
+        .env_remove("YAMATA_BACKEND")
+        .output()
+        .unwrap_or_else(|e| panic!("the yamata binary runs: {e}"))
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}\n{stdout}\n{stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stdout
+}
+
+fn one_line_error(out: &Output, needles: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "succeeded:\n{stderr}");
+    let line = stderr.trim();
+    assert!(!line.contains('\n') && !line.contains("panicked"), "{stderr}");
+    for n in needles {
+        assert!(line.contains(n), "`{n}` not in: {line}");
+    }
+}
+
+#[test]
+fn demo_then_eval_render_and_resume() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let out = dir.path().join("run");
+    let out_s = out.to_str().unwrap_or_else(|| panic!("utf-8 temp path"));
+    let small = ["--batch-samples", "2048", "--max-rays", "1024", "--occupancy-res", "16", "--log2-hashmap-size", "14"];
+    let mut args = vec!["demo", "--out", out_s, "--size", "24", "--views", "6", "--max-seconds", "4", "--orbit", "2"];
+    args.extend(["--eval-views", "1", "--curve-points", "4", "--curve-rays", "256"]);
+    args.extend(small);
+    let stdout = ok(&yamata(&args));
+    assert!(stdout.contains("PSNR") && stdout.contains("orbit.gif"), "{stdout}");
+    let metrics: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("metrics.json")).unwrap_or_else(|e| panic!("metrics.json: {e}")),
+    )
+    .unwrap_or_else(|e| panic!("metrics.json: {e}"));
+    for key in ["backend", "device", "steps", "train_seconds", "psnr", "ssim", "background", "samples_per_ray", "rays_per_second", "curve"] {
+        assert!(metrics.get(key).is_some(), "metrics.json lacks {key}: {metrics}");
+    }
+    assert_eq!(metrics["backend"], "cpu");
+    assert_eq!(metrics["background"], "white");
+    assert!(metrics["curve"].as_array().is_some_and(|c| c.len() >= 2), "{}", metrics["curve"]);
+    for f in ["psnr.svg", "test/000.png", "test/000_depth.png", "test/000_opacity.png", "orbit/orbit.gif", "checkpoint.json", "checkpoint.safetensors"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+
+    let eval = ok(&yamata(&["eval", "--checkpoint", out_s, "--eval-views", "1"]));
+    assert!(eval.contains("occupancy grid + early stop"), "{eval}");
+    let uniform = ok(&yamata(&["eval", "--checkpoint", out_s, "--eval-views", "1", "--uniform"]));
+    assert!(uniform.contains("uniform marching"), "{uniform}");
+    assert!(out.join("eval_test/eval.json").is_file() && out.join("eval_test_uniform/eval.json").is_file());
+
+    let frames = dir.path().join("frames");
+    let render = ok(&yamata(&["render", "--checkpoint", out_s, "--orbit", "3", "--out", frames.to_str().unwrap_or_default()]));
+    assert!(render.contains("rendered 3 frames"), "{render}");
+    assert!(frames.join("orbit.gif").is_file() && frames.join("frame_002.png").is_file());
+
+    // Resume: the step count continues from the checkpoint.
+    let steps = metrics["steps"].as_u64().unwrap_or(0);
+    let scene = out.join("scene");
+    let more = steps + 3;
+    let resumed = ok(&yamata(&[
+        "train", "--data", scene.to_str().unwrap_or_default(), "--out", out_s, "--steps", &more.to_string(), "--resume",
+        "--eval-views", "1",
+    ]));
+    assert!(resumed.contains(&format!("trained   {more} steps")), "{resumed}");
+}
+
+#[test]
+fn missing_inputs_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let p = dir.path().to_str().unwrap_or_default();
+    one_line_error(&yamata(&["train", "--data", p, "--steps", "1"]), &["transforms_train.json", "transforms.json"]);
+    one_line_error(&yamata(&["eval", "--checkpoint", p]), &["checkpoint.json", "not found"]);
+}
