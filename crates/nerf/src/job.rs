@@ -18,18 +18,19 @@ use crate::model::network::NetworkConfig;
 use crate::train::state::{RunInfo, RunMeta};
 use crate::train::{Field, StepStats, TrainError, TrainSettings, Trainer};
 
+/// The large causes are boxed, so a `Result` stays small.
 #[derive(Debug, thiserror::Error)]
 pub enum JobError {
     #[error(transparent)]
-    Dataset(#[from] dataset::DatasetError),
+    Dataset(Box<dataset::DatasetError>),
     #[error(transparent)]
-    Train(#[from] TrainError),
+    Train(Box<TrainError>),
     #[error(transparent)]
     Device(#[from] yamata_compute::Error),
     #[error(transparent)]
-    Checkpoint(#[from] checkpoint::CheckpointError),
+    Checkpoint(Box<checkpoint::CheckpointError>),
     #[error(transparent)]
-    Output(#[from] eval::OutputError),
+    Output(Box<eval::OutputError>),
     #[error(transparent)]
     Metrics(#[from] eval::MetricsError),
     #[error("{}: {msg}", path.display())]
@@ -37,6 +38,17 @@ pub enum JobError {
     #[error("{0}")]
     Invalid(String),
 }
+
+macro_rules! boxed_from {
+    ($($variant:ident($t:ty)),*) => {$(
+        impl From<$t> for JobError {
+            fn from(e: $t) -> Self {
+                JobError::$variant(Box::new(e))
+            }
+        }
+    )*};
+}
+boxed_from!(Dataset(dataset::DatasetError), Train(TrainError), Checkpoint(checkpoint::CheckpointError), Output(eval::OutputError));
 
 pub type Result<T> = std::result::Result<T, JobError>;
 

@@ -26,6 +26,11 @@ pub struct MarchSettings {
     pub cone_angle: f32,
     /// Samples per ray at most (instant-ngp's NERF_STEPS, 1024).
     pub max_samples: u32,
+    /// The occupancy grid's unit of optical thickness: instant-ngp's
+    /// smallest step (1024 per diagonal of the `aabb_scale` 1 box),
+    /// whatever `min_step` is, so the occupied threshold (0.01) always
+    /// means the same density.
+    pub grid_step: f32,
 }
 
 /// Steps along the box's diagonal at the smallest step (instant-ngp).
@@ -41,6 +46,7 @@ impl MarchSettings {
         Self {
             scene,
             min_step,
+            grid_step: scene.diagonal() / (STEPS_PER_DIAGONAL * aabb_scale.max(1.0)),
             max_step: min_step * aabb_scale.max(1.0) * 16.0,
             cone_angle: if aabb_scale > 1.0 { 1.0 / 256.0 } else { 0.0 },
             max_samples: 1024,
@@ -151,6 +157,7 @@ impl Marcher {
 
     /// Count pass and scan: afterwards `offsets[n_rays]` is the total.
     /// `jitter`: the per-step seed of the first sample's offset (training).
+    #[allow(clippy::too_many_arguments)]
     pub fn record_count<'a>(
         &'a self,
         rec: &mut Recording<'a>,

@@ -34,9 +34,9 @@ impl SceneBox {
         let half = 0.5 * ds.aabb_scale;
         let off = [ds.offset[2], ds.offset[0], ds.offset[1]];
         let mut b = SceneBox { min: [0.0; 3], max: [0.0; 3] };
-        for a in 0..3 {
-            b.min[a] = (0.5 - half - off[a]) / ds.scale;
-            b.max[a] = (0.5 + half - off[a]) / ds.scale;
+        for ((lo, hi), o) in b.min.iter_mut().zip(b.max.iter_mut()).zip(off) {
+            *lo = (0.5 - half - o) / ds.scale;
+            *hi = (0.5 + half - o) / ds.scale;
         }
         b
     }
@@ -79,8 +79,10 @@ mod tests {
         let m = MarchSettings::for_scene(b, 1.0, 1024.0);
         assert!((m.min_step - 3f32.sqrt() / 1024.0).abs() < 1e-9);
         assert_eq!(m.cone_angle, 0.0);
+        assert_eq!(MarchSettings::for_scene(b, 1.0, 256.0).grid_step, m.min_step, "the grid's unit ignores the march step");
         let big = MarchSettings::for_scene(b, 8.0, 1024.0);
         assert_eq!(big.cone_angle, 1.0 / 256.0);
         assert!(big.max_step > big.min_step);
+        assert!((big.grid_step - 3f32.sqrt() / 8192.0).abs() < 1e-9, "instant-ngp's unit for an 8x box");
     }
 }

@@ -33,23 +33,35 @@ use crate::model::network::{NerfNetwork, NetworkConfig, NetworkError};
 use yamata_reference::ray_march::pcg;
 
 /// Anything that stops training.
+/// The large causes are boxed, so a `Result` stays small on the hot path.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
     #[error(transparent)]
     Device(#[from] yamata_compute::Error),
     #[error(transparent)]
-    Network(#[from] NetworkError),
+    Network(Box<NetworkError>),
     #[error(transparent)]
-    Adam(#[from] AdamError),
+    Adam(Box<AdamError>),
     #[error("training settings: {0}")]
     Settings(String),
     #[error(transparent)]
-    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    Checkpoint(Box<crate::checkpoint::CheckpointError>),
     #[error(transparent)]
-    Mlp(#[from] crate::model::mlp::MlpError),
+    Mlp(Box<crate::model::mlp::MlpError>),
     #[error("training diverged at step {step}: the loss is {loss}")]
     Diverged { step: u64, loss: f32 },
 }
+
+macro_rules! boxed_from {
+    ($($variant:ident($t:ty)),*) => {$(
+        impl From<$t> for TrainError {
+            fn from(e: $t) -> Self {
+                TrainError::$variant(Box::new(e))
+            }
+        }
+    )*};
+}
+boxed_from!(Network(NetworkError), Adam(AdamError), Checkpoint(crate::checkpoint::CheckpointError), Mlp(crate::model::mlp::MlpError));
 
 pub type Result<T> = std::result::Result<T, TrainError>;
 
@@ -156,7 +168,7 @@ impl TrainSettings {
         if self.max_rays < 1 {
             return bad("max rays must be at least 1".into());
         }
-        if !(0.0..=1.0).contains(&self.lr_decay_start) || !(self.lr_final_factor > 0.0 && self.lr_final_factor <= 1.0) {
+        if !(0.0..=1.0).contains(&self.lr_decay_start) || self.lr_final_factor <= 0.0 || self.lr_final_factor > 1.0 || self.lr_final_factor.is_nan() {
             return bad(format!(
                 "learning-rate decay start {} / final factor {} out of range",
                 self.lr_decay_start, self.lr_final_factor
@@ -236,10 +248,6 @@ pub struct Field {
     pub scene: SceneBox,
     pub march: MarchSettings,
     pub grid: Option<OccupancyGrid>,
-    /// The occupancy grid's unit of optical thickness: instant-ngp's
-    /// smallest step (1024 along the diagonal), whatever the march's step,
-    /// so the occupied threshold (0.01) means the same density.
-    pub grid_step: f32,
     pub ndc: bool,
     pub(crate) generator: RayGenerator,
     pub(crate) marcher: Marcher,
@@ -252,6 +260,7 @@ pub struct Field {
 impl Field {
     /// A fresh model for a dataset. `max_rays` / `max_samples` size the
     /// per-batch buffers (the network's batch is `max_samples`).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         device: Arc<dyn Device>,
         config: NetworkConfig,
@@ -275,7 +284,6 @@ impl Field {
             compositor: VolumeRender::new(d)?,
             batch: BatchBuffers::new(d, max_rays, max_samples)?,
             no_grid: TypedBuffer::zeroed(d, 1)?,
-            grid_step: scene.diagonal() / crate::march::marcher::STEPS_PER_DIAGONAL,
             device,
             network,
             scene,
@@ -440,7 +448,7 @@ impl Trainer {
                     self.device(),
                     &self.field.network,
                     self.step,
-                    self.field.grid_step,
+                    self.field.march.grid_step,
                     self.step_seed(0x6f63),
                 )?;
                 rec.submit(self.device(), Default::default())?;

@@ -44,6 +44,7 @@ pub struct MarchMeta {
     pub max_step: f32,
     pub cone_angle: f32,
     pub max_samples: u32,
+    pub grid_step: f32,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -71,11 +72,11 @@ pub struct RunInfo {
 }
 
 fn bad(field: &str, expected: String) -> TrainError {
-    TrainError::Checkpoint(CheckpointError::BadField {
+    TrainError::Checkpoint(Box::new(CheckpointError::BadField {
         path: JSON_FILE.into(),
         field: format!("meta.{field}"),
         expected,
-    })
+    }))
 }
 
 impl RunMeta {
@@ -94,6 +95,7 @@ impl RunMeta {
             max_step: self.march.max_step,
             cone_angle: self.march.cone_angle,
             max_samples: self.march.max_samples,
+            grid_step: self.march.grid_step,
         }
     }
 
@@ -126,7 +128,7 @@ impl Field {
     fn save_tensors(&self, ckpt: &mut Checkpoint) -> Result<()> {
         let d = self.device.as_ref();
         let net = &self.network;
-        let hash = net.hash_grid().read_params(d).map_err(|e| TrainError::Network(e.into()))?;
+        let hash = net.hash_grid().read_params(d).map_err(|e| TrainError::Network(Box::new(e.into())))?;
         ckpt.insert(HASH, Tensor::f32(vec![hash.len()], hash));
         let density = net.density_mlp().params(d)?;
         ckpt.insert(DENSITY, Tensor::f32(vec![density.len()], density));
@@ -145,7 +147,7 @@ impl Field {
         let d = self.device.as_ref();
         let net = &self.network;
         let hash = ckpt.f32(HASH, net.hash_grid().n_params())?;
-        net.hash_grid().write_params(d, hash).map_err(|e| TrainError::Network(e.into()))?;
+        net.hash_grid().write_params(d, hash).map_err(|e| TrainError::Network(Box::new(e.into())))?;
         net.density_mlp().set_params(d, ckpt.f32(DENSITY, net.density_mlp().n_params())?)?;
         net.color_mlp().set_params(d, ckpt.f32(COLOR, net.color_mlp().n_params())?)?;
         if let Some(g) = &self.grid {
@@ -190,6 +192,7 @@ impl Trainer {
                 max_step: f.march.max_step,
                 cone_angle: f.march.cone_angle,
                 max_samples: f.march.max_samples,
+                grid_step: f.march.grid_step,
             },
             ndc: f.ndc,
             occupancy: s.occupancy,
