@@ -39,16 +39,7 @@ pub enum JobError {
     Invalid(String),
 }
 
-macro_rules! boxed_from {
-    ($($variant:ident($t:ty)),*) => {$(
-        impl From<$t> for JobError {
-            fn from(e: $t) -> Self {
-                JobError::$variant(Box::new(e))
-            }
-        }
-    )*};
-}
-boxed_from!(Dataset(dataset::DatasetError), Train(TrainError), Checkpoint(checkpoint::CheckpointError), Output(eval::OutputError));
+boxed_from!(JobError: Dataset(dataset::DatasetError), Train(TrainError), Checkpoint(checkpoint::CheckpointError), Output(eval::OutputError));
 
 pub type Result<T> = std::result::Result<T, JobError>;
 

@@ -7,6 +7,19 @@
 //!
 //! [`dataset`]: NeRF-synthetic and instant-ngp loaders, validation, backgrounds.
 
+/// `impl From<Cause> for Error` storing the cause boxed in
+/// `Error::Variant(Box<Cause>)`: large causes boxed keep every `Result`
+/// small on the hot path, and `?` still converts.
+macro_rules! boxed_from {
+    ($error:ident: $($variant:ident($cause:ty)),* $(,)?) => {$(
+        impl From<$cause> for $error {
+            fn from(e: $cause) -> Self {
+                $error::$variant(Box::new(e))
+            }
+        }
+    )*};
+}
+
 pub mod checkpoint;
 pub mod dataset;
 pub mod eval;

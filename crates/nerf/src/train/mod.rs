@@ -52,16 +52,7 @@ pub enum TrainError {
     Diverged { step: u64, loss: f32 },
 }
 
-macro_rules! boxed_from {
-    ($($variant:ident($t:ty)),*) => {$(
-        impl From<$t> for TrainError {
-            fn from(e: $t) -> Self {
-                TrainError::$variant(Box::new(e))
-            }
-        }
-    )*};
-}
-boxed_from!(Network(NetworkError), Adam(AdamError), Checkpoint(crate::checkpoint::CheckpointError), Mlp(crate::model::mlp::MlpError));
+boxed_from!(TrainError: Network(NetworkError), Adam(AdamError), Checkpoint(crate::checkpoint::CheckpointError), Mlp(crate::model::mlp::MlpError));
 
 pub type Result<T> = std::result::Result<T, TrainError>;
 
