@@ -377,7 +377,8 @@ fn depth_range(depth: &[f32], opacity: &[f32]) -> (f32, f32) {
     let mut lo = f32::INFINITY;
     let mut hi = f32::NEG_INFINITY;
     for (&d, &a) in depth.iter().zip(opacity) {
-        if a > 0.5 && d.is_finite() && a > 0.0 {
+        // Depth is accumulated weighted by opacity: d / a is the surface's.
+        if a > 0.5 && d.is_finite() {
             let d = d / a;
             lo = lo.min(d);
             hi = hi.max(d);
@@ -390,12 +391,10 @@ fn depth_range(depth: &[f32], opacity: &[f32]) -> (f32, f32) {
     }
 }
 
+/// Pretty JSON, written atomically (the eval module's temp file + rename).
 pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(|e| JobError::File { path: path.into(), msg: e.to_string() })?;
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text + "\n")
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| JobError::File { path: path.into(), msg: e.to_string() })
+    Ok(eval::write_atomic(path, (text + "\n").as_bytes())?)
 }
 
 /// Load a saved run for `eval` / `render`.

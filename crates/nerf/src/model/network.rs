@@ -261,6 +261,33 @@ impl NerfNetwork {
         Ok(())
     }
 
+    /// Hash grid -> density MLP -> glue (sigma and the color MLP's input
+    /// from `sh_out`): the part the density-only pass shares.
+    fn record_density_part<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        sigma: &'a Buffer,
+        training: bool,
+    ) -> Result<()> {
+        self.hash.record_forward(rec, device, positions, n, self.encoded.buffer())?;
+        if training {
+            self.density.record_forward(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
+        } else {
+            self.density.record_inference(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
+        }
+        rec.dispatch_items(
+            device,
+            &self.glue_forward,
+            &[self.density_out.buffer(), self.sh_out.buffer(), sigma, self.color_in.buffer()],
+            &GlueParams { n },
+            u64::from(n),
+        );
+        Ok(())
+    }
+
     fn record_pass<'a>(
         &'a self,
         rec: &mut Recording<'a>,
@@ -273,20 +300,9 @@ impl NerfNetwork {
         if n == 0 {
             return Ok(());
         }
-        self.hash.record_forward(rec, device, batch.positions, n, self.encoded.buffer())?;
-        if training {
-            self.density.record_forward(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
-        } else {
-            self.density.record_inference(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
-        }
+        // SH first: the glue copies it into the color MLP's input.
         self.sh.record(rec, device, batch.directions, self.sh_out.buffer(), n)?;
-        rec.dispatch_items(
-            device,
-            &self.glue_forward,
-            &[self.density_out.buffer(), self.sh_out.buffer(), batch.sigma, self.color_in.buffer()],
-            &GlueParams { n },
-            u64::from(n),
-        );
+        self.record_density_part(rec, device, batch.positions, n, batch.sigma, training)?;
         if training {
             self.color.record_forward(rec, device, self.color_in.buffer(), n, batch.rgb)?;
         } else {
@@ -300,8 +316,9 @@ impl NerfNetwork {
         self.record_pass(rec, device, batch, false)
     }
 
-    /// Density only, for the occupancy grid: hash grid -> density MLP ->
-    /// sigma, without the SH encoding and the color MLP.
+    /// Density only, for the occupancy grid and the occlusion pass: hash
+    /// grid -> density MLP -> sigma, without the SH encoding and the color
+    /// MLP (the glue's color input, from stale SH, is not read).
     pub fn record_density<'a>(
         &'a self,
         rec: &mut Recording<'a>,
@@ -314,18 +331,7 @@ impl NerfNetwork {
         if n == 0 {
             return Ok(());
         }
-        self.hash.record_forward(rec, device, positions, n, self.encoded.buffer())?;
-        self.density.record_inference(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
-        // The glue also writes the color input from the (stale) SH scratch;
-        // nothing reads it.
-        rec.dispatch_items(
-            device,
-            &self.glue_forward,
-            &[self.density_out.buffer(), self.sh_out.buffer(), sigma, self.color_in.buffer()],
-            &GlueParams { n },
-            u64::from(n),
-        );
-        Ok(())
+        self.record_density_part(rec, device, positions, n, sigma, false)
     }
 
     /// Training forward: as inference, keeping what the backward needs.
