@@ -299,14 +299,16 @@ impl Field {
     /// below the threshold -- where the compositor would stop -- and the
     /// second march emits only the samples before that. A ray that does not
     /// reach the threshold within the first march keeps its full length.
-    /// Afterwards the marcher's buffers hold the written samples.
+    /// Returns the count and a recording holding the second march's write
+    /// pass, for the caller to extend with the network and submit: the
+    /// written samples exist once that recording has run.
     pub(crate) fn march_batch<'a>(
         &'a self,
         mut rec: Recording<'a>,
         n_rays: u32,
         jitter: Option<u32>,
         truncate: Option<f32>,
-    ) -> Result<crate::march::Marched> {
+    ) -> Result<(crate::march::Marched, Recording<'a>)> {
         let dev = self.device.as_ref();
         let rays = self.batch.rays.buffer();
         if let Some(min_t) = truncate {
@@ -327,8 +329,7 @@ impl Field {
         let marched = self.marcher.read_total(dev, n_rays)?;
         let mut rec = Recording::new();
         self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
-        rec.submit(dev, Default::default())?;
-        Ok(marched)
+        Ok((marched, rec))
     }
 
     pub fn max_rays(&self) -> u32 {
@@ -479,10 +480,8 @@ impl Trainer {
             f.batch.ray_buffers(),
         );
         let min_t = if self.settings.early_stop { DEFAULT_MIN_TRANSMITTANCE } else { 0.0 };
-        let marched = f.march_batch(rec, n_rays, jitter, self.settings.early_stop.then_some(min_t))?;
+        let (marched, mut rec) = f.march_batch(rec, n_rays, jitter, self.settings.early_stop.then_some(min_t))?;
         let n = marched.samples;
-
-        let mut rec = Recording::new();
         f.network.record_forward(
             &mut rec,
             dev,

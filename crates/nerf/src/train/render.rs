@@ -62,14 +62,13 @@ impl Field {
                 self.batch.ray_buffers(),
             );
             let min_t = if early_stop { DEFAULT_MIN_TRANSMITTANCE } else { 0.0 };
-            let marched = self.march_batch(rec, rays, None, early_stop.then_some(min_t))?;
+            let (marched, mut rec) = self.march_batch(rec, rays, None, early_stop.then_some(min_t))?;
             if marched.wanted > marched.samples && rays > 1 {
                 // Too many samples for the buffers: fewer rays per chunk.
                 chunk = rays / 2;
                 continue;
             }
             let n_samples = marched.samples;
-            let mut rec = Recording::new();
             self.network.record_inference(
                 &mut rec,
                 dev,
