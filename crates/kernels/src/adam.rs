@@ -1,0 +1,36 @@
+//! `kernels/adam.wgsl`: the fused Adam step (Kingma & Ba, as tiny-cuda-nn's
+//! adam_step), which also clears the gradient for the next step.
+
+use crate::entry::kernel_family;
+use crate::layout::wgsl_struct;
+
+wgsl_struct! {
+    /// 32 bytes.
+    pub struct AdamParams {
+        /// Elements in the group.
+        pub n: u32,
+        /// 1: skip elements whose gradient is exactly 0 (lazy Adam).
+        pub sparse: u32,
+        /// The bias-corrected learning rate `lr sqrt(1 - beta2^t) / (1 - beta1^t)`.
+        pub lr_t: f32,
+        pub beta1: f32,
+        pub beta2: f32,
+        pub epsilon: f32,
+        /// L2 regularisation strength.
+        pub weight_decay: f32,
+        pub pad: u32,
+    }
+}
+
+kernel_family! {
+    family: ADAM;
+
+    /// One step over a parameter group: parameter, gradient (cleared),
+    /// first moment and the gradient's running RMS `r = sqrt(v)`.
+    Update = "update"; params AdamParams; {
+        adam_param: read_write f32,
+        adam_grad: read_write f32,
+        adam_m: read_write f32,
+        adam_r: read_write f32,
+    }
+}

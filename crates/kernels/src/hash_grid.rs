@@ -1,0 +1,50 @@
+//! `kernels/hash_grid.wgsl`: the multiresolution hash encoding (instant-ngp,
+//! Mueller et al. 2022), forward and the two backwards (merged runs, or
+//! one float atomic per contribution).
+
+use crate::entry::kernel_family;
+use crate::layout::wgsl_struct;
+
+wgsl_struct! {
+    /// One level as the kernels read it (16 bytes).
+    pub struct LevelInfo {
+        /// First entry of the level in the table.
+        pub offset: u32,
+        /// Entries of the level: `V^3` when dense, `T` (a power of two) when hashed.
+        pub size: u32,
+        /// `Nmin b^l - 1`.
+        pub scale: f32,
+        /// `V` (vertices per axis) for a dense level, 0 for a hashed one.
+        pub dense_side: u32,
+    }
+
+    /// The kernels' parameter block (8 bytes).
+    #[derive(Eq)]
+    pub struct EncodeParams {
+        pub n_points: u32,
+        pub n_levels: u32,
+    }
+}
+
+kernel_family! {
+    family: HASH_GRID;
+
+    /// `fw_out[p (L F) + l F + f]`: trilinear interpolation of the level's
+    /// table entries at position p (3 floats per point, unit cube).
+    Forward = "forward"; params EncodeParams; {
+        fw_positions: read f32,
+        fw_levels: read LevelInfo,
+        fw_table: read f32,
+        fw_out: read_write f32,
+    }
+
+    /// `bw_grad[entry F + f] += w dL/dout` (`array<atomic<f32>>`, zeroed by
+    /// the caller): `backward` merges runs of points in one cell first,
+    /// `backward_atomic` adds every contribution on its own.
+    Backward = "backward", BackwardAtomic = "backward_atomic"; params EncodeParams; {
+        bw_positions: read f32,
+        bw_levels: read LevelInfo,
+        bw_d_out: read f32,
+        bw_grad: read_write f32,
+    }
+}

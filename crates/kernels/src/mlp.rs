@@ -1,0 +1,50 @@
+//! `kernels/mlp.wgsl`: the fully fused MLP (tiny-cuda-nn's FullyFusedMLP),
+//! forward and backward, their naive one-sample-per-invocation baselines
+//! with the same contract, and the reduction of per-workgroup gradient slices.
+
+use crate::entry::kernel_family;
+use crate::layout::wgsl_struct;
+
+wgsl_struct! {
+    /// 16 bytes.
+    #[derive(Eq)]
+    pub struct MlpParams {
+        pub n_rows: u32,
+        /// Forward: write the training record.
+        pub store_activations: u32,
+        /// Backward: write dL/dx.
+        pub want_d_input: u32,
+        /// Backward: gradient slices (>= 1); `reduce_slices`: slices summed.
+        pub n_slices: u32,
+    }
+}
+
+kernel_family! {
+    family: MLP;
+
+    /// `fw_output = act(W_H relu(... relu(W_0 fw_input)))`, and the training
+    /// record (hidden activations, output pre-activations) when asked.
+    Forward = "forward", ForwardNaive = "forward_naive"; params MlpParams; {
+        fw_input: read f32,
+        fw_weights: read f32,
+        fw_output: read_write f32,
+        fw_record: read_write f32,
+    }
+
+    /// Weight gradients added into slice `workgroup % n_slices` of
+    /// `bw_d_weights` (`array<atomic<f32>>`), and dL/dx when asked.
+    Backward = "backward", BackwardNaive = "backward_naive"; params MlpParams; {
+        bw_input: read f32,
+        bw_weights: read f32,
+        bw_record: read f32,
+        bw_d_output: read f32,
+        bw_d_weights: read_write f32,
+        bw_d_input: read_write f32,
+    }
+
+    /// `rd_d_weights[p] += sum_i rd_slices[i N_PARAMS + p]`.
+    ReduceSlices = "reduce_slices"; params MlpParams; {
+        rd_slices: read f32,
+        rd_d_weights: read_write f32,
+    }
+}

@@ -1,0 +1,60 @@
+//! `kernels/occupancy.wgsl`: the occupancy grid update (instant-ngp,
+//! Mueller et al. 2022, appendix E.2): sample cells, splat their density
+//! maxima, decay, and threshold into the bitfield the marcher reads.
+
+use crate::entry::kernel_family;
+use crate::layout::wgsl_struct;
+
+wgsl_struct! {
+    /// 48 bytes.
+    pub struct GridParams {
+        /// Work items: samples (`sample_cells`, `splat_max`), cells (`decay`)
+        /// or 32-cell words (`bitfield`).
+        pub n: u32,
+        pub res: u32,
+        pub n_uniform: u32,
+        pub sequential: u32,
+        pub first_cell: u32,
+        pub seed: u32,
+        pub decay: f32,
+        pub threshold: f32,
+        pub step_size: f32,
+        pub pad0: u32,
+        pub pad1: u32,
+        pub pad2: u32,
+    }
+}
+
+kernel_family! {
+    family: OCCUPANCY;
+
+    /// A cell per work item (uniform, sequential, or among occupied cells)
+    /// and a jittered point in it.
+    SampleCells = "sample_cells"; params GridParams; {
+        sc_bits: read u32,
+        sc_cells: read_write u32,
+        sc_positions: read_write f32,
+    }
+
+    /// `sm_tmp[cell] = max(sm_tmp[cell], sigma step)`: an integer
+    /// `atomicMax` on the f32 bits (non-negative floats order like their bits).
+    SplatMax = "splat_max"; params GridParams; {
+        sm_cells: read u32,
+        sm_sigma: read f32,
+        sm_tmp: read_write u32,
+    }
+
+    /// `dc_grid[c] = max(decay dc_grid[c], dc_tmp[c])` (`dc_tmp` holds f32
+    /// bits) and `dc_tmp[c] = 0`.
+    Decay = "decay"; params GridParams; {
+        dc_tmp: read_write u32,
+        dc_grid: read_write f32,
+    }
+
+    /// Bit c set iff `bf_grid[c] > min(threshold, bf_sum[0] / cells)`.
+    Bitfield = "bitfield"; params GridParams; {
+        bf_grid: read f32,
+        bf_sum: read f32,
+        bf_bits: read_write u32,
+    }
+}
