@@ -157,13 +157,7 @@ pub trait EntryPoint: Sized + 'static {
     /// Build the entry point for `device` with the given override values,
     /// and check its reflected interface against the declaration.
     fn kernel(device: &dyn Device, spec: &Specialization) -> Result<TypedKernel<Self>> {
-        let kernel = device.kernel(&Self::FAMILY, Self::NAME, spec)?;
-        Self::DECL.check(kernel.interface()).map_err(|m| yamata_compute::kernelgen::Error::Interface {
-            family: m.family.into(),
-            entry: m.entry.into(),
-            message: m.problems.join("; "),
-        })?;
-        Ok(TypedKernel { kernel, entry: PhantomData })
+        TypedKernel::new(device.kernel(&Self::FAMILY, Self::NAME, spec)?)
     }
 }
 
@@ -193,6 +187,26 @@ impl<E> fmt::Debug for TypedKernel<E> {
 }
 
 impl<E: EntryPoint> TypedKernel<E> {
+    /// `kernel` as entry point `E`, if it is `E` (family and name) and its
+    /// reflected interface matches `E`'s declaration.
+    pub fn new(kernel: Kernel) -> Result<Self> {
+        let iface = kernel.interface();
+        let problems = if (iface.family.as_str(), iface.entry.as_str()) != (E::FAMILY.family, E::NAME) {
+            vec![format!("the kernel is `{}`", kernel.name())]
+        } else {
+            E::DECL.check(iface).err().map_or_else(Vec::new, |m| m.problems)
+        };
+        if !problems.is_empty() {
+            return Err(yamata_compute::kernelgen::Error::Interface {
+                family: E::FAMILY.family.into(),
+                entry: E::NAME.into(),
+                message: format!("not the declared entry point: {}", problems.join("; ")),
+            }
+            .into());
+        }
+        Ok(Self { kernel, entry: PhantomData })
+    }
+
     /// The untyped kernel (interface, workgroup size).
     pub fn kernel(&self) -> &Kernel {
         &self.kernel
@@ -313,3 +327,62 @@ macro_rules! kernel_family {
     };
 }
 pub(crate) use kernel_family;
+
+#[cfg(test)]
+mod tests {
+    use std::any::Any;
+    use std::sync::Arc;
+
+    use yamata_compute::{BufferHandle, Command, KernelHandle};
+
+    use super::*;
+    use crate::primitives::{Axpy, AxpyParams, Fill};
+    use crate::ArrayView;
+
+    #[derive(Debug)]
+    struct Nothing;
+    impl BufferHandle for Nothing {
+        fn as_any(&self) -> &dyn Any {
+            self
+        }
+    }
+    impl KernelHandle for Nothing {
+        fn as_any(&self) -> &dyn Any {
+            self
+        }
+    }
+
+    /// A kernel object carrying the real reflected interface of `entry`.
+    fn kernel_of(entry: &str) -> Kernel {
+        let family = yamata_compute::kernelgen::compile(&crate::primitives::SOURCE, &Specialization::new())
+            .unwrap_or_else(|e| panic!("{e}"));
+        let iface = family.interface(entry).unwrap_or_else(|e| panic!("{e}"));
+        Kernel::from_handle(Arc::new(Nothing), iface)
+    }
+
+    #[test]
+    fn a_kernel_is_only_typed_as_its_own_entry_point() {
+        assert!(TypedKernel::<Axpy<'static>>::new(kernel_of("axpy")).is_ok());
+        let err = TypedKernel::<Axpy<'static>>::new(kernel_of("fill")).map(|_| ()).unwrap_err().to_string();
+        assert!(err.contains("primitives::fill") && err.contains("axpy"), "{err}");
+        assert!(TypedKernel::<Fill<'static>>::new(kernel_of("fill")).is_ok());
+    }
+
+    #[test]
+    fn a_dispatch_binds_the_named_buffers_in_binding_order() {
+        let x = Buffer::from_handle(Arc::new(Nothing), 64);
+        let y = Buffer::from_handle(Arc::new(Nothing), 64);
+        let axpy = TypedKernel::<Axpy<'static>>::new(kernel_of("axpy")).unwrap_or_else(|e| panic!("{e}"));
+        let mut rec = Recording::new();
+        // Written in the other order than the WGSL binds them.
+        let bindings = Axpy { axpy_y: ArrayView::assume(&y), axpy_x: ArrayView::assume(&x) };
+        let params = AxpyParams { n: 16, a: 2.0 };
+        axpy.dispatch(&mut rec, &bindings, &params, [1, 1, 1]);
+        let commands = rec.commands();
+        let [Command::Dispatch { buffers, params: bytes, groups, .. }] = commands.as_slice() else {
+            panic!("{} commands", commands.len());
+        };
+        assert!(buffers.len() == 2 && buffers[0].same(&x) && buffers[1].same(&y));
+        assert_eq!((*bytes, *groups), (bytemuck::bytes_of(&params), [1, 1, 1]));
+    }
+}
