@@ -253,9 +253,11 @@ macro_rules! access {
 pub(crate) use access;
 
 /// Declare a kernel family's entry points. For each entry point: its binding
-/// struct (the name; several names that share a signature are written
-/// together), the WGSL function name, the parameter block type and the
-/// storage bindings in binding order, each `wgsl_name: access element_type`:
+/// struct (the name), the WGSL function name, the parameter block type and
+/// the storage bindings in binding order, each `wgsl_name: access
+/// element_type`. Entry points with the same bindings (a kernel and its
+/// naive baseline) are written together, `Forward = "forward", ForwardNaive
+/// = "forward_naive"; ...`, and `ForwardNaive: From<Forward>`:
 ///
 /// ```text
 /// kernel_family! {
@@ -291,11 +293,22 @@ macro_rules! kernel_family {
         pub const ENTRIES: &[$crate::entry::EntryDecl] =
             &[$($(<$name<'static> as $crate::entry::EntryPoint>::DECL),+),*];
     };
-    // Entry points with the same signature: one binding struct each.
-    (@group $metas:tt $($name:ident = $entry:literal),+ ; $params:ty ; $fields:tt) => {
+    // Entry points with the same signature: one binding struct each, and
+    // the first one's converts into the others' (a host wrapper that picks
+    // a variant at run time fills in one struct).
+    (@group $metas:tt $first:ident = $first_entry:literal $(, $name:ident = $entry:literal)* ; $params:ty ; $fields:tt) => {
+        $crate::entry::kernel_family!(@entry $metas $first = $first_entry; $params; $fields);
         $(
             $crate::entry::kernel_family!(@entry $metas $name = $entry; $params; $fields);
-        )+
+            $crate::entry::kernel_family!(@same_bindings $first => $name $fields);
+        )*
+    };
+    (@same_bindings $from:ident => $to:ident { $($field:ident : $access:ident $ty:ty),* $(,)? }) => {
+        impl<'a> From<$from<'a>> for $to<'a> {
+            fn from(b: $from<'a>) -> Self {
+                Self { $($field: b.$field),* }
+            }
+        }
     };
     (@entry [$(#[$meta:meta])*] $name:ident = $entry:literal; $params:ty;
         { $($field:ident : $access:ident $ty:ty),* $(,)? }
@@ -366,6 +379,17 @@ mod tests {
         let err = TypedKernel::<Axpy<'static>>::new(kernel_of("fill")).map(|_| ()).unwrap_err().to_string();
         assert!(err.contains("primitives::fill") && err.contains("axpy"), "{err}");
         assert!(TypedKernel::<Fill<'static>>::new(kernel_of("fill")).is_ok());
+    }
+
+    #[test]
+    fn entry_points_with_the_same_bindings_convert() {
+        use crate::mlp::{Forward, ForwardNaive};
+        let buffers: Vec<_> = (0..4).map(|_| Buffer::from_handle(Arc::new(Nothing), 64)).collect();
+        let view = |i: usize| ArrayView::<f32>::assume(&buffers[i]);
+        let fused = Forward { fw_input: view(0), fw_weights: view(1), fw_output: view(2), fw_record: view(3) };
+        let naive = ForwardNaive::from(fused);
+        let same = naive.buffers().iter().zip(&buffers).all(|(a, b)| a.same(b));
+        assert!(same && <ForwardNaive as EntryPoint>::NAME == "forward_naive");
     }
 
     #[test]
