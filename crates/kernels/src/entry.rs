@@ -4,7 +4,7 @@
 //! buffers as named, typed fields; see [`crate::array`]) that implements
 //! [`EntryPoint`] (family, name, parameter block, binding list) and
 //! [`Bindings`] (the buffers of one dispatch, in binding order). The
-//! [`kernel_family!`] macro writes all of it from a declaration of a few
+//! `kernel_family!` macro writes all of it from a declaration of a few
 //! lines per entry, so an entry's name exists only there.
 //!
 //! A [`TypedKernel<E>`] is a built kernel that only takes `E`'s binding
