@@ -3,7 +3,7 @@
 //!
 //! Every element type of a binding and every parameter block implements
 //! [`WgslType`]: the scalars and arrays here, and the `#[repr(C)]` structs
-//! through [`wgsl_struct!`](crate::wgsl_struct). A [`Layout`] records what a
+//! through `wgsl_struct!`. A [`Layout`] records what a
 //! kernel sees of the type: 4-byte scalars by kind, arrays by length and
 //! stride, structs by field name and byte offset.
 
