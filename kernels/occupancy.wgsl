@@ -40,15 +40,7 @@ struct GridParams {
     pad2: u32,
 }
 
-fn pcg(v: u32) -> u32 {
-    let state = v * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
-
-fn unit_float(h: u32) -> f32 {
-    return f32(h >> 8u) * (1.0 / 16777216.0);
-}
+// #import common/random
 
 @group(0) @binding(0) var<storage, read> sc_bits: array<u32>;
 @group(0) @binding(1) var<storage, read_write> sc_cells: array<u32>;

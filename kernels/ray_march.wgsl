@@ -59,14 +59,7 @@ struct Ray {
     view: vec4<f32>,
 }
 
-struct Sample {
-    sigma: f32,
-    r: f32,
-    g: f32,
-    b: f32,
-    delta: f32,
-    t: f32,
-}
+// #import common/sample
 
 struct RayGenParams {
     n_rays: u32,
@@ -115,17 +108,7 @@ struct CountParams {
     n: u32,
 }
 
-// PCG hash (Jarzynski & Olano 2020, "Hash Functions for GPU Rendering").
-fn pcg(v: u32) -> u32 {
-    let state = v * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
-
-// Uniform in [0, 1) from the top 24 bits.
-fn unit_float(h: u32) -> f32 {
-    return f32(h >> 8u) * (1.0 / 16777216.0);
-}
+// #import common/random
 
 fn channel(rgba: u32, shift: u32) -> f32 {
     return f32((rgba >> shift) & 255u) * (1.0 / 255.0);

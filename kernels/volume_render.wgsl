@@ -25,14 +25,7 @@
 
 override WORKGROUP_SIZE: u32 = 64u;
 
-struct Sample {
-    sigma: f32,
-    r: f32,
-    g: f32,
-    b: f32,
-    delta: f32,
-    t: f32,
-}
+// #import common/sample
 
 struct RayResult {
     r: f32,

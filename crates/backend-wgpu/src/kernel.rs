@@ -168,7 +168,7 @@ impl WgpuDevice {
     fn module(
         &self,
         source: &KernelSource,
-        wgsl: &'static str,
+        wgsl: &str,
     ) -> std::result::Result<wgpu::ShaderModule, String> {
         if let Some(m) = self.cache().modules.get(source.family) {
             return Ok(m.clone());

@@ -1,3 +1,5 @@
+use crate::front::SourceLine;
+
 /// Everything that can go wrong turning a kernel source into a backend's input.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -5,6 +7,9 @@ pub enum Error {
     UnknownFamily(String, String),
     #[error("kernel family `{family}` has no entry point `{entry}`")]
     UnknownEntry { family: String, entry: String },
+    /// A `// #import` line that names no module, or closes a cycle.
+    #[error("{at}: {message}")]
+    Import { at: SourceLine, message: String },
     #[error("{family}.wgsl does not parse:\n{message}")]
     Parse { family: String, message: String },
     #[error("{family}.wgsl does not validate:\n{message}")]
@@ -16,9 +21,10 @@ pub enum Error {
     #[error("{family}.wgsl: SPIR-V generation failed: {message}")]
     Spirv { family: String, message: String },
     /// The OpenCL C writer met IR it does not translate. It never guesses:
-    /// the message names the construct and where it is in the source.
-    #[error("{family}.wgsl:{line}: OpenCL C writer: unsupported {construct} (in `{function}`)")]
-    OpenClUnsupported { family: String, function: String, line: u32, construct: String },
+    /// the message names the construct and where it is in the source (the
+    /// family's file, or the `common/` module the construct was imported from).
+    #[error("{at}: OpenCL C writer: unsupported {construct} (in `{function}`)")]
+    OpenClUnsupported { family: String, function: String, at: SourceLine, construct: String },
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

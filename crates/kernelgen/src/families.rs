@@ -1,12 +1,23 @@
 //! The kernel sources, compiled into the binary: one WGSL file per kernel family
-//! under `kernels/` at the workspace root. No backend has its own copy.
+//! under `kernels/` at the workspace root, and the helpers they share under
+//! `kernels/common/`. No backend has its own copy.
 
 /// One `.wgsl` file: a family of related entry points sharing helpers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct KernelSource {
     /// The file stem; also the name `yamata kernels --emit` takes.
     pub family: &'static str,
-    /// The WGSL text.
+    /// The WGSL text as written: `// #import common/NAME` lines name the
+    /// [`COMMON`] modules it uses (pasted in by [`crate::front::import`]).
+    pub wgsl: &'static str,
+}
+
+/// One `kernels/common/NAME.wgsl` file: helpers several families import.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CommonModule {
+    /// `common/NAME`, as a family's `// #import` line names it.
+    pub name: &'static str,
+    /// The WGSL text (it may import other modules itself).
     pub wgsl: &'static str,
 }
 
@@ -18,6 +29,23 @@ macro_rules! family {
         };
     };
 }
+
+macro_rules! common {
+    ($name:ident, $file:literal) => {
+        pub const $name: CommonModule = CommonModule {
+            name: concat!("common/", $file),
+            wgsl: include_str!(concat!("../../../kernels/common/", $file, ".wgsl")),
+        };
+    };
+}
+
+// The PCG hash and `unit_float`: ray_march, occupancy.
+common!(RANDOM, "random");
+// The packed ray sample `Sample`: ray_march writes it, volume_render reads it.
+common!(SAMPLE, "sample");
+
+/// Every module under `kernels/common/`: what `// #import` lines resolve against.
+pub const COMMON: &[CommonModule] = &[RANDOM, SAMPLE];
 
 family!(PRIMITIVES, "primitives");
 family!(REDUCE, "reduce");

@@ -2,9 +2,11 @@
 
 use std::collections::BTreeMap;
 
-use naga::valid::{Capabilities, ModuleInfo, ValidationFlags, Validator};
+use naga::valid::ModuleInfo;
 use naga::{AddressSpace, ShaderStage, StorageAccess, TypeInner};
 
+use crate::families::{CommonModule, COMMON};
+use crate::front::{self, Expanded, SourceLine};
 use crate::interface::{Binding, BindingKind, EntryInterface};
 use crate::{Error, KernelSource, Result};
 
@@ -12,37 +14,29 @@ use crate::{Error, KernelSource, Result};
 /// named keep the default written in the source.
 pub type Specialization = BTreeMap<String, f64>;
 
-/// Capabilities kernels may use. Float atomics are the only extension: the
-/// backends check the device has them before building a kernel that uses them
-/// (OpenCL emulates them, see [`crate::opencl`]).
-pub(crate) fn capabilities() -> Capabilities {
-    Capabilities::SHADER_FLOAT32_ATOMIC
-}
-
-/// A kernel family after parsing, validation and specialization: the input to
-/// every target writer.
+/// A kernel family after import expansion, parsing, validation and
+/// specialization: the input to every target writer.
 #[derive(Debug, Clone)]
 pub struct CompiledFamily {
     source: KernelSource,
+    expanded: Expanded,
     spec: Specialization,
     module: naga::Module,
     info: ModuleInfo,
 }
 
 impl CompiledFamily {
+    /// Compile a family of `kernels/`, its imports resolved against [`COMMON`].
     pub fn new(source: &KernelSource, spec: &Specialization) -> Result<Self> {
+        Self::with_modules(source, spec, COMMON)
+    }
+
+    /// Compile with imports resolved against `modules` instead of
+    /// `kernels/common/` (for sources that are not in the tree: tests, probes).
+    pub fn with_modules(source: &KernelSource, spec: &Specialization, modules: &[CommonModule]) -> Result<Self> {
         let family = source.family.to_string();
-        let path = format!("kernels/{}.wgsl", source.family);
-        let module = naga::front::wgsl::parse_str(source.wgsl).map_err(|e| Error::Parse {
-            family: family.clone(),
-            message: e.emit_to_string_with_path(source.wgsl, &path),
-        })?;
-        let info = Validator::new(ValidationFlags::all(), capabilities())
-            .validate(&module)
-            .map_err(|e| Error::Validate {
-                family: family.clone(),
-                message: e.emit_to_string_with_path(source.wgsl, &path),
-            })?;
+        let expanded = front::import::expand(source.family, source.wgsl, modules)?;
+        let (module, info) = front::parse_and_validate(source.family, &expanded)?;
         let constants: naga::back::PipelineConstants =
             spec.iter().map(|(k, v)| (k.clone(), *v)).collect();
         let (module, info) =
@@ -50,6 +44,7 @@ impl CompiledFamily {
                 .map_err(|e| Error::Specialize { family: family.clone(), message: e.to_string() })?;
         Ok(Self {
             source: *source,
+            expanded,
             spec: spec.clone(),
             module: module.into_owned(),
             info: info.into_owned(),
@@ -73,10 +68,16 @@ impl CompiledFamily {
         &self.info
     }
 
-    /// WGSL for wgpu: the source text itself; wgpu applies
+    /// WGSL for wgpu: the family's text with its imports pasted in (what
+    /// naga parsed here); wgpu applies
     /// [`specialization`](Self::specialization) as pipeline constants.
-    pub fn wgsl(&self) -> &'static str {
-        self.source.wgsl
+    pub fn wgsl(&self) -> &str {
+        &self.expanded.text
+    }
+
+    /// The `kernels/common/` modules the family imports, in paste order.
+    pub fn imports(&self) -> &[&'static str] {
+        &self.expanded.imports
     }
 
     /// Names of the compute entry points, in source order.
@@ -192,13 +193,9 @@ impl CompiledFamily {
         })
     }
 
-    /// Source line (1-based) of a span, for error messages.
-    pub(crate) fn line_of(&self, span: naga::Span) -> u32 {
-        if span.is_defined() {
-            span.location(self.source.wgsl).line_number
-        } else {
-            0
-        }
+    /// The file and line a span of the IR was written at, for error messages.
+    pub(crate) fn line_of(&self, span: naga::Span) -> SourceLine {
+        self.expanded.map.line_of(span)
     }
 }
 

@@ -5,9 +5,9 @@ use yamata_kernelgen::{families, Specialization, SpirvOptions};
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 pub enum Target {
-    /// What wgpu gets.
+    /// What wgpu gets: the family with its `// #import`ed helpers pasted in.
     Wgsl,
-    /// What Vulkan gets, as a commented hex dump of the words.
+    /// What Vulkan gets, disassembled (`--hex` for the words themselves).
     Spirv,
     /// What OpenCL gets.
     Opencl,
@@ -26,6 +26,10 @@ pub struct Args {
     /// Override constant, NAME=VALUE (repeatable).
     #[arg(long = "set", value_parser = parse_override)]
     overrides: Vec<(String, f64)>,
+    /// With `--emit spirv`: a hex dump of the binary's words instead of the
+    /// disassembly.
+    #[arg(long)]
+    hex: bool,
 }
 
 fn parse_override(s: &str) -> Result<(String, f64), String> {
@@ -53,7 +57,11 @@ pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
         }
         None => fam.entry_points().into_iter().map(String::from).collect(),
     };
-    match args.emit.unwrap_or(Target::Wgsl) {
+    let target = args.emit.unwrap_or(Target::Wgsl);
+    if args.hex && !matches!(target, Target::Spirv) {
+        bail!("--hex is for --emit spirv (the other targets are text)");
+    }
+    match target {
         Target::Wgsl => {
             if !spec.is_empty() {
                 let s: Vec<_> = spec.iter().map(|(k, v)| format!("{k}={v}")).collect();
@@ -68,16 +76,23 @@ pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
                 if words.len() < 5 {
                     bail!("entry `{e}`: SPIR-V module is truncated");
                 }
-                outln!(out, 
+                outln!(out,
                     "; SPIR-V {}.{} for {name}::{e}: {} words, id bound {}",
                     (words[1] >> 16) & 0xff,
                     (words[1] >> 8) & 0xff,
                     words.len(),
                     words[3]
                 );
-                for chunk in words.chunks(8) {
-                    let line: Vec<String> = chunk.iter().map(|w| format!("{w:08x}")).collect();
-                    outln!(out, "{}", line.join(" "));
+                if args.hex {
+                    for chunk in words.chunks(8) {
+                        let line: Vec<String> = chunk.iter().map(|w| format!("{w:08x}")).collect();
+                        outln!(out, "{}", line.join(" "));
+                    }
+                } else {
+                    let text = yamata_kernelgen::spirv::disassemble(&words)
+                        .map_err(anyhow::Error::msg)
+                        .with_context(|| format!("entry `{e}`"))?;
+                    outln!(out, "{text}");
                 }
             }
         }
