@@ -152,3 +152,31 @@ fn shared_helpers_are_written_once_in_kernels_common() {
     }
     assert_eq!(families::COMMON, &[families::RANDOM, families::SAMPLE]);
 }
+
+#[test]
+fn every_file_under_kernels_is_compiled_in() {
+    // A .wgsl file the tables do not name would never reach a backend (nor
+    // an import: `// #import` resolves against the compiled-in table only).
+    let kernels = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../kernels");
+    let stems = |dir: std::path::PathBuf| -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+            .filter_map(|e| {
+                let p = e.ok()?.path();
+                if p.extension()? != "wgsl" {
+                    return None;
+                }
+                Some(p.file_stem()?.to_str()?.to_string())
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let mut families: Vec<String> = families::ALL.iter().map(|f| f.family.to_string()).collect();
+    families.sort();
+    assert_eq!(stems(kernels.join(".")), families);
+    let mut common: Vec<String> =
+        families::COMMON.iter().map(|m| m.name.trim_start_matches("common/").to_string()).collect();
+    common.sort();
+    assert_eq!(stems(kernels.join("common")), common);
+}
