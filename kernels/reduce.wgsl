@@ -2,8 +2,8 @@
 // workgroup reduces those partial sums in workgroup memory (a tree: log2(W)
 // levels), and one invocation per workgroup adds the group's sum into the
 // result with a single float atomic. (On OpenCL 1.2 the atomic is a
-// compare-exchange loop on the u32 bits; once per group it costs the same
-// as a native one: DESIGN.md section 2.)
+// compare-exchange loop on the u32 bits; issued once per group, after the
+// reduction in workgroup memory, it costs what a native atomic would.)
 //
 // The result must be zeroed before the dispatch.
 

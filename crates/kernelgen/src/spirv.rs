@@ -1,7 +1,7 @@
 //! SPIR-V for Vulkan through naga's spv-out.
 //!
-//! The defaults are slow (DESIGN.md section 2: zero-initialising workgroup
-//! memory by polyfill made a kernel 4x slower), so: SPIR-V 1.3, no debug info,
+//! The defaults are slow (measured on lavapipe: zero-initialising workgroup
+//! memory by polyfill made a kernel 4x slower, 324 vs 82 ms), so: SPIR-V 1.3, no debug info,
 //! and no workgroup zero-initialisation at all: every kernel in `kernels/`
 //! writes workgroup memory before reading it (a rule of the house, the same on
 //! OpenCL where `__local` memory is never initialised).
