@@ -339,23 +339,60 @@ pub fn backward(
     positions: &[f32],
     d_out: &[f32],
 ) -> Result<Vec<f64>, GridError> {
-    check_levels(levels, n_features, table_floats)?;
-    let points = points(positions)?;
-    let width = levels.len() * n_features;
-    check_gradient(d_out, points.len() * width)?;
+    let points = check_backward(levels, n_features, table_floats, positions, d_out)?;
     let mut grad = vec![0.0; table_floats];
-    for (p, x) in points.iter().enumerate() {
-        for (l, level) in levels.iter().enumerate() {
-            let g = &d_out[p * width + l * n_features..][..n_features];
-            for corner in corners(level, *x) {
-                let e = corner.entry as usize * n_features;
-                for f in 0..n_features {
-                    grad[e + f] += corner.weight * f64::from(g[f]);
-                }
-            }
+    for (l, level) in levels.iter().enumerate() {
+        let start = level.offset as usize * n_features;
+        for (g, a) in grad[start..].iter_mut().zip(backward_level(levels.len(), l, level, n_features, &points, d_out)) {
+            *g += a;
         }
     }
     Ok(grad)
+}
+
+/// Level `l`'s share of [`backward`] (of `n_levels`): `dL/dtable` for the
+/// level's own table floats, `level.size * n_features` of them starting at
+/// float `level.offset * n_features` (every entry a point of the level
+/// reaches lies there). Each float sums its contributions in point order,
+/// then corner order; levels that do not share entries therefore give
+/// [`backward`] exactly, in any order or at once. `points` and `d_out` have
+/// passed [`check_levels`] and the gradient length check.
+pub fn backward_level(
+    n_levels: usize,
+    l: usize,
+    level: &LevelInfo,
+    n_features: usize,
+    points: &[[f32; 3]],
+    d_out: &[f32],
+) -> Vec<f64> {
+    let width = n_levels * n_features;
+    let start = level.offset as usize * n_features;
+    let mut grad = vec![0.0; level.size as usize * n_features];
+    for (p, x) in points.iter().enumerate() {
+        let g = &d_out[p * width + l * n_features..][..n_features];
+        for corner in corners(level, *x) {
+            let e = corner.entry as usize * n_features - start;
+            for f in 0..n_features {
+                grad[e + f] += corner.weight * f64::from(g[f]);
+            }
+        }
+    }
+    grad
+}
+
+/// [`check_levels`], [`points`] and the gradient length check of
+/// [`backward`]: the points, or why the inputs do not fit the kernel.
+pub fn check_backward(
+    levels: &[LevelInfo],
+    n_features: usize,
+    table_floats: usize,
+    positions: &[f32],
+    d_out: &[f32],
+) -> Result<Vec<[f32; 3]>, GridError> {
+    check_levels(levels, n_features, table_floats)?;
+    let points = points(positions)?;
+    check_gradient(d_out, points.len() * levels.len() * n_features)?;
+    Ok(points)
 }
 
 fn check_gradient(d_out: &[f32], want: usize) -> Result<(), GridError> {

@@ -446,7 +446,9 @@ pub fn march_ray(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u3
     out
 }
 
-fn check_march(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<(), String> {
+/// What [`march_count`] and [`march_write`] check before marching: enough
+/// rays and bitfield words for the parameters.
+pub fn check_march(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<(), String> {
     if rays.len() < p.n_rays as usize {
         return Err(format!("MarchParams.n_rays {} but {} rays given", p.n_rays, rays.len()));
     }
@@ -467,35 +469,34 @@ fn stalled(r: u32, t: f32) -> String {
 /// `march_count`: samples per ray (at most `max_samples`).
 pub fn march_count(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<Vec<u32>, String> {
     check_march(rays, bits, p)?;
-    (0..p.n_rays)
-        .zip(rays)
-        .map(|(r, ray)| match march(ray, r, bits, p, p.max_samples, |_| ()) {
-            (n, None) => Ok(n),
-            (_, Some(t)) => Err(stalled(r, t)),
-        })
-        .collect()
+    (0..p.n_rays).zip(rays).map(|(r, ray)| count_ray(ray, r, bits, p)).collect()
 }
 
-/// `march_write`: ray `r` writes its samples from slot `offsets[r]`, at
-/// most `min(capacity - offsets[r], max_samples)` of them (none once the
-/// offset reaches `capacity`), and its range `(min(offsets[r], capacity), n)`.
-/// `Err` if two rays would write the same slot (the kernel would race).
-pub fn march_write(rays: &[Ray], bits: &[u32], offsets: &[u32], p: &MarchParams) -> Result<MarchWritten, String> {
-    check_march(rays, bits, p)?;
-    if offsets.len() < p.n_rays as usize {
-        return Err(format!("MarchParams.n_rays {} but {} offsets given", p.n_rays, offsets.len()));
+/// [`march_count`] of ray number `r` alone (inputs checked by [`check_march`]).
+pub fn count_ray(ray: &Ray, r: u32, bits: &[u32], p: &MarchParams) -> Result<u32, String> {
+    match march(ray, r, bits, p, p.max_samples, |_| ()) {
+        (n, None) => Ok(n),
+        (_, Some(t)) => Err(stalled(r, t)),
     }
-    let mut out = MarchWritten::default();
-    for ((r, ray), &first) in (0..p.n_rays).zip(rays).zip(offsets) {
-        let room = if first < p.capacity { (p.capacity - first).min(p.max_samples) } else { 0 };
-        let (n, stall) = march(ray, r, bits, p, room, |s| out.samples.push(s));
-        if let Some(t) = stall {
-            return Err(stalled(r, t));
-        }
-        out.ranges.push(RayRange { first: first.min(p.capacity), count: n });
+}
+
+/// [`march_write`] of ray number `r` alone, whose samples go from slot
+/// `first`: its range and samples (inputs checked by [`check_march`]; the
+/// overlap of two rays' slots is checked by [`gather_written`]).
+pub fn write_ray(ray: &Ray, r: u32, bits: &[u32], p: &MarchParams, first: u32) -> Result<(RayRange, Vec<MarchedSample>), String> {
+    let room = if first < p.capacity { (p.capacity - first).min(p.max_samples) } else { 0 };
+    let mut samples = Vec::new();
+    let (n, stall) = march(ray, r, bits, p, room, |s| samples.push(s));
+    if let Some(t) = stall {
+        return Err(stalled(r, t));
     }
-    let mut written: Vec<(u32, u32, u32)> =
-        (0..p.n_rays).zip(&out.ranges).filter(|(_, g)| g.count > 0).map(|(r, g)| (g.first, g.count, r)).collect();
+    Ok((RayRange { first: first.min(p.capacity), count: n }, samples))
+}
+
+/// `Err` if two rays' written slots overlap (the kernel would race).
+fn check_slots(ranges: &[RayRange]) -> Result<(), String> {
+    let mut written: Vec<(u32, u32, usize)> =
+        ranges.iter().enumerate().filter(|(_, g)| g.count > 0).map(|(r, g)| (g.first, g.count, r)).collect();
     written.sort_unstable();
     for w in written.windows(2) {
         let ((a_first, a_count, a), (b_first, _, b)) = (w[0], w[1]);
@@ -503,6 +504,42 @@ pub fn march_write(rays: &[Ray], bits: &[u32], offsets: &[u32], p: &MarchParams)
             return Err(format!("rays {a} and {b} both write sample slot {b_first} (offsets overlap): the kernel would race"));
         }
     }
+    Ok(())
+}
+
+/// `march_write`: ray `r` writes its samples from slot `offsets[r]`, at
+/// most `min(capacity - offsets[r], max_samples)` of them (none once the
+/// offset reaches `capacity`), and its range `(min(offsets[r], capacity), n)`.
+/// `Err` if two rays would write the same slot (the kernel would race).
+pub fn march_write(rays: &[Ray], bits: &[u32], offsets: &[u32], p: &MarchParams) -> Result<MarchWritten, String> {
+    check_write(rays, bits, offsets, p)?;
+    let per_ray = (0..p.n_rays)
+        .zip(rays)
+        .zip(offsets)
+        .map(|((r, ray), &first)| write_ray(ray, r, bits, p, first))
+        .collect::<Result<Vec<_>, _>>()?;
+    gather_written(per_ray)
+}
+
+/// What [`march_write`] checks before marching: [`check_march`] and an
+/// offset per ray.
+pub fn check_write(rays: &[Ray], bits: &[u32], offsets: &[u32], p: &MarchParams) -> Result<(), String> {
+    check_march(rays, bits, p)?;
+    if offsets.len() < p.n_rays as usize {
+        return Err(format!("MarchParams.n_rays {} but {} offsets given", p.n_rays, offsets.len()));
+    }
+    Ok(())
+}
+
+/// [`march_write`]'s result from every ray's [`write_ray`], rays in order;
+/// `Err` if two rays' slots overlap.
+pub fn gather_written(per_ray: Vec<(RayRange, Vec<MarchedSample>)>) -> Result<MarchWritten, String> {
+    let mut out = MarchWritten::default();
+    for (range, samples) in per_ray {
+        out.ranges.push(range);
+        out.samples.extend(samples);
+    }
+    check_slots(&out.ranges)?;
     Ok(out)
 }
 

@@ -1,10 +1,15 @@
 //! `yamata`: the facade. The device API (`compute`) plus run-time backend
-//! selection over the backends compiled in (cargo features `vulkan`, `wgpu`,
-//! `opencl`; the CPU reference is always there).
+//! selection ([`select`]) over the backends compiled in: cargo features
+//! `vulkan`, `wgpu`, `opencl` (all on by default), and the `cpu` backend
+//! (`yamata-backend-cpu`), which needs no driver and is always built. A
+//! backend left out of the build is listed with the feature that builds it.
 //!
 //! This and each backend's own crate are the only places that name a backend.
 
 pub mod select;
 
-pub use select::{probe, probe_all, select, BackendChoice, BackendStatus};
+pub use select::{
+    cargo_feature, compiled_in, not_built_in_reason, probe, probe_all, select, BackendChoice,
+    BackendStatus,
+};
 pub use yamata_compute::*;

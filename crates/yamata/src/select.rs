@@ -4,6 +4,9 @@
 //! Drivers are loaded at run time, so a machine without one gets a clear
 //! one-line reason per backend (naming the missing library and the package to
 //! install), never a crash, and `auto` falls through to the next backend.
+//! A backend this build leaves out (its cargo feature off) is named as "not
+//! built in (cargo feature X)": `--backend X` is that one-line error, `auto`
+//! skips it.
 
 use std::sync::Arc;
 
@@ -47,11 +50,26 @@ pub struct BackendStatus {
     pub devices: Result<Vec<Arc<dyn Device>>>,
 }
 
-fn not_compiled(backend: BackendKind) -> Error {
-    Error::NoDevice {
-        backend,
-        reason: format!("this build leaves it out; rebuild with `--features {backend}`"),
+/// The cargo feature that builds `backend` into the facade (and the CLI),
+/// or `None` for the cpu backend, which is always built.
+pub fn cargo_feature(backend: BackendKind) -> Option<&'static str> {
+    match backend {
+        BackendKind::Vulkan => Some("vulkan"),
+        BackendKind::Wgpu => Some("wgpu"),
+        BackendKind::OpenCl => Some("opencl"),
+        BackendKind::Cpu => None,
     }
+}
+
+/// Why a backend this build leaves out has no devices, naming the feature
+/// to build it with.
+pub fn not_built_in_reason(backend: BackendKind) -> String {
+    let feature = cargo_feature(backend).unwrap_or_else(|| backend.name());
+    format!("not built in (cargo feature `{feature}`); rebuild with `cargo build --release --features {feature}`")
+}
+
+fn not_built_in(backend: BackendKind) -> Error {
+    Error::NoDevice { backend, reason: not_built_in_reason(backend) }
 }
 
 /// Open every device of one backend.
@@ -63,9 +81,9 @@ pub fn probe(backend: BackendKind) -> Result<Vec<Arc<dyn Device>>> {
         BackendKind::Wgpu => yamata_backend_wgpu::devices(),
         #[cfg(feature = "opencl")]
         BackendKind::OpenCl => yamata_backend_opencl::devices(),
-        BackendKind::Cpu => yamata_reference::devices(),
+        BackendKind::Cpu => yamata_backend_cpu::devices(),
         #[allow(unreachable_patterns)]
-        other => Err(not_compiled(other)),
+        other => Err(not_built_in(other)),
     }
 }
 
@@ -132,6 +150,8 @@ pub fn select(choice: BackendChoice) -> Result<Arc<dyn Device>> {
                             }
                         }
                     }
+                    // Left out of this build: nothing to fall through from.
+                    Err(_) if !status.compiled_in => {}
                     Err(e) => tracing::info!("auto: skipping {}: {e}", status.backend),
                 }
             }

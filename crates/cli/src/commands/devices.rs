@@ -40,20 +40,32 @@ pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result
     if args.json {
         let backends: Vec<_> = statuses
             .iter()
-            .map(|s| match &s.devices {
-                Ok(ds) => json!({
-                    "backend": s.backend.to_string(),
-                    "compiled_in": s.compiled_in,
-                    "available": true,
-                    "devices": ds.iter().map(|d| info_json(d.info())).collect::<Vec<_>>(),
-                }),
-                Err(e) => json!({
-                    "backend": s.backend.to_string(),
-                    "compiled_in": s.compiled_in,
-                    "available": false,
-                    "reason": e.to_string(),
-                    "devices": [],
-                }),
+            .map(|s| {
+                let mut entry = match &s.devices {
+                    Ok(ds) => json!({
+                        "backend": s.backend.to_string(),
+                        "compiled_in": s.compiled_in,
+                        "available": true,
+                        "devices": ds.iter().map(|d| info_json(d.info())).collect::<Vec<_>>(),
+                    }),
+                    // Left out of the build: the reason names the feature, not the error wrapper.
+                    Err(_) if !s.compiled_in => json!({
+                        "backend": s.backend.to_string(),
+                        "compiled_in": false,
+                        "available": false,
+                        "reason": yamata::not_built_in_reason(s.backend),
+                        "devices": [],
+                    }),
+                    Err(e) => json!({
+                        "backend": s.backend.to_string(),
+                        "compiled_in": s.compiled_in,
+                        "available": false,
+                        "reason": e.to_string(),
+                        "devices": [],
+                    }),
+                };
+                entry["cargo_feature"] = json!(yamata::cargo_feature(s.backend));
+                entry
             })
             .collect();
         let selected = match yamata::select(choice) {
@@ -65,6 +77,9 @@ pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result
     }
     for s in &statuses {
         match &s.devices {
+            Err(_) if !s.compiled_in => {
+                outln!(out, "{:<7} {}", s.backend.to_string(), yamata::not_built_in_reason(s.backend))
+            }
             Err(e) => outln!(out, "{:<7} unavailable: {e}", s.backend.to_string()),
             Ok(ds) if ds.is_empty() => outln!(out, "{:<7} no devices", s.backend.to_string()),
             Ok(ds) => {

@@ -21,22 +21,28 @@
 //! (2-D, for more than 65535 blocks) and ignore z: they must have
 //! `groups.z = 1`; which blocks exist *is* observable (every dispatched block
 //! writes its `block_sums` entry, zero past `n`), and is reproduced.
+//!
+//! On the cores (module `parallel`): compositing, forward and backward, one
+//! ray per item in fixed chunks (each ray's result is its own: the oracle's
+//! values exactly). `fill`, `axpy`, `sum` and the scans stay sequential:
+//! they are cheap, and `sum` is one f64 reduction the oracle specifies.
 
 use yamata_compute::kernelgen::BindingKind;
 use yamata_compute::{Buffer, EntryInterface, Error, KernelHandle, Result, Specialization};
 
-use super::hash_grid_entries::{self, HashGridPlan};
-use super::march_entries::{self, MarchPlan};
-use super::network_entries::{self, GlueParams, GluePlan};
-use super::memory::Bindings;
-use super::sh_loss_adam_entries::{self, ShLossAdamPlan};
-use super::mlp_entries::{self, MlpPlan};
-use crate::hash_grid::EncodeParams;
-use crate::mlp::MlpParams;
-use crate::primitives::{self, AxpyParams, FillParams};
-use crate::reduce::{self, SumParams};
-use crate::scan::{self, OffsetParams, ScanParams};
-use crate::volume_render::{
+use crate::hash_grid_entries::{self, HashGridPlan};
+use crate::march_entries::{self, MarchPlan};
+use crate::network_entries::{self, GlueParams, GluePlan};
+use crate::memory::Bindings;
+use crate::parallel::{self, ROWS_PER_TASK};
+use crate::sh_loss_adam_entries::{self, ShLossAdamPlan};
+use crate::mlp_entries::{self, MlpPlan};
+use yamata_reference::hash_grid::EncodeParams;
+use yamata_reference::mlp::MlpParams;
+use yamata_reference::primitives::{self, AxpyParams, FillParams};
+use yamata_reference::reduce::{self, SumParams};
+use yamata_reference::scan::{self, OffsetParams, ScanParams};
+use yamata_reference::volume_render::{
     self, ForwardState, LayoutError, OutputGradient, RayRange, RayResult, RenderParams, ResultGrad,
     Sample, SampleGrad,
 };
@@ -145,12 +151,12 @@ impl Entry {
             }
             Entry::GlueForward => (&[(R, 4), (R, 4), (RW, 4), (RW, 4)], size_of::<GlueParams>()),
             Entry::GlueBackward => (&[(R, 4), (R, 4), (R, 4), (RW, 4)], size_of::<GlueParams>()),
-            Entry::ShEncode => (&[(R, 4), (RW, 4)], size_of::<crate::spherical_harmonics::ShParams>()),
+            Entry::ShEncode => (&[(R, 4), (RW, 4)], size_of::<yamata_reference::spherical_harmonics::ShParams>()),
             Entry::Loss => (
                 &[(R, 4), (R, 4), (R, 4), (RW, 4), (RW, 4)],
-                size_of::<crate::loss::LossParams>(),
+                size_of::<yamata_reference::loss::LossParams>(),
             ),
-            Entry::AdamStep => (&[(RW, 4), (RW, 4), (RW, 4), (RW, 4)], size_of::<crate::adam::AdamParams>()),
+            Entry::AdamStep => (&[(RW, 4), (RW, 4), (RW, 4), (RW, 4)], size_of::<yamata_reference::adam::AdamParams>()),
             Entry::Fill => (&[(RW, 4)], size_of::<FillParams>()),
             Entry::Axpy => (&[(R, 4), (RW, 4)], size_of::<AxpyParams>()),
             Entry::Sum => (&[(R, 4), (RW, 4)], size_of::<SumParams>()),
@@ -196,7 +202,7 @@ impl Entry {
 /// A cpu kernel: which implementation to run.
 #[derive(Debug)]
 pub(crate) struct CpuKernel {
-    /// The [`super::CpuDevice`] that built it.
+    /// The [`crate::CpuDevice`] that built it.
     pub(crate) device: u64,
     pub(crate) entry: Entry,
     /// The override values it was built with (as given: overrides not named
@@ -531,9 +537,14 @@ impl Plan {
                 let rays = prefix(b.read::<RayRange>(1)?, n_rays, kernel)?;
                 let background = prefix(b.read::<f32>(2)?, 3 * n_rays, kernel)?;
                 // All rays are checked (and computed) before anything is written.
-                let rendered =
-                    volume_render::forward_rays(samples, rays, background, min_transmittance)
-                        .map_err(layout)?;
+                let rendered = parallel::first_error(parallel::map_items(n_rays, ROWS_PER_TASK, |i| {
+                    Ok(volume_render::forward(
+                        volume_render::ray_samples(samples, rays, i)?,
+                        volume_render::ray_background(background, i)?,
+                        min_transmittance,
+                    ))
+                }))
+                .map_err(layout)?;
                 let results = prefix_mut(b.write::<RayResult>(3)?, n_rays, kernel)?;
                 for (out, f) in results.iter_mut().zip(&rendered) {
                     *out = f.to_result();
@@ -548,10 +559,12 @@ impl Plan {
                 let grad_background = prefix_mut(b.write::<f32>(5)?, 3 * n_rays, kernel)?;
                 // The kernel reads C, T_final and samples_used from the
                 // forward's results buffer (f32), as given.
-                let states: Vec<ForwardState> = results.iter().map(|&r| r.into()).collect();
-                let grads: Vec<OutputGradient> = grads.iter().map(|&g| g.into()).collect();
-                let computed =
-                    volume_render::backward_rays(samples, rays, &states, &grads).map_err(layout)?;
+                let computed = parallel::first_error(parallel::map_items(n_rays, ROWS_PER_TASK, |i| {
+                    let state: ForwardState = results[i].into();
+                    let grad: OutputGradient = grads[i].into();
+                    Ok(volume_render::backward(volume_render::ray_samples(samples, rays, i)?, &state, &grad))
+                }))
+                .map_err(layout)?;
                 for (i, ray) in rays.iter().enumerate() {
                     let first = ray.first as usize;
                     if first + ray.count as usize > grad_samples.len() {

@@ -1,6 +1,6 @@
 //! The cpu device's `ray_march` and `occupancy` entry points
 //! (`kernels/ray_march.wgsl`, `kernels/occupancy.wgsl`), computed by the
-//! oracles [`crate::ray_march`] and [`crate::occupancy`] and stored in the
+//! oracles [`yamata_reference::ray_march`] and [`yamata_reference::occupancy`] and stored in the
 //! kernels' layouts.
 //!
 //! All ten are 1-D grid-stride loops (checked by the caller): their results
@@ -17,14 +17,19 @@
 //! must not make two rays write one slot; a march that stalls in f32;
 //! `truncate_rays`' sample ranges, which must lie inside the samples and
 //! densities).
+//!
+//! On the cores: `march_count` and `march_write`, one ray per item in fixed
+//! chunks (each ray's march is its own; the oracle's results exactly). The
+//! other entries are cheap next to the network and stay sequential.
 
 use yamata_compute::{Error, Result};
 
-use super::entries::Entry;
-use super::memory::Bindings;
-use crate::occupancy::{self, GridParams};
-use crate::ray_march::{self, Camera, CountParams, MarchParams, MarchWritten, Ray, RayGenParams, TruncateParams};
-use crate::volume_render::{RayRange, Sample};
+use crate::entries::Entry;
+use crate::memory::Bindings;
+use crate::parallel::{self, ROWS_PER_TASK};
+use yamata_reference::occupancy::{self, GridParams};
+use yamata_reference::ray_march::{self, Camera, CountParams, MarchParams, MarchWritten, Ray, RayGenParams, TruncateParams};
+use yamata_reference::volume_render::{RayRange, Sample};
 
 /// A decoded, checked dispatch of one of these entries.
 #[derive(Clone, Copy, Debug)]
@@ -241,12 +246,17 @@ impl MarchPlan {
                 b.write::<f32>(4)?.get_mut(..3 * n).ok_or_else(|| short("backgrounds"))?.copy_from_slice(&g.background);
             }
             MarchPlan::MarchCount(p) => {
-                let counts = ray_march::march_count(b.read::<Ray>(0)?, b.read::<u32>(1)?, &p).map_err(invalid)?;
+                let (rays, bits) = (b.read::<Ray>(0)?, b.read::<u32>(1)?);
+                ray_march::check_march(rays, bits, &p).map_err(invalid)?;
+                let counts = parallel::first_error(parallel::map_items(p.n_rays as usize, ROWS_PER_TASK, |r| {
+                    ray_march::count_ray(&rays[r], r as u32, bits, &p)
+                }))
+                .map_err(invalid)?;
                 b.write::<u32>(2)?.get_mut(..counts.len()).ok_or_else(|| short("counts"))?.copy_from_slice(&counts);
             }
             MarchPlan::MarchWrite(p) => {
-                let w: MarchWritten =
-                    ray_march::march_write(b.read::<Ray>(0)?, b.read::<u32>(1)?, b.read::<u32>(2)?, &p).map_err(invalid)?;
+                let (rays, bits, offsets) = (b.read::<Ray>(0)?, b.read::<u32>(1)?, b.read::<u32>(2)?);
+                let w = march_write(rays, bits, offsets, &p).map_err(invalid)?;
                 b.write::<RayRange>(3)?.get_mut(..w.ranges.len()).ok_or_else(|| short("ranges"))?.copy_from_slice(&w.ranges);
                 let positions = b.write::<f32>(4)?;
                 let directions = b.write::<f32>(5)?;
@@ -298,13 +308,22 @@ impl MarchPlan {
     }
 }
 
+/// [`ray_march::march_write`] with the rays marched over the cores (each
+/// ray's samples are its own; gathered in ray order, the same result).
+fn march_write(rays: &[Ray], bits: &[u32], offsets: &[u32], p: &MarchParams) -> std::result::Result<MarchWritten, String> {
+    ray_march::check_write(rays, bits, offsets, p)?;
+    ray_march::gather_written(parallel::first_error(parallel::map_items(p.n_rays as usize, ROWS_PER_TASK, |r| {
+        ray_march::write_ray(&rays[r], r as u32, bits, p, offsets[r])
+    }))?)
+}
+
 #[cfg(test)]
 mod tests {
     use yamata_compute::kernelgen::families::{OCCUPANCY, RAY_MARCH};
     use yamata_compute::{Command, Device, Error, Kernel, KernelSource, Specialization, SubmitOptions, TypedBuffer};
 
     use super::*;
-    use crate::ray_march::pcg;
+    use yamata_reference::ray_march::pcg;
     use crate::CpuDevice;
 
     fn kernel(d: &CpuDevice, source: KernelSource, entry: &str) -> Kernel {

@@ -9,7 +9,7 @@ use yamata_compute::{BufferHandle, Error, Result};
 /// as `f32`, `u32` or a struct of 4-byte fields is aligned.
 #[derive(Debug)]
 pub struct HostBuffer {
-    /// The [`super::CpuDevice`] that allocated it.
+    /// The [`crate::CpuDevice`] that allocated it.
     pub(crate) device: u64,
     words: Mutex<Vec<u32>>,
 }

@@ -1,5 +1,5 @@
 //! The cpu device's `hash_grid` entry points (`kernels/hash_grid.wgsl`),
-//! computed by the f64 oracle [`crate::hash_grid`] and stored in the
+//! computed by the f64 oracle [`yamata_reference::hash_grid`] and stored in the
 //! kernels' f32 layouts.
 //!
 //! `backward` (workgroup-merged) and `backward_atomic` have one contract:
@@ -14,12 +14,21 @@
 //! running, before anything is written: the level table's contents (every
 //! index the kernel can form inside its level, every level inside the table),
 //! where a GPU would read or write out of bounds.
+//!
+//! On the cores: the forward in fixed chunks of points (each point's
+//! encoding is its own); the backward one level per task, when no two levels
+//! share table entries (the kernels' layout): each level's floats then sum
+//! their contributions in point order exactly as the sequential oracle does.
+//! Levels that overlap are run by the sequential oracle.
 
 use yamata_compute::{Error, Result, Specialization};
 
-use super::entries::Entry;
-use super::memory::Bindings;
-use crate::hash_grid::{self, EncodeParams, GridError, LevelInfo};
+use crate::entries::Entry;
+use rayon::prelude::*;
+
+use crate::memory::Bindings;
+use crate::parallel::{self, ROWS_PER_TASK};
+use yamata_reference::hash_grid::{self, EncodeParams, GridError, LevelInfo};
 
 /// A decoded, checked dispatch of a `hash_grid` entry.
 #[derive(Clone, Copy, Debug)]
@@ -63,22 +72,64 @@ impl HashGridPlan {
         let outputs = self.n_points * self.n_levels * self.features;
         if self.forward {
             let table = b.read::<f32>(2)?;
-            let enc = hash_grid::forward(levels, self.features, table, positions).map_err(grid)?;
+            // Checked once for the whole dispatch (also when it has no points).
+            hash_grid::check_levels(levels, self.features, table.len()).map_err(grid)?;
+            let chunks = parallel::map_chunks(self.n_points, ROWS_PER_TASK, |points| {
+                hash_grid::forward(levels, self.features, table, &positions[3 * points.start..3 * points.end])
+            });
+            let enc = parallel::first_error(chunks).map_err(grid)?;
             let out = b.write::<f32>(3)?.get_mut(..outputs).ok_or_else(|| short("encodings"))?;
-            for (o, v) in out.iter_mut().zip(&enc) {
+            for (o, v) in out.iter_mut().zip(enc.iter().flatten()) {
                 *o = *v as f32;
             }
         } else {
             let d_out = b.read::<f32>(2)?.get(..outputs).ok_or_else(|| short("encoding gradients"))?;
             let grad = b.write::<f32>(3)?;
-            let add = hash_grid::backward(levels, self.features, grad.len(), positions, d_out).map_err(grid)?;
-            for (g, a) in grad.iter_mut().zip(&add) {
-                // NaN != 0: a NaN contribution is added.
-                if *a != 0.0 {
+            let points = hash_grid::check_backward(levels, self.features, grad.len(), positions, d_out).map_err(grid)?;
+            // NaN != 0: a NaN contribution is added.
+            let add = |g: &mut f32, a: f64| {
+                if a != 0.0 {
                     *g = (f64::from(*g) + a) as f32;
+                }
+            };
+            match level_regions(levels, self.features, grad) {
+                Some(regions) => regions.into_par_iter().for_each(|(l, region)| {
+                    let sums = hash_grid::backward_level(levels.len(), l, &levels[l], self.features, &points, d_out);
+                    for (g, a) in region.iter_mut().zip(sums) {
+                        add(g, a);
+                    }
+                }),
+                None => {
+                    let sums = hash_grid::backward(levels, self.features, grad.len(), positions, d_out).map_err(grid)?;
+                    for (g, a) in grad.iter_mut().zip(sums) {
+                        add(g, a);
+                    }
                 }
             }
         }
         Ok(())
     }
+}
+
+/// The gradient table cut into each level's own floats, `(level index,
+/// floats)`, or `None` if two levels share entries. The levels have passed
+/// `check_levels`: each lies inside the table.
+fn level_regions<'g>(levels: &[LevelInfo], features: usize, table: &'g mut [f32]) -> Option<Vec<(usize, &'g mut [f32])>> {
+    let mut order: Vec<usize> = (0..levels.len()).collect();
+    order.sort_by_key(|&l| levels[l].offset);
+    let mut regions = Vec::with_capacity(levels.len());
+    let (mut rest, mut consumed) = (table, 0usize);
+    for l in order {
+        let start = levels[l].offset as usize * features;
+        let len = levels[l].size as usize * features;
+        let skip = start.checked_sub(consumed)?;
+        if skip + len > rest.len() {
+            return None;
+        }
+        let (region, tail) = std::mem::take(&mut rest)[skip..].split_at_mut(len);
+        regions.push((l, region));
+        rest = tail;
+        consumed = start + len;
+    }
+    Some(regions)
 }

@@ -1,20 +1,28 @@
 //! The cpu device's entry points of three small families, computed by their
 //! f64 oracles and stored in the kernels' f32 layouts:
-//! - `spherical_harmonics::encode` ([`crate::spherical_harmonics`]);
-//! - `loss::loss` ([`crate::loss`]): the gradient is stored, the loss is
+//! - `spherical_harmonics::encode` ([`yamata_reference::spherical_harmonics`]);
+//! - `loss::loss` ([`yamata_reference::loss`]): the gradient is stored, the loss is
 //!   *added* to `loss_out[0]` (the kernel adds each workgroup's share with a
 //!   float atomic into a result the caller zeroed);
-//! - `adam::update` ([`crate::adam`]): skipped elements are not written, a
+//! - `adam::update` ([`yamata_reference::adam`]): skipped elements are not written, a
 //!   gradient is cleared only where it was non-zero (exactly the kernel's
 //!   writes).
+//!
+//! On the cores: the encoding in fixed chunks of directions, Adam in fixed
+//! chunks of parameters (both element-wise: the oracle's values exactly);
+//! the loss stays sequential (one f64 sum over all elements, as the oracle
+//! specifies, and cheap: a few channels per ray).
 
 use yamata_compute::{Error, Result};
 
-use super::entries::Entry;
-use super::memory::Bindings;
-use crate::adam::{self, AdamParams};
-use crate::loss::{self, Kind, LossParams, Shape};
-use crate::spherical_harmonics::{self as sh, ShParams};
+use crate::entries::Entry;
+use rayon::prelude::*;
+
+use crate::memory::Bindings;
+use crate::parallel::{self, ELEMENTS_PER_TASK, ROWS_PER_TASK};
+use yamata_reference::adam::{self, AdamParams};
+use yamata_reference::loss::{self, Kind, LossParams, Shape};
+use yamata_reference::spherical_harmonics::{self as sh, ShParams};
 
 /// A decoded, checked dispatch of one of these entries.
 #[derive(Clone, Copy, Debug)]
@@ -120,9 +128,12 @@ impl ShLossAdamPlan {
                 let dirs = b.read::<f32>(0)?;
                 let reach = (n - 1) * in_stride + 3;
                 let dirs = dirs.get(..reach).ok_or_else(|| short(kernel, "directions"))?;
-                let values = sh::encode_batch(dirs, n, in_stride, p.degree);
+                let chunks = parallel::map_chunks(n, ROWS_PER_TASK, |rows| {
+                    let reach = (rows.end - 1) * in_stride + 3;
+                    sh::encode_batch(&dirs[rows.start * in_stride..reach], rows.len(), in_stride, p.degree)
+                });
                 let out = b.write::<f32>(1)?;
-                for (s, row) in values.iter().enumerate() {
+                for (s, row) in chunks.iter().flatten().enumerate() {
                     let at = s * out_stride + offset;
                     let dst = out.get_mut(at..at + row.len()).ok_or_else(|| short(kernel, "outputs"))?;
                     for (o, v) in dst.iter_mut().zip(row) {
@@ -177,19 +188,24 @@ impl ShLossAdamPlan {
                     return Err(short(kernel, "params, grads or moments"));
                 }
                 // Element by element (no per-element record kept: groups
-                // have millions of parameters).
-                for i in 0..n {
-                    let u = adam::step(&p, adam::Element { param: param[i], grad: grad[i], m: m[i], r: r[i] });
-                    if u.skipped {
-                        continue;
+                // have millions of parameters), in chunks over the cores.
+                const E: usize = ELEMENTS_PER_TASK;
+                let (param, grad) = (param[..n].par_chunks_mut(E), grad[..n].par_chunks_mut(E));
+                let (m, r) = (m[..n].par_chunks_mut(E), r[..n].par_chunks_mut(E));
+                param.zip(grad).zip(m).zip(r).for_each(|(((param, grad), m), r)| {
+                    for i in 0..param.len() {
+                        let u = adam::step(&p, adam::Element { param: param[i], grad: grad[i], m: m[i], r: r[i] });
+                        if u.skipped {
+                            continue;
+                        }
+                        param[i] = u.param as f32;
+                        m[i] = u.m as f32;
+                        r[i] = u.r as f32;
+                        if grad[i] != 0.0 || grad[i].is_nan() {
+                            grad[i] = 0.0;
+                        }
                     }
-                    param[i] = u.param as f32;
-                    m[i] = u.m as f32;
-                    r[i] = u.r as f32;
-                    if grad[i] != 0.0 || grad[i].is_nan() {
-                        grad[i] = 0.0;
-                    }
-                }
+                });
             }
         }
         Ok(())

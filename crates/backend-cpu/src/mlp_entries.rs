@@ -1,5 +1,5 @@
 //! The cpu device's `mlp` entry points (`kernels/mlp.wgsl`), computed by the
-//! f64 oracle [`crate::mlp`] and stored in the kernels' f32 layouts.
+//! f64 oracle [`yamata_reference::mlp`] and stored in the kernels' f32 layouts.
 //!
 //! The tiled and the naive kernels have one contract, so they share one
 //! implementation here. The network's shape comes from the kernel build's
@@ -9,12 +9,18 @@
 //! slice `workgroup_id % n_slices` of the gradient buffer; only the sum over
 //! slices is meaningful (that is what `reduce_slices` and every caller use),
 //! so the cpu device adds the whole batch's gradient into slice 0.
+//!
+//! Rows are independent and spread over the cores in fixed chunks of
+//! [`ROWS_PER_TASK`]; the weight gradient is each chunk's f64 sum over its
+//! rows, the chunk sums added in chunk order (module `parallel`), so it is
+//! the same on any number of threads.
 
 use yamata_compute::{Error, Result, Specialization};
 
-use super::entries::Entry;
-use super::memory::Bindings;
-use crate::mlp::{self, MlpParams, MlpShape, ROWS};
+use crate::entries::Entry;
+use crate::memory::Bindings;
+use crate::parallel::{self, ROWS_PER_TASK};
+use yamata_reference::mlp::{self, MlpParams, MlpShape, ROWS};
 
 /// A decoded, checked dispatch of an `mlp` entry.
 #[derive(Clone, Copy, Debug)]
@@ -106,16 +112,19 @@ impl MlpPlan {
             MlpPlan::Forward { shape, n, store } => {
                 let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
                 let w = prefix(b.read::<f32>(1)?, shape.n_params(), kernel)?;
-                let fwd = mlp::forward(&shape, w, x, n);
+                let chunks = parallel::map_chunks(n, ROWS_PER_TASK, |rows| {
+                    mlp::forward(&shape, w, &x[rows.start * shape.input..rows.end * shape.input], rows.len())
+                });
+                let fwd = || chunks.iter().flatten();
                 let out = prefix_mut(b.write::<f32>(2)?, n * shape.output, kernel)?;
-                for (dst, f) in out.chunks_exact_mut(shape.output).zip(&fwd) {
+                for (dst, f) in out.chunks_exact_mut(shape.output).zip(fwd()) {
                     for (d, &y) in dst.iter_mut().zip(&f.y) {
                         *d = y as f32;
                     }
                 }
                 if store {
                     let rec = prefix_mut(b.write::<f32>(3)?, n * shape.record(), kernel)?;
-                    for (dst, f) in rec.chunks_exact_mut(shape.record()).zip(&fwd) {
+                    for (dst, f) in rec.chunks_exact_mut(shape.record()).zip(fwd()) {
                         for (d, v) in dst.iter_mut().zip(f.record()) {
                             *d = v as f32;
                         }
@@ -127,17 +136,22 @@ impl MlpPlan {
                 let w = prefix(b.read::<f32>(1)?, shape.n_params(), kernel)?;
                 let rec = prefix(b.read::<f32>(2)?, n * shape.record(), kernel)?;
                 let dy = prefix(b.read::<f32>(3)?, n * shape.output, kernel)?;
-                let bw = mlp::backward(&shape, w, x, rec, dy, n);
+                let chunks = parallel::map_chunks(n, ROWS_PER_TASK, |r| {
+                    let rows = |width: usize| r.start * width..r.end * width;
+                    mlp::backward(&shape, w, &x[rows(shape.input)], &rec[rows(shape.record())], &dy[rows(shape.output)], r.len())
+                });
                 if n > 0 {
                     // Slice 0 holds the whole batch (module docs).
+                    let d_weights =
+                        parallel::sum_in_order(chunks.iter().map(|c| c.d_weights.as_slice()), shape.n_params());
                     let dw = prefix_mut(b.write::<f32>(4)?, shape.n_params(), kernel)?;
-                    for (d, &g) in dw.iter_mut().zip(&bw.d_weights) {
+                    for (d, &g) in dw.iter_mut().zip(&d_weights) {
                         *d = (f64::from(*d) + g) as f32;
                     }
                 }
                 if want_d_input {
                     let dx = prefix_mut(b.write::<f32>(5)?, n * shape.input, kernel)?;
-                    for (dst, s) in dx.chunks_exact_mut(shape.input).zip(&bw.samples) {
+                    for (dst, s) in dx.chunks_exact_mut(shape.input).zip(chunks.iter().flat_map(|c| &c.samples)) {
                         for (d, &g) in dst.iter_mut().zip(&s.d_input) {
                             *d = g as f32;
                         }

@@ -16,7 +16,7 @@ use yamata_reference::volume_render::{RayRange, RayResult, RenderParams, Sample}
 
 #[test]
 fn devices_lists_one_cpu_device() {
-    let list = yamata_reference::devices().unwrap();
+    let list = yamata_backend_cpu::devices().unwrap();
     assert_eq!(list.len(), 1);
     let info = list[0].info();
     assert_eq!(info.backend, BackendKind::Cpu);

@@ -4,7 +4,7 @@
 use yamata_compute::{
     Buffer, Command, Device, Kernel, KernelSource, Specialization, SubmitOptions, TypedBuffer,
 };
-use yamata_reference::CpuDevice;
+use yamata_backend_cpu::CpuDevice;
 
 pub fn device() -> CpuDevice {
     CpuDevice::new()

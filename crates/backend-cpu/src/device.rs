@@ -1,4 +1,4 @@
-//! The `cpu` device: the reference implementation behind the
+//! [`CpuDevice`]: the `cpu` backend's one device, behind the
 //! [`yamata_compute::Device`] API.
 //!
 //! Buffers are host memory. Kernels are compiled through `kernelgen` exactly
@@ -7,16 +7,10 @@
 //! that entry point's contract that calls the oracle (module `entries`). A kernel
 //! the cpu device has no implementation for is [`Error::Unsupported`].
 //!
-//! Commands run one after another on the calling thread; "device time" is
-//! host wall-clock time of each command.
-
-mod entries;
-mod hash_grid_entries;
-mod march_entries;
-mod network_entries;
-mod memory;
-mod sh_loss_adam_entries;
-mod mlp_entries;
+//! Commands run one after another, in submission order; inside one command
+//! the items (points, rays, rows, parameters) are spread over the host's
+//! cores (module `parallel`). "Device time" is host wall-clock time of each
+//! command.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -28,8 +22,8 @@ use yamata_compute::{
     Error, Kernel, KernelSource, Result, Specialization, SubmitOptions, SubmitReport,
 };
 
-use entries::{CpuKernel, Entry, Plan};
-use memory::{lock_pair, with_bindings, word_range, HostBuffer};
+use crate::entries::{self, CpuKernel, Entry, Plan};
+use crate::memory::{lock_pair, with_bindings, word_range, HostBuffer};
 
 /// Identifies each [`CpuDevice`], so one device's buffers and kernels are
 /// refused by another, as on every other backend.
@@ -72,8 +66,9 @@ impl CpuDevice {
                 name: DEVICE_NAME.into(),
                 device_type: DeviceType::Cpu,
                 driver: format!(
-                    "yamata-reference {} (plain Rust, f64 oracle; timestamps are host wall-clock)",
-                    env!("CARGO_PKG_VERSION")
+                    "yamata-backend-cpu {} (plain Rust over the f64 oracle, {} threads; timestamps are host wall-clock)",
+                    env!("CARGO_PKG_VERSION"),
+                    rayon::current_num_threads()
                 ),
                 caps: Self::capabilities(),
             },

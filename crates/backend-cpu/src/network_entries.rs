@@ -1,11 +1,11 @@
 //! The cpu device's `kernels/network.wgsl` entries (the instant-NGP
-//! network's glue), computed by [`crate::network`].
+//! network's glue), computed by [`yamata_reference::network`].
 
 use yamata_compute::{Error, Result, Specialization};
 
-use super::entries::Entry;
-use super::memory::Bindings;
-use crate::network;
+use crate::entries::Entry;
+use crate::memory::Bindings;
+use yamata_reference::network;
 
 /// `GlueParams` of the WGSL.
 #[repr(C)]
