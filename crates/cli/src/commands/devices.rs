@@ -41,30 +41,22 @@ pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result
         let backends: Vec<_> = statuses
             .iter()
             .map(|s| {
-                let mut entry = match &s.devices {
-                    Ok(ds) => json!({
-                        "backend": s.backend.to_string(),
-                        "compiled_in": s.compiled_in,
-                        "available": true,
-                        "devices": ds.iter().map(|d| info_json(d.info())).collect::<Vec<_>>(),
-                    }),
+                let (devices, reason) = match &s.devices {
+                    Ok(ds) => (ds.iter().map(|d| info_json(d.info())).collect::<Vec<_>>(), None),
                     // Left out of the build: the reason names the feature, not the error wrapper.
-                    Err(_) if !s.compiled_in => json!({
-                        "backend": s.backend.to_string(),
-                        "compiled_in": false,
-                        "available": false,
-                        "reason": yamata::not_built_in_reason(s.backend),
-                        "devices": [],
-                    }),
-                    Err(e) => json!({
-                        "backend": s.backend.to_string(),
-                        "compiled_in": s.compiled_in,
-                        "available": false,
-                        "reason": e.to_string(),
-                        "devices": [],
-                    }),
+                    Err(_) if !s.compiled_in => (Vec::new(), Some(yamata::not_built_in_reason(s.backend))),
+                    Err(e) => (Vec::new(), Some(e.to_string())),
                 };
-                entry["cargo_feature"] = json!(yamata::cargo_feature(s.backend));
+                let mut entry = json!({
+                    "backend": s.backend.to_string(),
+                    "compiled_in": s.compiled_in,
+                    "cargo_feature": yamata::cargo_feature(s.backend),
+                    "available": s.devices.is_ok(),
+                    "devices": devices,
+                });
+                if let Some(reason) = reason {
+                    entry["reason"] = json!(reason);
+                }
                 entry
             })
             .collect();
