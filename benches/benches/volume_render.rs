@@ -2,7 +2,8 @@
 //! backend, in samples/s (criterion's element throughput).
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use yamata::ops::volume_render::{RayBatch, RayResult, Sample, VolumeRender, DEFAULT_MIN_TRANSMITTANCE};
+use yamata::ops::volume_render::{RayResult, Sample};
+use yamata_nerf::render::{composite, composite_backward, CompositeGrads, Compositor, PackedRays, DEFAULT_MIN_TRANSMITTANCE};
 use yamata::{Recording, SubmitOptions, TypedBuffer};
 
 const RAYS: usize = 1 << 16;
@@ -45,7 +46,7 @@ fn bench(c: &mut Criterion) {
     for device in yamata_benches::devices() {
         let d = device.as_ref();
         let setup = || -> yamata::Result<_> {
-            let vr = VolumeRender::new(d)?;
+            let vr = Compositor::new(d)?;
             Ok((
                 vr,
                 TypedBuffer::from_slice(d, &samples)?,
@@ -64,16 +65,23 @@ fn bench(c: &mut Criterion) {
                 continue;
             }
         };
-        let batch = RayBatch {
+        let batch = PackedRays {
             samples: s.buffer(),
-            rays: r.buffer(),
+            ranges: r.buffer(),
             background: b.buffer(),
             n_rays: RAYS as u32,
             min_transmittance: DEFAULT_MIN_TRANSMITTANCE,
         };
         let mut rec = Recording::new();
-        vr.forward(&mut rec, d, &batch, res.buffer());
-        vr.backward(&mut rec, d, &batch, res.buffer(), g.buffer(), gs.buffer(), gb.buffer());
+        composite(&mut rec, d, &vr, &batch, res.buffer());
+        composite_backward(
+            &mut rec,
+            d,
+            &vr,
+            &batch,
+            res.buffer(),
+            &CompositeGrads { d_results: g.buffer(), d_samples: gs.buffer(), d_background: gb.buffer() },
+        );
         group.bench_function(yamata_benches::label(d), |bencher| {
             bencher.iter(|| {
                 if let Err(e) = rec.submit(d, SubmitOptions::default()) {

@@ -18,7 +18,7 @@ use yamata_compute::Device;
 use yamata_conformance::cases::every_backend_required;
 use yamata_nerf::checkpoint::{self, Checkpoint};
 use yamata_nerf::dataset::{Dataset, Split};
-use yamata_nerf::job;
+use yamata_nerf::run;
 use yamata_nerf::march::OccupancySettings;
 use yamata_nerf::model::network::NetworkConfig;
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
@@ -48,7 +48,7 @@ fn scene() -> (tempfile::TempDir, Dataset) {
     let dir = tempfile::tempdir().unwrap();
     let opts = SceneOptions { width: 24, height: 24, n_train: 8, n_val: 1, n_test: 1, seed: 3 };
     write_nerf_synthetic(dir.path(), opts).unwrap();
-    let train = job::load_split(dir.path(), Split::Train, 1).unwrap();
+    let train = run::load_split(dir.path(), Split::Train, 1).unwrap();
     (dir, train)
 }
 
@@ -73,7 +73,7 @@ fn settings() -> TrainSettings {
     }
 }
 
-/// Train up to step `until`, as `job::train` does for a step budget.
+/// Train up to step `until`, as `run::train` does for a step budget.
 fn steps(t: &mut Trainer, until: u64) -> Vec<StepStats> {
     let mut out = Vec::new();
     while t.step() < until {
@@ -180,7 +180,7 @@ fn a_truncated_checkpoint_is_an_error() {
         let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
         println!("truncated to {keep} bytes: {e}");
         assert!(e.contains(checkpoint::WEIGHTS_FILE), "the error names the file: {e}");
-        let e = job::load_field(device.clone(), dir.path()).err().unwrap().to_string();
+        let e = run::load_field(device.clone(), dir.path()).err().unwrap().to_string();
         assert!(e.contains(checkpoint::WEIGHTS_FILE), "load_field: {e}");
     }
 }
@@ -211,7 +211,7 @@ fn a_checkpoint_with_another_network_names_the_tensor() {
     let e = resume_error(device.clone(), &train, dir.path());
     println!("log2_hashmap_size edited: {e}");
     assert!(e.contains("hash_grid.params") && e.contains("elements"), "the error names the tensor and its length: {e}");
-    let e = job::load_field(device.clone(), dir.path()).err().unwrap().to_string();
+    let e = run::load_field(device.clone(), dir.path()).err().unwrap().to_string();
     assert!(e.contains("hash_grid.params"), "load_field: {e}");
 
     // A network config that does not parse names the field.

@@ -1,6 +1,6 @@
 //! End-to-end training on every backend (issue 4): the built-in analytic
 //! scene at 32x32, a small instant-ngp model trained for a fixed number of
-//! steps with a fixed seed through `nerf::job::train` (the CLI's path: data
+//! steps with a fixed seed through `nerf::run::train` (the CLI's path: data
 //! loading, the trainer, the curve, the checkpoint, the evaluation and
 //! `metrics.json`), then the test split rendered on a white background;
 //! and the first steps' loss curves of every backend against the cpu
@@ -19,7 +19,7 @@ use yamata_compute::Device;
 use yamata_conformance::cases::every_backend_required;
 use yamata_nerf::dataset::{Background, Dataset, Split};
 use yamata_nerf::eval;
-use yamata_nerf::job::{self, Budget, TrainJob};
+use yamata_nerf::run::{self, Budget, TrainJob};
 use yamata_nerf::march::OccupancySettings;
 use yamata_nerf::model::network::NetworkConfig;
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
@@ -64,7 +64,7 @@ fn scene() -> &'static Path {
 }
 
 fn load(split: Split) -> Dataset {
-    job::load_split(scene(), split, 1).unwrap()
+    run::load_split(scene(), split, 1).unwrap()
 }
 
 /// The first device of `backend`, or why there is none (a panic in CI).
@@ -122,7 +122,7 @@ fn train_tiny(backend: BackendKind) {
 
     // The untrained model, same seed, evaluated the same way.
     let untrained = Trainer::new(device.clone(), &load(Split::Train), tiny_network(), tiny_settings()).unwrap();
-    let before = job::evaluate(&untrained.field, &test, None, white, &out.path().join("untrained")).unwrap();
+    let before = run::evaluate(&untrained.field, &test, None, white, &out.path().join("untrained")).unwrap();
     drop(untrained);
 
     let run = TrainJob {
@@ -132,7 +132,7 @@ fn train_tiny(backend: BackendKind) {
         settings: tiny_settings(),
         network: Some(tiny_network()),
         downscale: 1,
-        ngp_split: job::DEFAULT_NGP_SPLIT,
+        ngp_split: run::DEFAULT_NGP_SPLIT,
         eval_split: Split::Test,
         eval_background: Background::White,
         eval_views: None,
@@ -144,7 +144,7 @@ fn train_tiny(backend: BackendKind) {
         device: device.info().name.clone(),
     };
     let t0 = Instant::now();
-    let m = job::train(device.clone(), &run, &mut |_| {}).unwrap();
+    let m = run::train(device.clone(), &run, &mut |_| {}).unwrap();
     let wall = t0.elapsed().as_secs_f64();
     println!(
         "{backend:<7} test PSNR {:.2} dB (untrained {:.2} dB, all-white {:.2} dB), SSIM {:.3}, {} steps, \
@@ -177,9 +177,9 @@ fn train_tiny(backend: BackendKind) {
     assert!(out.path().join("metrics.json").is_file() && out.path().join("test/000.png").is_file());
 
     // The checkpoint the job left renders the same images.
-    let (field, meta) = job::load_field(device, out.path()).unwrap();
+    let (field, meta) = run::load_field(device, out.path()).unwrap();
     assert_eq!(meta.step, STEPS);
-    let again = job::evaluate(&field, &test, None, white, &out.path().join("reloaded")).unwrap();
+    let again = run::evaluate(&field, &test, None, white, &out.path().join("reloaded")).unwrap();
     assert!(
         (again.psnr - m.psnr).abs() < 1e-3,
         "{backend}: the reloaded checkpoint renders {:.4} dB, the trained model {:.4} dB",

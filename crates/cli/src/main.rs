@@ -16,6 +16,7 @@ macro_rules! outp {
 }
 
 mod commands;
+mod shared;
 
 use std::io::Write as _;
 

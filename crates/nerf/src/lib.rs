@@ -6,6 +6,27 @@
 //! spherical harmonics), networks (fully fused MLP), losses and optimizers.
 //!
 //! [`dataset`]: NeRF-synthetic and instant-ngp loaders, validation, backgrounds.
+//!
+//! [`scene`]: the built-in scene (an analytic ray tracer) in the
+//! NeRF-synthetic layout.
+//!
+//! [`march`]: rays from cameras, the occupancy grid and the marcher that
+//! packs each ray's samples.
+//!
+//! [`render`]: compositing over packed samples, forward and backward.
+//!
+//! [`field`]: the network, scene box and occupancy grid as one renderable
+//! field, and chunked inference through it.
+//!
+//! [`train`]: the training step and the run's state as a checkpoint.
+//!
+//! [`run`]: a whole train / eval run (the budget loop, cameras, the report).
+//!
+//! [`eval`]: PSNR / SSIM, PNG and GIF output, the curve's plot.
+//!
+//! [`checkpoint`]: the safetensors + JSON pair a run is saved as.
+//!
+//! [`io`]: atomic file writes, for every output.
 
 /// `impl From<Cause> for Error` storing the cause boxed in
 /// `Error::Variant(Box<Cause>)`: large causes boxed keep every `Result`
@@ -23,8 +44,11 @@ macro_rules! boxed_from {
 pub mod checkpoint;
 pub mod dataset;
 pub mod eval;
-pub mod job;
+pub mod field;
+pub mod io;
 pub mod march;
 pub mod model;
+pub mod render;
+pub mod run;
 pub mod scene;
 pub mod train;

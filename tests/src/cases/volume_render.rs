@@ -3,7 +3,8 @@
 //! and non-finite input.
 
 use rand::Rng;
-use yamata::ops::volume_render::{RayBatch, RayResult, Sample, VolumeRender, DEFAULT_MIN_TRANSMITTANCE};
+use yamata::ops::volume_render::{RayResult, Sample};
+use yamata_nerf::render::{composite, composite_backward, CompositeGrads, Compositor, PackedRays, DEFAULT_MIN_TRANSMITTANCE};
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_reference::volume_render::{
     self as oracle, finite_difference, ForwardState, OutputGradient, RayForward, SampleF64,
@@ -85,20 +86,20 @@ struct DeviceRun {
 }
 
 fn run_device(device: &dyn Device, rays: &Rays, grads: Option<&[OutputGradient]>) -> Result<DeviceRun, yamata::Error> {
-    let vr = VolumeRender::new(device)?;
+    let vr = Compositor::new(device)?;
     let samples = TypedBuffer::from_slice(device, &rays.samples)?;
     let ranges = TypedBuffer::from_slice(device, &rays.ranges)?;
     let background = TypedBuffer::from_slice(device, &rays.background)?;
     let results = TypedBuffer::<RayResult>::new(device, rays.len())?;
-    let batch = RayBatch {
+    let batch = PackedRays {
         samples: samples.buffer(),
-        rays: ranges.buffer(),
+        ranges: ranges.buffer(),
         background: background.buffer(),
         n_rays: rays.len() as u32,
         min_transmittance: rays.min_transmittance,
     };
     let mut rec = Recording::new();
-    vr.forward(&mut rec, device, &batch, results.buffer());
+    composite(&mut rec, device, &vr, &batch, results.buffer());
     let Some(grads) = grads else {
         rec.submit(device, SubmitOptions::default())?;
         return Ok(DeviceRun { results: results.read(device)?, grad_samples: Vec::new(), grad_background: Vec::new() });
@@ -112,14 +113,17 @@ fn run_device(device: &dyn Device, rays: &Rays, grads: Option<&[OutputGradient]>
     let grad_samples = TypedBuffer::from_slice(device, &vec![[f32::NAN; 4]; rays.samples.len()])?;
     let grad_background = TypedBuffer::<f32>::new(device, 3 * rays.len())?;
     // One submission: the backward reads the forward's results on the device.
-    vr.backward(
+    composite_backward(
         &mut rec,
         device,
+        &vr,
         &batch,
         results.buffer(),
-        grad_results.buffer(),
-        grad_samples.buffer(),
-        grad_background.buffer(),
+        &CompositeGrads {
+            d_results: grad_results.buffer(),
+            d_samples: grad_samples.buffer(),
+            d_background: grad_background.buffer(),
+        },
     );
     rec.submit(device, SubmitOptions::default())?;
     Ok(DeviceRun {

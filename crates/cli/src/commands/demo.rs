@@ -7,12 +7,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use yamata_nerf::dataset::Split;
-use yamata_nerf::job::{self, Budget};
+use yamata_nerf::run::{self, Budget};
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
 use yamata_nerf::train::MachineDefaults;
 
-use super::train::{device, network, summary, Reporter, SettingsArgs};
+use crate::shared::{device, network, summary, Reporter, SettingsArgs};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct DemoArgs {
@@ -50,17 +50,17 @@ pub fn run(args: DemoArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Re
     let job = args.settings.job(&scene, &args.out, Budget::Seconds(args.max_seconds), None, network, &info)?;
     eprintln!("training on {} ({}) for {} s", info.backend, info.name, args.max_seconds);
     let mut reporter = Reporter::new();
-    let metrics = job::train(device.clone(), &job, &mut |p| reporter.update(p))?;
+    let metrics = run::train(device.clone(), &job, &mut |p| reporter.update(p))?;
     reporter.finish();
     eprintln!("evaluated {} test views: {:.2} dB", metrics.eval_views, metrics.psnr);
-    let (field, _) = job::load_field(device, &args.out)?;
-    let train = job::load_split(&scene, Split::Train, args.settings.downscale)?;
+    let (field, _) = run::load_field(device, &args.out)?;
+    let train = run::load_split(&scene, Split::Train, args.settings.downscale)?;
     let s = args.orbit_scale.clamp(0.05, 4.0);
-    let cameras: Vec<_> = job::orbit_cameras(&train, &field.scene, args.orbit).iter().map(|c| job::scaled_camera(c, s)).collect();
+    let cameras: Vec<_> = run::orbit_cameras(&train, &field.scene, args.orbit).iter().map(|c| run::scaled_camera(c, s)).collect();
     let (w, h) = (((train.width as f32 * s).round() as u32).max(1), ((train.height as f32 * s).round() as u32).max(1));
     let bg = args.settings.eval_background.color().unwrap_or([1.0; 3]);
     eprintln!("rendering a {}-frame orbit ({w}x{h})", cameras.len());
-    job::render_path(&field, &cameras, w, h, bg, &args.out.join("orbit"), "orbit.gif")?;
+    run::render_path(&field, &cameras, w, h, bg, &args.out.join("orbit"), "orbit.gif")?;
     let mut out = String::new();
     summary(&mut out, &metrics, &args.out);
     outln!(out, "metrics   {}", args.out.join("metrics.json").display());

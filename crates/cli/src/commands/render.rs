@@ -6,9 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use yamata_nerf::dataset::{Background, Split};
-use yamata_nerf::job;
+use yamata_nerf::run;
 
-use super::train::{device, parse_split, HoldoutArgs};
+use crate::shared::{device, parse_split, HoldoutArgs};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct EvalArgs {
@@ -40,19 +40,19 @@ pub struct EvalArgs {
 
 pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
     let device = device(backend)?;
-    let (mut field, meta) = job::load_field(device.clone(), &args.checkpoint)?;
+    let (mut field, meta) = run::load_field(device.clone(), &args.checkpoint)?;
     if args.uniform {
         field.grid = None;
     }
     let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
-    let split = job::load_split_with(&data, args.split, args.downscale, args.holdout.split()?)?;
+    let split = run::load_split_with(&data, args.split, args.downscale, args.holdout.split()?)?;
     let bg = args
         .background
         .color()
         .context("--background: evaluation needs white or black")?;
     let suffix = if args.uniform { "_uniform" } else { "" };
     let out = args.out.clone().unwrap_or_else(|| args.checkpoint.join(format!("eval_{}{suffix}", args.split.name())));
-    let e = job::evaluate_with(&field, &split, args.eval_views, bg, &out, !args.uniform)?;
+    let e = run::evaluate_with(&field, &split, args.eval_views, bg, &out, !args.uniform)?;
     let report = serde_json::json!({
         "backend": device.info().backend.to_string(),
         "device": device.info().name,
@@ -67,7 +67,7 @@ pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         "samples_per_ray": e.samples_per_ray,
         "eval_seconds": e.seconds,
     });
-    job::write_json(&out.join("eval.json"), &report)?;
+    yamata_nerf::io::write_json(&out.join("eval.json"), &report)?;
     let mut s = String::new();
     outln!(
         s,
@@ -111,20 +111,20 @@ pub struct RenderArgs {
 
 pub fn render(args: RenderArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
     let device = device(backend)?;
-    let (field, meta) = job::load_field(device, &args.checkpoint)?;
+    let (field, meta) = run::load_field(device, &args.checkpoint)?;
     let bg = args.background.color().context("--background: rendering needs white or black")?;
     let (cameras, w, h) = match (&args.path, args.orbit) {
         (Some(p), _) => {
-            let ds = job::load_split(p, Split::Test, args.downscale)?;
+            let ds = run::load_split(p, Split::Test, args.downscale)?;
             (ds.cameras.clone(), ds.width, ds.height)
         }
         (None, n) => {
             let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
-            let train = job::load_split(&data, Split::Train, args.downscale)?;
-            (job::orbit_cameras(&train, &field.scene, n.unwrap_or(60)), train.width, train.height)
+            let train = run::load_split(&data, Split::Train, args.downscale)?;
+            (run::orbit_cameras(&train, &field.scene, n.unwrap_or(60)), train.width, train.height)
         }
     };
-    let spr = job::render_path(&field, &cameras, w, h, bg, &args.out, "orbit.gif")?;
+    let spr = run::render_path(&field, &cameras, w, h, bg, &args.out, "orbit.gif")?;
     let mut s = String::new();
     outln!(s, "rendered {} frames ({w}x{h}, {spr:.1} samples/ray) into {}", cameras.len(), args.out.display());
     Ok((s, ExitCode::SUCCESS))

@@ -34,14 +34,14 @@ mod tests;
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::fs;
-use std::io::{self, Write};
+use std::io;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{SystemTime, UNIX_EPOCH};
 
 use safetensors::{Dtype, SafeTensorError, SafeTensors, View};
 use serde::Serialize;
 use serde_json::{Map, Value};
+
+use crate::io::{Staged, WriteError};
 
 /// The version of the layout above; `load` refuses any other.
 pub const FORMAT_VERSION: u32 = 1;
@@ -122,6 +122,14 @@ impl Tensor {
 pub struct Checkpoint {
     pub meta: Value,
     pub tensors: BTreeMap<String, Tensor>,
+}
+
+/// A failed write keeps the variant a reader matches on for every file
+/// operation, naming the file.
+impl From<WriteError> for CheckpointError {
+    fn from(e: WriteError) -> Self {
+        CheckpointError::Io { path: e.path, op: e.op, source: e.source }
+    }
 }
 
 /// Why a checkpoint could not be saved, loaded or read.
@@ -418,7 +426,7 @@ impl Checkpoint {
         let json = Staged::write(&json_file, text.as_bytes())?;
         weights.commit()?;
         json.commit()?;
-        sync_dir(dir)
+        Ok(crate::io::sync_dir(dir)?)
     }
 
     /// Reads and validates `dir/checkpoint.json` and the safetensors it
@@ -732,97 +740,3 @@ fn parse_weights(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, Tensor>, 
     Ok(tensors)
 }
 
-/// Distinguishes temp files of saves running at once in one process.
-static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
-
-/// A complete, fsynced copy of a file's new content next to it, renamed
-/// over it by `commit`; removed again if dropped uncommitted (a failed
-/// save leaves no temp file behind).
-struct Staged {
-    temp: PathBuf,
-    dest: PathBuf,
-    committed: bool,
-}
-
-impl Staged {
-    fn write(dest: &Path, bytes: &[u8]) -> Result<Staged, CheckpointError> {
-        let dir = dest.parent().unwrap_or(Path::new("."));
-        let file_name = dest
-            .file_name()
-            .map(|n| n.to_string_lossy())
-            .unwrap_or_default();
-        // pid + counter are unique among live savers; the clock makes a
-        // collision with a stale file from a crashed process of the same pid
-        // unlikely, and `create_new` turns a collision into an error, never
-        // into writing over someone else's file.
-        let nanos = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.subsec_nanos());
-        let temp = dir.join(format!(
-            ".{file_name}.tmp-{}-{}-{nanos}",
-            std::process::id(),
-            TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
-        let io_err = |op: &'static str| {
-            let path = temp.clone();
-            move |source| CheckpointError::Io { path, op, source }
-        };
-        let mut file = fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&temp)
-            .map_err(io_err("create"))?;
-        let staged = Staged {
-            temp: temp.clone(),
-            dest: dest.to_path_buf(),
-            committed: false,
-        };
-        file.write_all(bytes).map_err(io_err("write"))?;
-        file.sync_all().map_err(io_err("fsync"))?;
-        Ok(staged)
-    }
-
-    fn commit(mut self) -> Result<(), CheckpointError> {
-        fs::rename(&self.temp, &self.dest).map_err(|source| CheckpointError::Io {
-            path: self.dest.clone(),
-            op: "replace it with the new temp file",
-            source,
-        })?;
-        self.committed = true;
-        Ok(())
-    }
-}
-
-impl Drop for Staged {
-    fn drop(&mut self) {
-        if !self.committed {
-            // Best effort: the save already reports its own error.
-            let _ = fs::remove_file(&self.temp);
-        }
-    }
-}
-
-/// Makes the renames durable: on POSIX a rename is recorded in the folder,
-/// which needs its own fsync (rename(2), fsync(2) "Notes").
-#[cfg(unix)]
-fn sync_dir(dir: &Path) -> Result<(), CheckpointError> {
-    let io_err = |op| {
-        move |source| CheckpointError::Io {
-            path: dir.to_path_buf(),
-            op,
-            source,
-        }
-    };
-    fs::File::open(dir)
-        .map_err(io_err("open the folder to fsync it"))?
-        .sync_all()
-        .map_err(io_err("fsync the folder"))
-}
-
-/// Elsewhere (Windows) a folder cannot be opened and fsynced like a file:
-/// the renames stay atomic, only their durability across a power cut is
-/// left to the file system.
-#[cfg(not(unix))]
-fn sync_dir(_dir: &Path) -> Result<(), CheckpointError> {
-    Ok(())
-}

@@ -6,7 +6,8 @@ use image::codecs::gif::{GifEncoder, Repeat};
 use image::{Delay, Frame, RgbaImage};
 
 use super::images::to_rgb8;
-use super::{check_rgb, one_line, write_atomic, OutputError};
+use crate::io::{one_line, write_atomic};
+use super::{check_rgb, OutputError};
 
 /// NeuQuant sampling factor for the per-frame palette (1 = best and slowest,
 /// 30 = fastest); 10 is the `gif` crate's suggested balance.
@@ -66,5 +67,5 @@ pub fn save_gif(
         }
         // Dropping the encoder writes the GIF trailer into `bytes`.
     }
-    write_atomic(path, &bytes)
+    Ok(write_atomic(path, &bytes)?)
 }

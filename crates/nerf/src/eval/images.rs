@@ -6,7 +6,8 @@ use std::path::Path;
 use image::codecs::png::PngEncoder;
 use image::{ExtendedColorType, ImageEncoder};
 
-use super::{check_rgb, one_line, write_atomic, MetricsError, OutputError};
+use crate::io::{one_line, write_atomic};
+use super::{check_rgb, MetricsError, OutputError};
 
 /// Width in pixels of the gap between the two halves of [`side_by_side`].
 pub const GAP_PX: u32 = 4;
@@ -34,7 +35,7 @@ pub fn save_png(path: &Path, width: u32, height: u32, rgb: &[f32]) -> Result<(),
             path: path.to_path_buf(),
             msg: one_line(e),
         })?;
-    write_atomic(path, &bytes)
+    Ok(write_atomic(path, &bytes)?)
 }
 
 /// `left | gap | right`: two `width x height` images side by side (prediction

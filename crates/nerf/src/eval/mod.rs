@@ -12,8 +12,8 @@
 //!   SVG plot of test PSNR against training seconds.
 //! * [`gif`]: an animated, forever-looping GIF of rendered frames.
 //!
-//! Every file is written atomically: to `<name>.tmp` in the same folder, then
-//! renamed, so a reader (or a crash) never sees half a file.
+//! Every file is written atomically ([`crate::io::write_atomic`]), so a
+//! reader (or a crash) never sees half a file.
 //!
 //! Errors: [`MetricsError`] for in-memory images of the wrong shape (the
 //! metrics and the image helpers), [`OutputError`] for anything that writes a
@@ -33,7 +33,6 @@ pub use images::{
 pub use metrics::{mse, psnr, psnr_from_mse, ssim};
 pub use plot::{crossing_seconds, plot_psnr_curve, CurvePoint};
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// In-memory images that cannot be measured or combined as asked. One line.
@@ -57,8 +56,8 @@ pub enum MetricsError {
 /// A file that could not be written. One line naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error("{}: cannot write file: {msg}", path.display())]
-    Io { path: PathBuf, msg: String },
+    #[error(transparent)]
+    Io(#[from] crate::io::WriteError),
     #[error("{}: cannot encode: {msg}", path.display())]
     Encode { path: PathBuf, msg: String },
     #[error("{}: bad input `{field}`: {msg}", path.display())]
@@ -67,10 +66,6 @@ pub enum OutputError {
         field: String,
         msg: String,
     },
-}
-
-pub(crate) fn one_line(s: impl std::fmt::Display) -> String {
-    s.to_string().replace(['\n', '\r'], " ")
 }
 
 /// Checks that `rgb` holds `width x height` RGB pixels, for the file writers.
@@ -98,37 +93,6 @@ pub(crate) fn check_rgb(
             "{} floats, expected {expected} for {width}x{height} RGB",
             rgb.len()
         )));
-    }
-    Ok(())
-}
-
-/// Writes `bytes` to `<path>.tmp` beside `path`, then renames it over `path`:
-/// readers see the old file or the whole new one, never a prefix. The
-/// temporary file is removed if anything fails.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
-    let io = |e: std::io::Error| OutputError::Io {
-        path: path.to_path_buf(),
-        msg: one_line(e),
-    };
-    let mut name = path
-        .file_name()
-        .ok_or_else(|| OutputError::Io {
-            path: path.to_path_buf(),
-            msg: "path has no file name".into(),
-        })?
-        .to_os_string();
-    name.push(".tmp");
-    let tmp = path.with_file_name(name);
-    let result = std::fs::File::create(&tmp)
-        .and_then(|mut f| {
-            f.write_all(bytes)?;
-            f.sync_all()
-        })
-        .and_then(|()| std::fs::rename(&tmp, path));
-    if let Err(e) = result {
-        // Best effort: the tmp file may not exist (e.g. create failed).
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(e));
     }
     Ok(())
 }

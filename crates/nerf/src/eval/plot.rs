@@ -7,7 +7,8 @@ use std::path::Path;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{one_line, write_atomic, OutputError};
+use crate::io::{one_line, write_atomic};
+use super::OutputError;
 
 /// One evaluation during training, as the trainer records it in
 /// `metrics.json` under `curve`.
@@ -110,7 +111,7 @@ pub fn plot_psnr_curve(
             msg,
         }
     })?;
-    write_atomic(path, svg.as_bytes())
+    Ok(write_atomic(path, svg.as_bytes())?)
 }
 
 type Lines<'a> = [(&'a str, Vec<(f64, f64)>)];

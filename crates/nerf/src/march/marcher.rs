@@ -7,7 +7,7 @@
 
 use yamata_compute::kernelgen::families::RAY_MARCH;
 use yamata_compute::ops::scan::ExclusiveScan;
-use yamata_compute::ops::volume_render::Sample;
+use crate::render::Sample;
 use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, Specialization, TypedBuffer};
 
 use super::{CountParams, MarchParams, SceneBox};

@@ -14,22 +14,19 @@
 //! `batch_samples` (instant-ngp's "rays per batch" from the measured
 //! samples per ray). The host only schedules: it reads two numbers a step.
 
-pub mod render;
 pub mod state;
 
 use std::sync::Arc;
 
-use yamata_compute::ops::volume_render::{RayBatch, RayResult, VolumeRender, DEFAULT_MIN_TRANSMITTANCE};
 use yamata_compute::{Device, Recording, TypedBuffer};
 
 use crate::dataset::{Background, Dataset};
-use crate::march::{
-    GridView, MarchSettings, Marcher, OccupancyGrid, OccupancySettings, RayBackground, RayBuffers, RayGenerator,
-    RaySource, SceneBox, Views,
-};
+use crate::field::Field;
+use crate::march::{MarchSettings, OccupancySettings, RayBackground, RaySource, SceneBox, Views};
+use crate::render::{composite, composite_backward, CompositeGrads, DEFAULT_MIN_TRANSMITTANCE};
 use crate::model::adam::{Adam, AdamConfig, AdamError};
 use crate::model::loss::{Loss, LossBatch, LossConfig};
-use crate::model::network::{NerfNetwork, NetworkConfig, NetworkError};
+use crate::model::network::{NetworkConfig, NetworkError};
 use yamata_reference::ray_march::pcg;
 
 /// Anything that stops training.
@@ -203,143 +200,6 @@ impl StepStats {
     }
 }
 
-/// Per-ray and per-sample buffers of a batch.
-pub(crate) struct BatchBuffers {
-    pub rays: TypedBuffer<crate::march::Ray>,
-    pub targets: TypedBuffer<f32>,
-    pub background: TypedBuffer<f32>,
-    pub sigma: TypedBuffer<f32>,
-    pub rgb: TypedBuffer<f32>,
-    pub results: TypedBuffer<RayResult>,
-}
-
-impl BatchBuffers {
-    pub fn new(device: &dyn Device, rays: u32, samples: u32) -> yamata_compute::Result<Self> {
-        let (r, s) = (rays.max(1) as usize, samples.max(1) as usize);
-        Ok(Self {
-            rays: TypedBuffer::zeroed(device, r)?,
-            targets: TypedBuffer::zeroed(device, 3 * r)?,
-            background: TypedBuffer::zeroed(device, 3 * r)?,
-            sigma: TypedBuffer::zeroed(device, s)?,
-            rgb: TypedBuffer::zeroed(device, 3 * s)?,
-            results: TypedBuffer::zeroed(device, r)?,
-        })
-    }
-
-    pub fn ray_buffers(&self) -> RayBuffers<'_> {
-        RayBuffers { rays: self.rays.buffer(), targets: self.targets.buffer(), background: self.background.buffer() }
-    }
-}
-
-/// The model and everything a render needs (shared by training,
-/// evaluation and `render`).
-pub struct Field {
-    pub device: Arc<dyn Device>,
-    pub network: NerfNetwork,
-    pub scene: SceneBox,
-    pub march: MarchSettings,
-    pub grid: Option<OccupancyGrid>,
-    pub ndc: bool,
-    pub(crate) generator: RayGenerator,
-    pub(crate) marcher: Marcher,
-    pub(crate) compositor: VolumeRender,
-    pub(crate) batch: BatchBuffers,
-    /// Bound as the bitfield when there is no grid (never read).
-    pub(crate) no_grid: TypedBuffer<u32>,
-}
-
-impl Field {
-    /// A fresh model for a dataset. `max_rays` / `max_samples` size the
-    /// per-batch buffers (the network's batch is `max_samples`).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        device: Arc<dyn Device>,
-        config: NetworkConfig,
-        scene: SceneBox,
-        march: MarchSettings,
-        occupancy: Option<OccupancySettings>,
-        ndc: bool,
-        max_rays: u32,
-        max_samples: u32,
-        seed: u64,
-    ) -> Result<Self> {
-        let d = device.as_ref();
-        let network = NerfNetwork::new(d, config, max_samples, seed)?;
-        let grid = match occupancy {
-            Some(o) => Some(OccupancyGrid::new(d, o, max_samples)?),
-            None => None,
-        };
-        Ok(Self {
-            generator: RayGenerator::new(d)?,
-            marcher: Marcher::new(d, max_rays, max_samples)?,
-            compositor: VolumeRender::new(d)?,
-            batch: BatchBuffers::new(d, max_rays, max_samples)?,
-            no_grid: TypedBuffer::zeroed(d, 1)?,
-            device,
-            network,
-            scene,
-            march,
-            grid,
-            ndc,
-        })
-    }
-
-    pub fn grid_view(&self) -> GridView<'_> {
-        match &self.grid {
-            Some(g) => g.view(),
-            None => GridView { bits: self.no_grid.buffer(), res: 0 },
-        }
-    }
-
-    /// March the `n_rays` rays in the batch buffers; `rec` holds what
-    /// makes them (generation) and is submitted first. With `truncate`,
-    /// occluded samples are skipped exactly: a first march (at most
-    /// capacity / n_rays samples per ray, so it always fits) feeds the
-    /// density-only network, `truncate_rays` ends each ray where T drops
-    /// below the threshold -- where the compositor would stop -- and the
-    /// second march emits only the samples before that. A ray that does not
-    /// reach the threshold within the first march keeps its full length.
-    /// Returns the count and a recording holding the second march's write
-    /// pass, for the caller to extend with the network and submit: the
-    /// written samples exist once that recording has run.
-    pub(crate) fn march_batch<'a>(
-        &'a self,
-        mut rec: Recording<'a>,
-        n_rays: u32,
-        jitter: Option<u32>,
-        truncate: Option<f32>,
-    ) -> Result<(crate::march::Marched, Recording<'a>)> {
-        let dev = self.device.as_ref();
-        let rays = self.batch.rays.buffer();
-        if let Some(min_t) = truncate {
-            let first = MarchSettings {
-                max_samples: (self.max_samples() / n_rays.max(1)).clamp(1, self.march.max_samples),
-                ..self.march
-            };
-            self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter)?;
-            rec.submit(dev, Default::default())?;
-            let pass1 = self.marcher.read_total(dev, n_rays)?;
-            rec = Recording::new();
-            self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter)?;
-            self.network.record_density(&mut rec, dev, self.marcher.positions.buffer(), pass1.samples, self.batch.sigma.buffer())?;
-            self.marcher.record_truncate(&mut rec, dev, rays, self.batch.sigma.buffer(), n_rays, min_t);
-        }
-        self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
-        rec.submit(dev, Default::default())?;
-        let marched = self.marcher.read_total(dev, n_rays)?;
-        let mut rec = Recording::new();
-        self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
-        Ok((marched, rec))
-    }
-
-    pub fn max_rays(&self) -> u32 {
-        self.marcher.max_rays()
-    }
-    pub fn max_samples(&self) -> u32 {
-        self.marcher.max_samples()
-    }
-}
-
 /// A training run on one device.
 pub struct Trainer {
     pub field: Field,
@@ -494,14 +354,8 @@ impl Trainer {
             },
         )?;
         f.marcher.record_pack(&mut rec, dev, f.batch.sigma.buffer(), f.batch.rgb.buffer(), n);
-        let rays = RayBatch {
-            samples: f.marcher.samples.buffer(),
-            rays: f.marcher.ranges.buffer(),
-            background: f.batch.background.buffer(),
-            n_rays,
-            min_transmittance: min_t,
-        };
-        f.compositor.forward(&mut rec, dev, &rays, f.batch.results.buffer());
+        let rays = f.packed_rays(n_rays, min_t);
+        composite(&mut rec, dev, &f.compositor, &rays, f.batch.results.buffer());
         self.loss
             .record(
                 &mut rec,
@@ -518,14 +372,17 @@ impl Trainer {
                 self.loss_out.buffer(),
             )
             .map_err(TrainError::Device)?;
-        f.compositor.backward(
+        composite_backward(
             &mut rec,
             dev,
+            &f.compositor,
             &rays,
             f.batch.results.buffer(),
-            self.grad_results.buffer(),
-            self.grad_samples.buffer(),
-            self.grad_background.buffer(),
+            &CompositeGrads {
+                d_results: self.grad_results.buffer(),
+                d_samples: self.grad_samples.buffer(),
+                d_background: self.grad_background.buffer(),
+            },
         );
         f.marcher.record_unpack(&mut rec, dev, self.grad_samples.buffer(), self.d_sigma.buffer(), self.d_rgb.buffer(), n);
         f.network.record_backward(

@@ -2,12 +2,20 @@
 //! train within a budget while recording the PSNR-vs-seconds curve, save
 //! checkpoints, evaluate a split and write `metrics.json` and the renders.
 //! The CLI adds the progress bar; tests call this directly.
+//!
+//! [`cameras`]: orbits, scaled cameras and rendering a camera path;
+//! [`report`]: `metrics.json`, peak memory and the curve's plot.
+
+pub mod cameras;
+pub mod report;
+
+pub use cameras::{orbit_cameras, render_path, scaled_camera};
+pub use report::{peak_memory_bytes, Metrics, CURVE_MARKS_DB};
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use serde::Serialize;
 use yamata_compute::Device;
 
 use crate::checkpoint::{self, Checkpoint};
@@ -16,7 +24,8 @@ use crate::eval::{self, CurvePoint};
 use crate::march::{RaySource, Views};
 use crate::model::network::NetworkConfig;
 use crate::train::state::{RunInfo, RunMeta};
-use crate::train::{Field, StepStats, TrainError, TrainSettings, Trainer};
+use crate::field::Field;
+use crate::train::{StepStats, TrainError, TrainSettings, Trainer};
 
 /// The large causes are boxed, so a `Result` stays small.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +42,8 @@ pub enum JobError {
     Output(Box<eval::OutputError>),
     #[error(transparent)]
     Metrics(#[from] eval::MetricsError),
+    #[error(transparent)]
+    Write(#[from] crate::io::WriteError),
     #[error("{}: {msg}", path.display())]
     File { path: PathBuf, msg: String },
     #[error("{0}")]
@@ -116,51 +127,6 @@ pub struct TrainJob {
     pub device: String,
 }
 
-/// `metrics.json`.
-#[derive(Clone, Debug, Serialize)]
-pub struct Metrics {
-    pub backend: String,
-    pub device: String,
-    pub data: String,
-    pub split: String,
-    pub background: String,
-    pub steps: u64,
-    pub train_seconds: f64,
-    pub psnr: f64,
-    pub ssim: f64,
-    pub eval_views: usize,
-    pub width: u32,
-    pub height: u32,
-    /// Mean compacted samples per ray over training.
-    pub samples_per_ray: f64,
-    /// Training rays per second (the budget's wall clock).
-    pub rays_per_second: f64,
-    pub samples_per_second: f64,
-    /// Samples per ray when rendering the evaluation views.
-    pub eval_samples_per_ray: f64,
-    pub eval_seconds: f64,
-    pub occupancy: bool,
-    pub occupied_fraction: Option<f64>,
-    pub early_stop: bool,
-    pub batch_samples: u32,
-    pub final_loss: f32,
-    /// Seconds at which the curve first reached 20, 25 and 28 dB.
-    pub crossings: Vec<(f64, Option<f64>)>,
-    pub curve: Vec<CurvePoint>,
-    pub per_view_psnr: Vec<f64>,
-    /// The process's peak resident memory (Linux `VmHWM`), host side: on
-    /// the CPU drivers here it includes the "device" buffers.
-    pub peak_memory_bytes: Option<u64>,
-}
-
-/// Peak resident set size of this process, where the OS reports it.
-pub fn peak_memory_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
 /// Progress reported to the caller (the CLI's bar).
 #[derive(Clone, Copy, Debug)]
 pub struct Progress {
@@ -174,9 +140,6 @@ pub struct Progress {
 
 /// The curve's fixed test pixels: one seed for the whole run.
 const CURVE_SEED: u32 = 0x00c0_ffee;
-/// The marks the curve reports crossings of.
-pub const CURVE_MARKS_DB: [f64; 3] = [20.0, 25.0, 28.0];
-
 fn curve_psnr(field: &Field, test: &Views, rays: u32, background: [f32; 3]) -> Result<f64> {
     let r = field.render(test, RaySource::Random { seed: CURVE_SEED }, background, rays, true)?;
     Ok(eval::psnr(&r.rgb, &r.target)?)
@@ -299,13 +262,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         per_view_psnr: eval.per_view,
         peak_memory_bytes: peak_memory_bytes(),
     };
-    write_json(&job.out.join("metrics.json"), &metrics)?;
-    eval::plot_psnr_curve(
-        &job.out.join("psnr.svg"),
-        &format!("test PSNR vs training time ({}, {})", metrics.backend, metrics.background),
-        &[(metrics.backend.clone(), metrics.curve.clone())],
-        &CURVE_MARKS_DB,
-    )?;
+    report::write(&job.out, &metrics)?;
     Ok(metrics)
 }
 
@@ -391,142 +348,15 @@ fn depth_range(depth: &[f32], opacity: &[f32]) -> (f32, f32) {
     }
 }
 
-/// Pretty JSON, written atomically (the eval module's temp file + rename).
-pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| JobError::File { path: path.into(), msg: e.to_string() })?;
-    Ok(eval::write_atomic(path, (text + "\n").as_bytes())?)
-}
-
 /// Load a saved run for `eval` / `render`.
 pub fn load_field(device: Arc<dyn Device>, out: &Path) -> Result<(Field, RunMeta)> {
     let ckpt = Checkpoint::load(out)?;
     Ok(Field::from_checkpoint(device, &ckpt)?)
 }
 
-/// `n` cameras on a circle around the scene: centered on the box, at the
-/// training cameras' mean distance and elevation, around their mean up
-/// vector (+z for NeRF-synthetic), with the first training camera's
-/// intrinsics and image size.
-pub fn orbit_cameras(train: &Dataset, scene: &crate::march::SceneBox, n: usize) -> Vec<dataset::Camera> {
-    use glam::Vec3;
-    let center = Vec3::from(scene.min).lerp(Vec3::from(scene.max), 0.5);
-    let count = train.cameras.len().max(1) as f32;
-    let mut up = Vec3::ZERO;
-    let mut radius = 0.0;
-    let mut height = 0.0;
-    let pos = |c: &dataset::Camera| Vec3::new(c.c2w[0][3], c.c2w[1][3], c.c2w[2][3]);
-    for c in &train.cameras {
-        up += Vec3::new(c.c2w[0][1], c.c2w[1][1], c.c2w[2][1]);
-    }
-    let up = up.try_normalize().unwrap_or(Vec3::Z);
-    for c in &train.cameras {
-        let d = pos(c) - center;
-        height += d.dot(up) / count;
-        radius += (d - d.dot(up) * up).length() / count;
-    }
-    // A basis of the orbit's plane.
-    let a = up.any_orthonormal_vector();
-    let b = up.cross(a);
-    let template = train.cameras.first().copied();
-    (0..n)
-        .map(|i| {
-            let phi = std::f32::consts::TAU * i as f32 / n.max(1) as f32;
-            let eye = center + up * height + (a * phi.cos() + b * phi.sin()) * radius;
-            // OpenGL camera: looks down -z, so z points from the center to the eye.
-            let z = (eye - center).try_normalize().unwrap_or(Vec3::Z);
-            let x = up.cross(z).try_normalize().unwrap_or(a);
-            let y = z.cross(x);
-            let c2w = [[x.x, y.x, z.x, eye.x], [x.y, y.y, z.y, eye.y], [x.z, y.z, z.z, eye.z]];
-            match template {
-                Some(t) => dataset::Camera { c2w, ..t },
-                None => dataset::Camera {
-                    c2w,
-                    fx: train.width as f32,
-                    fy: train.width as f32,
-                    cx: train.width as f32 * 0.5,
-                    cy: train.height as f32 * 0.5,
-                    distortion: dataset::Distortion::default(),
-                },
-            }
-        })
-        .collect()
-}
-
-/// The same camera for an image `s` times the size (intrinsics scaled).
-pub fn scaled_camera(c: &dataset::Camera, s: f32) -> dataset::Camera {
-    dataset::Camera { fx: c.fx * s, fy: c.fy * s, cx: c.cx * s, cy: c.cy * s, ..*c }
-}
-
-/// Render `cameras` (`width x height`) to `dir/frame_NNN.png` and
-/// `dir/orbit.gif`; returns the frames' mean samples per ray.
-pub fn render_path(
-    field: &Field,
-    cameras: &[dataset::Camera],
-    width: u32,
-    height: u32,
-    background: [f32; 3],
-    dir: &Path,
-    gif_name: &str,
-) -> Result<f64> {
-    std::fs::create_dir_all(dir).map_err(|e| JobError::File { path: dir.into(), msg: e.to_string() })?;
-    let views = Views::cameras_only(field.device.as_ref(), cameras, width, height)?;
-    let mut frames = Vec::with_capacity(cameras.len());
-    let (mut rays, mut samples) = (0u64, 0u64);
-    for i in 0..cameras.len() {
-        let r = field.render_image(&views, i as u32, background, true)?;
-        eval::save_png(&dir.join(format!("frame_{i:03}.png")), width, height, &r.rgb)?;
-        rays += r.rays() as u64;
-        samples += r.samples;
-        frames.push(r.rgb);
-    }
-    eval::save_gif(&dir.join(gif_name), width, height, &frames, 80)?;
-    Ok(samples as f64 / rays.max(1) as f64)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::march::SceneBox;
-
-    #[test]
-    fn orbit_cameras_circle_the_box_and_look_at_its_center() {
-        let scene = SceneBox { min: [-1.0; 3], max: [1.0; 3] };
-        let mut ds = Dataset { width: 8, height: 8, images: Vec::new(), cameras: Vec::new(), aabb_scale: 1.0, scale: 1.0, offset: [0.0; 3] };
-        // Training cameras at height 1 over the xy plane, radius 3, +z up.
-        for eye in [[3.0f32, 0.0, 1.0], [-3.0, 0.0, 1.0]] {
-            let c = orbit_like(eye);
-            ds.cameras.push(c);
-        }
-        let cams = orbit_cameras(&ds, &scene, 4);
-        assert_eq!(cams.len(), 4);
-        for c in &cams {
-            let eye = glam::Vec3::new(c.c2w[0][3], c.c2w[1][3], c.c2w[2][3]);
-            assert!((eye.z - 1.0).abs() < 1e-4, "{eye}");
-            assert!(((eye.x * eye.x + eye.y * eye.y).sqrt() - 3.0).abs() < 1e-4, "{eye}");
-            // The view direction (-z column) points at the center.
-            let forward = -glam::Vec3::new(c.c2w[0][2], c.c2w[1][2], c.c2w[2][2]);
-            assert!(forward.dot((-eye).normalize()) > 0.9999);
-            assert_eq!((c.fx, c.cx), (8.0, 4.0), "the first training camera's intrinsics");
-        }
-        let half = scaled_camera(&cams[0], 0.5);
-        assert_eq!((half.fx, half.cx, half.c2w), (4.0, 2.0, cams[0].c2w));
-    }
-
-    fn orbit_like(eye: [f32; 3]) -> dataset::Camera {
-        use glam::Vec3;
-        let e = Vec3::from(eye);
-        let z = e.normalize();
-        let x = Vec3::Z.cross(z).normalize();
-        let y = z.cross(x);
-        dataset::Camera {
-            c2w: [[x.x, y.x, z.x, e.x], [x.y, y.y, z.y, e.y], [x.z, y.z, z.z, e.z]],
-            fx: 8.0,
-            fy: 8.0,
-            cx: 4.0,
-            cy: 4.0,
-            distortion: dataset::Distortion::default(),
-        }
-    }
 
     #[test]
     fn a_folder_without_transforms_is_one_clear_error() {

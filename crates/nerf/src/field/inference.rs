@@ -3,11 +3,12 @@
 //! inference, compositing with early termination at T < 1e-4 on a fixed
 //! background.
 
-use yamata_compute::ops::volume_render::{RayBatch, RayResult, DEFAULT_MIN_TRANSMITTANCE};
 use yamata_compute::Recording;
 
-use super::{Field, Result};
+use super::Field;
 use crate::march::{RayBackground, RaySource, Views};
+use crate::render::{composite, RayResult, DEFAULT_MIN_TRANSMITTANCE};
+use crate::train::Result;
 use crate::model::network::NetworkBatch;
 
 /// A rendered set of rays.
@@ -81,14 +82,8 @@ impl Field {
                 },
             )?;
             self.marcher.record_pack(&mut rec, dev, self.batch.sigma.buffer(), self.batch.rgb.buffer(), n_samples);
-            let batch = RayBatch {
-                samples: self.marcher.samples.buffer(),
-                rays: self.marcher.ranges.buffer(),
-                background: self.batch.background.buffer(),
-                n_rays: rays,
-                min_transmittance: min_t,
-            };
-            self.compositor.forward(&mut rec, dev, &batch, self.batch.results.buffer());
+            let batch = self.packed_rays(rays, min_t);
+            composite(&mut rec, dev, &self.compositor, &batch, self.batch.results.buffer());
             rec.submit(dev, Default::default())?;
 
             let mut results = vec![RayResult::default(); rays as usize];

@@ -1,0 +1,74 @@
+//! What a training command shows: a progress bar (or log lines off a
+//! terminal) while it runs, and the summary of its metrics at the end.
+
+use std::io::IsTerminal;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use yamata_nerf::run::{Metrics, Progress};
+
+/// A progress bar on a terminal, a log line every few seconds otherwise.
+pub struct Reporter {
+    bar: Option<ProgressBar>,
+    last_log: std::time::Instant,
+}
+
+impl Reporter {
+    pub fn new() -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = ProgressBar::new(1000);
+            b.set_style(
+                ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent:>3}% {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            b
+        });
+        Self { bar, last_log: std::time::Instant::now() }
+    }
+
+    pub fn update(&mut self, p: &Progress) {
+        let psnr = p.psnr.map_or("-".to_string(), |v| format!("{v:.2} dB"));
+        let msg = format!(
+            "step {} loss {:.5} psnr {} {:.0} rays/s {:.1} samples/ray",
+            p.stats.step + 1,
+            p.stats.loss,
+            psnr,
+            p.rays_per_second,
+            p.stats.samples_per_ray()
+        );
+        match &self.bar {
+            Some(b) => {
+                b.set_position((p.fraction * 1000.0) as u64);
+                b.set_message(msg);
+            }
+            None => {
+                if self.last_log.elapsed().as_secs_f64() >= 5.0 {
+                    eprintln!("[{:7.1} s] {msg}", p.seconds);
+                    self.last_log = std::time::Instant::now();
+                }
+            }
+        }
+    }
+
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+pub fn summary(out: &mut String, m: &Metrics, dir: &std::path::Path) {
+    outln!(out, "backend   {} ({})", m.backend, m.device);
+    outln!(out, "trained   {} steps in {:.1} s: {:.0} rays/s, {:.0} samples/s, {:.1} samples/ray", m.steps, m.train_seconds, m.rays_per_second, m.samples_per_second, m.samples_per_ray);
+    outln!(out, "{}      PSNR {:.2} dB, SSIM {:.4} on {} views, {} background", m.split, m.psnr, m.ssim, m.eval_views, m.background);
+    for (db, s) in &m.crossings {
+        match s {
+            Some(s) => outln!(out, "curve     reached {db} dB at {s:.1} s"),
+            None => outln!(out, "curve     did not reach {db} dB"),
+        }
+    }
+    if let Some(b) = m.peak_memory_bytes {
+        outln!(out, "memory    {:.0} MiB peak resident", b as f64 / (1024.0 * 1024.0));
+    }
+    outln!(out, "wrote     {}", dir.display());
+}

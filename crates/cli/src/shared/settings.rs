@@ -1,0 +1,216 @@
+//! The training flags `train` and `demo` share, the instant-ngp hold-out
+//! flags `train`, `eval` and `render` share, and what they turn into: the
+//! run's settings, its network and its job.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use yamata_nerf::dataset::{Background, NgpSplit, Split};
+use yamata_nerf::march::OccupancySettings;
+use yamata_nerf::model::adam::AdamConfig;
+use yamata_nerf::model::loss::{LossConfig, DEFAULT_HUBER_DELTA};
+use yamata_nerf::model::network::NetworkConfig;
+use yamata_nerf::run::{Budget, TrainJob};
+use yamata_nerf::train::{MachineDefaults, TrainSettings};
+
+/// Training settings shared by `train` and `demo`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SettingsArgs {
+    /// Compacted samples per step the ray count adapts to [default: 2^18
+    /// on a GPU, 2^14 on a CPU driver].
+    #[arg(long)]
+    pub batch_samples: Option<u32>,
+    /// Rays per step at most [default: 2^18 on a GPU, 2^13 on a CPU driver].
+    #[arg(long)]
+    pub max_rays: Option<u32>,
+    /// March every step in the box (ablation).
+    #[arg(long)]
+    pub no_occupancy: bool,
+    /// Composite every sample (no early termination at T < 1e-4; ablation).
+    #[arg(long)]
+    pub no_early_stop: bool,
+    /// Occupancy grid cells per axis [default: 128 on a GPU, 64 on a CPU driver].
+    #[arg(long)]
+    pub occupancy_res: Option<u32>,
+    /// The occupancy grid's first update, in steps; every cell is marched
+    /// until then [default: 16 on a GPU, 160 on a CPU driver].
+    #[arg(long)]
+    pub occupancy_start: Option<u32>,
+    /// Training background for images with alpha.
+    #[arg(long, default_value = "random")]
+    pub background: Background,
+    /// Background of the evaluation (fixed).
+    #[arg(long, default_value = "white")]
+    pub eval_background: Background,
+    /// Split evaluated at the end.
+    #[arg(long, default_value = "test", value_parser = parse_split)]
+    pub split: Split,
+    /// Evaluate only the first N views of the split.
+    #[arg(long)]
+    pub eval_views: Option<usize>,
+    /// huber or l2.
+    #[arg(long, default_value = "huber")]
+    pub loss: String,
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = 1e-2)]
+    pub lr: f32,
+    #[arg(long, default_value_t = 1337)]
+    pub seed: u64,
+    /// Forward-facing scene: march in normalised device coordinates.
+    #[arg(long)]
+    pub ndc: bool,
+    /// Integer image downscale factor.
+    #[arg(long, default_value_t = 1)]
+    pub downscale: u32,
+    #[command(flatten)]
+    pub holdout: HoldoutArgs,
+    /// Steps between checkpoints (always one at the end).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Points on the PSNR-vs-seconds curve.
+    #[arg(long, default_value_t = 30)]
+    pub curve_points: u32,
+    /// Test rays per curve point.
+    #[arg(long, default_value_t = 2048)]
+    pub curve_rays: u32,
+    /// Smallest march steps along the scene box's diagonal [default:
+    /// instant-ngp's 1024 on a GPU, 256 on a CPU driver].
+    #[arg(long)]
+    pub steps_per_diagonal: Option<f32>,
+    /// log2 of hash-table entries per level [default: instant-ngp's 19 on
+    /// a GPU, 17 on a CPU driver; a --config's value wins over the default].
+    #[arg(long)]
+    pub log2_hashmap_size: Option<u32>,
+}
+
+impl SettingsArgs {
+    /// The job these settings describe (not resuming).
+    pub fn job(
+        &self,
+        data: &std::path::Path,
+        out: &std::path::Path,
+        budget: Budget,
+        config: Option<&serde_json::Value>,
+        network: NetworkConfig,
+        info: &yamata::DeviceInfo,
+    ) -> anyhow::Result<TrainJob> {
+        Ok(TrainJob {
+            data: data.to_path_buf(),
+            out: out.to_path_buf(),
+            budget,
+            settings: self.settings(config, &MachineDefaults::for_device(info))?,
+            network: Some(network),
+            downscale: self.downscale,
+            ngp_split: self.holdout.split()?,
+            eval_split: self.split,
+            eval_background: self.eval_background,
+            eval_views: self.eval_views,
+            checkpoint_every: self.checkpoint_every,
+            curve_points: self.curve_points,
+            curve_rays: self.curve_rays,
+            resume: false,
+            backend: info.backend.to_string(),
+            device: info.name.clone(),
+        })
+    }
+}
+
+/// How a one-file instant-ngp dataset is split into train and val/test.
+#[derive(clap::Args, Clone, Debug)]
+pub struct HoldoutArgs {
+    /// instant-ngp data: hold out every Nth frame for val/test.
+    #[arg(long, default_value_t = 8, conflicts_with = "holdout_fraction")]
+    pub holdout_every: u32,
+    /// instant-ngp data: hold out the last fraction of the frames instead.
+    #[arg(long)]
+    pub holdout_fraction: Option<f32>,
+}
+
+impl HoldoutArgs {
+    pub fn split(&self) -> anyhow::Result<NgpSplit> {
+        match self.holdout_fraction {
+            Some(f) if f > 0.0 && f < 1.0 => Ok(NgpSplit::HeldOutFraction(f)),
+            Some(f) => anyhow::bail!("--holdout-fraction {f} is not in (0, 1)"),
+            None if self.holdout_every >= 2 => Ok(NgpSplit::EveryNth(self.holdout_every)),
+            None => anyhow::bail!("--holdout-every {} must be at least 2", self.holdout_every),
+        }
+    }
+}
+
+pub fn parse_split(s: &str) -> Result<Split, String> {
+    match s {
+        "train" => Ok(Split::Train),
+        "val" => Ok(Split::Val),
+        "test" => Ok(Split::Test),
+        _ => Err(format!("`{s}`: expected train, val or test")),
+    }
+}
+
+impl SettingsArgs {
+    pub fn settings(&self, config: Option<&serde_json::Value>, m: &MachineDefaults) -> anyhow::Result<TrainSettings> {
+        let mut loss = match self.loss.to_ascii_lowercase().as_str() {
+            "huber" => LossConfig::Huber { delta: DEFAULT_HUBER_DELTA },
+            "l2" => LossConfig::L2,
+            other => anyhow::bail!("--loss `{other}`: expected huber or l2"),
+        };
+        let mut adam = AdamConfig { learning_rate: self.lr, ..AdamConfig::default() };
+        if let Some(c) = config {
+            if let Some(l) = c.get("loss") {
+                loss = LossConfig::from_value(l).context("--config `loss`")?;
+            }
+            if let Some(o) = c.get("optimizer") {
+                adam = AdamConfig::from_value(o).context("--config `optimizer`")?;
+            }
+        }
+        let s = TrainSettings {
+            batch_samples: self.batch_samples.unwrap_or(m.batch_samples),
+            max_rays: self.max_rays.unwrap_or(m.max_rays),
+            occupancy: (!self.no_occupancy)
+                .then_some(OccupancySettings {
+                    res: self.occupancy_res.unwrap_or(m.occupancy_res),
+                    first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
+                    ..Default::default()
+                }),
+            early_stop: !self.no_early_stop,
+            background: self.background,
+            loss,
+            adam,
+            seed: self.seed,
+            ndc: self.ndc,
+            steps_per_diagonal: self.steps_per_diagonal.unwrap_or(m.steps_per_diagonal),
+            ..TrainSettings::default()
+        };
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+/// The network: `--config`, else instant-ngp's for the scene with the
+/// machine's table size; `--log2-hashmap-size` wins over both.
+pub fn network(
+    config: Option<&serde_json::Value>,
+    aabb_scale: f64,
+    log2_t: Option<u32>,
+    m: &MachineDefaults,
+) -> anyhow::Result<NetworkConfig> {
+    let mut n = match config {
+        Some(c) => NetworkConfig::from_json(&c.to_string()).context("--config")?,
+        None => {
+            let mut n = NetworkConfig::instant_ngp(aabb_scale);
+            n.encoding.log2_hashmap_size = m.log2_hashmap_size;
+            n
+        }
+    };
+    if let Some(t) = log2_t {
+        n.encoding.log2_hashmap_size = t;
+    }
+    n.encoding.validate().context("--log2-hashmap-size")?;
+    Ok(n)
+}
+
+pub fn read_config(path: Option<&PathBuf>) -> anyhow::Result<Option<serde_json::Value>> {
+    let Some(p) = path else { return Ok(None) };
+    let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    let v = serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", p.display()))?;
+    Ok(Some(v))
+}
