@@ -9,7 +9,7 @@ use yamata_nerf::dataset::{Background, NgpSplit, Split};
 use yamata_nerf::march::OccupancySettings;
 use yamata_nerf::model::adam::AdamConfig;
 use yamata_nerf::model::loss::{LossConfig, DEFAULT_HUBER_DELTA};
-use yamata_nerf::model::network::NetworkConfig;
+use yamata_nerf::model::network::{ModelConfig, NetworkConfig};
 use yamata_nerf::run::{Budget, TrainJob};
 use yamata_nerf::train::{MachineDefaults, TrainSettings};
 
@@ -90,7 +90,7 @@ impl SettingsArgs {
         data: &std::path::Path,
         out: &std::path::Path,
         budget: Budget,
-        config: Option<&serde_json::Value>,
+        config: Option<&ModelConfig>,
         network: NetworkConfig,
         info: &yamata::DeviceInfo,
     ) -> anyhow::Result<TrainJob> {
@@ -147,7 +147,7 @@ pub fn parse_split(s: &str) -> Result<Split, String> {
 }
 
 impl SettingsArgs {
-    pub fn settings(&self, config: Option<&serde_json::Value>, m: &MachineDefaults) -> anyhow::Result<TrainSettings> {
+    pub fn settings(&self, config: Option<&ModelConfig>, m: &MachineDefaults) -> anyhow::Result<TrainSettings> {
         let mut loss = match self.loss.to_ascii_lowercase().as_str() {
             "huber" => LossConfig::Huber { delta: DEFAULT_HUBER_DELTA },
             "l2" => LossConfig::L2,
@@ -155,11 +155,11 @@ impl SettingsArgs {
         };
         let mut adam = AdamConfig { learning_rate: self.lr, ..AdamConfig::default() };
         if let Some(c) = config {
-            if let Some(l) = c.get("loss") {
-                loss = LossConfig::from_value(l).context("--config `loss`")?;
+            if let Some(l) = c.loss {
+                loss = l;
             }
-            if let Some(o) = c.get("optimizer") {
-                adam = AdamConfig::from_value(o).context("--config `optimizer`")?;
+            if let Some(o) = c.optimizer {
+                adam = o;
             }
         }
         let s = TrainSettings {
@@ -188,13 +188,13 @@ impl SettingsArgs {
 /// The network: `--config`, else instant-ngp's for the scene with the
 /// machine's table size; `--log2-hashmap-size` wins over both.
 pub fn network(
-    config: Option<&serde_json::Value>,
+    config: Option<&ModelConfig>,
     aabb_scale: f64,
     log2_t: Option<u32>,
     m: &MachineDefaults,
 ) -> anyhow::Result<NetworkConfig> {
     let mut n = match config {
-        Some(c) => NetworkConfig::from_json(&c.to_string()).context("--config")?,
+        Some(c) => c.network.clone(),
         None => {
             let mut n = NetworkConfig::instant_ngp(aabb_scale);
             n.encoding.log2_hashmap_size = m.log2_hashmap_size;
@@ -208,9 +208,10 @@ pub fn network(
     Ok(n)
 }
 
-pub fn read_config(path: Option<&PathBuf>) -> anyhow::Result<Option<serde_json::Value>> {
+/// The `--config` file; an error names the file and the field's path.
+pub fn read_config(path: Option<&PathBuf>) -> anyhow::Result<Option<ModelConfig>> {
     let Some(p) = path else { return Ok(None) };
     let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-    let v = serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", p.display()))?;
-    Ok(Some(v))
+    let config = ModelConfig::from_json(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    Ok(Some(config))
 }

@@ -32,7 +32,10 @@
 
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
+use serde::Deserialize;
 use serde_json::Value;
+
+use super::config::{self, config_names, ConfigError};
 use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Specialization, TypedBuffer};
 use yamata_kernelgen::families::ADAM;
 
@@ -43,25 +46,12 @@ pub use yamata_reference::adam::AdamParams;
 
 pub use yamata_reference::adam::bias_corrected_lr;
 
-/// A bad configuration; every variant names the field.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum AdamConfigError {
-    #[error("Adam config is not valid JSON: {0}")]
-    Json(String),
-    #[error("Adam config must be a JSON object, got {0}")]
-    NotAnObject(String),
-    #[error("Adam config: unknown field `{0}` (known: {fields})", fields = FIELDS.join(", "))]
-    UnknownField(String),
-    #[error("Adam config: missing field `{0}`")]
-    Missing(&'static str),
-    #[error("Adam config: field `{field}` is {got}; expected {expected}")]
-    Invalid { field: &'static str, got: String, expected: String },
-}
-
-const FIELDS: [&str; 6] = ["otype", "learning_rate", "beta1", "beta2", "epsilon", "l2_reg"];
-
-/// Adam's hyperparameters (instant-ngp's defaults).
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Adam's hyperparameters (instant-ngp's defaults), read from
+/// `{"otype": "Adam", "learning_rate": 1e-2, "beta1": 0.9, "beta2": 0.99,
+/// "epsilon": 1e-15, "l2_reg": 1e-6}` (`otype` case-insensitive; every
+/// other field optional, checked as [`AdamConfig::validate`] says).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(from = "AdamJson")]
 pub struct AdamConfig {
     pub learning_rate: f32,
     pub beta1: f32,
@@ -77,72 +67,100 @@ impl Default for AdamConfig {
     }
 }
 
-fn describe(v: &Value) -> String {
-    let s = v.to_string();
-    if s.chars().count() > 40 {
-        format!("{}...", s.chars().take(40).collect::<String>())
-    } else {
-        s
+config_names! {
+    /// `otype` of the optimizer.
+    enum AdamType { Adam }
+}
+
+/// The JSON form of [`AdamConfig`]: each field checked where it is read.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AdamJson {
+    #[allow(dead_code)]
+    otype: AdamType,
+    #[serde(default = "defaults::learning_rate", deserialize_with = "checks::learning_rate")]
+    learning_rate: f32,
+    #[serde(default = "defaults::beta1", deserialize_with = "checks::beta1")]
+    beta1: f32,
+    #[serde(default = "defaults::beta2", deserialize_with = "checks::beta2")]
+    beta2: f32,
+    #[serde(default = "defaults::epsilon", deserialize_with = "checks::epsilon")]
+    epsilon: f32,
+    #[serde(default = "defaults::l2_reg", deserialize_with = "checks::l2_reg")]
+    l2_reg: f32,
+}
+
+impl From<AdamJson> for AdamConfig {
+    fn from(j: AdamJson) -> Self {
+        Self { learning_rate: j.learning_rate, beta1: j.beta1, beta2: j.beta2, epsilon: j.epsilon, l2_reg: j.l2_reg }
+    }
+}
+
+mod defaults {
+    use super::AdamConfig;
+    pub fn learning_rate() -> f32 {
+        AdamConfig::default().learning_rate
+    }
+    pub fn beta1() -> f32 {
+        AdamConfig::default().beta1
+    }
+    pub fn beta2() -> f32 {
+        AdamConfig::default().beta2
+    }
+    pub fn epsilon() -> f32 {
+        AdamConfig::default().epsilon
+    }
+    pub fn l2_reg() -> f32 {
+        AdamConfig::default().l2_reg
+    }
+}
+
+/// The ranges of [`AdamConfig::validate`], one per field.
+mod checks {
+
+    pub const NON_NEGATIVE: &str = "a finite number >= 0";
+    pub const BETA: &str = "a number in [0, 1)";
+    pub const POSITIVE: &str = "a finite number > 0";
+
+    pub fn non_negative(v: f32) -> bool {
+        v.is_finite() && v >= 0.0
+    }
+    pub fn beta_ok(v: f32) -> bool {
+        (0.0..1.0).contains(&v)
+    }
+    pub fn positive(v: f32) -> bool {
+        v.is_finite() && v > 0.0
+    }
+
+    crate::model::config::field_readers! {
+        learning_rate: f32_where -> f32, non_negative, NON_NEGATIVE;
+        beta1: f32_where -> f32, beta_ok, BETA;
+        beta2: f32_where -> f32, beta_ok, BETA;
+        epsilon: f32_where -> f32, positive, POSITIVE;
+        l2_reg: f32_where -> f32, non_negative, NON_NEGATIVE;
     }
 }
 
 impl AdamConfig {
-    pub fn from_json(text: &str) -> std::result::Result<Self, AdamConfigError> {
-        let v: Value = serde_json::from_str(text).map_err(|e| AdamConfigError::Json(e.to_string()))?;
-        Self::from_value(&v)
+    pub fn from_json(text: &str) -> std::result::Result<Self, ConfigError> {
+        config::from_json(text)
     }
 
-    pub fn from_value(v: &Value) -> std::result::Result<Self, AdamConfigError> {
-        let map = v.as_object().ok_or_else(|| AdamConfigError::NotAnObject(describe(v)))?;
-        if let Some(unknown) = map.keys().find(|k| !FIELDS.contains(&k.as_str())) {
-            return Err(AdamConfigError::UnknownField(unknown.clone()));
-        }
-        match map.get("otype") {
-            None => return Err(AdamConfigError::Missing("otype")),
-            Some(Value::String(s)) if s.eq_ignore_ascii_case("Adam") => {}
-            Some(other) => {
-                return Err(AdamConfigError::Invalid { field: "otype", got: describe(other), expected: "\"Adam\"".into() })
-            }
-        }
-        let d = Self::default();
-        let number = |field: &'static str, default: f32| -> std::result::Result<f32, AdamConfigError> {
-            match map.get(field) {
-                None => Ok(default),
-                Some(v) => v.as_f64().map(|x| x as f32).ok_or_else(|| AdamConfigError::Invalid {
-                    field,
-                    got: describe(v),
-                    expected: "a number".into(),
-                }),
-            }
-        };
-        let config = Self {
-            learning_rate: number("learning_rate", d.learning_rate)?,
-            beta1: number("beta1", d.beta1)?,
-            beta2: number("beta2", d.beta2)?,
-            epsilon: number("epsilon", d.epsilon)?,
-            l2_reg: number("l2_reg", d.l2_reg)?,
-        };
-        config.validate()?;
-        Ok(config)
+    pub fn from_value(v: &Value) -> std::result::Result<Self, ConfigError> {
+        config::from_value(v)
     }
 
     /// learning_rate and l2_reg finite and >= 0; beta1, beta2 in [0, 1);
     /// epsilon finite and > 0 (it keeps the step finite where the second
     /// moment is 0).
-    pub fn validate(&self) -> std::result::Result<(), AdamConfigError> {
-        let check = |field: &'static str, v: f32, ok: bool, expected: &str| {
-            if ok {
-                Ok(())
-            } else {
-                Err(AdamConfigError::Invalid { field, got: v.to_string(), expected: expected.into() })
-            }
-        };
-        let lr = self.learning_rate;
-        check("learning_rate", lr, lr.is_finite() && lr >= 0.0, "a finite number >= 0")?;
-        check("beta1", self.beta1, (0.0..1.0).contains(&self.beta1), "a number in [0, 1)")?;
-        check("beta2", self.beta2, (0.0..1.0).contains(&self.beta2), "a number in [0, 1)")?;
-        check("epsilon", self.epsilon, self.epsilon.is_finite() && self.epsilon > 0.0, "a finite number > 0")?;
-        check("l2_reg", self.l2_reg, self.l2_reg.is_finite() && self.l2_reg >= 0.0, "a finite number >= 0")?;
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
+        use checks::*;
+        use config::check;
+        check("learning_rate", self.learning_rate, non_negative, NON_NEGATIVE)?;
+        check("beta1", self.beta1, beta_ok, BETA)?;
+        check("beta2", self.beta2, beta_ok, BETA)?;
+        check("epsilon", self.epsilon, positive, POSITIVE)?;
+        check("l2_reg", self.l2_reg, non_negative, NON_NEGATIVE)?;
         Ok(())
     }
 
@@ -191,7 +209,7 @@ impl ParamGroup {
 #[derive(Debug, thiserror::Error)]
 pub enum AdamError {
     #[error(transparent)]
-    Config(#[from] AdamConfigError),
+    Config(#[from] ConfigError),
     #[error("Adam parameter group `{group}`: {reason}")]
     Group { group: String, reason: String },
     #[error(transparent)]
@@ -264,14 +282,8 @@ impl Adam {
 
     /// Set the learning rate for the steps recorded from now on (the
     /// trainer's decay schedule calls this); finite and >= 0.
-    pub fn set_learning_rate(&self, lr: f32) -> std::result::Result<(), AdamConfigError> {
-        if !(lr.is_finite() && lr >= 0.0) {
-            return Err(AdamConfigError::Invalid {
-                field: "learning_rate",
-                got: lr.to_string(),
-                expected: "a finite number >= 0".into(),
-            });
-        }
+    pub fn set_learning_rate(&self, lr: f32) -> std::result::Result<(), ConfigError> {
+        config::check("learning_rate", lr, checks::non_negative, checks::NON_NEGATIVE)?;
         self.learning_rate.store(lr.to_bits(), Ordering::Relaxed);
         Ok(())
     }
@@ -338,6 +350,7 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::config::ConfigErrorKind;
 
     #[test]
     fn config_reads_tcnn_json_and_names_bad_fields() {
@@ -357,12 +370,14 @@ mod tests {
             (r#"{"otype":"Sgd"}"#, "otype"),
         ] {
             match AdamConfig::from_json(json) {
-                Err(AdamConfigError::Invalid { field: f, .. }) => assert_eq!(f, field, "{json}"),
+                Err(e) if e.kind == ConfigErrorKind::Invalid => assert_eq!(e.path, field, "{json}"),
                 other => panic!("{json}: {other:?}"),
             }
         }
-        assert_eq!(AdamConfig::from_json(r#"{"otype":"Adam","lr":1}"#), Err(AdamConfigError::UnknownField("lr".into())));
-        assert_eq!(AdamConfig::from_json(r#"{"beta1":0.9}"#), Err(AdamConfigError::Missing("otype")));
+        let e = AdamConfig::from_json(r#"{"otype":"Adam","lr":1}"#).unwrap_err();
+        assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Unknown, "lr"), "{e}");
+        let e = AdamConfig::from_json(r#"{"beta1":0.9}"#).unwrap_err();
+        assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Missing, "otype"), "{e}");
     }
 
     #[test]

@@ -37,6 +37,8 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+
+use super::config::{self, ConfigError};
 use yamata_compute::kernelgen::families::HASH_GRID;
 use yamata_compute::{Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
 
@@ -57,10 +59,8 @@ pub const MAX_RESOLUTION_PER_AABB_SCALE: f64 = 2048.0;
 /// call, or the device's.
 #[derive(Debug, thiserror::Error)]
 pub enum HashGridError {
-    #[error("hash grid config: `{field}`: {reason}")]
-    Config { field: String, reason: String },
     #[error("hash grid config: {0}")]
-    Json(String),
+    Config(#[from] ConfigError),
     #[error("hash grid: {0}")]
     Call(String),
     #[error(transparent)]
@@ -69,105 +69,84 @@ pub enum HashGridError {
 
 pub type Result<T> = std::result::Result<T, HashGridError>;
 
-fn config_error(field: &str, reason: impl Into<String>) -> HashGridError {
-    HashGridError::Config { field: field.to_string(), reason: reason.into() }
+fn config_error(field: &str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::invalid(field, reason)
 }
 
 /// The hash grid's hyper-parameters (tiny-cuda-nn's `HashGrid` encoding
 /// config). Exactly one of `max_resolution` and `per_level_scale` sets the
 /// growth; neither means `max_resolution = 2048`.
+///
+/// Read through serde: every field optional (instant-ngp's values), unknown
+/// fields refused, then [`HashGridConfig::validate`] (whose error names the
+/// field it blames under the config's path).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(try_from = "serde_json::Value")]
+#[serde(remote = "Self", deny_unknown_fields)]
 pub struct HashGridConfig {
+    #[serde(default = "defaults::otype")]
     pub otype: String,
+    #[serde(default = "defaults::n_levels")]
     pub n_levels: u32,
+    #[serde(default = "defaults::n_features_per_level")]
     pub n_features_per_level: u32,
+    #[serde(default = "defaults::log2_hashmap_size")]
     pub log2_hashmap_size: u32,
+    #[serde(default = "defaults::base_resolution")]
     pub base_resolution: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_resolution: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub per_level_scale: Option<f64>,
+    #[serde(default = "defaults::interpolation")]
     pub interpolation: String,
+}
+
+/// The fields' defaults: instant-ngp's NeRF grid.
+mod defaults {
+    use super::HashGridConfig;
+    fn ngp() -> HashGridConfig {
+        HashGridConfig::instant_ngp(1.0)
+    }
+    pub fn otype() -> String {
+        ngp().otype
+    }
+    pub fn n_levels() -> u32 {
+        ngp().n_levels
+    }
+    pub fn n_features_per_level() -> u32 {
+        ngp().n_features_per_level
+    }
+    pub fn log2_hashmap_size() -> u32 {
+        ngp().log2_hashmap_size
+    }
+    pub fn base_resolution() -> f64 {
+        ngp().base_resolution
+    }
+    pub fn interpolation() -> String {
+        ngp().interpolation
+    }
+}
+
+impl Serialize for HashGridConfig {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        HashGridConfig::serialize(self, s)
+    }
+}
+
+impl<'de> Deserialize<'de> for HashGridConfig {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let mut c = HashGridConfig::deserialize(d)?;
+        if c.max_resolution.is_none() && c.per_level_scale.is_none() {
+            c.max_resolution = Some(MAX_RESOLUTION_PER_AABB_SCALE);
+        }
+        c.validate().map_err(|e| e.to_serde())?;
+        Ok(c)
+    }
 }
 
 impl Default for HashGridConfig {
     fn default() -> Self {
         Self::instant_ngp(1.0)
-    }
-}
-
-const FIELDS: &[&str] = &[
-    "otype",
-    "n_levels",
-    "n_features_per_level",
-    "log2_hashmap_size",
-    "base_resolution",
-    "max_resolution",
-    "per_level_scale",
-    "interpolation",
-];
-
-impl TryFrom<Value> for HashGridConfig {
-    type Error = HashGridError;
-
-    /// Field by field, so every error names its field; then [`Self::validate`].
-    fn try_from(value: Value) -> Result<Self> {
-        let Value::Object(map) = value else {
-            return Err(HashGridError::Json(format!("expected a JSON object, got {value}")));
-        };
-        if let Some(unknown) = map.keys().find(|k| !FIELDS.contains(&k.as_str())) {
-            return Err(config_error(unknown, format!("unknown field; the fields are {}", FIELDS.join(", "))));
-        }
-        let mut c = HashGridConfig { max_resolution: None, per_level_scale: None, ..Self::default() };
-        let string = |field: &'static str| -> Result<Option<String>> {
-            match map.get(field) {
-                None => Ok(None),
-                Some(Value::String(s)) => Ok(Some(s.clone())),
-                Some(other) => Err(config_error(field, format!("expected a string, got {other}"))),
-            }
-        };
-        let uint = |field: &'static str| -> Result<Option<u32>> {
-            match map.get(field) {
-                None => Ok(None),
-                Some(v) => v
-                    .as_u64()
-                    .and_then(|u| u32::try_from(u).ok())
-                    .map(Some)
-                    .ok_or_else(|| config_error(field, format!("expected a non-negative integer, got {v}"))),
-            }
-        };
-        let number = |field: &'static str| -> Result<Option<f64>> {
-            match map.get(field) {
-                None => Ok(None),
-                Some(v) => v.as_f64().map(Some).ok_or_else(|| config_error(field, format!("expected a number, got {v}"))),
-            }
-        };
-        if let Some(v) = string("otype")? {
-            c.otype = v;
-        }
-        if let Some(v) = uint("n_levels")? {
-            c.n_levels = v;
-        }
-        if let Some(v) = uint("n_features_per_level")? {
-            c.n_features_per_level = v;
-        }
-        if let Some(v) = uint("log2_hashmap_size")? {
-            c.log2_hashmap_size = v;
-        }
-        if let Some(v) = number("base_resolution")? {
-            c.base_resolution = v;
-        }
-        c.max_resolution = number("max_resolution")?;
-        c.per_level_scale = number("per_level_scale")?;
-        if c.max_resolution.is_none() && c.per_level_scale.is_none() {
-            c.max_resolution = Some(MAX_RESOLUTION_PER_AABB_SCALE);
-        }
-        if let Some(v) = string("interpolation")? {
-            c.interpolation = v;
-        }
-        c.validate()?;
-        Ok(c)
     }
 }
 
@@ -188,13 +167,17 @@ impl HashGridConfig {
     }
 
     /// Parse and validate a JSON config.
-    pub fn from_json(json: &str) -> Result<Self> {
-        let value: Value = serde_json::from_str(json).map_err(|e| HashGridError::Json(e.to_string()))?;
-        Self::try_from(value)
+    pub fn from_json(json: &str) -> std::result::Result<Self, ConfigError> {
+        config::from_json(json)
+    }
+
+    /// Read and validate a parsed JSON config.
+    pub fn from_value(value: &Value) -> std::result::Result<Self, ConfigError> {
+        config::from_value(value)
     }
 
     /// Check every field (the error names the first bad one).
-    pub fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if self.otype != "HashGrid" {
             return Err(config_error("otype", format!("\"{}\"; this encoding is \"HashGrid\"", self.otype)));
         }
@@ -522,10 +505,11 @@ impl HashGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::config::ConfigErrorKind;
 
     fn field_of(json: &str) -> String {
         match HashGridConfig::from_json(json) {
-            Err(HashGridError::Config { field, .. }) => field,
+            Err(e) if e.kind != ConfigErrorKind::Syntax && !e.path.is_empty() => e.path,
             Err(e) => format!("other: {e}"),
             Ok(c) => format!("ok: {c:?}"),
         }
@@ -579,8 +563,8 @@ mod tests {
         assert_eq!(field_of(r#"{"interpolation":"Smoothstep"}"#), "interpolation");
         assert_eq!(field_of(r#"{"per_level_scale":1e30}"#), "per_level_scale");
         assert_eq!(field_of(r#"{"n_levls":16}"#), "n_levls");
-        assert!(matches!(HashGridConfig::from_json("[1]"), Err(HashGridError::Json(_))));
-        assert!(matches!(HashGridConfig::from_json("{"), Err(HashGridError::Json(_))));
+        assert!(matches!(HashGridConfig::from_json("[1]"), Err(ConfigError { kind: ConfigErrorKind::Invalid, .. })));
+        assert!(matches!(HashGridConfig::from_json("{"), Err(ConfigError { kind: ConfigErrorKind::Syntax, .. })));
         // Through serde (a composed config): the message still names the field.
         let e = serde_json::from_str::<HashGridConfig>(r#"{"n_levels":99}"#).unwrap_err().to_string();
         assert!(e.contains("n_levels"), "{e}");
@@ -589,6 +573,6 @@ mod tests {
     #[test]
     fn huge_tables_are_refused() {
         let c = HashGridConfig { log2_hashmap_size: 30, n_features_per_level: 8, ..HashGridConfig::default() };
-        assert!(matches!(c.validate(), Err(HashGridError::Config { field, .. }) if field == "log2_hashmap_size"));
+        assert!(matches!(c.validate(), Err(e) if e.path == "log2_hashmap_size"));
     }
 }

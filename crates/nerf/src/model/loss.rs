@@ -25,7 +25,10 @@
 //! Config (tiny-cuda-nn style): `{"otype": "Huber", "delta": 0.1}` or
 //! `{"otype": "L2"}`.
 
+use serde::Deserialize;
 use serde_json::Value;
+
+use super::config::{self, config_names, f32_where, ConfigError, ConfigErrorKind};
 use yamata_compute::{groups_for, Buffer, Device, Error, Kernel, Recording, Result, Specialization, TypedBuffer};
 use yamata_kernelgen::families::LOSS;
 
@@ -43,87 +46,71 @@ pub const DEFAULT_HUBER_DELTA: f32 = 0.1;
 /// device, few enough that one float atomic per group stays negligible.
 pub const MAX_LOSS_GROUPS: u32 = 1024;
 
-/// Which loss.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Which loss: `{"otype": "L2"}` or `{"otype": "Huber", "delta": 0.1}`
+/// (`otype` case-insensitive; `delta` finite and > 0, default 0.1, and
+/// only for Huber).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(try_from = "LossJson")]
 pub enum LossConfig {
     L2,
     Huber { delta: f32 },
 }
 
-/// A bad configuration; every variant names the field.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum LossConfigError {
-    #[error("loss config is not valid JSON: {0}")]
-    Json(String),
-    #[error("loss config must be a JSON object, got {0}")]
-    NotAnObject(String),
-    #[error("loss config: unknown field `{0}` (known: otype, and delta for Huber)")]
-    UnknownField(String),
-    #[error("loss config: missing field `{0}`")]
-    Missing(&'static str),
-    #[error("loss config: field `{field}` is {got}; expected {expected}")]
-    Invalid { field: &'static str, got: String, expected: String },
+config_names! {
+    /// `otype` of the loss.
+    enum LossType { L2, Huber }
 }
 
-fn describe(v: &Value) -> String {
-    let s = v.to_string();
-    if s.chars().count() > 40 {
-        format!("{}...", s.chars().take(40).collect::<String>())
-    } else {
-        s
+/// The JSON form of [`LossConfig`].
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LossJson {
+    otype: LossType,
+    #[serde(default, deserialize_with = "huber_delta")]
+    delta: Option<f32>,
+}
+
+const DELTA_EXPECTED: &str = "a finite number > 0";
+
+fn delta_ok(delta: f32) -> bool {
+    delta > 0.0 && delta.is_finite()
+}
+
+fn huber_delta<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Option<f32>, D::Error> {
+    f32_where(d, "delta", delta_ok, DELTA_EXPECTED).map(Some)
+}
+
+impl TryFrom<LossJson> for LossConfig {
+    type Error = String;
+    fn try_from(j: LossJson) -> std::result::Result<Self, String> {
+        match (j.otype, j.delta) {
+            (LossType::L2, None) => Ok(LossConfig::L2),
+            (LossType::L2, Some(_)) => Err(ConfigError {
+                path: "delta".into(),
+                kind: ConfigErrorKind::Unknown,
+                message: "unknown field for L2 (only Huber has a delta)".into(),
+            }
+            .to_serde::<serde_json::Error>()
+            .to_string()),
+            (LossType::Huber, delta) => Ok(LossConfig::Huber { delta: delta.unwrap_or(DEFAULT_HUBER_DELTA) }),
+        }
     }
 }
 
 impl LossConfig {
-    /// `{"otype": "L2"}` or `{"otype": "Huber", "delta": 0.1}` (`otype`
-    /// case-insensitive; `delta` finite and > 0, default 0.1).
-    pub fn from_json(text: &str) -> std::result::Result<Self, LossConfigError> {
-        let v: Value = serde_json::from_str(text).map_err(|e| LossConfigError::Json(e.to_string()))?;
-        Self::from_value(&v)
+    pub fn from_json(text: &str) -> std::result::Result<Self, ConfigError> {
+        config::from_json(text)
     }
 
-    pub fn from_value(v: &Value) -> std::result::Result<Self, LossConfigError> {
-        let map = v.as_object().ok_or_else(|| LossConfigError::NotAnObject(describe(v)))?;
-        let otype = match map.get("otype") {
-            None => return Err(LossConfigError::Missing("otype")),
-            Some(Value::String(s)) if s.eq_ignore_ascii_case("L2") => "L2",
-            Some(Value::String(s)) if s.eq_ignore_ascii_case("Huber") => "Huber",
-            Some(other) => {
-                return Err(LossConfigError::Invalid {
-                    field: "otype",
-                    got: describe(other),
-                    expected: "\"L2\" or \"Huber\"".into(),
-                })
-            }
-        };
-        let known: &[&str] = if otype == "Huber" { &["otype", "delta"] } else { &["otype"] };
-        if let Some(unknown) = map.keys().find(|k| !known.contains(&k.as_str())) {
-            return Err(LossConfigError::UnknownField(unknown.clone()));
-        }
-        let config = if otype == "L2" {
-            LossConfig::L2
-        } else {
-            let delta = match map.get("delta") {
-                None => DEFAULT_HUBER_DELTA,
-                Some(d) => d.as_f64().map(|d| d as f32).ok_or_else(|| LossConfigError::Invalid {
-                    field: "delta",
-                    got: describe(d),
-                    expected: "a number > 0".into(),
-                })?,
-            };
-            LossConfig::Huber { delta }
-        };
-        config.validate()?;
-        Ok(config)
+    pub fn from_value(v: &Value) -> std::result::Result<Self, ConfigError> {
+        config::from_value(v)
     }
 
-    pub fn validate(&self) -> std::result::Result<(), LossConfigError> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         match *self {
-            LossConfig::Huber { delta } if !(delta > 0.0 && delta.is_finite()) => Err(LossConfigError::Invalid {
-                field: "delta",
-                got: delta.to_string(),
-                expected: "a finite number > 0".into(),
-            }),
+            LossConfig::Huber { delta } if !delta_ok(delta) => {
+                Err(ConfigError::invalid("delta", format!("{delta}; expected {DELTA_EXPECTED}")))
+            }
             _ => Ok(()),
         }
     }
@@ -263,14 +250,14 @@ mod tests {
         assert_eq!(LossConfig::from_json(r#"{"otype":"L2"}"#), Ok(LossConfig::L2));
         for bad in [r#"{"otype":"Huber","delta":0}"#, r#"{"otype":"Huber","delta":-1}"#, r#"{"otype":"Huber","delta":"x"}"#] {
             let e = LossConfig::from_json(bad).unwrap_err();
-            assert!(matches!(e, LossConfigError::Invalid { field: "delta", .. }), "{bad}: {e}");
+            assert!(e.kind == ConfigErrorKind::Invalid && e.path == "delta", "{bad}: {e}");
         }
-        assert!(matches!(
-            LossConfig::from_json(r#"{"otype":"L1"}"#),
-            Err(LossConfigError::Invalid { field: "otype", .. })
-        ));
-        assert_eq!(LossConfig::from_json(r#"{"otype":"L2","delta":0.1}"#), Err(LossConfigError::UnknownField("delta".into())));
-        assert_eq!(LossConfig::from_json(r#"{"delta":0.1}"#), Err(LossConfigError::Missing("otype")));
+        let e = LossConfig::from_json(r#"{"otype":"L1"}"#).unwrap_err();
+        assert!(e.kind == ConfigErrorKind::Invalid && e.path == "otype", "{e}");
+        let e = LossConfig::from_json(r#"{"otype":"L2","delta":0.1}"#).unwrap_err();
+        assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Unknown, "delta"), "{e}");
+        let e = LossConfig::from_json(r#"{"delta":0.1}"#).unwrap_err();
+        assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Missing, "otype"), "{e}");
         for c in [LossConfig::L2, LossConfig::Huber { delta: 0.25 }] {
             assert_eq!(LossConfig::from_value(&c.to_value()), Ok(c));
         }

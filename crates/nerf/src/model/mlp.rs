@@ -35,6 +35,8 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+
+use super::config::{self, config_names, ConfigError};
 use yamata_compute::{groups_for, Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
 use yamata_kernelgen::families::MLP;
 
@@ -57,37 +59,29 @@ pub const NAIVE_WORKGROUP_SIZE: u32 = 64;
 pub const EXP_GRAD_CLAMP: f32 = 15.0;
 
 
-/// `otype`: which kernels run the network.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum MlpKind {
-    /// The tiled kernels (tiny-cuda-nn's name).
-    FullyFusedMLP,
-    /// The one-sample-per-invocation baseline (same results, for benches).
-    NaiveMLP,
-}
-
-impl MlpKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            MlpKind::FullyFusedMLP => "FullyFusedMLP",
-            MlpKind::NaiveMLP => "NaiveMLP",
-        }
+config_names! {
+    /// `otype`: which kernels run the network.
+    pub enum MlpKind {
+        /// The tiled kernels (tiny-cuda-nn's name).
+        FullyFusedMLP,
+        /// The one-sample-per-invocation baseline (same results, for benches).
+        NaiveMLP,
     }
 }
 
-/// Hidden-layer activation. Only ReLU is implemented.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum Activation {
-    ReLU,
+config_names! {
+    /// Hidden-layer activation. Only ReLU is implemented.
+    pub enum Activation { ReLU }
 }
 
-/// Output activation (tiny-cuda-nn's names).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum OutputActivation {
-    None,
-    Sigmoid,
-    /// `trunc_exp` (see the module docs).
-    Exponential,
+config_names! {
+    /// Output activation (tiny-cuda-nn's names).
+    pub enum OutputActivation {
+        None,
+        Sigmoid,
+        /// `trunc_exp` (see the module docs).
+        Exponential,
+    }
 }
 
 impl OutputActivation {
@@ -102,32 +96,7 @@ impl OutputActivation {
             OutputActivation::Exponential => 2,
         }
     }
-    pub fn name(self) -> &'static str {
-        match self {
-            OutputActivation::None => "None",
-            OutputActivation::Sigmoid => "Sigmoid",
-            OutputActivation::Exponential => "Exponential",
-        }
-    }
 }
-
-/// A bad MLP configuration; every variant names the field.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum MlpConfigError {
-    #[error("MLP config is not valid JSON: {0}")]
-    Json(String),
-    #[error("MLP config must be a JSON object, got {0}")]
-    NotAnObject(String),
-    #[error("MLP config: unknown field `{0}` (known: {fields})", fields = FIELDS.join(", "))]
-    UnknownField(String),
-    #[error("MLP config: missing field `{0}`")]
-    Missing(&'static str),
-    #[error("MLP config: field `{field}` is {got}; expected {expected}")]
-    Invalid { field: &'static str, got: String, expected: String },
-}
-
-const FIELDS: [&str; 7] =
-    ["otype", "n_input_dims", "n_output_dims", "n_neurons", "n_hidden_layers", "activation", "output_activation"];
 
 /// The network's JSON configuration, tiny-cuda-nn style, plus the input and
 /// output widths (which tiny-cuda-nn passes separately):
@@ -144,53 +113,53 @@ const FIELDS: [&str; 7] =
 /// default), `Sigmoid` or `Exponential`. Names are matched
 /// case-insensitively, as tiny-cuda-nn does. Unknown fields are errors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(try_from = "Value", into = "Value")]
+#[serde(deny_unknown_fields, into = "Value")]
 pub struct MlpConfig {
     pub otype: MlpKind,
+    #[serde(deserialize_with = "checks::n_input_dims")]
     pub n_input_dims: u32,
+    #[serde(deserialize_with = "checks::n_output_dims")]
     pub n_output_dims: u32,
+    #[serde(deserialize_with = "checks::n_neurons")]
     pub n_neurons: u32,
+    #[serde(deserialize_with = "checks::n_hidden_layers")]
     pub n_hidden_layers: u32,
+    #[serde(default = "checks::relu")]
     pub activation: Activation,
+    #[serde(default = "checks::no_activation")]
     pub output_activation: OutputActivation,
 }
 
-fn describe(v: &Value) -> String {
-    let s = v.to_string();
-    if s.len() > 40 { format!("{}...", &s[..40]) } else { s }
-}
+/// The ranges of [`MlpConfig::validate`], one per field.
+mod checks {
+    use super::{Activation, OutputActivation, MAX_HIDDEN_LAYERS, MAX_IO_DIMS, WIDTHS};
 
-fn name_field<T: Copy>(
-    map: &serde_json::Map<String, Value>,
-    field: &'static str,
-    choices: &[(&str, T)],
-    default: Option<T>,
-) -> Result<T, MlpConfigError> {
-    let expected = || choices.iter().map(|(n, _)| format!("\"{n}\"")).collect::<Vec<_>>().join(", ");
-    match map.get(field) {
-        None => default.ok_or(MlpConfigError::Missing(field)),
-        Some(Value::String(s)) => choices
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(s))
-            .map(|&(_, v)| v)
-            .ok_or_else(|| MlpConfigError::Invalid { field, got: format!("\"{s}\""), expected: expected() }),
-        Some(other) => Err(MlpConfigError::Invalid { field, got: describe(other), expected: expected() }),
-    }
-}
+    pub const IO_DIMS: &str = "an integer in 1..=128";
+    pub const NEURONS: &str = "16, 32, 64 or 128";
+    pub const HIDDEN_LAYERS: &str = "an integer in 1..=64";
 
-fn int_field(
-    map: &serde_json::Map<String, Value>,
-    field: &'static str,
-    check: impl Fn(u64) -> bool,
-    expected: &str,
-) -> Result<u32, MlpConfigError> {
-    let v = map.get(field).ok_or(MlpConfigError::Missing(field))?;
-    let bad = || MlpConfigError::Invalid { field, got: describe(v), expected: expected.to_string() };
-    let n = v.as_u64().ok_or_else(bad)?;
-    if !check(n) {
-        return Err(bad());
+    pub fn io_dims_ok(n: u32) -> bool {
+        (1..=MAX_IO_DIMS).contains(&n)
     }
-    u32::try_from(n).map_err(|_| bad())
+    pub fn neurons_ok(n: u32) -> bool {
+        WIDTHS.contains(&n)
+    }
+    pub fn hidden_layers_ok(n: u32) -> bool {
+        (1..=MAX_HIDDEN_LAYERS).contains(&n)
+    }
+
+    crate::model::config::field_readers! {
+        n_input_dims: u32_where -> u32, io_dims_ok, IO_DIMS;
+        n_output_dims: u32_where -> u32, io_dims_ok, IO_DIMS;
+        n_neurons: u32_where -> u32, neurons_ok, NEURONS;
+        n_hidden_layers: u32_where -> u32, hidden_layers_ok, HIDDEN_LAYERS;
+    }
+    pub fn relu() -> Activation {
+        Activation::ReLU
+    }
+    pub fn no_activation() -> OutputActivation {
+        OutputActivation::None
+    }
 }
 
 impl MlpConfig {
@@ -213,66 +182,22 @@ impl MlpConfig {
         }
     }
 
-    pub fn from_json(text: &str) -> Result<Self, MlpConfigError> {
-        let v: Value = serde_json::from_str(text).map_err(|e| MlpConfigError::Json(e.to_string()))?;
-        Self::from_value(&v)
+    pub fn from_json(text: &str) -> Result<Self, ConfigError> {
+        config::from_json(text)
     }
 
-    pub fn from_value(v: &Value) -> Result<Self, MlpConfigError> {
-        let map = v.as_object().ok_or_else(|| MlpConfigError::NotAnObject(describe(v)))?;
-        if let Some(unknown) = map.keys().find(|k| !FIELDS.contains(&k.as_str())) {
-            return Err(MlpConfigError::UnknownField(unknown.clone()));
-        }
-        let config = Self {
-            otype: name_field(
-                map,
-                "otype",
-                &[("FullyFusedMLP", MlpKind::FullyFusedMLP), ("NaiveMLP", MlpKind::NaiveMLP)],
-                None,
-            )?,
-            n_input_dims: int_field(map, "n_input_dims", |n| (1..=u64::from(MAX_IO_DIMS)).contains(&n), "an integer in 1..=128")?,
-            n_output_dims: int_field(map, "n_output_dims", |n| (1..=u64::from(MAX_IO_DIMS)).contains(&n), "an integer in 1..=128")?,
-            n_neurons: int_field(map, "n_neurons", |n| WIDTHS.iter().any(|&w| u64::from(w) == n), "16, 32, 64 or 128")?,
-            n_hidden_layers: int_field(
-                map,
-                "n_hidden_layers",
-                |n| (1..=u64::from(MAX_HIDDEN_LAYERS)).contains(&n),
-                "an integer in 1..=64",
-            )?,
-            activation: name_field(map, "activation", &[("ReLU", Activation::ReLU)], Some(Activation::ReLU))?,
-            output_activation: name_field(
-                map,
-                "output_activation",
-                &[
-                    ("None", OutputActivation::None),
-                    ("Sigmoid", OutputActivation::Sigmoid),
-                    ("Exponential", OutputActivation::Exponential),
-                ],
-                Some(OutputActivation::None),
-            )?,
-        };
-        config.validate()?;
-        Ok(config)
+    pub fn from_value(v: &Value) -> Result<Self, ConfigError> {
+        config::from_value(v)
     }
 
     /// Check the values (for configs built in code).
-    pub fn validate(&self) -> Result<(), MlpConfigError> {
-        let invalid = |field: &'static str, got: u32, expected: &str| {
-            Err(MlpConfigError::Invalid { field, got: got.to_string(), expected: expected.to_string() })
-        };
-        if !WIDTHS.contains(&self.n_neurons) {
-            return invalid("n_neurons", self.n_neurons, "16, 32, 64 or 128");
-        }
-        if !(1..=MAX_HIDDEN_LAYERS).contains(&self.n_hidden_layers) {
-            return invalid("n_hidden_layers", self.n_hidden_layers, "an integer in 1..=64");
-        }
-        if !(1..=MAX_IO_DIMS).contains(&self.n_input_dims) {
-            return invalid("n_input_dims", self.n_input_dims, "an integer in 1..=128");
-        }
-        if !(1..=MAX_IO_DIMS).contains(&self.n_output_dims) {
-            return invalid("n_output_dims", self.n_output_dims, "an integer in 1..=128");
-        }
-        Ok(())
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        use checks::*;
+        use config::check;
+        check("n_neurons", self.n_neurons, neurons_ok, NEURONS)?;
+        check("n_hidden_layers", self.n_hidden_layers, hidden_layers_ok, HIDDEN_LAYERS)?;
+        check("n_input_dims", self.n_input_dims, io_dims_ok, IO_DIMS)?;
+        check("n_output_dims", self.n_output_dims, io_dims_ok, IO_DIMS)
     }
 
     /// The JSON form (what [`MlpConfig::from_value`] reads back).
@@ -333,13 +258,6 @@ impl MlpConfig {
     }
 }
 
-impl TryFrom<Value> for MlpConfig {
-    type Error = MlpConfigError;
-    fn try_from(v: Value) -> Result<Self, MlpConfigError> {
-        Self::from_value(&v)
-    }
-}
-
 impl From<MlpConfig> for Value {
     fn from(c: MlpConfig) -> Value {
         c.to_value()
@@ -383,7 +301,7 @@ pub const DEFAULT_REDUCTION: WeightGradReduction = WeightGradReduction::Atomic;
 #[derive(Debug, thiserror::Error)]
 pub enum MlpError {
     #[error(transparent)]
-    Config(#[from] MlpConfigError),
+    Config(#[from] ConfigError),
     #[error(transparent)]
     Device(#[from] yamata_compute::Error),
     #[error("MLP batch of {n} rows exceeds the max_batch of {max} the network was created with")]
@@ -643,6 +561,7 @@ impl Mlp {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::config::ConfigErrorKind;
 
     #[test]
     fn config_round_trips_and_names_bad_fields() {
@@ -660,9 +579,7 @@ mod tests {
         assert_eq!(c.activation, Activation::ReLU);
 
         let field_of = |text: &str| match MlpConfig::from_json(text) {
-            Err(MlpConfigError::Invalid { field, .. }) => field.to_string(),
-            Err(MlpConfigError::Missing(field)) => field.to_string(),
-            Err(MlpConfigError::UnknownField(f)) => f,
+            Err(e) if e.kind != ConfigErrorKind::Syntax => e.path,
             other => panic!("{other:?}"),
         };
         let base = |k: &str, v: &str| {

@@ -23,9 +23,14 @@ use yamata_compute::kernelgen::families::NETWORK;
 use yamata_compute::{Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
 
 use super::adam::ParamGroup;
+use serde::Deserialize;
+
+use super::adam::AdamConfig;
+use super::config::{self, ConfigError};
 use super::hash_grid::{HashGrid, HashGridConfig, HashGridError};
-use super::mlp::{Mlp, MlpConfig, MlpConfigError, MlpError, OutputActivation};
-use super::spherical_harmonics::{ShConfig, ShConfigError, SphericalHarmonics};
+use super::loss::LossConfig;
+use super::mlp::{Mlp, MlpConfig, MlpError, OutputActivation};
+use super::spherical_harmonics::{ShConfig, SphericalHarmonics};
 
 /// Width of the density MLP's output (sigma's logit + 15 geometry features).
 pub const DENSITY_OUTPUT_WIDTH: u32 = 16;
@@ -33,17 +38,9 @@ pub const DENSITY_OUTPUT_WIDTH: u32 = 16;
 #[derive(Debug, thiserror::Error)]
 pub enum NetworkError {
     #[error("network config: {0}")]
-    Json(String),
-    #[error("network config: missing `{0}`")]
-    Missing(&'static str),
-    #[error("network config `encoding`: {0}")]
-    Encoding(#[from] HashGridError),
-    #[error("network config `dir_encoding`: {0}")]
-    DirEncoding(#[from] ShConfigError),
-    #[error("network config: {0}")]
-    MlpConfig(#[from] MlpConfigError),
-    #[error("network config `{field}`: {reason}")]
-    Shape { field: &'static str, reason: String },
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    HashGrid(#[from] HashGridError),
     #[error(transparent)]
     Mlp(#[from] MlpError),
     #[error(transparent)]
@@ -82,26 +79,32 @@ impl NetworkConfig {
         }
     }
 
-    /// Parse instant-ngp's layout (see the module docs).
-    pub fn from_json(text: &str) -> Result<Self> {
-        let v: Value = serde_json::from_str(text).map_err(|e| NetworkError::Json(e.to_string()))?;
-        let part = |key: &'static str| v.get(key).cloned().ok_or(NetworkError::Missing(key));
-        let encoding = HashGridConfig::try_from(part("encoding")?)?;
-        let dir_encoding = ShConfig::from_value(&part("dir_encoding")?)?;
-        // The MLPs' widths follow from the composition.
-        let with_dims = |mut m: Value, key: &'static str, input: u32, output: u32| -> Result<MlpConfig> {
-            let map = m.as_object_mut().ok_or(NetworkError::Shape { field: key, reason: "not an object".into() })?;
-            map.entry("n_input_dims").or_insert(json!(input));
-            map.entry("n_output_dims").or_insert(json!(output));
-            MlpConfig::from_value(&m).map_err(NetworkError::from)
+    /// Parse instant-ngp's layout (see the module docs; a `loss` and an
+    /// `optimizer` may sit beside the components, as in a `--config` file,
+    /// and are ignored here: [`ModelConfig`] reads them).
+    pub fn from_json(text: &str) -> std::result::Result<Self, ConfigError> {
+        config::from_json::<ModelConfig>(text).map(|m| m.network)
+    }
+
+    /// [`NetworkConfig::from_json`] of a parsed value.
+    pub fn from_value(value: &Value) -> std::result::Result<Self, ConfigError> {
+        config::from_value::<ModelConfig>(value).map(|m| m.network)
+    }
+
+    /// The components from their JSON forms: the MLPs' widths follow from
+    /// the composition where the JSON leaves them out.
+    fn compose(json: ModelJson) -> std::result::Result<Self, ConfigError> {
+        let with_dims = |mut m: Value, key: &str, input: u32, output: u32| -> std::result::Result<MlpConfig, ConfigError> {
+            if let Some(map) = m.as_object_mut() {
+                map.entry("n_input_dims").or_insert(json!(input));
+                map.entry("n_output_dims").or_insert(json!(output));
+            }
+            MlpConfig::from_value(&m).map_err(|e| e.within(key))
         };
-        let density = with_dims(part("network")?, "network", encoding.output_width(), DENSITY_OUTPUT_WIDTH)?;
-        let color = with_dims(
-            part("rgb_network")?,
-            "rgb_network",
-            dir_encoding.output_width() + DENSITY_OUTPUT_WIDTH,
-            3,
-        )?;
+        let encoding = json.encoding;
+        let dir_encoding = json.dir_encoding;
+        let density = with_dims(json.network, "network", encoding.output_width(), DENSITY_OUTPUT_WIDTH)?;
+        let color = with_dims(json.rgb_network, "rgb_network", dir_encoding.output_width() + DENSITY_OUTPUT_WIDTH, 3)?;
         let c = Self { encoding, dir_encoding, density, color };
         c.validate()?;
         Ok(c)
@@ -118,8 +121,8 @@ impl NetworkConfig {
     }
 
     /// The components must fit together.
-    pub fn validate(&self) -> Result<()> {
-        let shape = |field: &'static str, reason: String| Err(NetworkError::Shape { field, reason });
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
+        let shape = |field: &str, reason: String| Err(ConfigError::invalid(field, reason));
         if self.density.n_input_dims != self.encoding.output_width() {
             return shape(
                 "network.n_input_dims",
@@ -137,6 +140,49 @@ impl NetworkConfig {
             return shape("rgb_network.n_output_dims", format!("{}; a color has 3", self.color.n_output_dims));
         }
         Ok(())
+    }
+}
+
+/// A `--config` file: instant-ngp's layout, the network's four components
+/// plus, optionally, the `loss` and the `optimizer` (tiny-cuda-nn's
+/// `{"otype": "Huber"}`, `{"otype": "Adam", ...}`). Any other key is an
+/// error naming it.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(try_from = "ModelJson")]
+pub struct ModelConfig {
+    pub network: NetworkConfig,
+    pub loss: Option<LossConfig>,
+    pub optimizer: Option<AdamConfig>,
+}
+
+impl ModelConfig {
+    pub fn from_json(text: &str) -> std::result::Result<Self, ConfigError> {
+        config::from_json(text)
+    }
+}
+
+/// The JSON form of [`ModelConfig`]. Its fields are read in this order, so
+/// a file missing several names the first of these.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelJson {
+    encoding: HashGridConfig,
+    dir_encoding: ShConfig,
+    /// The MLPs stay JSON until their widths are known.
+    network: Value,
+    rgb_network: Value,
+    #[serde(default)]
+    loss: Option<LossConfig>,
+    #[serde(default)]
+    optimizer: Option<AdamConfig>,
+}
+
+impl TryFrom<ModelJson> for ModelConfig {
+    type Error = String;
+    fn try_from(mut json: ModelJson) -> std::result::Result<Self, String> {
+        let (loss, optimizer) = (json.loss.take(), json.optimizer.take());
+        let network = NetworkConfig::compose(json).map_err(|e| e.to_serde::<serde_json::Error>().to_string())?;
+        Ok(Self { network, loss, optimizer })
     }
 }
 

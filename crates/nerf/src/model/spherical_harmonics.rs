@@ -13,7 +13,10 @@
 //!
 //! Config (tiny-cuda-nn style): `{"otype": "SphericalHarmonics", "degree": 4}`.
 
+use serde::Deserialize;
 use serde_json::Value;
+
+use super::config::{self, config_names, u32_where, ConfigError};
 use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, Specialization};
 use yamata_kernelgen::families::SPHERICAL_HARMONICS;
 
@@ -25,27 +28,44 @@ pub use yamata_reference::spherical_harmonics::ShParams;
 /// Degrees (bands) the kernel evaluates.
 pub const DEGREES: std::ops::RangeInclusive<u32> = 1..=4;
 
-/// A bad configuration; every variant names the field.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum ShConfigError {
-    #[error("SphericalHarmonics config is not valid JSON: {0}")]
-    Json(String),
-    #[error("SphericalHarmonics config must be a JSON object, got {0}")]
-    NotAnObject(String),
-    #[error("SphericalHarmonics config: unknown field `{0}` (known: otype, degree)")]
-    UnknownField(String),
-    #[error("SphericalHarmonics config: missing field `{0}`")]
-    Missing(&'static str),
-    #[error("SphericalHarmonics config: field `{field}` is {got}; expected {expected}")]
-    Invalid { field: &'static str, got: String, expected: String },
+config_names! {
+    /// `otype` of the encoding.
+    enum ShType { SphericalHarmonics }
 }
 
 /// `{"otype": "SphericalHarmonics", "degree": 4}` (`otype` matched
 /// case-insensitively, as tiny-cuda-nn does; `degree` 1..=4, default 4).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(from = "ShJson")]
 pub struct ShConfig {
     pub degree: u32,
 }
+
+/// The JSON form of [`ShConfig`].
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ShJson {
+    #[allow(dead_code)]
+    otype: ShType,
+    #[serde(default = "default_degree", deserialize_with = "degree")]
+    degree: u32,
+}
+
+impl From<ShJson> for ShConfig {
+    fn from(j: ShJson) -> Self {
+        Self { degree: j.degree }
+    }
+}
+
+fn default_degree() -> u32 {
+    ShConfig::default().degree
+}
+
+fn degree<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<u32, D::Error> {
+    u32_where(d, "degree", |n| DEGREES.contains(&n), DEGREES_EXPECTED)
+}
+
+const DEGREES_EXPECTED: &str = "an integer in 1..=4";
 
 impl Default for ShConfig {
     fn default() -> Self {
@@ -53,57 +73,20 @@ impl Default for ShConfig {
     }
 }
 
-fn describe(v: &Value) -> String {
-    let s = v.to_string();
-    if s.chars().count() > 40 {
-        format!("{}...", s.chars().take(40).collect::<String>())
-    } else {
-        s
-    }
-}
-
 impl ShConfig {
-    pub fn from_json(text: &str) -> std::result::Result<Self, ShConfigError> {
-        let v: Value = serde_json::from_str(text).map_err(|e| ShConfigError::Json(e.to_string()))?;
-        Self::from_value(&v)
+    pub fn from_json(text: &str) -> std::result::Result<Self, ConfigError> {
+        config::from_json(text)
     }
 
-    pub fn from_value(v: &Value) -> std::result::Result<Self, ShConfigError> {
-        let map = v.as_object().ok_or_else(|| ShConfigError::NotAnObject(describe(v)))?;
-        if let Some(unknown) = map.keys().find(|k| !["otype", "degree"].contains(&k.as_str())) {
-            return Err(ShConfigError::UnknownField(unknown.clone()));
-        }
-        match map.get("otype") {
-            None => return Err(ShConfigError::Missing("otype")),
-            Some(Value::String(s)) if s.eq_ignore_ascii_case("SphericalHarmonics") => {}
-            Some(other) => {
-                return Err(ShConfigError::Invalid {
-                    field: "otype",
-                    got: describe(other),
-                    expected: "\"SphericalHarmonics\"".into(),
-                })
-            }
-        }
-        let degree = match map.get("degree") {
-            None => 4,
-            Some(d) => d
-                .as_u64()
-                .and_then(|d| u32::try_from(d).ok())
-                .filter(|d| DEGREES.contains(d))
-                .ok_or_else(|| ShConfigError::Invalid {
-                    field: "degree",
-                    got: describe(d),
-                    expected: "an integer in 1..=4".into(),
-                })?,
-        };
-        Ok(Self { degree })
+    pub fn from_value(v: &Value) -> std::result::Result<Self, ConfigError> {
+        config::from_value(v)
     }
 
-    pub fn validate(&self) -> std::result::Result<(), ShConfigError> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if DEGREES.contains(&self.degree) {
             Ok(())
         } else {
-            Err(ShConfigError::Invalid { field: "degree", got: self.degree.to_string(), expected: "an integer in 1..=4".into() })
+            Err(ConfigError::invalid("degree", format!("{}; expected {DEGREES_EXPECTED}", self.degree)))
         }
     }
 
@@ -232,28 +215,29 @@ impl SphericalHarmonics {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::config::ConfigErrorKind;
 
     #[test]
     fn config_reads_tcnn_json_and_names_bad_fields() {
         assert_eq!(ShConfig::from_json(r#"{"otype":"SphericalHarmonics","degree":4}"#), Ok(ShConfig { degree: 4 }));
         assert_eq!(ShConfig::from_json(r#"{"otype":"sphericalharmonics","degree":2}"#), Ok(ShConfig { degree: 2 }));
         assert_eq!(ShConfig::from_json(r#"{"otype":"SphericalHarmonics"}"#), Ok(ShConfig { degree: 4 }));
+        let invalid = |e: &ConfigError, field: &str| e.kind == ConfigErrorKind::Invalid && e.path == field;
         let e = ShConfig::from_json(r#"{"otype":"SphericalHarmonics","degree":5}"#).unwrap_err();
-        assert!(matches!(e, ShConfigError::Invalid { field: "degree", .. }), "{e}");
+        assert!(invalid(&e, "degree"), "{e}");
         assert!(e.to_string().contains("degree"));
         let e = ShConfig::from_json(r#"{"otype":"SphericalHarmonics","degree":0}"#).unwrap_err();
-        assert!(matches!(e, ShConfigError::Invalid { field: "degree", .. }));
+        assert!(invalid(&e, "degree"), "{e}");
         let e = ShConfig::from_json(r#"{"otype":"SphericalHarmonics","degree":2.5}"#).unwrap_err();
-        assert!(matches!(e, ShConfigError::Invalid { field: "degree", .. }));
+        assert!(invalid(&e, "degree"), "{e}");
         let e = ShConfig::from_json(r#"{"otype":"Frequency","degree":4}"#).unwrap_err();
-        assert!(matches!(e, ShConfigError::Invalid { field: "otype", .. }));
-        assert_eq!(ShConfig::from_json(r#"{"degree":4}"#), Err(ShConfigError::Missing("otype")));
-        assert_eq!(
-            ShConfig::from_json(r#"{"otype":"SphericalHarmonics","degre":4}"#),
-            Err(ShConfigError::UnknownField("degre".into()))
-        );
-        assert!(matches!(ShConfig::from_json("[4]"), Err(ShConfigError::NotAnObject(_))));
-        assert!(matches!(ShConfig::from_json("{"), Err(ShConfigError::Json(_))));
+        assert!(invalid(&e, "otype"), "{e}");
+        let e = ShConfig::from_json(r#"{"degree":4}"#).unwrap_err();
+        assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Missing, "otype"), "{e}");
+        let e = ShConfig::from_json(r#"{"otype":"SphericalHarmonics","degre":4}"#).unwrap_err();
+        assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Unknown, "degre"), "{e}");
+        assert!(matches!(ShConfig::from_json("[4]"), Err(ConfigError { kind: ConfigErrorKind::Invalid, .. })));
+        assert!(matches!(ShConfig::from_json("{"), Err(ConfigError { kind: ConfigErrorKind::Syntax, .. })));
         let c = ShConfig { degree: 3 };
         assert_eq!(ShConfig::from_value(&c.to_value()), Ok(c));
         assert_eq!(c.output_width(), 9);
