@@ -27,6 +27,8 @@
 //! [`checkpoint`]: the safetensors + JSON pair a run is saved as.
 //!
 //! [`io`]: atomic file writes, for every output.
+//!
+//! [`error`]: what stops a run (training, loading, writing), in one type.
 
 /// `impl From<Cause> for Error` storing the cause boxed in
 /// `Error::Variant(Box<Cause>)`: large causes boxed keep every `Result`
@@ -43,6 +45,7 @@ macro_rules! boxed_from {
 
 pub mod checkpoint;
 pub mod dataset;
+pub mod error;
 pub mod eval;
 pub mod field;
 pub mod io;

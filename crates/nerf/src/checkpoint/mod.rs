@@ -38,10 +38,12 @@ use std::io;
 use std::path::{Path, PathBuf};
 
 use safetensors::{Dtype, SafeTensorError, SafeTensors, View};
-use serde::Serialize;
-use serde_json::{Map, Value};
+use serde::de::Error as _;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 use crate::io::{Staged, WriteError};
+use crate::model::config::{self, ConfigErrorKind};
 
 /// The version of the layout above; `load` refuses any other.
 pub const FORMAT_VERSION: u32 = 1;
@@ -592,6 +594,68 @@ struct Header {
     meta: Value,
 }
 
+/// `checkpoint.json` after its version, as serde reads it: every field
+/// checked where it is read, so the error names its path.
+#[derive(Deserialize)]
+struct HeaderJson {
+    weights: WeightsJson,
+    meta: Value,
+}
+
+#[derive(Deserialize)]
+struct WeightsJson {
+    #[allow(dead_code)]
+    file: WeightsFileName,
+    bytes: u64,
+    checksum: Checksum,
+    tensors: Vec<TensorJson>,
+}
+
+#[derive(Deserialize)]
+struct TensorJson {
+    name: String,
+    dtype: String,
+    shape: Shape,
+}
+
+/// `weights.file`: always [`WEIGHTS_FILE`] (a checkpoint never points
+/// outside its folder).
+struct WeightsFileName;
+
+impl<'de> Deserialize<'de> for WeightsFileName {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match Value::deserialize(d)? {
+            Value::String(s) if s == WEIGHTS_FILE => Ok(WeightsFileName),
+            _ => Err(D::Error::custom(format!("\"{WEIGHTS_FILE}\""))),
+        }
+    }
+}
+
+/// `weights.checksum`: [`CHECKSUM_PREFIX`] and the digits.
+struct Checksum(String);
+
+impl<'de> Deserialize<'de> for Checksum {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match Value::deserialize(d)? {
+            Value::String(s) if s.starts_with(CHECKSUM_PREFIX) => Ok(Checksum(s)),
+            _ => Err(D::Error::custom(format!("a string \"{CHECKSUM_PREFIX}<16 hex digits>\""))),
+        }
+    }
+}
+
+/// A tensor's shape; a bad dimension is an error of the whole shape.
+struct Shape(Vec<usize>);
+
+impl<'de> Deserialize<'de> for Shape {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Value::deserialize(d)?
+            .as_array()
+            .and_then(|dims| dims.iter().map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok())).collect())
+            .map(Shape)
+            .ok_or_else(|| D::Error::custom("an array of non-negative integers"))
+    }
+}
+
 impl Header {
     fn parse(doc: Value, path: &Path) -> Result<Header, CheckpointError> {
         let bad = |field: &str, expected: &str| CheckpointError::BadField {
@@ -599,13 +663,16 @@ impl Header {
             field: field.to_string(),
             expected: expected.to_string(),
         };
-        let Value::Object(mut top) = doc else {
+        let Value::Object(top) = &doc else {
             return Err(bad("(document)", "a JSON object"));
         };
 
         // The version first: a later layout may differ in every other field,
         // and "wrong version" is the useful message then.
-        let version = get(&top, "format_version", "format_version", path)?;
+        let version = top.get("format_version").ok_or_else(|| CheckpointError::MissingField {
+            path: path.to_path_buf(),
+            field: "format_version".to_string(),
+        })?;
         if version.as_u64() != Some(u64::from(FORMAT_VERSION)) {
             return Err(CheckpointError::FormatVersion {
                 path: path.to_path_buf(),
@@ -614,85 +681,27 @@ impl Header {
             });
         }
 
-        let weights = get(&top, "weights", "weights", path)?
-            .as_object()
-            .ok_or_else(|| bad("weights", "an object"))?;
-        let file = get(weights, "file", "weights.file", path)?;
-        if file.as_str() != Some(WEIGHTS_FILE) {
-            return Err(bad("weights.file", &format!("\"{WEIGHTS_FILE}\"")));
-        }
-        let bytes = get(weights, "bytes", "weights.bytes", path)?
-            .as_u64()
-            .ok_or_else(|| bad("weights.bytes", "a non-negative integer"))?;
-        let checksum = get(weights, "checksum", "weights.checksum", path)?
-            .as_str()
-            .filter(|s| s.starts_with(CHECKSUM_PREFIX))
-            .ok_or_else(|| {
-                bad(
-                    "weights.checksum",
-                    &format!("a string \"{CHECKSUM_PREFIX}<16 hex digits>\""),
-                )
-            })?
-            .to_string();
-        let list = get(weights, "tensors", "weights.tensors", path)?
-            .as_array()
-            .ok_or_else(|| bad("weights.tensors", "an array"))?;
+        let json: HeaderJson = config::from_value(&doc).map_err(|e| match e.kind {
+            ConfigErrorKind::Missing => CheckpointError::MissingField { path: path.to_path_buf(), field: e.path },
+            _ => CheckpointError::BadField { path: path.to_path_buf(), field: e.path, expected: e.message },
+        })?;
         let mut tensors = BTreeMap::new();
-        for (i, entry) in list.iter().enumerate() {
-            let field = |key: &str| format!("weights.tensors[{i}].{key}");
-            let entry = entry
-                .as_object()
-                .ok_or_else(|| bad(&format!("weights.tensors[{i}]"), "an object"))?;
-            let name = get(entry, "name", &field("name"), path)?
-                .as_str()
-                .ok_or_else(|| bad(&field("name"), "a string"))?;
-            let dtype = get(entry, "dtype", &field("dtype"), path)?
-                .as_str()
-                .ok_or_else(|| bad(&field("dtype"), "a string"))?;
-            let shape = get(entry, "shape", &field("shape"), path)?
-                .as_array()
-                .and_then(|dims| {
-                    dims.iter()
-                        .map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok()))
-                        .collect::<Option<Vec<usize>>>()
-                })
-                .ok_or_else(|| bad(&field("shape"), "an array of non-negative integers"))?;
-            if tensors
-                .insert(name.to_string(), (dtype.to_string(), shape))
-                .is_some()
-            {
+        for (i, t) in json.weights.tensors.into_iter().enumerate() {
+            if tensors.contains_key(&t.name) {
                 return Err(bad(
-                    &field("name"),
-                    &format!("unique, but `{name}` is listed twice"),
+                    &format!("weights.tensors[{i}].name"),
+                    &format!("unique, but `{}` is listed twice", t.name),
                 ));
             }
+            tensors.insert(t.name, (t.dtype, t.shape.0));
         }
-
-        let meta = top
-            .remove("meta")
-            .ok_or_else(|| CheckpointError::MissingField {
-                path: path.to_path_buf(),
-                field: "meta".to_string(),
-            })?;
         Ok(Header {
-            bytes,
-            checksum,
+            bytes: json.weights.bytes,
+            checksum: json.weights.checksum.0,
             tensors,
-            meta,
+            meta: json.meta,
         })
     }
-}
-
-fn get<'a>(
-    obj: &'a Map<String, Value>,
-    key: &str,
-    field: &str,
-    path: &Path,
-) -> Result<&'a Value, CheckpointError> {
-    obj.get(key).ok_or_else(|| CheckpointError::MissingField {
-        path: path.to_path_buf(),
-        field: field.to_string(),
-    })
 }
 
 /// Decodes a safetensors buffer into F32/U32 tensors; any other dtype is an

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use super::json::{self, BlenderJson};
 use super::*;
 
 /// Loads one split of a NeRF-synthetic scene. `fx = fy = 0.5 * w / tan(0.5 *
@@ -11,8 +12,8 @@ use super::*;
 pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Dataset> {
     let file = dir.join(format!("transforms_{}.json", split.name()));
     let file = file.as_path();
-    let json = read_json(file)?;
-    let angle = req_num(file, &json, "camera_angle_x")?;
+    let json: BlenderJson = json::read(file)?;
+    let angle = json.camera_angle_x.0;
     if !(angle > 0.0 && angle < std::f32::consts::PI) {
         return Err(field_err(
             file,
@@ -20,12 +21,12 @@ pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Datas
             format!("{angle} is not in (0, pi)"),
         ));
     }
-    let frames = frames_of(file, &json)?;
+    let frames = non_empty(file, &json.frames)?;
     let mut images = Vec::with_capacity(frames.len());
     let mut poses = Vec::with_capacity(frames.len());
     let mut fields = Vec::with_capacity(frames.len());
     for (i, frame) in frames.iter().enumerate() {
-        let (fp_field, rel, pose) = frame_fields(file, i, frame)?;
+        let (fp_field, rel, pose) = (file_path_field(i), frame.file_path.as_str(), frame.transform_matrix.0);
         let mut path = dir.join(rel);
         if !rel.to_ascii_lowercase().ends_with(".png") {
             path = dir.join(format!("{rel}.png"));

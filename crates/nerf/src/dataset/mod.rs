@@ -11,8 +11,8 @@
 //! (camera looks down -Z, +Y up). The instant-ngp `scale`/`offset`/`aabb_scale`
 //! are kept on the [`Dataset`] and *not* applied to the poses.
 //!
-//! Validation: every malformed input is a one-line [`DatasetError`] naming the
-//! file and the field. Pose checks: the last row must be `[0,0,0,1]` within
+//! Validation: the files are read through serde (the `json` module); every malformed
+//! input is a one-line [`DatasetError`] naming the file and the field. Pose checks: the last row must be `[0,0,0,1]` within
 //! [`POSE_TOLERANCE`]; the 3x3 rotation must have `|det| >= 1e-6`
 //! (invertible) and `R^T R` must equal the identity within
 //! [`POSE_TOLERANCE`] per entry (orthonormal; reflections are accepted).
@@ -22,6 +22,7 @@
 //! cropped to `floor(w / N) x floor(h / N)` and the intrinsics are divided by N.
 
 mod blender;
+mod json;
 mod ngp;
 #[cfg(test)]
 mod tests;
@@ -30,8 +31,6 @@ pub use blender::load_blender;
 pub use ngp::{load_ngp, NgpSplit};
 
 use std::path::{Path, PathBuf};
-
-use serde_json::Value;
 
 /// Per-entry tolerance of the pose checks (last row and `R^T R = I`).
 pub const POSE_TOLERANCE: f32 = 1e-3;
@@ -211,17 +210,6 @@ impl std::str::FromStr for Background {
 
 // ---- shared helpers -------------------------------------------------------
 
-pub(crate) fn read_json(file: &Path) -> Result<Value> {
-    let text = std::fs::read_to_string(file).map_err(|e| DatasetError::Io {
-        file: file.to_path_buf(),
-        msg: one_line(e),
-    })?;
-    serde_json::from_str(&text).map_err(|e| DatasetError::Json {
-        file: file.to_path_buf(),
-        msg: one_line(e),
-    })
-}
-
 pub(crate) fn field_err(file: &Path, field: &str, msg: impl std::fmt::Display) -> DatasetError {
     DatasetError::Field {
         file: file.to_path_buf(),
@@ -230,110 +218,17 @@ pub(crate) fn field_err(file: &Path, field: &str, msg: impl std::fmt::Display) -
     }
 }
 
-/// A finite number converted to f32 (finite as f32 too).
-pub(crate) fn as_num(file: &Path, field: &str, v: &Value) -> Result<f32> {
-    let x = v
-        .as_f64()
-        .ok_or_else(|| field_err(file, field, "not a number"))?;
-    let y = x as f32;
-    if !y.is_finite() {
-        return Err(field_err(file, field, format!("not finite ({x})")));
-    }
-    Ok(y)
-}
-
-pub(crate) fn req_num(file: &Path, obj: &Value, field: &str) -> Result<f32> {
-    match obj.get(field) {
-        Some(v) => as_num(file, field, v),
-        None => Err(field_err(file, field, "missing")),
-    }
-}
-
-pub(crate) fn opt_num(file: &Path, obj: &Value, field: &str) -> Result<Option<f32>> {
-    match obj.get(field) {
-        None | Some(Value::Null) => Ok(None),
-        Some(v) => as_num(file, field, v).map(Some),
-    }
-}
-
-/// The non-empty `frames` array both formats have.
-pub(crate) fn frames_of<'v>(file: &Path, json: &'v Value) -> Result<&'v Vec<Value>> {
-    let frames = match json.get("frames") {
-        None => return Err(field_err(file, "frames", "missing")),
-        Some(f) => f.as_array().ok_or_else(|| field_err(file, "frames", "not an array"))?,
-    };
+/// The `frames` both formats have, checked non-empty.
+pub(crate) fn non_empty<'f>(file: &Path, frames: &'f [json::Frame]) -> Result<&'f [json::Frame]> {
     if frames.is_empty() {
         return Err(field_err(file, "frames", "zero frames"));
     }
     Ok(frames)
 }
 
-/// Frame `i`'s `file_path` (with the field's name, for later errors about
-/// its image) and its checked `transform_matrix`: the two fields both
-/// formats share.
-pub(crate) fn frame_fields<'v>(file: &Path, i: usize, frame: &'v Value) -> Result<(String, &'v str, [[f32; 4]; 3])> {
-    let fp_field = format!("frames[{i}].file_path");
-    let rel = match frame.get("file_path") {
-        None => return Err(field_err(file, &fp_field, "missing")),
-        Some(v) => v.as_str().ok_or_else(|| field_err(file, &fp_field, "not a string"))?,
-    };
-    let tm_field = format!("frames[{i}].transform_matrix");
-    let pose = match frame.get("transform_matrix") {
-        None => return Err(field_err(file, &tm_field, "missing")),
-        Some(v) => parse_pose(file, &tm_field, v)?,
-    };
-    Ok((fp_field, rel, pose))
-}
-
-/// Parses and validates a 4x4 camera-to-world matrix; returns the top 3 rows.
-pub(crate) fn parse_pose(file: &Path, field: &str, v: &Value) -> Result<[[f32; 4]; 3]> {
-    let rows = v
-        .as_array()
-        .filter(|r| r.len() == 4)
-        .ok_or_else(|| field_err(file, field, "not a 4x4 matrix"))?;
-    let mut m = [[0f32; 4]; 4];
-    for (i, row) in rows.iter().enumerate() {
-        let row = row
-            .as_array()
-            .filter(|r| r.len() == 4)
-            .ok_or_else(|| field_err(file, field, "not a 4x4 matrix"))?;
-        for (j, x) in row.iter().enumerate() {
-            m[i][j] = as_num(file, &format!("{field}[{i}][{j}]"), x)?;
-        }
-    }
-    let expect = [0.0, 0.0, 0.0, 1.0];
-    if (0..4).any(|j| (m[3][j] - expect[j]).abs() > POSE_TOLERANCE) {
-        return Err(field_err(
-            file,
-            field,
-            format!("last row is {:?}, not [0, 0, 0, 1]", m[3]),
-        ));
-    }
-    let r = |i: usize, j: usize| m[i][j];
-    let det = r(0, 0) * (r(1, 1) * r(2, 2) - r(1, 2) * r(2, 1))
-        - r(0, 1) * (r(1, 0) * r(2, 2) - r(1, 2) * r(2, 0))
-        + r(0, 2) * (r(1, 0) * r(2, 1) - r(1, 1) * r(2, 0));
-    if det.abs() < 1e-6 {
-        return Err(field_err(
-            file,
-            field,
-            format!("not invertible (rotation determinant {det})"),
-        ));
-    }
-    for i in 0..3 {
-        for j in 0..3 {
-            let dot: f32 = (0..3).map(|k| r(k, i) * r(k, j)).sum();
-            let want = if i == j { 1.0 } else { 0.0 };
-            if (dot - want).abs() > POSE_TOLERANCE {
-                return Err(field_err(
-                    file,
-                    field,
-                    format!("rotation not orthonormal (R^T R [{i}][{j}] = {dot}, tolerance {POSE_TOLERANCE})"),
-                ));
-            }
-        }
-    }
-    Ok([m[0], m[1], m[2]])
+/// Frame `i`'s `file_path`, for errors about its image.
+pub(crate) fn file_path_field(i: usize) -> String {
+    format!("frames[{i}].file_path")
 }
 
 /// Decodes an image (8/16-bit, gray/RGB/RGBA; alpha 1 if absent).

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use super::json::{self, NgpJson, Num};
 use super::*;
 
 /// How the single instant-ngp file is split. `Val` and `Test` both return the
@@ -46,24 +47,20 @@ impl NgpSplit {
 /// as written (with extension), relative to the JSON's folder. Per-frame
 /// intrinsics overrides are not read.
 pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> Result<Dataset> {
-    let json = read_json(file)?;
+    let json: NgpJson = json::read(file)?;
     let dir = file.parent().unwrap_or(Path::new("."));
-    let frames = frames_of(file, &json)?;
-    let fl_x = opt_num(file, &json, "fl_x")?;
-    let fl_y = opt_num(file, &json, "fl_y")?;
-    let angle_x = opt_num(file, &json, "camera_angle_x")?;
-    let angle_y = opt_num(file, &json, "camera_angle_y")?;
-    let cx = opt_num(file, &json, "cx")?;
-    let cy = opt_num(file, &json, "cy")?;
-    let w = opt_num(file, &json, "w")?;
-    let h = opt_num(file, &json, "h")?;
+    let frames = non_empty(file, &json.frames)?;
+    let get = |n: Option<Num>| n.map(|n| n.0);
+    let (fl_x, fl_y) = (get(json.fl_x), get(json.fl_y));
+    let (angle_x, angle_y) = (get(json.camera_angle_x), get(json.camera_angle_y));
+    let (cx, cy, w, h) = (get(json.cx), get(json.cy), get(json.w), get(json.h));
     let distortion = Distortion {
-        k1: opt_num(file, &json, "k1")?.unwrap_or(0.0),
-        k2: opt_num(file, &json, "k2")?.unwrap_or(0.0),
-        p1: opt_num(file, &json, "p1")?.unwrap_or(0.0),
-        p2: opt_num(file, &json, "p2")?.unwrap_or(0.0),
+        k1: get(json.k1).unwrap_or(0.0),
+        k2: get(json.k2).unwrap_or(0.0),
+        p1: get(json.p1).unwrap_or(0.0),
+        p2: get(json.p2).unwrap_or(0.0),
     };
-    let aabb_scale = opt_num(file, &json, "aabb_scale")?.unwrap_or(1.0);
+    let aabb_scale = get(json.aabb_scale).unwrap_or(1.0);
     if aabb_scale <= 0.0 {
         return Err(field_err(
             file,
@@ -71,21 +68,8 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             format!("{aabb_scale} is not positive"),
         ));
     }
-    let scale = opt_num(file, &json, "scale")?.unwrap_or(0.33);
-    let offset = match json.get("offset") {
-        None | Some(Value::Null) => [0.5; 3],
-        Some(v) => {
-            let a = v
-                .as_array()
-                .filter(|a| a.len() == 3)
-                .ok_or_else(|| field_err(file, "offset", "not 3 numbers"))?;
-            [
-                as_num(file, "offset[0]", &a[0])?,
-                as_num(file, "offset[1]", &a[1])?,
-                as_num(file, "offset[2]", &a[2])?,
-            ]
-        }
-    };
+    let scale = get(json.scale).unwrap_or(0.33);
+    let offset = json.offset.map_or([0.5; 3], |o| o.0);
     if fl_x.is_none() && angle_x.is_none() {
         return Err(field_err(file, "fl_x", "missing (and no camera_angle_x)"));
     }
@@ -114,7 +98,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             Split::Val | Split::Test => matches!(how, NgpSplit::All) || how.held_out(i, total),
         };
         // Validate every frame's fields, load only the kept images.
-        let (fp_field, rel, pose) = frame_fields(file, i, frame)?;
+        let (fp_field, rel, pose) = (file_path_field(i), frame.file_path.as_str(), frame.transform_matrix.0);
         if keep {
             images.push(load_image(file, &fp_field, &dir.join(rel))?);
             poses.push(pose);

@@ -112,9 +112,13 @@ impl ConfigError {
         };
         let mut message = text.clone();
         if let Some((field, tail)) = rest.and_then(|r| r.split_once('`')) {
-            // serde_path_to_error may record an unknown key itself.
-            if !field.is_empty() && path.last().map(String::as_str) != Some(field) {
-                path.push(field.to_string());
+            // serde_path_to_error may record an unknown key itself; an
+            // element (`[i]`) belongs to the last segment.
+            let repeats = path.last().is_some_and(|last| last == field);
+            match path.last_mut() {
+                Some(last) if field.starts_with('[') => last.push_str(field),
+                _ if !field.is_empty() && !repeats => path.push(field.to_string()),
+                _ => {}
             }
             message = match (tail.strip_prefix(':'), kind) {
                 (Some(ours), _) => ours.trim_start().to_string(),

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::{JobError, Result};
+use super::{RunError, Result};
 use crate::dataset::{self, Dataset};
 use crate::eval;
 use crate::field::Field;
@@ -75,7 +75,7 @@ pub fn render_path(
     dir: &Path,
     gif_name: &str,
 ) -> Result<f64> {
-    std::fs::create_dir_all(dir).map_err(|e| JobError::File { path: dir.into(), msg: e.to_string() })?;
+    std::fs::create_dir_all(dir).map_err(|e| RunError::File { path: dir.into(), msg: e.to_string() })?;
     let views = Views::cameras_only(field.device.as_ref(), cameras, width, height)?;
     let mut frames = Vec::with_capacity(cameras.len());
     let (mut rays, mut samples) = (0u64, 0u64);

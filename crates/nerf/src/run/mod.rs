@@ -18,41 +18,16 @@ use std::time::Instant;
 
 use yamata_compute::Device;
 
-use crate::checkpoint::{self, Checkpoint};
+use crate::checkpoint::Checkpoint;
 use crate::dataset::{self, Background, Dataset, LoadOptions, Split};
 use crate::eval::{self, CurvePoint};
 use crate::march::{RaySource, Views};
 use crate::model::network::NetworkConfig;
 use crate::train::state::{RunInfo, RunMeta};
 use crate::field::Field;
-use crate::train::{StepStats, TrainError, TrainSettings, Trainer};
+use crate::train::{StepStats, TrainSettings, Trainer};
 
-/// The large causes are boxed, so a `Result` stays small.
-#[derive(Debug, thiserror::Error)]
-pub enum JobError {
-    #[error(transparent)]
-    Dataset(Box<dataset::DatasetError>),
-    #[error(transparent)]
-    Train(Box<TrainError>),
-    #[error(transparent)]
-    Device(#[from] yamata_compute::Error),
-    #[error(transparent)]
-    Checkpoint(Box<checkpoint::CheckpointError>),
-    #[error(transparent)]
-    Output(Box<eval::OutputError>),
-    #[error(transparent)]
-    Metrics(#[from] eval::MetricsError),
-    #[error(transparent)]
-    Write(#[from] crate::io::WriteError),
-    #[error("{}: {msg}", path.display())]
-    File { path: PathBuf, msg: String },
-    #[error("{0}")]
-    Invalid(String),
-}
-
-boxed_from!(JobError: Dataset(dataset::DatasetError), Train(TrainError), Checkpoint(checkpoint::CheckpointError), Output(eval::OutputError));
-
-pub type Result<T> = std::result::Result<T, JobError>;
+pub use crate::error::{Result, RunError};
 
 /// How an instant-ngp `transforms.json` (one file) is split by default:
 /// every 8th frame is held out for val/test (the LLFF / mip-NeRF convention).
@@ -75,7 +50,7 @@ pub fn load_split_with(data: &Path, split: Split, downscale: u32, ngp_split: dat
     if ngp.is_file() {
         return Ok(dataset::load_ngp(&ngp, split, ngp_split, opts)?);
     }
-    Err(JobError::File {
+    Err(RunError::File {
         path: data.to_path_buf(),
         msg: "no transforms_train.json (NeRF-synthetic) or transforms.json (instant-ngp) here".into(),
     })
@@ -146,7 +121,7 @@ fn curve_psnr(field: &Field, test: &Views, rays: u32, background: [f32; 3]) -> R
 }
 
 fn background_color(b: Background) -> Result<[f32; 3]> {
-    b.color().ok_or_else(|| JobError::Invalid("evaluation needs a fixed background (white or black), not random".into()))
+    b.color().ok_or_else(|| RunError::Invalid("evaluation needs a fixed background (white or black), not random".into()))
 }
 
 /// Train, then evaluate and write everything into `job.out`.
@@ -154,7 +129,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     let train = load_split_with(&job.data, Split::Train, job.downscale, job.ngp_split)?;
     let test = load_split_with(&job.data, job.eval_split, job.downscale, job.ngp_split)?;
     let eval_bg = background_color(job.eval_background)?;
-    std::fs::create_dir_all(&job.out).map_err(|e| JobError::File { path: job.out.clone(), msg: e.to_string() })?;
+    std::fs::create_dir_all(&job.out).map_err(|e| RunError::File { path: job.out.clone(), msg: e.to_string() })?;
 
     let (mut trainer, mut info) = if job.resume {
         let ckpt = Checkpoint::load(&job.out)?;
@@ -298,10 +273,10 @@ pub fn evaluate_with(
     let views = Views::upload(field.device.as_ref(), split)?;
     let n = limit.unwrap_or(split.images.len()).min(split.images.len());
     if n == 0 {
-        return Err(JobError::Invalid("the evaluation split has no images".into()));
+        return Err(RunError::Invalid("the evaluation split has no images".into()));
     }
     let dir = out.join("test");
-    std::fs::create_dir_all(&dir).map_err(|e| JobError::File { path: dir.clone(), msg: e.to_string() })?;
+    std::fs::create_dir_all(&dir).map_err(|e| RunError::File { path: dir.clone(), msg: e.to_string() })?;
     let (w, h) = (split.width, split.height);
     let (mut se, mut count, mut ssim_sum, mut rays, mut samples) = (0f64, 0usize, 0f64, 0u64, 0u64);
     let mut per_view = Vec::with_capacity(n);

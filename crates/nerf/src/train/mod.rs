@@ -24,34 +24,12 @@ use crate::dataset::{Background, Dataset};
 use crate::field::Field;
 use crate::march::{MarchSettings, OccupancySettings, RayBackground, RaySource, SceneBox, Views};
 use crate::render::{composite, composite_backward, CompositeGrads, DEFAULT_MIN_TRANSMITTANCE};
-use crate::model::adam::{Adam, AdamConfig, AdamError};
+use crate::model::adam::{Adam, AdamConfig};
 use crate::model::loss::{Loss, LossBatch, LossConfig};
-use crate::model::network::{NetworkConfig, NetworkError};
+use crate::model::network::NetworkConfig;
 use yamata_reference::ray_march::pcg;
 
-/// Anything that stops training.
-/// The large causes are boxed, so a `Result` stays small on the hot path.
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    #[error(transparent)]
-    Device(#[from] yamata_compute::Error),
-    #[error(transparent)]
-    Network(Box<NetworkError>),
-    #[error(transparent)]
-    Adam(Box<AdamError>),
-    #[error("training settings: {0}")]
-    Settings(String),
-    #[error(transparent)]
-    Checkpoint(Box<crate::checkpoint::CheckpointError>),
-    #[error(transparent)]
-    Mlp(Box<crate::model::mlp::MlpError>),
-    #[error("training diverged at step {step}: the loss is {loss}")]
-    Diverged { step: u64, loss: f32 },
-}
-
-boxed_from!(TrainError: Network(NetworkError), Adam(AdamError), Checkpoint(crate::checkpoint::CheckpointError), Mlp(crate::model::mlp::MlpError));
-
-pub type Result<T> = std::result::Result<T, TrainError>;
+pub use crate::error::{Result, RunError};
 
 /// Everything that shapes a run besides the network.
 #[derive(Clone, Debug, PartialEq)]
@@ -149,7 +127,7 @@ impl MachineDefaults {
 
 impl TrainSettings {
     pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(TrainError::Settings(m));
+        let bad = |m: String| Err(RunError::Settings(m));
         if self.batch_samples < 64 {
             return bad(format!("--batch-samples {} is below 64", self.batch_samples));
         }
@@ -287,7 +265,7 @@ impl Trainer {
         let lr = f64::from(self.settings.adam.learning_rate) * self.settings.lr_factor(progress);
         self.adam
             .set_learning_rate(lr as f32)
-            .map_err(|e| TrainError::Settings(e.to_string()))
+            .map_err(|e| RunError::Settings(e.to_string()))
     }
 
     /// One training step (occupancy update included when due).
@@ -309,7 +287,7 @@ impl Trainer {
         let stats = self.record_and_run()?;
         self.step += 1;
         if !stats.loss.is_finite() {
-            return Err(TrainError::Diverged { step: stats.step, loss: stats.loss });
+            return Err(RunError::Diverged { step: stats.step, loss: stats.loss });
         }
         // Next step's rays from this step's samples per ray (instant-ngp).
         let per_ray = stats.samples_per_ray().max(1.0);
@@ -371,7 +349,7 @@ impl Trainer {
                 },
                 self.loss_out.buffer(),
             )
-            .map_err(TrainError::Device)?;
+            .map_err(RunError::Device)?;
         composite_backward(
             &mut rec,
             dev,

@@ -1,0 +1,168 @@
+//! The `transforms*.json` files of both formats as serde types. Every
+//! number is checked where it is read ([`Num`]: finite as f32), every pose
+//! where it is read ([`Pose`]), so the error names the field's path
+//! (`frames[0].transform_matrix[1][3]`). Fields the loaders do not use are
+//! ignored rather than refused: real files carry many (instant-ngp's
+//! `camera_model`, `sharpness`, COLMAP ids, nerfstudio's masks).
+
+use std::path::Path;
+
+use serde::de::{DeserializeOwned, Error as _};
+use serde::{Deserialize, Deserializer};
+use serde_json::Value;
+
+use super::{one_line, DatasetError, Result, POSE_TOLERANCE};
+use crate::model::config::{self, ConfigError, ConfigErrorKind};
+
+/// A finite JSON number, as f32 (finite as f32 too).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Num(pub f32);
+
+fn num(v: &Value) -> std::result::Result<f32, String> {
+    let x = v.as_f64().ok_or("not a number")?;
+    let y = x as f32;
+    if !y.is_finite() {
+        return Err(format!("not finite ({x})"));
+    }
+    Ok(y)
+}
+
+impl<'de> Deserialize<'de> for Num {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        num(&Value::deserialize(d)?).map(Num).map_err(D::Error::custom)
+    }
+}
+
+/// An error at `[i]...` below the value being read (an element of it).
+fn at_element<E: serde::de::Error>(index: &str, msg: &str) -> E {
+    ConfigError::invalid(index, msg).to_serde()
+}
+
+/// A camera-to-world matrix, 4x4 in the file, checked: the last row
+/// `[0,0,0,1]` within [`POSE_TOLERANCE`], the rotation invertible
+/// (`|det| >= 1e-6`) and orthonormal (`R^T R = I` within the tolerance per
+/// entry; reflections are accepted). Holds the top 3 rows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Pose(pub [[f32; 4]; 3]);
+
+impl<'de> Deserialize<'de> for Pose {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let v = Value::deserialize(d)?;
+        let not_4x4 = || D::Error::custom("not a 4x4 matrix");
+        let rows = v.as_array().filter(|r| r.len() == 4).ok_or_else(not_4x4)?;
+        let mut m = [[0f32; 4]; 4];
+        for (i, row) in rows.iter().enumerate() {
+            let row = row.as_array().filter(|r| r.len() == 4).ok_or_else(not_4x4)?;
+            for (j, x) in row.iter().enumerate() {
+                m[i][j] = num(x).map_err(|e| at_element::<D::Error>(&format!("[{i}][{j}]"), &e))?;
+            }
+        }
+        check_pose(&m).map_err(D::Error::custom)?;
+        Ok(Pose([m[0], m[1], m[2]]))
+    }
+}
+
+fn check_pose(m: &[[f32; 4]; 4]) -> std::result::Result<(), String> {
+    let expect = [0.0, 0.0, 0.0, 1.0];
+    if (0..4).any(|j| (m[3][j] - expect[j]).abs() > POSE_TOLERANCE) {
+        return Err(format!("last row is {:?}, not [0, 0, 0, 1]", m[3]));
+    }
+    let r = |i: usize, j: usize| m[i][j];
+    let det = r(0, 0) * (r(1, 1) * r(2, 2) - r(1, 2) * r(2, 1)) - r(0, 1) * (r(1, 0) * r(2, 2) - r(1, 2) * r(2, 0))
+        + r(0, 2) * (r(1, 0) * r(2, 1) - r(1, 1) * r(2, 0));
+    if det.abs() < 1e-6 {
+        return Err(format!("not invertible (rotation determinant {det})"));
+    }
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f32 = (0..3).map(|k| r(k, i) * r(k, j)).sum();
+            let want = if i == j { 1.0 } else { 0.0 };
+            if (dot - want).abs() > POSE_TOLERANCE {
+                return Err(format!(
+                    "rotation not orthonormal (R^T R [{i}][{j}] = {dot}, tolerance {POSE_TOLERANCE})"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Three finite numbers (instant-ngp's `offset`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Vec3(pub [f32; 3]);
+
+impl<'de> Deserialize<'de> for Vec3 {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let v = Value::deserialize(d)?;
+        let a = v.as_array().filter(|a| a.len() == 3).ok_or_else(|| D::Error::custom("not 3 numbers"))?;
+        let mut out = [0f32; 3];
+        for (i, x) in a.iter().enumerate() {
+            out[i] = num(x).map_err(|e| at_element::<D::Error>(&format!("[{i}]"), &e))?;
+        }
+        Ok(Vec3(out))
+    }
+}
+
+/// One frame: the two fields both formats share.
+#[derive(Clone, Debug, Deserialize)]
+pub(crate) struct Frame {
+    pub file_path: String,
+    pub transform_matrix: Pose,
+}
+
+/// `transforms_<split>.json` of NeRF-synthetic.
+#[derive(Clone, Debug, Deserialize)]
+pub(crate) struct BlenderJson {
+    pub camera_angle_x: Num,
+    pub frames: Vec<Frame>,
+}
+
+/// instant-ngp's `transforms.json` (the global intrinsics; per-frame
+/// overrides are not read).
+#[derive(Clone, Debug, Deserialize)]
+pub(crate) struct NgpJson {
+    pub frames: Vec<Frame>,
+    #[serde(default)]
+    pub fl_x: Option<Num>,
+    #[serde(default)]
+    pub fl_y: Option<Num>,
+    #[serde(default)]
+    pub camera_angle_x: Option<Num>,
+    #[serde(default)]
+    pub camera_angle_y: Option<Num>,
+    #[serde(default)]
+    pub cx: Option<Num>,
+    #[serde(default)]
+    pub cy: Option<Num>,
+    #[serde(default)]
+    pub w: Option<Num>,
+    #[serde(default)]
+    pub h: Option<Num>,
+    #[serde(default)]
+    pub k1: Option<Num>,
+    #[serde(default)]
+    pub k2: Option<Num>,
+    #[serde(default)]
+    pub p1: Option<Num>,
+    #[serde(default)]
+    pub p2: Option<Num>,
+    #[serde(default)]
+    pub aabb_scale: Option<Num>,
+    #[serde(default)]
+    pub scale: Option<Num>,
+    #[serde(default)]
+    pub offset: Option<Vec3>,
+}
+
+/// Read and parse `file` as `T`; one line naming the file and the field.
+pub(crate) fn read<T: DeserializeOwned>(file: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(file)
+        .map_err(|e| DatasetError::Io { file: file.to_path_buf(), msg: one_line(e) })?;
+    let value: Value = serde_json::from_str(&text)
+        .map_err(|e| DatasetError::Json { file: file.to_path_buf(), msg: one_line(e) })?;
+    config::from_value(&value).map_err(|e| match e.kind {
+        _ if e.path.is_empty() => DatasetError::Json { file: file.to_path_buf(), msg: e.message },
+        ConfigErrorKind::Missing => DatasetError::Field { file: file.to_path_buf(), field: e.path, msg: "missing".into() },
+        _ => DatasetError::Field { file: file.to_path_buf(), field: e.path, msg: e.message },
+    })
+}

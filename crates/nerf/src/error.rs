@@ -1,0 +1,62 @@
+//! What stops a run: training (a step, the settings, divergence), loading
+//! its data or checkpoint, and writing its outputs, in one error type. The
+//! other errors of the crate are per concept: [`ConfigError`] for configs,
+//! [`DatasetError`] for data, [`CheckpointError`] for the saved pair,
+//! [`OutputError`] / [`MetricsError`] / [`WriteError`] for outputs, and the
+//! model components' own; a run wraps whichever stopped it.
+//!
+//! [`ConfigError`]: crate::model::config::ConfigError
+
+use std::path::PathBuf;
+
+use crate::checkpoint::CheckpointError;
+use crate::dataset::DatasetError;
+use crate::eval::{MetricsError, OutputError};
+use crate::io::WriteError;
+use crate::model::adam::AdamError;
+use crate::model::mlp::MlpError;
+use crate::model::network::NetworkError;
+
+/// Anything that stops a run. The large causes are boxed, so a `Result`
+/// stays small on the training step's hot path.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Device(#[from] yamata_compute::Error),
+    #[error(transparent)]
+    Network(Box<NetworkError>),
+    #[error(transparent)]
+    Adam(Box<AdamError>),
+    #[error(transparent)]
+    Mlp(Box<MlpError>),
+    #[error("training settings: {0}")]
+    Settings(String),
+    #[error("training diverged at step {step}: the loss is {loss}")]
+    Diverged { step: u64, loss: f32 },
+    #[error(transparent)]
+    Checkpoint(Box<CheckpointError>),
+    #[error(transparent)]
+    Dataset(Box<DatasetError>),
+    #[error(transparent)]
+    Output(Box<OutputError>),
+    #[error(transparent)]
+    Write(Box<WriteError>),
+    #[error(transparent)]
+    Metrics(#[from] MetricsError),
+    #[error("{}: {msg}", path.display())]
+    File { path: PathBuf, msg: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+boxed_from!(RunError:
+    Network(NetworkError),
+    Adam(AdamError),
+    Mlp(MlpError),
+    Checkpoint(CheckpointError),
+    Dataset(DatasetError),
+    Output(OutputError),
+    Write(WriteError),
+);
+
+pub type Result<T> = std::result::Result<T, RunError>;
