@@ -111,7 +111,7 @@ impl OccupancyGrid {
     /// floating sphere was lost). After `update_every` steps empty space has
     /// been pushed down and the objects up.
     pub fn due(&self, step: u64) -> bool {
-        step >= u64::from(self.settings.first_update) && step % u64::from(self.settings.update_every.max(1)) == 0
+        step >= u64::from(self.settings.first_update) && step.is_multiple_of(u64::from(self.settings.update_every.max(1)))
     }
 
     /// Record one update at training step `step`, evaluating the density

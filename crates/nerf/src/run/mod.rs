@@ -326,7 +326,7 @@ fn depth_range(depth: &[f32], opacity: &[f32]) -> (f32, f32) {
 /// Load a saved run for `eval` / `render`.
 pub fn load_field(device: Arc<dyn Device>, out: &Path) -> Result<(Field, RunMeta)> {
     let ckpt = Checkpoint::load(out)?;
-    Ok(Field::from_checkpoint(device, &ckpt)?)
+    Field::from_checkpoint(device, &ckpt)
 }
 
 #[cfg(test)]
