@@ -24,7 +24,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub steps: Option<u64>,
     /// instant-ngp-style JSON: "encoding", "network", "dir_encoding",
-    /// "rgb_network", and optionally "loss" and "optimizer".
+    /// "rgb_network", and optionally "loss" and "optimizer" (any other key
+    /// is an error naming the file and the field's path).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Continue the run saved in --out with its saved settings and
