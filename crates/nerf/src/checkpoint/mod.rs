@@ -34,14 +34,16 @@ mod tests;
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::fs;
-use std::io::{self, Write};
+use std::io;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{SystemTime, UNIX_EPOCH};
 
 use safetensors::{Dtype, SafeTensorError, SafeTensors, View};
-use serde::Serialize;
-use serde_json::{Map, Value};
+use serde::de::Error as _;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::io::{Staged, WriteError};
+use crate::model::config::{self, ConfigErrorKind};
 
 /// The version of the layout above; `load` refuses any other.
 pub const FORMAT_VERSION: u32 = 1;
@@ -122,6 +124,14 @@ impl Tensor {
 pub struct Checkpoint {
     pub meta: Value,
     pub tensors: BTreeMap<String, Tensor>,
+}
+
+/// A failed write keeps the variant a reader matches on for every file
+/// operation, naming the file.
+impl From<WriteError> for CheckpointError {
+    fn from(e: WriteError) -> Self {
+        CheckpointError::Io { path: e.path, op: e.op, source: e.source }
+    }
 }
 
 /// Why a checkpoint could not be saved, loaded or read.
@@ -418,7 +428,7 @@ impl Checkpoint {
         let json = Staged::write(&json_file, text.as_bytes())?;
         weights.commit()?;
         json.commit()?;
-        sync_dir(dir)
+        Ok(crate::io::sync_dir(dir)?)
     }
 
     /// Reads and validates `dir/checkpoint.json` and the safetensors it
@@ -584,6 +594,68 @@ struct Header {
     meta: Value,
 }
 
+/// `checkpoint.json` after its version, as serde reads it: every field
+/// checked where it is read, so the error names its path.
+#[derive(Deserialize)]
+struct HeaderJson {
+    weights: WeightsJson,
+    meta: Value,
+}
+
+#[derive(Deserialize)]
+struct WeightsJson {
+    #[allow(dead_code)]
+    file: WeightsFileName,
+    bytes: u64,
+    checksum: Checksum,
+    tensors: Vec<TensorJson>,
+}
+
+#[derive(Deserialize)]
+struct TensorJson {
+    name: String,
+    dtype: String,
+    shape: Shape,
+}
+
+/// `weights.file`: always [`WEIGHTS_FILE`] (a checkpoint never points
+/// outside its folder).
+struct WeightsFileName;
+
+impl<'de> Deserialize<'de> for WeightsFileName {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match Value::deserialize(d)? {
+            Value::String(s) if s == WEIGHTS_FILE => Ok(WeightsFileName),
+            _ => Err(D::Error::custom(format!("\"{WEIGHTS_FILE}\""))),
+        }
+    }
+}
+
+/// `weights.checksum`: [`CHECKSUM_PREFIX`] and the digits.
+struct Checksum(String);
+
+impl<'de> Deserialize<'de> for Checksum {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match Value::deserialize(d)? {
+            Value::String(s) if s.starts_with(CHECKSUM_PREFIX) => Ok(Checksum(s)),
+            _ => Err(D::Error::custom(format!("a string \"{CHECKSUM_PREFIX}<16 hex digits>\""))),
+        }
+    }
+}
+
+/// A tensor's shape; a bad dimension is an error of the whole shape.
+struct Shape(Vec<usize>);
+
+impl<'de> Deserialize<'de> for Shape {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Value::deserialize(d)?
+            .as_array()
+            .and_then(|dims| dims.iter().map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok())).collect())
+            .map(Shape)
+            .ok_or_else(|| D::Error::custom("an array of non-negative integers"))
+    }
+}
+
 impl Header {
     fn parse(doc: Value, path: &Path) -> Result<Header, CheckpointError> {
         let bad = |field: &str, expected: &str| CheckpointError::BadField {
@@ -591,13 +663,16 @@ impl Header {
             field: field.to_string(),
             expected: expected.to_string(),
         };
-        let Value::Object(mut top) = doc else {
+        let Value::Object(top) = &doc else {
             return Err(bad("(document)", "a JSON object"));
         };
 
         // The version first: a later layout may differ in every other field,
         // and "wrong version" is the useful message then.
-        let version = get(&top, "format_version", "format_version", path)?;
+        let version = top.get("format_version").ok_or_else(|| CheckpointError::MissingField {
+            path: path.to_path_buf(),
+            field: "format_version".to_string(),
+        })?;
         if version.as_u64() != Some(u64::from(FORMAT_VERSION)) {
             return Err(CheckpointError::FormatVersion {
                 path: path.to_path_buf(),
@@ -606,85 +681,27 @@ impl Header {
             });
         }
 
-        let weights = get(&top, "weights", "weights", path)?
-            .as_object()
-            .ok_or_else(|| bad("weights", "an object"))?;
-        let file = get(weights, "file", "weights.file", path)?;
-        if file.as_str() != Some(WEIGHTS_FILE) {
-            return Err(bad("weights.file", &format!("\"{WEIGHTS_FILE}\"")));
-        }
-        let bytes = get(weights, "bytes", "weights.bytes", path)?
-            .as_u64()
-            .ok_or_else(|| bad("weights.bytes", "a non-negative integer"))?;
-        let checksum = get(weights, "checksum", "weights.checksum", path)?
-            .as_str()
-            .filter(|s| s.starts_with(CHECKSUM_PREFIX))
-            .ok_or_else(|| {
-                bad(
-                    "weights.checksum",
-                    &format!("a string \"{CHECKSUM_PREFIX}<16 hex digits>\""),
-                )
-            })?
-            .to_string();
-        let list = get(weights, "tensors", "weights.tensors", path)?
-            .as_array()
-            .ok_or_else(|| bad("weights.tensors", "an array"))?;
+        let json: HeaderJson = config::from_value(&doc).map_err(|e| match e.kind {
+            ConfigErrorKind::Missing => CheckpointError::MissingField { path: path.to_path_buf(), field: e.path },
+            _ => CheckpointError::BadField { path: path.to_path_buf(), field: e.path, expected: e.message },
+        })?;
         let mut tensors = BTreeMap::new();
-        for (i, entry) in list.iter().enumerate() {
-            let field = |key: &str| format!("weights.tensors[{i}].{key}");
-            let entry = entry
-                .as_object()
-                .ok_or_else(|| bad(&format!("weights.tensors[{i}]"), "an object"))?;
-            let name = get(entry, "name", &field("name"), path)?
-                .as_str()
-                .ok_or_else(|| bad(&field("name"), "a string"))?;
-            let dtype = get(entry, "dtype", &field("dtype"), path)?
-                .as_str()
-                .ok_or_else(|| bad(&field("dtype"), "a string"))?;
-            let shape = get(entry, "shape", &field("shape"), path)?
-                .as_array()
-                .and_then(|dims| {
-                    dims.iter()
-                        .map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok()))
-                        .collect::<Option<Vec<usize>>>()
-                })
-                .ok_or_else(|| bad(&field("shape"), "an array of non-negative integers"))?;
-            if tensors
-                .insert(name.to_string(), (dtype.to_string(), shape))
-                .is_some()
-            {
+        for (i, t) in json.weights.tensors.into_iter().enumerate() {
+            if tensors.contains_key(&t.name) {
                 return Err(bad(
-                    &field("name"),
-                    &format!("unique, but `{name}` is listed twice"),
+                    &format!("weights.tensors[{i}].name"),
+                    &format!("unique, but `{}` is listed twice", t.name),
                 ));
             }
+            tensors.insert(t.name, (t.dtype, t.shape.0));
         }
-
-        let meta = top
-            .remove("meta")
-            .ok_or_else(|| CheckpointError::MissingField {
-                path: path.to_path_buf(),
-                field: "meta".to_string(),
-            })?;
         Ok(Header {
-            bytes,
-            checksum,
+            bytes: json.weights.bytes,
+            checksum: json.weights.checksum.0,
             tensors,
-            meta,
+            meta: json.meta,
         })
     }
-}
-
-fn get<'a>(
-    obj: &'a Map<String, Value>,
-    key: &str,
-    field: &str,
-    path: &Path,
-) -> Result<&'a Value, CheckpointError> {
-    obj.get(key).ok_or_else(|| CheckpointError::MissingField {
-        path: path.to_path_buf(),
-        field: field.to_string(),
-    })
 }
 
 /// Decodes a safetensors buffer into F32/U32 tensors; any other dtype is an
@@ -732,97 +749,3 @@ fn parse_weights(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, Tensor>, 
     Ok(tensors)
 }
 
-/// Distinguishes temp files of saves running at once in one process.
-static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
-
-/// A complete, fsynced copy of a file's new content next to it, renamed
-/// over it by `commit`; removed again if dropped uncommitted (a failed
-/// save leaves no temp file behind).
-struct Staged {
-    temp: PathBuf,
-    dest: PathBuf,
-    committed: bool,
-}
-
-impl Staged {
-    fn write(dest: &Path, bytes: &[u8]) -> Result<Staged, CheckpointError> {
-        let dir = dest.parent().unwrap_or(Path::new("."));
-        let file_name = dest
-            .file_name()
-            .map(|n| n.to_string_lossy())
-            .unwrap_or_default();
-        // pid + counter are unique among live savers; the clock makes a
-        // collision with a stale file from a crashed process of the same pid
-        // unlikely, and `create_new` turns a collision into an error, never
-        // into writing over someone else's file.
-        let nanos = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.subsec_nanos());
-        let temp = dir.join(format!(
-            ".{file_name}.tmp-{}-{}-{nanos}",
-            std::process::id(),
-            TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
-        let io_err = |op: &'static str| {
-            let path = temp.clone();
-            move |source| CheckpointError::Io { path, op, source }
-        };
-        let mut file = fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&temp)
-            .map_err(io_err("create"))?;
-        let staged = Staged {
-            temp: temp.clone(),
-            dest: dest.to_path_buf(),
-            committed: false,
-        };
-        file.write_all(bytes).map_err(io_err("write"))?;
-        file.sync_all().map_err(io_err("fsync"))?;
-        Ok(staged)
-    }
-
-    fn commit(mut self) -> Result<(), CheckpointError> {
-        fs::rename(&self.temp, &self.dest).map_err(|source| CheckpointError::Io {
-            path: self.dest.clone(),
-            op: "replace it with the new temp file",
-            source,
-        })?;
-        self.committed = true;
-        Ok(())
-    }
-}
-
-impl Drop for Staged {
-    fn drop(&mut self) {
-        if !self.committed {
-            // Best effort: the save already reports its own error.
-            let _ = fs::remove_file(&self.temp);
-        }
-    }
-}
-
-/// Makes the renames durable: on POSIX a rename is recorded in the folder,
-/// which needs its own fsync (rename(2), fsync(2) "Notes").
-#[cfg(unix)]
-fn sync_dir(dir: &Path) -> Result<(), CheckpointError> {
-    let io_err = |op| {
-        move |source| CheckpointError::Io {
-            path: dir.to_path_buf(),
-            op,
-            source,
-        }
-    };
-    fs::File::open(dir)
-        .map_err(io_err("open the folder to fsync it"))?
-        .sync_all()
-        .map_err(io_err("fsync the folder"))
-}
-
-/// Elsewhere (Windows) a folder cannot be opened and fsynced like a file:
-/// the renames stay atomic, only their durability across a power cut is
-/// left to the file system.
-#[cfg(not(unix))]
-fn sync_dir(_dir: &Path) -> Result<(), CheckpointError> {
-    Ok(())
-}
