@@ -1,67 +1,34 @@
-//! One OpenCL device: its context, its in-order queue, and the built kernels.
+//! One OpenCL device: its context and its in-order queue, as a
+//! [`hal::Device`]; users get it as a [`CoreDevice`] ([`OpenClDevice`]),
+//! which validates every call and caches programs and kernels.
 
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use cl3::command_queue::CL_QUEUE_PROFILING_ENABLE;
 use cl3::memory::CL_MEM_READ_WRITE;
 use cl3::types::CL_BLOCKING;
-use yamata_compute::{
-    Buffer, BufferHandle, Command, Device, DeviceInfo, Error, Kernel, KernelSource, Result,
-    Specialization, SubmitOptions, SubmitReport,
-};
+use yamata_compute::hal::{self, FloatAtomics};
+use yamata_compute::kernelgen::CompiledFamily;
+use yamata_compute::{CoreDevice, DeviceInfo, Error, Kernel, Result};
 use yamata_kernelgen::{EntryInterface, OpenClProgram};
 
 use crate::error::{cl_error, is_out_of_memory, ClResultExt};
 use crate::objects::{ContextObject, EventObject, MemObject, QueueObject};
-use crate::program::{BuiltProgram, DeviceId};
+use crate::program::{BuiltProgram, DeviceId, OpenClKernelHandle};
 
-/// This backend's buffer object behind [`Buffer`].
+/// An OpenCL device as users see it.
+pub type OpenClDevice = CoreDevice<OpenClHal>;
+
+/// This backend's buffer object behind a `yamata_compute::Buffer`.
 #[derive(Debug)]
-pub(crate) struct OpenClBuffer {
+pub struct OpenClBuffer {
     pub(crate) mem: MemObject,
-    /// The owning device's context: identity for "is this buffer mine?", and
-    /// it keeps the context alive as long as the buffer.
-    pub(crate) context: Arc<ContextObject>,
-}
-
-impl BufferHandle for OpenClBuffer {
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
-}
-
-/// A kernel family specialized one way: what one built program is for.
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
-struct ProgramKey {
-    family: &'static str,
-    /// The WGSL itself, so two sources under one family name do not collide.
-    wgsl: &'static str,
-    /// Override values as bits (f64 is not `Eq`).
-    spec: Vec<(String, u64)>,
-}
-
-impl ProgramKey {
-    fn new(source: &KernelSource, spec: &Specialization) -> Self {
-        Self {
-            family: source.family,
-            wgsl: source.wgsl,
-            spec: spec.iter().map(|(k, v)| (k.clone(), v.to_bits())).collect(),
-        }
-    }
-}
-
-#[derive(Default)]
-struct KernelCache {
-    programs: HashMap<ProgramKey, Arc<BuiltProgram>>,
-    kernels: HashMap<(ProgramKey, String), Kernel>,
+    /// Keeps the context alive as long as the buffer.
+    _context: Arc<ContextObject>,
 }
 
 /// One OpenCL device (of one platform), with its own context and queue.
-pub struct OpenClDevice {
-    // Field order is drop order: kernels and programs, then the queue, then
-    // the context (which buffers also keep alive).
-    cache: Mutex<KernelCache>,
+pub struct OpenClHal {
     /// The in-order, profiling queue. Held for a whole submit (and for
     /// reads/writes) so one submission's commands run back to back.
     pub(crate) queue: Mutex<QueueObject>,
@@ -70,7 +37,7 @@ pub struct OpenClDevice {
     pub(crate) info: DeviceInfo,
 }
 
-impl std::fmt::Debug for OpenClDevice {
+impl std::fmt::Debug for OpenClHal {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "OpenClDevice({})", self.info.name)
     }
@@ -82,7 +49,7 @@ pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-impl OpenClDevice {
+impl OpenClHal {
     pub(crate) fn new(device: DeviceId, info: DeviceInfo) -> Result<Self> {
         let context =
             cl3::context::create_context(&[device.0], std::ptr::null(), None, std::ptr::null_mut())
@@ -103,7 +70,6 @@ impl OpenClDevice {
         }
         .cl("clCreateCommandQueue")?;
         Ok(Self {
-            cache: Mutex::new(KernelCache::default()),
             queue: Mutex::new(QueueObject::from_raw(queue)),
             context,
             device,
@@ -121,28 +87,6 @@ impl OpenClDevice {
         BuiltProgram::build(&self.context, self.device, self.name(), name, program)
     }
 
-    /// A launchable kernel for `interface.entry` of a program built here.
-    pub fn kernel_from_program(
-        &self,
-        program: &Arc<BuiltProgram>,
-        interface: EntryInterface,
-    ) -> Result<Kernel> {
-        if !Arc::ptr_eq(&program.context, &self.context) {
-            return Err(Error::ForeignObject("program"));
-        }
-        program.kernel(interface)
-    }
-
-    /// This device's buffer object of `buffer`, or `ForeignObject`.
-    pub(crate) fn own<'b>(&self, buffer: &'b Buffer) -> Result<&'b OpenClBuffer> {
-        let b = buffer.backend::<OpenClBuffer>()?;
-        if Arc::ptr_eq(&b.context, &self.context) {
-            Ok(b)
-        } else {
-            Err(Error::ForeignObject("buffer"))
-        }
-    }
-
     /// A byte offset or length as the driver's `size_t`.
     pub(crate) fn host_size(v: u64) -> Result<usize> {
         usize::try_from(v).map_err(|_| {
@@ -151,24 +95,34 @@ impl OpenClDevice {
     }
 }
 
-impl Device for OpenClDevice {
+// SAFETY: buffers are created with exactly the size asked for; the queue is
+// in order and every call finishes it (`clFinish`, or blocking transfers)
+// before returning, so each command sees the writes before it; profiling
+// events give one time per enqueued command; buffers, programs and kernels
+// hold the context alive; driver errors are returned, never unwrapped.
+unsafe impl hal::Device for OpenClHal {
+    type Buffer = OpenClBuffer;
+    /// One program per family and specialisation: every entry point's
+    /// `__kernel` comes from it.
+    type Module = Arc<BuiltProgram>;
+    type Kernel = OpenClKernelHandle;
+
     fn info(&self) -> &DeviceInfo {
         &self.info
     }
 
-    fn alloc(&self, bytes: u64) -> Result<Buffer> {
-        if bytes == 0 || !bytes.is_multiple_of(4) {
-            return Err(Error::BufferRange(format!(
-                "allocation of {bytes} bytes: must be a non-zero multiple of 4"
-            )));
-        }
+    /// The OpenCL C writer lowers f32 `atomicAdd` to a compare-exchange loop
+    /// on the bits, which every OpenCL 1.2 device runs
+    /// (cl_khr_global_int32_base_atomics is core).
+    fn float_atomics(&self) -> FloatAtomics {
+        FloatAtomics::Emulated
+    }
+
+    unsafe fn alloc(&self, bytes: u64) -> Result<OpenClBuffer> {
         let oom = || Error::OutOfMemory {
             device: self.name().to_string(),
             bytes,
         };
-        if bytes > self.info.caps.max_buffer_bytes {
-            return Err(oom());
-        }
         let size = Self::host_size(bytes)?;
         // SAFETY: no host pointer is given, so none is read.
         let mem = unsafe {
@@ -184,26 +138,17 @@ impl Device for OpenClDevice {
             Err(code) if is_out_of_memory(code) => return Err(oom()),
             Err(code) => return Err(cl_error("clCreateBuffer", code)),
         };
-        let handle = OpenClBuffer {
-            mem,
-            context: Arc::clone(&self.context),
-        };
-        Ok(Buffer::from_handle(Arc::new(handle), bytes))
+        Ok(OpenClBuffer { mem, _context: Arc::clone(&self.context) })
     }
 
-    fn write(&self, buffer: &Buffer, offset: u64, data: &[u8]) -> Result<()> {
-        buffer.check_range(offset, data.len() as u64)?;
-        let mem = self.own(buffer)?;
-        if data.is_empty() {
-            return Ok(());
-        }
+    unsafe fn write(&self, buffer: &OpenClBuffer, offset: u64, data: &[u8]) -> Result<()> {
         let queue = lock(&self.queue);
         // SAFETY: blocking write: `data` is read before the call returns;
-        // the range was checked against the buffer's size.
+        // the core checked the range against the buffer's size.
         let event = unsafe {
             cl3::command_queue::enqueue_write_buffer(
                 queue.raw(),
-                mem.mem.raw(),
+                buffer.mem.raw(),
                 CL_BLOCKING,
                 Self::host_size(offset)?,
                 data.len(),
@@ -217,18 +162,14 @@ impl Device for OpenClDevice {
         Ok(())
     }
 
-    fn read(&self, buffer: &Buffer, offset: u64, out: &mut [u8]) -> Result<()> {
-        buffer.check_range(offset, out.len() as u64)?;
-        let mem = self.own(buffer)?;
-        if out.is_empty() {
-            return Ok(());
-        }
+    unsafe fn read(&self, buffer: &OpenClBuffer, offset: u64, out: &mut [u8]) -> Result<()> {
         let queue = lock(&self.queue);
-        // SAFETY: blocking read into `out`, which outlives the call; range checked.
+        // SAFETY: blocking read into `out`, which outlives the call; the core
+        // checked the range.
         let event = unsafe {
             cl3::command_queue::enqueue_read_buffer(
                 queue.raw(),
-                mem.mem.raw(),
+                buffer.mem.raw(),
                 CL_BLOCKING,
                 Self::host_size(offset)?,
                 out.len(),
@@ -242,34 +183,54 @@ impl Device for OpenClDevice {
         Ok(())
     }
 
-    fn kernel(&self, source: &KernelSource, entry: &str, spec: &Specialization) -> Result<Kernel> {
-        let key = ProgramKey::new(source, spec);
-        let mut cache = lock(&self.cache);
-        if let Some(k) = cache.kernels.get(&(key.clone(), entry.to_string())) {
-            return Ok(k.clone());
-        }
-        let family = yamata_kernelgen::compile(source, spec)?;
-        let interface = family.interface(entry)?;
-        // `interface.uses_float_atomics` needs no check: the OpenCL C writer
-        // lowers f32 atomicAdd to a compare-exchange loop on the bits, which
-        // every OpenCL 1.2 device runs (cl_khr_global_int32_base_atomics is core).
-        let program = match cache.programs.get(&key) {
-            Some(p) => Arc::clone(p),
-            None => {
-                let generated = family.opencl()?;
-                let built = self.build_program(source.family, &generated)?;
-                cache.programs.insert(key.clone(), Arc::clone(&built));
-                built
-            }
-        };
-        let kernel = program.kernel(interface)?;
-        cache
-            .kernels
-            .insert((key, entry.to_string()), kernel.clone());
-        Ok(kernel)
+    unsafe fn build_module(&self, family: &CompiledFamily) -> Result<Arc<BuiltProgram>> {
+        self.build_program(family.family(), &family.opencl()?)
     }
 
-    fn submit(&self, commands: &[Command<'_>], options: SubmitOptions) -> Result<SubmitReport> {
-        self.run_commands(commands, options)
+    unsafe fn build_kernel(
+        &self,
+        module: &Arc<BuiltProgram>,
+        _family: &CompiledFamily,
+        interface: &EntryInterface,
+    ) -> Result<OpenClKernelHandle> {
+        module.kernel(interface)
+    }
+
+    unsafe fn submit(
+        &self,
+        commands: &[hal::Command<'_, Self>],
+        timestamps: bool,
+    ) -> Result<Vec<Option<u64>>> {
+        self.run_commands(commands, timestamps)
+    }
+}
+
+/// What this backend adds to the device API: programs built from OpenCL C
+/// directly (hand-written, or kernelgen's printed out), launched through an
+/// interface like any kernel.
+pub trait Programs {
+    /// Build an OpenCL program for this device, uncached. `name` labels
+    /// errors (e.g. the family).
+    fn build_program(&self, name: &str, program: &OpenClProgram) -> Result<Arc<BuiltProgram>>;
+
+    /// A launchable kernel for `interface.entry` of a program built here,
+    /// validated by the core like any other.
+    fn kernel_from_program(&self, program: &Arc<BuiltProgram>, interface: EntryInterface) -> Result<Kernel>;
+}
+
+impl Programs for OpenClDevice {
+    fn build_program(&self, name: &str, program: &OpenClProgram) -> Result<Arc<BuiltProgram>> {
+        self.hal().build_program(name, program)
+    }
+
+    fn kernel_from_program(&self, program: &Arc<BuiltProgram>, interface: EntryInterface) -> Result<Kernel> {
+        if !Arc::ptr_eq(&program.context, &self.hal().context) {
+            return Err(Error::ForeignObject("program"));
+        }
+        let raw = program.kernel(&interface)?;
+        // SAFETY: the program was built by this device's hal (same context,
+        // checked above), and `BuiltProgram::kernel` checked the
+        // `__kernel`'s arguments against `interface`.
+        unsafe { self.adopt_kernel(raw, interface) }
     }
 }

@@ -2,12 +2,14 @@
 //! layer of opencl3) with `libOpenCL.so.1` loaded at run time.
 //!
 //! - [`devices`] opens the library, and makes one [`OpenClDevice`] (a
-//!   context and an in-order, profiling command queue) per device of every
-//!   platform. No library: `Error::MissingDriver`; no platform or device:
+//!   context and an in-order, profiling command queue, as an [`OpenClHal`]
+//!   under the core's `CoreDevice`) per device of every platform. No
+//!   library: `Error::MissingDriver`; no platform or device:
 //!   `Error::NoDevice`.
 //! - Kernels: `kernelgen` writes one OpenCL C 1.2 program per (family,
 //!   specialization); it is built once (`-cl-std=CL1.2`, no fast-math) and
-//!   each entry point's `__kernel` is made once (src/device.rs).
+//!   each entry point's `__kernel` is made once (the core caches both).
+//!   [`Programs`] builds OpenCL C written by hand the same way.
 //! - A dispatch sets the `__kernel`'s arguments in the writer's order
 //!   (`OpenClArg`: buffers, the parameter block by value, runtime array
 //!   lengths) and enqueues an NDRange of `groups * workgroup_size`
@@ -29,10 +31,10 @@ use std::sync::{Arc, Mutex};
 
 use cl3::device::CL_DEVICE_TYPE_ALL;
 use cl3::error_codes::CL_PLATFORM_NOT_FOUND_KHR;
-use yamata_compute::{Device, Result};
+use yamata_compute::{CoreDevice, Device, Result};
 
-pub use device::OpenClDevice;
-pub use program::BuiltProgram;
+pub use device::{OpenClBuffer, OpenClDevice, OpenClHal, Programs};
+pub use program::{BuiltProgram, OpenClKernelHandle};
 
 use crate::error::{cl_error, library_load_failure, missing_library, no_device};
 use crate::program::DeviceId;
@@ -46,7 +48,7 @@ pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
 }
 
 /// Every usable OpenCL device, with this backend's own extras
-/// ([`OpenClDevice::build_program`]).
+/// ([`Programs::build_program`]).
 pub fn opencl_devices() -> Result<Vec<Arc<OpenClDevice>>> {
     // One enumeration at a time per process. PoCL (3.1 and later) checks
     // its `init_in_progress` flag outside its init lock, so a second thread
@@ -84,14 +86,14 @@ pub fn opencl_devices() -> Result<Vec<Arc<OpenClDevice>>> {
         for id in ids {
             let device = DeviceId(id);
             let made = capabilities::describe(platform, id).and_then(|d| match d {
-                Ok(description) => OpenClDevice::new(device, description).map(Some),
+                Ok(description) => OpenClHal::new(device, description).map(Some),
                 Err(reason) => {
                     skipped.push(reason);
                     Ok(None)
                 }
             });
             match made {
-                Ok(Some(d)) => found.push(Arc::new(d)),
+                Ok(Some(d)) => found.push(Arc::new(CoreDevice::new(d))),
                 Ok(None) => {}
                 Err(e) => skipped.push(e.to_string()),
             }

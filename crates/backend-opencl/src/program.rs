@@ -12,7 +12,7 @@ use cl3::kernel::{
 };
 use cl3::program::CL_PROGRAM_BUILD_LOG;
 use cl3::types::cl_device_id;
-use yamata_compute::{Error, Kernel, KernelHandle, Result};
+use yamata_compute::{Error, Result};
 use yamata_kernelgen::{EntryInterface, OpenClArg, OpenClKernel, OpenClProgram};
 
 use crate::error::{cl_error, code_name, ClResultExt};
@@ -123,7 +123,7 @@ impl BuiltProgram {
     /// The `__kernel` for `interface.entry`, checked against the interface
     /// (arguments, workgroup size) so a writer/interface disagreement is an
     /// error here rather than wrong results later.
-    pub(crate) fn kernel(self: &Arc<Self>, interface: EntryInterface) -> Result<Kernel> {
+    pub(crate) fn kernel(self: &Arc<Self>, interface: &EntryInterface) -> Result<OpenClKernelHandle> {
         let full_name = format!("{}::{}", self.name, interface.entry);
         let declared = self
             .kernels
@@ -135,7 +135,7 @@ impl BuiltProgram {
                     format!("the program has no `__kernel` `{}`", interface.entry),
                 )
             })?;
-        let args = plan_arguments(&interface, &declared.args)
+        let args = plan_arguments(interface, &declared.args)
             .map_err(|why| self.mismatch(&full_name, why))?;
 
         let c_name = CString::new(declared.function.as_str())
@@ -197,12 +197,11 @@ impl BuiltProgram {
             });
         }
 
-        let handle = OpenClKernelHandle {
+        Ok(OpenClKernelHandle {
             kernel: Mutex::new(kernel),
             args,
-            program: Arc::clone(self),
-        };
-        Ok(Kernel::from_handle(Arc::new(handle), interface))
+            _program: Arc::clone(self),
+        })
     }
 }
 
@@ -258,19 +257,14 @@ fn plan_arguments(
         .collect()
 }
 
-/// This backend's kernel object behind [`Kernel`].
+/// This backend's kernel object behind a `yamata_compute::Kernel`.
 #[derive(Debug)]
-pub(crate) struct OpenClKernelHandle {
+pub struct OpenClKernelHandle {
     /// The kernel holds its argument values: set and enqueue under this lock.
     pub(crate) kernel: Mutex<KernelObject>,
     pub(crate) args: Vec<ArgSource>,
-    pub(crate) program: Arc<BuiltProgram>,
-}
-
-impl KernelHandle for OpenClKernelHandle {
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
+    /// Keeps the program (and its context) alive as long as the kernel.
+    _program: Arc<BuiltProgram>,
 }
 
 #[cfg(test)]

@@ -13,75 +13,36 @@ use cl3::event::{
     CL_EVENT_COMMAND_EXECUTION_STATUS, CL_PROFILING_COMMAND_END, CL_PROFILING_COMMAND_START,
 };
 use cl3::types::{cl_command_queue, cl_mem, cl_uint};
-use yamata_compute::{
-    validate_command, BackendKind, Command, Error, Result, SubmitOptions, SubmitReport,
-};
+use yamata_compute::hal;
+use yamata_compute::{BackendKind, Error, Result};
 
-use crate::device::{lock, OpenClDevice};
+use crate::device::{lock, OpenClHal};
 use crate::error::{code_name, ClResultExt};
 use crate::objects::EventObject;
-use crate::program::{ArgSource, OpenClKernelHandle};
+use crate::program::ArgSource;
 use crate::query::{int, unsigned};
+
+/// A validated command of this backend.
+type Command<'a> = hal::Command<'a, OpenClHal>;
 
 fn command_name(cmd: &Command<'_>) -> String {
     match cmd {
-        Command::Dispatch { kernel, .. } => format!("dispatch of `{}`", kernel.name()),
+        Command::Dispatch { interface, .. } => {
+            format!("dispatch of `{}::{}`", interface.family, interface.entry)
+        }
         Command::Fill { .. } => "fill".into(),
         Command::Copy { .. } => "copy".into(),
     }
 }
 
-impl OpenClDevice {
-    /// Everything about a command that can be checked before the driver sees it.
-    fn check(&self, cmd: &Command<'_>) -> Result<()> {
-        validate_command(cmd, &self.info.caps)?;
-        match *cmd {
-            Command::Fill { buffer, .. } => self.own(buffer).map(drop),
-            Command::Copy { src, dst, .. } => {
-                self.own(src)?;
-                self.own(dst).map(drop)
-            }
-            Command::Dispatch {
-                kernel,
-                buffers,
-                groups,
-                ..
-            } => {
-                let handle = kernel.backend::<OpenClKernelHandle>()?;
-                if !std::sync::Arc::ptr_eq(&handle.program.context, &self.context) {
-                    return Err(Error::ForeignObject("kernel"));
-                }
-                for b in buffers {
-                    self.own(b)?;
-                }
-                // WGSL's invocation ids are u32: a larger grid would wrap them.
-                // (The device's size_t is at least 32 bits, so this also fits.)
-                let wg = kernel.workgroup_size();
-                for axis in 0..3 {
-                    let global = u64::from(groups[axis]) * u64::from(wg[axis]);
-                    if global > u64::from(u32::MAX) {
-                        return Err(Error::InvalidLaunch {
-                            kernel: kernel.name(),
-                            reason: format!(
-                                "{} invocations on axis {axis}; invocation ids are 32-bit",
-                                global
-                            ),
-                        });
-                    }
-                }
-                Ok(())
-            }
-        }
-    }
-
+impl OpenClHal {
+    /// Enqueue the (validated) commands, finish the queue, check each ran;
+    /// with `timestamps`, one device time per command.
     pub(crate) fn run_commands(
         &self,
         commands: &[Command<'_>],
-        options: SubmitOptions,
-    ) -> Result<SubmitReport> {
-        for cmd in commands {
-            self.check(cmd)?;
-        }
+        timestamps: bool,
+    ) -> Result<Vec<Option<u64>>> {
         let queue = lock(&self.queue);
         let mut events = Vec::with_capacity(commands.len());
         let mut failure = None;
@@ -122,14 +83,13 @@ impl OpenClDevice {
             }
         }
 
-        let mut report = SubmitReport::default();
-        if options.timestamps && self.info.caps.timestamps {
-            report.command_ns = events
-                .iter()
-                .map(|event| event.as_ref().map(command_ns).transpose())
-                .collect::<Result<_>>()?;
+        if !timestamps {
+            return Ok(Vec::new());
         }
-        Ok(report)
+        events
+            .iter()
+            .map(|event| event.as_ref().map(command_ns).transpose())
+            .collect()
     }
 
     /// Enqueue one (checked) command; `None` for a command with nothing to do.
@@ -144,9 +104,9 @@ impl OpenClDevice {
                 if size == 0 {
                     return Ok(None);
                 }
-                let mem = self.own(buffer)?.mem.raw();
+                let mem = buffer.raw.mem.raw();
                 // SAFETY: the pattern is copied by the call; range checked
-                // and 4-byte aligned (validate_command).
+                // and 4-byte aligned (by the core).
                 unsafe {
                     cl3::command_queue::enqueue_fill_buffer(
                         queue,
@@ -167,12 +127,13 @@ impl OpenClDevice {
                 dst,
                 dst_offset,
                 size,
+                ..
             } => {
                 if size == 0 {
                     return Ok(None);
                 }
-                let (s, d) = (self.own(src)?.mem.raw(), self.own(dst)?.mem.raw());
-                // SAFETY: ranges checked and not overlapping (validate_command).
+                let (s, d) = (src.raw.mem.raw(), dst.raw.mem.raw());
+                // SAFETY: ranges checked and not overlapping (by the core).
                 unsafe {
                     cl3::command_queue::enqueue_copy_buffer(
                         queue,
@@ -188,13 +149,14 @@ impl OpenClDevice {
                 .cl("clEnqueueCopyBuffer")?
             }
             Command::Dispatch {
-                kernel,
-                buffers,
+                kernel: handle,
+                interface,
+                ref buffers,
                 params,
                 groups,
             } => {
-                let handle = kernel.backend::<OpenClKernelHandle>()?;
-                let wg = kernel.workgroup_size();
+                let wg = interface.workgroup_size;
+                let name = || format!("{}::{}", interface.family, interface.entry);
                 let local = wg.map(|v| v as usize);
                 let global = [0, 1, 2].map(|a| groups[a] as usize * wg[a] as usize);
                 // Arguments are captured by clEnqueueNDRangeKernel; hold the
@@ -202,7 +164,7 @@ impl OpenClDevice {
                 let k = lock(&handle.kernel);
                 let buffer = |b: usize| {
                     buffers.get(b).copied().ok_or_else(|| Error::InvalidLaunch {
-                        kernel: kernel.name(),
+                        kernel: name(),
                         reason: format!("no buffer {b}"),
                     })
                 };
@@ -216,7 +178,7 @@ impl OpenClDevice {
                     };
                     match *source {
                         ArgSource::Buffer { index: b } => {
-                            let mem: cl_mem = self.own(buffer(b)?)?.mem.raw();
+                            let mem: cl_mem = buffer(b)?.raw.mem.raw();
                             set(
                                 std::mem::size_of::<cl_mem>(),
                                 std::ptr::from_ref(&mem).cast(),
@@ -224,9 +186,9 @@ impl OpenClDevice {
                         }
                         ArgSource::Params => set(params.len(), params.as_ptr().cast())?,
                         ArgSource::ArrayLength { index: b, stride } => {
-                            let len = buffer(b)?.size() / u64::from(stride);
+                            let len = buffer(b)?.size / u64::from(stride);
                             let len = cl_uint::try_from(len).map_err(|_| Error::InvalidLaunch {
-                                kernel: kernel.name(),
+                                kernel: name(),
                                 reason: format!(
                                     "buffer {b} holds {len} elements; array lengths are 32-bit"
                                 ),

@@ -1,7 +1,7 @@
 //! The logical device and its memory allocator: what every buffer and
 //! kernel of one device holds on to.
 //!
-//! Ownership is by `Arc`: buffers, kernels and the [`crate::device::VulkanDevice`]
+//! Ownership is by `Arc`: buffers, kernels and the [`crate::device::VulkanHal`]
 //! each hold the context, so the `VkDevice` is destroyed only after the last
 //! object made from it, and the instance (held here) after the device.
 

@@ -1,128 +1,109 @@
-//! [`VulkanDevice`]: the `yamata_compute::Device` of one physical device.
+//! [`VulkanHal`]: the [`hal::Device`] of one physical device; the
+//! `yamata_compute::Device` users see is a [`VulkanDevice`], the
+//! [`CoreDevice`] of it, which validates everything before any of this runs.
 
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use yamata_compute::{
-    validate_command, Buffer, Command, Device, DeviceInfo, Error, Kernel, KernelSource, Result,
-    Specialization, SubmitOptions, SubmitReport,
-};
+use yamata_compute::hal::{self, FloatAtomics};
+use yamata_compute::kernelgen::CompiledFamily;
+use yamata_compute::{CoreDevice, DeviceInfo, EntryInterface, Result};
 
 use crate::context::{lock, DeviceContext};
 use crate::instance::Instance;
-use crate::memory::{check_alloc_size, VulkanBuffer};
+use crate::memory::VulkanBuffer;
 use crate::physical::PhysicalDevice;
 use crate::pipeline::VulkanKernel;
-use crate::submission::{Resolved, Submitter};
+use crate::submission::Submitter;
 
-/// Kernels are cached by family (name and text), entry point and the exact
-/// override values (as bits: `f64` is not `Eq`).
-type KernelKey = (&'static str, &'static str, String, Vec<(String, u64)>);
+/// A Vulkan device as users see it.
+pub type VulkanDevice = CoreDevice<VulkanHal>;
 
-pub struct VulkanDevice {
+/// One Vulkan device as the core drives it.
+pub struct VulkanHal {
     ctx: Arc<DeviceContext>,
     /// The queue, command buffer and per-submission resources: one
     /// submission at a time (uploads and downloads are submissions too).
     submitter: Mutex<Submitter>,
-    kernels: Mutex<HashMap<KernelKey, Kernel>>,
 }
 
-impl VulkanDevice {
+impl VulkanHal {
     pub(crate) fn new(instance: Arc<Instance>, physical: PhysicalDevice) -> Result<Self> {
         let ctx = Arc::new(DeviceContext::new(instance, physical)?);
         let submitter = Mutex::new(Submitter::new(&ctx)?);
-        Ok(Self {
-            ctx,
-            submitter,
-            kernels: Mutex::new(HashMap::new()),
-        })
-    }
-
-    fn own<'a>(&self, buffer: &'a Buffer) -> Result<&'a VulkanBuffer> {
-        let vb = buffer.backend::<VulkanBuffer>()?;
-        if !Arc::ptr_eq(&vb.ctx, &self.ctx) {
-            return Err(Error::ForeignObject("buffer"));
-        }
-        Ok(vb)
+        Ok(Self { ctx, submitter })
     }
 }
 
-impl Device for VulkanDevice {
+impl std::fmt::Debug for VulkanHal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "VulkanDevice({})", self.ctx.name())
+    }
+}
+
+// SAFETY: the implementation keeps the hal contract: storage buffers are
+// exactly the size asked for; every call records into one command buffer
+// with a full barrier before each command (the first one included, which
+// orders it after the previous call) and waits on its fence before
+// returning; timestamps are one (begin, end) query pair per command; buffers
+// and kernels hold the `DeviceContext` (so the `VkDevice`) alive.
+unsafe impl hal::Device for VulkanHal {
+    type Buffer = VulkanBuffer;
+    /// SPIR-V is written per entry point: nothing is shared.
+    type Module = ();
+    type Kernel = VulkanKernel;
+
     fn info(&self) -> &DeviceInfo {
         &self.ctx.physical.info
     }
 
-    fn alloc(&self, bytes: u64) -> Result<Buffer> {
-        check_alloc_size(&self.ctx, bytes)?;
-        let buffer = VulkanBuffer::storage(&self.ctx, bytes)?;
-        Ok(Buffer::from_handle(Arc::new(buffer), bytes))
+    fn float_atomics(&self) -> FloatAtomics {
+        if self.ctx.physical.info.caps.float_atomics {
+            FloatAtomics::Native
+        } else {
+            FloatAtomics::Missing { feature: "VK_EXT_shader_atomic_float shaderBufferFloat32AtomicAdd" }
+        }
     }
 
-    fn write(&self, buffer: &Buffer, offset: u64, data: &[u8]) -> Result<()> {
-        buffer.check_range(offset, data.len() as u64)?;
-        let dst = self.own(buffer)?;
-        if data.is_empty() {
-            return Ok(());
-        }
-        lock(&self.submitter).write(dst, offset, data)
+    fn max_params_bytes(&self) -> u64 {
+        self.ctx.physical.max_uniform_range
     }
 
-    fn read(&self, buffer: &Buffer, offset: u64, out: &mut [u8]) -> Result<()> {
-        buffer.check_range(offset, out.len() as u64)?;
-        let src = self.own(buffer)?;
-        if out.is_empty() {
-            return Ok(());
-        }
-        lock(&self.submitter).read(src, offset, out)
+    unsafe fn alloc(&self, bytes: u64) -> Result<VulkanBuffer> {
+        VulkanBuffer::storage(&self.ctx, bytes)
     }
 
-    fn kernel(&self, source: &KernelSource, entry: &str, spec: &Specialization) -> Result<Kernel> {
-        let key: KernelKey = (
-            source.family,
-            source.wgsl,
-            entry.to_string(),
-            spec.iter().map(|(k, v)| (k.clone(), v.to_bits())).collect(),
-        );
-        if let Some(k) = lock(&self.kernels).get(&key) {
-            return Ok(k.clone());
-        }
-        // Built outside the lock: two threads asking for the same new kernel
-        // both build it and the first insert wins, which is harmless.
-        let (built, interface) = VulkanKernel::build(&self.ctx, source, entry, spec)?;
-        let kernel = Kernel::from_handle(Arc::new(built), interface);
-        Ok(lock(&self.kernels).entry(key).or_insert(kernel).clone())
+    unsafe fn write(&self, buffer: &VulkanBuffer, offset: u64, data: &[u8]) -> Result<()> {
+        lock(&self.submitter).write(buffer, offset, data)
     }
 
-    fn submit(&self, commands: &[Command<'_>], options: SubmitOptions) -> Result<SubmitReport> {
-        let caps = &self.ctx.physical.info.caps;
-        // Everything is checked before anything is recorded.
-        let resolved = commands
-            .iter()
-            .map(|cmd| {
-                validate_command(cmd, caps)?;
-                Resolved::new(&self.ctx, cmd)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        if resolved.is_empty() {
-            return Ok(SubmitReport::default());
-        }
-        let measure = options.timestamps && caps.timestamps;
-        let times = lock(&self.submitter).submit(&resolved, measure)?;
-        let command_ns = match times {
-            Some(ns) => ns.into_iter().map(Some).collect(),
-            // Asked for but not supported: say so per command.
-            None if options.timestamps => vec![None; resolved.len()],
-            None => Vec::new(),
-        };
-        Ok(SubmitReport { command_ns })
+    unsafe fn read(&self, buffer: &VulkanBuffer, offset: u64, out: &mut [u8]) -> Result<()> {
+        lock(&self.submitter).read(buffer, offset, out)
+    }
+
+    unsafe fn build_module(&self, _family: &CompiledFamily) -> Result<()> {
+        Ok(())
+    }
+
+    unsafe fn build_kernel(
+        &self,
+        _module: &(),
+        family: &CompiledFamily,
+        interface: &EntryInterface,
+    ) -> Result<VulkanKernel> {
+        VulkanKernel::build(&self.ctx, family, interface)
+    }
+
+    unsafe fn submit(
+        &self,
+        commands: &[hal::Command<'_, Self>],
+        timestamps: bool,
+    ) -> Result<Vec<Option<u64>>> {
+        lock(&self.submitter).submit(commands, timestamps)
     }
 }
 
-impl Drop for VulkanDevice {
+impl Drop for VulkanHal {
     fn drop(&mut self) {
-        // Kernels still held by callers keep the context (and so the
-        // `VkDevice`) alive; the cache's own references go now.
-        lock(&self.kernels).clear();
         // SAFETY: waiting idle has no preconditions; nothing should be
         // pending, this is belt and braces before the submitter is destroyed.
         let _ = unsafe { self.ctx.device.device_wait_idle() };

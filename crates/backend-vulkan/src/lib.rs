@@ -11,7 +11,9 @@
 //! - `physical`: probe each physical device for honest capabilities;
 //! - `context`: the logical device, its queue and its memory allocator;
 //! - `memory`: buffers; `pipeline`: kernels; `submission`: recording and
-//!   running command buffers; `device`: the `Device` impl tying them together.
+//!   running command buffers; `device`: the `hal::Device` impl tying them
+//!   together, which `devices` wraps in a `CoreDevice` (validation, device
+//!   ownership, the kernel cache and timestamp reports live there).
 //!
 //! [`Device::submit`]: yamata_compute::Device::submit
 
@@ -29,7 +31,7 @@ use std::sync::Arc;
 
 use yamata_compute::{BackendKind, Error, Result};
 
-pub use device::VulkanDevice;
+pub use device::{VulkanDevice, VulkanHal};
 pub use instance::InstanceOptions;
 pub use memory::VulkanBuffer;
 pub use pipeline::VulkanKernel;
@@ -56,13 +58,13 @@ pub fn devices_with(options: &InstanceOptions) -> Result<Vec<Arc<dyn yamata_comp
     for handle in handles {
         let made = physical::PhysicalDevice::probe(&instance, handle).and_then(|physical| {
             let name = physical.info.name.clone();
-            VulkanDevice::new(Arc::clone(&instance), physical).map_err(|e| format!("`{name}`: {e}"))
+            VulkanHal::new(Arc::clone(&instance), physical).map_err(|e| format!("`{name}`: {e}"))
         });
         match made {
             Ok(device) => {
-                let info = yamata_compute::Device::info(&device);
+                let info = yamata_compute::hal::Device::info(&device);
                 tracing::info!(name = %info.name, driver = %info.driver, caps = ?info.caps, "Vulkan device");
-                devices.push(Arc::new(device));
+                devices.push(Arc::new(VulkanDevice::new(device)));
             }
             Err(reason) => {
                 tracing::info!("skipping a Vulkan device: {reason}");

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use ash::vk;
 use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
 use gpu_allocator::MemoryLocation;
-use yamata_compute::{BufferHandle, Result};
+use yamata_compute::Result;
 
 use crate::context::DeviceContext;
 use crate::error::{alloc_failed, allocator_failed, driver_msg};
@@ -85,7 +85,8 @@ impl VulkanBuffer {
         Ok(this)
     }
 
-    /// A device-local storage buffer for [`yamata_compute::Buffer`].
+    /// A device-local storage buffer for [`yamata_compute::Buffer`] (`size`
+    /// is non-zero and within the device's limits: the core checked it).
     pub(crate) fn storage(ctx: &Arc<DeviceContext>, size: u64) -> Result<Self> {
         Self::new(
             ctx,
@@ -133,12 +134,6 @@ impl fmt::Debug for VulkanBuffer {
             .field("buffer", &self.buffer)
             .field("size", &self.size)
             .finish()
-    }
-}
-
-impl BufferHandle for VulkanBuffer {
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
     }
 }
 
@@ -194,22 +189,4 @@ impl HostBuffer {
             .as_mut()
             .ok_or_else(|| driver_msg("host buffer missing"))
     }
-}
-
-/// Check `bytes` is a size [`yamata_compute::Device::alloc`] accepts.
-pub(crate) fn check_alloc_size(ctx: &DeviceContext, bytes: u64) -> Result<()> {
-    if bytes == 0 || bytes & 3 != 0 {
-        return Err(yamata_compute::Error::BufferRange(format!(
-            "buffer size {bytes} must be a non-zero multiple of 4"
-        )));
-    }
-    if bytes > ctx.physical.info.caps.max_buffer_bytes {
-        // Larger than one storage binding or allocation can be: the device
-        // cannot hold it however much memory is free.
-        return Err(yamata_compute::Error::OutOfMemory {
-            device: ctx.name().into(),
-            bytes,
-        });
-    }
-    Ok(())
 }

@@ -6,9 +6,8 @@ use std::fmt;
 use std::sync::Arc;
 
 use ash::vk;
-use yamata_compute::{
-    Capabilities, EntryInterface, Error, KernelHandle, KernelSource, Result, Specialization,
-};
+use yamata_compute::kernelgen::CompiledFamily;
+use yamata_compute::{EntryInterface, Error, Result};
 use yamata_kernelgen::{BindingKind, SpirvOptions};
 
 use crate::context::DeviceContext;
@@ -25,23 +24,21 @@ pub struct VulkanKernel {
 }
 
 impl VulkanKernel {
-    /// Build `entry` of `source` under `spec` for the device.
+    /// Build the entry point `interface.entry` of `family` for the device
+    /// (the core checked `interface` against the device's limits).
     pub(crate) fn build(
         ctx: &Arc<DeviceContext>,
-        source: &KernelSource,
-        entry: &str,
-        spec: &Specialization,
-    ) -> Result<(Self, EntryInterface)> {
-        let family = yamata_kernelgen::compile(source, spec)?;
-        let interface = family.interface(entry)?;
-        check_supported(&interface, &ctx.physical.info.caps, ctx.name())?;
+        family: &CompiledFamily,
+        interface: &EntryInterface,
+    ) -> Result<Self> {
+        let entry = interface.entry.as_str();
         let words = family.spirv(entry, SpirvOptions::default())?;
         let compile_error = |what: &str, result: vk::Result| {
             Error::Compile {
             device: ctx.name().into(),
-            kernel: format!("{}::{entry}", source.family),
+            kernel: format!("{}::{entry}", family.family()),
             target: "SPIR-V 1.3 (Vulkan)".into(),
-            generated: generated_description(source, entry, spec, words.len()),
+            generated: generated_description(family, entry, words.len()),
             log: format!("{what} failed: {result} (Vulkan drivers give no compiler log; run with YAMATA_VULKAN_VALIDATION=1 for the validation layer's view)"),
         }
         };
@@ -84,7 +81,7 @@ impl VulkanKernel {
             .map_err(|e| driver("vkCreatePipelineLayout", e))?;
 
         let entry_name = CString::new(entry).map_err(|_| Error::InvalidLaunch {
-            kernel: format!("{}::{entry}", source.family),
+            kernel: format!("{}::{entry}", family.family()),
             reason: "entry point name contains a NUL byte".into(),
         })?;
         let stage = vk::PipelineShaderStageCreateInfo::default()
@@ -107,42 +104,8 @@ impl VulkanKernel {
                 vk::Result::ERROR_UNKNOWN,
             ));
         }
-        Ok((kernel, interface))
+        Ok(kernel)
     }
-}
-
-/// Refuse a kernel the device cannot run, before any driver sees it.
-pub(crate) fn check_supported(
-    interface: &EntryInterface,
-    caps: &Capabilities,
-    device: &str,
-) -> Result<()> {
-    let unsupported = |feature: String| Error::Unsupported {
-        device: device.into(),
-        kernel: format!("{}::{}", interface.family, interface.entry),
-        feature,
-    };
-    if interface.uses_float_atomics && !caps.float_atomics {
-        return Err(unsupported(
-            "float atomics (VK_EXT_shader_atomic_float shaderBufferFloat32AtomicAdd)".into(),
-        ));
-    }
-    let size = interface.workgroup_size;
-    if (0..3).any(|axis| size[axis] > caps.max_workgroup_size[axis])
-        || interface.invocations() > caps.max_workgroup_invocations
-    {
-        return Err(unsupported(format!(
-            "a {}x{}x{} workgroup (the device takes {:?}, {} invocations in all)",
-            size[0], size[1], size[2], caps.max_workgroup_size, caps.max_workgroup_invocations
-        )));
-    }
-    if interface.workgroup_memory_bytes > caps.shared_memory_bytes {
-        return Err(unsupported(format!(
-            "{} bytes of workgroup memory (the device has {})",
-            interface.workgroup_memory_bytes, caps.shared_memory_bytes
-        )));
-    }
-    Ok(())
 }
 
 fn descriptor_type(kind: BindingKind) -> vk::DescriptorType {
@@ -156,17 +119,13 @@ fn descriptor_type(kind: BindingKind) -> vk::DescriptorType {
 
 /// What the driver was given, for [`Error::Compile`]: the SPIR-V is binary,
 /// so name it and carry the WGSL it came from.
-fn generated_description(
-    source: &KernelSource,
-    entry: &str,
-    spec: &Specialization,
-    words: usize,
-) -> String {
+fn generated_description(family: &CompiledFamily, entry: &str, words: usize) -> String {
     format!(
-        "// SPIR-V 1.3, {words} words, entry `{entry}`, from kernels/{family}.wgsl with overrides {spec:?}\n\
-         // (print it with `yamata kernels --emit spirv {family}`)\n{wgsl}",
-        family = source.family,
-        wgsl = source.wgsl,
+        "// SPIR-V 1.3, {words} words, entry `{entry}`, from kernels/{name}.wgsl with overrides {spec:?}\n\
+         // (print it with `yamata kernels --emit spirv {name}`)\n{wgsl}",
+        name = family.family(),
+        spec = family.specialization(),
+        wgsl = family.wgsl(),
     )
 }
 
@@ -190,58 +149,5 @@ impl fmt::Debug for VulkanKernel {
             .field("device", &self.ctx.name())
             .field("pipeline", &self.pipeline)
             .finish()
-    }
-}
-
-impl KernelHandle for VulkanKernel {
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use yamata_compute::{Capabilities, Error, Specialization};
-    use yamata_kernelgen::families::{PRIMITIVES, REDUCE};
-
-    use super::check_supported;
-
-    fn caps(float_atomics: bool) -> Capabilities {
-        Capabilities {
-            subgroup_size: Some(32),
-            max_workgroup_invocations: 1024,
-            max_workgroup_size: [1024, 1024, 64],
-            max_workgroups: [65535; 3],
-            shared_memory_bytes: 32 << 10,
-            max_buffer_bytes: 1 << 30,
-            float_atomics,
-            f16: false,
-            cooperative_matrix: false,
-            timestamps: true,
-        }
-    }
-
-    /// No device here lacks float atomics, so the refusal is checked on
-    /// made-up capabilities.
-    #[test]
-    fn float_atomic_kernels_need_float_atomics() {
-        let family = yamata_kernelgen::compile(&REDUCE, &Specialization::new()).unwrap();
-        let sum = family.interface("sum").unwrap();
-        assert!(sum.uses_float_atomics);
-        assert!(check_supported(&sum, &caps(true), "test").is_ok());
-        let err = check_supported(&sum, &caps(false), "test").unwrap_err();
-        assert!(
-            matches!(&err, Error::Unsupported { feature, .. } if feature.contains("float atomics")),
-            "{err}"
-        );
-    }
-
-    #[test]
-    fn oversized_workgroups_are_refused() {
-        let spec: Specialization = [("WORKGROUP_SIZE".to_string(), 2048.0)].into();
-        let family = yamata_kernelgen::compile(&PRIMITIVES, &spec).unwrap();
-        let axpy = family.interface("axpy").unwrap();
-        let err = check_supported(&axpy, &caps(true), "test").unwrap_err();
-        assert!(matches!(err, Error::Unsupported { .. }), "{err}");
     }
 }

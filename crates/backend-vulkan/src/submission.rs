@@ -15,12 +15,13 @@ use std::sync::Arc;
 
 use ash::vk;
 use gpu_allocator::MemoryLocation;
-use yamata_compute::{Command, Error, Result};
+use yamata_compute::hal;
+use yamata_compute::Result;
 
 use crate::context::DeviceContext;
+use crate::device::VulkanHal;
 use crate::error::{driver, driver_msg};
 use crate::memory::{HostBuffer, VulkanBuffer};
-use crate::pipeline::VulkanKernel;
 
 /// Largest staging buffer; bigger transfers go in chunks of this size.
 pub(crate) const MAX_STAGING_BYTES: u64 = 16 << 20;
@@ -29,96 +30,8 @@ const SHADER_AND_TRANSFER: vk::PipelineStageFlags = vk::PipelineStageFlags::from
     vk::PipelineStageFlags::COMPUTE_SHADER.as_raw() | vk::PipelineStageFlags::TRANSFER.as_raw(),
 );
 
-/// A command with its backend objects resolved (and checked to belong to
-/// this device) before anything is recorded.
-pub(crate) enum Resolved<'a> {
-    Dispatch {
-        kernel: &'a VulkanKernel,
-        interface: &'a yamata_compute::EntryInterface,
-        buffers: Vec<&'a VulkanBuffer>,
-        params: &'a [u8],
-        groups: [u32; 3],
-    },
-    Fill {
-        buffer: &'a VulkanBuffer,
-        offset: u64,
-        size: u64,
-        value: u32,
-    },
-    Copy {
-        src: &'a VulkanBuffer,
-        src_offset: u64,
-        dst: &'a VulkanBuffer,
-        dst_offset: u64,
-        size: u64,
-    },
-}
-
-impl<'a> Resolved<'a> {
-    pub(crate) fn new(ctx: &Arc<DeviceContext>, cmd: &Command<'a>) -> Result<Self> {
-        let buffer = |b: &'a yamata_compute::Buffer| -> Result<&'a VulkanBuffer> {
-            let vb = b.backend::<VulkanBuffer>()?;
-            if !Arc::ptr_eq(&vb.ctx, ctx) {
-                return Err(Error::ForeignObject("buffer"));
-            }
-            Ok(vb)
-        };
-        Ok(match *cmd {
-            Command::Dispatch {
-                kernel,
-                buffers,
-                params,
-                groups,
-            } => {
-                let vk_kernel = kernel.backend::<VulkanKernel>()?;
-                if !Arc::ptr_eq(&vk_kernel.ctx, ctx) {
-                    return Err(Error::ForeignObject("kernel"));
-                }
-                if params.len() as u64 > ctx.physical.max_uniform_range {
-                    return Err(Error::InvalidLaunch {
-                        kernel: kernel.name(),
-                        reason: format!(
-                            "a {}-byte parameter block exceeds the device's {} bytes",
-                            params.len(),
-                            ctx.physical.max_uniform_range
-                        ),
-                    });
-                }
-                Resolved::Dispatch {
-                    kernel: vk_kernel,
-                    interface: kernel.interface(),
-                    buffers: buffers.iter().map(|b| buffer(b)).collect::<Result<_>>()?,
-                    params,
-                    groups,
-                }
-            }
-            Command::Fill {
-                buffer: b,
-                offset,
-                size,
-                value,
-            } => Resolved::Fill {
-                buffer: buffer(b)?,
-                offset,
-                size,
-                value,
-            },
-            Command::Copy {
-                src,
-                src_offset,
-                dst,
-                dst_offset,
-                size,
-            } => Resolved::Copy {
-                src: buffer(src)?,
-                src_offset,
-                dst: buffer(dst)?,
-                dst_offset,
-                size,
-            },
-        })
-    }
-}
+/// A validated command of this backend.
+type Cmd<'a> = hal::Command<'a, VulkanHal>;
 
 /// Per-device submission state; see the module docs.
 pub(crate) struct Submitter {
@@ -294,205 +207,107 @@ impl Submitter {
     /// `timestamps`, returns each command's device nanoseconds.
     pub(crate) fn submit(
         &mut self,
-        commands: &[Resolved<'_>],
+        commands: &[Cmd<'_>],
         timestamps: bool,
-    ) -> Result<Option<Vec<u64>>> {
-        let ctx = Arc::clone(&self.ctx);
-        let device = &ctx.device;
+    ) -> Result<Vec<Option<u64>>> {
+        let uniforms = self.upload_params(commands)?;
+        let sets = self.write_descriptor_sets(commands, &uniforms)?;
+        let query_count = 2 * commands.len() as u32;
+        let query_pool = if timestamps {
+            Some(self.queries.at_least(&self.ctx.device, query_count)?)
+        } else {
+            None
+        };
+        self.run(|device, cb| {
+            // SAFETY: recording into `cb`. Every handle is alive for the
+            // whole submission (the core holds the buffers and kernels; the
+            // pools and uniform block belong to `self`), and every range was
+            // validated by the core before we got here.
+            unsafe { record_commands(device, cb, commands, &sets, query_pool) };
+            Ok(())
+        })?;
+        match query_pool {
+            Some(pool) => self.read_timestamps(pool, query_count),
+            None => Ok(Vec::new()),
+        }
+    }
 
-        // The uniform block: every dispatch's parameters at aligned offsets.
-        let align = ctx.physical.min_uniform_offset_alignment;
+    /// The uniform block: every dispatch's parameters at aligned offsets in
+    /// one host-visible buffer.
+    fn upload_params(&mut self, commands: &[Cmd<'_>]) -> Result<UniformBlock> {
+        let align = self.ctx.physical.min_uniform_offset_alignment;
         let mut offsets = Vec::with_capacity(commands.len());
         let mut uniform_bytes = 0u64;
         for cmd in commands {
             match cmd {
-                Resolved::Dispatch { params, .. } if !params.is_empty() => {
+                Cmd::Dispatch { params, .. } if !params.is_empty() => {
                     offsets.push(Some(uniform_bytes));
                     uniform_bytes += (params.len() as u64).div_ceil(align) * align;
                 }
                 _ => offsets.push(None),
             }
         }
-        let uniform_buffer = if uniform_bytes > 0 {
-            let ub = self.uniforms.at_least(&ctx, uniform_bytes)?;
-            let mapped = ub.mapped()?;
-            for (cmd, offset) in commands.iter().zip(&offsets) {
-                if let (Resolved::Dispatch { params, .. }, Some(offset)) = (cmd, offset) {
-                    let at = *offset as usize;
-                    mapped
-                        .get_mut(at..at + params.len())
-                        .ok_or_else(|| driver_msg("uniform block smaller than asked for"))?
-                        .copy_from_slice(params);
-                }
+        if uniform_bytes == 0 {
+            return Ok(UniformBlock { buffer: vk::Buffer::null(), offsets });
+        }
+        let ub = self.uniforms.at_least(&self.ctx, uniform_bytes)?;
+        let mapped = ub.mapped()?;
+        for (cmd, offset) in commands.iter().zip(&offsets) {
+            if let (Cmd::Dispatch { params, .. }, Some(offset)) = (cmd, offset) {
+                let at = *offset as usize;
+                mapped
+                    .get_mut(at..at + params.len())
+                    .ok_or_else(|| driver_msg("uniform block smaller than asked for"))?
+                    .copy_from_slice(params);
             }
-            ub.buffer
-        } else {
-            vk::Buffer::null()
-        };
+        }
+        Ok(UniformBlock { buffer: ub.buffer, offsets })
+    }
 
-        // Descriptor sets, written before recording (they must not change
-        // while the command buffer is pending, and are not: one per dispatch).
+    /// One descriptor set per dispatch (null for other commands and for
+    /// kernels without bindings), written before recording: they must not
+    /// change while the command buffer is pending, and are not.
+    fn write_descriptor_sets(
+        &mut self,
+        commands: &[Cmd<'_>],
+        uniforms: &UniformBlock,
+    ) -> Result<Vec<vk::DescriptorSet>> {
+        let device = &self.ctx.device;
         let mut need = DescriptorNeed::default();
         for cmd in commands {
-            if let Resolved::Dispatch { interface, .. } = cmd {
+            if let Cmd::Dispatch { interface, .. } = cmd {
                 need.add(interface);
             }
         }
         self.descriptors.prepare(device, need)?;
         let mut sets = Vec::with_capacity(commands.len());
-        for (cmd, uniform_offset) in commands.iter().zip(&offsets) {
-            let Resolved::Dispatch {
-                kernel,
-                interface,
-                buffers,
-                params,
-                ..
-            } = cmd
-            else {
-                sets.push(vk::DescriptorSet::null());
-                continue;
+        for (cmd, uniform_offset) in commands.iter().zip(&uniforms.offsets) {
+            let set = match cmd {
+                Cmd::Dispatch { kernel, interface, buffers, params, .. }
+                    if !interface.bindings.is_empty() =>
+                {
+                    let set = self.descriptors.allocate(device, kernel.set_layout)?;
+                    let uniform = vk::DescriptorBufferInfo::default()
+                        .buffer(uniforms.buffer)
+                        .offset(uniform_offset.unwrap_or(0))
+                        .range(params.len() as u64);
+                    write_descriptor_set(device, set, interface, buffers, uniform)?;
+                    set
+                }
+                _ => vk::DescriptorSet::null(),
             };
-            if interface.bindings.is_empty() {
-                sets.push(vk::DescriptorSet::null());
-                continue;
-            }
-            let set = self.descriptors.allocate(device, kernel.set_layout)?;
-            let mut storage = buffers.iter();
-            let infos: Vec<(u32, vk::DescriptorType, vk::DescriptorBufferInfo)> = interface
-                .bindings
-                .iter()
-                .map(|b| {
-                    if b.kind == yamata_kernelgen::BindingKind::Uniform {
-                        let info = vk::DescriptorBufferInfo::default()
-                            .buffer(uniform_buffer)
-                            .offset(uniform_offset.unwrap_or(0))
-                            .range(params.len() as u64);
-                        Ok((b.binding, vk::DescriptorType::UNIFORM_BUFFER, info))
-                    } else {
-                        let buf = storage
-                            .next()
-                            .ok_or_else(|| driver_msg("fewer buffers than storage bindings"))?;
-                        let info = vk::DescriptorBufferInfo::default()
-                            .buffer(buf.buffer)
-                            .offset(0)
-                            .range(vk::WHOLE_SIZE);
-                        Ok((b.binding, vk::DescriptorType::STORAGE_BUFFER, info))
-                    }
-                })
-                .collect::<Result<_>>()?;
-            let writes: Vec<_> = infos
-                .iter()
-                .map(|(binding, ty, info)| {
-                    vk::WriteDescriptorSet::default()
-                        .dst_set(set)
-                        .dst_binding(*binding)
-                        .descriptor_type(*ty)
-                        .buffer_info(std::slice::from_ref(info))
-                })
-                .collect();
-            // SAFETY: the set is fresh from this submission's pool; every
-            // buffer is alive and matches its binding's type.
-            unsafe { device.update_descriptor_sets(&writes, &[]) };
             sets.push(set);
         }
+        Ok(sets)
+    }
 
-        let query_pool = if timestamps {
-            Some(self.queries.at_least(device, 2 * commands.len() as u32)?)
-        } else {
-            None
-        };
-        let query_count = 2 * commands.len() as u32;
-
-        self.run(|device, cb| {
-            // SAFETY: recording into `cb`. Every handle is alive for the
-            // whole submission (the caller holds the buffers and kernels;
-            // the pools and uniform block belong to `self`), and every range
-            // was validated by `validate_command` before we got here.
-            unsafe {
-                if let Some(pool) = query_pool {
-                    device.cmd_reset_query_pool(cb, pool, 0, query_count);
-                }
-                for (i, (cmd, set)) in commands.iter().zip(&sets).enumerate() {
-                    full_barrier(device, cb);
-                    let i = i as u32;
-                    if let Some(pool) = query_pool {
-                        // Bottom of pipe: written once everything before
-                        // has finished, so begin..end is this command alone.
-                        device.cmd_write_timestamp(
-                            cb,
-                            vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                            pool,
-                            2 * i,
-                        );
-                    }
-                    match *cmd {
-                        Resolved::Dispatch { kernel, groups, .. } => {
-                            device.cmd_bind_pipeline(
-                                cb,
-                                vk::PipelineBindPoint::COMPUTE,
-                                kernel.pipeline,
-                            );
-                            if *set != vk::DescriptorSet::null() {
-                                device.cmd_bind_descriptor_sets(
-                                    cb,
-                                    vk::PipelineBindPoint::COMPUTE,
-                                    kernel.pipeline_layout,
-                                    0,
-                                    std::slice::from_ref(set),
-                                    &[],
-                                );
-                            }
-                            device.cmd_dispatch(cb, groups[0], groups[1], groups[2]);
-                        }
-                        // Zero-byte fills and copies are valid commands that do nothing;
-                        // Vulkan requires a non-zero size, so record nothing.
-                        Resolved::Fill {
-                            buffer,
-                            offset,
-                            size,
-                            value,
-                        } if size > 0 => {
-                            device.cmd_fill_buffer(cb, buffer.buffer, offset, size, value);
-                        }
-                        Resolved::Copy {
-                            src,
-                            src_offset,
-                            dst,
-                            dst_offset,
-                            size,
-                        } if size > 0 => {
-                            let region = [vk::BufferCopy {
-                                src_offset,
-                                dst_offset,
-                                size,
-                            }];
-                            device.cmd_copy_buffer(cb, src.buffer, dst.buffer, &region);
-                        }
-                        Resolved::Fill { .. } | Resolved::Copy { .. } => {}
-                    }
-                    if let Some(pool) = query_pool {
-                        device.cmd_write_timestamp(
-                            cb,
-                            vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                            pool,
-                            2 * i + 1,
-                        );
-                    }
-                }
-            }
-            Ok(())
-        })?;
-
-        let Some(pool) = query_pool else {
-            return Ok(None);
-        };
-        if commands.is_empty() {
-            return Ok(Some(Vec::new()));
-        }
+    /// Each command's nanoseconds from its (begin, end) query pair, once the
+    /// submission that wrote them has been waited for.
+    fn read_timestamps(&self, pool: vk::QueryPool, query_count: u32) -> Result<Vec<Option<u64>>> {
         let mut ticks = vec![0u64; query_count as usize];
         // SAFETY: the queries were written by the submission just waited for.
         unsafe {
-            device.get_query_pool_results(
+            self.ctx.device.get_query_pool_results(
                 pool,
                 0,
                 &mut ticks,
@@ -500,22 +315,140 @@ impl Submitter {
             )
         }
         .map_err(|e| driver("vkGetQueryPoolResults", e))?;
-        let bits = ctx.physical.timestamp_valid_bits;
-        let mask = if bits >= 64 {
-            u64::MAX
-        } else {
-            (1u64 << bits) - 1
-        };
-        let period = f64::from(ctx.physical.timestamp_period);
-        Ok(Some(
-            ticks
-                .chunks_exact(2)
-                .map(|t| {
-                    let elapsed = t[1].wrapping_sub(t[0]) & mask;
-                    (elapsed as f64 * period).round() as u64
-                })
-                .collect(),
-        ))
+        let bits = self.ctx.physical.timestamp_valid_bits;
+        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let period = f64::from(self.ctx.physical.timestamp_period);
+        Ok(ticks
+            .chunks_exact(2)
+            .map(|t| {
+                // Counters wrap at `timestamp_valid_bits`.
+                let elapsed = t[1].wrapping_sub(t[0]) & mask;
+                Some((elapsed as f64 * period).round() as u64)
+            })
+            .collect())
+    }
+}
+
+/// The submission's parameter buffer and, per command, where its block starts.
+struct UniformBlock {
+    buffer: vk::Buffer,
+    offsets: Vec<Option<u64>>,
+}
+
+/// Point `set` at a dispatch's buffers, in the order of the interface's
+/// storage bindings, and its uniform binding at `uniform`.
+fn write_descriptor_set(
+    device: &ash::Device,
+    set: vk::DescriptorSet,
+    interface: &yamata_compute::EntryInterface,
+    buffers: &[hal::Bound<'_, VulkanBuffer>],
+    uniform: vk::DescriptorBufferInfo,
+) -> Result<()> {
+    let mut storage = buffers.iter();
+    let infos: Vec<(u32, vk::DescriptorType, vk::DescriptorBufferInfo)> = interface
+        .bindings
+        .iter()
+        .map(|b| {
+            if b.kind == yamata_kernelgen::BindingKind::Uniform {
+                Ok((b.binding, vk::DescriptorType::UNIFORM_BUFFER, uniform))
+            } else {
+                let buf = storage
+                    .next()
+                    .ok_or_else(|| driver_msg("fewer buffers than storage bindings"))?;
+                let info = vk::DescriptorBufferInfo::default()
+                    .buffer(buf.raw.buffer)
+                    .offset(0)
+                    .range(vk::WHOLE_SIZE);
+                Ok((b.binding, vk::DescriptorType::STORAGE_BUFFER, info))
+            }
+        })
+        .collect::<Result<_>>()?;
+    let writes: Vec<_> = infos
+        .iter()
+        .map(|(binding, ty, info)| {
+            vk::WriteDescriptorSet::default()
+                .dst_set(set)
+                .dst_binding(*binding)
+                .descriptor_type(*ty)
+                .buffer_info(std::slice::from_ref(info))
+        })
+        .collect();
+    // SAFETY: the set is fresh from this submission's pool; every buffer is
+    // alive and matches its binding's type.
+    unsafe { device.update_descriptor_sets(&writes, &[]) };
+    Ok(())
+}
+
+/// Record every command, each after a full barrier and, with a query pool,
+/// between two timestamps (bottom of pipe: written once everything before
+/// has finished, so begin..end is the command alone).
+///
+/// # Safety
+/// `cb` is recording; every object is alive until the submission is waited
+/// for; the commands were validated by the core; `sets` has one entry per
+/// command and `pool`, if any, at least two queries per command.
+unsafe fn record_commands(
+    device: &ash::Device,
+    cb: vk::CommandBuffer,
+    commands: &[Cmd<'_>],
+    sets: &[vk::DescriptorSet],
+    pool: Option<vk::QueryPool>,
+) {
+    let stamp = |query: u32| {
+        if let Some(pool) = pool {
+            // SAFETY: per this function's contract.
+            unsafe {
+                device.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, query)
+            };
+        }
+    };
+    // SAFETY: per this function's contract.
+    unsafe {
+        if let Some(pool) = pool {
+            device.cmd_reset_query_pool(cb, pool, 0, 2 * commands.len() as u32);
+        }
+        for (i, (cmd, set)) in commands.iter().zip(sets).enumerate() {
+            full_barrier(device, cb);
+            stamp(2 * i as u32);
+            record_command(device, cb, cmd, *set);
+            stamp(2 * i as u32 + 1);
+        }
+    }
+}
+
+/// Record one command.
+///
+/// # Safety
+/// As [`record_commands`]; `set` is the dispatch's descriptor set (or null).
+unsafe fn record_command(device: &ash::Device, cb: vk::CommandBuffer, cmd: &Cmd<'_>, set: vk::DescriptorSet) {
+    // SAFETY: per this function's contract.
+    unsafe {
+        match *cmd {
+            Cmd::Dispatch { kernel, groups, .. } => {
+                device.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, kernel.pipeline);
+                if set != vk::DescriptorSet::null() {
+                    device.cmd_bind_descriptor_sets(
+                        cb,
+                        vk::PipelineBindPoint::COMPUTE,
+                        kernel.pipeline_layout,
+                        0,
+                        &[set],
+                        &[],
+                    );
+                }
+                device.cmd_dispatch(cb, groups[0], groups[1], groups[2]);
+            }
+            // Zero-byte fills and copies are valid commands that do nothing;
+            // Vulkan requires a non-zero size, so record nothing.
+            Cmd::Fill { buffer, offset, size, value } if size > 0 => {
+                device.cmd_fill_buffer(cb, buffer.raw.buffer, offset, size, value);
+            }
+            Cmd::Copy { src, src_offset, dst, dst_offset, size, .. } if size > 0 => {
+                let region = [vk::BufferCopy { src_offset, dst_offset, size }];
+                device.cmd_copy_buffer(cb, src.raw.buffer, dst.raw.buffer, &region);
+            }
+            Cmd::Fill { .. } | Cmd::Copy { .. } => {}
+        }
     }
 }
 

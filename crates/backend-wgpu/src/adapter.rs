@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use yamata_compute::{BackendKind, Capabilities, Device, DeviceInfo, DeviceType, Error, Result};
 
-use crate::device::WgpuDevice;
+use crate::device::{WgpuDevice, WgpuHal};
 
 /// Features yamata uses when the adapter has them. None is required: a
 /// device without one of them reports the capability as absent.
@@ -29,7 +29,8 @@ pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
         .collect())
 }
 
-/// [`devices`], as the concrete type (for code that needs wgpu itself).
+/// [`devices`], as the concrete type (for code that needs wgpu itself:
+/// `device.hal().wgpu_device()`).
 pub fn open_all() -> Result<Vec<Arc<WgpuDevice>>> {
     // Every compiled-in backend by default; `from_env` lets WGPU_BACKEND,
     // WGPU_VALIDATION and WGPU_DEBUG steer wgpu as documented upstream.
@@ -69,7 +70,7 @@ pub fn open_all() -> Result<Vec<Arc<WgpuDevice>>> {
             continue;
         }
         match open(&adapter) {
-            Ok(device) => devices.push(Arc::new(device)),
+            Ok(device) => devices.push(Arc::new(WgpuDevice::new(device))),
             Err(e) => {
                 tracing::warn!("wgpu: skipping adapter {label}: {e}");
                 skipped.push(format!("{label}: {e}"));
@@ -97,7 +98,7 @@ fn backend_names(backends: wgpu::Backends) -> String {
     }
 }
 
-fn open(adapter: &wgpu::Adapter) -> Result<WgpuDevice> {
+fn open(adapter: &wgpu::Adapter) -> Result<WgpuHal> {
     let info = adapter.get_info();
     let features = adapter.features() & wanted_features();
     // The adapter's own limits, so kernels get the shared memory, buffer
@@ -169,7 +170,7 @@ fn open(adapter: &wgpu::Adapter) -> Result<WgpuDevice> {
             .to_string(),
         caps: capabilities(&info, granted, &limits),
     };
-    Ok(WgpuDevice::new(device, queue, device_info))
+    Ok(WgpuHal::new(device, queue, device_info))
 }
 
 /// Capabilities as granted to the device (not merely advertised).

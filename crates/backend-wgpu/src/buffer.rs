@@ -5,13 +5,12 @@
 //! (upload) and a `MAP_READ` staging buffer (download), both ordered after
 //! every earlier submission.
 
-use std::any::Any;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use yamata_compute::{Buffer, BufferHandle, Error, Result};
+use yamata_compute::{Error, Result};
 
-use crate::device::WgpuDevice;
+use crate::device::WgpuHal;
 use crate::errors::{driver, poll_once, wait, ErrorScope};
 
 /// How long a finished submission's mapping callback may take to arrive.
@@ -21,40 +20,11 @@ const MAP_CALLBACK_TIMEOUT: Duration = Duration::from_secs(30);
 #[derive(Debug)]
 pub struct WgpuBuffer {
     pub(crate) buffer: wgpu::Buffer,
-    /// Which [`WgpuDevice`] made it (buffers of another device are refused).
-    pub(crate) device_id: u64,
 }
 
-impl BufferHandle for WgpuBuffer {
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-}
-
-impl WgpuDevice {
-    /// The wgpu buffer of `buffer`, if it was made by this device.
-    pub(crate) fn own_buffer<'b>(&self, buffer: &'b Buffer) -> Result<&'b wgpu::Buffer> {
-        let b = buffer.backend::<WgpuBuffer>()?;
-        if b.device_id != self.id {
-            return Err(Error::ForeignObject("buffer"));
-        }
-        Ok(&b.buffer)
-    }
-
-    pub(crate) fn alloc_buffer(&self, bytes: u64) -> Result<Buffer> {
-        self.lost.check()?;
-        #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; MSRV is 1.85
-        if bytes == 0 || bytes % 4 != 0 {
-            return Err(Error::BufferRange(format!(
-                "allocation of {bytes} bytes: the size must be a non-zero multiple of 4"
-            )));
-        }
-        let max = self.info.caps.max_buffer_bytes;
-        if bytes > max {
-            return Err(Error::BufferRange(format!(
-                "allocation of {bytes} bytes exceeds the device's largest storage buffer ({max} bytes)"
-            )));
-        }
+impl WgpuHal {
+    /// A buffer of `bytes` (the core checked the size).
+    pub(crate) fn alloc_buffer(&self, bytes: u64) -> Result<WgpuBuffer> {
         let scope = ErrorScope::push(&self.device);
         let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("yamata buffer"),
@@ -79,38 +49,24 @@ impl WgpuDevice {
                 )))
             }
         }
-        let handle = WgpuBuffer {
-            buffer,
-            device_id: self.id,
-        };
-        Ok(Buffer::from_handle(std::sync::Arc::new(handle), bytes))
+        Ok(WgpuBuffer { buffer })
     }
 
-    pub(crate) fn write_buffer(&self, buffer: &Buffer, offset: u64, data: &[u8]) -> Result<()> {
-        buffer.check_range(offset, data.len() as u64)?;
-        let target = self.own_buffer(buffer)?;
-        self.lost.check()?;
-        if data.is_empty() {
-            return Ok(());
-        }
+    /// Upload (the core checked the range, which is not empty).
+    pub(crate) fn write_buffer(&self, target: &WgpuBuffer, offset: u64, data: &[u8]) -> Result<()> {
         let scope = ErrorScope::push(&self.device);
         // wgpu copies `data` into staging memory now and schedules the copy
         // at the start of the next submission, after all earlier ones; the
         // empty submit makes that happen now.
-        self.queue.write_buffer(target, offset, data);
+        self.queue.write_buffer(&target.buffer, offset, data);
         let index = self.queue.submit(std::iter::empty());
         scope.check("uploading to a buffer")?;
         wait(&self.device, &self.lost, index)
     }
 
-    pub(crate) fn read_buffer(&self, buffer: &Buffer, offset: u64, out: &mut [u8]) -> Result<()> {
+    /// Download (the core checked the range, which is not empty).
+    pub(crate) fn read_buffer(&self, source: &WgpuBuffer, offset: u64, out: &mut [u8]) -> Result<()> {
         let len = out.len() as u64;
-        buffer.check_range(offset, len)?;
-        let source = self.own_buffer(buffer)?;
-        self.lost.check()?;
-        if len == 0 {
-            return Ok(());
-        }
         let scope = ErrorScope::push(&self.device);
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("yamata readback"),
@@ -123,7 +79,7 @@ impl WgpuDevice {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("yamata read"),
             });
-        encoder.copy_buffer_to_buffer(source, offset, &staging, 0, len);
+        encoder.copy_buffer_to_buffer(&source.buffer, offset, &staging, 0, len);
         let index = self.queue.submit([encoder.finish()]);
         match scope.pop() {
             None => {}

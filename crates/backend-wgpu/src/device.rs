@@ -1,39 +1,29 @@
-//! `WgpuDevice`: one wgpu adapter opened as a `yamata_compute::Device`.
+//! `WgpuHal`: one wgpu adapter opened as a [`hal::Device`]; users get it
+//! as a [`WgpuDevice`], its [`CoreDevice`], which validates every call first.
 
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Mutex;
+use yamata_compute::hal::{self, FloatAtomics};
+use yamata_compute::kernelgen::CompiledFamily;
+use yamata_compute::{CoreDevice, DeviceInfo, EntryInterface, Result};
 
-use yamata_compute::{
-    Buffer, Command, Device, DeviceInfo, Kernel, KernelSource, Result, Specialization,
-    SubmitOptions, SubmitReport,
-};
-
+use crate::buffer::WgpuBuffer;
 use crate::errors::LostState;
-use crate::kernel::KernelCache;
+use crate::kernel::WgpuKernel;
 
-/// Distinguishes devices, so objects of one are refused by another.
-static NEXT_DEVICE_ID: AtomicU64 = AtomicU64::new(1);
+/// A wgpu device as users see it.
+pub type WgpuDevice = CoreDevice<WgpuHal>;
 
-pub struct WgpuDevice {
-    pub(crate) id: u64,
+/// One wgpu device as the core drives it.
+pub struct WgpuHal {
     pub(crate) info: DeviceInfo,
     pub(crate) device: wgpu::Device,
     pub(crate) queue: wgpu::Queue,
     pub(crate) lost: LostState,
-    pub(crate) kernels: Mutex<KernelCache>,
 }
 
-impl WgpuDevice {
+impl WgpuHal {
     pub(crate) fn new(device: wgpu::Device, queue: wgpu::Queue, info: DeviceInfo) -> Self {
         let lost = LostState::watch(&device, &info.name);
-        Self {
-            id: NEXT_DEVICE_ID.fetch_add(1, Ordering::Relaxed),
-            info,
-            device,
-            queue,
-            lost,
-            kernels: Mutex::default(),
-        }
+        Self { info, device, queue, lost }
     }
 
     /// The wgpu device, for code that needs wgpu itself (e.g. benches).
@@ -42,34 +32,75 @@ impl WgpuDevice {
     }
 }
 
-impl std::fmt::Debug for WgpuDevice {
+impl std::fmt::Debug for WgpuHal {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "wgpu device `{}` ({})", self.info.name, self.info.driver)
     }
 }
 
-impl Device for WgpuDevice {
+// SAFETY: buffers are created with exactly the size asked for; every call
+// submits to the one queue and waits for its submission (wgpu orders
+// submissions and inserts the barriers between passes and copies); with
+// timestamps, `submit` returns one entry per command; wgpu objects are
+// reference counted, so buffers and kernels outlive the device soundly;
+// wgpu's errors are caught by error scopes and its poll panics by `wait`.
+unsafe impl hal::Device for WgpuHal {
+    type Buffer = WgpuBuffer;
+    /// The family's shader module (the WGSL, with overrides applied at
+    /// pipeline creation).
+    type Module = wgpu::ShaderModule;
+    type Kernel = WgpuKernel;
+
     fn info(&self) -> &DeviceInfo {
         &self.info
     }
 
-    fn alloc(&self, bytes: u64) -> Result<Buffer> {
+    fn float_atomics(&self) -> FloatAtomics {
+        if self.device.features().contains(wgpu::Features::SHADER_FLOAT32_ATOMIC) {
+            FloatAtomics::Native
+        } else {
+            FloatAtomics::Missing { feature: "wgpu SHADER_FLOAT32_ATOMIC" }
+        }
+    }
+
+    fn max_params_bytes(&self) -> u64 {
+        u64::from(self.device.limits().max_uniform_buffer_binding_size)
+    }
+
+    fn check_usable(&self) -> Result<()> {
+        self.lost.check()
+    }
+
+    unsafe fn alloc(&self, bytes: u64) -> Result<WgpuBuffer> {
         self.alloc_buffer(bytes)
     }
 
-    fn write(&self, buffer: &Buffer, offset: u64, data: &[u8]) -> Result<()> {
+    unsafe fn write(&self, buffer: &WgpuBuffer, offset: u64, data: &[u8]) -> Result<()> {
         self.write_buffer(buffer, offset, data)
     }
 
-    fn read(&self, buffer: &Buffer, offset: u64, out: &mut [u8]) -> Result<()> {
+    unsafe fn read(&self, buffer: &WgpuBuffer, offset: u64, out: &mut [u8]) -> Result<()> {
         self.read_buffer(buffer, offset, out)
     }
 
-    fn kernel(&self, source: &KernelSource, entry: &str, spec: &Specialization) -> Result<Kernel> {
-        self.build_kernel(source, entry, spec)
+    unsafe fn build_module(&self, family: &CompiledFamily) -> Result<wgpu::ShaderModule> {
+        self.shader_module(family)
     }
 
-    fn submit(&self, commands: &[Command<'_>], options: SubmitOptions) -> Result<SubmitReport> {
-        self.submit_commands(commands, options)
+    unsafe fn build_kernel(
+        &self,
+        module: &wgpu::ShaderModule,
+        family: &CompiledFamily,
+        interface: &EntryInterface,
+    ) -> Result<WgpuKernel> {
+        self.pipeline(module, family, interface)
+    }
+
+    unsafe fn submit(
+        &self,
+        commands: &[hal::Command<'_, Self>],
+        timestamps: bool,
+    ) -> Result<Vec<Option<u64>>> {
+        self.submit_commands(commands, timestamps)
     }
 }

@@ -2,10 +2,12 @@
 //! (Vulkan here — lavapipe on CPUs — and Metal or DX12 elsewhere).
 //!
 //! - [`adapter`]: find adapters, open one device each, report capabilities;
+//! - [`device`]: the `hal::Device` implementation; users get it wrapped in a
+//!   `CoreDevice`, which validates every call and caches kernels;
 //! - [`buffer`]: storage buffers, uploads through the queue, downloads
 //!   through mapped staging buffers;
-//! - [`kernel`]: compute pipelines with explicit layouts from kernelgen's
-//!   reflected interface, cached per (family, entry, specialization);
+//! - [`kernel`]: shader modules and compute pipelines with explicit layouts
+//!   from kernelgen's reflected interface;
 //! - [`submit`]: a command list as one submission, with timestamps;
 //! - [`errors`]: wgpu's error scopes and device loss as `yamata_compute::Error`
 //!   (wgpu would otherwise panic on errors nobody captures).
@@ -25,5 +27,5 @@ mod submit;
 
 pub use adapter::{devices, open_all};
 pub use buffer::WgpuBuffer;
-pub use device::WgpuDevice;
+pub use device::{WgpuDevice, WgpuHal};
 pub use kernel::WgpuKernel;

@@ -13,34 +13,30 @@
 //! - Timestamps: a begin/end query pair per measured command, resolved at
 //!   the end of the same submission.
 
-use yamata_compute::{validate_command, Command, Error, Result, SubmitOptions, SubmitReport};
+use yamata_compute::hal;
+use yamata_compute::{Error, Result};
 use yamata_kernelgen::BindingKind;
 
-use crate::device::WgpuDevice;
+use crate::device::WgpuHal;
+
+/// A validated command of this backend.
+type Command<'a> = hal::Command<'a, WgpuHal>;
 use crate::errors::{describe, driver, wait, ErrorScope};
 
 /// Most bytes of fill pattern staged at once; larger fills repeat the copy.
 const FILL_CHUNK_BYTES: u64 = 1 << 20;
 
-impl WgpuDevice {
+impl WgpuHal {
+    /// Record the (validated) commands into one submission, submit, wait;
+    /// with `timestamps`, one device time per command.
     pub(crate) fn submit_commands(
         &self,
         commands: &[Command<'_>],
-        options: SubmitOptions,
-    ) -> Result<SubmitReport> {
-        // Validate and resolve every object before recording anything.
-        for cmd in commands {
-            validate_command(cmd, &self.info.caps)?;
-            self.check_owned(cmd)?;
-        }
-        self.lost.check()?;
-        if commands.is_empty() {
-            return Ok(SubmitReport::default());
-        }
-
+        measure: bool,
+    ) -> Result<Vec<Option<u64>>> {
         let scope = ErrorScope::push(&self.device);
         let params = self.upload_params(commands);
-        let timestamps = if options.timestamps && self.info.caps.timestamps {
+        let timestamps = if measure {
             Timestamps::plan(&self.device, commands)
         } else {
             None
@@ -82,15 +78,9 @@ impl WgpuDevice {
 
         let Some((timestamps, readback)) = timestamps.zip(readback) else {
             wait(&self.device, &self.lost, index)?;
-            // Asked for and supported, but nothing was measurable (fills and
-            // copies without encoder timestamps): still one entry per command.
-            let measured = options.timestamps && self.info.caps.timestamps;
-            let command_ns = if measured {
-                vec![None; commands.len()]
-            } else {
-                Vec::new()
-            };
-            return Ok(SubmitReport { command_ns });
+            // Asked for, but nothing was measurable (fills and copies without
+            // encoder timestamps): still one entry per command.
+            return Ok(if measure { vec![None; commands.len()] } else { Vec::new() });
         };
         let mut raw = vec![0u8; readback.size() as usize];
         self.map_and_copy(&readback, index, &mut raw)?;
@@ -99,7 +89,7 @@ impl WgpuDevice {
             .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
             .collect();
         let period = f64::from(self.queue.get_timestamp_period());
-        let command_ns = (0..commands.len())
+        Ok((0..commands.len())
             .map(|i| {
                 let (begin, end) = timestamps.pair(i)?;
                 let (t0, t1) = (*ticks.get(begin as usize)?, *ticks.get(end as usize)?);
@@ -107,30 +97,7 @@ impl WgpuDevice {
                 let elapsed = t1.checked_sub(t0)?;
                 Some((elapsed as f64 * period).round() as u64)
             })
-            .collect();
-        Ok(SubmitReport { command_ns })
-    }
-
-    /// Every buffer and kernel must belong to this device.
-    fn check_owned(&self, cmd: &Command<'_>) -> Result<()> {
-        match *cmd {
-            Command::Dispatch {
-                kernel, buffers, ..
-            } => {
-                self.own_kernel(kernel)?;
-                for b in buffers {
-                    self.own_buffer(b)?;
-                }
-            }
-            Command::Fill { buffer, .. } => {
-                self.own_buffer(buffer)?;
-            }
-            Command::Copy { src, dst, .. } => {
-                self.own_buffer(src)?;
-                self.own_buffer(dst)?;
-            }
-        }
-        Ok(())
+            .collect())
     }
 
     /// One uniform buffer holding every dispatch's parameter block, and each
@@ -185,15 +152,15 @@ impl WgpuDevice {
         let pair = timestamps.and_then(|t| Some((t, t.pair(index)?)));
         match *cmd {
             Command::Dispatch {
-                kernel,
-                buffers,
+                kernel: k,
+                interface,
+                ref buffers,
                 params: bytes,
                 groups,
             } => {
-                let k = self.own_kernel(kernel)?;
                 let mut storage = buffers.iter();
-                let mut entries = Vec::with_capacity(kernel.interface().bindings.len());
-                for binding in &kernel.interface().bindings {
+                let mut entries = Vec::with_capacity(interface.bindings.len());
+                for binding in &interface.bindings {
                     let resource = if binding.kind == BindingKind::Uniform {
                         let offset = params.and_then(|p| p.offsets[index]);
                         let (Some(p), Some(offset)) = (params, offset) else {
@@ -207,11 +174,11 @@ impl WgpuDevice {
                             size: wgpu::BufferSize::new(bytes.len() as u64),
                         })
                     } else {
-                        // validate_command checked the count; this cannot run dry.
+                        // The core checked the count; this cannot run dry.
                         let b = storage.next().ok_or_else(|| {
                             driver("internal: fewer buffers than storage bindings")
                         })?;
-                        self.own_buffer(b)?.as_entire_binding()
+                        b.raw.buffer.as_entire_binding()
                     };
                     entries.push(wgpu::BindGroupEntry {
                         binding: binding.binding,
@@ -243,7 +210,7 @@ impl WgpuDevice {
                 size,
                 value,
             } => {
-                let target = self.own_buffer(buffer)?;
+                let target = &buffer.raw.buffer;
                 if let Some((t, (begin, _))) = pair {
                     encoder.write_timestamp(t.set(begin), t.local(begin));
                 }
@@ -289,16 +256,17 @@ impl WgpuDevice {
                 dst,
                 dst_offset,
                 size,
+                same_buffer,
             } => {
-                let (from, to) = (self.own_buffer(src)?, self.own_buffer(dst)?);
+                let (from, to) = (&src.raw.buffer, &dst.raw.buffer);
                 if let Some((t, (begin, _))) = pair {
                     encoder.write_timestamp(t.set(begin), t.local(begin));
                 }
                 if size == 0 {
                     // Nothing to copy.
-                } else if src.same(dst) {
+                } else if same_buffer {
                     // wgpu refuses copies within one buffer even when the
-                    // ranges are disjoint (validate_command refused overlap).
+                    // ranges are disjoint (the core refused overlap).
                     let bounce = self.device.create_buffer(&wgpu::BufferDescriptor {
                         label: Some("yamata copy bounce"),
                         size,

@@ -2,9 +2,13 @@ use std::any::Any;
 use std::marker::PhantomData;
 use std::sync::Arc;
 
+use crate::core::DeviceId;
 use crate::{Device, Error, Result};
 
-/// A backend's own buffer object. Backends downcast through [`Buffer::backend`].
+/// A device's own buffer object behind a [`Buffer`]. Devices built on
+/// [`crate::core::CoreDevice`] never see this (the core wraps their raw
+/// buffers); a device implementing [`Device`] by hand downcasts through
+/// [`Buffer::backend`].
 pub trait BufferHandle: Any + Send + Sync + std::fmt::Debug {
     fn as_any(&self) -> &dyn Any;
 }
@@ -14,18 +18,32 @@ pub trait BufferHandle: Any + Send + Sync + std::fmt::Debug {
 pub struct Buffer {
     handle: Arc<dyn BufferHandle>,
     size: u64,
+    /// The core device that made it (`None`: a device outside the core,
+    /// which checks ownership itself).
+    owner: Option<DeviceId>,
 }
 
 impl Buffer {
-    /// For backends: wrap their own buffer object.
+    /// For a device implementing [`Device`] by hand: wrap its own buffer
+    /// object (it then checks ownership itself, through [`Buffer::backend`]).
     pub fn from_handle(handle: Arc<dyn BufferHandle>, size: u64) -> Self {
-        Self { handle, size }
+        Self { handle, size, owner: None }
+    }
+    /// A buffer made by the core device `owner`.
+    pub(crate) fn owned(owner: DeviceId, handle: Arc<dyn BufferHandle>, size: u64) -> Self {
+        Self { handle, size, owner: Some(owner) }
+    }
+    pub(crate) fn owner(&self) -> Option<DeviceId> {
+        self.owner
+    }
+    pub(crate) fn handle(&self) -> &dyn BufferHandle {
+        &*self.handle
     }
     pub fn size(&self) -> u64 {
         self.size
     }
-    /// For backends: their own buffer object, or `ForeignObject` if the
-    /// buffer belongs to another backend.
+    /// For a device implementing [`Device`] by hand: its own buffer object,
+    /// or `ForeignObject` if the buffer belongs to another backend.
     pub fn backend<T: BufferHandle>(&self) -> Result<&T> {
         self.handle.as_any().downcast_ref::<T>().ok_or(Error::ForeignObject("buffer"))
     }

@@ -4,6 +4,7 @@ use std::sync::Arc;
 
 use yamata_kernelgen::{EntryInterface, KernelSource, Specialization};
 
+use crate::core::DeviceId;
 use crate::{Buffer, Error, Result};
 
 /// The backends yamata knows. Which of them are compiled in is a cargo
@@ -104,7 +105,10 @@ pub struct DeviceInfo {
     pub caps: Capabilities,
 }
 
-/// A backend's own built kernel. Backends downcast through [`Kernel::backend`].
+/// A device's own built kernel behind a [`Kernel`]. Devices built on
+/// [`crate::core::CoreDevice`] never see this (the core wraps their raw
+/// kernels); a device implementing [`Device`] by hand downcasts through
+/// [`Kernel::backend`].
 pub trait KernelHandle: Any + Send + Sync + fmt::Debug {
     fn as_any(&self) -> &dyn Any;
 }
@@ -114,11 +118,28 @@ pub trait KernelHandle: Any + Send + Sync + fmt::Debug {
 pub struct Kernel {
     handle: Arc<dyn KernelHandle>,
     interface: Arc<EntryInterface>,
+    /// The core device that built it (`None`: a device outside the core).
+    owner: Option<DeviceId>,
 }
 
 impl Kernel {
+    /// For a device implementing [`Device`] by hand: wrap its own kernel.
     pub fn from_handle(handle: Arc<dyn KernelHandle>, interface: EntryInterface) -> Self {
-        Self { handle, interface: Arc::new(interface) }
+        Self { handle, interface: Arc::new(interface), owner: None }
+    }
+    /// A kernel built by the core device `owner`.
+    pub(crate) fn owned(owner: DeviceId, handle: Arc<dyn KernelHandle>, interface: EntryInterface) -> Self {
+        Self { handle, interface: Arc::new(interface), owner: Some(owner) }
+    }
+    pub(crate) fn owner(&self) -> Option<DeviceId> {
+        self.owner
+    }
+    pub(crate) fn handle(&self) -> &dyn KernelHandle {
+        &*self.handle
+    }
+    /// The same built kernel (identity: what a cache hit returns).
+    pub fn same(&self, other: &Kernel) -> bool {
+        Arc::ptr_eq(&self.handle, &other.handle)
     }
     pub fn interface(&self) -> &EntryInterface {
         &self.interface
@@ -130,6 +151,7 @@ impl Kernel {
     pub fn workgroup_size(&self) -> [u32; 3] {
         self.interface.workgroup_size
     }
+    /// For a device implementing [`Device`] by hand: its own kernel object.
     pub fn backend<T: KernelHandle>(&self) -> Result<&T> {
         self.handle.as_any().downcast_ref::<T>().ok_or(Error::ForeignObject("kernel"))
     }

@@ -12,13 +12,27 @@
 //!   ([`Device::submit`]), which runs them in order (each sees the previous
 //!   one's writes) and returns when the device is done, with per-command
 //!   device times when asked and supported.
+//!
+//! Under the API, two layers, as wgpu-core over wgpu-hal:
+//! - [`hal`]: the thin `unsafe` trait a backend implements with its raw API
+//!   objects, its safety contract written on it;
+//! - [`core`]: [`CoreDevice`], the [`Device`] of any hal device, doing once
+//!   what the contract promises the backend (validation, device ownership,
+//!   the kernel cache, timestamp reports).
+//!
+//! [`testing`] (feature `testing`) is the device-contract test suite every
+//! backend instantiates with [`device_contract_tests!`].
 
 pub mod buffer;
+pub mod core;
 pub mod device;
 pub mod error;
+pub mod hal;
 pub mod launch;
 pub mod ops;
 pub mod recording;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use buffer::{Buffer, BufferHandle, TypedBuffer};
 pub use device::{
@@ -26,7 +40,9 @@ pub use device::{
     SubmitOptions, SubmitReport,
 };
 pub use error::{Error, Result};
-pub use launch::{groups_for, validate_command};
+pub use crate::core::validate::validate_command;
+pub use crate::core::CoreDevice;
+pub use launch::groups_for;
 pub use recording::Recording;
 pub use yamata_kernelgen as kernelgen;
 pub use yamata_kernelgen::{EntryInterface, KernelSource, Specialization};
