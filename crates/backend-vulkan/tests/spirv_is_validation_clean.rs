@@ -1,106 +1,24 @@
-//! Real kernels from `kernels/*.wgsl`, through kernelgen's SPIR-V, on the
-//! first Vulkan device, checked against the `yamata-reference` oracles.
+//! The families whose SPIR-V is the most involved (float atomics, workgroup
+//! barriers and shared memory, a three-dispatch scan, compositing) run under
+//! the Khronos validation layer, which must report nothing. Conformance
+//! checks their numbers on every backend but not the layer; the numeric
+//! checks here stay so a clean run is also a correct one.
 
 mod common;
 
 use bytemuck::bytes_of;
 use common::{assert_no_validation_errors, device, Rng};
-use yamata_compute::kernelgen::families::{PRIMITIVES, REDUCE, SCAN, VOLUME_RENDER};
-use yamata_compute::ops::primitives::{AxpyParams, FillParams};
+use yamata_compute::kernelgen::families::{REDUCE, SCAN, VOLUME_RENDER};
 use yamata_compute::ops::reduce::SumParams;
 use yamata_compute::ops::scan::ScanParams;
 use yamata_compute::ops::volume_render::{RayResult, RenderParams, Sample};
 use yamata_compute::{groups_for, Command, Specialization, SubmitOptions, TypedBuffer};
 use yamata_reference::scan::{exclusive_scan, scan_blocks, BlockScan, OffsetParams};
 use yamata_reference::volume_render::{forward_rays, RayRange};
-use yamata_reference::{primitives, reduce};
+use yamata_reference::reduce;
 
 #[test]
-fn axpy_matches_rust() {
-    let Some(dev) = device() else { return };
-    let n = 1000usize;
-    let mut rng = Rng::new(1);
-    let x: Vec<f32> = (0..n).map(|_| rng.range(-2.0, 2.0)).collect();
-    let y: Vec<f32> = (0..n).map(|_| rng.range(-2.0, 2.0)).collect();
-    let a = 0.75f32;
-    let xb = TypedBuffer::from_slice(&*dev, &x).unwrap();
-    let yb = TypedBuffer::from_slice(&*dev, &y).unwrap();
-    let k = dev
-        .kernel(&PRIMITIVES, "axpy", &Specialization::new())
-        .unwrap();
-    let params = AxpyParams { n: n as u32, a };
-    // Two workgroups of 256 for 1000 items: the grid-stride loop must cover the rest.
-    let groups = [groups_for(n as u64, k.workgroup_size()[0], 2), 1, 1];
-    assert_eq!(groups[0], 2);
-    dev.submit(
-        &[Command::Dispatch {
-            kernel: &k,
-            buffers: &[xb.buffer(), yb.buffer()],
-            params: bytes_of(&params),
-            groups,
-        }],
-        SubmitOptions::default(),
-    )
-    .unwrap();
-    let got = yb.read(&*dev).unwrap();
-    let want = primitives::axpy(a, &x, &y);
-    let u = f64::from(f32::EPSILON) / 2.0;
-    for i in 0..n {
-        // fma (one rounding of the exact a x + y: <= u |want|) or a separate
-        // multiply and add (the product's rounding, <= u |a x|, then the
-        // sum's, <= u (|want| + u |a x|)); `want` itself is within an f64 ulp.
-        let ax = (f64::from(a) * f64::from(x[i])).abs();
-        let tol = u * ((1.0 + u) * ax + want[i].abs()) + f64::EPSILON * want[i].abs();
-        assert!(
-            (f64::from(got[i]) - want[i]).abs() <= tol,
-            "y[{i}] = {} want {}",
-            got[i],
-            want[i]
-        );
-    }
-    assert_no_validation_errors();
-}
-
-#[test]
-fn fill_kernel_after_fill_command() {
-    let Some(dev) = device() else { return };
-    let out = TypedBuffer::<f32>::new(&*dev, 400).unwrap();
-    let k = dev
-        .kernel(&PRIMITIVES, "fill", &Specialization::new())
-        .unwrap();
-    let params = FillParams { n: 300, value: 2.5 };
-    // The command fills all 400 with -1.0, the kernel then overwrites 300:
-    // the kernel must see (and win over) the command's writes.
-    dev.submit(
-        &[
-            Command::Fill {
-                buffer: out.buffer(),
-                offset: 0,
-                size: 1600,
-                value: (-1.0f32).to_bits(),
-            },
-            Command::Dispatch {
-                kernel: &k,
-                buffers: &[out.buffer()],
-                params: bytes_of(&params),
-                groups: [1, 1, 1],
-            },
-        ],
-        SubmitOptions::default(),
-    )
-    .unwrap();
-    let got = out.read(&*dev).unwrap();
-    assert!(got[..300].iter().all(|&v| v == 2.5), "{:?}", &got[..8]);
-    assert!(
-        got[300..].iter().all(|&v| v == -1.0),
-        "{:?}",
-        &got[300..308]
-    );
-    assert_no_validation_errors();
-}
-
-#[test]
-fn reduce_sum_matches_f64() {
+fn reduce_sum_is_validation_clean() {
     let Some(dev) = device() else { return };
     assert!(
         dev.info().caps.float_atomics,
@@ -163,7 +81,7 @@ fn reduce_sum_matches_f64() {
 }
 
 #[test]
-fn scan_blocks_and_full_scan() {
+fn scan_blocks_and_full_scan_are_validation_clean() {
     let Some(dev) = device() else { return };
     // A non-default workgroup size exercises specialization.
     let spec: Specialization = [("WORKGROUP_SIZE".to_string(), 64.0)].into();
@@ -246,7 +164,7 @@ fn scan_blocks_and_full_scan() {
 }
 
 #[test]
-fn volume_render_forward_matches_rust() {
+fn volume_render_forward_is_validation_clean() {
     let Some(dev) = device() else { return };
     let mut rng = Rng::new(4);
     // Rays of 0, 1, 7 and 24 random samples, and one of 40 dense samples
@@ -324,22 +242,3 @@ fn volume_render_forward_matches_rust() {
     assert_no_validation_errors();
 }
 
-#[test]
-fn kernels_are_cached_by_family_entry_and_spec() {
-    let Some(dev) = device() else { return };
-    let none = Specialization::new();
-    let a = dev.kernel(&PRIMITIVES, "axpy", &none).unwrap();
-    let b = dev.kernel(&PRIMITIVES, "axpy", &none).unwrap();
-    let spec: Specialization = [("WORKGROUP_SIZE".to_string(), 128.0)].into();
-    let c = dev.kernel(&PRIMITIVES, "axpy", &spec).unwrap();
-    let d = dev.kernel(&PRIMITIVES, "fill", &none).unwrap();
-    let ptr = |k: &yamata_compute::Kernel| {
-        k.backend::<yamata_backend_vulkan::VulkanKernel>().unwrap() as *const _
-    };
-    assert_eq!(ptr(&a), ptr(&b));
-    assert_ne!(ptr(&a), ptr(&c));
-    assert_ne!(ptr(&a), ptr(&d));
-    assert_eq!(c.workgroup_size(), [128, 1, 1]);
-    assert!(dev.kernel(&PRIMITIVES, "no_such_entry", &none).is_err());
-    assert_no_validation_errors();
-}
