@@ -12,14 +12,16 @@ use std::ffi::c_void;
 use cl3::event::{
     CL_EVENT_COMMAND_EXECUTION_STATUS, CL_PROFILING_COMMAND_END, CL_PROFILING_COMMAND_START,
 };
-use cl3::types::{cl_command_queue, cl_mem, cl_uint};
+use cl3::types::{cl_command_queue, cl_event, cl_mem, cl_uint};
+use yamata_compute::EntryInterface;
 use yamata_compute::hal;
 use yamata_compute::{BackendKind, Error, Result};
 
 use crate::device::{lock, OpenClHal};
 use crate::error::{code_name, ClResultExt};
 use crate::objects::EventObject;
-use crate::program::ArgSource;
+use crate::device::OpenClBuffer;
+use crate::program::{ArgSource, OpenClKernelHandle};
 use crate::query::{int, unsigned};
 
 /// A validated command of this backend.
@@ -148,77 +150,87 @@ impl OpenClHal {
                 }
                 .cl("clEnqueueCopyBuffer")?
             }
-            Command::Dispatch {
-                kernel: handle,
-                interface,
-                ref buffers,
-                params,
-                groups,
-            } => {
-                let wg = interface.workgroup_size;
-                let name = || format!("{}::{}", interface.family, interface.entry);
-                let local = wg.map(|v| v as usize);
-                let global = [0, 1, 2].map(|a| groups[a] as usize * wg[a] as usize);
-                // Arguments are captured by clEnqueueNDRangeKernel; hold the
-                // kernel's lock from the first clSetKernelArg until then.
-                let k = lock(&handle.kernel);
-                let buffer = |b: usize| {
-                    buffers.get(b).copied().ok_or_else(|| Error::InvalidLaunch {
-                        kernel: name(),
-                        reason: format!("no buffer {b}"),
-                    })
-                };
-                for (index, source) in handle.args.iter().enumerate() {
-                    let index = index as cl_uint;
-                    let set = |size: usize, value: *const c_void| {
-                        // SAFETY: `value` points at `size` readable bytes,
-                        // which clSetKernelArg copies.
-                        unsafe { cl3::kernel::set_kernel_arg(k.raw(), index, size, value) }
-                            .cl("clSetKernelArg")
-                    };
-                    match *source {
-                        ArgSource::Buffer { index: b } => {
-                            let mem: cl_mem = buffer(b)?.raw.mem.raw();
-                            set(
-                                std::mem::size_of::<cl_mem>(),
-                                std::ptr::from_ref(&mem).cast(),
-                            )?;
-                        }
-                        ArgSource::Params => set(params.len(), params.as_ptr().cast())?,
-                        ArgSource::ArrayLength { index: b, stride } => {
-                            let len = buffer(b)?.size / u64::from(stride);
-                            let len = cl_uint::try_from(len).map_err(|_| Error::InvalidLaunch {
-                                kernel: name(),
-                                reason: format!(
-                                    "buffer {b} holds {len} elements; array lengths are 32-bit"
-                                ),
-                            })?;
-                            set(
-                                std::mem::size_of::<cl_uint>(),
-                                std::ptr::from_ref(&len).cast(),
-                            )?;
-                        }
-                    }
-                }
-                // SAFETY: all arguments are set; sizes are the kernel's
-                // reqd_work_group_size times the (checked) group counts.
-                unsafe {
-                    cl3::command_queue::enqueue_nd_range_kernel(
-                        queue,
-                        k.raw(),
-                        3,
-                        std::ptr::null(),
-                        global.as_ptr(),
-                        local.as_ptr(),
-                        0,
-                        std::ptr::null(),
-                    )
-                }
-                .cl("clEnqueueNDRangeKernel")?
+            Command::Dispatch { kernel, interface, ref buffers, params, groups } => {
+                self.enqueue_dispatch(queue, kernel, interface, buffers, params, groups)?
             }
         };
         Ok(Some(EventObject::from_raw(event)))
     }
+
+    /// Set a dispatch's `__kernel` arguments in the writer's order (buffers,
+    /// the parameter block by value, runtime array lengths) and enqueue an
+    /// NDRange of `groups * workgroup_size`.
+    fn enqueue_dispatch(
+        &self,
+        queue: cl_command_queue,
+        handle: &OpenClKernelHandle,
+        interface: &EntryInterface,
+        buffers: &[hal::Bound<'_, OpenClBuffer>],
+        params: &[u8],
+        groups: [u32; 3],
+    ) -> Result<cl_event> {
+        let wg = interface.workgroup_size;
+        let name = || format!("{}::{}", interface.family, interface.entry);
+        let local = wg.map(|v| v as usize);
+        let global = [0, 1, 2].map(|a| groups[a] as usize * wg[a] as usize);
+        // Arguments are captured by clEnqueueNDRangeKernel; hold the
+        // kernel's lock from the first clSetKernelArg until then.
+        let k = lock(&handle.kernel);
+        let buffer = |b: usize| {
+            buffers.get(b).copied().ok_or_else(|| Error::InvalidLaunch {
+                kernel: name(),
+                reason: format!("no buffer {b}"),
+            })
+        };
+        for (index, source) in handle.args.iter().enumerate() {
+            let index = index as cl_uint;
+            let set = |size: usize, value: *const c_void| {
+                // SAFETY: `value` points at `size` readable bytes,
+                // which clSetKernelArg copies.
+                unsafe { cl3::kernel::set_kernel_arg(k.raw(), index, size, value) }
+                    .cl("clSetKernelArg")
+            };
+            match *source {
+                ArgSource::Buffer { index: b } => {
+                    let mem: cl_mem = buffer(b)?.raw.mem.raw();
+                    set(
+                        std::mem::size_of::<cl_mem>(),
+                        std::ptr::from_ref(&mem).cast(),
+                    )?;
+                }
+                ArgSource::Params => set(params.len(), params.as_ptr().cast())?,
+                ArgSource::ArrayLength { index: b, stride } => {
+                    let len = buffer(b)?.size / u64::from(stride);
+                    let len = cl_uint::try_from(len).map_err(|_| Error::InvalidLaunch {
+                        kernel: name(),
+                        reason: format!(
+                            "buffer {b} holds {len} elements; array lengths are 32-bit"
+                        ),
+                    })?;
+                    set(
+                        std::mem::size_of::<cl_uint>(),
+                        std::ptr::from_ref(&len).cast(),
+                    )?;
+                }
+            }
+        }
+        // SAFETY: all arguments are set; sizes are the kernel's
+        // reqd_work_group_size times the (checked) group counts.
+        unsafe {
+            cl3::command_queue::enqueue_nd_range_kernel(
+                queue,
+                k.raw(),
+                3,
+                std::ptr::null(),
+                global.as_ptr(),
+                local.as_ptr(),
+                0,
+                std::ptr::null(),
+            )
+        }
+        .cl("clEnqueueNDRangeKernel")
+    }
+
 }
 
 /// A finished command's device time, from its profiling counters.

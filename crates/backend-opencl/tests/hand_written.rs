@@ -5,7 +5,6 @@
 
 mod common;
 
-
 use common::{device, download, upload, values};
 use yamata_backend_opencl::{OpenClDevice, Programs};
 use yamata_compute::ops::primitives::{AxpyParams, FillParams};

@@ -140,6 +140,7 @@ impl WgpuHal {
         Some(Params { buffer, offsets })
     }
 
+    /// Record one command, between its timestamp queries when it has a pair.
     fn record(
         &self,
         encoder: &mut wgpu::CommandEncoder,
@@ -150,121 +151,36 @@ impl WgpuHal {
         temporaries: &mut Vec<wgpu::Buffer>,
     ) -> Result<()> {
         let pair = timestamps.and_then(|t| Some((t, t.pair(index)?)));
+        if let Command::Dispatch { kernel, interface, ref buffers, params: bytes, groups } = *cmd {
+            let block = params.and_then(|p| Some((&p.buffer, p.offsets[index]?)));
+            let bind_group = self.bind_group(kernel, interface, buffers, bytes, block)?;
+            // Dispatches are timed by their compute pass.
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: pair.map(|(t, (begin, end))| wgpu::ComputePassTimestampWrites {
+                    query_set: t.set(begin),
+                    beginning_of_pass_write_index: Some(t.local(begin)),
+                    end_of_pass_write_index: Some(t.local(end)),
+                }),
+            });
+            pass.set_pipeline(&kernel.pipeline);
+            pass.set_bind_group(0, &bind_group, &[]);
+            pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+            return Ok(());
+        }
+        // Fills and copies are timed by encoder timestamps around them.
+        if let Some((t, (begin, _))) = pair {
+            encoder.write_timestamp(t.set(begin), t.local(begin));
+        }
         match *cmd {
-            Command::Dispatch {
-                kernel: k,
-                interface,
-                ref buffers,
-                params: bytes,
-                groups,
-            } => {
-                let mut storage = buffers.iter();
-                let mut entries = Vec::with_capacity(interface.bindings.len());
-                for binding in &interface.bindings {
-                    let resource = if binding.kind == BindingKind::Uniform {
-                        let offset = params.and_then(|p| p.offsets[index]);
-                        let (Some(p), Some(offset)) = (params, offset) else {
-                            return Err(driver(
-                                "internal: no parameter block recorded for a dispatch",
-                            ));
-                        };
-                        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                            buffer: &p.buffer,
-                            offset,
-                            size: wgpu::BufferSize::new(bytes.len() as u64),
-                        })
-                    } else {
-                        // The core checked the count; this cannot run dry.
-                        let b = storage.next().ok_or_else(|| {
-                            driver("internal: fewer buffers than storage bindings")
-                        })?;
-                        b.raw.buffer.as_entire_binding()
-                    };
-                    entries.push(wgpu::BindGroupEntry {
-                        binding: binding.binding,
-                        resource,
-                    });
-                }
-                let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: None,
-                    layout: &k.layout,
-                    entries: &entries,
-                });
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: None,
-                    timestamp_writes: pair.map(|(t, (begin, end))| {
-                        wgpu::ComputePassTimestampWrites {
-                            query_set: t.set(begin),
-                            beginning_of_pass_write_index: Some(t.local(begin)),
-                            end_of_pass_write_index: Some(t.local(end)),
-                        }
-                    }),
-                });
-                pass.set_pipeline(&k.pipeline);
-                pass.set_bind_group(0, &bind_group, &[]);
-                pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+            // Nothing to do for zero bytes (and wgpu's copies want a non-empty range).
+            Command::Fill { size: 0, .. } | Command::Copy { size: 0, .. } => {}
+            Command::Fill { buffer, offset, size, value } => {
+                self.record_fill(encoder, &buffer.raw.buffer, offset, size, value, temporaries)
             }
-            Command::Fill {
-                buffer,
-                offset,
-                size,
-                value,
-            } => {
-                let target = &buffer.raw.buffer;
-                if let Some((t, (begin, _))) = pair {
-                    encoder.write_timestamp(t.set(begin), t.local(begin));
-                }
-                if size == 0 {
-                    // Nothing to do (and wgpu's copies want a non-empty range).
-                } else if value == 0 {
-                    encoder.clear_buffer(target, offset, Some(size));
-                } else {
-                    let chunk = size.min(FILL_CHUNK_BYTES);
-                    let pattern = self.device.create_buffer(&wgpu::BufferDescriptor {
-                        label: Some("yamata fill pattern"),
-                        size: chunk,
-                        usage: wgpu::BufferUsages::COPY_SRC,
-                        mapped_at_creation: true,
-                    });
-                    if let Ok(mut view) = pattern.get_mapped_range_mut(..) {
-                        let bytes: Vec<u8> = value
-                            .to_le_bytes()
-                            .iter()
-                            .copied()
-                            .cycle()
-                            .take(chunk as usize)
-                            .collect();
-                        view.slice(..).copy_from_slice(&bytes);
-                    }
-                    pattern.unmap();
-                    let end = offset + size;
-                    let mut at = offset;
-                    while at < end {
-                        let n = chunk.min(end - at);
-                        encoder.copy_buffer_to_buffer(&pattern, 0, target, at, n);
-                        at += n;
-                    }
-                    temporaries.push(pattern);
-                }
-                if let Some((t, (_, end))) = pair {
-                    encoder.write_timestamp(t.set(end), t.local(end));
-                }
-            }
-            Command::Copy {
-                src,
-                src_offset,
-                dst,
-                dst_offset,
-                size,
-                same_buffer,
-            } => {
+            Command::Copy { src, src_offset, dst, dst_offset, size, same_buffer } => {
                 let (from, to) = (&src.raw.buffer, &dst.raw.buffer);
-                if let Some((t, (begin, _))) = pair {
-                    encoder.write_timestamp(t.set(begin), t.local(begin));
-                }
-                if size == 0 {
-                    // Nothing to copy.
-                } else if same_buffer {
+                if same_buffer {
                     // wgpu refuses copies within one buffer even when the
                     // ranges are disjoint (the core refused overlap).
                     let bounce = self.device.create_buffer(&wgpu::BufferDescriptor {
@@ -279,12 +195,90 @@ impl WgpuHal {
                 } else {
                     encoder.copy_buffer_to_buffer(from, src_offset, to, dst_offset, size);
                 }
-                if let Some((t, (_, end))) = pair {
-                    encoder.write_timestamp(t.set(end), t.local(end));
-                }
             }
+            Command::Dispatch { .. } => {}
+        }
+        if let Some((t, (_, end))) = pair {
+            encoder.write_timestamp(t.set(end), t.local(end));
         }
         Ok(())
+    }
+
+    /// A dispatch's bind group: its buffers in the interface's storage
+    /// order, its parameter block at `block` (buffer, offset) if it has one.
+    fn bind_group(
+        &self,
+        kernel: &crate::kernel::WgpuKernel,
+        interface: &yamata_compute::EntryInterface,
+        buffers: &[hal::Bound<'_, crate::buffer::WgpuBuffer>],
+        bytes: &[u8],
+        block: Option<(&wgpu::Buffer, u64)>,
+    ) -> Result<wgpu::BindGroup> {
+        let mut storage = buffers.iter();
+        let mut entries = Vec::with_capacity(interface.bindings.len());
+        for binding in &interface.bindings {
+            let resource = if binding.kind == BindingKind::Uniform {
+                let Some((buffer, offset)) = block else {
+                    return Err(driver("internal: no parameter block recorded for a dispatch"));
+                };
+                wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer,
+                    offset,
+                    size: wgpu::BufferSize::new(bytes.len() as u64),
+                })
+            } else {
+                // The core checked the count; this cannot run dry.
+                let b = storage
+                    .next()
+                    .ok_or_else(|| driver("internal: fewer buffers than storage bindings"))?;
+                b.raw.buffer.as_entire_binding()
+            };
+            entries.push(wgpu::BindGroupEntry { binding: binding.binding, resource });
+        }
+        Ok(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &kernel.layout,
+            entries: &entries,
+        }))
+    }
+
+    /// A non-empty fill: `clear_buffer` for zero, otherwise copies from a
+    /// temporary buffer holding the pattern (at most [`FILL_CHUNK_BYTES`],
+    /// repeated), which keeps the fill in order inside the submission.
+    fn record_fill(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        target: &wgpu::Buffer,
+        offset: u64,
+        size: u64,
+        value: u32,
+        temporaries: &mut Vec<wgpu::Buffer>,
+    ) {
+        if value == 0 {
+            encoder.clear_buffer(target, offset, Some(size));
+            return;
+        }
+        let chunk = size.min(FILL_CHUNK_BYTES);
+        let pattern = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("yamata fill pattern"),
+            size: chunk,
+            usage: wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: true,
+        });
+        if let Ok(mut view) = pattern.get_mapped_range_mut(..) {
+            let bytes: Vec<u8> =
+                value.to_le_bytes().iter().copied().cycle().take(chunk as usize).collect();
+            view.slice(..).copy_from_slice(&bytes);
+        }
+        pattern.unmap();
+        let end = offset + size;
+        let mut at = offset;
+        while at < end {
+            let n = chunk.min(end - at);
+            encoder.copy_buffer_to_buffer(&pattern, 0, target, at, n);
+            at += n;
+        }
+        temporaries.push(pattern);
     }
 }
 
