@@ -64,7 +64,7 @@ unsafe impl hal::Device for WgpuHal {
     }
 
     fn max_params_bytes(&self) -> u64 {
-        u64::from(self.device.limits().max_uniform_buffer_binding_size)
+        self.device.limits().max_uniform_buffer_binding_size
     }
 
     fn check_usable(&self) -> Result<()> {

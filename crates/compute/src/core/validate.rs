@@ -157,8 +157,8 @@ pub fn validate_command(cmd: &Command<'_>, caps: &Capabilities) -> Result<()> {
                 )));
             }
             // WGSL's invocation ids are u32: a larger grid would wrap them.
-            for axis in 0..3 {
-                let global = u64::from(groups[axis]) * u64::from(iface.workgroup_size[axis]);
+            for (axis, (&g, &size)) in groups.iter().zip(&iface.workgroup_size).enumerate() {
+                let global = u64::from(g) * u64::from(size);
                 if global > u64::from(u32::MAX) {
                     return Err(bad(format!(
                         "{global} invocations on axis {axis}; invocation ids are 32-bit"
