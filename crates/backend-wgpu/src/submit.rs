@@ -13,34 +13,30 @@
 //! - Timestamps: a begin/end query pair per measured command, resolved at
 //!   the end of the same submission.
 
-use yamata_compute::{validate_command, Command, Error, Result, SubmitOptions, SubmitReport};
+use yamata_compute::hal;
+use yamata_compute::{Error, Result};
 use yamata_kernelgen::BindingKind;
 
-use crate::device::WgpuDevice;
+use crate::device::WgpuHal;
+
+/// A validated command of this backend.
+type Command<'a> = hal::Command<'a, WgpuHal>;
 use crate::errors::{describe, driver, wait, ErrorScope};
 
 /// Most bytes of fill pattern staged at once; larger fills repeat the copy.
 const FILL_CHUNK_BYTES: u64 = 1 << 20;
 
-impl WgpuDevice {
+impl WgpuHal {
+    /// Record the (validated) commands into one submission, submit, wait;
+    /// with `timestamps`, one device time per command.
     pub(crate) fn submit_commands(
         &self,
         commands: &[Command<'_>],
-        options: SubmitOptions,
-    ) -> Result<SubmitReport> {
-        // Validate and resolve every object before recording anything.
-        for cmd in commands {
-            validate_command(cmd, &self.info.caps)?;
-            self.check_owned(cmd)?;
-        }
-        self.lost.check()?;
-        if commands.is_empty() {
-            return Ok(SubmitReport::default());
-        }
-
+        measure: bool,
+    ) -> Result<Vec<Option<u64>>> {
         let scope = ErrorScope::push(&self.device);
         let params = self.upload_params(commands);
-        let timestamps = if options.timestamps && self.info.caps.timestamps {
+        let timestamps = if measure {
             Timestamps::plan(&self.device, commands)
         } else {
             None
@@ -82,15 +78,9 @@ impl WgpuDevice {
 
         let Some((timestamps, readback)) = timestamps.zip(readback) else {
             wait(&self.device, &self.lost, index)?;
-            // Asked for and supported, but nothing was measurable (fills and
-            // copies without encoder timestamps): still one entry per command.
-            let measured = options.timestamps && self.info.caps.timestamps;
-            let command_ns = if measured {
-                vec![None; commands.len()]
-            } else {
-                Vec::new()
-            };
-            return Ok(SubmitReport { command_ns });
+            // Asked for, but nothing was measurable (fills and copies without
+            // encoder timestamps): still one entry per command.
+            return Ok(if measure { vec![None; commands.len()] } else { Vec::new() });
         };
         let mut raw = vec![0u8; readback.size() as usize];
         self.map_and_copy(&readback, index, &mut raw)?;
@@ -99,7 +89,7 @@ impl WgpuDevice {
             .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
             .collect();
         let period = f64::from(self.queue.get_timestamp_period());
-        let command_ns = (0..commands.len())
+        Ok((0..commands.len())
             .map(|i| {
                 let (begin, end) = timestamps.pair(i)?;
                 let (t0, t1) = (*ticks.get(begin as usize)?, *ticks.get(end as usize)?);
@@ -107,30 +97,7 @@ impl WgpuDevice {
                 let elapsed = t1.checked_sub(t0)?;
                 Some((elapsed as f64 * period).round() as u64)
             })
-            .collect();
-        Ok(SubmitReport { command_ns })
-    }
-
-    /// Every buffer and kernel must belong to this device.
-    fn check_owned(&self, cmd: &Command<'_>) -> Result<()> {
-        match *cmd {
-            Command::Dispatch {
-                kernel, buffers, ..
-            } => {
-                self.own_kernel(kernel)?;
-                for b in buffers {
-                    self.own_buffer(b)?;
-                }
-            }
-            Command::Fill { buffer, .. } => {
-                self.own_buffer(buffer)?;
-            }
-            Command::Copy { src, dst, .. } => {
-                self.own_buffer(src)?;
-                self.own_buffer(dst)?;
-            }
-        }
-        Ok(())
+            .collect())
     }
 
     /// One uniform buffer holding every dispatch's parameter block, and each
@@ -173,6 +140,7 @@ impl WgpuDevice {
         Some(Params { buffer, offsets })
     }
 
+    /// Record one command, between its timestamp queries when it has a pair.
     fn record(
         &self,
         encoder: &mut wgpu::CommandEncoder,
@@ -183,122 +151,38 @@ impl WgpuDevice {
         temporaries: &mut Vec<wgpu::Buffer>,
     ) -> Result<()> {
         let pair = timestamps.and_then(|t| Some((t, t.pair(index)?)));
+        if let Command::Dispatch { kernel, interface, ref buffers, params: bytes, groups } = *cmd {
+            let block = params.and_then(|p| Some((&p.buffer, p.offsets[index]?)));
+            let bind_group = self.bind_group(kernel, interface, buffers, bytes, block)?;
+            // Dispatches are timed by their compute pass.
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: pair.map(|(t, (begin, end))| wgpu::ComputePassTimestampWrites {
+                    query_set: t.set(begin),
+                    beginning_of_pass_write_index: Some(t.local(begin)),
+                    end_of_pass_write_index: Some(t.local(end)),
+                }),
+            });
+            pass.set_pipeline(&kernel.pipeline);
+            pass.set_bind_group(0, &bind_group, &[]);
+            pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+            return Ok(());
+        }
+        // Fills and copies are timed by encoder timestamps around them.
+        if let Some((t, (begin, _))) = pair {
+            encoder.write_timestamp(t.set(begin), t.local(begin));
+        }
         match *cmd {
-            Command::Dispatch {
-                kernel,
-                buffers,
-                params: bytes,
-                groups,
-            } => {
-                let k = self.own_kernel(kernel)?;
-                let mut storage = buffers.iter();
-                let mut entries = Vec::with_capacity(kernel.interface().bindings.len());
-                for binding in &kernel.interface().bindings {
-                    let resource = if binding.kind == BindingKind::Uniform {
-                        let offset = params.and_then(|p| p.offsets[index]);
-                        let (Some(p), Some(offset)) = (params, offset) else {
-                            return Err(driver(
-                                "internal: no parameter block recorded for a dispatch",
-                            ));
-                        };
-                        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                            buffer: &p.buffer,
-                            offset,
-                            size: wgpu::BufferSize::new(bytes.len() as u64),
-                        })
-                    } else {
-                        // validate_command checked the count; this cannot run dry.
-                        let b = storage.next().ok_or_else(|| {
-                            driver("internal: fewer buffers than storage bindings")
-                        })?;
-                        self.own_buffer(b)?.as_entire_binding()
-                    };
-                    entries.push(wgpu::BindGroupEntry {
-                        binding: binding.binding,
-                        resource,
-                    });
-                }
-                let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: None,
-                    layout: &k.layout,
-                    entries: &entries,
-                });
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: None,
-                    timestamp_writes: pair.map(|(t, (begin, end))| {
-                        wgpu::ComputePassTimestampWrites {
-                            query_set: t.set(begin),
-                            beginning_of_pass_write_index: Some(t.local(begin)),
-                            end_of_pass_write_index: Some(t.local(end)),
-                        }
-                    }),
-                });
-                pass.set_pipeline(&k.pipeline);
-                pass.set_bind_group(0, &bind_group, &[]);
-                pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+            // Nothing to do for zero bytes (and wgpu's copies want a non-empty range).
+            Command::Fill { size: 0, .. } | Command::Copy { size: 0, .. } => {}
+            Command::Fill { buffer, offset, size, value } => {
+                self.record_fill(encoder, &buffer.raw.buffer, offset, size, value, temporaries)
             }
-            Command::Fill {
-                buffer,
-                offset,
-                size,
-                value,
-            } => {
-                let target = self.own_buffer(buffer)?;
-                if let Some((t, (begin, _))) = pair {
-                    encoder.write_timestamp(t.set(begin), t.local(begin));
-                }
-                if size == 0 {
-                    // Nothing to do (and wgpu's copies want a non-empty range).
-                } else if value == 0 {
-                    encoder.clear_buffer(target, offset, Some(size));
-                } else {
-                    let chunk = size.min(FILL_CHUNK_BYTES);
-                    let pattern = self.device.create_buffer(&wgpu::BufferDescriptor {
-                        label: Some("yamata fill pattern"),
-                        size: chunk,
-                        usage: wgpu::BufferUsages::COPY_SRC,
-                        mapped_at_creation: true,
-                    });
-                    if let Ok(mut view) = pattern.get_mapped_range_mut(..) {
-                        let bytes: Vec<u8> = value
-                            .to_le_bytes()
-                            .iter()
-                            .copied()
-                            .cycle()
-                            .take(chunk as usize)
-                            .collect();
-                        view.slice(..).copy_from_slice(&bytes);
-                    }
-                    pattern.unmap();
-                    let end = offset + size;
-                    let mut at = offset;
-                    while at < end {
-                        let n = chunk.min(end - at);
-                        encoder.copy_buffer_to_buffer(&pattern, 0, target, at, n);
-                        at += n;
-                    }
-                    temporaries.push(pattern);
-                }
-                if let Some((t, (_, end))) = pair {
-                    encoder.write_timestamp(t.set(end), t.local(end));
-                }
-            }
-            Command::Copy {
-                src,
-                src_offset,
-                dst,
-                dst_offset,
-                size,
-            } => {
-                let (from, to) = (self.own_buffer(src)?, self.own_buffer(dst)?);
-                if let Some((t, (begin, _))) = pair {
-                    encoder.write_timestamp(t.set(begin), t.local(begin));
-                }
-                if size == 0 {
-                    // Nothing to copy.
-                } else if src.same(dst) {
+            Command::Copy { src, src_offset, dst, dst_offset, size, same_buffer } => {
+                let (from, to) = (&src.raw.buffer, &dst.raw.buffer);
+                if same_buffer {
                     // wgpu refuses copies within one buffer even when the
-                    // ranges are disjoint (validate_command refused overlap).
+                    // ranges are disjoint (the core refused overlap).
                     let bounce = self.device.create_buffer(&wgpu::BufferDescriptor {
                         label: Some("yamata copy bounce"),
                         size,
@@ -311,12 +195,90 @@ impl WgpuDevice {
                 } else {
                     encoder.copy_buffer_to_buffer(from, src_offset, to, dst_offset, size);
                 }
-                if let Some((t, (_, end))) = pair {
-                    encoder.write_timestamp(t.set(end), t.local(end));
-                }
             }
+            Command::Dispatch { .. } => {}
+        }
+        if let Some((t, (_, end))) = pair {
+            encoder.write_timestamp(t.set(end), t.local(end));
         }
         Ok(())
+    }
+
+    /// A dispatch's bind group: its buffers in the interface's storage
+    /// order, its parameter block at `block` (buffer, offset) if it has one.
+    fn bind_group(
+        &self,
+        kernel: &crate::kernel::WgpuKernel,
+        interface: &yamata_compute::EntryInterface,
+        buffers: &[hal::Bound<'_, crate::buffer::WgpuBuffer>],
+        bytes: &[u8],
+        block: Option<(&wgpu::Buffer, u64)>,
+    ) -> Result<wgpu::BindGroup> {
+        let mut storage = buffers.iter();
+        let mut entries = Vec::with_capacity(interface.bindings.len());
+        for binding in &interface.bindings {
+            let resource = if binding.kind == BindingKind::Uniform {
+                let Some((buffer, offset)) = block else {
+                    return Err(driver("internal: no parameter block recorded for a dispatch"));
+                };
+                wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer,
+                    offset,
+                    size: wgpu::BufferSize::new(bytes.len() as u64),
+                })
+            } else {
+                // The core checked the count; this cannot run dry.
+                let b = storage
+                    .next()
+                    .ok_or_else(|| driver("internal: fewer buffers than storage bindings"))?;
+                b.raw.buffer.as_entire_binding()
+            };
+            entries.push(wgpu::BindGroupEntry { binding: binding.binding, resource });
+        }
+        Ok(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &kernel.layout,
+            entries: &entries,
+        }))
+    }
+
+    /// A non-empty fill: `clear_buffer` for zero, otherwise copies from a
+    /// temporary buffer holding the pattern (at most [`FILL_CHUNK_BYTES`],
+    /// repeated), which keeps the fill in order inside the submission.
+    fn record_fill(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        target: &wgpu::Buffer,
+        offset: u64,
+        size: u64,
+        value: u32,
+        temporaries: &mut Vec<wgpu::Buffer>,
+    ) {
+        if value == 0 {
+            encoder.clear_buffer(target, offset, Some(size));
+            return;
+        }
+        let chunk = size.min(FILL_CHUNK_BYTES);
+        let pattern = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("yamata fill pattern"),
+            size: chunk,
+            usage: wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: true,
+        });
+        if let Ok(mut view) = pattern.get_mapped_range_mut(..) {
+            let bytes: Vec<u8> =
+                value.to_le_bytes().iter().copied().cycle().take(chunk as usize).collect();
+            view.slice(..).copy_from_slice(&bytes);
+        }
+        pattern.unmap();
+        let end = offset + size;
+        let mut at = offset;
+        while at < end {
+            let n = chunk.min(end - at);
+            encoder.copy_buffer_to_buffer(&pattern, 0, target, at, n);
+            at += n;
+        }
+        temporaries.push(pattern);
     }
 }
 
