@@ -18,7 +18,7 @@ fn capabilities_are_the_drivers() {
     assert!(caps.max_workgroups.iter().all(|&g| g >= 65535), "{caps:?}");
     assert!(caps.shared_memory_bytes >= 16384, "{caps:?}");
     if info.name.contains("llvmpipe") {
-        // Measured on lavapipe (DESIGN.md section 2).
+        // Measured on lavapipe (docs/design.md, "Drivers and crates").
         assert_eq!(info.device_type, DeviceType::Cpu);
         assert_eq!(caps.subgroup_size, Some(8));
         assert!(

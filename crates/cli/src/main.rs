@@ -55,7 +55,7 @@ enum Command {
 
 fn main() -> ExitCode {
     // Mesa's Vulkan device-select layer prints "XDG_RUNTIME_DIR is invalid"
-    // on every start without one (DESIGN.md section 2); it only reorders
+    // on every start without one (docs/design.md, "Drivers and crates"); it only reorders
     // devices, which `--backend` does for us. Set before any thread exists.
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() && std::env::var_os("NODEVICE_SELECT").is_none() {
         std::env::set_var("NODEVICE_SELECT", "1");

@@ -108,7 +108,7 @@ pub fn probe_all() -> Vec<BackendStatus> {
 /// How much `auto` prefers a device: real GPUs first (discrete, then
 /// integrated), and on them Vulkan, then wgpu, then OpenCL; among devices
 /// that run on the CPU (lavapipe, PoCL), OpenCL first: it was measured ~16x
-/// faster than lavapipe on the same machine (DESIGN.md section 2). The
+/// faster than lavapipe on the same machine (docs/design.md, "Drivers and crates"). The
 /// plain-Rust reference is the last resort.
 fn preference(device: &dyn Device) -> u32 {
     let info = device.info();

@@ -401,7 +401,7 @@ pub fn stress(device: &dyn Device) -> CaseResult {
     Ok(out)
 }
 
-/// Non-finite input is propagated (DESIGN: decided in kernels/volume_render.wgsl):
+/// Non-finite input is propagated (decided in kernels/volume_render.wgsl):
 /// a NaN makes its own ray NaN and leaves the others alone; +inf density with
 /// delta > 0 is an opaque sample with finite output.
 pub fn non_finite(device: &dyn Device) -> CaseResult {

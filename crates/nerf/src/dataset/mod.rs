@@ -1,4 +1,4 @@
-//! Datasets (DESIGN.md section 6): NeRF-synthetic / Blender and instant-ngp
+//! Datasets (docs/design.md, "Dataset formats"): NeRF-synthetic / Blender and instant-ngp
 //! `transforms.json`, decoded to linear-as-stored `f32` RGBA in `[0, 1]`.
 //!
 //! * [`load_blender`] reads `transforms_{train,val,test}.json` of a directory.

@@ -11,7 +11,7 @@ pub use yamata_reference::occupancy::GridParams;
 use super::marcher::GridView;
 use crate::model::network::{NerfNetwork, NetworkError};
 
-/// The update schedule and rule (DESIGN.md section 5).
+/// The update schedule and rule (docs/design.md, "The NeRF").
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct OccupancySettings {
     /// Cells per axis.

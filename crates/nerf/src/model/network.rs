@@ -1,5 +1,5 @@
 //! The instant-NGP radiance network, composed from the components
-//! (Mueller et al. 2022, section 5.4; DESIGN.md section 5):
+//! (Mueller et al. 2022, section 5.4; docs/design.md, "The NeRF"):
 //!
 //! ```text
 //! position (unit cube) -> hash grid (L*F = 32) -> density MLP (32 -> 64 -> 16) = d

@@ -1,5 +1,5 @@
 //! The training loop (instant-ngp, Mueller et al. 2022, section 5 and
-//! appendix E; DESIGN.md section 5). One step, all on the device:
+//! appendix E; docs/design.md, "The NeRF"). One step, all on the device:
 //!
 //! ```text
 //! generate_rays (random pixels over all images, random background)
@@ -99,7 +99,7 @@ impl MachineDefaults {
         }
     }
 
-    /// instant-ngp (DESIGN.md section 5): 2^18 samples per step.
+    /// instant-ngp (docs/design.md, "The NeRF"): 2^18 samples per step.
     pub const GPU: Self = Self {
         batch_samples: 1 << 18,
         max_rays: 1 << 18,
