@@ -2,7 +2,7 @@
 //! backend, in samples/s (criterion's element throughput).
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use yamata::ops::volume_render::{RayResult, Sample};
+use yamata::kernels::volume_render::{RayResult, Sample};
 use yamata_nerf::render::{composite, composite_backward, CompositeGrads, Compositor, PackedRays, DEFAULT_MIN_TRANSMITTANCE};
 use yamata::{Recording, SubmitOptions, TypedBuffer};
 

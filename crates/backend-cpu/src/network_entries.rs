@@ -7,12 +7,7 @@ use crate::entries::Entry;
 use crate::memory::Bindings;
 use yamata_reference::network;
 
-/// `GlueParams` of the WGSL.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-pub(crate) struct GlueParams {
-    pub n: u32,
-}
+pub(crate) use yamata_kernels::network::GlueParams;
 
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct GluePlan {

@@ -7,8 +7,8 @@ mod common;
 
 use common::{device, download, upload, values};
 use yamata_backend_opencl::{OpenClDevice, Programs};
-use yamata_compute::ops::primitives::{AxpyParams, FillParams};
-use yamata_compute::ops::reduce::SumParams;
+use yamata_kernels::primitives::{AxpyParams, FillParams};
+use yamata_kernels::reduce::SumParams;
 use yamata_compute::{BackendKind, Command, Device, DeviceType, Error, Kernel, SubmitOptions};
 use yamata_kernelgen::families::{PRIMITIVES, REDUCE};
 use yamata_kernelgen::{

@@ -7,7 +7,7 @@ mod common;
 
 use bytemuck::bytes_of;
 use common::{device, download, upload, values};
-use yamata_compute::ops::primitives::AxpyParams;
+use yamata_kernels::primitives::AxpyParams;
 use yamata_compute::{Command, Device, SubmitOptions};
 use yamata_kernelgen::families::PRIMITIVES;
 use yamata_kernelgen::Specialization;

@@ -29,7 +29,6 @@ pub mod device;
 pub mod error;
 pub mod hal;
 pub mod launch;
-pub mod ops;
 pub mod recording;
 #[cfg(feature = "testing")]
 pub mod testing;

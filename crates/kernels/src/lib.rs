@@ -10,6 +10,11 @@
 //!   [`Bindings`] ([`entry`]);
 //! - `ENTRIES`, the declarations of all of them.
 //!
+//! The parameter structs live here and nowhere else: the oracle
+//! (`yamata_reference`), the cpu device and the host wrappers import them.
+//! [`ops`] holds the host wrappers of the generic kernels (fill, axpy, sum,
+//! exclusive scan).
+//!
 //! A buffer of the wrong element type in a slot does not compile, and
 //! buffers are bound by name, not position. What the type system cannot see
 //! (two `u32` slots swapped in a *declaration*, a stale stride, a twin out
@@ -70,6 +75,7 @@
 pub mod array;
 pub mod entry;
 pub mod layout;
+pub mod ops;
 
 #[cfg(test)]
 mod reflection;

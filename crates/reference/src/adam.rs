@@ -14,23 +14,9 @@
 //! f64 holds every intermediate of an f32 input without overflow
 //! (`g^2 <= 1.2e77`), so this is the exact step up to f64 rounding.
 
-use bytemuck::{Pod, Zeroable};
 
-/// The kernel's parameter block (WGSL `AdamParams`, 32 bytes), as the cpu
-/// device decodes it and the host wrapper (`yamata_nerf::model::adam`)
-/// re-exports it: one Rust type per WGSL struct.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct AdamParams {
-    pub n: u32,
-    pub sparse: u32,
-    pub lr_t: f32,
-    pub beta1: f32,
-    pub beta2: f32,
-    pub epsilon: f32,
-    pub weight_decay: f32,
-    pub pad: u32,
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::adam::{AdamParams};
 
 /// `lr sqrt(1 - beta2^t) / (1 - beta1^t)`: Adam's bias correction folded
 /// into the learning rate of step `t` (t >= 1), as tiny-cuda-nn computes it.

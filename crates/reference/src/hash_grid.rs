@@ -71,27 +71,8 @@ pub const MAX_FEATURES: u32 = 8;
 pub const PRIME_Y: u32 = 2_654_435_761;
 pub const PRIME_Z: u32 = 805_459_861;
 
-/// One level as the kernel reads it (WGSL `LevelInfo`, 16 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct LevelInfo {
-    /// First entry of the level in the table.
-    pub offset: u32,
-    /// Entries of the level: `V^3` when dense, `T` (a power of two) when hashed.
-    pub size: u32,
-    /// `Nmin b^l - 1`.
-    pub scale: f32,
-    /// `V` (vertices per axis) for a dense level, 0 for a hashed one.
-    pub dense_side: u32,
-}
-
-/// The kernels' parameter block (WGSL `EncodeParams`, 8 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct EncodeParams {
-    pub n_points: u32,
-    pub n_levels: u32,
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::hash_grid::{LevelInfo, EncodeParams};
 
 /// Inputs that do not fit the kernel's contract.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -15,23 +15,9 @@
 //! A non-finite residual gives a non-finite loss; its Huber slope is NaN
 //! (the kernel's `sign(d) + 0 d`), its L2 slope `2 d`.
 
-use bytemuck::{Pod, Zeroable};
 
-/// The kernel's parameter block (WGSL `LossParams`, 32 bytes), as the cpu
-/// device decodes it and the host wrapper (`yamata_nerf::model::loss`)
-/// re-exports it: one Rust type per WGSL struct.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct LossParams {
-    pub n_rows: u32,
-    pub channels: u32,
-    pub pred_stride: u32,
-    pub grad_stride: u32,
-    pub kind: u32,
-    pub weighted: u32,
-    pub delta: f32,
-    pub pad: u32,
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::loss::{LossParams};
 
 /// `LossParams::kind` of the L2 loss.
 pub const KIND_L2: u32 = 0;

@@ -27,7 +27,6 @@
 
 use std::collections::BTreeMap;
 
-use bytemuck::{Pod, Zeroable};
 
 /// Samples per tile of the tiled kernels (`ROWS` in the WGSL).
 pub const ROWS: usize = 16;
@@ -38,18 +37,8 @@ pub const EXP_GRAD_CLAMP: f64 = 15.0;
 /// The widths the kernels are built for.
 pub const WIDTHS: [usize; 4] = [16, 32, 64, 128];
 
-/// The WGSL `MlpParams` (16 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct MlpParams {
-    pub n_rows: u32,
-    /// Forward: write the training record.
-    pub store_activations: u32,
-    /// Backward: write dL/dx.
-    pub want_d_input: u32,
-    /// Backward: gradient slices (>= 1); `reduce_slices`: slices summed.
-    pub n_slices: u32,
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::mlp::{MlpParams};
 
 /// The output activation (`OUTPUT_ACTIVATION` override ids 0, 1, 2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -2,27 +2,9 @@
 //! (cell sampling, max-splat, decay, bitfield). The struct is the WGSL's;
 //! `yamata-nerf` re-exports it.
 
-use bytemuck::{Pod, Zeroable};
 
-/// `GridParams` (48 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GridParams {
-    /// Work items: samples (`sample_cells`, `splat_max`), cells (`decay`)
-    /// or 32-cell words (`bitfield`).
-    pub n: u32,
-    pub res: u32,
-    pub n_uniform: u32,
-    pub sequential: u32,
-    pub first_cell: u32,
-    pub seed: u32,
-    pub decay: f32,
-    pub threshold: f32,
-    pub step_size: f32,
-    pub pad0: u32,
-    pub pad1: u32,
-    pub pad2: u32,
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::occupancy::{GridParams};
 
 /// Rejection-sampling tries for an occupied cell (the WGSL's `MAX_TRIES`).
 pub const MAX_TRIES: u32 = 16;

@@ -2,7 +2,7 @@
 
 /// The parameter blocks of `primitives::fill` and `primitives::axpy`
 /// (`n` elements; `value` / `a`), the device API's own host types.
-pub use yamata_compute::ops::primitives::{AxpyParams, FillParams};
+pub use yamata_kernels::primitives::{AxpyParams, FillParams};
 
 /// `out[i] = value` for every element of `out` (the kernel's `out[0..n]`).
 pub fn fill(out: &mut [f32], value: f32) {

@@ -2,90 +2,11 @@
 //! march (count and write passes) and the sample glue. The structs are the
 //! WGSL's, byte for byte; `yamata-nerf` re-exports them.
 
-use bytemuck::{Pod, Zeroable};
 
 use crate::volume_render::{RayRange, Sample};
 
-/// `Camera`: camera-to-world rows, (fx, fy, cx, cy), (k1, k2, p1, p2). 80 bytes.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct Camera {
-    pub c2w: [[f32; 4]; 3],
-    pub intrinsics: [f32; 4],
-    pub distortion: [f32; 4],
-}
-
-/// `Ray`: (origin, near), (direction, far), (unit view direction, 0). 48 bytes.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct Ray {
-    pub origin: [f32; 4],
-    pub direction: [f32; 4],
-    pub view: [f32; 4],
-}
-
-/// `RayGenParams` (64 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct RayGenParams {
-    pub n_rays: u32,
-    /// 0: random training pixels over all images; 1: pixels of one image in order.
-    pub mode: u32,
-    pub image: u32,
-    pub first_pixel: u32,
-    pub n_images: u32,
-    pub width: u32,
-    pub height: u32,
-    pub seed: u32,
-    /// 0: the fixed `bg_*`; 1: a random color per ray.
-    pub bg_mode: u32,
-    pub bg_r: f32,
-    pub bg_g: f32,
-    pub bg_b: f32,
-    pub ndc: u32,
-    pub near: f32,
-    pub far: f32,
-    pub pad: u32,
-}
-
-/// `MarchParams` (64 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct MarchParams {
-    pub n_rays: u32,
-    pub max_samples: u32,
-    pub capacity: u32,
-    /// Occupancy cells per axis; 0: no grid.
-    pub grid_res: u32,
-    pub aabb_min_x: f32,
-    pub aabb_min_y: f32,
-    pub aabb_min_z: f32,
-    pub min_step: f32,
-    pub aabb_max_x: f32,
-    pub aabb_max_y: f32,
-    pub aabb_max_z: f32,
-    pub max_step: f32,
-    pub cone_angle: f32,
-    pub jitter: u32,
-    pub seed: u32,
-    pub pad: u32,
-}
-
-/// `CountParams` of `pack_samples` / `unpack_grads`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct CountParams {
-    pub n: u32,
-}
-
-/// `TruncateParams` of `truncate_rays` (8 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct TruncateParams {
-    pub n_rays: u32,
-    /// The compositor's early-termination threshold on the transmittance.
-    pub min_transmittance: f32,
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::ray_march::{Camera, Ray, RayGenParams, MarchParams, CountParams, TruncateParams};
 
 /// The kernels' PCG hash (Jarzynski & Olano 2020).
 pub fn pcg(v: u32) -> u32 {
@@ -845,14 +766,7 @@ mod tests {
         assert_eq!(w.samples.len() as u32, p.capacity);
         // Overlapping offsets race in the kernel.
         let zeros = vec![0; rays.len()];
-        assert!(march_write(&rays, &bits, &zeros, &march_params(8).with_rays(20)).unwrap_err().contains("race"));
-    }
-
-    impl MarchParams {
-        fn with_rays(mut self, n: u32) -> Self {
-            self.n_rays = n;
-            self
-        }
+        assert!(march_write(&rays, &bits, &zeros, &MarchParams { n_rays: 20, ..march_params(8) }).unwrap_err().contains("race"));
     }
 
     #[test]

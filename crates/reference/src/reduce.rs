@@ -1,7 +1,7 @@
 //! Oracle for `kernels/reduce.wgsl`: the sum of an f32 array.
 
 /// The parameter block of `reduce::sum` (`n` elements), the device API's own host type.
-pub use yamata_compute::ops::reduce::SumParams;
+pub use yamata_kernels::reduce::SumParams;
 
 /// A sum and what an error bound on an f32 reduction of it needs.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -15,15 +15,10 @@
 //! which [`exclusive_scan`] must equal for every block size.
 
 /// The parameter block of `scan::scan_blocks` (`n` elements), the device API's own host type.
-pub use yamata_compute::ops::scan::ScanParams;
+pub use yamata_kernels::scan::ScanParams;
 
-/// Parameter block of `scan::add_block_offsets` (WGSL `OffsetParams`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct OffsetParams {
-    /// Elements to offset: `data[0..n]`.
-    pub n: u32,
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::scan::{OffsetParams};
 
 /// `out_i = sum_{j < i} in_j` (mod 2^32); `out_0 = 0`.
 pub fn exclusive_scan(input: &[u32]) -> Vec<u32> {

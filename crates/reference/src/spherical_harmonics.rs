@@ -15,22 +15,9 @@
 //! the sphere by exact quadrature (Gauss-Legendre in z times the trapezoid
 //! rule in the azimuth).
 
-use bytemuck::{Pod, Zeroable};
 
-/// The kernel's parameter block (WGSL `ShParams`, 32 bytes), as the cpu
-/// device decodes it and the host wrapper
-/// (`yamata_nerf::model::spherical_harmonics`) re-exports it; it is checked
-/// against the kernel's reflected interface.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct ShParams {
-    pub n: u32,
-    pub degree: u32,
-    pub in_stride: u32,
-    pub out_stride: u32,
-    pub out_offset: u32,
-    pub pad: [u32; 3],
-}
+/// The parameter/element structs, owned by the kernel's typed module.
+pub use yamata_kernels::spherical_harmonics::{ShParams};
 
 /// Largest degree (number of bands) the kernel evaluates.
 pub const MAX_DEGREE: u32 = 4;

@@ -13,3 +13,6 @@ pub use select::{
     BackendStatus,
 };
 pub use yamata_compute::*;
+/// The typed kernel modules, and the host wrappers of the generic kernels (`ops`).
+pub use yamata_kernels as kernels;
+pub use yamata_kernels::ops;

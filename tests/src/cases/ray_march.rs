@@ -10,7 +10,7 @@
 use rand::Rng;
 use rand_pcg::Pcg64;
 use yamata::kernelgen::families::RAY_MARCH;
-use yamata::ops::volume_render::Sample;
+use yamata::kernels::volume_render::Sample;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_reference::ray_march::{self as oracle, Camera, CountParams, MarchParams, Ray, RayGenParams, TruncateParams};
 use yamata_reference::volume_render::RayRange;

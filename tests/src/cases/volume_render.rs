@@ -3,7 +3,7 @@
 //! and non-finite input.
 
 use rand::Rng;
-use yamata::ops::volume_render::{RayResult, Sample};
+use yamata::kernels::volume_render::{RayResult, Sample};
 use yamata_nerf::render::{composite, composite_backward, CompositeGrads, Compositor, PackedRays, DEFAULT_MIN_TRANSMITTANCE};
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_reference::volume_render::{

@@ -80,10 +80,10 @@ macro_rules! hash_grid {
 }
 
 pub const BUILDS: &[Build] = &[
-    defaults(families::PRIMITIVES, "compute::ops::primitives (fill, axpy)"),
-    defaults(families::REDUCE, "compute::ops::reduce (sum: loss and occupancy means)"),
-    defaults(families::SCAN, "compute::ops::scan (the march's sample offsets)"),
-    defaults(families::VOLUME_RENDER, "compute::ops::volume_render (compositing, forward and backward)"),
+    defaults(families::PRIMITIVES, "kernels::ops::primitives (fill, axpy)"),
+    defaults(families::REDUCE, "kernels::ops::reduce (sum: loss and occupancy means)"),
+    defaults(families::SCAN, "kernels::ops::scan (the march's sample offsets)"),
+    defaults(families::VOLUME_RENDER, "nerf::render (compositing, forward and backward)"),
     defaults(families::SPHERICAL_HARMONICS, "nerf::model::spherical_harmonics (the direction encoding)"),
     defaults(families::LOSS, "nerf::model::loss"),
     defaults(families::ADAM, "nerf::model::adam"),

@@ -2,11 +2,11 @@
 //! `kernels/ray_march.wgsl`: the occupancy-grid march and the stream
 //! compaction that hands only the surviving samples to the network
 //! (instant-ngp appendix E.1). Count pass -> exclusive scan of the counts
-//! (`compute::ops::scan`) -> the host reads the total (4 bytes) and sizes
+//! (`kernels::ops::scan`) -> the host reads the total (4 bytes) and sizes
 //! the network's batch -> write pass at the scanned offsets.
 
 use yamata_compute::kernelgen::families::RAY_MARCH;
-use yamata_compute::ops::scan::ExclusiveScan;
+use yamata_kernels::ops::scan::ExclusiveScan;
 use crate::render::Sample;
 use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, Specialization, TypedBuffer};
 

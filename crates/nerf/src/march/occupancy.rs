@@ -3,7 +3,7 @@
 //! steps from the density network: see `kernels/occupancy.wgsl`.
 
 use yamata_compute::kernelgen::families::OCCUPANCY;
-use yamata_compute::ops::reduce::Sum;
+use yamata_kernels::ops::reduce::Sum;
 use yamata_compute::{Device, Kernel, Recording, Result, Specialization, TypedBuffer};
 
 pub use yamata_reference::occupancy::GridParams;

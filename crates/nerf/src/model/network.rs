@@ -186,11 +186,7 @@ impl TryFrom<ModelJson> for ModelConfig {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-struct GlueParams {
-    n: u32,
-}
+use yamata_kernels::network::GlueParams;
 
 /// The network on one device, with scratch for batches up to `max_batch`.
 pub struct NerfNetwork {

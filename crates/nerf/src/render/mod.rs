@@ -14,14 +14,14 @@
 //! per ray from the forward's results, in one pass back to front.
 //!
 //! The buffers' element types ([`Sample`], [`RayResult`], [`RenderParams`])
-//! are the `#[repr(C)]` twins of the WGSL structs; they stay with the
-//! device API (`yamata_compute::ops::volume_render`) because the oracle
-//! and the cpu device, which sit below this crate, decode the same bytes.
+//! are the `#[repr(C)]` twins of the WGSL structs, owned by the kernel's
+//! typed module (`yamata_kernels::volume_render`), because the oracle and
+//! the cpu device, which sit below this crate, decode the same bytes.
 
 use yamata_compute::{Buffer, Device, Kernel, Recording, Result, Specialization};
 use yamata_kernelgen::families::VOLUME_RENDER;
 
-pub use yamata_compute::ops::volume_render::{RayResult, RenderParams, Sample};
+pub use yamata_kernels::volume_render::{RayResult, RenderParams, Sample};
 
 /// Transmittance below which a ray stops in training and rendering
 /// (instant-ngp: 1e-4; the samples behind it change the color by less).

@@ -1,15 +1,10 @@
 //! `kernels/reduce.wgsl`: sum of an f32 array.
 
-use bytemuck::{Pod, Zeroable};
 use yamata_kernelgen::families::REDUCE;
 
-use crate::{Buffer, Device, Kernel, Recording, Result};
+use yamata_compute::{Buffer, Device, Kernel, Recording, Result};
 
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct SumParams {
-    pub n: u32,
-}
+pub use crate::reduce::{SumParams};
 
 /// Workgroups the sum uses at most: enough to fill any device, few enough
 /// that the one-atomic-per-group tail stays negligible.
@@ -27,7 +22,7 @@ impl Sum {
     /// Record `out[0] = sum(input[..n])` (zeroes `out` first).
     pub fn record<'a>(&'a self, rec: &mut Recording<'a>, input: &'a Buffer, out: &'a Buffer, n: u32) {
         let wg = self.kernel.workgroup_size()[0];
-        let groups = crate::groups_for(u64::from(n), wg, MAX_SUM_GROUPS);
+        let groups = yamata_compute::groups_for(u64::from(n), wg, MAX_SUM_GROUPS);
         rec.fill(out, 0);
         rec.dispatch(&self.kernel, &[input, out], &SumParams { n }, [groups, 1, 1]);
     }
@@ -35,7 +30,7 @@ impl Sum {
     /// Number of workgroups (and so of float atomics) a sum of `n` uses:
     /// the tolerance model needs it.
     pub fn groups(&self, n: u32) -> u32 {
-        crate::groups_for(u64::from(n), self.kernel.workgroup_size()[0], MAX_SUM_GROUPS)
+        yamata_compute::groups_for(u64::from(n), self.kernel.workgroup_size()[0], MAX_SUM_GROUPS)
     }
 
     pub fn workgroup_size(&self) -> u32 {

@@ -1,23 +1,10 @@
 //! `kernels/primitives.wgsl`: fill and axpy.
 
-use bytemuck::{Pod, Zeroable};
 use yamata_kernelgen::families::PRIMITIVES;
 
-use crate::{Buffer, Device, Kernel, Recording, Result};
+use yamata_compute::{Buffer, Device, Kernel, Recording, Result};
 
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct FillParams {
-    pub n: u32,
-    pub value: f32,
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct AxpyParams {
-    pub n: u32,
-    pub a: f32,
-}
+pub use crate::primitives::{FillParams, AxpyParams};
 
 /// The element-wise kernels, built once per device.
 pub struct Primitives {

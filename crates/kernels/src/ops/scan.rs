@@ -1,15 +1,10 @@
 //! `kernels/scan.wgsl`: exclusive prefix sum of u32, any length.
 
-use bytemuck::{Pod, Zeroable};
 use yamata_kernelgen::families::SCAN;
 
-use crate::{Buffer, Device, Error, Kernel, Recording, Result, TypedBuffer};
+use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, TypedBuffer};
 
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct ScanParams {
-    pub n: u32,
-}
+pub use crate::scan::{ScanParams};
 
 /// A scan of up to `capacity` elements, with its scratch buffers: one level
 /// of block sums per factor of the block size (3 levels cover 16M elements

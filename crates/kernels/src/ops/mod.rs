@@ -1,14 +1,12 @@
-//! Host-side wrappers of the kernels in `kernels/`: typed parameter blocks
-//! (the `#[repr(C)]` twins of the WGSL structs) and functions that record the
-//! dispatches a whole operation needs into a [`Recording`](crate::Recording).
+//! Host-side wrappers of the generic kernels (fill, axpy, sum, exclusive
+//! scan): functions that record the dispatches a whole operation needs into a [`Recording`](yamata_compute::Recording).
 //! They speak only the device API, so they run on every backend.
 
 pub mod primitives;
 pub mod reduce;
 pub mod scan;
-pub mod volume_render;
 
-use crate::{Device, Kernel, Result, Specialization};
+use yamata_compute::{Device, Kernel, Result, Specialization};
 use yamata_kernelgen::KernelSource;
 
 /// Build `entry` of `source` with default specialization.
