@@ -1,66 +1,59 @@
-//! [`CpuDevice`]: the `cpu` backend's one device, behind the
-//! [`yamata_compute::Device`] API.
+//! [`CpuHal`]: the `cpu` backend's one device as a [`hal::Device`]; users get
+//! it as a [`CpuDevice`] (the core's [`CoreDevice`] over it), which does the
+//! validation, ownership checks, kernel cache and timestamp reports.
 //!
 //! Buffers are host memory. Kernels are compiled through `kernelgen` exactly
-//! as for a GPU (so a launch is validated against the same reflected
-//! interface) and then mapped, by `family::entry`, to a Rust implementation of
-//! that entry point's contract that calls the oracle (module `entries`). A kernel
-//! the cpu device has no implementation for is [`Error::Unsupported`].
+//! as for a GPU (so the core validates a launch against the same reflected
+//! interface) and then mapped, by `family::entry`, to a Rust implementation
+//! of that entry point's contract that calls the oracle (module `entries`).
+//! A kernel the cpu device has no implementation for is
+//! [`Error::Unsupported`].
 //!
-//! Commands run one after another, in submission order; inside one command
-//! the items (points, rays, rows, parameters) are spread over the host's
-//! cores (module `parallel`). "Device time" is host wall-clock time of each
-//! command.
+//! What stays here beyond the core's checks is what only an oracle checks:
+//! each dispatch is planned (every index it would touch checked against the
+//! buffers, see `entries::plan`) for the whole submission before any command
+//! runs. Commands then run one after another, in submission order; inside one
+//! command the items (points, rays, rows, parameters) are spread over the
+//! host's cores (module `parallel`). "Device time" is host wall-clock time of
+//! each command.
 
-use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
+use yamata_compute::hal::{self, Bound, FloatAtomics};
+use yamata_compute::kernelgen::{BindingKind, CompiledFamily};
 use yamata_compute::{
-    validate_command, BackendKind, Buffer, Capabilities, Command, Device, DeviceInfo, DeviceType,
-    Error, Kernel, KernelSource, Result, Specialization, SubmitOptions, SubmitReport,
+    BackendKind, Capabilities, CoreDevice, DeviceInfo, DeviceType, EntryInterface, Error, Result,
 };
 
 use crate::entries::{self, CpuKernel, Entry, Plan};
 use crate::memory::{lock_pair, with_bindings, word_range, HostBuffer};
 
-/// Identifies each [`CpuDevice`], so one device's buffers and kernels are
-/// refused by another, as on every other backend.
-static NEXT_DEVICE_ID: AtomicU64 = AtomicU64::new(1);
+/// The reference device as users see it: the core over [`CpuHal`].
+pub type CpuDevice = CoreDevice<CpuHal>;
 
-/// `(family, entry, specialization)`; the f64 override values by their bits.
-type KernelKey = (String, String, Vec<(String, u64)>);
-
-/// The reference device: plain Rust on the host.
-pub struct CpuDevice {
-    id: u64,
-    info: DeviceInfo,
-    kernels: Mutex<HashMap<KernelKey, Kernel>>,
+/// A new [`CpuDevice`] (each one's objects are foreign to every other).
+pub fn device() -> CpuDevice {
+    CoreDevice::new(CpuHal::new())
 }
 
-impl Default for CpuDevice {
+/// The reference device under the core: plain Rust on the host.
+#[derive(Debug)]
+pub struct CpuHal {
+    info: DeviceInfo,
+}
+
+impl Default for CpuHal {
     fn default() -> Self {
         Self::new()
-    }
-}
-
-impl std::fmt::Debug for CpuDevice {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CpuDevice")
-            .field("id", &self.id)
-            .field("info", &self.info)
-            .finish()
     }
 }
 
 /// The name every cpu device reports.
 pub const DEVICE_NAME: &str = "yamata reference (host CPU)";
 
-impl CpuDevice {
+impl CpuHal {
     pub fn new() -> Self {
         Self {
-            id: NEXT_DEVICE_ID.fetch_add(1, Ordering::Relaxed),
             info: DeviceInfo {
                 backend: BackendKind::Cpu,
                 name: DEVICE_NAME.into(),
@@ -72,7 +65,6 @@ impl CpuDevice {
                 ),
                 caps: Self::capabilities(),
             },
-            kernels: Mutex::new(HashMap::new()),
         }
     }
 
@@ -99,80 +91,39 @@ impl CpuDevice {
         }
     }
 
-    fn host<'b>(&self, buffer: &'b Buffer) -> Result<&'b HostBuffer> {
-        let host = buffer.backend::<HostBuffer>()?;
-        if host.device != self.id {
-            return Err(Error::ForeignObject("buffer"));
-        }
-        Ok(host)
-    }
-
-    fn cache(&self) -> std::sync::MutexGuard<'_, HashMap<KernelKey, Kernel>> {
-        // The cache only ever holds complete entries: a poisoned lock is fine to reuse.
-        self.kernels.lock().unwrap_or_else(PoisonError::into_inner)
-    }
-
-    /// Check one command fully (before anything of the submission runs).
-    fn prepare<'c>(&self, cmd: &Command<'c>) -> Result<Prepared<'c>> {
-        validate_command(cmd, &self.info.caps)?;
+    /// Plan one command (before anything of the submission runs): the
+    /// oracle's own checks, on top of what the core validated.
+    fn prepare<'c>(&self, cmd: &hal::Command<'c, Self>) -> Result<Prepared<'c>> {
         Ok(match *cmd {
-            Command::Fill {
-                buffer,
-                offset,
-                size,
-                value,
-            } => Prepared::Fill {
-                buffer: self.host(buffer)?,
+            hal::Command::Fill { buffer, offset, size, value } => Prepared::Fill {
+                buffer: buffer.raw,
                 offset,
                 size,
                 value,
             },
-            Command::Copy {
-                src,
-                src_offset,
-                dst,
-                dst_offset,
-                size,
-            } => Prepared::Copy {
-                src: self.host(src)?,
-                src_offset,
-                dst: self.host(dst)?,
-                dst_offset,
-                size,
-            },
-            Command::Dispatch {
-                kernel,
-                buffers,
-                params,
-                groups,
-            } => {
-                let cpu = kernel.backend::<CpuKernel>()?;
-                if cpu.device != self.id {
-                    return Err(Error::ForeignObject("kernel"));
+            hal::Command::Copy { src, src_offset, dst, dst_offset, size, same_buffer } => {
+                Prepared::Copy {
+                    src: src.raw,
+                    src_offset,
+                    dst: dst.raw,
+                    dst_offset,
+                    size,
+                    same_buffer,
                 }
-                let name = kernel.name();
-                let plan = entries::plan(
-                    cpu.entry,
-                    &name,
-                    kernel.interface(),
-                    &cpu.spec,
-                    buffers,
-                    params,
-                    groups,
-                )?;
-                let hosts = buffers
-                    .iter()
-                    .map(|b| self.host(b))
-                    .collect::<Result<Vec<_>>>()?;
-                let writable = kernel
-                    .interface()
+            }
+            hal::Command::Dispatch { kernel, interface, ref buffers, params, groups } => {
+                let name = format!("{}::{}", interface.family, interface.entry);
+                let sizes: Vec<u64> = buffers.iter().map(|b| b.size).collect();
+                let plan =
+                    entries::plan(kernel.entry, &name, interface, &kernel.spec, &sizes, params, groups)?;
+                let writable = interface
                     .storage_bindings()
-                    .map(|b| b.kind == yamata_compute::kernelgen::BindingKind::StorageReadWrite)
+                    .map(|b| b.kind == BindingKind::StorageReadWrite)
                     .collect();
                 Prepared::Dispatch {
                     name,
                     plan,
-                    buffers: hosts,
+                    buffers: buffers.iter().map(|b: &Bound<'c, HostBuffer>| b.raw).collect(),
                     writable,
                 }
             }
@@ -200,6 +151,7 @@ enum Prepared<'c> {
         dst: &'c HostBuffer,
         dst_offset: u64,
         size: u64,
+        same_buffer: bool,
     },
 }
 
@@ -229,9 +181,10 @@ impl Prepared<'_> {
                 dst,
                 dst_offset,
                 size,
+                same_buffer,
             } => {
-                if src.address() == dst.address() {
-                    // validate_command refused overlapping ranges.
+                if *same_buffer {
+                    // The core refused overlapping ranges.
                     let mut words = src.lock();
                     let from = word_range(&words, *src_offset, *size)?;
                     let to = word_range(&words, *dst_offset, *size)?;
@@ -248,108 +201,99 @@ impl Prepared<'_> {
     }
 }
 
-impl Device for CpuDevice {
+// SAFETY: nothing here is unsafe to call: buffers are `Mutex`-guarded host
+// words, every slice index goes through `word_range` (an `Err`, never a
+// panic, were a range ever outside its buffer), and `submit` runs the
+// commands in order on the calling thread and returns when they are done.
+// With timestamps it pushes one entry per command.
+unsafe impl hal::Device for CpuHal {
+    type Buffer = HostBuffer;
+    // One Rust implementation per entry point: nothing is shared per family.
+    type Module = ();
+    type Kernel = CpuKernel;
+
     fn info(&self) -> &DeviceInfo {
         &self.info
     }
 
-    fn alloc(&self, bytes: u64) -> Result<Buffer> {
-        #[allow(clippy::manual_is_multiple_of)] // is_multiple_of is newer than rust-version 1.85
-        if bytes == 0 || bytes % 4 != 0 {
-            return Err(Error::BufferRange(format!(
-                "buffer size {bytes} must be a non-zero multiple of 4 bytes"
-            )));
-        }
-        if bytes > self.info.caps.max_buffer_bytes {
-            return Err(Error::BufferRange(format!(
-                "{bytes} bytes exceeds the device's largest buffer ({} bytes)",
-                self.info.caps.max_buffer_bytes
-            )));
-        }
+    fn float_atomics(&self) -> FloatAtomics {
+        // Float atomic adds are sums the oracle computes in f64.
+        FloatAtomics::Native
+    }
+
+    unsafe fn alloc(&self, bytes: u64) -> Result<HostBuffer> {
         let oom = || Error::OutOfMemory {
             device: self.info.name.clone(),
             bytes,
         };
         let words = usize::try_from(bytes / 4).map_err(|_| oom())?;
-        let host = HostBuffer::zeroed(self.id, words).ok_or_else(oom)?;
-        Ok(Buffer::from_handle(Arc::new(host), bytes))
+        HostBuffer::zeroed(words).ok_or_else(oom)
     }
 
-    fn write(&self, buffer: &Buffer, offset: u64, data: &[u8]) -> Result<()> {
-        buffer.check_range(offset, data.len() as u64)?;
-        let mut words = self.host(buffer)?.lock();
+    unsafe fn write(&self, buffer: &HostBuffer, offset: u64, data: &[u8]) -> Result<()> {
+        let mut words = buffer.lock();
         let range = word_range(&words, offset, data.len() as u64)?;
         let dst: &mut [u8] = bytemuck::cast_slice_mut(&mut words[range]);
         dst.copy_from_slice(data);
         Ok(())
     }
 
-    fn read(&self, buffer: &Buffer, offset: u64, out: &mut [u8]) -> Result<()> {
-        buffer.check_range(offset, out.len() as u64)?;
-        let words = self.host(buffer)?.lock();
+    unsafe fn read(&self, buffer: &HostBuffer, offset: u64, out: &mut [u8]) -> Result<()> {
+        let words = buffer.lock();
         let range = word_range(&words, offset, out.len() as u64)?;
         out.copy_from_slice(bytemuck::cast_slice(&words[range]));
         Ok(())
     }
 
-    fn kernel(&self, source: &KernelSource, entry: &str, spec: &Specialization) -> Result<Kernel> {
-        let key: KernelKey = (
-            source.family.to_string(),
-            entry.to_string(),
-            spec.iter().map(|(k, v)| (k.clone(), v.to_bits())).collect(),
-        );
-        if let Some(k) = self.cache().get(&key) {
-            return Ok(k.clone());
-        }
-        let iface = yamata_compute::kernelgen::compile(source, spec)?.interface(entry)?;
-        let name = format!("{}::{}", iface.family, iface.entry);
+    unsafe fn build_module(&self, _family: &CompiledFamily) -> Result<()> {
+        Ok(())
+    }
+
+    unsafe fn build_kernel(
+        &self,
+        _module: &(),
+        family: &CompiledFamily,
+        interface: &EntryInterface,
+    ) -> Result<CpuKernel> {
+        let name = format!("{}::{}", interface.family, interface.entry);
         let unsupported = |feature: String| Error::Unsupported {
             device: self.info.name.clone(),
             kernel: name.clone(),
             feature,
         };
-        if iface.uses_float_atomics && !self.info.caps.float_atomics {
-            return Err(unsupported("float atomics".into()));
-        }
-        let implementation = Entry::find(&iface.family, &iface.entry)
+        let implementation = Entry::find(&interface.family, &interface.entry)
             .ok_or_else(|| unsupported(format!("a cpu reference implementation of {name}")))?;
-        implementation.check_interface(&iface).map_err(|why| {
+        implementation.check_interface(interface).map_err(|why| {
             unsupported(format!(
                 "a cpu reference implementation of {name} matching the kernel's interface ({why})"
             ))
         })?;
-        let kernel = Kernel::from_handle(
-            Arc::new(CpuKernel {
-                device: self.id,
-                entry: implementation,
-                spec: spec.clone(),
-            }),
-            iface,
-        );
-        self.cache().insert(key, kernel.clone());
-        Ok(kernel)
+        Ok(CpuKernel {
+            entry: implementation,
+            spec: family.specialization().clone(),
+        })
     }
 
-    fn submit(&self, commands: &[Command<'_>], options: SubmitOptions) -> Result<SubmitReport> {
-        // Everything checkable from the launch is checked before anything runs.
+    unsafe fn submit(
+        &self,
+        commands: &[hal::Command<'_, Self>],
+        timestamps: bool,
+    ) -> Result<Vec<Option<u64>>> {
+        // Every command is planned before anything runs.
         let prepared = commands
             .iter()
             .map(|c| self.prepare(c))
             .collect::<Result<Vec<_>>>()?;
-        let mut command_ns = Vec::with_capacity(if options.timestamps {
-            prepared.len()
-        } else {
-            0
-        });
+        let mut command_ns = Vec::with_capacity(if timestamps { prepared.len() } else { 0 });
         for p in &prepared {
             let start = Instant::now();
             p.run()?;
-            if options.timestamps {
+            if timestamps {
                 command_ns.push(Some(
                     u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX),
                 ));
             }
         }
-        Ok(SubmitReport { command_ns })
+        Ok(command_ns)
     }
 }

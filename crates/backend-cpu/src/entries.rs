@@ -28,7 +28,7 @@
 //! they are cheap, and `sum` is one f64 reduction the oracle specifies.
 
 use yamata_compute::kernelgen::BindingKind;
-use yamata_compute::{Buffer, EntryInterface, Error, KernelHandle, Result, Specialization};
+use yamata_compute::{EntryInterface, Error, Result, Specialization};
 
 use crate::hash_grid_entries::{self, HashGridPlan};
 use crate::march_entries::{self, MarchPlan};
@@ -201,19 +201,11 @@ impl Entry {
 
 /// A cpu kernel: which implementation to run.
 #[derive(Debug)]
-pub(crate) struct CpuKernel {
-    /// The [`crate::CpuDevice`] that built it.
-    pub(crate) device: u64,
+pub struct CpuKernel {
     pub(crate) entry: Entry,
     /// The override values it was built with (as given: overrides not named
     /// keep the source's default), for entries whose contract depends on them.
     pub(crate) spec: Specialization,
-}
-
-impl KernelHandle for CpuKernel {
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
 }
 
 /// A dispatch decoded and checked against its buffers' sizes.
@@ -259,19 +251,15 @@ pub(crate) enum Plan {
     March(MarchPlan),
 }
 
-/// Elements of `stride` bytes in a buffer.
-fn elements(buffer: &Buffer, stride: u64) -> u64 {
-    buffer.size() / stride
-}
-
-/// Decode and check one dispatch of `entry`. `buffers` and `params` have
-/// passed `validate_command` (count, sizes, strides, parameter size).
+/// Decode and check one dispatch of `entry`. `buffer_sizes` (the bound
+/// buffers' sizes in bytes, in binding order) and `params` have passed the
+/// core's validation (count, sizes, strides, parameter size).
 pub(crate) fn plan(
     entry: Entry,
     kernel: &str,
     iface: &EntryInterface,
     spec: &Specialization,
-    buffers: &[&Buffer],
+    buffer_sizes: &[u64],
     params: &[u8],
     groups: [u32; 3],
 ) -> Result<Plan> {
@@ -280,14 +268,15 @@ pub(crate) fn plan(
         reason,
     };
     let (bindings, _) = entry.expected();
-    if buffers.len() != bindings.len() {
+    if buffer_sizes.len() != bindings.len() {
         return Err(bad(format!(
             "{} buffers for {} bindings",
-            buffers.len(),
+            buffer_sizes.len(),
             bindings.len()
         )));
     }
-    let len = |slot: usize| elements(buffers[slot], u64::from(bindings[slot].1));
+    // Elements of the binding's array stride in the buffer at `slot`.
+    let len = |slot: usize| buffer_sizes[slot] / u64::from(bindings[slot].1);
     // An index range `0..need` the kernel touches in binding `slot`.
     let fits = |slot: usize, need: u64, what: &str| -> Result<()> {
         let have = len(slot);

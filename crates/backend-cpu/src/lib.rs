@@ -7,9 +7,11 @@
 //! trains on.
 //!
 //! Modules:
-//! - [`device`]: [`CpuDevice`] (`impl Device`: buffers, the kernel cache,
-//!   validation of each command before anything of a submission runs, the
-//!   submit loop);
+//! - [`device`]: [`CpuHal`] (`impl hal::Device`: host buffers, which Rust
+//!   implementation a kernel runs, planning every command of a submission
+//!   before any runs, the submit loop) and [`CpuDevice`], the core's
+//!   `CoreDevice` over it (validation, ownership, the kernel cache and
+//!   timestamp reports are the core's);
 //! - `memory`: host-memory buffers and the per-dispatch typed views of them;
 //! - `entries`: which Rust implementation serves which `family::entry`, the
 //!   interface it was written for, and the planning/running of the small
@@ -31,11 +33,13 @@ mod sh_loss_adam_entries;
 
 use std::sync::Arc;
 
-pub use device::{CpuDevice, DEVICE_NAME};
+pub use device::{device, CpuDevice, CpuHal, DEVICE_NAME};
+pub use entries::CpuKernel;
+pub use memory::HostBuffer;
 
 /// The cpu backend's devices: always exactly one [`CpuDevice`] (host memory
 /// needs no driver, so this never fails; the `Result` matches the other
 /// backends' `devices()`).
 pub fn devices() -> yamata_compute::Result<Vec<Arc<dyn yamata_compute::Device>>> {
-    Ok(vec![Arc::new(CpuDevice::new())])
+    Ok(vec![Arc::new(device())])
 }

@@ -369,7 +369,7 @@ mod tests {
 
     #[test]
     fn the_march_passes_store_the_oracle_and_nothing_past_the_capacity() {
-        let d = CpuDevice::new();
+        let d = crate::device();
         let (count_k, write_k) = (kernel(&d, RAY_MARCH, "march_count"), kernel(&d, RAY_MARCH, "march_write"));
         let bits: Vec<u32> = (0..16).map(|i| pcg(i) | pcg(i + 7)).collect();
         let rays = rays(12);
@@ -413,7 +413,7 @@ mod tests {
 
     #[test]
     fn generate_rays_checks_every_pixel_a_ray_can_read() {
-        let d = CpuDevice::new();
+        let d = crate::device();
         let k = kernel(&d, RAY_MARCH, "generate_rays");
         let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
         let cams = [Camera { c2w: id, intrinsics: [4.0, 4.0, 2.0, 2.0], distortion: [0.05, 0.0, 0.0, 0.0] }; 2];
@@ -443,7 +443,7 @@ mod tests {
 
     #[test]
     fn an_occupancy_update_stores_the_oracle() {
-        let d = CpuDevice::new();
+        let d = crate::device();
         let res = 4u32;
         let grid_p = |n: u32| GridParams { n, res, n_uniform: 20, seed: 3, decay: 0.9, threshold: 0.5, step_size: 0.25, ..Default::default() };
         let bits = up(&d, &[0x0f0f_0f0fu32, 0xff00_0000]);
@@ -486,7 +486,7 @@ mod tests {
 
     #[test]
     fn pack_and_unpack_through_the_device() {
-        let d = CpuDevice::new();
+        let d = crate::device();
         let samples = up(&d, &[Sample { delta: 0.5, t: 1.5, ..Default::default() }; 3]);
         let (sigma, rgb) = (up(&d, &[1.0f32, 2.0, 3.0]), up(&d, &(0..9).map(|i| i as f32).collect::<Vec<_>>()));
         let n = CountParams { n: 2 };
@@ -503,7 +503,7 @@ mod tests {
 
     #[test]
     fn truncate_rays_stores_the_oracle_and_refuses_a_range_past_the_samples() {
-        let d = CpuDevice::new();
+        let d = crate::device();
         let k = kernel(&d, RAY_MARCH, "truncate_rays");
         let samples: Vec<Sample> = (0..12).map(|i| Sample { delta: 0.1, t: 0.5 + 0.1 * i as f32, ..Default::default() }).collect();
         let sigma: Vec<f32> = (0..12).map(|i| if i == 7 { 1e4 } else { 0.5 * i as f32 }).collect();

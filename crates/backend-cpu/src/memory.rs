@@ -1,33 +1,23 @@
 //! Host-memory buffers and the per-dispatch views of them.
 
-use std::any::Any;
 use std::sync::{Mutex, MutexGuard, PoisonError};
 
-use yamata_compute::{BufferHandle, Error, Result};
+use yamata_compute::{Error, Result};
 
 /// A cpu device buffer: host memory kept as 32-bit words, so every view of it
 /// as `f32`, `u32` or a struct of 4-byte fields is aligned.
 #[derive(Debug)]
 pub struct HostBuffer {
-    /// The [`crate::CpuDevice`] that allocated it.
-    pub(crate) device: u64,
     words: Mutex<Vec<u32>>,
-}
-
-impl BufferHandle for HostBuffer {
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
 }
 
 impl HostBuffer {
     /// `words` zeroed words, or `None` if the host cannot provide them.
-    pub(crate) fn zeroed(device: u64, words: usize) -> Option<Self> {
+    pub(crate) fn zeroed(words: usize) -> Option<Self> {
         let mut v = Vec::new();
         v.try_reserve_exact(words).ok()?;
         v.resize(words, 0);
         Some(Self {
-            device,
             words: Mutex::new(v),
         })
     }
@@ -119,8 +109,8 @@ impl<'g> Bindings<'g> {
 /// Run `f` on the dispatch's bindings: `buffers[i]` is bound to slot `i`,
 /// written if `writable[i]`. Each distinct buffer is locked once, however
 /// many slots it is bound to (two read-only bindings of one buffer are a
-/// legal launch; a written buffer bound twice was refused by
-/// `validate_command`, and is refused here too rather than aliased).
+/// legal launch; a written buffer bound twice was refused by the core's
+/// validation, and is refused here too rather than aliased).
 pub(crate) fn with_bindings<R>(
     kernel: &str,
     buffers: &[&HostBuffer],

@@ -1,5 +1,8 @@
-//! The cpu device's `Device` semantics: buffers, Fill/Copy, submissions,
-//! timestamps, and the errors every backend must give.
+//! What the cpu device does beyond the device contract (`tests/contract.rs`
+//! runs that): its name, driver string and limits, fresh buffers zeroed, and
+//! the oracle's own refusals (launches a GPU would run out of bounds or
+//! with a grid the kernel does not mean, planned for the whole submission
+//! before anything runs; entries it has no implementation for).
 
 mod common;
 
@@ -25,10 +28,15 @@ fn devices_lists_one_cpu_device() {
     assert_eq!(info.caps.max_workgroups, [65535; 3]);
     assert_eq!(info.caps.subgroup_size, None);
     assert!(info.caps.float_atomics && info.caps.timestamps);
+    assert!(
+        info.driver.starts_with("yamata-backend-cpu ") && info.driver.contains("threads"),
+        "{}",
+        info.driver
+    );
 }
 
 #[test]
-fn alloc_write_read() {
+fn fresh_buffers_are_zeroed() {
     let d = device();
     let b = d.alloc(16).unwrap();
     assert_eq!(b.size(), 16);
@@ -41,159 +49,10 @@ fn alloc_write_read() {
     assert_eq!(out, [1, 2, 3, 4, 5, 6, 7, 8, 0, 0, 0, 0]);
 }
 
+/// Launches the core accepts (they match the kernel's interface) that the
+/// oracle refuses: a grid the kernel does not mean, indices past a buffer.
 #[test]
-fn buffer_range_errors() {
-    let d = device();
-    for bad in [0, 6] {
-        assert!(
-            matches!(d.alloc(bad), Err(Error::BufferRange(_))),
-            "alloc({bad})"
-        );
-    }
-    assert!(
-        matches!(d.alloc(8 << 30), Err(Error::BufferRange(_))),
-        "beyond max_buffer_bytes"
-    );
-    let b = d.alloc(16).unwrap();
-    let mut out = [0u8; 8];
-    assert!(
-        matches!(d.read(&b, 12, &mut out), Err(Error::BufferRange(_))),
-        "read past the end"
-    );
-    assert!(
-        matches!(
-            d.read(&b, u64::MAX - 3, &mut out),
-            Err(Error::BufferRange(_))
-        ),
-        "offset overflow"
-    );
-    assert!(
-        matches!(d.write(&b, 2, &[0; 4]), Err(Error::BufferRange(_))),
-        "misaligned write"
-    );
-    assert!(
-        matches!(d.write(&b, 0, &[0; 3]), Err(Error::BufferRange(_))),
-        "partial word"
-    );
-    let fill = Command::Fill {
-        buffer: &b,
-        offset: 8,
-        size: 12,
-        value: 0,
-    };
-    assert!(matches!(
-        d.submit(&[fill], SubmitOptions::default()),
-        Err(Error::BufferRange(_))
-    ));
-}
-
-#[test]
-fn fill_and_copy_commands() {
-    let d = device();
-    let a = upload(&d, &[1u32, 2, 3, 4, 5, 6]);
-    let b = TypedBuffer::<u32>::zeroed(&d, 6).unwrap();
-    let commands = [
-        Command::Fill {
-            buffer: a.buffer(),
-            offset: 4,
-            size: 8,
-            value: 0xabcd_0123,
-        },
-        // Sees the fill: copies a[0..4] = 1, f, f, 4 into b[2..6].
-        Command::Copy {
-            src: a.buffer(),
-            src_offset: 0,
-            dst: b.buffer(),
-            dst_offset: 8,
-            size: 16,
-        },
-        // Within one buffer, non-overlapping.
-        Command::Copy {
-            src: a.buffer(),
-            src_offset: 0,
-            dst: a.buffer(),
-            dst_offset: 16,
-            size: 8,
-        },
-    ];
-    d.submit(&commands, SubmitOptions::default()).unwrap();
-    let f = 0xabcd_0123;
-    assert_eq!(a.read(&d).unwrap(), [1, f, f, 4, 1, f]);
-    assert_eq!(b.read(&d).unwrap(), [0, 0, 1, f, f, 4]);
-    let overlap = Command::Copy {
-        src: a.buffer(),
-        src_offset: 0,
-        dst: a.buffer(),
-        dst_offset: 4,
-        size: 8,
-    };
-    assert!(matches!(
-        d.submit(&[overlap], SubmitOptions::default()),
-        Err(Error::BufferRange(_))
-    ));
-}
-
-#[test]
-fn later_commands_see_earlier_writes_and_timestamps_are_reported() {
-    let d = device();
-    let fill = kernel(&d, families::PRIMITIVES, "fill");
-    let axpy = kernel(&d, families::PRIMITIVES, "axpy");
-    let sum = kernel(&d, families::REDUCE, "sum");
-    let x = TypedBuffer::<f32>::zeroed(&d, 100).unwrap();
-    let y = TypedBuffer::<f32>::zeroed(&d, 100).unwrap();
-    let total = upload(&d, &[123.0f32]);
-    let fp = FillParams { n: 100, value: 2.0 };
-    let ap = AxpyParams { n: 100, a: 3.0 };
-    let sp = SumParams { n: 100 };
-    let fill_bufs = [x.buffer()];
-    let axpy_bufs = [x.buffer(), y.buffer()];
-    let sum_bufs = [y.buffer(), total.buffer()];
-    let commands = [
-        Command::Fill {
-            buffer: y.buffer(),
-            offset: 0,
-            size: 400,
-            value: 1.0f32.to_bits(),
-        },
-        Command::Fill {
-            buffer: total.buffer(),
-            offset: 0,
-            size: 4,
-            value: 0,
-        },
-        Command::Dispatch {
-            kernel: &fill,
-            buffers: &fill_bufs,
-            params: bytemuck::bytes_of(&fp),
-            groups: [1, 1, 1],
-        },
-        Command::Dispatch {
-            kernel: &axpy,
-            buffers: &axpy_bufs,
-            params: bytemuck::bytes_of(&ap),
-            groups: [1, 1, 1],
-        },
-        Command::Dispatch {
-            kernel: &sum,
-            buffers: &sum_bufs,
-            params: bytemuck::bytes_of(&sp),
-            groups: [1, 1, 1],
-        },
-    ];
-    let report = d
-        .submit(&commands, SubmitOptions { timestamps: true })
-        .unwrap();
-    // y = 3 * 2 + 1 = 7 everywhere; the sum of 100 of them = 700.
-    assert_eq!(y.read(&d).unwrap(), vec![7.0; 100]);
-    assert_eq!(total.read(&d).unwrap(), [700.0]);
-    assert_eq!(report.command_ns.len(), commands.len());
-    assert!(report.command_ns.iter().all(Option::is_some));
-    let quiet = d.submit(&commands[..1], SubmitOptions::default()).unwrap();
-    assert!(quiet.command_ns.is_empty());
-}
-
-#[test]
-fn invalid_launches() {
+fn launches_out_of_the_kernels_bounds_are_refused() {
     let d = device();
     let axpy = kernel(&d, families::PRIMITIVES, "axpy");
     let x = TypedBuffer::<f32>::zeroed(&d, 8).unwrap();
@@ -207,26 +66,6 @@ fn invalid_launches() {
         }
         other => panic!("{what}: expected InvalidLaunch, got {other:?}"),
     };
-    invalid(
-        dispatch(&d, &axpy, &[x.buffer()], p, [1, 1, 1]),
-        "one buffer for two bindings",
-    );
-    invalid(
-        dispatch(&d, &axpy, &[x.buffer(), y.buffer()], &p[..4], [1, 1, 1]),
-        "short parameter block",
-    );
-    invalid(
-        dispatch(&d, &axpy, &[x.buffer(), y.buffer()], p, [0, 1, 1]),
-        "no workgroups",
-    );
-    invalid(
-        dispatch(&d, &axpy, &[x.buffer(), y.buffer()], p, [65536, 1, 1]),
-        "too many workgroups",
-    );
-    invalid(
-        dispatch(&d, &axpy, &[x.buffer(), x.buffer()], p, [1, 1, 1]),
-        "written buffer aliased",
-    );
     let r = invalid(
         dispatch(&d, &axpy, &[x.buffer(), y.buffer()], p, [1, 2, 1]),
         "2-D grid",
@@ -369,13 +208,9 @@ fn rays_outside_the_sample_buffer_are_refused_before_writing() {
 }
 
 #[test]
-fn unknown_and_unimplemented_kernels() {
+fn unimplemented_kernels_are_unsupported() {
     let d = device();
     let none = Specialization::new();
-    assert!(matches!(
-        d.kernel(&families::PRIMITIVES, "no_such_entry", &none),
-        Err(Error::Kernelgen(_))
-    ));
     const CUSTOM: KernelSource = KernelSource {
         family: "custom",
         wgsl: "@group(0) @binding(0) var<storage, read_write> data: array<f32>;\n\
@@ -410,44 +245,41 @@ fn unknown_and_unimplemented_kernels() {
     }
 }
 
+/// The core's checks of buffers against the reflected bindings, on an entry
+/// the cpu device implements (the contract checks them on a hand-written
+/// kernel, which only the GPU backends build): a runtime array needs a whole
+/// number of elements, and at least one; nothing of the submission runs.
 #[test]
-fn objects_of_another_device_are_refused() {
+fn buffers_are_checked_against_the_reflected_bindings() {
     let d = device();
-    let other = device();
-    let theirs = other.alloc(16).unwrap();
-    let mut out = [0u8; 4];
-    assert!(matches!(
-        d.read(&theirs, 0, &mut out),
-        Err(Error::ForeignObject(_))
-    ));
-    let k = kernel(&other, families::PRIMITIVES, "fill");
-    let mine = TypedBuffer::<f32>::zeroed(&d, 4).unwrap();
-    let p = FillParams { n: 4, value: 1.0 };
-    assert!(matches!(
-        dispatch(&d, &k, &[mine.buffer()], bytemuck::bytes_of(&p), [1, 1, 1]),
-        Err(Error::ForeignObject(_))
-    ));
-}
-
-#[test]
-fn kernels_are_cached_and_usable_from_threads() {
-    let d = std::sync::Arc::new(device());
-    let handles: Vec<_> = (0..4)
-        .map(|t| {
-            let d = d.clone();
-            std::thread::spawn(move || {
-                let k = kernel(&d, families::PRIMITIVES, "fill");
-                let out = TypedBuffer::<f32>::zeroed(&*d, 64).unwrap();
-                let p = FillParams {
-                    n: 64,
-                    value: t as f32,
-                };
-                dispatch(&d, &k, &[out.buffer()], bytemuck::bytes_of(&p), [1, 1, 1]).unwrap();
-                out.read(&*d).unwrap() == vec![t as f32; 64]
-            })
-        })
-        .collect();
-    for h in handles {
-        assert!(h.join().unwrap());
+    let fw = kernel(&d, families::VOLUME_RENDER, "forward");
+    let rays = upload(&d, &[RayRange { first: 0, count: 0 }]);
+    let bg = TypedBuffer::<f32>::zeroed(&d, 3).unwrap();
+    let sentinel = RayResult {
+        samples_used: 77,
+        ..Default::default()
+    };
+    let results = upload(&d, &[sentinel]);
+    let p = RenderParams {
+        n_rays: 1,
+        min_transmittance: 0.0,
+    };
+    let ragged = d.alloc(20).unwrap();
+    let short = d.alloc(16).unwrap();
+    let samples = upload(&d, &[Sample::default()]);
+    for (bufs, what) in [
+        ([&ragged, rays.buffer(), bg.buffer(), results.buffer()], "20 bytes of 24-byte samples"),
+        ([samples.buffer(), rays.buffer(), bg.buffer(), &short], "16 bytes for a 32-byte result"),
+    ] {
+        let params = bytemuck::bytes_of(&p);
+        let commands = [
+            Command::Fill { buffer: results.buffer(), offset: 0, size: 4, value: 0 },
+            Command::Dispatch { kernel: &fw, buffers: &bufs, params, groups: [1, 1, 1] },
+        ];
+        match d.submit(&commands, SubmitOptions::default()) {
+            Err(Error::InvalidLaunch { kernel, .. }) => assert_eq!(kernel, "volume_render::forward", "{what}"),
+            other => panic!("{what}: expected InvalidLaunch, got {other:?}"),
+        }
+        assert_eq!(results.read(&d).unwrap(), [sentinel], "{what}: nothing may run");
     }
 }

@@ -40,7 +40,6 @@ pub use device::{
     SubmitOptions, SubmitReport,
 };
 pub use error::{Error, Result};
-pub use crate::core::validate::validate_command;
 pub use crate::core::CoreDevice;
 pub use launch::groups_for;
 pub use recording::Recording;

@@ -34,6 +34,11 @@ pub trait ContractTarget {
     /// (a separate context / logical device): its objects are foreign there.
     fn another_device() -> Arc<dyn Device>;
 
+    /// Whether the device builds any valid WGSL, not only the entry points
+    /// of `kernels/` (the contract's hand-written test kernels). The cpu
+    /// device runs a Rust implementation per entry point, so it does not.
+    const BUILDS_ANY_WGSL: bool = true;
+
     /// Run at the end of every test (e.g. "the validation layer saw no error").
     fn after_each() {}
 }
@@ -460,17 +465,21 @@ pub mod contract {
                    @compute @workgroup_size(1)\n\
                    fn touch() { fixed[0] = quads[0].x; }\n",
         };
-        let touch = device.kernel(&bindings, "touch", &Specialization::new()).unwrap();
-        let (b16, b20, b32, b64) =
-            (device.alloc(16).unwrap(), device.alloc(20).unwrap(), device.alloc(32).unwrap(), device.alloc(64).unwrap());
-        let t = |buffers: &[&Buffer]| -> crate::Result<()> {
-            device
-                .submit(&[Command::Dispatch { kernel: &touch, buffers, params: &[], groups: [1, 1, 1] }], SubmitOptions::default())
-                .map(drop)
-        };
-        is_invalid(t(&[&b16, &b32]), "a 16-byte buffer for a 64-byte array");
-        is_invalid(t(&[&b64, &b20]), "20 bytes of 16-byte elements");
-        t(&[&b64, &b32]).unwrap();
+        // (A device that runs only the entry points of `kernels/` checks
+        // the same core validation on one of those, in its own tests.)
+        if T::BUILDS_ANY_WGSL {
+            let touch = device.kernel(&bindings, "touch", &Specialization::new()).unwrap();
+            let (b16, b20, b32, b64) =
+                (device.alloc(16).unwrap(), device.alloc(20).unwrap(), device.alloc(32).unwrap(), device.alloc(64).unwrap());
+            let t = |buffers: &[&Buffer]| -> crate::Result<()> {
+                device
+                    .submit(&[Command::Dispatch { kernel: &touch, buffers, params: &[], groups: [1, 1, 1] }], SubmitOptions::default())
+                    .map(drop)
+            };
+            is_invalid(t(&[&b16, &b32]), "a 16-byte buffer for a 64-byte array");
+            is_invalid(t(&[&b64, &b20]), "20 bytes of 16-byte elements");
+            t(&[&b64, &b32]).unwrap();
+        }
         let sum_in = device.kernel(&SCAN, "scan_blocks", &Specialization::new()).unwrap();
         // Reading and writing the same buffer in one dispatch is aliasing too.
         let scan_params = words(&[16]);

@@ -7,7 +7,7 @@ use yamata_compute::{
 use yamata_backend_cpu::CpuDevice;
 
 pub fn device() -> CpuDevice {
-    CpuDevice::new()
+    yamata_backend_cpu::device()
 }
 
 pub fn kernel(device: &CpuDevice, source: KernelSource, entry: &str) -> Kernel {

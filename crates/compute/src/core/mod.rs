@@ -2,7 +2,7 @@
 //! every backend would otherwise do for itself, done once.
 //!
 //! [`CoreDevice`] implements the public [`Device`] for any [`hal::Device`]:
-//! - **validation** ([`validate`]): allocation sizes, ranges and alignment of
+//! - **validation** (module `validate`): allocation sizes, ranges and alignment of
 //!   reads, writes, fills and copies, launches against the kernel's reflected
 //!   interface (buffer count, sizes, runtime-array strides, aliasing writes,
 //!   parameter block) and the device's limits, kernels against the device's
@@ -19,7 +19,7 @@
 mod cache;
 pub mod ids;
 pub mod timestamps;
-pub mod validate;
+mod validate;
 
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 

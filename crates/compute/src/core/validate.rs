@@ -13,7 +13,7 @@ use crate::{Capabilities, Command, Error, Result};
 /// storage buffers are made of 32-bit words here), at most the device's
 /// largest buffer (a bigger one could not be bound however much memory is
 /// free, so it is the caller's size that is wrong, not the device's memory).
-pub fn validate_alloc(bytes: u64, caps: &Capabilities) -> Result<()> {
+pub(crate) fn validate_alloc(bytes: u64, caps: &Capabilities) -> Result<()> {
     if bytes == 0 || !bytes.is_multiple_of(4) {
         return Err(Error::BufferRange(format!(
             "buffer size {bytes} must be a non-zero multiple of 4 bytes"
@@ -29,7 +29,7 @@ pub fn validate_alloc(bytes: u64, caps: &Capabilities) -> Result<()> {
 }
 
 /// Refuse a kernel the device cannot run, before any driver sees it.
-pub fn validate_kernel(
+pub(crate) fn validate_kernel(
     interface: &EntryInterface,
     caps: &Capabilities,
     float_atomics: FloatAtomics,
@@ -62,7 +62,7 @@ pub fn validate_kernel(
 }
 
 /// Check a command against its kernel's interface and the device's limits.
-pub fn validate_command(cmd: &Command<'_>, caps: &Capabilities) -> Result<()> {
+pub(crate) fn validate_command(cmd: &Command<'_>, caps: &Capabilities) -> Result<()> {
     match *cmd {
         Command::Fill { buffer, offset, size, .. } => buffer.check_range(offset, size),
         Command::Copy { src, src_offset, dst, dst_offset, size } => {
