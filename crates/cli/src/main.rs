@@ -51,6 +51,8 @@ enum Command {
     Render(commands::render::RenderArgs),
     /// Build the built-in scene, train on it for a bounded time, and leave metrics, renders, a plot and a GIF.
     Demo(commands::demo::DemoArgs),
+    /// Measure every backend's speed against its error: kernels, end to end, trade-offs; report.md, report.json, SVGs.
+    Bench(commands::bench::Args),
 }
 
 fn main() -> ExitCode {
@@ -76,6 +78,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => commands::render::eval(a, cli.backend),
         Command::Render(a) => commands::render::render(a, cli.backend),
         Command::Demo(a) => commands::demo::run(a, cli.backend),
+        Command::Bench(a) => commands::bench::run(a),
     };
     match result {
         Ok((output, code)) => {

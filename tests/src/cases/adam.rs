@@ -16,11 +16,11 @@ use crate::{inputs, tolerance};
 
 /// One group's four buffers as host vectors.
 #[derive(Clone, Debug)]
-struct State {
-    param: Vec<f32>,
-    grad: Vec<f32>,
-    m: Vec<f32>,
-    r: Vec<f32>,
+pub(crate) struct State {
+    pub(crate) param: Vec<f32>,
+    pub(crate) grad: Vec<f32>,
+    pub(crate) m: Vec<f32>,
+    pub(crate) r: Vec<f32>,
 }
 
 fn signed(rng: &mut impl Rng, v: f32) -> f32 {
@@ -29,7 +29,7 @@ fn signed(rng: &mut impl Rng, v: f32) -> f32 {
 
 /// Random state: gradients over eight decades with a third exact zeros (a
 /// few -0.0); moments over seven decades with |m| <= r, a tenth fresh (0).
-fn random_state(rng: &mut impl Rng, n: usize) -> State {
+pub(crate) fn random_state(rng: &mut impl Rng, n: usize) -> State {
     let mut s = State { param: Vec::new(), grad: Vec::new(), m: Vec::new(), r: Vec::new() };
     for _ in 0..n {
         s.param.push(rng.random_range(-1.0..1.0));
@@ -56,7 +56,7 @@ fn reference_params(p: yamata_nerf::model::adam::AdamParams) -> AdamParams {
 }
 
 /// Compare one group's step: (param + moments, gradient buffer after).
-fn compare_step(p: &AdamParams, before: &State, after: &State) -> (Comparison, Comparison) {
+pub(crate) fn compare_step(p: &AdamParams, before: &State, after: &State) -> (Comparison, Comparison) {
     let (b1, b2) = (f64::from(p.beta1), f64::from(p.beta2));
     let (mut got, mut want, mut bound) = (Vec::new(), Vec::new(), Vec::new());
     let (mut got_g, mut want_g) = (Vec::new(), Vec::new());
@@ -73,9 +73,9 @@ fn compare_step(p: &AdamParams, before: &State, after: &State) -> (Comparison, C
 }
 
 /// Device buffers of a group, owned here and shared with the optimizer.
-struct Buffers {
-    param: TypedBuffer<f32>,
-    grad: TypedBuffer<f32>,
+pub(crate) struct Buffers {
+    pub(crate) param: TypedBuffer<f32>,
+    pub(crate) grad: TypedBuffer<f32>,
 }
 
 fn upload(device: &dyn Device, s: &State) -> Result<Buffers, yamata::Error> {
@@ -89,7 +89,7 @@ fn optimizer(device: &dyn Device, groups: Vec<ParamGroup>) -> Result<Adam, yamat
     })
 }
 
-fn read_state(device: &dyn Device, adam: &Adam, index: usize, b: &Buffers) -> Result<State, yamata::Error> {
+pub(crate) fn read_state(device: &dyn Device, adam: &Adam, index: usize, b: &Buffers) -> Result<State, yamata::Error> {
     let (m, r) = moments(adam, index)?;
     Ok(State { param: b.param.read(device)?, grad: b.grad.read(device)?, m: m.read(device)?, r: r.read(device)? })
 }
@@ -98,13 +98,13 @@ fn moments(adam: &Adam, index: usize) -> Result<(&TypedBuffer<f32>, &TypedBuffer
     adam.moments(index).ok_or_else(|| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: format!("no group {index}") })
 }
 
-fn set_moments(device: &dyn Device, adam: &Adam, index: usize, s: &State) -> Result<(), yamata::Error> {
+pub(crate) fn set_moments(device: &dyn Device, adam: &Adam, index: usize, s: &State) -> Result<(), yamata::Error> {
     let (m, r) = moments(adam, index)?;
     m.write(device, &s.m)?;
     r.write(device, &s.r)
 }
 
-fn params_at(adam: &Adam, index: usize, t: u64, lr: f32) -> Result<AdamParams, yamata::Error> {
+pub(crate) fn params_at(adam: &Adam, index: usize, t: u64, lr: f32) -> Result<AdamParams, yamata::Error> {
     adam.params_for(index, t, lr)
         .map(reference_params)
         .ok_or_else(|| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: format!("no group {index}") })
@@ -112,7 +112,7 @@ fn params_at(adam: &Adam, index: usize, t: u64, lr: f32) -> Result<AdamParams, y
 
 /// The two groups every case uses: MLP weights (dense, weight decay) and a
 /// hash table (sparse, none).
-fn two_groups(device: &dyn Device, states: &[State; 2]) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
+pub(crate) fn two_groups(device: &dyn Device, states: &[State; 2]) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
     let bufs = [upload(device, &states[0])?, upload(device, &states[1])?];
     let groups = vec![
         ParamGroup::mlp("mlp", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), states[0].param.len() as u32),

@@ -44,7 +44,7 @@ fn spec(c: &HashGridConfig) -> GridSpec {
     }
 }
 
-fn oracle_levels(c: &HashGridConfig) -> Result<Vec<LevelInfo>, yamata::Error> {
+pub(crate) fn oracle_levels(c: &HashGridConfig) -> Result<Vec<LevelInfo>, yamata::Error> {
     spec(c).levels().map_err(|e| yamata::Error::BufferRange(format!("oracle layout: {e}")))
 }
 
@@ -56,7 +56,7 @@ fn oracle_error(e: oracle::GridError) -> yamata::Error {
 /// `per_ray` consecutive samples `step` apart (coherent: at coarse levels
 /// a workgroup's tile shares a few cells, which the merged backward sums
 /// in workgroup memory), which may leave the cube (clamped).
-fn positions(rng: &mut Pcg64, n_random: usize, n_rays: usize, per_ray: usize, step: f32) -> Vec<f32> {
+pub(crate) fn positions(rng: &mut Pcg64, n_random: usize, n_rays: usize, per_ray: usize, step: f32) -> Vec<f32> {
     let mut p: Vec<f32> = (0..3 * n_random).map(|_| rng.random::<f32>()).collect();
     for _ in 0..n_rays {
         let o: [f32; 3] = [rng.random(), rng.random(), rng.random()];
@@ -111,7 +111,7 @@ fn run_device(
     Ok(DeviceRun { encoding: out.read(device)?, grads })
 }
 
-fn device_error(e: yamata_nerf::model::hash_grid::HashGridError) -> yamata::Error {
+pub(crate) fn device_error(e: yamata_nerf::model::hash_grid::HashGridError) -> yamata::Error {
     match e {
         yamata_nerf::model::hash_grid::HashGridError::Device(d) => d,
         other => yamata::Error::BufferRange(other.to_string()),
@@ -123,7 +123,7 @@ fn slacks(levels: &[LevelInfo]) -> Vec<f64> {
 }
 
 /// Encodings vs the oracle.
-fn compare_forward(
+pub(crate) fn compare_forward(
     levels: &[LevelInfo],
     nf: usize,
     table: &[f32],
@@ -152,7 +152,7 @@ fn compare_forward(
 
 /// The oracle's gradient table, its per-float bounds and the largest
 /// number of contributions to one float.
-fn oracle_backward(
+pub(crate) fn oracle_backward(
     levels: &[LevelInfo],
     nf: usize,
     floats: usize,
@@ -189,7 +189,7 @@ fn check(device: &dyn Device, c: &HashGridConfig, table: &[f32], positions: &[f3
 }
 
 /// Inputs for a config: its table and output gradients.
-fn inputs_for(rng: &mut Pcg64, c: &HashGridConfig, positions: &[f32]) -> (Vec<f32>, Vec<f32>) {
+pub(crate) fn inputs_for(rng: &mut Pcg64, c: &HashGridConfig, positions: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let table = random_table(rng, c.n_params());
     let d_out = inputs::uniform_f32(rng, positions.len() / 3 * c.output_width() as usize, -1.0, 1.0);
     (table, d_out)

@@ -15,14 +15,14 @@ use crate::inputs;
 
 /// A batch as uploaded: `pred` rows of `pred_stride` floats (the unused
 /// floats are NaN, so reading one shows), packed targets, weights.
-struct Batch {
-    n_rows: usize,
-    channels: usize,
-    pred_stride: usize,
-    grad_stride: usize,
-    pred: Vec<f32>,
-    target: Vec<f32>,
-    weight: Option<Vec<f32>>,
+pub(crate) struct Batch {
+    pub(crate) n_rows: usize,
+    pub(crate) channels: usize,
+    pub(crate) pred_stride: usize,
+    pub(crate) grad_stride: usize,
+    pub(crate) pred: Vec<f32>,
+    pub(crate) target: Vec<f32>,
+    pub(crate) weight: Option<Vec<f32>>,
 }
 
 impl Batch {
@@ -35,7 +35,7 @@ impl Batch {
         Self { n_rows, channels, pred_stride, grad_stride, pred, target: targets.to_vec(), weight: None }
     }
 
-    fn random(rng: &mut impl Rng, n_rows: usize, channels: usize, spread: f32) -> Self {
+    pub(crate) fn random(rng: &mut impl Rng, n_rows: usize, channels: usize, spread: f32) -> Self {
         let target: Vec<f32> = (0..n_rows * channels).map(|_| rng.random()).collect();
         let residuals: Vec<f32> = (0..n_rows * channels).map(|_| rng.random_range(-spread..spread)).collect();
         Self::from_residuals(&residuals, &target, channels, 8, 4)
@@ -53,15 +53,15 @@ fn kind_of(config: LossConfig) -> (Kind, tolerance::HuberDelta) {
     }
 }
 
-struct DeviceRun {
+pub(crate) struct DeviceRun {
     /// The whole gradient buffer (rows of grad_stride; poisoned with NaN).
-    grad: Vec<f32>,
-    loss: f32,
-    groups: u32,
-    workgroup: u32,
+    pub(crate) grad: Vec<f32>,
+    pub(crate) loss: f32,
+    pub(crate) groups: u32,
+    pub(crate) workgroup: u32,
 }
 
-fn run_device(device: &dyn Device, config: LossConfig, b: &Batch) -> Result<DeviceRun, yamata::Error> {
+pub(crate) fn run_device(device: &dyn Device, config: LossConfig, b: &Batch) -> Result<DeviceRun, yamata::Error> {
     let loss = Loss::new(device, config)?;
     let pred = TypedBuffer::from_slice(device, &b.pred)?;
     let target = TypedBuffer::from_slice(device, &b.target)?;
@@ -97,7 +97,7 @@ fn elements(eval: &oracle::Evaluation) -> Vec<LossElement> {
 }
 
 /// (gradient, loss value, grad floats outside the channels untouched).
-fn compare(config: LossConfig, b: &Batch, run: &DeviceRun) -> (Comparison, Comparison, Comparison) {
+pub(crate) fn compare(config: LossConfig, b: &Batch, run: &DeviceRun) -> (Comparison, Comparison, Comparison) {
     let (kind, delta) = kind_of(config);
     let eval = oracle::evaluate(kind, b.shape(), &b.pred, &b.target, b.weight.as_deref());
     let els = elements(&eval);

@@ -67,7 +67,7 @@ pub fn config(shape: &MlpShape, otype: MlpKind) -> MlpConfig {
     }
 }
 
-fn device_error(e: MlpError) -> yamata::Error {
+pub(crate) fn device_error(e: MlpError) -> yamata::Error {
     match e {
         MlpError::Device(e) => e,
         other => yamata::Error::InvalidLaunch { kernel: "mlp".into(), reason: other.to_string() },
@@ -75,17 +75,17 @@ fn device_error(e: MlpError) -> yamata::Error {
 }
 
 /// One batch: weights, inputs and output gradients.
-struct Problem {
-    shape: MlpShape,
-    weights: Vec<f32>,
-    x: Vec<f32>,
-    dy: Vec<f32>,
-    n: usize,
+pub(crate) struct Problem {
+    pub(crate) shape: MlpShape,
+    pub(crate) weights: Vec<f32>,
+    pub(crate) x: Vec<f32>,
+    pub(crate) dy: Vec<f32>,
+    pub(crate) n: usize,
 }
 
 impl Problem {
     /// Xavier weights, inputs uniform in +-`x_scale`, dL/dy uniform in +-1.
-    fn random(case: &str, shape: MlpShape, n: usize, x_scale: f32) -> Self {
+    pub(crate) fn random(case: &str, shape: MlpShape, n: usize, x_scale: f32) -> Self {
         let mut rng = inputs::rng(&format!("{case} {}", label(&shape)));
         let weights = xavier_uniform(&config(&shape, MlpKind::FullyFusedMLP), rng.random());
         let x = inputs::uniform_f32(&mut rng, n * shape.input, -x_scale, x_scale);
@@ -136,12 +136,12 @@ impl Variant {
 
 /// What the device produced: inference output, training output, record,
 /// weight gradients and dL/dx (empty when not asked for).
-struct Run {
-    y_inference: Vec<f32>,
-    y_train: Vec<f32>,
-    record: Vec<f32>,
-    grads: Vec<f32>,
-    d_input: Vec<f32>,
+pub(crate) struct Run {
+    pub(crate) y_inference: Vec<f32>,
+    pub(crate) y_train: Vec<f32>,
+    pub(crate) record: Vec<f32>,
+    pub(crate) grads: Vec<f32>,
+    pub(crate) d_input: Vec<f32>,
 }
 
 fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamata::Error> {
@@ -207,7 +207,7 @@ impl Rows {
 /// The forward against the f64 oracle: (outputs of both passes, training
 /// record), and how many outputs sat on exp's overflow threshold within
 /// their error bound (either inf or the finite value is right there).
-fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison, usize) {
+pub(crate) fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison, usize) {
     let shape = &p.shape;
     let w = oracle::to_f64(&p.weights);
     let abs_w = abs(&w);
@@ -257,9 +257,9 @@ fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison, usize) {
 }
 
 /// The backward's comparisons with the oracle, and their per-element bounds.
-struct BackwardCheck {
-    dw: Comparison,
-    dx: Comparison,
+pub(crate) struct BackwardCheck {
+    pub(crate) dw: Comparison,
+    pub(crate) dx: Comparison,
     dw_bounds: Vec<f64>,
     /// Empty when dL/dx was not asked for.
     dx_bounds: Vec<f64>,
@@ -267,7 +267,7 @@ struct BackwardCheck {
 
 /// The backward against the oracle evaluated on the device's record.
 #[allow(clippy::needless_range_loop)] // sample, layer and neuron index several arrays at once
-fn compare_backward(p: &Problem, run: &Run, slices: usize) -> BackwardCheck {
+pub(crate) fn compare_backward(p: &Problem, run: &Run, slices: usize) -> BackwardCheck {
     let shape = &p.shape;
     let w = oracle::to_f64(&p.weights);
     let abs_w = abs(&w);

@@ -1,18 +1,18 @@
 //! The cases: one per kernel (or per property of a kernel), each run on one
 //! device and compared with the reference.
 
-mod adam;
-mod hash_grid;
-mod loss;
-mod mlp;
+pub(crate) mod adam;
+pub(crate) mod hash_grid;
+pub(crate) mod loss;
+pub(crate) mod mlp;
 pub mod network;
-mod occupancy;
-mod primitives;
-mod ray_march;
-mod reduce;
-mod scan;
-mod spherical_harmonics;
-mod volume_render;
+pub(crate) mod occupancy;
+pub(crate) mod primitives;
+pub(crate) mod ray_march;
+pub(crate) mod reduce;
+pub(crate) mod scan;
+pub(crate) mod spherical_harmonics;
+pub(crate) mod volume_render;
 
 use std::sync::Arc;
 

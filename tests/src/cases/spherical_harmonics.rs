@@ -13,7 +13,7 @@ use crate::compare::Comparison;
 use crate::{inputs, tolerance};
 
 /// Unit directions: uniform on the sphere (normalised in f64, rounded to f32).
-fn random_dirs(rng: &mut impl Rng, n: usize) -> Vec<[f32; 3]> {
+pub(crate) fn random_dirs(rng: &mut impl Rng, n: usize) -> Vec<[f32; 3]> {
     (0..n)
         .map(|_| loop {
             let v: [f64; 3] = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
@@ -45,7 +45,7 @@ fn run_device(device: &dyn Device, dirs: &[[f32; 3]], degree: u32, layout: ShLay
 }
 
 /// (values vs oracle, untouched floats still NaN).
-fn compare(dirs: &[[f32; 3]], degree: u32, layout: ShLayout, out: &[f32]) -> (Comparison, Comparison) {
+pub(crate) fn compare(dirs: &[[f32; 3]], degree: u32, layout: ShLayout, out: &[f32]) -> (Comparison, Comparison) {
     let width = oracle::width(degree);
     let (mut got, mut want, mut bound) = (Vec::new(), Vec::new(), Vec::new());
     let mut written = vec![false; out.len()];

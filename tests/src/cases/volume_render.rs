@@ -15,12 +15,12 @@ use crate::compare::Comparison;
 use crate::{inputs, tolerance};
 
 /// A batch of rays as the kernels read it.
-struct Rays {
-    samples: Vec<Sample>,
+pub(crate) struct Rays {
+    pub(crate) samples: Vec<Sample>,
     /// (first sample, count) per ray.
-    ranges: Vec<[u32; 2]>,
-    background: Vec<f32>,
-    min_transmittance: f32,
+    pub(crate) ranges: Vec<[u32; 2]>,
+    pub(crate) background: Vec<f32>,
+    pub(crate) min_transmittance: f32,
 }
 
 impl Rays {
@@ -32,7 +32,7 @@ impl Rays {
         self.samples.extend_from_slice(samples);
         self.background.extend_from_slice(&background);
     }
-    fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.ranges.len()
     }
     fn ray(&self, i: usize) -> &[Sample] {
@@ -59,7 +59,7 @@ fn random_ray(rng: &mut impl Rng, count: usize) -> Vec<Sample> {
         .collect()
 }
 
-fn random_batch(case: &str, n_rays: usize, max_count: usize) -> (Rays, Vec<OutputGradient>) {
+pub(crate) fn random_batch(case: &str, n_rays: usize, max_count: usize) -> (Rays, Vec<OutputGradient>) {
     let mut rng = inputs::rng(case);
     let mut rays = Rays::new(DEFAULT_MIN_TRANSMITTANCE);
     for i in 0..n_rays {
@@ -78,11 +78,11 @@ fn random_batch(case: &str, n_rays: usize, max_count: usize) -> (Rays, Vec<Outpu
 }
 
 /// Everything the device produced for a batch.
-struct DeviceRun {
-    results: Vec<RayResult>,
+pub(crate) struct DeviceRun {
+    pub(crate) results: Vec<RayResult>,
     /// (dL/dsigma, dL/dr, dL/dg, dL/db) per sample; empty without a backward.
-    grad_samples: Vec<[f32; 4]>,
-    grad_background: Vec<f32>,
+    pub(crate) grad_samples: Vec<[f32; 4]>,
+    pub(crate) grad_background: Vec<f32>,
 }
 
 fn run_device(device: &dyn Device, rays: &Rays, grads: Option<&[OutputGradient]>) -> Result<DeviceRun, yamata::Error> {
@@ -172,7 +172,7 @@ fn depth_scale(samples: &[Sample]) -> f64 {
 
 /// Forward outputs vs the oracle: (color, opacity + transmittance, depth,
 /// samples used), and how many rays followed the device's threshold decision.
-fn compare_forward(rays: &Rays, results: &[RayResult]) -> ([Comparison; 4], usize) {
+pub(crate) fn compare_forward(rays: &Rays, results: &[RayResult]) -> ([Comparison; 4], usize) {
     let (mut got_c, mut want_c, mut bound_c) = (Vec::new(), Vec::new(), Vec::new());
     let (mut got_o, mut want_o, mut bound_o) = (Vec::new(), Vec::new(), Vec::new());
     let (mut got_d, mut want_d, mut bound_d) = (Vec::new(), Vec::new(), Vec::new());
@@ -213,7 +213,7 @@ fn compare_forward(rays: &Rays, results: &[RayResult]) -> ([Comparison; 4], usiz
 /// Backward outputs vs the oracle's analytic gradient (evaluated on the
 /// device's forward state, as the kernel is): (dL/dsigma, dL/dc and
 /// dL/dbackground).
-fn compare_backward(rays: &Rays, grads: &[OutputGradient], run: &DeviceRun) -> [Comparison; 2] {
+pub(crate) fn compare_backward(rays: &Rays, grads: &[OutputGradient], run: &DeviceRun) -> [Comparison; 2] {
     let (mut got_s, mut want_s, mut bound_s) = (Vec::new(), Vec::new(), Vec::new());
     let (mut got_c, mut want_c, mut bound_c) = (Vec::new(), Vec::new(), Vec::new());
     for (i, r) in run.results.iter().enumerate() {

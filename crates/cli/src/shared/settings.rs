@@ -162,23 +162,23 @@ impl SettingsArgs {
                 adam = o;
             }
         }
+        let machine = m.settings();
         let s = TrainSettings {
-            batch_samples: self.batch_samples.unwrap_or(m.batch_samples),
-            max_rays: self.max_rays.unwrap_or(m.max_rays),
-            occupancy: (!self.no_occupancy)
-                .then_some(OccupancySettings {
-                    res: self.occupancy_res.unwrap_or(m.occupancy_res),
-                    first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
-                    ..Default::default()
-                }),
+            batch_samples: self.batch_samples.unwrap_or(machine.batch_samples),
+            max_rays: self.max_rays.unwrap_or(machine.max_rays),
+            occupancy: (!self.no_occupancy).then_some(OccupancySettings {
+                res: self.occupancy_res.unwrap_or(m.occupancy_res),
+                first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
+                ..m.occupancy()
+            }),
             early_stop: !self.no_early_stop,
             background: self.background,
             loss,
             adam,
             seed: self.seed,
             ndc: self.ndc,
-            steps_per_diagonal: self.steps_per_diagonal.unwrap_or(m.steps_per_diagonal),
-            ..TrainSettings::default()
+            steps_per_diagonal: self.steps_per_diagonal.unwrap_or(machine.steps_per_diagonal),
+            ..machine
         };
         s.validate()?;
         Ok(s)
@@ -195,11 +195,7 @@ pub fn network(
 ) -> anyhow::Result<NetworkConfig> {
     let mut n = match config {
         Some(c) => c.network.clone(),
-        None => {
-            let mut n = NetworkConfig::instant_ngp(aabb_scale);
-            n.encoding.log2_hashmap_size = m.log2_hashmap_size;
-            n
-        }
+        None => m.network(aabb_scale),
     };
     if let Some(t) = log2_t {
         n.encoding.log2_hashmap_size = t;

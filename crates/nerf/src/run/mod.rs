@@ -10,7 +10,7 @@ pub mod cameras;
 pub mod report;
 
 pub use cameras::{orbit_cameras, render_path, scaled_camera};
-pub use report::{peak_memory_bytes, Metrics, CURVE_MARKS_DB};
+pub use report::{peak_memory_bytes, reset_peak_memory, Metrics, CURVE_MARKS_DB};
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -48,6 +48,14 @@ pub struct Metrics {
     pub peak_memory_bytes: Option<u64>,
 }
 
+/// Start [`peak_memory_bytes`] over from the current resident size (Linux:
+/// writing 5 to `/proc/self/clear_refs` resets `VmHWM`), so that a run
+/// measured after another reports its own peak. Without it (another OS, an
+/// old kernel) the peak stays the process's, which the caller's report says.
+pub fn reset_peak_memory() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
 /// Peak resident set size of this process, where the OS reports it.
 pub fn peak_memory_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;

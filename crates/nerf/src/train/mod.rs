@@ -125,6 +125,32 @@ impl MachineDefaults {
     };
 }
 
+impl MachineDefaults {
+    /// The training settings `yamata train` uses with no flags.
+    pub fn settings(&self) -> TrainSettings {
+        TrainSettings {
+            batch_samples: self.batch_samples,
+            max_rays: self.max_rays,
+            occupancy: Some(self.occupancy()),
+            steps_per_diagonal: self.steps_per_diagonal,
+            ..TrainSettings::default()
+        }
+    }
+
+    /// The occupancy grid these defaults train with.
+    pub fn occupancy(&self) -> OccupancySettings {
+        OccupancySettings { res: self.occupancy_res, first_update: self.occupancy_start, ..OccupancySettings::default() }
+    }
+
+    /// instant-ngp's network for a scene of `aabb_scale`, with this
+    /// machine's hash-table size.
+    pub fn network(&self, aabb_scale: f64) -> NetworkConfig {
+        let mut n = NetworkConfig::instant_ngp(aabb_scale);
+        n.encoding.log2_hashmap_size = self.log2_hashmap_size;
+        n
+    }
+}
+
 impl TrainSettings {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(RunError::Settings(m));

@@ -1,0 +1,64 @@
+//! `adam.update`: one step of the two groups a NeRF trains, the MLP weights
+//! (dense, weight decay) and the hash table (sparse: a third of the
+//! gradients zero, those entries skipped), from random state.
+
+use yamata::{Device, Recording};
+use yamata_nerf::model::adam::Adam;
+
+use super::{Instance, Limit, Size, Work, Workload};
+use crate::cases::adam::{compare_step, params_at, random_state, read_state, set_moments, two_groups, Buffers, State};
+use crate::compare::Comparison;
+
+pub fn workloads() -> Vec<Workload> {
+    vec![Workload { family: "adam", variant: "step dense+sparse", prepare }]
+}
+
+/// The step count `check` compares at (any t > 1 exercises the bias correction).
+const CHECK_STEP: u64 = 2;
+
+struct StepRun {
+    adam: Adam,
+    states: [State; 2],
+    buffers: [Buffers; 2],
+}
+
+fn prepare(device: &dyn Device, size: Size) -> yamata::Result<Box<dyn Instance>> {
+    let mut rng = super::rng("adam.step");
+    let states = [random_state(&mut rng, size.pick(1 << 12, 1 << 14)), random_state(&mut rng, size.pick(1 << 16, 1 << 22))];
+    let (adam, buffers) = two_groups(device, &states)?;
+    Ok(Box::new(StepRun { adam, states, buffers }))
+}
+
+impl Instance for StepRun {
+    fn work(&self) -> Work {
+        let n: usize = self.states.iter().map(|s| s.param.len()).sum();
+        // Read param, grad, m, v; write param, m, v and clear grad.
+        Work { items: n as u64, unit: "params", flops: Some(12.0 * n as f64), bytes: 32.0 * n as f64, limit: Limit::Memory }
+    }
+
+    fn run(&mut self, device: &dyn Device) -> yamata::Result<()> {
+        let mut rec = Recording::new();
+        self.adam.record_step(&mut rec, device);
+        super::submit(device, &rec)
+    }
+
+    fn check(&mut self, device: &dyn Device) -> yamata::Result<Comparison> {
+        for (i, s) in self.states.iter().enumerate() {
+            self.buffers[i].param.write(device, &s.param)?;
+            self.buffers[i].grad.write(device, &s.grad)?;
+            set_moments(device, &self.adam, i, s)?;
+        }
+        self.adam.set_step(CHECK_STEP);
+        let mut rec = Recording::new();
+        let t = self.adam.record_step(&mut rec, device);
+        super::submit(device, &rec)?;
+        let mut all = Comparison::default();
+        for (i, before) in self.states.iter().enumerate() {
+            let after = read_state(device, &self.adam, i, &self.buffers[i])?;
+            let p = params_at(&self.adam, i, t, self.adam.learning_rate())?;
+            let (values, cleared) = compare_step(&p, before, &after);
+            all = all.merge(values).merge(cleared);
+        }
+        Ok(all)
+    }
+}

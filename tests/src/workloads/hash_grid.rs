@@ -1,0 +1,110 @@
+//! The hash encoding with instant-ngp's grid (L=16, F=2, T=2^19, 16..2048;
+//! T=2^15 at the quick size) on a NeRF batch's points: runs of 256 samples
+//! 1/512 apart along random rays (at coarse levels a workgroup's tile
+//! shares a few cells, which the merged backward sums in workgroup memory).
+//! Forward, and the backward in both scatter modes (zeroing the gradient
+//! table first, as a training step does).
+
+use yamata::{Device, Recording, TypedBuffer};
+use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig};
+use yamata_reference::hash_grid::LevelInfo;
+
+use super::{Instance, Limit, Size, Work, Workload};
+use crate::cases::hash_grid::{compare_forward, device_error, inputs_for, oracle_backward, oracle_levels, positions};
+use crate::compare::Comparison;
+
+pub fn workloads() -> Vec<Workload> {
+    vec![
+        Workload { family: "hash_grid", variant: "forward", prepare: |d, s| prepare(d, s, None) },
+        Workload { family: "hash_grid", variant: "backward merged", prepare: |d, s| prepare(d, s, Some(BackwardMode::Merged)) },
+        Workload { family: "hash_grid", variant: "backward atomic", prepare: |d, s| prepare(d, s, Some(BackwardMode::Atomic)) },
+    ]
+}
+
+const PER_RAY: usize = 256;
+
+struct GridRun {
+    grid: HashGrid,
+    config: HashGridConfig,
+    levels: Vec<LevelInfo>,
+    /// `None`: forward only.
+    backward: Option<BackwardMode>,
+    table: Vec<f32>,
+    positions: Vec<f32>,
+    d_out: Vec<f32>,
+    pos: TypedBuffer<f32>,
+    out: TypedBuffer<f32>,
+    d: TypedBuffer<f32>,
+}
+
+fn prepare(device: &dyn Device, size: Size, backward: Option<BackwardMode>) -> yamata::Result<Box<dyn Instance>> {
+    let config = HashGridConfig { log2_hashmap_size: size.pick(15, 19), ..HashGridConfig::default() };
+    let mut rng = super::rng("hash_grid");
+    let rays = size.pick(1 << 6, 1 << 10);
+    let positions = positions(&mut rng, 0, rays, PER_RAY, 1.0 / 512.0);
+    let (table, d_out) = inputs_for(&mut rng, &config, &positions);
+    let mut grid = HashGrid::new(device, config.clone()).map_err(device_error)?;
+    if let Some(mode) = backward {
+        grid.set_backward_mode(mode);
+    }
+    grid.write_params(device, &table).map_err(device_error)?;
+    let n = positions.len() / 3;
+    Ok(Box::new(GridRun {
+        levels: oracle_levels(&config)?,
+        pos: TypedBuffer::from_slice(device, &positions)?,
+        out: TypedBuffer::new(device, n * grid.output_width() as usize)?,
+        d: TypedBuffer::from_slice(device, &d_out)?,
+        grid,
+        config,
+        backward,
+        table,
+        positions,
+        d_out,
+    }))
+}
+
+impl GridRun {
+    fn points(&self) -> u32 {
+        (self.positions.len() / 3) as u32
+    }
+}
+
+impl Instance for GridRun {
+    fn work(&self) -> Work {
+        let n = f64::from(self.points());
+        let (levels, features) = (f64::from(self.config.n_levels), f64::from(self.config.n_features_per_level));
+        // Per point and level: 8 corners, each a trilinear weight (3
+        // multiplies) and F multiply-adds; the corner reads are gathers
+        // from a table far larger than any cache at T = 2^19.
+        let flops = n * levels * 8.0 * (3.0 + 2.0 * features);
+        let bytes = n * (12.0 + levels * 8.0 * features * 4.0 + levels * features * 4.0);
+        Work { items: n as u64, unit: "points", flops: Some(flops), bytes, limit: Limit::Memory }
+    }
+
+    fn run(&mut self, device: &dyn Device) -> yamata::Result<()> {
+        let n = self.points();
+        let mut rec = Recording::new();
+        match self.backward {
+            None => self.grid.record_forward(&mut rec, device, self.pos.buffer(), n, self.out.buffer()).map_err(device_error)?,
+            Some(_) => {
+                self.grid.record_zero_grads(&mut rec);
+                self.grid.record_backward(&mut rec, device, self.pos.buffer(), n, self.d.buffer()).map_err(device_error)?;
+            }
+        }
+        super::submit(device, &rec)
+    }
+
+    fn check(&mut self, device: &dyn Device) -> yamata::Result<Comparison> {
+        self.run(device)?;
+        let nf = self.config.n_features_per_level as usize;
+        match self.backward {
+            None => compare_forward(&self.levels, nf, &self.table, &self.positions, &self.out.read(device)?),
+            Some(_) => {
+                let grads = self.grid.read_grads(device).map_err(device_error)?;
+                let (want, bound, _) = oracle_backward(&self.levels, nf, grads.len(), &self.positions, &self.d_out)?;
+                let got: Vec<f64> = grads.iter().map(|&v| f64::from(v)).collect();
+                Ok(Comparison::new(&got, &want, &bound))
+            }
+        }
+    }
+}

@@ -1,0 +1,156 @@
+//! The fully fused MLP (I=32, 2 hidden layers, O=16, ReLU) at widths 32, 64
+//! and 128, tiled against the naive one-row-per-invocation kernel: inference
+//! (`forward`) and a training pass (`train`: zero the weight gradients,
+//! training forward, backward with dL/dx). Flops: 2 I O per layer per row
+//! forward; the backward adds twice that (dL/dW and dL/dx), so a training
+//! pass counts 3x.
+//!
+//! Accuracy is checked on the first [`CHECK_ROWS`] rows of the same batch:
+//! the weight-gradient bounds cost O(rows x weights) in f64, minutes at
+//! 2^16 rows and width 128.
+
+use yamata::{Device, Recording, TypedBuffer};
+use yamata_nerf::model::mlp::{Mlp, MlpKind};
+use yamata_reference::mlp::{MlpShape, OutputActivation};
+
+use super::{Instance, Limit, Size, Work, Workload};
+use crate::cases::mlp::{compare_backward, compare_forward, config, device_error, Problem, Run};
+use crate::compare::Comparison;
+
+/// Rows of the batch the accuracy check covers.
+pub const CHECK_ROWS: usize = 1024;
+
+macro_rules! mlp_workloads {
+    ($($variant:literal => $width:literal, $kind:ident, $train:literal;)*) => {
+        vec![$(Workload {
+            family: "mlp",
+            variant: $variant,
+            prepare: |d, s| prepare(d, s, $width, MlpKind::$kind, $train),
+        }),*]
+    };
+}
+
+pub fn workloads() -> Vec<Workload> {
+    mlp_workloads! {
+        "forward w32 tiled" => 32, FullyFusedMLP, false;
+        "forward w32 naive" => 32, NaiveMLP, false;
+        "forward w64 tiled" => 64, FullyFusedMLP, false;
+        "forward w64 naive" => 64, NaiveMLP, false;
+        "forward w128 tiled" => 128, FullyFusedMLP, false;
+        "forward w128 naive" => 128, NaiveMLP, false;
+        "train w32 tiled" => 32, FullyFusedMLP, true;
+        "train w32 naive" => 32, NaiveMLP, true;
+        "train w64 tiled" => 64, FullyFusedMLP, true;
+        "train w64 naive" => 64, NaiveMLP, true;
+        "train w128 tiled" => 128, FullyFusedMLP, true;
+        "train w128 naive" => 128, NaiveMLP, true;
+    }
+}
+
+struct MlpRun {
+    mlp: Mlp,
+    problem: Problem,
+    train: bool,
+    forward_flops_per_row: f64,
+    x: TypedBuffer<f32>,
+    dy: TypedBuffer<f32>,
+    y: TypedBuffer<f32>,
+    dx: TypedBuffer<f32>,
+}
+
+fn prepare(device: &dyn Device, size: Size, width: usize, kind: MlpKind, train: bool) -> yamata::Result<Box<dyn Instance>> {
+    let shape = MlpShape { input: 32, width, hidden_layers: 2, output: 16, activation: OutputActivation::None };
+    // The naive backward does one float atomic per weight per row (10^9 at
+    // 2^16 rows and width 128): its training pass runs a smaller batch.
+    let rows = match (size, kind, train) {
+        (Size::Quick, ..) => 1 << 11,
+        (Size::Full, MlpKind::NaiveMLP, true) => 1 << 12,
+        (Size::Full, ..) => 1 << 16,
+    };
+    let problem = Problem::random("bench.mlp", shape, rows, 1.0);
+    let cfg = config(&problem.shape, kind);
+    let mlp = Mlp::new(device, &cfg, rows as u32).map_err(device_error)?;
+    mlp.set_params(device, &problem.weights).map_err(device_error)?;
+    Ok(Box::new(MlpRun {
+        forward_flops_per_row: cfg.forward_flops_per_row() as f64,
+        x: TypedBuffer::from_slice(device, &problem.x)?,
+        dy: TypedBuffer::from_slice(device, &problem.dy)?,
+        y: TypedBuffer::new(device, rows * shape.output)?,
+        dx: TypedBuffer::new(device, rows * shape.input)?,
+        mlp,
+        problem,
+        train,
+    }))
+}
+
+impl MlpRun {
+    fn record<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, rows: u32) -> yamata::Result<()> {
+        if self.train {
+            self.mlp.record_zero_grads(rec);
+            self.mlp.record_forward(rec, device, self.x.buffer(), rows, self.y.buffer()).map_err(device_error)?;
+            self.mlp
+                .record_backward(rec, device, self.x.buffer(), rows, self.dy.buffer(), Some(self.dx.buffer()))
+                .map_err(device_error)
+        } else {
+            self.mlp.record_inference(rec, device, self.x.buffer(), rows, self.y.buffer()).map_err(device_error)
+        }
+    }
+}
+
+impl Instance for MlpRun {
+    fn work(&self) -> Work {
+        let rows = self.problem.n as f64;
+        let flops = self.forward_flops_per_row * rows * if self.train { 3.0 } else { 1.0 };
+        let s = &self.problem.shape;
+        let bytes = 4.0 * rows * (s.input + s.output) as f64 * if self.train { 2.0 } else { 1.0 };
+        Work { items: self.problem.n as u64, unit: "rows", flops: Some(flops), bytes, limit: Limit::Compute }
+    }
+
+    fn run(&mut self, device: &dyn Device) -> yamata::Result<()> {
+        let mut rec = Recording::new();
+        self.record(&mut rec, device, self.problem.n as u32)?;
+        super::submit(device, &rec)
+    }
+
+    fn check(&mut self, device: &dyn Device) -> yamata::Result<Comparison> {
+        // The first CHECK_ROWS rows of the same batch, through every pass
+        // the comparisons read (inference, training forward and record,
+        // backward).
+        let n = self.problem.n.min(CHECK_ROWS);
+        let s = self.problem.shape;
+        let prefix = Problem {
+            shape: s,
+            weights: self.problem.weights.clone(),
+            x: self.problem.x[..n * s.input].to_vec(),
+            dy: self.problem.dy[..n * s.output].to_vec(),
+            n,
+        };
+        let y_inference = TypedBuffer::<f32>::new(device, n * s.output)?;
+        let mut rec = Recording::new();
+        self.mlp.record_zero_grads(&mut rec);
+        self.mlp.record_inference(&mut rec, device, self.x.buffer(), n as u32, y_inference.buffer()).map_err(device_error)?;
+        self.mlp.record_forward(&mut rec, device, self.x.buffer(), n as u32, self.y.buffer()).map_err(device_error)?;
+        self.mlp
+            .record_backward(&mut rec, device, self.x.buffer(), n as u32, self.dy.buffer(), Some(self.dx.buffer()))
+            .map_err(device_error)?;
+        super::submit(device, &rec)?;
+        let mut record = vec![0u8; 4 * n * s.record()];
+        if !record.is_empty() {
+            device.read(self.mlp.record_buffer(), 0, &mut record)?;
+        }
+        let run = Run {
+            y_inference: y_inference.read(device)?,
+            y_train: self.y.read(device)?[..n * s.output].to_vec(),
+            record: bytemuck::cast_slice(&record).to_vec(),
+            grads: self.mlp.grads(device).map_err(device_error)?,
+            d_input: self.dx.read(device)?[..n * s.input].to_vec(),
+        };
+        let (outputs, records, _) = compare_forward(&prefix, &run);
+        if !self.train {
+            return Ok(outputs);
+        }
+        // One weight-gradient slice: the default (atomic) reduction.
+        let b = compare_backward(&prefix, &run, 1);
+        Ok(outputs.merge(records).merge(b.dw).merge(b.dx))
+    }
+}
