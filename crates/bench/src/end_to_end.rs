@@ -18,16 +18,23 @@ pub struct EndToEndRow {
     pub backend: String,
     pub device: String,
     pub steps: u64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub train_seconds: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub samples_per_second: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub rays_per_second: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub samples_per_ray: f64,
     /// Seconds at which the test curve first reached 20, 25 and 28 dB.
     pub seconds_to_db: Vec<(f64, Option<f64>)>,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub psnr: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub ssim: f64,
     pub eval_views: usize,
     /// Rendering a test view at the dataset's size (grid, early stop).
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub render_ms_per_frame: f64,
     pub width: u32,
     pub height: u32,

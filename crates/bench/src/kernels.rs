@@ -40,19 +40,23 @@ pub struct KernelRow {
     pub worst_error_over_bound: Option<f64>,
     pub elements_checked: usize,
     pub within_bounds: bool,
+    /// Seconds spent building the kernels and inputs, and checking against
+    /// the oracle (not part of the throughput).
+    pub prepare_s: f64,
+    pub check_s: f64,
     pub error: Option<String>,
 }
 
 /// Per-run seconds budget for the timing loop.
 fn budget(size: Size) -> (f64, usize, usize) {
     match size {
-        Size::Quick => (0.15, 2, 20),
+        Size::Quick => (0.1, 1, 10),
         Size::Full => (1.5, 5, 200),
     }
 }
 
 pub fn run(devices: &[Arc<dyn Device>], size: Size, limits: &Limits, progress: &mut Progress) -> Vec<KernelRow> {
-    let all = workloads::all();
+    let all = workloads::all(size);
     let total = (all.len() * devices.len()).max(1);
     let mut rows = Vec::new();
     for (w, workload) in all.iter().enumerate() {
@@ -88,9 +92,14 @@ fn measure(workload: &Workload, device: &dyn Device, size: Size, limits: &Limits
         worst_error_over_bound: None,
         elements_checked: 0,
         within_bounds: false,
+        prepare_s: 0.0,
+        check_s: 0.0,
         error: None,
     };
-    let mut instance = match (workload.prepare)(device, size) {
+    let t0 = std::time::Instant::now();
+    let prepared = (workload.prepare)(device, size);
+    row.prepare_s = t0.elapsed().as_secs_f64();
+    let mut instance = match prepared {
         Ok(i) => i,
         Err(e) => {
             row.error = Some(format!("prepare: {e}"));
@@ -121,7 +130,10 @@ fn measure(workload: &Workload, device: &dyn Device, size: Size, limits: &Limits
             return row;
         }
     }
-    match instance.check(device) {
+    let t0 = std::time::Instant::now();
+    let checked = instance.check(device);
+    row.check_s = t0.elapsed().as_secs_f64();
+    match checked {
         Ok(c) => {
             row.max_rel_error = Some(c.max_rel);
             row.max_abs_error = Some(c.max_abs);

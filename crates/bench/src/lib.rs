@@ -83,11 +83,11 @@ impl Plan {
                 train_seconds: o.seconds,
                 sweep_seconds: (o.seconds / 2.0).max(1.0),
                 eval_views: 1,
-                curve_points: 4,
-                curve_rays: 256,
+                curve_points: 3,
+                curve_rays: 128,
                 render_repeats: 1,
-                scene_size: 40,
-                scene_views: 12,
+                scene_size: 24,
+                scene_views: 8,
             }
         } else {
             Self {

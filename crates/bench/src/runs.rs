@@ -81,8 +81,11 @@ impl RenderSettings {
 #[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Rendering {
     /// Mean wall-clock milliseconds per frame (the best of the repeats).
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub ms_per_frame: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub psnr: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub samples_per_ray: f64,
     pub frames: usize,
 }
@@ -105,6 +108,9 @@ pub fn render(field: &mut Field, test: &Dataset, views: usize, settings: RenderS
 
 fn render_views(field: &Field, views: &Views, n: usize, early_stop: bool, repeats: usize) -> Result<Rendering, BenchError> {
     let (mut seconds, mut se, mut count, mut rays, mut samples) = (0.0, 0.0, 0usize, 0u64, 0u64);
+    // Untimed: the first render builds the inference pipelines (seconds on
+    // lavapipe), which a frame of a video does not pay.
+    field.render_image(views, 0, [1.0; 3], early_stop)?;
     for i in 0..n {
         let mut best = f64::INFINITY;
         let mut last = None;

@@ -22,10 +22,14 @@ pub struct TrainingRow {
     pub setting: String,
     pub is_default: bool,
     pub steps: u64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub train_seconds: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub samples_per_second: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub samples_per_ray: f64,
     pub seconds_to_db: Vec<(f64, Option<f64>)>,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
     pub psnr: f64,
     /// At some point of its curve no other setting had reached a higher
     /// test PSNR by the same training second: the best choice for some
@@ -62,11 +66,12 @@ pub const NO_OCCUPANCY: &str = "no occupancy grid";
 pub const NO_EARLY_STOP: &str = "no early termination / occlusion truncation";
 pub const UNIFORM: &str = "uniform marching (neither)";
 
-fn settings(defaults: &TrainSettings, network: &NetworkConfig) -> Vec<Setting> {
+/// Every setting; `quick` keeps one direction of each pair (the cheaper).
+fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> Vec<Setting> {
     let spd = defaults.steps_per_diagonal;
     let batch = defaults.batch_samples;
     let t = network.encoding.log2_hashmap_size;
-    vec![
+    let mut all = vec![
         setting(DEFAULT.into(), |_, _| {}),
         setting(format!("march steps per diagonal {}", spd / 2.0), move |s, _| s.steps_per_diagonal = spd / 2.0),
         setting(format!("march steps per diagonal {}", spd * 2.0), move |s, _| s.steps_per_diagonal = spd * 2.0),
@@ -84,7 +89,12 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig) -> Vec<Setting> {
             label: "f16 storage".into(),
             change: Err("not measured: yamata has no f16 storage path yet (every kernel stores f32)".into()),
         },
-    ]
+    ];
+    if quick {
+        let dearer = [format!("march steps per diagonal {}", spd * 2.0), format!("samples per step {}", batch * 2), format!("hash table 2^{}", t + 2)];
+        all.retain(|s| !dearer.contains(&s.label));
+    }
+    all
 }
 
 /// The render-time settings.
@@ -106,7 +116,7 @@ fn render_settings(plan: &Plan) -> Vec<(String, RenderSettings)> {
 
 pub fn run(device: &Arc<dyn Device>, plan: &Plan, data: &Path, out: &Path, progress: &mut Progress) -> (Vec<TrainingRow>, Vec<RenderRow>) {
     let (defaults, network) = runs::defaults(device.as_ref());
-    let all = settings(&defaults, &network);
+    let all = settings(&defaults, &network, plan.quick);
     let mut training = Vec::new();
     let mut default_dir = None;
     for (i, s) in all.iter().enumerate() {

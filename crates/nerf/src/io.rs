@@ -164,3 +164,9 @@ mod tests {
         assert!(e.contains(&path.display().to_string()) && !e.contains('\n'), "{e}");
     }
 }
+
+/// JSON has no NaN or infinity: serde_json writes them as `null`, so a
+/// saved number reads `null` back as NaN (`#[serde(deserialize_with)]`).
+pub fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
+}

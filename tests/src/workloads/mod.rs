@@ -90,12 +90,13 @@ impl Workload {
     }
 }
 
-/// Every workload, in report order.
-pub fn all() -> Vec<Workload> {
+/// Every workload at `size`, in report order (the quick size leaves out
+/// the MLP's widths 32 and 128: each is four more kernel builds).
+pub fn all(size: Size) -> Vec<Workload> {
     let mut w = Vec::new();
     w.extend(hash_grid::workloads());
     w.extend(spherical_harmonics::workloads());
-    w.extend(mlp::workloads());
+    w.extend(mlp::workloads().into_iter().filter(|m| size == Size::Full || m.variant.contains("w64 ")));
     w.extend(volume_render::workloads());
     w.extend(loss::workloads());
     w.extend(adam::workloads());

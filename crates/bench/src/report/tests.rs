@@ -24,6 +24,8 @@ fn kernel_row(backend: &str, variant: &str, within: bool) -> KernelRow {
         worst_error_over_bound: Some(if within { 0.1 } else { 2.0 }),
         elements_checked: 1,
         within_bounds: within,
+        prepare_s: 0.1,
+        check_s: 0.1,
         error: None,
     }
 }

@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     data: Option<PathBuf>,
     /// Training seconds per backend end to end; each trade-off run gets a
-    /// fifth (at least 10 s) [default: 300, or 6 with --quick].
+    /// fifth (at least 10 s) [default: 300, or 3 with --quick].
     #[arg(long)]
     seconds: Option<f64>,
     /// Small sizes everywhere: the whole report in about 3 minutes on a
@@ -82,7 +82,7 @@ impl Bar {
 }
 
 pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
-    let seconds = args.seconds.unwrap_or(if args.quick { 6.0 } else { 300.0 });
+    let seconds = args.seconds.unwrap_or(if args.quick { 3.0 } else { 300.0 });
     if !(seconds.is_finite() && seconds > 0.0) {
         anyhow::bail!("--seconds {seconds}: expected a number of seconds > 0");
     }

@@ -19,17 +19,11 @@ pub struct CurvePoint {
     /// Optimizer steps so far.
     pub step: u64,
     /// Training loss at this step (NaN before the first step).
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::io::nan_if_null")]
     pub loss: f64,
     /// Test PSNR in dB.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::io::nan_if_null")]
     pub psnr: f64,
-}
-
-/// JSON has no NaN or infinity: serde_json writes them as `null`, so a
-/// saved curve reads `null` back as NaN.
-fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The first time `curve` (in training order) reaches `psnr >= db`, linearly
