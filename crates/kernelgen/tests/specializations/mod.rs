@@ -100,7 +100,7 @@ pub const BUILDS: &[Build] = &[
         "F2",
         2.0,
         "nerf::model::hash_grid (instant-ngp's default); tests/src/cases/hash_grid.rs main config; \
-         benches/benches/hash_grid.rs"
+         tests/src/workloads/hash_grid.rs (yamata bench)"
     ),
     hash_grid!("F1", 1.0, "tests/src/cases/hash_grid.rs (one level of one feature; the widths sweep)"),
     hash_grid!("F4", 4.0, "tests/src/cases/hash_grid.rs (the widths sweep)"),
@@ -112,9 +112,9 @@ pub const BUILDS: &[Build] = &[
     mlp!("I32-W64-H2-O16-exp", 32.0, 64.0, 2.0, 16.0, 2.0, "tests/src/cases/mlp.rs SHAPES[2]"),
     mlp!("I32-W128-H2-O3-sigmoid", 32.0, 128.0, 2.0, 3.0, 1.0, "tests/src/cases/mlp.rs SHAPES[3]"),
     mlp!("I16-W16-H1-O16-exp", 16.0, 16.0, 1.0, 16.0, 2.0, "tests/src/cases/mlp.rs EXP16 (central differences)"),
-    mlp!("I32-W32-H2-O16-none", 32.0, 32.0, 2.0, 16.0, 0.0, "benches/benches/mlp.rs WIDTHS[0]"),
-    mlp!("I32-W64-H2-O16-none", 32.0, 64.0, 2.0, 16.0, 0.0, "benches/benches/mlp.rs WIDTHS[1]"),
-    mlp!("I32-W128-H2-O16-none", 32.0, 128.0, 2.0, 16.0, 0.0, "benches/benches/mlp.rs WIDTHS[2]"),
+    mlp!("I32-W32-H2-O16-none", 32.0, 32.0, 2.0, 16.0, 0.0, "tests/src/workloads/mlp.rs, width 32 (yamata bench)"),
+    mlp!("I32-W64-H2-O16-none", 32.0, 64.0, 2.0, 16.0, 0.0, "tests/src/workloads/mlp.rs, width 64 (yamata bench)"),
+    mlp!("I32-W128-H2-O16-none", 32.0, 128.0, 2.0, 16.0, 0.0, "tests/src/workloads/mlp.rs, width 128 (yamata bench)"),
 ];
 
 /// The table covers every family, and no build twice.
