@@ -60,8 +60,8 @@ const ROWS: u32 = 16u;
 const QUADS: u32 = 4u;
 // Widest layer the naive kernel holds in private memory.
 const NAIVE_MAX_DIM: u32 = 128u;
-// |z| beyond which the exp output's gradient is clamped.
-const EXP_GRAD_CLAMP: f32 = 15.0;
+// trunc_exp_grad: the exp output's clamped gradient.
+// #import common/trunc_exp
 
 override MAX_DIM: u32 = max(max(IN_DIM, WIDTH), OUT_DIM);
 // One tile of activations: MAX_DIM features x QUADS vec4s.
@@ -115,7 +115,7 @@ fn output_derivative(z: f32) -> f32 {
         return sigmoid(z) * sigmoid(-z);
     }
     if (OUTPUT_ACTIVATION == 2u) {
-        return exp(clamp(z, -EXP_GRAD_CLAMP, EXP_GRAD_CLAMP));
+        return trunc_exp_grad(z);
     }
     return 1.0;
 }

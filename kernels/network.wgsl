@@ -15,7 +15,8 @@ override WORKGROUP_SIZE: u32 = 128u;
 override DENSITY_WIDTH: u32 = 16u;
 override SH_WIDTH: u32 = 16u;
 
-const EXP_CLAMP: f32 = 15.0;
+// trunc_exp_grad: sigma's clamped gradient.
+// #import common/trunc_exp
 
 struct GlueParams {
     n: u32,
@@ -58,7 +59,6 @@ fn backward(@builtin(global_invocation_id) gid: vec3<u32>,
         for (var k = 0u; k < DENSITY_WIDTH; k++) {
             bw_d_density_out[s * DENSITY_WIDTH + k] = bw_d_color_in[s * width + SH_WIDTH + k];
         }
-        let logit = clamp(bw_density_out[s * DENSITY_WIDTH], -EXP_CLAMP, EXP_CLAMP);
-        bw_d_density_out[s * DENSITY_WIDTH] += bw_d_sigma[s] * exp(logit);
+        bw_d_density_out[s * DENSITY_WIDTH] += bw_d_sigma[s] * trunc_exp_grad(bw_density_out[s * DENSITY_WIDTH]);
     }
 }

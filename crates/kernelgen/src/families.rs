@@ -43,9 +43,11 @@ macro_rules! common {
 common!(RANDOM, "random");
 // The packed ray sample `Sample`: ray_march writes it, volume_render reads it.
 common!(SAMPLE, "sample");
+// trunc_exp's clamped gradient: mlp (the Exponential output), network (sigma).
+common!(TRUNC_EXP, "trunc_exp");
 
 /// Every module under `kernels/common/`: what `// #import` lines resolve against.
-pub const COMMON: &[CommonModule] = &[RANDOM, SAMPLE];
+pub const COMMON: &[CommonModule] = &[RANDOM, SAMPLE, TRUNC_EXP];
 
 family!(PRIMITIVES, "primitives");
 family!(REDUCE, "reduce");

@@ -130,7 +130,11 @@ fn unknown_modules_and_cycles_name_the_directive() {
 fn shared_helpers_are_written_once_in_kernels_common() {
     // Each helper is defined in its module only, and a module earns its
     // place: at least two families import it.
-    let helpers = [(families::RANDOM, &["fn pcg(", "fn unit_float("][..]), (families::SAMPLE, &["struct Sample {"][..])];
+    let helpers = [
+        (families::RANDOM, &["fn pcg(", "fn unit_float("][..]),
+        (families::SAMPLE, &["struct Sample {"][..]),
+        (families::TRUNC_EXP, &["fn trunc_exp_grad(", "const TRUNC_EXP_CLAMP"][..]),
+    ];
     for (module, definitions) in helpers {
         let mut importers = Vec::new();
         for src in families::ALL {
@@ -150,7 +154,7 @@ fn shared_helpers_are_written_once_in_kernels_common() {
         }
         assert!(importers.len() >= 2, "{} is imported by {importers:?} only", module.name);
     }
-    assert_eq!(families::COMMON, &[families::RANDOM, families::SAMPLE]);
+    assert_eq!(families::COMMON, &[families::RANDOM, families::SAMPLE, families::TRUNC_EXP]);
 }
 
 #[test]

@@ -2,8 +2,8 @@
 //! its data or checkpoint, and writing its outputs, in one error type. The
 //! other errors of the crate are per concept: [`ConfigError`] for configs,
 //! [`DatasetError`] for data, [`CheckpointError`] for the saved pair,
-//! [`OutputError`] / [`MetricsError`] / [`WriteError`] for outputs, and the
-//! model components' own; a run wraps whichever stopped it.
+//! [`OutputError`] / [`MetricsError`] / [`WriteError`] for outputs, and
+//! [`ModelError`] for the model components; a run wraps whichever stopped it.
 //!
 //! [`ConfigError`]: crate::model::config::ConfigError
 
@@ -13,9 +13,7 @@ use crate::checkpoint::CheckpointError;
 use crate::dataset::DatasetError;
 use crate::eval::{MetricsError, OutputError};
 use crate::io::WriteError;
-use crate::model::adam::AdamError;
-use crate::model::mlp::MlpError;
-use crate::model::network::NetworkError;
+use crate::model::ModelError;
 
 /// Anything that stops a run. The large causes are boxed, so a `Result`
 /// stays small on the training step's hot path.
@@ -24,11 +22,7 @@ pub enum RunError {
     #[error(transparent)]
     Device(#[from] yamata_compute::Error),
     #[error(transparent)]
-    Network(Box<NetworkError>),
-    #[error(transparent)]
-    Adam(Box<AdamError>),
-    #[error(transparent)]
-    Mlp(Box<MlpError>),
+    Model(Box<ModelError>),
     #[error("training settings: {0}")]
     Settings(String),
     #[error("training diverged at step {step}: the loss is {loss}")]
@@ -50,9 +44,7 @@ pub enum RunError {
 }
 
 boxed_from!(RunError:
-    Network(NetworkError),
-    Adam(AdamError),
-    Mlp(MlpError),
+    Model(ModelError),
     Checkpoint(CheckpointError),
     Dataset(DatasetError),
     Output(OutputError),

@@ -6,9 +6,11 @@
 //! 3e38 (finite parameters and moments, steps as the oracle's).
 
 use rand::Rng;
+use yamata::kernels::adam::{AdamParams, Update};
+use yamata::kernels::EntryPoint;
 use yamata::{Buffer, Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
-use yamata_reference::adam::{self as oracle, AdamParams, Element};
+use yamata_reference::adam::{self as oracle, Element};
 
 use super::{CaseResult, Outcome};
 use crate::compare::{u32_to_f64, Comparison};
@@ -83,10 +85,12 @@ fn upload(device: &dyn Device, s: &State) -> Result<Buffers, yamata::Error> {
 }
 
 fn optimizer(device: &dyn Device, groups: Vec<ParamGroup>) -> Result<Adam, yamata::Error> {
-    Adam::new(device, AdamConfig::default(), groups).map_err(|e| yamata::Error::InvalidLaunch {
-        kernel: "adam::update".into(),
-        reason: e.to_string(),
-    })
+    Adam::new(device, AdamConfig::default(), groups).map_err(|e| invalid(e.to_string()))
+}
+
+/// A failure of the case itself, reported as one of the kernel's launches.
+fn invalid(reason: String) -> yamata::Error {
+    yamata::Error::InvalidLaunch { kernel: format!("{}::{}", Update::FAMILY.family, Update::NAME), reason }
 }
 
 fn read_state(device: &dyn Device, adam: &Adam, index: usize, b: &Buffers) -> Result<State, yamata::Error> {
@@ -95,7 +99,7 @@ fn read_state(device: &dyn Device, adam: &Adam, index: usize, b: &Buffers) -> Re
 }
 
 fn moments(adam: &Adam, index: usize) -> Result<(&TypedBuffer<f32>, &TypedBuffer<f32>), yamata::Error> {
-    adam.moments(index).ok_or_else(|| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: format!("no group {index}") })
+    adam.moments(index).ok_or_else(|| invalid(format!("no group {index}")))
 }
 
 fn set_moments(device: &dyn Device, adam: &Adam, index: usize, s: &State) -> Result<(), yamata::Error> {
@@ -107,7 +111,7 @@ fn set_moments(device: &dyn Device, adam: &Adam, index: usize, s: &State) -> Res
 fn params_at(adam: &Adam, index: usize, t: u64, lr: f32) -> Result<AdamParams, yamata::Error> {
     adam.params_for(index, t, lr)
         .map(reference_params)
-        .ok_or_else(|| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: format!("no group {index}") })
+        .ok_or_else(|| invalid(format!("no group {index}")))
 }
 
 /// The two groups every case uses: MLP weights (dense, weight decay) and a
@@ -174,10 +178,7 @@ fn run_history(
         for i in 0..2 {
             per_group.push([TypedBuffer::new(device, len(i))?, TypedBuffer::new(device, len(i))?, TypedBuffer::new(device, len(i))?]);
         }
-        let [a, b]: [[TypedBuffer<f32>; 3]; 2] = per_group.try_into().map_err(|_| yamata::Error::InvalidLaunch {
-            kernel: "adam::update".into(),
-            reason: "history buffers".into(),
-        })?;
+        let [a, b]: [[TypedBuffer<f32>; 3]; 2] = per_group.try_into().map_err(|_| invalid("history buffers".into()))?;
         history.push([a, b]);
     }
     let moment_bufs: Vec<(&TypedBuffer<f32>, &TypedBuffer<f32>)> = (0..2).map(|i| moments(adam, i)).collect::<Result<_, _>>()?;
@@ -187,7 +188,7 @@ fn run_history(
         for i in 0..2 {
             rec.copy(grads[k][i].buffer(), bufs[i].grad.buffer(), bufs[i].grad.buffer().size());
         }
-        adam.set_learning_rate(lrs[k]).map_err(|e| yamata::Error::InvalidLaunch { kernel: "adam::update".into(), reason: e.to_string() })?;
+        adam.set_learning_rate(lrs[k]).map_err(|e| invalid(e.to_string()))?;
         let t = adam.record_step(&mut rec, device);
         params.push([params_at(adam, 0, t, lrs[k])?, params_at(adam, 1, t, lrs[k])?]);
         for i in 0..2 {

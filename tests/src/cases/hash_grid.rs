@@ -9,8 +9,10 @@
 use rand::Rng;
 use rand_pcg::Pcg64;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
+use yamata::kernels::hash_grid::LevelInfo;
 use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig};
-use yamata_reference::hash_grid::{self as oracle, finite_difference, GridSpec, LevelInfo};
+use yamata_nerf::model::ModelError;
+use yamata_reference::hash_grid::{self as oracle, finite_difference, GridSpec};
 
 use super::{CaseResult, Outcome};
 use crate::compare::Comparison;
@@ -111,9 +113,9 @@ fn run_device(
     Ok(DeviceRun { encoding: out.read(device)?, grads })
 }
 
-fn device_error(e: yamata_nerf::model::hash_grid::HashGridError) -> yamata::Error {
+fn device_error(e: ModelError) -> yamata::Error {
     match e {
-        yamata_nerf::model::hash_grid::HashGridError::Device(d) => d,
+        ModelError::Device(d) => d,
         other => yamata::Error::BufferRange(other.to_string()),
     }
 }

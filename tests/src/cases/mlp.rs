@@ -7,9 +7,10 @@
 use rand::Rng;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_nerf::model::mlp::{
-    xavier_uniform, Activation, Mlp, MlpConfig, MlpError, MlpKind, OutputActivation as HostActivation,
+    xavier_uniform, Activation, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
     WeightGradReduction, TILE_ROWS,
 };
+use yamata_nerf::model::ModelError;
 use yamata_reference::mlp::{self as oracle, finite_difference, MlpShape, OutputActivation};
 
 use super::{CaseResult, Outcome};
@@ -67,9 +68,9 @@ pub fn config(shape: &MlpShape, otype: MlpKind) -> MlpConfig {
     }
 }
 
-fn device_error(e: MlpError) -> yamata::Error {
+fn device_error(e: ModelError) -> yamata::Error {
     match e {
-        MlpError::Device(e) => e,
+        ModelError::Device(e) => e,
         other => yamata::Error::InvalidLaunch { kernel: "mlp".into(), reason: other.to_string() },
     }
 }

@@ -5,7 +5,8 @@
 
 use rand::Rng;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
-use yamata::kernelgen::families::NETWORK;
+use yamata::kernels::network::{Backward, Forward, GlueParams};
+use yamata::kernels::EntryPoint;
 use yamata_nerf::model::adam::{Adam, AdamConfig};
 use yamata_nerf::model::hash_grid::HashGridConfig;
 use yamata_nerf::model::loss::{Loss, LossBatch, LossConfig};
@@ -31,8 +32,8 @@ pub fn glue(device: &dyn Device) -> CaseResult {
     let d_sigma = inputs::uniform_f32(&mut rng, n, -1.0, 1.0);
     let d_color = inputs::uniform_f32(&mut rng, n * (DW + SH_WIDTH), -1.0, 1.0);
     let spec = Default::default();
-    let fw = device.kernel(&NETWORK, "forward", &spec)?;
-    let bw = device.kernel(&NETWORK, "backward", &spec)?;
+    let fw = Forward::kernel(device, &spec)?;
+    let bw = Backward::kernel(device, &spec)?;
     let b_density = TypedBuffer::from_slice(device, &density)?;
     let b_sh = TypedBuffer::from_slice(device, &sh)?;
     let b_sigma = TypedBuffer::<f32>::new(device, n)?;
@@ -40,16 +41,13 @@ pub fn glue(device: &dyn Device) -> CaseResult {
     let b_d_sigma = TypedBuffer::from_slice(device, &d_sigma)?;
     let b_d_color = TypedBuffer::from_slice(device, &d_color)?;
     let b_d_density = TypedBuffer::<f32>::new(device, n * DW)?;
-    let params = [n as u32];
+    let params = GlueParams { n: n as u32 };
     let mut rec = Recording::new();
-    rec.dispatch_items(device, &fw, &[b_density.buffer(), b_sh.buffer(), b_sigma.buffer(), b_color.buffer()], &params, n as u64);
-    rec.dispatch_items(
-        device,
-        &bw,
-        &[b_density.buffer(), b_d_sigma.buffer(), b_d_color.buffer(), b_d_density.buffer()],
-        &params,
-        n as u64,
-    );
+    let forward = Forward { fw_density_out: &b_density, fw_sh: &b_sh, fw_sigma: &b_sigma, fw_color_in: &b_color };
+    fw.dispatch_items(&mut rec, device, &forward, &params, n as u64);
+    let backward =
+        Backward { bw_density_out: &b_density, bw_d_sigma: &b_d_sigma, bw_d_color_in: &b_d_color, bw_d_density_out: &b_d_density };
+    bw.dispatch_items(&mut rec, device, &backward, &params, n as u64);
     rec.submit(device, SubmitOptions::default())?;
 
     let (want_sigma, want_color) = oracle::forward(&density, &sh, DW, SH_WIDTH);

@@ -9,7 +9,8 @@ use yamata_compute::{Device, Kernel, Recording, Result, Specialization, TypedBuf
 pub use yamata_reference::occupancy::GridParams;
 
 use super::marcher::GridView;
-use crate::model::network::{NerfNetwork, NetworkError};
+use crate::model::network::NerfNetwork;
+use crate::model::ModelError;
 
 /// The update schedule and rule (docs/design.md, "The NeRF").
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -125,7 +126,7 @@ impl OccupancyGrid {
         step: u64,
         step_size: f32,
         seed: u32,
-    ) -> std::result::Result<(), NetworkError> {
+    ) -> std::result::Result<(), ModelError> {
         let s = self.settings;
         let n_cells = self.n_cells();
         let warmup = step < u64::from(s.warmup_steps);

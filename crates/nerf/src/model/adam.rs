@@ -36,12 +36,14 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::config::{self, config_names, ConfigError};
-use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Specialization, TypedBuffer};
-use yamata_kernelgen::families::ADAM;
+use super::error::{Component, ModelError};
+use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
+use yamata_kernels::adam::Update;
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
 /// the cpu device that decodes it.
-pub use yamata_reference::adam::AdamParams;
+pub use yamata_kernels::adam::AdamParams;
 
 
 pub use yamata_reference::adam::bias_corrected_lr;
@@ -205,17 +207,6 @@ impl ParamGroup {
     }
 }
 
-/// Why an optimizer could not be made.
-#[derive(Debug, thiserror::Error)]
-pub enum AdamError {
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    #[error("Adam parameter group `{group}`: {reason}")]
-    Group { group: String, reason: String },
-    #[error(transparent)]
-    Device(#[from] Error),
-}
-
 struct Group {
     spec: ParamGroup,
     m: TypedBuffer<f32>,
@@ -230,7 +221,7 @@ struct Group {
 /// interior-mutable: many steps, each with its own learning rate, can be
 /// recorded into one submission.
 pub struct Adam {
-    kernel: Kernel,
+    kernel: TypedKernel<Update<'static>>,
     config: AdamConfig,
     /// f32 bits of the current learning rate.
     learning_rate: AtomicU32,
@@ -241,29 +232,26 @@ pub struct Adam {
 
 impl Adam {
     /// Moments start at 0, the counter at 0 (the first recorded step is t = 1).
-    pub fn new(device: &dyn Device, config: AdamConfig, groups: Vec<ParamGroup>) -> std::result::Result<Self, AdamError> {
-        config.validate()?;
+    pub fn new(device: &dyn Device, config: AdamConfig, groups: Vec<ParamGroup>) -> std::result::Result<Self, ModelError> {
+        config.validate().map_err(ModelError::config(Component::Adam))?;
         let mut out = Vec::with_capacity(groups.len());
         for spec in groups {
-            let bad = |reason: String| AdamError::Group { group: spec.name.clone(), reason };
             let need = u64::from(spec.len) * 4;
-            if spec.params.size() < need || spec.grads.size() < need {
-                return Err(bad(format!(
-                    "{} parameters need {need} bytes; params has {}, grads {}",
-                    spec.len,
-                    spec.params.size(),
-                    spec.grads.size()
-                )));
+            for (buffer, b) in [("params", &spec.params), ("grads", &spec.grads)] {
+                if b.size() < need {
+                    let group = spec.name.clone();
+                    return Err(ModelError::GroupTooSmall { group, buffer, len: spec.len, need, have: b.size() });
+                }
             }
             if spec.params.same(&spec.grads) {
-                return Err(bad("params and grads are the same buffer".into()));
+                return Err(ModelError::GroupAliased { group: spec.name.clone() });
             }
             let m = TypedBuffer::zeroed(device, spec.len as usize)?;
             let r = TypedBuffer::zeroed(device, spec.len as usize)?;
             out.push(Group { spec, m, r });
         }
         Ok(Self {
-            kernel: device.kernel(&ADAM, "update", &Specialization::new())?,
+            kernel: Update::kernel(device, &Specialization::new())?,
             learning_rate: AtomicU32::new(config.learning_rate.to_bits()),
             steps: AtomicU64::new(0),
             config,
@@ -334,13 +322,13 @@ impl Adam {
                 continue;
             }
             if let Some(params) = self.params_for(i, t, lr) {
-                rec.dispatch_items(
-                    device,
-                    &self.kernel,
-                    &[&g.spec.params, &g.spec.grads, g.m.buffer(), g.r.buffer()],
-                    &params,
-                    u64::from(g.spec.len),
-                );
+                let bindings = Update {
+                    adam_param: ArrayView::assume(&g.spec.params),
+                    adam_grad: ArrayView::assume(&g.spec.grads),
+                    adam_m: &g.m,
+                    adam_r: &g.r,
+                };
+                self.kernel.dispatch_items(rec, device, &bindings, &params, u64::from(g.spec.len));
             }
         }
         t
@@ -391,7 +379,7 @@ mod tests {
 
     #[test]
     fn parameter_block_is_32_bytes_as_the_kernel_reflects() {
-        let fam = yamata_kernelgen::compile(&ADAM, &Specialization::new()).unwrap();
-        assert_eq!(fam.interface("update").unwrap().uniform_size(), std::mem::size_of::<AdamParams>() as u64);
+        let fam = yamata_kernelgen::compile(&Update::FAMILY, &Specialization::new()).unwrap();
+        assert_eq!(fam.interface(Update::NAME).unwrap().uniform_size(), std::mem::size_of::<AdamParams>() as u64);
     }
 }

@@ -39,14 +39,14 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use super::config::{self, ConfigError};
-use yamata_compute::kernelgen::families::HASH_GRID;
-use yamata_compute::{Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
+use super::error::{check_floats, Component, ModelError};
+use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
+use yamata_kernels::hash_grid::{Backward, BackwardAtomic, Forward};
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block(s): one Rust type per WGSL struct, shared
 /// with the cpu device that decodes them.
-pub use yamata_reference::hash_grid::{LevelInfo, EncodeParams};
-
-
+pub use yamata_kernels::hash_grid::{EncodeParams, LevelInfo};
 
 /// Invocations per workgroup = points per tile.
 pub const WORKGROUP_SIZE: u32 = 64;
@@ -55,19 +55,7 @@ pub const INIT_RANGE: f32 = 1e-4;
 /// instant-ngp's finest resolution per unit of `aabb_scale`.
 pub const MAX_RESOLUTION_PER_AABB_SCALE: f64 = 2048.0;
 
-/// Errors of the hash grid: a bad configuration (naming the field), a bad
-/// call, or the device's.
-#[derive(Debug, thiserror::Error)]
-pub enum HashGridError {
-    #[error("hash grid config: {0}")]
-    Config(#[from] ConfigError),
-    #[error("hash grid: {0}")]
-    Call(String),
-    #[error(transparent)]
-    Device(#[from] yamata_compute::Error),
-}
-
-pub type Result<T> = std::result::Result<T, HashGridError>;
+pub type Result<T> = std::result::Result<T, ModelError>;
 
 fn config_error(field: &str, reason: impl Into<String>) -> ConfigError {
     ConfigError::invalid(field, reason)
@@ -330,9 +318,9 @@ impl BackwardMode {
 pub struct HashGrid {
     config: HashGridConfig,
     levels: Vec<LevelInfo>,
-    forward: Kernel,
-    backward: Kernel,
-    backward_atomic: Kernel,
+    forward: TypedKernel<Forward<'static>>,
+    backward: TypedKernel<Backward<'static>>,
+    backward_atomic: TypedKernel<BackwardAtomic<'static>>,
     mode: BackwardMode,
     level_buffer: TypedBuffer<LevelInfo>,
     params: TypedBuffer<f32>,
@@ -344,7 +332,7 @@ impl HashGrid {
     /// parameters uninitialised: call [`Self::init`]; the gradient zeroed).
     /// The backward mode is [`BackwardMode::for_device`].
     pub fn new(device: &dyn Device, config: HashGridConfig) -> Result<Self> {
-        config.validate()?;
+        config.validate().map_err(ModelError::config(Component::HashGrid))?;
         let spec: Specialization = [
             ("N_FEATURES".to_string(), f64::from(config.n_features_per_level)),
             ("WORKGROUP_SIZE".to_string(), f64::from(WORKGROUP_SIZE)),
@@ -353,9 +341,9 @@ impl HashGrid {
         let levels = config.levels();
         let n = config.n_params();
         Ok(Self {
-            forward: device.kernel(&HASH_GRID, "forward", &spec)?,
-            backward: device.kernel(&HASH_GRID, "backward", &spec)?,
-            backward_atomic: device.kernel(&HASH_GRID, "backward_atomic", &spec)?,
+            forward: Forward::kernel(device, &spec)?,
+            backward: Backward::kernel(device, &spec)?,
+            backward_atomic: BackwardAtomic::kernel(device, &spec)?,
             mode: BackwardMode::for_device(device),
             level_buffer: TypedBuffer::from_slice(device, &levels)?,
             params: TypedBuffer::new(device, n)?,
@@ -421,28 +409,17 @@ impl HashGrid {
         rec.fill(self.grads.buffer(), 0);
     }
 
-    fn check_call(&self, positions: &Buffer, n: u32, per_point: &Buffer, what: &str) -> Result<EncodeParams> {
+    fn check_call(&self, positions: &Buffer, n: u32, per_point: &Buffer, what: &'static str) -> Result<EncodeParams> {
         let width = u64::from(self.output_width());
         let outputs = u64::from(n) * width;
         if outputs > u64::from(u32::MAX) || u64::from(n) > u64::from(u32::MAX - WORKGROUP_SIZE) {
-            return Err(HashGridError::Call(format!(
-                "{n} points x {width} floats overflow the kernels' u32 indices"
-            )));
+            let what = format!("{n} points x {width} floats");
+            return Err(ModelError::IndexOverflow { component: Component::HashGrid, what });
         }
-        if positions.size() < 12 * u64::from(n) {
-            return Err(HashGridError::Call(format!(
-                "positions: {n} points need {} bytes, the buffer has {}",
-                12 * u64::from(n),
-                positions.size()
-            )));
-        }
-        if per_point.size() < 4 * outputs {
-            return Err(HashGridError::Call(format!(
-                "{what}: {n} points x {width} floats need {} bytes, the buffer has {}",
-                4 * outputs,
-                per_point.size()
-            )));
-        }
+        let points = || format!("{n} points x 3 floats");
+        check_floats(Component::HashGrid, "positions", positions.size(), 3 * u64::from(n), points)?;
+        let encodings = || format!("{n} points x {width} floats");
+        check_floats(Component::HashGrid, what, per_point.size(), outputs, encodings)?;
         Ok(EncodeParams { n_points: n, n_levels: self.config.n_levels })
     }
 
@@ -463,13 +440,13 @@ impl HashGrid {
     ) -> Result<()> {
         let params = self.check_call(positions, n, out, "out")?;
         if n > 0 {
-            rec.dispatch_items(
-                device,
-                &self.forward,
-                &[positions, self.level_buffer.buffer(), self.params.buffer(), out],
-                &params,
-                self.items(n),
-            );
+            let bindings = Forward {
+                fw_positions: ArrayView::assume(positions),
+                fw_levels: &self.level_buffer,
+                fw_table: &self.params,
+                fw_out: ArrayView::assume(out),
+            };
+            self.forward.dispatch_items(rec, device, &bindings, &params, self.items(n));
         }
         Ok(())
     }
@@ -485,18 +462,20 @@ impl HashGrid {
         d_out: &'a Buffer,
     ) -> Result<()> {
         let params = self.check_call(positions, n, d_out, "d_out")?;
-        let kernel = match self.mode {
-            BackwardMode::Merged => &self.backward,
-            BackwardMode::Atomic => &self.backward_atomic,
-        };
         if n > 0 {
-            rec.dispatch_items(
-                device,
-                kernel,
-                &[positions, self.level_buffer.buffer(), d_out, self.grads.buffer()],
-                &params,
-                self.items(n),
-            );
+            let bindings = Backward {
+                bw_positions: ArrayView::assume(positions),
+                bw_levels: &self.level_buffer,
+                bw_d_out: ArrayView::assume(d_out),
+                bw_grad: &self.grads,
+            };
+            let items = self.items(n);
+            match self.mode {
+                BackwardMode::Merged => self.backward.dispatch_items(rec, device, &bindings, &params, items),
+                BackwardMode::Atomic => {
+                    self.backward_atomic.dispatch_items(rec, device, &BackwardAtomic::from(bindings), &params, items)
+                }
+            }
         }
         Ok(())
     }

@@ -29,12 +29,13 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::config::{self, config_names, f32_where, ConfigError, ConfigErrorKind};
-use yamata_compute::{groups_for, Buffer, Device, Error, Kernel, Recording, Result, Specialization, TypedBuffer};
-use yamata_kernelgen::families::LOSS;
+use yamata_compute::{groups_for, Buffer, Device, Error, Recording, Result, Specialization, TypedBuffer};
+use yamata_kernels::loss::Loss as LossEntry;
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
 /// the cpu device that decodes it.
-pub use yamata_reference::loss::LossParams;
+pub use yamata_kernels::loss::LossParams;
 
 
 pub use yamata_reference::loss::{KIND_HUBER, KIND_L2};
@@ -150,7 +151,7 @@ pub struct LossBatch<'a> {
 
 /// The loss, built for one device.
 pub struct Loss {
-    kernel: Kernel,
+    kernel: TypedKernel<LossEntry<'static>>,
     config: LossConfig,
     /// Bound as the weight buffer when a batch has no weights (never read).
     no_weight: TypedBuffer<f32>,
@@ -158,9 +159,9 @@ pub struct Loss {
 
 impl Loss {
     pub fn new(device: &dyn Device, config: LossConfig) -> Result<Self> {
-        config.validate().map_err(|e| Error::InvalidLaunch { kernel: "loss::loss".into(), reason: e.to_string() })?;
+        config.validate().map_err(|e| invalid_launch(e.to_string()))?;
         Ok(Self {
-            kernel: device.kernel(&LOSS, "loss", &Specialization::new())?,
+            kernel: LossEntry::kernel(device, &Specialization::new())?,
             config,
             no_weight: TypedBuffer::zeroed(device, 1)?,
         })
@@ -187,7 +188,14 @@ impl Loss {
         let groups = self.groups(batch.n_rows * batch.channels);
         let weight = batch.weight.unwrap_or(self.no_weight.buffer());
         rec.fill(loss_out, 0);
-        rec.dispatch(&self.kernel, &[batch.pred, batch.target, weight, batch.grad, loss_out], &params, [groups, 1, 1]);
+        let bindings = LossEntry {
+            loss_pred: ArrayView::assume(batch.pred),
+            loss_target: ArrayView::assume(batch.target),
+            loss_weight: ArrayView::assume(weight),
+            loss_grad: ArrayView::assume(batch.grad),
+            loss_out: ArrayView::assume(loss_out),
+        };
+        self.kernel.dispatch(rec, &bindings, &params, [groups, 1, 1]);
         Ok(())
     }
 
@@ -195,7 +203,7 @@ impl Loss {
     /// the buffers (a bad layout is an error here, not an out-of-bounds
     /// access on a GPU).
     pub fn params(&self, batch: &LossBatch, loss_out: &Buffer) -> Result<LossParams> {
-        let bad = |reason: String| Error::InvalidLaunch { kernel: "loss::loss".into(), reason };
+        let bad = invalid_launch;
         let (n, c) = (u64::from(batch.n_rows), u64::from(batch.channels));
         let total = n * c;
         if total >= 1 << 24 {
@@ -239,6 +247,11 @@ impl Loss {
     }
 }
 
+/// The error of a bad loss launch, named `family::entry` as the device names it.
+fn invalid_launch(reason: String) -> Error {
+    Error::InvalidLaunch { kernel: format!("{}::{}", LossEntry::FAMILY.family, LossEntry::NAME), reason }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -265,7 +278,7 @@ mod tests {
 
     #[test]
     fn parameter_block_is_32_bytes_as_the_kernel_reflects() {
-        let fam = yamata_kernelgen::compile(&LOSS, &Specialization::new()).unwrap();
-        assert_eq!(fam.interface("loss").unwrap().uniform_size(), std::mem::size_of::<LossParams>() as u64);
+        let fam = yamata_kernelgen::compile(&LossEntry::FAMILY, &Specialization::new()).unwrap();
+        assert_eq!(fam.interface(LossEntry::NAME).unwrap().uniform_size(), std::mem::size_of::<LossParams>() as u64);
     }
 }

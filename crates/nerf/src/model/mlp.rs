@@ -37,12 +37,14 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use super::config::{self, config_names, ConfigError};
-use yamata_compute::{groups_for, Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
-use yamata_kernelgen::families::MLP;
+use super::error::{check_floats, Component, ModelError};
+use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
+use yamata_kernels::mlp::{Backward, BackwardNaive, Forward, ForwardNaive, ReduceSlices};
+use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
 /// the cpu device that decodes it.
-pub use yamata_reference::mlp::MlpParams;
+pub use yamata_kernels::mlp::MlpParams;
 
 /// Hidden widths the kernels support.
 pub const WIDTHS: [u32; 4] = [16, 32, 64, 128];
@@ -182,16 +184,16 @@ impl MlpConfig {
         }
     }
 
-    pub fn from_json(text: &str) -> Result<Self, ConfigError> {
+    pub fn from_json(text: &str) -> std::result::Result<Self, ConfigError> {
         config::from_json(text)
     }
 
-    pub fn from_value(v: &Value) -> Result<Self, ConfigError> {
+    pub fn from_value(v: &Value) -> std::result::Result<Self, ConfigError> {
         config::from_value(v)
     }
 
     /// Check the values (for configs built in code).
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         use checks::*;
         use config::check;
         check("n_neurons", self.n_neurons, neurons_ok, NEURONS)?;
@@ -298,20 +300,41 @@ pub enum WeightGradReduction {
 /// where contention on the atomics could change the answer.
 pub const DEFAULT_REDUCTION: WeightGradReduction = WeightGradReduction::Atomic;
 
-#[derive(Debug, thiserror::Error)]
-pub enum MlpError {
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    #[error(transparent)]
-    Device(#[from] yamata_compute::Error),
-    #[error("MLP batch of {n} rows exceeds the max_batch of {max} the network was created with")]
-    BatchTooLarge { n: u32, max: u32 },
-    #[error("MLP {what}: the buffer has {have} bytes, {need} are needed")]
-    BufferTooSmall { what: &'static str, need: u64, have: u64 },
-    #[error("MLP parameters: {got} values given, the network has {want}")]
-    ParamCount { got: usize, want: usize },
-    #[error("MLP: WeightGradReduction::Slices needs at least one slice")]
-    NoSlices,
+type Result<T> = std::result::Result<T, ModelError>;
+
+/// The forward and backward entry points an [`MlpKind`] runs: the tiled
+/// ones or their naive baselines (same bindings, so one binding struct is
+/// filled in and converted).
+enum Passes {
+    Fused { forward: TypedKernel<Forward<'static>>, backward: TypedKernel<Backward<'static>> },
+    Naive { forward: TypedKernel<ForwardNaive<'static>>, backward: TypedKernel<BackwardNaive<'static>> },
+}
+
+impl Passes {
+    fn new(device: &dyn Device, kind: MlpKind, spec: &Specialization) -> Result<Self> {
+        Ok(match kind {
+            MlpKind::FullyFusedMLP => {
+                Passes::Fused { forward: Forward::kernel(device, spec)?, backward: Backward::kernel(device, spec)? }
+            }
+            MlpKind::NaiveMLP => {
+                Passes::Naive { forward: ForwardNaive::kernel(device, spec)?, backward: BackwardNaive::kernel(device, spec)? }
+            }
+        })
+    }
+
+    fn forward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Forward<'a>, params: &MlpParams, groups: u32) {
+        match self {
+            Passes::Fused { forward, .. } => forward.dispatch(rec, &bindings, params, [groups, 1, 1]),
+            Passes::Naive { forward, .. } => forward.dispatch(rec, &ForwardNaive::from(bindings), params, [groups, 1, 1]),
+        }
+    }
+
+    fn backward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Backward<'a>, params: &MlpParams, groups: u32) {
+        match self {
+            Passes::Fused { backward, .. } => backward.dispatch(rec, &bindings, params, [groups, 1, 1]),
+            Passes::Naive { backward, .. } => backward.dispatch(rec, &BackwardNaive::from(bindings), params, [groups, 1, 1]),
+        }
+    }
 }
 
 /// A network on one device: its kernels, parameters, gradients and the
@@ -319,9 +342,8 @@ pub enum MlpError {
 pub struct Mlp {
     config: MlpConfig,
     max_batch: u32,
-    forward: Kernel,
-    backward: Kernel,
-    reduce: Kernel,
+    passes: Passes,
+    reduce: TypedKernel<ReduceSlices<'static>>,
     params: TypedBuffer<f32>,
     grads: TypedBuffer<f32>,
     record: TypedBuffer<f32>,
@@ -332,31 +354,24 @@ pub struct Mlp {
     max_groups: Option<u32>,
 }
 
-fn check_size(what: &'static str, buffer: &Buffer, floats: u64) -> Result<(), MlpError> {
-    let need = 4 * floats;
-    if buffer.size() < need {
-        return Err(MlpError::BufferTooSmall { what, need, have: buffer.size() });
-    }
-    Ok(())
+/// `buffer` must hold `n` rows of `width` floats.
+fn check_rows(buffer_name: &'static str, buffer: &Buffer, n: u32, width: u32) -> Result<()> {
+    let floats = u64::from(n) * u64::from(width);
+    check_floats(Component::Mlp, buffer_name, buffer.size(), floats, || format!("{n} rows x {width} floats"))
 }
 
 impl Mlp {
     /// Build the kernels and allocate (zeroed parameters and gradients; call
     /// [`Mlp::init`] or [`Mlp::set_params`]).
-    pub fn new(device: &dyn Device, config: &MlpConfig, max_batch: u32) -> Result<Self, MlpError> {
-        config.validate()?;
+    pub fn new(device: &dyn Device, config: &MlpConfig, max_batch: u32) -> Result<Self> {
+        config.validate().map_err(ModelError::config(Component::Mlp))?;
         let spec = config.specialization();
-        let (fw, bw) = match config.otype {
-            MlpKind::FullyFusedMLP => ("forward", "backward"),
-            MlpKind::NaiveMLP => ("forward_naive", "backward_naive"),
-        };
         let n_params = config.n_params();
         Self {
             config: *config,
             max_batch,
-            forward: device.kernel(&MLP, fw, &spec)?,
-            backward: device.kernel(&MLP, bw, &spec)?,
-            reduce: device.kernel(&MLP, "reduce_slices", &spec)?,
+            passes: Passes::new(device, config.otype, &spec)?,
+            reduce: ReduceSlices::kernel(device, &spec)?,
             params: TypedBuffer::zeroed(device, n_params)?,
             grads: TypedBuffer::zeroed(device, n_params)?,
             record: TypedBuffer::new(device, max_batch as usize * config.record_len())?,
@@ -368,7 +383,7 @@ impl Mlp {
         .with_default_reduction(device)
     }
 
-    fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self, MlpError> {
+    fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self> {
         self.set_weight_grad_reduction(device, DEFAULT_REDUCTION)?;
         Ok(self)
     }
@@ -404,10 +419,10 @@ impl Mlp {
 
     /// Choose how the backward combines weight gradients (allocates the
     /// slices for [`WeightGradReduction::Slices`]).
-    pub fn set_weight_grad_reduction(&mut self, device: &dyn Device, mode: WeightGradReduction) -> Result<(), MlpError> {
+    pub fn set_weight_grad_reduction(&mut self, device: &dyn Device, mode: WeightGradReduction) -> Result<()> {
         self.slices = match mode {
             WeightGradReduction::Atomic => None,
-            WeightGradReduction::Slices(0) => return Err(MlpError::NoSlices),
+            WeightGradReduction::Slices(0) => return Err(ModelError::NoSlices),
             WeightGradReduction::Slices(s) => Some(TypedBuffer::new(device, s as usize * self.n_params())?),
         };
         self.reduction = mode;
@@ -422,22 +437,22 @@ impl Mlp {
     }
 
     /// Initialise the parameters ([`xavier_uniform`] with `seed`).
-    pub fn init(&self, device: &dyn Device, seed: u64) -> Result<(), MlpError> {
+    pub fn init(&self, device: &dyn Device, seed: u64) -> Result<()> {
         self.set_params(device, &xavier_uniform(&self.config, seed))
     }
 
-    pub fn set_params(&self, device: &dyn Device, params: &[f32]) -> Result<(), MlpError> {
+    pub fn set_params(&self, device: &dyn Device, params: &[f32]) -> Result<()> {
         if params.len() != self.n_params() {
-            return Err(MlpError::ParamCount { got: params.len(), want: self.n_params() });
+            return Err(ModelError::ParamCount { component: Component::Mlp, got: params.len(), want: self.n_params() });
         }
         Ok(self.params.write(device, params)?)
     }
 
-    pub fn params(&self, device: &dyn Device) -> Result<Vec<f32>, MlpError> {
+    pub fn params(&self, device: &dyn Device) -> Result<Vec<f32>> {
         Ok(self.params.read(device)?)
     }
 
-    pub fn grads(&self, device: &dyn Device) -> Result<Vec<f32>, MlpError> {
+    pub fn grads(&self, device: &dyn Device) -> Result<Vec<f32>> {
         Ok(self.grads.read(device)?)
     }
 
@@ -457,14 +472,14 @@ impl Mlp {
         groups_for(u64::from(n), per_group, cap)
     }
 
-    fn check_io(&self, input: &Buffer, n: u32, output: &Buffer, output_what: &'static str) -> Result<(), MlpError> {
-        check_size("input", input, u64::from(n) * u64::from(self.config.n_input_dims))?;
-        check_size(output_what, output, u64::from(n) * u64::from(self.config.n_output_dims))
+    fn check_io(&self, input: &Buffer, n: u32, output: &Buffer, output_what: &'static str) -> Result<()> {
+        check_rows("input", input, n, self.config.n_input_dims)?;
+        check_rows(output_what, output, n, self.config.n_output_dims)
     }
 
-    fn check_batch(&self, n: u32) -> Result<(), MlpError> {
+    fn check_batch(&self, n: u32) -> Result<()> {
         if n > self.max_batch {
-            return Err(MlpError::BatchTooLarge { n, max: self.max_batch });
+            return Err(ModelError::BatchTooLarge { component: Component::Mlp, n, max: self.max_batch });
         }
         Ok(())
     }
@@ -477,11 +492,17 @@ impl Mlp {
         n: u32,
         output: &'a Buffer,
         store: bool,
-    ) -> Result<(), MlpError> {
+    ) -> Result<()> {
         self.check_io(input, n, output, "output")?;
         let params = MlpParams { n_rows: n, store_activations: u32::from(store), ..Default::default() };
         let groups = self.groups(device, n, None);
-        rec.dispatch(&self.forward, &[input, self.params.buffer(), output, self.record.buffer()], &params, [groups, 1, 1]);
+        let bindings = Forward {
+            fw_input: ArrayView::assume(input),
+            fw_weights: &self.params,
+            fw_output: ArrayView::assume(output),
+            fw_record: &self.record,
+        };
+        self.passes.forward(rec, bindings, &params, groups);
         Ok(())
     }
 
@@ -494,7 +515,7 @@ impl Mlp {
         input: &'a Buffer,
         n: u32,
         output: &'a Buffer,
-    ) -> Result<(), MlpError> {
+    ) -> Result<()> {
         self.record_forward_pass(rec, device, input, n, output, false)
     }
 
@@ -507,7 +528,7 @@ impl Mlp {
         input: &'a Buffer,
         n: u32,
         output: &'a Buffer,
-    ) -> Result<(), MlpError> {
+    ) -> Result<()> {
         self.check_batch(n)?;
         self.record_forward_pass(rec, device, input, n, output, true)
     }
@@ -523,35 +544,37 @@ impl Mlp {
         n: u32,
         d_output: &'a Buffer,
         d_input: Option<&'a Buffer>,
-    ) -> Result<(), MlpError> {
+    ) -> Result<()> {
         self.check_batch(n)?;
         self.check_io(input, n, d_output, "dL/doutput")?;
         if let Some(d) = d_input {
-            check_size("dL/dinput", d, u64::from(n) * u64::from(self.config.n_input_dims))?;
+            check_rows("dL/dinput", d, n, self.config.n_input_dims)?;
         }
-        let d_in = d_input.unwrap_or(self.unused_d_input.buffer());
+        let d_in: &'a dyn ArrayOf<f32> = match d_input {
+            Some(d) => ArrayView::assume(d),
+            None => &self.unused_d_input,
+        };
         let mut params = MlpParams { n_rows: n, want_d_input: u32::from(d_input.is_some()), n_slices: 1, ..Default::default() };
+        let bindings = |d_weights: &'a dyn ArrayOf<f32>| Backward {
+            bw_input: ArrayView::assume(input),
+            bw_weights: &self.params,
+            bw_record: &self.record,
+            bw_d_output: ArrayView::assume(d_output),
+            bw_d_weights: d_weights,
+            bw_d_input: d_in,
+        };
         match (&self.reduction, &self.slices) {
             (WeightGradReduction::Slices(s), Some(slices)) => {
                 let groups = self.groups(device, n, Some(*s));
                 params.n_slices = groups;
                 rec.fill(slices.buffer(), 0);
-                rec.dispatch(
-                    &self.backward,
-                    &[input, self.params.buffer(), self.record.buffer(), d_output, slices.buffer(), d_in],
-                    &params,
-                    [groups, 1, 1],
-                );
-                rec.dispatch_items(device, &self.reduce, &[slices.buffer(), self.grads.buffer()], &params, self.n_params() as u64);
+                self.passes.backward(rec, bindings(slices), &params, groups);
+                let reduce = ReduceSlices { rd_slices: slices, rd_d_weights: &self.grads };
+                self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
             }
             _ => {
                 let groups = self.groups(device, n, None);
-                rec.dispatch(
-                    &self.backward,
-                    &[input, self.params.buffer(), self.record.buffer(), d_output, self.grads.buffer(), d_in],
-                    &params,
-                    [groups, 1, 1],
-                );
+                self.passes.backward(rec, bindings(&self.grads), &params, groups);
             }
         }
         Ok(())

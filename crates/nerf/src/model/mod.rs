@@ -5,11 +5,21 @@
 //!
 //! [`config`]: how every component's JSON config is read (serde, the
 //! field's path in every error).
+//!
+//! [`error`]: what a component's build or call can get wrong
+//! ([`ModelError`], naming the component and the field or buffer).
+//!
+//! The kernels are the typed entry points of `yamata_kernels` (one binding
+//! struct per entry point, buffers bound by name), and the parameter
+//! blocks are that crate's `#[repr(C)]` twins of the WGSL structs.
 
 pub mod adam;
 pub mod config;
+pub mod error;
 pub mod hash_grid;
 pub mod loss;
 pub mod mlp;
 pub mod network;
 pub mod spherical_harmonics;
+
+pub use error::{Component, ModelError};

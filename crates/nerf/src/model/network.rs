@@ -18,38 +18,24 @@
 //! {SphericalHarmonics}, "rgb_network": {color MLP}}`; the MLPs' input and
 //! output widths follow from the composition and may be left out.
 
-use serde_json::{json, Value};
-use yamata_compute::kernelgen::families::NETWORK;
-use yamata_compute::{Buffer, Device, Kernel, Recording, Specialization, TypedBuffer};
-
-use super::adam::ParamGroup;
 use serde::Deserialize;
+use serde_json::{json, Value};
+use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
+use yamata_kernels::network::{Backward as GlueBackward, Forward as GlueForward, GlueParams};
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
-use super::adam::AdamConfig;
+use super::adam::{AdamConfig, ParamGroup};
 use super::config::{self, ConfigError};
-use super::hash_grid::{HashGrid, HashGridConfig, HashGridError};
+use super::error::{Component, ModelError};
+use super::hash_grid::{HashGrid, HashGridConfig};
 use super::loss::LossConfig;
-use super::mlp::{Mlp, MlpConfig, MlpError, OutputActivation};
+use super::mlp::{Mlp, MlpConfig, OutputActivation};
 use super::spherical_harmonics::{ShConfig, SphericalHarmonics};
 
 /// Width of the density MLP's output (sigma's logit + 15 geometry features).
 pub const DENSITY_OUTPUT_WIDTH: u32 = 16;
 
-#[derive(Debug, thiserror::Error)]
-pub enum NetworkError {
-    #[error("network config: {0}")]
-    Config(#[from] ConfigError),
-    #[error(transparent)]
-    HashGrid(#[from] HashGridError),
-    #[error(transparent)]
-    Mlp(#[from] MlpError),
-    #[error(transparent)]
-    Device(#[from] yamata_compute::Error),
-    #[error("network batch of {n} rows exceeds the max_batch of {max}")]
-    BatchTooLarge { n: u32, max: u32 },
-}
-
-type Result<T> = std::result::Result<T, NetworkError>;
+type Result<T> = std::result::Result<T, ModelError>;
 
 /// The four components' configs.
 #[derive(Clone, Debug, PartialEq)]
@@ -186,8 +172,6 @@ impl TryFrom<ModelJson> for ModelConfig {
     }
 }
 
-use yamata_kernels::network::GlueParams;
-
 /// The network on one device, with scratch for batches up to `max_batch`.
 pub struct NerfNetwork {
     config: NetworkConfig,
@@ -196,8 +180,8 @@ pub struct NerfNetwork {
     sh: SphericalHarmonics,
     density: Mlp,
     color: Mlp,
-    glue_forward: Kernel,
-    glue_backward: Kernel,
+    glue_forward: TypedKernel<GlueForward<'static>>,
+    glue_backward: TypedKernel<GlueBackward<'static>>,
     encoded: TypedBuffer<f32>,
     density_out: TypedBuffer<f32>,
     sh_out: TypedBuffer<f32>,
@@ -211,7 +195,7 @@ impl NerfNetwork {
     /// Build every component, initialise the parameters from `seed`, and
     /// zero the gradients.
     pub fn new(device: &dyn Device, config: NetworkConfig, max_batch: u32, seed: u64) -> Result<Self> {
-        config.validate()?;
+        config.validate().map_err(ModelError::config(Component::Network))?;
         let hash = HashGrid::new(device, config.encoding.clone())?;
         hash.init(device, seed)?;
         let sh = SphericalHarmonics::new(device, config.dir_encoding)?;
@@ -227,8 +211,8 @@ impl NerfNetwork {
         let rows = max_batch.max(1) as usize;
         let color_width = config.color.n_input_dims as usize;
         let net = Self {
-            glue_forward: device.kernel(&NETWORK, "forward", &spec)?,
-            glue_backward: device.kernel(&NETWORK, "backward", &spec)?,
+            glue_forward: GlueForward::kernel(device, &spec)?,
+            glue_backward: GlueBackward::kernel(device, &spec)?,
             encoded: TypedBuffer::new(device, rows * hash.output_width() as usize)?,
             density_out: TypedBuffer::new(device, rows * DENSITY_OUTPUT_WIDTH as usize)?,
             sh_out: TypedBuffer::new(device, rows * sh.output_width() as usize)?,
@@ -298,7 +282,7 @@ impl NerfNetwork {
 
     fn check(&self, n: u32) -> Result<()> {
         if n > self.max_batch {
-            return Err(NetworkError::BatchTooLarge { n, max: self.max_batch });
+            return Err(ModelError::BatchTooLarge { component: Component::Network, n, max: self.max_batch });
         }
         Ok(())
     }
@@ -320,13 +304,13 @@ impl NerfNetwork {
         } else {
             self.density.record_inference(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
         }
-        rec.dispatch_items(
-            device,
-            &self.glue_forward,
-            &[self.density_out.buffer(), self.sh_out.buffer(), sigma, self.color_in.buffer()],
-            &GlueParams { n },
-            u64::from(n),
-        );
+        let glue = GlueForward {
+            fw_density_out: &self.density_out,
+            fw_sh: &self.sh_out,
+            fw_sigma: ArrayView::assume(sigma),
+            fw_color_in: &self.color_in,
+        };
+        self.glue_forward.dispatch_items(rec, device, &glue, &GlueParams { n }, u64::from(n));
         Ok(())
     }
 
@@ -398,13 +382,13 @@ impl NerfNetwork {
             return Ok(());
         }
         self.color.record_backward(rec, device, self.color_in.buffer(), n, d_rgb, Some(self.d_color_in.buffer()))?;
-        rec.dispatch_items(
-            device,
-            &self.glue_backward,
-            &[self.density_out.buffer(), d_sigma, self.d_color_in.buffer(), self.d_density_out.buffer()],
-            &GlueParams { n },
-            u64::from(n),
-        );
+        let glue = GlueBackward {
+            bw_density_out: &self.density_out,
+            bw_d_sigma: ArrayView::assume(d_sigma),
+            bw_d_color_in: &self.d_color_in,
+            bw_d_density_out: &self.d_density_out,
+        };
+        self.glue_backward.dispatch_items(rec, device, &glue, &GlueParams { n }, u64::from(n));
         self.density.record_backward(
             rec,
             device,

@@ -17,12 +17,13 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::config::{self, config_names, u32_where, ConfigError};
-use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, Specialization};
-use yamata_kernelgen::families::SPHERICAL_HARMONICS;
+use yamata_compute::{Buffer, Device, Error, Recording, Result, Specialization};
+use yamata_kernels::spherical_harmonics::Encode;
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
 /// the cpu device that decodes it.
-pub use yamata_reference::spherical_harmonics::ShParams;
+pub use yamata_kernels::spherical_harmonics::ShParams;
 
 
 /// Degrees (bands) the kernel evaluates.
@@ -113,7 +114,7 @@ pub struct ShLayout {
 
 /// The encoding, built for one device.
 pub struct SphericalHarmonics {
-    kernel: Kernel,
+    kernel: TypedKernel<Encode<'static>>,
     config: ShConfig,
 }
 
@@ -121,11 +122,8 @@ impl SphericalHarmonics {
     /// Build the kernel. A bad degree is an `Error::InvalidLaunch` naming it
     /// (configs from JSON are checked by [`ShConfig::from_json`] already).
     pub fn new(device: &dyn Device, config: ShConfig) -> Result<Self> {
-        config.validate().map_err(|e| Error::InvalidLaunch {
-            kernel: "spherical_harmonics::encode".into(),
-            reason: e.to_string(),
-        })?;
-        Ok(Self { kernel: device.kernel(&SPHERICAL_HARMONICS, "encode", &Specialization::new())?, config })
+        config.validate().map_err(|e| invalid_launch(e.to_string()))?;
+        Ok(Self { kernel: Encode::kernel(device, &Specialization::new())?, config })
     }
 
     pub fn config(&self) -> ShConfig {
@@ -167,7 +165,8 @@ impl SphericalHarmonics {
         layout: ShLayout,
     ) -> Result<()> {
         let params = self.params(n, layout, dirs, out)?;
-        rec.dispatch_items(device, &self.kernel, &[dirs, out], &params, u64::from(n));
+        let bindings = Encode { sh_dirs: ArrayView::assume(dirs), sh_out: ArrayView::assume(out) };
+        self.kernel.dispatch_items(rec, device, &bindings, &params, u64::from(n));
         Ok(())
     }
 
@@ -175,7 +174,7 @@ impl SphericalHarmonics {
     /// the buffers (so a bad layout is an error here, not an out-of-bounds
     /// access on a GPU).
     pub fn params(&self, n: u32, layout: ShLayout, dirs: &Buffer, out: &Buffer) -> Result<ShParams> {
-        let bad = |reason: String| Error::InvalidLaunch { kernel: "spherical_harmonics::encode".into(), reason };
+        let bad = invalid_launch;
         let width = self.output_width();
         if layout.in_stride < 3 {
             return Err(bad(format!("in_stride {} < 3 floats per direction", layout.in_stride)));
@@ -212,6 +211,11 @@ impl SphericalHarmonics {
     }
 }
 
+/// The error of a bad encoding launch, named `family::entry` as the device names it.
+fn invalid_launch(reason: String) -> Error {
+    Error::InvalidLaunch { kernel: format!("{}::{}", Encode::FAMILY.family, Encode::NAME), reason }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -245,8 +249,8 @@ mod tests {
 
     #[test]
     fn parameter_block_is_32_bytes_as_the_kernel_reflects() {
-        let fam = yamata_kernelgen::compile(&SPHERICAL_HARMONICS, &Specialization::new()).unwrap();
-        let iface = fam.interface("encode").unwrap();
+        let fam = yamata_kernelgen::compile(&Encode::FAMILY, &Specialization::new()).unwrap();
+        let iface = fam.interface(Encode::NAME).unwrap();
         assert_eq!(iface.uniform_size(), std::mem::size_of::<ShParams>() as u64);
     }
 }

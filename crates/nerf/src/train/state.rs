@@ -128,7 +128,7 @@ impl Field {
     fn save_tensors(&self, ckpt: &mut Checkpoint) -> Result<()> {
         let d = self.device.as_ref();
         let net = &self.network;
-        let hash = net.hash_grid().read_params(d).map_err(|e| RunError::Network(Box::new(e.into())))?;
+        let hash = net.hash_grid().read_params(d)?;
         ckpt.insert(HASH, Tensor::f32(vec![hash.len()], hash));
         let density = net.density_mlp().params(d)?;
         ckpt.insert(DENSITY, Tensor::f32(vec![density.len()], density));
@@ -147,7 +147,7 @@ impl Field {
         let d = self.device.as_ref();
         let net = &self.network;
         let hash = ckpt.f32(HASH, net.hash_grid().n_params())?;
-        net.hash_grid().write_params(d, hash).map_err(|e| RunError::Network(Box::new(e.into())))?;
+        net.hash_grid().write_params(d, hash)?;
         net.density_mlp().set_params(d, ckpt.f32(DENSITY, net.density_mlp().n_params())?)?;
         net.color_mlp().set_params(d, ckpt.f32(COLOR, net.color_mlp().n_params())?)?;
         if let Some(g) = &self.grid {
