@@ -283,8 +283,9 @@ impl HashGridConfig {
 /// How the backward scatters into the gradient table. Both give the same
 /// sums up to the order of the f32 additions.
 ///
-/// Measured (`benches/benches/hash_grid.rs`, 2^18 points, default grid, this
-/// repository's 2-core machine, interleaved runs): with native float
+/// Measured (the hash-grid criterion bench as of commit a767fb8, 2^18
+/// points, default grid, this repository's 2-core machine, interleaved
+/// runs; now the `hash_grid backward` rows of `yamata bench`): with native float
 /// atomics (lavapipe, through Vulkan and wgpu) the merge's barriers cost
 /// more than the atomics it saves (merged runs at 0.35-0.6x atomic's speed);
 /// where float atomics are a compare-exchange loop (PoCL) merging is 1.7x

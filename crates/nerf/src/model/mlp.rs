@@ -292,7 +292,7 @@ pub enum WeightGradReduction {
     Slices(u32),
 }
 
-/// The default. Measured (`cargo bench -p yamata-benches --bench mlp`, width
+/// The default. Measured (the MLP criterion bench as of commit a767fb8, width
 /// 64, 2^16 rows, training step, 64 slices) on this project's CPU machine:
 /// PoCL 7.65e4 rows/s atomic vs 7.01e4 slices, lavapipe (Vulkan) 2.18e4 vs
 /// 2.08e4, wgpu on lavapipe 1.45e4 vs 1.52e4 (within run-to-run noise), cpu
