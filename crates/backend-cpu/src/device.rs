@@ -4,8 +4,9 @@
 //!
 //! Buffers are host memory. Kernels are compiled through `kernelgen` exactly
 //! as for a GPU (so the core validates a launch against the same reflected
-//! interface) and then mapped, by `family::entry`, to a Rust implementation
-//! of that entry point's contract that calls the oracle (module `entries`).
+//! interface) and then mapped to the Rust implementation registered for
+//! that entry point's typed declaration (`yamata_kernels`), which the
+//! reflected interface must match; it calls the oracle (module `entries`).
 //! A kernel the cpu device has no implementation for is
 //! [`Error::Unsupported`].
 //!
@@ -261,11 +262,14 @@ unsafe impl hal::Device for CpuHal {
             kernel: name.clone(),
             feature,
         };
-        let implementation = Entry::find(&interface.family, &interface.entry)
+        let implementation = Entry::find(interface)
             .ok_or_else(|| unsupported(format!("a cpu reference implementation of {name}")))?;
-        implementation.check_interface(interface).map_err(|why| {
+        // An edited kernel fails here, loudly, instead of running with a
+        // stale contract.
+        implementation.decl().check(interface).map_err(|mismatch| {
             unsupported(format!(
-                "a cpu reference implementation of {name} matching the kernel's interface ({why})"
+                "a cpu reference implementation of {name} matching the kernel's interface ({})",
+                mismatch.problems.join("; ")
             ))
         })?;
         Ok(CpuKernel {

@@ -27,176 +27,102 @@
 //! values exactly). `fill`, `axpy`, `sum` and the scans stay sequential:
 //! they are cheap, and `sum` is one f64 reduction the oracle specifies.
 
-use yamata_compute::kernelgen::BindingKind;
 use yamata_compute::{EntryInterface, Error, Result, Specialization};
+use yamata_kernels::{EntryDecl, EntryPoint};
 
 use crate::hash_grid_entries::{self, HashGridPlan};
 use crate::march_entries::{self, MarchPlan};
-use crate::network_entries::{self, GlueParams, GluePlan};
+use crate::network_entries::{self, GluePlan};
 use crate::memory::Bindings;
 use crate::parallel::{self, ROWS_PER_TASK};
 use crate::sh_loss_adam_entries::{self, ShLossAdamPlan};
 use crate::mlp_entries::{self, MlpPlan};
-use yamata_reference::hash_grid::EncodeParams;
-use yamata_reference::mlp::MlpParams;
-use yamata_reference::primitives::{self, AxpyParams, FillParams};
-use yamata_reference::reduce::{self, SumParams};
-use yamata_reference::scan::{self, OffsetParams, ScanParams};
-use yamata_reference::volume_render::{
-    self, ForwardState, LayoutError, OutputGradient, RayRange, RayResult, RenderParams, ResultGrad,
-    Sample, SampleGrad,
-};
+use yamata_kernels::volume_render::{RayRange, RayResult, ResultGrad, Sample, SampleGrad};
+// The declarations (`declared::family::Entry`) beside the oracle's modules of the same names.
+use yamata_kernels as declared;
+use yamata_reference::volume_render::{self, ForwardState, LayoutError, OutputGradient};
+use yamata_reference::{primitives, reduce, scan};
 
-/// The entry points the cpu device implements.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Entry {
-    Fill,
-    Axpy,
-    Sum,
-    ScanBlocks,
-    AddBlockOffsets,
-    RenderForward,
-    RenderBackward,
-    ShEncode,
-    Loss,
-    AdamStep,
-    MlpForward,
-    MlpForwardNaive,
-    MlpBackward,
-    MlpBackwardNaive,
-    MlpReduceSlices,
-    HashForward,
-    HashBackward,
-    HashBackwardAtomic,
-    GlueForward,
-    GlueBackward,
-    GenerateRays,
-    MarchCount,
-    MarchWrite,
-    PackSamples,
-    UnpackGrads,
-    TruncateRays,
-    SampleCells,
-    SplatMax,
-    Decay,
-    Bitfield,
+/// The cpu device's implementations, each registered against the typed
+/// declaration (`yamata_kernels`) of the entry point it implements: `Entry`
+/// names the implementation, [`IMPLEMENTED`] holds the declarations in the
+/// same order. A kernel is matched to a row by its reflected family and
+/// entry, then checked against the row's declaration, so no entry name is
+/// written here.
+macro_rules! implementations {
+    ($($variant:ident => $family:ident::$binding:ident),* $(,)?) => {
+        /// The entry points the cpu device implements.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub(crate) enum Entry {
+            $($variant),*
+        }
+
+        /// The declaration each [`Entry`] implements, in `Entry`'s order.
+        pub(crate) static IMPLEMENTED: &[(Entry, EntryDecl)] = &[
+            $((Entry::$variant, <yamata_kernels::$family::$binding<'static> as EntryPoint>::DECL)),*
+        ];
+    };
 }
 
-use BindingKind::{StorageRead as R, StorageReadWrite as RW};
+implementations! {
+    Fill => primitives::Fill,
+    Axpy => primitives::Axpy,
+    Sum => reduce::Sum,
+    ScanBlocks => scan::ScanBlocks,
+    AddBlockOffsets => scan::AddBlockOffsets,
+    RenderForward => volume_render::Forward,
+    RenderBackward => volume_render::Backward,
+    ShEncode => spherical_harmonics::Encode,
+    Loss => loss::Loss,
+    AdamStep => adam::Update,
+    MlpForward => mlp::Forward,
+    MlpForwardNaive => mlp::ForwardNaive,
+    MlpBackward => mlp::Backward,
+    MlpBackwardNaive => mlp::BackwardNaive,
+    MlpReduceSlices => mlp::ReduceSlices,
+    HashForward => hash_grid::Forward,
+    HashBackward => hash_grid::Backward,
+    HashBackwardAtomic => hash_grid::BackwardAtomic,
+    GlueForward => network::Forward,
+    GlueBackward => network::Backward,
+    GenerateRays => ray_march::GenerateRays,
+    MarchCount => ray_march::MarchCount,
+    MarchWrite => ray_march::MarchWrite,
+    PackSamples => ray_march::PackSamples,
+    UnpackGrads => ray_march::UnpackGrads,
+    TruncateRays => ray_march::TruncateRays,
+    SampleCells => occupancy::SampleCells,
+    SplatMax => occupancy::SplatMax,
+    Decay => occupancy::Decay,
+    Bitfield => occupancy::Bitfield,
+}
 
 impl Entry {
-    pub(crate) fn find(family: &str, entry: &str) -> Option<Entry> {
-        Some(match (family, entry) {
-            ("primitives", "fill") => Entry::Fill,
-            ("primitives", "axpy") => Entry::Axpy,
-            ("reduce", "sum") => Entry::Sum,
-            ("scan", "scan_blocks") => Entry::ScanBlocks,
-            ("scan", "add_block_offsets") => Entry::AddBlockOffsets,
-            ("volume_render", "forward") => Entry::RenderForward,
-            ("volume_render", "backward") => Entry::RenderBackward,
-            ("spherical_harmonics", "encode") => Entry::ShEncode,
-            ("loss", "loss") => Entry::Loss,
-            ("adam", "update") => Entry::AdamStep,
-            ("mlp", "forward") => Entry::MlpForward,
-            ("mlp", "forward_naive") => Entry::MlpForwardNaive,
-            ("mlp", "backward") => Entry::MlpBackward,
-            ("mlp", "backward_naive") => Entry::MlpBackwardNaive,
-            ("mlp", "reduce_slices") => Entry::MlpReduceSlices,
-            ("hash_grid", "forward") => Entry::HashForward,
-            ("hash_grid", "backward") => Entry::HashBackward,
-            ("hash_grid", "backward_atomic") => Entry::HashBackwardAtomic,
-            ("network", "forward") => Entry::GlueForward,
-            ("network", "backward") => Entry::GlueBackward,
-            ("ray_march", "generate_rays") => Entry::GenerateRays,
-            ("ray_march", "march_count") => Entry::MarchCount,
-            ("ray_march", "march_write") => Entry::MarchWrite,
-            ("ray_march", "pack_samples") => Entry::PackSamples,
-            ("ray_march", "unpack_grads") => Entry::UnpackGrads,
-            ("ray_march", "truncate_rays") => Entry::TruncateRays,
-            ("occupancy", "sample_cells") => Entry::SampleCells,
-            ("occupancy", "splat_max") => Entry::SplatMax,
-            ("occupancy", "decay") => Entry::Decay,
-            ("occupancy", "bitfield") => Entry::Bitfield,
-            _ => return None,
-        })
+    /// The implementation of the declared entry point `iface` reflects, by
+    /// its family and entry (not yet checked against the declaration).
+    pub(crate) fn find(iface: &EntryInterface) -> Option<Entry> {
+        IMPLEMENTED
+            .iter()
+            .find(|(_, decl)| decl.family() == iface.family && decl.name == iface.entry)
+            .map(|&(entry, _)| entry)
     }
 
-    /// The storage bindings (access, array stride) and parameter block size
-    /// this implementation was written for.
-    fn expected(self) -> (&'static [(BindingKind, u32)], usize) {
-        use std::mem::size_of;
-        match self {
-            Entry::GenerateRays
-            | Entry::MarchCount
-            | Entry::MarchWrite
-            | Entry::PackSamples
-            | Entry::UnpackGrads
-            | Entry::TruncateRays
-            | Entry::SampleCells
-            | Entry::SplatMax
-            | Entry::Decay
-            | Entry::Bitfield => march_entries::expected(self),
-            Entry::MlpForward | Entry::MlpForwardNaive => {
-                (&[(R, 4), (R, 4), (RW, 4), (RW, 4)], size_of::<MlpParams>())
-            }
-            Entry::MlpBackward | Entry::MlpBackwardNaive => (
-                &[(R, 4), (R, 4), (R, 4), (R, 4), (RW, 4), (RW, 4)],
-                size_of::<MlpParams>(),
-            ),
-            Entry::MlpReduceSlices => (&[(R, 4), (RW, 4)], size_of::<MlpParams>()),
-            // positions, levels, table (forward) or encoding gradients
-            // (backward), encodings (forward) or the gradient table (backward).
-            Entry::HashForward | Entry::HashBackward | Entry::HashBackwardAtomic => {
-                (&[(R, 4), (R, 16), (R, 4), (RW, 4)], size_of::<EncodeParams>())
-            }
-            Entry::GlueForward => (&[(R, 4), (R, 4), (RW, 4), (RW, 4)], size_of::<GlueParams>()),
-            Entry::GlueBackward => (&[(R, 4), (R, 4), (R, 4), (RW, 4)], size_of::<GlueParams>()),
-            Entry::ShEncode => (&[(R, 4), (RW, 4)], size_of::<yamata_reference::spherical_harmonics::ShParams>()),
-            Entry::Loss => (
-                &[(R, 4), (R, 4), (R, 4), (RW, 4), (RW, 4)],
-                size_of::<yamata_reference::loss::LossParams>(),
-            ),
-            Entry::AdamStep => (&[(RW, 4), (RW, 4), (RW, 4), (RW, 4)], size_of::<yamata_reference::adam::AdamParams>()),
-            Entry::Fill => (&[(RW, 4)], size_of::<FillParams>()),
-            Entry::Axpy => (&[(R, 4), (RW, 4)], size_of::<AxpyParams>()),
-            Entry::Sum => (&[(R, 4), (RW, 4)], size_of::<SumParams>()),
-            Entry::ScanBlocks => (&[(R, 4), (RW, 4), (RW, 4)], size_of::<ScanParams>()),
-            Entry::AddBlockOffsets => (&[(RW, 4), (R, 4)], size_of::<OffsetParams>()),
-            Entry::RenderForward => (
-                &[(R, 24), (R, 8), (R, 4), (RW, 32)],
-                size_of::<RenderParams>(),
-            ),
-            Entry::RenderBackward => (
-                &[(R, 24), (R, 8), (R, 32), (R, 16), (RW, 16), (RW, 4)],
-                size_of::<RenderParams>(),
-            ),
-        }
+    /// The declaration this implementation was written for: the storage
+    /// bindings (access, element stride) and parameter block it decodes.
+    pub(crate) fn decl(self) -> &'static EntryDecl {
+        // `IMPLEMENTED` lists the variants in declaration order.
+        &IMPLEMENTED[self as usize].1
     }
+}
 
-    /// Whether the reflected interface is the one this implementation was
-    /// written for (so an edited kernel fails loudly here instead of being
-    /// run with a stale contract); `Err` says how it differs.
-    pub(crate) fn check_interface(self, iface: &EntryInterface) -> std::result::Result<(), String> {
-        let (bindings, params) = self.expected();
-        let got: Vec<(BindingKind, Option<u32>)> = iface
-            .storage_bindings()
-            .map(|b| (b.kind, b.runtime_array_stride))
-            .collect();
-        let want: Vec<(BindingKind, Option<u32>)> =
-            bindings.iter().map(|&(k, s)| (k, Some(s))).collect();
-        if got != want {
-            return Err(format!(
-                "storage bindings {got:?}, implemented for {want:?}"
-            ));
-        }
-        if iface.uniform_size() != params as u64 {
-            return Err(format!(
-                "a {}-byte parameter block, implemented for {params} bytes",
-                iface.uniform_size()
-            ));
-        }
-        Ok(())
-    }
+/// The parameter block of a dispatch of `E`, as `E`'s declared
+/// `#[repr(C)]` parameter struct (the core checked its size).
+pub(crate) fn params_of<E: EntryPoint>(params: &[u8], bad: &dyn Fn(String) -> Error) -> Result<E::Params> {
+    bytemuck::try_pod_read_unaligned(params).map_err(|_| {
+        let full = std::any::type_name::<E::Params>();
+        let name = full.rsplit("::").next().unwrap_or(full);
+        bad(format!("the {}-byte parameter block is not a {name}", params.len()))
+    })
 }
 
 /// A cpu kernel: which implementation to run.
@@ -267,7 +193,7 @@ pub(crate) fn plan(
         kernel: kernel.into(),
         reason,
     };
-    let (bindings, _) = entry.expected();
+    let bindings = entry.decl().bindings;
     if buffer_sizes.len() != bindings.len() {
         return Err(bad(format!(
             "{} buffers for {} bindings",
@@ -275,16 +201,13 @@ pub(crate) fn plan(
             bindings.len()
         )));
     }
-    // Elements of the binding's array stride in the buffer at `slot`.
-    let len = |slot: usize| buffer_sizes[slot] / u64::from(bindings[slot].1);
+    // Elements of the binding's declared element type in the buffer at `slot`.
+    let len = |slot: usize| buffer_sizes[slot] / bindings[slot].element_bytes as u64;
     // An index range `0..need` the kernel touches in binding `slot`.
     let fits = |slot: usize, need: u64, what: &str| -> Result<()> {
         let have = len(slot);
         if need > have {
-            let name = iface
-                .storage_bindings()
-                .nth(slot)
-                .map_or("?", |b| b.name.as_str());
+            let name = bindings[slot].name;
             return Err(bad(format!(
                 "{what}: the kernel would access `{name}` up to element {need}, it has {have}"
             )));
@@ -306,12 +229,6 @@ pub(crate) fn plan(
             )));
         }
         Ok(())
-    };
-    let decode = |what: &str| -> Error {
-        bad(format!(
-            "the {}-byte parameter block is not a {what}",
-            params.len()
-        ))
     };
     let block = iface.invocations() as usize;
     Ok(match entry {
@@ -338,26 +255,23 @@ pub(crate) fn plan(
         | Entry::MlpBackwardNaive
         | Entry::MlpReduceSlices => {
             one_dimensional()?;
-            let p: MlpParams =
-                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("MlpParams"))?;
+            // Every mlp entry takes the forward's `MlpParams`.
+            let p = params_of::<declared::mlp::Forward>(params, &bad)?;
             Plan::Mlp(mlp_entries::plan(entry, &p, spec, groups, block, &fits, &bad)?)
         }
         Entry::GlueForward | Entry::GlueBackward => {
             one_dimensional()?;
-            let p: GlueParams =
-                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("GlueParams"))?;
+            let p = params_of::<declared::network::Forward>(params, &bad)?;
             Plan::Glue(network_entries::plan(entry, &p, spec, &fits)?)
         }
         Entry::HashForward | Entry::HashBackward | Entry::HashBackwardAtomic => {
             one_dimensional()?;
-            let p: EncodeParams =
-                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("EncodeParams"))?;
+            let p = params_of::<declared::hash_grid::Forward>(params, &bad)?;
             Plan::HashGrid(hash_grid_entries::plan(entry, &p, spec, &fits, &bad)?)
         }
         Entry::Fill => {
             one_dimensional()?;
-            let p: FillParams =
-                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("FillParams"))?;
+            let p = params_of::<declared::primitives::Fill>(params, &bad)?;
             fits(0, u64::from(p.n), "n")?;
             Plan::Fill {
                 n: p.n as usize,
@@ -366,8 +280,7 @@ pub(crate) fn plan(
         }
         Entry::Axpy => {
             one_dimensional()?;
-            let p: AxpyParams =
-                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("AxpyParams"))?;
+            let p = params_of::<declared::primitives::Axpy>(params, &bad)?;
             fits(0, u64::from(p.n), "n")?;
             fits(1, u64::from(p.n), "n")?;
             Plan::Axpy {
@@ -382,8 +295,7 @@ pub(crate) fn plan(
                     "WORKGROUP_SIZE {block} is not a power of two: the kernel's tree reduction would drop partial sums"
                 )));
             }
-            let p: SumParams =
-                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("SumParams"))?;
+            let p = params_of::<declared::reduce::Sum>(params, &bad)?;
             fits(0, u64::from(p.n), "n")?;
             fits(1, 1, "the result")?;
             Plan::Sum { n: p.n as usize }
@@ -391,13 +303,9 @@ pub(crate) fn plan(
         Entry::ScanBlocks | Entry::AddBlockOffsets => {
             two_dimensional()?;
             let n = if entry == Entry::ScanBlocks {
-                let p: ScanParams =
-                    bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("ScanParams"))?;
-                p.n
+                params_of::<declared::scan::ScanBlocks>(params, &bad)?.n
             } else {
-                let p: OffsetParams =
-                    bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("OffsetParams"))?;
-                p.n
+                params_of::<declared::scan::AddBlockOffsets>(params, &bad)?.n
             };
             let blocks = u64::from(groups[0]) * u64::from(groups[1]);
             let covered = u64::from(n).min(blocks * block as u64);
@@ -428,8 +336,7 @@ pub(crate) fn plan(
         }
         Entry::RenderForward | Entry::RenderBackward => {
             one_dimensional()?;
-            let p: RenderParams =
-                bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("RenderParams"))?;
+            let p = params_of::<declared::volume_render::Forward>(params, &bad)?;
             let n = u64::from(p.n_rays);
             if entry == Entry::RenderForward {
                 fits(1, n, "n_rays")?;
@@ -583,5 +490,37 @@ impl Plan {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A new entry point declared in `yamata_kernels` without a cpu
+    /// implementation fails here, by name (the cpu device is what every
+    /// machine trains on, so it implements every entry).
+    #[test]
+    fn every_declared_entry_has_a_cpu_implementation() {
+        let missing: Vec<String> = yamata_kernels::FAMILIES
+            .iter()
+            .flat_map(|f| f.entries)
+            .filter(|decl| {
+                !IMPLEMENTED.iter().any(|(_, d)| d.family() == decl.family() && d.name == decl.name)
+            })
+            .map(|decl| format!("{}::{}", decl.family(), decl.name))
+            .collect();
+        assert!(missing.is_empty(), "no cpu implementation of {}", missing.join(", "));
+    }
+
+    /// Each declaration has one implementation, and `Entry::decl` is its row.
+    #[test]
+    fn each_implementation_has_its_own_declaration() {
+        for (i, (entry, decl)) in IMPLEMENTED.iter().enumerate() {
+            assert_eq!(*entry as usize, i, "{entry:?} is out of order in IMPLEMENTED");
+            assert!(std::ptr::eq(entry.decl(), decl));
+            let twins = IMPLEMENTED.iter().filter(|(_, d)| (d.family(), d.name) == (decl.family(), decl.name)).count();
+            assert_eq!(twins, 1, "{}::{} has {twins} implementations", decl.family(), decl.name);
+        }
     }
 }

@@ -28,7 +28,8 @@ use rayon::prelude::*;
 
 use crate::memory::Bindings;
 use crate::parallel::{self, ROWS_PER_TASK};
-use yamata_reference::hash_grid::{self, EncodeParams, GridError, LevelInfo};
+use yamata_kernels::hash_grid::{EncodeParams, LevelInfo};
+use yamata_reference::hash_grid::{self, GridError};
 
 /// A decoded, checked dispatch of a `hash_grid` entry.
 #[derive(Clone, Copy, Debug)]

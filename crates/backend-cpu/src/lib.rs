@@ -13,8 +13,9 @@
 //!   `CoreDevice` over it (validation, ownership, the kernel cache and
 //!   timestamp reports are the core's);
 //! - `memory`: host-memory buffers and the per-dispatch typed views of them;
-//! - `entries`: which Rust implementation serves which `family::entry`, the
-//!   interface it was written for, and the planning/running of the small
+//! - `entries`: the table of implementations, each registered against the
+//!   typed declaration (`yamata_kernels`'s `EntryDecl`) it was written for,
+//!   and the planning/running of the small
 //!   families (primitives, reduce, scan, volume_render); one module per
 //!   larger family: `mlp_entries`, `hash_grid_entries`, `network_entries`,
 //!   `sh_loss_adam_entries`, `march_entries` (ray_march and occupancy);

@@ -24,12 +24,15 @@
 
 use yamata_compute::{Error, Result};
 
-use crate::entries::Entry;
+use crate::entries::{params_of, Entry};
 use crate::memory::Bindings;
 use crate::parallel::{self, ROWS_PER_TASK};
-use yamata_reference::occupancy::{self, GridParams};
-use yamata_reference::ray_march::{self, Camera, CountParams, MarchParams, MarchWritten, Ray, RayGenParams, TruncateParams};
-use yamata_reference::volume_render::{RayRange, Sample};
+use yamata_kernels as declared;
+use yamata_kernels::occupancy::GridParams;
+use yamata_kernels::ray_march::{Camera, MarchParams, Ray, RayGenParams, TruncateParams};
+use yamata_kernels::volume_render::{RayRange, Sample};
+use yamata_reference::occupancy;
+use yamata_reference::ray_march::{self, MarchWritten};
 
 /// A decoded, checked dispatch of one of these entries.
 #[derive(Clone, Copy, Debug)]
@@ -46,36 +49,6 @@ pub(crate) enum MarchPlan {
     Bitfield(GridParams),
 }
 
-/// `(bindings (access, stride), parameter block size)` of these entries
-/// (none and 0 for any other entry, which no interface matches).
-pub(crate) fn expected(entry: Entry) -> (&'static [(yamata_compute::kernelgen::BindingKind, u32)], usize) {
-    use std::mem::size_of;
-    use yamata_compute::kernelgen::BindingKind::{StorageRead as R, StorageReadWrite as RW};
-    match entry {
-        // cameras, pixels, rays, targets, backgrounds.
-        Entry::GenerateRays => (&[(R, 80), (R, 4), (RW, 48), (RW, 4), (RW, 4)], size_of::<RayGenParams>()),
-        // rays, bitfield, counts.
-        Entry::MarchCount => (&[(R, 48), (R, 4), (RW, 4)], size_of::<MarchParams>()),
-        // rays, bitfield, offsets, ranges, positions, directions, samples.
-        Entry::MarchWrite => {
-            (&[(R, 48), (R, 4), (R, 4), (RW, 8), (RW, 4), (RW, 4), (RW, 24)], size_of::<MarchParams>())
-        }
-        Entry::PackSamples => (&[(R, 4), (R, 4), (RW, 24)], size_of::<CountParams>()),
-        Entry::UnpackGrads => (&[(R, 16), (RW, 4), (RW, 4)], size_of::<CountParams>()),
-        // ranges, samples, sigma, rays.
-        Entry::TruncateRays => (&[(R, 8), (R, 24), (R, 4), (RW, 48)], size_of::<TruncateParams>()),
-        // bitfield, cells, positions.
-        Entry::SampleCells => (&[(R, 4), (RW, 4), (RW, 4)], size_of::<GridParams>()),
-        // cells, sigma, tmp (atomic f32 bits).
-        Entry::SplatMax => (&[(R, 4), (R, 4), (RW, 4)], size_of::<GridParams>()),
-        // tmp, grid.
-        Entry::Decay => (&[(RW, 4), (RW, 4)], size_of::<GridParams>()),
-        // grid, sum, bitfield.
-        Entry::Bitfield => (&[(R, 4), (R, 4), (RW, 4)], size_of::<GridParams>()),
-        _ => (&[], 0),
-    }
-}
-
 /// Decode and check one dispatch: `fits(slot, need, what)` checks that
 /// binding `slot` has `need` elements; `bad` makes a launch error.
 pub(crate) fn plan(
@@ -84,7 +57,6 @@ pub(crate) fn plan(
     fits: &dyn Fn(usize, u64, &str) -> Result<()>,
     bad: &dyn Fn(String) -> Error,
 ) -> Result<MarchPlan> {
-    let decode = |what: &str| bad(format!("the {}-byte parameter block is not a {what}", params.len()));
     let u32_index = |need: u64, what: &str| -> Result<()> {
         if need > u64::from(u32::MAX) + 1 {
             return Err(bad(format!("{what}: index {} overflows the kernel's u32", need - 1)));
@@ -93,7 +65,7 @@ pub(crate) fn plan(
     };
     match entry {
         Entry::GenerateRays => {
-            let p: RayGenParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("RayGenParams"))?;
+            let p = params_of::<declared::ray_march::GenerateRays>(params, bad)?;
             let n = u64::from(p.n_rays);
             fits(2, n, "n_rays")?;
             fits(3, 3 * n, "3 target floats per ray")?;
@@ -132,7 +104,7 @@ pub(crate) fn plan(
             Ok(MarchPlan::GenerateRays(p))
         }
         Entry::MarchCount | Entry::MarchWrite => {
-            let p: MarchParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("MarchParams"))?;
+            let p = params_of::<declared::ray_march::MarchCount>(params, bad)?;
             // A non-positive or non-finite step can keep a GPU in the loop forever.
             if !(p.min_step > 0.0 && p.min_step.is_finite() && p.max_step >= p.min_step && p.max_step.is_finite()) {
                 return Err(bad(format!(
@@ -166,7 +138,7 @@ pub(crate) fn plan(
             Ok(MarchPlan::MarchWrite(p))
         }
         Entry::PackSamples | Entry::UnpackGrads => {
-            let p: CountParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("CountParams"))?;
+            let p = params_of::<declared::ray_march::PackSamples>(params, bad)?;
             let n = u64::from(p.n);
             if entry == Entry::PackSamples {
                 fits(0, n, "n sigmas")?;
@@ -181,7 +153,7 @@ pub(crate) fn plan(
             }
         }
         Entry::TruncateRays => {
-            let p: TruncateParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("TruncateParams"))?;
+            let p = params_of::<declared::ray_march::TruncateRays>(params, bad)?;
             let n = u64::from(p.n_rays);
             fits(0, n, "n_rays ranges")?;
             fits(3, n, "n_rays")?;
@@ -190,7 +162,7 @@ pub(crate) fn plan(
             Ok(MarchPlan::TruncateRays(p))
         }
         Entry::SampleCells | Entry::SplatMax | Entry::Decay | Entry::Bitfield => {
-            let p: GridParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("GridParams"))?;
+            let p = params_of::<declared::occupancy::SampleCells>(params, bad)?;
             let n = u64::from(p.n);
             let cells = || {
                 occupancy::n_cells(p.res)
@@ -319,24 +291,35 @@ fn march_write(rays: &[Ray], bits: &[u32], offsets: &[u32], p: &MarchParams) -> 
 
 #[cfg(test)]
 mod tests {
-    use yamata_compute::kernelgen::families::{OCCUPANCY, RAY_MARCH};
-    use yamata_compute::{Command, Device, Error, Kernel, KernelSource, Specialization, SubmitOptions, TypedBuffer};
+    use yamata_compute::{Recording, Specialization, SubmitOptions, TypedBuffer};
+    use yamata_kernels::occupancy::{Bitfield, Decay, SampleCells, SplatMax};
+    use yamata_kernels::ray_march::{
+        CountParams, GenerateRays, MarchCount, MarchWrite, PackSamples, TruncateRays, UnpackGrads,
+    };
+    use yamata_kernels::{ArrayView, Bindings, EntryPoint, TypedKernel};
 
     use super::*;
     use yamata_reference::ray_march::pcg;
     use crate::CpuDevice;
 
-    fn kernel(d: &CpuDevice, source: KernelSource, entry: &str) -> Kernel {
-        d.kernel(&source, entry, &Specialization::new()).unwrap()
+    fn kernel<E: EntryPoint>(d: &CpuDevice) -> TypedKernel<E> {
+        E::kernel(d, &Specialization::new()).unwrap()
     }
 
     fn up<T: bytemuck::Pod>(d: &CpuDevice, data: &[T]) -> TypedBuffer<T> {
         TypedBuffer::from_slice(d, data).unwrap()
     }
 
-    fn run(d: &CpuDevice, k: &Kernel, buffers: &[&yamata_compute::Buffer], params: &[u8]) -> Result<()> {
-        let cmd = Command::Dispatch { kernel: k, buffers, params, groups: [3, 1, 1] };
-        d.submit(&[cmd], SubmitOptions::default()).map(|_| ())
+    /// One dispatch over 3 workgroups, in its own submission.
+    fn run<'a, B: Bindings<'a>>(
+        d: &CpuDevice,
+        k: &'a TypedKernel<B::Entry>,
+        bindings: &B,
+        params: &<B::Entry as EntryPoint>::Params,
+    ) -> Result<()> {
+        let mut rec = Recording::new();
+        k.dispatch(&mut rec, bindings, params, [3, 1, 1]);
+        rec.submit(d, SubmitOptions::default()).map(|_| ())
     }
 
     fn march_params(n_rays: u32, capacity: u32) -> MarchParams {
@@ -370,13 +353,13 @@ mod tests {
     #[test]
     fn the_march_passes_store_the_oracle_and_nothing_past_the_capacity() {
         let d = crate::device();
-        let (count_k, write_k) = (kernel(&d, RAY_MARCH, "march_count"), kernel(&d, RAY_MARCH, "march_write"));
+        let (count_k, write_k) = (kernel::<MarchCount>(&d), kernel::<MarchWrite>(&d));
         let bits: Vec<u32> = (0..16).map(|i| pcg(i) | pcg(i + 7)).collect();
         let rays = rays(12);
         let mut p = march_params(12, 1 << 12);
         let (ray_buf, bit_buf) = (up(&d, &rays), up(&d, &bits));
         let counts = TypedBuffer::<u32>::zeroed(&d, 12).unwrap();
-        run(&d, &count_k, &[ray_buf.buffer(), bit_buf.buffer(), counts.buffer()], bytemuck::bytes_of(&p)).unwrap();
+        run(&d, &count_k, &MarchCount { march_rays: &ray_buf, march_bits: &bit_buf, mc_counts: &counts }, &p).unwrap();
         let counts = counts.read(&d).unwrap();
         assert_eq!(counts, ray_march::march_count(&rays, &bits, &p).unwrap());
         let offsets: Vec<u32> = counts.iter().scan(0, |s, &c| Some(std::mem::replace(s, *s + c))).collect();
@@ -391,8 +374,16 @@ mod tests {
             up(&d, &vec![sentinel; cap]),
         );
         let off_buf = up(&d, &offsets);
-        let bufs = [ray_buf.buffer(), bit_buf.buffer(), off_buf.buffer(), outs.0.buffer(), outs.1.buffer(), outs.2.buffer(), outs.3.buffer()];
-        run(&d, &write_k, &bufs, bytemuck::bytes_of(&p)).unwrap();
+        let bufs = MarchWrite {
+            march_rays: &ray_buf,
+            march_bits: &bit_buf,
+            mw_offsets: &off_buf,
+            mw_ranges: &outs.0,
+            mw_positions: &outs.1,
+            mw_directions: &outs.2,
+            mw_samples: &outs.3,
+        };
+        run(&d, &write_k, &bufs, &p).unwrap();
         let w = ray_march::march_write(&rays, &bits, &offsets, &p).unwrap();
         assert_eq!(outs.0.read(&d).unwrap(), w.ranges);
         assert_eq!(w.ranges[4].count, 1);
@@ -405,16 +396,16 @@ mod tests {
         }
         // A buffer shorter than the capacity, or a step that cannot advance, is refused.
         let small = up(&d, &vec![sentinel; cap - 1]);
-        let short = [bufs[0], bufs[1], bufs[2], bufs[3], bufs[4], bufs[5], small.buffer()];
-        assert!(matches!(run(&d, &write_k, &short, bytemuck::bytes_of(&p)), Err(Error::InvalidLaunch { .. })));
+        let short = MarchWrite { mw_samples: &small, ..bufs };
+        assert!(matches!(run(&d, &write_k, &short, &p), Err(Error::InvalidLaunch { .. })));
         let still = MarchParams { min_step: 0.0, ..p };
-        assert!(matches!(run(&d, &write_k, &bufs, bytemuck::bytes_of(&still)), Err(Error::InvalidLaunch { .. })));
+        assert!(matches!(run(&d, &write_k, &bufs, &still), Err(Error::InvalidLaunch { .. })));
     }
 
     #[test]
     fn generate_rays_checks_every_pixel_a_ray_can_read() {
         let d = crate::device();
-        let k = kernel(&d, RAY_MARCH, "generate_rays");
+        let k = kernel::<GenerateRays>(&d);
         let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
         let cams = [Camera { c2w: id, intrinsics: [4.0, 4.0, 2.0, 2.0], distortion: [0.05, 0.0, 0.0, 0.0] }; 2];
         let pixels: Vec<u32> = (0..32).map(pcg).collect();
@@ -425,8 +416,14 @@ mod tests {
             TypedBuffer::<f32>::zeroed(&d, 120).unwrap(),
         );
         let (cam_buf, pix_buf) = (up(&d, &cams), up(&d, &pixels));
-        let bufs = [cam_buf.buffer(), pix_buf.buffer(), rays.buffer(), targets.buffer(), bg.buffer()];
-        run(&d, &k, &bufs, bytemuck::bytes_of(&p)).unwrap();
+        let bufs = GenerateRays {
+            gen_cameras: &cam_buf,
+            gen_pixels: &pix_buf,
+            gen_rays: &rays,
+            gen_targets: &targets,
+            gen_background: &bg,
+        };
+        run(&d, &k, &bufs, &p).unwrap();
         let g = ray_march::generate_rays(&cams, &pixels, &p).unwrap();
         assert_eq!(rays.read(&d).unwrap(), g.rays);
         assert_eq!(targets.read(&d).unwrap(), g.targets);
@@ -434,11 +431,11 @@ mod tests {
         // Three images need 48 pixels, even if no ray happened to draw the third.
         let three = RayGenParams { n_images: 3, ..p };
         let cams3 = up(&d, &[cams[0]; 3]);
-        let bufs3 = [cams3.buffer(), pix_buf.buffer(), rays.buffer(), targets.buffer(), bg.buffer()];
-        assert!(matches!(run(&d, &k, &bufs3, bytemuck::bytes_of(&three)), Err(Error::InvalidLaunch { .. })));
+        let bufs3 = GenerateRays { gen_cameras: &cams3, ..bufs };
+        assert!(matches!(run(&d, &k, &bufs3, &three), Err(Error::InvalidLaunch { .. })));
         // An image's pixels past its end.
         let image = RayGenParams { n_rays: 10, mode: 1, image: 1, first_pixel: 7, ..p };
-        assert!(matches!(run(&d, &k, &bufs, bytemuck::bytes_of(&image)), Err(Error::InvalidLaunch { .. })));
+        assert!(matches!(run(&d, &k, &bufs, &image), Err(Error::InvalidLaunch { .. })));
     }
 
     #[test]
@@ -449,8 +446,8 @@ mod tests {
         let bits = up(&d, &[0x0f0f_0f0fu32, 0xff00_0000]);
         let cells = TypedBuffer::<u32>::zeroed(&d, 40).unwrap();
         let positions = TypedBuffer::<f32>::zeroed(&d, 120).unwrap();
-        let sample_k = kernel(&d, OCCUPANCY, "sample_cells");
-        run(&d, &sample_k, &[bits.buffer(), cells.buffer(), positions.buffer()], bytemuck::bytes_of(&grid_p(40))).unwrap();
+        let sample_k = kernel::<SampleCells>(&d);
+        run(&d, &sample_k, &SampleCells { sc_bits: &bits, sc_cells: &cells, sc_positions: &positions }, &grid_p(40)).unwrap();
         let (want_cells, want_pos) = occupancy::sample_cells(&bits.read(&d).unwrap(), &grid_p(40)).unwrap();
         assert_eq!(cells.read(&d).unwrap(), want_cells);
         assert_eq!(positions.read(&d).unwrap(), want_pos);
@@ -458,15 +455,15 @@ mod tests {
         let sigma: Vec<f32> = (0..40).map(|i| if i == 5 { f32::NAN } else { i as f32 * 0.3 }).collect();
         let sigma_buf = up(&d, &sigma);
         let tmp = TypedBuffer::<u32>::zeroed(&d, 64).unwrap();
-        let splat_k = kernel(&d, OCCUPANCY, "splat_max");
-        run(&d, &splat_k, &[cells.buffer(), sigma_buf.buffer(), tmp.buffer()], bytemuck::bytes_of(&grid_p(40))).unwrap();
+        let splat_k = kernel::<SplatMax>(&d);
+        run(&d, &splat_k, &SplatMax { sm_cells: &cells, sm_sigma: &sigma_buf, sm_tmp: &tmp }, &grid_p(40)).unwrap();
         let mut want_tmp = vec![0u32; 64];
         occupancy::splat_max(&want_cells, &sigma, &mut want_tmp, &grid_p(40)).unwrap();
         assert_eq!(tmp.read(&d).unwrap(), want_tmp);
 
         let grid0: Vec<f32> = (0..64).map(|c| (c % 7) as f32 * 0.2).collect();
         let grid = up(&d, &grid0);
-        run(&d, &kernel(&d, OCCUPANCY, "decay"), &[tmp.buffer(), grid.buffer()], bytemuck::bytes_of(&grid_p(64))).unwrap();
+        run(&d, &kernel::<Decay>(&d), &Decay { dc_tmp: &tmp, dc_grid: &grid }, &grid_p(64)).unwrap();
         let mut want_grid = grid0.clone();
         occupancy::decay(&mut want_tmp, &mut want_grid, &grid_p(64)).unwrap();
         assert_eq!(grid.read(&d).unwrap(), want_grid);
@@ -474,12 +471,12 @@ mod tests {
 
         let sum: f32 = want_grid.iter().sum();
         let (sum_buf, out) = (up(&d, &[sum]), TypedBuffer::<u32>::zeroed(&d, 2).unwrap());
-        run(&d, &kernel(&d, OCCUPANCY, "bitfield"), &[grid.buffer(), sum_buf.buffer(), out.buffer()], bytemuck::bytes_of(&grid_p(2))).unwrap();
+        run(&d, &kernel::<Bitfield>(&d), &Bitfield { bf_grid: &grid, bf_sum: &sum_buf, bf_bits: &out }, &grid_p(2)).unwrap();
         assert_eq!(out.read(&d).unwrap(), occupancy::bitfield(&want_grid, sum, &grid_p(2)).unwrap());
 
         // A cell beyond the grid: refused, nothing written.
         let bad_cells = up(&d, &[3u32, 64]);
-        let err = run(&d, &splat_k, &[bad_cells.buffer(), sigma_buf.buffer(), tmp.buffer()], bytemuck::bytes_of(&grid_p(2)));
+        let err = run(&d, &splat_k, &SplatMax { sm_cells: &bad_cells, sm_sigma: &sigma_buf, sm_tmp: &tmp }, &grid_p(2));
         assert!(matches!(err, Err(Error::InvalidLaunch { .. })));
         assert_eq!(tmp.read(&d).unwrap(), vec![0; 64]);
     }
@@ -490,13 +487,15 @@ mod tests {
         let samples = up(&d, &[Sample { delta: 0.5, t: 1.5, ..Default::default() }; 3]);
         let (sigma, rgb) = (up(&d, &[1.0f32, 2.0, 3.0]), up(&d, &(0..9).map(|i| i as f32).collect::<Vec<_>>()));
         let n = CountParams { n: 2 };
-        run(&d, &kernel(&d, RAY_MARCH, "pack_samples"), &[sigma.buffer(), rgb.buffer(), samples.buffer()], bytemuck::bytes_of(&n)).unwrap();
+        run(&d, &kernel::<PackSamples>(&d), &PackSamples { ps_sigma: &sigma, ps_rgb: &rgb, ps_samples: &samples }, &n).unwrap();
         let got = samples.read(&d).unwrap();
         assert_eq!(got[1], Sample { sigma: 2.0, r: 3.0, g: 4.0, b: 5.0, delta: 0.5, t: 1.5 });
         assert_eq!(got[2], Sample { delta: 0.5, t: 1.5, ..Default::default() });
         let grads = up(&d, &[[1.0f32, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]);
         let (ds, dc) = (TypedBuffer::<f32>::zeroed(&d, 2).unwrap(), TypedBuffer::<f32>::zeroed(&d, 6).unwrap());
-        run(&d, &kernel(&d, RAY_MARCH, "unpack_grads"), &[grads.buffer(), ds.buffer(), dc.buffer()], bytemuck::bytes_of(&n)).unwrap();
+        // Each row is a `SampleGrad` (d sigma, d rgb).
+        let rows = ArrayView::reinterpret(&grads).unwrap();
+        run(&d, &kernel::<UnpackGrads>(&d), &UnpackGrads { ug_grads: rows, ug_d_sigma: &ds, ug_d_rgb: &dc }, &n).unwrap();
         assert_eq!(ds.read(&d).unwrap(), [1.0, 5.0]);
         assert_eq!(dc.read(&d).unwrap(), [2.0, 3.0, 4.0, 6.0, 7.0, 8.0]);
     }
@@ -504,15 +503,15 @@ mod tests {
     #[test]
     fn truncate_rays_stores_the_oracle_and_refuses_a_range_past_the_samples() {
         let d = crate::device();
-        let k = kernel(&d, RAY_MARCH, "truncate_rays");
+        let k = kernel::<TruncateRays>(&d);
         let samples: Vec<Sample> = (0..12).map(|i| Sample { delta: 0.1, t: 0.5 + 0.1 * i as f32, ..Default::default() }).collect();
         let sigma: Vec<f32> = (0..12).map(|i| if i == 7 { 1e4 } else { 0.5 * i as f32 }).collect();
         let ranges = [RayRange { first: 0, count: 4 }, RayRange { first: 4, count: 8 }, RayRange { first: 2, count: 0 }, RayRange { first: 0, count: 12 }];
         let rays0 = rays(4);
         let p = TruncateParams { n_rays: 3, min_transmittance: 1e-3 };
         let (r_buf, s_buf, g_buf, ray_buf) = (up(&d, &ranges), up(&d, &samples), up(&d, &sigma), up(&d, &rays0));
-        let bufs = [r_buf.buffer(), s_buf.buffer(), g_buf.buffer(), ray_buf.buffer()];
-        run(&d, &k, &bufs, bytemuck::bytes_of(&p)).unwrap();
+        let bufs = TruncateRays { tr_ranges: &r_buf, tr_samples: &s_buf, tr_sigma: &g_buf, tr_rays: &ray_buf };
+        run(&d, &k, &bufs, &p).unwrap();
         let mut want = rays0.clone();
         ray_march::truncate_rays(&ranges, &samples, &sigma, &mut want, &p).unwrap();
         let got = ray_buf.read(&d).unwrap();
@@ -523,12 +522,12 @@ mod tests {
         // A range past the samples: refused before any ray is written.
         let bad = up(&d, &[ranges[1], RayRange { first: 10, count: 3 }]);
         let fresh = up(&d, &rays0);
-        let bufs = [bad.buffer(), s_buf.buffer(), g_buf.buffer(), fresh.buffer()];
+        let bufs = TruncateRays { tr_ranges: &bad, tr_rays: &fresh, ..bufs };
         let two = TruncateParams { n_rays: 2, ..p };
-        assert!(matches!(run(&d, &k, &bufs, bytemuck::bytes_of(&two)), Err(Error::InvalidLaunch { .. })));
+        assert!(matches!(run(&d, &k, &bufs, &two), Err(Error::InvalidLaunch { .. })));
         assert_eq!(fresh.read(&d).unwrap(), rays0);
         // More rays than ranges: refused by the plan.
         let many = TruncateParams { n_rays: 5, ..p };
-        assert!(matches!(run(&d, &k, &bufs, bytemuck::bytes_of(&many)), Err(Error::InvalidLaunch { .. })));
+        assert!(matches!(run(&d, &k, &bufs, &many), Err(Error::InvalidLaunch { .. })));
     }
 }

@@ -20,7 +20,8 @@ use yamata_compute::{Error, Result, Specialization};
 use crate::entries::Entry;
 use crate::memory::Bindings;
 use crate::parallel::{self, ROWS_PER_TASK};
-use yamata_reference::mlp::{self, MlpParams, MlpShape, ROWS};
+use yamata_kernels::mlp::MlpParams;
+use yamata_reference::mlp::{self, MlpShape, ROWS};
 
 /// A decoded, checked dispatch of an `mlp` entry.
 #[derive(Clone, Copy, Debug)]

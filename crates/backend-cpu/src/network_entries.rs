@@ -7,7 +7,7 @@ use crate::entries::Entry;
 use crate::memory::Bindings;
 use yamata_reference::network;
 
-pub(crate) use yamata_kernels::network::GlueParams;
+use yamata_kernels::network::GlueParams;
 
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct GluePlan {

@@ -15,14 +15,18 @@
 
 use yamata_compute::{Error, Result};
 
-use crate::entries::Entry;
+use crate::entries::{params_of, Entry};
 use rayon::prelude::*;
 
 use crate::memory::Bindings;
 use crate::parallel::{self, ELEMENTS_PER_TASK, ROWS_PER_TASK};
-use yamata_reference::adam::{self, AdamParams};
-use yamata_reference::loss::{self, Kind, LossParams, Shape};
-use yamata_reference::spherical_harmonics::{self as sh, ShParams};
+use yamata_kernels as declared;
+use yamata_kernels::adam::AdamParams;
+use yamata_kernels::loss::LossParams;
+use yamata_kernels::spherical_harmonics::ShParams;
+use yamata_reference::adam;
+use yamata_reference::loss::{self, Kind, Shape};
+use yamata_reference::spherical_harmonics as sh;
 
 /// A decoded, checked dispatch of one of these entries.
 #[derive(Clone, Copy, Debug)]
@@ -44,10 +48,9 @@ pub(crate) fn plan(
     fits: &dyn Fn(usize, u64, &str) -> Result<()>,
     bad: &dyn Fn(String) -> Error,
 ) -> Result<ShLossAdamPlan> {
-    let decode = |what: &str| bad(format!("the {}-byte parameter block is not a {what}", params.len()));
     match entry {
         Entry::ShEncode => {
-            let p: ShParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("ShParams"))?;
+            let p = params_of::<declared::spherical_harmonics::Encode>(params, bad)?;
             if !(1..=sh::MAX_DEGREE).contains(&p.degree) {
                 return Err(bad(format!("degree {}: the kernel evaluates 1..={} bands", p.degree, sh::MAX_DEGREE)));
             }
@@ -71,7 +74,7 @@ pub(crate) fn plan(
                     "WORKGROUP_SIZE {block} is not a power of two: the kernel's tree reduction would drop partial sums"
                 )));
             }
-            let p: LossParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("LossParams"))?;
+            let p = params_of::<declared::loss::Loss>(params, bad)?;
             let kind = Kind::from_params(&p).ok_or_else(|| bad(format!("loss kind {} (0 = L2, 1 = Huber)", p.kind)))?;
             if let Kind::Huber { delta } = kind {
                 if !(delta > 0.0 && delta.is_finite()) {
@@ -101,7 +104,7 @@ pub(crate) fn plan(
             Ok(ShLossAdamPlan::Loss { params: p, kind })
         }
         Entry::AdamStep => {
-            let p: AdamParams = bytemuck::try_pod_read_unaligned(params).map_err(|_| decode("AdamParams"))?;
+            let p = params_of::<declared::adam::Update>(params, bad)?;
             for slot in 0..4 {
                 fits(slot, u64::from(p.n), "n elements of params, grads and both moments")?;
             }
