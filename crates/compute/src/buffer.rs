@@ -5,11 +5,11 @@ use std::sync::Arc;
 use crate::core::DeviceId;
 use crate::{Device, Error, Result};
 
-/// A device's own buffer object behind a [`Buffer`]. Devices built on
-/// [`crate::core::CoreDevice`] never see this (the core wraps their raw
-/// buffers); a device implementing [`Device`] by hand downcasts through
-/// [`Buffer::backend`].
-pub trait BufferHandle: Any + Send + Sync + std::fmt::Debug {
+/// A backend's raw buffer behind a [`Buffer`], as the core wraps it. Private
+/// to this crate: only [`crate::core::CoreDevice`] makes buffers (stamped
+/// with its id) and unwraps them, so every buffer a launch binds has passed
+/// the core's ownership check.
+pub(crate) trait BufferHandle: Any + Send + Sync + std::fmt::Debug {
     fn as_any(&self) -> &dyn Any;
 }
 
@@ -18,22 +18,16 @@ pub trait BufferHandle: Any + Send + Sync + std::fmt::Debug {
 pub struct Buffer {
     handle: Arc<dyn BufferHandle>,
     size: u64,
-    /// The core device that made it (`None`: a device outside the core,
-    /// which checks ownership itself).
-    owner: Option<DeviceId>,
+    /// The core device that made it.
+    owner: DeviceId,
 }
 
 impl Buffer {
-    /// For a device implementing [`Device`] by hand: wrap its own buffer
-    /// object (it then checks ownership itself, through [`Buffer::backend`]).
-    pub fn from_handle(handle: Arc<dyn BufferHandle>, size: u64) -> Self {
-        Self { handle, size, owner: None }
-    }
     /// A buffer made by the core device `owner`.
     pub(crate) fn owned(owner: DeviceId, handle: Arc<dyn BufferHandle>, size: u64) -> Self {
-        Self { handle, size, owner: Some(owner) }
+        Self { handle, size, owner }
     }
-    pub(crate) fn owner(&self) -> Option<DeviceId> {
+    pub(crate) fn owner(&self) -> DeviceId {
         self.owner
     }
     pub(crate) fn handle(&self) -> &dyn BufferHandle {
@@ -41,11 +35,6 @@ impl Buffer {
     }
     pub fn size(&self) -> u64 {
         self.size
-    }
-    /// For a device implementing [`Device`] by hand: its own buffer object,
-    /// or `ForeignObject` if the buffer belongs to another backend.
-    pub fn backend<T: BufferHandle>(&self) -> Result<&T> {
-        self.handle.as_any().downcast_ref::<T>().ok_or(Error::ForeignObject("buffer"))
     }
     /// Check that `[offset, offset + len)` lies in the buffer and is 4-byte aligned.
     pub fn check_range(&self, offset: u64, len: u64) -> Result<()> {

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use yamata_kernelgen::{EntryInterface, KernelSource, Specialization};
 
 use crate::core::DeviceId;
-use crate::{Buffer, Error, Result};
+use crate::{Buffer, Result};
 
 /// The backends yamata knows. Which of them are compiled in is a cargo
 /// feature of the `yamata` facade; `Cpu` (the reference) is always there.
@@ -105,11 +105,10 @@ pub struct DeviceInfo {
     pub caps: Capabilities,
 }
 
-/// A device's own built kernel behind a [`Kernel`]. Devices built on
-/// [`crate::core::CoreDevice`] never see this (the core wraps their raw
-/// kernels); a device implementing [`Device`] by hand downcasts through
-/// [`Kernel::backend`].
-pub trait KernelHandle: Any + Send + Sync + fmt::Debug {
+/// A backend's raw kernel behind a [`Kernel`], as the core wraps it. Private
+/// to this crate: only [`crate::core::CoreDevice`] builds kernels (stamped
+/// with its id) and unwraps them.
+pub(crate) trait KernelHandle: Any + Send + Sync + fmt::Debug {
     fn as_any(&self) -> &dyn Any;
 }
 
@@ -118,20 +117,16 @@ pub trait KernelHandle: Any + Send + Sync + fmt::Debug {
 pub struct Kernel {
     handle: Arc<dyn KernelHandle>,
     interface: Arc<EntryInterface>,
-    /// The core device that built it (`None`: a device outside the core).
-    owner: Option<DeviceId>,
+    /// The core device that built it.
+    owner: DeviceId,
 }
 
 impl Kernel {
-    /// For a device implementing [`Device`] by hand: wrap its own kernel.
-    pub fn from_handle(handle: Arc<dyn KernelHandle>, interface: EntryInterface) -> Self {
-        Self { handle, interface: Arc::new(interface), owner: None }
-    }
     /// A kernel built by the core device `owner`.
     pub(crate) fn owned(owner: DeviceId, handle: Arc<dyn KernelHandle>, interface: EntryInterface) -> Self {
-        Self { handle, interface: Arc::new(interface), owner: Some(owner) }
+        Self { handle, interface: Arc::new(interface), owner }
     }
-    pub(crate) fn owner(&self) -> Option<DeviceId> {
+    pub(crate) fn owner(&self) -> DeviceId {
         self.owner
     }
     pub(crate) fn handle(&self) -> &dyn KernelHandle {
@@ -150,10 +145,6 @@ impl Kernel {
     }
     pub fn workgroup_size(&self) -> [u32; 3] {
         self.interface.workgroup_size
-    }
-    /// For a device implementing [`Device`] by hand: its own kernel object.
-    pub fn backend<T: KernelHandle>(&self) -> Result<&T> {
-        self.handle.as_any().downcast_ref::<T>().ok_or(Error::ForeignObject("kernel"))
     }
 }
 
@@ -189,6 +180,8 @@ pub struct SubmitReport {
 ///
 /// Every method is synchronous from the host's view: [`Device::submit`]
 /// returns when the device has finished, and reads see all prior work.
+/// Every backend's device is a [`crate::CoreDevice`] over its
+/// [`crate::hal::Device`]: buffers and kernels are only made by the core.
 pub trait Device: Send + Sync {
     fn info(&self) -> &DeviceInfo;
 

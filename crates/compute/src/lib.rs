@@ -33,10 +33,10 @@ pub mod recording;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use buffer::{Buffer, BufferHandle, TypedBuffer};
+pub use buffer::{Buffer, TypedBuffer};
 pub use device::{
-    BackendKind, Capabilities, Command, Device, DeviceInfo, DeviceType, Kernel, KernelHandle,
-    SubmitOptions, SubmitReport,
+    BackendKind, Capabilities, Command, Device, DeviceInfo, DeviceType, Kernel, SubmitOptions,
+    SubmitReport,
 };
 pub use error::{Error, Result};
 pub use crate::core::CoreDevice;

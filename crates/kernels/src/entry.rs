@@ -343,48 +343,40 @@ pub(crate) use kernel_family;
 
 #[cfg(test)]
 mod tests {
-    use std::any::Any;
-    use std::sync::Arc;
-
-    use yamata_compute::{BufferHandle, Command, KernelHandle};
+    use yamata_compute::{Command, TypedBuffer};
 
     use super::*;
     use crate::primitives::{Axpy, AxpyParams, Fill};
     use crate::ArrayView;
 
-    #[derive(Debug)]
-    struct Nothing;
-    impl BufferHandle for Nothing {
-        fn as_any(&self) -> &dyn Any {
-            self
-        }
-    }
-    impl KernelHandle for Nothing {
-        fn as_any(&self) -> &dyn Any {
-            self
-        }
+    // The cpu device: real kernels and buffers of a device that needs no
+    // driver. It links its own copy of this crate (a dev-dependency cycle),
+    // so only the compute API's types cross over; the typed kernels here are
+    // built from its untyped `Kernel`s.
+    fn device() -> impl Device {
+        yamata_backend_cpu::device()
     }
 
-    /// A kernel object carrying the real reflected interface of `entry`.
-    fn kernel_of(entry: &str) -> Kernel {
-        let family = yamata_compute::kernelgen::compile(&crate::primitives::SOURCE, &Specialization::new())
-            .unwrap_or_else(|e| panic!("{e}"));
-        let iface = family.interface(entry).unwrap_or_else(|e| panic!("{e}"));
-        Kernel::from_handle(Arc::new(Nothing), iface)
+    /// The built kernel of entry point `E`, untyped.
+    fn kernel_of<E: EntryPoint>(device: &dyn Device) -> Kernel {
+        let kernel = device.kernel(&E::FAMILY, E::NAME, &Specialization::new());
+        kernel.unwrap_or_else(|e| panic!("{e}"))
     }
 
     #[test]
     fn a_kernel_is_only_typed_as_its_own_entry_point() {
-        assert!(TypedKernel::<Axpy<'static>>::new(kernel_of("axpy")).is_ok());
-        let err = TypedKernel::<Axpy<'static>>::new(kernel_of("fill")).map(|_| ()).unwrap_err().to_string();
+        let d = device();
+        assert!(TypedKernel::<Axpy<'static>>::new(kernel_of::<Axpy>(&d)).is_ok());
+        let err = TypedKernel::<Axpy<'static>>::new(kernel_of::<Fill>(&d)).map(|_| ()).unwrap_err().to_string();
         assert!(err.contains("primitives::fill") && err.contains("axpy"), "{err}");
-        assert!(TypedKernel::<Fill<'static>>::new(kernel_of("fill")).is_ok());
+        assert!(TypedKernel::<Fill<'static>>::new(kernel_of::<Fill>(&d)).is_ok());
     }
 
     #[test]
     fn entry_points_with_the_same_bindings_convert() {
         use crate::mlp::{Forward, ForwardNaive};
-        let buffers: Vec<_> = (0..4).map(|_| Buffer::from_handle(Arc::new(Nothing), 64)).collect();
+        let d = device();
+        let buffers: Vec<_> = (0..4).map(|_| d.alloc(64).unwrap_or_else(|e| panic!("{e}"))).collect();
         let view = |i: usize| ArrayView::<f32>::assume(&buffers[i]);
         let fused = Forward { fw_input: view(0), fw_weights: view(1), fw_output: view(2), fw_record: view(3) };
         let naive = ForwardNaive::from(fused);
@@ -394,19 +386,20 @@ mod tests {
 
     #[test]
     fn a_dispatch_binds_the_named_buffers_in_binding_order() {
-        let x = Buffer::from_handle(Arc::new(Nothing), 64);
-        let y = Buffer::from_handle(Arc::new(Nothing), 64);
-        let axpy = TypedKernel::<Axpy<'static>>::new(kernel_of("axpy")).unwrap_or_else(|e| panic!("{e}"));
+        let d = device();
+        let x = TypedBuffer::<f32>::zeroed(&d, 16).unwrap_or_else(|e| panic!("{e}"));
+        let y = TypedBuffer::<f32>::zeroed(&d, 16).unwrap_or_else(|e| panic!("{e}"));
+        let axpy = Axpy::kernel(&d, &Specialization::new()).unwrap_or_else(|e| panic!("{e}"));
         let mut rec = Recording::new();
         // Written in the other order than the WGSL binds them.
-        let bindings = Axpy { axpy_y: ArrayView::assume(&y), axpy_x: ArrayView::assume(&x) };
+        let bindings = Axpy { axpy_y: &y, axpy_x: &x };
         let params = AxpyParams { n: 16, a: 2.0 };
         axpy.dispatch(&mut rec, &bindings, &params, [1, 1, 1]);
         let commands = rec.commands();
         let [Command::Dispatch { buffers, params: bytes, groups, .. }] = commands.as_slice() else {
             panic!("{} commands", commands.len());
         };
-        assert!(buffers.len() == 2 && buffers[0].same(&x) && buffers[1].same(&y));
+        assert!(buffers.len() == 2 && buffers[0].same(x.buffer()) && buffers[1].same(y.buffer()));
         assert_eq!((*bytes, *groups), (bytemuck::bytes_of(&params), [1, 1, 1]));
     }
 }

@@ -7,7 +7,8 @@ use std::any::Any;
 use std::fmt;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::{BufferHandle, KernelHandle};
+use crate::buffer::BufferHandle;
+use crate::device::KernelHandle;
 
 /// Which core device made an object. Never reused within a process.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

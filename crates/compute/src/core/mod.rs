@@ -72,7 +72,7 @@ impl<H: hal::Device> CoreDevice<H> {
 
     /// The backend's buffer of `buffer`, if this device made it.
     fn bound<'b>(&self, buffer: &'b Buffer) -> Result<Bound<'b, H::Buffer>> {
-        if buffer.owner() != Some(self.id) {
+        if buffer.owner() != self.id {
             return Err(Error::ForeignObject("buffer"));
         }
         let raw = buffer
@@ -85,7 +85,7 @@ impl<H: hal::Device> CoreDevice<H> {
 
     /// The backend's kernel of `kernel`, if this device built it.
     fn own_kernel<'k>(&self, kernel: &'k Kernel) -> Result<&'k H::Kernel> {
-        if kernel.owner() != Some(self.id) {
+        if kernel.owner() != self.id {
             return Err(Error::ForeignObject("kernel"));
         }
         kernel
