@@ -7,15 +7,15 @@
 mod common;
 
 use common::{device, dispatch, kernel, kernel_with, upload};
-use yamata_compute::kernelgen::families;
 use yamata_compute::{
-    BackendKind, Command, Device, DeviceType, Error, KernelSource, Specialization, SubmitOptions,
-    TypedBuffer,
+    BackendKind, Command, Device, DeviceType, Error, KernelSource, Recording, Specialization,
+    SubmitOptions, TypedBuffer,
 };
-use yamata_reference::primitives::{AxpyParams, FillParams};
-use yamata_reference::reduce::SumParams;
-use yamata_reference::scan::ScanParams;
-use yamata_reference::volume_render::{RayRange, RayResult, RenderParams, Sample};
+use yamata_kernels::primitives::{Axpy, AxpyParams, Fill, FillParams};
+use yamata_kernels::reduce::{Sum, SumParams};
+use yamata_kernels::scan::{ScanBlocks, ScanParams};
+use yamata_kernels::volume_render::{Forward, RayRange, RayResult, RenderParams, Sample};
+use yamata_kernels::{ArrayView, Bindings};
 
 #[test]
 fn devices_lists_one_cpu_device() {
@@ -54,11 +54,11 @@ fn fresh_buffers_are_zeroed() {
 #[test]
 fn launches_out_of_the_kernels_bounds_are_refused() {
     let d = device();
-    let axpy = kernel(&d, families::PRIMITIVES, "axpy");
+    let axpy = kernel::<Axpy>(&d);
     let x = TypedBuffer::<f32>::zeroed(&d, 8).unwrap();
     let y = TypedBuffer::<f32>::zeroed(&d, 8).unwrap();
+    let xy = Axpy { axpy_x: &x, axpy_y: &y };
     let ok = AxpyParams { n: 8, a: 1.0 };
-    let p = bytemuck::bytes_of(&ok);
     let invalid = |r: yamata_compute::Result<()>, what: &str| match r {
         Err(Error::InvalidLaunch { kernel, reason }) => {
             assert_eq!(kernel, "primitives::axpy", "{what}");
@@ -66,55 +66,37 @@ fn launches_out_of_the_kernels_bounds_are_refused() {
         }
         other => panic!("{what}: expected InvalidLaunch, got {other:?}"),
     };
-    let r = invalid(
-        dispatch(&d, &axpy, &[x.buffer(), y.buffer()], p, [1, 2, 1]),
-        "2-D grid",
-    );
+    let r = invalid(dispatch(&d, &axpy, &xy, &ok, [1, 2, 1]), "2-D grid");
     assert!(r.contains("groups.x"), "{r}");
     let long = AxpyParams { n: 9, a: 1.0 };
-    let r = invalid(
-        dispatch(
-            &d,
-            &axpy,
-            &[x.buffer(), y.buffer()],
-            bytemuck::bytes_of(&long),
-            [1, 1, 1],
-        ),
-        "n > len",
-    );
+    let r = invalid(dispatch(&d, &axpy, &xy, &long, [1, 1, 1]), "n > len");
     assert!(r.contains("axpy_x"), "{r}");
 
     // Scan: block sums must hold one entry per block below n (a 2-D grid may
     // have spare workgroups, which write nothing); z is not a block axis.
-    let scan_k = kernel_with(&d, families::SCAN, "scan_blocks", 4);
+    let scan_k = kernel_with::<ScanBlocks>(&d, 4);
     let data = TypedBuffer::<u32>::zeroed(&d, 16).unwrap();
     let out = TypedBuffer::<u32>::zeroed(&d, 16).unwrap();
     let sums = TypedBuffer::<u32>::zeroed(&d, 3).unwrap();
     let short_sums = TypedBuffer::<u32>::zeroed(&d, 2).unwrap();
     let sp = ScanParams { n: 12 };
-    let bufs = [data.buffer(), out.buffer(), sums.buffer()];
-    assert!(dispatch(&d, &scan_k, &bufs, bytemuck::bytes_of(&sp), [3, 1, 1]).is_ok());
-    assert!(dispatch(&d, &scan_k, &bufs, bytemuck::bytes_of(&sp), [2, 2, 1]).is_ok());
+    let bufs = ScanBlocks { scan_in: &data, scan_out: &out, block_sums: &sums };
+    assert!(dispatch(&d, &scan_k, &bufs, &sp, [3, 1, 1]).is_ok());
+    assert!(dispatch(&d, &scan_k, &bufs, &sp, [2, 2, 1]).is_ok());
     assert!(matches!(
-        dispatch(&d, &scan_k, &[data.buffer(), out.buffer(), short_sums.buffer()], bytemuck::bytes_of(&sp), [3, 1, 1]),
+        dispatch(&d, &scan_k, &ScanBlocks { block_sums: &short_sums, ..bufs }, &sp, [3, 1, 1]),
         Err(Error::InvalidLaunch { .. })
     ));
     assert!(matches!(
-        dispatch(&d, &scan_k, &bufs, bytemuck::bytes_of(&sp), [1, 1, 2]),
+        dispatch(&d, &scan_k, &bufs, &sp, [1, 1, 2]),
         Err(Error::InvalidLaunch { .. })
     ));
 
     // The sum's tree reduction needs a power-of-two workgroup.
-    let sum3 = kernel_with(&d, families::REDUCE, "sum", 3);
+    let sum3 = kernel_with::<Sum>(&d, 3);
     let sp = SumParams { n: 8 };
     assert!(matches!(
-        dispatch(
-            &d,
-            &sum3,
-            &[x.buffer(), y.buffer()],
-            bytemuck::bytes_of(&sp),
-            [1, 1, 1]
-        ),
+        dispatch(&d, &sum3, &Sum { sum_in: &x, sum_out: &y }, &sp, [1, 1, 1]),
         Err(Error::InvalidLaunch { .. })
     ));
 }
@@ -122,27 +104,16 @@ fn launches_out_of_the_kernels_bounds_are_refused() {
 #[test]
 fn a_failing_submission_runs_nothing() {
     let d = device();
-    let fill = kernel(&d, families::PRIMITIVES, "fill");
+    let fill = kernel::<Fill>(&d);
     let a = upload(&d, &[5u32; 4]);
     let out = TypedBuffer::<f32>::zeroed(&d, 4).unwrap();
     let too_long = FillParams { n: 5, value: 1.0 };
-    let bufs = [out.buffer()];
-    let commands = [
-        Command::Fill {
-            buffer: a.buffer(),
-            offset: 0,
-            size: 16,
-            value: 0,
-        },
-        Command::Dispatch {
-            kernel: &fill,
-            buffers: &bufs,
-            params: bytemuck::bytes_of(&too_long),
-            groups: [1, 1, 1],
-        },
-    ];
+    let mut rec = Recording::new();
+    // All 16 bytes of `a`, then a fill kernel past the end of `out`.
+    rec.fill(a.buffer(), 0);
+    fill.dispatch(&mut rec, &Fill { fill_out: &out }, &too_long, [1, 1, 1]);
     assert!(matches!(
-        d.submit(&commands, SubmitOptions::default()),
+        rec.submit(&d, SubmitOptions::default()),
         Err(Error::InvalidLaunch { .. })
     ));
     assert_eq!(
@@ -155,7 +126,7 @@ fn a_failing_submission_runs_nothing() {
 #[test]
 fn rays_outside_the_sample_buffer_are_refused_before_writing() {
     let d = device();
-    let fw = kernel(&d, families::VOLUME_RENDER, "forward");
+    let fw = kernel::<Forward>(&d);
     let samples = upload(
         &d,
         &[Sample {
@@ -181,13 +152,13 @@ fn rays_outside_the_sample_buffer_are_refused_before_writing() {
         n_rays: 2,
         min_transmittance: 0.0,
     };
-    let bufs = [
-        samples.buffer(),
-        rays.buffer(),
-        bg.buffer(),
-        results.buffer(),
-    ];
-    match dispatch(&d, &fw, &bufs, bytemuck::bytes_of(&p), [1, 1, 1]) {
+    let bufs = Forward {
+        fw_samples: &samples,
+        fw_rays: &rays,
+        fw_background: &bg,
+        fw_results: &results,
+    };
+    match dispatch(&d, &fw, &bufs, &p, [1, 1, 1]) {
         Err(Error::InvalidLaunch { reason, .. }) => assert!(reason.contains("ray 1"), "{reason}"),
         other => panic!("expected InvalidLaunch, got {other:?}"),
     }
@@ -202,7 +173,7 @@ fn rays_outside_the_sample_buffer_are_refused_before_writing() {
         min_transmittance: 0.0,
     };
     assert!(matches!(
-        dispatch(&d, &fw, &bufs, bytemuck::bytes_of(&p), [1, 1, 1]),
+        dispatch(&d, &fw, &bufs, &p, [1, 1, 1]),
         Err(Error::InvalidLaunch { .. })
     ));
 }
@@ -252,7 +223,7 @@ fn unimplemented_kernels_are_unsupported() {
 #[test]
 fn buffers_are_checked_against_the_reflected_bindings() {
     let d = device();
-    let fw = kernel(&d, families::VOLUME_RENDER, "forward");
+    let fw = kernel::<Forward>(&d);
     let rays = upload(&d, &[RayRange { first: 0, count: 0 }]);
     let bg = TypedBuffer::<f32>::zeroed(&d, 3).unwrap();
     let sentinel = RayResult {
@@ -267,14 +238,16 @@ fn buffers_are_checked_against_the_reflected_bindings() {
     let ragged = d.alloc(20).unwrap();
     let short = d.alloc(16).unwrap();
     let samples = upload(&d, &[Sample::default()]);
-    for (bufs, what) in [
-        ([&ragged, rays.buffer(), bg.buffer(), results.buffer()], "20 bytes of 24-byte samples"),
-        ([samples.buffer(), rays.buffer(), bg.buffer(), &short], "16 bytes for a 32-byte result"),
+    let good = Forward { fw_samples: &samples, fw_rays: &rays, fw_background: &bg, fw_results: &results };
+    for (bindings, what) in [
+        (Forward { fw_samples: ArrayView::assume(&ragged), ..good }, "20 bytes of 24-byte samples"),
+        (Forward { fw_results: ArrayView::assume(&short), ..good }, "16 bytes for a 32-byte result"),
     ] {
         let params = bytemuck::bytes_of(&p);
+        let bufs = bindings.buffers();
         let commands = [
             Command::Fill { buffer: results.buffer(), offset: 0, size: 4, value: 0 },
-            Command::Dispatch { kernel: &fw, buffers: &bufs, params, groups: [1, 1, 1] },
+            Command::Dispatch { kernel: fw.kernel(), buffers: &bufs, params, groups: [1, 1, 1] },
         ];
         match d.submit(&commands, SubmitOptions::default()) {
             Err(Error::InvalidLaunch { kernel, .. }) => assert_eq!(kernel, "volume_render::forward", "{what}"),

@@ -5,29 +5,29 @@
 mod common;
 
 use common::{device, dispatch, kernel, kernel_with, upload, Rng};
-use yamata_compute::kernelgen::{self, families};
-use yamata_compute::{Buffer, Command, Device, SubmitOptions, TypedBuffer};
-use yamata_reference::primitives::{AxpyParams, FillParams};
-use yamata_reference::reduce::SumParams;
-use yamata_reference::scan::{self, OffsetParams, ScanParams};
-use yamata_reference::volume_render::{
-    self, ForwardState, OutputGradient, RayRange, RayResult, RenderParams, ResultGrad, Sample,
-    SampleGrad,
+use yamata_compute::{Device, Recording, SubmitOptions, TypedBuffer};
+use yamata_kernels::primitives::{Axpy, AxpyParams, Fill, FillParams};
+use yamata_kernels::reduce::{Sum, SumParams};
+use yamata_kernels::scan::{AddBlockOffsets, OffsetParams, ScanBlocks, ScanParams};
+use yamata_kernels::volume_render::{
+    Backward, Forward, RayRange, RayResult, RenderParams, ResultGrad, Sample, SampleGrad,
 };
-use yamata_reference::{primitives, reduce};
+use yamata_kernels::{ArrayView, FAMILIES};
+use yamata_reference::volume_render::{self, ForwardState, OutputGradient};
+use yamata_reference::{primitives, reduce, scan};
 
+/// Every declared entry point builds on the cpu device: its implementation
+/// exists and matches the kernel's reflected interface. (The kernels
+/// crate's reflection test checks that every WGSL entry point is declared.)
 #[test]
 fn every_entry_point_has_an_implementation() {
     let d = device();
     let mut count = 0;
-    for source in families::ALL {
-        let compiled = kernelgen::compile(source, &Default::default()).unwrap();
-        for entry in compiled.entry_points() {
-            if let Err(e) = d.kernel(source, entry, &Default::default()) {
-                panic!("{}::{entry}: {e}", source.family);
-            }
-            count += 1;
+    for decl in FAMILIES.iter().flat_map(|f| f.entries) {
+        if let Err(e) = d.kernel(&decl.source, decl.name, &Default::default()) {
+            panic!("{}::{}: {e}", decl.family(), decl.name);
         }
+        count += 1;
     }
     assert_eq!(count, 30);
 }
@@ -35,10 +35,10 @@ fn every_entry_point_has_an_implementation() {
 #[test]
 fn fill_writes_n_elements() {
     let d = device();
-    let k = kernel(&d, families::PRIMITIVES, "fill");
+    let k = kernel::<Fill>(&d);
     let out = upload(&d, &[7.0f32; 10]);
     let p = FillParams { n: 6, value: -1.5 };
-    dispatch(&d, &k, &[out.buffer()], bytemuck::bytes_of(&p), [1, 1, 1]).unwrap();
+    dispatch(&d, &k, &Fill { fill_out: &out }, &p, [1, 1, 1]).unwrap();
     let got = out.read(&d).unwrap();
     assert_eq!(
         got,
@@ -49,7 +49,7 @@ fn fill_writes_n_elements() {
 #[test]
 fn axpy_matches_the_oracle_and_fma() {
     let d = device();
-    let k = kernel(&d, families::PRIMITIVES, "axpy");
+    let k = kernel::<Axpy>(&d);
     let mut rng = Rng(0x1234_5678);
     let n = 1000;
     let x: Vec<f32> = (0..n).map(|_| rng.f32(-10.0, 10.0)).collect();
@@ -58,14 +58,7 @@ fn axpy_matches_the_oracle_and_fma() {
     let xb = upload(&d, &x);
     let yb = upload(&d, &y);
     let p = AxpyParams { n: n as u32, a };
-    dispatch(
-        &d,
-        &k,
-        &[xb.buffer(), yb.buffer()],
-        bytemuck::bytes_of(&p),
-        [2, 1, 1],
-    )
-    .unwrap();
+    dispatch(&d, &k, &Axpy { axpy_x: &xb, axpy_y: &yb }, &p, [2, 1, 1]).unwrap();
     let got = yb.read(&d).unwrap();
     let want = primitives::axpy(a, &x, &y);
     for i in 0..n {
@@ -85,42 +78,29 @@ fn axpy_matches_the_oracle_and_fma() {
 #[test]
 fn sum_adds_into_the_result() {
     let d = device();
-    let k = kernel(&d, families::REDUCE, "sum");
+    let k = kernel::<Sum>(&d);
     let mut rng = Rng(99);
     let values: Vec<f32> = (0..5000).map(|_| rng.f32(-1.0, 1.0)).collect();
     let input = upload(&d, &values);
     let out = TypedBuffer::<f32>::zeroed(&d, 1).unwrap();
     let n = 4321;
     let p = SumParams { n };
-    dispatch(
-        &d,
-        &k,
-        &[input.buffer(), out.buffer()],
-        bytemuck::bytes_of(&p),
-        [3, 1, 1],
-    )
-    .unwrap();
+    let bindings = Sum { sum_in: &input, sum_out: &out };
+    dispatch(&d, &k, &bindings, &p, [3, 1, 1]).unwrap();
     let first = out.read(&d).unwrap()[0];
     let want = reduce::sum(&values[..n as usize]);
     assert_eq!(first, want as f32);
     let plain: f64 = values[..n as usize].iter().map(|&v| f64::from(v)).sum();
     assert!((f64::from(first) - plain).abs() <= 1e-6 * reduce::summation(&values).abs_sum);
     // A second dispatch adds again, as the kernel's atomic add does.
-    dispatch(
-        &d,
-        &k,
-        &[input.buffer(), out.buffer()],
-        bytemuck::bytes_of(&p),
-        [1, 1, 1],
-    )
-    .unwrap();
+    dispatch(&d, &k, &bindings, &p, [1, 1, 1]).unwrap();
     assert_eq!(out.read(&d).unwrap()[0], (f64::from(first) + want) as f32);
 }
 
 #[test]
 fn scan_blocks_follows_the_block_contract() {
     let d = device();
-    let k = kernel_with(&d, families::SCAN, "scan_blocks", 4);
+    let k = kernel_with::<ScanBlocks>(&d, 4);
     assert_eq!(k.workgroup_size(), [4, 1, 1]);
     let input: Vec<u32> = (1..=10).collect();
     let inb = upload(&d, &input);
@@ -129,14 +109,8 @@ fn scan_blocks_follows_the_block_contract() {
         let out = upload(&d, &[0xdead_beefu32; 12]);
         let sums = upload(&d, &[0xdead_beefu32; 5]);
         let p = ScanParams { n: 10 };
-        dispatch(
-            &d,
-            &k,
-            &[inb.buffer(), out.buffer(), sums.buffer()],
-            bytemuck::bytes_of(&p),
-            groups,
-        )
-        .unwrap();
+        let bindings = ScanBlocks { scan_in: &inb, scan_out: &out, block_sums: &sums };
+        dispatch(&d, &k, &bindings, &p, groups).unwrap();
         let got = out.read(&d).unwrap();
         assert_eq!(
             &got[..10],
@@ -160,8 +134,8 @@ fn three_phase_scan_in_one_submission() {
     // command reads what an earlier one in the same submission wrote.
     let d = device();
     let w = 8u32;
-    let scan_k = kernel_with(&d, families::SCAN, "scan_blocks", w);
-    let add_k = kernel_with(&d, families::SCAN, "add_block_offsets", w);
+    let scan_k = kernel_with::<ScanBlocks>(&d, w);
+    let add_k = kernel_with::<AddBlockOffsets>(&d, w);
     let mut rng = Rng(5);
     let n = 1000u32;
     let input: Vec<u32> = (0..n)
@@ -186,44 +160,28 @@ fn three_phase_scan_in_one_submission() {
     let scan_params: Vec<ScanParams> = sizes.iter().map(|&n| ScanParams { n }).collect();
     let offset_params: Vec<OffsetParams> = sizes.iter().map(|&n| OffsetParams { n }).collect();
     let levels = sizes.len() - 1;
-    let scan_bindings: Vec<[&Buffer; 3]> = (0..levels)
+    let scan_bindings: Vec<ScanBlocks> = (0..levels)
         .map(|l| {
-            let src = if l == 0 {
-                inb.buffer()
-            } else {
-                sums[l - 1].buffer()
-            };
-            [src, outs[l].buffer(), sums[l].buffer()]
+            let src = if l == 0 { &inb } else { &sums[l - 1] };
+            ScanBlocks { scan_in: src, scan_out: &outs[l], block_sums: &sums[l] }
         })
         .collect();
     // Then from the top down: outs[l] += outs[l + 1] (the scanned block sums).
     let add_levels: Vec<usize> = (0..levels - 1).rev().collect();
-    let add_bindings: Vec<[&Buffer; 2]> = add_levels
+    let add_bindings: Vec<AddBlockOffsets> = add_levels
         .iter()
-        .map(|&l| [outs[l].buffer(), outs[l + 1].buffer()])
+        .map(|&l| AddBlockOffsets { offset_data: &outs[l], block_offsets: &outs[l + 1] })
         .collect();
     let groups = |l: usize| [sizes[l].div_ceil(w), 1, 1];
-    let mut commands = Vec::new();
+    let mut rec = Recording::new();
     for (l, b) in scan_bindings.iter().enumerate() {
-        let params = bytemuck::bytes_of(&scan_params[l]);
-        commands.push(Command::Dispatch {
-            kernel: &scan_k,
-            buffers: b,
-            params,
-            groups: groups(l),
-        });
+        scan_k.dispatch(&mut rec, b, &scan_params[l], groups(l));
     }
     for (&l, b) in add_levels.iter().zip(&add_bindings) {
-        let params = bytemuck::bytes_of(&offset_params[l]);
-        commands.push(Command::Dispatch {
-            kernel: &add_k,
-            buffers: b,
-            params,
-            groups: groups(l),
-        });
+        add_k.dispatch(&mut rec, b, &offset_params[l], groups(l));
     }
-    assert_eq!(commands.len(), 7);
-    d.submit(&commands, SubmitOptions::default()).unwrap();
+    assert_eq!(rec.len(), 7);
+    rec.submit(&d, SubmitOptions::default()).unwrap();
     assert_eq!(outs[0].read(&d).unwrap(), scan::exclusive_scan(&input));
     assert_eq!(
         scan::exclusive_scan_by_blocks(&input, w as usize),
@@ -272,8 +230,8 @@ fn random_rays(
 #[test]
 fn volume_render_forward_and_backward() {
     let d = device();
-    let fw = kernel(&d, families::VOLUME_RENDER, "forward");
-    let bw = kernel(&d, families::VOLUME_RENDER, "backward");
+    let fw = kernel::<Forward>(&d);
+    let bw = kernel::<Backward>(&d);
     let mut rng = Rng(2024);
     for (dense, min_t) in [(false, 0.0f32), (true, 1e-2), (true, 1e-4)] {
         let n_rays = 40;
@@ -286,15 +244,8 @@ fn volume_render_forward_and_backward() {
             n_rays: n_rays as u32,
             min_transmittance: min_t,
         };
-        let pb = bytemuck::bytes_of(&p);
-        dispatch(
-            &d,
-            &fw,
-            &[sb.buffer(), rb.buffer(), bgb.buffer(), results.buffer()],
-            pb,
-            [1, 1, 1],
-        )
-        .unwrap();
+        let bindings = Forward { fw_samples: &sb, fw_rays: &rb, fw_background: &bgb, fw_results: &results };
+        dispatch(&d, &fw, &bindings, &p, [1, 1, 1]).unwrap();
         let got = results.read(&d).unwrap();
         let want = volume_render::forward_rays(&samples, &rays, &background, min_t).unwrap();
         let mut terminated = 0;
@@ -332,15 +283,15 @@ fn volume_render_forward_and_backward() {
         let gb = upload(&d, &grads);
         let grad_samples = upload(&d, &vec![sentinel; samples.len()]);
         let grad_bg = TypedBuffer::<f32>::zeroed(&d, 3 * n_rays).unwrap();
-        let buffers = [
-            sb.buffer(),
-            rb.buffer(),
-            results.buffer(),
-            gb.buffer(),
-            grad_samples.buffer(),
-            grad_bg.buffer(),
-        ];
-        dispatch(&d, &bw, &buffers, pb, [1, 1, 1]).unwrap();
+        let bindings = Backward {
+            bw_samples: &sb,
+            bw_rays: &rb,
+            bw_results: &results,
+            bw_grad_results: &gb,
+            bw_grad_samples: &grad_samples,
+            bw_grad_background: &grad_bg,
+        };
+        dispatch(&d, &bw, &bindings, &p, [1, 1, 1]).unwrap();
         let got_samples = grad_samples.read(&d).unwrap();
         let got_bg = grad_bg.read(&d).unwrap();
         // The kernel differentiates what the results buffer says (f32 C, T, samples_used).
@@ -380,7 +331,7 @@ fn backward_with_one_buffer_bound_twice_read_only() {
     // deadlock on the buffer's lock). One 96-byte buffer serves as `bw_samples`
     // (4 x 24 bytes) and `bw_results` (3 x 32 bytes).
     let d = device();
-    let bw = kernel(&d, families::VOLUME_RENDER, "backward");
+    let bw = kernel::<Backward>(&d);
     let samples = [
         Sample {
             sigma: 0.5,
@@ -429,15 +380,15 @@ fn backward_with_one_buffer_bound_twice_read_only() {
         n_rays: 1,
         min_transmittance: 0.0,
     };
-    let buffers = [
-        shared.buffer(),
-        rays.buffer(),
-        shared.buffer(),
-        gb.buffer(),
-        grad_samples.buffer(),
-        grad_bg.buffer(),
-    ];
-    dispatch(&d, &bw, &buffers, bytemuck::bytes_of(&p), [1, 1, 1]).unwrap();
+    let bindings = Backward {
+        bw_samples: &shared,
+        bw_rays: &rays,
+        bw_results: ArrayView::reinterpret(&shared).unwrap(),
+        bw_grad_results: &gb,
+        bw_grad_samples: &grad_samples,
+        bw_grad_background: &grad_bg,
+    };
+    dispatch(&d, &bw, &bindings, &p, [1, 1, 1]).unwrap();
     // The results view of those bytes: sample 0's six floats, then sample 1's
     // sigma as samples_used (= 2) and r as padding.
     let as_results: &[RayResult] =

@@ -5,12 +5,11 @@
 
 mod common;
 
-use bytemuck::bytes_of;
-use common::{device, download, upload, values};
-use yamata_kernels::primitives::AxpyParams;
-use yamata_compute::{Command, Device, SubmitOptions};
-use yamata_kernelgen::families::PRIMITIVES;
+use common::{device, download, values};
+use yamata_compute::{Command, Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_kernelgen::Specialization;
+use yamata_kernels::primitives::{Axpy, AxpyParams};
+use yamata_kernels::EntryPoint;
 
 fn spec(workgroup: u32) -> Specialization {
     [("WORKGROUP_SIZE".to_string(), f64::from(workgroup))]
@@ -25,23 +24,17 @@ fn run(d: &dyn Device, commands: &[Command<'_>]) {
 #[test]
 fn axpy_is_one_exact_fma_without_fast_math() {
     let Some(d) = device() else { return };
-    let kernel = d.kernel(&PRIMITIVES, "axpy", &spec(64)).unwrap();
+    let kernel = Axpy::kernel(&*d, &spec(64)).unwrap();
     assert_eq!(kernel.workgroup_size(), [64, 1, 1]);
     let n = 5000;
     let (x, y) = (values(n, 10), values(n, 11));
-    let (bx, by) = (upload(&*d, &x), upload(&*d, &y));
+    let (bx, by) = (TypedBuffer::from_slice(&*d, &x).unwrap(), TypedBuffer::from_slice(&*d, &y).unwrap());
     let a = -1.25f32;
     let p = AxpyParams { n: n as u32, a };
-    run(
-        &*d,
-        &[Command::Dispatch {
-            kernel: &kernel,
-            buffers: &[&bx, &by],
-            params: bytes_of(&p),
-            groups: [7, 1, 1],
-        }],
-    );
-    let got: Vec<f32> = download(&*d, &by);
+    let mut rec = Recording::new();
+    kernel.dispatch(&mut rec, &Axpy { axpy_x: &bx, axpy_y: &by }, &p, [7, 1, 1]);
+    rec.submit(&*d, SubmitOptions::default()).unwrap();
+    let got: Vec<f32> = by.read(&*d).unwrap();
     let want: Vec<f32> = x.iter().zip(&y).map(|(x, y)| a.mul_add(*x, *y)).collect();
     assert_eq!(got, want);
 }

@@ -6,15 +6,14 @@
 
 mod common;
 
-use bytemuck::bytes_of;
 use common::{assert_no_validation_errors, device, Rng};
-use yamata_compute::kernelgen::families::{REDUCE, SCAN, VOLUME_RENDER};
-use yamata_kernels::reduce::SumParams;
-use yamata_kernels::scan::ScanParams;
-use yamata_kernels::volume_render::{RayResult, RenderParams, Sample};
-use yamata_compute::{groups_for, Command, Specialization, SubmitOptions, TypedBuffer};
-use yamata_reference::scan::{exclusive_scan, scan_blocks, BlockScan, OffsetParams};
-use yamata_reference::volume_render::{forward_rays, RayRange};
+use yamata_compute::{groups_for, Recording, Specialization, SubmitOptions, TypedBuffer};
+use yamata_kernels::reduce::{Sum, SumParams};
+use yamata_kernels::scan::{AddBlockOffsets, OffsetParams, ScanBlocks, ScanParams};
+use yamata_kernels::volume_render::{Forward, RayRange, RayResult, RenderParams, Sample};
+use yamata_kernels::EntryPoint;
+use yamata_reference::scan::{exclusive_scan, scan_blocks, BlockScan};
+use yamata_reference::volume_render::forward_rays;
 use yamata_reference::reduce;
 
 #[test]
@@ -29,32 +28,17 @@ fn reduce_sum_is_validation_clean() {
     let x: Vec<f32> = (0..n).map(|_| rng.f32()).collect();
     let input = TypedBuffer::from_slice(&*dev, &x).unwrap();
     let out = TypedBuffer::<f32>::from_slice(&*dev, &[12345.0]).unwrap();
-    let k = dev.kernel(&REDUCE, "sum", &Specialization::new()).unwrap();
-    assert!(k.interface().uses_float_atomics);
+    let k = Sum::kernel(&*dev, &Specialization::new()).unwrap();
+    assert!(k.kernel().interface().uses_float_atomics);
     let wg = k.workgroup_size()[0];
     let groups = groups_for(n as u64, wg, 64);
     let params = SumParams { n: n as u32 };
     // Zero the result, then sum into it, in one submission: the dispatch
     // must see the fill (the buffer held 12345 before).
-    let report = dev
-        .submit(
-            &[
-                Command::Fill {
-                    buffer: out.buffer(),
-                    offset: 0,
-                    size: 4,
-                    value: 0,
-                },
-                Command::Dispatch {
-                    kernel: &k,
-                    buffers: &[input.buffer(), out.buffer()],
-                    params: bytes_of(&params),
-                    groups: [groups, 1, 1],
-                },
-            ],
-            SubmitOptions { timestamps: true },
-        )
-        .unwrap();
+    let mut rec = Recording::new();
+    rec.fill(out.buffer(), 0);
+    k.dispatch(&mut rec, &Sum { sum_in: &input, sum_out: &out }, &params, [groups, 1, 1]);
+    let report = rec.submit(&*dev, SubmitOptions { timestamps: true }).unwrap();
     let got = f64::from(out.read(&*dev).unwrap()[0]);
     let reduce::Summation {
         sum: want, abs_sum, ..
@@ -85,8 +69,8 @@ fn scan_blocks_and_full_scan_are_validation_clean() {
     let Some(dev) = device() else { return };
     // A non-default workgroup size exercises specialization.
     let spec: Specialization = [("WORKGROUP_SIZE".to_string(), 64.0)].into();
-    let scan = dev.kernel(&SCAN, "scan_blocks", &spec).unwrap();
-    let add = dev.kernel(&SCAN, "add_block_offsets", &spec).unwrap();
+    let scan = ScanBlocks::kernel(&*dev, &spec).unwrap();
+    let add = AddBlockOffsets::kernel(&*dev, &spec).unwrap();
     assert_eq!(scan.workgroup_size(), [64, 1, 1]);
     let block = 64usize;
     let n = 3 * block + 17; // four blocks, the last one partial
@@ -101,16 +85,10 @@ fn scan_blocks_and_full_scan_are_validation_clean() {
     let grand_total = TypedBuffer::<u32>::new(&*dev, 1).unwrap();
 
     // Phase 1 alone: per-block scans and totals.
-    dev.submit(
-        &[Command::Dispatch {
-            kernel: &scan,
-            buffers: &[input.buffer(), out.buffer(), block_sums.buffer()],
-            params: bytes_of(&ScanParams { n: n as u32 }),
-            groups: [blocks as u32, 1, 1],
-        }],
-        SubmitOptions::default(),
-    )
-    .unwrap();
+    let scan_input = ScanBlocks { scan_in: &input, scan_out: &out, block_sums: &block_sums };
+    let mut rec = Recording::new();
+    scan.dispatch(&mut rec, &scan_input, &ScanParams { n: n as u32 }, [blocks as u32, 1, 1]);
+    rec.submit(&*dev, SubmitOptions::default()).unwrap();
     let BlockScan {
         scanned,
         block_sums: want_totals,
@@ -120,40 +98,14 @@ fn scan_blocks_and_full_scan_are_validation_clean() {
 
     // All three phases in one submission, each reading the one before:
     // scan the blocks, scan the block totals (one block), add the offsets.
-    dev.submit(
-        &[
-            Command::Fill {
-                buffer: out.buffer(),
-                offset: 0,
-                size: out.buffer().size(),
-                value: u32::MAX,
-            },
-            Command::Dispatch {
-                kernel: &scan,
-                buffers: &[input.buffer(), out.buffer(), block_sums.buffer()],
-                params: bytes_of(&ScanParams { n: n as u32 }),
-                groups: [blocks as u32, 1, 1],
-            },
-            Command::Dispatch {
-                kernel: &scan,
-                buffers: &[
-                    block_sums.buffer(),
-                    block_offsets.buffer(),
-                    grand_total.buffer(),
-                ],
-                params: bytes_of(&ScanParams { n: blocks as u32 }),
-                groups: [1, 1, 1],
-            },
-            Command::Dispatch {
-                kernel: &add,
-                buffers: &[out.buffer(), block_offsets.buffer()],
-                params: bytes_of(&OffsetParams { n: n as u32 }),
-                groups: [blocks as u32, 1, 1],
-            },
-        ],
-        SubmitOptions::default(),
-    )
-    .unwrap();
+    let scan_totals = ScanBlocks { scan_in: &block_sums, scan_out: &block_offsets, block_sums: &grand_total };
+    let add_offsets = AddBlockOffsets { offset_data: &out, block_offsets: &block_offsets };
+    let mut rec = Recording::new();
+    rec.fill(out.buffer(), u32::MAX);
+    scan.dispatch(&mut rec, &scan_input, &ScanParams { n: n as u32 }, [blocks as u32, 1, 1]);
+    scan.dispatch(&mut rec, &scan_totals, &ScanParams { n: blocks as u32 }, [1, 1, 1]);
+    add.dispatch(&mut rec, &add_offsets, &OffsetParams { n: n as u32 }, [blocks as u32, 1, 1]);
+    rec.submit(&*dev, SubmitOptions::default()).unwrap();
     assert_eq!(out.read(&*dev).unwrap(), exclusive_scan(&x));
     // The total of the whole input, taken as one block.
     assert_eq!(
@@ -193,9 +145,7 @@ fn volume_render_forward_is_validation_clean() {
     let background: Vec<f32> = (0..3 * counts.len()).map(|_| rng.f32()).collect();
     let min_t = 1e-4f32;
 
-    let k = dev
-        .kernel(&VOLUME_RENDER, "forward", &Specialization::new())
-        .unwrap();
+    let k = Forward::kernel(&*dev, &Specialization::new()).unwrap();
     let sb = TypedBuffer::from_slice(&*dev, &samples).unwrap();
     let rb = TypedBuffer::from_slice(&*dev, &rays).unwrap();
     let bb = TypedBuffer::from_slice(&*dev, &background).unwrap();
@@ -204,16 +154,10 @@ fn volume_render_forward_is_validation_clean() {
         n_rays: counts.len() as u32,
         min_transmittance: min_t,
     };
-    dev.submit(
-        &[Command::Dispatch {
-            kernel: &k,
-            buffers: &[sb.buffer(), rb.buffer(), bb.buffer(), out.buffer()],
-            params: bytes_of(&params),
-            groups: [1, 1, 1],
-        }],
-        SubmitOptions::default(),
-    )
-    .unwrap();
+    let bindings = Forward { fw_samples: &sb, fw_rays: &rb, fw_background: &bb, fw_results: &out };
+    let mut rec = Recording::new();
+    k.dispatch(&mut rec, &bindings, &params, [1, 1, 1]);
+    rec.submit(&*dev, SubmitOptions::default()).unwrap();
     let got = out.read(&*dev).unwrap();
     // NeRF eq. 3 in f64, with the kernel's early termination.
     let want = forward_rays(&samples, &rays, &background, min_t).unwrap();

@@ -6,8 +6,9 @@
 mod common;
 
 use common::{device, download, raw, upload};
-use yamata_compute::kernelgen::families::PRIMITIVES;
 use yamata_compute::{BackendKind, Command, Device, Error, Specialization, SubmitOptions};
+use yamata_kernels::primitives::Fill;
+use yamata_kernels::EntryPoint;
 
 #[test]
 fn reports_a_wgpu_device_with_sane_capabilities() {
@@ -54,9 +55,7 @@ fn a_lost_device_gives_errors_not_panics() {
         device.alloc(64).map(|_| ()),
         device.write(&buf, 0, &[0; 16]),
         device.read(&buf, 0, &mut out),
-        device
-            .kernel(&PRIMITIVES, "fill", &Specialization::new())
-            .map(|_| ()),
+        Fill::kernel(&*device, &Specialization::new()).map(|_| ()),
         device.submit(&fill, SubmitOptions::default()).map(|_| ()),
     ];
     for (i, r) in results.iter().enumerate() {

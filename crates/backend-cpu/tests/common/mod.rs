@@ -1,29 +1,23 @@
 //! Helpers shared by the cpu device tests.
 #![allow(dead_code)]
 
-use yamata_compute::{
-    Buffer, Command, Device, Kernel, KernelSource, Specialization, SubmitOptions, TypedBuffer,
-};
+use yamata_compute::{Recording, Specialization, SubmitOptions, TypedBuffer};
 use yamata_backend_cpu::CpuDevice;
+use yamata_kernels::{Bindings, EntryPoint, TypedKernel};
 
 pub fn device() -> CpuDevice {
     yamata_backend_cpu::device()
 }
 
-pub fn kernel(device: &CpuDevice, source: KernelSource, entry: &str) -> Kernel {
-    device
-        .kernel(&source, entry, &Specialization::new())
-        .unwrap()
+/// Entry point `E`, built with the source's override values.
+pub fn kernel<E: EntryPoint>(device: &CpuDevice) -> TypedKernel<E> {
+    E::kernel(device, &Specialization::new()).unwrap()
 }
 
-pub fn kernel_with(
-    device: &CpuDevice,
-    source: KernelSource,
-    entry: &str,
-    workgroup_size: u32,
-) -> Kernel {
+/// Entry point `E`, built with `WORKGROUP_SIZE = workgroup_size`.
+pub fn kernel_with<E: EntryPoint>(device: &CpuDevice, workgroup_size: u32) -> TypedKernel<E> {
     let spec: Specialization = [("WORKGROUP_SIZE".to_string(), f64::from(workgroup_size))].into();
-    device.kernel(&source, entry, &spec).unwrap()
+    E::kernel(device, &spec).unwrap()
 }
 
 pub fn upload<T: bytemuck::Pod>(device: &CpuDevice, data: &[T]) -> TypedBuffer<T> {
@@ -31,24 +25,16 @@ pub fn upload<T: bytemuck::Pod>(device: &CpuDevice, data: &[T]) -> TypedBuffer<T
 }
 
 /// One dispatch in its own submission.
-pub fn dispatch(
+pub fn dispatch<'a, B: Bindings<'a>>(
     device: &CpuDevice,
-    kernel: &Kernel,
-    buffers: &[&Buffer],
-    params: &[u8],
+    kernel: &'a TypedKernel<B::Entry>,
+    bindings: &B,
+    params: &<B::Entry as EntryPoint>::Params,
     groups: [u32; 3],
 ) -> yamata_compute::Result<()> {
-    device
-        .submit(
-            &[Command::Dispatch {
-                kernel,
-                buffers,
-                params,
-                groups,
-            }],
-            SubmitOptions::default(),
-        )
-        .map(|_| ())
+    let mut rec = Recording::new();
+    kernel.dispatch(&mut rec, bindings, params, groups);
+    rec.submit(device, SubmitOptions::default()).map(|_| ())
 }
 
 /// A small deterministic generator (xorshift), so tests need no seeding ceremony.
