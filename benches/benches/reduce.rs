@@ -24,7 +24,7 @@ fn bench(c: &mut Criterion) {
             }
         };
         let mut rec = Recording::new();
-        sum.record(&mut rec, input.buffer(), out.buffer(), N as u32);
+        sum.record(&mut rec, &input, &out, N as u32);
         group.bench_function(yamata_benches::label(d), |bencher| {
             bencher.iter(|| {
                 if let Err(e) = rec.submit(d, SubmitOptions::default()) {

@@ -7,9 +7,10 @@
 
 use rand::Rng;
 use rand_pcg::Pcg64;
-use yamata::kernelgen::families::OCCUPANCY;
+use yamata::kernels::occupancy::{Bitfield, Decay, GridParams, SampleCells, SplatMax};
+use yamata::kernels::EntryPoint;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
-use yamata_reference::occupancy::{self as oracle, GridParams};
+use yamata_reference::occupancy as oracle;
 
 use super::{CaseResult, Outcome};
 use crate::compare::{to_f64, u32_to_f64, Comparison};
@@ -35,13 +36,13 @@ fn random_bits(rng: &mut Pcg64, cells: usize, p_set: f64) -> Vec<u32> {
 }
 
 fn sample_one(device: &dyn Device, label: &str, p: GridParams, bits: &[u32]) -> Result<Outcome, yamata::Error> {
-    let k = device.kernel(&OCCUPANCY, "sample_cells", &Default::default())?;
+    let k = SampleCells::kernel(device, &Default::default())?;
     let n = p.n as usize;
     let b_bits = TypedBuffer::from_slice(device, bits)?;
     let b_cells = TypedBuffer::from_slice(device, &vec![u32::MAX; n])?;
     let b_pos = TypedBuffer::from_slice(device, &vec![f32::NAN; 3 * n])?;
     let mut rec = Recording::new();
-    rec.dispatch_items(device, &k, &[b_bits.buffer(), b_cells.buffer(), b_pos.buffer()], &p, n as u64);
+    k.dispatch_items(&mut rec, device, &SampleCells { sc_bits: &b_bits, sc_cells: &b_cells, sc_positions: &b_pos }, &p, n as u64);
     rec.submit(device, SubmitOptions::default())?;
     let (cells, pos) = (b_cells.read(device)?, b_pos.read(device)?);
     let (want_cells, want_pos) = oracle::sample_cells(bits, &p).map_err(oracle_error)?;
@@ -98,8 +99,8 @@ pub fn update(device: &dyn Device) -> CaseResult {
     let grid0: Vec<f32> = (0..cells).map(|c| if c % 5 == 0 { 0.0 } else { inputs::log_uniform(&mut rng, 1e-4, 1e3) }).collect();
     let mut p = params(n as u32, 16);
     p.seed = 1;
-    let ks = device.kernel(&OCCUPANCY, "splat_max", &Default::default())?;
-    let kd = device.kernel(&OCCUPANCY, "decay", &Default::default())?;
+    let ks = SplatMax::kernel(device, &Default::default())?;
+    let kd = Decay::kernel(device, &Default::default())?;
     let b_cells = TypedBuffer::from_slice(device, &sample_cells)?;
     let b_sigma = TypedBuffer::from_slice(device, &sigma)?;
     let b_tmp = TypedBuffer::from_slice(device, &tmp0)?;
@@ -107,9 +108,9 @@ pub fn update(device: &dyn Device) -> CaseResult {
     let b_grid = TypedBuffer::from_slice(device, &grid0)?;
     let pd = GridParams { n: cells as u32, ..p };
     let mut rec = Recording::new();
-    rec.dispatch_items(device, &ks, &[b_cells.buffer(), b_sigma.buffer(), b_tmp.buffer()], &p, n as u64);
+    ks.dispatch_items(&mut rec, device, &SplatMax { sm_cells: &b_cells, sm_sigma: &b_sigma, sm_tmp: &b_tmp }, &p, n as u64);
     rec.copy(b_tmp.buffer(), b_tmp_copy.buffer(), (4 * cells) as u64);
-    rec.dispatch_items(device, &kd, &[b_tmp.buffer(), b_grid.buffer()], &pd, cells as u64);
+    kd.dispatch_items(&mut rec, device, &Decay { dc_tmp: &b_tmp, dc_grid: &b_grid }, &pd, cells as u64);
     rec.submit(device, SubmitOptions::default())?;
 
     // splat_max: one correctly rounded product and integer max: exact (the
@@ -136,13 +137,13 @@ fn bitfield_one(device: &dyn Device, label: &str, res: u32, threshold: f32, grid
     let cells = (res as usize).pow(3);
     let words = cells.div_ceil(32);
     let p = GridParams { threshold, ..params(words as u32, res) };
-    let k = device.kernel(&OCCUPANCY, "bitfield", &Default::default())?;
+    let k = Bitfield::kernel(device, &Default::default())?;
     let b_grid = TypedBuffer::from_slice(device, grid)?;
     let b_sum = TypedBuffer::from_slice(device, &[sum])?;
     // One word past n: must stay.
     let b_bits = TypedBuffer::from_slice(device, &vec![0xdead_beefu32; words + 1])?;
     let mut rec = Recording::new();
-    rec.dispatch_items(device, &k, &[b_grid.buffer(), b_sum.buffer(), b_bits.buffer()], &p, words as u64);
+    k.dispatch_items(&mut rec, device, &Bitfield { bf_grid: &b_grid, bf_sum: &b_sum, bf_bits: &b_bits }, &p, words as u64);
     rec.submit(device, SubmitOptions::default())?;
     let mut want = oracle::bitfield(grid, sum, &p).map_err(oracle_error)?;
     want.push(0xdead_beef);

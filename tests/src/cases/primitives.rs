@@ -13,7 +13,7 @@ pub fn fill(device: &dyn Device) -> CaseResult {
     let ops = Primitives::new(device)?;
     let out = TypedBuffer::<f32>::from_slice(device, &vec![-1.0; N + 5])?;
     let mut rec = Recording::new();
-    ops.fill(&mut rec, device, out.buffer(), N as u32, 3.25);
+    ops.fill(&mut rec, device, &out, N as u32, 3.25);
     rec.submit(device, SubmitOptions::default())?;
     let got = out.read(device)?;
     // The fill writes exactly n elements: the 5 past the end keep -1.
@@ -32,7 +32,7 @@ pub fn axpy(device: &dyn Device) -> CaseResult {
     let xb = TypedBuffer::from_slice(device, &x)?;
     let yb = TypedBuffer::from_slice(device, &y)?;
     let mut rec = Recording::new();
-    ops.axpy(&mut rec, device, a, xb.buffer(), yb.buffer(), N as u32);
+    ops.axpy(&mut rec, device, a, &xb, &yb, N as u32);
     rec.submit(device, SubmitOptions::default())?;
     let got = to_f64(&yb.read(device)?);
     let want = reference::primitives::axpy(a, &x, &y);

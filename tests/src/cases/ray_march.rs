@@ -9,11 +9,14 @@
 
 use rand::Rng;
 use rand_pcg::Pcg64;
-use yamata::kernelgen::families::RAY_MARCH;
-use yamata::kernels::volume_render::Sample;
+use yamata::kernels::ray_march::{
+    Camera, CountParams, GenerateRays, MarchCount, MarchParams, MarchWrite, PackSamples, Ray, RayGenParams,
+    TruncateParams, TruncateRays, UnpackGrads,
+};
+use yamata::kernels::volume_render::{RayRange, Sample, SampleGrad};
+use yamata::kernels::EntryPoint;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
-use yamata_reference::ray_march::{self as oracle, Camera, CountParams, MarchParams, Ray, RayGenParams, TruncateParams};
-use yamata_reference::volume_render::RayRange;
+use yamata_reference::ray_march as oracle;
 
 use super::{CaseResult, Outcome};
 use crate::compare::{to_f64, u32_to_f64, Comparison};
@@ -209,7 +212,7 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
         far: 12.5,
         pad: 0,
     };
-    let k = device.kernel(&RAY_MARCH, "generate_rays", &Default::default())?;
+    let k = GenerateRays::kernel(device, &Default::default())?;
     let b_cams = TypedBuffer::from_slice(device, &cams)?;
     let b_pix = TypedBuffer::from_slice(device, &pix)?;
     let n = n_rays as usize;
@@ -217,13 +220,14 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
     let b_targets = TypedBuffer::<f32>::new(device, 3 * n)?;
     let b_bg = TypedBuffer::<f32>::new(device, 3 * n)?;
     let mut rec = Recording::new();
-    rec.dispatch_items(
-        device,
-        &k,
-        &[b_cams.buffer(), b_pix.buffer(), b_rays.buffer(), b_targets.buffer(), b_bg.buffer()],
-        &p,
-        u64::from(n_rays),
-    );
+    let bindings = GenerateRays {
+        gen_cameras: &b_cams,
+        gen_pixels: &b_pix,
+        gen_rays: &b_rays,
+        gen_targets: &b_targets,
+        gen_background: &b_bg,
+    };
+    k.dispatch_items(&mut rec, device, &bindings, &p, u64::from(n_rays));
     rec.submit(device, SubmitOptions::default())?;
     let (rays, targets, bg) = (b_rays.read(device)?, b_targets.read(device)?, b_bg.read(device)?);
     let want = oracle::generate_rays(&cams, &pix, &p).map_err(oracle_error)?;
@@ -357,14 +361,14 @@ struct MarchRun {
 /// The count pass, the host's exclusive scan of the device's counts, the
 /// write pass (two submissions).
 fn run_march(device: &dyn Device, rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<MarchRun, yamata::Error> {
-    let kc = device.kernel(&RAY_MARCH, "march_count", &Default::default())?;
-    let kw = device.kernel(&RAY_MARCH, "march_write", &Default::default())?;
+    let kc = MarchCount::kernel(device, &Default::default())?;
+    let kw = MarchWrite::kernel(device, &Default::default())?;
     let n = rays.len();
     let b_rays = TypedBuffer::from_slice(device, rays)?;
     let b_bits = TypedBuffer::from_slice(device, bits)?;
     let b_counts = TypedBuffer::from_slice(device, &vec![u32::MAX; n])?;
     let mut rec = Recording::new();
-    rec.dispatch_items(device, &kc, &[b_rays.buffer(), b_bits.buffer(), b_counts.buffer()], p, n as u64);
+    kc.dispatch_items(&mut rec, device, &MarchCount { march_rays: &b_rays, march_bits: &b_bits, mc_counts: &b_counts }, p, n as u64);
     rec.submit(device, SubmitOptions::default())?;
     let counts = b_counts.read(device)?;
     let mut offsets = Vec::with_capacity(n);
@@ -375,23 +379,26 @@ fn run_march(device: &dyn Device, rays: &[Ray], bits: &[u32], p: &MarchParams) -
     }
     let cap = p.capacity as usize;
     let b_offsets = TypedBuffer::from_slice(device, &offsets)?;
-    let b_ranges = TypedBuffer::from_slice(device, &vec![[u32::MAX; 2]; n])?;
+    let b_ranges = TypedBuffer::from_slice(device, &vec![RayRange { first: u32::MAX, count: u32::MAX }; n])?;
     let b_pos = TypedBuffer::from_slice(device, &vec![f32::NAN; 3 * (cap + SLACK)])?;
     let b_dir = TypedBuffer::from_slice(device, &vec![f32::NAN; 3 * (cap + SLACK)])?;
     let nan = Sample { sigma: f32::NAN, r: f32::NAN, g: f32::NAN, b: f32::NAN, delta: f32::NAN, t: f32::NAN };
     let b_samples = TypedBuffer::from_slice(device, &vec![nan; cap + SLACK])?;
     let mut rec = Recording::new();
-    rec.dispatch_items(
-        device,
-        &kw,
-        &[b_rays.buffer(), b_bits.buffer(), b_offsets.buffer(), b_ranges.buffer(), b_pos.buffer(), b_dir.buffer(), b_samples.buffer()],
-        p,
-        n as u64,
-    );
+    let bindings = MarchWrite {
+        march_rays: &b_rays,
+        march_bits: &b_bits,
+        mw_offsets: &b_offsets,
+        mw_ranges: &b_ranges,
+        mw_positions: &b_pos,
+        mw_directions: &b_dir,
+        mw_samples: &b_samples,
+    };
+    kw.dispatch_items(&mut rec, device, &bindings, p, n as u64);
     rec.submit(device, SubmitOptions::default())?;
     Ok(MarchRun {
         counts,
-        ranges: b_ranges.read(device)?,
+        ranges: b_ranges.read(device)?.into_iter().map(|r| [r.first, r.count]).collect(),
         positions: b_pos.read(device)?,
         directions: b_dir.read(device)?,
         samples: b_samples.read(device)?,
@@ -523,19 +530,20 @@ pub fn glue(device: &dyn Device) -> CaseResult {
         .collect();
     let mut grads: Vec<[f32; 4]> = (0..n).map(|_| [0, 1, 2, 3].map(|_| rng.random_range(-1.0..1.0))).collect();
     grads[0] = [f32::INFINITY, f32::NEG_INFINITY, 1e-30, -0.0];
-    let kp = device.kernel(&RAY_MARCH, "pack_samples", &Default::default())?;
-    let ku = device.kernel(&RAY_MARCH, "unpack_grads", &Default::default())?;
+    let kp = PackSamples::kernel(device, &Default::default())?;
+    let ku = UnpackGrads::kernel(device, &Default::default())?;
     let b_sigma = TypedBuffer::from_slice(device, &sigma)?;
     let b_rgb = TypedBuffer::from_slice(device, &rgb)?;
     let b_samples = TypedBuffer::from_slice(device, &samples)?;
-    let b_grads = TypedBuffer::from_slice(device, &grads)?;
+    let grad_rows: Vec<SampleGrad> = grads.iter().map(|&[sigma, r, g, b]| SampleGrad { sigma, r, g, b }).collect();
+    let b_grads = TypedBuffer::from_slice(device, &grad_rows)?;
     // One element past n: must stay.
     let b_d_sigma = TypedBuffer::from_slice(device, &vec![-3.0f32; n + 1])?;
     let b_d_rgb = TypedBuffer::from_slice(device, &vec![-3.0f32; 3 * n + 3])?;
     let params = CountParams { n: n as u32 };
     let mut rec = Recording::new();
-    rec.dispatch_items(device, &kp, &[b_sigma.buffer(), b_rgb.buffer(), b_samples.buffer()], &params, n as u64);
-    rec.dispatch_items(device, &ku, &[b_grads.buffer(), b_d_sigma.buffer(), b_d_rgb.buffer()], &params, n as u64);
+    kp.dispatch_items(&mut rec, device, &PackSamples { ps_sigma: &b_sigma, ps_rgb: &b_rgb, ps_samples: &b_samples }, &params, n as u64);
+    ku.dispatch_items(&mut rec, device, &UnpackGrads { ug_grads: &b_grads, ug_d_sigma: &b_d_sigma, ug_d_rgb: &b_d_rgb }, &params, n as u64);
     rec.submit(device, SubmitOptions::default())?;
 
     let want_samples = oracle::pack_samples(&sigma, &rgb, &samples).map_err(oracle_error)?;
@@ -641,13 +649,14 @@ fn truncate_one(device: &dyn Device, m: f32) -> Result<Outcome, yamata::Error> {
     let n = 400usize;
     let (ranges, samples, sigma, rays) = truncate_inputs(&mut rng, n, m);
     let p = TruncateParams { n_rays: n as u32, min_transmittance: m };
-    let k = device.kernel(&RAY_MARCH, "truncate_rays", &Default::default())?;
+    let k = TruncateRays::kernel(device, &Default::default())?;
     let b_ranges = TypedBuffer::from_slice(device, &ranges)?;
     let b_samples = TypedBuffer::from_slice(device, &samples)?;
     let b_sigma = TypedBuffer::from_slice(device, &sigma)?;
     let b_rays = TypedBuffer::from_slice(device, &rays)?;
     let mut rec = Recording::new();
-    rec.dispatch_items(device, &k, &[b_ranges.buffer(), b_samples.buffer(), b_sigma.buffer(), b_rays.buffer()], &p, n as u64);
+    let bindings = TruncateRays { tr_ranges: &b_ranges, tr_samples: &b_samples, tr_sigma: &b_sigma, tr_rays: &b_rays };
+    k.dispatch_items(&mut rec, device, &bindings, &p, n as u64);
     rec.submit(device, SubmitOptions::default())?;
     let got = b_rays.read(device)?;
     let mut want = rays.clone();

@@ -12,7 +12,7 @@ fn device_sum(device: &dyn Device, sum: &Sum, values: &[f32]) -> Result<f64, yam
     let input = TypedBuffer::from_slice(device, values)?;
     let out = TypedBuffer::<f32>::new(device, 1)?;
     let mut rec = Recording::new();
-    sum.record(&mut rec, input.buffer(), out.buffer(), values.len() as u32);
+    sum.record(&mut rec, &input, &out, values.len() as u32);
     rec.submit(device, SubmitOptions::default())?;
     Ok(f64::from(out.read(device)?[0]))
 }

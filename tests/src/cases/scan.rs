@@ -18,7 +18,7 @@ pub fn exclusive(device: &dyn Device) -> CaseResult {
         let input = TypedBuffer::from_slice(device, &values)?;
         let output = TypedBuffer::<u32>::new(device, n)?;
         let mut rec = Recording::new();
-        scan.record(&mut rec, input.buffer(), output.buffer(), n as u32)?;
+        scan.record(&mut rec, &input, &output, n as u32)?;
         rec.submit(device, SubmitOptions::default())?;
         let got = output.read(device)?;
         let want = reference::scan::exclusive_scan(&values);

@@ -1,28 +1,27 @@
 //! `kernels/primitives.wgsl`: fill and axpy.
 
-use yamata_kernelgen::families::PRIMITIVES;
+use yamata_compute::{Device, Recording, Result, Specialization};
 
-use yamata_compute::{Buffer, Device, Kernel, Recording, Result};
-
-pub use crate::primitives::{FillParams, AxpyParams};
+use crate::array::ArrayOf;
+use crate::entry::{EntryPoint, TypedKernel};
+pub use crate::primitives::{AxpyParams, FillParams};
+use crate::primitives::{Axpy, Fill};
 
 /// The element-wise kernels, built once per device.
 pub struct Primitives {
-    fill: Kernel,
-    axpy: Kernel,
+    fill: TypedKernel<Fill<'static>>,
+    axpy: TypedKernel<Axpy<'static>>,
 }
 
 impl Primitives {
     pub fn new(device: &dyn Device) -> Result<Self> {
-        Ok(Self {
-            fill: super::kernel(device, &PRIMITIVES, "fill")?,
-            axpy: super::kernel(device, &PRIMITIVES, "axpy")?,
-        })
+        let spec = Specialization::new();
+        Ok(Self { fill: Fill::kernel(device, &spec)?, axpy: Axpy::kernel(device, &spec)? })
     }
 
-    /// `out[i] = value` for i < n (f32 elements).
-    pub fn fill<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, out: &'a Buffer, n: u32, value: f32) {
-        rec.dispatch_items(device, &self.fill, &[out], &FillParams { n, value }, u64::from(n));
+    /// `out[i] = value` for i < n.
+    pub fn fill<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, out: &'a dyn ArrayOf<f32>, n: u32, value: f32) {
+        self.fill.dispatch_items(rec, device, &Fill { fill_out: out }, &FillParams { n, value }, u64::from(n));
     }
 
     /// `y[i] = a * x[i] + y[i]` for i < n.
@@ -31,10 +30,10 @@ impl Primitives {
         rec: &mut Recording<'a>,
         device: &dyn Device,
         a: f32,
-        x: &'a Buffer,
-        y: &'a Buffer,
+        x: &'a dyn ArrayOf<f32>,
+        y: &'a dyn ArrayOf<f32>,
         n: u32,
     ) {
-        rec.dispatch_items(device, &self.axpy, &[x, y], &AxpyParams { n, a }, u64::from(n));
+        self.axpy.dispatch_items(rec, device, &Axpy { axpy_x: x, axpy_y: y }, &AxpyParams { n, a }, u64::from(n));
     }
 }

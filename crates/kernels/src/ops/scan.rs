@@ -1,17 +1,18 @@
 //! `kernels/scan.wgsl`: exclusive prefix sum of u32, any length.
 
-use yamata_kernelgen::families::SCAN;
+use yamata_compute::{Device, Error, Recording, Result, Specialization, TypedBuffer};
 
-use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, TypedBuffer};
-
-pub use crate::scan::{ScanParams};
+use crate::array::ArrayOf;
+use crate::entry::{EntryPoint, TypedKernel};
+use crate::scan::{AddBlockOffsets, ScanBlocks};
+pub use crate::scan::{OffsetParams, ScanParams};
 
 /// A scan of up to `capacity` elements, with its scratch buffers: one level
 /// of block sums per factor of the block size (3 levels cover 16M elements
 /// with 256-wide blocks).
 pub struct ExclusiveScan {
-    scan_blocks: Kernel,
-    add_offsets: Kernel,
+    scan_blocks: TypedKernel<ScanBlocks<'static>>,
+    add_offsets: TypedKernel<AddBlockOffsets<'static>>,
     block: u32,
     max_groups_x: u32,
     capacity: u32,
@@ -23,8 +24,9 @@ pub struct ExclusiveScan {
 
 impl ExclusiveScan {
     pub fn new(device: &dyn Device, capacity: u32) -> Result<Self> {
-        let scan_blocks = super::kernel(device, &SCAN, "scan_blocks")?;
-        let add_offsets = super::kernel(device, &SCAN, "add_block_offsets")?;
+        let spec = Specialization::new();
+        let scan_blocks = ScanBlocks::kernel(device, &spec)?;
+        let add_offsets = AddBlockOffsets::kernel(device, &spec)?;
         let block = scan_blocks.workgroup_size()[0];
         let mut n = capacity.max(1).div_ceil(block);
         let sums0 = TypedBuffer::new(device, n as usize)?;
@@ -56,13 +58,13 @@ impl ExclusiveScan {
     pub fn record<'a>(
         &'a self,
         rec: &mut Recording<'a>,
-        input: &'a Buffer,
-        output: &'a Buffer,
+        input: &'a dyn ArrayOf<u32>,
+        output: &'a dyn ArrayOf<u32>,
         n: u32,
     ) -> Result<()> {
         if n > self.capacity {
             return Err(Error::InvalidLaunch {
-                kernel: "scan::scan_blocks".into(),
+                kernel: format!("{}::{}", ScanBlocks::FAMILY.family, ScanBlocks::NAME),
                 reason: format!("{n} elements, the scan was planned for {}", self.capacity),
             });
         }
@@ -70,26 +72,27 @@ impl ExclusiveScan {
         let mut sizes = vec![n.max(1)];
         let mut level_in = input;
         let mut level_out = output;
-        let mut sums = self.sums0.buffer();
+        let mut sums: &'a dyn ArrayOf<u32> = &self.sums0;
         for k in 0..=self.levels.len() {
             let len = sizes[k];
             let blocks = len.div_ceil(self.block);
-            rec.dispatch(&self.scan_blocks, &[level_in, level_out, sums], &ScanParams { n: len }, self.grid(blocks));
+            let bindings = ScanBlocks { scan_in: level_in, scan_out: level_out, block_sums: sums };
+            self.scan_blocks.dispatch(rec, &bindings, &ScanParams { n: len }, self.grid(blocks));
             if blocks <= 1 {
                 break;
             }
             let (scanned, next_sums) = &self.levels[k];
             level_in = sums;
-            level_out = scanned.buffer();
-            sums = next_sums.buffer();
+            level_out = scanned;
+            sums = next_sums;
             sizes.push(blocks);
         }
         // Down: add each level's scanned block totals to the level below.
         for k in (0..sizes.len() - 1).rev() {
-            let data = if k == 0 { output } else { self.levels[k - 1].0.buffer() };
-            let offsets = self.levels[k].0.buffer();
+            let data: &'a dyn ArrayOf<u32> = if k == 0 { output } else { &self.levels[k - 1].0 };
             let blocks = sizes[k].div_ceil(self.block);
-            rec.dispatch(&self.add_offsets, &[data, offsets], &ScanParams { n: sizes[k] }, self.grid(blocks));
+            let bindings = AddBlockOffsets { offset_data: data, block_offsets: &self.levels[k].0 };
+            self.add_offsets.dispatch(rec, &bindings, &OffsetParams { n: sizes[k] }, self.grid(blocks));
         }
         Ok(())
     }

@@ -5,13 +5,14 @@
 //! (`kernels::ops::scan`) -> the host reads the total (4 bytes) and sizes
 //! the network's batch -> write pass at the scanned offsets.
 
-use yamata_compute::kernelgen::families::RAY_MARCH;
+use yamata_compute::{Buffer, Device, Error, Recording, Result, Specialization, TypedBuffer};
 use yamata_kernels::ops::scan::ExclusiveScan;
-use crate::render::Sample;
-use yamata_compute::{Buffer, Device, Error, Kernel, Recording, Result, Specialization, TypedBuffer};
+use yamata_kernels::ray_march::{MarchCount, MarchWrite, PackSamples, TruncateRays, UnpackGrads};
+use yamata_kernels::volume_render::{RayRange, SampleGrad};
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
-use super::{CountParams, MarchParams, SceneBox};
-use yamata_reference::ray_march::TruncateParams;
+use super::{CountParams, MarchParams, Ray, SceneBox, TruncateParams};
+use crate::render::Sample;
 
 /// How rays are marched.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -79,6 +80,7 @@ impl MarchSettings {
 /// The grid the march consults: its bitfield and cells per axis, or none.
 #[derive(Clone, Copy)]
 pub struct GridView<'a> {
+    /// One bit per cell (u32 words).
     pub bits: &'a Buffer,
     /// 0: no grid (every step is a sample).
     pub res: u32,
@@ -87,18 +89,18 @@ pub struct GridView<'a> {
 /// The march's scratch and outputs for up to `max_rays` rays and
 /// `max_samples` compacted samples.
 pub struct Marcher {
-    count: Kernel,
-    write: Kernel,
-    pack: Kernel,
-    unpack: Kernel,
-    truncate: Kernel,
+    count: TypedKernel<MarchCount<'static>>,
+    write: TypedKernel<MarchWrite<'static>>,
+    pack: TypedKernel<PackSamples<'static>>,
+    unpack: TypedKernel<UnpackGrads<'static>>,
+    truncate: TypedKernel<TruncateRays<'static>>,
     scan: ExclusiveScan,
     max_rays: u32,
     max_samples: u32,
     pub counts: TypedBuffer<u32>,
     pub offsets: TypedBuffer<u32>,
     /// (first, count) per ray: the compositor's `rays`.
-    pub ranges: TypedBuffer<u32>,
+    pub ranges: TypedBuffer<RayRange>,
     /// xyz per sample in the box's unit cube (the hash grid's input).
     pub positions: TypedBuffer<f32>,
     /// Unit view direction per sample (the SH encoding's input).
@@ -118,20 +120,20 @@ pub struct Marched {
 
 impl Marcher {
     pub fn new(device: &dyn Device, max_rays: u32, max_samples: u32) -> Result<Self> {
-        let k = |e: &str| device.kernel(&RAY_MARCH, e, &Specialization::new());
+        let spec = Specialization::new();
         let (r, s) = (max_rays.max(1) as usize, max_samples.max(1) as usize);
         Ok(Self {
-            count: k("march_count")?,
-            write: k("march_write")?,
-            pack: k("pack_samples")?,
-            unpack: k("unpack_grads")?,
-            truncate: k("truncate_rays")?,
+            count: MarchCount::kernel(device, &spec)?,
+            write: MarchWrite::kernel(device, &spec)?,
+            pack: PackSamples::kernel(device, &spec)?,
+            unpack: UnpackGrads::kernel(device, &spec)?,
+            truncate: TruncateRays::kernel(device, &spec)?,
             scan: ExclusiveScan::new(device, max_rays + 1)?,
             max_rays,
             max_samples,
             counts: TypedBuffer::zeroed(device, r + 1)?,
             offsets: TypedBuffer::zeroed(device, r + 1)?,
-            ranges: TypedBuffer::zeroed(device, 2 * r)?,
+            ranges: TypedBuffer::zeroed(device, r)?,
             positions: TypedBuffer::zeroed(device, 3 * s)?,
             directions: TypedBuffer::zeroed(device, 3 * s)?,
             samples: TypedBuffer::zeroed(device, s)?,
@@ -148,7 +150,7 @@ impl Marcher {
     fn check(&self, n_rays: u32) -> Result<()> {
         if n_rays > self.max_rays {
             return Err(Error::InvalidLaunch {
-                kernel: "ray_march::march_count".into(),
+                kernel: format!("{}::{}", MarchCount::FAMILY.family, MarchCount::NAME),
                 reason: format!("{n_rays} rays, the marcher was built for {}", self.max_rays),
             });
         }
@@ -172,8 +174,13 @@ impl Marcher {
         let p = settings.params(n_rays, self.max_samples, grid.res, jitter);
         // counts[n_rays] stays 0, so the scan's last element is the total.
         rec.fill(self.counts.buffer(), 0);
-        rec.dispatch_items(device, &self.count, &[rays, grid.bits, self.counts.buffer()], &p, u64::from(n_rays));
-        self.scan.record(rec, self.counts.buffer(), self.offsets.buffer(), n_rays + 1)
+        let bindings = MarchCount {
+            march_rays: ArrayView::<Ray>::assume(rays),
+            march_bits: ArrayView::<u32>::assume(grid.bits),
+            mc_counts: &self.counts,
+        };
+        self.count.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
+        self.scan.record(rec, &self.counts, &self.offsets, n_rays + 1)
     }
 
     /// Reads the count pass's total (one u32: the only read of a step
@@ -200,27 +207,27 @@ impl Marcher {
     ) -> Result<()> {
         self.check(n_rays)?;
         let p = settings.params(n_rays, self.max_samples, grid.res, jitter);
-        rec.dispatch_items(
-            device,
-            &self.write,
-            &[
-                rays,
-                grid.bits,
-                self.offsets.buffer(),
-                self.ranges.buffer(),
-                self.positions.buffer(),
-                self.directions.buffer(),
-                self.samples.buffer(),
-            ],
-            &p,
-            u64::from(n_rays),
-        );
+        let bindings = MarchWrite {
+            march_rays: ArrayView::<Ray>::assume(rays),
+            march_bits: ArrayView::<u32>::assume(grid.bits),
+            mw_offsets: &self.offsets,
+            mw_ranges: &self.ranges,
+            mw_positions: &self.positions,
+            mw_directions: &self.directions,
+            mw_samples: &self.samples,
+        };
+        self.write.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
         Ok(())
     }
 
     /// samples[i].(sigma, rgb) = the network's outputs, for i < n.
     pub fn record_pack<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, sigma: &'a Buffer, rgb: &'a Buffer, n: u32) {
-        rec.dispatch_items(device, &self.pack, &[sigma, rgb, self.samples.buffer()], &CountParams { n }, u64::from(n));
+        let bindings = PackSamples {
+            ps_sigma: ArrayView::<f32>::assume(sigma),
+            ps_rgb: ArrayView::<f32>::assume(rgb),
+            ps_samples: &self.samples,
+        };
+        self.pack.dispatch_items(rec, device, &bindings, &CountParams { n }, u64::from(n));
     }
 
     /// Pull each ray's far end in to where its transmittance, from the
@@ -236,13 +243,13 @@ impl Marcher {
         n_rays: u32,
         min_transmittance: f32,
     ) {
-        rec.dispatch_items(
-            device,
-            &self.truncate,
-            &[self.ranges.buffer(), self.samples.buffer(), sigma, rays],
-            &TruncateParams { n_rays, min_transmittance },
-            u64::from(n_rays),
-        );
+        let bindings = TruncateRays {
+            tr_ranges: &self.ranges,
+            tr_samples: &self.samples,
+            tr_sigma: ArrayView::<f32>::assume(sigma),
+            tr_rays: ArrayView::<Ray>::assume(rays),
+        };
+        self.truncate.dispatch_items(rec, device, &bindings, &TruncateParams { n_rays, min_transmittance }, u64::from(n_rays));
     }
 
     /// The compositor's (dsigma, drgb) per sample -> the network's layout.
@@ -255,6 +262,11 @@ impl Marcher {
         d_rgb: &'a Buffer,
         n: u32,
     ) {
-        rec.dispatch_items(device, &self.unpack, &[grad_samples, d_sigma, d_rgb], &CountParams { n }, u64::from(n));
+        let bindings = UnpackGrads {
+            ug_grads: ArrayView::<SampleGrad>::assume(grad_samples),
+            ug_d_sigma: ArrayView::<f32>::assume(d_sigma),
+            ug_d_rgb: ArrayView::<f32>::assume(d_rgb),
+        };
+        self.unpack.dispatch_items(rec, device, &bindings, &CountParams { n }, u64::from(n));
     }
 }

@@ -11,7 +11,7 @@ pub mod rays;
 pub use marcher::{GridView, MarchSettings, Marched, Marcher};
 pub use occupancy::{OccupancyGrid, OccupancySettings};
 pub use rays::{RayBackground, RayBuffers, RayGenerator, RaySource, Views};
-pub use yamata_reference::ray_march::{Camera as DeviceCamera, CountParams, MarchParams, Ray, RayGenParams};
+pub use yamata_kernels::ray_march::{Camera as DeviceCamera, CountParams, MarchParams, Ray, RayGenParams, TruncateParams};
 
 use crate::dataset::Dataset;
 

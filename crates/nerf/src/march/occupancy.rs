@@ -2,11 +2,12 @@
 //! over the scene box and its bitfield, updated on the device every few
 //! steps from the density network: see `kernels/occupancy.wgsl`.
 
-use yamata_compute::kernelgen::families::OCCUPANCY;
+use yamata_compute::{Device, Recording, Result, Specialization, TypedBuffer};
+use yamata_kernels::occupancy::{Bitfield, Decay, SampleCells, SplatMax};
 use yamata_kernels::ops::reduce::Sum;
-use yamata_compute::{Device, Kernel, Recording, Result, Specialization, TypedBuffer};
+use yamata_kernels::{EntryPoint, TypedKernel};
 
-pub use yamata_reference::occupancy::GridParams;
+pub use yamata_kernels::occupancy::GridParams;
 
 use super::marcher::GridView;
 use crate::model::network::{NerfNetwork, NetworkError};
@@ -42,10 +43,10 @@ impl Default for OccupancySettings {
 
 pub struct OccupancyGrid {
     settings: OccupancySettings,
-    sample: Kernel,
-    splat: Kernel,
-    decay: Kernel,
-    bitfield: Kernel,
+    sample: TypedKernel<SampleCells<'static>>,
+    splat: TypedKernel<SplatMax<'static>>,
+    decay: TypedKernel<Decay<'static>>,
+    bitfield: TypedKernel<Bitfield<'static>>,
     sum: Sum,
     /// Cells evaluated per network batch.
     chunk: u32,
@@ -67,17 +68,17 @@ impl OccupancyGrid {
     /// density; `chunk` cells go through the network at a time (at most
     /// the network's batch).
     pub fn new(device: &dyn Device, settings: OccupancySettings, chunk: u32) -> Result<Self> {
-        let k = |e: &str| device.kernel(&OCCUPANCY, e, &Specialization::new());
+        let spec = Specialization::new();
         let n_cells = (settings.res as usize).pow(3);
         let words = n_cells.div_ceil(32);
         let chunk = chunk.max(32);
         let c = chunk as usize;
         Ok(Self {
             settings,
-            sample: k("sample_cells")?,
-            splat: k("splat_max")?,
-            decay: k("decay")?,
-            bitfield: k("bitfield")?,
+            sample: SampleCells::kernel(device, &spec)?,
+            splat: SplatMax::kernel(device, &spec)?,
+            decay: Decay::kernel(device, &spec)?,
+            bitfield: Bitfield::kernel(device, &spec)?,
             sum: Sum::new(device)?,
             chunk,
             bits: TypedBuffer::from_slice(device, &vec![u32::MAX; words])?,
@@ -151,30 +152,21 @@ impl OccupancyGrid {
                 step_size,
                 ..GridParams::default()
             };
-            rec.dispatch_items(
-                device,
-                &this.sample,
-                &[this.bits.buffer(), this.cells.buffer(), this.positions.buffer()],
-                &p,
-                u64::from(n),
-            );
+            let sample = SampleCells { sc_bits: &this.bits, sc_cells: &this.cells, sc_positions: &this.positions };
+            this.sample.dispatch_items(rec, device, &sample, &p, u64::from(n));
             network.record_density(rec, device, this.positions.buffer(), n, this.sigma.buffer())?;
-            rec.dispatch_items(device, &this.splat, &[this.cells.buffer(), this.sigma.buffer(), this.tmp.buffer()], &p, u64::from(n));
+            let splat = SplatMax { sm_cells: &this.cells, sm_sigma: &this.sigma, sm_tmp: &this.tmp };
+            this.splat.dispatch_items(rec, device, &splat, &p, u64::from(n));
             done += n;
         }
         let p = GridParams { n: n_cells, res: s.res, decay: s.decay, threshold: s.threshold, step_size, ..GridParams::default() };
-        rec.dispatch_items(device, &this.decay, &[this.tmp.buffer(), this.density.buffer()], &p, u64::from(n_cells));
+        this.decay.dispatch_items(rec, device, &Decay { dc_tmp: &this.tmp, dc_grid: &this.density }, &p, u64::from(n_cells));
         rec.fill(this.total.buffer(), 0);
-        this.sum.record(rec, this.density.buffer(), this.total.buffer(), n_cells);
+        this.sum.record(rec, &this.density, &this.total, n_cells);
         let words = n_cells.div_ceil(32);
         let p = GridParams { n: words, ..p };
-        rec.dispatch_items(
-            device,
-            &this.bitfield,
-            &[this.density.buffer(), this.total.buffer(), this.bits.buffer()],
-            &p,
-            u64::from(words),
-        );
+        let bitfield = Bitfield { bf_grid: &this.density, bf_sum: &this.total, bf_bits: &this.bits };
+        this.bitfield.dispatch_items(rec, device, &bitfield, &p, u64::from(words));
         Ok(())
     }
 

@@ -1,10 +1,11 @@
 //! `generate_rays` of `kernels/ray_march.wgsl`: one ray per work item, from
 //! a random (training) or sequential (rendering) packed pixel index.
 
-use yamata_compute::kernelgen::families::RAY_MARCH;
-use yamata_compute::{Buffer, Device, Kernel, Recording, Result, Specialization, TypedBuffer};
+use yamata_compute::{Buffer, Device, Recording, Result, Specialization, TypedBuffer};
+use yamata_kernels::ray_march::GenerateRays;
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
-use super::{DeviceCamera, RayGenParams};
+use super::{DeviceCamera, Ray, RayGenParams};
 use crate::dataset::{Camera, Dataset};
 
 /// One split's cameras and pixels on the device.
@@ -85,12 +86,13 @@ pub enum RayBackground {
 }
 
 pub struct RayGenerator {
-    kernel: Kernel,
+    kernel: TypedKernel<GenerateRays<'static>>,
 }
 
-/// Output buffers, one entry per ray.
+/// Output buffers, one entry per ray. Untyped, as the field's batch hands
+/// them out; [`RayGenerator::record`] reads them as the elements named here.
 pub struct RayBuffers<'a> {
-    /// [`super::Ray`] per ray.
+    /// [`Ray`] per ray.
     pub rays: &'a Buffer,
     /// rgb per ray.
     pub targets: &'a Buffer,
@@ -100,7 +102,7 @@ pub struct RayBuffers<'a> {
 
 impl RayGenerator {
     pub fn new(device: &dyn Device) -> Result<Self> {
-        Ok(Self { kernel: device.kernel(&RAY_MARCH, "generate_rays", &Specialization::new())? })
+        Ok(Self { kernel: GenerateRays::kernel(device, &Specialization::new())? })
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -143,12 +145,13 @@ impl RayGenerator {
             far: 1.0e10,
             pad: 0,
         };
-        rec.dispatch_items(
-            device,
-            &self.kernel,
-            &[views.cameras.buffer(), views.pixels.buffer(), out.rays, out.targets, out.background],
-            &params,
-            u64::from(n_rays),
-        );
+        let bindings = GenerateRays {
+            gen_cameras: &views.cameras,
+            gen_pixels: &views.pixels,
+            gen_rays: ArrayView::<Ray>::assume(out.rays),
+            gen_targets: ArrayView::<f32>::assume(out.targets),
+            gen_background: ArrayView::<f32>::assume(out.background),
+        };
+        self.kernel.dispatch_items(rec, device, &bindings, &params, u64::from(n_rays));
     }
 }

@@ -18,8 +18,9 @@
 //! typed module (`yamata_kernels::volume_render`), because the oracle and
 //! the cpu device, which sit below this crate, decode the same bytes.
 
-use yamata_compute::{Buffer, Device, Kernel, Recording, Result, Specialization};
-use yamata_kernelgen::families::VOLUME_RENDER;
+use yamata_compute::{Buffer, Device, Recording, Result, Specialization};
+use yamata_kernels::volume_render::{Backward, Forward, RayRange, ResultGrad, SampleGrad};
+use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 pub use yamata_kernels::volume_render::{RayResult, RenderParams, Sample};
 
@@ -29,25 +30,23 @@ pub const DEFAULT_MIN_TRANSMITTANCE: f32 = 1e-4;
 
 /// The compositing kernels, built once for a device.
 pub struct Compositor {
-    forward: Kernel,
-    backward: Kernel,
+    forward: TypedKernel<Forward<'static>>,
+    backward: TypedKernel<Backward<'static>>,
 }
 
 impl Compositor {
     pub fn new(device: &dyn Device) -> Result<Self> {
         let spec = Specialization::new();
-        Ok(Self {
-            forward: device.kernel(&VOLUME_RENDER, "forward", &spec)?,
-            backward: device.kernel(&VOLUME_RENDER, "backward", &spec)?,
-        })
+        Ok(Self { forward: Forward::kernel(device, &spec)?, backward: Backward::kernel(device, &spec)? })
     }
 }
 
-/// A batch of rays as packed samples.
+/// A batch of rays as packed samples. Untyped buffers, as the field and
+/// the trainer hold them; the kernels read them as the elements named here.
 pub struct PackedRays<'a> {
     /// A [`Sample`] per sample, each ray's samples contiguous.
     pub samples: &'a Buffer,
-    /// `[first sample, sample count]` (u32 x 2) per ray.
+    /// `[first sample, sample count]` (a [`RayRange`]: u32 x 2) per ray.
     pub ranges: &'a Buffer,
     /// rgb (f32 x 3) per ray.
     pub background: &'a Buffer,
@@ -57,24 +56,31 @@ pub struct PackedRays<'a> {
 }
 
 impl<'a> PackedRays<'a> {
-    /// One invocation per ray.
-    fn record(&self, rec: &mut Recording<'a>, device: &dyn Device, kernel: &'a Kernel, buffers: &[&'a Buffer]) {
-        let params = RenderParams { n_rays: self.n_rays, min_transmittance: self.min_transmittance };
-        rec.dispatch_items(device, kernel, buffers, &params, u64::from(self.n_rays));
+    fn params(&self) -> RenderParams {
+        RenderParams { n_rays: self.n_rays, min_transmittance: self.min_transmittance }
+    }
+
+    fn samples(&self) -> &'a ArrayView<Sample> {
+        ArrayView::assume(self.samples)
+    }
+
+    fn ranges(&self) -> &'a ArrayView<RayRange> {
+        ArrayView::assume(self.ranges)
     }
 }
 
 /// What the backward reads and writes besides the rays.
 pub struct CompositeGrads<'a> {
-    /// `[dL/dr, dL/dg, dL/db, dL/dopacity]` (f32 x 4) per ray.
+    /// `[dL/dr, dL/dg, dL/db, dL/dopacity]` (a [`ResultGrad`]: f32 x 4) per ray.
     pub d_results: &'a Buffer,
-    /// Written: `[dL/dsigma, dL/dr, dL/dg, dL/db]` (f32 x 4) per sample.
+    /// Written: `[dL/dsigma, dL/dr, dL/dg, dL/db]` (a [`SampleGrad`]: f32 x 4) per sample.
     pub d_samples: &'a Buffer,
     /// Written: rgb (f32 x 3) per ray.
     pub d_background: &'a Buffer,
 }
 
-/// Record the forward: `results` gets a [`RayResult`] per ray.
+/// Record the forward: `results` gets a [`RayResult`] per ray (one
+/// invocation per ray).
 pub fn composite<'a>(
     rec: &mut Recording<'a>,
     device: &dyn Device,
@@ -82,7 +88,13 @@ pub fn composite<'a>(
     rays: &PackedRays<'a>,
     results: &'a Buffer,
 ) {
-    rays.record(rec, device, &kernels.forward, &[rays.samples, rays.ranges, rays.background, results]);
+    let bindings = Forward {
+        fw_samples: rays.samples(),
+        fw_rays: rays.ranges(),
+        fw_background: ArrayView::<f32>::assume(rays.background),
+        fw_results: ArrayView::<RayResult>::assume(results),
+    };
+    kernels.forward.dispatch_items(rec, device, &bindings, &rays.params(), u64::from(rays.n_rays));
 }
 
 /// Record the backward from the forward's `results` (the same rays, the
@@ -95,6 +107,13 @@ pub fn composite_backward<'a>(
     results: &'a Buffer,
     grads: &CompositeGrads<'a>,
 ) {
-    let buffers = [rays.samples, rays.ranges, results, grads.d_results, grads.d_samples, grads.d_background];
-    rays.record(rec, device, &kernels.backward, &buffers);
+    let bindings = Backward {
+        bw_samples: rays.samples(),
+        bw_rays: rays.ranges(),
+        bw_results: ArrayView::<RayResult>::assume(results),
+        bw_grad_results: ArrayView::<ResultGrad>::assume(grads.d_results),
+        bw_grad_samples: ArrayView::<SampleGrad>::assume(grads.d_samples),
+        bw_grad_background: ArrayView::<f32>::assume(grads.d_background),
+    };
+    kernels.backward.dispatch_items(rec, device, &bindings, &rays.params(), u64::from(rays.n_rays));
 }
