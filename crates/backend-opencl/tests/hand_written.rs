@@ -7,8 +7,9 @@ mod common;
 
 use common::{device, download, upload, values};
 use yamata_backend_opencl::{OpenClDevice, Programs};
-use yamata_kernels::primitives::{AxpyParams, FillParams};
-use yamata_kernels::reduce::SumParams;
+use yamata_kernels::primitives::{Axpy, AxpyParams, FillParams};
+use yamata_kernels::EntryPoint;
+use yamata_kernels::reduce::{Sum, SumParams};
 use yamata_compute::{BackendKind, Command, Device, DeviceType, Error, Kernel, SubmitOptions};
 use yamata_kernelgen::families::{PRIMITIVES, REDUCE};
 use yamata_kernelgen::{
@@ -63,7 +64,7 @@ void axpy(__global const float* x, __global float* y, AxpyParams p, uint y_len) 
 fn axpy_kernel(device: &OpenClDevice) -> Kernel {
     let interface = yamata_kernelgen::compile(&PRIMITIVES, &spec(64))
         .unwrap()
-        .interface("axpy")
+        .interface(<Axpy as EntryPoint>::NAME)
         .unwrap();
     assert_eq!(interface.workgroup_size, [64, 1, 1]);
     let p = program(
@@ -189,7 +190,7 @@ fn float_atomic_sum_through_local_memory() {
     let Some(d) = device() else { return };
     let interface = yamata_kernelgen::compile(&REDUCE, &spec(64))
         .unwrap()
-        .interface("sum")
+        .interface(<Sum as EntryPoint>::NAME)
         .unwrap();
     assert!(interface.uses_float_atomics);
     assert_eq!(interface.workgroup_memory_bytes, 64 * 4);
