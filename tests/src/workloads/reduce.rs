@@ -38,7 +38,7 @@ impl Instance for SumRun {
 
     fn run(&mut self, device: &dyn Device) -> yamata::Result<()> {
         let mut rec = Recording::new();
-        self.sum.record(&mut rec, self.input.buffer(), self.out.buffer(), self.values.len() as u32);
+        self.sum.record(&mut rec, &self.input, &self.out, self.values.len() as u32);
         super::submit(device, &rec)
     }
 

@@ -39,7 +39,7 @@ impl Instance for ScanRun {
 
     fn run(&mut self, device: &dyn Device) -> yamata::Result<()> {
         let mut rec = Recording::new();
-        self.scan.record(&mut rec, self.input.buffer(), self.output.buffer(), self.values.len() as u32)?;
+        self.scan.record(&mut rec, &self.input, &self.output, self.values.len() as u32)?;
         super::submit(device, &rec)
     }
 
