@@ -75,38 +75,69 @@ pub fn sample(device: &dyn Device) -> CaseResult {
     ])
 }
 
+/// An update's inputs: samples (their cells and densities) and the grid
+/// before (`tmp`: the splat target, `grid`: the decayed values).
+pub(crate) struct UpdateInputs {
+    pub(crate) sample_cells: Vec<u32>,
+    pub(crate) sigma: Vec<f32>,
+    pub(crate) tmp0: Vec<u32>,
+    pub(crate) grid0: Vec<f32>,
+    /// splat_max's parameters (n = samples) and decay's (n = cells).
+    pub(crate) p: GridParams,
+    pub(crate) pd: GridParams,
+}
+
 /// splat_max then decay, one submission: tmp and grid after each.
 pub fn update(device: &dyn Device) -> CaseResult {
+    let inputs = update_inputs(4099, 6000, true); // cells: not a multiple of any workgroup size
+    let [splat, decay] = check_update(device, &inputs)?;
+    let (cells, n) = (inputs.grid0.len(), inputs.sigma.len());
+    Ok(vec![
+        Outcome::new("occupancy.update splat_max", splat).with_note(format!("{n} samples into {cells} cells; NaN, +-inf, <0; exact")),
+        Outcome::new("occupancy.update decay", decay).with_note("one rounding of decay*grid; tmp zeroed"),
+    ])
+}
+
+/// `n` samples into `cells` cells; with `special`, NaN, infinities and
+/// negative densities among them, and three cells whose only sample is one.
+pub(crate) fn update_inputs(cells: usize, n: usize, special: bool) -> UpdateInputs {
     let mut rng = inputs::rng("occupancy.update");
-    let cells = 4099usize; // not a multiple of any workgroup size
-    let n = 6000usize;
     // Many samples per cell (collisions through the atomic), a few cells
     // never hit (their tmp stays).
     let mut sample_cells: Vec<u32> = (0..n).map(|_| rng.random_range(0..cells as u32 - 3)).collect();
     let mut sigma: Vec<f32> = (0..n).map(|_| inputs::log_uniform(&mut rng, 1e-3, 1e4)).collect();
-    let special = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1.0, -0.0, 0.0, f32::MAX, 1e38, -f32::NAN];
-    for (i, v) in special.into_iter().enumerate() {
-        sigma[7 * i] = v;
-    }
-    // Some cells whose only sample is special.
-    let lone = [cells as u32 - 3, cells as u32 - 2, cells as u32 - 1];
-    for (i, &c) in lone.iter().enumerate() {
-        let s = n - 1 - i;
-        sample_cells[s] = c;
-        sigma[s] = special[i];
+    if special {
+        let special = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1.0, -0.0, 0.0, f32::MAX, 1e38, -f32::NAN];
+        for (i, v) in special.into_iter().enumerate() {
+            sigma[7 * i] = v;
+        }
+        // Some cells whose only sample is special.
+        let lone = [cells as u32 - 3, cells as u32 - 2, cells as u32 - 1];
+        for (i, &c) in lone.iter().enumerate() {
+            let s = n - 1 - i;
+            sample_cells[s] = c;
+            sigma[s] = special[i];
+        }
     }
     let tmp0: Vec<u32> = (0..cells).map(|c| if c % 3 == 0 { 0 } else { inputs::log_uniform(&mut rng, 1e-4, 1.0).to_bits() }).collect();
     let grid0: Vec<f32> = (0..cells).map(|c| if c % 5 == 0 { 0.0 } else { inputs::log_uniform(&mut rng, 1e-4, 1e3) }).collect();
     let mut p = params(n as u32, 16);
     p.seed = 1;
+    let pd = GridParams { n: cells as u32, ..p };
+    UpdateInputs { sample_cells, sigma, tmp0, grid0, p, pd }
+}
+
+/// The update on the device against the oracle: (splat_max, decay).
+pub(crate) fn check_update(device: &dyn Device, u: &UpdateInputs) -> Result<[Comparison; 2], yamata::Error> {
+    let (sample_cells, sigma, tmp0, grid0, p, pd) = (&u.sample_cells, &u.sigma, &u.tmp0, &u.grid0, u.p, u.pd);
+    let (cells, n) = (grid0.len(), sigma.len());
     let ks = SplatMax::kernel(device, &Default::default())?;
     let kd = Decay::kernel(device, &Default::default())?;
-    let b_cells = TypedBuffer::from_slice(device, &sample_cells)?;
-    let b_sigma = TypedBuffer::from_slice(device, &sigma)?;
-    let b_tmp = TypedBuffer::from_slice(device, &tmp0)?;
+    let b_cells = TypedBuffer::from_slice(device, sample_cells)?;
+    let b_sigma = TypedBuffer::from_slice(device, sigma)?;
+    let b_tmp = TypedBuffer::from_slice(device, tmp0)?;
     let b_tmp_copy = TypedBuffer::<u32>::new(device, cells)?;
-    let b_grid = TypedBuffer::from_slice(device, &grid0)?;
-    let pd = GridParams { n: cells as u32, ..p };
+    let b_grid = TypedBuffer::from_slice(device, grid0)?;
     let mut rec = Recording::new();
     ks.dispatch_items(&mut rec, device, &SplatMax { sm_cells: &b_cells, sm_sigma: &b_sigma, sm_tmp: &b_tmp }, &p, n as u64);
     rec.copy(b_tmp.buffer(), b_tmp_copy.buffer(), (4 * cells) as u64);
@@ -116,7 +147,7 @@ pub fn update(device: &dyn Device) -> CaseResult {
     // splat_max: one correctly rounded product and integer max: exact (the
     // products stay >= 5e-6, far from the subnormals a GPU may flush).
     let mut want_tmp = tmp0.clone();
-    oracle::splat_max(&sample_cells, &sigma, &mut want_tmp, &p).map_err(oracle_error)?;
+    oracle::splat_max(sample_cells, sigma, &mut want_tmp, &p).map_err(oracle_error)?;
     let splat = Comparison::uniform(&u32_to_f64(&b_tmp_copy.read(device)?), &u32_to_f64(&want_tmp), tolerance::EXACT);
 
     // decay: max(decay grid, tmp): exact up to the product's rounding;
@@ -127,10 +158,7 @@ pub fn update(device: &dyn Device) -> CaseResult {
     let bound: Vec<f64> = grid0.iter().map(|&g| U * f64::from(g * pd.decay).abs()).collect();
     let decay = Comparison::new(&to_f64(&b_grid.read(device)?), &to_f64(&want_grid), &bound)
         .merge(Comparison::uniform(&u32_to_f64(&b_tmp.read(device)?), &u32_to_f64(&tmp_after), tolerance::EXACT));
-    Ok(vec![
-        Outcome::new("occupancy.update splat_max", splat).with_note(format!("{n} samples into {cells} cells; NaN, +-inf, <0; exact")),
-        Outcome::new("occupancy.update decay", decay).with_note("one rounding of decay*grid; tmp zeroed"),
-    ])
+    Ok([splat, decay])
 }
 
 fn bitfield_one(device: &dyn Device, label: &str, res: u32, threshold: f32, grid: &[f32], sum: f32) -> Result<Outcome, yamata::Error> {

@@ -409,7 +409,19 @@ fn run_march(device: &dyn Device, rays: &[Ray], bits: &[u32], p: &MarchParams) -
 /// At most this fraction of rays may take a flipped decision.
 const MAX_FLIPPED: f64 = 0.01;
 
-fn march_one(device: &dyn Device, label: &str, grid_res: u32, cone: f32, n_rays: usize, overflow: bool) -> Result<Vec<Outcome>, yamata::Error> {
+/// A march problem: rays, the grid's bitfield, the parameters (capacity
+/// set from the oracle's total) and the oracle's samples per ray.
+pub(crate) struct MarchInputs {
+    pub(crate) rays: Vec<Ray>,
+    pub(crate) bits: Vec<u32>,
+    pub(crate) p: MarchParams,
+    pub(crate) want: Vec<Vec<oracle::MarchedSample>>,
+    pub(crate) total: usize,
+}
+
+/// `n_rays` rays through a `grid_res`^3 grid (0: no grid); with `overflow`
+/// the capacity holds half the samples.
+pub(crate) fn march_inputs(label: &str, grid_res: u32, cone: f32, n_rays: usize, overflow: bool) -> MarchInputs {
     let mut rng = inputs::rng(&format!("ray_march.march {label}"));
     let rays = march_rays(&mut rng, n_rays);
     let bits = bitfield(&mut rng, grid_res);
@@ -418,7 +430,45 @@ fn march_one(device: &dyn Device, label: &str, grid_res: u32, cone: f32, n_rays:
         rays.iter().enumerate().map(|(i, r)| oracle::march_ray(r, i as u32, &bits, &p, p.max_samples)).collect();
     let total: usize = want.iter().map(Vec::len).sum();
     p.capacity = if overflow { (total / 2) as u32 } else { total as u32 + 7 };
-    let run = run_march(device, &rays, &bits, &p)?;
+    MarchInputs { rays, bits, p, want, total }
+}
+
+/// Both passes on the device against the oracle.
+pub(crate) fn check_march(device: &dyn Device, m: &MarchInputs) -> Result<MarchChecked, yamata::Error> {
+    let run = run_march(device, &m.rays, &m.bits, &m.p)?;
+    Ok(compare_march(m, &run))
+}
+
+fn march_one(device: &dyn Device, label: &str, grid_res: u32, cone: f32, n_rays: usize, overflow: bool) -> Result<Vec<Outcome>, yamata::Error> {
+    let m = march_inputs(label, grid_res, cone, n_rays, overflow);
+    let c = check_march(device, &m)?;
+    let name = format!("ray_march.march {label}");
+    Ok(vec![
+        Outcome::new(format!("{name} counts"), c.counts).with_note(format!(
+            "{n_rays} rays, {} samples; {} rays flipped ({:.2}%)",
+            m.total,
+            c.n_flipped,
+            100.0 * c.n_flipped as f64 / n_rays as f64
+        )),
+        Outcome::new(format!("{name} ranges"), c.ranges).with_note(format!("capacity {}, kept {}; exact", m.p.capacity, c.kept)),
+        Outcome::new(format!("{name} samples"), c.samples).with_note("agreeing rays; t, delta, position"),
+    ])
+}
+
+/// The march's comparisons: counts (within one sample, at most
+/// MAX_FLIPPED of the rays), ranges and the poison past them (exact), and
+/// the samples of the agreeing rays.
+pub(crate) struct MarchChecked {
+    pub(crate) counts: Comparison,
+    pub(crate) ranges: Comparison,
+    pub(crate) samples: Comparison,
+    pub(crate) n_flipped: usize,
+    pub(crate) kept: usize,
+}
+
+fn compare_march(m: &MarchInputs, run: &MarchRun) -> MarchChecked {
+    let (rays, p, want) = (&m.rays, &m.p, &m.want);
+    let (n_rays, grid_res, cone) = (rays.len(), p.grid_res, p.cone_angle);
     let cap = p.capacity as usize;
 
     // Counts: a ray may differ by one sample where f32 rounding flips a
@@ -496,15 +546,7 @@ fn march_one(device: &dyn Device, label: &str, grid_res: u32, cone: f32, n_rays:
         }
     }
     let samples = Comparison::new(&got_s, &want_s, &bound_s);
-    let name = format!("ray_march.march {label}");
-    Ok(vec![
-        Outcome::new(format!("{name} counts"), counts).with_note(format!(
-            "{n_rays} rays, {total} samples; {n_flipped} rays flipped ({:.2}%)",
-            100.0 * fraction
-        )),
-        Outcome::new(format!("{name} ranges"), ranges).with_note(format!("capacity {cap}, kept {kept_end}; exact")),
-        Outcome::new(format!("{name} samples"), samples).with_note("agreeing rays; t, delta, position"),
-    ])
+    MarchChecked { counts, ranges, samples, n_flipped, kept: kept_end }
 }
 
 pub fn march(device: &dyn Device) -> CaseResult {

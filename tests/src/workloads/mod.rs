@@ -12,7 +12,9 @@
 mod adam;
 mod hash_grid;
 mod loss;
+mod march;
 mod mlp;
+mod occupancy;
 mod reduce;
 mod scan;
 mod spherical_harmonics;
@@ -98,6 +100,8 @@ pub fn all(size: Size) -> Vec<Workload> {
     w.extend(spherical_harmonics::workloads());
     w.extend(mlp::workloads().into_iter().filter(|m| size == Size::Full || m.variant.contains("w64 ")));
     w.extend(volume_render::workloads());
+    w.extend(march::workloads());
+    w.extend(occupancy::workloads());
     w.extend(loss::workloads());
     w.extend(adam::workloads());
     w.extend(scan::workloads());
