@@ -49,11 +49,14 @@ pub struct RenderRow {
     pub error: Option<String>,
 }
 
-/// A training setting: its label and how it changes the defaults. `None`:
-/// not available on this device (the row says why).
+/// How a setting changes the defaults.
+type Change = Box<dyn Fn(&mut TrainSettings, &mut NetworkConfig)>;
+
+/// A training setting: its label and how it changes the defaults, or why
+/// it cannot run in this build (the row says so).
 struct Setting {
     label: String,
-    change: Result<Box<dyn Fn(&mut TrainSettings, &mut NetworkConfig)>, String>,
+    change: Result<Change, String>,
 }
 
 fn setting(label: String, change: impl Fn(&mut TrainSettings, &mut NetworkConfig) + 'static) -> Setting {

@@ -15,7 +15,7 @@ fn num(v: Option<f64>, digits: usize) -> String {
 /// Scientific notation for rates and errors that span decades.
 fn sci(v: Option<f64>) -> String {
     match v {
-        Some(v) if v == 0.0 => "0".into(),
+        Some(0.0) => "0".into(),
         Some(v) if v.is_finite() => format!("{v:.2e}"),
         _ => "-".into(),
     }
