@@ -173,8 +173,9 @@ pub fn run(devices: &[Arc<dyn Device>], unavailable: Vec<report::Unavailable>, o
     // The sweep runs on the backend that trained fastest (samples/s).
     let fastest = e2e
         .iter()
-        .filter(|r| r.error.is_none())
-        .max_by(|a, b| a.samples_per_second.total_cmp(&b.samples_per_second))
+        .filter_map(|r| r.run.as_ref().map(|t| (r, t.samples_per_second)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(r, _)| r)
         .and_then(|r| devices.iter().find(|d| d.info().backend.to_string() == r.backend && d.info().name == r.device).cloned());
     progress.section(0.70, 0.30);
     let (training, rendering) = match &fastest {

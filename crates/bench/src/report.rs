@@ -118,10 +118,11 @@ impl Report {
     }
 
     fn plots(&self, out: &Path) -> Result<(), BenchError> {
-        let series: Vec<_> = self.end_to_end.iter().filter(|r| r.error.is_none()).map(|r| (r.backend.clone(), r.curve.clone())).collect();
+        let series: Vec<_> = self.end_to_end.iter().filter_map(|r| r.run.as_ref().map(|t| (r.backend.clone(), t.curve.clone()))).collect();
         plot::curves(&out.join(PSNR_PLOT), "test PSNR vs training seconds, every backend", &series)?;
         let backend = self.tradeoff_backend.as_deref().unwrap_or("none");
-        let series: Vec<_> = self.training_tradeoffs.iter().filter(|r| r.error.is_none()).map(|r| (r.setting.clone(), r.curve.clone())).collect();
+        let series: Vec<_> =
+            self.training_tradeoffs.iter().filter_map(|r| r.run.as_ref().map(|t| (r.setting.clone(), t.curve.clone()))).collect();
         plot::curves(&out.join(TRAINING_PLOT), &format!("training settings: test PSNR vs seconds ({backend})"), &series)?;
         let points: Vec<_> = self
             .rendering_tradeoffs
@@ -158,7 +159,7 @@ impl Report {
         for &b in &backends {
             match self.end_to_end.iter().find(|r| r.backend == b) {
                 None => out.push(format!("end to end: no row for {b}")),
-                Some(r) if r.error.is_some() => out.push(format!("end to end on {b}: {}", r.error.as_deref().unwrap_or_default())),
+                Some(r) if r.run.is_none() => out.push(format!("end to end on {b}: {}", r.error.as_deref().unwrap_or("no run"))),
                 Some(_) => {}
             }
         }
@@ -167,7 +168,7 @@ impl Report {
         }
         for r in &self.training_tradeoffs {
             // A setting this build cannot run (f16) says so and is not missing.
-            if r.error.is_some() && r.steps == 0 && !r.setting.starts_with("f16") {
+            if r.run.is_none() && !r.setting.starts_with("f16") {
                 out.push(format!("trade-offs: training `{}`: {}", r.setting, r.error.as_deref().unwrap_or_default()));
             }
         }
@@ -177,7 +178,7 @@ impl Report {
             }
         }
         for label in [tradeoffs::DEFAULT, tradeoffs::NO_OCCUPANCY, tradeoffs::NO_EARLY_STOP, tradeoffs::UNIFORM] {
-            if !self.training_tradeoffs.iter().any(|r| r.setting == label && r.error.is_none()) {
+            if !self.training_tradeoffs.iter().any(|r| r.setting == label && r.run.is_some()) {
                 out.push(format!("skipping: no training row `{label}`"));
             }
             if !self.rendering_tradeoffs.iter().any(|r| r.setting == label && r.rendering.is_some()) {

@@ -17,6 +17,56 @@ use yamata_nerf::train::{MachineDefaults, TrainSettings};
 
 use crate::BenchError;
 
+/// What a training run measured (the end-to-end and trade-off rows both
+/// carry one).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Trained {
+    pub steps: u64,
+    pub train_seconds: f64,
+    pub samples_per_second: f64,
+    pub rays_per_second: f64,
+    /// Compacted samples per ray that reached the full network.
+    pub samples_per_ray: f64,
+    /// Seconds at which the test curve first reached 20, 25 and 28 dB.
+    pub seconds_to_db: Vec<(f64, Option<f64>)>,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
+    pub psnr: f64,
+    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
+    pub ssim: f64,
+    pub eval_views: usize,
+    pub width: u32,
+    pub height: u32,
+    /// Peak resident memory over this run (host side: on a CPU driver the
+    /// "device" buffers are in it).
+    pub peak_memory_bytes: Option<u64>,
+    pub curve: Vec<yamata_nerf::eval::CurvePoint>,
+}
+
+impl Trained {
+    pub fn from_metrics(m: &Metrics) -> Self {
+        Self {
+            steps: m.steps,
+            train_seconds: m.train_seconds,
+            samples_per_second: m.samples_per_second,
+            rays_per_second: m.rays_per_second,
+            samples_per_ray: m.samples_per_ray,
+            seconds_to_db: m.crossings.clone(),
+            psnr: m.psnr,
+            ssim: m.ssim,
+            eval_views: m.eval_views,
+            width: m.width,
+            height: m.height,
+            peak_memory_bytes: m.peak_memory_bytes,
+            curve: m.curve.clone(),
+        }
+    }
+
+    /// Seconds to `db` on the test curve, if it got there.
+    pub fn seconds_to(&self, db: f64) -> Option<f64> {
+        self.seconds_to_db.iter().find(|(d, _)| *d == db).and_then(|(_, s)| *s)
+    }
+}
+
 /// A training run's inputs: the device's defaults, then `tweak`.
 pub struct RunSpec<'a> {
     pub data: &'a Path,

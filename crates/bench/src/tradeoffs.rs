@@ -13,7 +13,7 @@ use yamata_nerf::eval::CurvePoint;
 use yamata_nerf::model::network::NetworkConfig;
 use yamata_nerf::train::TrainSettings;
 
-use crate::runs::{self, RenderSettings, Rendering, RunSpec};
+use crate::runs::{self, RenderSettings, Rendering, RunSpec, Trained};
 use crate::{BenchError, Plan, Progress};
 
 /// One training setting.
@@ -21,21 +21,12 @@ use crate::{BenchError, Plan, Progress};
 pub struct TrainingRow {
     pub setting: String,
     pub is_default: bool,
-    pub steps: u64,
-    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
-    pub train_seconds: f64,
-    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
-    pub samples_per_second: f64,
-    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
-    pub samples_per_ray: f64,
-    pub seconds_to_db: Vec<(f64, Option<f64>)>,
-    #[serde(deserialize_with = "yamata_nerf::io::nan_if_null")]
-    pub psnr: f64,
+    /// `None`: not run (`error` says why).
+    pub run: Option<Trained>,
     /// At some point of its curve no other setting had reached a higher
     /// test PSNR by the same training second: the best choice for some
     /// time budget (the upper envelope of the trade-off plot).
     pub pareto: bool,
-    pub curve: Vec<CurvePoint>,
     pub error: Option<String>,
 }
 
@@ -125,19 +116,7 @@ pub fn run(device: &Arc<dyn Device>, plan: &Plan, data: &Path, out: &Path, progr
     for (i, s) in all.iter().enumerate() {
         progress.stage(&format!("trade-offs: {} for {} s", s.label, plan.sweep_seconds), i as f64 / all.len() as f64);
         let dir = out.join("tradeoffs").join(format!("{i:02}"));
-        let mut row = TrainingRow {
-            setting: s.label.clone(),
-            is_default: s.label == DEFAULT,
-            steps: 0,
-            train_seconds: 0.0,
-            samples_per_second: 0.0,
-            samples_per_ray: 0.0,
-            seconds_to_db: Vec::new(),
-            psnr: f64::NAN,
-            pareto: false,
-            curve: Vec::new(),
-            error: None,
-        };
+        let mut row = TrainingRow { setting: s.label.clone(), is_default: s.label == DEFAULT, run: None, pareto: false, error: None };
         match &s.change {
             Err(why) => row.error = Some(why.clone()),
             Ok(change) => {
@@ -153,13 +132,7 @@ pub fn run(device: &Arc<dyn Device>, plan: &Plan, data: &Path, out: &Path, progr
                 };
                 match runs::train(device, &spec, settings, net) {
                     Ok(m) => {
-                        row.steps = m.steps;
-                        row.train_seconds = m.train_seconds;
-                        row.samples_per_second = m.samples_per_second;
-                        row.samples_per_ray = m.samples_per_ray;
-                        row.seconds_to_db = m.crossings.clone();
-                        row.psnr = m.psnr;
-                        row.curve = m.curve.clone();
+                        row.run = Some(Trained::from_metrics(&m));
                         if row.is_default {
                             default_dir = Some(dir);
                         }
@@ -216,13 +189,14 @@ fn render_rows(device: &Arc<dyn Device>, plan: &Plan, data: &Path, dir: &Path, p
 /// Mark the training rows on the upper envelope of the PSNR-vs-seconds
 /// curves (see [`TrainingRow::pareto`]).
 fn mark_training_front(rows: &mut [TrainingRow]) {
+    let curves: Vec<&[CurvePoint]> = rows.iter().map(|r| r.run.as_ref().map_or(&[][..], |t| &t.curve[..])).collect();
     let best_by = |curve: &[CurvePoint], t: f64| {
         curve.iter().filter(|p| p.seconds <= t && p.psnr.is_finite()).map(|p| p.psnr).fold(f64::NEG_INFINITY, f64::max)
     };
     let on: Vec<bool> = (0..rows.len())
         .map(|i| {
-            rows[i].curve.iter().filter(|p| p.seconds > 0.0 && p.psnr.is_finite()).any(|p| {
-                (0..rows.len()).filter(|&j| j != i).all(|j| best_by(&rows[j].curve, p.seconds) <= p.psnr)
+            curves[i].iter().filter(|p| p.seconds > 0.0 && p.psnr.is_finite()).any(|p| {
+                (0..rows.len()).filter(|&j| j != i).all(|j| best_by(curves[j], p.seconds) <= p.psnr)
             })
         })
         .collect();

@@ -25,10 +25,6 @@ fn pct(v: Option<f64>) -> String {
     v.filter(|v| v.is_finite()).map_or("-".into(), |v| format!("{:.1}%", 100.0 * v))
 }
 
-fn seconds_to(crossings: &[(f64, Option<f64>)], db: f64) -> String {
-    crossings.iter().find(|(d, _)| *d == db).and_then(|(_, s)| *s).map_or("-".into(), |s| format!("{s:.1}"))
-}
-
 fn mib(bytes: Option<u64>) -> String {
     bytes.map_or("-".into(), |b| format!("{:.0}", b as f64 / (1u64 << 20) as f64))
 }
@@ -156,26 +152,26 @@ fn end_to_end(s: &mut String, r: &Report) {
     md!(s, "| backend | steps | samples/s | samples/ray | s to 20 dB | s to 25 dB | s to 28 dB | PSNR | SSIM | render ms/frame | peak MiB |");
     md!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for e in &r.end_to_end {
-        if let Some(err) = &e.error {
-            md!(s, "| {} | failed: {err} | | | | | | | | | |", e.backend);
+        let Some(t) = &e.run else {
+            md!(s, "| {} | failed: {} | | | | | | | | | |", e.backend, e.error.as_deref().unwrap_or_default());
             continue;
-        }
+        };
         md!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {} | {} | {:.2} | {:.3} | {:.0} ({}x{}) | {} |",
+            "| {} | {} | {} | {:.1} | {} | {} | {} | {:.2} | {:.3} | {} ({}x{}) | {} |",
             e.backend,
-            e.steps,
-            sci(Some(e.samples_per_second)),
-            e.samples_per_ray,
-            seconds_to(&e.seconds_to_db, 20.0),
-            seconds_to(&e.seconds_to_db, 25.0),
-            seconds_to(&e.seconds_to_db, 28.0),
-            e.psnr,
-            e.ssim,
-            e.render_ms_per_frame,
-            e.width,
-            e.height,
-            mib(e.peak_memory_bytes)
+            t.steps,
+            sci(Some(t.samples_per_second)),
+            t.samples_per_ray,
+            num(t.seconds_to(20.0), 1),
+            num(t.seconds_to(25.0), 1),
+            num(t.seconds_to(28.0), 1),
+            t.psnr,
+            t.ssim,
+            num(e.render_ms_per_frame, 0),
+            t.width,
+            t.height,
+            mib(t.peak_memory_bytes)
         );
     }
 }
@@ -195,22 +191,22 @@ fn tradeoffs_section(s: &mut String, r: &Report) {
     md!(s);
     md!(s, "| setting | steps | samples/s | samples/ray | s to 20 dB | s to 25 dB | PSNR | front |");
     md!(s, "|---|---|---|---|---|---|---|---|");
-    for t in &r.training_tradeoffs {
-        let name = if t.is_default { format!("**{}**", t.setting) } else { t.setting.clone() };
-        if let Some(err) = &t.error {
-            md!(s, "| {name} | {err} | | | | | | |");
+    for row in &r.training_tradeoffs {
+        let name = if row.is_default { format!("**{}**", row.setting) } else { row.setting.clone() };
+        let Some(t) = &row.run else {
+            md!(s, "| {name} | {} | | | | | | |", row.error.as_deref().unwrap_or_default());
             continue;
-        }
+        };
         md!(
             s,
             "| {name} | {} | {} | {:.1} | {} | {} | {:.2} | {} |",
             t.steps,
             sci(Some(t.samples_per_second)),
             t.samples_per_ray,
-            seconds_to(&t.seconds_to_db, 20.0),
-            seconds_to(&t.seconds_to_db, 25.0),
+            num(t.seconds_to(20.0), 1),
+            num(t.seconds_to(25.0), 1),
             t.psnr,
-            if t.pareto { "yes" } else { "" }
+            if row.pareto { "yes" } else { "" }
         );
     }
     md!(s);
@@ -243,7 +239,7 @@ fn skipping(s: &mut String, r: &Report) {
     md!(s, "| | training samples/ray | training samples/s | training PSNR | render samples/ray | render ms/frame | render PSNR |");
     md!(s, "|---|---|---|---|---|---|---|");
     for label in labels {
-        let t = r.training_tradeoffs.iter().find(|t| t.setting == label && t.error.is_none());
+        let t = r.training_tradeoffs.iter().find(|t| t.setting == label).and_then(|t| t.run.as_ref());
         let x = r.rendering_tradeoffs.iter().find(|x| x.setting == label).and_then(|x| x.rendering);
         md!(
             s,

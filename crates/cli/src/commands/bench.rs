@@ -4,12 +4,11 @@
 //! incomplete: a backend missing from a section (in CI every backend is
 //! required), a kernel that did not run or broke its error bound.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use yamata::BackendKind;
 use yamata_bench::report::{Report, Unavailable};
 use yamata_bench::BenchOptions;
@@ -47,16 +46,7 @@ struct Bar {
 
 impl Bar {
     fn new() -> Self {
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let b = ProgressBar::new(1000);
-            b.set_style(
-                ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent:>3}% {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
-            );
-            b
-        });
-        Self { bar, started: Instant::now(), last_log: Instant::now(), last_stage: String::new() }
+        Self { bar: crate::shared::report::progress_bar(), started: Instant::now(), last_log: Instant::now(), last_stage: String::new() }
     }
 
     fn update(&mut self, stage: &str, fraction: f64) {

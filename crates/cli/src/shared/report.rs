@@ -12,18 +12,23 @@ pub struct Reporter {
     last_log: std::time::Instant,
 }
 
+/// A bar of 1000 steps on stderr when it is a terminal (`None`
+/// otherwise: the caller logs lines instead).
+pub fn progress_bar() -> Option<ProgressBar> {
+    std::io::stderr().is_terminal().then(|| {
+        let b = ProgressBar::new(1000);
+        b.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent:>3}% {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b
+    })
+}
+
 impl Reporter {
     pub fn new() -> Self {
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let b = ProgressBar::new(1000);
-            b.set_style(
-                ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent:>3}% {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
-            );
-            b
-        });
-        Self { bar, last_log: std::time::Instant::now() }
+        Self { bar: progress_bar(), last_log: std::time::Instant::now() }
     }
 
     pub fn update(&mut self, p: &Progress) {
