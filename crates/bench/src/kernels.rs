@@ -51,7 +51,7 @@ pub struct KernelRow {
 fn budget(size: Size) -> (f64, usize, usize) {
     match size {
         Size::Quick => (0.1, 1, 10),
-        Size::Full => (1.5, 5, 200),
+        Size::Full => (1.5, 3, 200),
     }
 }
 

@@ -2,7 +2,7 @@
 //! T=2^15 at the quick size) on a NeRF batch's points: runs of 256 samples
 //! 1/512 apart along random rays (at coarse levels a workgroup's tile
 //! shares a few cells, which the merged backward sums in workgroup memory).
-//! Forward, and the backward in both scatter modes (zeroing the gradient
+//! 2^17 points (2^14 quick). Forward, and the backward in both scatter modes (zeroing the gradient
 //! table first, as a training step does).
 
 use yamata::{Device, Recording, TypedBuffer};
@@ -40,7 +40,7 @@ struct GridRun {
 fn prepare(device: &dyn Device, size: Size, backward: Option<BackwardMode>) -> yamata::Result<Box<dyn Instance>> {
     let config = HashGridConfig { log2_hashmap_size: size.pick(15, 19), ..HashGridConfig::default() };
     let mut rng = super::rng("hash_grid");
-    let rays = size.pick(1 << 6, 1 << 10);
+    let rays = size.pick(1 << 6, 1 << 9);
     let positions = positions(&mut rng, 0, rays, PER_RAY, 1.0 / 512.0);
     let (table, d_out) = inputs_for(&mut rng, &config, &positions);
     let mut grid = HashGrid::new(device, config.clone()).map_err(device_error)?;

@@ -60,12 +60,13 @@ struct MlpRun {
 
 fn prepare(device: &dyn Device, size: Size, width: usize, kind: MlpKind, train: bool) -> yamata::Result<Box<dyn Instance>> {
     let shape = MlpShape { input: 32, width, hidden_layers: 2, output: 16, activation: OutputActivation::None };
-    // The naive backward does one float atomic per weight per row (10^9 at
-    // 2^16 rows and width 128): its training pass runs a smaller batch.
+    // 2^14 rows fill any CPU device's cores many times over (a training
+    // pass at width 128 is ~30 s of lavapipe); the naive backward does one
+    // float atomic per weight per row, so its training pass runs 2^12.
     let rows = match (size, kind, train) {
         (Size::Quick, ..) => 1 << 11,
         (Size::Full, MlpKind::NaiveMLP, true) => 1 << 12,
-        (Size::Full, ..) => 1 << 16,
+        (Size::Full, ..) => 1 << 14,
     };
     let problem = Problem::random("bench.mlp", shape, rows, 1.0);
     let cfg = config(&problem.shape, kind);
