@@ -78,7 +78,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => commands::render::eval(a, cli.backend),
         Command::Render(a) => commands::render::render(a, cli.backend),
         Command::Demo(a) => commands::demo::run(a, cli.backend),
-        Command::Bench(a) => commands::bench::run(a),
+        Command::Bench(a) => commands::bench::run(a, cli.backend),
     };
     match result {
         Ok((output, code)) => {

@@ -16,7 +16,8 @@ use yamata_conformance::cases;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Backends to measure, comma-separated (default: every one built in).
+    /// Backends to measure, comma-separated (default: every one built in;
+    /// `--backend X` alone measures X).
     #[arg(long, value_delimiter = ',')]
     backends: Vec<BackendKind>,
     /// Dataset for the training sections (default: the built-in scene,
@@ -71,7 +72,10 @@ impl Bar {
     }
 }
 
-pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
+pub fn run(mut args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    if let (true, Some(yamata::BackendChoice::Only(kind))) = (args.backends.is_empty(), backend) {
+        args.backends = vec![kind];
+    }
     let seconds = args.seconds.unwrap_or(if args.quick { 3.0 } else { 300.0 });
     if !(seconds.is_finite() && seconds > 0.0) {
         anyhow::bail!("--seconds {seconds}: expected a number of seconds > 0");
