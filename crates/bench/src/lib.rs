@@ -95,10 +95,12 @@ impl Plan {
                 kernel_size: "full".into(),
                 train_seconds: o.seconds,
                 sweep_seconds: (o.seconds / 5.0).max(10.0),
-                eval_views: 5,
-                curve_points: 30,
-                curve_rays: 4096,
-                render_repeats: 3,
+                // Evaluation is most of a lavapipe run's wall time (a
+                // 200x200 view is ~1 min there): two views, 12 curve points.
+                eval_views: 2,
+                curve_points: 12,
+                curve_rays: 2048,
+                render_repeats: 1,
                 scene_size: 200,
                 scene_views: 60,
             }

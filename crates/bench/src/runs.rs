@@ -158,9 +158,9 @@ pub fn render(field: &mut Field, test: &Dataset, views: usize, settings: RenderS
 
 fn render_views(field: &Field, views: &Views, n: usize, early_stop: bool, repeats: usize) -> Result<Rendering, BenchError> {
     let (mut seconds, mut se, mut count, mut rays, mut samples) = (0.0, 0.0, 0usize, 0u64, 0u64);
-    // Untimed: the first render builds the inference pipelines (seconds on
-    // lavapipe), which a frame of a video does not pay.
-    field.render_image(views, 0, [1.0; 3], early_stop)?;
+    // No untimed warm-up: every caller renders after the run's own
+    // evaluation, which built the inference pipelines on this device (the
+    // device's kernel cache keeps them).
     for i in 0..n {
         let mut best = f64::INFINITY;
         let mut last = None;
