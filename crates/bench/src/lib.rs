@@ -95,14 +95,17 @@ impl Plan {
                 kernel_size: "full".into(),
                 train_seconds: o.seconds,
                 sweep_seconds: (o.seconds / 5.0).max(10.0),
-                // Evaluation is most of a lavapipe run's wall time (a
-                // 200x200 view is ~1 min there): two views, 12 curve points.
+                // Evaluation is most of a lavapipe run's wall time: a
+                // 200x200 test view of a field trained 120 s took over 7
+                // minutes there (5.6M samples at ~12k samples/s). The
+                // built-in scene at 100x100, two views, 12 curve points of
+                // 1024 rays.
                 eval_views: 2,
                 curve_points: 12,
-                curve_rays: 2048,
+                curve_rays: 1024,
                 render_repeats: 1,
-                scene_size: 200,
-                scene_views: 60,
+                scene_size: 100,
+                scene_views: 40,
             }
         }
     }
