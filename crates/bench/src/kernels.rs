@@ -121,7 +121,7 @@ fn measure(workload: &Workload, device: &dyn Device, size: Size, limits: &Limits
             if info.device_type == DeviceType::Cpu {
                 row.fraction_of_limit = match work.limit {
                     Limit::Compute => row.gflops.map(|g| g / limits.sgemm_gflops),
-                    Limit::Memory => row.gbs.map(|g| g / limits.copy_gbs),
+                    Limit::Memory => row.gbs.map(|g| g / limits.memory_gbs()),
                 };
             }
         }

@@ -2,7 +2,7 @@
 //! error, in one report measured in one run on one machine.
 //!
 //! Sections, in the order they run:
-//! 1. [`limits`]: the machine's sgemm GFLOP/s and copy GB/s;
+//! 1. [`limits`]: the machine's sgemm GFLOP/s and copy / update GB/s;
 //! 2. [`kernels`]: each workload of `yamata_conformance::workloads` on each
 //!    backend: throughput, fraction of the binding limit, error against
 //!    the f64 oracle on the same inputs with its bound;

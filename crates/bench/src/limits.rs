@@ -4,9 +4,15 @@
 //!
 //! - arithmetic: single-precision GEMM with `matrixmultiply` on all cores,
 //!   the best of several 1024^3 (512^3 quick) products, 2 N^3 flops each;
-//! - memory: a STREAM "copy" (`b[i] = a[i]`) over all cores with rayon,
-//!   arrays far larger than the last-level cache, counted as STREAM does:
-//!   the bytes read plus the bytes written.
+//! - memory: a STREAM "copy" (`b[i] = a[i]`) and an in-place update
+//!   (`a[i] = s a[i] + c`) over all cores with rayon, arrays far larger
+//!   than the last-level cache, counted as STREAM does: the bytes read plus
+//!   the bytes written. The limit is the better of the two. A copy's
+//!   stores to lines it has not read cost the hardware a third transfer
+//!   (write-allocate) that STREAM's count leaves out, so kernels that
+//!   update in place (Adam, the hash-grid gradient) can move more counted
+//!   bytes per second than a copy: measured 1.4-1.7x on this project's CI
+//!   machines before the update probe existed.
 
 use std::time::Instant;
 
@@ -19,6 +25,9 @@ pub struct Limits {
     pub sgemm_gflops: f64,
     pub sgemm_n: usize,
     pub copy_gbs: f64,
+    /// The in-place update's GB/s (read + write counted).
+    #[serde(default)]
+    pub update_gbs: f64,
     pub copy_mib: usize,
     /// Threads both used.
     pub threads: usize,
@@ -39,9 +48,17 @@ impl Limits {
             sgemm_gflops: sgemm_gflops(sgemm_n, if quick { 4 } else { 10 }),
             sgemm_n,
             copy_gbs: copy_gbs(copy_mib << 20, if quick { 4 } else { 10 }),
+            update_gbs: update_gbs(copy_mib << 20, if quick { 4 } else { 10 }),
             copy_mib,
             threads,
         }
+    }
+}
+
+impl Limits {
+    /// The memory limit kernel rows are divided by: the better probe.
+    pub fn memory_gbs(&self) -> f64 {
+        self.copy_gbs.max(self.update_gbs)
     }
 }
 
@@ -90,5 +107,25 @@ pub fn copy_gbs(bytes: usize, rounds: usize) -> f64 {
         }
     }
     std::hint::black_box(&b);
+    2.0 * (4 * n) as f64 / best / 1e9
+}
+
+/// GB/s of a parallel in-place update of `bytes` bytes (each element read
+/// and written: 2 x `bytes` counted), the best of `rounds` after a warm-up.
+pub fn update_gbs(bytes: usize, rounds: usize) -> f64 {
+    let n = bytes / 4;
+    let mut a = values(n, 5);
+    const CHUNK: usize = 1 << 18;
+    let mut best = f64::INFINITY;
+    for round in 0..=rounds {
+        let start = Instant::now();
+        // Contracts to a fixed point (|0.5 a + 0.25| stays below 1): no
+        // overflow or denormals however many rounds run.
+        a.par_chunks_mut(CHUNK).for_each(|chunk| chunk.iter_mut().for_each(|x| *x = 0.5 * *x + 0.25));
+        if round > 0 {
+            best = best.min(start.elapsed().as_secs_f64());
+        }
+    }
+    std::hint::black_box(&a);
     2.0 * (4 * n) as f64 / best / 1e9
 }

@@ -135,6 +135,10 @@ impl Report {
     /// What a complete report lacks, one line each (empty: complete).
     pub fn missing(&self) -> Vec<String> {
         let mut out = Vec::new();
+        let l = &self.limits;
+        if !(l.sgemm_gflops > 0.0 && l.copy_gbs > 0.0 && l.update_gbs > 0.0) {
+            out.push(format!("limits: not measured (sgemm {} GFLOP/s, copy {} GB/s, update {} GB/s)", l.sgemm_gflops, l.copy_gbs, l.update_gbs));
+        }
         let backends: Vec<&str> = self.backends.iter().map(|b| b.backend.as_str()).collect();
         let mut workloads: Vec<(&str, &str)> = self.kernels.iter().map(|r| (r.family.as_str(), r.variant.as_str())).collect();
         workloads.dedup();

@@ -2,7 +2,7 @@
 //! (dense, weight decay) and the hash table (sparse: a third of the
 //! gradients zero, those entries skipped), from random state.
 
-use yamata::{Device, Recording};
+use yamata::{Device, Recording, TypedBuffer};
 use yamata_nerf::model::adam::Adam;
 
 use super::{Instance, Limit, Size, Work, Workload};
@@ -20,24 +20,39 @@ struct StepRun {
     adam: Adam,
     states: [State; 2],
     buffers: [Buffers; 2],
+    /// Each group's gradient as drawn: a step clears the gradients it
+    /// used, so every timed step first copies these back on the device
+    /// (otherwise every step after the first would skip the whole sparse
+    /// group and measure only its reads of zeros).
+    pristine: [TypedBuffer<f32>; 2],
 }
 
 fn prepare(device: &dyn Device, size: Size) -> yamata::Result<Box<dyn Instance>> {
     let mut rng = super::rng("adam.step");
     let states = [random_state(&mut rng, size.pick(1 << 12, 1 << 14)), random_state(&mut rng, size.pick(1 << 16, 1 << 22))];
     let (adam, buffers) = two_groups(device, &states)?;
-    Ok(Box::new(StepRun { adam, states, buffers }))
+    let pristine = [TypedBuffer::from_slice(device, &states[0].grad)?, TypedBuffer::from_slice(device, &states[1].grad)?];
+    Ok(Box::new(StepRun { adam, states, buffers, pristine }))
 }
 
 impl Instance for StepRun {
     fn work(&self) -> Work {
         let n: usize = self.states.iter().map(|s| s.param.len()).sum();
-        // Read param, grad, m, v; write param, m, v and clear grad.
-        Work { items: n as u64, unit: "params", flops: Some(12.0 * n as f64), bytes: 32.0 * n as f64, limit: Limit::Memory }
+        // The gradient copy-back reads and writes 4 bytes a parameter. The
+        // step then reads grad, param, m, v and writes param, m, v and the
+        // cleared grad (32 bytes) for every updated parameter; the sparse
+        // group skips an element whose gradient is 0 after reading it.
+        let skipped = self.states[1].grad.iter().filter(|g| **g == 0.0).count();
+        let updated = n - skipped;
+        let bytes = 8.0 * n as f64 + 32.0 * updated as f64 + 4.0 * skipped as f64;
+        Work { items: n as u64, unit: "params", flops: Some(12.0 * updated as f64), bytes, limit: Limit::Memory }
     }
 
     fn run(&mut self, device: &dyn Device) -> yamata::Result<()> {
         let mut rec = Recording::new();
+        for (buffers, pristine) in self.buffers.iter().zip(&self.pristine) {
+            rec.copy(pristine.buffer(), buffers.grad.buffer(), pristine.buffer().size());
+        }
         self.adam.record_step(&mut rec, device);
         super::submit(device, &rec)
     }

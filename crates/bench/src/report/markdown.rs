@@ -78,11 +78,18 @@ fn limits(s: &mut String, r: &Report) {
     md!(s, "| limit | measured | how |");
     md!(s, "|---|---|---|");
     md!(s, "| arithmetic | {:.1} GFLOP/s | sgemm {}^3, matrixmultiply, {} threads, best of several |", l.sgemm_gflops, l.sgemm_n, l.threads);
-    md!(s, "| memory | {:.1} GB/s | STREAM copy of {} MiB, rayon, read + write counted |", l.copy_gbs, l.copy_mib);
+    md!(
+        s,
+        "| memory | {:.1} GB/s | the better of a STREAM copy ({:.1} GB/s) and an in-place update ({:.1} GB/s) of {} MiB, rayon, read + write counted |",
+        l.memory_gbs(),
+        l.copy_gbs,
+        l.update_gbs,
+        l.copy_mib
+    );
     md!(s);
     md!(
         s,
-        "A kernel's *of limit* is its GFLOP/s over the sgemm figure when arithmetic binds it (the MLP), else its GB/s (the least traffic it must move) over the copy figure; only for CPU devices, whose limits these are."
+        "A kernel's *of limit* is its GFLOP/s over the sgemm figure when arithmetic binds it (the MLP), else its GB/s (the least traffic it must move) over the memory figure; only for CPU devices, whose limits these are. Above 100% the kernel's working set stayed in a cache, whose bandwidth the DRAM probes do not measure."
     );
 }
 

@@ -38,7 +38,7 @@ fn report(backends: &[&str]) -> Report {
         host_cpu: host_cpu(),
         plan: Plan::new(&BenchOptions { seconds: 1.0, quick: true, data: None, out: "x".into(), command: String::new() }),
         seconds: 1.0,
-        limits: Limits { sgemm_gflops: 100.0, sgemm_n: 512, copy_gbs: 10.0, copy_mib: 64, threads: 2 },
+        limits: Limits { sgemm_gflops: 100.0, sgemm_n: 512, copy_gbs: 10.0, update_gbs: 12.0, copy_mib: 64, threads: 2 },
         backends: backends.iter().map(|b| BackendRow { backend: b.to_string(), device: "dev".into(), device_type: "Cpu".into() }).collect(),
         unavailable: Vec::new(),
         kernels: Vec::new(),
