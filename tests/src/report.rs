@@ -73,12 +73,17 @@ pub struct Report {
 }
 
 impl Report {
+    /// Every row passed, no required backend is missing, and something was
+    /// checked at all: a suite of zero rows (a `--filter` matching no case,
+    /// no device) fails rather than passing on nothing.
     pub fn passed(&self) -> bool {
-        self.rows.iter().all(|r| r.pass) && !self.unavailable.iter().any(|u| u.required)
+        self.failures() == 0
     }
 
     pub fn failures(&self) -> usize {
-        self.rows.iter().filter(|r| !r.pass).count() + self.unavailable.iter().filter(|u| u.required).count()
+        self.rows.iter().filter(|r| !r.pass).count()
+            + self.unavailable.iter().filter(|u| u.required).count()
+            + usize::from(self.rows.is_empty())
     }
 
     /// The table, one row per kernel x backend.
@@ -114,6 +119,9 @@ impl Report {
                 u.reason,
                 if u.required { "  FAIL (CI requires every backend)" } else { "  (skipped)" }
             );
+        }
+        if self.rows.is_empty() {
+            let _ = writeln!(s, "no rows: nothing was checked (a --filter that matches no case, or no device)  FAIL");
         }
         let passed = self.rows.iter().filter(|r| r.pass).count();
         let _ = writeln!(s, "\n{passed} passed, {} failed", self.failures());

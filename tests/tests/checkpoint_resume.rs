@@ -173,15 +173,15 @@ fn a_truncated_checkpoint_is_an_error() {
     let (_scene, train) = scene();
     let dir = tempfile::tempdir().unwrap();
     let device = saved_run(&train, dir.path());
-    let weights = checkpoint::weights_path(dir.path());
+    let weights = checkpoint::weights_path(dir.path()).unwrap();
     let bytes = std::fs::read(&weights).unwrap();
     for keep in [bytes.len() / 2, 7, 0] {
         std::fs::write(&weights, &bytes[..keep]).unwrap();
         let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
         println!("truncated to {keep} bytes: {e}");
-        assert!(e.contains(checkpoint::WEIGHTS_FILE), "the error names the file: {e}");
+        assert!(e.contains(&checkpoint::generation_file(1)), "the error names the file: {e}");
         let e = run::load_field(device.clone(), dir.path()).err().unwrap().to_string();
-        assert!(e.contains(checkpoint::WEIGHTS_FILE), "load_field: {e}");
+        assert!(e.contains(&checkpoint::generation_file(1)), "load_field: {e}");
     }
 }
 

@@ -11,9 +11,39 @@ pub struct HostBuffer {
     words: Mutex<Vec<u32>>,
 }
 
+/// Buffers at least this large are checked against [`available_bytes`].
+const CHECKED_BYTES: u64 = 64 << 20;
+
+/// What the host can still give without the OOM killer: Linux's
+/// `MemAvailable`, and the cgroup's `memory.max - memory.current` when the
+/// process runs under a limit (a container). `None` where neither is known.
+pub(crate) fn available_bytes() -> Option<u64> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
+        s.lines()
+            .find_map(|l| l.strip_prefix("MemAvailable:"))
+            .and_then(|v| v.trim().strip_suffix("kB"))
+            .and_then(|kb| kb.trim().parse::<u64>().ok())
+            .map(|kb| kb.saturating_mul(1024))
+    });
+    let read = |f: &str| std::fs::read_to_string(format!("/sys/fs/cgroup/{f}")).ok()?.trim().parse::<u64>().ok();
+    // `memory.max` is "max" (no limit) or a byte count.
+    let cgroup = read("memory.max").zip(read("memory.current")).map(|(max, used)| max.saturating_sub(used));
+    match (meminfo, cgroup) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
 impl HostBuffer {
     /// `words` zeroed words, or `None` if the host cannot provide them.
     pub(crate) fn zeroed(words: usize) -> Option<Self> {
+        // Linux overcommits: `try_reserve` succeeds for far more than the
+        // machine has, and zeroing the pages then ends in the OOM killer.
+        // A large buffer is checked against what the host can still give.
+        let bytes = (words as u64).saturating_mul(4);
+        if bytes >= CHECKED_BYTES && available_bytes().is_some_and(|free| bytes > free) {
+            return None;
+        }
         let mut v = Vec::new();
         v.try_reserve_exact(words).ok()?;
         v.resize(words, 0);
@@ -168,4 +198,20 @@ pub(crate) fn with_bindings<R>(
         kernel: kernel.into(),
         views,
     })
+}
+
+#[cfg(test)]
+mod memory_tests {
+    use super::{available_bytes, HostBuffer};
+
+    #[test]
+    fn a_buffer_larger_than_the_host_can_give_is_refused_before_it_is_touched() {
+        let Some(free) = available_bytes() else {
+            eprintln!("skipping: this host does not say how much memory it has free");
+            return;
+        };
+        let words = usize::try_from(free / 4 * 2 + (1 << 20)).unwrap_or(usize::MAX);
+        assert!(HostBuffer::zeroed(words).is_none(), "{} bytes with {free} free", words as u64 * 4);
+        assert!(HostBuffer::zeroed(16).is_some());
+    }
 }

@@ -99,11 +99,17 @@ mod tests {
             validation: true,
             library: None,
         };
-        let Ok(instance) = Instance::new(&options) else {
-            eprintln!("skipping: no Vulkan");
-            return;
+        let ci = yamata_compute::ci::is_ci();
+        let instance = match Instance::new(&options) {
+            Ok(i) => i,
+            Err(e) if ci => panic!("CI and no Vulkan: {e}"),
+            Err(_) => {
+                eprintln!("skipping: no Vulkan");
+                return;
+            }
         };
         if !super::validation_layer_active() {
+            assert!(!ci, "CI and the validation layer is not installed: the misuse cannot be caught");
             eprintln!("skipping: validation layer not installed");
             return;
         }

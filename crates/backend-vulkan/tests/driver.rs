@@ -43,6 +43,8 @@ fn validation_layer_is_on_where_installed() {
             validation_layer_active(),
             "the layer is installed but was not enabled"
         );
+    } else if yamata_compute::ci::is_ci() {
+        panic!("CI and vulkan-validationlayers is not installed: zero validation errors would mean nothing");
     } else {
         eprintln!("vulkan-validationlayers not installed: zero validation errors mean little");
     }

@@ -7,11 +7,22 @@
 
 use std::process::Command;
 
+/// A developer machine without drivers (not CI, whatever the test runner's
+/// environment says).
 fn without_drivers(args: &[&str]) -> std::process::Output {
+    without_drivers_in(args, None)
+}
+
+/// `ci`: the value of `CI`, or `None` for a machine outside CI.
+fn without_drivers_in(args: &[&str], ci: Option<&str>) -> std::process::Output {
     let empty = std::env::temp_dir().join("yamata-no-drivers");
     let _ = std::fs::create_dir_all(&empty);
-    Command::new(env!("CARGO_BIN_EXE_yamata"))
-        .args(args)
+    let mut c = Command::new(env!("CARGO_BIN_EXE_yamata"));
+    match ci {
+        Some(v) => c.env("CI", v),
+        None => c.env_remove("CI"),
+    };
+    c.args(args)
         .env("YAMATA_VULKAN_LIBRARY", "/nonexistent/libvulkan.so.1")
         .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
         .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
@@ -60,6 +71,14 @@ fn devices_json_marks_missing_backends_unavailable() {
     }
     assert_eq!(by("cpu")["available"], true);
     assert_eq!(v["selected"]["backend"], "cpu");
+}
+
+#[test]
+fn in_ci_a_missing_backend_fails_the_suite_even_with_a_backend_chosen() {
+    let out = without_drivers_in(&["conformance", "--backend", "cpu", "--filter", "primitives"], Some("true"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "{stdout}");
+    assert!(stdout.contains("CI requires every backend") && stdout.contains("vulkan"), "{stdout}");
 }
 
 #[test]

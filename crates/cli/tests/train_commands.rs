@@ -54,9 +54,16 @@ fn demo_then_eval_render_and_resume() {
     assert_eq!(metrics["backend"], "cpu");
     assert_eq!(metrics["background"], "white");
     assert!(metrics["curve"].as_array().is_some_and(|c| c.len() >= 2), "{}", metrics["curve"]);
-    for f in ["psnr.svg", "test/000.png", "test/000_depth.png", "test/000_opacity.png", "orbit/orbit.gif", "checkpoint.json", "checkpoint.safetensors"] {
+    for f in ["psnr.svg", "test/000.png", "test/000_depth.png", "test/000_opacity.png", "orbit/orbit.gif", "checkpoint.json"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // The weights are one generation's file, `checkpoint.NNNNNN.safetensors`.
+    let weights = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with("checkpoint.") && n.ends_with(".safetensors"))
+        .count();
+    assert_eq!(weights, 1, "one generation of weights in {}", out.display());
 
     let eval = ok(&yamata(&["eval", "--checkpoint", out_s, "--eval-views", "1"]));
     assert!(eval.contains("occupancy grid + early stop"), "{eval}");
@@ -86,4 +93,28 @@ fn missing_inputs_are_one_line_errors() {
     let p = dir.path().to_str().unwrap_or_default();
     one_line_error(&yamata(&["train", "--data", p, "--steps", "1"]), &["transforms_train.json", "transforms.json"]);
     one_line_error(&yamata(&["eval", "--checkpoint", p]), &["checkpoint.json", "not found"]);
+}
+
+#[test]
+fn a_conformance_run_that_checks_nothing_fails() {
+    let out = yamata(&["conformance", "--filter", "no_such_case"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "zero rows passed:\n{stdout}");
+    assert!(stdout.contains("nothing was checked") && stdout.contains("0 passed, 1 failed"), "{stdout}");
+}
+
+#[test]
+fn budgets_and_sizes_that_cannot_run_are_one_line_errors_before_any_work() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let p = dir.path().to_str().unwrap_or_default();
+    // The budget is checked before the (missing) dataset is read.
+    for (flag, value) in [("--steps", "0"), ("--max-seconds", "0"), ("--max-seconds", "-5"), ("--max-seconds", "NaN"), ("--max-seconds", "inf")] {
+        one_line_error(&yamata(&["train", "--data", p, &format!("{flag}={value}")]), &[flag]);
+    }
+    let out = dir.path().join("demo");
+    let out_s = out.to_str().unwrap_or_default();
+    for (flag, value) in [("--orbit", "0"), ("--eval-views", "0"), ("--curve-rays", "4000000000"), ("--curve-points", "0"), ("--checkpoint-seconds", "-1"), ("--checkpoint-every", "0")] {
+        one_line_error(&yamata(&["demo", "--out", out_s, "--max-seconds", "1", &format!("{flag}={value}")]), &[flag]);
+        assert!(!out.join("scene").exists(), "{flag} {value}: the scene was rendered before the check");
+    }
 }

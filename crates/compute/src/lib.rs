@@ -24,6 +24,7 @@
 //! backend instantiates with [`device_contract_tests!`].
 
 pub mod buffer;
+pub mod ci;
 pub mod core;
 pub mod device;
 pub mod error;

@@ -27,6 +27,12 @@ pub enum RunError {
     Settings(String),
     #[error("training diverged at step {step}: the loss is {loss}")]
     Diverged { step: u64, loss: f32 },
+    #[error("step {step}: tensor `{tensor}` holds a non-finite value at element {index}; nothing was saved (the last good checkpoint is kept)")]
+    NonFinite { step: u64, tensor: String, index: usize },
+    #[error("training diverged again after {rollbacks} rollbacks, at step {step} ({cause}), with the learning rate already lowered to {learning_rate:e}; the last good checkpoint (step {good_step}) is kept in {}: lower --lr and train again", out.display())]
+    GaveUp { rollbacks: u32, step: u64, cause: String, learning_rate: f64, good_step: u64, out: PathBuf },
+    #[error("interrupted at step {step}: the run is saved in {}; continue it with `yamata train --data {} --out {} --resume`", out.display(), data.display(), out.display())]
+    Interrupted { step: u64, data: PathBuf, out: PathBuf },
     #[error(transparent)]
     Checkpoint(Box<CheckpointError>),
     #[error(transparent)]

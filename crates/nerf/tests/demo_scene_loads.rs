@@ -19,11 +19,11 @@ fn the_demo_scene_loads_as_nerf_synthetic() {
             let r = (eye[0] * eye[0] + eye[1] * eye[1] + eye[2] * eye[2]).sqrt();
             assert!((r - 4.0).abs() < 1e-4, "camera radius {r}");
         }
-        let alpha: Vec<f32> = ds.images.iter().flat_map(|im| im.rgba.chunks(4).map(|p| p[3])).collect();
+        let alpha: Vec<f32> = ds.images.iter().flat_map(|im| (0..im.pixel_count()).map(|i| im.rgba(i)[3])).collect();
         assert!(alpha.contains(&0.0) && alpha.contains(&1.0));
         // Composited on white, empty pixels are exactly white.
         let white = Background::White.composite(&ds.images[0], 0);
-        let first_empty = ds.images[0].rgba.chunks(4).position(|p| p[3] == 0.0);
+        let first_empty = (0..ds.images[0].pixel_count()).position(|i| ds.images[0].rgba(i)[3] == 0.0);
         if let Some(i) = first_empty {
             assert_eq!(&white[3 * i..3 * i + 3], &[1.0, 1.0, 1.0]);
         }

@@ -159,3 +159,38 @@ pub fn select(choice: BackendChoice) -> Result<Arc<dyn Device>> {
         }
     }
 }
+
+/// One line for the user when `auto` settled for a slow device on this
+/// machine and a package would make it faster: the plain-Rust cpu
+/// reference, or a CPU Vulkan driver (lavapipe), while OpenCL is missing.
+/// `None` when the choice is already the fast one. Probes OpenCL again,
+/// so call it once, after [`select`].
+///
+/// The gains are measured on the project's 2-core CI machine (`yamata
+/// bench`, docs/design.md): PoCL moved 2.3x the cpu reference's training
+/// samples per second, and made 16x lavapipe's training steps in 120 s.
+pub fn advice(chosen: &dyn Device) -> Option<String> {
+    let info = chosen.info();
+    if info.device_type != DeviceType::Cpu {
+        return None;
+    }
+    let opencl = if compiled_in(BackendKind::OpenCl) {
+        match probe(BackendKind::OpenCl) {
+            Ok(d) if !d.is_empty() => return None,
+            Ok(_) => "OpenCL lists no device".to_string(),
+            Err(e) => format!("OpenCL is unavailable: {e}"),
+        }
+    } else {
+        format!("OpenCL is {}", not_built_in_reason(BackendKind::OpenCl))
+    };
+    match info.backend {
+        BackendKind::Cpu => Some(format!(
+            "running on the plain-Rust cpu reference, the slowest backend ({opencl}); OpenCL (PoCL) on these cores trains about 2-3x faster"
+        )),
+        BackendKind::Vulkan | BackendKind::Wgpu => Some(format!(
+            "running on {} through {}, a CPU Vulkan driver ({opencl}); OpenCL (PoCL) on these cores makes about 16x the training steps",
+            info.name, info.backend
+        )),
+        BackendKind::OpenCl => None,
+    }
+}

@@ -106,7 +106,7 @@ pub fn run_case(case: &Case, device: &dyn Device) -> Vec<Row> {
 
 /// Whether every backend is required (CI): a missing backend is then a failure.
 pub fn every_backend_required() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
+    yamata::ci::is_ci()
 }
 
 /// Open the devices of `backends` (all when empty): the first device of each

@@ -8,7 +8,7 @@ use yamata_compute::Device;
 
 /// Whether a missing driver must fail the test (CI) rather than skip it.
 pub fn required() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true")
+    yamata_compute::ci::is_ci()
 }
 
 /// The first OpenCL device; `None` (with a printed reason) when there is

@@ -17,9 +17,13 @@ pub fn device() -> Option<Arc<dyn Device>> {
         .get_or_init(|| {
             init_tracing();
             match devices_with(&validated()) {
+                Ok(_) if yamata_compute::ci::is_ci() && !yamata_backend_vulkan::validation_layer_active() => {
+                    // Zero validation errors mean nothing without the layer.
+                    panic!("CI and the Khronos validation layer is not active (apt-get install vulkan-validationlayers)")
+                }
                 Ok(mut list) => Some(list.remove(0)),
                 Err(e) => {
-                    if std::env::var("CI").is_ok_and(|v| v == "true") {
+                    if yamata_compute::ci::is_ci() {
                         panic!("CI=true and Vulkan is unusable: {e}");
                     }
                     eprintln!("skipping: no Vulkan device: {e}");

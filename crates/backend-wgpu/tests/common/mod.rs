@@ -26,7 +26,7 @@ pub fn device() -> Option<Arc<dyn Device>> {
     });
     match found {
         Ok(d) => Some(d.clone()),
-        Err(e) if std::env::var("CI").is_ok_and(|v| v == "true") => {
+        Err(e) if yamata_compute::ci::is_ci() => {
             panic!("CI=true and the wgpu backend has no device: {e}")
         }
         Err(e) => {

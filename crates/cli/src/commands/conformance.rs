@@ -14,14 +14,17 @@ pub struct Args {
 }
 
 /// Without `--backend` (or `YAMATA_BACKEND`), every backend; with it, the
-/// one device that choice selects (`auto`: the best available).
+/// one device that choice selects (`auto`: the best available). In CI a
+/// backend missing from this machine fails the run either way (a
+/// `YAMATA_BACKEND` left in CI's environment must not shrink the gate).
 pub fn run(args: Args, backend: Option<BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
     let mut out = String::new();
     let report = match backend {
         None => cases::run_all(&[], args.filter.as_deref()),
         Some(choice) => {
             let device = yamata::select(choice)?;
-            cases::run_on(&[device], Vec::new(), args.filter.as_deref())
+            let missing = if yamata::ci::is_ci() { cases::open_devices(&[]).1 } else { Vec::new() };
+            cases::run_on(&[device], missing, args.filter.as_deref())
         }
     };
     if args.json {

@@ -12,7 +12,7 @@ use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
 use yamata_nerf::train::MachineDefaults;
 
-use crate::shared::{device, network, summary, Reporter, SettingsArgs};
+use crate::shared::{device, network, stop_on_signals, summary, Reporter, SettingsArgs};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct DemoArgs {
@@ -39,15 +39,33 @@ pub struct DemoArgs {
 }
 
 pub fn run(args: DemoArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    // Checked before anything runs: the orbit comes after minutes of training.
+    if args.orbit == 0 {
+        anyhow::bail!("--orbit 0: the orbit needs at least one frame");
+    }
+    if !(args.orbit_scale.is_finite() && args.orbit_scale > 0.0) {
+        anyhow::bail!("--orbit-scale {}: expected a positive factor", args.orbit_scale);
+    }
+    if !(8..=4096).contains(&args.size) {
+        anyhow::bail!("--size {}: expected 8 to 4096 pixels", args.size);
+    }
+    if args.views < 2 {
+        anyhow::bail!("--views {}: expected at least 2 training views", args.views);
+    }
     let device = device(backend)?;
     let info = device.info().clone();
     let machine = MachineDefaults::for_device(&info);
     let scene = args.out.join("scene");
     let opts = SceneOptions { width: args.size, height: args.size, n_train: args.views, ..SceneOptions::default() };
+    let network = network(None, 1.0, args.settings.log2_hashmap_size, &machine)?;
+    let mut job = args.settings.job(&scene, &args.out, Budget::Seconds(args.max_seconds), None, network, &info)?;
+    job.validate()?;
+    job.stop = Some(stop_on_signals()?);
     eprintln!("rendering the built-in scene ({0}x{0}, {1} training views) into {2}", args.size, args.views, scene.display());
     write_nerf_synthetic(&scene, opts)?;
-    let network = network(None, 1.0, args.settings.log2_hashmap_size, &machine)?;
-    let job = args.settings.job(&scene, &args.out, Budget::Seconds(args.max_seconds), None, network, &info)?;
+    let (background, why) = args.settings.background.resolve(&run::load_split(&scene, Split::Train, args.settings.downscale)?);
+    job.settings.background = background;
+    eprintln!("{why}");
     eprintln!("training on {} ({}) for {} s", info.backend, info.name, args.max_seconds);
     let mut reporter = Reporter::new();
     let metrics = run::train(device.clone(), &job, &mut |p| reporter.update(p))?;

@@ -8,7 +8,7 @@ use anyhow::Context;
 use yamata_nerf::dataset::{Background, Split};
 use yamata_nerf::run;
 
-use crate::shared::{device, parse_split, HoldoutArgs};
+use crate::shared::{device, parse_split, view_progress, HoldoutArgs};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct EvalArgs {
@@ -39,20 +39,26 @@ pub struct EvalArgs {
 }
 
 pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    if args.eval_views == Some(0) {
+        anyhow::bail!("--eval-views 0: evaluate at least one view (or leave it out for all)");
+    }
+    if args.downscale == 0 {
+        anyhow::bail!("--downscale 0: expected a factor of at least 1");
+    }
     let device = device(backend)?;
     let (mut field, meta) = run::load_field(device.clone(), &args.checkpoint)?;
     if args.uniform {
         field.grid = None;
     }
     let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
-    let split = run::load_split_with(&data, args.split, args.downscale, args.holdout.split()?)?;
+    let split = run::load_split_opts(&data, args.split, args.holdout.load_options(args.downscale), args.holdout.split()?)?;
     let bg = args
         .background
         .color()
         .context("--background: evaluation needs white or black")?;
     let suffix = if args.uniform { "_uniform" } else { "" };
     let out = args.out.clone().unwrap_or_else(|| args.checkpoint.join(format!("eval_{}{suffix}", args.split.name())));
-    let e = run::evaluate_with(&field, &split, args.eval_views, bg, &out, !args.uniform)?;
+    let e = run::evaluate_with(&field, &split, args.eval_views, bg, &out, !args.uniform, &mut view_progress("evaluating views"))?;
     let report = serde_json::json!({
         "backend": device.info().backend.to_string(),
         "device": device.info().name,
@@ -110,6 +116,12 @@ pub struct RenderArgs {
 }
 
 pub fn render(args: RenderArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    if args.orbit == Some(0) {
+        anyhow::bail!("--orbit 0: the orbit needs at least one frame");
+    }
+    if args.downscale == 0 {
+        anyhow::bail!("--downscale 0: expected a factor of at least 1");
+    }
     let device = device(backend)?;
     let (field, meta) = run::load_field(device, &args.checkpoint)?;
     let bg = args.background.color().context("--background: rendering needs white or black")?;

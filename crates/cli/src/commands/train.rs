@@ -7,7 +7,9 @@ use yamata_nerf::dataset::Split;
 use yamata_nerf::run::{self, Budget};
 use yamata_nerf::train::MachineDefaults;
 
-use crate::shared::{device, network, read_config, summary, Reporter, SettingsArgs};
+use yamata_nerf::checkpoint;
+
+use crate::shared::{device, network, read_config, stop_on_signals, summary, Reporter, SettingsArgs};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct TrainArgs {
@@ -31,26 +33,52 @@ pub struct TrainArgs {
     /// Continue the run saved in --out with its saved settings and
     /// network (the flags above are then ignored); the budget counts the
     /// whole run, the part before the checkpoint included.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
+    /// Start over in an --out that already holds a run (its checkpoint is
+    /// removed before the first step).
+    #[arg(long)]
+    pub overwrite: bool,
     #[command(flatten)]
     pub settings: SettingsArgs,
 }
 
 pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
-    let device = device(backend)?;
-    let info = device.info().clone();
-    let machine = MachineDefaults::for_device(&info);
-    let config = read_config(args.config.as_ref())?;
-    let train = run::load_split_with(&args.data, Split::Train, args.settings.downscale, args.settings.holdout.split()?)?;
+    let manifest = checkpoint::json_path(&args.out);
+    if !args.resume && !args.overwrite && manifest.is_file() {
+        anyhow::bail!(
+            "{}: --out already holds a run; pass --resume to continue it or --overwrite to start over",
+            manifest.display()
+        );
+    }
     let budget = match (args.steps, args.max_seconds) {
         (Some(n), _) => Budget::Steps(n),
         (None, Some(s)) => Budget::Seconds(s),
         (None, None) => Budget::Seconds(300.0),
     };
+    budget.validate()?;
+    let device = device(backend)?;
+    let info = device.info().clone();
+    let machine = MachineDefaults::for_device(&info);
+    let config = read_config(args.config.as_ref())?;
+    let train = run::load_split_opts(&args.data, Split::Train, args.settings.holdout.load_options(args.settings.downscale), args.settings.holdout.split()?)?;
     let network = network(config.as_ref(), f64::from(train.aabb_scale), args.settings.log2_hashmap_size, &machine)?;
     let mut job = args.settings.job(&args.data, &args.out, budget, config.as_ref(), network, &info)?;
     job.resume = args.resume;
+    if !args.resume {
+        let (background, why) = args.settings.background.resolve(&train);
+        job.settings.background = background;
+        eprintln!("{why}");
+    }
+    job.validate()?;
+    job.stop = Some(stop_on_signals()?);
+    eprintln!(
+        "dataset: {} training images of {}x{}, aabb_scale {}",
+        train.images.len(),
+        train.width,
+        train.height,
+        train.aabb_scale
+    );
     drop(train);
     eprintln!("training on {} ({}) into {}", info.backend, info.name, args.out.display());
     let mut reporter = Reporter::new();

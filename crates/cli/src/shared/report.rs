@@ -32,6 +32,14 @@ impl Reporter {
     }
 
     pub fn update(&mut self, p: &Progress) {
+        if let Some((done, total)) = p.evaluated {
+            let msg = format!("evaluating test view {done} of {total}");
+            match &self.bar {
+                Some(b) => b.set_message(msg),
+                None => eprintln!("[{:7.1} s] {msg}", p.seconds),
+            }
+            return;
+        }
         let psnr = p.psnr.map_or("-".to_string(), |v| format!("{v:.2} dB"));
         let msg = format!(
             "step {} loss {:.5} psnr {} {:.0} rays/s {:.1} samples/ray",
@@ -58,6 +66,33 @@ impl Reporter {
     pub fn finish(&self) {
         if let Some(b) = &self.bar {
             b.finish_and_clear();
+        }
+    }
+}
+
+/// Progress of a view-by-view job (`eval`): a bar on a terminal, a line
+/// per view otherwise.
+pub fn view_progress(what: &'static str) -> impl FnMut(usize, usize) {
+    let mut bar: Option<ProgressBar> = None;
+    let terminal = std::io::stderr().is_terminal();
+    move |done, total| {
+        if terminal {
+            let b = bar.get_or_insert_with(|| {
+                let b = ProgressBar::new(total as u64);
+                b.set_style(
+                    ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+                        .unwrap_or_else(|_| ProgressStyle::default_bar())
+                        .progress_chars("=> "),
+                );
+                b.set_message(what);
+                b
+            });
+            b.set_position(done as u64);
+            if done == total {
+                b.finish_and_clear();
+            }
+        } else {
+            eprintln!("{what}: {done} of {total}");
         }
     }
 }

@@ -13,6 +13,48 @@ use yamata_nerf::model::network::{ModelConfig, NetworkConfig};
 use yamata_nerf::run::{Budget, TrainJob};
 use yamata_nerf::train::{MachineDefaults, TrainSettings};
 
+/// `--background`: `auto`, or a fixed choice.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BackgroundArg {
+    Auto,
+    Fixed(Background),
+}
+
+impl std::str::FromStr for BackgroundArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "auto" {
+            Ok(BackgroundArg::Auto)
+        } else {
+            s.parse().map(BackgroundArg::Fixed).map_err(|e: String| format!("{e}, or auto"))
+        }
+    }
+}
+
+impl BackgroundArg {
+    pub fn fixed(self) -> Option<Background> {
+        match self {
+            BackgroundArg::Auto => None,
+            BackgroundArg::Fixed(b) => Some(b),
+        }
+    }
+
+    /// The background for training on `train`, and a line saying why.
+    pub fn resolve(self, train: &yamata_nerf::dataset::Dataset) -> (Background, String) {
+        match self {
+            BackgroundArg::Fixed(b) => (b, format!("training background: {} (--background)", b.name())),
+            BackgroundArg::Auto => {
+                let b = Background::default_for(train);
+                let why = match b {
+                    Background::Random => "random (auto: the images have transparent pixels)".to_string(),
+                    other => format!("{} (auto: no transparent pixel, so the images' backdrop: the median of their border pixels)", other.name()),
+                };
+                (b, format!("training background: {why}"))
+            }
+        }
+    }
+}
+
 /// Training settings shared by `train` and `demo`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct SettingsArgs {
@@ -36,9 +78,11 @@ pub struct SettingsArgs {
     /// until then [default: 16 on a GPU, 160 on a CPU driver].
     #[arg(long)]
     pub occupancy_start: Option<u32>,
-    /// Training background for images with alpha.
-    #[arg(long, default_value = "random")]
-    pub background: Background,
+    /// Training background: white, black, random, #rrggbb, or auto:
+    /// random when some training pixel is transparent, else the images'
+    /// backdrop colour (the median of their border pixels).
+    #[arg(long, default_value = "auto")]
+    pub background: BackgroundArg,
     /// Background of the evaluation (fixed).
     #[arg(long, default_value = "white")]
     pub eval_background: Background,
@@ -64,9 +108,14 @@ pub struct SettingsArgs {
     pub downscale: u32,
     #[command(flatten)]
     pub holdout: HoldoutArgs,
-    /// Steps between checkpoints (always one at the end).
+    /// Steps between checkpoints (besides --checkpoint-seconds; a run is
+    /// always saved before its first step and at its end).
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
+    /// Wall-clock seconds between checkpoints; 0: none but the first and
+    /// the last.
+    #[arg(long, default_value_t = 60.0)]
+    pub checkpoint_seconds: f64,
     /// Points on the PSNR-vs-seconds curve.
     #[arg(long, default_value_t = 30)]
     pub curve_points: u32,
@@ -94,6 +143,9 @@ impl SettingsArgs {
         network: NetworkConfig,
         info: &yamata::DeviceInfo,
     ) -> anyhow::Result<TrainJob> {
+        if self.checkpoint_every == Some(0) {
+            anyhow::bail!("--checkpoint-every 0: expected at least 1 step");
+        }
         Ok(TrainJob {
             data: data.to_path_buf(),
             out: out.to_path_buf(),
@@ -101,11 +153,18 @@ impl SettingsArgs {
             settings: self.settings(config, &MachineDefaults::for_device(info))?,
             network: Some(network),
             downscale: self.downscale,
+            allow_outside_paths: self.holdout.allow_outside_paths,
             ngp_split: self.holdout.split()?,
             eval_split: self.split,
             eval_background: self.eval_background,
             eval_views: self.eval_views,
             checkpoint_every: self.checkpoint_every,
+            checkpoint_seconds: match self.checkpoint_seconds {
+                s if s == 0.0 => None,
+                s if s.is_finite() && s > 0.0 => Some(s),
+                s => anyhow::bail!("--checkpoint-seconds {s}: expected a positive number of seconds, or 0 for none"),
+            },
+            stop: None,
             curve_points: self.curve_points,
             curve_rays: self.curve_rays,
             resume: false,
@@ -124,9 +183,18 @@ pub struct HoldoutArgs {
     /// instant-ngp data: hold out the last fraction of the frames instead.
     #[arg(long)]
     pub holdout_fraction: Option<f32>,
+    /// Read frames whose `file_path` leaves the dataset folder (absolute,
+    /// `..`, or a symbolic link out of it).
+    #[arg(long)]
+    pub allow_outside_paths: bool,
 }
 
 impl HoldoutArgs {
+    /// The loader options for `downscale`.
+    pub fn load_options(&self, downscale: u32) -> yamata_nerf::dataset::LoadOptions {
+        yamata_nerf::dataset::LoadOptions { downscale, allow_outside_paths: self.allow_outside_paths }
+    }
+
     pub fn split(&self) -> anyhow::Result<NgpSplit> {
         match self.holdout_fraction {
             Some(f) if f > 0.0 && f < 1.0 => Ok(NgpSplit::HeldOutFraction(f)),
@@ -172,7 +240,7 @@ impl SettingsArgs {
                 ..m.occupancy()
             }),
             early_stop: !self.no_early_stop,
-            background: self.background,
+            background: self.background.fixed().unwrap_or(Background::Random),
             loss,
             adam,
             seed: self.seed,

@@ -1,12 +1,13 @@
 //! `checkpoint`: the files a trained model is saved as and read back from.
 //!
-//! A checkpoint is a pair of files in one folder `OUT`:
+//! A checkpoint is a manifest and one generation of weights in a folder `OUT`:
 //!
 //! ```text
-//! OUT/checkpoint.safetensors   the named tensors: F32 or U32, little-endian, C order
-//! OUT/checkpoint.json          {"format_version": 1,
-//!                               "weights": {"file", "bytes", "checksum", "tensors": [{name, dtype, shape}]},
-//!                               "meta": {...}}
+//! OUT/checkpoint.json                 {"format_version": 2,
+//!                                      "weights": {"file", "generation", "bytes", "checksum",
+//!                                                  "tensors": [{name, dtype, shape}]},
+//!                                      "meta": {...}}
+//! OUT/checkpoint.000042.safetensors   the named tensors: F32 or U32, little-endian, C order
 //! ```
 //!
 //! The tensors go to [safetensors](https://github.com/huggingface/safetensors)
@@ -15,15 +16,27 @@
 //! normalisation, step, optimiser scalars, occupancy grid metadata, backend)
 //! is free-form JSON in `meta`, readable and diffable by a person.
 //!
-//! Writing: both files are first written in full to temp files in `OUT`
-//! (same file system, so the rename is atomic, POSIX `rename(2)`) and
-//! fsynced; then the safetensors is renamed into place, then the JSON, then
-//! the folder is fsynced so the renames are durable. A crash while the
-//! (long) writes run leaves the previous pair untouched. The JSON is the
-//! commit marker: it records the byte length and the FNV-1a 64 checksum of
-//! the safetensors it belongs to, so a crash between the two renames, or a
-//! pair copied together from different saves, is reported as a mismatch
-//! instead of loading weights that do not belong to the metadata.
+//! **Every state on disk is the old checkpoint or the new one.** A save
+//! never writes over a file the current manifest refers to:
+//! 1. the weights go to a new generation's file, `checkpoint.G.safetensors`
+//!    with G one more than any generation in the folder, written in full
+//!    to a temp file, fsynced and renamed into place, and the folder is
+//!    fsynced (the name is durable before anything refers to it);
+//! 2. the manifest `checkpoint.json`, naming that file with its byte length
+//!    and FNV-1a 64 checksum, is written the same way and renamed over the
+//!    old manifest: one atomic `rename(2)` switches from the old checkpoint
+//!    to the new one, and the folder is fsynced again;
+//! 3. only then are the older generations' weights and any temp files a
+//!    crashed save left behind removed ([`clean`]).
+//!
+//! A kill at any moment leaves the old manifest with its weights, or the
+//! new manifest with its weights, plus at most an unreferenced weights
+//! file and a temp file, which the next save (or a resume, through
+//! [`clean`]) removes. The checksum also catches a manifest copied from
+//! another save or a damaged weights file.
+//!
+//! Format 1 (a fixed `checkpoint.safetensors` beside the manifest, written
+//! by earlier builds) is still read; the next save turns it into format 2.
 //!
 //! Reading never panics on a corrupt file: every field is checked and every
 //! failure is a [`CheckpointError`] naming the file and the field.
@@ -45,12 +58,19 @@ use serde_json::Value;
 use crate::io::{Staged, WriteError};
 use crate::model::config::{self, ConfigErrorKind};
 
-/// The version of the layout above; `load` refuses any other.
-pub const FORMAT_VERSION: u32 = 1;
-/// The metadata file in a checkpoint folder.
+/// The version of the layout above; `load` also reads
+/// [`LEGACY_FORMAT_VERSION`] and refuses any other.
+pub const FORMAT_VERSION: u32 = 2;
+/// Format 1: one fixed weights file, [`WEIGHTS_FILE`].
+pub const LEGACY_FORMAT_VERSION: u32 = 1;
+/// The manifest (metadata) file in a checkpoint folder.
 pub const JSON_FILE: &str = "checkpoint.json";
-/// The tensor file in a checkpoint folder.
+/// What a checkpoint's weights are called in messages, and format 1's
+/// weights file; format 2 names them [`generation_file`].
 pub const WEIGHTS_FILE: &str = "checkpoint.safetensors";
+/// Format 2's weights: `checkpoint.` + the generation + this.
+const GENERATION_SUFFIX: &str = ".safetensors";
+const GENERATION_PREFIX: &str = "checkpoint.";
 /// `weights.checksum` is this prefix and 16 lower-case hex digits, so a
 /// later version can name another hash.
 const CHECKSUM_PREFIX: &str = "fnv1a64:";
@@ -139,7 +159,7 @@ impl From<WriteError> for CheckpointError {
 pub enum CheckpointError {
     #[error("{}: not found — train with --out {} first", path.display(), dir.display())]
     NotFound { path: PathBuf, dir: PathBuf },
-    #[error("{}: not found, but {} refers to it — the checkpoint is incomplete; train with --out {} again", path.display(), json.display(), dir.display())]
+    #[error("{}: not found, but {} refers to it — the weights were removed or moved; train with --out {} again", path.display(), json.display(), dir.display())]
     WeightsNotFound {
         path: PathBuf,
         json: PathBuf,
@@ -166,7 +186,7 @@ pub enum CheckpointError {
         field: String,
         expected: String,
     },
-    #[error("{}: field `format_version` is {found}, but this build reads only version {expected}", path.display())]
+    #[error("{}: field `format_version` is {found}, but this build reads only versions 1 and {expected}", path.display())]
     FormatVersion {
         path: PathBuf,
         found: String,
@@ -238,26 +258,130 @@ pub fn json_path(dir: &Path) -> PathBuf {
     dir.join(JSON_FILE)
 }
 
-/// `OUT/checkpoint.safetensors`.
-pub fn weights_path(dir: &Path) -> PathBuf {
-    dir.join(WEIGHTS_FILE)
+/// The weights file of generation `g`: `checkpoint.000042.safetensors`.
+pub fn generation_file(g: u64) -> String {
+    format!("{GENERATION_PREFIX}{g:06}{GENERATION_SUFFIX}")
 }
 
-/// Whether `dir` holds both checkpoint files. Cheap: it does not validate
-/// them; [`Checkpoint::load`] does.
+/// The generation a file name belongs to: `Some(g)` for
+/// [`generation_file`]`(g)`, `Some(0)` for format 1's [`WEIGHTS_FILE`].
+fn generation_of(name: &str) -> Option<u64> {
+    if name == WEIGHTS_FILE {
+        return Some(0);
+    }
+    let digits = name.strip_prefix(GENERATION_PREFIX)?.strip_suffix(GENERATION_SUFFIX)?;
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    digits.parse().ok()
+}
+
+/// The weights file the manifest in `dir` names (without validating it).
+pub fn weights_path(dir: &Path) -> Result<PathBuf, CheckpointError> {
+    let json_file = json_path(dir);
+    let bytes = read_manifest(dir, &json_file)?;
+    let doc: Value = serde_json::from_slice(&bytes).map_err(|source| CheckpointError::Json { path: json_file.clone(), source })?;
+    Ok(dir.join(Header::parse(doc, &json_file)?.file))
+}
+
+/// Whether `dir` holds a checkpoint manifest and the weights it names.
+/// Cheap: it does not validate them; [`Checkpoint::load`] does.
 pub fn exists(dir: &Path) -> bool {
-    json_path(dir).is_file() && weights_path(dir).is_file()
+    json_path(dir).is_file() && weights_path(dir).is_ok_and(|w| w.is_file())
+}
+
+/// Whether `name` is a temp file [`Staged`] leaves while writing a
+/// checkpoint file (`.checkpoint.json.tmp-…`, `.checkpoint.000042.safetensors.tmp-…`).
+fn is_checkpoint_temp(name: &str) -> bool {
+    name.starts_with(".checkpoint.") && name.contains(".tmp-")
+}
+
+/// The highest generation any weights file in `dir` has (0 if none).
+fn newest_generation(dir: &Path) -> Result<u64, CheckpointError> {
+    let entries = match fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(0),
+        Err(source) => return Err(CheckpointError::Io { path: dir.to_path_buf(), op: "list the checkpoint folder", source }),
+    };
+    let mut newest = 0;
+    for entry in entries.flatten() {
+        if let Some(g) = entry.file_name().to_str().and_then(generation_of) {
+            newest = newest.max(g);
+        }
+    }
+    Ok(newest)
+}
+
+/// Remove what is not part of the checkpoint whose weights are `keep`:
+/// other generations' weights (older ones, and a newer one a killed save
+/// wrote but never referred to) and temp files of interrupted saves. A
+/// file that cannot be removed is left (the next save tries again); the
+/// number removed is returned.
+///
+/// Run after every save and when a run resumes. Not safe while another
+/// process saves into the same folder (one run owns a folder).
+pub fn clean(dir: &Path, keep: &Path) -> usize {
+    let Ok(entries) = fs::read_dir(dir) else { return 0 };
+    let keep = keep.file_name();
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        if Some(name.as_os_str()) == keep {
+            continue;
+        }
+        let Some(text) = name.to_str() else { continue };
+        if (generation_of(text).is_some() || is_checkpoint_temp(text)) && fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// Remove every checkpoint file in `dir` (the manifest, all generations,
+/// temp files): a fresh run into a folder that held another. Returns how
+/// many were removed.
+pub fn remove(dir: &Path) -> Result<usize, CheckpointError> {
+    let entries = match fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(0),
+        Err(source) => return Err(CheckpointError::Io { path: dir.to_path_buf(), op: "list the checkpoint folder", source }),
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(text) = name.to_str() else { continue };
+        if text == JSON_FILE || generation_of(text).is_some() || is_checkpoint_temp(text) {
+            fs::remove_file(entry.path()).map_err(|source| CheckpointError::Io { path: entry.path(), op: "remove the old run's checkpoint file", source })?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
+/// The manifest's bytes, or [`CheckpointError::NotFound`].
+fn read_manifest(dir: &Path, json_file: &Path) -> Result<Vec<u8>, CheckpointError> {
+    fs::read(json_file).map_err(|source| {
+        if source.kind() == io::ErrorKind::NotFound {
+            CheckpointError::NotFound { path: json_file.to_path_buf(), dir: dir.to_path_buf() }
+        } else {
+            CheckpointError::Io { path: json_file.to_path_buf(), op: "read", source }
+        }
+    })
 }
 
 /// FNV-1a, 64 bit (Fowler, Noll, Vo; IETF draft-eastlake-fnv, section 2):
 /// for each byte, `h = (h ^ byte) * prime`. Not cryptographic: it detects a
 /// safetensors file from another save or a damaged one, not an adversary.
-fn fnv1a64(bytes: &[u8]) -> u64 {
-    const OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
+    fnv1a64_continue(FNV_OFFSET_BASIS, bytes)
+}
+
+pub(crate) const FNV_OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// [`fnv1a64`] of the bytes hashed into `h` so far followed by `bytes`.
+pub(crate) fn fnv1a64_continue(h: u64, bytes: &[u8]) -> u64 {
     const PRIME: u64 = 0x0000_0100_0000_01b3;
-    bytes
-        .iter()
-        .fold(OFFSET_BASIS, |h, &b| (h ^ u64::from(b)).wrapping_mul(PRIME))
+    bytes.iter().fold(h, |h, &b| (h ^ u64::from(b)).wrapping_mul(PRIME))
 }
 
 fn checksum_string(bytes: &[u8]) -> String {
@@ -320,7 +444,8 @@ struct TensorEntry<'a> {
 
 #[derive(Serialize)]
 struct WeightsEntry<'a> {
-    file: &'static str,
+    file: String,
+    generation: u64,
     bytes: usize,
     checksum: String,
     tensors: Vec<TensorEntry<'a>>,
@@ -348,10 +473,11 @@ impl Checkpoint {
         self.tensors.insert(name.into(), tensor);
     }
 
-    /// Writes `dir/checkpoint.safetensors`, then `dir/checkpoint.json`,
-    /// each atomically (see the module docs), creating `dir` if needed.
-    /// Every tensor's shape is checked before anything is written.
-    pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+    /// Writes a new generation's weights, then the manifest naming them,
+    /// each atomically, then removes the older generation (see the module
+    /// docs), creating `dir` if needed. Every tensor's shape is checked
+    /// before anything is written. Returns the new generation.
+    pub fn save(&self, dir: &Path) -> Result<u64, CheckpointError> {
         // `--out ""` means the current folder, which `sync_dir` must open.
         let dir = if dir.as_os_str().is_empty() {
             Path::new(".")
@@ -374,7 +500,9 @@ impl Checkpoint {
             }
         }
 
-        let weights_file = weights_path(dir);
+        let generation = newest_generation(dir)? + 1;
+        let weights_name = generation_file(generation);
+        let weights_file = dir.join(&weights_name);
         let json_file = json_path(dir);
         // Self-description for tools that see only the safetensors file.
         let header_meta = HashMap::from([
@@ -395,7 +523,8 @@ impl Checkpoint {
         let doc = JsonDoc {
             format_version: FORMAT_VERSION,
             weights: WeightsEntry {
-                file: WEIGHTS_FILE,
+                file: weights_name,
+                generation,
                 bytes: bytes.len(),
                 checksum: checksum_string(&bytes),
                 tensors: self
@@ -422,13 +551,15 @@ impl Checkpoint {
             op: "create the checkpoint folder",
             source,
         })?;
-        // Both temp files are complete and on disk before either rename, so
-        // the window in which the pair is inconsistent is two renames long.
-        let weights = Staged::write(&weights_file, &bytes)?;
-        let json = Staged::write(&json_file, text.as_bytes())?;
-        weights.commit()?;
-        json.commit()?;
-        Ok(crate::io::sync_dir(dir)?)
+        // The new weights under a name nothing refers to yet, durable
+        // before the manifest that will refer to them.
+        Staged::write(&weights_file, &bytes)?.commit()?;
+        crate::io::sync_dir(dir)?;
+        // The switch: one rename of a complete, fsynced manifest.
+        Staged::write(&json_file, text.as_bytes())?.commit()?;
+        crate::io::sync_dir(dir)?;
+        clean(dir, &weights_file);
+        Ok(generation)
     }
 
     /// Reads and validates `dir/checkpoint.json` and the safetensors it
@@ -436,28 +567,22 @@ impl Checkpoint {
     /// checksum, the safetensors structure, dtypes, and that the JSON's
     /// tensor list matches the file.
     pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
+        Ok(Self::load_generation(dir)?.0)
+    }
+
+    /// [`Checkpoint::load`], also returning the weights file it read
+    /// (what [`clean`] keeps) and its generation (0: format 1).
+    pub fn load_generation(dir: &Path) -> Result<(Checkpoint, PathBuf, u64), CheckpointError> {
         let json_file = json_path(dir);
-        let weights_file = weights_path(dir);
-        let json_bytes = fs::read(&json_file).map_err(|source| {
-            if source.kind() == io::ErrorKind::NotFound {
-                CheckpointError::NotFound {
-                    path: json_file.clone(),
-                    dir: dir.to_path_buf(),
-                }
-            } else {
-                CheckpointError::Io {
-                    path: json_file.clone(),
-                    op: "read",
-                    source,
-                }
-            }
-        })?;
+        let json_bytes = read_manifest(dir, &json_file)?;
         let doc: Value =
             serde_json::from_slice(&json_bytes).map_err(|source| CheckpointError::Json {
                 path: json_file.clone(),
                 source,
             })?;
         let header = Header::parse(doc, &json_file)?;
+        let weights_file = dir.join(&header.file);
+        let generation = header.generation;
 
         // Compare the length before reading, so a wrong multi-gigabyte file
         // is not read in full only to be rejected.
@@ -533,10 +658,7 @@ impl Checkpoint {
             });
         }
 
-        Ok(Checkpoint {
-            meta: header.meta,
-            tensors,
-        })
+        Ok((Checkpoint { meta: header.meta, tensors }, weights_file, generation))
     }
 
     /// The tensor called `name`.
@@ -587,6 +709,10 @@ fn check_len<'a, T>(name: &str, v: &'a [T], expected: usize) -> Result<&'a [T], 
 
 /// The validated content of `checkpoint.json`.
 struct Header {
+    /// The weights' file name (no folder: a checkpoint never points
+    /// outside its folder).
+    file: String,
+    generation: u64,
     bytes: u64,
     checksum: String,
     /// name -> (dtype, shape) as listed.
@@ -604,8 +730,9 @@ struct HeaderJson {
 
 #[derive(Deserialize)]
 struct WeightsJson {
-    #[allow(dead_code)]
     file: WeightsFileName,
+    /// Format 2 only.
+    generation: Option<u64>,
     bytes: u64,
     checksum: Checksum,
     tensors: Vec<TensorJson>,
@@ -618,15 +745,19 @@ struct TensorJson {
     shape: Shape,
 }
 
-/// `weights.file`: always [`WEIGHTS_FILE`] (a checkpoint never points
-/// outside its folder).
-struct WeightsFileName;
+/// `weights.file`: a generation's file name, [`generation_file`] (format
+/// 2) or [`WEIGHTS_FILE`] (format 1); never a path, so a checkpoint never
+/// points outside its folder.
+struct WeightsFileName(String, u64);
 
 impl<'de> Deserialize<'de> for WeightsFileName {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         match Value::deserialize(d)? {
-            Value::String(s) if s == WEIGHTS_FILE => Ok(WeightsFileName),
-            _ => Err(D::Error::custom(format!("\"{WEIGHTS_FILE}\""))),
+            Value::String(s) => match generation_of(&s) {
+                Some(g) => Ok(WeightsFileName(s, g)),
+                None => Err(D::Error::custom(format!("\"{}\" (a generation's file in the checkpoint folder)", generation_file(1)))),
+            },
+            _ => Err(D::Error::custom(format!("a string such as \"{}\"", generation_file(1)))),
         }
     }
 }
@@ -673,7 +804,8 @@ impl Header {
             path: path.to_path_buf(),
             field: "format_version".to_string(),
         })?;
-        if version.as_u64() != Some(u64::from(FORMAT_VERSION)) {
+        let legacy = version.as_u64() == Some(u64::from(LEGACY_FORMAT_VERSION));
+        if !legacy && version.as_u64() != Some(u64::from(FORMAT_VERSION)) {
             return Err(CheckpointError::FormatVersion {
                 path: path.to_path_buf(),
                 found: version.to_string(),
@@ -695,7 +827,20 @@ impl Header {
             }
             tensors.insert(t.name, (t.dtype, t.shape.0));
         }
+        let WeightsFileName(file, file_generation) = json.weights.file;
+        // Format 1 has one fixed file; format 2 a generation's, which the
+        // `generation` field repeats.
+        let generation = match (legacy, json.weights.generation) {
+            (true, None) if file_generation == 0 => 0,
+            (true, _) => return Err(bad("weights.file", &format!("\"{WEIGHTS_FILE}\" with no `generation` (format 1)"))),
+            (false, Some(g)) if g == file_generation && g > 0 => g,
+            (false, _) => {
+                return Err(bad("weights.generation", &format!("the generation in `weights.file` (\"{file}\")")))
+            }
+        };
         Ok(Header {
+            file,
+            generation,
             bytes: json.weights.bytes,
             checksum: json.weights.checksum.0,
             tensors,

@@ -125,8 +125,9 @@ fn json_has_the_documented_layout() {
     );
     let doc = read_json(d.path());
     assert_eq!(doc["format_version"], json!(FORMAT_VERSION));
-    assert_eq!(doc["weights"]["file"], json!(WEIGHTS_FILE));
-    let weights = fs::read(weights_path(d.path())).unwrap();
+    assert_eq!(doc["weights"]["file"], json!(generation_file(1)));
+    assert_eq!(doc["weights"]["generation"], json!(1));
+    let weights = fs::read(weights_path(d.path()).unwrap()).unwrap();
     assert_eq!(doc["weights"]["bytes"], json!(weights.len()));
     assert_eq!(doc["weights"]["checksum"], json!(checksum_string(&weights)));
     assert_eq!(
@@ -158,7 +159,7 @@ fn weights_are_a_standard_safetensors_file() {
     let d = dir();
     let ck = sample(3);
     ck.save(d.path()).unwrap();
-    let bytes = fs::read(weights_path(d.path())).unwrap();
+    let bytes = fs::read(weights_path(d.path()).unwrap()).unwrap();
     let st = SafeTensors::deserialize(&bytes).unwrap();
     let grid = st.tensor("grid.params").unwrap();
     assert_eq!(grid.dtype(), Dtype::F32);
@@ -185,7 +186,7 @@ fn saving_twice_replaces_the_first_and_leaves_no_temp_files() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     names.sort();
-    assert_eq!(names, [JSON_FILE, WEIGHTS_FILE]);
+    assert_eq!(names, [generation_file(2), JSON_FILE.to_string()]);
 }
 
 #[test]
@@ -216,12 +217,12 @@ fn unwritable_target_is_a_clean_error() {
 fn truncated_weights_are_an_error_never_a_panic() {
     let d = dir();
     sample(8).save(d.path()).unwrap();
-    let full = fs::read(weights_path(d.path())).unwrap();
+    let full = fs::read(weights_path(d.path()).unwrap()).unwrap();
     let mut rng = Pcg64::seed_from_u64(8);
     let mut lengths: Vec<usize> = vec![0, 1, 7, 8, 9, full.len() - 1];
     lengths.extend((0..40).map(|_| rng.random_range(0..full.len())));
     for len in lengths {
-        fs::write(weights_path(d.path()), &full[..len]).unwrap();
+        fs::write(weights_path(d.path()).unwrap(), &full[..len]).unwrap();
         let err = load_err(d.path());
         assert!(
             matches!(err, CheckpointError::Mismatch { what: "bytes", .. }),
@@ -232,7 +233,7 @@ fn truncated_weights_are_an_error_never_a_panic() {
             "{err}"
         );
         // Past the length check, the parser itself rejects every prefix.
-        let err = parse_weights(&full[..len], &weights_path(d.path())).unwrap_err();
+        let err = parse_weights(&full[..len], &weights_path(d.path()).unwrap()).unwrap_err();
         assert!(
             matches!(err, CheckpointError::Safetensors { .. }),
             "length {len}: {err}"
@@ -245,7 +246,7 @@ fn flipped_weight_bytes_fail_the_checksum_and_never_panic_the_parser() {
     let d = dir();
     let ck = sample(9);
     ck.save(d.path()).unwrap();
-    let full = fs::read(weights_path(d.path())).unwrap();
+    let full = fs::read(weights_path(d.path()).unwrap()).unwrap();
     let mut rng = Pcg64::seed_from_u64(9);
     // Header length, header JSON, and tensor data.
     let mut positions: Vec<usize> = vec![0, 3, 7, 8, 20, full.len() - 1];
@@ -254,7 +255,7 @@ fn flipped_weight_bytes_fail_the_checksum_and_never_panic_the_parser() {
         let mut bytes = full.clone();
         bytes[pos] ^= 1 << (k % 8);
         if k < 20 {
-            fs::write(weights_path(d.path()), &bytes).unwrap();
+            fs::write(weights_path(d.path()).unwrap(), &bytes).unwrap();
             let err = load_err(d.path());
             assert!(
                 matches!(
@@ -270,7 +271,7 @@ fn flipped_weight_bytes_fail_the_checksum_and_never_panic_the_parser() {
         // Straight into the parser, past the checksum: a flip may still parse
         // (a changed value or name), but must not panic, and whatever parses
         // keeps the invariant the accessors rely on: shape product = length.
-        if let Ok(tensors) = parse_weights(&bytes, &weights_path(d.path())) {
+        if let Ok(tensors) = parse_weights(&bytes, &weights_path(d.path()).unwrap()) {
             for (name, t) in &tensors {
                 assert_eq!(
                     shape_elements(&t.shape),
@@ -302,16 +303,17 @@ fn json_from_another_save_is_a_mismatch() {
     );
     assert!(
         err.to_string()
-            .contains("checkpoint.safetensors does not match")
+            .contains(&format!("{} does not match", generation_file(1)))
             && err.to_string().contains("the pair is from different saves"),
         "{err}"
     );
 
     // Other shapes: the length differs.
+    let c = dir();
     let mut bigger = sample(11);
     bigger.insert("extra", Tensor::f32(vec![3], vec![1.0, 2.0, 3.0]));
-    bigger.save(b.path()).unwrap();
-    fs::copy(json_path(b.path()), json_path(a.path())).unwrap();
+    bigger.save(c.path()).unwrap();
+    fs::copy(json_path(c.path()), json_path(a.path())).unwrap();
     let err = load_err(a.path());
     assert!(
         matches!(err, CheckpointError::Mismatch { what: "bytes", .. }),
@@ -336,14 +338,14 @@ fn missing_files_say_what_to_do() {
     ));
 
     sample(12).save(d.path()).unwrap();
-    fs::remove_file(weights_path(d.path())).unwrap();
+    fs::remove_file(weights_path(d.path()).unwrap()).unwrap();
     assert!(!exists(d.path()));
     let err = load_err(d.path());
     assert!(
         matches!(err, CheckpointError::WeightsNotFound { .. }),
         "{err}"
     );
-    assert!(err.to_string().contains(WEIGHTS_FILE), "{err}");
+    assert!(err.to_string().contains(&generation_file(1)), "{err}");
 }
 
 #[test]
@@ -360,8 +362,8 @@ fn exists_needs_both_files() {
 fn wrong_or_missing_format_version_is_refused() {
     let d = dir();
     for (version, shown) in [
-        (json!(2), "2"),
-        (json!("1"), "\"1\""),
+        (json!(3), "3"),
+        (json!("2"), "\"2\""),
         (json!(1.5), "1.5"),
         (json!(null), "null"),
     ] {
@@ -374,7 +376,7 @@ fn wrong_or_missing_format_version_is_refused() {
         );
         assert!(
             err.to_string().contains(&format!(
-                "field `format_version` is {shown}, but this build reads only version 1"
+                "field `format_version` is {shown}, but this build reads only versions 1 and 2"
             )),
             "{err}"
         );
@@ -460,6 +462,25 @@ fn missing_and_malformed_fields_are_named() {
         (
             "weights.file",
             Box::new(|doc| doc["weights"]["file"] = json!("../elsewhere.safetensors")),
+        ),
+        (
+            "weights.file",
+            Box::new(|doc| doc["weights"]["file"] = json!("/tmp/checkpoint.000001.safetensors")),
+        ),
+        (
+            "weights.generation",
+            Box::new(|doc| doc["weights"]["generation"] = json!(7)),
+        ),
+        (
+            "weights.generation",
+            Box::new(|doc| {
+                doc["weights"].as_object_mut().unwrap().remove("generation");
+            }),
+        ),
+        (
+            // Format 1 has one fixed file name.
+            "weights.file",
+            Box::new(|doc| doc["format_version"] = json!(1)),
         ),
         (
             "weights.tensors[0].shape",
@@ -550,7 +571,7 @@ fn other_dtypes_are_refused() {
         .collect::<Vec<u8>>();
     let view = safetensors::tensor::TensorView::new(Dtype::I32, vec![2], &raw).unwrap();
     let bytes = safetensors::serialize([("x", view)], None).unwrap();
-    fs::write(weights_path(d.path()), &bytes).unwrap();
+    fs::write(weights_path(d.path()).unwrap(), &bytes).unwrap();
     edit_json(d.path(), |doc| {
         doc["weights"]["bytes"] = json!(bytes.len());
         doc["weights"]["checksum"] = json!(checksum_string(&bytes));
@@ -628,4 +649,88 @@ fn save_refuses_inconsistent_tensors_before_writing() {
         CheckpointError::ReservedName { .. }
     ));
     assert!(!out.exists());
+}
+
+fn names(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn a_format_1_checkpoint_still_loads_and_the_next_save_upgrades_it() {
+    let d = dir();
+    let ck = sample(20);
+    ck.save(d.path()).unwrap();
+    // Format 1, as earlier builds wrote it: the fixed weights name.
+    fs::rename(d.path().join(generation_file(1)), d.path().join(WEIGHTS_FILE)).unwrap();
+    edit_json(d.path(), |doc| {
+        doc["format_version"] = json!(1);
+        doc["weights"]["file"] = json!(WEIGHTS_FILE);
+        doc["weights"].as_object_mut().unwrap().remove("generation");
+    });
+    let (back, weights, generation) = Checkpoint::load_generation(d.path()).unwrap();
+    assert_eq!((back, generation), (ck.clone(), 0));
+    assert_eq!(weights, d.path().join(WEIGHTS_FILE));
+    // The next save is generation 1 of format 2 and removes the old file.
+    sample(21).save(d.path()).unwrap();
+    assert_eq!(names(d.path()), [generation_file(1), JSON_FILE.to_string()]);
+    assert_eq!(read_json(d.path())["format_version"], json!(FORMAT_VERSION));
+    assert_eq!(Checkpoint::load(d.path()).unwrap(), sample(21));
+}
+
+#[test]
+fn an_interrupted_save_leaves_the_old_or_the_new_checkpoint_and_the_next_save_cleans_up() {
+    let d = dir();
+    let (first, second, third) = (sample(22), sample(23), sample(24));
+    first.save(d.path()).unwrap();
+    // Killed after step 1 (new weights renamed into place, manifest not
+    // yet): an unreferenced generation and the temp files of the manifest
+    // and of a second writer's weights.
+    second.save(&d.path().join("elsewhere")).unwrap();
+    fs::copy(d.path().join("elsewhere").join(generation_file(1)), d.path().join(generation_file(2))).unwrap();
+    fs::write(d.path().join(".checkpoint.json.tmp-123-0-456"), b"{\"half").unwrap();
+    fs::write(d.path().join(".checkpoint.000003.safetensors.tmp-9-1-2"), b"partial").unwrap();
+    assert_eq!(Checkpoint::load(d.path()).unwrap(), first, "the old checkpoint is intact");
+    // The next save goes past the orphan and removes everything stale.
+    third.save(d.path()).unwrap();
+    assert_eq!(names(d.path()), [generation_file(3), JSON_FILE.to_string(), "elsewhere".to_string()]);
+    assert_eq!(Checkpoint::load(d.path()).unwrap(), third);
+
+    // Killed after step 2 (manifest switched, old weights not removed yet).
+    let e = dir();
+    first.save(e.path()).unwrap();
+    let old = fs::read(e.path().join(generation_file(1))).unwrap();
+    second.save(e.path()).unwrap();
+    fs::write(e.path().join(generation_file(1)), old).unwrap();
+    let (back, weights, generation) = Checkpoint::load_generation(e.path()).unwrap();
+    assert_eq!((back, generation), (second, 2), "the new checkpoint is complete");
+    assert_eq!(clean(e.path(), &weights), 1);
+    assert_eq!(names(e.path()), [generation_file(2), JSON_FILE.to_string()]);
+}
+
+#[test]
+fn remove_deletes_every_checkpoint_file_and_nothing_else() {
+    let d = dir();
+    sample(25).save(d.path()).unwrap();
+    fs::write(d.path().join(generation_file(7)), b"orphan").unwrap();
+    fs::write(d.path().join(".checkpoint.json.tmp-1-2-3"), b"x").unwrap();
+    fs::write(d.path().join("metrics.json"), b"{}").unwrap();
+    fs::write(d.path().join("checkpoint.notes.txt"), b"mine").unwrap();
+    assert_eq!(remove(d.path()).unwrap(), 4);
+    assert_eq!(names(d.path()), ["checkpoint.notes.txt", "metrics.json"]);
+    assert!(!exists(d.path()));
+    assert_eq!(remove(&d.path().join("never/created")).unwrap(), 0);
+}
+
+#[test]
+fn generation_names_round_trip_and_nothing_else_is_a_generation() {
+    assert_eq!(generation_of(&generation_file(42)), Some(42));
+    assert_eq!(generation_of(WEIGHTS_FILE), Some(0));
+    for name in ["checkpoint.json", "checkpoint..safetensors", "checkpoint.4a.safetensors", "xcheckpoint.1.safetensors", "checkpoint.1.safetensors.tmp-1", "../checkpoint.1.safetensors"] {
+        assert_eq!(generation_of(name), None, "{name}");
+    }
 }

@@ -27,15 +27,22 @@ pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Datas
     let mut fields = Vec::with_capacity(frames.len());
     for (i, frame) in frames.iter().enumerate() {
         let (fp_field, rel, pose) = (file_path_field(i), frame.file_path.as_str(), frame.transform_matrix.0);
-        let mut path = dir.join(rel);
-        if !rel.to_ascii_lowercase().ends_with(".png") {
-            path = dir.join(format!("{rel}.png"));
-        }
+        let rel = if rel.to_ascii_lowercase().ends_with(".png") { rel.to_string() } else { format!("{rel}.png") };
+        let path = validate::image_path(file, &fp_field, dir, &rel, opts.allow_outside_paths)?;
         images.push(load_image(file, &fp_field, &path)?);
         poses.push(pose);
         fields.push(fp_field);
     }
-    let (full_w, _) = check_sizes(file, &images, &fields)?;
+    let (full_w, full_h) = check_sizes(file, &images, &fields)?;
+    warn_if_deep(file, &images);
+    let f_full = 0.5 * full_w as f32 / (0.5 * angle).tan();
+    validate::intrinsics(
+        file,
+        ["camera_angle_x", "camera_angle_x", "camera_angle_x", "camera_angle_x"],
+        [f_full, f_full, 0.5 * full_w as f32, 0.5 * full_h as f32],
+        full_w,
+        full_h,
+    )?;
     let n = opts.downscale.max(1);
     if n > 1 {
         images = images
@@ -58,7 +65,7 @@ pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Datas
             distortion: Distortion::default(),
         })
         .collect();
-    Ok(Dataset {
+    let ds = Dataset {
         width,
         height,
         images,
@@ -67,5 +74,7 @@ pub fn load_blender(dir: &Path, split: Split, opts: LoadOptions) -> Result<Datas
         aabb_scale: 1.0,
         scale: 0.33,
         offset: [0.5; 3],
-    })
+    };
+    validate::scene(file, &ds, |i| format!("frames[{i}].transform_matrix"))?;
+    Ok(ds)
 }

@@ -103,11 +103,40 @@ impl<'de> Deserialize<'de> for Vec3 {
     }
 }
 
-/// One frame: the two fields both formats share.
+/// One frame: the two fields both formats share, and nerfstudio's
+/// per-frame intrinsics and mask (absent in NeRF-synthetic files).
 #[derive(Clone, Debug, Deserialize)]
 pub(crate) struct Frame {
     pub file_path: String,
     pub transform_matrix: Pose,
+    #[serde(default)]
+    pub fl_x: Option<Num>,
+    #[serde(default)]
+    pub fl_y: Option<Num>,
+    #[serde(default)]
+    pub cx: Option<Num>,
+    #[serde(default)]
+    pub cy: Option<Num>,
+    #[serde(default)]
+    pub w: Option<Num>,
+    #[serde(default)]
+    pub h: Option<Num>,
+    #[serde(default)]
+    pub k1: Option<Num>,
+    #[serde(default)]
+    pub k2: Option<Num>,
+    #[serde(default)]
+    pub k3: Option<Num>,
+    #[serde(default)]
+    pub k4: Option<Num>,
+    #[serde(default)]
+    pub p1: Option<Num>,
+    #[serde(default)]
+    pub p2: Option<Num>,
+    #[serde(default)]
+    pub camera_model: Option<String>,
+    #[serde(default)]
+    pub mask_path: Option<String>,
 }
 
 /// `transforms_<split>.json` of NeRF-synthetic.
@@ -117,8 +146,8 @@ pub(crate) struct BlenderJson {
     pub frames: Vec<Frame>,
 }
 
-/// instant-ngp's `transforms.json` (the global intrinsics; per-frame
-/// overrides are not read).
+/// instant-ngp's (and nerfstudio's) `transforms.json`: the file's
+/// intrinsics; a frame's own override them.
 #[derive(Clone, Debug, Deserialize)]
 pub(crate) struct NgpJson {
     pub frames: Vec<Frame>,
@@ -146,6 +175,12 @@ pub(crate) struct NgpJson {
     pub p1: Option<Num>,
     #[serde(default)]
     pub p2: Option<Num>,
+    #[serde(default)]
+    pub k3: Option<Num>,
+    #[serde(default)]
+    pub k4: Option<Num>,
+    #[serde(default)]
+    pub camera_model: Option<String>,
     #[serde(default)]
     pub aabb_scale: Option<Num>,
     #[serde(default)]

@@ -22,12 +22,15 @@
 //! cropped to `floor(w / N) x floor(h / N)` and the intrinsics are divided by N.
 
 mod blender;
+pub mod colmap;
 mod json;
 mod ngp;
+pub mod validate;
 #[cfg(test)]
 mod tests;
 
 pub use blender::load_blender;
+pub use colmap::load_colmap;
 pub use ngp::{load_ngp, NgpSplit};
 
 use std::path::{Path, PathBuf};
@@ -87,11 +90,14 @@ impl Split {
 pub struct LoadOptions {
     /// Integer box-filter downscale factor; 0 and 1 mean full resolution.
     pub downscale: u32,
+    /// Read `file_path`s that leave the dataset folder (absolute, `..`, or a
+    /// symbolic link out of it); refused by default.
+    pub allow_outside_paths: bool,
 }
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        LoadOptions { downscale: 1 }
+        LoadOptions { downscale: 1, allow_outside_paths: false }
     }
 }
 
@@ -116,15 +122,62 @@ pub struct Camera {
     pub distortion: Distortion,
 }
 
-/// One image, straight (non-premultiplied) RGBA `f32` in `[0, 1]`, row-major,
-/// top row first, 4 floats per pixel.
+/// Straight (non-premultiplied) RGBA, row-major, top row first, 4
+/// channels per pixel, at the file's depth: 8 bits, or 16 for 16-bit (and
+/// float) files and for downscaled images (a box filter's means need more
+/// than 8 bits). A quarter (or half) of the f32 an image used to take on
+/// the host.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pixels {
+    Rgba8(Vec<u8>),
+    Rgba16(Vec<u16>),
+}
+
+/// One image and the file it came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Image {
     pub width: u32,
     pub height: u32,
-    pub rgba: Vec<f32>,
+    pub pixels: Pixels,
+    /// Bits per channel of the file (8 or 16; 32 for a float file).
+    pub file_bits: u32,
     /// The file it was decoded from.
     pub path: PathBuf,
+}
+
+impl Image {
+    pub fn pixel_count(&self) -> usize {
+        match &self.pixels {
+            Pixels::Rgba8(v) => v.len() / 4,
+            Pixels::Rgba16(v) => v.len() / 4,
+        }
+    }
+
+    /// Pixel `i` (row-major) as straight RGBA in `[0, 1]`.
+    pub fn rgba(&self, i: usize) -> [f32; 4] {
+        match &self.pixels {
+            Pixels::Rgba8(v) => [0, 1, 2, 3].map(|c| f32::from(v[4 * i + c]) / 255.0),
+            Pixels::Rgba16(v) => [0, 1, 2, 3].map(|c| f32::from(v[4 * i + c]) / 65535.0),
+        }
+    }
+
+    /// Pixel `i` as the device stores it: RGBA8 packed into a word, red in
+    /// the low byte (16-bit channels rounded to 8 bits).
+    pub fn rgba8_word(&self, i: usize) -> u32 {
+        let c: [u32; 4] = match &self.pixels {
+            Pixels::Rgba8(v) => [0, 1, 2, 3].map(|c| u32::from(v[4 * i + c])),
+            Pixels::Rgba16(v) => [0, 1, 2, 3].map(|c| (u32::from(v[4 * i + c]) * 255 + 32767) / 65535),
+        };
+        c[0] | c[1] << 8 | c[2] << 16 | c[3] << 24
+    }
+
+    /// The raw channel bytes (little-endian for 16 bits), for fingerprints.
+    fn channel_bytes(&self) -> std::borrow::Cow<'_, [u8]> {
+        match &self.pixels {
+            Pixels::Rgba8(v) => std::borrow::Cow::Borrowed(v),
+            Pixels::Rgba16(v) => std::borrow::Cow::Owned(v.iter().flat_map(|x| x.to_le_bytes()).collect()),
+        }
+    }
 }
 
 /// One split: images and cameras in the same order, all images `width x height`.
@@ -143,6 +196,30 @@ pub struct Dataset {
     pub offset: [f32; 3],
 }
 
+impl Dataset {
+    /// What identifies the data a run trained on: FNV-1a 64 over the image
+    /// size, every camera (pose, intrinsics, distortion), the box
+    /// parameters and every pixel. Stored in the checkpoint; a resume on
+    /// data with another fingerprint is refused.
+    pub fn fingerprint(&self) -> String {
+        use crate::checkpoint::{fnv1a64_continue, FNV_OFFSET_BASIS};
+        let mut h = fnv1a64_continue(FNV_OFFSET_BASIS, &self.width.to_le_bytes());
+        h = fnv1a64_continue(h, &self.height.to_le_bytes());
+        let floats = |h: u64, v: &[f32]| v.iter().fold(h, |h, x| fnv1a64_continue(h, &x.to_le_bytes()));
+        h = floats(h, &[self.aabb_scale, self.scale]);
+        h = floats(h, &self.offset);
+        for c in &self.cameras {
+            h = floats(h, c.c2w.as_flattened());
+            let d = c.distortion;
+            h = floats(h, &[c.fx, c.fy, c.cx, c.cy, d.k1, d.k2, d.p1, d.p2]);
+        }
+        for img in &self.images {
+            h = fnv1a64_continue(h, &img.channel_bytes());
+        }
+        format!("fnv1a64:{h:016x}")
+    }
+}
+
 /// Background for compositing alpha images.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Background {
@@ -152,14 +229,17 @@ pub enum Background {
     /// A new color per ray (training). [`Background::composite`] draws one
     /// uniform color per pixel from a seed.
     Random,
+    /// Any fixed color, written `#rrggbb`.
+    Color([u8; 3]),
 }
 
 impl Background {
-    pub fn name(self) -> &'static str {
+    pub fn name(self) -> std::borrow::Cow<'static, str> {
         match self {
-            Background::White => "white",
-            Background::Black => "black",
-            Background::Random => "random",
+            Background::White => "white".into(),
+            Background::Black => "black".into(),
+            Background::Random => "random".into(),
+            Background::Color([r, g, b]) => format!("#{r:02x}{g:02x}{b:02x}").into(),
         }
     }
 
@@ -169,7 +249,40 @@ impl Background {
             Background::White => Some([1.0; 3]),
             Background::Black => Some([0.0; 3]),
             Background::Random => None,
+            Background::Color(c) => Some(c.map(|v| f32::from(v) / 255.0)),
         }
+    }
+
+    /// The training background a capture needs when none is asked for:
+    /// `Random` when some training pixel is transparent (the NeRF-synthetic
+    /// case: a random colour behind the object teaches the field that
+    /// empty space is empty), else the images' backdrop as a fixed colour,
+    /// the per-channel median of every image's border pixels. A random
+    /// background behind opaque images only teaches the field to fill the
+    /// box: measured on a white-backdrop capture, 18.1 dB with random
+    /// against 32.7 dB with white, 120 s each (issue 12).
+    pub fn default_for(ds: &Dataset) -> Background {
+        let transparent = ds.images.iter().any(|im| (0..im.pixel_count()).any(|i| im.rgba(i)[3] < 1.0));
+        if transparent {
+            return Background::Random;
+        }
+        let mut channels: [Vec<u8>; 3] = Default::default();
+        for im in &ds.images {
+            let (w, h) = (im.width as usize, im.height as usize);
+            let border = (0..w).flat_map(|x| [x, (h - 1) * w + x]).chain((0..h).flat_map(|y| [y * w, y * w + w - 1]));
+            for i in border {
+                let p = im.rgba(i);
+                for c in 0..3 {
+                    channels[c].push((p[c] * 255.0).round() as u8);
+                }
+            }
+        }
+        let median = |v: &mut Vec<u8>| {
+            v.sort_unstable();
+            v.get(v.len() / 2).copied().unwrap_or(255)
+        };
+        let [r, g, b] = &mut channels;
+        Background::Color([median(r), median(g), median(b)])
     }
 
     /// Composites straight RGBA onto this background: `rgb * a + bg * (1 - a)`.
@@ -177,8 +290,8 @@ impl Background {
     pub fn composite(self, image: &Image, seed: u64) -> Vec<f32> {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_pcg::Pcg32::seed_from_u64(seed);
-        let mut out = Vec::with_capacity(image.rgba.len() / 4 * 3);
-        for px in image.rgba.chunks_exact(4) {
+        let mut out = Vec::with_capacity(image.pixel_count() * 3);
+        for px in (0..image.pixel_count()).map(|i| image.rgba(i)) {
             let bg = match self.color() {
                 Some(c) => c,
                 None => [
@@ -203,7 +316,11 @@ impl std::str::FromStr for Background {
             "white" => Ok(Background::White),
             "black" => Ok(Background::Black),
             "random" => Ok(Background::Random),
-            _ => Err(format!("unknown background `{s}` (white|black|random)")),
+            hex if hex.len() == 7 && hex.starts_with('#') && hex[1..].bytes().all(|b| b.is_ascii_hexdigit()) => {
+                let byte = |i: usize| u8::from_str_radix(&hex[i..i + 2], 16).unwrap_or(0);
+                Ok(Background::Color([byte(1), byte(3), byte(5)]))
+            }
+            _ => Err(format!("unknown background `{s}` (white, black, random or #rrggbb)")),
         }
     }
 }
@@ -247,14 +364,11 @@ pub(crate) fn load_image(file: &Path, field: &str, path: &Path) -> Result<Image>
     let img = reader
         .decode()
         .map_err(|e| err(format!("cannot decode: {}", one_line(e))))?;
-    let buf = img.to_rgba32f();
-    let (width, height) = buf.dimensions();
-    Ok(Image {
-        width,
-        height,
-        rgba: buf.into_raw(),
-        path: path.to_path_buf(),
-    })
+    // Kept at the file's depth: 8 bits stay 8, deeper files keep 16.
+    let file_bits = u32::from(img.color().bits_per_pixel()) / u32::from(img.color().channel_count());
+    let (width, height) = (img.width(), img.height());
+    let pixels = if file_bits <= 8 { Pixels::Rgba8(img.to_rgba8().into_raw()) } else { Pixels::Rgba16(img.to_rgba16().into_raw()) };
+    Ok(Image { width, height, pixels, file_bits, path: path.to_path_buf() })
 }
 
 /// N x N box filter over premultiplied RGBA, stored back as straight alpha;
@@ -274,40 +388,44 @@ pub(crate) fn downscale_image(file: &Path, field: &str, img: Image, n: u32) -> R
             msg: format!("{w}x{h} is smaller than downscale {n}"),
         });
     }
-    let rgba = &img.rgba;
-    let mut out = vec![0f32; (nw * nh * 4) as usize];
+    let mut out = vec![0u16; (nw * nh * 4) as usize];
     let inv = 1.0 / (n * n) as f32;
     for y in 0..nh {
         for x in 0..nw {
             let mut acc = [0f32; 4];
             for dy in 0..n {
                 for dx in 0..n {
-                    let i = (((y * n + dy) * w + x * n + dx) * 4) as usize;
-                    let a = rgba[i + 3];
+                    let px = img.rgba(((y * n + dy) * w + x * n + dx) as usize);
+                    let a = px[3];
                     for c in 0..3 {
-                        acc[c] += rgba[i + c] * a;
+                        acc[c] += px[c] * a;
                     }
                     acc[3] += a;
                 }
             }
             let o = ((y * nw + x) * 4) as usize;
+            let q = |v: f32| (v.clamp(0.0, 1.0) * 65535.0).round() as u16;
             for c in 0..3 {
                 // Un-premultiply; fully transparent blocks keep color 0.
-                out[o + c] = if acc[3] > 0.0 {
-                    (acc[c] / acc[3]).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
+                out[o + c] = if acc[3] > 0.0 { q(acc[c] / acc[3]) } else { 0 };
             }
-            out[o + 3] = acc[3] * inv;
+            out[o + 3] = q(acc[3] * inv);
         }
     }
-    Ok(Image {
-        width: nw,
-        height: nh,
-        rgba: out,
-        path: img.path,
-    })
+    Ok(Image { width: nw, height: nh, pixels: Pixels::Rgba16(out), file_bits: img.file_bits, path: img.path })
+}
+
+/// One warning per load when some file had more than 8 bits per channel:
+/// the device holds RGBA8, so the training targets are rounded to 8 bits.
+pub(crate) fn warn_if_deep(file: &Path, images: &[Image]) {
+    if let Some(deep) = images.iter().find(|i| i.file_bits > 8) {
+        tracing::warn!(
+            "{}: {} has {} bits per channel (and maybe others): the device holds 8 bits per channel, so training and evaluation use the values rounded to 8 bits",
+            file.display(),
+            deep.path.display(),
+            deep.file_bits
+        );
+    }
 }
 
 /// Checks all images share one size; the error names the first mismatch.

@@ -39,40 +39,30 @@ impl NgpSplit {
     }
 }
 
-/// Loads one split of an instant-ngp `transforms.json` (`file` is the JSON
-/// itself). Intrinsics: `fl_x` (or `camera_angle_x`), `fl_y` (default `fl_x`,
-/// or `camera_angle_y`), `cx`/`cy` (default the image center); `w`/`h` if
-/// present must match the images. `k1/k2/p1/p2` default 0, `aabb_scale` 1,
-/// `scale` 0.33, `offset` [0.5; 3] (stored, not applied). `file_path` is used
-/// as written (with extension), relative to the JSON's folder. Per-frame
-/// intrinsics overrides are not read.
+/// Loads one split of an instant-ngp or nerfstudio `transforms.json`
+/// (`file` is the JSON itself). Intrinsics: `fl_x` (or `camera_angle_x`),
+/// `fl_y` (default `fl_x`, or `camera_angle_y`), `cx`/`cy` (default the
+/// image center); `w`/`h` if present must match the images; `k1/k2/p1/p2`
+/// default 0. nerfstudio's per-frame intrinsics (any of those fields on a
+/// frame) override the file's. `camera_model` OPENCV (the default) or
+/// PINHOLE; the fisheye and equirectangular models, and a non-zero `k3` /
+/// `k4`, are refused (the ray kernel has no such undistortion yet).
+/// `mask_path` is not used yet (a warning says so). `aabb_scale` defaults
+/// to 1, `scale` to 0.33, `offset` to [0.5; 3] (stored, not applied).
+/// `file_path` is used as written (with extension), relative to the JSON's
+/// folder.
 pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> Result<Dataset> {
     let json: NgpJson = json::read(file)?;
     let dir = file.parent().unwrap_or(Path::new("."));
     let frames = non_empty(file, &json.frames)?;
     let get = |n: Option<Num>| n.map(|n| n.0);
-    let (fl_x, fl_y) = (get(json.fl_x), get(json.fl_y));
     let (angle_x, angle_y) = (get(json.camera_angle_x), get(json.camera_angle_y));
-    let (cx, cy, w, h) = (get(json.cx), get(json.cy), get(json.w), get(json.h));
-    let distortion = Distortion {
-        k1: get(json.k1).unwrap_or(0.0),
-        k2: get(json.k2).unwrap_or(0.0),
-        p1: get(json.p1).unwrap_or(0.0),
-        p2: get(json.p2).unwrap_or(0.0),
-    };
     let aabb_scale = get(json.aabb_scale).unwrap_or(1.0);
-    if aabb_scale <= 0.0 {
-        return Err(field_err(
-            file,
-            "aabb_scale",
-            format!("{aabb_scale} is not positive"),
-        ));
+    if !(1.0..=128.0).contains(&aabb_scale) {
+        return Err(field_err(file, "aabb_scale", format!("{aabb_scale} is not in [1, 128] (instant-ngp's range)")));
     }
     let scale = get(json.scale).unwrap_or(0.33);
     let offset = json.offset.map_or([0.5; 3], |o| o.0);
-    if fl_x.is_none() && angle_x.is_none() {
-        return Err(field_err(file, "fl_x", "missing (and no camera_angle_x)"));
-    }
     for (name, a) in [("camera_angle_x", angle_x), ("camera_angle_y", angle_y)] {
         if let Some(a) = a {
             if !(a > 0.0 && a < std::f32::consts::PI) {
@@ -80,18 +70,12 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             }
         }
     }
-    for (name, f) in [("fl_x", fl_x), ("fl_y", fl_y)] {
-        if let Some(f) = f {
-            if f <= 0.0 {
-                return Err(field_err(file, name, format!("{f} is not positive")));
-            }
-        }
+    if frames.iter().any(|f| f.mask_path.is_some()) {
+        tracing::warn!("{}: `mask_path` is not used yet: masked pixels are trained on like the others", file.display());
     }
 
     let total = frames.len();
-    let mut images = Vec::new();
-    let mut poses = Vec::new();
-    let mut fields = Vec::new();
+    let (mut images, mut poses, mut fields, mut kept) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (i, frame) in frames.iter().enumerate() {
         let keep = match split {
             Split::Train => matches!(how, NgpSplit::All) || !how.held_out(i, total),
@@ -99,66 +83,113 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
         };
         // Validate every frame's fields, load only the kept images.
         let (fp_field, rel, pose) = (file_path_field(i), frame.file_path.as_str(), frame.transform_matrix.0);
+        let path = validate::image_path(file, &fp_field, dir, rel, opts.allow_outside_paths)?;
+        camera_model(file, &json, frame, i)?;
         if keep {
-            images.push(load_image(file, &fp_field, &dir.join(rel))?);
+            images.push(load_image(file, &fp_field, &path)?);
             poses.push(pose);
             fields.push(fp_field);
+            kept.push(i);
         }
     }
     if images.is_empty() {
-        return Err(field_err(
-            file,
-            "frames",
-            format!("zero frames in split `{}`", split.name()),
-        ));
+        return Err(field_err(file, "frames", format!("zero frames in split `{}`", split.name())));
     }
     let (fw, fh) = check_sizes(file, &images, &fields)?;
-    for (name, v, actual) in [("w", w, fw), ("h", h, fh)] {
-        if let Some(v) = v {
-            if v.round() as i64 != actual as i64 {
-                return Err(field_err(
-                    file,
-                    name,
-                    format!("{v} does not match image size {fw}x{fh}"),
-                ));
+    warn_if_deep(file, &images);
+    let (fwf, fhf) = (fw as f32, fh as f32);
+    let mut cameras = Vec::with_capacity(kept.len());
+    for (&i, c2w) in kept.iter().zip(poses) {
+        let frame = &frames[i];
+        // A frame's own value, else the file's; the field it came from.
+        let pick = |own: Option<Num>, global: Option<Num>, name: &'static str| match (own, global) {
+            (Some(v), _) => (Some(v.0), format!("frames[{i}].{name}")),
+            (None, g) => (g.map(|v| v.0), name.to_string()),
+        };
+        let (fl_x, fx_field) = pick(frame.fl_x, json.fl_x, "fl_x");
+        let (fl_y, fy_field) = pick(frame.fl_y, json.fl_y, "fl_y");
+        let (cx, cx_field) = pick(frame.cx, json.cx, "cx");
+        let (cy, cy_field) = pick(frame.cy, json.cy, "cy");
+        for (v, field, actual) in [(pick(frame.w, json.w, "w"), "w", fw), (pick(frame.h, json.h, "h"), "h", fh)] {
+            if let (Some(v), name) = v {
+                if v.round() as i64 != i64::from(actual) {
+                    return Err(field_err(file, &name, format!("{v} does not match image size {fw}x{fh} ({field})")));
+                }
             }
         }
+        let fx = match (fl_x, angle_x) {
+            (Some(f), _) => f,
+            (None, Some(a)) => 0.5 * fwf / (0.5 * a).tan(),
+            (None, None) => return Err(field_err(file, &fx_field, "missing (and no camera_angle_x)")),
+        };
+        let fy = fl_y.or_else(|| angle_y.map(|a| 0.5 * fhf / (0.5 * a).tan())).unwrap_or(fx);
+        let (cx, cy) = (cx.unwrap_or(fwf * 0.5), cy.unwrap_or(fhf * 0.5));
+        let names = [
+            if fl_x.is_some() { fx_field.as_str() } else { "camera_angle_x" },
+            if fl_y.is_some() { fy_field.as_str() } else if angle_y.is_some() { "camera_angle_y" } else { fx_field.as_str() },
+            cx_field.as_str(),
+            cy_field.as_str(),
+        ];
+        validate::intrinsics(file, names, [fx, fy, cx, cy], fw, fh)?;
+        let pinhole = frame.camera_model.as_deref().or(json.camera_model.as_deref()) == Some("PINHOLE");
+        let mut first_k = "k1".to_string();
+        let mut k = [0.0f32; 4];
+        for (j, (own, global, name)) in [(frame.k1, json.k1, "k1"), (frame.k2, json.k2, "k2"), (frame.p1, json.p1, "p1"), (frame.p2, json.p2, "p2")].into_iter().enumerate() {
+            let (v, field) = pick(own, global, name);
+            if let Some(v) = v.filter(|_| !pinhole) {
+                if k == [0.0; 4] {
+                    first_k = field;
+                }
+                k[j] = v;
+            }
+        }
+        let distortion = Distortion { k1: k[0], k2: k[1], p1: k[2], p2: k[3] };
+        validate::distortion(file, &first_k, distortion, [fx, fy, cx, cy], fw, fh)?;
+        cameras.push(Camera { c2w, fx, fy, cx, cy, distortion });
     }
-    let (fwf, fhf) = (fw as f32, fh as f32);
-    let fx = fl_x.unwrap_or_else(|| 0.5 * fwf / (0.5 * angle_x.unwrap_or(1.0)).tan());
-    let fy = fl_y
-        .or_else(|| angle_y.map(|a| 0.5 * fhf / (0.5 * a).tan()))
-        .unwrap_or(fx);
-    let (cx, cy) = (cx.unwrap_or(fwf * 0.5), cy.unwrap_or(fhf * 0.5));
 
     let n = opts.downscale.max(1);
     if n > 1 {
-        images = images
-            .into_iter()
-            .zip(&fields)
-            .map(|(img, field)| downscale_image(file, field, img, n))
-            .collect::<Result<_>>()?;
+        images = images.into_iter().zip(&fields).map(|(img, field)| downscale_image(file, field, img, n)).collect::<Result<_>>()?;
+        let nf = n as f32;
+        for c in &mut cameras {
+            (c.fx, c.fy, c.cx, c.cy) = (c.fx / nf, c.fy / nf, c.cx / nf, c.cy / nf);
+        }
     }
-    let nf = n as f32;
-    let cameras = poses
-        .into_iter()
-        .map(|c2w| Camera {
-            c2w,
-            fx: fx / nf,
-            fy: fy / nf,
-            cx: cx / nf,
-            cy: cy / nf,
-            distortion,
-        })
-        .collect();
     let (width, height) = (fw / n, fh / n);
-    Ok(Dataset {
-        width,
-        height,
-        images,
-        cameras,
-        aabb_scale,
-        scale,
-        offset,
-    })
+    let ds = Dataset { width, height, images, cameras, aabb_scale, scale, offset };
+    validate::scene(file, &ds, |i| format!("frames[{}].transform_matrix", kept[i]))?;
+    Ok(ds)
+}
+
+/// The frame's `camera_model` (or the file's) must be one the ray kernel
+/// models, and `k3` / `k4` (nerfstudio's OPENCV radial terms beyond k2)
+/// must be zero.
+fn camera_model(file: &Path, json: &NgpJson, frame: &json::Frame, i: usize) -> Result<()> {
+    let (model, field) = match (&frame.camera_model, &json.camera_model) {
+        (Some(m), _) => (m.as_str(), format!("frames[{i}].camera_model")),
+        (None, Some(m)) => (m.as_str(), "camera_model".to_string()),
+        (None, None) => ("OPENCV", String::new()),
+    };
+    match model {
+        "OPENCV" | "PINHOLE" | "SIMPLE_PINHOLE" => {}
+        other => {
+            return Err(field_err(
+                file,
+                &field,
+                format!("camera model {other} is not supported yet (the ray kernel has pinhole + radial-tangential undistortion only)"),
+            ))
+        }
+    }
+    for (own, global, name) in [(frame.k3, json.k3, "k3"), (frame.k4, json.k4, "k4")] {
+        let (v, field) = match (own, global) {
+            (Some(v), _) => (v.0, format!("frames[{i}].{name}")),
+            (None, Some(v)) => (v.0, name.to_string()),
+            (None, None) => continue,
+        };
+        if v != 0.0 && model == "OPENCV" {
+            return Err(field_err(file, &field, format!("{v}: the ray kernel models k1 k2 p1 p2 only")));
+        }
+    }
+    Ok(())
 }

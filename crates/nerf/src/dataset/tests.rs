@@ -44,7 +44,7 @@ fn blender_fixture(dir: &Path) -> serde_json::Value {
         "camera_angle_x": 0.69,
         "frames": [
             {"file_path": "./train/r_0", "rotation": 0.01, "transform_matrix": pose(0.3, [0.0, 1.0, 4.0])},
-            {"file_path": "./train/r_1", "rotation": 0.01, "transform_matrix": pose(-1.0, [2.0, 0.0, 3.0])},
+            {"file_path": "./train/r_1", "rotation": 0.01, "transform_matrix": pose(0.6, [2.0, 0.0, 3.0])},
         ]
     });
     write_json(&dir.join("transforms_train.json"), &v);
@@ -75,7 +75,7 @@ fn blender_round_trip() {
         (d.width, d.height, d.images.len(), d.cameras.len()),
         (4, 2, 2, 2)
     );
-    let px = |x: usize, y: usize| &d.images[0].rgba[(y * 4 + x) * 4..][..4];
+    let px = |x: usize, y: usize| d.images[0].rgba(y * 4 + x);
     let want = [120.0 / 255.0, 100.0 / 255.0, 7.0 / 255.0, 155.0 / 255.0];
     for (a, b) in px(2, 1).iter().zip(want) {
         assert!((a - b).abs() < 1e-6);
@@ -85,25 +85,27 @@ fn blender_round_trip() {
     assert!((cam.fx - f).abs() < 1e-4 && (cam.fy - f).abs() < 1e-4);
     assert_eq!((cam.cx, cam.cy), (2.0, 1.0));
     assert_eq!(cam.c2w[0][3], 2.0);
-    assert!((cam.c2w[0][0] - (-1.0f32).cos()).abs() < 1e-6);
+    assert!((cam.c2w[0][0] - 0.6f32.cos()).abs() < 1e-6);
     assert_eq!(cam.distortion, Distortion::default());
-    assert_eq!(d.images[1].rgba[3], 0.0);
+    assert_eq!(d.images[1].rgba(0)[3], 0.0);
+    // 8-bit files stay 8 bits on the host.
+    assert!(matches!(d.images[0].pixels, Pixels::Rgba8(_)));
 }
 
 #[test]
 fn blender_downscale_box_filter() {
     let tmp = tempfile::tempdir().unwrap();
     blender_fixture(tmp.path());
-    let d = load_blender(tmp.path(), Split::Train, LoadOptions { downscale: 2 }).unwrap();
+    let d = load_blender(tmp.path(), Split::Train, LoadOptions { downscale: 2, ..LoadOptions::default() }).unwrap();
     assert_eq!((d.width, d.height), (2, 1));
     // Block x in {0,1}, y in {0,1} of image 0: alpha mean of 255, 205 (twice).
-    let a = d.images[0].rgba[3];
+    let a = d.images[0].rgba(0)[3];
     assert!((a - (255.0 + 205.0) / 2.0 / 255.0).abs() < 1e-5);
     // Red, premultiplied mean: (0 * 255 + 60 * 205) / (255 + 205).
-    let r = d.images[0].rgba[0];
+    let r = d.images[0].rgba(0)[0];
     assert!((r - 60.0 * 205.0 / 460.0 / 255.0).abs() < 1e-5);
     // Fully transparent image: color 0, alpha 0.
-    assert_eq!(&d.images[1].rgba[..4], &[0.0; 4]);
+    assert_eq!(d.images[1].rgba(0), [0.0; 4]);
     let f = 0.5 * 4.0 / (0.5f32 * 0.69).tan() / 2.0;
     assert!((d.cameras[0].fx - f).abs() < 1e-4);
     assert_eq!((d.cameras[0].cx, d.cameras[0].cy), (1.0, 0.5));
@@ -117,26 +119,32 @@ fn sixteen_bit_rgb_decodes_with_opaque_alpha() {
         [x as u16 * 1000, 65535, 0]
     });
     let d = load_blender(tmp.path(), Split::Train, LoadOptions::default()).unwrap();
-    let px = &d.images[1].rgba[3 * 4..][..4];
+    let px = d.images[1].rgba(3);
+    assert_eq!(d.images[1].file_bits, 16);
     assert!((px[0] - 3000.0 / 65535.0).abs() < 1e-6);
     assert_eq!((px[1], px[2], px[3]), (1.0, 0.0, 1.0));
 }
 
 #[test]
 fn background_composite() {
+    // 16-bit channels: 0.5, 0.25, 1.0, 0.75 and 0.25 are exact in them
+    // up to 1/65535, and so are the composites below.
+    let q = |v: f32| (v * 65535.0).round() as u16;
     let img = Image {
         width: 2,
         height: 1,
-        rgba: vec![0.5, 0.2, 1.0, 0.5, 0.3, 0.3, 0.3, 1.0],
+        pixels: Pixels::Rgba16([0.5, 0.25, 1.0, 0.5, 0.25, 0.25, 0.25, 1.0].map(q).to_vec()),
+        file_bits: 16,
         path: "x".into(),
     };
-    let w = Background::White.composite(&img, 0);
-    assert_eq!(w, vec![0.75, 0.6, 1.0, 0.3, 0.3, 0.3]);
-    let b = Background::Black.composite(&img, 0);
-    assert_eq!(b, vec![0.25, 0.1, 0.5, 0.3, 0.3, 0.3]);
+    let close = |got: Vec<f32>, want: [f32; 6]| {
+        assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 2e-5), "{got:?} != {want:?}");
+    };
+    close(Background::White.composite(&img, 0), [0.75, 0.625, 1.0, 0.25, 0.25, 0.25]);
+    close(Background::Black.composite(&img, 0), [0.25, 0.125, 0.5, 0.25, 0.25, 0.25]);
     let r1 = Background::Random.composite(&img, 7);
     assert_eq!(r1, Background::Random.composite(&img, 7));
-    assert_eq!(&r1[3..], &[0.3, 0.3, 0.3]);
+    close(r1.clone(), [r1[0], r1[1], r1[2], 0.25, 0.25, 0.25]);
     assert!(r1[..3].iter().all(|&c| (0.0..=1.0).contains(&c)));
     assert_eq!("black".parse::<Background>(), Ok(Background::Black));
     assert!("grey".parse::<Background>().is_err());
@@ -196,7 +204,7 @@ fn ngp_round_trip_and_splits() {
         (all.aabb_scale, all.scale, all.offset),
         (4.0, 0.5, [0.5, 0.4, 0.3])
     );
-    assert!((all.images[2].rgba[0] - 100.0 / 255.0).abs() < 1e-6);
+    assert!((all.images[2].rgba(0)[0] - 100.0 / 255.0).abs() < 1e-6);
 
     let train = load_ngp(&file, Split::Train, NgpSplit::EveryNth(2), o).unwrap();
     let test = load_ngp(&file, Split::Test, NgpSplit::EveryNth(2), o).unwrap();
@@ -209,7 +217,7 @@ fn ngp_round_trip_and_splits() {
         &file,
         Split::Train,
         NgpSplit::All,
-        LoadOptions { downscale: 2 },
+        LoadOptions { downscale: 2, ..LoadOptions::default() },
     )
     .unwrap();
     assert_eq!((half.width, half.height), (3, 2));
@@ -416,4 +424,89 @@ fn err_unreadable_image() {
     assert_err(e, "transforms_train.json", "`frames[1].file_path`: image");
     let e = ngp_err(|v| v["frames"][2]["file_path"] = json!("images/missing.png"));
     assert_err(e, "transforms.json", "`frames[2].file_path`: image");
+}
+
+#[test]
+fn nerfstudio_per_frame_intrinsics_override_the_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut v = ngp_fixture(tmp.path());
+    v["frames"][1]["fl_x"] = json!(7.5);
+    v["frames"][1]["k1"] = json!(0.03);
+    v["camera_model"] = json!("OPENCV");
+    v["applied_transform"] = json!([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]);
+    let file = tmp.path().join("transforms.json");
+    write_json(&file, &v);
+    let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    assert_eq!((d.cameras[1].fx, d.cameras[1].distortion.k1), (7.5, 0.03));
+    assert_eq!((d.cameras[0].fx, d.cameras[0].distortion.k1), (5.0, 0.01));
+    // PINHOLE ignores the distortion fields.
+    v["camera_model"] = json!("PINHOLE");
+    write_json(&file, &v);
+    let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    assert_eq!(d.cameras[1].distortion, Distortion::default());
+}
+
+#[test]
+fn camera_models_the_kernel_cannot_undistort_name_their_field() {
+    assert_err(ngp_err(|v| v["camera_model"] = json!("OPENCV_FISHEYE")), "transforms.json", "camera_model");
+    assert_err(ngp_err(|v| v["frames"][2]["camera_model"] = json!("EQUIRECTANGULAR")), "transforms.json", "frames[2].camera_model");
+    assert_err(ngp_err(|v| v["k3"] = json!(0.1)), "transforms.json", "k3");
+    assert_err(ngp_err(|v| v["frames"][0]["k4"] = json!(-0.1)), "transforms.json", "frames[0].k4");
+    assert_err(ngp_err(|v| v["frames"][3]["w"] = json!(7)), "transforms.json", "frames[3].w");
+}
+
+#[test]
+fn datasets_outside_physical_ranges_name_their_field() {
+    assert_err(ngp_err(|v| v["fl_x"] = json!(1e9)), "transforms.json", "fl_x");
+    assert_err(ngp_err(|v| v["cx"] = json!(60.0)), "transforms.json", "cx");
+    assert_err(ngp_err(|v| v["k1"] = json!(-9.0)), "transforms.json", "k1");
+    assert_err(ngp_err(|v| v["scale"] = json!(0.0)), "transforms.json", "scale");
+    assert_err(ngp_err(|v| v["aabb_scale"] = json!(1000)), "transforms.json", "aabb_scale");
+    // The camera far from the box, and a camera looking away from it.
+    assert_err(ngp_err(|v| v["frames"][1]["transform_matrix"] = pose(0.0, [1e6, 0.0, 0.0])), "transforms.json", "frames[1].transform_matrix");
+    assert_err(
+        ngp_err(|v| {
+            v["aabb_scale"] = json!(1);
+            v["frames"][2]["transform_matrix"] = pose(0.0, [0.0, 0.0, -6.0]);
+        }),
+        "transforms.json",
+        "frames[2].transform_matrix",
+    );
+    assert_err(ngp_err(|v| v["frames"][0]["file_path"] = json!("../images/000.png")), "transforms.json", "frames[0].file_path");
+}
+
+#[test]
+fn the_fingerprint_changes_with_any_pixel_or_camera() {
+    let tmp = tempfile::tempdir().unwrap();
+    ngp_fixture(tmp.path());
+    let file = tmp.path().join("transforms.json");
+    let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    let mut moved = d.clone();
+    moved.cameras[3].c2w[1][3] += 1e-3;
+    let mut repainted = d.clone();
+    if let Pixels::Rgba8(p) = &mut repainted.images[0].pixels {
+        p[5] ^= 1;
+    }
+    assert_eq!(d.fingerprint(), d.clone().fingerprint());
+    assert_ne!(d.fingerprint(), moved.fingerprint());
+    assert_ne!(d.fingerprint(), repainted.fingerprint());
+}
+
+#[test]
+fn opaque_images_train_on_their_backdrop_and_transparent_ones_on_random() {
+    let tmp = tempfile::tempdir().unwrap();
+    ngp_fixture(tmp.path());
+    let file = tmp.path().join("transforms.json");
+    let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    // The fixture's images are opaque: red i*50, green x, blue 0 (x < 6).
+    match Background::default_for(&d) {
+        Background::Color([r, g, b]) => assert!(r <= 150 && g < 6 && b == 0, "{r} {g} {b}"),
+        other => panic!("{other:?}"),
+    }
+    let blender = tempfile::tempdir().unwrap();
+    blender_fixture(blender.path());
+    let b = load_blender(blender.path(), Split::Train, LoadOptions::default()).unwrap();
+    assert_eq!(Background::default_for(&b), Background::Random);
+    assert_eq!("#0a141e".parse::<Background>(), Ok(Background::Color([10, 20, 30])));
+    assert_eq!(Background::Color([10, 20, 30]).name(), "#0a141e");
 }

@@ -27,18 +27,13 @@ pub fn device_camera(c: &Camera) -> DeviceCamera {
     }
 }
 
-/// Straight RGBA in [0, 1] -> RGBA8 packed as the kernel reads it.
-pub fn pack_rgba8(rgba: &[f32]) -> Vec<u32> {
-    let q = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u32;
-    rgba.chunks_exact(4).map(|p| q(p[0]) | q(p[1]) << 8 | q(p[2]) << 16 | q(p[3]) << 24).collect()
-}
 
 impl Views {
     pub fn upload(device: &dyn Device, ds: &Dataset) -> Result<Views> {
         let cameras: Vec<DeviceCamera> = ds.cameras.iter().map(device_camera).collect();
         let mut pixels = Vec::with_capacity(ds.images.len() * (ds.width * ds.height) as usize);
         for img in &ds.images {
-            pixels.extend(pack_rgba8(&img.rgba));
+            pixels.extend((0..img.pixel_count()).map(|i| img.rgba8_word(i)));
         }
         Ok(Views {
             cameras: TypedBuffer::from_slice(device, &cameras)?,

@@ -13,12 +13,13 @@ pub use cameras::{orbit_cameras, render_path, scaled_camera};
 pub use report::{peak_memory_bytes, reset_peak_memory, Metrics, CURVE_MARKS_DB};
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
 use yamata_compute::Device;
 
-use crate::checkpoint::Checkpoint;
+use crate::checkpoint::{self, Checkpoint};
 use crate::dataset::{self, Background, Dataset, LoadOptions, Split};
 use crate::eval::{self, CurvePoint};
 use crate::march::{RaySource, Views};
@@ -33,8 +34,9 @@ pub use crate::error::{Result, RunError};
 /// every 8th frame is held out for val/test (the LLFF / mip-NeRF convention).
 pub const DEFAULT_NGP_SPLIT: dataset::NgpSplit = dataset::NgpSplit::EveryNth(8);
 
-/// NeRF-synthetic (`transforms_{train,val,test}.json`) or instant-ngp
-/// (`transforms.json`, split by [`DEFAULT_NGP_SPLIT`]).
+/// NeRF-synthetic (`transforms_{train,val,test}.json`), instant-ngp
+/// (`transforms.json`, split by [`DEFAULT_NGP_SPLIT`]) or a COLMAP model
+/// (`sparse/0`, every 8th image held out: [`dataset::colmap`]).
 pub fn load_split(data: &Path, split: Split, downscale: u32) -> Result<Dataset> {
     load_split_with(data, split, downscale, DEFAULT_NGP_SPLIT)
 }
@@ -42,7 +44,11 @@ pub fn load_split(data: &Path, split: Split, downscale: u32) -> Result<Dataset> 
 /// [`load_split`] with the instant-ngp hold-out chosen (ignored for
 /// NeRF-synthetic data, which comes split).
 pub fn load_split_with(data: &Path, split: Split, downscale: u32, ngp_split: dataset::NgpSplit) -> Result<Dataset> {
-    let opts = LoadOptions { downscale };
+    load_split_opts(data, split, LoadOptions { downscale, ..LoadOptions::default() }, ngp_split)
+}
+
+/// [`load_split_with`] with every loader option.
+pub fn load_split_opts(data: &Path, split: Split, opts: LoadOptions, ngp_split: dataset::NgpSplit) -> Result<Dataset> {
     if data.join("transforms_train.json").is_file() {
         return Ok(dataset::load_blender(data, split, opts)?);
     }
@@ -50,9 +56,12 @@ pub fn load_split_with(data: &Path, split: Split, downscale: u32, ngp_split: dat
     if ngp.is_file() {
         return Ok(dataset::load_ngp(&ngp, split, ngp_split, opts)?);
     }
+    if dataset::colmap::find_model(data).is_some() {
+        return Ok(dataset::load_colmap(data, split, opts)?);
+    }
     Err(RunError::File {
         path: data.to_path_buf(),
-        msg: "no transforms_train.json (NeRF-synthetic) or transforms.json (instant-ngp) here".into(),
+        msg: "no transforms_train.json (NeRF-synthetic), transforms.json (instant-ngp) or COLMAP model (sparse/0/cameras.bin|txt) here".into(),
     })
 }
 
@@ -64,7 +73,21 @@ pub enum Budget {
     Seconds(f64),
 }
 
+/// The most test rays a curve point may trace (a 4096 x 4096 view).
+pub const MAX_CURVE_RAYS: u32 = 1 << 24;
+
 impl Budget {
+    /// A budget that ends, and not before the first step.
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            Budget::Steps(0) => Err(RunError::Settings("--steps 0: a run needs at least one step".into())),
+            Budget::Seconds(s) if !(s.is_finite() && s > 0.0) => {
+                Err(RunError::Settings(format!("--max-seconds {s}: expected a positive, finite number of seconds")))
+            }
+            _ => Ok(()),
+        }
+    }
+
     fn progress(&self, step: u64, seconds: f64) -> f64 {
         match *self {
             Budget::Steps(n) => step as f64 / n.max(1) as f64,
@@ -85,14 +108,22 @@ pub struct TrainJob {
     /// `None`: instant-ngp's network for the scene's `aabb_scale`.
     pub network: Option<NetworkConfig>,
     pub downscale: u32,
+    /// Read image paths that leave the dataset folder.
+    pub allow_outside_paths: bool,
     /// The instant-ngp hold-out (NeRF-synthetic data comes split).
     pub ngp_split: dataset::NgpSplit,
     pub eval_split: Split,
     pub eval_background: Background,
     /// Test images evaluated at the end (`None`: all).
     pub eval_views: Option<usize>,
-    /// Steps between checkpoints (`None`: only at the end).
+    /// Steps between checkpoints (`None`: by time only).
     pub checkpoint_every: Option<u64>,
+    /// Wall-clock seconds between checkpoints (`None`: by steps only).
+    /// A run is always saved before its first step and at its end.
+    pub checkpoint_seconds: Option<f64>,
+    /// Set from outside (the CLI's SIGINT / SIGTERM handler): finish the
+    /// step, save, and stop with [`RunError::Interrupted`].
+    pub stop: Option<Arc<AtomicBool>>,
     /// Curve points in the budget (about; at least every 10 steps apart).
     pub curve_points: u32,
     /// Test rays per curve point.
@@ -100,6 +131,37 @@ pub struct TrainJob {
     pub resume: bool,
     pub backend: String,
     pub device: String,
+}
+
+impl TrainJob {
+    /// Everything that can be checked before the data is read: the
+    /// budget, the evaluation and curve sizes and the checkpoint cadence.
+    pub fn validate(&self) -> Result<()> {
+        self.budget.validate()?;
+        self.settings.validate()?;
+        let bad = |m: String| Err(RunError::Settings(m));
+        if self.eval_views == Some(0) {
+            return bad("--eval-views 0: evaluate at least one view (or leave it out for all)".into());
+        }
+        if self.curve_points == 0 {
+            return bad("--curve-points 0: the curve needs at least one point".into());
+        }
+        if self.curve_rays == 0 || self.curve_rays > MAX_CURVE_RAYS {
+            return bad(format!("--curve-rays {}: expected 1 to {MAX_CURVE_RAYS}", self.curve_rays));
+        }
+        if self.checkpoint_every == Some(0) {
+            return bad("--checkpoint-every 0: expected at least 1 step".into());
+        }
+        if let Some(s) = self.checkpoint_seconds {
+            if !(s.is_finite() && s > 0.0) {
+                return bad(format!("--checkpoint-seconds {s}: expected a positive number of seconds"));
+            }
+        }
+        if self.downscale == 0 {
+            return bad("--downscale 0: expected a factor of at least 1".into());
+        }
+        Ok(())
+    }
 }
 
 /// Progress reported to the caller (the CLI's bar).
@@ -111,6 +173,9 @@ pub struct Progress {
     pub psnr: Option<f64>,
     pub rays_per_second: f64,
     pub fraction: f64,
+    /// After training: test views evaluated so far and in all (the other
+    /// fields keep the last step's values).
+    pub evaluated: Option<(usize, usize)>,
 }
 
 /// The curve's fixed test pixels: one seed for the whole run.
@@ -126,25 +191,48 @@ fn background_color(b: Background) -> Result<[f32; 3]> {
 
 /// Train, then evaluate and write everything into `job.out`.
 pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&Progress)) -> Result<Metrics> {
-    let train = load_split_with(&job.data, Split::Train, job.downscale, job.ngp_split)?;
-    let test = load_split_with(&job.data, job.eval_split, job.downscale, job.ngp_split)?;
+    job.validate()?;
+    let opts = LoadOptions { downscale: job.downscale, allow_outside_paths: job.allow_outside_paths };
+    let train = load_split_opts(&job.data, Split::Train, opts, job.ngp_split)?;
+    let test = load_split_opts(&job.data, job.eval_split, opts, job.ngp_split)?;
     let eval_bg = background_color(job.eval_background)?;
     std::fs::create_dir_all(&job.out).map_err(|e| RunError::File { path: job.out.clone(), msg: e.to_string() })?;
+    check_outputs(&job.out)?;
 
     let (mut trainer, mut info) = if job.resume {
-        let ckpt = Checkpoint::load(&job.out)?;
+        let (ckpt, weights, _) = Checkpoint::load_generation(&job.out)?;
+        // What a killed save left beside the checkpoint goes now.
+        checkpoint::clean(&job.out, &weights);
         let (t, meta) = Trainer::resume(device.clone(), &train, &ckpt)?;
+        let here = train.fingerprint();
+        if let Some(saved) = meta.run.dataset_fingerprint.as_deref().filter(|saved| *saved != here) {
+            return Err(RunError::File {
+                path: checkpoint::json_path(&job.out),
+                msg: format!(
+                    "field `meta.run.dataset_fingerprint`: the run trained on other data ({saved}; {} gives {here}); resume with the run's own --data ({}) or train a new run",
+                    job.data.display(),
+                    meta.run.data
+                ),
+            });
+        }
         (t, meta.run)
     } else {
         let config = job.network.clone().unwrap_or_else(|| NetworkConfig::instant_ngp(f64::from(train.aabb_scale)));
         let t = Trainer::new(device.clone(), &train, config, job.settings.clone())?;
+        // Absolute, so `eval` and `render` find the data from any folder.
+        let data = std::fs::canonicalize(&job.data).unwrap_or_else(|_| job.data.clone());
         let info = RunInfo {
-            data: job.data.display().to_string(),
+            data: data.display().to_string(),
             backend: job.backend.clone(),
             device: job.device.clone(),
             train_seconds: 0.0,
             curve: Vec::new(),
+            rollbacks: 0,
+            dataset_fingerprint: Some(train.fingerprint()),
         };
+        // A fresh run: nothing of an earlier run in this folder may be
+        // resumed or fallen back to.
+        checkpoint::remove(&job.out)?;
         (t, info)
     };
     let test_views = Views::upload(device.as_ref(), &test)?;
@@ -160,7 +248,6 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         Budget::Seconds(_) => u64::MAX,
     };
     let mut seconds = info.train_seconds;
-    let mut last_curve = (seconds, trainer.step());
     let (mut rays, mut samples) = (0u64, 0u64);
     let mut last: Option<StepStats> = None;
     let mut psnr_now = info.curve.last().map(|c| c.psnr);
@@ -168,12 +255,31 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         let p = curve_psnr(&trainer.field, &test_views, curve_rays, eval_bg)?;
         info.curve.push(CurvePoint { seconds, step: trainer.step(), loss: f64::NAN, psnr: p });
     }
+    // The state before the first step is a checkpoint too: it proves the
+    // output folder writable before any work, and a divergence has a good
+    // state to go back to.
+    if !job.resume {
+        info.train_seconds = seconds;
+        trainer.save(&job.out, info.clone())?;
+    }
+    let mut last_curve = (seconds, trainer.step());
+    let mut saved_at = Instant::now();
     let start_seconds = seconds;
+    let mut last_progress: Option<Progress> = None;
     while !job.budget.done(trainer.step(), seconds) {
         trainer.set_progress(job.budget.progress(trainer.step(), seconds))?;
         let t0 = Instant::now();
-        let stats = trainer.train_step()?;
+        let stepped = trainer.train_step();
         seconds += t0.elapsed().as_secs_f64();
+        let stats = match stepped {
+            Ok(stats) => stats,
+            Err(e @ RunError::Diverged { .. }) => {
+                (trainer, info) = roll_back(&device, &train, job, &trainer, info, &e)?;
+                last_curve.1 = trainer.step();
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         rays += u64::from(stats.rays);
         samples += u64::from(stats.samples);
         last = Some(stats);
@@ -186,29 +292,57 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
             psnr_now = Some(p);
             last_curve = (seconds, step);
         }
-        if let Some(every) = job.checkpoint_every {
-            if step % every.max(1) == 0 {
-                info.train_seconds = seconds;
-                trainer.save(&job.out, info.clone())?;
+        let stop = job.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
+        let by_steps = job.checkpoint_every.is_some_and(|every| step % every.max(1) == 0);
+        let by_time = job.checkpoint_seconds.is_some_and(|every| saved_at.elapsed().as_secs_f64() >= every);
+        if stop || by_steps || by_time {
+            info.train_seconds = seconds;
+            match trainer.save(&job.out, info.clone()) {
+                Ok(()) => {
+                    saved_at = Instant::now();
+                    tracing::info!(step, out = %job.out.display(), "checkpoint saved at step {step}");
+                }
+                Err(e @ RunError::NonFinite { .. }) => {
+                    (trainer, info) = roll_back(&device, &train, job, &trainer, info, &e)?;
+                    last_curve.1 = trainer.step();
+                    continue;
+                }
+                Err(e) => return Err(e),
             }
         }
+        if stop {
+            return Err(RunError::Interrupted { step, data: job.data.clone(), out: job.out.clone() });
+        }
         let run = (seconds - start_seconds).max(1e-9);
-        progress(&Progress {
+        let now = Progress {
             stats,
             seconds,
             psnr: psnr_now,
             rays_per_second: rays as f64 / run,
             fraction: job.budget.progress(step, seconds).min(1.0),
-        });
+            evaluated: None,
+        };
+        progress(&now);
+        last_progress = Some(now);
     }
     info.train_seconds = seconds;
-    trainer.save(&job.out, info.clone())?;
+    match trainer.save(&job.out, info.clone()) {
+        // The last state went bad after the last check: evaluate (and keep)
+        // the last good one.
+        Err(e @ RunError::NonFinite { .. }) => (trainer, info) = roll_back(&device, &train, job, &trainer, info, &e)?,
+        other => other?,
+    }
     let run = (seconds - start_seconds).max(1e-9);
     let occupied = match &trainer.field.grid {
         Some(g) => Some(g.occupied_fraction(device.as_ref())?),
         None => None,
     };
-    let eval = evaluate(&trainer.field, &test, job.eval_views, eval_bg, &job.out)?;
+    let mut on_view = |done: usize, total: usize| {
+        if let Some(p) = last_progress {
+            progress(&Progress { evaluated: Some((done, total)), ..p });
+        }
+    };
+    let eval = evaluate_with(&trainer.field, &test, job.eval_views, eval_bg, &job.out, true, &mut on_view)?;
     let metrics = Metrics {
         backend: info.backend.clone(),
         device: info.device.clone(),
@@ -236,9 +370,65 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         curve: info.curve.clone(),
         per_view_psnr: eval.per_view,
         peak_memory_bytes: peak_memory_bytes(),
+        rollbacks: info.rollbacks,
     };
     report::write(&job.out, &metrics)?;
     Ok(metrics)
+}
+
+/// What a run writes into its folder, checked before the first step: a
+/// folder where a file goes (or the reverse) would otherwise fail the run
+/// only after all its steps.
+fn check_outputs(out: &Path) -> Result<()> {
+    for file in [checkpoint::JSON_FILE, "metrics.json", "psnr.svg"] {
+        let p = out.join(file);
+        if p.is_dir() {
+            return Err(RunError::File { path: p, msg: "is a folder, but the run writes a file there".into() });
+        }
+    }
+    let test = out.join("test");
+    if test.exists() && !test.is_dir() {
+        return Err(RunError::File { path: test, msg: "is a file, but the run writes its test renders into a folder there".into() });
+    }
+    Ok(())
+}
+
+/// Divergences a run survives before it stops with [`RunError::GaveUp`].
+pub const MAX_ROLLBACKS: u32 = 3;
+/// Each rollback multiplies the learning rate by this.
+pub const ROLLBACK_LR_FACTOR: f64 = 0.1;
+
+/// A step diverged (non-finite loss) or a state about to be saved held a
+/// non-finite value (`cause`): go back to the last good checkpoint in
+/// `job.out` with the learning rate lowered by [`ROLLBACK_LR_FACTOR`] and
+/// continue, or, after [`MAX_ROLLBACKS`], stop with the checkpoint kept.
+/// Training seconds spent since that checkpoint stay spent (a time budget
+/// is wall time).
+fn roll_back(device: &Arc<dyn Device>, train: &Dataset, job: &TrainJob, bad: &Trainer, info: RunInfo, cause: &RunError) -> Result<(Trainer, RunInfo)> {
+    let ckpt = Checkpoint::load(&job.out)?;
+    let (mut trainer, meta) = Trainer::resume(device.clone(), train, &ckpt)?;
+    let rollbacks = info.rollbacks + 1;
+    let scale = bad.lr_scale() * ROLLBACK_LR_FACTOR;
+    let learning_rate = f64::from(trainer.settings.adam.learning_rate) * scale;
+    if rollbacks > MAX_ROLLBACKS {
+        return Err(RunError::GaveUp {
+            rollbacks: rollbacks - 1,
+            step: bad.step(),
+            cause: cause.to_string(),
+            learning_rate: f64::from(trainer.settings.adam.learning_rate) * bad.lr_scale(),
+            good_step: trainer.step(),
+            out: job.out.clone(),
+        });
+    }
+    trainer.set_lr_scale(scale);
+    tracing::warn!(
+        "{cause}: rolled back to the checkpoint of step {}, learning rate x{ROLLBACK_LR_FACTOR} (now {learning_rate:e}; rollback {rollbacks} of at most {MAX_ROLLBACKS})",
+        trainer.step()
+    );
+    // The curve and counters as saved, with the time and the rollback
+    // since then kept.
+    let info = RunInfo { rollbacks, train_seconds: info.train_seconds, ..meta.run };
+    Ok((trainer, info))
 }
 
 /// What evaluating a split gave.
@@ -256,11 +446,12 @@ pub struct Evaluation {
 /// `NNN_opacity.png`; PSNR is over all pixels of all views (mean squared
 /// error pooled, as nerfstudio), SSIM the mean over views.
 pub fn evaluate(field: &Field, split: &Dataset, limit: Option<usize>, background: [f32; 3], out: &Path) -> Result<Evaluation> {
-    evaluate_with(field, split, limit, background, out, true)
+    evaluate_with(field, split, limit, background, out, true, &mut |_, _| {})
 }
 
 /// [`evaluate`], choosing whether rays stop at T < 1e-4 (`early_stop`;
-/// off for the uniform-marching ablation).
+/// off for the uniform-marching ablation), with `on_view(done, total)`
+/// called before the first view and after each.
 pub fn evaluate_with(
     field: &Field,
     split: &Dataset,
@@ -268,6 +459,7 @@ pub fn evaluate_with(
     background: [f32; 3],
     out: &Path,
     early_stop: bool,
+    on_view: &mut dyn FnMut(usize, usize),
 ) -> Result<Evaluation> {
     let t0 = Instant::now();
     let views = Views::upload(field.device.as_ref(), split)?;
@@ -280,6 +472,7 @@ pub fn evaluate_with(
     let (w, h) = (split.width, split.height);
     let (mut se, mut count, mut ssim_sum, mut rays, mut samples) = (0f64, 0usize, 0f64, 0u64, 0u64);
     let mut per_view = Vec::with_capacity(n);
+    on_view(0, n);
     for i in 0..n {
         let r = field.render_image(&views, i as u32, background, early_stop)?;
         let mse = eval::mse(&r.rgb, &r.target)?;
@@ -294,6 +487,7 @@ pub fn evaluate_with(
         let (near, far) = depth_range(&r.depth, &r.opacity);
         eval::save_png(&dir.join(format!("{i:03}_depth.png")), w, h, &eval::depth_image(&r.depth, &r.opacity, near, far)?)?;
         eval::save_png(&dir.join(format!("{i:03}_opacity.png")), w, h, &eval::opacity_image(&r.opacity))?;
+        on_view(i + 1, n);
     }
     Ok(Evaluation {
         psnr: eval::psnr_from_mse(se / count.max(1) as f64),

@@ -46,6 +46,8 @@ pub struct Metrics {
     /// The process's peak resident memory (Linux `VmHWM`), host side: on
     /// the CPU drivers here it includes the "device" buffers.
     pub peak_memory_bytes: Option<u64>,
+    /// Divergences rolled back (each lowered the learning rate).
+    pub rollbacks: u32,
 }
 
 /// Start [`peak_memory_bytes`] over from the current resident size (Linux:

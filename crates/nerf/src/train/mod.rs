@@ -151,14 +151,23 @@ impl MachineDefaults {
     }
 }
 
+/// The most samples (and rays) a step may take: see [`TrainSettings::validate`].
+pub const MAX_BATCH_SAMPLES: u32 = 1 << 24;
+
 impl TrainSettings {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(RunError::Settings(m));
         if self.batch_samples < 64 {
             return bad(format!("--batch-samples {} is below 64", self.batch_samples));
         }
-        if self.max_rays < 1 {
-            return bad("max rays must be at least 1".into());
+        // The kernels index activations as u32: twice the batch (the
+        // buffers' room) times the widest layer (128 floats) must stay
+        // below 2^32 elements, so 2^24 samples at most.
+        if self.batch_samples > MAX_BATCH_SAMPLES {
+            return bad(format!("--batch-samples {} is above {MAX_BATCH_SAMPLES} (2^24: u32 activation indices)", self.batch_samples));
+        }
+        if self.max_rays < 1 || self.max_rays > MAX_BATCH_SAMPLES {
+            return bad(format!("--max-rays {} is not in [1, {MAX_BATCH_SAMPLES}]", self.max_rays));
         }
         if !(0.0..=1.0).contains(&self.lr_decay_start) || self.lr_final_factor <= 0.0 || self.lr_final_factor > 1.0 || self.lr_final_factor.is_nan() {
             return bad(format!(
@@ -220,6 +229,9 @@ pub struct Trainer {
     /// Rays of the next step.
     n_rays: u32,
     step: u64,
+    /// Factor on the scheduled learning rate: 1, lowered by each rollback
+    /// after a divergence (see `run::train`).
+    lr_scale: f64,
 }
 
 /// Rays of the first step: a guess of 16 samples per ray.
@@ -262,6 +274,7 @@ impl Trainer {
             loss_out: TypedBuffer::zeroed(d, 1)?,
             n_rays: (settings.batch_samples / FIRST_SAMPLES_PER_RAY).clamp(1, max_rays),
             step: 0,
+            lr_scale: 1.0,
             field,
             settings,
         })
@@ -269,6 +282,17 @@ impl Trainer {
 
     pub fn step(&self) -> u64 {
         self.step
+    }
+
+    /// The factor on the scheduled learning rate (1 unless a divergence
+    /// lowered it); saved in the checkpoint.
+    pub fn lr_scale(&self) -> f64 {
+        self.lr_scale
+    }
+
+    /// Takes effect at the next [`Trainer::set_progress`].
+    pub fn set_lr_scale(&mut self, scale: f64) {
+        self.lr_scale = scale;
     }
 
     pub fn adam(&self) -> &Adam {
@@ -288,7 +312,7 @@ impl Trainer {
 
     /// Set the learning rate for a run `progress` in [0, 1] done.
     pub fn set_progress(&self, progress: f64) -> Result<()> {
-        let lr = f64::from(self.settings.adam.learning_rate) * self.settings.lr_factor(progress);
+        let lr = f64::from(self.settings.adam.learning_rate) * self.settings.lr_factor(progress) * self.lr_scale;
         self.adam
             .set_learning_rate(lr as f32)
             .map_err(|e| RunError::Settings(e.to_string()))

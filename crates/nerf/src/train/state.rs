@@ -32,6 +32,10 @@ pub struct RunMeta {
     pub step: u64,
     pub adam_step: u64,
     pub learning_rate: f32,
+    /// The factor a divergence put on the scheduled learning rate
+    /// (absent before rollbacks existed: 1).
+    #[serde(default = "one")]
+    pub lr_scale: f64,
     pub next_rays: u32,
     /// Filled by the caller: where the data came from, the backend, time
     /// so far and the curve so far (a resumed run continues them).
@@ -61,6 +65,10 @@ pub struct TrainMeta {
     pub steps_per_diagonal: f32,
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 /// The caller's part of the state.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RunInfo {
@@ -69,6 +77,13 @@ pub struct RunInfo {
     pub device: String,
     pub train_seconds: f64,
     pub curve: Vec<CurvePoint>,
+    /// Divergences rolled back so far.
+    #[serde(default)]
+    pub rollbacks: u32,
+    /// [`Dataset::fingerprint`] of the training split (absent in runs
+    /// saved before it existed: not checked).
+    #[serde(default)]
+    pub dataset_fingerprint: Option<String>,
 }
 
 fn bad(field: &str, expected: String) -> RunError {
@@ -212,6 +227,7 @@ impl Trainer {
             step: self.step(),
             adam_step: self.adam().step(),
             learning_rate: self.adam().learning_rate(),
+            lr_scale: self.lr_scale(),
             next_rays: self.next_rays(),
             run,
         };
@@ -230,8 +246,15 @@ impl Trainer {
         Ok(ckpt)
     }
 
+    /// Save the state into `dir` (see [`crate::checkpoint`]), unless a
+    /// tensor holds a non-finite value: then nothing is written, the last
+    /// good checkpoint stays, and the error names the tensor.
     pub fn save(&self, dir: &Path, run: RunInfo) -> Result<()> {
-        self.checkpoint(run)?.save(dir)?;
+        let ckpt = self.checkpoint(run)?;
+        if let Some((tensor, index)) = first_non_finite(&ckpt) {
+            return Err(RunError::NonFinite { step: self.step(), tensor, index });
+        }
+        ckpt.save(dir)?;
         Ok(())
     }
 
@@ -260,6 +283,15 @@ impl Trainer {
             .set_learning_rate(meta.learning_rate)
             .map_err(|e| bad("learning_rate", e.to_string()))?;
         trainer.restore_progress(meta.step, meta.next_rays);
+        trainer.set_lr_scale(meta.lr_scale);
         Ok((trainer, meta))
     }
+}
+
+/// The first F32 tensor element that is NaN or infinite, by tensor name.
+fn first_non_finite(ckpt: &Checkpoint) -> Option<(String, usize)> {
+    ckpt.tensors.iter().find_map(|(name, t)| match &t.data {
+        crate::checkpoint::TensorData::F32(v) => v.iter().position(|x| !x.is_finite()).map(|i| (name.clone(), i)),
+        crate::checkpoint::TensorData::U32(_) => None,
+    })
 }
