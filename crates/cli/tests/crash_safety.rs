@@ -127,9 +127,10 @@ fn a_run_killed_at_random_moments_always_resumes_from_its_newest_checkpoint() {
     });
     println!("YAMATA_KILL_SEED={seed}");
     let mut rng = Rng(seed);
-    const KILLS: usize = 12;
+    const KILLS: usize = 20;
     let mut last_saved = 0;
     let mut survived = 0;
+    let mut inside_a_save = 0;
     for kill in 0..KILLS {
         let mut args = vec!["train", "--data", data_s, "--out", out_s, "--steps", "1000000", "--checkpoint-every", "1"];
         args.extend(SMALL);
@@ -158,6 +159,18 @@ fn a_run_killed_at_random_moments_always_resumes_from_its_newest_checkpoint() {
         let mut training = training;
         training.child.kill().unwrap_or_else(|e| panic!("SIGKILL: {e}"));
         training.finish(&mut log);
+        // A kill inside a save leaves its temp file, or the new
+        // generation beside the old one before the clean-up.
+        let leftovers = std::fs::read_dir(&out)
+            .map(|d| {
+                d.filter_map(|e| e.ok()?.file_name().into_string().ok())
+                    .filter(|n| n.contains(".tmp-") || (n.starts_with("checkpoint.") && n.ends_with(".safetensors")))
+                    .count()
+            })
+            .unwrap_or(0);
+        if leftovers > 1 {
+            inside_a_save += 1;
+        }
         // Saves the process announced before it died are on disk.
         let announced = log.iter().filter_map(|l| saved_step(l)).max().or(seen).unwrap_or(0);
         let step = checkpoint_step(&out).unwrap_or_else(|e| panic!("kill {kill} after {delay:?}: the checkpoint does not load: {e}"));
@@ -183,7 +196,10 @@ fn a_run_killed_at_random_moments_always_resumes_from_its_newest_checkpoint() {
     names.sort();
     assert_eq!(names.len(), 2, "one manifest and one generation: {names:?}");
     assert!(names.iter().all(|n| !n.contains(".tmp-")), "{names:?}");
-    println!("{survived} of {KILLS} SIGKILLs survived; the run went on to step {}", last_saved + 2);
+    println!(
+        "{survived} of {KILLS} SIGKILLs survived ({inside_a_save} landed inside a save, leaving a temp file or a second generation); the run went on to step {}",
+        last_saved + 2
+    );
 }
 
 #[cfg(unix)]

@@ -247,6 +247,11 @@ fn ngp_defaults_from_camera_angle() {
         o.remove(k);
     }
     o.insert("camera_angle_x".into(), json!(1.0));
+    // The default box is [-1.515, 1.515]^3: cameras that look at it (every
+    // camera must see the scene box).
+    for (i, f) in v["frames"].as_array_mut().unwrap().iter_mut().enumerate() {
+        f["transform_matrix"] = pose(0.0, [i as f32 * 0.2, 0.0, 4.0]);
+    }
     let file = tmp.path().join("transforms.json");
     write_json(&file, &v);
     let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
@@ -461,6 +466,7 @@ fn datasets_outside_physical_ranges_name_their_field() {
     assert_err(ngp_err(|v| v["cx"] = json!(60.0)), "transforms.json", "cx");
     assert_err(ngp_err(|v| v["k1"] = json!(-9.0)), "transforms.json", "k1");
     assert_err(ngp_err(|v| v["scale"] = json!(0.0)), "transforms.json", "scale");
+    assert_err(ngp_err(|v| v["scale"] = json!(1e-7)), "transforms.json", "scale");
     assert_err(ngp_err(|v| v["aabb_scale"] = json!(1000)), "transforms.json", "aabb_scale");
     // The camera far from the box, and a camera looking away from it.
     assert_err(ngp_err(|v| v["frames"][1]["transform_matrix"] = pose(0.0, [1e6, 0.0, 0.0])), "transforms.json", "frames[1].transform_matrix");

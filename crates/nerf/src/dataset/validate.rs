@@ -12,9 +12,10 @@
 //!   one inverse) and the kernel's fixed-point undistortion
 //!   (`yamata_reference::ray_march::undistort`, the same iteration count)
 //!   lands within [`UNDISTORT_TOLERANCE_PX`] of every border pixel;
-//! * the scene box: `scale` positive, and every camera sees the box (some
-//!   ray of a grid over its image hits it), from no farther than
-//!   [`MAX_CAMERA_DISTANCE`] box diagonals.
+//! * the scene box: `scale` positive, the box at most [`MAX_BOX_TO_RIG`]
+//!   times the spread of the cameras, and every camera
+//!   sees the box (some ray of a grid over its image hits it), from no
+//!   farther than [`MAX_CAMERA_DISTANCE`] box diagonals.
 
 use std::path::{Component, Path, PathBuf};
 
@@ -31,6 +32,10 @@ pub const UNDISTORT_TOLERANCE_PX: f64 = 0.1;
 /// Cameras farther than this many box diagonals from the box are a
 /// wrong `scale` or `offset`, not a capture.
 pub const MAX_CAMERA_DISTANCE: f64 = 1000.0;
+/// The box's diagonal may be at most this many times the largest distance
+/// between two cameras (instant-ngp's largest box, `aabb_scale` 128, is
+/// about 50 times a ring of cameras of radius 4).
+pub const MAX_BOX_TO_RIG: f64 = 1000.0;
 /// Rays per image side of the visibility test.
 const VISIBILITY_GRID: u32 = 9;
 
@@ -196,6 +201,27 @@ pub(crate) fn scene(file: &Path, ds: &Dataset, pose_field: impl Fn(usize) -> Str
     }
     let diagonal = f64::from(b.diagonal());
     let centre = [0, 1, 2].map(|a| 0.5 * f64::from(b.min[a] + b.max[a]));
+    // A box far larger than the rig that photographed it (a `scale` many
+    // times too small) spreads the march's steps over nothing.
+    let position = |c: &Camera| [0, 1, 2].map(|a| f64::from(c.c2w[a][3]));
+    let spread = ds
+        .cameras
+        .iter()
+        .enumerate()
+        .flat_map(|(i, a)| ds.cameras[i + 1..].iter().map(move |b| (position(a), position(b))))
+        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    if spread > 0.0 && diagonal > MAX_BOX_TO_RIG * spread {
+        return Err(field_err(
+            file,
+            "scale",
+            format!(
+                "{}: the scene box is {:.0} times the spread of the cameras (at most {MAX_BOX_TO_RIG}): the scale is far too small",
+                ds.scale,
+                diagonal / spread
+            ),
+        ));
+    }
     for (i, cam) in ds.cameras.iter().enumerate() {
         let o = cam.c2w.map(|row| f64::from(row[3]));
         let distance = (0..3).map(|a| (o[a] - centre[a]).powi(2)).sum::<f64>().sqrt();
