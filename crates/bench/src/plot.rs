@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use yamata_nerf::eval::{self, CurvePoint};
 use yamata_nerf::run::CURVE_MARKS_DB;
 
@@ -42,6 +43,7 @@ fn draw_scatter(svg: &mut String, title: &str, points: &[(String, f64, f64, bool
     let finite: Vec<_> = points.iter().filter(|p| p.1.is_finite() && p.2.is_finite()).collect();
     let x = range(finite.iter().map(|p| p.1), 0.15);
     let y = range(finite.iter().map(|p| p.2), 0.15);
+    let (x_mid, x_span, y_span) = (0.5 * (x.start + x.end), x.end - x.start, y.end - y.start);
     let root = SVGBackend::with_string(svg, (900, 560)).into_drawing_area();
     let e = |e: DrawingAreaErrorKind<_>| e.to_string().replace('\n', " ");
     root.fill(&WHITE).map_err(e)?;
@@ -58,12 +60,22 @@ fn draw_scatter(svg: &mut String, title: &str, points: &[(String, f64, f64, bool
     front.sort_by(|a, b| a.0.total_cmp(&b.0));
     let blue = RGBColor(31, 119, 180);
     chart.draw_series(LineSeries::new(front, blue.stroke_width(2))).map_err(e)?;
+    // Labels beside their point, on the side towards the middle (so none
+    // runs off the plot), and moved down a line while they would overlap a
+    // label already drawn near the same point.
+    let mut placed: Vec<(f64, f64, i32)> = Vec::new();
     for p in &finite {
         let color = if p.3 { blue } else { RGBColor(128, 128, 128) };
-        chart.draw_series(std::iter::once(Circle::new((p.1, p.2), 4, color.filled()))).map_err(e)?;
-        chart
-            .draw_series(std::iter::once(Text::new(p.0.clone(), (p.1, p.2), ("sans-serif", 13).into_font())))
-            .map_err(e)?;
+        let near = |q: &(f64, f64, i32), dy: i32| (q.0 - p.1).abs() < 0.08 * x_span && (q.1 - p.2).abs() < 0.05 * y_span && q.2 == dy;
+        let mut dy = 2;
+        while placed.iter().any(|q| near(q, dy)) {
+            dy += 15;
+        }
+        placed.push((p.1, p.2, dy));
+        let left = p.1 > x_mid;
+        let style = TextStyle::from(("sans-serif", 13).into_font()).pos(Pos::new(if left { HPos::Right } else { HPos::Left }, VPos::Top));
+        let label = EmptyElement::at((p.1, p.2)) + Circle::new((0, 0), 4, color.filled()) + Text::new(p.0.clone(), (if left { -7 } else { 7 }, dy), style);
+        chart.draw_series(std::iter::once(label)).map_err(e)?;
     }
     root.present().map_err(e)
 }
