@@ -256,3 +256,22 @@ fn buffers_are_checked_against_the_reflected_bindings() {
         assert_eq!(results.read(&d).unwrap(), [sentinel], "{what}: nothing may run");
     }
 }
+
+#[test]
+fn the_core_counts_submissions_commands_and_host_traffic() {
+    let d = device();
+    let a = d.alloc(64).unwrap();
+    let b = d.alloc(64).unwrap();
+    let before = d.traffic();
+    d.write(&a, 0, &[1u8; 16]).unwrap();
+    let mut out = [0u8; 8];
+    d.read(&a, 8, &mut out).unwrap();
+    let mut rec = Recording::new();
+    rec.fill(&b, 7).copy(&a, &b, 16);
+    rec.submit(&d, SubmitOptions::default()).unwrap();
+    // An empty submission waits for nothing and is not counted.
+    Recording::new().submit(&d, SubmitOptions::default()).unwrap();
+    let t = d.traffic().since(&before);
+    assert_eq!((t.submissions, t.dispatches, t.fills, t.copies), (1, 0, 1, 1), "{t:?}");
+    assert_eq!((t.reads, t.read_bytes, t.writes, t.write_bytes), (1, 8, 1, 16), "{t:?}");
+}

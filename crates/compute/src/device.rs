@@ -201,6 +201,12 @@ pub trait Device: Send + Sync {
     /// Record `commands` into one submission, run them in order (each one
     /// sees the writes of those before it) and wait for the device.
     fn submit(&self, commands: &[Command<'_>], options: SubmitOptions) -> Result<SubmitReport>;
+
+    /// What this device has been asked to do so far (submissions, commands,
+    /// host reads and writes); zeros for a device that does not count.
+    fn traffic(&self) -> crate::core::traffic::Traffic {
+        crate::core::traffic::Traffic::default()
+    }
 }
 
 impl fmt::Debug for dyn Device {

@@ -107,6 +107,21 @@ pub fn summary(out: &mut String, m: &Metrics, dir: &std::path::Path) {
             None => outln!(out, "curve     did not reach {db} dB"),
         }
     }
+    let t = &m.step_traffic;
+    if m.steps_run > 0 {
+        let n = m.steps_run as f64;
+        outln!(
+            out,
+            "device    per step: {:.1} submissions, {:.1} dispatches, {:.1} fills, {:.1} copies, {:.1} host reads ({:.0} B), {:.1} host writes",
+            t.submissions as f64 / n,
+            t.dispatches as f64 / n,
+            t.fills as f64 / n,
+            t.copies as f64 / n,
+            t.reads as f64 / n,
+            t.read_bytes as f64 / n,
+            t.writes as f64 / n
+        );
+    }
     if let Some(b) = m.peak_memory_bytes {
         outln!(out, "memory    {:.0} MiB peak resident", b as f64 / (1024.0 * 1024.0));
     }

@@ -11,7 +11,9 @@
 //!   kernel at creation and compared before use, so the backend only ever
 //!   sees its own raw objects;
 //! - **the kernel cache** ([`cache`]), one implementation for every backend;
-//! - **timestamps** ([`timestamps`]): the [`SubmitReport`] is assembled here.
+//! - **timestamps** ([`timestamps`]): the [`SubmitReport`] is assembled here;
+//! - **traffic** ([`traffic`]): submissions, commands and host reads and
+//!   writes counted, for every backend alike.
 //!
 //! Each of these is what the hal's safety contract lists as guaranteed
 //! before a backend is called.
@@ -19,6 +21,7 @@
 mod cache;
 pub mod ids;
 pub mod timestamps;
+pub mod traffic;
 mod validate;
 
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
@@ -39,11 +42,12 @@ pub struct CoreDevice<H: hal::Device> {
     cache: Mutex<KernelCache<H::Module>>,
     hal: H,
     id: DeviceId,
+    traffic: traffic::Counters,
 }
 
 impl<H: hal::Device> CoreDevice<H> {
     pub fn new(hal: H) -> Self {
-        Self { cache: Mutex::new(KernelCache::default()), hal, id: DeviceId::fresh() }
+        Self { cache: Mutex::new(KernelCache::default()), hal, id: DeviceId::fresh(), traffic: traffic::Counters::default() }
     }
 
     /// The backend device, for its own extras (e.g. building hand-written
@@ -162,6 +166,7 @@ impl<H: hal::Device> Device for CoreDevice<H> {
         if data.is_empty() {
             return Ok(());
         }
+        self.traffic.write(data.len());
         // SAFETY: our own live buffer; non-empty range checked and aligned above.
         unsafe { self.hal.write(target.raw, offset, data) }
     }
@@ -173,6 +178,7 @@ impl<H: hal::Device> Device for CoreDevice<H> {
         if out.is_empty() {
             return Ok(());
         }
+        self.traffic.read(out.len());
         // SAFETY: as in `write`.
         unsafe { self.hal.read(source.raw, offset, out) }
     }
@@ -208,6 +214,10 @@ impl<H: hal::Device> Device for CoreDevice<H> {
         Ok(kernel)
     }
 
+    fn traffic(&self) -> traffic::Traffic {
+        self.traffic.get()
+    }
+
     fn submit(&self, commands: &[Command<'_>], options: SubmitOptions) -> Result<SubmitReport> {
         // Everything is checked before anything is recorded.
         let resolved = commands.iter().map(|c| self.resolve(c)).collect::<Result<Vec<_>>>()?;
@@ -215,6 +225,7 @@ impl<H: hal::Device> Device for CoreDevice<H> {
         if resolved.is_empty() {
             return Ok(SubmitReport::default());
         }
+        self.traffic.submission(commands);
         let measured = options.timestamps && self.info().caps.timestamps;
         // SAFETY: every command was validated and resolved to this device's
         // live objects above; the list is not empty; `measured` implies the

@@ -266,11 +266,17 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     let mut saved_at = Instant::now();
     let start_seconds = seconds;
     let mut last_progress: Option<Progress> = None;
+    // The device work of the training steps alone (not the curve or saves).
+    let mut step_traffic = yamata_compute::Traffic::default();
+    let mut steps_run = 0u64;
     while !job.budget.done(trainer.step(), seconds) {
         trainer.set_progress(job.budget.progress(trainer.step(), seconds))?;
         let t0 = Instant::now();
+        let before = device.traffic();
         let stepped = trainer.train_step();
         seconds += t0.elapsed().as_secs_f64();
+        step_traffic = step_traffic.plus(&device.traffic().since(&before));
+        steps_run += 1;
         let stats = match stepped {
             Ok(stats) => stats,
             Err(e @ RunError::Diverged { .. }) => {
@@ -371,6 +377,8 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         per_view_psnr: eval.per_view,
         peak_memory_bytes: peak_memory_bytes(),
         rollbacks: info.rollbacks,
+        step_traffic,
+        steps_run,
     };
     report::write(&job.out, &metrics)?;
     Ok(metrics)

@@ -48,6 +48,12 @@ pub struct Metrics {
     pub peak_memory_bytes: Option<u64>,
     /// Divergences rolled back (each lowered the learning rate).
     pub rollbacks: u32,
+    /// What the training steps of this run (this process) asked of the
+    /// device: submissions (host waits), dispatches, host reads.
+    pub step_traffic: yamata_compute::Traffic,
+    /// Training steps this process ran (`steps` counts a resumed run's
+    /// earlier ones too), the divisor of `step_traffic`.
+    pub steps_run: u64,
 }
 
 /// Start [`peak_memory_bytes`] over from the current resident size (Linux:
