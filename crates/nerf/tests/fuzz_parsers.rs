@@ -148,6 +148,24 @@ fn mutate_bytes(b: &mut Vec<u8>, rng: &mut Pcg64) {
     }
 }
 
+/// A mutated input: mostly JSON-aware mutations of `seed`, otherwise byte
+/// mutations of its pretty-printed text, 1 to 3 of them.
+fn mutated(seed: &Value, rng: &mut Pcg64) -> Vec<u8> {
+    if rng.random_bool(0.7) {
+        let mut v = seed.clone();
+        for _ in 0..rng.random_range(1..4) {
+            mutate_json(&mut v, rng);
+        }
+        serde_json::to_vec(&v).unwrap_or_default()
+    } else {
+        let mut b = serde_json::to_vec_pretty(seed).unwrap_or_default();
+        for _ in 0..rng.random_range(1..4) {
+            mutate_bytes(&mut b, rng);
+        }
+        b
+    }
+}
+
 /// Run `case` on mutated inputs until the budget is spent; every outcome
 /// must be Ok or a one-line error naming `file_name`. Returns the cases run.
 fn fuzz(target: &str, file_name: &str, mut case: impl FnMut(&mut Pcg64) -> Result<(), String>) -> u64 {
@@ -190,22 +208,8 @@ fn nerf_synthetic_transforms() {
     let dir = seed_scene();
     let file = dir.path().join("transforms_train.json");
     let seed: Value = serde_json::from_slice(&std::fs::read(&file).unwrap_or_default()).unwrap_or(Value::Null);
-    let seed_bytes = serde_json::to_vec_pretty(&seed).unwrap_or_default();
     let cases = fuzz("transforms_train.json", "transforms_train.json", |rng| {
-        let bytes = if rng.random_bool(0.7) {
-            let mut v = seed.clone();
-            for _ in 0..rng.random_range(1..4) {
-                mutate_json(&mut v, rng);
-            }
-            serde_json::to_vec(&v).unwrap_or_default()
-        } else {
-            let mut b = seed_bytes.clone();
-            for _ in 0..rng.random_range(1..4) {
-                mutate_bytes(&mut b, rng);
-            }
-            b
-        };
-        write(&file, &bytes);
+        write(&file, &mutated(&seed, rng));
         load_blender(dir.path(), Split::Train, LoadOptions::default()).map(|_| ()).map_err(|e| e.to_string())
     });
     assert!(cases > 0);
@@ -238,22 +242,8 @@ fn instant_ngp_transforms() {
     let file = dir.path().join("transforms.json");
     write(&file, &serde_json::to_vec(&seed).unwrap_or_default());
     load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap_or_else(|e| panic!("the seed loads: {e}"));
-    let seed_bytes = serde_json::to_vec_pretty(&seed).unwrap_or_default();
     let cases = fuzz("transforms.json", "transforms.json", |rng| {
-        let bytes = if rng.random_bool(0.7) {
-            let mut v = seed.clone();
-            for _ in 0..rng.random_range(1..4) {
-                mutate_json(&mut v, rng);
-            }
-            serde_json::to_vec(&v).unwrap_or_default()
-        } else {
-            let mut b = seed_bytes.clone();
-            for _ in 0..rng.random_range(1..4) {
-                mutate_bytes(&mut b, rng);
-            }
-            b
-        };
-        write(&file, &bytes);
+        write(&file, &mutated(&seed, rng));
         let split = [NgpSplit::All, NgpSplit::EveryNth(2), NgpSplit::HeldOutFraction(0.5)][rng.random_range(0..3)];
         load_ngp(&file, Split::Train, split, LoadOptions::default()).map(|_| ()).map_err(|e| e.to_string())
     });
@@ -280,23 +270,10 @@ fn pngs_through_the_loader() {
 fn model_config() {
     let seed = NetworkConfig::instant_ngp(1.0).to_value();
     ModelConfig::from_json(&seed.to_string()).unwrap_or_else(|e| panic!("the seed parses: {e}"));
-    let seed_bytes = serde_json::to_vec_pretty(&seed).unwrap_or_default();
     // The CLI prefixes the config's path; the parser's own errors name the
     // field, which is what is checked here.
     let cases = fuzz("config", "config.json", |rng| {
-        let text = if rng.random_bool(0.7) {
-            let mut v = seed.clone();
-            for _ in 0..rng.random_range(1..4) {
-                mutate_json(&mut v, rng);
-            }
-            v.to_string()
-        } else {
-            let mut b = seed_bytes.clone();
-            for _ in 0..rng.random_range(1..4) {
-                mutate_bytes(&mut b, rng);
-            }
-            String::from_utf8_lossy(&b).into_owned()
-        };
+        let text = String::from_utf8_lossy(&mutated(&seed, rng)).into_owned();
         ModelConfig::from_json(&text).map(|_| ()).map_err(|e| format!("config.json: {e}"))
     });
     assert!(cases > 0);
