@@ -369,13 +369,7 @@ pub fn load_colmap(root: &Path, split: Split, opts: LoadOptions) -> Result<Datas
     let (w, h) = check_sizes(file, &images, &fields)?;
     warn_if_deep(file, &images);
     let n = opts.downscale.max(1);
-    if n > 1 {
-        images = images.into_iter().zip(&fields).map(|(img, f)| super::downscale_image(file, f, img, n)).collect::<Result<_>>()?;
-        let nf = n as f32;
-        for c in &mut cameras {
-            (c.fx, c.fy, c.cx, c.cy) = (c.fx / nf, c.fy / nf, c.cx / nf, c.cy / nf);
-        }
-    }
+    let images = super::downscale_views(file, images, &fields, &mut cameras, n)?;
     let ds = Dataset { width: w / n, height: h / n, images, cameras, aabb_scale, scale: NGP_SCALE, offset: NGP_OFFSET };
     validate::scene(file, &ds, |i| format!("image {} ({})", images_sorted[kept[i]].id, images_sorted[kept[i]].name))?;
     Ok(ds)

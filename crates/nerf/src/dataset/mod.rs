@@ -415,6 +415,19 @@ pub(crate) fn downscale_image(file: &Path, field: &str, img: Image, n: u32) -> R
     Ok(Image { width: nw, height: nh, pixels: Pixels::Rgba16(out), file_bits: img.file_bits, path: img.path })
 }
 
+/// Every image downscaled by `n` ([`downscale_image`]) and each camera's
+/// intrinsics with it; `fields` names each image's field for errors.
+pub(crate) fn downscale_views(file: &Path, images: Vec<Image>, fields: &[String], cameras: &mut [Camera], n: u32) -> Result<Vec<Image>> {
+    if n <= 1 {
+        return Ok(images);
+    }
+    let nf = n as f32;
+    for c in cameras.iter_mut() {
+        (c.fx, c.fy, c.cx, c.cy) = (c.fx / nf, c.fy / nf, c.cx / nf, c.cy / nf);
+    }
+    images.into_iter().zip(fields).map(|(img, field)| downscale_image(file, field, img, n)).collect()
+}
+
 /// One warning per load when some file had more than 8 bits per channel:
 /// the device holds RGBA8, so the training targets are rounded to 8 bits.
 pub(crate) fn warn_if_deep(file: &Path, images: &[Image]) {

@@ -149,13 +149,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
     }
 
     let n = opts.downscale.max(1);
-    if n > 1 {
-        images = images.into_iter().zip(&fields).map(|(img, field)| downscale_image(file, field, img, n)).collect::<Result<_>>()?;
-        let nf = n as f32;
-        for c in &mut cameras {
-            (c.fx, c.fy, c.cx, c.cy) = (c.fx / nf, c.fy / nf, c.cx / nf, c.cy / nf);
-        }
-    }
+    let images = downscale_views(file, images, &fields, &mut cameras, n)?;
     let (width, height) = (fw / n, fh / n);
     let ds = Dataset { width, height, images, cameras, aabb_scale, scale, offset };
     validate::scene(file, &ds, |i| format!("frames[{}].transform_matrix", kept[i]))?;
