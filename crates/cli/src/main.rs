@@ -49,6 +49,8 @@ enum Command {
     Eval(commands::render::EvalArgs),
     /// Render a saved run along an orbit or a camera path (PNG frames and a GIF).
     Render(commands::render::RenderArgs),
+    /// Export a saved run: a mesh of its density (marching cubes) or the point cloud of its views' surfaces, as PLY.
+    Export(commands::export::Args),
     /// Build the built-in scene, train on it for a bounded time, and leave metrics, renders, a plot and a GIF.
     Demo(commands::demo::DemoArgs),
     /// Measure every backend's speed against its error: kernels, end to end, trade-offs; report.md, report.json, SVGs.
@@ -77,6 +79,7 @@ fn main() -> ExitCode {
         Command::Train(a) => commands::train::run(a, cli.backend),
         Command::Eval(a) => commands::render::eval(a, cli.backend),
         Command::Render(a) => commands::render::render(a, cli.backend),
+        Command::Export(a) => commands::export::run(a, cli.backend),
         Command::Demo(a) => commands::demo::run(a, cli.backend),
         Command::Bench(a) => commands::bench::run(a, cli.backend),
     };

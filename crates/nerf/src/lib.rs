@@ -43,10 +43,12 @@ macro_rules! boxed_from {
     )*};
 }
 
+pub mod camera_path;
 pub mod checkpoint;
 pub mod dataset;
 pub mod error;
 pub mod eval;
+pub mod export;
 pub mod field;
 pub mod io;
 pub mod march;

@@ -23,6 +23,11 @@ pub struct Rendered {
     pub target: Vec<f32>,
     /// Samples that went through the network.
     pub samples: u64,
+    /// Each ray's origin and unit direction (world space, or NDC for NDC
+    /// runs), only from [`Field::render_with_rays`]: `depth` is measured
+    /// along them.
+    pub origins: Vec<[f32; 3]>,
+    pub directions: Vec<[f32; 3]>,
 }
 
 impl Rendered {
@@ -44,6 +49,24 @@ impl Field {
         background: [f32; 3],
         n: u32,
         early_stop: bool,
+    ) -> Result<Rendered> {
+        self.render_rays(views, source, background, n, early_stop, false)
+    }
+
+    /// As [`Field::render`], also reading back every ray's origin and
+    /// direction (48 bytes a ray more per chunk).
+    pub fn render_with_rays(&self, views: &Views, source: RaySource, background: [f32; 3], n: u32, early_stop: bool) -> Result<Rendered> {
+        self.render_rays(views, source, background, n, early_stop, true)
+    }
+
+    fn render_rays(
+        &self,
+        views: &Views,
+        source: RaySource,
+        background: [f32; 3],
+        n: u32,
+        early_stop: bool,
+        keep_rays: bool,
     ) -> Result<Rendered> {
         let dev = self.device.as_ref();
         let mut out = Rendered::default();
@@ -96,6 +119,14 @@ impl Field {
                 out.opacity.push(r.opacity);
             }
             out.target.extend(target);
+            if keep_rays {
+                let mut rays_read = vec![crate::march::Ray::default(); rays as usize];
+                dev.read(self.batch.rays.buffer(), 0, bytemuck::cast_slice_mut(&mut rays_read))?;
+                for r in &rays_read {
+                    out.origins.push([r.origin[0], r.origin[1], r.origin[2]]);
+                    out.directions.push([r.direction[0], r.direction[1], r.direction[2]]);
+                }
+            }
             out.samples += u64::from(n_samples);
             first += rays;
         }

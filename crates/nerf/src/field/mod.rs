@@ -4,6 +4,7 @@
 //! and `render`). [`inference`] renders rays through it in chunks.
 
 pub mod inference;
+pub mod query;
 
 use std::sync::Arc;
 
