@@ -74,7 +74,7 @@ fn demo_then_eval_render_and_resume() {
     let frames = dir.path().join("frames");
     let render = ok(&yamata(&["render", "--checkpoint", out_s, "--orbit", "3", "--out", frames.to_str().unwrap_or_default()]));
     assert!(render.contains("rendered 3 frames"), "{render}");
-    assert!(frames.join("orbit.gif").is_file() && frames.join("frame_002.png").is_file());
+    assert!(frames.join("orbit.gif").is_file() && frames.join("frame_0002.png").is_file());
 
     // Resume: the step count continues from the checkpoint.
     let steps = metrics["steps"].as_u64().unwrap_or(0);

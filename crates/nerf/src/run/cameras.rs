@@ -1,10 +1,10 @@
 //! Cameras to render a trained field from: an orbit around the scene,
 //! cameras scaled to another image size, and rendering a camera path to
-//! PNG frames and a GIF.
+//! PNG frames (and a GIF; [`video`] makes MP4s).
 
 use std::path::Path;
 
-use super::{RunError, Result};
+use super::{video, Result, RunError};
 use crate::dataset::{self, Dataset};
 use crate::eval;
 use crate::field::Field;
@@ -64,8 +64,8 @@ pub fn scaled_camera(c: &dataset::Camera, s: f32) -> dataset::Camera {
     dataset::Camera { fx: c.fx * s, fy: c.fy * s, cx: c.cx * s, cy: c.cy * s, ..*c }
 }
 
-/// Render `cameras` (`width x height`) to `dir/frame_NNN.png` and
-/// `dir/orbit.gif`; returns the frames' mean samples per ray.
+/// Render `cameras` (`width x height`) to `dir/frame_NNNN.png` and
+/// `dir/GIF_NAME`; returns the frames' mean samples per ray.
 pub fn render_path(
     field: &Field,
     cameras: &[dataset::Camera],
@@ -75,18 +75,42 @@ pub fn render_path(
     dir: &Path,
     gif_name: &str,
 ) -> Result<f64> {
+    let spr = render_frames(field, cameras, width, height, background, dir, &mut |_, _| {})?;
+    video::gif_from_frames(dir, &dir.join(gif_name), cameras.len(), width, height, 80)?;
+    Ok(spr)
+}
+
+/// Render `cameras` (`width x height`, each with its own intrinsics) to
+/// `dir/frame_0000.png` ... ([`video::frame_name`]), calling
+/// `on_frame(done, total)` before the first frame and after each (for a
+/// progress bar); returns the frames' mean samples per ray. Each frame is
+/// on disk before the next is rendered, so an interrupted render keeps
+/// what it did.
+pub fn render_frames(
+    field: &Field,
+    cameras: &[dataset::Camera],
+    width: u32,
+    height: u32,
+    background: [f32; 3],
+    dir: &Path,
+    on_frame: &mut dyn FnMut(usize, usize),
+) -> Result<f64> {
+    if cameras.is_empty() {
+        return Err(RunError::Invalid("a camera path needs at least one frame".into()));
+    }
     std::fs::create_dir_all(dir).map_err(|e| RunError::File { path: dir.into(), msg: e.to_string() })?;
-    let views = Views::cameras_only(field.device.as_ref(), cameras, width, height)?;
-    let mut frames = Vec::with_capacity(cameras.len());
     let (mut rays, mut samples) = (0u64, 0u64);
-    for i in 0..cameras.len() {
-        let r = field.render_image(&views, i as u32, background, true)?;
-        eval::save_png(&dir.join(format!("frame_{i:03}.png")), width, height, &r.rgb)?;
+    on_frame(0, cameras.len());
+    for (i, camera) in cameras.iter().enumerate() {
+        // One camera's views at a time: views of every camera hold a
+        // pixel buffer per frame (gigabytes for a long HD path).
+        let views = Views::cameras_only(field.device.as_ref(), std::slice::from_ref(camera), width, height)?;
+        let r = field.render_image(&views, 0, background, true)?;
+        eval::save_png(&dir.join(video::frame_name(i)), width, height, &r.rgb)?;
         rays += r.rays() as u64;
         samples += r.samples;
-        frames.push(r.rgb);
+        on_frame(i + 1, cameras.len());
     }
-    eval::save_gif(&dir.join(gif_name), width, height, &frames, 80)?;
     Ok(samples as f64 / rays.max(1) as f64)
 }
 

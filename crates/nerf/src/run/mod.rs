@@ -8,6 +8,7 @@
 
 pub mod cameras;
 pub mod report;
+pub mod video;
 
 pub use cameras::{orbit_cameras, render_path, scaled_camera};
 pub use report::{peak_memory_bytes, reset_peak_memory, Metrics, CURVE_MARKS_DB};
