@@ -20,6 +20,10 @@ pub enum Error {
     Interface { family: String, entry: String, message: String },
     #[error("{family}.wgsl: SPIR-V generation failed: {message}")]
     Spirv { family: String, message: String },
+    /// The float-atomic lowering ([`crate::float_atomics`]) met a use of an
+    /// `atomic<f32>` it does not rewrite, or its output failed naga's checks.
+    #[error("{at}: lowering float atomics to compare-exchange loops: {message}")]
+    Lowering { family: String, at: SourceLine, message: String },
     /// The OpenCL C writer met IR it does not translate. It never guesses:
     /// the message names the construct and where it is in the source (the
     /// family's file, or the `common/` module the construct was imported from).

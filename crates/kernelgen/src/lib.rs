@@ -12,13 +12,18 @@
 //!   measured fast, and its disassembly for review (see [`spirv`]);
 //! - OpenCL C 1.2, through this crate's own writer from naga's IR ([`opencl`]).
 //!
+//! For a device without float atomics, [`CompiledFamily::lower_float_atomics`]
+//! rewrites the IR first ([`float_atomics`]: `atomic<f32>` adds become
+//! compare-exchange loops on the bits) and the SPIR-V and WGSL come from that.
+//!
 //! Modules: [`families`] (the sources, compiled in), [`front`] (imports,
 //! parsing, validation, source map), [`module`] (specialization and
-//! reflection), [`interface`] (what a host needs to launch an entry point),
+//! reflection), [`float_atomics`] (the lowering pass), [`interface`] (what a host needs to launch an entry point),
 //! [`spirv`], [`opencl`], [`error`].
 
 pub mod error;
 pub mod families;
+pub mod float_atomics;
 pub mod front;
 pub mod interface;
 pub mod module;

@@ -1,6 +1,6 @@
 //! Parse + validate + specialize one kernel family, and reflect its entry points.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use naga::valid::ModuleInfo;
 use naga::{AddressSpace, ShaderStage, StorageAccess, TypeInner};
@@ -23,6 +23,21 @@ pub struct CompiledFamily {
     spec: Specialization,
     module: naga::Module,
     info: ModuleInfo,
+    /// Set when [`lower_float_atomics`](Self::lower_float_atomics) rewrote
+    /// the module.
+    lowered: Option<Lowered>,
+}
+
+/// What [`CompiledFamily::lower_float_atomics`] changed.
+#[derive(Debug, Clone)]
+struct Lowered {
+    /// The `atomic<f32>` storage variables now holding `atomic<u32>`, by
+    /// binding: they still count as float atomics in the reflected
+    /// interface (the kernel does float atomic adds; only how differs).
+    /// (By binding and name: entry points reuse binding numbers.)
+    bindings: BTreeSet<(naga::ResourceBinding, Option<String>)>,
+    /// naga's WGSL of the lowered, specialized module, for wgpu.
+    wgsl: String,
 }
 
 impl CompiledFamily {
@@ -48,7 +63,57 @@ impl CompiledFamily {
             spec: spec.clone(),
             module: module.into_owned(),
             info: info.into_owned(),
+            lowered: None,
         })
+    }
+
+    /// The family with its float atomics lowered to compare-exchange loops
+    /// on the u32 bits ([`crate::float_atomics`]), for a SPIR-V or WGSL
+    /// target without float atomics. Buffers hold the same f32 bits and the
+    /// reflected [`interface`](Self::interface) of every entry point is the
+    /// native one's. A family without float atomics comes back as it is.
+    ///
+    /// [`wgsl`](Self::wgsl) is then naga's WGSL of the lowered module, with
+    /// the specialization already applied: [`wgsl_constants`](Self::wgsl_constants)
+    /// is empty.
+    pub fn lower_float_atomics(&self) -> Result<Self> {
+        if self.lowered.is_some() {
+            return Ok(self.clone());
+        }
+        let mut module = self.module.clone();
+        let bindings = crate::float_atomics::lower(&mut module, &self.info).map_err(|e| Error::Lowering {
+            family: self.family().into(),
+            at: self.line_of(e.span),
+            message: e.message,
+        })?;
+        if bindings.is_empty() {
+            return Ok(self.clone());
+        }
+        let fail = |stage: &str, message: String| Error::Lowering {
+            family: self.family().into(),
+            at: self.line_of(naga::Span::UNDEFINED),
+            message: format!("{stage}: {message}"),
+        };
+        // Without SHADER_FLOAT32_ATOMIC: a float atomic left behind is an error here.
+        let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
+            .validate(&module)
+            .map_err(|e| fail("the lowered module does not validate", format!("{:?}", e.into_inner())))?;
+        let wgsl = naga::back::wgsl::write_string(&module, &info, naga::back::wgsl::WriterFlags::empty())
+            .map_err(|e| fail("writing WGSL", e.to_string()))?;
+        Ok(Self {
+            source: self.source,
+            expanded: self.expanded.clone(),
+            spec: self.spec.clone(),
+            module,
+            info,
+            lowered: Some(Lowered { bindings, wgsl }),
+        })
+    }
+
+    /// Whether this is the [`lower_float_atomics`](Self::lower_float_atomics)
+    /// variant of a family that has float atomics.
+    pub fn float_atomics_lowered(&self) -> bool {
+        self.lowered.is_some()
     }
 
     pub fn source(&self) -> &KernelSource {
@@ -71,8 +136,24 @@ impl CompiledFamily {
     /// WGSL for wgpu: the family's text with its imports pasted in (what
     /// naga parsed here); wgpu applies
     /// [`specialization`](Self::specialization) as pipeline constants.
+    ///
+    /// For a [lowered](Self::lower_float_atomics) family: naga's WGSL of the
+    /// lowered module, specialization applied.
     pub fn wgsl(&self) -> &str {
-        &self.expanded.text
+        match &self.lowered {
+            Some(lowered) => &lowered.wgsl,
+            None => &self.expanded.text,
+        }
+    }
+
+    /// The pipeline constants wgpu applies to [`wgsl`](Self::wgsl): the
+    /// specialization, or none for a lowered family (its WGSL was written
+    /// from the specialized module and has no `override`s left).
+    pub fn wgsl_constants(&self) -> Vec<(&str, f64)> {
+        match self.lowered {
+            Some(_) => Vec::new(),
+            None => self.spec.iter().map(|(k, v)| (k.as_str(), *v)).collect(),
+        }
     }
 
     /// The `kernels/common/` modules the family imports, in paste order.
@@ -122,7 +203,12 @@ impl CompiledFamily {
             }
             let name = var.name.clone().unwrap_or_default();
             let ty = &self.module.types[var.ty].inner;
-            if contains_float_atomic(&self.module, var.ty) {
+            let lowered = self
+                .lowered
+                .as_ref()
+                .zip(var.binding.clone())
+                .is_some_and(|(l, b)| l.bindings.contains(&(b, var.name.clone())));
+            if lowered || crate::float_atomics::holds_float_atomic(&self.module, var.ty) {
                 uses_float_atomics = true;
             }
             let kind = match var.space {
@@ -204,17 +290,6 @@ fn contains_atomic(module: &naga::Module, ty: naga::Handle<naga::Type>) -> bool 
         TypeInner::Atomic(_) => true,
         TypeInner::Array { base, .. } => contains_atomic(module, base),
         TypeInner::Struct { ref members, .. } => members.iter().any(|m| contains_atomic(module, m.ty)),
-        _ => false,
-    }
-}
-
-fn contains_float_atomic(module: &naga::Module, ty: naga::Handle<naga::Type>) -> bool {
-    match module.types[ty].inner {
-        TypeInner::Atomic(s) => s.kind == naga::ScalarKind::Float,
-        TypeInner::Array { base, .. } => contains_float_atomic(module, base),
-        TypeInner::Struct { ref members, .. } => {
-            members.iter().any(|m| contains_float_atomic(module, m.ty))
-        }
         _ => false,
     }
 }
