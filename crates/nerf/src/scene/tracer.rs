@@ -135,6 +135,20 @@ impl Shape {
             }
         }
     }
+
+    /// Distance from `p` to the shape's surface (inside or out): exact for
+    /// spheres and boxes (the box's signed distance, Quilez's formula).
+    pub fn surface_distance(&self, p: V3) -> f64 {
+        match *self {
+            Shape::Sphere { center, radius } => (dot(sub(p, center), sub(p, center)).sqrt() - radius).abs(),
+            Shape::Box { min, max } => {
+                let q = [0, 1, 2].map(|a| (min[a] - p[a]).max(p[a] - max[a]));
+                let outside = q.iter().map(|v| v.max(0.0).powi(2)).sum::<f64>().sqrt();
+                let inside = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max).min(0.0);
+                (outside + inside).abs()
+            }
+        }
+    }
 }
 
 /// Procedural albedo from the world position.
@@ -313,6 +327,24 @@ impl Scene {
             }
         }
         best
+    }
+
+    /// Distance from `p` to the nearest object surface. Where objects
+    /// overlap, a surface buried in another object still counts (the
+    /// distance is then a lower bound).
+    pub fn surface_distance(&self, p: V3) -> f64 {
+        self.objects.iter().map(|o| o.shape.surface_distance(p)).fold(f64::INFINITY, f64::min)
+    }
+
+    /// Whether `p` can be seen from `eye`: no surface on the segment between
+    /// them closer to `eye` than `|p - eye| - slack`.
+    pub fn visible_from(&self, eye: V3, p: V3, slack: f64) -> bool {
+        let dir = sub(p, eye);
+        let len = dot(dir, dir).sqrt();
+        match self.hit(&Ray { origin: eye, dir }) {
+            Some(h) => h.t * len >= len - slack,
+            None => true,
+        }
     }
 
     /// Shaded linear RGB in [0, 1] of the first surface along `ray`, or
