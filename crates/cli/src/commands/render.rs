@@ -185,6 +185,7 @@ pub fn render(args: RenderArgs, backend: Option<yamata::BackendChoice>) -> anyho
     }
     // The path file is checked before the device starts and the run loads.
     let kind = match &args.path {
+        Some(p) if !p.exists() => anyhow::bail!("--path {}: no such file or folder", p.display()),
         Some(p) if p.is_file() => Some(camera_path::detect(p)?),
         _ => None,
     };
@@ -238,7 +239,8 @@ pub fn render(args: RenderArgs, backend: Option<yamata::BackendChoice>) -> anyho
         }
     };
     let mut s = String::new();
-    outln!(s, "rendered {} frames ({w}x{h}, {spr:.1} samples/ray) into {}; {made}", cameras.len(), args.out.display());
+    let n = cameras.len();
+    outln!(s, "rendered {n} frame{} ({w}x{h}, {spr:.1} samples/ray) into {}; {made}", if n == 1 { "" } else { "s" }, args.out.display());
     Ok((s, ExitCode::SUCCESS))
 }
 
