@@ -128,7 +128,7 @@ fn the_dataparser_transform_maps_nerfstudio_poses_back_to_the_dataset_world() {
     let ns = t.to_nerfstudio(data);
     // By hand: R (3, 1, 2) + (1, 2, -3) = (0, 5, -1), times 0.25.
     assert!((position(&ns) - Vec3::new(0.0, 1.25, -0.25)).length() < 1e-5, "{:?}", position(&ns));
-    assert!((forward(&ns) - Vec3::new(forward(&data).y * -1.0, forward(&data).x, forward(&data).z)).length() < 1e-5);
+    assert!((forward(&ns) - Vec3::new(-forward(&data).y, forward(&data).x, forward(&data).z)).length() < 1e-5);
     assert!(close(&t.to_data(ns), &data, 1e-5));
 
     let dir = tempfile::tempdir().unwrap();
