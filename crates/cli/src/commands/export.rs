@@ -6,6 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::Context;
+
 use yamata_nerf::dataset::Split;
 use yamata_nerf::export::{self, ply, MeshOptions, PointOptions};
 use yamata_nerf::run;
@@ -48,6 +50,17 @@ pub struct MeshArgs {
     pub format: Option<MeshFormat>,
     #[arg(long, default_value = "mesh.ply")]
     pub out: PathBuf,
+    /// Also a PNG of the mesh (a z-buffered rasterisation, lit from the
+    /// camera) seen from the orbit `yamata render` starts at: a look
+    /// without a mesh viewer.
+    #[arg(long)]
+    pub preview: Option<PathBuf>,
+    /// The preview's width in pixels (the height keeps the views' aspect).
+    #[arg(long, default_value_t = 512)]
+    pub preview_width: u32,
+    /// Dataset folder the preview's camera is fitted to (default: the run's).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -100,6 +113,9 @@ fn check_out(out: &Path) -> anyhow::Result<()> {
 fn mesh(args: MeshArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
     let opts = MeshOptions { res: args.res, threshold: args.threshold };
     opts.validate()?;
+    if !(16..=8192).contains(&args.preview_width) {
+        anyhow::bail!("--preview-width {}: expected 16 to 8192 pixels", args.preview_width);
+    }
     check_out(&args.out)?;
     let device = device(backend)?;
     let started = std::time::Instant::now();
@@ -122,6 +138,18 @@ fn mesh(args: MeshArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Resul
     };
     ply::save(&args.out, &bytes)?;
     let mut s = String::new();
+    if let Some(png) = &args.preview {
+        let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
+        let train = run::load_split(&data, Split::Train, 1)?;
+        // The second of 8 orbit frames: the first looks along an axis.
+        let cameras = run::orbit_cameras(&train, &field.scene, 8);
+        let camera = cameras.get(1).context("the orbit has no camera")?;
+        let scale = args.preview_width as f32 / train.width as f32;
+        let (w, h) = (args.preview_width, ((train.height as f32 * scale).round() as u32).max(1));
+        let rgb = export::preview::render(&e.mesh, &run::scaled_camera(camera, scale), w, h, [1.0; 3]);
+        yamata_nerf::eval::save_png(png, w, h, &rgb)?;
+        outln!(s, "wrote {} ({w}x{h}, the mesh from an orbit camera)", png.display());
+    }
     outln!(
         s,
         "wrote {} ({:?}): {} vertices, {} triangles from a {}^3 lattice (voxel {:.4} world units), {} network evaluations on {} in {:.1} s",

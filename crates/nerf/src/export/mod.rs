@@ -7,6 +7,7 @@ pub mod marching_cubes;
 pub mod mesh;
 pub mod ply;
 pub mod points;
+pub mod preview;
 
 pub use marching_cubes::{Lattice, Mesh};
 pub use mesh::{field_mesh, MeshExport, MeshOptions};
