@@ -34,6 +34,24 @@ pub enum MeshFormat {
     Obj,
 }
 
+/// Whose coordinates the file is in.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Frame {
+    /// The dataset's own: COLMAP's world for a COLMAP capture (its
+    /// normalisation undone), the poses' world for transforms.json data.
+    Data,
+    /// The trainer's (COLMAP captures centred, levelled, scaled).
+    Trainer,
+}
+
+/// The normalisation to undo for `frame`, if the run's data had one.
+fn source_frame(frame: Frame, data: &Path) -> anyhow::Result<Option<yamata_nerf::dataset::colmap::Normalisation>> {
+    Ok(match frame {
+        Frame::Trainer => None,
+        Frame::Data => run::source_frame(data)?,
+    })
+}
+
 #[derive(clap::Args, Clone, Debug)]
 pub struct MeshArgs {
     /// The run's output folder (holding checkpoint.json).
@@ -58,9 +76,12 @@ pub struct MeshArgs {
     /// The preview's width in pixels (the height keeps the views' aspect).
     #[arg(long, default_value_t = 512)]
     pub preview_width: u32,
-    /// Dataset folder the preview's camera is fitted to (default: the run's).
+    /// Dataset folder the preview's camera is fitted to, and whose
+    /// coordinates --frame data means (default: the run's).
     #[arg(long)]
     pub data: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "data")]
+    pub frame: Frame,
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -84,6 +105,8 @@ pub struct PointsArgs {
     pub min_opacity: f32,
     #[arg(long, default_value = "points.ply")]
     pub out: PathBuf,
+    #[arg(long, value_enum, default_value = "data")]
+    pub frame: Frame,
 }
 
 pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
@@ -130,16 +153,9 @@ fn mesh(args: MeshArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Resul
             bar(tenth, 10);
         }
     })?;
-    let comment = format!("yamata export mesh: {} at step {}, res {}, threshold {}", args.checkpoint.display(), meta.step, opts.res, opts.threshold);
-    let format = format_of(&args);
-    let bytes = match format {
-        MeshFormat::Ply => ply::mesh_ply(&e.mesh, &comment),
-        MeshFormat::Obj => ply::mesh_obj(&e.mesh, &comment),
-    };
-    ply::save(&args.out, &bytes)?;
-    let mut s = String::new();
+    let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
+    let mut preview_line = String::new();
     if let Some(png) = &args.preview {
-        let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
         let train = run::load_split(&data, Split::Train, 1)?;
         // The second of 8 orbit frames: the first looks along an axis.
         let cameras = run::orbit_cameras(&train, &field.scene, 8);
@@ -148,22 +164,45 @@ fn mesh(args: MeshArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Resul
         let (w, h) = (args.preview_width, ((train.height as f32 * scale).round() as u32).max(1));
         let rgb = export::preview::render(&e.mesh, &run::scaled_camera(camera, scale), w, h, [1.0; 3]);
         yamata_nerf::eval::save_png(png, w, h, &rgb)?;
-        outln!(s, "wrote {} ({w}x{h}, the mesh from an orbit camera)", png.display());
+        preview_line = format!("wrote {} ({w}x{h}, the mesh from an orbit camera)", png.display());
+    }
+    let mut mesh = e.mesh;
+    let frame = source_frame(args.frame, &data)?;
+    if let Some(n) = &frame {
+        export::mesh_to_source(&mut mesh, n);
+    }
+    let comment = format!(
+        "yamata export mesh: {} at step {}, res {}, threshold {}, {} coordinates",
+        args.checkpoint.display(),
+        meta.step,
+        opts.res,
+        opts.threshold,
+        if frame.is_some() { "COLMAP world" } else { "dataset" }
+    );
+    let format = format_of(&args);
+    let bytes = match format {
+        MeshFormat::Ply => ply::mesh_ply(&mesh, &comment),
+        MeshFormat::Obj => ply::mesh_obj(&mesh, &comment),
+    };
+    ply::save(&args.out, &bytes)?;
+    let mut s = String::new();
+    if !preview_line.is_empty() {
+        outln!(s, "{preview_line}");
     }
     outln!(
         s,
         "wrote {} ({:?}): {} vertices, {} triangles from a {}^3 lattice (voxel {:.4} world units), {} network evaluations on {} in {:.1} s",
         args.out.display(),
         format,
-        e.mesh.positions.len(),
-        e.mesh.triangles.len(),
+        mesh.positions.len(),
+        mesh.triangles.len(),
         opts.res,
         e.voxel[0],
         e.evaluations,
         device.info().backend,
         started.elapsed().as_secs_f64()
     );
-    if e.mesh.triangles.is_empty() {
+    if mesh.triangles.is_empty() {
         outln!(s, "warning: no surface at density {}: try a lower --threshold", opts.threshold);
     }
     Ok((s, ExitCode::SUCCESS))
@@ -180,7 +219,10 @@ fn points(args: PointsArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
     let (field, meta) = run::load_field(device.clone(), &args.checkpoint)?;
     let data = args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
     let views = run::load_split_opts(&data, args.split, args.holdout.load_options(1), args.holdout.split()?)?;
-    let (cloud, empty) = export::surface_points(&field, &views, opts, &mut view_progress("rendering views"))?;
+    let (mut cloud, empty) = export::surface_points(&field, &views, opts, &mut view_progress("rendering views"))?;
+    if let Some(n) = source_frame(args.frame, &data)? {
+        export::points_to_source(&mut cloud, &n);
+    }
     let comment = format!("yamata export points: {} at step {}, {} split", args.checkpoint.display(), meta.step, args.split.name());
     ply::save(&args.out, &ply::points_ply(&cloud, &comment))?;
     let mut s = String::new();

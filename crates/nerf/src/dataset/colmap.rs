@@ -199,6 +199,12 @@ impl Normalisation {
         self.rotation.map(|row| self.scale * (0..3).map(|a| row[a] * d[a]).sum::<f64>())
     }
 
+    /// The inverse of [`Normalisation::point`]: a trainer point back in
+    /// COLMAP's world, `c + R^T q / s` (R is a rotation).
+    pub fn unpoint(&self, q: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|a| self.centre[a] + (0..3).map(|k| self.rotation[k][a] * q[k]).sum::<f64>() / self.scale)
+    }
+
     pub fn pose(&self, m: [[f64; 4]; 3]) -> [[f64; 4]; 3] {
         let t = self.point([m[0][3], m[1][3], m[2][3]]);
         let mut out = [[0.0; 4]; 3];
@@ -320,6 +326,26 @@ fn aabb_scale_for(points: &[[f64; 3]]) -> f32 {
     a
 }
 
+/// The normalisation [`load_colmap`] applies to the capture in `root`,
+/// from its model alone (no image is read): what exports undo to give
+/// their points in COLMAP's own world coordinates.
+pub fn normalisation(root: &Path) -> Result<Normalisation> {
+    let dir = find_model(root).ok_or_else(|| DatasetError::Io {
+        file: root.join("sparse/0/cameras.bin"),
+        msg: "no COLMAP model (cameras.bin or cameras.txt under sparse/0, sparse or the folder)".into(),
+    })?;
+    let model = read_model(&dir)?;
+    Ok(Normalisation::of_poses(&sorted_poses(&model)))
+}
+
+/// Camera-to-world poses of the model's images, sorted by name (the order
+/// every split is taken in).
+fn sorted_poses(model: &ColmapModel) -> Vec<[[f64; 4]; 3]> {
+    let mut images: Vec<&ColmapImage> = model.images.iter().collect();
+    images.sort_by(|a, b| a.name.cmp(&b.name));
+    images.iter().map(|im| camera_to_world(im.qvec, im.tvec)).collect()
+}
+
 /// Load one split of the COLMAP capture in `root` (see the module docs).
 pub fn load_colmap(root: &Path, split: Split, opts: LoadOptions) -> Result<Dataset> {
     let dir = find_model(root).ok_or_else(|| DatasetError::Io {
@@ -331,7 +357,7 @@ pub fn load_colmap(root: &Path, split: Split, opts: LoadOptions) -> Result<Datas
     let file = images_file.as_path();
     let mut images_sorted: Vec<&ColmapImage> = model.images.iter().collect();
     images_sorted.sort_by(|a, b| a.name.cmp(&b.name));
-    let poses: Vec<[[f64; 4]; 3]> = images_sorted.iter().map(|im| camera_to_world(im.qvec, im.tvec)).collect();
+    let poses = sorted_poses(&model);
     let norm = Normalisation::of_poses(&poses);
     let points: Vec<[f64; 3]> = model.points.iter().map(|&p| norm.point(p)).collect();
     let aabb_scale = aabb_scale_for(&points);
@@ -683,6 +709,11 @@ mod tests {
             })
             .collect();
         let norm = Normalisation::of_poses(&poses);
+        // Exports map trainer points back: unpoint inverts point.
+        for p in [[1.0, 2.0, 3.0], [-7.0, 0.5, 11.0]] {
+            let back = norm.unpoint(norm.point(p));
+            assert!((0..3).all(|a| (back[a] - p[a]).abs() < 1e-9), "{p:?} -> {back:?}");
+        }
         let moved: Vec<_> = poses.iter().map(|m| norm.pose(*m)).collect();
         let mean_distance: f64 = moved.iter().map(|m| norm3([m[0][3], m[1][3], m[2][3]])).sum::<f64>() / 12.0;
         assert!((mean_distance - 4.0).abs() < 1e-9, "{mean_distance}");

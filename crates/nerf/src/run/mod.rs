@@ -66,6 +66,18 @@ pub fn load_split_opts(data: &Path, split: Split, opts: LoadOptions, ngp_split: 
     })
 }
 
+/// The similarity the loader applied to the data's world coordinates, for
+/// exports to undo: COLMAP models are centred, levelled and scaled
+/// ([`dataset::colmap::Normalisation`]); NeRF-synthetic and instant-ngp
+/// poses are used as written (`None`).
+pub fn source_frame(data: &Path) -> Result<Option<dataset::colmap::Normalisation>> {
+    let ngp = if data.is_file() { data.to_path_buf() } else { data.join("transforms.json") };
+    if data.join("transforms_train.json").is_file() || ngp.is_file() || dataset::colmap::find_model(data).is_none() {
+        return Ok(None);
+    }
+    Ok(Some(dataset::colmap::normalisation(data)?))
+}
+
 /// When training stops.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Budget {
