@@ -4,7 +4,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use yamata_compute::hal::{self, FloatAtomics};
+use yamata_compute::hal::{self, FloatAtomics, FloatAtomicsPolicy};
 use yamata_compute::kernelgen::CompiledFamily;
 use yamata_compute::{CoreDevice, DeviceInfo, EntryInterface, Result};
 
@@ -24,13 +24,17 @@ pub struct VulkanHal {
     /// The queue, command buffer and per-submission resources: one
     /// submission at a time (uploads and downloads are submissions too).
     submitter: Mutex<Submitter>,
+    /// Native where the device has `shaderBufferFloat32AtomicAdd` and the
+    /// policy allows it; kernelgen's compare-exchange loops otherwise.
+    float_atomics: FloatAtomics,
 }
 
 impl VulkanHal {
-    pub(crate) fn new(instance: Arc<Instance>, physical: PhysicalDevice) -> Result<Self> {
+    pub(crate) fn new(instance: Arc<Instance>, physical: PhysicalDevice, policy: FloatAtomicsPolicy) -> Result<Self> {
+        let float_atomics = FloatAtomics::choose(physical.info.caps.float_atomics, policy);
         let ctx = Arc::new(DeviceContext::new(instance, physical)?);
         let submitter = Mutex::new(Submitter::new(&ctx)?);
-        Ok(Self { ctx, submitter })
+        Ok(Self { ctx, submitter, float_atomics })
     }
 }
 
@@ -48,8 +52,10 @@ impl std::fmt::Debug for VulkanHal {
 // and kernels hold the `DeviceContext` (so the `VkDevice`) alive.
 unsafe impl hal::Device for VulkanHal {
     type Buffer = VulkanBuffer;
-    /// SPIR-V is written per entry point: nothing is shared.
-    type Module = ();
+    /// SPIR-V is written per entry point; what the entry points share is the
+    /// family with its float atomics lowered, where the device emulates
+    /// them and the family has any (`None`: build from the family as given).
+    type Module = Option<CompiledFamily>;
     type Kernel = VulkanKernel;
 
     fn info(&self) -> &DeviceInfo {
@@ -57,11 +63,7 @@ unsafe impl hal::Device for VulkanHal {
     }
 
     fn float_atomics(&self) -> FloatAtomics {
-        if self.ctx.physical.info.caps.float_atomics {
-            FloatAtomics::Native
-        } else {
-            FloatAtomics::Missing { feature: "VK_EXT_shader_atomic_float shaderBufferFloat32AtomicAdd" }
-        }
+        self.float_atomics
     }
 
     fn max_params_bytes(&self) -> u64 {
@@ -80,17 +82,23 @@ unsafe impl hal::Device for VulkanHal {
         lock(&self.submitter).read(buffer, offset, out)
     }
 
-    unsafe fn build_module(&self, _family: &CompiledFamily) -> Result<()> {
-        Ok(())
+    unsafe fn build_module(&self, family: &CompiledFamily) -> Result<Option<CompiledFamily>> {
+        if self.float_atomics != FloatAtomics::Emulated {
+            return Ok(None);
+        }
+        let lowered = family.lower_float_atomics()?;
+        Ok(lowered.float_atomics_lowered().then_some(lowered))
     }
 
     unsafe fn build_kernel(
         &self,
-        _module: &(),
+        module: &Option<CompiledFamily>,
         family: &CompiledFamily,
         interface: &EntryInterface,
     ) -> Result<VulkanKernel> {
-        VulkanKernel::build(&self.ctx, family, interface)
+        // The lowered family reflects the same interface (kernelgen's
+        // tests/float_atomics.rs checks it for every build).
+        VulkanKernel::build(&self.ctx, module.as_ref().unwrap_or(family), interface)
     }
 
     unsafe fn submit(

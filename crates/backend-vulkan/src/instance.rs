@@ -8,7 +8,7 @@ use std::ffi::{CStr, OsString};
 use std::path::PathBuf;
 
 use ash::vk;
-use yamata_compute::{BackendKind, Error, Result};
+use yamata_compute::{BackendKind, Error, FloatAtomicsPolicy, Result};
 
 use crate::error::driver;
 use crate::validation;
@@ -37,17 +37,24 @@ pub struct InstanceOptions {
     pub validation: bool,
     /// Load this loader library instead of the system's `libvulkan.so.1`.
     pub library: Option<PathBuf>,
+    /// Native float atomics where a device has them, or the lowered
+    /// compare-exchange loops everywhere (a device without them always gets
+    /// the loops).
+    pub float_atomics: FloatAtomicsPolicy,
 }
 
 impl InstanceOptions {
-    /// `YAMATA_VULKAN_VALIDATION=1` and `YAMATA_VULKAN_LIBRARY=/path`.
-    pub fn from_env() -> Self {
-        Self {
+    /// `YAMATA_VULKAN_VALIDATION=1`, `YAMATA_VULKAN_LIBRARY=/path` and
+    /// `YAMATA_FLOAT_ATOMICS=auto|emulated` ([`FloatAtomicsPolicy::from_env`];
+    /// an unknown value is the error).
+    pub fn from_env() -> Result<Self> {
+        Ok(Self {
             validation: std::env::var(VALIDATION_ENV).is_ok_and(|v| v.trim() == "1"),
             library: std::env::var_os(LIBRARY_ENV)
                 .filter(|p| !p.is_empty())
                 .map(PathBuf::from),
-        }
+            float_atomics: FloatAtomicsPolicy::from_env()?,
+        })
     }
 }
 

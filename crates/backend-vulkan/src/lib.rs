@@ -41,7 +41,7 @@ pub use validation::{validation_error_count, validation_layer_active};
 /// queue and Vulkan >= 1.1), with options from the environment
 /// ([`InstanceOptions::from_env`]).
 pub fn devices() -> Result<Vec<Arc<dyn yamata_compute::Device>>> {
-    devices_with(&InstanceOptions::from_env())
+    devices_with(&InstanceOptions::from_env()?)
 }
 
 /// [`devices`] with explicit options.
@@ -58,12 +58,13 @@ pub fn devices_with(options: &InstanceOptions) -> Result<Vec<Arc<dyn yamata_comp
     for handle in handles {
         let made = physical::PhysicalDevice::probe(&instance, handle).and_then(|physical| {
             let name = physical.info.name.clone();
-            VulkanHal::new(Arc::clone(&instance), physical).map_err(|e| format!("`{name}`: {e}"))
+            VulkanHal::new(Arc::clone(&instance), physical, options.float_atomics).map_err(|e| format!("`{name}`: {e}"))
         });
         match made {
             Ok(device) => {
                 let info = yamata_compute::hal::Device::info(&device);
-                tracing::info!(name = %info.name, driver = %info.driver, caps = ?info.caps, "Vulkan device");
+                let float_atomics = yamata_compute::hal::Device::float_atomics(&device);
+                tracing::info!(name = %info.name, driver = %info.driver, caps = ?info.caps, %float_atomics, "Vulkan device");
                 devices.push(Arc::new(VulkanDevice::new(device)));
             }
             Err(reason) => {

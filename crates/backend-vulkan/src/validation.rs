@@ -98,6 +98,7 @@ mod tests {
         let options = InstanceOptions {
             validation: true,
             library: None,
+            ..InstanceOptions::default()
         };
         let ci = yamata_compute::ci::is_ci();
         let instance = match Instance::new(&options) {

@@ -55,6 +55,7 @@ fn missing_library_is_a_missing_driver_error() {
     let options = InstanceOptions {
         validation: false,
         library: Some("/nonexistent/libvulkan.so.1".into()),
+        ..InstanceOptions::default()
     };
     let err = devices_with(&options).unwrap_err();
     match err {

@@ -3,7 +3,9 @@
 
 use std::sync::Arc;
 
-use yamata_compute::{BackendKind, Capabilities, Device, DeviceInfo, DeviceType, Error, Result};
+use yamata_compute::{
+    BackendKind, Capabilities, Device, DeviceInfo, DeviceType, Error, FloatAtomicsPolicy, Result,
+};
 
 use crate::device::{WgpuDevice, WgpuHal};
 
@@ -21,9 +23,15 @@ fn wanted_features() -> wgpu::Features {
 }
 
 /// Every adapter of every backend this wgpu build has (Vulkan, Metal, DX12:
-/// whichever the platform offers), opened as a device if it runs compute.
+/// whichever the platform offers), opened as a device if it runs compute,
+/// with the float-atomics policy of `YAMATA_FLOAT_ATOMICS`.
 pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
-    Ok(open_all()?
+    devices_with(FloatAtomicsPolicy::from_env()?)
+}
+
+/// [`devices`] with an explicit float-atomics policy.
+pub fn devices_with(float_atomics: FloatAtomicsPolicy) -> Result<Vec<Arc<dyn Device>>> {
+    Ok(open_all_with(float_atomics)?
         .into_iter()
         .map(|d| d as Arc<dyn Device>)
         .collect())
@@ -32,6 +40,11 @@ pub fn devices() -> Result<Vec<Arc<dyn Device>>> {
 /// [`devices`], as the concrete type (for code that needs wgpu itself:
 /// `device.hal().wgpu_device()`).
 pub fn open_all() -> Result<Vec<Arc<WgpuDevice>>> {
+    open_all_with(FloatAtomicsPolicy::from_env()?)
+}
+
+/// [`open_all`] with an explicit float-atomics policy.
+pub fn open_all_with(float_atomics: FloatAtomicsPolicy) -> Result<Vec<Arc<WgpuDevice>>> {
     // Every compiled-in backend by default; `from_env` lets WGPU_BACKEND,
     // WGPU_VALIDATION and WGPU_DEBUG steer wgpu as documented upstream.
     if wgpu::Instance::enabled_backend_features().is_empty() {
@@ -69,7 +82,7 @@ pub fn open_all() -> Result<Vec<Arc<WgpuDevice>>> {
             skipped.push(format!("{label}: no compute shaders"));
             continue;
         }
-        match open(&adapter) {
+        match open(&adapter, float_atomics) {
             Ok(device) => devices.push(Arc::new(WgpuDevice::new(device))),
             Err(e) => {
                 tracing::warn!("wgpu: skipping adapter {label}: {e}");
@@ -98,7 +111,7 @@ fn backend_names(backends: wgpu::Backends) -> String {
     }
 }
 
-fn open(adapter: &wgpu::Adapter) -> Result<WgpuHal> {
+fn open(adapter: &wgpu::Adapter, float_atomics: FloatAtomicsPolicy) -> Result<WgpuHal> {
     let info = adapter.get_info();
     let features = adapter.features() & wanted_features();
     // The adapter's own limits, so kernels get the shared memory, buffer
@@ -170,7 +183,7 @@ fn open(adapter: &wgpu::Adapter) -> Result<WgpuHal> {
             .to_string(),
         caps: capabilities(&info, granted, &limits),
     };
-    Ok(WgpuHal::new(device, queue, device_info))
+    Ok(WgpuHal::new(device, queue, device_info, float_atomics))
 }
 
 /// Capabilities as granted to the device (not merely advertised).

@@ -1,13 +1,13 @@
 //! `WgpuHal`: one wgpu adapter opened as a [`hal::Device`]; users get it
 //! as a [`WgpuDevice`], its [`CoreDevice`], which validates every call first.
 
-use yamata_compute::hal::{self, FloatAtomics};
+use yamata_compute::hal::{self, FloatAtomics, FloatAtomicsPolicy};
 use yamata_compute::kernelgen::CompiledFamily;
 use yamata_compute::{CoreDevice, DeviceInfo, EntryInterface, Result};
 
 use crate::buffer::WgpuBuffer;
 use crate::errors::LostState;
-use crate::kernel::WgpuKernel;
+use crate::kernel::{WgpuKernel, WgpuModule};
 
 /// A wgpu device as users see it.
 pub type WgpuDevice = CoreDevice<WgpuHal>;
@@ -18,12 +18,16 @@ pub struct WgpuHal {
     pub(crate) device: wgpu::Device,
     pub(crate) queue: wgpu::Queue,
     pub(crate) lost: LostState,
+    /// Native where the device was granted SHADER_FLOAT32_ATOMIC and the
+    /// policy allows it; kernelgen's compare-exchange loops otherwise.
+    pub(crate) float_atomics: FloatAtomics,
 }
 
 impl WgpuHal {
-    pub(crate) fn new(device: wgpu::Device, queue: wgpu::Queue, info: DeviceInfo) -> Self {
+    pub(crate) fn new(device: wgpu::Device, queue: wgpu::Queue, info: DeviceInfo, policy: FloatAtomicsPolicy) -> Self {
         let lost = LostState::watch(&device, &info.name);
-        Self { info, device, queue, lost }
+        let native = device.features().contains(wgpu::Features::SHADER_FLOAT32_ATOMIC);
+        Self { info, device, queue, lost, float_atomics: FloatAtomics::choose(native, policy) }
     }
 
     /// The wgpu device, for code that needs wgpu itself (e.g. benches).
@@ -46,9 +50,10 @@ impl std::fmt::Debug for WgpuHal {
 // wgpu's errors are caught by error scopes and its poll panics by `wait`.
 unsafe impl hal::Device for WgpuHal {
     type Buffer = WgpuBuffer;
-    /// The family's shader module (the WGSL, with overrides applied at
-    /// pipeline creation).
-    type Module = wgpu::ShaderModule;
+    /// The family's shader module (the WGSL, or its float-atomic lowering
+    /// where the device emulates them), with the pipeline constants its
+    /// pipelines are created with.
+    type Module = WgpuModule;
     type Kernel = WgpuKernel;
 
     fn info(&self) -> &DeviceInfo {
@@ -56,11 +61,7 @@ unsafe impl hal::Device for WgpuHal {
     }
 
     fn float_atomics(&self) -> FloatAtomics {
-        if self.device.features().contains(wgpu::Features::SHADER_FLOAT32_ATOMIC) {
-            FloatAtomics::Native
-        } else {
-            FloatAtomics::Missing { feature: "wgpu SHADER_FLOAT32_ATOMIC" }
-        }
+        self.float_atomics
     }
 
     fn max_params_bytes(&self) -> u64 {
@@ -83,13 +84,17 @@ unsafe impl hal::Device for WgpuHal {
         self.read_buffer(buffer, offset, out)
     }
 
-    unsafe fn build_module(&self, family: &CompiledFamily) -> Result<wgpu::ShaderModule> {
-        self.shader_module(family)
+    unsafe fn build_module(&self, family: &CompiledFamily) -> Result<WgpuModule> {
+        if self.float_atomics == FloatAtomics::Emulated {
+            self.shader_module(&family.lower_float_atomics()?)
+        } else {
+            self.shader_module(family)
+        }
     }
 
     unsafe fn build_kernel(
         &self,
-        module: &wgpu::ShaderModule,
+        module: &WgpuModule,
         family: &CompiledFamily,
         interface: &EntryInterface,
     ) -> Result<WgpuKernel> {

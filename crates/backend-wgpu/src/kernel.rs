@@ -19,6 +19,16 @@ use crate::errors::{describe, ErrorScope};
 /// What the compiler is called in `Error::Compile`.
 const TARGET: &str = "WGSL (wgpu)";
 
+/// One family's shader module, and the pipeline constants its pipelines
+/// take: the specialization for the WGSL as written, none for the lowered
+/// WGSL (written from the specialized module).
+pub struct WgpuModule {
+    pub(crate) shader: wgpu::ShaderModule,
+    pub(crate) constants: Vec<(String, f64)>,
+    /// The WGSL the module was made from, for compile errors.
+    pub(crate) wgsl: String,
+}
+
 /// The wgpu objects behind a `yamata_compute::Kernel`.
 #[derive(Debug)]
 pub struct WgpuKernel {
@@ -27,27 +37,25 @@ pub struct WgpuKernel {
 }
 
 impl WgpuHal {
-    fn compile_error(&self, family: &CompiledFamily, kernel: String, log: String) -> Error {
-        Error::Compile {
-            device: self.info.name.clone(),
-            kernel,
-            target: TARGET.into(),
-            generated: family.wgsl().to_string(),
-            log,
-        }
+    fn compile_error(&self, wgsl: &str, kernel: String, log: String) -> Error {
+        Error::Compile { device: self.info.name.clone(), kernel, target: TARGET.into(), generated: wgsl.to_string(), log }
     }
 
     /// The family's shader module. Errors are the compiler log.
-    pub(crate) fn shader_module(&self, family: &CompiledFamily) -> Result<wgpu::ShaderModule> {
+    pub(crate) fn shader_module(&self, family: &CompiledFamily) -> Result<WgpuModule> {
         let scope = ErrorScope::push(&self.device);
         let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(family.family()),
             source: wgpu::ShaderSource::Wgsl(family.wgsl().into()),
         });
         match scope.pop() {
-            None => Ok(module),
+            None => Ok(WgpuModule {
+                shader: module,
+                constants: family.wgsl_constants().into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+                wgsl: family.wgsl().to_string(),
+            }),
             Some(e) => Err(self.compile_error(
-                family,
+                family.wgsl(),
                 family.family().to_string(),
                 format!("creating the shader module: {}", describe(&e)),
             )),
@@ -57,8 +65,8 @@ impl WgpuHal {
     /// The bind group layout and compute pipeline of one entry point.
     pub(crate) fn pipeline(
         &self,
-        module: &wgpu::ShaderModule,
-        family: &CompiledFamily,
+        module: &WgpuModule,
+        _family: &CompiledFamily,
         interface: &EntryInterface,
     ) -> Result<WgpuKernel> {
         let name = format!("{}::{}", interface.family, interface.entry);
@@ -76,17 +84,13 @@ impl WgpuHal {
                 bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
-        let constants: Vec<(&str, f64)> = family
-            .specialization()
-            .iter()
-            .map(|(k, v)| (k.as_str(), *v))
-            .collect();
+        let constants: Vec<(&str, f64)> = module.constants.iter().map(|(k, v)| (k.as_str(), *v)).collect();
         let pipeline = self
             .device
             .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(&name),
                 layout: Some(&pipeline_layout),
-                module,
+                module: &module.shader,
                 entry_point: Some(&interface.entry),
                 compilation_options: wgpu::PipelineCompilationOptions {
                     constants: &constants,
@@ -99,7 +103,7 @@ impl WgpuHal {
             });
         if let Some(e) = scope.pop() {
             return Err(self.compile_error(
-                family,
+                &module.wgsl,
                 name,
                 format!("building the bind group layout and compute pipeline: {}", describe(&e)),
             ));

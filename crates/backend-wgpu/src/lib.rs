@@ -25,7 +25,7 @@ mod errors;
 pub mod kernel;
 mod submit;
 
-pub use adapter::{devices, open_all};
+pub use adapter::{devices, devices_with, open_all, open_all_with};
 pub use buffer::WgpuBuffer;
 pub use device::{WgpuDevice, WgpuHal};
 pub use kernel::WgpuKernel;

@@ -84,7 +84,8 @@ pub struct Capabilities {
     pub shared_memory_bytes: u64,
     /// Largest single buffer, bytes.
     pub max_buffer_bytes: u64,
-    /// Native `atomicAdd` on f32 in storage buffers.
+    /// Native `atomicAdd` on f32 in storage buffers (what the device has;
+    /// [`Device::float_atomics`] says what its kernels use).
     pub float_atomics: bool,
     /// f16 arithmetic in kernels.
     pub f16: bool,
@@ -184,6 +185,11 @@ pub struct SubmitReport {
 /// [`crate::hal::Device`]: buffers and kernels are only made by the core.
 pub trait Device: Send + Sync {
     fn info(&self) -> &DeviceInfo;
+
+    /// How this device's kernels do `atomicAdd` on `f32`: natively, or as a
+    /// compare-exchange loop (no float atomics on the device, or
+    /// [`crate::FloatAtomicsPolicy::Emulated`]).
+    fn float_atomics(&self) -> crate::FloatAtomics;
 
     /// Allocate `bytes` (a non-zero multiple of 4) of device memory.
     fn alloc(&self, bytes: u64) -> Result<Buffer>;

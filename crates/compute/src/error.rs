@@ -36,6 +36,10 @@ pub enum Error {
     #[error("{0} belongs to another device")]
     ForeignObject(&'static str),
 
+    /// A setting (an environment variable) with a value that means nothing.
+    #[error("{0}")]
+    InvalidSetting(String),
+
     /// Anything else the driver reports.
     #[error("{backend} driver error: {message}")]
     Driver { backend: BackendKind, message: String },

@@ -16,21 +16,92 @@ use std::fmt;
 
 use yamata_kernelgen::{CompiledFamily, EntryInterface};
 
-use crate::{DeviceInfo, Result};
+use crate::{DeviceInfo, Error, Result};
 
 /// How a device runs WGSL's `atomicAdd` on `f32` in storage buffers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FloatAtomics {
     /// In hardware (or the driver): the kernel is built as written.
     Native,
-    /// The backend's code generator lowers it to a compare-exchange loop on
-    /// the bits, which every device of the backend runs (OpenCL C 1.2).
+    /// As a compare-exchange loop on the u32 bits, which every device of the
+    /// backend runs: kernelgen's IR pass
+    /// ([`CompiledFamily::lower_float_atomics`]) before SPIR-V (Vulkan) or
+    /// WGSL (wgpu), or the OpenCL C writer's own lowering (OpenCL C 1.2).
     Emulated,
     /// Not at all: kernels using them are refused, naming what is missing.
     Missing {
         /// What the device would need, as the API names it.
         feature: &'static str,
     },
+}
+
+impl FloatAtomics {
+    /// The mode of a device whose backend can lower float atomics itself:
+    /// native where the device has them (`native`) and `policy` allows it,
+    /// the compare-exchange loop otherwise.
+    pub fn choose(native: bool, policy: FloatAtomicsPolicy) -> Self {
+        match (native, policy) {
+            (true, FloatAtomicsPolicy::Auto) => FloatAtomics::Native,
+            _ => FloatAtomics::Emulated,
+        }
+    }
+}
+
+impl FloatAtomics {
+    /// `native`, `emulated` or `missing`: the mode in one word (JSON).
+    pub fn name(self) -> &'static str {
+        match self {
+            FloatAtomics::Native => "native",
+            FloatAtomics::Emulated => "emulated",
+            FloatAtomics::Missing { .. } => "missing",
+        }
+    }
+}
+
+impl fmt::Display for FloatAtomics {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FloatAtomics::Native => f.write_str("native"),
+            FloatAtomics::Emulated => f.write_str("emulated, compare-exchange loop"),
+            FloatAtomics::Missing { feature } => write!(f, "missing ({feature})"),
+        }
+    }
+}
+
+/// Which float-atomic code the Vulkan and wgpu backends build where a
+/// device has native float atomics (a device without them always gets the
+/// compare-exchange loop). OpenCL always emulates them and the cpu
+/// reference always has them, whatever the policy.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FloatAtomicsPolicy {
+    /// Native where the device has them, emulated where it does not.
+    #[default]
+    Auto,
+    /// Emulated everywhere: runs the lowered kernels on a device with float
+    /// atomics (lavapipe), for the tests and conformance rows of that path.
+    Emulated,
+}
+
+impl FloatAtomicsPolicy {
+    /// The environment variable that sets the policy: `auto` (also unset or
+    /// empty) or `emulated`.
+    pub const ENV: &'static str = "YAMATA_FLOAT_ATOMICS";
+
+    /// The policy from [`Self::ENV`]: the one place it is read. A value that
+    /// is neither `auto` nor `emulated` is an error naming both, never a
+    /// silent default.
+    pub fn from_env() -> Result<Self> {
+        Self::parse(std::env::var(Self::ENV).ok().as_deref()).map_err(Error::InvalidSetting)
+    }
+
+    fn parse(value: Option<&str>) -> std::result::Result<Self, String> {
+        match value.map(str::trim) {
+            None | Some("") => Ok(Self::Auto),
+            Some(v) if v.eq_ignore_ascii_case("auto") => Ok(Self::Auto),
+            Some(v) if v.eq_ignore_ascii_case("emulated") => Ok(Self::Emulated),
+            Some(v) => Err(format!("{}=`{v}`: expected `auto` or `emulated`", Self::ENV)),
+        }
+    }
 }
 
 /// A buffer of this device as the core hands it to a command: the raw object
@@ -194,4 +265,32 @@ pub unsafe trait Device: Send + Sync + 'static {
     /// # Safety
     /// See the trait's contract.
     unsafe fn submit(&self, commands: &[Command<'_, Self>], timestamps: bool) -> Result<Vec<Option<u64>>>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{FloatAtomics, FloatAtomicsPolicy};
+
+    #[test]
+    fn the_policy_is_read_strictly() {
+        for (value, want) in [
+            (None, FloatAtomicsPolicy::Auto),
+            (Some(""), FloatAtomicsPolicy::Auto),
+            (Some("auto"), FloatAtomicsPolicy::Auto),
+            (Some(" Emulated "), FloatAtomicsPolicy::Emulated),
+        ] {
+            assert_eq!(FloatAtomicsPolicy::parse(value), Ok(want), "{value:?}");
+        }
+        let err = FloatAtomicsPolicy::parse(Some("emulate")).unwrap_err();
+        assert!(err.contains("YAMATA_FLOAT_ATOMICS") && err.contains("emulated"), "{err}");
+    }
+
+    #[test]
+    fn emulation_is_chosen_where_native_is_missing_or_declined() {
+        use FloatAtomicsPolicy::{Auto, Emulated};
+        assert_eq!(FloatAtomics::choose(true, Auto), FloatAtomics::Native);
+        assert_eq!(FloatAtomics::choose(false, Auto), FloatAtomics::Emulated);
+        assert_eq!(FloatAtomics::choose(true, Emulated), FloatAtomics::Emulated);
+        assert_eq!(FloatAtomics::choose(false, Emulated), FloatAtomics::Emulated);
+    }
 }

@@ -40,6 +40,7 @@ pub use device::{
     SubmitReport,
 };
 pub use error::{Error, Result};
+pub use hal::{FloatAtomics, FloatAtomicsPolicy};
 pub use crate::core::traffic::Traffic;
 pub use crate::core::CoreDevice;
 pub use launch::groups_for;

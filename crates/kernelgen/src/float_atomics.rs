@@ -19,7 +19,7 @@
 //!       old = r.old_value;
 //!   }
 //!   ```
-//!   which is linearizable: the add takes effect at the one successful
+//!   (its first trips unrolled, see [`TRIES_BEFORE_LOOP`]), which is linearizable: the add takes effect at the one successful
 //!   exchange, and the exchange only succeeds if no other invocation wrote
 //!   the word since `old` was read, so every contribution is added exactly
 //!   once (Herlihy & Shavit, *The Art of Multiprocessor Programming*, 5.8).
@@ -322,10 +322,36 @@ struct Site {
     span: Span,
 }
 
-/// `p op= v` on the u32 bits of an f32, as the loop in the module docs.
+/// Compare-exchange attempts made in straight-line code before the loop.
+///
+/// A CPU driver runs a workgroup's invocations in SIMD lanes (lavapipe: 8
+/// on AVX2) and their atomics one lane after another; lanes that add to the
+/// same word (every sample of a batch adding to one MLP weight) all read it
+/// before the first exchange, so the k-th of them succeeds only on its k-th
+/// attempt. lavapipe also stops every loop of a shader invocation once they
+/// have run 65535 iterations between them (Mesa's
+/// `LP_MAX_TGSI_LOOP_ITERATIONS`, "shared between every loop in a shader"),
+/// silently: measured here, the naive MLP backward at width 128 ran past
+/// it with one loop iteration per attempt and got wrong gradients. Eight
+/// attempts as nested `if`s serve a full SIMD batch without a loop
+/// iteration; only longer contention (other threads) reaches the loop. On a
+/// GPU the extra attempts are code size only.
+const TRIES_BEFORE_LOOP: usize = 8;
+
+/// `p op= v` on the u32 bits of an f32, as the loop in the module docs,
+/// with its first [`TRIES_BEFORE_LOOP`] trips unrolled into nested `if`s:
+///
+/// ```text
+/// var old = atomicLoad(p);
+/// let r = atomicCompareExchangeWeak(p, old, bitcast<u32>(bitcast<f32>(old) + v));
+/// if !r.exchanged {
+///     old = r.old_value;
+///     ... (the same, TRIES_BEFORE_LOOP times in all, then the loop)
+/// }
+/// ```
 fn compare_exchange_loop(function: &mut Function, block: &mut Block, site: Site, types: Types) {
     let Site { pointer, op, value, result, span } = site;
-    // The value carried around the loop lives in a local (naga's IR has no
+    // The value carried between attempts lives in a local (naga's IR has no
     // phi nodes; spv-out writes it as an OpVariable that drivers promote).
     let local = function.local_variables.append(
         LocalVariable { name: Some("cas_old".into()), ty: types.u32, init: None },
@@ -336,47 +362,82 @@ fn compare_exchange_loop(function: &mut Function, block: &mut Block, site: Site,
     let first = emit(function, block, span, |e| e.append(Expression::Load { pointer }, span));
     block.push(Statement::Store { pointer: old_ptr, value: first }, span);
 
+    let attempt = Attempt { pointer, op, value, old_ptr, span, types };
+    // Innermost first: the loop, then each straight-line attempt around it.
     let mut body = Block::new();
-    let (old, bits) = emit(function, &mut body, span, |e| {
-        let old = e.append(Expression::Load { pointer: old_ptr }, span);
-        let old_f = e.append(Expression::As { expr: old, kind: ScalarKind::Float, convert: None }, span);
-        let new_f = e.append(Expression::Binary { op, left: old_f, right: value }, span);
-        let bits = e.append(Expression::As { expr: new_f, kind: ScalarKind::Uint, convert: None }, span);
-        (old, bits)
-    });
-    // An atomic's result is defined by its statement, never emitted. The
-    // add's unused result becomes the exchange's (an expression nothing
-    // refers to, and no statement defines, would not validate).
-    let exchange = Expression::AtomicResult { ty: types.exchange_result, comparison: true };
-    let result = match result {
-        Some(h) => {
-            *function.expressions.get_mut(h) = exchange;
-            h
-        }
-        None => function.expressions.append(exchange, span),
-    };
+    let (exchanged, seen) = attempt.write(function, &mut body, None);
     body.push(
-        Statement::Atomic {
-            pointer,
-            fun: AtomicFunction::Exchange { compare: Some(old) },
-            value: bits,
-            result: Some(result),
-        },
-        span,
-    );
-    let (exchanged, seen) = emit(function, &mut body, span, |e| {
-        let exchanged = e.append(Expression::AccessIndex { base: result, index: 1 }, span);
-        let seen = e.append(Expression::AccessIndex { base: result, index: 0 }, span);
-        (exchanged, seen)
-    });
-    body.push(
-        Statement::If {
-            condition: exchanged,
-            accept: Block::from_vec(vec![Statement::Break]),
-            reject: Block::new(),
-        },
+        Statement::If { condition: exchanged, accept: Block::from_vec(vec![Statement::Break]), reject: Block::new() },
         span,
     );
     body.push(Statement::Store { pointer: old_ptr, value: seen }, span);
-    block.push(Statement::Loop { body, continuing: Block::new(), break_if: None }, span);
+    let mut rest = Block::new();
+    rest.push(Statement::Loop { body, continuing: Block::new(), break_if: None }, span);
+    for i in 0..TRIES_BEFORE_LOOP {
+        // The add's unused result (the front end's) is the outermost attempt's.
+        let reuse = if i + 1 == TRIES_BEFORE_LOOP { result } else { None };
+        let mut tried = Block::new();
+        let (exchanged, seen) = attempt.write(function, &mut tried, reuse);
+        let mut retry = Block::from_vec(vec![Statement::Store { pointer: old_ptr, value: seen }]);
+        retry.extend_block(rest);
+        tried.push(Statement::If { condition: exchanged, accept: Block::new(), reject: retry }, span);
+        rest = tried;
+    }
+    block.extend_block(rest);
+}
+
+/// One compare-exchange attempt of a [`compare_exchange_loop`].
+struct Attempt {
+    pointer: Handle<Expression>,
+    op: BinaryOperator,
+    value: Handle<Expression>,
+    /// The local holding the bits last seen.
+    old_ptr: Handle<Expression>,
+    span: Span,
+    types: Types,
+}
+
+impl Attempt {
+    /// Append to `block`: `r = atomicCompareExchangeWeak(p, old, bits(f32(old) op v))`,
+    /// with `reuse` as `r` if given. Returns `r.exchanged` and `r.old_value`.
+    fn write(
+        &self,
+        function: &mut Function,
+        block: &mut Block,
+        reuse: Option<Handle<Expression>>,
+    ) -> (Handle<Expression>, Handle<Expression>) {
+        let Attempt { pointer, op, value, old_ptr, span, types } = *self;
+        let (old, bits) = emit(function, block, span, |e| {
+            let old = e.append(Expression::Load { pointer: old_ptr }, span);
+            let old_f = e.append(Expression::As { expr: old, kind: ScalarKind::Float, convert: None }, span);
+            let new_f = e.append(Expression::Binary { op, left: old_f, right: value }, span);
+            let bits = e.append(Expression::As { expr: new_f, kind: ScalarKind::Uint, convert: None }, span);
+            (old, bits)
+        });
+        // An atomic's result is defined by its statement, never emitted. An
+        // expression nothing refers to and no statement defines would not
+        // validate, so the add's unused result is given to an exchange.
+        let exchange = Expression::AtomicResult { ty: types.exchange_result, comparison: true };
+        let result = match reuse {
+            Some(h) => {
+                *function.expressions.get_mut(h) = exchange;
+                h
+            }
+            None => function.expressions.append(exchange, span),
+        };
+        block.push(
+            Statement::Atomic {
+                pointer,
+                fun: AtomicFunction::Exchange { compare: Some(old) },
+                value: bits,
+                result: Some(result),
+            },
+            span,
+        );
+        emit(function, block, span, |e| {
+            let exchanged = e.append(Expression::AccessIndex { base: result, index: 1 }, span);
+            let seen = e.append(Expression::AccessIndex { base: result, index: 0 }, span);
+            (exchanged, seen)
+        })
+    }
 }

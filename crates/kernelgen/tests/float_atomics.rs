@@ -132,13 +132,16 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     let wgsl = lowered.wgsl();
     validate_without_float_atomics(wgsl).unwrap_or_else(|e| panic!("{e}\n{wgsl}"));
     assert!(!wgsl.contains("atomic<f32>"), "{wgsl}");
-    // Three adds and subtracts, one loop each; the store of the bits; the
-    // integer add as it was.
-    assert_eq!(wgsl.matches("atomicCompareExchangeWeak").count(), 3, "{wgsl}");
+    // Three adds and subtracts, each 8 straight-line attempts and a loop of
+    // one (9 exchanges), one loop each; the store of the bits; the integer
+    // add as it was.
+    const EXCHANGES_PER_SITE: usize = 9;
+    assert_eq!(wgsl.matches("atomicCompareExchangeWeak").count(), 3 * EXCHANGES_PER_SITE, "{wgsl}");
+    assert_eq!(wgsl.matches("loop {").count(), 1 + 3, "the for loop and one per site: {wgsl}");
     assert!(wgsl.contains("atomicStore((&acc.total), bitcast<u32>(1.5f))"), "{wgsl}");
     assert!(wgsl.contains("atomicAdd((&acc.count), 1u)"), "{wgsl}");
-    assert_eq!(wgsl.matches(") + v)))").count(), 2, "two adds: {wgsl}");
-    assert_eq!(wgsl.matches(") - v)))").count(), 1, "atomicSub subtracts: {wgsl}");
+    assert_eq!(wgsl.matches(") + v)))").count(), 2 * EXCHANGES_PER_SITE, "two adds: {wgsl}");
+    assert_eq!(wgsl.matches(") - v)))").count(), EXCHANGES_PER_SITE, "atomicSub subtracts: {wgsl}");
     let iface = lowered.interface("main").unwrap_or_else(|e| panic!("{e}"));
     assert!(iface.uses_float_atomics);
     // Same layout: the struct is still 8 bytes, the array 4-byte strided.

@@ -9,7 +9,7 @@
 pub mod select;
 
 pub use select::{
-    advice, cargo_feature, compiled_in, not_built_in_reason, probe, probe_all, select, BackendChoice,
+    advice, cargo_feature, compiled_in, not_built_in_reason, probe, probe_all, probe_with, select, BackendChoice,
     BackendStatus,
 };
 pub use yamata_compute::*;

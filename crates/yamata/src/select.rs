@@ -10,7 +10,7 @@
 
 use std::sync::Arc;
 
-use yamata_compute::{BackendKind, Device, DeviceType, Error, Result};
+use yamata_compute::{BackendKind, Device, DeviceType, Error, FloatAtomicsPolicy, Result};
 
 /// What the user asked for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -72,13 +72,29 @@ fn not_built_in(backend: BackendKind) -> Error {
     Error::NoDevice { backend, reason: not_built_in_reason(backend) }
 }
 
-/// Open every device of one backend.
+/// Open every device of one backend (the float-atomics policy from
+/// `YAMATA_FLOAT_ATOMICS`, see [`yamata_compute::FloatAtomicsPolicy`]).
 pub fn probe(backend: BackendKind) -> Result<Vec<Arc<dyn Device>>> {
     match backend {
+        BackendKind::Vulkan | BackendKind::Wgpu => probe_with(backend, FloatAtomicsPolicy::from_env()?),
+        other => probe_with(other, FloatAtomicsPolicy::Auto),
+    }
+}
+
+/// [`probe`] with an explicit float-atomics policy: `Emulated` opens Vulkan
+/// and wgpu devices that run the compare-exchange lowering even where they
+/// have float atomics (conformance rows and tests of that path). OpenCL
+/// always emulates and the cpu reference never does, whatever the policy.
+pub fn probe_with(backend: BackendKind, float_atomics: FloatAtomicsPolicy) -> Result<Vec<Arc<dyn Device>>> {
+    let _ = float_atomics; // unused when neither Vulkan nor wgpu is built in
+    match backend {
         #[cfg(feature = "vulkan")]
-        BackendKind::Vulkan => yamata_backend_vulkan::devices(),
+        BackendKind::Vulkan => yamata_backend_vulkan::devices_with(&yamata_backend_vulkan::InstanceOptions {
+            float_atomics,
+            ..yamata_backend_vulkan::InstanceOptions::from_env()?
+        }),
         #[cfg(feature = "wgpu")]
-        BackendKind::Wgpu => yamata_backend_wgpu::devices(),
+        BackendKind::Wgpu => yamata_backend_wgpu::devices_with(float_atomics),
         #[cfg(feature = "opencl")]
         BackendKind::OpenCl => yamata_backend_opencl::devices(),
         BackendKind::Cpu => yamata_backend_cpu::devices(),

@@ -16,7 +16,7 @@ pub(crate) mod volume_render;
 
 use std::sync::Arc;
 
-use yamata::{BackendKind, Device};
+use yamata::{BackendKind, Device, FloatAtomics, FloatAtomicsPolicy};
 
 use crate::report::{Report, Row, Unavailable};
 use crate::Comparison;
@@ -87,14 +87,74 @@ pub const CASES: &[Case] = &[
     Case { name: "occupancy.bitfield", run: occupancy::bitfield },
 ];
 
+/// The cases that build kernels with float atomics (`atomic<f32>` adds):
+/// the hash-grid backward, the MLP weight gradients, the loss and the
+/// reduction, directly or inside a composite (the forward cases too: a hash
+/// grid or MLP builds its backward kernels with it, and on a lowered device
+/// its forward entry points come from the lowered module as well, naga's
+/// WGSL of it on wgpu). On Vulkan and wgpu they run a
+/// second time with the float atomics lowered to compare-exchange loops
+/// ([`lowered_variant`]), within the same bounds. Checked against what the
+/// cases really build by `float_atomic_cases_are_the_ones_that_build_them`
+/// (tests/conformance.rs).
+pub const FLOAT_ATOMIC_CASES: &[&str] = &[
+    "reduce.sum",
+    "loss.l2",
+    "loss.huber",
+    "loss.gradient_fd",
+    "loss.stress",
+    "hash_grid.forward",
+    "hash_grid.backward",
+    "hash_grid.finite_difference",
+    "hash_grid.stress",
+    "hash_grid.non_finite",
+    "mlp.forward",
+    "mlp.backward",
+    "mlp.finite_difference",
+    "mlp.stress",
+    "network.fit_batch",
+];
+
 pub fn case(name: &str) -> Option<&'static Case> {
     CASES.iter().find(|c| c.name == name)
+}
+
+/// The backend column of a device's rows: the backend, with `+cas` where a
+/// Vulkan or wgpu device runs its float atomics as compare-exchange loops
+/// (kernelgen's lowering), so those rows read beside the native ones.
+pub fn backend_label(device: &dyn Device) -> String {
+    let backend = device.info().backend;
+    let lowered = matches!(backend, BackendKind::Vulkan | BackendKind::Wgpu)
+        && device.float_atomics() == FloatAtomics::Emulated;
+    if lowered {
+        format!("{backend}+cas")
+    } else {
+        backend.to_string()
+    }
+}
+
+/// The same device opened with its float atomics lowered to compare-exchange
+/// loops, where `device` is a Vulkan or wgpu device running them natively:
+/// `None` where there is no second variant to check (other backends; a
+/// device that already emulates them runs the lowering in its own rows).
+pub fn lowered_variant(device: &dyn Device) -> Option<Result<Arc<dyn Device>, yamata::Error>> {
+    let info = device.info();
+    if !matches!(info.backend, BackendKind::Vulkan | BackendKind::Wgpu) || device.float_atomics() != FloatAtomics::Native {
+        return None;
+    }
+    let opened = yamata::probe_with(info.backend, FloatAtomicsPolicy::Emulated).and_then(|list| {
+        list.into_iter().find(|d| d.info().name == info.name).ok_or_else(|| yamata::Error::NoDevice {
+            backend: info.backend,
+            reason: format!("`{}` is not listed when opened with float atomics emulated", info.name),
+        })
+    });
+    Some(opened)
 }
 
 /// Run one case on one device into table rows.
 pub fn run_case(case: &Case, device: &dyn Device) -> Vec<Row> {
     let info = device.info();
-    let (backend, dev) = (info.backend.to_string(), info.name.clone());
+    let (backend, dev) = (backend_label(device), info.name.clone());
     match (case.run)(device) {
         Ok(outcomes) => outcomes
             .iter()
@@ -139,12 +199,36 @@ pub fn run_all(backends: &[BackendKind], filter: Option<&str>) -> Report {
     run_on(&devices, unavailable, filter)
 }
 
-/// The suite on the given devices.
+/// The suite on the given devices, and the [`FLOAT_ATOMIC_CASES`] again on
+/// the [`lowered_variant`] of each (rows `vulkan+cas`, `wgpu+cas` after the
+/// native ones of the same case). A lowered variant that cannot be opened is
+/// a failed row.
 pub fn run_on(devices: &[Arc<dyn Device>], unavailable: Vec<Unavailable>, filter: Option<&str>) -> Report {
+    let cases: Vec<&Case> = CASES.iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))).collect();
+    let mut lowered = Vec::new();
     let mut rows = Vec::new();
-    for case in CASES.iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))) {
+    if cases.iter().any(|c| FLOAT_ATOMIC_CASES.contains(&c.name)) {
+        for d in devices {
+            match lowered_variant(d.as_ref()) {
+                None => {}
+                Some(Ok(l)) => lowered.push(l),
+                Some(Err(e)) => rows.push(Row::failure(
+                    "float atomics lowered",
+                    &format!("{}+cas", d.info().backend),
+                    &d.info().name,
+                    e.to_string(),
+                )),
+            }
+        }
+    }
+    for case in cases {
         for d in devices {
             rows.extend(run_case(case, d.as_ref()));
+        }
+        if FLOAT_ATOMIC_CASES.contains(&case.name) {
+            for d in &lowered {
+                rows.extend(run_case(case, d.as_ref()));
+            }
         }
     }
     Report { rows, unavailable }

@@ -39,6 +39,7 @@ pub fn validated() -> InstanceOptions {
     InstanceOptions {
         validation: true,
         library: None,
+        ..InstanceOptions::default()
     }
 }
 

@@ -1,7 +1,7 @@
 use std::process::ExitCode;
 
 use serde_json::json;
-use yamata::DeviceInfo;
+use yamata::Device;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -10,7 +10,8 @@ pub struct Args {
     json: bool,
 }
 
-fn info_json(i: &DeviceInfo) -> serde_json::Value {
+fn info_json(d: &dyn Device) -> serde_json::Value {
+    let i = d.info();
     let c = &i.caps;
     json!({
         "name": i.name,
@@ -23,6 +24,8 @@ fn info_json(i: &DeviceInfo) -> serde_json::Value {
         "shared_memory_bytes": c.shared_memory_bytes,
         "max_buffer_bytes": c.max_buffer_bytes,
         "float_atomics": c.float_atomics,
+        // What the kernels use: native, or emulated (a compare-exchange loop).
+        "float_atomics_mode": d.float_atomics().name(),
         "f16": c.f16,
         "cooperative_matrix": c.cooperative_matrix,
         "timestamps": c.timestamps,
@@ -42,7 +45,7 @@ pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result
             .iter()
             .map(|s| {
                 let (devices, reason) = match &s.devices {
-                    Ok(ds) => (ds.iter().map(|d| info_json(d.info())).collect::<Vec<_>>(), None),
+                    Ok(ds) => (ds.iter().map(|d| info_json(d.as_ref())).collect::<Vec<_>>(), None),
                     // Left out of the build: the reason names the feature, not the error wrapper.
                     Err(_) if !s.compiled_in => (Vec::new(), Some(yamata::not_built_in_reason(s.backend))),
                     Err(e) => (Vec::new(), Some(e.to_string())),
@@ -88,8 +91,9 @@ pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result
                         c.max_buffer_bytes >> 20
                     );
                     outln!(out, 
-                        "        float atomics {}, f16 {}, cooperative matrix {}, timestamps {}",
+                        "        float atomics {} (kernels: {}), f16 {}, cooperative matrix {}, timestamps {}",
                         yes(c.float_atomics),
+                        d.float_atomics(),
                         yes(c.f16),
                         yes(c.cooperative_matrix),
                         yes(c.timestamps)

@@ -151,6 +151,10 @@ impl<H: hal::Device> Device for CoreDevice<H> {
         self.hal.info()
     }
 
+    fn float_atomics(&self) -> hal::FloatAtomics {
+        self.hal.float_atomics()
+    }
+
     fn alloc(&self, bytes: u64) -> Result<Buffer> {
         validate_alloc(bytes, &self.info().caps)?;
         self.hal.check_usable()?;

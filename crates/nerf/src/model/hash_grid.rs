@@ -303,10 +303,11 @@ pub enum BackwardMode {
 }
 
 impl BackwardMode {
-    /// [`BackwardMode::Atomic`] where the device has native float atomics,
-    /// [`BackwardMode::Merged`] where they are emulated.
+    /// [`BackwardMode::Atomic`] where the device's kernels use native float
+    /// atomics, [`BackwardMode::Merged`] where they are emulated (OpenCL, or
+    /// Vulkan and wgpu without them or with `YAMATA_FLOAT_ATOMICS=emulated`).
     pub fn for_device(device: &dyn Device) -> Self {
-        if device.info().caps.float_atomics {
+        if device.float_atomics() == yamata_compute::FloatAtomics::Native {
             BackwardMode::Atomic
         } else {
             BackwardMode::Merged
