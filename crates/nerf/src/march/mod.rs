@@ -26,13 +26,15 @@ pub struct SceneBox {
 impl SceneBox {
     /// instant-ngp's box: its unit cube [0, 1]^3 grown to `aabb_scale`
     /// around 0.5, mapped back to the dataset's world coordinates through
-    /// `ngp = world * scale + offset`. instant-ngp's loader also cycles the
-    /// axes (world x, y, z -> ngp z, x, y), so world axis 0 takes offset[2],
-    /// axis 1 offset[0], axis 2 offset[1]. NeRF-synthetic scenes use the
-    /// defaults (scale 0.33, offset 0.5): the box [-1.515, 1.515]^3.
+    /// `ngp = world * scale + offset`. instant-ngp's loader
+    /// (`nerf_matrix_to_ngp`) adds the offset *before* it cycles the axes
+    /// (world x, y, z -> ngp z, x, y), so world axis `a` takes `offset[a]`;
+    /// the cube is the same on every ngp axis, so the cycle does not move
+    /// it. NeRF-synthetic scenes use the defaults (scale 0.33, offset 0.5):
+    /// the box [-1.515, 1.515]^3.
     pub fn of_dataset(ds: &Dataset) -> SceneBox {
         let half = 0.5 * ds.aabb_scale;
-        let off = [ds.offset[2], ds.offset[0], ds.offset[1]];
+        let off = ds.offset;
         let mut b = SceneBox { min: [0.0; 3], max: [0.0; 3] };
         for ((lo, hi), o) in b.min.iter_mut().zip(b.max.iter_mut()).zip(off) {
             *lo = (0.5 - half - o) / ds.scale;
@@ -66,10 +68,11 @@ mod tests {
         for a in 0..3 {
             assert!((b.min[a] + 0.5 / 0.33).abs() < 1e-6 && (b.max[a] - 0.5 / 0.33).abs() < 1e-6, "{b:?}");
         }
-        // aabb_scale grows the box around the center; offsets follow the axis cycle.
+        // aabb_scale grows the box around the center; world axis a takes
+        // offset[a] (added before instant-ngp's axis cycle).
         let b = SceneBox::of_dataset(&dataset(4.0, 1.0, [0.5, 0.6, 0.7]));
-        assert_eq!(b.min, [0.5 - 2.0 - 0.7, 0.5 - 2.0 - 0.5, 0.5 - 2.0 - 0.6]);
-        assert_eq!(b.max, [0.5 + 2.0 - 0.7, 0.5 + 2.0 - 0.5, 0.5 + 2.0 - 0.6]);
+        assert_eq!(b.min, [0.5 - 2.0 - 0.5, 0.5 - 2.0 - 0.6, 0.5 - 2.0 - 0.7]);
+        assert_eq!(b.max, [0.5 + 2.0 - 0.5, 0.5 + 2.0 - 0.6, 0.5 + 2.0 - 0.7]);
         assert!((SceneBox::ndc().diagonal() - 12f32.sqrt()).abs() < 1e-6);
     }
 
