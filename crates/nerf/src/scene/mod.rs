@@ -17,7 +17,13 @@
 //! scenes. Pixels take [`SAMPLES_PER_AXIS`]^2 stratified, seeded-jittered
 //! samples, so alpha is fractional at silhouette edges; straight (not
 //! premultiplied) alpha. Same options and seed give identical bytes.
+//!
+//! [`capture`] is the second built-in scene, unbounded ([`Scene::unbounded`]:
+//! a ground and a sky dome around the objects), written as instant-ngp,
+//! nerfstudio and COLMAP (text and binary) captures, optionally through
+//! lens distortion.
 
+pub mod capture;
 pub mod tracer;
 
 #[cfg(test)]

@@ -149,6 +149,7 @@ fn builtin_scene_fits_the_box() {
                 (center.map(|c| c - radius), center.map(|c| c + radius))
             }
             Shape::Box { min, max } => (min, max),
+            other => panic!("the built-in scene is bounded, not {other:?}"),
         };
         assert!(lo.iter().chain(hi.iter()).all(|v| v.abs() <= 1.5), "{o:?}");
     }
@@ -293,4 +294,40 @@ fn default_options_are_the_demo_size() {
             seed: 0
         }
     );
+}
+
+#[test]
+fn planes_are_hit_from_either_side_with_the_normal_facing_the_ray() {
+    let p = Shape::Plane { point: [0.0, 0.0, -1.0], normal: [0.0, 0.0, 1.0] };
+    let down = Ray { origin: [0.3, 0.2, 1.0], dir: [0.0, 0.0, -2.0] };
+    let (t, n) = p.intersect(&down).unwrap();
+    assert!((t - 1.0).abs() < 1e-12 && n == [0.0, 0.0, 1.0], "{t} {n:?}");
+    let up = Ray { origin: [0.0, 0.0, -3.0], dir: [0.0, 0.0, 1.0] };
+    assert_eq!(p.intersect(&up).unwrap().1, [0.0, 0.0, -1.0]);
+    assert!(p.intersect(&Ray { origin: [0.0; 3], dir: [1.0, 0.0, 0.0] }).is_none(), "parallel");
+    assert!(p.intersect(&Ray { origin: [0.0; 3], dir: [0.0, 0.0, 1.0] }).is_none(), "away");
+    assert!((p.surface_distance([5.0, -2.0, 0.5]) - 1.5).abs() < 1e-12);
+}
+
+#[test]
+fn the_dome_is_seen_from_inside_only_unlit_and_casts_no_shadow() {
+    let d = Shape::Dome { center: [0.0; 3], radius: UNBOUNDED_DOME_RADIUS };
+    let (t, n) = d.intersect(&Ray { origin: [1.0, 0.0, 0.0], dir: [1.0, 0.0, 0.0] }).unwrap();
+    assert!((t - 9.0).abs() < 1e-12 && n == [-1.0, 0.0, 0.0], "{t} {n:?}");
+    let (t, _) = d.intersect(&Ray { origin: [1.0, 0.0, 0.0], dir: [-1.0, 0.0, 0.0] }).unwrap();
+    assert!((t - 11.0).abs() < 1e-12, "the far side, {t}");
+    assert!(d.intersect(&Ray { origin: [20.0, 0.0, 0.0], dir: [-1.0, 0.0, 0.0] }).is_none(), "from outside");
+    let scene = Scene::unbounded();
+    // Straight up from above the objects: the sky, its own colour.
+    let sky = Ray { origin: [0.0, 0.0, 1.5], dir: [0.0, 0.0, 1.0] };
+    let top = [0.0, 0.0, UNBOUNDED_DOME_RADIUS];
+    let dome = scene.objects.iter().find(|o| matches!(o.shape, Shape::Dome { .. })).unwrap();
+    assert_eq!(scene.shade(&sky).unwrap(), dome.texture.albedo(top));
+    // The open ground far from the objects is lit (the dome shadows nothing).
+    let ground = Ray { origin: [6.0, 6.0, 1.0], dir: [0.0, 0.0, -1.0] };
+    let plane = scene.objects.iter().find(|o| matches!(o.shape, Shape::Plane { .. })).unwrap();
+    let albedo = plane.texture.albedo([6.0, 6.0, -1.0]);
+    let k = scene.ambient + scene.diffuse * scene.light_dir[2];
+    let got = scene.shade(&ground).unwrap();
+    assert!((0..3).all(|c| (got[c] - (albedo[c] * k).min(1.0)).abs() < 1e-12), "{got:?}");
 }

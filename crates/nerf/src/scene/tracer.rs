@@ -1,9 +1,11 @@
 //! The independent reference renderer: an analytic ray tracer in plain f64.
 //!
-//! Spheres and axis-aligned boxes with procedural textures (checker, stripes,
-//! gradient, all functions of the world position), Lambertian shading from
-//! one fixed directional light plus ambient, and hard shadows. Everything is
-//! deterministic: no randomness lives here.
+//! Spheres, axis-aligned boxes, infinite planes and an enclosing sky dome
+//! with procedural textures (checker, stripes, gradient, all functions of
+//! the world position), Lambertian shading from one fixed directional light
+//! plus ambient, and hard shadows. A dome is the environment: seen from
+//! inside, shown as its texture unlit, and it casts no shadow (the light is
+//! outside it). Everything is deterministic: no randomness lives here.
 
 /// A 3-vector in world space.
 pub type V3 = [f64; 3];
@@ -60,7 +62,24 @@ pub enum Shape {
         min: V3,
         max: V3,
     },
+    /// The infinite plane through `point` with unit `normal`; either side
+    /// is hit, and the normal returned faces the ray.
+    Plane {
+        point: V3,
+        normal: V3,
+    },
+    /// The inside of a sphere: the environment around the cameras. Only
+    /// rays from inside hit it (at the far root), with the normal pointing
+    /// inwards.
+    Dome {
+        center: V3,
+        radius: f64,
+    },
 }
+
+/// The sky dome's radius in [`Scene::unbounded`]: the environment at
+/// about 2.5 camera distances (the cameras are 4 from the origin).
+pub const UNBOUNDED_DOME_RADIUS: f64 = 10.0;
 
 /// Nearest hits closer than this are ignored (self-intersection guard).
 pub const T_EPS: f64 = 1e-9;
@@ -133,6 +152,33 @@ impl Shape {
                 n[axis] = if p[axis] > mid { 1.0 } else { -1.0 };
                 Some((t, n))
             }
+            Shape::Plane { point, normal } => {
+                let den = dot(ray.dir, normal);
+                if den == 0.0 {
+                    return None;
+                }
+                let t = dot(sub(point, ray.origin), normal) / den;
+                if t <= T_EPS {
+                    return None;
+                }
+                Some((t, if den < 0.0 { normal } else { scale(normal, -1.0) }))
+            }
+            Shape::Dome { center, radius } => {
+                let oc = sub(ray.origin, center);
+                let a = dot(ray.dir, ray.dir);
+                let half_b = dot(oc, ray.dir);
+                let c = dot(oc, oc) - radius * radius;
+                let disc = half_b * half_b - a * c;
+                // Outside the dome (c > 0) nothing is hit: it is seen from inside only.
+                if c > 0.0 || disc < 0.0 || a == 0.0 {
+                    return None;
+                }
+                let t = (-half_b + disc.sqrt()) / a;
+                if t <= T_EPS {
+                    return None;
+                }
+                Some((t, scale(sub(center, ray.at(t)), 1.0 / radius)))
+            }
         }
     }
 
@@ -147,6 +193,8 @@ impl Shape {
                 let inside = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max).min(0.0);
                 (outside + inside).abs()
             }
+            Shape::Plane { point, normal } => dot(sub(p, point), normal).abs(),
+            Shape::Dome { center, radius } => (dot(sub(p, center), sub(p, center)).sqrt() - radius).abs(),
         }
     }
 }
@@ -312,6 +360,41 @@ impl Scene {
         }
     }
 
+    /// The unbounded capture's scene ([`crate::scene::capture`]): the
+    /// built-in objects standing on a checkered ground plane at z = -1
+    /// (the pedestal's and the two low spheres' bottoms), under a
+    /// checkered sky dome of radius [`UNBOUNDED_DOME_RADIUS`] around the
+    /// origin, so every ray from a camera inside it hits something: no
+    /// pixel is transparent.
+    pub fn unbounded() -> Scene {
+        let mut scene = Scene::builtin();
+        scene.objects.push(Object {
+            shape: Shape::Plane {
+                point: [0.0, 0.0, -1.0],
+                normal: [0.0, 0.0, 1.0],
+            },
+            // -1 / 0.6 is not an integer: no cell boundary on the plane
+            // itself, where rounding would speckle the 3-D checker.
+            texture: Texture::Checker {
+                size: 0.6,
+                a: [0.55, 0.5, 0.4],
+                b: [0.3, 0.45, 0.25],
+            },
+        });
+        scene.objects.push(Object {
+            shape: Shape::Dome {
+                center: [0.0; 3],
+                radius: UNBOUNDED_DOME_RADIUS,
+            },
+            texture: Texture::Checker {
+                size: 2.9,
+                a: [0.55, 0.7, 0.95],
+                b: [0.85, 0.9, 0.95],
+            },
+        });
+        scene
+    }
+
     /// The nearest hit over all objects.
     pub fn hit(&self, ray: &Ray) -> Option<Hit> {
         let mut best: Option<Hit> = None;
@@ -327,6 +410,12 @@ impl Scene {
             }
         }
         best
+    }
+
+    /// Whether a shadow ray hits anything but the dome (the light is
+    /// outside the environment).
+    fn occluded(&self, ray: &Ray) -> bool {
+        self.objects.iter().any(|o| !matches!(o.shape, Shape::Dome { .. }) && o.shape.intersect(ray).is_some())
     }
 
     /// Distance from `p` to the nearest object surface. Where objects
@@ -353,13 +442,17 @@ impl Scene {
         let h = self.hit(ray)?;
         let p = ray.at(h.t);
         let albedo = self.objects[h.object].texture.albedo(p);
+        if let Shape::Dome { .. } = self.objects[h.object].shape {
+            // The sky: its own colour, unlit.
+            return Some(albedo.map(|c| c.clamp(0.0, 1.0)));
+        }
         let mut lambert = dot(h.normal, self.light_dir).max(0.0);
         if lambert > 0.0 && self.shadows {
             let shadow = Ray {
                 origin: add(p, scale(h.normal, 1e-6)),
                 dir: self.light_dir,
             };
-            if self.hit(&shadow).is_some() {
+            if self.occluded(&shadow) {
                 lambert = 0.0;
             }
         }

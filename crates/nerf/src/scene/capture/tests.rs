@@ -1,0 +1,158 @@
+use super::*;
+use crate::dataset::colmap::{load_colmap, read_model};
+use crate::dataset::{load_ngp, Dataset, LoadOptions, NgpSplit, Split};
+
+fn tiny(distorted: bool) -> CaptureOptions {
+    CaptureOptions { width: 20, height: 15, n_views: 16, n_points: 300, seed: 3, distorted }
+}
+
+#[test]
+fn the_lens_inverts_its_distortion_and_projects_its_rays_back() {
+    let lens = Lens::for_image(48, 36, true);
+    for i in 0..=8 {
+        for j in 0..=8 {
+            let u = [-0.4 + 0.1 * f64::from(i), -0.3 + 0.075 * f64::from(j)];
+            let back = lens.undistort(lens.distort(u)).unwrap();
+            assert!((back[0] - u[0]).abs() < 1e-12 && (back[1] - u[1]).abs() < 1e-12, "{u:?} -> {back:?}");
+        }
+    }
+    let c2w = capture_poses(8)[3];
+    for (px, py) in [(0.0, 0.0), (48.0, 36.0), (10.3, 30.1), (24.4, 17.7)] {
+        let ray = lens.ray(&c2w, px, py).unwrap();
+        let xy = lens.project(&c2w, ray.at(2.5)).unwrap();
+        assert!((xy[0] - px).abs() < 1e-9 && (xy[1] - py).abs() < 1e-9, "({px}, {py}) -> {xy:?}");
+    }
+    // The distortion is strong enough to matter: a corner moves by pixels.
+    let d = lens.distort([(0.0 - lens.cx) / lens.fx, (0.0 - lens.cy) / lens.fy]);
+    assert!(((d[0] * lens.fx + lens.cx).powi(2) + (d[1] * lens.fy + lens.cy).powi(2)).sqrt() > 1.5);
+}
+
+#[test]
+fn the_cameras_are_already_in_the_normalised_frame() {
+    // colmap2nerf's normalisation of the exact poses is the identity, so
+    // the COLMAP loader gives the exact poses back.
+    let poses: Vec<[[f64; 4]; 3]> = capture_poses(24).iter().map(|m| [m[0], m[1], m[2]]).collect();
+    let n = crate::dataset::colmap::Normalisation::of_poses(&poses);
+    assert!((n.scale - 1.0).abs() < 1e-12, "{n:?}");
+    assert!(n.centre.iter().all(|c| c.abs() < 1e-12), "{n:?}");
+    for i in 0..3 {
+        for j in 0..3 {
+            assert!((n.rotation[i][j] - f64::from(u8::from(i == j))).abs() < 1e-12, "{n:?}");
+        }
+    }
+}
+
+#[test]
+fn the_capture_is_opaque_deterministic_and_checked() {
+    let a = render_capture(&tiny(false)).unwrap();
+    let b = render_capture(&tiny(false)).unwrap();
+    assert_eq!(a.images, b.images);
+    assert_eq!(a.points, b.points);
+    assert_eq!(a.names.len(), 16);
+    assert_eq!(a.names[3], "view_003.png");
+    // Sky, ground and objects: the views are not one colour.
+    let first = a.images[0].get_pixel(0, 0);
+    assert!(a.images[0].pixels().any(|p| p != first));
+    // Points on the ground, the dome and the objects; each seen twice.
+    assert!(a.points.len() > 100, "{}", a.points.len());
+    assert!(a.points.iter().all(|p| p.track.len() >= 2));
+    let scene = Scene::unbounded();
+    assert!(a.points.iter().all(|p| scene.surface_distance(p.position) < 1e-9));
+    assert!(a.points.iter().any(|p| p.position.iter().map(|v| v * v).sum::<f64>().sqrt() > 9.0), "points on the dome");
+    assert!(a.points.iter().any(|p| (p.position[2] + 1.0).abs() < 1e-9), "points on the ground");
+    assert_eq!(a.aabb_scale, 8.0, "the dome (radius 10) needs the 8x box (half side 12.1)");
+    let e = render_capture(&CaptureOptions { n_views: 12, ..tiny(false) }).unwrap_err().to_string();
+    assert!(e.contains("12 views") && e.contains("multiple of 8"), "{e}");
+}
+
+#[test]
+fn written_colmap_models_read_back_as_written() {
+    for distorted in [false, true] {
+        let c = render_capture(&tiny(distorted)).unwrap();
+        let want = colmap_model(&c, &colmap_world());
+        let mut read = Vec::new();
+        for format in [CaptureFormat::ColmapText, CaptureFormat::ColmapBinary] {
+            let dir = tempfile::tempdir().unwrap();
+            write_capture(dir.path(), &c, format).unwrap();
+            let m = read_model(&dir.path().join("sparse/0")).unwrap();
+            let cam = &m.cameras[&1];
+            assert_eq!((cam.model.as_str(), cam.width, cam.height), (if distorted { "OPENCV" } else { "PINHOLE" }, 20, 15));
+            assert_eq!(cam.params, want.params, "{format:?}");
+            assert_eq!(m.images.len(), 16);
+            for (im, w) in m.images.iter().zip(&want.images) {
+                assert_eq!((im.id, im.camera_id, &im.name), (w.0, 1, &w.3));
+                assert!((0..4).all(|i| (im.qvec[i] - w.1[i]).abs() < 1e-9), "{format:?} {}", im.name);
+                assert!((0..3).all(|i| (im.tvec[i] - w.2[i]).abs() < 1e-9), "{format:?} {}", im.name);
+                // The pose read back is the exact camera, moved into COLMAP's world.
+                let k = c.names.iter().position(|n| *n == im.name).unwrap();
+                let back = crate::dataset::colmap::camera_to_world(im.qvec, im.tvec);
+                let sim = colmap_world();
+                let centre = sim.point([c.poses[k][0][3], c.poses[k][1][3], c.poses[k][2][3]]);
+                assert!((0..3).all(|i| (back[i][3] - centre[i]).abs() < 1e-9), "{}", im.name);
+            }
+            assert_eq!(m.points.len(), c.points.len());
+            for (p, w) in m.points.iter().zip(&want.points) {
+                assert!((0..3).all(|i| (p[i] - w.1[i]).abs() < 1e-9));
+            }
+            read.push((dir, m));
+        }
+        assert_eq!(read[0].1, read[1].1, "text and binary read the same");
+        // ...and load to the same dataset (the image paths aside).
+        for split in [Split::Train, Split::Test] {
+            let [t, b] = [&read[0].0, &read[1].0].map(|d| load_colmap(d.path(), split, LoadOptions::default()).unwrap());
+            assert_eq!(t.fingerprint(), b.fingerprint(), "{split:?}");
+            assert_eq!(t.cameras, b.cameras);
+        }
+    }
+}
+
+/// The file names of a split, in its order.
+fn names(ds: &Dataset) -> Vec<String> {
+    ds.images.iter().map(|im| im.path.file_name().unwrap().to_string_lossy().into_owned()).collect()
+}
+
+#[test]
+fn every_format_loads_to_the_exact_cameras_with_the_same_held_out_views() {
+    for distorted in [false, true] {
+        let c = render_capture(&tiny(distorted)).unwrap();
+        let held_out = ["view_000.png", "view_008.png"];
+        for format in CaptureFormat::ALL {
+            let dir = tempfile::tempdir().unwrap();
+            write_capture(dir.path(), &c, format).unwrap();
+            let load = |split| match format {
+                CaptureFormat::Ngp | CaptureFormat::Nerfstudio => {
+                    load_ngp(&dir.path().join("transforms.json"), split, NgpSplit::EveryNth(8), LoadOptions::default()).unwrap()
+                }
+                _ => load_colmap(dir.path(), split, LoadOptions::default()).unwrap(),
+            };
+            let (train, test) = (load(Split::Train), load(Split::Test));
+            let mut test_names = names(&test);
+            test_names.sort();
+            assert_eq!(test_names, held_out, "{format:?}");
+            assert_eq!(train.images.len(), 14, "{format:?}");
+            assert!(names(&train).iter().all(|n| !held_out.contains(&n.as_str())));
+            for ds in [&train, &test] {
+                assert_eq!(ds.aabb_scale as f64, c.aabb_scale, "{format:?}");
+                assert_eq!((ds.scale, ds.offset), (0.33, [0.5; 3]), "{format:?}");
+                for (cam, name) in ds.cameras.iter().zip(names(ds)) {
+                    let k = c.names.iter().position(|n| *n == name).unwrap();
+                    for i in 0..3 {
+                        for j in 0..4 {
+                            let (got, want) = (f64::from(cam.c2w[i][j]), c.poses[k][i][j]);
+                            assert!((got - want).abs() < 1e-5, "{format:?} {name} [{i}][{j}]: {got} vs {want}");
+                        }
+                    }
+                    let l = &c.lens;
+                    assert_eq!([cam.fx, cam.fy, cam.cx, cam.cy], [l.fx, l.fy, l.cx, l.cy].map(|v| v as f32), "{format:?}");
+                    let d = cam.distortion;
+                    assert_eq!([d.k1, d.k2, d.p1, d.p2], l.distortion.map(|v| v as f32), "{format:?}");
+                }
+                // The pixels are the rendered ones, opaque.
+                let k = c.names.iter().position(|n| *n == names(ds)[0]).unwrap();
+                let px = c.images[k].get_pixel(7, 5).0;
+                let got = ds.images[0].rgba(5 * 20 + 7);
+                assert_eq!(got, [px[0], px[1], px[2], 255].map(|v| f32::from(v) / 255.0), "{format:?}");
+            }
+        }
+    }
+}
