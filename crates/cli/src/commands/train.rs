@@ -79,6 +79,13 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         train.height,
         train.aabb_scale
     );
+    if let Some(n) = run::source_frame(&args.data)? {
+        let c = n.centre;
+        eprintln!(
+            "COLMAP normalisation (colmap2nerf's): centre ({:.4}, {:.4}, {:.4}) to the origin, mean up onto +z, scale {:.4} (cameras at mean distance 4); every 8th image by name is the test split",
+            c[0], c[1], c[2], n.scale
+        );
+    }
     drop(train);
     eprintln!("training on {} ({}) into {}", info.backend, info.name, args.out.display());
     let mut reporter = Reporter::new();
