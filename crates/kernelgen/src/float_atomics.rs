@@ -441,3 +441,58 @@ impl Attempt {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use naga::valid::{Capabilities, ValidationFlags, Validator};
+    use naga::{AtomicFunction, Block, Statement};
+
+    use super::TRIES_BEFORE_LOOP;
+
+    /// (compare-exchanges, loops, atomic adds) in a block, recursively.
+    fn count(block: &Block) -> (usize, usize, usize) {
+        let mut n = (0, 0, 0);
+        let mut add = |m: (usize, usize, usize)| {
+            n.0 += m.0;
+            n.1 += m.1;
+            n.2 += m.2;
+        };
+        for s in block.iter() {
+            match s {
+                Statement::Atomic { fun: AtomicFunction::Exchange { compare: Some(_) }, .. } => add((1, 0, 0)),
+                Statement::Atomic { fun: AtomicFunction::Add, .. } => add((0, 0, 1)),
+                Statement::Loop { body, continuing, .. } => {
+                    add((0, 1, 0));
+                    add(count(body));
+                    add(count(continuing));
+                }
+                Statement::If { accept, reject, .. } => {
+                    add(count(accept));
+                    add(count(reject));
+                }
+                Statement::Block(b) => add(count(b)),
+                _ => {}
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn one_add_becomes_straight_line_attempts_then_one_loop() {
+        let src = "@group(0) @binding(0) var<storage, read_write> s: array<atomic<f32>>;\n\
+                   @compute @workgroup_size(1) fn main() { atomicAdd(&s[0], 2.0); }\n";
+        let mut module = naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{e}"));
+        let info = Validator::new(ValidationFlags::all(), Capabilities::SHADER_FLOAT32_ATOMIC)
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        let lowered = super::lower(&mut module, &info).unwrap_or_else(|e| panic!("{}", e.message));
+        assert_eq!(lowered.len(), 1);
+        let f = &module.entry_points[0].function;
+        let (exchanges, loops, adds) = count(&f.body);
+        assert_eq!((exchanges, loops, adds), (TRIES_BEFORE_LOOP + 1, 1, 0));
+        // No float atomic is left: the module validates without them.
+        Validator::new(ValidationFlags::all(), Capabilities::empty())
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{e:?}"));
+    }
+}

@@ -206,7 +206,7 @@ impl CompiledFamily {
             let lowered = self
                 .lowered
                 .as_ref()
-                .zip(var.binding.clone())
+                .zip(var.binding)
                 .is_some_and(|(l, b)| l.bindings.contains(&(b, var.name.clone())));
             if lowered || crate::float_atomics::holds_float_atomic(&self.module, var.ty) {
                 uses_float_atomics = true;
