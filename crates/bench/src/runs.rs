@@ -40,6 +40,10 @@ pub struct Trained {
     /// "device" buffers are in it).
     pub peak_memory_bytes: Option<u64>,
     pub curve: Vec<yamata_nerf::eval::CurvePoint>,
+    /// Wall seconds of the curve's evaluations, beside `train_seconds`
+    /// (reports written before it was measured read 0).
+    #[serde(default)]
+    pub curve_seconds: f64,
 }
 
 impl Trained {
@@ -58,6 +62,7 @@ impl Trained {
             height: m.height,
             peak_memory_bytes: m.peak_memory_bytes,
             curve: m.curve.clone(),
+            curve_seconds: m.curve_seconds,
         }
     }
 

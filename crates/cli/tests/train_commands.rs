@@ -118,3 +118,28 @@ fn budgets_and_sizes_that_cannot_run_are_one_line_errors_before_any_work() {
         assert!(!out.join("scene").exists(), "{flag} {value}: the scene was rendered before the check");
     }
 }
+
+/// The PSNR curve's evaluations stay under `CURVE_MAX_SHARE` (25%) of the
+/// training seconds: asked for a point every few milliseconds of a 3 s run
+/// (each costs ~0.25 s here), the run leaves points out and says so.
+#[test]
+fn the_curve_costs_at_most_a_quarter_of_the_training_time() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let out = dir.path().join("run");
+    let out_s = out.to_str().unwrap_or_else(|| panic!("utf-8 temp path"));
+    let mut args = vec!["demo", "--out", out_s, "--size", "16", "--views", "4", "--max-seconds", "3", "--orbit", "1"];
+    args.extend(["--eval-views", "1", "--curve-points", "500", "--curve-rays", "64"]);
+    args.extend(["--batch-samples", "2048", "--max-rays", "1024", "--occupancy-res", "16", "--log2-hashmap-size", "14"]);
+    let stdout = ok(&yamata(&args));
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap_or_default())
+        .unwrap_or_else(|e| panic!("metrics.json: {e}"));
+    let (train, curve) = (m["train_seconds"].as_f64().unwrap_or(0.0), m["curve_seconds"].as_f64().unwrap_or(-1.0));
+    let (points, skipped) = (m["curve"].as_array().map_or(0, Vec::len), m["curve_skipped"].as_u64().unwrap_or(0));
+    assert!(skipped > 0, "{points} points, none left out: {stdout}");
+    assert!(stdout.contains("left out to stay under 25%"), "{stdout}");
+    // Each intermediate point starts under the share, and the last is
+    // always taken: about two points' cost over at most.
+    assert!(points >= 3, "the share leaves room for points between the first and the last: {points}");
+    let per_point = curve / points as f64;
+    assert!(curve > 0.0 && curve <= 0.25 * train + 2.5 * per_point, "curve {curve:.2} s of {train:.2} s training, {points} points");
+}

@@ -152,22 +152,29 @@ fn end_to_end(s: &mut String, r: &Report) {
     md!(s);
     md!(s, "## 3. End to end: the same scene on every backend");
     md!(s);
-    md!(s, "`{}`, {} s of training per backend with that device's defaults, test split on white.", r.data, r.plan.train_seconds);
+    md!(
+        s,
+        "`{}`, {} s of training per backend with that device's defaults, test split on white. \"curve s\": wall seconds of the PSNR curve's evaluations, outside the training seconds (at most {:.0}% of them).",
+        r.data,
+        r.plan.train_seconds,
+        100.0 * yamata_nerf::run::CURVE_MAX_SHARE
+    );
     md!(s);
     md!(s, "![test PSNR vs training seconds]({PSNR_PLOT})");
     md!(s);
-    md!(s, "| backend | steps | samples/s | samples/ray | s to 20 dB | s to 25 dB | s to 28 dB | PSNR | SSIM | render ms/frame | peak MiB |");
-    md!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
+    md!(s, "| backend | steps | curve s | samples/s | samples/ray | s to 20 dB | s to 25 dB | s to 28 dB | PSNR | SSIM | render ms/frame | peak MiB |");
+    md!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for e in &r.end_to_end {
         let Some(t) = &e.run else {
-            md!(s, "| {} | failed: {} | | | | | | | | | |", e.backend, e.error.as_deref().unwrap_or_default());
+            md!(s, "| {} | failed: {} | | | | | | | | | | |", e.backend, e.error.as_deref().unwrap_or_default());
             continue;
         };
         md!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {} | {} | {:.2} | {:.3} | {} ({}x{}) | {} |",
+            "| {} | {} | {:.1} | {} | {:.1} | {} | {} | {} | {:.2} | {:.3} | {} ({}x{}) | {} |",
             e.backend,
             t.steps,
+            t.curve_seconds,
             sci(Some(t.samples_per_second)),
             t.samples_per_ray,
             num(t.seconds_to(20.0), 1),

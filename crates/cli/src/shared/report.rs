@@ -101,6 +101,18 @@ pub fn summary(out: &mut String, m: &Metrics, dir: &std::path::Path) {
     outln!(out, "backend   {} ({})", m.backend, m.device);
     outln!(out, "trained   {} steps in {:.1} s: {:.0} rays/s, {:.0} samples/s, {:.1} samples/ray", m.steps, m.train_seconds, m.rays_per_second, m.samples_per_second, m.samples_per_ray);
     outln!(out, "{}      PSNR {:.2} dB, SSIM {:.4} on {} views, {} background", m.split, m.psnr, m.ssim, m.eval_views, m.background);
+    outln!(
+        out,
+        "curve     {} points in {:.1} s of evaluation ({:.0}% of the training seconds){}",
+        m.curve.len(),
+        m.curve_seconds,
+        100.0 * m.curve_seconds / m.train_seconds.max(1e-9),
+        if m.curve_skipped > 0 {
+            format!("; {} left out to stay under {:.0}%", m.curve_skipped, 100.0 * yamata_nerf::run::CURVE_MAX_SHARE)
+        } else {
+            String::new()
+        }
+    );
     for (db, s) in &m.crossings {
         match s {
             Some(s) => outln!(out, "curve     reached {db} dB at {s:.1} s"),

@@ -191,6 +191,14 @@ pub struct Progress {
     pub evaluated: Option<(usize, usize)>,
 }
 
+/// The most the PSNR curve's evaluations may cost, as a share of the
+/// training seconds so far. Their time is not training time, but it is
+/// wall time: on lavapipe a 1024-ray curve point costs seconds and a
+/// 120 s run took over 600 s of wall clock (issue 10). A scheduled point
+/// that would go over is left out (the first and the last never are), and
+/// the report says how many.
+pub const CURVE_MAX_SHARE: f64 = 0.25;
+
 /// The curve's fixed test pixels: one seed for the whole run.
 const CURVE_SEED: u32 = 0x00c0_ffee;
 fn curve_psnr(field: &Field, test: &Views, rays: u32, background: [f32; 3]) -> Result<f64> {
@@ -264,8 +272,11 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     let (mut rays, mut samples) = (0u64, 0u64);
     let mut last: Option<StepStats> = None;
     let mut psnr_now = info.curve.last().map(|c| c.psnr);
+    let (mut curve_seconds, mut curve_skipped) = (0.0f64, 0u32);
     if info.curve.is_empty() {
+        let t0 = Instant::now();
         let p = curve_psnr(&trainer.field, &test_views, curve_rays, eval_bg)?;
+        curve_seconds += t0.elapsed().as_secs_f64();
         info.curve.push(CurvePoint { seconds, step: trainer.step(), loss: f64::NAN, psnr: p });
     }
     // The state before the first step is a checkpoint too: it proves the
@@ -304,9 +315,16 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         last = Some(stats);
         let step = trainer.step();
         let due = seconds - last_curve.0 >= every_seconds || step - last_curve.1 >= every_steps || job.budget.done(step, seconds);
-        if due && step - last_curve.1 >= 1 {
-            // Not timed: the curve's seconds are training seconds only.
+        let last_point = job.budget.done(step, seconds);
+        let over = curve_seconds > CURVE_MAX_SHARE * (seconds - start_seconds);
+        if due && step - last_curve.1 >= 1 && over && !last_point {
+            curve_skipped += 1;
+            last_curve = (seconds, step);
+        } else if due && step - last_curve.1 >= 1 {
+            // Not in `seconds`: the curve's seconds are training seconds only.
+            let t0 = Instant::now();
             let p = curve_psnr(&trainer.field, &test_views, curve_rays, eval_bg)?;
+            curve_seconds += t0.elapsed().as_secs_f64();
             info.curve.push(CurvePoint { seconds, step, loss: f64::from(stats.loss), psnr: p });
             psnr_now = Some(p);
             last_curve = (seconds, step);
@@ -392,6 +410,8 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         rollbacks: info.rollbacks,
         step_traffic,
         steps_run,
+        curve_seconds,
+        curve_skipped,
     };
     report::write(&job.out, &metrics)?;
     Ok(metrics)

@@ -54,6 +54,11 @@ pub struct Metrics {
     /// Training steps this process ran (`steps` counts a resumed run's
     /// earlier ones too), the divisor of `step_traffic`.
     pub steps_run: u64,
+    /// Wall seconds the PSNR curve's evaluations took (not in
+    /// `train_seconds`), and the scheduled points left out to keep them
+    /// under [`super::CURVE_MAX_SHARE`] of the training seconds.
+    pub curve_seconds: f64,
+    pub curve_skipped: u32,
 }
 
 /// Start [`peak_memory_bytes`] over from the current resident size (Linux:
