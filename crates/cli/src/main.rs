@@ -53,6 +53,8 @@ enum Command {
     Export(commands::export::Args),
     /// Build the built-in scene, train on it for a bounded time, and leave metrics, renders, a plot and a GIF.
     Demo(commands::demo::DemoArgs),
+    /// Write a built-in capture (the unbounded scene as instant-ngp, nerfstudio or COLMAP; or the object scene) to a folder.
+    Scene(commands::scene::Args),
     /// Measure every backend's speed against its error: kernels, end to end, trade-offs; report.md, report.json, SVGs.
     Bench(commands::bench::Args),
 }
@@ -81,6 +83,7 @@ fn main() -> ExitCode {
         Command::Render(a) => commands::render::render(a, cli.backend),
         Command::Export(a) => commands::export::run(a, cli.backend),
         Command::Demo(a) => commands::demo::run(a, cli.backend),
+        Command::Scene(a) => commands::scene::run(a),
         Command::Bench(a) => commands::bench::run(a, cli.backend),
     };
     match result {

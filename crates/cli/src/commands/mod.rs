@@ -6,3 +6,4 @@ pub mod kernels;
 pub mod train;
 pub mod render;
 pub mod demo;
+pub mod scene;

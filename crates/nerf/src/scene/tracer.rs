@@ -373,10 +373,12 @@ impl Scene {
                 point: [0.0, 0.0, -1.0],
                 normal: [0.0, 0.0, 1.0],
             },
-            // -1 / 0.6 is not an integer: no cell boundary on the plane
-            // itself, where rounding would speckle the 3-D checker.
+            // -1 / 1.7 is not an integer: no cell boundary on the plane
+            // itself, where rounding would speckle the 3-D checker. Cells
+            // a few pixels wide or more in small views (a finer checker is
+            // noise a small model cannot learn in a short run).
             texture: Texture::Checker {
-                size: 0.6,
+                size: 1.7,
                 a: [0.55, 0.5, 0.4],
                 b: [0.3, 0.45, 0.25],
             },
@@ -387,7 +389,7 @@ impl Scene {
                 radius: UNBOUNDED_DOME_RADIUS,
             },
             texture: Texture::Checker {
-                size: 2.9,
+                size: 4.3,
                 a: [0.55, 0.7, 0.95],
                 b: [0.85, 0.9, 0.95],
             },

@@ -1,0 +1,66 @@
+//! `yamata scene` through the binary: every format of the unbounded
+//! capture loads with the trainer's loaders (`run::load_split` picks the
+//! loader from the folder, as `yamata train --data` does), the object scene
+//! is NeRF-synthetic, and bad arguments are one-line errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use yamata_nerf::dataset::Split;
+use yamata_nerf::run;
+
+fn yamata(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_yamata"))
+        .args(args)
+        .env("NODEVICE_SELECT", "1")
+        .env_remove("YAMATA_BACKEND")
+        .output()
+        .unwrap_or_else(|e| panic!("the yamata binary runs: {e}"))
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap_or_else(|| panic!("utf-8 temp path"))
+}
+
+#[test]
+fn every_format_of_the_unbounded_capture_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    for (format, distorted) in [("ngp", false), ("nerfstudio", true), ("colmap-text", false), ("colmap-binary", true)] {
+        let out = dir.path().join(format);
+        let mut args = vec!["scene", "--format", format, "--out", s(&out), "--size", "16", "12", "--views", "8"];
+        if distorted {
+            args.push("--distorted");
+        }
+        let o = yamata(&args);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{format}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(stdout.contains(format) && stdout.contains("8 views"), "{stdout}");
+        let train = run::load_split(&out, Split::Train, 1).unwrap();
+        let test = run::load_split(&out, Split::Test, 1).unwrap();
+        assert_eq!((train.images.len(), test.images.len(), train.width, train.height), (7, 1, 16, 12), "{format}");
+        assert_eq!(train.cameras[0].distortion.k1 != 0.0, distorted, "{format}");
+        assert_eq!(test.images[0].path.file_name().unwrap(), "view_000.png", "{format}");
+    }
+    let out = dir.path().join("object");
+    let o = yamata(&["scene", "--kind", "object", "--out", s(&out), "--size", "16", "16", "--views", "4"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(run::load_split(&out, Split::Train, 1).unwrap().images.len(), 4);
+}
+
+#[test]
+fn bad_arguments_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, needle) in [
+        (vec!["--views", "12"], "multiple of 8"),
+        (vec!["--size", "4", "12"], "--size"),
+        (vec!["--format", "blender"], "blender"),
+    ] {
+        let out = dir.path().join("x");
+        let mut all = vec!["scene", "--out", s(&out)];
+        all.extend(args);
+        let o = yamata(&all);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{all:?} succeeded");
+        assert!(stderr.contains(needle) && !stderr.contains("panicked"), "{all:?}: {stderr}");
+    }
+}

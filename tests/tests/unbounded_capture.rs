@@ -1,0 +1,195 @@
+//! Every capture loader on the built-in unbounded capture (issue 12):
+//! the scene of `yamata_nerf::scene::capture` (the built-in objects on a
+//! checkered ground under a sky dome, every pixel opaque) written as
+//! instant-ngp with the exact poses, as a COLMAP model in text and in
+//! binary (in a world moved by a similarity, so the loader's normalisation
+//! works), as nerfstudio, and rendered through OpenCV radial-tangential
+//! distortion as COLMAP (OPENCV camera) and nerfstudio (k1 k2 p1 p2). Each
+//! is trained with the same small settings on OpenCL (PoCL here) through
+//! `run::train` and evaluated on its own held-out views, which are the
+//! same views in every format (views 0, 8 and 16); each loader's test PSNR
+//! must be within [`WITHIN_DB`] of the exact-pose run's.
+//!
+//! Without an OpenCL driver the test prints why and passes, except in CI
+//! (`CI=true`), where every backend must run.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use yamata::BackendKind;
+use yamata_compute::Device;
+use yamata_conformance::cases::every_backend_required;
+use yamata_nerf::dataset::{Background, Split};
+use yamata_nerf::eval;
+use yamata_nerf::march::OccupancySettings;
+use yamata_nerf::model::network::NetworkConfig;
+use yamata_nerf::run::{self, Budget, Metrics, TrainJob};
+use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureOptions};
+use yamata_nerf::train::TrainSettings;
+
+/// 48x36 views, 24 of them (21 to train on, 3 held out).
+const CAPTURE: CaptureOptions = CaptureOptions { width: 48, height: 36, n_views: 24, n_points: 3000, seed: 11, distorted: false };
+/// Training steps of every run, 2048 samples each.
+const STEPS: u64 = 400;
+/// Smallest march steps along the box's diagonal per unit of
+/// `aabb_scale` (instant-ngp's 1024 suits 800-pixel views): the capture's
+/// box is 8x (the sky dome has radius 10), so a step is 0.33 units and a
+/// ray takes ~16 samples once the occupancy grid prunes. Measured on PoCL
+/// (exact poses, 400 steps): 256 gave ~90 samples per ray, so 2048
+/// samples a step fed ~23 rays, and the runs learnt little (13.6 dB,
+/// SSIM 0.16); 16 gives ~130 rays a step (13.8-14.2 dB, SSIM 0.39).
+const STEPS_PER_DIAGONAL: f32 = 16.0;
+const SEED: u64 = 0x5eed;
+/// A loader's test PSNR against the exact poses' (issue 12).
+const WITHIN_DB: f64 = 1.0;
+/// The exact-pose run must beat the mean colour by this much, or the
+/// comparison says nothing. Measured: mean colour 10.62 dB, the exact
+/// poses 13.83-14.22 dB over three runs (PoCL's float-atomic sums vary
+/// the trajectory by about +-0.2 dB), i.e. +3.2 to +3.6 dB.
+const LEARNT_DB: f64 = 2.0;
+
+fn device() -> Option<Arc<dyn Device>> {
+    match yamata::probe(BackendKind::OpenCl) {
+        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
+        other => {
+            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
+            assert!(!every_backend_required(), "opencl is required in CI but unavailable: {why}");
+            eprintln!("skipping the unbounded capture on opencl: {why}");
+            None
+        }
+    }
+}
+
+/// train_tiny's network: 8 levels up to 256 cells per axis, 2^14 entries
+/// per level (the views are 48 pixels across).
+fn network() -> NetworkConfig {
+    let mut c = NetworkConfig::instant_ngp(1.0);
+    c.encoding.n_levels = 8;
+    c.encoding.log2_hashmap_size = 14;
+    c.encoding.max_resolution = Some(256.0);
+    c.density.n_input_dims = c.encoding.n_levels * c.encoding.n_features_per_level;
+    c
+}
+
+/// Trains on `data` (the CLI's default background for it: the images'
+/// border colour, as they are opaque) and evaluates on its test split.
+fn train(device: &Arc<dyn Device>, data: &Path, out: &Path) -> Metrics {
+    let train = run::load_split(data, Split::Train, 1).unwrap();
+    let background = Background::default_for(&train);
+    assert!(matches!(background, Background::Color(_)), "{}: the capture is opaque", data.display());
+    let settings = TrainSettings {
+        batch_samples: 2048,
+        max_rays: 2048,
+        occupancy: Some(OccupancySettings { res: 32, ..OccupancySettings::default() }),
+        steps_per_diagonal: STEPS_PER_DIAGONAL,
+        background,
+        seed: SEED,
+        ..TrainSettings::default()
+    };
+    let job = TrainJob {
+        data: data.to_path_buf(),
+        out: out.to_path_buf(),
+        budget: Budget::Steps(STEPS),
+        settings,
+        network: Some(network()),
+        downscale: 1,
+        allow_outside_paths: false,
+        ngp_split: run::DEFAULT_NGP_SPLIT,
+        eval_split: Split::Test,
+        eval_background: background,
+        eval_views: None,
+        checkpoint_every: None,
+        checkpoint_seconds: None,
+        stop: None,
+        curve_points: 1,
+        curve_rays: 256,
+        resume: false,
+        backend: "opencl".into(),
+        device: device.info().name.clone(),
+    };
+    run::train(device.clone(), &job, &mut |_| {}).unwrap()
+}
+
+/// PSNR of predicting every test pixel as the training images' mean
+/// colour: what a run that learnt nothing but the average scores.
+fn mean_colour_psnr(data: &Path) -> f64 {
+    let rgb = |split| -> Vec<f32> {
+        let ds = run::load_split(data, split, 1).unwrap();
+        ds.images.iter().flat_map(|im| (0..im.pixel_count()).flat_map(|i| im.rgba(i)[..3].to_vec()).collect::<Vec<_>>()).collect()
+    };
+    let (train, test) = (rgb(Split::Train), rgb(Split::Test));
+    let n = (train.len() / 3) as f64;
+    let mean: Vec<f32> = (0..3).map(|c| (train.iter().skip(c).step_by(3).map(|&v| f64::from(v)).sum::<f64>() / n) as f32).collect();
+    let prediction: Vec<f32> = (0..test.len()).map(|i| mean[i % 3]).collect();
+    eval::psnr(&prediction, &test).unwrap()
+}
+
+/// The held-out views' file names, sorted.
+fn held_out(data: &Path) -> Vec<String> {
+    let test = run::load_split(data, Split::Test, 1).unwrap();
+    let mut names: Vec<String> = test.images.iter().map(|im| im.path.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
+    let Some(device) = device() else { return };
+    let t0 = Instant::now();
+    let root = tempfile::tempdir().unwrap();
+    let plain = render_capture(&CAPTURE).unwrap();
+    let distorted = render_capture(&CaptureOptions { distorted: true, ..CAPTURE }).unwrap();
+    let mut runs: Vec<(&str, PathBuf)> = Vec::new();
+    for (name, capture, format) in [
+        ("exact poses (instant-ngp)", &plain, CaptureFormat::Ngp),
+        ("COLMAP text", &plain, CaptureFormat::ColmapText),
+        ("COLMAP binary", &plain, CaptureFormat::ColmapBinary),
+        ("nerfstudio", &plain, CaptureFormat::Nerfstudio),
+        ("COLMAP binary, distorted (OPENCV)", &distorted, CaptureFormat::ColmapBinary),
+        ("nerfstudio, distorted", &distorted, CaptureFormat::Nerfstudio),
+    ] {
+        let dir = root.path().join(runs.len().to_string());
+        write_capture(&dir, capture, format).unwrap();
+        runs.push((name, dir));
+    }
+    let written = t0.elapsed().as_secs_f64();
+    let want = ["view_000.png", "view_008.png", "view_016.png"];
+    for (name, dir) in &runs {
+        assert_eq!(held_out(dir), want, "{name}: the held-out views");
+    }
+    let floor = mean_colour_psnr(&runs[0].1) + LEARNT_DB;
+    // Text and binary are the same model: the same data to the bit, for
+    // both splits, so the text model is not trained again (a second run
+    // would differ only by PoCL's float-atomic summation order).
+    for split in [Split::Train, Split::Test] {
+        let fingerprint = |d: &Path| run::load_split(d, split, 1).unwrap().fingerprint();
+        assert_eq!(fingerprint(&runs[1].1), fingerprint(&runs[2].1), "COLMAP text and binary, {split:?}");
+    }
+    runs.remove(1);
+
+    let mut psnr = Vec::new();
+    for (name, dir) in &runs {
+        let t = Instant::now();
+        let m = train(&device, dir, &dir.join("run"));
+        println!(
+            "{name:<34} test PSNR {:.2} dB, SSIM {:.3}, {} steps, {:.1} samples/ray, {:.1} s",
+            m.psnr,
+            m.ssim,
+            m.steps,
+            m.samples_per_ray,
+            t.elapsed().as_secs_f64()
+        );
+        assert_eq!((m.steps, m.eval_views), (STEPS, 3), "{name}");
+        psnr.push(m.psnr);
+    }
+    println!("written in {written:.1} s; {:.1} s in all", t0.elapsed().as_secs_f64());
+    let exact = psnr[0];
+    assert!(exact >= floor, "the exact poses' test PSNR {exact:.2} dB is below {floor:.2} dB: the run learnt too little to compare loaders");
+    for ((name, _), p) in runs.iter().zip(&psnr).skip(1) {
+        assert!(
+            (p - exact).abs() <= WITHIN_DB,
+            "{name}: test PSNR {p:.2} dB is not within {WITHIN_DB} dB of the exact poses' {exact:.2} dB"
+        );
+    }
+}
