@@ -8,7 +8,22 @@
 //! is trained with the same small settings on OpenCL (PoCL here) through
 //! `run::train` and evaluated on its own held-out views, which are the
 //! same views in every format (views 0, 8 and 16); each loader's test PSNR
-//! must be within [`WITHIN_DB`] of the exact-pose run's.
+//! must be within [`WITHIN_DB`] of the exact-pose run's. The COLMAP text
+//! model is checked to load to the binary model's data bit for bit (the
+//! dataset fingerprints of both splits) rather than trained again.
+//!
+//! Measured on PoCL (2 cores, 400 steps of 2048 samples, ~13 s a run,
+//! ~85 s in all with the first run's kernel builds): mean colour 10.62 dB;
+//! exact poses 13.87, COLMAP binary 13.75, nerfstudio 14.13, COLMAP
+//! distorted 13.84, nerfstudio distorted 13.46 dB (COLMAP text, trained
+//! once by hand: 13.65 dB). Reruns move each by about +-0.3 dB (PoCL's
+//! float-atomic sums). What the bound catches at this size: a wrong
+//! normalisation, split, image or intrinsics order; not a subtle error:
+//! with the distortion dropped from the files (distorted images read as
+//! pinhole) the run scored 13.18 dB, and with every pose turned by 1
+//! degree 14.57 dB, both inside the bound. The exact checks (poses within
+//! 1e-5 of the exact ones, intrinsics, distortion, held-out views) are the
+//! unit tests beside the writers (`nerf::scene::capture`).
 //!
 //! Without an OpenCL driver the test prints why and passes, except in CI
 //! (`CI=true`), where every backend must run.

@@ -155,7 +155,7 @@ impl Lens {
                 [x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y, radial + y * y * dr + 6.0 * p1 * y + 2.0 * p2 * x],
             ];
             let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-            if !(det.abs() > 1e-12) {
+            if det.is_nan() || det.abs() <= 1e-12 {
                 return None;
             }
             u = [u[0] - (j[1][1] * e[0] - j[0][1] * e[1]) / det, u[1] - (j[0][0] * e[1] - j[1][0] * e[0]) / det];
@@ -284,7 +284,7 @@ fn check(opts: &CaptureOptions) -> Result<(), SceneError> {
     if opts.width == 0 || opts.height == 0 {
         return Err(SceneError::Options(format!("image size {}x{} is empty", opts.width, opts.height)));
     }
-    if opts.n_views == 0 || opts.n_views % HOLDOUT_EVERY != 0 {
+    if opts.n_views == 0 || !opts.n_views.is_multiple_of(HOLDOUT_EVERY) {
         return Err(SceneError::Options(format!(
             "{} views: the capture needs a positive multiple of {HOLDOUT_EVERY} (so every loader holds out the same views)",
             opts.n_views
@@ -340,7 +340,7 @@ fn render(scene: &Scene, lens: &Lens, c2w: &[[f64; 4]; 4], width: u32, height: u
 /// every view that sees it (in the image, nothing in front), kept when
 /// two views or more see it.
 fn sparse_points(scene: &Scene, lens: &Lens, poses: &[[[f64; 4]; 4]], opts: &CaptureOptions) -> Vec<Point> {
-    let mut rng = Pcg64::seed_from_u64(opts.seed ^ 0x5EED_0F_C0_1A_B0);
+    let mut rng = Pcg64::seed_from_u64(opts.seed ^ 0x5EED_0FC0_1AB0);
     let (w, h) = (f64::from(opts.width), f64::from(opts.height));
     let mut points = Vec::with_capacity(opts.n_points);
     for _ in 0..opts.n_points {
@@ -496,11 +496,16 @@ pub struct WrittenModel {
     pub width: u64,
     pub height: u64,
     pub params: Vec<f64>,
-    /// (id, qvec (w, x, y, z), tvec, name, 2-D points (x, y, point id)), by id.
-    pub images: Vec<(u32, [f64; 4], V3, String, Vec<([f64; 2], i64)>)>,
-    /// (id, position, colour, track (image id, 2-D point index)).
-    pub points: Vec<(u64, V3, [u8; 3], Vec<(u32, u32)>)>,
+    /// By id.
+    pub images: Vec<WrittenImage>,
+    pub points: Vec<WrittenPoint>,
 }
+
+/// An image record: (id, qvec (w, x, y, z), tvec, name, 2-D points
+/// (pixel position, point id)).
+pub type WrittenImage = (u32, [f64; 4], V3, String, Vec<([f64; 2], i64)>);
+/// A point record: (id, position, colour, track (image id, 2-D point index)).
+pub type WrittenPoint = (u64, V3, [u8; 3], Vec<(u32, u32)>);
 
 /// The capture as a COLMAP model in the world `sim` moves it to.
 pub fn colmap_model(c: &Capture, sim: &Similarity) -> WrittenModel {
