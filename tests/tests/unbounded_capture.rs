@@ -23,7 +23,10 @@
 //! pinhole) the run scored 13.18 dB, and with every pose turned by 1
 //! degree 14.57 dB, both inside the bound. The exact checks (poses within
 //! 1e-5 of the exact ones, intrinsics, distortion, held-out views) are the
-//! unit tests beside the writers (`nerf::scene::capture`).
+//! unit tests beside the writers (`nerf::scene::capture`), and here the
+//! kernel oracle's rays through the distorted views, which must be the
+//! rendered rays within 1e-3 px (4.9e-6 measured; 1.66 px off without the
+//! distortion).
 //!
 //! Without an OpenCL driver the test prints why and passes, except in CI
 //! (`CI=true`), where every backend must run.
@@ -206,5 +209,75 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
             (p - exact).abs() <= WITHIN_DB,
             "{name}: test PSNR {p:.2} dB is not within {WITHIN_DB} dB of the exact poses' {exact:.2} dB"
         );
+    }
+}
+
+/// The rays the trainer marches through the distorted views, from each
+/// loader's cameras through the ray kernel's oracle (`yamata_reference`,
+/// which the conformance suite holds every backend to), are the rays the
+/// images were rendered along: the loaders read the distortion the
+/// writers wrote, and the kernel undistorts in the direction the renderer
+/// distorts. Dropping the distortion moves them by pixels: the 1 dB bound
+/// alone cannot see that at this size (see the module docs).
+#[test]
+fn the_kernels_rays_through_the_distorted_views_are_the_rendered_ones() {
+    use yamata_nerf::march::{rays::device_camera, RayGenParams};
+    let root = tempfile::tempdir().unwrap();
+    let capture = render_capture(&CaptureOptions { distorted: true, ..CAPTURE }).unwrap();
+    let (w, h) = (CAPTURE.width, CAPTURE.height);
+    for format in [CaptureFormat::ColmapBinary, CaptureFormat::Nerfstudio] {
+        let dir = root.path().join(format.name());
+        write_capture(&dir, &capture, format).unwrap();
+        let ds = run::load_split(&dir, Split::Train, 1).unwrap();
+        let mut worst = 0f64;
+        let mut worst_pinhole = 0f64;
+        for (i, (cam, im)) in ds.cameras.iter().zip(&ds.images).enumerate() {
+            let k = capture.names.iter().position(|n| im.path.ends_with(n)).unwrap();
+            let mut pinhole = device_camera(cam);
+            pinhole.distortion = [0.0; 4];
+            let params = RayGenParams {
+                n_rays: w * h,
+                mode: 1,
+                image: 0,
+                first_pixel: 0,
+                n_images: 1,
+                width: w,
+                height: h,
+                seed: 0,
+                bg_mode: 0,
+                bg_r: 1.0,
+                bg_g: 1.0,
+                bg_b: 1.0,
+                ndc: 0,
+                near: 0.0,
+                far: 1e4,
+                pad: 0,
+            };
+            let pixels = vec![0u32; (w * h) as usize];
+            let rays = yamata_reference::ray_march::generate_rays(&[device_camera(cam)], &pixels, &params).unwrap();
+            let plain = yamata_reference::ray_march::generate_rays(&[pinhole], &pixels, &params).unwrap();
+            for (p, (r, q)) in rays.rays.iter().zip(&plain.rays).enumerate() {
+                let (px, py) = (f64::from(p as u32 % w) + 0.5, f64::from(p as u32 / w) + 0.5);
+                let want = capture.lens.ray(&capture.poses[k], px, py).unwrap();
+                let n = want.dir.iter().map(|v| v * v).sum::<f64>().sqrt();
+                // atan2(|a x b|, a . b): acos of the dot product would
+                // turn f32 rounding (1e-7) into 3e-4 rad near 1.
+                let angle = |d: [f32; 4]| {
+                    let a = [0, 1, 2].map(|i| f64::from(d[i]));
+                    let b = want.dir.map(|v| v / n);
+                    let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+                    c.iter().map(|v| v * v).sum::<f64>().sqrt().atan2((0..3).map(|i| a[i] * b[i]).sum::<f64>())
+                };
+                worst = worst.max(angle(r.direction));
+                worst_pinhole = worst_pinhole.max(angle(q.direction));
+                let o = [0, 1, 2].map(|a| (f64::from(r.origin[a]) - want.origin[a]).abs());
+                assert!(o.iter().all(|&e| e < 1e-5), "{format:?} view {i}: origin off by {o:?}");
+            }
+        }
+        let f = capture.lens.fx;
+        println!("{format:?}: the kernel's rays within {:.2e} px of the rendered ones ({:.2} px without the distortion)", worst * f, worst_pinhole * f);
+        // Measured 4.9e-6 px (f32 rounding); 1.66 px without the distortion.
+        assert!(worst * f < 1e-3, "{format:?}: the kernel's rays are {:.3} px off the rendered ones", worst * f);
+        assert!(worst_pinhole * f > 1.0, "{format:?}: the distortion should move rays by pixels, {:.3} px", worst_pinhole * f);
     }
 }
