@@ -74,10 +74,15 @@ pub struct SettingsArgs {
     /// Occupancy grid cells per axis [default: 128 on a GPU, 64 on a CPU driver].
     #[arg(long)]
     pub occupancy_res: Option<u32>,
-    /// The occupancy grid's first update, in steps; every cell is marched
-    /// until then [default: 16 on a GPU, 160 on a CPU driver].
+    /// The occupancy grid's first update's earliest step; every cell is
+    /// marched until then [default: 16].
     #[arg(long)]
     pub occupancy_start: Option<u32>,
+    /// ...and the training samples per grid cell it waits for: culling
+    /// starts when the field has seen enough, whatever the batch or the
+    /// backend's speed [default: 2 on a GPU, 2.5 on a CPU driver].
+    #[arg(long)]
+    pub occupancy_start_samples: Option<f32>,
     /// Training background: white, black, random, #rrggbb, or auto:
     /// random when some training pixel is transparent, else the images'
     /// backdrop colour (the median of their border pixels).
@@ -237,6 +242,7 @@ impl SettingsArgs {
             occupancy: (!self.no_occupancy).then_some(OccupancySettings {
                 res: self.occupancy_res.unwrap_or(m.occupancy_res),
                 first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
+                start_samples_per_cell: self.occupancy_start_samples.unwrap_or(m.occupancy_start_samples),
                 ..m.occupancy()
             }),
             early_stop: !self.no_early_stop,

@@ -27,9 +27,20 @@ pub struct OccupancySettings {
     pub decay: f32,
     /// Occupied iff grid > min(threshold, mean grid).
     pub threshold: f32,
-    /// The first update's step (every cell stays occupied until then).
+    /// The first update's earliest step (every cell stays occupied until
+    /// then).
     #[serde(default = "default_first_update")]
     pub first_update: u32,
+    /// The first update also waits until training has sent this many
+    /// samples per cell through the network (0: the step alone decides).
+    /// What makes culling safe is what the field has seen, not the step
+    /// count: a step of another batch size, or on a backend that makes
+    /// fewer steps in the same time, has seen another amount. instant-ngp's
+    /// first update (step 16 of 2^18 samples, a 128^3 grid) comes after 2
+    /// samples per cell; the CPU drivers' default is 2.5 (measured:
+    /// `train::MachineDefaults::CPU`).
+    #[serde(default)]
+    pub start_samples_per_cell: f32,
 }
 
 fn default_first_update() -> u32 {
@@ -38,7 +49,24 @@ fn default_first_update() -> u32 {
 
 impl Default for OccupancySettings {
     fn default() -> Self {
-        Self { res: 128, update_every: 16, warmup_steps: 256, decay: 0.95, threshold: 0.01, first_update: default_first_update() }
+        Self {
+            res: 128,
+            update_every: 16,
+            warmup_steps: 256,
+            decay: 0.95,
+            threshold: 0.01,
+            first_update: default_first_update(),
+            start_samples_per_cell: 0.0,
+        }
+    }
+}
+
+impl OccupancySettings {
+    /// [`OccupancyGrid::due`] for a grid updated `updates` times so far.
+    pub fn due(&self, updates: u64, step: u64, samples_seen: u64) -> bool {
+        let cells = f64::from(self.res).powi(3);
+        let seen = updates > 0 || samples_seen as f64 >= f64::from(self.start_samples_per_cell) * cells;
+        seen && step >= u64::from(self.first_update) && step.is_multiple_of(u64::from(self.update_every.max(1)))
     }
 }
 
@@ -112,8 +140,11 @@ impl OccupancyGrid {
     /// object there could never come back (measured: the demo scene's
     /// floating sphere was lost). After `update_every` steps empty space has
     /// been pushed down and the objects up.
-    pub fn due(&self, step: u64) -> bool {
-        step >= u64::from(self.settings.first_update) && step.is_multiple_of(u64::from(self.settings.update_every.max(1)))
+    /// Before the first update, it also waits for `samples_seen` (samples
+    /// trained on so far) to reach `start_samples_per_cell` per cell; once
+    /// the grid has been updated, only the step decides.
+    pub fn due(&self, step: u64, samples_seen: u64) -> bool {
+        self.settings.due(self.updates.get(), step, samples_seen)
     }
 
     /// Record one update at training step `step`, evaluating the density
@@ -189,5 +220,28 @@ impl OccupancyGrid {
 
     pub fn updates(&self) -> u64 {
         self.updates.get()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::OccupancySettings;
+
+    #[test]
+    fn the_first_update_waits_for_samples_per_cell_then_only_for_the_step() {
+        // A 64^3 grid (262144 cells) that needs 5 samples per cell.
+        let s = OccupancySettings { res: 64, first_update: 16, start_samples_per_cell: 5.0, ..OccupancySettings::default() };
+        let needed = 5 * 64u64.pow(3);
+        assert!(!s.due(0, 16, needed - 1), "not before the samples");
+        assert!(s.due(0, 16, needed), "at the samples, on an update step");
+        assert!(!s.due(0, 17, needed), "only every update_every steps");
+        assert!(!s.due(0, 0, u64::MAX), "never before first_update");
+        // Whatever the batch: the same samples at step 160 or step 320.
+        assert!(s.due(0, 160, needed) && s.due(0, 320, needed));
+        // Once the grid has been updated (or restored), the step decides.
+        assert!(s.due(1, 32, 0));
+        // 0 samples per cell: the step alone, as before.
+        let steps_only = OccupancySettings { start_samples_per_cell: 0.0, ..s };
+        assert!(steps_only.due(0, 16, 0));
     }
 }

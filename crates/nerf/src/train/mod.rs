@@ -85,8 +85,10 @@ pub struct MachineDefaults {
     pub batch_samples: u32,
     pub max_rays: u32,
     pub occupancy_res: u32,
-    /// The occupancy grid's first update (see [`OccupancyGrid::due`]).
+    /// The occupancy grid's first update's earliest step, and the samples
+    /// per cell training must have seen first (see [`OccupancyGrid::due`]).
     pub occupancy_start: u32,
+    pub occupancy_start_samples: f32,
     pub steps_per_diagonal: f32,
     pub log2_hashmap_size: u32,
 }
@@ -105,6 +107,7 @@ impl MachineDefaults {
         max_rays: 1 << 18,
         occupancy_res: 128,
         occupancy_start: 16,
+        occupancy_start_samples: 2.0,
         steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
         log2_hashmap_size: 19,
     };
@@ -113,13 +116,19 @@ impl MachineDefaults {
     /// so a 300 s budget is hundreds of steps (2^13 samples beat 2^14 and
     /// 2^15 at 60 s), coarser marching for the 200-pixel demo images, a
     /// smaller table so Adam's pass stays cheap, and a later first grid
-    /// update: with ~400 rays a step, culling at step 16 lost the demo's
-    /// small floating sphere for good (no samples, no gradient, no return).
+    /// update: with ~400 rays a step, culling at step 16 (0.5 samples per
+    /// cell) lost the demo's small floating sphere for good (no samples, no
+    /// gradient, no return); step 160 (5 per cell) keeps it. The start is
+    /// 2.5 samples per cell, whatever the batch: measured on opencl, 500
+    /// steps of the bench scene, 21.88 dB at 2.5 against 21.45 at 5 (and
+    /// 21.43 for step 160); with 4096-sample steps, 18.57 dB at 2.5 against
+    /// 16.33 at 5.
     pub const CPU: Self = Self {
         batch_samples: 1 << 13,
         max_rays: 1 << 12,
         occupancy_res: 64,
-        occupancy_start: 160,
+        occupancy_start: 16,
+        occupancy_start_samples: 2.5,
         steps_per_diagonal: 256.0,
         log2_hashmap_size: 17,
     };
@@ -139,7 +148,12 @@ impl MachineDefaults {
 
     /// The occupancy grid these defaults train with.
     pub fn occupancy(&self) -> OccupancySettings {
-        OccupancySettings { res: self.occupancy_res, first_update: self.occupancy_start, ..OccupancySettings::default() }
+        OccupancySettings {
+            res: self.occupancy_res,
+            first_update: self.occupancy_start,
+            start_samples_per_cell: self.occupancy_start_samples,
+            ..OccupancySettings::default()
+        }
     }
 
     /// instant-ngp's network for a scene of `aabb_scale`, with this
@@ -181,6 +195,9 @@ impl TrainSettings {
         if let Some(o) = &self.occupancy {
             if o.res == 0 || o.res > 512 || o.update_every == 0 || !(0.0..1.0).contains(&o.decay) {
                 return bad(format!("occupancy grid settings out of range: {o:?}"));
+            }
+            if !(o.start_samples_per_cell.is_finite() && (0.0..=1e6).contains(&o.start_samples_per_cell)) {
+                return bad(format!("--occupancy-start-samples {}: expected 0 to 1e6 samples per cell", o.start_samples_per_cell));
             }
         }
         Ok(())
@@ -229,6 +246,9 @@ pub struct Trainer {
     /// Rays of the next step.
     n_rays: u32,
     step: u64,
+    /// Samples trained on by this trainer (the occupancy grid's start); a
+    /// resumed run starts over, but its restored grid has started already.
+    samples_seen: u64,
     /// Factor on the scheduled learning rate: 1, lowered by each rollback
     /// after a divergence (see `run::train`).
     lr_scale: f64,
@@ -274,6 +294,7 @@ impl Trainer {
             loss_out: TypedBuffer::zeroed(d, 1)?,
             n_rays: (settings.batch_samples / FIRST_SAMPLES_PER_RAY).clamp(1, max_rays),
             step: 0,
+            samples_seen: 0,
             lr_scale: 1.0,
             field,
             settings,
@@ -321,7 +342,7 @@ impl Trainer {
     /// One training step (occupancy update included when due).
     pub fn train_step(&mut self) -> Result<StepStats> {
         if let Some(grid) = &self.field.grid {
-            if grid.due(self.step) {
+            if grid.due(self.step, self.samples_seen) {
                 let mut rec = Recording::new();
                 grid.record_update(
                     &mut rec,
@@ -336,6 +357,7 @@ impl Trainer {
         }
         let stats = self.record_and_run()?;
         self.step += 1;
+        self.samples_seen += u64::from(stats.samples);
         if !stats.loss.is_finite() {
             return Err(RunError::Diverged { step: stats.step, loss: stats.loss });
         }
