@@ -1,7 +1,8 @@
 //! The Vulkan backend, through `ash` with a run-time loaded `libvulkan`.
 //!
 //! Kernels arrive as SPIR-V from `kernelgen` (one WGSL source for every
-//! backend); memory comes from `gpu-allocator`; every [`Device::submit`] is
+//! backend; on a device without `shaderBufferFloat32AtomicAdd`, or with
+//! `YAMATA_FLOAT_ATOMICS=emulated`, from its float-atomic lowering); memory comes from `gpu-allocator`; every [`Device::submit`] is
 //! one command buffer with a full barrier between commands, waited on with a
 //! fence.
 //!

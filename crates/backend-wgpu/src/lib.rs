@@ -1,5 +1,9 @@
 //! The wgpu backend: WGSL straight from `kernels/`, on whatever wgpu runs on
-//! (Vulkan here — lavapipe on CPUs — and Metal or DX12 elsewhere).
+//! (Vulkan here — lavapipe on CPUs — and Metal or DX12 elsewhere). A device
+//! without SHADER_FLOAT32_ATOMIC (DX12, Metal), or one opened with
+//! `FloatAtomicsPolicy::Emulated` (`YAMATA_FLOAT_ATOMICS=emulated`), gets
+//! naga's WGSL of kernelgen's float-atomic lowering instead (compare-exchange
+//! loops on the bits; `CompiledFamily::lower_float_atomics`).
 //!
 //! - [`adapter`]: find adapters, open one device each, report capabilities;
 //! - [`device`]: the `hal::Device` implementation; users get it wrapped in a
