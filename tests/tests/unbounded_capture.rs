@@ -12,12 +12,13 @@
 //! model is checked to load to the binary model's data bit for bit (the
 //! dataset fingerprints of both splits) rather than trained again.
 //!
-//! Measured on PoCL (2 cores, 400 steps of 2048 samples, ~13 s a run,
-//! ~85 s in all with the first run's kernel builds): mean colour 10.62 dB;
-//! exact poses 13.87, COLMAP binary 13.75, nerfstudio 14.13, COLMAP
-//! distorted 13.84, nerfstudio distorted 13.46 dB (COLMAP text, trained
-//! once by hand: 13.65 dB). Reruns move each by about +-0.3 dB (PoCL's
-//! float-atomic sums). What the bound catches at this size: a wrong
+//! Measured on PoCL (2 cores, 400 steps of 2048 samples, 7-14 s a run,
+//! 40-85 s in all depending on the machine's load): mean colour 10.62 dB;
+//! over three runs exact poses 13.78-14.03 (13.83-14.22 alone), COLMAP binary 13.75-14.32,
+//! nerfstudio 13.83-14.13, COLMAP distorted 13.60-14.10, nerfstudio
+//! distorted 13.46-14.65 dB (COLMAP text, trained once: 13.65 dB); the
+//! largest gap to the exact run of the same test run was 0.54 dB. Runs
+//! vary by about +-0.3 dB (PoCL's float-atomic sums). What the bound catches at this size: a wrong
 //! normalisation, split, image or intrinsics order; not a subtle error:
 //! with the distortion dropped from the files (distorted images read as
 //! pinhole) the run scored 13.18 dB, and with every pose turned by 1
@@ -63,8 +64,8 @@ const SEED: u64 = 0x5eed;
 const WITHIN_DB: f64 = 1.0;
 /// The exact-pose run must beat the mean colour by this much, or the
 /// comparison says nothing. Measured: mean colour 10.62 dB, the exact
-/// poses 13.83-14.22 dB over three runs (PoCL's float-atomic sums vary
-/// the trajectory by about +-0.2 dB), i.e. +3.2 to +3.6 dB.
+/// poses 13.78-14.22 dB over six runs (PoCL's float-atomic sums vary
+/// the trajectory by about +-0.3 dB), i.e. +3.2 to +3.6 dB.
 const LEARNT_DB: f64 = 2.0;
 
 fn device() -> Option<Arc<dyn Device>> {
