@@ -26,7 +26,8 @@ use yamata_nerf::train::{StepStats, TrainSettings, Trainer};
 /// train_tiny.rs's scene.
 const SCENE: SceneOptions = SceneOptions { width: 32, height: 32, n_train: 16, n_val: 1, n_test: 3, seed: 7 };
 const SEED: u64 = 0x5eed;
-/// Steps compared: all before the occupancy grid's first update (step 16),
+/// Steps compared: all before the occupancy grid's first update (step 16 at
+/// the earliest, `OccupancySettings::due`),
 /// so every march decision depends on the seeded rays and the box only and
 /// both variants march the same samples (train_tiny.rs,
 /// `first_steps_agree_with_the_cpu_reference`).
