@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use yamata::BackendKind;
 use yamata_compute::Device;
-use yamata_conformance::cases::every_backend_required;
+use yamata_conformance::cases::device_or_skip;
 use yamata_nerf::checkpoint::{self, Checkpoint};
 use yamata_nerf::dataset::{Dataset, Split};
 use yamata_nerf::run;
@@ -83,18 +83,6 @@ fn steps(t: &mut Trainer, until: u64) -> Vec<StepStats> {
     out
 }
 
-fn device(backend: BackendKind) -> Option<Arc<dyn Device>> {
-    match yamata::probe(backend) {
-        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
-        other => {
-            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
-            assert!(!every_backend_required(), "{backend} is required in CI but unavailable: {why}");
-            eprintln!("skipping the resume check on {backend}: {why}");
-            None
-        }
-    }
-}
-
 /// The uninterrupted run's `N + M` steps, and the interrupted run's: its
 /// first `N`, then the `M` after the resume.
 fn interrupted_and_straight(device: Arc<dyn Device>, train: &Dataset, dir: &Path) -> (Vec<StepStats>, Vec<StepStats>) {
@@ -131,7 +119,7 @@ fn print(backend: BackendKind, straight: &[StepStats], resumed: &[StepStats]) {
 fn cpu_resume_continues_bit_for_bit() {
     let (_scene, train) = scene();
     let dir = tempfile::tempdir().unwrap();
-    let device = device(BackendKind::Cpu).expect("the cpu reference is always available");
+    let device = device_or_skip(BackendKind::Cpu, "the resume check").expect("the cpu reference is always available");
     let (straight, resumed) = interrupted_and_straight(device, &train, dir.path());
     print(BackendKind::Cpu, &straight, &resumed);
     assert_eq!(resumed.len(), RUN as usize);
@@ -140,7 +128,7 @@ fn cpu_resume_continues_bit_for_bit() {
 
 #[test]
 fn opencl_resume_continues_within_rounding() {
-    let Some(device) = device(BackendKind::OpenCl) else { return };
+    let Some(device) = device_or_skip(BackendKind::OpenCl, "the resume check") else { return };
     let (_scene, train) = scene();
     let dir = tempfile::tempdir().unwrap();
     let (straight, resumed) = interrupted_and_straight(device, &train, dir.path());
@@ -161,7 +149,7 @@ fn opencl_resume_continues_within_rounding() {
 
 /// A saved tiny run on the cpu device, in `dir`.
 fn saved_run(train: &Dataset, dir: &Path) -> Arc<dyn Device> {
-    let device = device(BackendKind::Cpu).expect("the cpu reference is always available");
+    let device = device_or_skip(BackendKind::Cpu, "the resume check").expect("the cpu reference is always available");
     let mut t = Trainer::new(device.clone(), train, network(), settings()).unwrap();
     steps(&mut t, 2);
     t.save(dir, RunInfo::default()).unwrap();

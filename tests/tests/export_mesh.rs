@@ -14,11 +14,8 @@
 //! The watertightness of the extraction itself is tested on an analytic
 //! sphere beside the marching cubes (`nerf::export::marching_cubes`).
 
-use std::sync::Arc;
-
 use yamata::BackendKind;
-use yamata_compute::Device;
-use yamata_conformance::cases::every_backend_required;
+use yamata_conformance::cases::device_or_skip;
 use yamata_nerf::dataset::{Background, Split};
 use yamata_nerf::export::{self, MeshOptions, PointOptions};
 use yamata_nerf::run::{self, Budget, TrainJob};
@@ -32,25 +29,13 @@ const STEPS: u64 = 800;
 /// a pixel of the 64-pixel training views at the object's distance.
 const RES: u32 = 64;
 
-fn device(backend: BackendKind) -> Option<Arc<dyn Device>> {
-    match yamata::probe(backend) {
-        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
-        other => {
-            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
-            assert!(!every_backend_required(), "{backend} is required in CI but unavailable: {why}");
-            eprintln!("skipping export_mesh on {backend}: {why}");
-            None
-        }
-    }
-}
-
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
 #[test]
 fn a_trained_field_exports_its_surfaces() {
-    let Some(device) = device(BackendKind::OpenCl) else { return };
+    let Some(device) = device_or_skip(BackendKind::OpenCl, "export_mesh") else { return };
     let data = tempfile::tempdir().unwrap();
     write_nerf_synthetic(data.path(), SCENE).unwrap();
     let out = tempfile::tempdir().unwrap();

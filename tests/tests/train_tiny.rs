@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use yamata::BackendKind;
 use yamata_compute::Device;
-use yamata_conformance::cases::every_backend_required;
+use yamata_conformance::cases::device_or_skip;
 use yamata_nerf::dataset::{Background, Dataset, Split};
 use yamata_nerf::eval;
 use yamata_nerf::run::{self, Budget, TrainJob};
@@ -67,19 +67,6 @@ fn load(split: Split) -> Dataset {
     run::load_split(scene(), split, 1).unwrap()
 }
 
-/// The first device of `backend`, or why there is none (a panic in CI).
-fn device(backend: BackendKind, what: &str) -> Option<Arc<dyn Device>> {
-    match yamata::probe(backend) {
-        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
-        other => {
-            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
-            assert!(!every_backend_required(), "{backend} is required in CI but unavailable: {why}");
-            eprintln!("skipping {what} on {backend}: {why}");
-            None
-        }
-    }
-}
-
 /// instant-ngp's network shrunk to the tiny scene: 8 levels from 16 to 256
 /// cells per axis (the images are 32 pixels across, so finer levels would
 /// only add parameters no ray resolves), 2^14 entries per level.
@@ -114,7 +101,7 @@ fn all_white_psnr(test: &Dataset) -> f64 {
 }
 
 fn train_tiny(backend: BackendKind) {
-    let Some(device) = device(backend, "train_tiny") else { return };
+    let Some(device) = device_or_skip(backend, "train_tiny") else { return };
     let out = tempfile::tempdir().unwrap();
     let test = load(Split::Test);
     let white = Background::White.color().unwrap();
@@ -248,7 +235,7 @@ fn rel(a: f32, b: f32) -> f64 {
 fn first_steps_agree_with_the_cpu_reference() {
     let mut runs = Vec::new();
     for backend in BackendKind::ALL {
-        if let Some(d) = device(backend, "the loss-curve comparison") {
+        if let Some(d) = device_or_skip(backend, "the loss-curve comparison") {
             let t0 = Instant::now();
             runs.push((backend, first_steps(d), t0.elapsed().as_secs_f64()));
         }

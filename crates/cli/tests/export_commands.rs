@@ -4,39 +4,11 @@
 //! arguments are one-line errors. Accuracy against the true surfaces is
 //! `tests/tests/export_mesh.rs`; closedness is beside the marching cubes.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn yamata(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_yamata"))
-        .args(["--backend", "cpu"])
-        .args(args)
-        .env("NODEVICE_SELECT", "1")
-        .env_remove("YAMATA_BACKEND")
-        .output()
-        .unwrap_or_else(|e| panic!("the yamata binary runs: {e}"))
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "exit {:?}\n{stdout}\n{stderr}", out.status);
-    stdout
-}
-
-fn one_line_error(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "succeeded:\n{stderr}");
-    let line = stderr.trim();
-    assert!(!line.contains('\n') && !line.contains("panicked"), "{stderr}");
-    for n in needles {
-        assert!(line.contains(n), "`{n}` not in: {line}");
-    }
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap_or_else(|| panic!("utf-8 temp path"))
-}
+use common::{ok, one_line_error, s, tiny_demo, yamata, SMALL};
 
 /// The element counts of a binary PLY header, and the bytes after it.
 fn ply_counts(p: &Path) -> (usize, usize, usize) {
@@ -52,14 +24,17 @@ fn ply_counts(p: &Path) -> (usize, usize, usize) {
 #[test]
 fn a_run_exports_a_mesh_a_point_cloud_and_a_preview() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let run = dir.path().join("run");
-    let small = ["--batch-samples", "2048", "--max-rays", "1024", "--occupancy-res", "16", "--log2-hashmap-size", "14"];
-    let mut args = vec!["demo", "--out", s(&run), "--size", "16", "--views", "4", "--max-seconds", "2", "--orbit", "1"];
-    args.extend(["--eval-views", "1", "--curve-points", "2", "--curve-rays", "64"]);
-    args.extend(small);
+    // The demo's scene, then a run of a fixed number of steps (a time
+    // budget makes a loaded machine's field fainter).
+    let demo = dir.path().join("demo");
+    tiny_demo(&demo);
+    let (scene, run) = (demo.join("scene"), dir.path().join("run"));
+    let mut args = vec!["train", "--data", s(&scene), "--out", s(&run), "--steps", "60", "--eval-views", "1"];
+    args.extend(["--curve-points", "2", "--curve-rays", "64"]);
+    args.extend(SMALL);
     ok(&yamata(&args));
 
-    // A low threshold: two seconds of training leave a faint field.
+    // A low threshold: 60 small steps leave a faint field.
     let mesh = dir.path().join("out/mesh.ply");
     let png = dir.path().join("mesh.png");
     let stdout = ok(&yamata(&["export", "mesh", "--checkpoint", s(&run), "--res", "24", "--threshold", "0.5", "--out", s(&mesh), "--preview", s(&png), "--preview-width", "40"]));

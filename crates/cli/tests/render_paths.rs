@@ -4,37 +4,11 @@
 //! `PATH` (the GIF fallback) and with one that fails (a warning, the PNGs
 //! kept), and the one-line errors for paths that cannot be rendered.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn yamata(args: &[&str], path_env: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_yamata"))
-        .args(["--backend", "cpu"])
-        .args(args)
-        .env("NODEVICE_SELECT", "1")
-        .env("PATH", path_env)
-        .env_remove("YAMATA_BACKEND")
-        .output()
-        .unwrap_or_else(|e| panic!("the yamata binary runs: {e}"))
-}
-
-fn ok(out: &Output) -> (String, String) {
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert!(out.status.success(), "exit {:?}\n{stdout}\n{stderr}", out.status);
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    (stdout, stderr)
-}
-
-fn one_line_error(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "succeeded:\n{stderr}");
-    let line = stderr.trim();
-    assert!(!line.contains('\n') && !line.contains("panicked"), "{stderr}");
-    for n in needles {
-        assert!(line.contains(n), "`{n}` not in: {line}");
-    }
-}
+use common::{ok_both, one_line_error, s, tiny_demo, yamata_with_path};
 
 /// A PNG's size, from its IHDR chunk (bytes 16..24, big-endian).
 fn png_size(p: &Path) -> (u32, u32) {
@@ -42,10 +16,6 @@ fn png_size(p: &Path) -> (u32, u32) {
     assert!(b.len() > 24 && &b[1..4] == b"PNG", "{} is not a PNG", p.display());
     let be = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
     (be(16), be(20))
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap_or_else(|| panic!("utf-8 temp path"))
 }
 
 /// A nerfstudio camera path through the first three training cameras of
@@ -79,19 +49,15 @@ fn nerfstudio_path(scene: &Path, w: u32, h: u32, camera_type: &str) -> String {
 fn camera_paths_render_to_png_frames_and_a_gif_without_ffmpeg() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let run = dir.path().join("run");
-    let small = ["--batch-samples", "2048", "--max-rays", "1024", "--occupancy-res", "16", "--log2-hashmap-size", "14"];
-    let mut args = vec!["demo", "--out", s(&run), "--size", "16", "--views", "4", "--max-seconds", "2", "--orbit", "1"];
-    args.extend(["--eval-views", "1", "--curve-points", "2", "--curve-rays", "64"]);
-    args.extend(small);
+    tiny_demo(&run);
     // No ffmpeg anywhere on this PATH.
     let empty = dir.path().join("empty-bin");
     std::fs::create_dir_all(&empty).unwrap_or_else(|e| panic!("{e}"));
-    ok(&yamata(&args, &empty));
 
     let path = dir.path().join("camera_path.json");
     std::fs::write(&path, nerfstudio_path(&run.join("scene"), 20, 14, "perspective")).unwrap_or_else(|e| panic!("{e}"));
     let out = dir.path().join("frames");
-    let (stdout, _) = ok(&yamata(&["render", "--checkpoint", s(&run), "--path", s(&path), "--out", s(&out)], &empty));
+    let (stdout, _) = ok_both(&yamata_with_path(&["render", "--checkpoint", s(&run), "--path", s(&path), "--out", s(&out)], &empty));
     assert!(stdout.contains("rendered 3 frames (20x14") && stdout.contains("GIF") && stdout.contains("ffmpeg is not on the PATH"), "{stdout}");
     for i in 0..3 {
         assert_eq!(png_size(&out.join(format!("frame_{i:04}.png"))), (20, 14));
@@ -111,7 +77,7 @@ fn camera_paths_render_to_png_frames_and_a_gif_without_ffmpeg() {
         std::fs::set_permissions(&ffmpeg, std::fs::Permissions::from_mode(0o755)).unwrap_or_else(|e| panic!("{e}"));
     }
     let out2 = dir.path().join("frames2");
-    let (stdout, stderr) = ok(&yamata(&["render", "--checkpoint", s(&run), "--path", s(&path), "--width", "10", "--out", s(&out2)], &bin));
+    let (stdout, stderr) = ok_both(&yamata_with_path(&["render", "--checkpoint", s(&run), "--path", s(&path), "--width", "10", "--out", s(&out2)], &bin));
     assert!(stdout.contains("rendered 3 frames (10x7") && stdout.contains("ffmpeg failed"), "{stdout}");
     let warning: Vec<&str> = stderr.lines().filter(|l| l.contains("ffmpeg")).collect();
     assert!(warning.len() == 1 && warning[0].contains("encoder not found") && warning[0].contains("PNG frames are kept"), "{stderr}");
@@ -128,17 +94,17 @@ fn camera_paths_render_to_png_frames_and_a_gif_without_ffmpeg() {
     let text = serde_json::json!({ "loop": false, "time": 0.0, "path": [key(0.0), key(0.1)], "spline_order": 1 }).to_string();
     std::fs::write(&ngp, text).unwrap_or_else(|e| panic!("{e}"));
     let out3 = dir.path().join("frames3");
-    let (stdout, _) = ok(&yamata(&["render", "--checkpoint", s(&run), "--path", s(&ngp), "--frames", "2", "--out", s(&out3)], &empty));
+    let (stdout, _) = ok_both(&yamata_with_path(&["render", "--checkpoint", s(&run), "--path", s(&ngp), "--frames", "2", "--out", s(&out3)], &empty));
     assert!(stdout.contains("rendered 2 frames (16x16") && stdout.contains("base_cam.gif"), "{stdout}");
     assert_eq!(png_size(&out3.join("frame_0001.png")), (16, 16));
 
     // Paths that cannot be rendered: one line naming the file and the field.
     let fisheye = dir.path().join("fisheye.json");
     std::fs::write(&fisheye, nerfstudio_path(&run.join("scene"), 20, 14, "fisheye")).unwrap_or_else(|e| panic!("{e}"));
-    one_line_error(&yamata(&["render", "--checkpoint", s(&run), "--path", s(&fisheye)], &empty), &["fisheye.json", "camera_type", "perspective"]);
-    one_line_error(&yamata(&["render", "--checkpoint", s(&run), "--path", s(&path), "--frames", "5"], &empty), &["--frames"]);
+    one_line_error(&yamata_with_path(&["render", "--checkpoint", s(&run), "--path", s(&fisheye)], &empty), &["fisheye.json", "camera_type", "perspective"]);
+    one_line_error(&yamata_with_path(&["render", "--checkpoint", s(&run), "--path", s(&path), "--frames", "5"], &empty), &["--frames"]);
     let broken = dir.path().join("broken.json");
     std::fs::write(&broken, r#"{"camera_path": [{"camera_to_world": [1, 0, 0], "fov": 50}], "render_width": 8, "render_height": 8, "fps": 1, "seconds": 1}"#)
         .unwrap_or_else(|e| panic!("{e}"));
-    one_line_error(&yamata(&["render", "--checkpoint", s(&run), "--path", s(&broken)], &empty), &["broken.json", "camera_path[0].camera_to_world", "16"]);
+    one_line_error(&yamata_with_path(&["render", "--checkpoint", s(&run), "--path", s(&broken)], &empty), &["broken.json", "camera_path[0].camera_to_world", "16"]);
 }

@@ -3,35 +3,9 @@
 //! `--uniform`), `render --orbit`, `train --resume`, and the one-line
 //! errors for a missing dataset and a missing checkpoint.
 
-use std::process::{Command, Output};
+mod common;
 
-fn yamata(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_yamata"))
-        .args(["--backend", "cpu"])
-        .args(args)
-        .env("NODEVICE_SELECT", "1")
-        .env_remove("YAMATA_BACKEND")
-        .output()
-        .unwrap_or_else(|e| panic!("the yamata binary runs: {e}"))
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "exit {:?}\n{stdout}\n{stderr}", out.status);
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    stdout
-}
-
-fn one_line_error(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "succeeded:\n{stderr}");
-    let line = stderr.trim();
-    assert!(!line.contains('\n') && !line.contains("panicked"), "{stderr}");
-    for n in needles {
-        assert!(line.contains(n), "`{n}` not in: {line}");
-    }
-}
+use common::{ok, one_line_error, yamata, SMALL};
 
 #[test]
 fn demo_then_eval_render_and_resume() {
@@ -129,7 +103,7 @@ fn the_curve_costs_at_most_a_quarter_of_the_training_time() {
     let out_s = out.to_str().unwrap_or_else(|| panic!("utf-8 temp path"));
     let mut args = vec!["demo", "--out", out_s, "--size", "16", "--views", "4", "--max-seconds", "3", "--orbit", "1"];
     args.extend(["--eval-views", "1", "--curve-points", "500", "--curve-rays", "64"]);
-    args.extend(["--batch-samples", "2048", "--max-rays", "1024", "--occupancy-res", "16", "--log2-hashmap-size", "14"]);
+    args.extend(SMALL);
     let stdout = ok(&yamata(&args));
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap_or_default())
         .unwrap_or_else(|e| panic!("metrics.json: {e}"));

@@ -169,6 +169,21 @@ pub fn every_backend_required() -> bool {
     yamata::ci::is_ci()
 }
 
+/// The first device of `backend` for the test `what`, or `None` after
+/// printing why there is none; in CI (every backend required) a missing
+/// backend is a failure instead.
+pub fn device_or_skip(backend: BackendKind, what: &str) -> Option<Arc<dyn Device>> {
+    match yamata::probe(backend) {
+        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
+        other => {
+            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
+            assert!(!every_backend_required(), "{backend} is required in CI but unavailable: {why}");
+            eprintln!("skipping {what} on {backend}: {why}");
+            None
+        }
+    }
+}
+
 /// Open the devices of `backends` (all when empty): the first device of each
 /// backend, plus the reasons for those that have none.
 pub fn open_devices(backends: &[BackendKind]) -> (Vec<Arc<dyn Device>>, Vec<Unavailable>) {
