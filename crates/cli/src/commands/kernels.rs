@@ -30,6 +30,11 @@ pub struct Args {
     /// disassembly.
     #[arg(long)]
     hex: bool,
+    /// With `--emit wgsl|spirv`: float atomics lowered to compare-exchange
+    /// loops, what a Vulkan or wgpu device without them (or with
+    /// `YAMATA_FLOAT_ATOMICS=emulated`) gets.
+    #[arg(long)]
+    emulate_float_atomics: bool,
 }
 
 fn parse_override(s: &str) -> Result<(String, f64), String> {
@@ -49,7 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
     };
     let source = families::by_name(&name)?;
     let spec: Specialization = args.overrides.into_iter().collect();
-    let fam = yamata_kernelgen::compile(&source, &spec)?;
+    let mut fam = yamata_kernelgen::compile(&source, &spec)?;
     let entries: Vec<String> = match &args.entry {
         Some(e) => {
             fam.interface(e)?;
@@ -61,10 +66,17 @@ pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
     if args.hex && !matches!(target, Target::Spirv) {
         bail!("--hex is for --emit spirv (the other targets are text)");
     }
+    if args.emulate_float_atomics {
+        if matches!(target, Target::Opencl) {
+            bail!("--emulate-float-atomics is for --emit wgsl|spirv (the OpenCL C writer always lowers them itself)");
+        }
+        fam = fam.lower_float_atomics()?;
+    }
     match target {
         Target::Wgsl => {
-            if !spec.is_empty() {
-                let s: Vec<_> = spec.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let constants = fam.wgsl_constants();
+            if !constants.is_empty() {
+                let s: Vec<_> = constants.iter().map(|(k, v)| format!("{k}={v}")).collect();
                 outln!(out, "// pipeline constants: {}", s.join(", "));
             }
             outp!(out, "{}", fam.wgsl());
