@@ -8,17 +8,21 @@
 //! is trained with the same small settings on OpenCL (PoCL here) through
 //! `run::train` and evaluated on its own held-out views, which are the
 //! same views in every format (views 0, 8 and 16); each loader's test PSNR
-//! must be within [`WITHIN_DB`] of the exact-pose run's. The COLMAP text
+//! must be within [`WITHIN_DB`] of the exact-pose run's on the same images
+//! (the distorted views are also written as instant-ngp with the exact
+//! poses and the distortion, as their reference). The COLMAP text
 //! model is checked to load to the binary model's data bit for bit (the
 //! dataset fingerprints of both splits) rather than trained again.
 //!
-//! Measured on PoCL (2 cores, 400 steps of 2048 samples, 7-14 s a run,
+//! Measured on PoCL (2 cores, 400 steps of 2048 samples, 7-17 s a run,
 //! 40-85 s in all depending on the machine's load): mean colour 10.62 dB;
-//! over three runs exact poses 13.78-14.03 (13.83-14.22 alone), COLMAP binary 13.75-14.32,
-//! nerfstudio 13.83-14.13, COLMAP distorted 13.60-14.10, nerfstudio
-//! distorted 13.46-14.65 dB (COLMAP text, trained once: 13.65 dB); the
-//! largest gap to the exact run of the same test run was 0.54 dB. Runs
-//! vary by about +-0.3 dB (PoCL's float-atomic sums). What the bound catches at this size: a wrong
+//! over four runs exact poses 13.78-14.18 dB, COLMAP binary 13.70-14.32,
+//! nerfstudio 13.83-14.18; the distorted views, exact poses 13.90 (one
+//! run), COLMAP 13.22-14.10, nerfstudio 13.35-14.65 (COLMAP text, trained
+//! once: 13.65 dB). The largest gap to a reference of the same test run
+//! was 0.80 dB (distorted COLMAP against the plain exact poses, before the
+//! distorted views had their own reference; 0.54 dB otherwise). Runs
+vary by about +-0.3 dB (PoCL's float-atomic sums). What the bound catches at this size: a wrong
 //! normalisation, split, image or intrinsics order; not a subtle error:
 //! with the distortion dropped from the files (distorted images read as
 //! pinhole) the run scored 13.18 dB, and with every pose turned by 1
@@ -165,6 +169,7 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
         ("COLMAP text", &plain, CaptureFormat::ColmapText),
         ("COLMAP binary", &plain, CaptureFormat::ColmapBinary),
         ("nerfstudio", &plain, CaptureFormat::Nerfstudio),
+        ("exact poses, distorted (instant-ngp)", &distorted, CaptureFormat::Ngp),
         ("COLMAP binary, distorted (OPENCV)", &distorted, CaptureFormat::ColmapBinary),
         ("nerfstudio, distorted", &distorted, CaptureFormat::Nerfstudio),
     ] {
@@ -192,7 +197,7 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
         let t = Instant::now();
         let m = train(&device, dir, &dir.join("run"));
         println!(
-            "{name:<34} test PSNR {:.2} dB, SSIM {:.3}, {} steps, {:.1} samples/ray, {:.1} s",
+            "{name:<37} test PSNR {:.2} dB, SSIM {:.3}, {} steps, {:.1} samples/ray, {:.1} s",
             m.psnr,
             m.ssim,
             m.steps,
@@ -203,12 +208,20 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
         psnr.push(m.psnr);
     }
     println!("written in {written:.1} s; {:.1} s in all", t0.elapsed().as_secs_f64());
-    let exact = psnr[0];
+    // Each loader against the exact poses of the same images: the
+    // distorted views (a barrel squeezes more of the scene into each
+    // pixel) score lower than the plain ones whatever the loader.
+    let (exact, exact_distorted) = (psnr[0], psnr[3]);
     assert!(exact >= floor, "the exact poses' test PSNR {exact:.2} dB is below {floor:.2} dB: the run learnt too little to compare loaders");
-    for ((name, _), p) in runs.iter().zip(&psnr).skip(1) {
+    for (i, ((name, _), p)) in runs.iter().zip(&psnr).enumerate() {
+        let reference = match i {
+            0 | 3 => continue,
+            1 | 2 => exact,
+            _ => exact_distorted,
+        };
         assert!(
-            (p - exact).abs() <= WITHIN_DB,
-            "{name}: test PSNR {p:.2} dB is not within {WITHIN_DB} dB of the exact poses' {exact:.2} dB"
+            (p - reference).abs() <= WITHIN_DB,
+            "{name}: test PSNR {p:.2} dB is not within {WITHIN_DB} dB of the exact poses' {reference:.2} dB (same images)"
         );
     }
 }
