@@ -22,7 +22,8 @@
 //! once: 13.65 dB). The largest gap to a reference of the same test run
 //! was 0.80 dB (distorted COLMAP against the plain exact poses, before the
 //! distorted views had their own reference; 0.54 dB otherwise). Runs
-vary by about +-0.3 dB (PoCL's float-atomic sums). What the bound catches at this size: a wrong
+//! vary by about +-0.3 dB (PoCL's float-atomic sums). What the bound catches
+//! at this size: a wrong
 //! normalisation, split, image or intrinsics order; not a subtle error:
 //! with the distortion dropped from the files (distorted images read as
 //! pinhole) the run scored 13.18 dB, and with every pose turned by 1
