@@ -159,7 +159,8 @@ fn case_polygons(case: u8) -> Case {
     for q in faces() {
         for k in 0..4 {
             let (a, b) = (q[k], q[(k + 1) % 4]);
-            if !(inside(a) && !inside(b)) {
+            // Only where the walk leaves the inside.
+            if !inside(a) || inside(b) {
                 continue;
             }
             // The walk leaves a run of inside corners on edge (a, b); find

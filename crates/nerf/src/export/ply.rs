@@ -96,7 +96,10 @@ pub(crate) mod tests {
     /// A minimal reader of what [`mesh_ply`] / [`points_ply`] write, as a
     /// viewer would parse it: the header's counts and properties, then the
     /// records.
-    pub(crate) fn read_ply(bytes: &[u8]) -> (Vec<[f32; 3]>, Vec<[u8; 3]>, Vec<[u32; 3]>) {
+    /// Positions, colours, triangles.
+    type Records = (Vec<[f32; 3]>, Vec<[u8; 3]>, Vec<[u32; 3]>);
+
+    pub(crate) fn read_ply(bytes: &[u8]) -> Records {
         let end = b"end_header\n";
         let at = bytes.windows(end.len()).position(|w| w == end).expect("a PLY header") + end.len();
         let head = std::str::from_utf8(&bytes[..at]).expect("an ASCII header");

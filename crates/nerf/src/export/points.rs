@@ -53,7 +53,9 @@ pub fn surface_points(field: &Field, views: &Dataset, opts: PointOptions, progre
         let r = field.render_with_rays(&device_views, RaySource::Image { image: i as u32 }, bg, w * h, true)?;
         for k in 0..r.rays() {
             let a = r.opacity[k];
-            if !(a >= opts.min_opacity) || !r.depth[k].is_finite() {
+            // NaN opacity counts as background too.
+            let opaque = a >= opts.min_opacity;
+            if !opaque || !r.depth[k].is_finite() {
                 empty += 1;
                 continue;
             }
