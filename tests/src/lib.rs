@@ -12,6 +12,7 @@ pub mod cases;
 pub mod compare;
 pub mod inputs;
 pub mod report;
+pub mod tiny;
 pub mod tolerance;
 pub mod workloads;
 

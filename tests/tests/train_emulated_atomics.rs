@@ -15,17 +15,13 @@ use std::time::Instant;
 
 use yamata::{BackendKind, FloatAtomics, FloatAtomicsPolicy};
 use yamata_compute::Device;
-use yamata_conformance::cases::every_backend_required;
+use yamata_conformance::cases::device_or_skip_with;
+use yamata_conformance::tiny;
 use yamata_nerf::dataset::{Dataset, Split};
-use yamata_nerf::march::OccupancySettings;
-use yamata_nerf::model::network::NetworkConfig;
 use yamata_nerf::run;
-use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
-use yamata_nerf::train::{StepStats, TrainSettings, Trainer};
+use yamata_nerf::scene::write_nerf_synthetic;
+use yamata_nerf::train::{StepStats, Trainer};
 
-/// train_tiny.rs's scene.
-const SCENE: SceneOptions = SceneOptions { width: 32, height: 32, n_train: 16, n_val: 1, n_test: 3, seed: 7 };
-const SEED: u64 = 0x5eed;
 /// Steps compared: all before the occupancy grid's first update (step 16 at
 /// the earliest, `OccupancySettings::due`),
 /// so every march decision depends on the seeded rays and the box only and
@@ -57,7 +53,7 @@ fn scene() -> &'static Path {
             .prefix("train_emulated_atomics-scene-")
             .tempdir_in(env!("CARGO_TARGET_TMPDIR"))
             .unwrap();
-        write_nerf_synthetic(dir.path(), SCENE).unwrap();
+        write_nerf_synthetic(dir.path(), tiny::SCENE).unwrap();
         dir
     })
     .path()
@@ -67,52 +63,17 @@ fn train_split() -> Dataset {
     run::load_split(scene(), Split::Train, 1).unwrap()
 }
 
-/// train_tiny.rs's network: instant-ngp's, 8 levels of 2^14 entries.
-fn tiny_network() -> NetworkConfig {
-    let mut c = NetworkConfig::instant_ngp(1.0);
-    c.encoding.n_levels = 8;
-    c.encoding.log2_hashmap_size = 14;
-    c.encoding.max_resolution = Some(256.0);
-    c.density.n_input_dims = c.encoding.n_levels * c.encoding.n_features_per_level;
-    c
-}
-
-/// train_tiny.rs's settings: 2048 samples a step.
-fn tiny_settings() -> TrainSettings {
-    TrainSettings {
-        batch_samples: 2048,
-        max_rays: 2048,
-        occupancy: Some(OccupancySettings { res: 32, ..OccupancySettings::default() }),
-        steps_per_diagonal: 256.0,
-        seed: SEED,
-        ..TrainSettings::default()
-    }
-}
-
-/// The first device of `backend` under `policy`, or `None` (after saying
-/// why) where it has none outside CI.
-fn device(backend: BackendKind, policy: FloatAtomicsPolicy) -> Option<Arc<dyn Device>> {
-    match yamata::probe_with(backend, policy) {
-        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
-        other => {
-            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
-            assert!(!every_backend_required(), "{backend} is required in CI but unavailable: {why}");
-            eprintln!("skipping on {backend}: {why}");
-            None
-        }
-    }
-}
 
 fn first_steps(device: Arc<dyn Device>) -> (Vec<StepStats>, f64) {
     let t0 = Instant::now();
-    let mut t = Trainer::new(device, &train_split(), tiny_network(), tiny_settings()).unwrap();
+    let mut t = Trainer::new(device, &train_split(), tiny::network(), tiny::settings()).unwrap();
     let steps = (0..STEPS).map(|_| t.train_step().unwrap()).collect();
     (steps, t0.elapsed().as_secs_f64())
 }
 
 fn trains_with_float_atomics_emulated(backend: BackendKind) {
-    let Some(native) = device(backend, FloatAtomicsPolicy::Auto) else { return };
-    let Some(lowered) = device(backend, FloatAtomicsPolicy::Emulated) else { return };
+    let Some(native) = device_or_skip_with(backend, FloatAtomicsPolicy::Auto, "the native run") else { return };
+    let Some(lowered) = device_or_skip_with(backend, FloatAtomicsPolicy::Emulated, "the lowered run") else { return };
     assert_eq!(lowered.float_atomics(), FloatAtomics::Emulated, "{backend}: the policy is honoured");
     if native.float_atomics() != FloatAtomics::Native {
         // Nothing to compare against: the device emulates them anyway.

@@ -17,22 +17,13 @@ use std::time::Instant;
 use yamata::BackendKind;
 use yamata_compute::Device;
 use yamata_conformance::cases::device_or_skip;
+use yamata_conformance::tiny;
 use yamata_nerf::dataset::{Background, Dataset, Split};
 use yamata_nerf::eval;
 use yamata_nerf::run::{self, Budget, TrainJob};
-use yamata_nerf::march::OccupancySettings;
-use yamata_nerf::model::network::NetworkConfig;
-use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
-use yamata_nerf::train::{StepStats, TrainSettings, Trainer};
+use yamata_nerf::scene::write_nerf_synthetic;
+use yamata_nerf::train::{StepStats, Trainer};
 
-/// The tiny scene: 32x32, 16 training views, 1 val, 3 test views. 16
-/// rather than 8 training views: a step draws random pixels from all
-/// views, so more views cost nothing per step, and with 8 the test views
-/// are poorly constrained (measured on PoCL after 200 steps, before the
-/// occupancy grid skipped its step-0 update: 15.3 dB with 8 views, 17.0 dB
-/// with 16, 17.0 dB with 32).
-const SCENE: SceneOptions = SceneOptions { width: 32, height: 32, n_train: 16, n_val: 1, n_test: 3, seed: 7 };
-const SEED: u64 = 0x5eed;
 /// Training steps of the end-to-end run (see [`PSNR_GAIN_DB`]).
 const STEPS: u64 = 150;
 
@@ -57,7 +48,7 @@ fn scene() -> &'static Path {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::Builder::new().prefix("train_tiny-scene-").tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
-        write_nerf_synthetic(dir.path(), SCENE).unwrap();
+        write_nerf_synthetic(dir.path(), tiny::SCENE).unwrap();
         dir
     })
     .path()
@@ -65,33 +56,6 @@ fn scene() -> &'static Path {
 
 fn load(split: Split) -> Dataset {
     run::load_split(scene(), split, 1).unwrap()
-}
-
-/// instant-ngp's network shrunk to the tiny scene: 8 levels from 16 to 256
-/// cells per axis (the images are 32 pixels across, so finer levels would
-/// only add parameters no ray resolves), 2^14 entries per level.
-fn tiny_network() -> NetworkConfig {
-    let mut c = NetworkConfig::instant_ngp(1.0);
-    c.encoding.n_levels = 8;
-    c.encoding.log2_hashmap_size = 14;
-    c.encoding.max_resolution = Some(256.0);
-    c.density.n_input_dims = c.encoding.n_levels * c.encoding.n_features_per_level;
-    c
-}
-
-/// The CLI's defaults with a small batch: 2048 compacted samples (at most
-/// 2048 rays) a step, a 32^3 occupancy grid, 256 march steps along the
-/// diagonal. 2048 rather than 4096 samples: PoCL reached the same PSNR per
-/// step with either (16.4 vs 16.7 dB after 400 steps) in half the time.
-fn tiny_settings() -> TrainSettings {
-    TrainSettings {
-        batch_samples: 2048,
-        max_rays: 2048,
-        occupancy: Some(OccupancySettings { res: 32, ..OccupancySettings::default() }),
-        steps_per_diagonal: 256.0,
-        seed: SEED,
-        ..TrainSettings::default()
-    }
 }
 
 /// PSNR of rendering every test pixel as the white background.
@@ -108,7 +72,7 @@ fn train_tiny(backend: BackendKind) {
     let white_psnr = all_white_psnr(&test);
 
     // The untrained model, same seed, evaluated the same way.
-    let untrained = Trainer::new(device.clone(), &load(Split::Train), tiny_network(), tiny_settings()).unwrap();
+    let untrained = Trainer::new(device.clone(), &load(Split::Train), tiny::network(), tiny::settings()).unwrap();
     let before = run::evaluate(&untrained.field, &test, None, white, &out.path().join("untrained")).unwrap();
     drop(untrained);
 
@@ -116,8 +80,8 @@ fn train_tiny(backend: BackendKind) {
         data: scene().to_path_buf(),
         out: out.path().to_path_buf(),
         budget: Budget::Steps(STEPS),
-        settings: tiny_settings(),
-        network: Some(tiny_network()),
+        settings: tiny::settings(),
+        network: Some(tiny::network()),
         downscale: 1,
         allow_outside_paths: false,
         ngp_split: run::DEFAULT_NGP_SPLIT,
@@ -154,7 +118,7 @@ fn train_tiny(backend: BackendKind) {
         m.occupied_fraction.unwrap_or(f64::NAN),
     );
     assert_eq!(m.steps, STEPS, "{backend}: the step budget");
-    assert_eq!(m.eval_views, SCENE.n_test, "{backend}: every test view evaluated");
+    assert_eq!(m.eval_views, tiny::SCENE.n_test, "{backend}: every test view evaluated");
     let floor = (before.psnr + PSNR_GAIN_DB).max(white_psnr + PSNR_OVER_WHITE_DB);
     assert!(
         m.psnr >= floor,
@@ -223,7 +187,7 @@ const AGREE_SAMPLES_LATER: f64 = 0.1;
 
 /// The first [`AGREE_STEPS`] steps of the tiny run on `device`.
 fn first_steps(device: Arc<dyn Device>) -> Vec<StepStats> {
-    let mut t = Trainer::new(device, &load(Split::Train), tiny_network(), tiny_settings()).unwrap();
+    let mut t = Trainer::new(device, &load(Split::Train), tiny::network(), tiny::settings()).unwrap();
     (0..AGREE_STEPS).map(|_| t.train_step().unwrap()).collect()
 }
 

@@ -173,7 +173,13 @@ pub fn every_backend_required() -> bool {
 /// printing why there is none; in CI (every backend required) a missing
 /// backend is a failure instead.
 pub fn device_or_skip(backend: BackendKind, what: &str) -> Option<Arc<dyn Device>> {
-    match yamata::probe(backend) {
+    device_or_skip_with(backend, yamata::FloatAtomicsPolicy::Auto, what)
+}
+
+/// [`device_or_skip`] with the devices opened under `policy` (e.g. float
+/// atomics forced to the lowered kernels).
+pub fn device_or_skip_with(backend: BackendKind, policy: yamata::FloatAtomicsPolicy, what: &str) -> Option<Arc<dyn Device>> {
+    match yamata::probe_with(backend, policy) {
         Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
         other => {
             let why = other.err().map_or("no device".to_string(), |e| e.to_string());
