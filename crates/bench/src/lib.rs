@@ -10,7 +10,9 @@
 //! 4. [`tradeoffs`]: settings that trade run time for error, on the
 //!    fastest backend, in training and in rendering;
 //! 5. skipping: the occupancy grid and early termination against uniform
-//!    marching (rows of section 4).
+//!    marching (rows of section 4);
+//! 6. [`step_profile`]: one training step kernel by kernel on every
+//!    backend, with its launches, host reads and fixed cost.
 //!
 //! [`report`] writes `report.json`, `report.md` and the SVG plots.
 
@@ -20,6 +22,7 @@ pub mod limits;
 pub mod plot;
 pub mod report;
 pub mod runs;
+pub mod step_profile;
 pub mod timing;
 pub mod tradeoffs;
 
@@ -141,6 +144,18 @@ impl<'a> Progress<'a> {
     }
 }
 
+/// The built-in scene at the bench's size (`quick`: the small one) into `dir`.
+pub fn write_scene(dir: &std::path::Path, quick: bool) -> Result<(), BenchError> {
+    let plan = Plan::new(&BenchOptions { seconds: 1.0, quick, data: None, out: dir.to_path_buf(), command: String::new() });
+    let opts = yamata_nerf::scene::SceneOptions {
+        width: plan.scene_size,
+        height: plan.scene_size,
+        n_train: plan.scene_views,
+        ..Default::default()
+    };
+    yamata_nerf::scene::write_nerf_synthetic(dir, opts).map_err(|e| BenchError::File { path: dir.to_path_buf(), msg: e.to_string() })
+}
+
 /// Run every section on `devices` and write the report into `options.out`.
 pub fn run(devices: &[Arc<dyn Device>], unavailable: Vec<report::Unavailable>, options: &BenchOptions, progress: &mut dyn FnMut(&str, f64)) -> Result<Report, BenchError> {
     let started = Instant::now();
@@ -161,19 +176,17 @@ pub fn run(devices: &[Arc<dyn Device>], unavailable: Vec<report::Unavailable>, o
             progress.section(0.30, 0.0);
             progress.stage("rendering the built-in scene", 0.0);
             let dir = options.out.join("scene");
-            let opts = yamata_nerf::scene::SceneOptions {
-                width: plan.scene_size,
-                height: plan.scene_size,
-                n_train: plan.scene_views,
-                ..Default::default()
-            };
-            yamata_nerf::scene::write_nerf_synthetic(&dir, opts).map_err(|e| BenchError::File { path: dir.clone(), msg: e.to_string() })?;
+            write_scene(&dir, plan.quick)?;
             dir
         }
     };
 
-    progress.section(0.30, 0.40);
+    progress.section(0.30, 0.36);
     let e2e = end_to_end::run(devices, &plan, &data, &options.out, &mut progress);
+
+    progress.section(0.66, 0.04);
+    let step_plan = if plan.quick { step_profile::StepPlan::QUICK } else { step_profile::StepPlan::FULL };
+    let step_profiles = step_profile::run(devices, &data, step_plan, &mut progress);
 
     // The sweep runs on the backend that trained fastest (samples/s).
     let fastest = e2e
@@ -197,6 +210,7 @@ pub fn run(devices: &[Arc<dyn Device>], unavailable: Vec<report::Unavailable>, o
         kernels: kernel_rows,
         data: data.display().to_string(),
         end_to_end: e2e,
+        step_profiles,
         tradeoff_backend: fastest.map(|d| d.info().backend.to_string()),
         training,
         rendering,

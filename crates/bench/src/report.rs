@@ -13,6 +13,7 @@ use yamata::Device;
 use crate::end_to_end::EndToEndRow;
 use crate::kernels::KernelRow;
 use crate::limits::Limits;
+use crate::step_profile::StepProfileRow;
 use crate::tradeoffs::{self, RenderRow, TrainingRow};
 use crate::{plot, BenchError, BenchOptions, Plan};
 
@@ -51,6 +52,10 @@ pub struct Report {
     pub kernels: Vec<KernelRow>,
     pub data: String,
     pub end_to_end: Vec<EndToEndRow>,
+    /// A training step kernel by kernel, per backend (absent before the
+    /// section existed).
+    #[serde(default)]
+    pub step_profiles: Vec<StepProfileRow>,
     /// The backend the trade-off and skipping sections ran on.
     pub tradeoff_backend: Option<String>,
     pub training_tradeoffs: Vec<TrainingRow>,
@@ -67,6 +72,7 @@ pub struct Parts<'a> {
     pub kernels: Vec<KernelRow>,
     pub data: String,
     pub end_to_end: Vec<EndToEndRow>,
+    pub step_profiles: Vec<StepProfileRow>,
     pub tradeoff_backend: Option<String>,
     pub training: Vec<TrainingRow>,
     pub rendering: Vec<RenderRow>,
@@ -95,6 +101,7 @@ impl Report {
             kernels: p.kernels,
             data: p.data,
             end_to_end: p.end_to_end,
+            step_profiles: p.step_profiles,
             tradeoff_backend: p.tradeoff_backend,
             training_tradeoffs: p.training,
             rendering_tradeoffs: p.rendering,
@@ -165,6 +172,16 @@ impl Report {
                 None => out.push(format!("end to end: no row for {b}")),
                 Some(r) if r.run.is_none() => out.push(format!("end to end on {b}: {}", r.error.as_deref().unwrap_or("no run"))),
                 Some(_) => {}
+            }
+        }
+        // Reports from before the section have none at all: not missing.
+        if !self.step_profiles.is_empty() {
+            for &b in &backends {
+                match self.step_profiles.iter().find(|r| r.backend == b) {
+                    None => out.push(format!("step profile: no row for {b}")),
+                    Some(r) if r.profile.is_none() => out.push(format!("step profile on {b}: {}", r.error.as_deref().unwrap_or("not measured"))),
+                    Some(_) => {}
+                }
             }
         }
         if self.tradeoff_backend.is_none() {

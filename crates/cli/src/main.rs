@@ -57,6 +57,8 @@ enum Command {
     Scene(commands::scene::Args),
     /// Measure every backend's speed against its error: kernels, end to end, trade-offs; report.md, report.json, SVGs.
     Bench(commands::bench::Args),
+    /// Where a training step's time goes on each backend: kernel by kernel, launches, host reads, fixed cost.
+    Profile(commands::profile::Args),
 }
 
 fn main() -> ExitCode {
@@ -85,6 +87,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => commands::demo::run(a, cli.backend),
         Command::Scene(a) => commands::scene::run(a),
         Command::Bench(a) => commands::bench::run(a, cli.backend),
+        Command::Profile(a) => commands::profile::run(a, cli.backend),
     };
     match result {
         Ok((output, code)) => {

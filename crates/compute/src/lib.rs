@@ -30,6 +30,7 @@ pub mod device;
 pub mod error;
 pub mod hal;
 pub mod launch;
+pub mod profile;
 pub mod recording;
 #[cfg(feature = "testing")]
 pub mod testing;

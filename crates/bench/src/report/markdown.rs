@@ -58,6 +58,7 @@ pub fn render(r: &Report) -> String {
     end_to_end(s, r);
     tradeoffs_section(s, r);
     skipping(s, r);
+    step_profiles(s, r);
     let missing = r.missing();
     if !missing.is_empty() {
         md!(s);
@@ -265,5 +266,22 @@ fn skipping(s: &mut String, r: &Report) {
             num(x.map(|x| x.ms_per_frame), 1),
             num(x.map(|x| x.psnr), 2)
         );
+    }
+}
+
+fn step_profiles(s: &mut String, r: &Report) {
+    md!(s);
+    md!(s, "## 6. A training step, kernel by kernel");
+    md!(s);
+    md!(
+        s,
+        "Each backend trains the scene with its defaults until the grid culls, then a few steps are measured through a profiling device: device time per command from timestamps, host wall time around every submission and read. *host + driver*: the wall time the device's commands do not account for (recording, launches, waits: the fixed cost per step)."
+    );
+    md!(s);
+    let profiles: Vec<_> = r.step_profiles.iter().filter_map(|p| p.profile.clone()).collect();
+    s.push_str(&crate::step_profile::markdown(&profiles));
+    for p in r.step_profiles.iter().filter(|p| p.profile.is_none()) {
+        md!(s);
+        md!(s, "{}: not measured: {}", p.backend, p.error.as_deref().unwrap_or("no profile"));
     }
 }

@@ -44,6 +44,7 @@ fn report(backends: &[&str]) -> Report {
         kernels: Vec::new(),
         data: "scene".into(),
         end_to_end: Vec::new(),
+        step_profiles: Vec::new(),
         tradeoff_backend: None,
         training_tradeoffs: Vec::new(),
         rendering_tradeoffs: Vec::new(),

@@ -3,6 +3,7 @@ pub mod conformance;
 pub mod devices;
 pub mod export;
 pub mod kernels;
+pub mod profile;
 pub mod train;
 pub mod render;
 pub mod demo;
