@@ -31,17 +31,28 @@
 //
 // Tiled kernels: a workgroup of W invocations owns a tile of ROWS = 16
 // samples. Activations of the tile live in workgroup memory across all
-// layers, feature-major: tile[k * 4 + q] is a vec4 of rows 4q..4q+3 of
+// layers, feature-major: tile[k][q] is a vec4 of rows 4q..4q+3 of
 // feature k. For each layer an invocation owns output neuron j (j, j + W,
 // ... when a layer is wider than W) and keeps the 16 outputs of that neuron
 // in four vec4 registers, so every weight is read from global memory once
 // per tile and used 16 times, against four vec4 loads from workgroup
 // memory. The backward reduces each weight's gradient over the tile's rows
-// (four vec4 dot products) and adds it with one float atomic per weight per
-// tile into "slice" (workgroup_id % n_slices) of the gradient buffer:
+// (four vec4 products, summed across components) and adds it with one float
+// atomic per weight per tile into "slice" (workgroup_id % n_slices) of the gradient buffer:
 // n_slices = 1 adds straight into the gradients; n_slices = groups gives
 // every workgroup its own (zeroed) slice, summed by `reduce_slices` in a
 // second pass.
+//
+// Device shape (DW_IN_WORKGROUP = 1, for CPU drivers): a float atomic is a
+// compare-exchange loop there (OpenCL has no float atomics) and every
+// workgroup runs on one core, so the backward instead accumulates each
+// weight's gradient over all the tiles the workgroup strides through in
+// workgroup memory (dw[p], N_PARAMS vec4s: the four row quads' partial sums,
+// added across components once at the end; every weight is owned by one
+// invocation, so no atomic and no barrier), and adds it with one atomic per
+// weight per *workgroup* at the end. Launched on a few workgroups, that is
+// tiles / groups times fewer atomics. Same sums, other order: the depth of
+// each weight's sum stays <= n_rows + ROWS + groups + 1.
 //
 // Grid: tiles (tiled) or samples (naive) are grid-strided over groups.x.
 
@@ -53,6 +64,8 @@ override OUT_DIM: u32 = 16u;
 override OUTPUT_ACTIVATION: u32 = 0u;
 override NAIVE_WORKGROUP_SIZE: u32 = 64u;
 override REDUCE_WORKGROUP_SIZE: u32 = 256u;
+// 1: the backward accumulates weight gradients in workgroup memory (above).
+override DW_IN_WORKGROUP: u32 = 0u;
 
 // Samples per tile: the register block of every invocation, four vec4s
 // (the tiled kernels are written for exactly 4 quads).
@@ -64,8 +77,10 @@ const NAIVE_MAX_DIM: u32 = 128u;
 // #import common/trunc_exp
 
 override MAX_DIM: u32 = max(max(IN_DIM, WIDTH), OUT_DIM);
-// One tile of activations: MAX_DIM features x QUADS vec4s.
-override TILE: u32 = QUADS * MAX_DIM;
+// A feature's 16 rows of a tile: QUADS vec4s. Tiles are arrays of these
+// indexed [feature][quad], so the quad offset is a constant displacement
+// and not a per-access index computation.
+alias Quads = array<vec4<f32>, 4>;
 override RECORD: u32 = HIDDEN_LAYERS * WIDTH + OUT_DIM;
 override N_PARAMS: u32 = WIDTH * IN_DIM + (HIDDEN_LAYERS - 1u) * WIDTH * WIDTH + OUT_DIM * WIDTH;
 
@@ -129,7 +144,7 @@ fn output_derivative(z: f32) -> f32 {
 @group(0) @binding(4) var<uniform> fw_params: MlpParams;
 
 // Two tiles: a layer reads one and writes the other.
-var<workgroup> fw_tile: array<vec4<f32>, 2u * TILE>;
+var<workgroup> fw_tile: array<Quads, 2u * MAX_DIM>;
 
 // x[row0 + r][k], 0 past the batch.
 fn fw_x(row0: u32, rows: u32, r: u32, k: u32) -> f32 {
@@ -174,13 +189,13 @@ fn forward(@builtin(local_invocation_index) lid: u32,
         for (var e = lid; e < IN_DIM * QUADS; e += WIDTH) {
             let k = e / QUADS;
             let r = 4u * (e % QUADS);
-            fw_tile[e] = vec4<f32>(fw_x(row0, rows, r, k), fw_x(row0, rows, r + 1u, k),
+            fw_tile[k][e % QUADS] = vec4<f32>(fw_x(row0, rows, r, k), fw_x(row0, rows, r + 1u, k),
                                    fw_x(row0, rows, r + 2u, k), fw_x(row0, rows, r + 3u, k));
         }
         workgroupBarrier();
         var src = 0u;
         for (var l = 0u; l <= HIDDEN_LAYERS; l++) {
-            let dst = TILE - src;
+            let dst = MAX_DIM - src;
             let n_in = layer_in(l);
             let n_out = layer_out(l);
             let w0 = layer_offset(l);
@@ -192,22 +207,22 @@ fn forward(@builtin(local_invocation_index) lid: u32,
                 var z3 = vec4<f32>(0.0);
                 for (var k = 0u; k < n_in; k++) {
                     let w = fw_weights[w0 + j * n_in + k];
-                    let t = src + k * QUADS;
-                    z0 += w * fw_tile[t];
-                    z1 += w * fw_tile[t + 1u];
-                    z2 += w * fw_tile[t + 2u];
-                    z3 += w * fw_tile[t + 3u];
+                    let t = src + k;
+                    z0 += w * fw_tile[t][0];
+                    z1 += w * fw_tile[t][1];
+                    z2 += w * fw_tile[t][2];
+                    z3 += w * fw_tile[t][3];
                 }
                 if (l < HIDDEN_LAYERS) {
-                    let t = dst + j * QUADS;
+                    let t = dst + j;
                     let a0 = max(z0, vec4<f32>(0.0));
                     let a1 = max(z1, vec4<f32>(0.0));
                     let a2 = max(z2, vec4<f32>(0.0));
                     let a3 = max(z3, vec4<f32>(0.0));
-                    fw_tile[t] = a0;
-                    fw_tile[t + 1u] = a1;
-                    fw_tile[t + 2u] = a2;
-                    fw_tile[t + 3u] = a3;
+                    fw_tile[t][0] = a0;
+                    fw_tile[t][1] = a1;
+                    fw_tile[t][2] = a2;
+                    fw_tile[t][3] = a3;
                     if (store) {
                         let col = l * WIDTH + j;
                         fw_store_record(row0, rows, 0u, col, a0);
@@ -285,8 +300,10 @@ fn forward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
 
 // Two tiles of d (a layer reads d_{l+1} and writes d_l), one of a_l; the
 // forward's feature-major vec4 layout.
-var<workgroup> bw_delta: array<vec4<f32>, 2u * TILE>;
-var<workgroup> bw_act: array<vec4<f32>, TILE>;
+var<workgroup> bw_delta: array<Quads, 2u * MAX_DIM>;
+var<workgroup> bw_act: array<Quads, MAX_DIM>;
+// The workgroup's weight gradients (DW_IN_WORKGROUP = 1; one float otherwise).
+var<workgroup> bw_dw: array<vec4<f32>, max(1u, DW_IN_WORKGROUP * N_PARAMS)>;
 
 // d_{H+1}[r][j] = dL/dy * act'(z), 0 past the batch.
 fn bw_output_grad(row0: u32, rows: u32, r: u32, j: u32) -> f32 {
@@ -330,6 +347,12 @@ fn backward(@builtin(local_invocation_index) lid: u32,
     let n = bw_params.n_rows;
     let want_d_input = bw_params.want_d_input != 0u;
     let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
+    let dw_local = DW_IN_WORKGROUP != 0u;
+    if (dw_local) {
+        for (var p = lid; p < N_PARAMS; p += WIDTH) {
+            bw_dw[p] = vec4<f32>(0.0);
+        }
+    }
     let n_tiles = (n + ROWS - 1u) / ROWS;
     for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
         let row0 = tile * ROWS;
@@ -337,7 +360,7 @@ fn backward(@builtin(local_invocation_index) lid: u32,
         for (var e = lid; e < OUT_DIM * QUADS; e += WIDTH) {
             let j = e / QUADS;
             let r = 4u * (e % QUADS);
-            bw_delta[e] = vec4<f32>(bw_output_grad(row0, rows, r, j), bw_output_grad(row0, rows, r + 1u, j),
+            bw_delta[j][e % QUADS] = vec4<f32>(bw_output_grad(row0, rows, r, j), bw_output_grad(row0, rows, r + 1u, j),
                                     bw_output_grad(row0, rows, r + 2u, j), bw_output_grad(row0, rows, r + 3u, j));
         }
         var cur = 0u;
@@ -349,24 +372,42 @@ fn backward(@builtin(local_invocation_index) lid: u32,
             for (var e = lid; e < n_in * QUADS; e += WIDTH) {
                 let k = e / QUADS;
                 let r = 4u * (e % QUADS);
-                bw_act[e] = vec4<f32>(bw_layer_input(l, row0, rows, r, k), bw_layer_input(l, row0, rows, r + 1u, k),
+                bw_act[k][e % QUADS] = vec4<f32>(bw_layer_input(l, row0, rows, r, k), bw_layer_input(l, row0, rows, r + 1u, k),
                                       bw_layer_input(l, row0, rows, r + 2u, k), bw_layer_input(l, row0, rows, r + 3u, k));
             }
             workgroupBarrier();
-            // dL/dW_l[j][k] += sum_r d[r][j] a[r][k]: one atomic per weight per tile.
-            for (var e = lid; e < n_out * n_in; e += WIDTH) {
-                let j = e / n_in;
-                let k = e % n_in;
-                let d = cur + j * QUADS;
-                let a = k * QUADS;
-                let g = dot(bw_delta[d], bw_act[a]) + dot(bw_delta[d + 1u], bw_act[a + 1u])
-                      + dot(bw_delta[d + 2u], bw_act[a + 2u]) + dot(bw_delta[d + 3u], bw_act[a + 3u]);
-                if (g != 0.0) {
-                    atomicAdd(&bw_d_weights[slice + w0 + e], g);
+            // dL/dW_l[j][k] += sum_r d[r][j] a[r][k]. Lanes take inputs k (and,
+            // when the layer has fewer inputs than lanes, every j_lanes-th
+            // output j too), so each lane loads its a[.][k] once and every
+            // weight is always the same lane's.
+            let k_lanes = min(n_in, WIDTH);
+            let j_lanes = WIDTH / k_lanes;
+            if (lid < k_lanes * j_lanes) {
+                for (var k = lid % k_lanes; k < n_in; k += k_lanes) {
+                    let a0 = bw_act[k][0];
+                    let a1 = bw_act[k][1];
+                    let a2 = bw_act[k][2];
+                    let a3 = bw_act[k][3];
+                    for (var j = lid / k_lanes; j < n_out; j += j_lanes) {
+                        let d = cur + j;
+                        // The 16 rows' products, four per component.
+                        let q = bw_delta[d][0] * a0 + bw_delta[d][1] * a1 + bw_delta[d][2] * a2 + bw_delta[d][3] * a3;
+                        let e = w0 + j * n_in + k;
+                        if (dw_local) {
+                            // Summed across components once, at the end.
+                            bw_dw[e] += q;
+                        } else {
+                            // One atomic per weight per tile.
+                            let g = (q.x + q.y) + (q.z + q.w);
+                            if (g != 0.0) {
+                                atomicAdd(&bw_d_weights[slice + e], g);
+                            }
+                        }
+                    }
                 }
             }
             // d_l[r][k] = (sum_j W[j][k] d[r][j]) [a[r][k] > 0], or dL/dx at l = 0.
-            let nxt = TILE - cur;
+            let nxt = MAX_DIM - cur;
             if (l > 0u || want_d_input) {
                 for (var k = lid; k < n_in; k += WIDTH) {
                     var p0 = vec4<f32>(0.0);
@@ -375,19 +416,18 @@ fn backward(@builtin(local_invocation_index) lid: u32,
                     var p3 = vec4<f32>(0.0);
                     for (var j = 0u; j < n_out; j++) {
                         let w = bw_weights[w0 + j * n_in + k];
-                        let t = cur + j * QUADS;
-                        p0 += w * bw_delta[t];
-                        p1 += w * bw_delta[t + 1u];
-                        p2 += w * bw_delta[t + 2u];
-                        p3 += w * bw_delta[t + 3u];
+                        let t = cur + j;
+                        p0 += w * bw_delta[t][0];
+                        p1 += w * bw_delta[t][1];
+                        p2 += w * bw_delta[t][2];
+                        p3 += w * bw_delta[t][3];
                     }
                     if (l > 0u) {
-                        let a = k * QUADS;
-                        let t = nxt + k * QUADS;
-                        bw_delta[t] = relu_mask(p0, bw_act[a]);
-                        bw_delta[t + 1u] = relu_mask(p1, bw_act[a + 1u]);
-                        bw_delta[t + 2u] = relu_mask(p2, bw_act[a + 2u]);
-                        bw_delta[t + 3u] = relu_mask(p3, bw_act[a + 3u]);
+                        let t = nxt + k;
+                        bw_delta[t][0] = relu_mask(p0, bw_act[k][0]);
+                        bw_delta[t][1] = relu_mask(p1, bw_act[k][1]);
+                        bw_delta[t][2] = relu_mask(p2, bw_act[k][2]);
+                        bw_delta[t][3] = relu_mask(p3, bw_act[k][3]);
                     } else {
                         bw_store_d_input(row0, rows, 0u, k, p0);
                         bw_store_d_input(row0, rows, 1u, k, p1);
@@ -399,6 +439,17 @@ fn backward(@builtin(local_invocation_index) lid: u32,
             // d_l is complete; a_l and d_{l+1} are no longer read.
             workgroupBarrier();
             cur = nxt;
+        }
+    }
+    if (dw_local) {
+        // Every tile's adds are done (the last layer's barrier); one atomic
+        // per weight per workgroup.
+        for (var p = lid; p < N_PARAMS; p += WIDTH) {
+            let q = bw_dw[p];
+            let g = (q.x + q.y) + (q.z + q.w);
+            if (g != 0.0) {
+                atomicAdd(&bw_d_weights[slice + p], g);
+            }
         }
     }
 }

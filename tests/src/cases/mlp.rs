@@ -7,7 +7,7 @@
 use rand::Rng;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_nerf::model::mlp::{
-    xavier_uniform, Activation, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
+    backward_shared_bytes, xavier_uniform, Activation, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
     WeightGradReduction, TILE_ROWS,
 };
 use yamata_nerf::model::ModelError;
@@ -114,8 +114,10 @@ impl Variant {
             MlpKind::FullyFusedMLP => "tiled".to_string(),
             MlpKind::NaiveMLP => "naive".to_string(),
         };
-        if let WeightGradReduction::Slices(k) = self.reduction {
-            s += &format!(", {k} slices");
+        match self.reduction {
+            WeightGradReduction::Slices(k) => s += &format!(", {k} slices"),
+            WeightGradReduction::Workgroup(k) => s += &format!(", dW in workgroup memory, {k} groups"),
+            WeightGradReduction::Atomic => {}
         }
         if let Some(g) = self.max_groups {
             s += &format!(", {g} groups");
@@ -130,7 +132,9 @@ impl Variant {
     fn slices(&self, n: usize) -> usize {
         match self.reduction {
             WeightGradReduction::Atomic => 1,
-            WeightGradReduction::Slices(k) => (k as usize).min(n.div_ceil(TILE_ROWS as usize)).max(1),
+            WeightGradReduction::Slices(k) | WeightGradReduction::Workgroup(k) => {
+                (k as usize).min(n.div_ceil(TILE_ROWS as usize)).max(1)
+            }
         }
     }
 }
@@ -376,6 +380,34 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     runs.push((SHAPES[0], 200, slices));
     runs.push((SHAPES[3], 200, Variant { want_d_input: false, ..slices }));
     runs.push((SHAPES[2], 200, Variant { max_groups: Some(3), want_d_input: false, ..Variant::TILED }));
+    // The CPU-driver shape: weight gradients accumulated over each group's
+    // tiles in workgroup memory, every shape the device's workgroup memory
+    // holds (3 groups over 13 tiles; one without dL/dx). A shape that does
+    // not fit must be refused with the sizes, never run.
+    let accumulate = Variant { reduction: WeightGradReduction::Workgroup(3), ..Variant::TILED };
+    let have = device.info().caps.shared_memory_bytes;
+    let mut too_large = Vec::new();
+    for (i, shape) in SHAPES.into_iter().enumerate() {
+        let need = backward_shared_bytes(&config(&shape, MlpKind::FullyFusedMLP), accumulate.reduction);
+        if need <= have {
+            runs.push((shape, 200, Variant { want_d_input: i != 1, ..accumulate }));
+        } else {
+            too_large.push((shape, need));
+        }
+    }
+    for (shape, need) in too_large {
+        let mut mlp = Mlp::new(device, &config(&shape, MlpKind::FullyFusedMLP), 16).map_err(device_error)?;
+        let refused = match mlp.set_weight_grad_reduction(device, accumulate.reduction) {
+            Err(e) => e.to_string().contains(&format!("need {need} bytes")),
+            Ok(()) => false,
+        };
+        let mut rows = Rows::default();
+        rows.push(f32::from(u8::from(refused)), 1.0, 0.0);
+        out.push(
+            Outcome::new(format!("mlp.backward {} {}", label(&shape), accumulate.name()), rows.comparison())
+                .with_note(format!("refused: needs {need} bytes of workgroup memory, the device has {have}")),
+        );
+    }
     for (shape, n, v) in runs {
         let p = Problem::random("mlp.backward", shape, n, 1.0);
         let run = run_device(device, &p, v)?;

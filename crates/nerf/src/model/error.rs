@@ -57,7 +57,7 @@ pub enum ModelError {
     #[error("{component} parameters: {got} values given, it has {want}")]
     ParamCount { component: Component, got: usize, want: usize },
     /// `WeightGradReduction::Slices(0)`.
-    #[error("MLP: WeightGradReduction::Slices needs at least one slice")]
+    #[error("MLP: WeightGradReduction::Slices and ::Workgroup need at least one slice or workgroup")]
     NoSlices,
     /// An optimizer parameter group whose `params` or `grads` buffer is too
     /// small for its `len`.

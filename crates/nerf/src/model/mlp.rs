@@ -290,6 +290,52 @@ pub enum WeightGradReduction {
     /// scratch buffer (uncontended atomics), then a second pass
     /// (`reduce_slices`) adds the slices into the gradients.
     Slices(u32),
+    /// At most this many workgroups, each accumulating its tiles' weight
+    /// gradients in workgroup memory and adding them with one atomic per
+    /// weight at its end (the kernel's DW_IN_WORKGROUP shape: for devices
+    /// whose float atomics are a compare-exchange loop and whose workgroups
+    /// each run on one core; needs N_PARAMS vec4s of workgroup memory).
+    Workgroup(u32),
+}
+
+/// Workgroups of [`WeightGradReduction::Workgroup`] on a CPU device. Measured
+/// (the `cpu_time` bench, `mlp train w64 tiled`, 2^14 rows, PoCL on 2 cores):
+/// 2, 8 and 32 groups within 2% of each other (42.0-42.9 ms of CPU per run),
+/// 128 groups 18% slower (the zeroing and the flush of every group's
+/// gradients); 16 leaves slack for more cores. Against [`DEFAULT_REDUCTION`]
+/// (one CAS-loop atomic per weight per tile) the same run took 61-63 ms.
+pub const CPU_WORKGROUPS: u32 = 16;
+
+impl WeightGradReduction {
+    /// The reduction a device gets by default: [`WeightGradReduction::Workgroup`]
+    /// on CPU devices whose float atomics are emulated (PoCL) when the
+    /// network's gradients fit their workgroup memory, else [`DEFAULT_REDUCTION`].
+    pub fn for_device(device: &dyn Device, config: &MlpConfig) -> Self {
+        let info = device.info();
+        let mode = WeightGradReduction::Workgroup(CPU_WORKGROUPS);
+        let cpu = info.device_type == yamata_compute::DeviceType::Cpu;
+        let emulated = device.float_atomics() == yamata_compute::FloatAtomics::Emulated;
+        let fits = backward_shared_bytes(config, mode) <= info.caps.shared_memory_bytes;
+        if cpu && emulated && fits && config.otype == MlpKind::FullyFusedMLP {
+            mode
+        } else {
+            DEFAULT_REDUCTION
+        }
+    }
+}
+
+/// Workgroup memory the tiled backward uses, in bytes: three tiles of
+/// activations (`4 MAX_DIM` vec4s each) and, for
+/// [`WeightGradReduction::Workgroup`], every weight's gradient (a vec4 each).
+pub fn backward_shared_bytes(config: &MlpConfig, reduction: WeightGradReduction) -> u64 {
+    let max_dim = config.n_input_dims.max(config.n_neurons).max(config.n_output_dims) as u64;
+    let tiles = 3 * 4 * max_dim * 16;
+    // A vec4 per weight (the four row quads' partial sums).
+    let dw = match reduction {
+        WeightGradReduction::Workgroup(_) => config.n_params() as u64,
+        _ => 1,
+    };
+    tiles + 16 * dw
 }
 
 /// The default. Measured (the MLP criterion bench as of commit a767fb8, width
@@ -320,6 +366,15 @@ impl Passes {
                 Passes::Naive { forward: ForwardNaive::kernel(device, spec)?, backward: BackwardNaive::kernel(device, spec)? }
             }
         })
+    }
+
+    /// The backward built again with `spec` (another device shape).
+    fn rebuild_backward(&mut self, device: &dyn Device, spec: &Specialization) -> Result<()> {
+        match self {
+            Passes::Fused { backward, .. } => *backward = Backward::kernel(device, spec)?,
+            Passes::Naive { backward, .. } => *backward = BackwardNaive::kernel(device, spec)?,
+        }
+        Ok(())
     }
 
     fn forward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Forward<'a>, params: &MlpParams, groups: u32) {
@@ -384,7 +439,8 @@ impl Mlp {
     }
 
     fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self> {
-        self.set_weight_grad_reduction(device, DEFAULT_REDUCTION)?;
+        let mode = WeightGradReduction::for_device(device, &self.config);
+        self.set_weight_grad_reduction(device, mode)?;
         Ok(self)
     }
 
@@ -422,9 +478,25 @@ impl Mlp {
     pub fn set_weight_grad_reduction(&mut self, device: &dyn Device, mode: WeightGradReduction) -> Result<()> {
         self.slices = match mode {
             WeightGradReduction::Atomic => None,
-            WeightGradReduction::Slices(0) => return Err(ModelError::NoSlices),
+            WeightGradReduction::Slices(0) | WeightGradReduction::Workgroup(0) => return Err(ModelError::NoSlices),
             WeightGradReduction::Slices(s) => Some(TypedBuffer::new(device, s as usize * self.n_params())?),
+            WeightGradReduction::Workgroup(_) => None,
         };
+        // The backward's shape follows the reduction (a kernel build; cached).
+        let workgroup = matches!(mode, WeightGradReduction::Workgroup(_));
+        if workgroup || matches!(self.reduction, WeightGradReduction::Workgroup(_)) {
+            let need = backward_shared_bytes(&self.config, mode);
+            let have = device.info().caps.shared_memory_bytes;
+            if workgroup && need > have {
+                return Err(ModelError::Device(yamata_compute::Error::InvalidLaunch {
+                    kernel: "mlp::backward".into(),
+                    reason: format!("weight gradients in workgroup memory need {need} bytes, the device has {have}"),
+                }));
+            }
+            let mut spec = self.config.specialization();
+            spec.insert("DW_IN_WORKGROUP".to_string(), f64::from(u32::from(workgroup)));
+            self.passes.rebuild_backward(device, &spec)?;
+        }
         self.reduction = mode;
         Ok(())
     }
@@ -571,6 +643,10 @@ impl Mlp {
                 self.passes.backward(rec, bindings(slices), &params, groups);
                 let reduce = ReduceSlices { rd_slices: slices, rd_d_weights: &self.grads };
                 self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
+            }
+            (WeightGradReduction::Workgroup(g), _) => {
+                let groups = self.groups(device, n, Some(*g));
+                self.passes.backward(rec, bindings(&self.grads), &params, groups);
             }
             _ => {
                 let groups = self.groups(device, n, None);
