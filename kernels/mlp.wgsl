@@ -64,6 +64,8 @@ override OUT_DIM: u32 = 16u;
 override OUTPUT_ACTIVATION: u32 = 0u;
 override NAIVE_WORKGROUP_SIZE: u32 = 64u;
 override REDUCE_WORKGROUP_SIZE: u32 = 256u;
+// Invocations of the blocked shapes: four outputs each (see forward_blocked).
+override BLOCKED_LANES: u32 = WIDTH / 4u;
 // 1: the backward accumulates weight gradients in workgroup memory (above).
 override DW_IN_WORKGROUP: u32 = 0u;
 
@@ -175,6 +177,46 @@ fn fw_store_output(row0: u32, rows: u32, q: u32, j: u32, z: vec4<f32>, store: bo
     }
 }
 
+// The input tile, by `lanes` invocations; rows past the batch are zero (and
+// never stored).
+fn fw_load_input_tile(row0: u32, rows: u32, lid: u32, lanes: u32) {
+    for (var e = lid; e < IN_DIM * QUADS; e += lanes) {
+        let k = e / QUADS;
+        let r = 4u * (e % QUADS);
+        fw_tile[k][e % QUADS] = vec4<f32>(fw_x(row0, rows, r, k), fw_x(row0, rows, r + 1u, k),
+                                          fw_x(row0, rows, r + 2u, k), fw_x(row0, rows, r + 3u, k));
+    }
+}
+
+// Output j of layer l for the tile's 16 rows (z, pre-activation): a hidden
+// layer's ReLU into tile `dst` (and the record), or the network's output.
+fn fw_finish(l: u32, row0: u32, rows: u32, dst: u32, j: u32, z0: vec4<f32>, z1: vec4<f32>, z2: vec4<f32>,
+             z3: vec4<f32>, store: bool) {
+    if (l < HIDDEN_LAYERS) {
+        let t = dst + j;
+        let a0 = max(z0, vec4<f32>(0.0));
+        let a1 = max(z1, vec4<f32>(0.0));
+        let a2 = max(z2, vec4<f32>(0.0));
+        let a3 = max(z3, vec4<f32>(0.0));
+        fw_tile[t][0] = a0;
+        fw_tile[t][1] = a1;
+        fw_tile[t][2] = a2;
+        fw_tile[t][3] = a3;
+        if (store) {
+            let col = l * WIDTH + j;
+            fw_store_record(row0, rows, 0u, col, a0);
+            fw_store_record(row0, rows, 1u, col, a1);
+            fw_store_record(row0, rows, 2u, col, a2);
+            fw_store_record(row0, rows, 3u, col, a3);
+        }
+    } else {
+        fw_store_output(row0, rows, 0u, j, z0, store);
+        fw_store_output(row0, rows, 1u, j, z1, store);
+        fw_store_output(row0, rows, 2u, j, z2, store);
+        fw_store_output(row0, rows, 3u, j, z3, store);
+    }
+}
+
 @compute @workgroup_size(WIDTH)
 fn forward(@builtin(local_invocation_index) lid: u32,
            @builtin(workgroup_id) wid: vec3<u32>,
@@ -185,13 +227,7 @@ fn forward(@builtin(local_invocation_index) lid: u32,
     for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
         let row0 = tile * ROWS;
         let rows = min(ROWS, n - row0);
-        // The input tile; rows past the batch are zero (and never stored).
-        for (var e = lid; e < IN_DIM * QUADS; e += WIDTH) {
-            let k = e / QUADS;
-            let r = 4u * (e % QUADS);
-            fw_tile[k][e % QUADS] = vec4<f32>(fw_x(row0, rows, r, k), fw_x(row0, rows, r + 1u, k),
-                                   fw_x(row0, rows, r + 2u, k), fw_x(row0, rows, r + 3u, k));
-        }
+        fw_load_input_tile(row0, rows, lid, WIDTH);
         workgroupBarrier();
         var src = 0u;
         for (var l = 0u; l <= HIDDEN_LAYERS; l++) {
@@ -213,31 +249,75 @@ fn forward(@builtin(local_invocation_index) lid: u32,
                     z2 += w * fw_tile[t][2];
                     z3 += w * fw_tile[t][3];
                 }
-                if (l < HIDDEN_LAYERS) {
-                    let t = dst + j;
-                    let a0 = max(z0, vec4<f32>(0.0));
-                    let a1 = max(z1, vec4<f32>(0.0));
-                    let a2 = max(z2, vec4<f32>(0.0));
-                    let a3 = max(z3, vec4<f32>(0.0));
-                    fw_tile[t][0] = a0;
-                    fw_tile[t][1] = a1;
-                    fw_tile[t][2] = a2;
-                    fw_tile[t][3] = a3;
-                    if (store) {
-                        let col = l * WIDTH + j;
-                        fw_store_record(row0, rows, 0u, col, a0);
-                        fw_store_record(row0, rows, 1u, col, a1);
-                        fw_store_record(row0, rows, 2u, col, a2);
-                        fw_store_record(row0, rows, 3u, col, a3);
-                    }
-                } else {
-                    fw_store_output(row0, rows, 0u, j, z0, store);
-                    fw_store_output(row0, rows, 1u, j, z1, store);
-                    fw_store_output(row0, rows, 2u, j, z2, store);
-                    fw_store_output(row0, rows, 3u, j, z3, store);
-                }
+                fw_finish(l, row0, rows, dst, j, z0, z1, z2, z3, store);
             }
             // The layer's output is complete, and its input no longer read.
+            workgroupBarrier();
+            src = dst;
+        }
+    }
+}
+
+// The blocked shape (for SIMD CPU drivers such as llvmpipe, where every
+// load of a kernel is a per-lane access and dearer than an FMA): a quarter
+// of the invocations, each owning four outputs j, j + L, j + 2L, j + 3L
+// (L = BLOCKED_LANES), so each k loads 4 weights and the 16 rows' four
+// vec4s once for 64 multiply-adds (against 17 loads for 16 in `forward`).
+// Same sums in the same order per output as `forward`.
+
+@compute @workgroup_size(BLOCKED_LANES)
+fn forward_blocked(@builtin(local_invocation_index) lid: u32,
+                   @builtin(workgroup_id) wid: vec3<u32>,
+                   @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_rows;
+    let store = fw_params.store_activations != 0u;
+    let n_tiles = (n + ROWS - 1u) / ROWS;
+    let L = BLOCKED_LANES;
+    for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
+        let row0 = tile * ROWS;
+        let rows = min(ROWS, n - row0);
+        fw_load_input_tile(row0, rows, lid, L);
+        workgroupBarrier();
+        var src = 0u;
+        for (var l = 0u; l <= HIDDEN_LAYERS; l++) {
+            let dst = MAX_DIM - src;
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            for (var ja = lid; ja < n_out; ja += 4u * L) {
+                // Outputs past the layer read row n_out - 1 (in bounds) and
+                // are never stored.
+                let jb = ja + L;
+                let jc = ja + 2u * L;
+                let jd = ja + 3u * L;
+                let wa = w0 + ja * n_in;
+                let wb = w0 + min(jb, n_out - 1u) * n_in;
+                let wc = w0 + min(jc, n_out - 1u) * n_in;
+                let wd = w0 + min(jd, n_out - 1u) * n_in;
+                var a0 = vec4<f32>(0.0); var a1 = vec4<f32>(0.0); var a2 = vec4<f32>(0.0); var a3 = vec4<f32>(0.0);
+                var b0 = vec4<f32>(0.0); var b1 = vec4<f32>(0.0); var b2 = vec4<f32>(0.0); var b3 = vec4<f32>(0.0);
+                var c0 = vec4<f32>(0.0); var c1 = vec4<f32>(0.0); var c2 = vec4<f32>(0.0); var c3 = vec4<f32>(0.0);
+                var d0 = vec4<f32>(0.0); var d1 = vec4<f32>(0.0); var d2 = vec4<f32>(0.0); var d3 = vec4<f32>(0.0);
+                for (var k = 0u; k < n_in; k++) {
+                    let t = src + k;
+                    let x0 = fw_tile[t][0];
+                    let x1 = fw_tile[t][1];
+                    let x2 = fw_tile[t][2];
+                    let x3 = fw_tile[t][3];
+                    let w_a = fw_weights[wa + k];
+                    let w_b = fw_weights[wb + k];
+                    let w_c = fw_weights[wc + k];
+                    let w_d = fw_weights[wd + k];
+                    a0 += w_a * x0; a1 += w_a * x1; a2 += w_a * x2; a3 += w_a * x3;
+                    b0 += w_b * x0; b1 += w_b * x1; b2 += w_b * x2; b3 += w_b * x3;
+                    c0 += w_c * x0; c1 += w_c * x1; c2 += w_c * x2; c3 += w_c * x3;
+                    d0 += w_d * x0; d1 += w_d * x1; d2 += w_d * x2; d3 += w_d * x3;
+                }
+                fw_finish(l, row0, rows, dst, ja, a0, a1, a2, a3, store);
+                if (jb < n_out) { fw_finish(l, row0, rows, dst, jb, b0, b1, b2, b3, store); }
+                if (jc < n_out) { fw_finish(l, row0, rows, dst, jc, c0, c1, c2, c3, store); }
+                if (jd < n_out) { fw_finish(l, row0, rows, dst, jd, d0, d1, d2, d3, store); }
+            }
             workgroupBarrier();
             src = dst;
         }

@@ -77,6 +77,7 @@ implementations! {
     AdamStep => adam::Update,
     MlpForward => mlp::Forward,
     MlpForwardNaive => mlp::ForwardNaive,
+    MlpForwardBlocked => mlp::ForwardBlocked,
     MlpBackward => mlp::Backward,
     MlpBackwardNaive => mlp::BackwardNaive,
     MlpReduceSlices => mlp::ReduceSlices,
@@ -251,6 +252,7 @@ pub(crate) fn plan(
         }
         Entry::MlpForward
         | Entry::MlpForwardNaive
+        | Entry::MlpForwardBlocked
         | Entry::MlpBackward
         | Entry::MlpBackwardNaive
         | Entry::MlpReduceSlices => {

@@ -58,11 +58,20 @@ pub(crate) fn plan(
             }
             ROWS
         }
+        Entry::MlpForwardBlocked => {
+            if block != (shape.width / 4).max(1) {
+                return Err(bad(format!(
+                    "workgroup size {block}: the blocked forward runs WIDTH / 4 = {} invocations",
+                    (shape.width / 4).max(1)
+                )));
+            }
+            ROWS
+        }
         _ => block.max(1),
     };
     let busy_groups = n64.div_ceil(per_group as u64).min(u64::from(groups[0]));
     Ok(match entry {
-        Entry::MlpForward | Entry::MlpForwardNaive => {
+        Entry::MlpForward | Entry::MlpForwardNaive | Entry::MlpForwardBlocked => {
             fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
             fits(1, n_params, "the network's parameters")?;
             fits(2, per_row(shape.output), "n_rows x OUT_DIM outputs")?;

@@ -1,6 +1,7 @@
 //! `kernels/mlp.wgsl`: the fully fused MLP (tiny-cuda-nn's FullyFusedMLP),
 //! forward and backward, their naive one-sample-per-invocation baselines
-//! with the same contract, and the reduction of per-workgroup gradient slices.
+//! with the same contract, the blocked forward for SIMD CPU drivers, and the
+//! reduction of per-workgroup gradient slices.
 
 use crate::entry::kernel_family;
 use crate::layout::wgsl_struct;
@@ -24,7 +25,9 @@ kernel_family! {
 
     /// `fw_output = act(W_H relu(... relu(W_0 fw_input)))`, and the training
     /// record (hidden activations, output pre-activations) when asked.
-    Forward = "forward", ForwardNaive = "forward_naive"; params MlpParams; {
+    /// `forward_blocked`: the same on WIDTH / 4 invocations of four outputs
+    /// each (the shape for SIMD CPU drivers).
+    Forward = "forward", ForwardNaive = "forward_naive", ForwardBlocked = "forward_blocked"; params MlpParams; {
         fw_input: read f32,
         fw_weights: read f32,
         fw_output: read_write f32,

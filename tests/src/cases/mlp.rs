@@ -7,7 +7,7 @@
 use rand::Rng;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_nerf::model::mlp::{
-    backward_shared_bytes, xavier_uniform, Activation, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
+    backward_shared_bytes, xavier_uniform, Activation, ForwardShape, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
     WeightGradReduction, TILE_ROWS,
 };
 use yamata_nerf::model::ModelError;
@@ -99,6 +99,8 @@ impl Problem {
 #[derive(Clone, Copy)]
 struct Variant {
     otype: MlpKind,
+    /// Set explicitly: the device's default differs per driver.
+    forward_shape: ForwardShape,
     reduction: WeightGradReduction,
     max_groups: Option<u32>,
     want_d_input: bool,
@@ -106,7 +108,13 @@ struct Variant {
 
 impl Variant {
     const TILED: Variant =
-        Variant { otype: MlpKind::FullyFusedMLP, reduction: WeightGradReduction::Atomic, max_groups: None, want_d_input: true };
+        Variant {
+            otype: MlpKind::FullyFusedMLP,
+            forward_shape: ForwardShape::Lanes,
+            reduction: WeightGradReduction::Atomic,
+            max_groups: None,
+            want_d_input: true,
+        };
     const NAIVE: Variant = Variant { otype: MlpKind::NaiveMLP, ..Variant::TILED };
 
     fn name(&self) -> String {
@@ -114,6 +122,9 @@ impl Variant {
             MlpKind::FullyFusedMLP => "tiled".to_string(),
             MlpKind::NaiveMLP => "naive".to_string(),
         };
+        if self.forward_shape == ForwardShape::Blocked {
+            s += ", blocked forward";
+        }
         match self.reduction {
             WeightGradReduction::Slices(k) => s += &format!(", {k} slices"),
             WeightGradReduction::Workgroup(k) => s += &format!(", dW in workgroup memory, {k} groups"),
@@ -154,6 +165,7 @@ fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamat
     let mut mlp = Mlp::new(device, &config(&p.shape, v.otype), n).map_err(device_error)?;
     mlp.set_params(device, &p.weights).map_err(device_error)?;
     mlp.set_weight_grad_reduction(device, v.reduction).map_err(device_error)?;
+    mlp.set_forward_shape(device, v.forward_shape).map_err(device_error)?;
     mlp.set_max_workgroups(v.max_groups);
     let x = TypedBuffer::from_slice(device, &p.x)?;
     let dy = TypedBuffer::from_slice(device, &p.dy)?;
@@ -354,6 +366,12 @@ pub fn forward(device: &dyn Device) -> CaseResult {
     }
     // The grid-stride loop over tiles: 13 tiles on 2 workgroups.
     runs.push((SHAPES[2], 200, Variant { max_groups: Some(2), ..Variant::TILED }));
+    // The blocked shape (SIMD CPU drivers) on every shape, and its grid loop.
+    let blocked = Variant { forward_shape: ForwardShape::Blocked, ..Variant::TILED };
+    for shape in SHAPES {
+        runs.push((shape, BATCH, blocked));
+    }
+    runs.push((SHAPES[2], 200, Variant { max_groups: Some(2), ..blocked }));
     for (shape, n, v) in runs {
         let p = Problem::random("mlp.forward", shape, n, 1.0);
         let run = run_device(device, &p, v)?;

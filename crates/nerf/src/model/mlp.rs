@@ -39,7 +39,7 @@ use serde_json::Value;
 use super::config::{self, config_names, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::mlp::{Backward, BackwardNaive, Forward, ForwardNaive, ReduceSlices};
+use yamata_kernels::mlp::{Backward, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices};
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -298,6 +298,35 @@ pub enum WeightGradReduction {
     Workgroup(u32),
 }
 
+/// How the tiled forward maps a tile onto a workgroup's invocations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ForwardShape {
+    /// WIDTH invocations, one output neuron each (`forward`): the GPU shape.
+    Lanes,
+    /// WIDTH / 4 invocations of four output neurons each (`forward_blocked`):
+    /// four times fewer loads per multiply-add, for drivers where every load
+    /// is a per-lane access dearer than the arithmetic (llvmpipe).
+    Blocked,
+}
+
+impl ForwardShape {
+    /// Measured (the `cpu_time` bench, `mlp forward w64 tiled`, 2^14 rows,
+    /// CPU milliseconds per run): llvmpipe under Vulkan 1050 lanes / 525
+    /// blocked; PoCL 9.5 lanes / 12.5 blocked. So `Blocked` on Vulkan and wgpu
+    /// CPU devices (llvmpipe), `Lanes` everywhere else, GPUs included (not
+    /// measured on one).
+    pub fn for_device(device: &dyn Device) -> Self {
+        let info = device.info();
+        let simd_cpu_driver = info.device_type == yamata_compute::DeviceType::Cpu
+            && matches!(info.backend, yamata_compute::BackendKind::Vulkan | yamata_compute::BackendKind::Wgpu);
+        if simd_cpu_driver {
+            ForwardShape::Blocked
+        } else {
+            ForwardShape::Lanes
+        }
+    }
+}
+
 /// Workgroups of [`WeightGradReduction::Workgroup`] on a CPU device. Measured
 /// (the `cpu_time` bench, `mlp train w64 tiled`, 2^14 rows, PoCL on 2 cores):
 /// 2, 8 and 32 groups within 2% of each other (42.0-42.9 ms of CPU per run),
@@ -352,7 +381,12 @@ type Result<T> = std::result::Result<T, ModelError>;
 /// ones or their naive baselines (same bindings, so one binding struct is
 /// filled in and converted).
 enum Passes {
-    Fused { forward: TypedKernel<Forward<'static>>, backward: TypedKernel<Backward<'static>> },
+    Fused {
+        forward: TypedKernel<Forward<'static>>,
+        /// Built when [`ForwardShape::Blocked`] is chosen.
+        blocked: Option<TypedKernel<ForwardBlocked<'static>>>,
+        backward: TypedKernel<Backward<'static>>,
+    },
     Naive { forward: TypedKernel<ForwardNaive<'static>>, backward: TypedKernel<BackwardNaive<'static>> },
 }
 
@@ -360,7 +394,7 @@ impl Passes {
     fn new(device: &dyn Device, kind: MlpKind, spec: &Specialization) -> Result<Self> {
         Ok(match kind {
             MlpKind::FullyFusedMLP => {
-                Passes::Fused { forward: Forward::kernel(device, spec)?, backward: Backward::kernel(device, spec)? }
+                Passes::Fused { forward: Forward::kernel(device, spec)?, blocked: None, backward: Backward::kernel(device, spec)? }
             }
             MlpKind::NaiveMLP => {
                 Passes::Naive { forward: ForwardNaive::kernel(device, spec)?, backward: BackwardNaive::kernel(device, spec)? }
@@ -377,8 +411,22 @@ impl Passes {
         Ok(())
     }
 
+    /// Build (or drop) the blocked forward; the naive kernel has one shape.
+    fn set_forward_shape(&mut self, device: &dyn Device, shape: ForwardShape, spec: &Specialization) -> Result<()> {
+        if let Passes::Fused { blocked, .. } = self {
+            *blocked = match shape {
+                ForwardShape::Blocked => Some(ForwardBlocked::kernel(device, spec)?),
+                ForwardShape::Lanes => None,
+            };
+        }
+        Ok(())
+    }
+
     fn forward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Forward<'a>, params: &MlpParams, groups: u32) {
         match self {
+            Passes::Fused { blocked: Some(blocked), .. } => {
+                blocked.dispatch(rec, &ForwardBlocked::from(bindings), params, [groups, 1, 1])
+            }
             Passes::Fused { forward, .. } => forward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { forward, .. } => forward.dispatch(rec, &ForwardNaive::from(bindings), params, [groups, 1, 1]),
         }
@@ -441,7 +489,22 @@ impl Mlp {
     fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self> {
         let mode = WeightGradReduction::for_device(device, &self.config);
         self.set_weight_grad_reduction(device, mode)?;
+        self.set_forward_shape(device, ForwardShape::for_device(device))?;
         Ok(self)
+    }
+
+    pub fn forward_shape(&self) -> ForwardShape {
+        match &self.passes {
+            Passes::Fused { blocked: Some(_), .. } => ForwardShape::Blocked,
+            _ => ForwardShape::Lanes,
+        }
+    }
+
+    /// Choose the tiled forward's shape (builds `forward_blocked` when
+    /// asked; the naive kernel ignores it).
+    pub fn set_forward_shape(&mut self, device: &dyn Device, shape: ForwardShape) -> Result<()> {
+        let spec = self.config.specialization();
+        self.passes.set_forward_shape(device, shape, &spec)
     }
 
     pub fn config(&self) -> &MlpConfig {
