@@ -34,6 +34,12 @@
 // Non-finite gradients propagate: a NaN or infinite gradient (after weight
 // decay) makes that element's parameter and r NaN, and m NaN or infinite.
 // The moments must be finite with r >= 0 on input (they start at 0).
+//
+// Grid: one element per invocation, workgroups numbered x + y * groups.x
+// (a 2-D grid past 65535 workgroups; the host covers n). No grid-stride
+// loop: CPU drivers (PoCL) vectorise a workgroup across its invocations
+// only when the body has no loop of unknown trip count, and with the loop
+// PoCL ran this kernel scalar, 2-3x slower.
 
 override WORKGROUP_SIZE: u32 = 256u;
 
@@ -55,46 +61,53 @@ struct AdamParams {
 @group(0) @binding(4) var<uniform> adam_params: AdamParams;
 
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn update(@builtin(global_invocation_id) gid: vec3<u32>,
+fn update(@builtin(local_invocation_index) lid: u32,
+        @builtin(workgroup_id) wid: vec3<u32>,
         @builtin(num_workgroups) groups: vec3<u32>) {
-    let stride = groups.x * WORKGROUP_SIZE;
     let beta1 = adam_params.beta1;
     let beta2 = adam_params.beta2;
     let wd = adam_params.weight_decay;
-    for (var i = gid.x; i < adam_params.n; i += stride) {
-        let g0 = adam_grad[i];
-        if (g0 == 0.0) {
-            if (adam_params.sparse != 0u) {
-                continue;
-            }
-        } else {
-            adam_grad[i] = 0.0;
-        }
-        let p = adam_param[i];
-        var g = g0;
-        if (wd != 0.0) {
-            g += wd * p;
-        }
-        let m = beta1 * adam_m[i] + (1.0 - beta1) * g;
-        let r = adam_r[i];
-        let a = abs(g);
-        let b = max(r, a);
-        var r_new = 0.0;
-        if (b > 0.0) {
-            let q = min(r, a) / b;
-            let q2 = q * q;
-            var inner = beta2 + (1.0 - beta2) * q2;
-            if (r < a) {
-                inner = beta2 * q2 + (1.0 - beta2);
-            }
-            r_new = b * sqrt(inner);
-        }
-        // max()/min() may drop a NaN operand and comparisons with NaN differ
-        // between APIs: `+ 0.0 * g` makes r' NaN for any non-finite g and
-        // adds nothing (+-0) otherwise.
-        r_new += 0.0 * g;
-        adam_m[i] = m;
-        adam_r[i] = r_new;
-        adam_param[i] = p - adam_params.lr_t * (m / (r_new + adam_params.epsilon));
+    let n = adam_params.n;
+    // One element per invocation, workgroups numbered x + y * groups.x
+    // (a 2-D grid for more than 65535 workgroups; spare ones return).
+    // Compared as offsets so that no index wraps for n near 2^32.
+    let block = wid.x + wid.y * groups.x;
+    if (n == 0u || block > (n - 1u) / WORKGROUP_SIZE || lid >= n - block * WORKGROUP_SIZE) {
+        return;
     }
+    let i = block * WORKGROUP_SIZE + lid;
+    let g0 = adam_grad[i];
+    if (g0 == 0.0) {
+        if (adam_params.sparse != 0u) {
+            return;
+        }
+    } else {
+        adam_grad[i] = 0.0;
+    }
+    let p = adam_param[i];
+    var g = g0;
+    if (wd != 0.0) {
+        g += wd * p;
+    }
+    let m = beta1 * adam_m[i] + (1.0 - beta1) * g;
+    let r = adam_r[i];
+    let a = abs(g);
+    let b = max(r, a);
+    var r_new = 0.0;
+    if (b > 0.0) {
+        let q = min(r, a) / b;
+        let q2 = q * q;
+        var inner = beta2 + (1.0 - beta2) * q2;
+        if (r < a) {
+            inner = beta2 * q2 + (1.0 - beta2);
+        }
+        r_new = b * sqrt(inner);
+    }
+    // max()/min() may drop a NaN operand and comparisons with NaN differ
+    // between APIs: `+ 0.0 * g` makes r' NaN for any non-finite g and
+    // adds nothing (+-0) otherwise.
+    r_new += 0.0 * g;
+    adam_m[i] = m;
+    adam_r[i] = r_new;
+    adam_param[i] = p - adam_params.lr_t * (m / (r_new + adam_params.epsilon));
 }

@@ -270,3 +270,44 @@ fn backward(@builtin(local_invocation_index) lid: u32,
         workgroupBarrier();
     }
 }
+
+@group(0) @binding(0) var<storage, read> bl_positions: array<f32>;
+@group(0) @binding(1) var<storage, read> bl_levels: array<LevelInfo>;
+@group(0) @binding(2) var<storage, read> bl_d_out: array<f32>;
+@group(0) @binding(3) var<storage, read_write> bl_grad: array<f32>;
+@group(0) @binding(4) var<uniform> bl_params: EncodeParams;
+
+// The CPU shape: one invocation per level (workgroups of one, grid-stride
+// over the levels), walking every point in order and adding its
+// contributions with plain read-modify-writes. No two invocations write
+// the same float, because levels own disjoint ranges of the table (the
+// host's layout), so no atomics are needed: on a CPU driver without float
+// atomics (PoCL) each atomic is a compare-exchange loop that also stops
+// the core from overlapping its cache misses. Each float's sum is then
+// formed sequentially in point order. Only for devices with few cores (a
+// GPU would run 16 invocations).
+@compute @workgroup_size(1)
+fn backward_level(@builtin(workgroup_id) wid: vec3<u32>,
+                  @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = bl_params.n_points;
+    let width = bl_params.n_levels * N_FEATURES;
+    for (var l = wid.x; l < bl_params.n_levels; l += groups.x) {
+        let level = bl_levels[l];
+        for (var p = 0u; p < n; p++) {
+            let ax = locate(bl_positions[3u * p], level);
+            let ay = locate(bl_positions[3u * p + 1u], level);
+            let az = locate(bl_positions[3u * p + 2u], level);
+            let g_base = p * width + l * N_FEATURES;
+            for (var c = 0u; c < 8u; c++) {
+                let w = corner_weight(c, ax, ay, az);
+                let base = corner_base(c, level, ax, ay, az);
+                for (var f = 0u; f < N_FEATURES; f++) {
+                    let v = w * bl_d_out[g_base + f];
+                    if (!(v == 0.0)) {
+                        bl_grad[base + f] += v;
+                    }
+                }
+            }
+        }
+    }
+}

@@ -84,6 +84,7 @@ implementations! {
     HashForward => hash_grid::Forward,
     HashBackward => hash_grid::Backward,
     HashBackwardAtomic => hash_grid::BackwardAtomic,
+    HashBackwardLevel => hash_grid::BackwardLevel,
     GlueForward => network::Forward,
     GlueBackward => network::Backward,
     GenerateRays => ray_march::GenerateRays,
@@ -246,10 +247,12 @@ pub(crate) fn plan(
             one_dimensional()?;
             Plan::March(march_entries::plan(entry, params, &fits, &bad)?)
         }
-        Entry::ShEncode | Entry::Loss | Entry::AdamStep => {
+        Entry::ShEncode | Entry::Loss => {
             one_dimensional()?;
             Plan::ShLossAdam(sh_loss_adam_entries::plan(entry, params, block, &fits, &bad)?)
         }
+        // One element per invocation over a 2-D grid (its own check).
+        Entry::AdamStep => Plan::ShLossAdam(sh_loss_adam_entries::plan_adam(params, block, groups, &fits, &bad)?),
         Entry::MlpForward
         | Entry::MlpForwardNaive
         | Entry::MlpForwardBlocked
@@ -266,7 +269,7 @@ pub(crate) fn plan(
             let p = params_of::<declared::network::Forward>(params, &bad)?;
             Plan::Glue(network_entries::plan(entry, &p, spec, &fits)?)
         }
-        Entry::HashForward | Entry::HashBackward | Entry::HashBackwardAtomic => {
+        Entry::HashForward | Entry::HashBackward | Entry::HashBackwardAtomic | Entry::HashBackwardLevel => {
             one_dimensional()?;
             let p = params_of::<declared::hash_grid::Forward>(params, &bad)?;
             Plan::HashGrid(hash_grid_entries::plan(entry, &p, spec, &fits, &bad)?)

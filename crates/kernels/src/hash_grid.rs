@@ -1,6 +1,6 @@
 //! `kernels/hash_grid.wgsl`: the multiresolution hash encoding (instant-ngp,
-//! Mueller et al. 2022), forward and the two backwards (merged runs, or
-//! one float atomic per contribution).
+//! Mueller et al. 2022), forward and the three backwards (merged runs, one
+//! float atomic per contribution, or one invocation per level).
 
 use crate::entry::kernel_family;
 use crate::layout::wgsl_struct;
@@ -46,5 +46,14 @@ kernel_family! {
         bw_levels: read LevelInfo,
         bw_d_out: read f32,
         bw_grad: read_write f32,
+    }
+
+    /// The same sums without atomics: one invocation per level walks every
+    /// point in order (levels own disjoint table ranges); for CPU devices.
+    BackwardLevel = "backward_level"; params EncodeParams; {
+        bl_positions: read f32,
+        bl_levels: read LevelInfo,
+        bl_d_out: read f32,
+        bl_grad: read_write f32,
     }
 }

@@ -1,6 +1,6 @@
 //! The hash encoding (`kernels/hash_grid.wgsl` through
 //! `yamata_nerf::model::hash_grid`): the host's level table against the
-//! oracle's, forward and both backwards against the f64 oracle with the
+//! oracle's, forward and every backward against the f64 oracle with the
 //! bounds of `tolerance::hash_*`, the device's gradient against central
 //! differences on a small colliding table, the stress grid (cell
 //! boundaries, box faces, outside the box, table sizes 2^10..2^22, a 4-entry
@@ -172,6 +172,8 @@ struct Checked {
     forward: Comparison,
     merged: Comparison,
     atomic: Comparison,
+    /// The per-level backward (the CPU shape).
+    level: Comparison,
     /// Largest number of contributions to one gradient float.
     deepest: u32,
 }
@@ -181,13 +183,14 @@ fn check(device: &dyn Device, c: &HashGridConfig, table: &[f32], positions: &[f3
     let nf = c.n_features_per_level as usize;
     let merged = run_device(device, c, table, positions, Some(d_out), BackwardMode::Merged)?;
     let atomic = run_device(device, c, table, positions, Some(d_out), BackwardMode::Atomic)?;
+    let level = run_device(device, c, table, positions, Some(d_out), BackwardMode::PerLevel)?;
     let forward = compare_forward(&levels, nf, table, positions, &merged.encoding)?;
     let (want, bound, deepest) = oracle_backward(&levels, nf, merged.grads.len(), positions, d_out)?;
     let cmp = |got: &[f32]| {
         let got: Vec<f64> = got.iter().map(|&v| f64::from(v)).collect();
         Comparison::new(&got, &want, &bound)
     };
-    Ok(Checked { forward, merged: cmp(&merged.grads), atomic: cmp(&atomic.grads), deepest })
+    Ok(Checked { forward, merged: cmp(&merged.grads), atomic: cmp(&atomic.grads), level: cmp(&level.grads), deepest })
 }
 
 /// Inputs for a config: its table and output gradients.
@@ -266,6 +269,7 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     let note = format!("{} points (1024 random, 32 rays x 64); up to {} terms per float", pos.len() / 3, main.deepest);
     let mut merged = Comparison::default();
     let mut atomic = Comparison::default();
+    let mut level = Comparison::default();
     for f in [1, 4, 8] {
         let c = config(4, f, 10, 4.0, Some(64.0), 0.0);
         let pos = positions(&mut rng, 128, 4, 64, 1.0 / 256.0);
@@ -273,11 +277,13 @@ pub fn backward(device: &dyn Device) -> CaseResult {
         let r = check(device, &c, &table, &pos, &d_out)?;
         merged = merged.merge(r.merged);
         atomic = atomic.merge(r.atomic);
+        level = level.merge(r.level);
     }
     Ok(vec![
         Outcome::new("hash_grid.backward merged", main.merged).with_note(note),
         Outcome::new("hash_grid.backward atomic", main.atomic),
-        Outcome::new("hash_grid.backward F=1,4,8", merged.merge(atomic)).with_note("both modes, L=4 T=2^10"),
+        Outcome::new("hash_grid.backward per-level", main.level),
+        Outcome::new("hash_grid.backward F=1,4,8", merged.merge(atomic).merge(level)).with_note("every mode, L=4 T=2^10"),
     ])
 }
 
@@ -298,7 +304,7 @@ pub fn finite_differences(device: &dyn Device) -> CaseResult {
     let numeric = finite_difference::table_gradient(&levels, 2, &table64, &pos, &g64).map_err(oracle_error)?;
     let (_, bound, _) = oracle_backward(&levels, 2, table.len(), &pos, &d_out)?;
     let mut out = Vec::new();
-    for mode in [BackwardMode::Merged, BackwardMode::Atomic] {
+    for mode in [BackwardMode::Merged, BackwardMode::Atomic, BackwardMode::PerLevel] {
         let run = run_device(device, &c, &table, &pos, Some(&d_out), mode)?;
         let got: Vec<f64> = run.grads.iter().map(|&v| f64::from(v)).collect();
         // The device's f32 error (its model) plus the difference quotient's.
@@ -365,8 +371,8 @@ pub fn stress(device: &dyn Device) -> CaseResult {
     let (table, d_out) = inputs_for(&mut rng, &c, &pos);
     let r = check(device, &c, &table, &pos, &d_out)?;
     out.push(
-        Outcome::new("hash_grid.stress boundaries+faces", r.forward.merge(r.merged).merge(r.atomic)).with_note(format!(
-            "{} points; scales 16, 33, 67, 135; fwd + both bwd",
+        Outcome::new("hash_grid.stress boundaries+faces", r.forward.merge(r.merged).merge(r.atomic).merge(r.level)).with_note(format!(
+            "{} points; scales 16, 33, 67, 135; fwd + every bwd",
             pos.len() / 3
         )),
     );
@@ -378,9 +384,9 @@ pub fn stress(device: &dyn Device) -> CaseResult {
         let pos = positions(&mut rng, 192, 1, 64, 1.0 / 4096.0);
         let (table, d_out) = inputs_for(&mut rng, &c, &pos);
         let r = check(device, &c, &table, &pos, &d_out)?;
-        sizes = sizes.merge(r.forward).merge(r.merged).merge(r.atomic);
+        sizes = sizes.merge(r.forward).merge(r.merged).merge(r.atomic).merge(r.level);
     }
-    out.push(Outcome::new("hash_grid.stress T=2^10..2^22", sizes).with_note("L=2, 256 points, fwd + both bwd"));
+    out.push(Outcome::new("hash_grid.stress T=2^10..2^22", sizes).with_note("L=2, 256 points, fwd + every bwd"));
 
     // Collisions: 3 hashed levels into 4 entries; 512 points pile
     // hundreds of contributions onto each float.
@@ -389,7 +395,7 @@ pub fn stress(device: &dyn Device) -> CaseResult {
     let (table, d_out) = inputs_for(&mut rng, &c, &pos);
     let r = check(device, &c, &table, &pos, &d_out)?;
     out.push(
-        Outcome::new("hash_grid.stress collisions", r.forward.merge(r.merged).merge(r.atomic))
+        Outcome::new("hash_grid.stress collisions", r.forward.merge(r.merged).merge(r.atomic).merge(r.level))
             .with_note(format!("T=2^2, 512 points, up to {} terms per float", r.deepest)),
     );
     Ok(out)
@@ -419,6 +425,6 @@ pub fn non_finite(device: &dyn Device) -> CaseResult {
     }
     Ok(vec![
         Outcome::new("hash_grid.non_finite forward", r.forward).with_note("NaN x, y, xyz: NaN rows, others exact"),
-        Outcome::new("hash_grid.non_finite backward", r.merged.merge(r.atomic)).with_note("NaN lands where the oracle puts it"),
+        Outcome::new("hash_grid.non_finite backward", r.merged.merge(r.atomic).merge(r.level)).with_note("NaN lands where the oracle puts it"),
     ])
 }

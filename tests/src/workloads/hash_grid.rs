@@ -2,7 +2,7 @@
 //! T=2^15 at the quick size) on a NeRF batch's points: runs of 256 samples
 //! 1/512 apart along random rays (at coarse levels a workgroup's tile
 //! shares a few cells, which the merged backward sums in workgroup memory).
-//! 2^17 points (2^14 quick). Forward, and the backward in both scatter modes (zeroing the gradient
+//! 2^17 points (2^14 quick). Forward, and the backward in each scatter mode (zeroing the gradient
 //! table first, as a training step does).
 
 use yamata::{Device, Recording, TypedBuffer};
@@ -18,6 +18,7 @@ pub fn workloads() -> Vec<Workload> {
         Workload { family: "hash_grid", variant: "forward", prepare: |d, s| prepare(d, s, None) },
         Workload { family: "hash_grid", variant: "backward merged", prepare: |d, s| prepare(d, s, Some(BackwardMode::Merged)) },
         Workload { family: "hash_grid", variant: "backward atomic", prepare: |d, s| prepare(d, s, Some(BackwardMode::Atomic)) },
+        Workload { family: "hash_grid", variant: "backward per-level", prepare: |d, s| prepare(d, s, Some(BackwardMode::PerLevel)) },
     ]
 }
 

@@ -48,6 +48,20 @@ pub use yamata_kernels::adam::AdamParams;
 
 pub use yamata_reference::adam::bias_corrected_lr;
 
+/// The grid of a loop-free kernel that numbers its workgroups
+/// `x + y * groups.x` (Adam's update): `blocks`
+/// workgroups as `[x, ceil(blocks / x), 1]`, x capped at the device's
+/// limit. PoCL vectorises a kernel across invocations only where its body
+/// has no loop of unknown trip count (a grid-stride loop is one), hence no
+/// loop; every device allows at least 65535 per dimension, so any u32
+/// element count fits (a grid past the device's limit is refused when
+/// submitted, never silently short).
+pub(crate) fn block_grid(device: &dyn Device, blocks: u64) -> [u32; 3] {
+    let max_x = u64::from(device.info().caps.max_workgroups[0].max(1));
+    let x = blocks.clamp(1, max_x);
+    [x as u32, u32::try_from(blocks.div_ceil(x)).unwrap_or(u32::MAX), 1]
+}
+
 /// Adam's hyperparameters (instant-ngp's defaults), read from
 /// `{"otype": "Adam", "learning_rate": 1e-2, "beta1": 0.9, "beta2": 0.99,
 /// "epsilon": 1e-15, "l2_reg": 1e-6}` (`otype` case-insensitive; every
@@ -311,7 +325,8 @@ impl Adam {
         })
     }
 
-    /// Record one step of every group (one dispatch each) at the current
+    /// Record one step of every group (one dispatch each, an invocation per
+    /// element: [`block_grid`]) at the current
     /// learning rate, and advance the counter: submit what you record.
     /// Returns the step's t.
     pub fn record_step<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) -> u64 {
@@ -328,7 +343,8 @@ impl Adam {
                     adam_m: &g.m,
                     adam_r: &g.r,
                 };
-                self.kernel.dispatch_items(rec, device, &bindings, &params, u64::from(g.spec.len));
+                let blocks = u64::from(g.spec.len).div_ceil(u64::from(self.kernel.workgroup_size()[0]));
+                self.kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
             }
         }
         t

@@ -41,7 +41,7 @@ use serde_json::Value;
 use super::config::{self, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::hash_grid::{Backward, BackwardAtomic, Forward};
+use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block(s): one Rust type per WGSL struct, shared
@@ -280,7 +280,7 @@ impl HashGridConfig {
     }
 }
 
-/// How the backward scatters into the gradient table. Both give the same
+/// How the backward scatters into the gradient table. All give the same
 /// sums up to the order of the f32 additions.
 ///
 /// Measured (the hash-grid criterion bench as of commit a767fb8, 2^18
@@ -300,15 +300,31 @@ pub enum BackwardMode {
     Merged,
     /// One atomic per contribution (`backward_atomic`).
     Atomic,
+    /// No atomics: one invocation per level walks every point in order and
+    /// adds with plain read-modify-writes (`backward_level`; levels own
+    /// disjoint parts of the table). Only `n_levels` invocations: for CPU
+    /// devices.
+    PerLevel,
 }
 
 impl BackwardMode {
     /// [`BackwardMode::Atomic`] where the device's kernels use native float
-    /// atomics, [`BackwardMode::Merged`] where they are emulated (OpenCL, or
-    /// Vulkan and wgpu without them or with `YAMATA_FLOAT_ATOMICS=emulated`).
+    /// atomics; where they are emulated (OpenCL, or Vulkan and wgpu without
+    /// them or with `YAMATA_FLOAT_ATOMICS=emulated`),
+    /// [`BackwardMode::PerLevel`] on a CPU device and
+    /// [`BackwardMode::Merged`] on any other.
+    ///
+    /// Measured for PerLevel (the `hash_grid backward` rows of the kernel
+    /// bench, 2^17 ray-ordered points, L=16 F=2, PoCL on this repository's
+    /// 2-core machine while another build ran): 1.6-1.8x Merged's points/s
+    /// at T=2^17 (the table CPU training uses: 85-106 ms against 151-162),
+    /// about 1.05-1.2x at T=2^19, where the table's cache misses dominate.
+    /// lavapipe (native atomics) was not measured with it and keeps Atomic.
     pub fn for_device(device: &dyn Device) -> Self {
         if device.float_atomics() == yamata_compute::FloatAtomics::Native {
             BackwardMode::Atomic
+        } else if device.info().device_type == yamata_compute::DeviceType::Cpu {
+            BackwardMode::PerLevel
         } else {
             BackwardMode::Merged
         }
@@ -323,6 +339,7 @@ pub struct HashGrid {
     forward: TypedKernel<Forward<'static>>,
     backward: TypedKernel<Backward<'static>>,
     backward_atomic: TypedKernel<BackwardAtomic<'static>>,
+    backward_level: TypedKernel<BackwardLevel<'static>>,
     mode: BackwardMode,
     level_buffer: TypedBuffer<LevelInfo>,
     params: TypedBuffer<f32>,
@@ -346,6 +363,7 @@ impl HashGrid {
             forward: Forward::kernel(device, &spec)?,
             backward: Backward::kernel(device, &spec)?,
             backward_atomic: BackwardAtomic::kernel(device, &spec)?,
+            backward_level: BackwardLevel::kernel(device, &spec)?,
             mode: BackwardMode::for_device(device),
             level_buffer: TypedBuffer::from_slice(device, &levels)?,
             params: TypedBuffer::new(device, n)?,
@@ -476,6 +494,16 @@ impl HashGrid {
                 BackwardMode::Merged => self.backward.dispatch_items(rec, device, &bindings, &params, items),
                 BackwardMode::Atomic => {
                     self.backward_atomic.dispatch_items(rec, device, &BackwardAtomic::from(bindings), &params, items)
+                }
+                BackwardMode::PerLevel => {
+                    let bindings = BackwardLevel {
+                        bl_positions: bindings.bw_positions,
+                        bl_levels: bindings.bw_levels,
+                        bl_d_out: bindings.bw_d_out,
+                        bl_grad: bindings.bw_grad,
+                    };
+                    let levels = u64::from(self.config.n_levels);
+                    self.backward_level.dispatch_items(rec, device, &bindings, &params, levels)
                 }
             }
         }
