@@ -2,7 +2,8 @@
 //! computed by the f64 oracle [`yamata_reference::hash_grid`] and stored in the
 //! kernels' f32 layouts.
 //!
-//! `backward` (workgroup-merged) and `backward_atomic` have one contract:
+//! `backward` (workgroup-merged), `backward_atomic` and `backward_level`
+//! (one invocation per level) have one contract:
 //! the gradient table gets every point's contributions *added* (the caller
 //! zeroed it); the cpu device adds the f64 sum of each table float's
 //! contributions once. Floats no contribution reaches are left untouched.

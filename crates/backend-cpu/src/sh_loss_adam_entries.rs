@@ -39,8 +39,9 @@ pub(crate) enum ShLossAdamPlan {
 /// Decode and check one dispatch: every index the kernel touches must lie
 /// in its binding (`fits(slot, need, what)`: binding `slot` has `need`
 /// elements), and parameters outside the kernel's contract are refused
-/// (`bad`). Grid semantics: all three are 1-D grid-stride loops whose
-/// results do not depend on `groups.x` (checked by the caller).
+/// (`bad`). Grid semantics: both are 1-D grid-stride loops whose results
+/// do not depend on `groups.x` (checked by the caller); Adam is
+/// [`plan_adam`].
 pub(crate) fn plan(
     entry: Entry,
     params: &[u8],
@@ -103,15 +104,34 @@ pub(crate) fn plan(
             fits(4, 1, "the loss")?;
             Ok(ShLossAdamPlan::Loss { params: p, kind })
         }
-        Entry::AdamStep => {
-            let p = params_of::<declared::adam::Update>(params, bad)?;
-            for slot in 0..4 {
-                fits(slot, u64::from(p.n), "n elements of params, grads and both moments")?;
-            }
-            Ok(ShLossAdamPlan::Adam(p))
-        }
-        other => Err(bad(format!("{other:?} is not a spherical_harmonics, loss or adam entry"))),
+        other => Err(bad(format!("{other:?} is not a spherical_harmonics or loss entry"))),
     }
+}
+
+/// Decode and check an `adam::update` dispatch. Grid semantics: one
+/// element per invocation, workgroups numbered `x + y * groups.x` (z must
+/// be 1); a grid of fewer than `n / block` workgroups updates only the
+/// elements it covers, and so does this plan (which elements are updated
+/// is observable).
+pub(crate) fn plan_adam(
+    params: &[u8],
+    block: usize,
+    groups: [u32; 3],
+    fits: &dyn Fn(usize, u64, &str) -> Result<()>,
+    bad: &dyn Fn(String) -> Error,
+) -> Result<ShLossAdamPlan> {
+    if groups[2] != 1 {
+        return Err(bad(format!(
+            "grid {groups:?}: workgroups are numbered x + y * groups.x; workgroups along z would redo the work"
+        )));
+    }
+    let mut p = params_of::<declared::adam::Update>(params, bad)?;
+    for slot in 0..4 {
+        fits(slot, u64::from(p.n), "n elements of params, grads and both moments")?;
+    }
+    let covered = u64::from(groups[0]) * u64::from(groups[1]) * block as u64;
+    p.n = u64::from(p.n).min(covered) as u32;
+    Ok(ShLossAdamPlan::Adam(p))
 }
 
 fn short(kernel: &str, what: &str) -> Error {
