@@ -420,6 +420,84 @@ fn bw_store_d_input(row0: u32, rows: u32, q: u32, k: u32, v: vec4<f32>) {
     if (r + 3u < rows) { bw_d_input[(row0 + r + 3u) * IN_DIM + k] = v.w; }
 }
 
+// The tile of d_{H+1} = dL/dz, by `lanes` invocations.
+fn bw_load_output_grad_tile(row0: u32, rows: u32, lid: u32, lanes: u32) {
+    for (var e = lid; e < OUT_DIM * QUADS; e += lanes) {
+        let j = e / QUADS;
+        let r = 4u * (e % QUADS);
+        bw_delta[j][e % QUADS] = vec4<f32>(bw_output_grad(row0, rows, r, j), bw_output_grad(row0, rows, r + 1u, j),
+                                           bw_output_grad(row0, rows, r + 2u, j), bw_output_grad(row0, rows, r + 3u, j));
+    }
+}
+
+// The tile of layer l's input a_l, by `lanes` invocations.
+fn bw_load_act_tile(l: u32, row0: u32, rows: u32, n_in: u32, lid: u32, lanes: u32) {
+    for (var e = lid; e < n_in * QUADS; e += lanes) {
+        let k = e / QUADS;
+        let r = 4u * (e % QUADS);
+        bw_act[k][e % QUADS] = vec4<f32>(bw_layer_input(l, row0, rows, r, k), bw_layer_input(l, row0, rows, r + 1u, k),
+                                         bw_layer_input(l, row0, rows, r + 2u, k), bw_layer_input(l, row0, rows, r + 3u, k));
+    }
+}
+
+// Weight e's share of a tile, q (the 16 rows' products, four per
+// component): into this invocation's own entry of dw (summed across
+// components once, at the end), or one atomic per weight per tile.
+fn bw_add_weight_grad(slice: u32, e: u32, q: vec4<f32>) {
+    if (DW_IN_WORKGROUP != 0u) {
+        bw_dw[e] += q;
+    } else {
+        let g = (q.x + q.y) + (q.z + q.w);
+        if (g != 0.0) {
+            atomicAdd(&bw_d_weights[slice + e], g);
+        }
+    }
+}
+
+// d_l[r][k] for the tile's rows from p = sum_j W[j][k] d[r][j]: masked by
+// relu' into tile `nxt`, or (l = 0) stored as dL/dx.
+fn bw_finish_delta(l: u32, row0: u32, rows: u32, nxt: u32, k: u32, p0: vec4<f32>, p1: vec4<f32>, p2: vec4<f32>,
+                   p3: vec4<f32>) {
+    if (l > 0u) {
+        let t = nxt + k;
+        bw_delta[t][0] = relu_mask(p0, bw_act[k][0]);
+        bw_delta[t][1] = relu_mask(p1, bw_act[k][1]);
+        bw_delta[t][2] = relu_mask(p2, bw_act[k][2]);
+        bw_delta[t][3] = relu_mask(p3, bw_act[k][3]);
+    } else {
+        bw_store_d_input(row0, rows, 0u, k, p0);
+        bw_store_d_input(row0, rows, 1u, k, p1);
+        bw_store_d_input(row0, rows, 2u, k, p2);
+        bw_store_d_input(row0, rows, 3u, k, p3);
+    }
+}
+
+// DW_IN_WORKGROUP: zero the workgroup's gradients; the barrier because the
+// lanes that zero an entry are not the lanes that accumulate it in every
+// shape.
+fn bw_zero_dw(lid: u32, lanes: u32) {
+    if (DW_IN_WORKGROUP != 0u) {
+        for (var p = lid; p < N_PARAMS; p += lanes) {
+            bw_dw[p] = vec4<f32>(0.0);
+        }
+        workgroupBarrier();
+    }
+}
+
+// DW_IN_WORKGROUP: after every tile's adds (the last layer's barrier), one
+// atomic per weight per workgroup.
+fn bw_flush_dw(slice: u32, lid: u32, lanes: u32) {
+    if (DW_IN_WORKGROUP != 0u) {
+        for (var p = lid; p < N_PARAMS; p += lanes) {
+            let q = bw_dw[p];
+            let g = (q.x + q.y) + (q.z + q.w);
+            if (g != 0.0) {
+                atomicAdd(&bw_d_weights[slice + p], g);
+            }
+        }
+    }
+}
+
 @compute @workgroup_size(WIDTH)
 fn backward(@builtin(local_invocation_index) lid: u32,
             @builtin(workgroup_id) wid: vec3<u32>,
@@ -427,34 +505,19 @@ fn backward(@builtin(local_invocation_index) lid: u32,
     let n = bw_params.n_rows;
     let want_d_input = bw_params.want_d_input != 0u;
     let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
-    let dw_local = DW_IN_WORKGROUP != 0u;
-    if (dw_local) {
-        for (var p = lid; p < N_PARAMS; p += WIDTH) {
-            bw_dw[p] = vec4<f32>(0.0);
-        }
-    }
+    bw_zero_dw(lid, WIDTH);
     let n_tiles = (n + ROWS - 1u) / ROWS;
     for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
         let row0 = tile * ROWS;
         let rows = min(ROWS, n - row0);
-        for (var e = lid; e < OUT_DIM * QUADS; e += WIDTH) {
-            let j = e / QUADS;
-            let r = 4u * (e % QUADS);
-            bw_delta[j][e % QUADS] = vec4<f32>(bw_output_grad(row0, rows, r, j), bw_output_grad(row0, rows, r + 1u, j),
-                                    bw_output_grad(row0, rows, r + 2u, j), bw_output_grad(row0, rows, r + 3u, j));
-        }
+        bw_load_output_grad_tile(row0, rows, lid, WIDTH);
         var cur = 0u;
         for (var step = 0u; step <= HIDDEN_LAYERS; step++) {
             let l = HIDDEN_LAYERS - step;
             let n_in = layer_in(l);
             let n_out = layer_out(l);
             let w0 = layer_offset(l);
-            for (var e = lid; e < n_in * QUADS; e += WIDTH) {
-                let k = e / QUADS;
-                let r = 4u * (e % QUADS);
-                bw_act[k][e % QUADS] = vec4<f32>(bw_layer_input(l, row0, rows, r, k), bw_layer_input(l, row0, rows, r + 1u, k),
-                                      bw_layer_input(l, row0, rows, r + 2u, k), bw_layer_input(l, row0, rows, r + 3u, k));
-            }
+            bw_load_act_tile(l, row0, rows, n_in, lid, WIDTH);
             workgroupBarrier();
             // dL/dW_l[j][k] += sum_r d[r][j] a[r][k]. Lanes take inputs k (and,
             // when the layer has fewer inputs than lanes, every j_lanes-th
@@ -470,19 +533,8 @@ fn backward(@builtin(local_invocation_index) lid: u32,
                     let a3 = bw_act[k][3];
                     for (var j = lid / k_lanes; j < n_out; j += j_lanes) {
                         let d = cur + j;
-                        // The 16 rows' products, four per component.
                         let q = bw_delta[d][0] * a0 + bw_delta[d][1] * a1 + bw_delta[d][2] * a2 + bw_delta[d][3] * a3;
-                        let e = w0 + j * n_in + k;
-                        if (dw_local) {
-                            // Summed across components once, at the end.
-                            bw_dw[e] += q;
-                        } else {
-                            // One atomic per weight per tile.
-                            let g = (q.x + q.y) + (q.z + q.w);
-                            if (g != 0.0) {
-                                atomicAdd(&bw_d_weights[slice + e], g);
-                            }
-                        }
+                        bw_add_weight_grad(slice, w0 + j * n_in + k, q);
                     }
                 }
             }
@@ -502,18 +554,7 @@ fn backward(@builtin(local_invocation_index) lid: u32,
                         p2 += w * bw_delta[t][2];
                         p3 += w * bw_delta[t][3];
                     }
-                    if (l > 0u) {
-                        let t = nxt + k;
-                        bw_delta[t][0] = relu_mask(p0, bw_act[k][0]);
-                        bw_delta[t][1] = relu_mask(p1, bw_act[k][1]);
-                        bw_delta[t][2] = relu_mask(p2, bw_act[k][2]);
-                        bw_delta[t][3] = relu_mask(p3, bw_act[k][3]);
-                    } else {
-                        bw_store_d_input(row0, rows, 0u, k, p0);
-                        bw_store_d_input(row0, rows, 1u, k, p1);
-                        bw_store_d_input(row0, rows, 2u, k, p2);
-                        bw_store_d_input(row0, rows, 3u, k, p3);
-                    }
+                    bw_finish_delta(l, row0, rows, nxt, k, p0, p1, p2, p3);
                 }
             }
             // d_l is complete; a_l and d_{l+1} are no longer read.
@@ -521,17 +562,95 @@ fn backward(@builtin(local_invocation_index) lid: u32,
             cur = nxt;
         }
     }
-    if (dw_local) {
-        // Every tile's adds are done (the last layer's barrier); one atomic
-        // per weight per workgroup.
-        for (var p = lid; p < N_PARAMS; p += WIDTH) {
-            let q = bw_dw[p];
-            let g = (q.x + q.y) + (q.z + q.w);
-            if (g != 0.0) {
-                atomicAdd(&bw_d_weights[slice + p], g);
+    bw_flush_dw(slice, lid, WIDTH);
+}
+
+// The blocked shape of the backward (see forward_blocked): BLOCKED_LANES
+// invocations, each owning four inputs k (ka, ka + L, ka + 2L, ka + 3L) of
+// a layer, with their a_l quads in registers. One pass over the outputs j
+// loads d[.][j] once and uses it for the four weights' gradients and for
+// the four d_l sums: 16 floats and 4 weights loaded per 128 multiply-adds.
+// The same sums in the same order per weight and per d_l as `backward`.
+@compute @workgroup_size(BLOCKED_LANES)
+fn backward_blocked(@builtin(local_invocation_index) lid: u32,
+                    @builtin(workgroup_id) wid: vec3<u32>,
+                    @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = bw_params.n_rows;
+    let want_d_input = bw_params.want_d_input != 0u;
+    let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
+    let L = BLOCKED_LANES;
+    bw_zero_dw(lid, L);
+    let n_tiles = (n + ROWS - 1u) / ROWS;
+    for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
+        let row0 = tile * ROWS;
+        let rows = min(ROWS, n - row0);
+        bw_load_output_grad_tile(row0, rows, lid, L);
+        var cur = 0u;
+        for (var step = 0u; step <= HIDDEN_LAYERS; step++) {
+            let l = HIDDEN_LAYERS - step;
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            bw_load_act_tile(l, row0, rows, n_in, lid, L);
+            workgroupBarrier();
+            let nxt = MAX_DIM - cur;
+            let want_delta = l > 0u || want_d_input;
+            for (var k0 = 0u; k0 < n_in; k0 += 4u * L) {
+                // Inputs past the layer read input n_in - 1 (in bounds) and
+                // are never stored.
+                let ka = k0 + lid;
+                let kb = ka + L;
+                let kc = ka + 2u * L;
+                let kd = ka + 3u * L;
+                let ca = min(ka, n_in - 1u);
+                let cb = min(kb, n_in - 1u);
+                let cc = min(kc, n_in - 1u);
+                let cdd = min(kd, n_in - 1u);
+                let xa0 = bw_act[ca][0]; let xa1 = bw_act[ca][1]; let xa2 = bw_act[ca][2]; let xa3 = bw_act[ca][3];
+                let xb0 = bw_act[cb][0]; let xb1 = bw_act[cb][1]; let xb2 = bw_act[cb][2]; let xb3 = bw_act[cb][3];
+                let xc0 = bw_act[cc][0]; let xc1 = bw_act[cc][1]; let xc2 = bw_act[cc][2]; let xc3 = bw_act[cc][3];
+                let xd0 = bw_act[cdd][0]; let xd1 = bw_act[cdd][1]; let xd2 = bw_act[cdd][2]; let xd3 = bw_act[cdd][3];
+                var pa0 = vec4<f32>(0.0); var pa1 = vec4<f32>(0.0); var pa2 = vec4<f32>(0.0); var pa3 = vec4<f32>(0.0);
+                var pb0 = vec4<f32>(0.0); var pb1 = vec4<f32>(0.0); var pb2 = vec4<f32>(0.0); var pb3 = vec4<f32>(0.0);
+                var pc0 = vec4<f32>(0.0); var pc1 = vec4<f32>(0.0); var pc2 = vec4<f32>(0.0); var pc3 = vec4<f32>(0.0);
+                var pd0 = vec4<f32>(0.0); var pd1 = vec4<f32>(0.0); var pd2 = vec4<f32>(0.0); var pd3 = vec4<f32>(0.0);
+                for (var j = 0u; j < n_out; j++) {
+                    let t = cur + j;
+                    let d0 = bw_delta[t][0];
+                    let d1 = bw_delta[t][1];
+                    let d2 = bw_delta[t][2];
+                    let d3 = bw_delta[t][3];
+                    // dL/dW_l[j][k] += sum_r d[r][j] a[r][k].
+                    let row = w0 + j * n_in;
+                    if (ka < n_in) { bw_add_weight_grad(slice, row + ka, d0 * xa0 + d1 * xa1 + d2 * xa2 + d3 * xa3); }
+                    if (kb < n_in) { bw_add_weight_grad(slice, row + kb, d0 * xb0 + d1 * xb1 + d2 * xb2 + d3 * xb3); }
+                    if (kc < n_in) { bw_add_weight_grad(slice, row + kc, d0 * xc0 + d1 * xc1 + d2 * xc2 + d3 * xc3); }
+                    if (kd < n_in) { bw_add_weight_grad(slice, row + kd, d0 * xd0 + d1 * xd1 + d2 * xd2 + d3 * xd3); }
+                    // p[r][k] += W[j][k] d[r][j].
+                    if (want_delta) {
+                        let wa = bw_weights[row + ca];
+                        let wb = bw_weights[row + cb];
+                        let wc = bw_weights[row + cc];
+                        let wd = bw_weights[row + cdd];
+                        pa0 += wa * d0; pa1 += wa * d1; pa2 += wa * d2; pa3 += wa * d3;
+                        pb0 += wb * d0; pb1 += wb * d1; pb2 += wb * d2; pb3 += wb * d3;
+                        pc0 += wc * d0; pc1 += wc * d1; pc2 += wc * d2; pc3 += wc * d3;
+                        pd0 += wd * d0; pd1 += wd * d1; pd2 += wd * d2; pd3 += wd * d3;
+                    }
+                }
+                if (want_delta) {
+                    if (ka < n_in) { bw_finish_delta(l, row0, rows, nxt, ka, pa0, pa1, pa2, pa3); }
+                    if (kb < n_in) { bw_finish_delta(l, row0, rows, nxt, kb, pb0, pb1, pb2, pb3); }
+                    if (kc < n_in) { bw_finish_delta(l, row0, rows, nxt, kc, pc0, pc1, pc2, pc3); }
+                    if (kd < n_in) { bw_finish_delta(l, row0, rows, nxt, kd, pd0, pd1, pd2, pd3); }
+                }
             }
+            // d_l is complete; a_l and d_{l+1} are no longer read.
+            workgroupBarrier();
+            cur = nxt;
         }
     }
+    bw_flush_dw(slice, lid, L);
 }
 
 // The baseline backward: one invocation per sample, one atomic per weight

@@ -80,6 +80,7 @@ implementations! {
     MlpForwardBlocked => mlp::ForwardBlocked,
     MlpBackward => mlp::Backward,
     MlpBackwardNaive => mlp::BackwardNaive,
+    MlpBackwardBlocked => mlp::BackwardBlocked,
     MlpReduceSlices => mlp::ReduceSlices,
     HashForward => hash_grid::Forward,
     HashBackward => hash_grid::Backward,
@@ -258,6 +259,7 @@ pub(crate) fn plan(
         | Entry::MlpForwardBlocked
         | Entry::MlpBackward
         | Entry::MlpBackwardNaive
+        | Entry::MlpBackwardBlocked
         | Entry::MlpReduceSlices => {
             one_dimensional()?;
             // Every mlp entry takes the forward's `MlpParams`.

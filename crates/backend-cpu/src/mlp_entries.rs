@@ -58,10 +58,10 @@ pub(crate) fn plan(
             }
             ROWS
         }
-        Entry::MlpForwardBlocked => {
+        Entry::MlpForwardBlocked | Entry::MlpBackwardBlocked => {
             if block != (shape.width / 4).max(1) {
                 return Err(bad(format!(
-                    "workgroup size {block}: the blocked forward runs WIDTH / 4 = {} invocations",
+                    "workgroup size {block}: the blocked kernels run WIDTH / 4 = {} invocations",
                     (shape.width / 4).max(1)
                 )));
             }
@@ -81,7 +81,7 @@ pub(crate) fn plan(
             }
             MlpPlan::Forward { shape, n, store }
         }
-        Entry::MlpBackward | Entry::MlpBackwardNaive => {
+        Entry::MlpBackward | Entry::MlpBackwardNaive | Entry::MlpBackwardBlocked => {
             fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
             fits(1, n_params, "the network's parameters")?;
             fits(2, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;

@@ -1,6 +1,6 @@
 //! `kernels/mlp.wgsl`: the fully fused MLP (tiny-cuda-nn's FullyFusedMLP),
 //! forward and backward, their naive one-sample-per-invocation baselines
-//! with the same contract, the blocked forward for SIMD CPU drivers, and the
+//! with the same contract, the blocked forward and backward for SIMD CPU drivers, and the
 //! reduction of per-workgroup gradient slices.
 
 use crate::entry::kernel_family;
@@ -36,7 +36,9 @@ kernel_family! {
 
     /// Weight gradients added into slice `workgroup % n_slices` of
     /// `bw_d_weights` (`array<atomic<f32>>`), and dL/dx when asked.
-    Backward = "backward", BackwardNaive = "backward_naive"; params MlpParams; {
+    /// `backward_blocked`: the same on WIDTH / 4 invocations of four inputs
+    /// each (the shape for SIMD CPU drivers).
+    Backward = "backward", BackwardNaive = "backward_naive", BackwardBlocked = "backward_blocked"; params MlpParams; {
         bw_input: read f32,
         bw_weights: read f32,
         bw_record: read f32,

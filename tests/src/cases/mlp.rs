@@ -7,7 +7,7 @@
 use rand::Rng;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_nerf::model::mlp::{
-    backward_shared_bytes, xavier_uniform, Activation, ForwardShape, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
+    backward_shared_bytes, xavier_uniform, Activation, TileShape, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
     WeightGradReduction, TILE_ROWS,
 };
 use yamata_nerf::model::ModelError;
@@ -100,7 +100,7 @@ impl Problem {
 struct Variant {
     otype: MlpKind,
     /// Set explicitly: the device's default differs per driver.
-    forward_shape: ForwardShape,
+    tile_shape: TileShape,
     reduction: WeightGradReduction,
     max_groups: Option<u32>,
     want_d_input: bool,
@@ -110,7 +110,7 @@ impl Variant {
     const TILED: Variant =
         Variant {
             otype: MlpKind::FullyFusedMLP,
-            forward_shape: ForwardShape::Lanes,
+            tile_shape: TileShape::Lanes,
             reduction: WeightGradReduction::Atomic,
             max_groups: None,
             want_d_input: true,
@@ -122,8 +122,8 @@ impl Variant {
             MlpKind::FullyFusedMLP => "tiled".to_string(),
             MlpKind::NaiveMLP => "naive".to_string(),
         };
-        if self.forward_shape == ForwardShape::Blocked {
-            s += ", blocked forward";
+        if self.tile_shape == TileShape::Blocked {
+            s += ", blocked";
         }
         match self.reduction {
             WeightGradReduction::Slices(k) => s += &format!(", {k} slices"),
@@ -165,7 +165,7 @@ fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamat
     let mut mlp = Mlp::new(device, &config(&p.shape, v.otype), n).map_err(device_error)?;
     mlp.set_params(device, &p.weights).map_err(device_error)?;
     mlp.set_weight_grad_reduction(device, v.reduction).map_err(device_error)?;
-    mlp.set_forward_shape(device, v.forward_shape).map_err(device_error)?;
+    mlp.set_tile_shape(device, v.tile_shape).map_err(device_error)?;
     mlp.set_max_workgroups(v.max_groups);
     let x = TypedBuffer::from_slice(device, &p.x)?;
     let dy = TypedBuffer::from_slice(device, &p.dy)?;
@@ -367,7 +367,7 @@ pub fn forward(device: &dyn Device) -> CaseResult {
     // The grid-stride loop over tiles: 13 tiles on 2 workgroups.
     runs.push((SHAPES[2], 200, Variant { max_groups: Some(2), ..Variant::TILED }));
     // The blocked shape (SIMD CPU drivers) on every shape, and its grid loop.
-    let blocked = Variant { forward_shape: ForwardShape::Blocked, ..Variant::TILED };
+    let blocked = Variant { tile_shape: TileShape::Blocked, ..Variant::TILED };
     for shape in SHAPES {
         runs.push((shape, BATCH, blocked));
     }
@@ -398,6 +398,13 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     runs.push((SHAPES[0], 200, slices));
     runs.push((SHAPES[3], 200, Variant { want_d_input: false, ..slices }));
     runs.push((SHAPES[2], 200, Variant { max_groups: Some(3), want_d_input: false, ..Variant::TILED }));
+    // The blocked shape (SIMD CPU drivers) on every shape, with slices and
+    // without dL/dx.
+    let blocked = Variant { tile_shape: TileShape::Blocked, ..Variant::TILED };
+    for shape in SHAPES {
+        runs.push((shape, BATCH, blocked));
+    }
+    runs.push((SHAPES[0], 200, Variant { reduction: WeightGradReduction::Slices(3), want_d_input: false, ..blocked }));
     // The CPU-driver shape: weight gradients accumulated over each group's
     // tiles in workgroup memory, every shape the device's workgroup memory
     // holds (3 groups over 13 tiles; one without dL/dx). A shape that does
@@ -412,6 +419,9 @@ pub fn backward(device: &dyn Device) -> CaseResult {
         } else {
             too_large.push((shape, need));
         }
+    }
+    if backward_shared_bytes(&config(&SHAPES[0], MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
+        runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Blocked, ..accumulate }));
     }
     for (shape, need) in too_large {
         let mut mlp = Mlp::new(device, &config(&shape, MlpKind::FullyFusedMLP), 16).map_err(device_error)?;

@@ -39,7 +39,7 @@ use serde_json::Value;
 use super::config::{self, config_names, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::mlp::{Backward, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices};
+use yamata_kernels::mlp::{Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices};
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -298,31 +298,33 @@ pub enum WeightGradReduction {
     Workgroup(u32),
 }
 
-/// How the tiled forward maps a tile onto a workgroup's invocations.
+/// How the tiled kernels map a tile onto a workgroup's invocations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ForwardShape {
-    /// WIDTH invocations, one output neuron each (`forward`): the GPU shape.
+pub enum TileShape {
+    /// WIDTH invocations, one output neuron (forward) or input (backward)
+    /// each (`forward`, `backward`): the GPU shape.
     Lanes,
-    /// WIDTH / 4 invocations of four output neurons each (`forward_blocked`):
-    /// four times fewer loads per multiply-add, for drivers where every load
-    /// is a per-lane access dearer than the arithmetic (llvmpipe).
+    /// WIDTH / 4 invocations of four neurons each (`forward_blocked`,
+    /// `backward_blocked`): about four times fewer loads per multiply-add,
+    /// for drivers where every load is a per-lane access dearer than the
+    /// arithmetic (llvmpipe).
     Blocked,
 }
 
-impl ForwardShape {
-    /// Measured (the `cpu_time` bench, `mlp forward w64 tiled`, 2^14 rows,
-    /// CPU milliseconds per run): llvmpipe under Vulkan 1050 lanes / 525
-    /// blocked; PoCL 9.5 lanes / 12.5 blocked. So `Blocked` on Vulkan and wgpu
-    /// CPU devices (llvmpipe), `Lanes` everywhere else, GPUs included (not
-    /// measured on one).
+impl TileShape {
+    /// Measured (the `cpu_time` bench, 2^14 rows, CPU milliseconds per run):
+    /// llvmpipe under Vulkan, `mlp forward w64 tiled` 1050 lanes / 525
+    /// blocked, `mlp train w64 tiled` 3060 / 1090; PoCL, forward 9.5 / 12.5,
+    /// train 35 / 38. So `Blocked` on Vulkan and wgpu CPU devices (llvmpipe),
+    /// `Lanes` everywhere else, GPUs included (not measured on one).
     pub fn for_device(device: &dyn Device) -> Self {
         let info = device.info();
         let simd_cpu_driver = info.device_type == yamata_compute::DeviceType::Cpu
             && matches!(info.backend, yamata_compute::BackendKind::Vulkan | yamata_compute::BackendKind::Wgpu);
         if simd_cpu_driver {
-            ForwardShape::Blocked
+            TileShape::Blocked
         } else {
-            ForwardShape::Lanes
+            TileShape::Lanes
         }
     }
 }
@@ -383,18 +385,32 @@ type Result<T> = std::result::Result<T, ModelError>;
 enum Passes {
     Fused {
         forward: TypedKernel<Forward<'static>>,
-        /// Built when [`ForwardShape::Blocked`] is chosen.
-        blocked: Option<TypedKernel<ForwardBlocked<'static>>>,
         backward: TypedKernel<Backward<'static>>,
+        /// Built when [`TileShape::Blocked`] is chosen.
+        blocked: Option<Blocked>,
     },
     Naive { forward: TypedKernel<ForwardNaive<'static>>, backward: TypedKernel<BackwardNaive<'static>> },
+}
+
+/// The tiled kernels' blocked shape.
+struct Blocked {
+    forward: TypedKernel<ForwardBlocked<'static>>,
+    backward: TypedKernel<BackwardBlocked<'static>>,
+}
+
+/// The backward's overrides: the network's and the reduction's shape.
+fn backward_spec(config: &MlpConfig, reduction: WeightGradReduction) -> Specialization {
+    let mut spec = config.specialization();
+    let workgroup = matches!(reduction, WeightGradReduction::Workgroup(_));
+    spec.insert("DW_IN_WORKGROUP".to_string(), f64::from(u32::from(workgroup)));
+    spec
 }
 
 impl Passes {
     fn new(device: &dyn Device, kind: MlpKind, spec: &Specialization) -> Result<Self> {
         Ok(match kind {
             MlpKind::FullyFusedMLP => {
-                Passes::Fused { forward: Forward::kernel(device, spec)?, blocked: None, backward: Backward::kernel(device, spec)? }
+                Passes::Fused { forward: Forward::kernel(device, spec)?, backward: Backward::kernel(device, spec)?, blocked: None }
             }
             MlpKind::NaiveMLP => {
                 Passes::Naive { forward: ForwardNaive::kernel(device, spec)?, backward: BackwardNaive::kernel(device, spec)? }
@@ -402,21 +418,35 @@ impl Passes {
         })
     }
 
-    /// The backward built again with `spec` (another device shape).
+    /// The backward built again with `spec` (another reduction).
     fn rebuild_backward(&mut self, device: &dyn Device, spec: &Specialization) -> Result<()> {
         match self {
-            Passes::Fused { backward, .. } => *backward = Backward::kernel(device, spec)?,
+            Passes::Fused { backward, blocked, .. } => {
+                *backward = Backward::kernel(device, spec)?;
+                if let Some(b) = blocked {
+                    b.backward = BackwardBlocked::kernel(device, spec)?;
+                }
+            }
             Passes::Naive { backward, .. } => *backward = BackwardNaive::kernel(device, spec)?,
         }
         Ok(())
     }
 
-    /// Build (or drop) the blocked forward; the naive kernel has one shape.
-    fn set_forward_shape(&mut self, device: &dyn Device, shape: ForwardShape, spec: &Specialization) -> Result<()> {
+    /// Build (or drop) the blocked kernels; the naive kernels have one shape.
+    fn set_tile_shape(
+        &mut self,
+        device: &dyn Device,
+        shape: TileShape,
+        spec: &Specialization,
+        backward_spec: &Specialization,
+    ) -> Result<()> {
         if let Passes::Fused { blocked, .. } = self {
             *blocked = match shape {
-                ForwardShape::Blocked => Some(ForwardBlocked::kernel(device, spec)?),
-                ForwardShape::Lanes => None,
+                TileShape::Blocked => Some(Blocked {
+                    forward: ForwardBlocked::kernel(device, spec)?,
+                    backward: BackwardBlocked::kernel(device, backward_spec)?,
+                }),
+                TileShape::Lanes => None,
             };
         }
         Ok(())
@@ -424,9 +454,7 @@ impl Passes {
 
     fn forward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Forward<'a>, params: &MlpParams, groups: u32) {
         match self {
-            Passes::Fused { blocked: Some(blocked), .. } => {
-                blocked.dispatch(rec, &ForwardBlocked::from(bindings), params, [groups, 1, 1])
-            }
+            Passes::Fused { blocked: Some(b), .. } => b.forward.dispatch(rec, &ForwardBlocked::from(bindings), params, [groups, 1, 1]),
             Passes::Fused { forward, .. } => forward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { forward, .. } => forward.dispatch(rec, &ForwardNaive::from(bindings), params, [groups, 1, 1]),
         }
@@ -434,6 +462,9 @@ impl Passes {
 
     fn backward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Backward<'a>, params: &MlpParams, groups: u32) {
         match self {
+            Passes::Fused { blocked: Some(b), .. } => {
+                b.backward.dispatch(rec, &BackwardBlocked::from(bindings), params, [groups, 1, 1])
+            }
             Passes::Fused { backward, .. } => backward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { backward, .. } => backward.dispatch(rec, &BackwardNaive::from(bindings), params, [groups, 1, 1]),
         }
@@ -489,22 +520,22 @@ impl Mlp {
     fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self> {
         let mode = WeightGradReduction::for_device(device, &self.config);
         self.set_weight_grad_reduction(device, mode)?;
-        self.set_forward_shape(device, ForwardShape::for_device(device))?;
+        self.set_tile_shape(device, TileShape::for_device(device))?;
         Ok(self)
     }
 
-    pub fn forward_shape(&self) -> ForwardShape {
+    pub fn tile_shape(&self) -> TileShape {
         match &self.passes {
-            Passes::Fused { blocked: Some(_), .. } => ForwardShape::Blocked,
-            _ => ForwardShape::Lanes,
+            Passes::Fused { blocked: Some(_), .. } => TileShape::Blocked,
+            _ => TileShape::Lanes,
         }
     }
 
-    /// Choose the tiled forward's shape (builds `forward_blocked` when
-    /// asked; the naive kernel ignores it).
-    pub fn set_forward_shape(&mut self, device: &dyn Device, shape: ForwardShape) -> Result<()> {
+    /// Choose the tiled kernels' shape (builds the blocked ones when asked;
+    /// the naive kernels ignore them).
+    pub fn set_tile_shape(&mut self, device: &dyn Device, shape: TileShape) -> Result<()> {
         let spec = self.config.specialization();
-        self.passes.set_forward_shape(device, shape, &spec)
+        self.passes.set_tile_shape(device, shape, &spec, &backward_spec(&self.config, self.reduction))
     }
 
     pub fn config(&self) -> &MlpConfig {
@@ -556,9 +587,7 @@ impl Mlp {
                     reason: format!("weight gradients in workgroup memory need {need} bytes, the device has {have}"),
                 }));
             }
-            let mut spec = self.config.specialization();
-            spec.insert("DW_IN_WORKGROUP".to_string(), f64::from(u32::from(workgroup)));
-            self.passes.rebuild_backward(device, &spec)?;
+            self.passes.rebuild_backward(device, &backward_spec(&self.config, mode))?;
         }
         self.reduction = mode;
         Ok(())
