@@ -76,6 +76,12 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    // Kernel variants are tuned per device and driver on first use (off with
+    // YAMATA_AUTOTUNE=off; docs/design.md, "Autotune").
+    if let Err(e) = yamata_nerf::model::autotune::enable_from_env() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Devices(a) => commands::devices::run(a, cli.backend),
         Command::Kernels(a) => commands::kernels::run(a),

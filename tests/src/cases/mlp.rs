@@ -7,7 +7,7 @@
 use rand::Rng;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_nerf::model::mlp::{
-    backward_shared_bytes, xavier_uniform, Activation, TileShape, Mlp, MlpConfig, MlpKind, OutputActivation as HostActivation,
+    backward_shared_bytes, xavier_uniform, Activation, Mlp, MlpVariant, TileShape, MlpConfig, MlpKind, OutputActivation as HostActivation,
     WeightGradReduction, TILE_ROWS,
 };
 use yamata_nerf::model::ModelError;
@@ -162,10 +162,9 @@ pub(crate) struct Run {
 
 fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamata::Error> {
     let n = p.n as u32;
-    let mut mlp = Mlp::new(device, &config(&p.shape, v.otype), n).map_err(device_error)?;
+    let variant = MlpVariant::uniform(v.tile_shape, v.reduction);
+    let mut mlp = Mlp::with_variant(device, &config(&p.shape, v.otype), n, variant).map_err(device_error)?;
     mlp.set_params(device, &p.weights).map_err(device_error)?;
-    mlp.set_weight_grad_reduction(device, v.reduction).map_err(device_error)?;
-    mlp.set_tile_shape(device, v.tile_shape).map_err(device_error)?;
     mlp.set_max_workgroups(v.max_groups);
     let x = TypedBuffer::from_slice(device, &p.x)?;
     let dy = TypedBuffer::from_slice(device, &p.dy)?;
@@ -424,7 +423,8 @@ pub fn backward(device: &dyn Device) -> CaseResult {
         runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Blocked, ..accumulate }));
     }
     for (shape, need) in too_large {
-        let mut mlp = Mlp::new(device, &config(&shape, MlpKind::FullyFusedMLP), 16).map_err(device_error)?;
+        let lanes = MlpVariant::uniform(TileShape::Lanes, WeightGradReduction::Atomic);
+        let mut mlp = Mlp::with_variant(device, &config(&shape, MlpKind::FullyFusedMLP), 16, lanes).map_err(device_error)?;
         let refused = match mlp.set_weight_grad_reduction(device, accumulate.reduction) {
             Err(e) => e.to_string().contains(&format!("need {need} bytes")),
             Ok(()) => false,

@@ -18,6 +18,8 @@ pub struct Args {
 /// backend missing from this machine fails the run either way (a
 /// `YAMATA_BACKEND` left in CI's environment must not shrink the gate).
 pub fn run(args: Args, backend: Option<BackendChoice>) -> anyhow::Result<(String, ExitCode)> {
+    // Every kernel variant is a row of its own, named; nothing is tuned.
+    yamata_nerf::model::autotune::set_enabled(false);
     let mut out = String::new();
     let report = match backend {
         None => cases::run_all(&[], args.filter.as_deref()),

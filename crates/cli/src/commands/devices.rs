@@ -2,6 +2,7 @@ use std::process::ExitCode;
 
 use serde_json::json;
 use yamata::Device;
+use yamata_nerf::model::autotune;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -29,7 +30,34 @@ fn info_json(d: &dyn Device) -> serde_json::Value {
         "f16": c.f16,
         "cooperative_matrix": c.cooperative_matrix,
         "timestamps": c.timestamps,
+        // Kernel variants chosen by timing on this device and driver.
+        "autotune": autotune::choices(i).into_iter().map(|(key, c)| json!({
+            "choice": key,
+            "chosen": c.chosen,
+            "candidates_ms": c.candidates,
+            "workload": c.workload,
+        })).collect::<Vec<_>>(),
     })
+}
+
+/// One line per tuned choice of the device, or why there is none.
+fn autotune_lines(out: &mut String, info: &yamata::DeviceInfo) {
+    let choices = autotune::choices(info);
+    if choices.is_empty() {
+        let why = if !autotune::enabled() {
+            "off (YAMATA_AUTOTUNE=off)"
+        } else if info.backend == yamata::BackendKind::Cpu {
+            "none (one implementation per kernel)"
+        } else {
+            "nothing tuned yet (tuned on first training)"
+        };
+        outln!(out, "        autotune: {why}");
+        return;
+    }
+    for (key, c) in choices {
+        let times: Vec<String> = c.candidates.iter().map(|(n, ms)| format!("{n} {ms:.2} ms")).collect();
+        outln!(out, "        autotune {key}: {} ({}; {})", c.chosen, times.join(", "), c.workload);
+    }
 }
 
 fn yes(b: bool) -> &'static str {
@@ -98,9 +126,13 @@ pub fn run(args: Args, backend: Option<yamata::BackendChoice>) -> anyhow::Result
                         yes(c.cooperative_matrix),
                         yes(c.timestamps)
                     );
+                    autotune_lines(&mut out, i);
                 }
             }
         }
+    }
+    if let Some(path) = autotune::cache_path() {
+        outln!(out, "\nautotune cache: {}", path.display());
     }
     match yamata::select(choice) {
         Ok(d) => outln!(out, "\nselected ({choice}): {} {}", d.info().backend, d.info().name),

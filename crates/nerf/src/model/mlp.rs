@@ -39,6 +39,7 @@ use serde_json::Value;
 use super::config::{self, config_names, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
+use super::autotune;
 use yamata_kernels::mlp::{Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices};
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
@@ -355,6 +356,129 @@ impl WeightGradReduction {
     }
 }
 
+/// The backward's candidates for the autotune: (name, shape, reduction).
+fn backward_candidates(device: &dyn Device, config: &MlpConfig) -> Vec<(&'static str, TileShape, WeightGradReduction)> {
+    let workgroup = WeightGradReduction::Workgroup(CPU_WORKGROUPS);
+    let fits = backward_shared_bytes(config, workgroup) <= device.info().caps.shared_memory_bytes;
+    let mut out = vec![
+        ("lanes/atomic", TileShape::Lanes, DEFAULT_REDUCTION),
+        ("blocked/atomic", TileShape::Blocked, DEFAULT_REDUCTION),
+    ];
+    if fits {
+        out.push(("lanes/workgroup", TileShape::Lanes, workgroup));
+        out.push(("blocked/workgroup", TileShape::Blocked, workgroup));
+    }
+    out
+}
+
+const FORWARD_CANDIDATES: [(&str, TileShape); 2] = [("lanes", TileShape::Lanes), ("blocked", TileShape::Blocked)];
+
+/// Rows the autotune times a candidate on (at most the network's batch).
+pub const TUNE_ROWS: u32 = 4096;
+
+/// The cache key of a network's choice for `pass`: the pass and the shape.
+pub fn tune_key(pass: &str, config: &MlpConfig) -> String {
+    format!(
+        "mlp {pass} I={} W={} H={} O={} {}",
+        config.n_input_dims,
+        config.n_neurons,
+        config.n_hidden_layers,
+        config.n_output_dims,
+        config.output_activation.name()
+    )
+}
+
+/// The variant [`Mlp::new`] builds: the device's defaults, or (autotune on,
+/// the tiled kernels, a device with variants: not the reference cpu
+/// backend, whose kernels are one Rust implementation) the cached choices,
+/// timing every candidate of a pass when there is none: the training
+/// forward's shape, then the backward's shape and reduction.
+fn tuned_variant(device: &dyn Device, config: &MlpConfig, max_batch: u32) -> Result<MlpVariant> {
+    let defaults = MlpVariant::for_device(device, config);
+    let info = device.info();
+    if !autotune::enabled() || config.otype != MlpKind::FullyFusedMLP || info.backend == yamata_compute::BackendKind::Cpu {
+        return Ok(defaults);
+    }
+    let rows = TUNE_ROWS.min(max_batch.max(1));
+    let forward = tune(info, &tune_key("forward", config), &FORWARD_CANDIDATES, rows, |&f| {
+        time_pass(device, config, rows, MlpVariant { forward: f, ..defaults }, Pass::Forward)
+    })
+    .unwrap_or(defaults.forward);
+    let backward = backward_candidates(device, config);
+    let named: Vec<(&str, (TileShape, WeightGradReduction))> = backward.iter().map(|&(n, b, r)| (n, (b, r))).collect();
+    let (b, reduction) = tune(info, &tune_key("backward", config), &named, rows, |&(b, r)| {
+        time_pass(device, config, rows, MlpVariant { forward, backward: b, reduction: r }, Pass::Backward)
+    })
+    .unwrap_or((defaults.backward, defaults.reduction));
+    Ok(MlpVariant { forward, backward: b, reduction })
+}
+
+/// The cached choice `key` among `candidates`, or the fastest of them by
+/// `time` (milliseconds; a candidate that fails is left out), stored.
+fn tune<T: Copy>(
+    info: &yamata_compute::DeviceInfo,
+    key: &str,
+    candidates: &[(&str, T)],
+    rows: u32,
+    mut time: impl FnMut(&T) -> Result<f64>,
+) -> Option<T> {
+    let names: Vec<&str> = candidates.iter().map(|c| c.0).collect();
+    let pick = |name: &str| candidates.iter().find(|c| c.0 == name).map(|c| c.1);
+    if let Some(hit) = autotune::cached(info, key, &names).and_then(|n| pick(&n)) {
+        return Some(hit);
+    }
+    let times: Vec<(String, f64)> =
+        candidates.iter().map(|(name, t)| (name.to_string(), time(t).unwrap_or(f64::INFINITY))).collect();
+    let best = autotune::fastest(&times)?.to_string();
+    tracing::info!("autotune {key} on {}: {best} ({times:?})", info.name);
+    let chosen = pick(&best);
+    autotune::store(info, key, autotune::Choice { chosen: best, candidates: times, workload: format!("{rows} rows") });
+    chosen
+}
+
+/// What [`time_pass`] times.
+#[derive(Clone, Copy)]
+enum Pass {
+    /// The training forward (with the record).
+    Forward,
+    /// The backward with dL/dx (after an untimed training forward).
+    Backward,
+}
+
+/// Best wall milliseconds of three runs of `pass` on `rows` rows, after one
+/// warm-up.
+fn time_pass(device: &dyn Device, config: &MlpConfig, rows: u32, variant: MlpVariant, pass: Pass) -> Result<f64> {
+    let mlp = Mlp::with_variant(device, config, rows, variant)?;
+    mlp.init(device, 1)?;
+    let n = rows as usize;
+    // Inputs and output gradients in [-1, 1], a fixed pattern.
+    let pattern = |len: usize, phase: f32| (0..len).map(|i| (i as f32 * 0.618 + phase).sin()).collect::<Vec<f32>>();
+    let x = TypedBuffer::from_slice(device, &pattern(n * config.n_input_dims as usize, 0.0))?;
+    let dy = TypedBuffer::from_slice(device, &pattern(n * config.n_output_dims as usize, 1.0))?;
+    let y = TypedBuffer::<f32>::new(device, n * config.n_output_dims as usize)?;
+    let dx = TypedBuffer::<f32>::new(device, n * config.n_input_dims as usize)?;
+    let mut forward = Recording::new();
+    mlp.record_forward(&mut forward, device, x.buffer(), rows, y.buffer())?;
+    forward.submit(device, Default::default())?;
+    let mut best = f64::INFINITY;
+    for run in 0..4 {
+        let mut rec = Recording::new();
+        match pass {
+            Pass::Forward => mlp.record_forward(&mut rec, device, x.buffer(), rows, y.buffer())?,
+            Pass::Backward => {
+                mlp.record_zero_grads(&mut rec);
+                mlp.record_backward(&mut rec, device, x.buffer(), rows, dy.buffer(), Some(dx.buffer()))?
+            }
+        }
+        let start = std::time::Instant::now();
+        rec.submit(device, Default::default())?;
+        if run > 0 {
+            best = best.min(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(best)
+}
+
 /// Workgroup memory the tiled backward uses, in bytes: three tiles of
 /// activations (`4 MAX_DIM` vec4s each) and, for
 /// [`WeightGradReduction::Workgroup`], every weight's gradient (a vec4 each).
@@ -386,16 +510,32 @@ enum Passes {
     Fused {
         forward: TypedKernel<Forward<'static>>,
         backward: TypedKernel<Backward<'static>>,
-        /// Built when [`TileShape::Blocked`] is chosen.
-        blocked: Option<Blocked>,
+        /// Built when [`MlpVariant::forward`] is [`TileShape::Blocked`].
+        forward_blocked: Option<TypedKernel<ForwardBlocked<'static>>>,
+        /// Built when [`MlpVariant::backward`] is [`TileShape::Blocked`].
+        backward_blocked: Option<TypedKernel<BackwardBlocked<'static>>>,
     },
     Naive { forward: TypedKernel<ForwardNaive<'static>>, backward: TypedKernel<BackwardNaive<'static>> },
 }
 
-/// The tiled kernels' blocked shape.
-struct Blocked {
-    forward: TypedKernel<ForwardBlocked<'static>>,
-    backward: TypedKernel<BackwardBlocked<'static>>,
+/// Which of the tiled kernels' variants a network runs; the forward's and
+/// the backward's shapes are chosen apart (the naive kernels ignore them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MlpVariant {
+    pub forward: TileShape,
+    pub backward: TileShape,
+    pub reduction: WeightGradReduction,
+}
+
+impl MlpVariant {
+    /// Both passes in `shape`.
+    pub fn uniform(shape: TileShape, reduction: WeightGradReduction) -> Self {
+        Self { forward: shape, backward: shape, reduction }
+    }
+    /// The device's defaults without tuning.
+    pub fn for_device(device: &dyn Device, config: &MlpConfig) -> Self {
+        Self::uniform(TileShape::for_device(device), WeightGradReduction::for_device(device, config))
+    }
 }
 
 /// The backward's overrides: the network's and the reduction's shape.
@@ -410,7 +550,12 @@ impl Passes {
     fn new(device: &dyn Device, kind: MlpKind, spec: &Specialization) -> Result<Self> {
         Ok(match kind {
             MlpKind::FullyFusedMLP => {
-                Passes::Fused { forward: Forward::kernel(device, spec)?, backward: Backward::kernel(device, spec)?, blocked: None }
+                Passes::Fused {
+                    forward: Forward::kernel(device, spec)?,
+                    backward: Backward::kernel(device, spec)?,
+                    forward_blocked: None,
+                    backward_blocked: None,
+                }
             }
             MlpKind::NaiveMLP => {
                 Passes::Naive { forward: ForwardNaive::kernel(device, spec)?, backward: BackwardNaive::kernel(device, spec)? }
@@ -421,10 +566,10 @@ impl Passes {
     /// The backward built again with `spec` (another reduction).
     fn rebuild_backward(&mut self, device: &dyn Device, spec: &Specialization) -> Result<()> {
         match self {
-            Passes::Fused { backward, blocked, .. } => {
+            Passes::Fused { backward, backward_blocked, .. } => {
                 *backward = Backward::kernel(device, spec)?;
-                if let Some(b) = blocked {
-                    b.backward = BackwardBlocked::kernel(device, spec)?;
+                if let Some(b) = backward_blocked {
+                    *b = BackwardBlocked::kernel(device, spec)?;
                 }
             }
             Passes::Naive { backward, .. } => *backward = BackwardNaive::kernel(device, spec)?,
@@ -433,19 +578,21 @@ impl Passes {
     }
 
     /// Build (or drop) the blocked kernels; the naive kernels have one shape.
-    fn set_tile_shape(
+    fn set_shapes(
         &mut self,
         device: &dyn Device,
-        shape: TileShape,
+        forward: TileShape,
+        backward: TileShape,
         spec: &Specialization,
         backward_spec: &Specialization,
     ) -> Result<()> {
-        if let Passes::Fused { blocked, .. } = self {
-            *blocked = match shape {
-                TileShape::Blocked => Some(Blocked {
-                    forward: ForwardBlocked::kernel(device, spec)?,
-                    backward: BackwardBlocked::kernel(device, backward_spec)?,
-                }),
+        if let Passes::Fused { forward_blocked, backward_blocked, .. } = self {
+            *forward_blocked = match forward {
+                TileShape::Blocked => Some(ForwardBlocked::kernel(device, spec)?),
+                TileShape::Lanes => None,
+            };
+            *backward_blocked = match backward {
+                TileShape::Blocked => Some(BackwardBlocked::kernel(device, backward_spec)?),
                 TileShape::Lanes => None,
             };
         }
@@ -454,7 +601,7 @@ impl Passes {
 
     fn forward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Forward<'a>, params: &MlpParams, groups: u32) {
         match self {
-            Passes::Fused { blocked: Some(b), .. } => b.forward.dispatch(rec, &ForwardBlocked::from(bindings), params, [groups, 1, 1]),
+            Passes::Fused { forward_blocked: Some(b), .. } => b.dispatch(rec, &ForwardBlocked::from(bindings), params, [groups, 1, 1]),
             Passes::Fused { forward, .. } => forward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { forward, .. } => forward.dispatch(rec, &ForwardNaive::from(bindings), params, [groups, 1, 1]),
         }
@@ -462,9 +609,7 @@ impl Passes {
 
     fn backward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Backward<'a>, params: &MlpParams, groups: u32) {
         match self {
-            Passes::Fused { blocked: Some(b), .. } => {
-                b.backward.dispatch(rec, &BackwardBlocked::from(bindings), params, [groups, 1, 1])
-            }
+            Passes::Fused { backward_blocked: Some(b), .. } => b.dispatch(rec, &BackwardBlocked::from(bindings), params, [groups, 1, 1]),
             Passes::Fused { backward, .. } => backward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { backward, .. } => backward.dispatch(rec, &BackwardNaive::from(bindings), params, [groups, 1, 1]),
         }
@@ -497,7 +642,23 @@ fn check_rows(buffer_name: &'static str, buffer: &Buffer, n: u32, width: u32) ->
 impl Mlp {
     /// Build the kernels and allocate (zeroed parameters and gradients; call
     /// [`Mlp::init`] or [`Mlp::set_params`]).
+    ///
+    /// The tile shape and the weight-gradient reduction are the device's
+    /// tuned ones when [`autotune`] is on, else [`TileShape::for_device`] and
+    /// [`WeightGradReduction::for_device`].
     pub fn new(device: &dyn Device, config: &MlpConfig, max_batch: u32) -> Result<Self> {
+        config.validate().map_err(ModelError::config(Component::Mlp))?;
+        let variant = tuned_variant(device, config, max_batch)?;
+        Self::with_variant(device, config, max_batch, variant)
+    }
+
+    /// [`Mlp::new`] with the variant given (no tuning).
+    pub fn with_variant(
+        device: &dyn Device,
+        config: &MlpConfig,
+        max_batch: u32,
+        variant: MlpVariant,
+    ) -> Result<Self> {
         config.validate().map_err(ModelError::config(Component::Mlp))?;
         let spec = config.specialization();
         let n_params = config.n_params();
@@ -514,28 +675,32 @@ impl Mlp {
             slices: None,
             max_groups: None,
         }
-        .with_default_reduction(device)
+        .with(device, variant)
     }
 
-    fn with_default_reduction(mut self, device: &dyn Device) -> Result<Self> {
-        let mode = WeightGradReduction::for_device(device, &self.config);
-        self.set_weight_grad_reduction(device, mode)?;
-        self.set_tile_shape(device, TileShape::for_device(device))?;
+    fn with(mut self, device: &dyn Device, variant: MlpVariant) -> Result<Self> {
+        self.set_weight_grad_reduction(device, variant.reduction)?;
+        self.set_shapes(device, variant.forward, variant.backward)?;
         Ok(self)
     }
 
-    pub fn tile_shape(&self) -> TileShape {
-        match &self.passes {
-            Passes::Fused { blocked: Some(_), .. } => TileShape::Blocked,
-            _ => TileShape::Lanes,
-        }
+    /// The variant the network runs.
+    pub fn variant(&self) -> MlpVariant {
+        let (forward, backward) = match &self.passes {
+            Passes::Fused { forward_blocked, backward_blocked, .. } => (
+                if forward_blocked.is_some() { TileShape::Blocked } else { TileShape::Lanes },
+                if backward_blocked.is_some() { TileShape::Blocked } else { TileShape::Lanes },
+            ),
+            Passes::Naive { .. } => (TileShape::Lanes, TileShape::Lanes),
+        };
+        MlpVariant { forward, backward, reduction: self.reduction }
     }
 
-    /// Choose the tiled kernels' shape (builds the blocked ones when asked;
+    /// Choose the tiled kernels' shapes (builds the blocked ones when asked;
     /// the naive kernels ignore them).
-    pub fn set_tile_shape(&mut self, device: &dyn Device, shape: TileShape) -> Result<()> {
+    pub fn set_shapes(&mut self, device: &dyn Device, forward: TileShape, backward: TileShape) -> Result<()> {
         let spec = self.config.specialization();
-        self.passes.set_tile_shape(device, shape, &spec, &backward_spec(&self.config, self.reduction))
+        self.passes.set_shapes(device, forward, backward, &spec, &backward_spec(&self.config, self.reduction))
     }
 
     pub fn config(&self) -> &MlpConfig {

@@ -3,6 +3,9 @@
 //! dispatches into a [`yamata_compute::Recording`], so a whole training step
 //! is one submission and nothing round-trips through the host.
 //!
+//! [`autotune`]: the on-disk choice among a component's kernel variants,
+//! timed on first use per device and driver.
+//!
 //! [`config`]: how every component's JSON config is read (serde, the
 //! field's path in every error).
 //!
@@ -14,6 +17,7 @@
 //! blocks are that crate's `#[repr(C)]` twins of the WGSL structs.
 
 pub mod adam;
+pub mod autotune;
 pub mod config;
 pub mod error;
 pub mod hash_grid;

@@ -1,0 +1,190 @@
+//! Autotune (issue 10, item 2; CubeCL's autotune is the model): where a
+//! component has several kernel variants with one contract (the MLP's tile
+//! shape and weight-gradient reduction), the first use on a device + driver
+//! times every candidate at the real size and keeps the fastest in an
+//! on-disk cache; later runs read the choice back. `yamata devices` lists
+//! what was chosen.
+//!
+//! - Off in the library (tests and embedders get the per-device defaults,
+//!   so results do not depend on a timing); the binary turns it on with
+//!   [`enable_from_env`], and `YAMATA_AUTOTUNE=off` keeps it off.
+//! - The cache: `YAMATA_AUTOTUNE_CACHE`, else `$XDG_CACHE_HOME/yamata/
+//!   autotune.json`, else `$HOME/.cache/yamata/autotune.json`. A cache that
+//!   cannot be read or parsed is reported once and tuned afresh (never an
+//!   error: it only holds timings); one that cannot be written, too.
+//! - Keyed by device (`backend | name | driver`, so a driver update tunes
+//!   again) and by choice (`mlp I=32 W=64 H=1 O=16 exp`: the shape).
+//! - Every candidate is a conformance row on every backend within the same
+//!   bounds (`tests/src/cases/mlp.rs`), so any choice is a correct one.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Mutex, MutexGuard, PoisonError};
+
+use serde::{Deserialize, Serialize};
+use yamata_compute::DeviceInfo;
+
+/// The cache format's version (another version is tuned afresh).
+pub const FORMAT: u32 = 1;
+
+static ENABLED: AtomicBool = AtomicBool::new(false);
+
+/// What `YAMATA_AUTOTUNE` holds, for a one-line error.
+#[derive(Debug, thiserror::Error)]
+#[error("YAMATA_AUTOTUNE={0}: expected `on` or `off`")]
+pub struct BadPolicy(pub String);
+
+/// Turn autotune on unless `YAMATA_AUTOTUNE=off` (the binary calls this).
+pub fn enable_from_env() -> Result<bool, BadPolicy> {
+    let on = match std::env::var("YAMATA_AUTOTUNE") {
+        Err(_) => true,
+        Ok(v) if v.eq_ignore_ascii_case("on") || v == "1" => true,
+        Ok(v) if v.eq_ignore_ascii_case("off") || v == "0" => false,
+        Ok(v) => return Err(BadPolicy(v)),
+    };
+    ENABLED.store(on, Ordering::Relaxed);
+    Ok(on)
+}
+
+/// Turn autotune on or off in this process (tests of the autotune itself).
+pub fn set_enabled(on: bool) {
+    ENABLED.store(on, Ordering::Relaxed);
+}
+
+pub fn enabled() -> bool {
+    ENABLED.load(Ordering::Relaxed)
+}
+
+/// One tuned choice: the winner and every candidate's time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Choice {
+    pub chosen: String,
+    /// (candidate, milliseconds: the best of the timed runs).
+    pub candidates: Vec<(String, f64)>,
+    /// What was timed (e.g. "4096 rows, forward + backward").
+    pub workload: String,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CacheFile {
+    format: u32,
+    /// Device key -> choice key -> choice.
+    devices: BTreeMap<String, BTreeMap<String, Choice>>,
+}
+
+/// The cache's path (see the module docs); `None` without any home.
+pub fn cache_path() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("YAMATA_AUTOTUNE_CACHE") {
+        return Some(PathBuf::from(p));
+    }
+    let base = match std::env::var_os("XDG_CACHE_HOME") {
+        Some(x) if !x.is_empty() => PathBuf::from(x),
+        _ => PathBuf::from(std::env::var_os("HOME")?).join(".cache"),
+    };
+    Some(base.join("yamata").join("autotune.json"))
+}
+
+/// A device's key in the cache: a driver update is another device.
+pub fn device_key(info: &DeviceInfo) -> String {
+    format!("{} | {} | {}", info.backend, info.name, info.driver)
+}
+
+/// The process's copy of the cache (read once).
+static CACHE: Mutex<Option<CacheFile>> = Mutex::new(None);
+
+fn lock() -> MutexGuard<'static, Option<CacheFile>> {
+    CACHE.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn read_cache() -> CacheFile {
+    let Some(path) = cache_path() else { return CacheFile { format: FORMAT, ..Default::default() } };
+    let fresh = CacheFile { format: FORMAT, ..Default::default() };
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return fresh,
+        Err(e) => {
+            tracing::warn!("autotune cache {}: {e}; tuning afresh", path.display());
+            return fresh;
+        }
+    };
+    let de = &mut serde_json::Deserializer::from_str(&text);
+    match serde_path_to_error::deserialize::<_, CacheFile>(de) {
+        Ok(c) if c.format == FORMAT => c,
+        Ok(c) => {
+            tracing::warn!("autotune cache {}: format {} (this build reads {FORMAT}); tuning afresh", path.display(), c.format);
+            fresh
+        }
+        Err(e) => {
+            tracing::warn!("autotune cache {}: field `{}`: {}; tuning afresh", path.display(), e.path(), e.inner());
+            fresh
+        }
+    }
+}
+
+fn with_cache<R>(f: impl FnOnce(&mut CacheFile) -> R) -> R {
+    let mut guard = lock();
+    let cache = guard.get_or_insert_with(read_cache);
+    f(cache)
+}
+
+/// Every tuned choice of the device (for `yamata devices`), from the cache.
+pub fn choices(info: &DeviceInfo) -> Vec<(String, Choice)> {
+    with_cache(|c| c.devices.get(&device_key(info)).map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect()).unwrap_or_default())
+}
+
+/// Forget the process's copy (tests that point the cache elsewhere).
+pub fn reload() {
+    *lock() = None;
+}
+
+/// The cached choice `key` of the device, if one of `names`.
+pub fn cached(info: &DeviceInfo, key: &str, names: &[&str]) -> Option<String> {
+    with_cache(|c| {
+        c.devices.get(&device_key(info)).and_then(|m| m.get(key)).map(|ch| ch.chosen.clone()).filter(|n| names.contains(&n.as_str()))
+    })
+}
+
+/// Record a tuned choice and write the cache (a write error is reported,
+/// not returned: the choice stands for this process).
+pub fn store(info: &DeviceInfo, key: &str, choice: Choice) {
+    let snapshot = with_cache(|c| {
+        c.format = FORMAT;
+        c.devices.entry(device_key(info)).or_default().insert(key.to_string(), choice);
+        c.clone()
+    });
+    let Some(path) = cache_path() else { return };
+    if let Some(dir) = path.parent() {
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            tracing::warn!("autotune cache {}: {e}; the choice is not kept", dir.display());
+            return;
+        }
+    }
+    if let Err(e) = crate::io::write_json(&path, &snapshot) {
+        tracing::warn!("autotune cache: {e}; the choice is not kept");
+    }
+}
+
+/// The fastest of `times` (name, best milliseconds); ties go to the first.
+pub fn fastest(times: &[(String, f64)]) -> Option<&str> {
+    times
+        .iter()
+        .filter(|(_, ms)| ms.is_finite())
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(n, _)| n.as_str())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fastest_ignores_failed_candidates_and_keeps_the_first_of_a_tie() {
+        let t = |v: &[(&str, f64)]| v.iter().map(|(n, m)| (n.to_string(), *m)).collect::<Vec<_>>();
+        assert_eq!(fastest(&t(&[("a", 3.0), ("b", 1.0), ("c", f64::INFINITY)])), Some("b"));
+        assert_eq!(fastest(&t(&[("a", 2.0), ("b", 2.0)])), Some("a"));
+        assert_eq!(fastest(&t(&[("a", f64::NAN)])), None);
+    }
+}
