@@ -69,8 +69,11 @@ const SEED: u64 = 0x5eed;
 const WITHIN_DB: f64 = 1.0;
 /// The exact-pose run must beat the mean colour by this much, or the
 /// comparison says nothing. Measured: mean colour 10.62 dB, the exact
-/// poses 13.78-14.22 dB over six runs (PoCL's float-atomic sums vary
-/// the trajectory by about +-0.3 dB), i.e. +3.2 to +3.6 dB.
+/// poses 13.78-14.22 dB over six runs while PoCL's float-atomic sums still
+/// varied the trajectory, i.e. +3.2 to +3.6 dB. Since training on PoCL sums
+/// every gradient in a fixed order (tests/tests/train_deterministic.rs), a
+/// run is the same bits every time, and the loaders of the same images
+/// land on the same PSNR to 0.01 dB (13.96 plain, 13.82 distorted).
 const LEARNT_DB: f64 = 2.0;
 
 fn device() -> Option<Arc<dyn Device>> {

@@ -292,10 +292,11 @@ pub enum WeightGradReduction {
     /// (`reduce_slices`) adds the slices into the gradients.
     Slices(u32),
     /// At most this many workgroups, each accumulating its tiles' weight
-    /// gradients in workgroup memory and adding them with one atomic per
-    /// weight at its end (the kernel's DW_IN_WORKGROUP shape: for devices
-    /// whose float atomics are a compare-exchange loop and whose workgroups
-    /// each run on one core; needs N_PARAMS vec4s of workgroup memory).
+    /// gradients in workgroup memory and writing them at its end into its
+    /// own slice, which `reduce_slices` adds in slice order: deterministic
+    /// (the kernel's DW_IN_WORKGROUP shape: for devices whose float atomics
+    /// are a compare-exchange loop and whose workgroups each run on one
+    /// core; needs N_PARAMS vec4s of workgroup memory).
     Workgroup(u32),
 }
 
@@ -739,7 +740,10 @@ impl Mlp {
             WeightGradReduction::Atomic => None,
             WeightGradReduction::Slices(0) | WeightGradReduction::Workgroup(0) => return Err(ModelError::NoSlices),
             WeightGradReduction::Slices(s) => Some(TypedBuffer::new(device, s as usize * self.n_params())?),
-            WeightGradReduction::Workgroup(_) => None,
+            // Each group's sums into its own slice, added in slice order by
+            // the second pass: the gradients do not depend on which group
+            // finishes first, so a step is the same bits on every run.
+            WeightGradReduction::Workgroup(g) => Some(TypedBuffer::new(device, g as usize * self.n_params())?),
         };
         // The backward's shape follows the reduction (a kernel build; cached).
         let workgroup = matches!(mode, WeightGradReduction::Workgroup(_));
@@ -893,17 +897,13 @@ impl Mlp {
             bw_d_input: d_in,
         };
         match (&self.reduction, &self.slices) {
-            (WeightGradReduction::Slices(s), Some(slices)) => {
+            (WeightGradReduction::Slices(s) | WeightGradReduction::Workgroup(s), Some(slices)) => {
                 let groups = self.groups(device, n, Some(*s));
                 params.n_slices = groups;
                 rec.fill(slices.buffer(), 0);
                 self.passes.backward(rec, bindings(slices), &params, groups);
                 let reduce = ReduceSlices { rd_slices: slices, rd_d_weights: &self.grads };
                 self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
-            }
-            (WeightGradReduction::Workgroup(g), _) => {
-                let groups = self.groups(device, n, Some(*g));
-                self.passes.backward(rec, bindings(&self.grads), &params, groups);
             }
             _ => {
                 let groups = self.groups(device, n, None);
