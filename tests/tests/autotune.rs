@@ -1,5 +1,5 @@
 //! Autotune (issue 10, item 2; `yamata_nerf::model::autotune`): on a device
-//! with kernel variants (PoCL here), the first network built with autotune
+//! with kernel variants (PoCL here), the first network (and hash grid) built with autotune
 //! on times every candidate and writes the cache; the next one reads the
 //! choice back without timing; a corrupt cache is tuned afresh, never an
 //! error; with autotune off the device's defaults are built.
@@ -10,6 +10,7 @@
 use yamata::BackendKind;
 use yamata_conformance::cases::device_or_skip;
 use yamata_nerf::model::autotune;
+use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig};
 use yamata_nerf::model::mlp::{tune_key, Mlp, MlpConfig, MlpVariant, OutputActivation};
 
 #[test]
@@ -54,6 +55,22 @@ fn first_use_times_the_candidates_and_later_uses_read_the_cache() {
     assert_eq!(Mlp::new(d, &config, 1024).unwrap().variant(), tuned.variant());
     assert_eq!(std::fs::metadata(&cache).unwrap().modified().unwrap(), before);
     assert_eq!(std::fs::read_to_string(&cache).unwrap(), text);
+
+    // The hash grid's backward mode: its three modes timed, the fastest kept.
+    let grid_config = HashGridConfig { log2_hashmap_size: 15, ..HashGridConfig::default() };
+    let grid = HashGrid::new(d, grid_config).unwrap();
+    let choices = autotune::choices(d.info());
+    let (_, hash) = choices.iter().find(|(k, _)| k.starts_with("hash_grid backward")).expect("a hash grid choice");
+    assert_eq!(hash.candidates.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["merged", "atomic", "per-level"]);
+    let want = match hash.chosen.as_str() {
+        "merged" => BackwardMode::Merged,
+        "atomic" => BackwardMode::Atomic,
+        other => {
+            assert_eq!(other, "per-level");
+            BackwardMode::PerLevel
+        }
+    };
+    assert_eq!(grid.backward_mode(), want);
 
     // A corrupt cache: tuned afresh and rewritten, not an error.
     std::fs::write(&cache, "{ not json").unwrap();

@@ -15,7 +15,10 @@
 //! - Keyed by device (`backend | name | driver`, so a driver update tunes
 //!   again) and by choice (`mlp I=32 W=64 H=1 O=16 exp`: the shape).
 //! - Every candidate is a conformance row on every backend within the same
-//!   bounds (`tests/src/cases/mlp.rs`), so any choice is a correct one.
+//!   bounds (`tests/src/cases/mlp.rs`, `hash_grid.rs`), so any choice is a
+//!   correct one.
+//! - Tuned now: the MLP's forward shape, its backward shape and reduction
+//!   (`model::mlp`), the hash grid's backward mode (`model::hash_grid`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -165,6 +168,31 @@ pub fn store(info: &DeviceInfo, key: &str, choice: Choice) {
     if let Err(e) = crate::io::write_json(&path, &snapshot) {
         tracing::warn!("autotune cache: {e}; the choice is not kept");
     }
+}
+
+/// The cached choice `key` of the device among `candidates`, or the fastest
+/// of them by `time` (milliseconds; a candidate whose timing fails is left
+/// out), stored with every candidate's time. `None` when none could be
+/// timed. The caller checks [`enabled`].
+pub fn tune<T: Copy, E>(
+    info: &DeviceInfo,
+    key: &str,
+    candidates: &[(&str, T)],
+    workload: &str,
+    mut time: impl FnMut(&T) -> Result<f64, E>,
+) -> Option<T> {
+    let names: Vec<&str> = candidates.iter().map(|c| c.0).collect();
+    let pick = |name: &str| candidates.iter().find(|c| c.0 == name).map(|c| c.1);
+    if let Some(hit) = cached(info, key, &names).and_then(|n| pick(&n)) {
+        return Some(hit);
+    }
+    let times: Vec<(String, f64)> =
+        candidates.iter().map(|(name, t)| (name.to_string(), time(t).unwrap_or(f64::INFINITY))).collect();
+    let best = fastest(&times)?.to_string();
+    tracing::info!("autotune {key} on {}: {best} ({times:?})", info.name);
+    let chosen = pick(&best);
+    store(info, key, Choice { chosen: best, candidates: times, workload: workload.to_string() });
+    chosen
 }
 
 /// The fastest of `times` (name, best milliseconds); ties go to the first.

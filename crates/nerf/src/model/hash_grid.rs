@@ -331,6 +331,29 @@ impl BackwardMode {
     }
 }
 
+/// Points the autotune times a backward mode on, in runs of
+/// `TUNE_RAY_SAMPLES` along straight rays (the order a training batch has:
+/// merging gains from it).
+const TUNE_POINTS: u32 = 1 << 14;
+const TUNE_RAY_SAMPLES: u32 = 16;
+
+/// Ray-ordered positions in the unit cube and dL/dencoding in [-1, 1], a
+/// fixed pattern.
+fn tune_inputs(device: &dyn Device, width: u32) -> Result<(TypedBuffer<f32>, TypedBuffer<f32>)> {
+    let mut rng = Pcg64::seed_from_u64(7);
+    let mut positions = Vec::with_capacity(3 * TUNE_POINTS as usize);
+    for _ in 0..TUNE_POINTS / TUNE_RAY_SAMPLES {
+        let o: [f32; 3] = [rng.random(), rng.random(), rng.random()];
+        let d: [f32; 3] = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+        for s in 0..TUNE_RAY_SAMPLES {
+            let t = 0.02 * s as f32;
+            positions.extend((0..3).map(|a| (o[a] + t * d[a]).clamp(0.0, 1.0)));
+        }
+    }
+    let d_out: Vec<f32> = (0..TUNE_POINTS * width).map(|_| rng.random_range(-1.0..1.0)).collect();
+    Ok((TypedBuffer::from_slice(device, &positions)?, TypedBuffer::from_slice(device, &d_out)?))
+}
+
 /// The hash grid on one device: its kernels, the level table, the parameter
 /// table and its gradient.
 pub struct HashGrid {
@@ -349,7 +372,8 @@ pub struct HashGrid {
 impl HashGrid {
     /// Validate the config, build the kernels and allocate the tables (the
     /// parameters uninitialised: call [`Self::init`]; the gradient zeroed).
-    /// The backward mode is [`BackwardMode::for_device`].
+    /// The backward mode is the autotune's (when on), else
+    /// [`BackwardMode::for_device`].
     pub fn new(device: &dyn Device, config: HashGridConfig) -> Result<Self> {
         config.validate().map_err(ModelError::config(Component::HashGrid))?;
         let spec: Specialization = [
@@ -359,7 +383,7 @@ impl HashGrid {
         .into();
         let levels = config.levels();
         let n = config.n_params();
-        Ok(Self {
+        let grid = Self {
             forward: Forward::kernel(device, &spec)?,
             backward: Backward::kernel(device, &spec)?,
             backward_atomic: BackwardAtomic::kernel(device, &spec)?,
@@ -370,7 +394,52 @@ impl HashGrid {
             grads: TypedBuffer::zeroed(device, n)?,
             levels,
             config,
-        })
+        };
+        grid.tuned(device)
+    }
+
+    /// The backward mode from the autotune (when on, and the device is not
+    /// the reference cpu backend, whose modes are one implementation):
+    /// every mode timed on first use per device, driver and grid.
+    fn tuned(mut self, device: &dyn Device) -> Result<Self> {
+        let info = device.info();
+        if !super::autotune::enabled() || info.backend == yamata_compute::BackendKind::Cpu {
+            return Ok(self);
+        }
+        let c = &self.config;
+        let key = format!(
+            "hash_grid backward L={} F={} T=2^{} base {}",
+            c.n_levels, c.n_features_per_level, c.log2_hashmap_size, c.base_resolution
+        );
+        let (positions, d_out) = tune_inputs(device, self.output_width())?;
+        let candidates = [("merged", BackwardMode::Merged), ("atomic", BackwardMode::Atomic), ("per-level", BackwardMode::PerLevel)];
+        let workload = format!("{TUNE_POINTS} points, {TUNE_RAY_SAMPLES} per ray");
+        if let Some(mode) = super::autotune::tune(info, &key, &candidates, &workload, |&mode| {
+            self.mode = mode;
+            self.time_backward(device, positions.buffer(), d_out.buffer())
+        }) {
+            self.mode = mode;
+        } else {
+            self.mode = BackwardMode::for_device(device);
+        }
+        Ok(self)
+    }
+
+    /// Best wall milliseconds of three backwards (zeroed gradients), after
+    /// one warm-up.
+    fn time_backward(&self, device: &dyn Device, positions: &Buffer, d_out: &Buffer) -> Result<f64> {
+        let mut best = f64::INFINITY;
+        for run in 0..4 {
+            let mut rec = Recording::new();
+            rec.fill(self.grads.buffer(), 0);
+            self.record_backward(&mut rec, device, positions, TUNE_POINTS, d_out)?;
+            let start = std::time::Instant::now();
+            rec.submit(device, Default::default())?;
+            if run > 0 {
+                best = best.min(start.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        Ok(best)
     }
 
     pub fn config(&self) -> &HashGridConfig {

@@ -401,40 +401,18 @@ fn tuned_variant(device: &dyn Device, config: &MlpConfig, max_batch: u32) -> Res
         return Ok(defaults);
     }
     let rows = TUNE_ROWS.min(max_batch.max(1));
-    let forward = tune(info, &tune_key("forward", config), &FORWARD_CANDIDATES, rows, |&f| {
+    let workload = format!("{rows} rows");
+    let forward = autotune::tune(info, &tune_key("forward", config), &FORWARD_CANDIDATES, &workload, |&f| {
         time_pass(device, config, rows, MlpVariant { forward: f, ..defaults }, Pass::Forward)
     })
     .unwrap_or(defaults.forward);
     let backward = backward_candidates(device, config);
     let named: Vec<(&str, (TileShape, WeightGradReduction))> = backward.iter().map(|&(n, b, r)| (n, (b, r))).collect();
-    let (b, reduction) = tune(info, &tune_key("backward", config), &named, rows, |&(b, r)| {
+    let (b, reduction) = autotune::tune(info, &tune_key("backward", config), &named, &workload, |&(b, r)| {
         time_pass(device, config, rows, MlpVariant { forward, backward: b, reduction: r }, Pass::Backward)
     })
     .unwrap_or((defaults.backward, defaults.reduction));
     Ok(MlpVariant { forward, backward: b, reduction })
-}
-
-/// The cached choice `key` among `candidates`, or the fastest of them by
-/// `time` (milliseconds; a candidate that fails is left out), stored.
-fn tune<T: Copy>(
-    info: &yamata_compute::DeviceInfo,
-    key: &str,
-    candidates: &[(&str, T)],
-    rows: u32,
-    mut time: impl FnMut(&T) -> Result<f64>,
-) -> Option<T> {
-    let names: Vec<&str> = candidates.iter().map(|c| c.0).collect();
-    let pick = |name: &str| candidates.iter().find(|c| c.0 == name).map(|c| c.1);
-    if let Some(hit) = autotune::cached(info, key, &names).and_then(|n| pick(&n)) {
-        return Some(hit);
-    }
-    let times: Vec<(String, f64)> =
-        candidates.iter().map(|(name, t)| (name.to_string(), time(t).unwrap_or(f64::INFINITY))).collect();
-    let best = autotune::fastest(&times)?.to_string();
-    tracing::info!("autotune {key} on {}: {best} ({times:?})", info.name);
-    let chosen = pick(&best);
-    autotune::store(info, key, autotune::Choice { chosen: best, candidates: times, workload: format!("{rows} rows") });
-    chosen
 }
 
 /// What [`time_pass`] times.
