@@ -38,10 +38,10 @@
 // per tile and used 16 times, against four vec4 loads from workgroup
 // memory. The backward reduces each weight's gradient over the tile's rows
 // (four vec4 products, summed across components) and adds it with one float
-// atomic per weight per tile into "slice" (workgroup_id % n_slices) of the gradient buffer:
-// n_slices = 1 adds straight into the gradients; n_slices = groups gives
-// every workgroup its own (zeroed) slice, summed by `reduce_slices` in a
-// second pass.
+// atomic per weight per tile into "slice" (workgroup_id % n_slices) of the
+// gradient buffer: n_slices = 1 adds straight into the gradients; n_slices
+// = groups gives every workgroup its own (zeroed) slice, summed by
+// `reduce_slices` in a second pass.
 //
 // Device shape (DW_IN_WORKGROUP = 1, for CPU drivers): a float atomic is a
 // compare-exchange loop there (OpenCL has no float atomics) and every
@@ -51,8 +51,15 @@
 // added across components once at the end; every weight is owned by one
 // invocation, so no atomic and no barrier), and adds it with one atomic per
 // weight per *workgroup* at the end. Launched on a few workgroups, that is
-// tiles / groups times fewer atomics. Same sums, other order: the depth of
+// tiles / groups times fewer atomics; with a slice per group (as the host
+// launches it) the sums do not depend on the groups' timing, so a training
+// step is the same bits every run. Same sums, other order: the depth of
 // each weight's sum stays <= n_rows + ROWS + groups + 1.
+//
+// Blocked shape (forward_blocked, backward_blocked; for llvmpipe, where
+// every load is a per-lane access dearer than an FMA): WIDTH / 4
+// invocations, each owning four neurons, so a tile's quads are loaded once
+// for four weights.
 //
 // Grid: tiles (tiled) or samples (naive) are grid-strided over groups.x.
 

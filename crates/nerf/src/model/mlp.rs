@@ -472,12 +472,14 @@ pub fn backward_shared_bytes(config: &MlpConfig, reduction: WeightGradReduction)
     tiles + 16 * dw
 }
 
-/// The default. Measured (the MLP criterion bench as of commit a767fb8, width
-/// 64, 2^16 rows, training step, 64 slices) on this project's CPU machine:
-/// PoCL 7.65e4 rows/s atomic vs 7.01e4 slices, lavapipe (Vulkan) 2.18e4 vs
-/// 2.08e4, wgpu on lavapipe 1.45e4 vs 1.52e4 (within run-to-run noise), cpu
-/// 4.20e4 vs 3.89e4: `Atomic` everywhere measured. Not measured on a GPU,
-/// where contention on the atomics could change the answer.
+/// The default between `Atomic` and `Slices` (where
+/// [`WeightGradReduction::for_device`] does not pick `Workgroup`). Measured
+/// (the MLP criterion bench as of commit a767fb8, width 64, 2^16 rows,
+/// training step, 64 slices) on this project's CPU machine: PoCL 7.65e4
+/// rows/s atomic vs 7.01e4 slices, lavapipe (Vulkan) 2.18e4 vs 2.08e4, wgpu
+/// on lavapipe 1.45e4 vs 1.52e4 (within run-to-run noise), cpu 4.20e4 vs
+/// 3.89e4: `Atomic` everywhere measured. Not measured on a GPU, where
+/// contention on the atomics could change the answer.
 pub const DEFAULT_REDUCTION: WeightGradReduction = WeightGradReduction::Atomic;
 
 type Result<T> = std::result::Result<T, ModelError>;
