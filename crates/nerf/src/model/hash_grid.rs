@@ -411,10 +411,15 @@ impl HashGrid {
             "hash_grid backward L={} F={} T=2^{} base {}",
             c.n_levels, c.n_features_per_level, c.log2_hashmap_size, c.base_resolution
         );
-        let (positions, d_out) = tune_inputs(device, self.output_width())?;
         let candidates = [("merged", BackwardMode::Merged), ("atomic", BackwardMode::Atomic), ("per-level", BackwardMode::PerLevel)];
         let workload = format!("{TUNE_POINTS} points, {TUNE_RAY_SAMPLES} per ray");
+        // Made on the first timing only: a cached choice uploads nothing.
+        let mut inputs: Option<(TypedBuffer<f32>, TypedBuffer<f32>)> = None;
         if let Some(mode) = super::autotune::tune(info, &key, &candidates, &workload, |&mode| {
+            if inputs.is_none() {
+                inputs = Some(tune_inputs(device, self.output_width())?);
+            }
+            let Some((positions, d_out)) = &inputs else { return Ok(f64::INFINITY) };
             self.mode = mode;
             self.time_backward(device, positions.buffer(), d_out.buffer())
         }) {
