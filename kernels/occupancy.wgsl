@@ -3,21 +3,37 @@
 // E.2). The oracle is crates/reference/src/occupancy.rs; the host side
 // crates/nerf/src/march/occupancy.rs.
 //
+// Cascades (instant-ngp's nested grids for aabb_scale > 1): K grids of
+// res^3 cells, cascade k covering the box shrunk around its centre by
+//   s_k = 2^(k - (K - 1)),
+// so the last cascade is the whole box and each one is twice the size of
+// the one inside it. Cell c of all K res^3 cells is cell c % res^3 of
+// cascade c / res^3 (cell = x + res (y + res z) within a cascade). K = 1 is
+// the single grid over the box.
+//
 // One update (every 16 training steps):
-//   sample_cells: n cells, the first n_uniform drawn uniformly (or, with
-//     sequential = 1, cells first_cell + k: the "all cells" sweep of the
-//     first 256 steps), the rest drawn among the occupied cells (up to
-//     MAX_TRIES uniform draws until one hits a set bit, as instant-ngp);
-//     a uniformly jittered point in each, in the unit cube of the box.
+//   sample_cells: n cells of the K res^3, the first n_uniform drawn
+//     uniformly (or, with sequential = 1, cells first_cell + k: the "all
+//     cells" sweep of the first 256 steps), the rest drawn among the
+//     occupied cells (up to MAX_TRIES uniform draws until one hits a set
+//     bit, as instant-ngp); a uniformly jittered point in each, in the
+//     unit cube of the box: u = (1 - s_k) / 2 + s_k (c + jitter) / res.
 //   (the host runs the density network on the points)
-//   splat_max: tmp[cell] = max(tmp[cell], sigma step), the optical
-//     thickness of one minimal step (the marcher's unit); NaN counts as 0.
-//     Non-negative f32 compare like their u32 bits, so an integer atomicMax
-//     on the bits is a float max.
+//   splat_max: tmp[cell] = max(tmp[cell], sigma step 2^k), the optical
+//     thickness of one minimal step of cascade k (its cells are twice as
+//     large, and the cone step there is larger: instant-ngp's
+//     scalbnf(MIN_CONE_STEPSIZE, level)); NaN counts as 0. Non-negative
+//     f32 compare like their u32 bits, so an integer atomicMax on the bits
+//     is a float max.
 //   decay: grid[c] = max(decay grid[c], tmp[c]); tmp[c] = 0 (every cell: a
 //     cell not sampled this time fades by `decay`).
-//   (the host sums the grid on the device)
-//   bitfield: bit c set iff grid[c] > min(threshold, sum / n_cells).
+//   (the host sums cascade 0 on the device, as instant-ngp)
+//   bitfield: bit c set iff grid[c] > min(threshold, sum / res^3).
+//   bitfield_pool, for k = 1 .. K-1 in turn: a cell of cascade k that lies
+//     inside cascade k-1 (the central res/2 cells per axis) is also set if
+//     any of the 8 cells of cascade k-1 it covers is (instant-ngp's
+//     bitfield_max_pool), so a coarse cell is empty only if everything
+//     finer inside it is: the march may test a coarser cascade.
 
 override WORKGROUP_SIZE: u32 = 64u;
 
@@ -35,9 +51,20 @@ struct GridParams {
     decay: f32,
     threshold: f32,
     step_size: f32,
-    pad0: u32,
-    pad1: u32,
-    pad2: u32,
+    // K (0 counts as 1).
+    cascades: u32,
+    // The cascade bitfield_pool writes (1 .. K-1).
+    level: u32,
+    pad: u32,
+}
+
+fn n_cascades(p: GridParams) -> u32 {
+    return max(p.cascades, 1u);
+}
+
+// s_k of the header: cascade k's size relative to the box (exact).
+fn cascade_scale(k: u32, p: GridParams) -> f32 {
+    return ldexp(1.0, i32(k) - i32(n_cascades(p) - 1u));
 }
 
 // #import common/random
@@ -52,7 +79,8 @@ fn sample_cells(@builtin(global_invocation_id) gid: vec3<u32>,
                 @builtin(num_workgroups) groups: vec3<u32>) {
     let stride = groups.x * WORKGROUP_SIZE;
     let p = sc_params;
-    let cells = p.res * p.res * p.res;
+    let per_cascade = p.res * p.res * p.res;
+    let cells = per_cascade * n_cascades(p);
     for (var k = gid.x; k < p.n; k += stride) {
         var h = pcg(p.seed ^ pcg(k));
         var cell = 0u;
@@ -73,12 +101,14 @@ fn sample_cells(@builtin(global_invocation_id) gid: vec3<u32>,
             }
         }
         sc_cells[k] = cell;
-        let c = vec3<u32>(cell % p.res, (cell / p.res) % p.res, cell / (p.res * p.res));
+        let local = cell % per_cascade;
+        let s = cascade_scale(cell / per_cascade, p);
+        let c = vec3<u32>(local % p.res, (local / p.res) % p.res, local / (p.res * p.res));
         let h1 = pcg(h ^ 0x68e31da4u);
         let h2 = pcg(h1);
         let h3 = pcg(h2);
         let jitter = vec3<f32>(unit_float(h1), unit_float(h2), unit_float(h3));
-        let x = (vec3<f32>(c) + jitter) / f32(p.res);
+        let x = 0.5 * (1.0 - s) + s * ((vec3<f32>(c) + jitter) / f32(p.res));
         for (var a = 0u; a < 3u; a++) {
             sc_positions[3u * k + a] = x[a];
         }
@@ -94,14 +124,18 @@ fn sample_cells(@builtin(global_invocation_id) gid: vec3<u32>,
 fn splat_max(@builtin(global_invocation_id) gid: vec3<u32>,
              @builtin(num_workgroups) groups: vec3<u32>) {
     let stride = groups.x * WORKGROUP_SIZE;
+    let per_cascade = max(sm_params.res * sm_params.res * sm_params.res, 1u);
+    let last = n_cascades(sm_params) - 1u;
     for (var k = gid.x; k < sm_params.n; k += stride) {
-        var v = sm_sigma[k] * sm_params.step_size;
+        let cell = sm_cells[k];
+        let step = ldexp(sm_params.step_size, i32(min(cell / per_cascade, last)));
+        var v = sm_sigma[k] * step;
         // NaN fails every comparison; +inf is clamped to the largest float.
         if (!(v > 0.0)) {
             v = 0.0;
         }
         v = min(v, 3.4028235e38);
-        atomicMax(&sm_tmp[sm_cells[k]], bitcast<u32>(v));
+        atomicMax(&sm_tmp[cell], bitcast<u32>(v));
     }
 }
 
@@ -128,8 +162,9 @@ fn decay(@builtin(global_invocation_id) gid: vec3<u32>,
 fn bitfield(@builtin(global_invocation_id) gid: vec3<u32>,
             @builtin(num_workgroups) groups: vec3<u32>) {
     let stride = groups.x * WORKGROUP_SIZE;
-    let cells = bf_params.res * bf_params.res * bf_params.res;
-    let limit = min(bf_params.threshold, bf_sum[0] / f32(cells));
+    let per_cascade = bf_params.res * bf_params.res * bf_params.res;
+    let cells = per_cascade * n_cascades(bf_params);
+    let limit = min(bf_params.threshold, bf_sum[0] / f32(per_cascade));
     for (var w = gid.x; w < bf_params.n; w += stride) {
         var word = 0u;
         for (var b = 0u; b < 32u; b++) {
@@ -139,5 +174,43 @@ fn bitfield(@builtin(global_invocation_id) gid: vec3<u32>,
             }
         }
         bf_bits[w] = word;
+    }
+}
+
+@group(0) @binding(0) var<storage, read_write> bp_bits: array<u32>;
+@group(0) @binding(1) var<uniform> bp_params: GridParams;
+
+// One word of cascade `level` per work item (res^3 is a multiple of 32:
+// res a multiple of 4, checked by the host): reads only cascade level-1's
+// words, writes only its own.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn bitfield_pool(@builtin(global_invocation_id) gid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    let p = bp_params;
+    let per_cascade = p.res * p.res * p.res;
+    let fine = (p.level - 1u) * per_cascade;
+    let lo = p.res / 4u;
+    let hi = lo + p.res / 2u;
+    for (var w = gid.x; w < p.n; w += stride) {
+        var word = 0u;
+        for (var b = 0u; b < 32u; b++) {
+            let local = 32u * w + b;
+            let c = vec3<u32>(local % p.res, (local / p.res) % p.res, local / (p.res * p.res));
+            let inner = c.x >= lo && c.x < hi && c.y >= lo && c.y < hi && c.z >= lo && c.z < hi;
+            if (inner) {
+                // The 8 cells of cascade level-1 this cell covers.
+                let f = 2u * (c - vec3<u32>(lo));
+                var occupied_child = 0u;
+                for (var j = 0u; j < 8u; j++) {
+                    let q = f + vec3<u32>(j & 1u, (j >> 1u) & 1u, j >> 2u);
+                    let child = fine + q.x + p.res * (q.y + p.res * q.z);
+                    occupied_child |= (bp_bits[child >> 5u] >> (child & 31u)) & 1u;
+                }
+                word |= occupied_child << b;
+            }
+        }
+        let out = p.level * (per_cascade / 32u) + w;
+        bp_bits[out] |= word;
     }
 }

@@ -28,9 +28,14 @@
 //   [t0, t1] = ray / box intersection, clipped to [near, far];
 //   dt(t) = clamp(t cone_angle, min_step, max_step) (cone_angle 0: uniform);
 //   t = t0 + u dt(t0), u the per-ray jitter (0 when not training);
-//   while t < t1 and fewer than max_samples: if the occupancy cell of
-//   o + t d is occupied, emit a sample (t, delta = dt) and step by dt;
-//   else jump to where the ray leaves the cell (DDA), rounded up to whole
+//   while t < t1 and fewer than max_samples: x = o + t d is looked up in
+//   cascade k (the occupancy grids of kernels/occupancy.wgsl, k = 0 the
+//   innermost): the smallest cascade that holds x and whose cells are at
+//   least dt wide (instant-ngp's mip_from_pos and mip_from_dt: a step that
+//   spans several cells asks the coarser cell, which max-pools them). If
+//   that cell is occupied, emit a sample (t, delta = dt) and step by dt;
+//   else climb to the coarsest cascade whose cell around x is still empty
+//   and jump to where the ray leaves that cell (DDA), rounded up to whole
 //   steps. grid_res 0 disables the grid (every step is a sample).
 //
 // pack_samples / unpack_grads: network (sigma, rgb) -> Sample, and the
@@ -101,7 +106,8 @@ struct MarchParams {
     // 1: jitter the first sample by a per-ray random fraction of a step.
     jitter: u32,
     seed: u32,
-    pad: u32,
+    // Occupancy cascades K (0 counts as 1); the bitfield holds K grid_res^3 bits.
+    cascades: u32,
 }
 
 struct CountParams {
@@ -238,30 +244,67 @@ fn step_size(t: f32, p: MarchParams) -> f32 {
     return clamp(t * p.cone_angle, p.min_step, p.max_step);
 }
 
-// Cell of a point as grid coordinates in [0, res)^3 (clamped).
-fn grid_coord(x: vec3<f32>, p: MarchParams) -> vec3<f32> {
+fn n_cascades(p: MarchParams) -> u32 {
+    return max(p.cascades, 1u);
+}
+
+// Cascade k's box: the box shrunk around its centre by s_k = 2^(k - (K-1))
+// (exact; the last cascade is the box itself, bit for bit).
+fn cascade_scale(k: u32, p: MarchParams) -> f32 {
+    return ldexp(1.0, i32(k) - i32(n_cascades(p) - 1u));
+}
+
+fn cascade_min(k: u32, p: MarchParams) -> vec3<f32> {
+    return box_min(p) + 0.5 * (1.0 - cascade_scale(k, p)) * (box_max(p) - box_min(p));
+}
+
+fn cascade_max(k: u32, p: MarchParams) -> vec3<f32> {
+    return box_max(p) - 0.5 * (1.0 - cascade_scale(k, p)) * (box_max(p) - box_min(p));
+}
+
+// The cascade x is looked up in for a step of dt: the smallest that holds
+// x (|u - 1/2| <= s_k / 2 per axis, u = x in the box's unit cube) and whose
+// cells are at least dt wide; the last one if none.
+fn cascade_at(x: vec3<f32>, dt: f32, p: MarchParams) -> u32 {
+    let lo = box_min(p);
+    let extent = box_max(p) - lo;
+    let u = 2.0 * abs((x - lo) / extent - 0.5);
+    let m = max(max(u.x, u.y), u.z);
+    let cell = min(min(extent.x, extent.y), extent.z) / f32(p.grid_res);
+    var k = 0u;
+    var s = cascade_scale(0u, p);
+    while (k + 1u < n_cascades(p) && (m > s || dt > s * cell)) {
+        k += 1u;
+        s *= 2.0;
+    }
+    return k;
+}
+
+// Cell of a point as cascade k's grid coordinates in [0, res)^3 (clamped).
+fn grid_coord(x: vec3<f32>, k: u32, p: MarchParams) -> vec3<f32> {
     let res = f32(p.grid_res);
-    let g = (x - box_min(p)) / (box_max(p) - box_min(p)) * res;
+    let lo = cascade_min(k, p);
+    let g = (x - lo) / (cascade_max(k, p) - lo) * res;
     return clamp(g, vec3<f32>(0.0), vec3<f32>(res - 0.5));
 }
 
 // Shared by march_count and march_write (same bindings 0 and 1).
 @group(0) @binding(0) var<storage, read> march_rays: array<Ray>;
-@group(0) @binding(1) var<storage, read> march_bits: array<u32>;   // occupancy bitfield, cell = x + R (y + R z)
+@group(0) @binding(1) var<storage, read> march_bits: array<u32>;   // occupancy bitfield, cell = k R^3 + x + R (y + R z)
 
-fn occupied(x: vec3<f32>, p: MarchParams) -> bool {
+fn occupied(x: vec3<f32>, k: u32, p: MarchParams) -> bool {
     if (p.grid_res == 0u) {
         return true;
     }
-    let c = vec3<u32>(floor(grid_coord(x, p)));
-    let cell = c.x + p.grid_res * (c.y + p.grid_res * c.z);
+    let c = vec3<u32>(floor(grid_coord(x, k, p)));
+    let cell = k * p.grid_res * p.grid_res * p.grid_res + c.x + p.grid_res * (c.y + p.grid_res * c.z);
     return ((march_bits[cell >> 5u] >> (cell & 31u)) & 1u) == 1u;
 }
 
-// Distance along the ray to where it leaves the cell containing x.
-fn cell_exit(x: vec3<f32>, d: vec3<f32>, p: MarchParams) -> f32 {
-    let g = grid_coord(x, p);
-    let scale = f32(p.grid_res) / (box_max(p) - box_min(p));
+// Distance along the ray to where it leaves cascade k's cell containing x.
+fn cell_exit(x: vec3<f32>, d: vec3<f32>, k: u32, p: MarchParams) -> f32 {
+    let g = grid_coord(x, k, p);
+    let scale = f32(p.grid_res) / (cascade_max(k, p) - cascade_min(k, p));
     let dg = d * scale;
     let cell = floor(g);
     // Per axis: the boundary ahead; an axis the ray does not move along
@@ -279,13 +322,18 @@ fn cell_exit(x: vec3<f32>, d: vec3<f32>, p: MarchParams) -> f32 {
 }
 
 // The next t: one step in an occupied cell, else past the empty cell in
-// whole steps (instant-ngp's advance_to_next_voxel).
-fn advance(t: f32, x: vec3<f32>, ray: Ray, p: MarchParams, sample: bool) -> f32 {
+// whole steps (instant-ngp's advance_to_next_voxel), from the coarsest
+// cascade whose cell around x is empty (pooled: all finer cells in it are).
+fn advance(t: f32, x: vec3<f32>, ray: Ray, p: MarchParams, sample: bool, k: u32) -> f32 {
     let dt = step_size(t, p);
     if (sample) {
         return t + dt;
     }
-    let exit = cell_exit(x, ray.direction.xyz, p);
+    var level = k;
+    while (level + 1u < n_cascades(p) && !occupied(x, level + 1u, p)) {
+        level += 1u;
+    }
+    let exit = cell_exit(x, ray.direction.xyz, level, p);
     return t + max(dt, ceil(exit / dt) * dt);
 }
 
@@ -305,11 +353,12 @@ fn march_count(@builtin(global_invocation_id) gid: vec3<u32>,
             var t = m.t;
             while (t < m.t1 && n < p.max_samples) {
                 let x = ray.origin.xyz + t * ray.direction.xyz;
-                let hit = occupied(x, p);
+                let k = cascade_at(x, step_size(t, p), p);
+                let hit = occupied(x, k, p);
                 if (hit) {
                     n += 1u;
                 }
-                t = advance(t, x, ray, p, hit);
+                t = advance(t, x, ray, p, hit, k);
             }
         }
         mc_counts[r] = n;
@@ -344,8 +393,9 @@ fn march_write(@builtin(global_invocation_id) gid: vec3<u32>,
             var t = m.t;
             while (t < m.t1 && n < room) {
                 let x = ray.origin.xyz + t * ray.direction.xyz;
-                let hit = occupied(x, p);
                 let dt = step_size(t, p);
+                let k = cascade_at(x, dt, p);
+                let hit = occupied(x, k, p);
                 if (hit) {
                     let s = first + n;
                     let u = (x - lo) / extent;
@@ -356,7 +406,7 @@ fn march_write(@builtin(global_invocation_id) gid: vec3<u32>,
                     mw_samples[s] = Sample(0.0, 0.0, 0.0, 0.0, dt, t);
                     n += 1u;
                 }
-                t = advance(t, x, ray, p, hit);
+                t = advance(t, x, ray, p, hit, k);
             }
         }
         mw_ranges[r] = vec2<u32>(min(first, p.capacity), n);

@@ -98,6 +98,7 @@ implementations! {
     SplatMax => occupancy::SplatMax,
     Decay => occupancy::Decay,
     Bitfield => occupancy::Bitfield,
+    BitfieldPool => occupancy::BitfieldPool,
 }
 
 impl Entry {
@@ -244,7 +245,8 @@ pub(crate) fn plan(
         | Entry::SampleCells
         | Entry::SplatMax
         | Entry::Decay
-        | Entry::Bitfield => {
+        | Entry::Bitfield
+        | Entry::BitfieldPool => {
             one_dimensional()?;
             Plan::March(march_entries::plan(entry, params, &fits, &bad)?)
         }

@@ -3,7 +3,7 @@
 //! oracles [`yamata_reference::ray_march`] and [`yamata_reference::occupancy`] and stored in the
 //! kernels' layouts.
 //!
-//! All ten are 1-D grid-stride loops (checked by the caller): their results
+//! All eleven are 1-D grid-stride loops (checked by the caller): their results
 //! do not depend on `groups.x` nor on `WORKGROUP_SIZE`. `splat_max`'s atomic
 //! max makes its result independent of the order of the samples.
 //!
@@ -47,7 +47,12 @@ pub(crate) enum MarchPlan {
     SplatMax(GridParams),
     Decay(GridParams),
     Bitfield(GridParams),
+    BitfieldPool(GridParams),
 }
+
+/// Cascades a march or grid may have (`2^-(K-1)` stays a normal f32 far
+/// beyond this; instant-ngp has at most 8).
+const MAX_CASCADES: u32 = 16;
 
 /// Decode and check one dispatch: `fits(slot, need, what)` checks that
 /// binding `slot` has `need` elements; `bad` makes a launch error.
@@ -117,11 +122,17 @@ pub(crate) fn plan(
             }
             let n = u64::from(p.n_rays);
             fits(0, n, "n_rays")?;
+            if p.cascades > MAX_CASCADES {
+                return Err(bad(format!("MarchParams.cascades {}: at most {MAX_CASCADES}", p.cascades)));
+            }
             if p.grid_res > 0 {
-                let words = ray_march::grid_words(p.grid_res).ok_or_else(|| {
-                    bad(format!("MarchParams.grid_res {}: res^3 cells overflow the kernel's u32 index", p.grid_res))
+                let words = ray_march::grid_words(p.grid_res, p.cascades).ok_or_else(|| {
+                    bad(format!(
+                        "MarchParams.grid_res {} x {} cascades: the cells overflow the kernel's u32 index",
+                        p.grid_res, p.cascades
+                    ))
                 })?;
-                fits(1, words as u64, "one bit per occupancy cell (grid_res^3)")?;
+                fits(1, words as u64, "one bit per occupancy cell (cascades x grid_res^3)")?;
             }
             if entry == Entry::MarchCount {
                 fits(2, n, "n_rays")?;
@@ -161,23 +172,27 @@ pub(crate) fn plan(
             // when running, before any ray is written.
             Ok(MarchPlan::TruncateRays(p))
         }
-        Entry::SampleCells | Entry::SplatMax | Entry::Decay | Entry::Bitfield => {
+        Entry::SampleCells | Entry::SplatMax | Entry::Decay | Entry::Bitfield | Entry::BitfieldPool => {
             let p = params_of::<declared::occupancy::SampleCells>(params, bad)?;
             let n = u64::from(p.n);
+            if p.cascades > MAX_CASCADES {
+                return Err(bad(format!("GridParams.cascades {}: at most {MAX_CASCADES}", p.cascades)));
+            }
             let cells = || {
-                occupancy::n_cells(p.res)
-                    .ok_or_else(|| bad(format!("GridParams.res {}: res^3 overflows the kernel's u32", p.res)))
+                occupancy::total_cells(&p).ok_or_else(|| {
+                    bad(format!("GridParams.res {} x {} cascades: the cells overflow the kernel's u32", p.res, p.cascades))
+                })
             };
             Ok(match entry {
                 Entry::SampleCells => {
                     let cells = cells()?;
                     if cells == 0 && n > 0 {
-                        return Err(bad("GridParams.res 0: the kernel draws cells modulo res^3".into()));
+                        return Err(bad("GridParams.res 0: the kernel draws cells modulo cascades x res^3".into()));
                     }
                     fits(1, n, "n cells")?;
                     fits(2, 3 * n, "3 position floats per sample")?;
                     if p.sequential != 1 && p.n > p.n_uniform {
-                        fits(0, u64::from(cells).div_ceil(32), "one bit per cell (res^3) for the rejection sampling")?;
+                        fits(0, u64::from(cells).div_ceil(32), "one bit per cell (cascades x res^3) for the rejection sampling")?;
                     }
                     MarchPlan::SampleCells(p)
                 }
@@ -190,6 +205,14 @@ pub(crate) fn plan(
                     fits(0, n, "n cells")?;
                     fits(1, n, "n cells")?;
                     MarchPlan::Decay(p)
+                }
+                Entry::BitfieldPool => {
+                    cells()?;
+                    // The level, res and n: the oracle's own check.
+                    let words = (u64::from(p.level) + 1) * u64::from(occupancy::n_cells(p.res).unwrap_or(0) / 32);
+                    occupancy::check_pool(usize::MAX, &p).map_err(bad)?;
+                    fits(0, words, "the bits of cascades 0 ..= level")?;
+                    MarchPlan::BitfieldPool(p)
                 }
                 _ => {
                     let cells = cells()?;
@@ -274,6 +297,9 @@ impl MarchPlan {
                 let sum = *b.read::<f32>(1)?.first().ok_or_else(|| short("sum"))?;
                 let words = occupancy::bitfield(b.read::<f32>(0)?, sum, &p).map_err(invalid)?;
                 b.write::<u32>(2)?.get_mut(..words.len()).ok_or_else(|| short("bitfield"))?.copy_from_slice(&words);
+            }
+            MarchPlan::BitfieldPool(p) => {
+                occupancy::bitfield_pool(b.write::<u32>(0)?, &p).map_err(invalid)?;
             }
         }
         Ok(())

@@ -1,6 +1,7 @@
 //! `kernels/occupancy.wgsl`: the occupancy grid update (instant-ngp,
 //! Mueller et al. 2022, appendix E.2): sample cells, splat their density
-//! maxima, decay, and threshold into the bitfield the marcher reads.
+//! maxima, decay, threshold into the bitfield the marcher reads, and pool
+//! each cascade into the next.
 
 use crate::entry::kernel_family;
 use crate::layout::wgsl_struct;
@@ -19,9 +20,11 @@ wgsl_struct! {
         pub decay: f32,
         pub threshold: f32,
         pub step_size: f32,
-        pub pad0: u32,
-        pub pad1: u32,
-        pub pad2: u32,
+        /// Nested grids (instant-ngp's cascades), each `res`^3; 0 counts as 1.
+        pub cascades: u32,
+        /// The cascade `bitfield_pool` writes (1 .. cascades - 1).
+        pub level: u32,
+        pub pad: u32,
     }
 }
 
@@ -51,10 +54,17 @@ kernel_family! {
         dc_grid: read_write f32,
     }
 
-    /// Bit c set iff `bf_grid[c] > min(threshold, bf_sum[0] / cells)`.
+    /// Bit c set iff `bf_grid[c] > min(threshold, bf_sum[0] / res^3)`
+    /// (`bf_sum[0]`: the sum over cascade 0).
     Bitfield = "bitfield"; params GridParams; {
         bf_grid: read f32,
         bf_sum: read f32,
         bf_bits: read_write u32,
+    }
+
+    /// Cascade `level`'s cells inside cascade `level - 1` also set where
+    /// any of the 8 finer cells they cover is (max pooling).
+    BitfieldPool = "bitfield_pool"; params GridParams; {
+        bp_bits: read_write u32,
     }
 }

@@ -66,7 +66,10 @@ wgsl_struct! {
         /// 1: jitter the first sample by a per-ray random fraction of a step.
         pub jitter: u32,
         pub seed: u32,
-        pub pad: u32,
+        /// Occupancy cascades (0 counts as 1): the bitfield holds
+        /// `cascades grid_res^3` bits, cascade k covering the box shrunk by
+        /// 2^(k - cascades + 1) around its centre.
+        pub cascades: u32,
     }
 
     /// Parameter block of `pack_samples` and `unpack_grads`.

@@ -1,6 +1,7 @@
 //! Oracle for `kernels/occupancy.wgsl`: the occupancy grid's update
-//! (cell sampling, max-splat, decay, bitfield). The struct is the WGSL's;
-//! `yamata-nerf` re-exports it.
+//! (cell sampling, max-splat, decay, bitfield, the cascades' max pooling).
+//! The struct is the WGSL's; `yamata-nerf` re-exports it. Cell `c` of the
+//! `cascades res^3` cells is cell `c % res^3` of cascade `c / res^3`.
 
 
 /// The parameter/element structs, owned by the kernel's typed module.
@@ -18,14 +19,29 @@ pub const MAX_TRIES: u32 = 16;
 // `max`, which WGSL leaves to the implementation).
 // ---------------------------------------------------------------------------
 
-use crate::ray_march::{pcg, unit_float};
+use crate::ray_march::{pcg, pow2, unit_float};
 
 /// The largest finite f32: `splat_max` clamps +inf to it.
 const LARGEST: f32 = 3.402_823_5e38;
 
-/// Cells of a `res`^3 grid, if the kernel's u32 count does not overflow.
+/// Cells of one `res`^3 cascade, if the kernel's u32 count does not overflow.
 pub fn n_cells(res: u32) -> Option<u32> {
     res.checked_mul(res).and_then(|r2| r2.checked_mul(res))
+}
+
+/// Cascades of a parameter block (0 counts as 1).
+pub fn n_cascades(p: &GridParams) -> u32 {
+    p.cascades.max(1)
+}
+
+/// Cells of all cascades, if the kernel's u32 count does not overflow.
+pub fn total_cells(p: &GridParams) -> Option<u32> {
+    n_cells(p.res).and_then(|c| c.checked_mul(n_cascades(p)))
+}
+
+/// Cascade `k`'s size relative to the box, `2^(k - (K-1))` (exact).
+pub fn cascade_scale(k: u32, p: &GridParams) -> f32 {
+    pow2(k as i32 - (n_cascades(p) as i32 - 1))
 }
 
 /// Whether cell `cell` is set in `bits` (`None`: its word is missing).
@@ -38,9 +54,10 @@ fn bit(bits: &[u32], cell: u32) -> Option<bool> {
 /// unit cube). `bits` is the occupancy bitfield the rejection sampling reads
 /// (samples `k >= n_uniform` unless `sequential`).
 pub fn sample_cells(bits: &[u32], p: &GridParams) -> Result<(Vec<u32>, Vec<f32>), String> {
-    let cells = n_cells(p.res)
-        .filter(|&c| c > 0)
-        .ok_or_else(|| format!("GridParams.res {}: res^3 must be in 1..2^32 (the kernel draws modulo it)", p.res))?;
+    let per_cascade = n_cells(p.res).unwrap_or(0);
+    let cells = total_cells(p).filter(|&c| c > 0).ok_or_else(|| {
+        format!("GridParams.res {} x {} cascades: the cells must be in 1..2^32 (the kernel draws modulo them)", p.res, p.cascades)
+    })?;
     let mut out_cells = Vec::with_capacity(p.n as usize);
     let mut positions = Vec::with_capacity(3 * p.n as usize);
     for k in 0..p.n {
@@ -66,30 +83,40 @@ pub fn sample_cells(bits: &[u32], p: &GridParams) -> Result<(Vec<u32>, Vec<f32>)
             cell
         };
         out_cells.push(cell);
-        let c = [cell % p.res, (cell / p.res) % p.res, cell / (p.res * p.res)];
+        let local = cell % per_cascade;
+        let s = cascade_scale(cell / per_cascade, p);
+        let c = [local % p.res, (local / p.res) % p.res, local / (p.res * p.res)];
         let h1 = pcg(h ^ 0x68e3_1da4);
         let h2 = pcg(h1);
         let h3 = pcg(h2);
         let jitter = [unit_float(h1), unit_float(h2), unit_float(h3)];
         let res = p.res as f32;
         for a in 0..3 {
-            positions.push((c[a] as f32 + jitter[a]) / res);
+            positions.push(0.5 * (1.0 - s) + s * ((c[a] as f32 + jitter[a]) / res));
         }
     }
     Ok((out_cells, positions))
 }
 
 /// The value `splat_max` takes the max with: the optical thickness
-/// `sigma step_size` of one minimal step, NaN and negatives as 0, +inf as the
-/// largest float.
+/// `sigma step_size` of one minimal step (of the cell's cascade: see
+/// [`cascade_step`]), NaN and negatives as 0, +inf as the largest float.
 pub fn splat_value(sigma: f32, step_size: f32) -> f32 {
     let v = sigma * step_size;
     let v = if v > 0.0 { v } else { 0.0 };
     v.min(LARGEST)
 }
 
+/// The minimal step of `cell`'s cascade k: `step_size 2^k` (a cell beyond
+/// the last cascade counts as the last).
+pub fn cascade_step(cell: u32, p: &GridParams) -> f32 {
+    let per_cascade = n_cells(p.res).unwrap_or(0).max(1);
+    let k = (cell / per_cascade).min(n_cascades(p) - 1);
+    p.step_size * pow2(k as i32)
+}
+
 /// `splat_max` for samples `0..p.n`: `tmp_bits[cells[k]] = max(tmp_bits[cells[k]],
-/// bits(splat_value(sigma[k])))` as u32 (for the non-negative floats the
+/// bits(splat_value(sigma[k], cascade_step(cells[k]))))` as u32 (for the non-negative floats the
 /// buffer holds, the float max; the order of the samples does not matter).
 /// Nothing is written if a cell is out of range.
 pub fn splat_max(cells: &[u32], sigma: &[f32], tmp_bits: &mut [u32], p: &GridParams) -> Result<(), String> {
@@ -102,7 +129,7 @@ pub fn splat_max(cells: &[u32], sigma: &[f32], tmp_bits: &mut [u32], p: &GridPar
     }
     for (&c, &s) in cells[..n].iter().zip(&sigma[..n]) {
         let t = &mut tmp_bits[c as usize];
-        *t = (*t).max(splat_value(s, p.step_size).to_bits());
+        *t = (*t).max(splat_value(s, cascade_step(c, p)).to_bits());
     }
     Ok(())
 }
@@ -122,17 +149,19 @@ pub fn decay(tmp_bits: &mut [u32], grid: &mut [f32], p: &GridParams) -> Result<(
     Ok(())
 }
 
-/// The occupancy threshold `min(threshold, sum / n_cells)` (in f32, as the kernel).
+/// The occupancy threshold `min(threshold, sum / res^3)` (in f32, as the
+/// kernel; `sum` is cascade 0's, as instant-ngp's mean).
 pub fn bitfield_limit(sum: f32, p: &GridParams) -> f32 {
     let cells = p.res.wrapping_mul(p.res).wrapping_mul(p.res);
     p.threshold.min(sum / cells as f32)
 }
 
 /// `bitfield` for words `0..p.n`: bit `b` of word `w` set iff cell
-/// `c = 32 w + b` exists (`c < res^3`) and `grid[c] > bitfield_limit(sum)`.
-/// `sum` is the grid's sum (`bf_sum[0]`).
+/// `c = 32 w + b` exists (`c < cascades res^3`) and `grid[c] >
+/// bitfield_limit(sum)`. `sum` is cascade 0's sum (`bf_sum[0]`).
 pub fn bitfield(grid: &[f32], sum: f32, p: &GridParams) -> Result<Vec<u32>, String> {
-    let cells = n_cells(p.res).ok_or_else(|| format!("GridParams.res {}: res^3 overflows the kernel's u32", p.res))?;
+    let cells = total_cells(p)
+        .ok_or_else(|| format!("GridParams.res {} x {} cascades: the cells overflow the kernel's u32", p.res, p.cascades))?;
     if u64::from(p.n) * 32 > u64::from(u32::MAX) + 1 {
         return Err(format!("GridParams.n {} words: 32 n overflows the kernel's u32 cell index", p.n));
     }
@@ -151,6 +180,59 @@ pub fn bitfield(grid: &[f32], sum: f32, p: &GridParams) -> Result<Vec<u32>, Stri
                 .fold(0u32, |word, b| word | 1 << b)
         })
         .collect())
+}
+
+/// What `bitfield_pool` needs: a cascade `1 <= level < cascades`, `res` a
+/// multiple of 4 (a cascade is whole words, and the inner cascade is its
+/// central res/2 cells), `n` the words of one cascade, and the bits of
+/// cascades `level - 1` and `level`.
+pub fn check_pool(bits_len: usize, p: &GridParams) -> Result<(), String> {
+    if p.res == 0 || p.res % 4 != 0 {
+        return Err(format!("GridParams.res {}: pooling needs a multiple of 4", p.res));
+    }
+    total_cells(p)
+        .ok_or_else(|| format!("GridParams.res {} x {} cascades: the cells overflow the kernel's u32", p.res, p.cascades))?;
+    if !(1..n_cascades(p)).contains(&p.level) {
+        return Err(format!("GridParams.level {}: must be in 1..{} (the cascades)", p.level, n_cascades(p)));
+    }
+    let words = n_cells(p.res).unwrap_or(0) / 32;
+    if p.n != words {
+        return Err(format!("GridParams.n {}: one cascade is {words} words", p.n));
+    }
+    let need = (u64::from(p.level) + 1) * u64::from(words);
+    if (bits_len as u64) < need {
+        return Err(format!("GridParams.level {} needs {need} bitfield words, {bits_len} given", p.level));
+    }
+    Ok(())
+}
+
+/// `bitfield_pool`: every cell of cascade `p.level` inside cascade
+/// `level - 1` (cells `res/4 .. 3 res/4` per axis) is set if any of the 8
+/// cells of cascade `level - 1` it covers is; the others are kept.
+pub fn bitfield_pool(bits: &mut [u32], p: &GridParams) -> Result<(), String> {
+    check_pool(bits.len(), p)?;
+    let r = p.res;
+    let per_cascade = r * r * r;
+    let fine = (p.level - 1) * per_cascade;
+    let coarse = p.level * per_cascade;
+    let (lo, hi) = (r / 4, r / 4 + r / 2);
+    let bit = |bits: &[u32], c: u32| (bits[(c >> 5) as usize] >> (c & 31)) & 1;
+    for z in lo..hi {
+        for y in lo..hi {
+            for x in lo..hi {
+                let f = [2 * (x - lo), 2 * (y - lo), 2 * (z - lo)];
+                let any = (0..8u32).any(|j| {
+                    let q = [f[0] + (j & 1), f[1] + ((j >> 1) & 1), f[2] + (j >> 2)];
+                    bit(bits, fine + q[0] + r * (q[1] + r * q[2])) == 1
+                });
+                if any {
+                    let c = coarse + x + r * (y + r * z);
+                    bits[(c >> 5) as usize] |= 1 << (c & 31);
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -221,6 +303,53 @@ mod tests {
                 assert!(x >= c[a] as f32 / 4.0 && x <= (c[a] + 1) as f32 / 4.0, "{k} {a} {x}");
             }
         }
+    }
+
+    #[test]
+    fn cascade_cells_are_jittered_points_of_their_own_cascade() {
+        // 3 cascades of 4^3: cascade k covers [0.5 - 2^(k-3), 0.5 + 2^(k-3)].
+        let p = GridParams { n: 3 * 64, res: 4, sequential: 1, cascades: 3, seed: 5, ..Default::default() };
+        let (cells, positions) = sample_cells(&[], &p).unwrap();
+        for (k, &c) in cells.iter().enumerate() {
+            assert_eq!(c, k as u32);
+            let level = c / 64;
+            let half = 0.5 * cascade_scale(level, &p);
+            let local = c % 64;
+            let ijk = [local % 4, (local / 4) % 4, local / 16];
+            for a in 0..3 {
+                let x = positions[3 * k + a];
+                let cell = 2.0 * half / 4.0;
+                let lo = 0.5 - half + ijk[a] as f32 * cell;
+                assert!(x >= lo && x <= lo + cell, "cell {c} axis {a}: {x} not in [{lo}, {}]", lo + cell);
+            }
+        }
+        // One cascade: the single grid's points, bit for bit.
+        let one = GridParams { n: 64, cascades: 1, ..p };
+        let none = GridParams { n: 64, cascades: 0, ..p };
+        assert_eq!(sample_cells(&[], &one).unwrap(), sample_cells(&[], &none).unwrap());
+        assert_eq!(cascade_step(0, &p), 0.0);
+        let q = GridParams { step_size: 0.5, ..p };
+        assert_eq!([cascade_step(63, &q), cascade_step(64, &q), cascade_step(128, &q), cascade_step(999, &q)], [0.5, 1.0, 2.0, 2.0]);
+    }
+
+    #[test]
+    fn pooling_sets_the_coarse_cell_over_any_set_fine_cell_and_keeps_the_rest() {
+        // 2 cascades of 8^3 (16 words each); cascade 0's cell (3, 5, 6)
+        // lies under cascade 1's cell (2 + 1, 2 + 2, 2 + 3).
+        let p = GridParams { n: 16, res: 8, cascades: 2, level: 1, ..Default::default() };
+        let mut bits = vec![0u32; 32];
+        let fine = 3 + 8 * (5 + 8 * 6);
+        bits[fine / 32] |= 1 << (fine % 32);
+        let outer = 512 + 7; // outside the inner region: kept
+        bits[outer / 32] |= 1 << (outer % 32);
+        bitfield_pool(&mut bits, &p).unwrap();
+        let coarse = 512 + 3 + 8 * (4 + 8 * 5);
+        let set: Vec<usize> = (0..1024).filter(|&c| bits[c / 32] >> (c % 32) & 1 == 1).collect();
+        assert_eq!(set, vec![fine, outer, coarse]);
+        assert!(check_pool(32, &GridParams { res: 6, ..p }).unwrap_err().contains("multiple of 4"));
+        assert!(check_pool(32, &GridParams { level: 2, ..p }).unwrap_err().contains("level 2"));
+        assert!(check_pool(31, &p).unwrap_err().contains("32 bitfield words"));
+        assert!(check_pool(32, &GridParams { n: 15, ..p }).unwrap_err().contains("16 words"));
     }
 
     #[test]

@@ -233,10 +233,10 @@ impl MarchWritten {
     }
 }
 
-/// 32-bit words of a `res`^3 occupancy bitfield, `None` if the kernel's
-/// u32 cell index would overflow.
-pub fn grid_words(res: u32) -> Option<usize> {
-    let cells = u64::from(res).pow(3);
+/// 32-bit words of `cascades` `res`^3 occupancy bitfields (0 cascades
+/// count as 1), `None` if the kernel's u32 cell index would overflow.
+pub fn grid_words(res: u32, cascades: u32) -> Option<usize> {
+    let cells = u64::from(res).pow(3) * u64::from(cascades.max(1));
     (cells <= u64::from(u32::MAX)).then(|| cells.div_ceil(32) as usize)
 }
 
@@ -256,28 +256,68 @@ pub fn step_size(t: f32, p: &MarchParams) -> f32 {
     (t * p.cone_angle).max(p.min_step).min(p.max_step)
 }
 
-fn grid_coord(x: [f32; 3], p: &MarchParams) -> [f32; 3] {
-    let res = p.grid_res as f32;
+fn n_cascades(p: &MarchParams) -> u32 {
+    p.cascades.max(1)
+}
+
+/// `2^e` exactly (WGSL `ldexp(1.0, e)`), for the cascades' |e| < 127.
+pub fn pow2(e: i32) -> f32 {
+    f32::from_bits(((127 + e) as u32) << 23)
+}
+
+/// Cascade `k`'s size relative to the box, `s_k = 2^(k - (K-1))`.
+fn cascade_scale(k: u32, p: &MarchParams) -> f32 {
+    pow2(k as i32 - (n_cascades(p) as i32 - 1))
+}
+
+/// Cascade `k`'s box: the box shrunk by `s_k` around its centre.
+pub fn cascade_box(k: u32, p: &MarchParams) -> ([f32; 3], [f32; 3]) {
     let (lo, hi) = (box_min(p), box_max(p));
+    let s = cascade_scale(k, p);
+    let shrink = |a: usize| 0.5 * (1.0 - s) * (hi[a] - lo[a]);
+    ([0, 1, 2].map(|a| lo[a] + shrink(a)), [0, 1, 2].map(|a| hi[a] - shrink(a)))
+}
+
+/// The cascade `x` is looked up in for a step of `dt`: the smallest that
+/// holds `x` and whose cells are at least `dt` wide (the last if none).
+pub fn cascade_at(x: [f32; 3], dt: f32, p: &MarchParams) -> u32 {
+    let (lo, hi) = (box_min(p), box_max(p));
+    let extent = [0, 1, 2].map(|a| hi[a] - lo[a]);
+    let u = [0, 1, 2].map(|a| 2.0 * ((x[a] - lo[a]) / extent[a] - 0.5).abs());
+    let m = u[0].max(u[1].max(u[2]));
+    let cell = extent[0].min(extent[1].min(extent[2])) / p.grid_res as f32;
+    let (mut k, mut s) = (0u32, cascade_scale(0, p));
+    while k + 1 < n_cascades(p) && (m > s || dt > s * cell) {
+        k += 1;
+        s *= 2.0;
+    }
+    k
+}
+
+fn grid_coord(x: [f32; 3], k: u32, p: &MarchParams) -> [f32; 3] {
+    let res = p.grid_res as f32;
+    let (lo, hi) = cascade_box(k, p);
     [0, 1, 2].map(|a| ((x[a] - lo[a]) / (hi[a] - lo[a]) * res).max(0.0).min(res - 0.5))
 }
 
-/// Whether the cell of `x` is occupied (always, for `grid_res` 0). A word
-/// beyond `bits` counts as empty (the cpu device refuses such launches).
-fn occupied(x: [f32; 3], bits: &[u32], p: &MarchParams) -> bool {
+/// Whether cascade `k`'s cell of `x` is occupied (always, for `grid_res`
+/// 0). A word beyond `bits` counts as empty (the cpu device refuses such
+/// launches).
+fn occupied(x: [f32; 3], k: u32, bits: &[u32], p: &MarchParams) -> bool {
     if p.grid_res == 0 {
         return true;
     }
-    let c = grid_coord(x, p).map(|g| g.floor() as u32);
+    let c = grid_coord(x, k, p).map(|g| g.floor() as u32);
     let r = p.grid_res;
-    let cell = c[0].wrapping_add(r.wrapping_mul(c[1].wrapping_add(r.wrapping_mul(c[2]))));
+    let first = k.wrapping_mul(r.wrapping_mul(r).wrapping_mul(r));
+    let cell = first.wrapping_add(c[0].wrapping_add(r.wrapping_mul(c[1].wrapping_add(r.wrapping_mul(c[2])))));
     bits.get((cell >> 5) as usize).is_some_and(|w| (w >> (cell & 31)) & 1 == 1)
 }
 
-/// Distance along the ray to where it leaves the cell containing `x`.
-fn cell_exit(x: [f32; 3], d: [f32; 3], p: &MarchParams) -> f32 {
-    let g = grid_coord(x, p);
-    let (lo, hi) = (box_min(p), box_max(p));
+/// Distance along the ray to where it leaves cascade `k`'s cell containing `x`.
+fn cell_exit(x: [f32; 3], d: [f32; 3], k: u32, p: &MarchParams) -> f32 {
+    let g = grid_coord(x, k, p);
+    let (lo, hi) = cascade_box(k, p);
     let res = p.grid_res as f32;
     let mut exit = 3.0e38f32;
     for a in 0..3 {
@@ -290,6 +330,16 @@ fn cell_exit(x: [f32; 3], d: [f32; 3], p: &MarchParams) -> f32 {
         }
     }
     exit.max(0.0)
+}
+
+/// The coarsest cascade from `k` up whose cell around `x` is empty (the
+/// march skips that whole cell).
+fn empty_cascade(x: [f32; 3], k: u32, bits: &[u32], p: &MarchParams) -> u32 {
+    let mut level = k;
+    while level + 1 < n_cascades(p) && !occupied(x, level + 1, bits, p) {
+        level += 1;
+    }
+    level
 }
 
 /// `(first t, t1, t0 < t1)`: the slab test (Kay & Kajiya 1986) clipped to
@@ -329,8 +379,9 @@ fn march(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u32, mut e
     let mut t = start;
     while t < t1 && n < limit {
         let x = [0, 1, 2].map(|a| o[a] + t * d[a]);
-        let hit = occupied(x, bits, p);
         let dt = step_size(t, p);
+        let k = cascade_at(x, dt, p);
+        let hit = occupied(x, k, bits, p);
         let next = if hit {
             let s = MarchedSample { t, delta: dt, position: [0, 1, 2].map(|a| (x[a] - lo[a]) / extent[a]), direction: view };
             emit(s);
@@ -345,7 +396,7 @@ fn march(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u32, mut e
             }
             t + dt
         } else {
-            let exit = cell_exit(x, d, p);
+            let exit = cell_exit(x, d, empty_cascade(x, k, bits, p), p);
             let next = t + dt.max((exit / dt).ceil() * dt);
             if next == t {
                 return (n, Some(t));
@@ -374,10 +425,14 @@ pub fn check_march(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<(), St
         return Err(format!("MarchParams.n_rays {} but {} rays given", p.n_rays, rays.len()));
     }
     if p.grid_res > 0 {
-        let words = grid_words(p.grid_res)
-            .ok_or_else(|| format!("MarchParams.grid_res {}: res^3 cells overflow the kernel's u32 index", p.grid_res))?;
+        let words = grid_words(p.grid_res, p.cascades).ok_or_else(|| {
+            format!("MarchParams.grid_res {} x {} cascades: the cells overflow the kernel's u32 index", p.grid_res, p.cascades)
+        })?;
         if bits.len() < words {
-            return Err(format!("MarchParams.grid_res {} needs {words} bitfield words, {} given", p.grid_res, bits.len()));
+            return Err(format!(
+                "MarchParams.grid_res {} x {} cascades needs {words} bitfield words, {} given",
+                p.grid_res, p.cascades, bits.len()
+            ));
         }
     }
     Ok(())
@@ -680,7 +735,7 @@ mod tests {
 
     #[test]
     fn an_all_occupied_grid_marches_like_no_grid() {
-        let full = vec![u32::MAX; grid_words(8).unwrap()];
+        let full = vec![u32::MAX; grid_words(8, 1).unwrap()];
         let mut total = 0;
         for ray in rays() {
             let free = march_ray(&ray, 0, &[], &march_params(0), 1024);
@@ -692,7 +747,7 @@ mod tests {
 
     #[test]
     fn an_empty_grid_gives_no_samples() {
-        let empty = vec![0; grid_words(8).unwrap()];
+        let empty = vec![0; grid_words(8, 1).unwrap()];
         let mut p = march_params(8);
         p.n_rays = 20;
         assert_eq!(march_count(&rays(), &empty, &p).unwrap(), vec![0; 20]);
@@ -715,7 +770,7 @@ mod tests {
     #[test]
     fn one_occupied_cell_gives_samples_only_inside_it() {
         let res = 4;
-        let mut bits = vec![0; grid_words(res).unwrap()];
+        let mut bits = vec![0; grid_words(res, 1).unwrap()];
         let (cx, cy, cz) = (2u32, 2u32, 1u32);
         let cell = cx + res * (cy + res * cz);
         bits[(cell / 32) as usize] |= 1 << (cell % 32);
@@ -736,7 +791,7 @@ mod tests {
 
     #[test]
     fn the_write_pass_reproduces_the_count_pass_and_respects_the_capacity() {
-        let bits: Vec<u32> = (0..grid_words(8).unwrap() as u32).map(|i| pcg(i) | pcg(i + 99)).collect();
+        let bits: Vec<u32> = (0..grid_words(8, 1).unwrap() as u32).map(|i| pcg(i) | pcg(i + 99)).collect();
         let rays = rays();
         let mut p = march_params(8);
         p.n_rays = rays.len() as u32;
@@ -769,6 +824,111 @@ mod tests {
         assert!(march_write(&rays, &bits, &zeros, &MarchParams { n_rays: 20, ..march_params(8) }).unwrap_err().contains("race"));
     }
 
+    /// A unit box with `cascades` nested 8^3 grids (cascade 0 is the
+    /// central 1/2^(K-1) of the box).
+    fn cascaded(cascades: u32) -> MarchParams {
+        MarchParams { cascades, ..march_params(8) }
+    }
+
+    #[test]
+    fn a_point_is_looked_up_in_the_smallest_cascade_that_holds_it_at_its_step() {
+        let p = cascaded(3);
+        let small = p.min_step;
+        // Cascade 0 is [0.375, 0.625]^3, cascade 1 [0.25, 0.75]^3.
+        assert_eq!(cascade_at([0.5, 0.5, 0.5], small, &p), 0);
+        assert_eq!(cascade_at([0.5, 0.62, 0.5], small, &p), 0);
+        assert_eq!(cascade_at([0.5, 0.63, 0.5], small, &p), 1);
+        assert_eq!(cascade_at([0.26, 0.5, 0.5], small, &p), 1);
+        assert_eq!(cascade_at([0.1, 0.5, 0.5], small, &p), 2);
+        assert_eq!(cascade_at([2.0, 0.5, 0.5], small, &p), 2, "outside the box: the last");
+        // Cascade 0's cells are 1/32 wide, cascade 1's 1/16: a larger step
+        // asks the coarser cascade.
+        assert_eq!(cascade_at([0.5; 3], 1.0 / 32.0, &p), 0);
+        assert_eq!(cascade_at([0.5; 3], 1.5 / 32.0, &p), 1);
+        assert_eq!(cascade_at([0.5; 3], 1.0, &p), 2);
+        // One cascade is the box, bit for bit.
+        assert_eq!(cascade_box(0, &march_params(8)), ([0.0; 3], [1.0; 3]));
+        assert_eq!(cascade_box(2, &p), ([0.0; 3], [1.0; 3]));
+        assert_eq!(cascade_box(0, &p), ([0.375; 3], [0.625; 3]));
+        assert_eq!(grid_words(8, 3), Some(48));
+        assert_eq!(grid_words(2048, 1), None);
+        assert_eq!(grid_words(1024, 3), Some(3 << 25), "3 x 2^30 cells fit the u32 index");
+        assert_eq!(grid_words(1024, 4), None, "2^32 cells do not");
+    }
+
+    #[test]
+    fn with_only_the_inner_cascade_occupied_samples_lie_inside_it() {
+        // 3 cascades; cascade 0 all set, the outer ones set only where
+        // pooling puts cascade 0 (their central halves).
+        let p = cascaded(3);
+        let per = 512usize;
+        let mut bits = vec![0u32; grid_words(8, 3).unwrap()];
+        for w in bits.iter_mut().take(per / 32) {
+            *w = u32::MAX;
+        }
+        for level in 1..3 {
+            let g = crate::occupancy::GridParams { n: 16, res: 8, cascades: 3, level, ..Default::default() };
+            crate::occupancy::bitfield_pool(&mut bits, &g).unwrap();
+        }
+        let mut total = 0;
+        // Rays from all around aimed near the centre.
+        let central = (0..20).map(|i| {
+            let a = 0.3 * f32::from(i as u8);
+            let o = [0.5 + 1.2 * a.cos() * 0.6, 0.5 + 1.2 * a.sin() * 0.6, 0.5 + 1.2 * 0.8 * if i % 2 == 0 { 1.0 } else { -1.0 }];
+            let target = [0.5 + 0.01 * i as f32, 0.47, 0.52];
+            let d = [0, 1, 2].map(|k| target[k] - o[k]);
+            let l = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+            let d = d.map(|v| v / l);
+            Ray { origin: [o[0], o[1], o[2], 0.0], direction: [d[0], d[1], d[2], 100.0], view: [d[0], d[1], d[2], 0.0] }
+        });
+        for ray in central {
+            let samples = march_ray(&ray, 0, &bits, &p, 1024);
+            total += samples.len();
+            for s in &samples {
+                let x = [0, 1, 2].map(|a| ray.origin[a] + s.t * ray.direction[a]);
+                assert!(x.iter().all(|&v| (0.375..=0.625).contains(&v)), "{x:?} outside cascade 0");
+            }
+            // The same ray through one fine grid over the whole box, with
+            // only the cells of the central quarter set, takes the same
+            // samples: the cascades cull exactly the same space.
+            let q = MarchParams { grid_res: 32, ..march_params(32) };
+            let mut fine = vec![0u32; grid_words(32, 1).unwrap()];
+            for c in 0..32u32.pow(3) {
+                let xyz = [c % 32, (c / 32) % 32, c / 1024];
+                if xyz.iter().all(|v| (12..20).contains(v)) {
+                    fine[(c / 32) as usize] |= 1 << (c % 32);
+                }
+            }
+            assert_eq!(samples.len(), march_ray(&ray, 0, &fine, &q, 1024).len());
+        }
+        assert!(total > 50, "{total} samples");
+    }
+
+    #[test]
+    fn an_empty_outer_cascade_is_skipped_in_one_jump() {
+        // Everything empty: the march climbs to the last cascade, whose
+        // cells are 1/8 of the box, so a ray crosses the box in about 8
+        // skips whatever the inner cascades' resolution.
+        let p = cascaded(4);
+        let empty = vec![0u32; grid_words(8, 4).unwrap()];
+        for ray in rays() {
+            assert!(march_ray(&ray, 0, &empty, &p, 1024).is_empty());
+        }
+        let mut steps = 0;
+        let ray = &rays()[0];
+        let (start, t1, _) = march_start(ray, &p, 0);
+        let mut t = start;
+        while t < t1 {
+            let x = [0, 1, 2].map(|a| ray.origin[a] + t * ray.direction[a]);
+            let dt = step_size(t, &p);
+            let k = empty_cascade(x, cascade_at(x, dt, &p), &empty, &p);
+            assert_eq!(k, 3);
+            t += dt.max((cell_exit(x, [ray.direction[0], ray.direction[1], ray.direction[2]], k, &p) / dt).ceil() * dt);
+            steps += 1;
+        }
+        assert!(steps <= 24, "{steps} skips");
+    }
+
     #[test]
     fn a_cone_step_grows_with_t_between_its_bounds() {
         let p = MarchParams { cone_angle: 0.01, min_step: 0.002, max_step: 0.05, ..Default::default() };
@@ -783,7 +943,7 @@ mod tests {
         let mut p = march_params(4);
         p.min_step = 0.0;
         p.max_step = 0.0;
-        let bits = vec![0; grid_words(4).unwrap()];
+        let bits = vec![0; grid_words(4, 1).unwrap()];
         assert!(march_count(&rays()[..1], &bits, &p).unwrap_err().contains("never finish"));
     }
 

@@ -85,6 +85,7 @@ pub const CASES: &[Case] = &[
     Case { name: "occupancy.sample", run: occupancy::sample },
     Case { name: "occupancy.update", run: occupancy::update },
     Case { name: "occupancy.bitfield", run: occupancy::bitfield },
+    Case { name: "occupancy.pool", run: occupancy::pool },
 ];
 
 /// The cases that build kernels with float atomics (`atomic<f32>` adds):

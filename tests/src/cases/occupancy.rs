@@ -1,13 +1,14 @@
 //! The occupancy grid's update (`kernels/occupancy.wgsl`) driven
 //! directly: cell sampling (sequential sweep, uniform, rejection sampling
-//! of occupied cells), the max-splat (NaN, infinities, negative densities),
-//! the decay and the bitfield (values at and around the threshold, and a
-//! mean-limited grid built so no value lies within the division's rounding
-//! of the limit).
+//! of occupied cells, cells of nested cascades), the max-splat (NaN,
+//! infinities, negative densities; each cascade's own step), the decay,
+//! the bitfield (values at and around the threshold, a mean-limited grid
+//! built so no value lies within the division's rounding of the limit,
+//! cascades under cascade 0's mean) and the cascades' max pooling.
 
 use rand::Rng;
 use rand_pcg::Pcg64;
-use yamata::kernels::occupancy::{Bitfield, Decay, GridParams, SampleCells, SplatMax};
+use yamata::kernels::occupancy::{Bitfield, BitfieldPool, Decay, GridParams, SampleCells, SplatMax};
 use yamata::kernels::EntryPoint;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_reference::occupancy as oracle;
@@ -46,10 +47,13 @@ fn sample_one(device: &dyn Device, label: &str, p: GridParams, bits: &[u32]) -> 
     rec.submit(device, SubmitOptions::default())?;
     let (cells, pos) = (b_cells.read(device)?, b_pos.read(device)?);
     let (want_cells, want_pos) = oracle::sample_cells(bits, &p).map_err(oracle_error)?;
-    // Cells are integer hashing: exact. A position x = (c + j) / res, with
-    // c, j and res exact f32, is one sum (u |c + j| = u res |x|, so u |x|
-    // after the division) and one division (DIV |x|), on both sides: 2x.
-    let bound: Vec<f64> = want_pos.iter().map(|&w| 2.0 * ((U + DIV) * f64::from(w).abs() + tolerance::UNDERFLOW)).collect();
+    // Cells are integer hashing: exact. A position y = (c + j) / res, with
+    // c, j and res exact f32, is one sum (u |c + j| = u res |y|, so u |y|
+    // after the division) and one division (DIV |y|); in a cascade of
+    // scale s (a power of two) x = (1 - s) / 2 + s y adds one rounding of
+    // the sum of two non-negative terms (the first exact), so with s y <= x
+    // the error is at most (2u + DIV) |x|. On both sides: 2x.
+    let bound: Vec<f64> = want_pos.iter().map(|&w| 2.0 * ((2.0 * U + DIV) * f64::from(w).abs() + tolerance::UNDERFLOW)).collect();
     let hit = want_cells.iter().filter(|&&c| (bits[c as usize / 32] >> (c % 32)) & 1 == 1).count();
     let cmp = Comparison::uniform(&u32_to_f64(&cells), &u32_to_f64(&want_cells), tolerance::EXACT)
         .merge(Comparison::new(&to_f64(&pos), &to_f64(&want_pos), &bound));
@@ -67,11 +71,18 @@ pub fn sample(device: &dyn Device) -> CaseResult {
     // cells: 0.9^16 of them exhaust the tries and keep the last draw.
     let rejection = GridParams { n_uniform: 750, seed: rng.random(), ..params(3001, 16) };
     let rejection128 = GridParams { n_uniform: 100, seed: rng.random(), ..params(3001, 128) };
+    // Three cascades of 16^3: the sweep across the boundary of cascades 0
+    // and 1, and rejection sampling over all three.
+    let bits_cascades = random_bits(&mut rng, 3 * 16 * 16 * 16, 0.1);
+    let seq_cascades = GridParams { sequential: 1, first_cell: 4096 - 1500, cascades: 3, seed: rng.random(), ..params(3001, 16) };
+    let rejection_cascades = GridParams { n_uniform: 750, cascades: 3, seed: rng.random(), ..params(3001, 16) };
     Ok(vec![
         sample_one(device, "sequential", seq, &bits128)?,
         sample_one(device, "uniform", uniform, &bits16)?,
         sample_one(device, "occupied", rejection, &bits16)?,
         sample_one(device, "occupied res128", rejection128, &bits128)?,
+        sample_one(device, "sequential 3 cascades", seq_cascades, &bits_cascades)?,
+        sample_one(device, "occupied 3 cascades", rejection_cascades, &bits_cascades)?,
     ])
 }
 
@@ -92,9 +103,17 @@ pub fn update(device: &dyn Device) -> CaseResult {
     let inputs = update_inputs(4099, 6000, true); // cells: not a multiple of any workgroup size
     let [splat, decay] = check_update(device, &inputs)?;
     let (cells, n) = (inputs.grid0.len(), inputs.sigma.len());
+    // Three cascades of 8^3 (cells 0..511 step s, 512..1023 2s, the rest
+    // 4s, and the 3 cells past the last cascade counted as the last).
+    let mut cascaded = update_inputs(3 * 512 + 3, 6000, true);
+    cascaded.p = GridParams { res: 8, cascades: 3, ..cascaded.p };
+    cascaded.pd = GridParams { res: 8, cascades: 3, ..cascaded.pd };
+    let [splat3, _] = check_update(device, &cascaded)?;
     Ok(vec![
         Outcome::new("occupancy.update splat_max", splat).with_note(format!("{n} samples into {cells} cells; NaN, +-inf, <0; exact")),
         Outcome::new("occupancy.update decay", decay).with_note("one rounding of decay*grid; tmp zeroed"),
+        Outcome::new("occupancy.update splat_max 3 cascades", splat3)
+            .with_note("cascade k's optical thickness sigma step 2^k; exact"),
     ])
 }
 
@@ -161,10 +180,19 @@ pub(crate) fn check_update(device: &dyn Device, u: &UpdateInputs) -> Result<[Com
     Ok([splat, decay])
 }
 
-fn bitfield_one(device: &dyn Device, label: &str, res: u32, threshold: f32, grid: &[f32], sum: f32) -> Result<Outcome, yamata::Error> {
-    let cells = (res as usize).pow(3);
+#[allow(clippy::too_many_arguments)]
+fn bitfield_one(
+    device: &dyn Device,
+    label: &str,
+    res: u32,
+    cascades: u32,
+    threshold: f32,
+    grid: &[f32],
+    sum: f32,
+) -> Result<Outcome, yamata::Error> {
+    let cells = (res as usize).pow(3) * cascades as usize;
     let words = cells.div_ceil(32);
-    let p = GridParams { threshold, ..params(words as u32, res) };
+    let p = GridParams { threshold, cascades, ..params(words as u32, res) };
     let k = Bitfield::kernel(device, &Default::default())?;
     let b_grid = TypedBuffer::from_slice(device, grid)?;
     let b_sum = TypedBuffer::from_slice(device, &[sum])?;
@@ -203,7 +231,7 @@ pub fn bitfield(device: &dyn Device) -> CaseResult {
         grid[3 + 11 * i] = v;
     }
     let finite_sum: f64 = grid.iter().filter(|v| v.is_finite()).map(|&v| f64::from(v)).sum();
-    let threshold_case = bitfield_one(device, "threshold", 5, threshold, &grid, finite_sum as f32)?;
+    let threshold_case = bitfield_one(device, "threshold", 5, 1, threshold, &grid, finite_sum as f32)?;
 
     // Mean-limited (threshold far above): the kernel's limit is
     // fl(sum / f32(cells)) within DIV of the exact quotient on any backend;
@@ -228,7 +256,51 @@ pub fn bitfield(device: &dyn Device) -> CaseResult {
     for (i, f) in [1.0 + 1e-4, 1.0 - 1e-4, 1.0 + 1e-3, 1.0 - 1e-3].into_iter().enumerate() {
         grid[100 * i + 1] = (q * f) as f32;
     }
-    let mean_case = bitfield_one(device, "mean", res, 1e9, &grid, sum)?;
+    let mean_case = bitfield_one(device, "mean", res, 1, 1e9, &grid, sum)?;
     let note = format!("{} moved off the limit", moved);
-    Ok(vec![threshold_case, Outcome { note: format!("{}; {note}", mean_case.note), ..mean_case }])
+    // Two more cascades behind the same cascade 0: the limit stays cascade
+    // 0's mean (sum / res^3, not over all cells), so the outer cells, drawn
+    // on both sides of it, decide exactly as the inner ones.
+    let mut cascaded = grid.clone();
+    for v in grid.iter().rev().chain(grid.iter()) {
+        cascaded.push(*v);
+    }
+    let cascades_case = bitfield_one(device, "mean 3 cascades", res, 3, 1e9, &cascaded, sum)?;
+    Ok(vec![
+        threshold_case,
+        Outcome { note: format!("{}; {note}", mean_case.note), ..mean_case },
+        Outcome { note: format!("{}; cascade 0's mean", cascades_case.note), ..cascades_case },
+    ])
+}
+
+/// `bitfield_pool` of each cascade in turn, as the grid's update runs it.
+fn pool_one(device: &dyn Device, label: &str, res: u32, cascades: u32, bits: &[u32]) -> Result<Outcome, yamata::Error> {
+    let k = BitfieldPool::kernel(device, &Default::default())?;
+    let words = (res as usize).pow(3) / 32;
+    let b_bits = TypedBuffer::from_slice(device, bits)?;
+    let mut want = bits.to_vec();
+    let mut rec = Recording::new();
+    for level in 1..cascades {
+        let p = GridParams { level, cascades, ..params(words as u32, res) };
+        k.dispatch_items(&mut rec, device, &BitfieldPool { bp_bits: &b_bits }, &p, words as u64);
+        oracle::bitfield_pool(&mut want, &p).map_err(oracle_error)?;
+    }
+    rec.submit(device, SubmitOptions::default())?;
+    let got = b_bits.read(device)?;
+    let set = |v: &[u32]| -> u32 { v.iter().map(|w| w.count_ones()).sum() };
+    let added = set(&want) - set(bits);
+    let as_bits = |v: &[u32]| -> Vec<f64> { v.iter().flat_map(|w| (0..32).map(move |b| f64::from((w >> b) & 1))).collect() };
+    let cmp = Comparison::uniform(&as_bits(&got), &as_bits(&want), tolerance::EXACT);
+    Ok(Outcome::new(format!("occupancy.pool {label}"), cmp)
+        .with_note(format!("{cascades} cascades of {res}^3, {added} bits set by pooling; exact")))
+}
+
+pub fn pool(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("occupancy.pool");
+    // Sparse (pooling sets many bits) and one word past the last cascade
+    // that must stay.
+    let mut sparse = random_bits(&mut rng, 4 * 16 * 16 * 16, 0.02);
+    sparse.push(0xdead_beef);
+    let dense = random_bits(&mut rng, 2 * 32 * 32 * 32, 0.5);
+    Ok(vec![pool_one(device, "sparse res16", 16, 4, &sparse)?, pool_one(device, "dense res32", 32, 2, &dense)?])
 }

@@ -9,6 +9,7 @@
 
 use rand::Rng;
 use rand_pcg::Pcg64;
+use yamata::kernels::occupancy::GridParams;
 use yamata::kernels::ray_march::{
     Camera, CountParams, GenerateRays, MarchCount, MarchParams, MarchWrite, PackSamples, Ray, RayGenParams,
     TruncateParams, TruncateRays, UnpackGrads,
@@ -301,7 +302,7 @@ fn march_params(grid_res: u32, cone_angle: f32, n_rays: u32, capacity: u32, seed
         cone_angle,
         jitter: 1,
         seed,
-        pad: 0,
+        cascades: 1,
     }
 }
 
@@ -334,16 +335,28 @@ fn march_rays(rng: &mut Pcg64, n: usize) -> Vec<Ray> {
         .collect()
 }
 
-/// Bitfield of a res^3 grid: a ball of occupied cells plus 15% noise.
-fn bitfield(rng: &mut Pcg64, res: u32) -> Vec<u32> {
-    let cells = (res as usize).pow(3);
-    let mut bits = vec![0u32; cells.div_ceil(32).max(1)];
-    for c in 0..cells {
-        let r = res as usize;
-        let p = [c % r, (c / r) % r, c / (r * r)].map(|v| (v as f64 + 0.5) / r as f64 - 0.5);
-        let ball = p.iter().map(|v| v * v).sum::<f64>() < 0.3 * 0.3;
-        if ball || rng.random_bool(0.15) {
-            bits[c / 32] |= 1 << (c % 32);
+/// Bitfield of `cascades` res^3 grids: in each a ball of occupied cells
+/// plus 15% noise (5% in the outer cascades, which then are max-pooled as
+/// the grid's update leaves them).
+fn bitfield(rng: &mut Pcg64, res: u32, cascades: u32) -> Vec<u32> {
+    let per = (res as usize).pow(3);
+    let mut bits = vec![0u32; (per * cascades as usize).div_ceil(32).max(1)];
+    for k in 0..cascades as usize {
+        let noise = if k == 0 { 0.15 } else { 0.05 };
+        for c in 0..per {
+            let r = res as usize;
+            let p = [c % r, (c / r) % r, c / (r * r)].map(|v| (v as f64 + 0.5) / r as f64 - 0.5);
+            let ball = p.iter().map(|v| v * v).sum::<f64>() < 0.3 * 0.3;
+            if ball || rng.random_bool(noise) {
+                let cell = k * per + c;
+                bits[cell / 32] |= 1 << (cell % 32);
+            }
+        }
+    }
+    let pool = |level| GridParams { n: (per / 32) as u32, res, cascades, level, ..Default::default() };
+    for level in 1..cascades {
+        if let Err(e) = yamata_reference::occupancy::bitfield_pool(&mut bits, &pool(level)) {
+            panic!("the test's own pooling: {e}");
         }
     }
     bits
@@ -422,10 +435,15 @@ pub(crate) struct MarchInputs {
 /// `n_rays` rays through a `grid_res`^3 grid (0: no grid); with `overflow`
 /// the capacity holds half the samples.
 pub(crate) fn march_inputs(label: &str, grid_res: u32, cone: f32, n_rays: usize, overflow: bool) -> MarchInputs {
+    march_inputs_cascaded(label, grid_res, 1, cone, n_rays, overflow)
+}
+
+/// [`march_inputs`] through `cascades` nested grids.
+pub(crate) fn march_inputs_cascaded(label: &str, grid_res: u32, cascades: u32, cone: f32, n_rays: usize, overflow: bool) -> MarchInputs {
     let mut rng = inputs::rng(&format!("ray_march.march {label}"));
     let rays = march_rays(&mut rng, n_rays);
-    let bits = bitfield(&mut rng, grid_res);
-    let mut p = march_params(grid_res, cone, n_rays as u32, u32::MAX, rng.random());
+    let bits = bitfield(&mut rng, grid_res, cascades);
+    let mut p = MarchParams { cascades, ..march_params(grid_res, cone, n_rays as u32, u32::MAX, rng.random()) };
     let want: Vec<Vec<oracle::MarchedSample>> =
         rays.iter().enumerate().map(|(i, r)| oracle::march_ray(r, i as u32, &bits, &p, p.max_samples)).collect();
     let total: usize = want.iter().map(Vec::len).sum();
@@ -440,7 +458,19 @@ pub(crate) fn check_march(device: &dyn Device, m: &MarchInputs) -> Result<MarchC
 }
 
 fn march_one(device: &dyn Device, label: &str, grid_res: u32, cone: f32, n_rays: usize, overflow: bool) -> Result<Vec<Outcome>, yamata::Error> {
-    let m = march_inputs(label, grid_res, cone, n_rays, overflow);
+    march_one_cascaded(device, label, grid_res, 1, cone, n_rays, overflow)
+}
+
+fn march_one_cascaded(
+    device: &dyn Device,
+    label: &str,
+    grid_res: u32,
+    cascades: u32,
+    cone: f32,
+    n_rays: usize,
+    overflow: bool,
+) -> Result<Vec<Outcome>, yamata::Error> {
+    let m = march_inputs_cascaded(label, grid_res, cascades, cone, n_rays, overflow);
     let c = check_march(device, &m)?;
     let name = format!("ray_march.march {label}");
     Ok(vec![
@@ -554,6 +584,11 @@ pub fn march(device: &dyn Device) -> CaseResult {
     out.extend(march_one(device, "res128 cone1/256", 128, 1.0 / 256.0, 300, false)?);
     out.extend(march_one(device, "no grid", 0, 0.0, 200, false)?);
     out.extend(march_one(device, "res16 overflow", 16, 1.0 / 256.0, 300, true)?);
+    // Nested grids: cascade 0 is the central 1/8 of the box; the cone step
+    // grows past the inner cells (the march asks the coarser cascade), and
+    // empty cells are skipped from the coarsest empty cascade.
+    out.extend(march_one_cascaded(device, "res16 4 cascades cone1/64", 16, 4, 1.0 / 64.0, 400, false)?);
+    out.extend(march_one_cascaded(device, "res32 2 cascades cone0", 32, 2, 0.0, 300, false)?);
     Ok(out)
 }
 

@@ -83,6 +83,12 @@ pub struct SettingsArgs {
     /// backend's speed [default: 2 on a GPU, 2.5 on a CPU driver].
     #[arg(long)]
     pub occupancy_start_samples: Option<f32>,
+    /// Nested occupancy grids of --occupancy-res^3 cells each, every one
+    /// twice the size of the last (instant-ngp's cascades); 1: one grid
+    /// over the box [default: 0, one per doubling of the dataset's
+    /// aabb_scale: 1 for a bounded scene, 4 for aabb_scale 8].
+    #[arg(long)]
+    pub occupancy_cascades: Option<u32>,
     /// Training background: white, black, random, #rrggbb, or auto:
     /// random when some training pixel is transparent, else the images'
     /// backdrop colour (the median of their border pixels).
@@ -243,6 +249,7 @@ impl SettingsArgs {
                 res: self.occupancy_res.unwrap_or(m.occupancy_res),
                 first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
                 start_samples_per_cell: self.occupancy_start_samples.unwrap_or(m.occupancy_start_samples),
+                cascades: self.occupancy_cascades.unwrap_or(0),
                 ..m.occupancy()
             }),
             early_stop: !self.no_early_stop,

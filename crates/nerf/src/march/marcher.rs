@@ -54,13 +54,13 @@ impl MarchSettings {
         }
     }
 
-    fn params(&self, n_rays: u32, capacity: u32, grid_res: u32, jitter: Option<u32>) -> MarchParams {
+    fn params(&self, n_rays: u32, capacity: u32, grid: &GridView<'_>, jitter: Option<u32>) -> MarchParams {
         let s = &self.scene;
         MarchParams {
             n_rays,
             max_samples: self.max_samples,
             capacity,
-            grid_res,
+            grid_res: grid.res,
             aabb_min_x: s.min[0],
             aabb_min_y: s.min[1],
             aabb_min_z: s.min[2],
@@ -72,18 +72,21 @@ impl MarchSettings {
             cone_angle: self.cone_angle,
             jitter: u32::from(jitter.is_some()),
             seed: jitter.unwrap_or(0),
-            pad: 0,
+            cascades: grid.cascades,
         }
     }
 }
 
-/// The grid the march consults: its bitfield and cells per axis, or none.
+/// The grid the march consults: its bitfield, cells per axis and
+/// cascades, or none.
 #[derive(Clone, Copy)]
 pub struct GridView<'a> {
-    /// One bit per cell (u32 words).
+    /// One bit per cell (u32 words), cascade after cascade.
     pub bits: &'a Buffer,
     /// 0: no grid (every step is a sample).
     pub res: u32,
+    /// Nested grids of `res`^3 cells (at least 1).
+    pub cascades: u32,
 }
 
 /// The march's scratch and outputs for up to `max_rays` rays and
@@ -171,7 +174,7 @@ impl Marcher {
         jitter: Option<u32>,
     ) -> Result<()> {
         self.check(n_rays)?;
-        let p = settings.params(n_rays, self.max_samples, grid.res, jitter);
+        let p = settings.params(n_rays, self.max_samples, &grid, jitter);
         // counts[n_rays] stays 0, so the scan's last element is the total.
         rec.fill(self.counts.buffer(), 0);
         let bindings = MarchCount {
@@ -206,7 +209,7 @@ impl Marcher {
         jitter: Option<u32>,
     ) -> Result<()> {
         self.check(n_rays)?;
-        let p = settings.params(n_rays, self.max_samples, grid.res, jitter);
+        let p = settings.params(n_rays, self.max_samples, &grid, jitter);
         let bindings = MarchWrite {
             march_rays: ArrayView::<Ray>::assume(rays),
             march_bits: ArrayView::<u32>::assume(grid.bits),

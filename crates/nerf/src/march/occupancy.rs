@@ -1,9 +1,14 @@
-//! The occupancy grid (instant-ngp appendix E.2): a `res`^3 density grid
-//! over the scene box and its bitfield, updated on the device every few
-//! steps from the density network: see `kernels/occupancy.wgsl`.
+//! The occupancy grid (instant-ngp appendix E.2): `cascades` nested
+//! `res`^3 density grids over the scene box (cascade k covers the box
+//! shrunk by 2^(k - cascades + 1) around its centre, the last one the box)
+//! and their bitfield, updated on the device every few steps from the
+//! density network: see `kernels/occupancy.wgsl`. One cascade is the
+//! single grid of a bounded scene; an unbounded one (`aabb_scale` > 1) gets
+//! one per doubling, so the centre keeps fine cells while the far field,
+//! which the cone-stepped march crosses in large steps, gets coarse ones.
 
 use yamata_compute::{Device, Recording, Result, Specialization, TypedBuffer};
-use yamata_kernels::occupancy::{Bitfield, Decay, SampleCells, SplatMax};
+use yamata_kernels::occupancy::{Bitfield, BitfieldPool, Decay, SampleCells, SplatMax};
 use yamata_kernels::ops::reduce::Sum;
 use yamata_kernels::{EntryPoint, TypedKernel};
 
@@ -41,10 +46,35 @@ pub struct OccupancySettings {
     /// `train::MachineDefaults::CPU`).
     #[serde(default)]
     pub start_samples_per_cell: f32,
+    /// Nested grids, each `res`^3 (instant-ngp's cascades); 0: one per
+    /// doubling of the dataset's `aabb_scale` ([`cascades_for`]), resolved
+    /// by the trainer. A saved run without the field predates cascades and
+    /// had one grid.
+    #[serde(default = "one_cascade")]
+    pub cascades: u32,
 }
 
 fn default_first_update() -> u32 {
     16
+}
+
+fn one_cascade() -> u32 {
+    1
+}
+
+/// The most cascades a grid may have (instant-ngp's `NERF_CASCADES`).
+pub const MAX_CASCADES: u32 = 8;
+
+/// instant-ngp's cascade count for a box of `aabb_scale` times the unit
+/// scene: cascade 0 is the unit scene and each further one doubles it
+/// until the box is covered, `1 + ceil(log2 aabb_scale)` (at most
+/// [`MAX_CASCADES`]).
+pub fn cascades_for(aabb_scale: f32) -> u32 {
+    let mut k = 1;
+    while k < MAX_CASCADES && ((1u32 << (k - 1)) as f32) < aabb_scale {
+        k += 1;
+    }
+    k
 }
 
 impl Default for OccupancySettings {
@@ -57,11 +87,41 @@ impl Default for OccupancySettings {
             threshold: 0.01,
             first_update: default_first_update(),
             start_samples_per_cell: 0.0,
+            cascades: 0,
         }
     }
 }
 
 impl OccupancySettings {
+    /// These settings with `cascades` 0 replaced by [`cascades_for`]
+    /// the box's `aabb_scale`.
+    pub fn resolved(self, aabb_scale: f32) -> Self {
+        let cascades = if self.cascades == 0 { cascades_for(aabb_scale) } else { self.cascades };
+        Self { cascades, ..self }
+    }
+
+    /// Cascades of a resolved grid (0 counts as 1).
+    pub fn n_cascades(&self) -> u32 {
+        self.cascades.max(1)
+    }
+
+    /// Why these settings cannot make a grid, if they cannot.
+    pub fn problem(&self) -> Option<String> {
+        if self.res == 0 || self.res > 512 || self.update_every == 0 || !(0.0..1.0).contains(&self.decay) {
+            return Some(format!("occupancy grid settings out of range: {self:?}"));
+        }
+        if self.cascades > MAX_CASCADES {
+            return Some(format!("--occupancy-cascades {}: at most {MAX_CASCADES}", self.cascades));
+        }
+        if self.cascades > 1 && self.res % 4 != 0 {
+            return Some(format!(
+                "--occupancy-res {}: nested cascades need a multiple of 4 (each holds the next one in its central half)",
+                self.res
+            ));
+        }
+        None
+    }
+
     /// [`OccupancyGrid::due`] for a grid updated `updates` times so far.
     pub fn due(&self, updates: u64, step: u64, samples_seen: u64) -> bool {
         let cells = f64::from(self.res).powi(3);
@@ -76,10 +136,11 @@ pub struct OccupancyGrid {
     splat: TypedKernel<SplatMax<'static>>,
     decay: TypedKernel<Decay<'static>>,
     bitfield: TypedKernel<Bitfield<'static>>,
+    pool: TypedKernel<BitfieldPool<'static>>,
     sum: Sum,
     /// Cells evaluated per network batch.
     chunk: u32,
-    /// One bit per cell, cell = x + res (y + res z).
+    /// One bit per cell, cell = k res^3 + x + res (y + res z) in cascade k.
     pub bits: TypedBuffer<u32>,
     /// Optical thickness of a minimal step per cell (decayed maximum).
     pub density: TypedBuffer<f32>,
@@ -95,10 +156,11 @@ pub struct OccupancyGrid {
 impl OccupancyGrid {
     /// A grid with every cell occupied (nothing is known yet) and zero
     /// density; `chunk` cells go through the network at a time (at most
-    /// the network's batch).
+    /// the network's batch). `settings.cascades` 0 counts as 1 (the trainer
+    /// resolves it first).
     pub fn new(device: &dyn Device, settings: OccupancySettings, chunk: u32) -> Result<Self> {
         let spec = Specialization::new();
-        let n_cells = (settings.res as usize).pow(3);
+        let n_cells = (settings.res as usize).pow(3) * settings.n_cascades() as usize;
         let words = n_cells.div_ceil(32);
         let chunk = chunk.max(32);
         let c = chunk as usize;
@@ -108,6 +170,7 @@ impl OccupancyGrid {
             splat: SplatMax::kernel(device, &spec)?,
             decay: Decay::kernel(device, &spec)?,
             bitfield: Bitfield::kernel(device, &spec)?,
+            pool: BitfieldPool::kernel(device, &spec)?,
             sum: Sum::new(device)?,
             chunk,
             bits: TypedBuffer::from_slice(device, &vec![u32::MAX; words])?,
@@ -125,12 +188,17 @@ impl OccupancyGrid {
         &self.settings
     }
 
+    /// Cells of all cascades.
     pub fn n_cells(&self) -> u32 {
+        self.cells_per_cascade() * self.settings.n_cascades()
+    }
+
+    pub fn cells_per_cascade(&self) -> u32 {
         self.settings.res.pow(3)
     }
 
     pub fn view(&self) -> GridView<'_> {
-        GridView { bits: self.bits.buffer(), res: self.settings.res }
+        GridView { bits: self.bits.buffer(), res: self.settings.res, cascades: self.settings.n_cascades() }
     }
 
     /// Whether step `step` updates the grid: every `update_every` steps,
@@ -182,6 +250,7 @@ impl OccupancyGrid {
                 decay: s.decay,
                 threshold: s.threshold,
                 step_size,
+                cascades: s.n_cascades(),
                 ..GridParams::default()
             };
             let sample = SampleCells { sc_bits: &this.bits, sc_cells: &this.cells, sc_positions: &this.positions };
@@ -191,23 +260,48 @@ impl OccupancyGrid {
             this.splat.dispatch_items(rec, device, &splat, &p, u64::from(n));
             done += n;
         }
-        let p = GridParams { n: n_cells, res: s.res, decay: s.decay, threshold: s.threshold, step_size, ..GridParams::default() };
+        let p = GridParams {
+            n: n_cells,
+            res: s.res,
+            decay: s.decay,
+            threshold: s.threshold,
+            step_size,
+            cascades: s.n_cascades(),
+            ..GridParams::default()
+        };
         this.decay.dispatch_items(rec, device, &Decay { dc_tmp: &this.tmp, dc_grid: &this.density }, &p, u64::from(n_cells));
+        // The threshold's mean is cascade 0's (instant-ngp): the outer
+        // cascades' cells are mostly empty far field.
         rec.fill(this.total.buffer(), 0);
-        this.sum.record(rec, &this.density, &this.total, n_cells);
+        this.sum.record(rec, &this.density, &this.total, this.cells_per_cascade());
         let words = n_cells.div_ceil(32);
         let p = GridParams { n: words, ..p };
         let bitfield = Bitfield { bf_grid: &this.density, bf_sum: &this.total, bf_bits: &this.bits };
         this.bitfield.dispatch_items(rec, device, &bitfield, &p, u64::from(words));
+        let words_per_cascade = this.cells_per_cascade() / 32;
+        for level in 1..s.n_cascades() {
+            let p = GridParams { n: words_per_cascade, level, ..p };
+            this.pool.dispatch_items(rec, device, &BitfieldPool { bp_bits: &this.bits }, &p, u64::from(words_per_cascade));
+        }
         Ok(())
     }
 
-    /// Fraction of occupied cells (reads the bitfield).
+    /// Fraction of occupied cells of all cascades (reads the bitfield).
     pub fn occupied_fraction(&self, device: &dyn Device) -> Result<f64> {
+        Ok(self.occupied_per_cascade(device)?.iter().sum::<f64>() / f64::from(self.settings.n_cascades()))
+    }
+
+    /// Fraction of occupied cells per cascade, innermost first (reads the
+    /// bitfield).
+    pub fn occupied_per_cascade(&self, device: &dyn Device) -> Result<Vec<f64>> {
         let bits = self.bits.read(device)?;
-        let n = self.n_cells() as usize;
-        let set: u64 = (0..n).filter(|&c| bits[c / 32] >> (c % 32) & 1 == 1).count() as u64;
-        Ok(set as f64 / n as f64)
+        let per = self.cells_per_cascade() as usize;
+        Ok((0..self.settings.n_cascades() as usize)
+            .map(|k| {
+                let set = (k * per..(k + 1) * per).filter(|&c| bits[c / 32] >> (c % 32) & 1 == 1).count();
+                set as f64 / per as f64
+            })
+            .collect())
     }
 
     /// Restore a saved grid (checkpoint).

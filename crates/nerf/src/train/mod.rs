@@ -193,8 +193,8 @@ impl TrainSettings {
             return bad(format!("--steps-per-diagonal {} is not in [1, 65536]", self.steps_per_diagonal));
         }
         if let Some(o) = &self.occupancy {
-            if o.res == 0 || o.res > 512 || o.update_every == 0 || !(0.0..1.0).contains(&o.decay) {
-                return bad(format!("occupancy grid settings out of range: {o:?}"));
+            if let Some(problem) = o.problem() {
+                return bad(problem);
             }
             if !(o.start_samples_per_cell.is_finite() && (0.0..=1e6).contains(&o.start_samples_per_cell)) {
                 return bad(format!("--occupancy-start-samples {}: expected 0 to 1e6 samples per cell", o.start_samples_per_cell));
@@ -263,6 +263,9 @@ impl Trainer {
         let d = device.as_ref();
         let scene = if settings.ndc { SceneBox::ndc() } else { SceneBox::of_dataset(train) };
         let aabb_scale = if settings.ndc { 1.0 } else { train.aabb_scale };
+        // Cascades "auto" become the box's count here, so the checkpoint
+        // records what was built.
+        let settings = TrainSettings { occupancy: settings.occupancy.map(|o| o.resolved(aabb_scale)), ..settings };
         let march = MarchSettings::for_scene(scene, aabb_scale, settings.steps_per_diagonal);
         // Room for twice the target: a step whose rays want more than the
         // target (before the ray count adapts) loses nothing.
