@@ -37,8 +37,10 @@ pub enum MeshFormat {
 /// Whose coordinates the file is in.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Frame {
-    /// The dataset's own: COLMAP's world for a COLMAP capture (its
-    /// normalisation undone), the poses' world for transforms.json data.
+    /// The dataset's own: COLMAP's world for a COLMAP capture, a
+    /// nerfstudio transforms.json's own (where its poses and
+    /// sparse_pc.ply are) for nerfstudio data (their normalisation
+    /// undone), the poses' world for other transforms.json data.
     Data,
     /// The trainer's (COLMAP captures centred, levelled, scaled).
     Trainer,
@@ -177,7 +179,11 @@ fn mesh(args: MeshArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Resul
         meta.step,
         opts.res,
         opts.threshold,
-        if frame.is_some() { "COLMAP world" } else { "dataset" }
+        match (args.frame, frame.is_some()) {
+            (Frame::Trainer, _) => "trainer",
+            (Frame::Data, true) => "dataset (normalisation undone)",
+            (Frame::Data, false) => "dataset",
+        }
     );
     let format = format_of(&args);
     let bytes = match format {

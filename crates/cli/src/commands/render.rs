@@ -110,8 +110,9 @@ pub struct RenderArgs {
     /// `test` split gives the cameras. Told apart by their keys.
     #[arg(long)]
     pub path: Option<PathBuf>,
-    /// Dataset folder the orbit is fitted to, and whose `scale` / `offset`
-    /// place an instant-ngp path (default: the run's).
+    /// Dataset folder the orbit is fitted to, whose `scale` / `offset`
+    /// place an instant-ngp path, and whose normalisation (for nerfstudio
+    /// data) places a nerfstudio path (default: the run's).
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// nerfstudio's `dataparser_transforms.json` of the run that made the
@@ -200,7 +201,7 @@ pub fn render(args: RenderArgs, backend: Option<yamata::BackendChoice>) -> anyho
     let bg = args.background.color().context("--background: rendering needs white or black")?;
     let data = || args.data.clone().unwrap_or_else(|| PathBuf::from(&meta.run.data));
     let plan = match (&args.path, kind) {
-        (Some(p), Some(PathKind::Nerfstudio)) => nerfstudio_plan(&args, p)?,
+        (Some(p), Some(PathKind::Nerfstudio)) => nerfstudio_plan(&args, p, &data())?,
         (Some(p), Some(PathKind::Ngp)) => {
             let path = ngp::read(p)?;
             // instant-ngp's camera space is the dataset's world through its
@@ -244,11 +245,18 @@ pub fn render(args: RenderArgs, backend: Option<yamata::BackendChoice>) -> anyho
     Ok((s, ExitCode::SUCCESS))
 }
 
-fn nerfstudio_plan(args: &RenderArgs, p: &Path) -> anyhow::Result<Plan> {
+fn nerfstudio_plan(args: &RenderArgs, p: &Path, data: &Path) -> anyhow::Result<Plan> {
     let path = nerfstudio::read(p)?;
     let transform = args.dataparser_transforms.as_deref().map(DataparserTransform::read).transpose()?;
     let (width, height) = size(args, (path.width, path.height), true)?;
-    let cameras = path.cameras(width, height, transform.as_ref());
+    let mut cameras = path.cameras(width, height, transform.as_ref());
+    // The path is in the transforms.json's world; nerfstudio data was
+    // normalised from there into the trainer's.
+    if let Some(n) = run::nerfstudio_frame(data)? {
+        for c in &mut cameras {
+            c.c2w = n.pose_f32(c.c2w);
+        }
+    }
     Ok(Plan { cameras, width, height, fps: args.fps.unwrap_or(path.fps), stem: stem(p) })
 }
 

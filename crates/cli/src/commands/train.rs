@@ -13,7 +13,8 @@ use crate::shared::{device, network, read_config, stop_on_signals, summary, Repo
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct TrainArgs {
-    /// Dataset folder: NeRF-synthetic (transforms_train.json) or instant-ngp (transforms.json).
+    /// Dataset folder: NeRF-synthetic (transforms_train.json), instant-ngp
+    /// or nerfstudio (transforms.json), or a COLMAP capture (sparse/0).
     #[arg(long)]
     pub data: PathBuf,
     /// Output folder: checkpoint, metrics.json, renders, plot.
@@ -79,12 +80,8 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         train.height,
         train.aabb_scale
     );
-    if let Some(n) = run::source_frame(&args.data)? {
-        let c = n.centre;
-        eprintln!(
-            "COLMAP normalisation (colmap2nerf's): centre ({:.4}, {:.4}, {:.4}) to the origin, mean up onto +z, scale {:.4} (cameras at mean distance 4); every 8th image by name is the test split",
-            c[0], c[1], c[2], n.scale
-        );
+    if let Some((_, line)) = run::normalisation(&args.data)? {
+        eprintln!("{line}");
     }
     drop(train);
     eprintln!("training on {} ({}) into {}", info.backend, info.name, args.out.display());

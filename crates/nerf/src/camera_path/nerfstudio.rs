@@ -24,7 +24,10 @@
 //! re-oriented, centered and scaled the transforms.json poses and saved
 //! what it did as `dataparser_transforms.json` in the run's output folder
 //! ([`DataparserTransform`]); without it the path is taken to be in the
-//! transforms.json world already.
+//! transforms.json world already. The trainer normalised a nerfstudio
+//! transforms.json from that world into its own (`dataset::nerfstudio`),
+//! so `yamata render` moves the path's cameras the same way
+//! (`run::nerfstudio_frame`).
 
 use std::path::Path;
 

@@ -27,6 +27,12 @@ fn num(v: &Value) -> std::result::Result<f32, String> {
     Ok(y)
 }
 
+/// [`num`], the value kept in f64.
+fn num64(v: &Value) -> std::result::Result<f64, String> {
+    num(v)?;
+    v.as_f64().ok_or_else(|| "not a number".to_string())
+}
+
 impl<'de> Deserialize<'de> for Num {
     fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
         num(&Value::deserialize(d)?).map(Num).map_err(D::Error::custom)
@@ -41,25 +47,39 @@ fn at_element<E: serde::de::Error>(index: &str, msg: &str) -> E {
 /// A camera-to-world matrix, 4x4 in the file, checked: the last row
 /// `[0,0,0,1]` within [`POSE_TOLERANCE`], the rotation invertible
 /// (`|det| >= 1e-6`) and orthonormal (`R^T R = I` within the tolerance per
-/// entry; reflections are accepted). Holds the top 3 rows.
+/// entry; reflections are accepted). Holds the top 3 rows, as f32 and as
+/// written (f64: a pose that is normalised is moved in f64 first, so
+/// large world coordinates keep their digits until the result is rounded).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct Pose(pub [[f32; 4]; 3]);
+pub(crate) struct Pose(pub [[f32; 4]; 3], pub [[f64; 4]; 3]);
 
 impl<'de> Deserialize<'de> for Pose {
     fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
         let v = Value::deserialize(d)?;
-        let not_4x4 = || D::Error::custom("not a 4x4 matrix");
-        let rows = v.as_array().filter(|r| r.len() == 4).ok_or_else(not_4x4)?;
-        let mut m = [[0f32; 4]; 4];
-        for (i, row) in rows.iter().enumerate() {
-            let row = row.as_array().filter(|r| r.len() == 4).ok_or_else(not_4x4)?;
-            for (j, x) in row.iter().enumerate() {
-                m[i][j] = num(x).map_err(|e| at_element::<D::Error>(&format!("[{i}][{j}]"), &e))?;
-            }
-        }
+        let (_, m64) = rows_of_4::<D::Error, f64>(&v, &[4], "not a 4x4 matrix", num64)?;
+        let m = m64.map(|row| row.map(|x| x as f32));
         check_pose(&m).map_err(D::Error::custom)?;
-        Ok(Pose([m[0], m[1], m[2]]))
+        Ok(Pose([m[0], m[1], m[2]], [m64[0], m64[1], m64[2]]))
     }
+}
+
+/// A matrix of `rows` (one of `allowed`) rows of 4 numbers, each read by
+/// `cell`; the rows after the given ones are zero. Errors name the element.
+fn rows_of_4<E: serde::de::Error, T: Copy + Default>(
+    v: &Value,
+    allowed: &[usize],
+    shape: &str,
+    cell: impl Fn(&Value) -> std::result::Result<T, String>,
+) -> std::result::Result<(usize, [[T; 4]; 4]), E> {
+    let rows = v.as_array().filter(|r| allowed.contains(&r.len())).ok_or_else(|| E::custom(shape))?;
+    let mut m = [[T::default(); 4]; 4];
+    for (i, row) in rows.iter().enumerate() {
+        let row = row.as_array().filter(|r| r.len() == 4).ok_or_else(|| E::custom(shape))?;
+        for (j, x) in row.iter().enumerate() {
+            m[i][j] = cell(x).map_err(|e| at_element::<E>(&format!("[{i}][{j}]"), &e))?;
+        }
+    }
+    Ok((rows.len(), m))
 }
 
 fn check_pose(m: &[[f32; 4]; 4]) -> std::result::Result<(), String> {
@@ -85,6 +105,25 @@ fn check_pose(m: &[[f32; 4]; 4]) -> std::result::Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// nerfstudio's `applied_transform`: 3 rows of 4 finite numbers, or 4
+/// rows whose last is `[0, 0, 0, 1]` (within [`POSE_TOLERANCE`]); read in
+/// f64 (it maps COLMAP's world, whose coordinates can be large). Whether
+/// it is a similarity is the nerfstudio loader's check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Affine(pub [[f64; 4]; 3]);
+
+impl<'de> Deserialize<'de> for Affine {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let v = Value::deserialize(d)?;
+        let finite = |x: &Value| x.as_f64().filter(|x| x.is_finite()).ok_or_else(|| "not a finite number".to_string());
+        let (rows, m) = rows_of_4::<D::Error, f64>(&v, &[3, 4], "not a 3x4 or 4x4 matrix", finite)?;
+        if rows == 4 && (0..4).any(|j| (m[3][j] - [0.0, 0.0, 0.0, 1.0][j]).abs() > f64::from(POSE_TOLERANCE)) {
+            return Err(D::Error::custom(format!("last row is {:?}, not [0, 0, 0, 1]", m[3])));
+        }
+        Ok(Affine([m[0], m[1], m[2]]))
+    }
 }
 
 /// Three finite numbers (instant-ngp's `offset`).
@@ -187,6 +226,12 @@ pub(crate) struct NgpJson {
     pub scale: Option<Num>,
     #[serde(default)]
     pub offset: Option<Vec3>,
+    /// nerfstudio: what `ns-process-data` did to COLMAP's world.
+    #[serde(default)]
+    pub applied_transform: Option<Affine>,
+    /// nerfstudio: the sparse points (`sparse_pc.ply`), relative to the file.
+    #[serde(default)]
+    pub ply_file_path: Option<String>,
 }
 
 /// Read and parse `file` as `T`; one line naming the file and the field.

@@ -2,14 +2,19 @@
 //! `transforms.json`, decoded to linear-as-stored `f32` RGBA in `[0, 1]`.
 //!
 //! * [`load_blender`] reads `transforms_{train,val,test}.json` of a directory.
-//! * [`load_ngp`] reads one instant-ngp `transforms.json` and splits it with
-//!   [`NgpSplit`].
+//! * [`load_ngp`] reads one instant-ngp or nerfstudio `transforms.json`
+//!   and splits it with [`NgpSplit`]; a nerfstudio file
+//!   ([`nerfstudio`]) is normalised like a COLMAP model.
+//! * [`load_colmap`] reads a COLMAP sparse model ([`colmap`]), normalised
+//!   as instant-ngp's colmap2nerf does ([`normalise`]).
 //! * [`Background`] composites the kept alpha onto a fixed color for
 //!   evaluation (`Random` is per ray in training; the loader keeps alpha).
 //!
-//! Poses are stored as given in the file: camera-to-world, OpenGL convention
-//! (camera looks down -Z, +Y up). The instant-ngp `scale`/`offset`/`aabb_scale`
-//! are kept on the [`Dataset`] and *not* applied to the poses.
+//! Poses are camera-to-world, OpenGL convention (camera looks down -Z, +Y
+//! up), as given in NeRF-synthetic and instant-ngp files; COLMAP models and
+//! nerfstudio files are normalised first. The instant-ngp
+//! `scale`/`offset`/`aabb_scale` are kept on the [`Dataset`] and *not*
+//! applied to the poses.
 //!
 //! Validation: the files are read through serde (the `json` module); every malformed
 //! input is a one-line [`DatasetError`] naming the file and the field. Pose checks: the last row must be `[0,0,0,1]` within
@@ -24,7 +29,10 @@
 mod blender;
 pub mod colmap;
 mod json;
+pub mod nerfstudio;
 mod ngp;
+pub mod normalise;
+mod ply;
 pub mod validate;
 #[cfg(test)]
 mod tests;

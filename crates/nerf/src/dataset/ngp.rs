@@ -4,6 +4,7 @@ use std::path::Path;
 
 use super::json::{self, NgpJson, Num};
 use super::*;
+use super::{nerfstudio, normalise};
 
 /// How the single instant-ngp file is split. `Val` and `Test` both return the
 /// held-out frames.
@@ -51,10 +52,21 @@ impl NgpSplit {
 /// to 1, `scale` to 0.33, `offset` to [0.5; 3] (stored, not applied).
 /// `file_path` is used as written (with extension), relative to the JSON's
 /// folder.
+///
+/// Which of the two a file is: one with instant-ngp's `aabb_scale`,
+/// `scale` or `offset`, or with `camera_angle_x` / `camera_angle_y`, is
+/// instant-ngp's, and its poses are used as written; otherwise one with
+/// nerfstudio's `camera_model`, `applied_transform` or `ply_file_path` is
+/// nerfstudio's (what `ns-process-data` writes), and its poses are
+/// normalised as the COLMAP loader normalises COLMAP's world, with
+/// `applied_transform` undone first and `aabb_scale` chosen from the
+/// points of `ply_file_path` ([`super::nerfstudio`]); a file with neither
+/// is read as instant-ngp's.
 pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> Result<Dataset> {
     let json: NgpJson = json::read(file)?;
     let dir = file.parent().unwrap_or(Path::new("."));
     let frames = non_empty(file, &json.frames)?;
+    let nerfstudio = if nerfstudio::is_nerfstudio(&json) { Some(nerfstudio::frame_of(file, &json)?) } else { None };
     let get = |n: Option<Num>| n.map(|n| n.0);
     let (angle_x, angle_y) = (get(json.camera_angle_x), get(json.camera_angle_y));
     let aabb_scale = get(json.aabb_scale).unwrap_or(1.0);
@@ -82,12 +94,15 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             Split::Val | Split::Test => matches!(how, NgpSplit::All) || how.held_out(i, total),
         };
         // Validate every frame's fields, load only the kept images.
-        let (fp_field, rel, pose) = (file_path_field(i), frame.file_path.as_str(), frame.transform_matrix.0);
+        let (fp_field, rel, pose) = (file_path_field(i), frame.file_path.as_str(), frame.transform_matrix);
         let path = validate::image_path(file, &fp_field, dir, rel, opts.allow_outside_paths)?;
         camera_model(file, &json, frame, i)?;
         if keep {
             images.push(load_image(file, &fp_field, &path)?);
-            poses.push(pose);
+            poses.push(match &nerfstudio {
+                Some(ns) => ns.normalisation.pose(pose.1).map(|row| row.map(|v| v as f32)),
+                None => pose.0,
+            });
             fields.push(fp_field);
             kept.push(i);
         }
@@ -148,6 +163,10 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
         cameras.push(Camera { c2w, fx, fy, cx, cy, distortion });
     }
 
+    let (aabb_scale, scale, offset) = match &nerfstudio {
+        Some(ns) => (nerfstudio::aabb_scale(file, &json, ns, opts.allow_outside_paths)?.0, normalise::NGP_SCALE, normalise::NGP_OFFSET),
+        None => (aabb_scale, scale, offset),
+    };
     let n = opts.downscale.max(1);
     let images = downscale_views(file, images, &fields, &mut cameras, n)?;
     let (width, height) = (fw / n, fh / n);

@@ -67,15 +67,45 @@ pub fn load_split_opts(data: &Path, split: Split, opts: LoadOptions, ngp_split: 
 }
 
 /// The similarity the loader applied to the data's world coordinates, for
-/// exports to undo: COLMAP models are centred, levelled and scaled
-/// ([`dataset::colmap::Normalisation`]); NeRF-synthetic and instant-ngp
-/// poses are used as written (`None`).
+/// exports to undo: COLMAP models and nerfstudio `transforms.json` files
+/// are centred, levelled and scaled ([`dataset::colmap::Normalisation`];
+/// a nerfstudio file's from its own world, where its poses and
+/// `sparse_pc.ply` are: [`dataset::nerfstudio`]); NeRF-synthetic and
+/// instant-ngp poses are used as written (`None`).
 pub fn source_frame(data: &Path) -> Result<Option<dataset::colmap::Normalisation>> {
+    Ok(normalisation(data)?.map(|(n, _)| n))
+}
+
+/// For nerfstudio data (a nerfstudio `transforms.json`,
+/// [`dataset::nerfstudio`]): the normalisation from the file's world to
+/// the trainer's, which a camera path in that world (a nerfstudio
+/// `camera_path.json` after its `dataparser_transforms.json`) goes
+/// through too. `None` for other data, whose camera paths are taken to be
+/// in the trainer's world.
+pub fn nerfstudio_frame(data: &Path) -> Result<Option<dataset::colmap::Normalisation>> {
     let ngp = if data.is_file() { data.to_path_buf() } else { data.join("transforms.json") };
-    if data.join("transforms_train.json").is_file() || ngp.is_file() || dataset::colmap::find_model(data).is_none() {
+    if data.join("transforms_train.json").is_file() || !ngp.is_file() {
         return Ok(None);
     }
-    Ok(Some(dataset::colmap::normalisation(data)?))
+    Ok(dataset::nerfstudio::normalisation(&ngp)?.map(|f| f.normalisation))
+}
+
+/// [`source_frame`] and the line saying what it is (`yamata train`
+/// prints it).
+pub fn normalisation(data: &Path) -> Result<Option<(dataset::colmap::Normalisation, String)>> {
+    if data.join("transforms_train.json").is_file() {
+        return Ok(None);
+    }
+    let ngp = if data.is_file() { data.to_path_buf() } else { data.join("transforms.json") };
+    if ngp.is_file() {
+        return Ok(dataset::nerfstudio::normalisation(&ngp)?.map(|f| (f.normalisation, f.describe())));
+    }
+    if dataset::colmap::find_model(data).is_none() {
+        return Ok(None);
+    }
+    let n = dataset::colmap::normalisation(data)?;
+    let line = format!("COLMAP normalisation (colmap2nerf's): {}; every 8th image by name is the test split", n.describe());
+    Ok(Some((n, line)))
 }
 
 /// When training stops.

@@ -10,10 +10,15 @@
 //!   poses, shared `fl_x fl_y cx cy w h`, `k1 k2 p1 p2`, `aabb_scale`),
 //!   camera-to-world in the OpenGL convention as instant-ngp's
 //!   `scripts/colmap2nerf.py` writes them;
-//! * [`CaptureFormat::Nerfstudio`]: nerfstudio's `transforms.json`
-//!   (`camera_model` OPENCV, per-frame intrinsics and distortion as
-//!   nerfstudio's data parser reads them, `colmap_im_id`,
-//!   `applied_transform`), in the same world as the exact poses;
+//! * [`CaptureFormat::Nerfstudio`]: nerfstudio's `transforms.json` as
+//!   `ns-process-data` writes it (`colmap_utils.py`, `colmap_to_json`):
+//!   `camera_model` OPENCV, per-frame intrinsics and distortion,
+//!   `colmap_im_id`, the poses in COLMAP's world ([`colmap_world`]) moved
+//!   by [`NERFSTUDIO_APPLIED_TRANSFORM`] ([`nerfstudio_world`]), that
+//!   transform as `applied_transform`, the sparse points moved the same
+//!   way into an ASCII `sparse_pc.ply` (`create_ply_from_colmap`'s layout,
+//!   `ply_file_path`), and no instant-ngp box, so the loader's
+//!   normalisation and box rule have the work they have on a real one;
 //! * [`CaptureFormat::ColmapText`] / [`CaptureFormat::ColmapBinary`]: a
 //!   COLMAP sparse model under `sparse/0` (`cameras`, `images`,
 //!   `points3D`; the layouts of COLMAP's `scene/reconstruction_io.cc` and
@@ -61,6 +66,8 @@ use rand_pcg::Pcg64;
 use super::tracer::{self, Ray, Scene, V3};
 use super::{look_at_origin, spherical, SceneError, SAMPLES_PER_AXIS};
 use crate::dataset::colmap::HOLDOUT_EVERY;
+// The shortest rotation: the one the loaders' normalisation undoes.
+use crate::dataset::normalise::rotation_onto;
 
 /// Distance of every camera from the origin (the normalisation's 4).
 pub const CAPTURE_RADIUS: f64 = 4.0;
@@ -87,6 +94,20 @@ impl Similarity {
         let r = mat_vec(&self.rotation, p);
         [0, 1, 2].map(|i| self.scale * r[i] + self.translation[i])
     }
+
+    /// A camera-to-world pose of the exact world in the moved one: the
+    /// axes turned, the centre moved (a camera's axes stay unit vectors).
+    pub fn pose(&self, c2w: &[[f64; 4]; 4]) -> [[f64; 4]; 4] {
+        let centre = self.point([c2w[0][3], c2w[1][3], c2w[2][3]]);
+        let mut out = [[0.0, 0.0, 0.0, 1.0]; 4];
+        for i in 0..3 {
+            for j in 0..3 {
+                out[i][j] = (0..3).map(|k| self.rotation[i][k] * c2w[k][j]).sum();
+            }
+            out[i][3] = centre[i];
+        }
+        out
+    }
 }
 
 /// COLMAP's world: the exact world turned by the shortest rotation taking
@@ -98,6 +119,24 @@ pub fn colmap_world() -> Similarity {
         translation: [2.5, -1.0, 7.0],
         scale: 0.37,
     }
+}
+
+/// What `ns-process-data` applies to COLMAP's world (unless told to keep
+/// it): rows 0, 2, 1 of the identity, the last negated, turning COLMAP's
+/// usual gravity guess (-y) into +z. (nerfstudio before 1.0 swapped x and
+/// y instead: `[[0,1,0,0],[1,0,0,0],[0,0,-1,0]]`; the loader reads any
+/// similarity.)
+pub const NERFSTUDIO_APPLIED_TRANSFORM: [[f64; 4]; 3] = [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0]];
+
+/// nerfstudio's world: [`colmap_world`] and then
+/// [`NERFSTUDIO_APPLIED_TRANSFORM`].
+pub fn nerfstudio_world() -> Similarity {
+    let c = colmap_world();
+    let a = NERFSTUDIO_APPLIED_TRANSFORM.map(|row| [row[0], row[1], row[2]]);
+    let t = [0, 1, 2].map(|i| NERFSTUDIO_APPLIED_TRANSFORM[i][3]);
+    let rotation = [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| a[i][k] * c.rotation[k][j]).sum::<f64>()));
+    let moved = mat_vec(&a, c.translation);
+    Similarity { rotation, translation: [0, 1, 2].map(|i| moved[i] + t[i]), scale: c.scale }
 }
 
 /// A pinhole camera with OpenCV radial-tangential distortion, in pixels.
@@ -410,10 +449,15 @@ pub fn write_capture(dir: &Path, capture: &Capture, format: CaptureFormat) -> Re
     }
     match format {
         CaptureFormat::Ngp | CaptureFormat::Nerfstudio => {
-            let json = transforms_json(capture, format == CaptureFormat::Nerfstudio);
+            let nerfstudio = format == CaptureFormat::Nerfstudio;
+            let json = transforms_json(capture, nerfstudio);
             let path = dir.join("transforms.json");
             let text = serde_json::to_string_pretty(&json).map_err(|source| SceneError::Json { path: path.clone(), source })?;
-            write_file(&path, text.as_bytes())
+            write_file(&path, text.as_bytes())?;
+            if nerfstudio {
+                write_file(&dir.join(SPARSE_PC), &sparse_pc_ply(capture, &nerfstudio_world()))?;
+            }
+            Ok(())
         }
         CaptureFormat::ColmapText | CaptureFormat::ColmapBinary => {
             let model = colmap_model(capture, &colmap_world());
@@ -433,6 +477,25 @@ pub fn json_order(n_views: usize) -> Vec<usize> {
     (1..n_views).chain((n_views > 0).then_some(0)).collect()
 }
 
+/// nerfstudio's sparse point file, beside `transforms.json`.
+const SPARSE_PC: &str = "sparse_pc.ply";
+
+/// The points in the world `sim` moves them to, as `create_ply_from_colmap`
+/// writes them: ASCII, float x y z and uint8 colours, Python's `{:8f}`
+/// (six decimals).
+fn sparse_pc_ply(c: &Capture, sim: &Similarity) -> Vec<u8> {
+    use std::fmt::Write;
+    let mut s = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uint8 red\nproperty uint8 green\nproperty uint8 blue\nend_header\n",
+        c.points.len()
+    );
+    for p in &c.points {
+        let [x, y, z] = sim.point(p.position);
+        let _ = writeln!(s, "{x:8.6} {y:8.6} {z:8.6} {} {} {}", p.color[0], p.color[1], p.color[2]);
+    }
+    s.into_bytes()
+}
+
 fn transforms_json(c: &Capture, nerfstudio: bool) -> serde_json::Value {
     use serde_json::json;
     let l = &c.lens;
@@ -444,7 +507,8 @@ fn transforms_json(c: &Capture, nerfstudio: bool) -> serde_json::Value {
     let frames: Vec<serde_json::Value> = json_order(c.names.len())
         .into_iter()
         .map(|k| {
-            let mut f = json!({ "file_path": format!("images/{}", c.names[k]), "transform_matrix": c.poses[k] });
+            let pose = if nerfstudio { nerfstudio_world().pose(&c.poses[k]) } else { c.poses[k] };
+            let mut f = json!({ "file_path": format!("images/{}", c.names[k]), "transform_matrix": pose });
             if nerfstudio {
                 // nerfstudio's data parser reads intrinsics per frame when
                 // they are there (nerfstudio/data/dataparsers/nerfstudio_dataparser.py).
@@ -457,24 +521,22 @@ fn transforms_json(c: &Capture, nerfstudio: bool) -> serde_json::Value {
         })
         .collect();
     let mut out = if nerfstudio {
-        // No shared intrinsics: every frame has its own. `applied_transform`
-        // is what ns-process-data records it did to COLMAP's world; these
-        // poses are the exact world already (the loader reads none of it).
+        // No shared intrinsics: every frame has its own. No box either:
+        // the loader normalises the poses and picks it from the points.
         json!({
             "camera_model": "OPENCV",
-            "applied_transform": [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]],
+            "applied_transform": NERFSTUDIO_APPLIED_TRANSFORM,
+            "ply_file_path": SPARSE_PC,
         })
     } else {
         let mut o = intrinsics.clone();
         if let Some(m) = o.as_object_mut() {
             m.insert("camera_model".into(), json!("OPENCV"));
+            m.insert("aabb_scale".into(), json!(c.aabb_scale));
         }
         o
     };
     if let Some(m) = out.as_object_mut() {
-        // instant-ngp's box (nerfstudio ignores it; this loader needs it,
-        // as it applies no auto-scaling to nerfstudio's poses).
-        m.insert("aabb_scale".into(), json!(c.aabb_scale));
         m.insert("frames".into(), json!(frames));
     }
     out
@@ -671,22 +733,6 @@ impl WrittenModel {
 
 fn mat_vec(m: &[[f64; 3]; 3], v: V3) -> V3 {
     [0, 1, 2].map(|i| (0..3).map(|k| m[i][k] * v[k]).sum())
-}
-
-/// The shortest rotation taking unit `a` onto unit `b` (Rodrigues;
-/// `a != -b`).
-fn rotation_onto(a: V3, b: V3) -> [[f64; 3]; 3] {
-    let v = tracer::cross(a, b);
-    let c = tracer::dot(a, b);
-    let k = [[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]];
-    let mut r = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            let kk: f64 = (0..3).map(|m| k[i][m] * k[m][j]).sum();
-            r[i][j] = f64::from(u8::from(i == j)) + k[i][j] + kk / (1.0 + c);
-        }
-    }
-    r
 }
 
 #[cfg(test)]

@@ -156,3 +156,117 @@ fn every_format_loads_to_the_exact_cameras_with_the_same_held_out_views() {
         }
     }
 }
+
+/// The nerfstudio variant is what ns-process-data writes (the poses in a
+/// moved world, a non-identity `applied_transform`, `sparse_pc.ply`, no
+/// box), and the loader's normalisation lands it on the COLMAP variant's
+/// trainer cameras with the box the COLMAP loader picks.
+#[test]
+fn the_nerfstudio_variant_loads_to_the_colmap_variants_cameras_and_box() {
+    use crate::dataset::nerfstudio;
+    for distorted in [false, true] {
+        let c = render_capture(&tiny(distorted)).unwrap();
+        let (ns, colmap) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        write_capture(ns.path(), &c, CaptureFormat::Nerfstudio).unwrap();
+        write_capture(colmap.path(), &c, CaptureFormat::ColmapBinary).unwrap();
+        let file = ns.path().join("transforms.json");
+        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+        assert!(json.get("aabb_scale").is_none() && json.get("scale").is_none(), "no instant-ngp box");
+        assert_eq!(json["applied_transform"], serde_json::json!(NERFSTUDIO_APPLIED_TRANSFORM));
+        assert_eq!(json["ply_file_path"], "sparse_pc.ply");
+        assert!(ns.path().join("sparse_pc.ply").is_file());
+        // The written poses are not the exact ones: the loader has work.
+        let written = json["frames"][0]["transform_matrix"][0][3].as_f64().unwrap();
+        assert!((written - c.poses[1][0][3]).abs() > 0.5, "{written} vs {}", c.poses[1][0][3]);
+        for split in [Split::Train, Split::Test] {
+            let a = load_ngp(&file, split, NgpSplit::EveryNth(8), LoadOptions::default()).unwrap();
+            let b = load_colmap(colmap.path(), split, LoadOptions::default()).unwrap();
+            assert_eq!((a.aabb_scale, a.scale, a.offset), (b.aabb_scale, b.scale, b.offset), "{split:?}");
+            assert_eq!(f64::from(a.aabb_scale), c.aabb_scale);
+            let by_name = |ds: &Dataset| {
+                let mut v: Vec<(String, crate::dataset::Camera)> = names(ds).into_iter().zip(ds.cameras.iter().copied()).collect();
+                v.sort_by(|x, y| x.0.cmp(&y.0));
+                v
+            };
+            let (a, b) = (by_name(&a), by_name(&b));
+            assert_eq!(a.len(), b.len());
+            for ((na, ca), (nb, cb)) in a.iter().zip(&b) {
+                assert_eq!(na, nb);
+                for i in 0..3 {
+                    for j in 0..4 {
+                        assert!((ca.c2w[i][j] - cb.c2w[i][j]).abs() < 1e-5, "{distorted} {na} [{i}][{j}]: {} vs {}", ca.c2w[i][j], cb.c2w[i][j]);
+                    }
+                }
+                assert_eq!((ca.fx, ca.cx, ca.distortion), (cb.fx, cb.cx, cb.distortion));
+            }
+        }
+        // Exports go back to the file's world (where its poses and points
+        // are), and one applied_transform further to COLMAP's.
+        let frame = nerfstudio::normalisation(&file).unwrap().unwrap();
+        let colmap_n = crate::dataset::colmap::normalisation(colmap.path()).unwrap();
+        let applied = frame.applied.unwrap();
+        for p in c.points.iter().take(20).map(|p| p.position) {
+            // The trainer's world is the exact one (to rounding).
+            let (file_world, colmap_world_p) = (frame.normalisation.unpoint(p), colmap_n.unpoint(p));
+            let (want_file, want_colmap) = (nerfstudio_world().point(p), colmap_world().point(p));
+            let close = |x: [f64; 3], y: [f64; 3]| (0..3).all(|i| (x[i] - y[i]).abs() < 1e-5);
+            assert!(close(file_world, want_file), "{file_world:?} vs {want_file:?}");
+            assert!(close(colmap_world_p, want_colmap), "{colmap_world_p:?} vs {want_colmap:?}");
+            assert!(close(applied.unpoint(file_world), want_colmap));
+            let back = frame.normalisation.point(file_world);
+            assert!(close(back, p));
+        }
+        let line = frame.describe();
+        assert!(line.contains("applied_transform undone") && line.contains("scale"), "{line}");
+    }
+}
+
+/// What a damaged nerfstudio file says: one line naming it and the field.
+#[test]
+fn bad_nerfstudio_fields_name_the_file_and_the_field() {
+    let c = render_capture(&CaptureOptions { n_views: 8, n_points: 100, ..tiny(false) }).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    write_capture(dir.path(), &c, CaptureFormat::Nerfstudio).unwrap();
+    let file = dir.path().join("transforms.json");
+    let good: serde_json::Value = serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+    let ply = std::fs::read(dir.path().join("sparse_pc.ply")).unwrap();
+    let load = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = good.clone();
+        edit(&mut v);
+        std::fs::write(&file, serde_json::to_vec(&v).unwrap()).unwrap();
+        load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).map(|_| ()).map_err(|e| e.to_string())
+    };
+    assert_eq!(load(&|_| {}), Ok(()));
+    use serde_json::json;
+    for (edit, field, want) in [
+        (Box::new(|v: &mut serde_json::Value| v["applied_transform"] = json!([[1, 0, 0, 0], [0, 1, 0, 0]])) as Box<dyn Fn(&mut serde_json::Value)>, "applied_transform", "not a 3x4 or 4x4"),
+        (Box::new(|v: &mut serde_json::Value| v["applied_transform"][1][2] = json!("x")), "applied_transform[1][2]", "not a finite number"),
+        (Box::new(|v: &mut serde_json::Value| v["applied_transform"] = json!([[0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0]])), "applied_transform", "singular"),
+        (Box::new(|v: &mut serde_json::Value| v["applied_transform"] = json!([[1, 0.3, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0]])), "applied_transform", "not a rotation times a scale"),
+        (Box::new(|v: &mut serde_json::Value| v["applied_transform"] = json!([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 1, 1]])), "applied_transform", "last row"),
+        (Box::new(|v: &mut serde_json::Value| v["ply_file_path"] = json!("missing.ply")), "ply_file_path", "is not a file"),
+        (Box::new(|v: &mut serde_json::Value| v["ply_file_path"] = json!("../sparse_pc.ply")), "ply_file_path", "leaves the dataset folder"),
+    ] {
+        let e = load(&*edit).unwrap_err();
+        assert!(e.contains("transforms.json") && e.contains(&format!("`{field}`")) && e.contains(want) && !e.contains('\n'), "{field}: {e}");
+        // The exports' normalisation reads the same fields.
+        if field.starts_with("applied_transform") {
+            let n = crate::dataset::nerfstudio::normalisation(&file).unwrap_err().to_string();
+            assert!(n.contains(want), "{n}");
+        }
+    }
+    // A damaged point file names itself.
+    std::fs::write(dir.path().join("sparse_pc.ply"), &ply[..ply.len() / 2]).unwrap();
+    let e = load(&|_| {}).unwrap_err();
+    assert!(e.contains("sparse_pc.ply") && e.contains("vertex"), "{e}");
+    std::fs::write(dir.path().join("sparse_pc.ply"), &ply).unwrap();
+    // The detection rule: the same file with instant-ngp's box is read as
+    // instant-ngp's, its poses as written (applied_transform ignored).
+    let mut v = good.clone();
+    v["aabb_scale"] = json!(16);
+    std::fs::write(&file, serde_json::to_vec(&v).unwrap()).unwrap();
+    assert!(crate::dataset::nerfstudio::normalisation(&file).unwrap().is_none());
+    let ds = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    let written = v["frames"][0]["transform_matrix"][0][3].as_f64().unwrap() as f32;
+    assert_eq!((ds.aabb_scale, ds.cameras[0].c2w[0][3]), (16.0, written));
+}
