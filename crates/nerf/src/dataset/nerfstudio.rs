@@ -114,7 +114,7 @@ impl NerfstudioFrame {
         let undone = if self.applied.is_some() { "applied_transform undone, then " } else { "no applied_transform; " };
         let c = self.normalisation.centre;
         format!(
-            "nerfstudio normalisation ({undone}colmap2nerf's, as for a COLMAP model): {}; the centre is ({:.4}, {:.4}, {:.4}) in the file's world, where exports are written",
+            "nerfstudio normalisation ({undone}colmap2nerf's, as for a COLMAP model): in COLMAP's world, {}; in the file's world (where exports are written) the centre is ({:.4}, {:.4}, {:.4})",
             self.colmap.describe(),
             c[0],
             c[1],
