@@ -1,6 +1,7 @@
-//! Fuzzing every parser a user's file reaches: NeRF-synthetic and
-//! instant-ngp `transforms*.json`, the model config, the checkpoint
-//! manifest and its safetensors file, and PNGs through the dataset loader.
+//! Fuzzing every parser a user's file reaches: NeRF-synthetic, instant-ngp
+//! and nerfstudio `transforms*.json` (and nerfstudio's `sparse_pc.ply`),
+//! the model config, the checkpoint manifest and its safetensors file, and
+//! PNGs through the dataset loader.
 //!
 //! Each target starts from a seed corpus of valid files (the built-in
 //! scene, a config and a checkpoint this test writes) and mutates them:
@@ -27,6 +28,7 @@ use serde_json::{json, Value};
 use yamata_nerf::checkpoint::{self, Checkpoint, Tensor};
 use yamata_nerf::dataset::{load_blender, load_ngp, LoadOptions, NgpSplit, Split};
 use yamata_nerf::model::network::{ModelConfig, NetworkConfig};
+use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureOptions};
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
 fn budget() -> (Duration, u64) {
@@ -246,6 +248,38 @@ fn instant_ngp_transforms() {
         write(&file, &mutated(&seed, rng));
         let split = [NgpSplit::All, NgpSplit::EveryNth(2), NgpSplit::HeldOutFraction(0.5)][rng.random_range(0..3)];
         load_ngp(&file, Split::Train, split, LoadOptions::default()).map(|_| ()).map_err(|e| e.to_string())
+    });
+    assert!(cases > 0);
+}
+
+#[test]
+fn nerfstudio_transforms_and_sparse_points() {
+    // The built-in capture as ns-process-data writes it: applied_transform,
+    // per-frame intrinsics, sparse_pc.ply, no instant-ngp box.
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let opts = CaptureOptions { width: 8, height: 6, n_views: 8, n_points: 80, seed: 1, distorted: false };
+    let capture = render_capture(&opts).unwrap_or_else(|e| panic!("{e}"));
+    write_capture(dir.path(), &capture, CaptureFormat::Nerfstudio).unwrap_or_else(|e| panic!("{e}"));
+    let file = dir.path().join("transforms.json");
+    let seed_text = std::fs::read(&file).unwrap_or_default();
+    let seed: Value = serde_json::from_slice(&seed_text).unwrap_or(Value::Null);
+    let load = |file: &Path| load_ngp(file, Split::Train, NgpSplit::All, LoadOptions::default()).map(|_| ()).map_err(|e| e.to_string());
+    load(&file).unwrap_or_else(|e| panic!("the seed loads: {e}"));
+    let cases = fuzz("nerfstudio transforms.json", "transforms.json", |rng| {
+        write(&file, &mutated(&seed, rng));
+        load(&file)
+    });
+    assert!(cases > 0);
+    write(&file, &seed_text);
+    let ply = dir.path().join("sparse_pc.ply");
+    let seed_ply = std::fs::read(&ply).unwrap_or_default();
+    let cases = fuzz("sparse_pc.ply", "sparse_pc.ply", |rng| {
+        let mut b = seed_ply.clone();
+        for _ in 0..rng.random_range(1..6) {
+            mutate_bytes(&mut b, rng);
+        }
+        write(&ply, &b);
+        load(&file)
     });
     assert!(cases > 0);
 }
