@@ -1,8 +1,10 @@
 //! nerfstudio's `transforms.json` as `ns-process-data` writes it
 //! (`nerfstudio/process_data/colmap_utils.py`, `colmap_to_json`): COLMAP's
 //! poses as camera-to-world in the OpenGL convention, then moved by
-//! `applied_transform` (usually `[[0,1,0,0],[1,0,0,0],[0,0,-1,0]]`: x and
-//! y swapped, z flipped), the sparse points moved the same way into
+//! `applied_transform` (nerfstudio 1.x: `[[1,0,0,0],[0,0,1,0],[0,-1,0,0]]`,
+//! COLMAP's usual -y up turned onto +z; earlier versions swapped x and y
+//! and flipped z: `[[0,1,0,0],[1,0,0,0],[0,0,-1,0]]`; any similarity is
+//! read), the sparse points moved the same way into
 //! `sparse_pc.ply` (`ply_file_path`), and no instant-ngp box. nerfstudio
 //! normalises such a file when it loads it (its data parser's orientation,
 //! centring and scaling), so the poses as written are in no useful place:
