@@ -27,8 +27,13 @@
 //     is a float max.
 //   decay: grid[c] = max(decay grid[c], tmp[c]); tmp[c] = 0 (every cell: a
 //     cell not sampled this time fades by `decay`).
-//   (the host sums cascade 0 on the device, as instant-ngp)
-//   bitfield: bit c set iff grid[c] > min(threshold, sum / res^3).
+//   (the host sums the grid, all cascades, on the device)
+//   bitfield: bit c set iff grid[c] > min(threshold, sum / (K res^3)).
+//     instant-ngp takes the mean of cascade 0 alone; in the built-in
+//     unbounded capture that mean (the objects and the ground) lifts the
+//     limit to the threshold and the thin sky dome in the last cascade was
+//     culled for good (600 steps on PoCL: 16.2 dB against 19.0 with the
+//     mean of all cascades).
 //   bitfield_pool, for k = 1 .. K-1 in turn: a cell of cascade k that lies
 //     inside cascade k-1 (the central res/2 cells per axis) is also set if
 //     any of the 8 cells of cascade k-1 it covers is (instant-ngp's
@@ -164,7 +169,7 @@ fn bitfield(@builtin(global_invocation_id) gid: vec3<u32>,
     let stride = groups.x * WORKGROUP_SIZE;
     let per_cascade = bf_params.res * bf_params.res * bf_params.res;
     let cells = per_cascade * n_cascades(bf_params);
-    let limit = min(bf_params.threshold, bf_sum[0] / f32(per_cascade));
+    let limit = min(bf_params.threshold, bf_sum[0] / f32(cells));
     for (var w = gid.x; w < bf_params.n; w += stride) {
         var word = 0u;
         for (var b = 0u; b < 32u; b++) {

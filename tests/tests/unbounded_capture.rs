@@ -100,15 +100,22 @@ fn network() -> NetworkConfig {
 }
 
 /// Trains on `data` (the CLI's default background for it: the images'
-/// border colour, as they are opaque) and evaluates on its test split.
+/// border colour, as they are opaque) with one occupancy grid over the box
+/// (the CPU drivers' default) and evaluates on its test split.
 fn train(device: &Arc<dyn Device>, data: &Path, out: &Path) -> Metrics {
+    train_with(device, data, out, 1)
+}
+
+/// [`train`] with `cascades` nested occupancy grids (0: one per doubling
+/// of `aabb_scale`).
+fn train_with(device: &Arc<dyn Device>, data: &Path, out: &Path, cascades: u32) -> Metrics {
     let train = run::load_split(data, Split::Train, 1).unwrap();
     let background = Background::default_for(&train);
     assert!(matches!(background, Background::Color(_)), "{}: the capture is opaque", data.display());
     let settings = TrainSettings {
         batch_samples: 2048,
         max_rays: 2048,
-        occupancy: Some(OccupancySettings { res: 32, ..OccupancySettings::default() }),
+        occupancy: Some(OccupancySettings { res: 32, cascades, ..OccupancySettings::default() }),
         steps_per_diagonal: STEPS_PER_DIAGONAL,
         background,
         seed: SEED,
@@ -228,6 +235,39 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
             "{name}: test PSNR {p:.2} dB is not within {WITHIN_DB} dB of the exact poses' {reference:.2} dB (same images)"
         );
     }
+}
+
+/// instant-ngp's nested cascades (4 for this capture's `aabb_scale` 8)
+/// against the single grid on the same exact-pose capture: both learn, the
+/// cascaded run saves, reloads (4 x 32^3 cells) and evaluates, and the
+/// numbers are printed for the note. Which one is better is a measurement
+/// (docs/design.md), not an assertion: on this 48x36 capture the march's
+/// coarse steps (16 per diagonal) mostly ask the outer cascades.
+#[test]
+fn nested_cascades_train_beside_the_single_grid() {
+    let Some(device) = device() else { return };
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("exact");
+    write_capture(&dir, &render_capture(&CAPTURE).unwrap(), CaptureFormat::Ngp).unwrap();
+    let floor = mean_colour_psnr(&dir) + LEARNT_DB;
+    for (name, cascades) in [("one grid", 1), ("cascades", 0)] {
+        let t = Instant::now();
+        let m = train_with(&device, &dir, &root.path().join(name), cascades);
+        println!(
+            "{name:<9} test PSNR {:.2} dB, SSIM {:.3}, {:.1} samples/ray, {:.2} of cells occupied, {:.1} s",
+            m.psnr,
+            m.ssim,
+            m.samples_per_ray,
+            m.occupied_fraction.unwrap_or(f64::NAN),
+            t.elapsed().as_secs_f64()
+        );
+        assert_eq!((m.steps, m.eval_views), (STEPS, 3), "{name}");
+        assert!(m.psnr >= floor, "{name}: test PSNR {:.2} dB is below {floor:.2} dB: it learnt too little", m.psnr);
+    }
+    let saved = yamata_nerf::checkpoint::Checkpoint::load(&root.path().join("cascades")).unwrap();
+    let (field, meta) = yamata_nerf::field::Field::from_checkpoint(device.clone(), &saved).unwrap();
+    assert_eq!(meta.occupancy.map(|o| o.cascades), Some(4), "aabb_scale 8: cascades of 1, 2, 4 and 8 unit scenes");
+    assert_eq!(field.grid.as_ref().map(|g| g.n_cells()), Some(4 * 32 * 32 * 32));
 }
 
 /// The rays the trainer marches through the distorted views, from each

@@ -54,8 +54,8 @@ kernel_family! {
         dc_grid: read_write f32,
     }
 
-    /// Bit c set iff `bf_grid[c] > min(threshold, bf_sum[0] / res^3)`
-    /// (`bf_sum[0]`: the sum over cascade 0).
+    /// Bit c set iff `bf_grid[c] > min(threshold, bf_sum[0] / cells)`
+    /// (cells and `bf_sum[0]`, the grid's sum: all cascades).
     Bitfield = "bitfield"; params GridParams; {
         bf_grid: read f32,
         bf_sum: read f32,

@@ -149,16 +149,16 @@ pub fn decay(tmp_bits: &mut [u32], grid: &mut [f32], p: &GridParams) -> Result<(
     Ok(())
 }
 
-/// The occupancy threshold `min(threshold, sum / res^3)` (in f32, as the
-/// kernel; `sum` is cascade 0's, as instant-ngp's mean).
+/// The occupancy threshold `min(threshold, sum / (cascades res^3))` (in
+/// f32, as the kernel; `sum` is the grid's, all cascades).
 pub fn bitfield_limit(sum: f32, p: &GridParams) -> f32 {
-    let cells = p.res.wrapping_mul(p.res).wrapping_mul(p.res);
+    let cells = p.res.wrapping_mul(p.res).wrapping_mul(p.res).wrapping_mul(n_cascades(p));
     p.threshold.min(sum / cells as f32)
 }
 
 /// `bitfield` for words `0..p.n`: bit `b` of word `w` set iff cell
 /// `c = 32 w + b` exists (`c < cascades res^3`) and `grid[c] >
-/// bitfield_limit(sum)`. `sum` is cascade 0's sum (`bf_sum[0]`).
+/// bitfield_limit(sum)`. `sum` is the grid's sum (`bf_sum[0]`).
 pub fn bitfield(grid: &[f32], sum: f32, p: &GridParams) -> Result<Vec<u32>, String> {
     let cells = total_cells(p)
         .ok_or_else(|| format!("GridParams.res {} x {} cascades: the cells overflow the kernel's u32", p.res, p.cascades))?;
@@ -187,7 +187,7 @@ pub fn bitfield(grid: &[f32], sum: f32, p: &GridParams) -> Result<Vec<u32>, Stri
 /// central res/2 cells), `n` the words of one cascade, and the bits of
 /// cascades `level - 1` and `level`.
 pub fn check_pool(bits_len: usize, p: &GridParams) -> Result<(), String> {
-    if p.res == 0 || p.res % 4 != 0 {
+    if p.res == 0 || !p.res.is_multiple_of(4) {
         return Err(format!("GridParams.res {}: pooling needs a multiple of 4", p.res));
     }
     total_cells(p)

@@ -258,18 +258,18 @@ pub fn bitfield(device: &dyn Device) -> CaseResult {
     }
     let mean_case = bitfield_one(device, "mean", res, 1, 1e9, &grid, sum)?;
     let note = format!("{} moved off the limit", moved);
-    // Two more cascades behind the same cascade 0: the limit stays cascade
-    // 0's mean (sum / res^3, not over all cells), so the outer cells, drawn
-    // on both sides of it, decide exactly as the inner ones.
+    // Two more cascades (the same values reversed, then again): the limit
+    // is the mean of all cells, sum / (3 res^3), given as 3 sum so the
+    // quotient is the one the values were moved off.
     let mut cascaded = grid.clone();
     for v in grid.iter().rev().chain(grid.iter()) {
         cascaded.push(*v);
     }
-    let cascades_case = bitfield_one(device, "mean 3 cascades", res, 3, 1e9, &cascaded, sum)?;
+    let cascades_case = bitfield_one(device, "mean 3 cascades", res, 3, 1e9, &cascaded, 3.0 * sum)?;
     Ok(vec![
         threshold_case,
         Outcome { note: format!("{}; {note}", mean_case.note), ..mean_case },
-        Outcome { note: format!("{}; cascade 0's mean", cascades_case.note), ..cascades_case },
+        Outcome { note: format!("{}; the mean of all cascades", cascades_case.note), ..cascades_case },
     ])
 }
 

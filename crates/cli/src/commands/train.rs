@@ -83,6 +83,7 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
     if let Some((_, line)) = run::normalisation(&args.data)? {
         eprintln!("{line}");
     }
+    eprintln!("{}", job.settings.march_plan(&train).describe());
     drop(train);
     eprintln!("training on {} ({}) into {}", info.backend, info.name, args.out.display());
     let mut reporter = Reporter::new();

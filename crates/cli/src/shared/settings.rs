@@ -84,9 +84,10 @@ pub struct SettingsArgs {
     #[arg(long)]
     pub occupancy_start_samples: Option<f32>,
     /// Nested occupancy grids of --occupancy-res^3 cells each, every one
-    /// twice the size of the last (instant-ngp's cascades); 1: one grid
-    /// over the box [default: 0, one per doubling of the dataset's
-    /// aabb_scale: 1 for a bounded scene, 4 for aabb_scale 8].
+    /// twice the size of the last (instant-ngp's cascades); 0: one per
+    /// doubling of the dataset's aabb_scale (1 for a bounded scene, 4 for
+    /// aabb_scale 8) [default: 0 on a GPU, 1 (one grid over the box) on a
+    /// CPU driver, where it measured better].
     #[arg(long)]
     pub occupancy_cascades: Option<u32>,
     /// Training background: white, black, random, #rrggbb, or auto:
@@ -137,6 +138,11 @@ pub struct SettingsArgs {
     /// instant-ngp's 1024 on a GPU, 256 on a CPU driver].
     #[arg(long)]
     pub steps_per_diagonal: Option<f32>,
+    /// Cone stepping: the march step grows as distance x this angle, from
+    /// the smallest step up to 16 x aabb_scale of them [default: instant-ngp's 1/256 = 0.0039 for an
+    /// unbounded scene (aabb_scale > 1), 0 (uniform steps) for a bounded one].
+    #[arg(long)]
+    pub cone_angle: Option<f32>,
     /// log2 of hash-table entries per level [default: instant-ngp's 19 on
     /// a GPU, 17 on a CPU driver; a --config's value wins over the default].
     #[arg(long)]
@@ -249,7 +255,7 @@ impl SettingsArgs {
                 res: self.occupancy_res.unwrap_or(m.occupancy_res),
                 first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
                 start_samples_per_cell: self.occupancy_start_samples.unwrap_or(m.occupancy_start_samples),
-                cascades: self.occupancy_cascades.unwrap_or(0),
+                cascades: self.occupancy_cascades.unwrap_or(m.occupancy_cascades),
                 ..m.occupancy()
             }),
             early_stop: !self.no_early_stop,
@@ -259,6 +265,7 @@ impl SettingsArgs {
             seed: self.seed,
             ndc: self.ndc,
             steps_per_diagonal: self.steps_per_diagonal.unwrap_or(machine.steps_per_diagonal),
+            cone_angle: self.cone_angle,
             ..machine
         };
         s.validate()?;

@@ -113,7 +113,7 @@ impl OccupancySettings {
         if self.cascades > MAX_CASCADES {
             return Some(format!("--occupancy-cascades {}: at most {MAX_CASCADES}", self.cascades));
         }
-        if self.cascades > 1 && self.res % 4 != 0 {
+        if self.cascades > 1 && !self.res.is_multiple_of(4) {
             return Some(format!(
                 "--occupancy-res {}: nested cascades need a multiple of 4 (each holds the next one in its central half)",
                 self.res
@@ -270,10 +270,10 @@ impl OccupancyGrid {
             ..GridParams::default()
         };
         this.decay.dispatch_items(rec, device, &Decay { dc_tmp: &this.tmp, dc_grid: &this.density }, &p, u64::from(n_cells));
-        // The threshold's mean is cascade 0's (instant-ngp): the outer
-        // cascades' cells are mostly empty far field.
+        // The threshold's mean is over all cascades (not instant-ngp's
+        // cascade 0 alone: see kernels/occupancy.wgsl).
         rec.fill(this.total.buffer(), 0);
-        this.sum.record(rec, &this.density, &this.total, this.cells_per_cascade());
+        this.sum.record(rec, &this.density, &this.total, n_cells);
         let words = n_cells.div_ceil(32);
         let p = GridParams { n: words, ..p };
         let bitfield = Bitfield { bf_grid: &this.density, bf_sum: &this.total, bf_bits: &this.bits };
@@ -319,7 +319,27 @@ impl OccupancyGrid {
 
 #[cfg(test)]
 mod tests {
-    use super::OccupancySettings;
+    use super::{cascades_for, OccupancySettings, MAX_CASCADES};
+
+    #[test]
+    fn one_cascade_per_doubling_of_the_box_and_settings_that_cannot_nest_are_refused() {
+        assert_eq!([1.0, 1.5, 2.0, 8.0, 16.0, 128.0, 1e9].map(cascades_for), [1, 2, 2, 4, 5, 8, MAX_CASCADES]);
+        let auto = OccupancySettings::default();
+        assert_eq!(auto.cascades, 0);
+        assert_eq!(auto.resolved(8.0).cascades, 4);
+        assert_eq!(OccupancySettings { cascades: 1, ..auto }.resolved(8.0).cascades, 1, "set: kept");
+        assert!(auto.problem().is_none());
+        let odd = OccupancySettings { res: 30, cascades: 2, ..auto };
+        assert!(odd.problem().unwrap().contains("multiple of 4"));
+        assert!(OccupancySettings { res: 30, cascades: 1, ..auto }.problem().is_none());
+        assert!(OccupancySettings { cascades: 9, ..auto }.problem().unwrap().contains("at most 8"));
+        // A saved run from before the cascades had one grid.
+        let old: OccupancySettings = serde_json::from_str(
+            r#"{"res":64,"update_every":16,"warmup_steps":256,"decay":0.95,"threshold":0.01}"#,
+        )
+        .unwrap();
+        assert_eq!(old.cascades, 1);
+    }
 
     #[test]
     fn the_first_update_waits_for_samples_per_cell_then_only_for_the_step() {

@@ -56,6 +56,11 @@ pub struct TrainSettings {
     pub lr_final_factor: f64,
     /// Smallest march steps along the box's diagonal (instant-ngp: 1024).
     pub steps_per_diagonal: f32,
+    /// Cone stepping, dt = clamp(t cone_angle, min_step, max_step): the
+    /// step grows with the distance, as a pixel's footprint does. `None`:
+    /// instant-ngp's 1/256 for an unbounded box (`aabb_scale` > 1), 0
+    /// (uniform steps) for a bounded one.
+    pub cone_angle: Option<f32>,
 }
 
 impl Default for TrainSettings {
@@ -73,6 +78,7 @@ impl Default for TrainSettings {
             lr_decay_start: 0.6,
             lr_final_factor: 0.1,
             steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
+            cone_angle: None,
         }
     }
 }
@@ -89,6 +95,9 @@ pub struct MachineDefaults {
     /// per cell training must have seen first (see [`OccupancyGrid::due`]).
     pub occupancy_start: u32,
     pub occupancy_start_samples: f32,
+    /// [`OccupancySettings::cascades`]: 0, one per doubling of
+    /// `aabb_scale` (instant-ngp); 1, one grid over the box.
+    pub occupancy_cascades: u32,
     pub steps_per_diagonal: f32,
     pub log2_hashmap_size: u32,
 }
@@ -108,6 +117,7 @@ impl MachineDefaults {
         occupancy_res: 128,
         occupancy_start: 16,
         occupancy_start_samples: 2.0,
+        occupancy_cascades: 0,
         steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
         log2_hashmap_size: 19,
     };
@@ -122,13 +132,21 @@ impl MachineDefaults {
     /// 2.5 samples per cell, whatever the batch: measured on opencl, 500
     /// steps of the bench scene, 21.88 dB at 2.5 against 21.45 at 5 (and
     /// 21.43 for step 160); with 4096-sample steps, 18.57 dB at 2.5 against
-    /// 16.33 at 5.
+    /// 16.33 at 5. One occupancy grid even for an unbounded box: on the
+    /// built-in unbounded capture (96x72, 40 views, aabb_scale 8, cone
+    /// angle 4 pixels) 60 s on PoCL reached 22.85 dB with one 64^3 grid
+    /// (19.6 samples per ray, 1251 steps) against 21.13 dB with 4 cascades
+    /// (48.2 samples per ray, 943 steps: the outer cascades' longer
+    /// optical-thickness unit keeps more of the barely trained air, and an
+    /// update evaluates 4x the cells) and 17.86 dB with 4 cascades of 32^3
+    /// (docs/design.md, "Skipping what a scene does not need").
     pub const CPU: Self = Self {
         batch_samples: 1 << 13,
         max_rays: 1 << 12,
         occupancy_res: 64,
         occupancy_start: 16,
         occupancy_start_samples: 2.5,
+        occupancy_cascades: 1,
         steps_per_diagonal: 256.0,
         log2_hashmap_size: 17,
     };
@@ -152,6 +170,7 @@ impl MachineDefaults {
             res: self.occupancy_res,
             first_update: self.occupancy_start,
             start_samples_per_cell: self.occupancy_start_samples,
+            cascades: self.occupancy_cascades,
             ..OccupancySettings::default()
         }
     }
@@ -192,6 +211,11 @@ impl TrainSettings {
         if !(self.steps_per_diagonal >= 1.0 && self.steps_per_diagonal <= 65536.0) {
             return bad(format!("--steps-per-diagonal {} is not in [1, 65536]", self.steps_per_diagonal));
         }
+        if let Some(c) = self.cone_angle {
+            if !(0.0..=1.0).contains(&c) {
+                return bad(format!("--cone-angle {c} is not in [0, 1] (radians of step per unit of distance)"));
+            }
+        }
         if let Some(o) = &self.occupancy {
             if let Some(problem) = o.problem() {
                 return bad(problem);
@@ -211,6 +235,71 @@ impl TrainSettings {
         }
         let f = (p - self.lr_decay_start) / (1.0 - self.lr_decay_start);
         self.lr_final_factor.powf(f)
+    }
+}
+
+/// instant-ngp's cone angle, 1/256, is about this many pixel footprints
+/// (1 / fx radians) of its 800-pixel views (fx ~ 1100): the default cone
+/// of an unbounded box is this many footprints of the dataset's own views,
+/// so a 100-pixel capture does not march 8x finer than its pixels. Measured
+/// on the built-in unbounded capture (96x72, fx 132, 60 s on PoCL): 1/256
+/// gave 275 samples per ray and 13.2 dB; see docs/design.md.
+pub const CONE_PIXELS: f32 = 4.0;
+
+/// What a run marches on a dataset: the box, its `aabb_scale`, the march
+/// and the occupancy grid with its cascades resolved.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MarchPlan {
+    pub scene: SceneBox,
+    pub aabb_scale: f32,
+    pub march: MarchSettings,
+    pub occupancy: Option<OccupancySettings>,
+}
+
+impl TrainSettings {
+    /// The box (the dataset's, or NDC), instant-ngp's march for it with
+    /// `cone_angle` if set (else [`CONE_PIXELS`] pixel footprints of the
+    /// median focal length for an unbounded box, uniform steps for a
+    /// bounded one), and the grid with one cascade per doubling of
+    /// `aabb_scale` unless set.
+    pub fn march_plan(&self, train: &Dataset) -> MarchPlan {
+        let scene = if self.ndc { SceneBox::ndc() } else { SceneBox::of_dataset(train) };
+        let aabb_scale = if self.ndc { 1.0 } else { train.aabb_scale };
+        let mut march = MarchSettings::for_scene(scene, aabb_scale, self.steps_per_diagonal);
+        if aabb_scale > 1.0 {
+            let mut focal: Vec<f32> = train.cameras.iter().map(|c| c.fx).filter(|f| f.is_finite() && *f > 0.0).collect();
+            focal.sort_by(f32::total_cmp);
+            if let Some(&f) = focal.get(focal.len() / 2) {
+                march.cone_angle = CONE_PIXELS / f;
+            }
+        }
+        if let Some(c) = self.cone_angle {
+            march.cone_angle = c;
+        }
+        MarchPlan { scene, aabb_scale, march, occupancy: self.occupancy.map(|o| o.resolved(aabb_scale)) }
+    }
+}
+
+impl MarchPlan {
+    /// One line for the log: the grid's cascades and the march's steps.
+    pub fn describe(&self) -> String {
+        let grid = match self.occupancy {
+            None => "no occupancy grid".to_string(),
+            Some(o) if o.n_cascades() == 1 => format!("one {}^3 occupancy grid over the box", o.res),
+            Some(o) => format!(
+                "{} nested {}^3 occupancy cascades (aabb_scale {}: each twice the size of the last, the last the box)",
+                o.n_cascades(),
+                o.res,
+                self.aabb_scale
+            ),
+        };
+        let m = &self.march;
+        let steps = if m.cone_angle > 0.0 {
+            format!("cone angle {:.4}: steps of {:.3} to {:.3}", m.cone_angle, m.min_step, m.max_step)
+        } else {
+            format!("uniform steps of {:.4}", m.min_step)
+        };
+        format!("marching: {grid}; {steps}")
     }
 }
 
@@ -261,12 +350,10 @@ impl Trainer {
     pub fn new(device: Arc<dyn Device>, train: &Dataset, config: NetworkConfig, settings: TrainSettings) -> Result<Self> {
         settings.validate()?;
         let d = device.as_ref();
-        let scene = if settings.ndc { SceneBox::ndc() } else { SceneBox::of_dataset(train) };
-        let aabb_scale = if settings.ndc { 1.0 } else { train.aabb_scale };
+        let MarchPlan { scene, march, occupancy, .. } = settings.march_plan(train);
         // Cascades "auto" become the box's count here, so the checkpoint
         // records what was built.
-        let settings = TrainSettings { occupancy: settings.occupancy.map(|o| o.resolved(aabb_scale)), ..settings };
-        let march = MarchSettings::for_scene(scene, aabb_scale, settings.steps_per_diagonal);
+        let settings = TrainSettings { occupancy, ..settings };
         // Room for twice the target: a step whose rays want more than the
         // target (before the ray count adapts) loses nothing.
         let max_samples = settings.batch_samples.saturating_mul(2);
@@ -482,5 +569,48 @@ mod tests {
     fn bad_settings_name_the_setting() {
         let s = TrainSettings { batch_samples: 3, ..TrainSettings::default() };
         assert!(s.validate().unwrap_err().to_string().contains("--batch-samples"));
+        let s = TrainSettings { cone_angle: Some(-0.1), ..TrainSettings::default() };
+        assert!(s.validate().unwrap_err().to_string().contains("--cone-angle"));
+    }
+
+    fn dataset(aabb_scale: f32, focals: &[f32]) -> Dataset {
+        let camera = |fx| crate::dataset::Camera {
+            c2w: [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]],
+            fx,
+            fy: fx,
+            cx: 0.5,
+            cy: 0.5,
+            distortion: Default::default(),
+        };
+        Dataset {
+            width: 1,
+            height: 1,
+            images: Vec::new(),
+            cameras: focals.iter().map(|&f| camera(f)).collect(),
+            aabb_scale,
+            scale: 0.33,
+            offset: [0.5; 3],
+        }
+    }
+
+    #[test]
+    fn an_unbounded_box_cone_steps_by_four_pixels_and_nests_its_grids() {
+        let s = TrainSettings::default();
+        // Bounded: uniform steps, one grid.
+        let p = s.march_plan(&dataset(1.0, &[100.0]));
+        assert_eq!((p.march.cone_angle, p.occupancy.map(|o| o.cascades)), (0.0, Some(1)));
+        assert!(p.describe().contains("one 128^3 occupancy grid"), "{}", p.describe());
+        // aabb_scale 8: the median focal's four pixels, four cascades.
+        let p = s.march_plan(&dataset(8.0, &[50.0, 200.0, 100.0]));
+        assert_eq!(p.march.cone_angle, CONE_PIXELS / 100.0);
+        assert_eq!(p.occupancy.map(|o| o.cascades), Some(4));
+        assert!(p.describe().contains("4 nested 128^3 occupancy cascades"), "{}", p.describe());
+        // instant-ngp's 800-pixel views: about its 1/256.
+        let ngp = s.march_plan(&dataset(16.0, &[1111.0])).march.cone_angle;
+        assert!((ngp * 256.0 - 1.0).abs() < 0.1, "{ngp}");
+        // Set: kept.
+        let set = TrainSettings { cone_angle: Some(0.0), occupancy: Some(OccupancySettings { cascades: 1, ..OccupancySettings::default() }), ..s };
+        let p = set.march_plan(&dataset(8.0, &[100.0]));
+        assert_eq!((p.march.cone_angle, p.occupancy.map(|o| o.cascades)), (0.0, Some(1)));
     }
 }

@@ -63,6 +63,9 @@ pub struct TrainMeta {
     pub lr_decay_start: f64,
     pub lr_final_factor: f64,
     pub steps_per_diagonal: f32,
+    /// `--cone-angle` (absent in runs saved before it: the default).
+    #[serde(default)]
+    pub cone_angle: Option<f32>,
 }
 
 fn one() -> f64 {
@@ -129,6 +132,7 @@ impl RunMeta {
             lr_decay_start: t.lr_decay_start,
             lr_final_factor: t.lr_final_factor,
             steps_per_diagonal: t.steps_per_diagonal,
+            cone_angle: t.cone_angle,
         })
     }
 }
@@ -223,6 +227,7 @@ impl Trainer {
                 lr_decay_start: s.lr_decay_start,
                 lr_final_factor: s.lr_final_factor,
                 steps_per_diagonal: s.steps_per_diagonal,
+                cone_angle: s.cone_angle,
             },
             step: self.step(),
             adam_step: self.adam().step(),
