@@ -14,20 +14,21 @@
 //! model is checked to load to the binary model's data bit for bit (the
 //! dataset fingerprints of both splits) rather than trained again.
 //!
-//! Measured on PoCL (2 cores, 400 steps of 2048 samples, 7-17 s a run,
-//! 40-85 s in all depending on the machine's load): mean colour 10.62 dB;
-//! over four runs exact poses 13.78-14.18 dB, COLMAP binary 13.70-14.32,
-//! nerfstudio 13.83-14.18; the distorted views, exact poses 13.90 (one
-//! run), COLMAP 13.22-14.10, nerfstudio 13.35-14.65 (COLMAP text, trained
-//! once: 13.65 dB). The largest gap to a reference of the same test run
-//! was 0.80 dB (distorted COLMAP against the plain exact poses, before the
-//! distorted views had their own reference; 0.54 dB otherwise). Runs
-//! vary by about +-0.3 dB (PoCL's float-atomic sums). What the bound catches
-//! at this size: a wrong
+//! Measured on PoCL (2 cores, 400 steps of 2048 samples, 3-13 s a run,
+//! 33 s in all): mean colour 10.62 dB; exact poses, COLMAP binary and
+//! nerfstudio 15.49 dB each (one occupancy grid, the cone stepping's
+//! default of four pixel footprints; 13.96 dB before it, with instant-ngp's
+//! 1/256), the distorted views 15.30 dB for all three loaders. Training on
+//! PoCL is deterministic (tests/tests/train_deterministic.rs), so loaders
+//! that read the same data to the bit land on the same PSNR. The nested
+//! cascades on the exact poses: 16.17 dB, SSIM 0.404, 30.5 samples per ray,
+//! against one grid's 15.49 dB, SSIM 0.554, 10.9 samples per ray. What the
+//! 1 dB bound catches at this size: a wrong
 //! normalisation, split, image or intrinsics order; not a subtle error:
 //! with the distortion dropped from the files (distorted images read as
 //! pinhole) the run scored 13.18 dB, and with every pose turned by 1
-//! degree 14.57 dB, both inside the bound. The exact checks (poses within
+//! degree 14.57 dB, both inside the bound (measured before the cone
+//! default). The exact checks (poses within
 //! 1e-5 of the exact ones, intrinsics, distortion, held-out views) are the
 //! unit tests beside the writers (`nerf::scene::capture`), and here the
 //! kernel oracle's rays through the distorted views, which must be the
@@ -58,11 +59,11 @@ const CAPTURE: CaptureOptions = CaptureOptions { width: 48, height: 36, n_views:
 const STEPS: u64 = 400;
 /// Smallest march steps along the box's diagonal per unit of
 /// `aabb_scale` (instant-ngp's 1024 suits 800-pixel views): the capture's
-/// box is 8x (the sky dome has radius 10), so a step is 0.33 units and a
-/// ray takes ~16 samples once the occupancy grid prunes. Measured on PoCL
-/// (exact poses, 400 steps): 256 gave ~90 samples per ray, so 2048
-/// samples a step fed ~23 rays, and the runs learnt little (13.6 dB,
-/// SSIM 0.16); 16 gives ~130 rays a step (13.8-14.2 dB, SSIM 0.39).
+/// box is 8x (the sky dome has radius 10), so a step is 0.33 units. Measured
+/// on PoCL (exact poses, 400 steps, before the cone default): 256 gave ~90
+/// samples per ray, so 2048 samples a step fed ~23 rays, and the runs
+/// learnt little (13.6 dB, SSIM 0.16); 16 gave ~130 rays a step (13.8-14.2
+/// dB, SSIM 0.39); now ~11 samples per ray.
 const STEPS_PER_DIAGONAL: f32 = 16.0;
 const SEED: u64 = 0x5eed;
 /// A loader's test PSNR against the exact poses' (issue 12).
