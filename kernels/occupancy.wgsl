@@ -19,21 +19,26 @@
 //     bit, as instant-ngp); a uniformly jittered point in each, in the
 //     unit cube of the box: u = (1 - s_k) / 2 + s_k (c + jitter) / res.
 //   (the host runs the density network on the points)
-//   splat_max: tmp[cell] = max(tmp[cell], sigma step 2^k), the optical
-//     thickness of one minimal step of cascade k (its cells are twice as
-//     large, and the cone step there is larger: instant-ngp's
-//     scalbnf(MIN_CONE_STEPSIZE, level)); NaN counts as 0. Non-negative
-//     f32 compare like their u32 bits, so an integer atomicMax on the bits
-//     is a float max.
+//   splat_max: tmp[cell] = max(tmp[cell], sigma step), the optical
+//     thickness of one minimal step (the marcher's unit) in every cascade;
+//     NaN counts as 0. Non-negative f32 compare like their u32 bits, so an
+//     integer atomicMax on the bits is a float max.
 //   decay: grid[c] = max(decay grid[c], tmp[c]); tmp[c] = 0 (every cell: a
 //     cell not sampled this time fades by `decay`).
 //   (the host sums the grid, all cascades, on the device)
-//   bitfield: bit c set iff grid[c] > min(threshold, sum / (K res^3)).
-//     instant-ngp takes the mean of cascade 0 alone; in the built-in
-//     unbounded capture that mean (the objects and the ground) lifts the
-//     limit to the threshold and the thin sky dome in the last cascade was
-//     culled for good (600 steps on PoCL: 16.2 dB against 19.0 with the
-//     mean of all cascades).
+//   bitfield: bit c of cascade k set iff
+//       grid[c] > min(threshold 2^-k, sum / (K res^3)):
+//     denser than the mean density, or thicker than `threshold` over the
+//     2^k minimal steps the cone-stepped march takes there (instant-ngp's
+//     scalbnf(MIN_CONE_STEPSIZE, level) for cascade k). For K = 1, the
+//     single grid's min(threshold, mean). instant-ngp scales the mean by
+//     2^-k too and takes it over cascade 0 alone; measured on the built-in
+//     unbounded capture, that kept the barely trained air of the outer
+//     cascades occupied (48 samples per ray against 20 with one grid), and
+//     cascade 0's mean (the objects and the ground) culled the thin sky
+//     dome in the last cascade for good; a mean over all cascades without
+//     the same unit culled all of cascade 0 at the first update (2
+//     cascades: every value of cascade 0 below the outer cascade's).
 //   bitfield_pool, for k = 1 .. K-1 in turn: a cell of cascade k that lies
 //     inside cascade k-1 (the central res/2 cells per axis) is also set if
 //     any of the 8 cells of cascade k-1 it covers is (instant-ngp's
@@ -129,12 +134,9 @@ fn sample_cells(@builtin(global_invocation_id) gid: vec3<u32>,
 fn splat_max(@builtin(global_invocation_id) gid: vec3<u32>,
              @builtin(num_workgroups) groups: vec3<u32>) {
     let stride = groups.x * WORKGROUP_SIZE;
-    let per_cascade = max(sm_params.res * sm_params.res * sm_params.res, 1u);
-    let last = n_cascades(sm_params) - 1u;
     for (var k = gid.x; k < sm_params.n; k += stride) {
         let cell = sm_cells[k];
-        let step = ldexp(sm_params.step_size, i32(min(cell / per_cascade, last)));
-        var v = sm_sigma[k] * step;
+        var v = sm_sigma[k] * sm_params.step_size;
         // NaN fails every comparison; +inf is clamped to the largest float.
         if (!(v > 0.0)) {
             v = 0.0;
@@ -167,13 +169,14 @@ fn decay(@builtin(global_invocation_id) gid: vec3<u32>,
 fn bitfield(@builtin(global_invocation_id) gid: vec3<u32>,
             @builtin(num_workgroups) groups: vec3<u32>) {
     let stride = groups.x * WORKGROUP_SIZE;
-    let per_cascade = bf_params.res * bf_params.res * bf_params.res;
+    let per_cascade = max(bf_params.res * bf_params.res * bf_params.res, 1u);
     let cells = per_cascade * n_cascades(bf_params);
-    let limit = min(bf_params.threshold, bf_sum[0] / f32(cells));
+    let mean = bf_sum[0] / f32(cells);
     for (var w = gid.x; w < bf_params.n; w += stride) {
         var word = 0u;
         for (var b = 0u; b < 32u; b++) {
             let c = 32u * w + b;
+            let limit = min(ldexp(bf_params.threshold, -i32(c / per_cascade)), mean);
             if (c < cells && bf_grid[c] > limit) {
                 word |= 1u << b;
             }

@@ -99,24 +99,16 @@ pub fn sample_cells(bits: &[u32], p: &GridParams) -> Result<(Vec<u32>, Vec<f32>)
 }
 
 /// The value `splat_max` takes the max with: the optical thickness
-/// `sigma step_size` of one minimal step (of the cell's cascade: see
-/// [`cascade_step`]), NaN and negatives as 0, +inf as the largest float.
+/// `sigma step_size` of one minimal step (in every cascade), NaN and
+/// negatives as 0, +inf as the largest float.
 pub fn splat_value(sigma: f32, step_size: f32) -> f32 {
     let v = sigma * step_size;
     let v = if v > 0.0 { v } else { 0.0 };
     v.min(LARGEST)
 }
 
-/// The minimal step of `cell`'s cascade k: `step_size 2^k` (a cell beyond
-/// the last cascade counts as the last).
-pub fn cascade_step(cell: u32, p: &GridParams) -> f32 {
-    let per_cascade = n_cells(p.res).unwrap_or(0).max(1);
-    let k = (cell / per_cascade).min(n_cascades(p) - 1);
-    p.step_size * pow2(k as i32)
-}
-
 /// `splat_max` for samples `0..p.n`: `tmp_bits[cells[k]] = max(tmp_bits[cells[k]],
-/// bits(splat_value(sigma[k], cascade_step(cells[k]))))` as u32 (for the non-negative floats the
+/// bits(splat_value(sigma[k], step_size)))` as u32 (for the non-negative floats the
 /// buffer holds, the float max; the order of the samples does not matter).
 /// Nothing is written if a cell is out of range.
 pub fn splat_max(cells: &[u32], sigma: &[f32], tmp_bits: &mut [u32], p: &GridParams) -> Result<(), String> {
@@ -129,7 +121,7 @@ pub fn splat_max(cells: &[u32], sigma: &[f32], tmp_bits: &mut [u32], p: &GridPar
     }
     for (&c, &s) in cells[..n].iter().zip(&sigma[..n]) {
         let t = &mut tmp_bits[c as usize];
-        *t = (*t).max(splat_value(s, cascade_step(c, p)).to_bits());
+        *t = (*t).max(splat_value(s, p.step_size).to_bits());
     }
     Ok(())
 }
@@ -149,16 +141,19 @@ pub fn decay(tmp_bits: &mut [u32], grid: &mut [f32], p: &GridParams) -> Result<(
     Ok(())
 }
 
-/// The occupancy threshold `min(threshold, sum / (cascades res^3))` (in
-/// f32, as the kernel; `sum` is the grid's, all cascades).
-pub fn bitfield_limit(sum: f32, p: &GridParams) -> f32 {
-    let cells = p.res.wrapping_mul(p.res).wrapping_mul(p.res).wrapping_mul(n_cascades(p));
-    p.threshold.min(sum / cells as f32)
+/// Cell `c`'s occupancy threshold `min(threshold 2^-k, sum / (cascades
+/// res^3))`, k its cascade (in f32, as the kernel; `sum` is the grid's, all
+/// cascades): denser than the mean, or thicker than `threshold` over the
+/// 2^k minimal steps the march takes in cascade k.
+pub fn bitfield_limit(sum: f32, c: u32, p: &GridParams) -> f32 {
+    let per_cascade = p.res.wrapping_mul(p.res).wrapping_mul(p.res).max(1);
+    let cells = per_cascade.wrapping_mul(n_cascades(p));
+    (p.threshold * pow2(-((c / per_cascade) as i32))).min(sum / cells as f32)
 }
 
 /// `bitfield` for words `0..p.n`: bit `b` of word `w` set iff cell
 /// `c = 32 w + b` exists (`c < cascades res^3`) and `grid[c] >
-/// bitfield_limit(sum)`. `sum` is the grid's sum (`bf_sum[0]`).
+/// bitfield_limit(sum, c)`. `sum` is the grid's sum (`bf_sum[0]`).
 pub fn bitfield(grid: &[f32], sum: f32, p: &GridParams) -> Result<Vec<u32>, String> {
     let cells = total_cells(p)
         .ok_or_else(|| format!("GridParams.res {} x {} cascades: the cells overflow the kernel's u32", p.res, p.cascades))?;
@@ -169,13 +164,12 @@ pub fn bitfield(grid: &[f32], sum: f32, p: &GridParams) -> Result<Vec<u32>, Stri
     if (grid.len() as u64) < read {
         return Err(format!("GridParams.n {} words read {read} grid values, {} given", p.n, grid.len()));
     }
-    let limit = bitfield_limit(sum, p);
     Ok((0..p.n)
         .map(|w| {
             (0..32u32)
                 .filter(|&b| {
                     let c = 32 * w + b;
-                    c < cells && grid[c as usize] > limit
+                    c < cells && grid[c as usize] > bitfield_limit(sum, c, p)
                 })
                 .fold(0u32, |word, b| word | 1 << b)
         })
@@ -327,9 +321,11 @@ mod tests {
         let one = GridParams { n: 64, cascades: 1, ..p };
         let none = GridParams { n: 64, cascades: 0, ..p };
         assert_eq!(sample_cells(&[], &one).unwrap(), sample_cells(&[], &none).unwrap());
-        assert_eq!(cascade_step(0, &p), 0.0);
-        let q = GridParams { step_size: 0.5, ..p };
-        assert_eq!([cascade_step(63, &q), cascade_step(64, &q), cascade_step(128, &q), cascade_step(999, &q)], [0.5, 1.0, 2.0, 2.0]);
+        // Cascade k's threshold is threshold 2^-k (the mean, when lower,
+        // is every cascade's).
+        let q = GridParams { threshold: 0.5, ..p };
+        assert_eq!([63, 64, 128, 191].map(|c| bitfield_limit(1e9, c, &q)), [0.5, 0.25, 0.125, 0.125]);
+        assert_eq!(bitfield_limit(3.0 * 64.0 * 0.1, 128, &q), 0.1, "the mean of all cells");
     }
 
     #[test]

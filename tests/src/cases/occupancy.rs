@@ -103,8 +103,8 @@ pub fn update(device: &dyn Device) -> CaseResult {
     let inputs = update_inputs(4099, 6000, true); // cells: not a multiple of any workgroup size
     let [splat, decay] = check_update(device, &inputs)?;
     let (cells, n) = (inputs.grid0.len(), inputs.sigma.len());
-    // Three cascades of 8^3 (cells 0..511 step s, 512..1023 2s, the rest
-    // 4s, and the 3 cells past the last cascade counted as the last).
+    // Three cascades of 8^3 and 3 cells past the last: the same unit,
+    // sigma step, in every one.
     let mut cascaded = update_inputs(3 * 512 + 3, 6000, true);
     cascaded.p = GridParams { res: 8, cascades: 3, ..cascaded.p };
     cascaded.pd = GridParams { res: 8, cascades: 3, ..cascaded.pd };
@@ -113,7 +113,7 @@ pub fn update(device: &dyn Device) -> CaseResult {
         Outcome::new("occupancy.update splat_max", splat).with_note(format!("{n} samples into {cells} cells; NaN, +-inf, <0; exact")),
         Outcome::new("occupancy.update decay", decay).with_note("one rounding of decay*grid; tmp zeroed"),
         Outcome::new("occupancy.update splat_max 3 cascades", splat3)
-            .with_note("cascade k's optical thickness sigma step 2^k; exact"),
+            .with_note("one optical-thickness unit in every cascade; exact"),
     ])
 }
 
@@ -266,10 +266,22 @@ pub fn bitfield(device: &dyn Device) -> CaseResult {
         cascaded.push(*v);
     }
     let cascades_case = bitfield_one(device, "mean 3 cascades", res, 3, 1e9, &cascaded, 3.0 * sum)?;
+    // Threshold-limited in 3 cascades of 4^3 (the mean far above): cascade
+    // k's limit is threshold 2^-k exactly (a power-of-two scaling), so
+    // values at it and one ulp either side decide exactly, per cascade.
+    let mut grid: Vec<f32> = (0..3 * 64).map(|_| rng.random_range(0.0..0.02)).collect();
+    for k in 0..3 {
+        let t = threshold * 0.5f32.powi(k as i32);
+        for (i, v) in [t, f32::from_bits(t.to_bits() + 1), f32::from_bits(t.to_bits() - 1), 2.0 * t, 0.5 * t].into_iter().enumerate() {
+            grid[64 * k + 5 * i + 1] = v;
+        }
+    }
+    let cascades_threshold = bitfield_one(device, "threshold 3 cascades", 4, 3, threshold, &grid, 1e9)?;
     Ok(vec![
         threshold_case,
         Outcome { note: format!("{}; {note}", mean_case.note), ..mean_case },
         Outcome { note: format!("{}; the mean of all cascades", cascades_case.note), ..cascades_case },
+        Outcome { note: format!("{}; threshold 2^-k in cascade k", cascades_threshold.note), ..cascades_threshold },
     ])
 }
 
