@@ -134,12 +134,10 @@ impl MachineDefaults {
     /// 21.43 for step 160); with 4096-sample steps, 18.57 dB at 2.5 against
     /// 16.33 at 5. One occupancy grid even for an unbounded box: on the
     /// built-in unbounded capture (96x72, 40 views, aabb_scale 8, cone
-    /// angle 4 pixels) 60 s on PoCL reached 22.85 dB with one 64^3 grid
-    /// (19.6 samples per ray, 1251 steps) against 21.13 dB with 4 cascades
-    /// (48.2 samples per ray, 943 steps: the outer cascades' longer
-    /// optical-thickness unit keeps more of the barely trained air, and an
-    /// update evaluates 4x the cells) and 17.86 dB with 4 cascades of 32^3
-    /// (docs/design.md, "Skipping what a scene does not need").
+    /// angle 4 pixels, PoCL) one 64^3 grid beat every cascade rule tried,
+    /// 18.92 dB at 600 steps against 16.2-19.0 dB with 1.3-3x the samples
+    /// per ray, and 22.85 dB in 60 s against 21.13 at best (the table in
+    /// docs/design.md, "Skipping what a scene does not need").
     pub const CPU: Self = Self {
         batch_samples: 1 << 13,
         max_rays: 1 << 12,
