@@ -21,7 +21,7 @@
 //! 1/256), the distorted views 15.30 dB for all three loaders. Training on
 //! PoCL is deterministic (tests/tests/train_deterministic.rs), so loaders
 //! that read the same data to the bit land on the same PSNR. The nested
-//! cascades on the exact poses: 16.17 dB, SSIM 0.404, 30.5 samples per ray,
+//! cascades on the exact poses: 16.10 dB, SSIM 0.403, 31.0 samples per ray,
 //! against one grid's 15.49 dB, SSIM 0.554, 10.9 samples per ray. What the
 //! 1 dB bound catches at this size: a wrong
 //! normalisation, split, image or intrinsics order; not a subtle error:
@@ -310,7 +310,7 @@ fn the_kernels_rays_through_the_distorted_views_are_the_rendered_ones() {
                 ndc: 0,
                 near: 0.0,
                 far: 1e4,
-                pad: 0,
+                n_kept: 0,
             };
             let pixels = vec![0u32; (w * h) as usize];
             let rays = yamata_reference::ray_march::generate_rays(&[device_camera(cam)], &pixels, &params).unwrap();
