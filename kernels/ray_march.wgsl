@@ -7,7 +7,13 @@
 //   Training (mode 0): image, pixel and a sub-pixel offset drawn from a
 //   per-ray hash of (seed, first_pixel + ray) -- random pixels over all
 //   training images each step (first_pixel lets a batch come in chunks). Image (mode 1): pixel first_pixel + ray of image `image`,
-//   through its center.
+//   through its center. Masked training (mode 2): as mode 0, but the
+//   pixel is kept[h1 % n_kept], a packed id image * (width height) + pixel
+//   from the list of kept (unmasked) pixels the host uploads once: uniform
+//   over the kept pixels of all images (up to the modulo's bias, n_kept /
+//   2^32), so a masked pixel is never drawn and the draw stays one hash.
+//   h0 h1 h2 h3 = pcg chain from pcg(seed ^ pcg(index)); mode 0: image =
+//   h0 % n_images, pixel = h1 % (width height); offset (h2, h3) in both.
 //   Pinhole (OpenGL camera: looks down -z, +y up; pixel y grows downwards):
 //     x = (px - cx) / fx, y = (py - cy) / fy        (OpenCV normalised, y down)
 //     undistort (x, y) by k1 k2 p1 p2 (fixed-point iteration, as OpenCV's
@@ -68,7 +74,8 @@ struct Ray {
 
 struct RayGenParams {
     n_rays: u32,
-    // 0: random training pixels; 1: pixels of one image in order.
+    // 0: random training pixels; 1: pixels of one image in order; 2:
+    // random kept pixels (gen_kept).
     mode: u32,
     image: u32,
     first_pixel: u32,
@@ -84,7 +91,8 @@ struct RayGenParams {
     ndc: u32,
     near: f32,
     far: f32,
-    pad: u32,
+    // Mode 2: entries of gen_kept (> 0).
+    n_kept: u32,
 }
 
 struct MarchParams {
@@ -140,7 +148,8 @@ fn undistort(d: vec2<f32>, k: vec4<f32>) -> vec2<f32> {
 @group(0) @binding(2) var<storage, read_write> gen_rays: array<Ray>;
 @group(0) @binding(3) var<storage, read_write> gen_targets: array<f32>;    // rgb per ray
 @group(0) @binding(4) var<storage, read_write> gen_background: array<f32>; // rgb per ray
-@group(0) @binding(5) var<uniform> gen_params: RayGenParams;
+@group(0) @binding(5) var<storage, read> gen_kept: array<u32>;         // mode 2: image * width * height + pixel per kept pixel
+@group(0) @binding(6) var<uniform> gen_params: RayGenParams;
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn generate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
@@ -161,6 +170,14 @@ fn generate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
             let h3 = pcg(h2);
             image = h0 % p.n_images;
             pixel = h1 % (p.width * p.height);
+            offset = vec2<f32>(unit_float(h2), unit_float(h3));
+        } else if (p.mode == 2u) {
+            let h1 = pcg(h0);
+            let h2 = pcg(h1);
+            let h3 = pcg(h2);
+            let id = gen_kept[h1 % p.n_kept];
+            image = id / (p.width * p.height);
+            pixel = id % (p.width * p.height);
             offset = vec2<f32>(unit_float(h2), unit_float(h3));
         }
         let px = f32(pixel % p.width) + offset.x;

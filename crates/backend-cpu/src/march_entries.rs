@@ -9,11 +9,13 @@
 //!
 //! Checked before running: every index range the parameter block implies
 //! against the buffers (for `generate_rays` that includes every camera and
-//! pixel a ray can read: all `n_images` images when training, the pixels
+//! pixel a ray can read: all `n_images` images when training, and in
+//! masked training (mode 2) the `n_kept` ids, the pixels
 //! `first_pixel ..` of `image` otherwise), and march parameters with which
 //! the kernel could loop forever (a step that is not a positive finite
 //! length). Checked when running, before anything is written: what depends
-//! on buffer contents (`splat_max`'s cells; `march_write`'s offsets, which
+//! on buffer contents (`generate_rays`' kept ids, which must name pixels of
+//! the images; `splat_max`'s cells; `march_write`'s offsets, which
 //! must not make two rays write one slot; a march that stalls in f32;
 //! `truncate_rays`' sample ranges, which must lie inside the samples and
 //! densities).
@@ -81,17 +83,24 @@ pub(crate) fn plan(
                 }
                 let area = u64::from(p.width) * u64::from(p.height);
                 u32_index(area, "RayGenParams.width x height")?;
-                if p.mode == 0 {
+                if p.mode == 0 || p.mode == 2 {
                     if p.n_images == 0 || area == 0 {
                         return Err(bad(format!(
-                            "training rays (mode 0) draw modulo n_images {} and width x height {area}: both must be > 0",
-                            p.n_images
+                            "training rays (mode {}) draw among n_images {} and width x height {area}: both must be > 0",
+                            p.mode, p.n_images
                         )));
                     }
                     let images = u64::from(p.n_images);
                     fits(0, images, "a camera per image (n_images)")?;
                     u32_index(images * area, "n_images x width x height pixels")?;
                     fits(1, images * area, "n_images x width x height pixels")?;
+                    if p.mode == 2 {
+                        // The ids themselves are checked when running.
+                        if p.n_kept == 0 {
+                            return Err(bad("masked training rays (mode 2) draw modulo n_kept 0".into()));
+                        }
+                        fits(5, u64::from(p.n_kept), "n_kept kept pixel ids")?;
+                    }
                 } else {
                     let end = u64::from(p.first_pixel) + n;
                     if end > area {
@@ -235,7 +244,17 @@ impl MarchPlan {
         match self {
             MarchPlan::GenerateRays(p) => {
                 let n = p.n_rays as usize;
-                let g = ray_march::generate_rays(b.read::<Camera>(0)?, b.read::<u32>(1)?, &p).map_err(invalid)?;
+                let kept = b.read::<u32>(5)?;
+                if p.mode == 2 {
+                    // Every id a ray could draw must name a pixel of the
+                    // n_images images (the plan checked they are bound).
+                    let pixels = u64::from(p.n_images) * u64::from(p.width) * u64::from(p.height);
+                    let ids = kept.get(..p.n_kept as usize).ok_or_else(|| short("kept ids"))?;
+                    if let Some((i, &id)) = ids.iter().enumerate().find(|(_, &id)| u64::from(id) >= pixels) {
+                        return Err(invalid(format!("kept id {i} is pixel word {id}, beyond the n_images x width x height = {pixels} pixels")));
+                    }
+                }
+                let g = ray_march::generate_rays_kept(b.read::<Camera>(0)?, b.read::<u32>(1)?, kept, &p).map_err(invalid)?;
                 b.write::<Ray>(2)?.get_mut(..n).ok_or_else(|| short("rays"))?.copy_from_slice(&g.rays);
                 b.write::<f32>(3)?.get_mut(..3 * n).ok_or_else(|| short("targets"))?.copy_from_slice(&g.targets);
                 b.write::<f32>(4)?.get_mut(..3 * n).ok_or_else(|| short("backgrounds"))?.copy_from_slice(&g.background);
@@ -442,12 +461,14 @@ mod tests {
             TypedBuffer::<f32>::zeroed(&d, 120).unwrap(),
         );
         let (cam_buf, pix_buf) = (up(&d, &cams), up(&d, &pixels));
+        let no_kept = up(&d, &[0u32]);
         let bufs = GenerateRays {
             gen_cameras: &cam_buf,
             gen_pixels: &pix_buf,
             gen_rays: &rays,
             gen_targets: &targets,
             gen_background: &bg,
+            gen_kept: &no_kept,
         };
         run(&d, &k, &bufs, &p).unwrap();
         let g = ray_march::generate_rays(&cams, &pixels, &p).unwrap();
@@ -462,6 +483,22 @@ mod tests {
         // An image's pixels past its end.
         let image = RayGenParams { n_rays: 10, mode: 1, image: 1, first_pixel: 7, ..p };
         assert!(matches!(run(&d, &k, &bufs, &image), Err(Error::InvalidLaunch { .. })));
+        // Masked training: the oracle's rays, only kept pixels; n_kept past
+        // the list, and an id past the images even if no ray drew it, refused.
+        let kept_ids = [1u32, 5, 16 + 3, 16 + 9];
+        let kept = up(&d, &kept_ids);
+        let masked = RayGenParams { mode: 2, n_kept: 4, ..p };
+        let bufs_kept = GenerateRays { gen_kept: &kept, ..bufs };
+        run(&d, &k, &bufs_kept, &masked).unwrap();
+        let g = ray_march::generate_rays_kept(&cams, &pixels, &kept_ids, &masked).unwrap();
+        assert!(g.sources.iter().all(|&(i, px)| kept_ids.contains(&(16 * i + px))));
+        assert_eq!(rays.read(&d).unwrap(), g.rays);
+        assert_eq!(targets.read(&d).unwrap(), g.targets);
+        assert!(matches!(run(&d, &k, &bufs_kept, &RayGenParams { n_kept: 5, ..masked }), Err(Error::InvalidLaunch { .. })));
+        assert!(matches!(run(&d, &k, &bufs_kept, &RayGenParams { n_kept: 0, ..masked }), Err(Error::InvalidLaunch { .. })));
+        let beyond = up(&d, &[1u32, 5, 19, 32]);
+        let bufs_beyond = GenerateRays { gen_kept: &beyond, ..bufs };
+        assert!(matches!(run(&d, &k, &bufs_beyond, &masked), Err(Error::InvalidLaunch { .. })));
     }
 
     #[test]

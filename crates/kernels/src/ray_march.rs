@@ -27,7 +27,8 @@ wgsl_struct! {
     /// 64 bytes.
     pub struct RayGenParams {
         pub n_rays: u32,
-        /// 0: random training pixels over all images; 1: pixels of one image in order.
+        /// 0: random training pixels over all images; 1: pixels of one
+        /// image in order; 2: random pixels of `gen_kept` (masked training).
         pub mode: u32,
         pub image: u32,
         pub first_pixel: u32,
@@ -43,7 +44,8 @@ wgsl_struct! {
         pub ndc: u32,
         pub near: f32,
         pub far: f32,
-        pub pad: u32,
+        /// Mode 2: entries of `gen_kept` drawn from (> 0).
+        pub n_kept: u32,
     }
 
     /// 64 bytes.
@@ -89,13 +91,17 @@ kernel_family! {
     family: RAY_MARCH;
 
     /// One ray, its target color (the pixel's RGBA8 on the ray's background)
-    /// and background per work item.
+    /// and background per work item; training rays from all pixels (mode 0)
+    /// or from a list of kept ones (mode 2, masks).
     GenerateRays = "generate_rays"; params RayGenParams; {
         gen_cameras: read Camera,
         gen_pixels: read u32,
         gen_rays: read_write Ray,
         gen_targets: read_write f32,
         gen_background: read_write f32,
+        // Mode 2: the kept pixels, `image * width * height + pixel` each
+        // (any non-empty buffer in the other modes).
+        gen_kept: read u32,
     }
 
     /// Samples each ray would emit (the first pass of the march).

@@ -104,6 +104,14 @@ fn channel(rgba: u32, shift: u32) -> f64 {
 /// `Err` names the ray and the image or pixel it would read out of range (or
 /// the zero divisor of `% n_images` / `% (width height)`).
 pub fn generate_rays(cameras: &[Camera], pixels: &[u32], p: &RayGenParams) -> Result<GeneratedRays, String> {
+    generate_rays_kept(cameras, pixels, &[], p)
+}
+
+/// [`generate_rays`] with the kernel's `gen_kept` list (mode 2, masked
+/// training: ray r goes through pixel `kept[h1 % n_kept]`, a packed
+/// `image * width * height + pixel`). `Err` also names a `n_kept` of 0 or
+/// beyond `kept`, and a kept id outside the images.
+pub fn generate_rays_kept(cameras: &[Camera], pixels: &[u32], kept: &[u32], p: &RayGenParams) -> Result<GeneratedRays, String> {
     let n = p.n_rays as usize;
     let mut out = GeneratedRays {
         rays: Vec::with_capacity(n),
@@ -137,6 +145,19 @@ pub fn generate_rays(cameras: &[Camera], pixels: &[u32], p: &RayGenParams) -> Re
             let h2 = pcg(h1);
             let h3 = pcg(h2);
             (h0 % p.n_images, h1 % area, [unit_float(h2), unit_float(h3)])
+        } else if p.mode == 2 {
+            if p.n_kept == 0 || p.n_kept as usize > kept.len() || area == 0 {
+                return Err(format!(
+                    "RayGenParams.n_kept {} ({} kept ids given) / width x height {area}: masked training draws modulo n_kept and divides by the area, both > 0",
+                    p.n_kept,
+                    kept.len()
+                ));
+            }
+            let h1 = pcg(h0);
+            let h2 = pcg(h1);
+            let h3 = pcg(h2);
+            let id = kept[(h1 % p.n_kept) as usize];
+            (id / area, id % area, [unit_float(h2), unit_float(h3)])
         } else {
             (p.image, index, [0.5, 0.5])
         };
@@ -705,6 +726,35 @@ mod tests {
         assert!(generate_rays(&cams[..1], &pixels, &p).unwrap_err().contains("image 1"));
         assert!(generate_rays(&cams, &pixels[..9], &p).unwrap_err().contains("beyond"));
         assert!(generate_rays(&cams, &pixels, &image_params(2, 8)).unwrap_err().contains("pixel 9"));
+    }
+
+    #[test]
+    fn masked_training_rays_draw_only_kept_pixels_and_all_of_them() {
+        let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let cams = [camera(id, [0.0; 4]); 2];
+        // Pixel word i holds i, so a target names its pixel.
+        let pixels: Vec<u32> = (0..18).map(|i| 0xff00_0000 | i).collect();
+        // Image 0: pixels 0, 4, 8; image 1: pixel 2 and 7.
+        let kept = [0, 4, 8, 9 + 2, 9 + 7];
+        let p = RayGenParams { n_rays: 4000, mode: 2, n_images: 2, width: 3, height: 3, seed: 11, n_kept: 5, far: 5.0, ..Default::default() };
+        let g = generate_rays_kept(&cams, &pixels, &kept, &p).unwrap();
+        let mut hits = [0u32; 5];
+        for (r, &(image, pixel)) in g.sources.iter().enumerate() {
+            let word = image * 9 + pixel;
+            let k = kept.iter().position(|&k| k == word).unwrap_or_else(|| panic!("ray {r} hit masked pixel {pixel} of image {image}"));
+            hits[k] += 1;
+            assert!((f64::from(g.targets[3 * r]) - f64::from(word) / 255.0).abs() < 1e-7);
+        }
+        // Uniform over the kept pixels: 800 each, binomial sd ~25.
+        assert!(hits.iter().all(|&h| (700..900).contains(&h)), "{hits:?}");
+        // Mode 0 ignores the list; same seed, same rays as without it.
+        let p0 = RayGenParams { mode: 0, ..p };
+        assert_eq!(generate_rays_kept(&cams, &pixels, &kept, &p0).unwrap(), generate_rays(&cams, &pixels, &p0).unwrap());
+        assert!(generate_rays_kept(&cams, &pixels, &kept[..4], &p).unwrap_err().contains("n_kept 5"));
+        assert!(generate_rays_kept(&cams, &pixels, &kept, &RayGenParams { n_kept: 0, ..p }).unwrap_err().contains("n_kept 0"));
+        // A kept id past the images is named like any other bad pixel.
+        let bad = [0, 4, 8, 9 + 2, 18];
+        assert!(generate_rays_kept(&cams, &pixels, &bad, &p).is_err());
     }
 
     /// A unit box, uniform steps of 1/64, no jitter.

@@ -1,6 +1,6 @@
 //! Rays and ray marching (`kernels/ray_march.wgsl`) driven directly:
-//! ray generation (training and image mode, distortion, NDC, fixed and
-//! random background) against the oracle within a running f32 error bound
+//! ray generation (training, masked training and image mode, distortion,
+//! NDC, fixed and random background) against the oracle within a running f32 error bound
 //! (`tolerance::Running`); the occupancy-grid march (count and write passes)
 //! against the oracle's march, with the decisions the kernel's rounding can
 //! flip counted and bounded; the sample glue exactly; the early-termination
@@ -89,7 +89,7 @@ fn pixels(rng: &mut Pcg64) -> Vec<u32> {
 /// What the kernel's hash picks for `ray`: (image, pixel, sub-pixel offset,
 /// background). Integer hashing and unit_float are exact, so this is the
 /// kernel's own choice.
-fn pick(p: &RayGenParams, ray: u32) -> (u32, u32, [f32; 2], [f32; 3]) {
+fn pick(p: &RayGenParams, kept: &[u32], ray: u32) -> (u32, u32, [f32; 2], [f32; 3]) {
     // The hash input is the ray's index in its whole batch, first_pixel +
     // ray (a batch generated in chunks draws the same rays).
     let index = p.first_pixel + ray;
@@ -101,6 +101,14 @@ fn pick(p: &RayGenParams, ray: u32) -> (u32, u32, [f32; 2], [f32; 3]) {
         let h3 = oracle::pcg(h2);
         image = h0 % p.n_images;
         pixel = h1 % (p.width * p.height);
+        offset = [oracle::unit_float(h2), oracle::unit_float(h3)];
+    } else if p.mode == 2 {
+        let h1 = oracle::pcg(h0);
+        let h2 = oracle::pcg(h1);
+        let h3 = oracle::pcg(h2);
+        let id = kept[(h1 % p.n_kept) as usize];
+        image = id / (p.width * p.height);
+        pixel = id % (p.width * p.height);
         offset = [oracle::unit_float(h2), oracle::unit_float(h3)];
     }
     let bg = if p.bg_mode == 1 {
@@ -139,8 +147,8 @@ struct ExpectedRay {
     target: [Running; 3],
 }
 
-fn expected_ray(p: &RayGenParams, cams: &[Camera], pix: &[u32], ray: u32) -> ExpectedRay {
-    let (image, pixel, offset, bg) = pick(p, ray);
+fn expected_ray(p: &RayGenParams, cams: &[Camera], pix: &[u32], kept: &[u32], ray: u32) -> ExpectedRay {
+    let (image, pixel, offset, bg) = pick(p, kept, ray);
     let cam = cams[image as usize];
     let [fx, fy, cx, cy] = cam.intrinsics.map(Running::exact);
     // f32(pixel % W) is exact (< 2^24); + offset rounds.
@@ -194,7 +202,19 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
     let mut rng = inputs::rng(&format!("ray_march.generate {}", c.label));
     let cams = cameras(&mut rng, c.distortion, c.ndc);
     let pix = pixels(&mut rng);
-    let (image, first_pixel, n_rays) = if c.mode == 0 { (0, c.first_pixel, 1500) } else { (1, c.first_pixel, WIDTH * HEIGHT - c.first_pixel) };
+    let (image, first_pixel, n_rays) = if c.mode != 1 { (0, c.first_pixel, 1500) } else { (1, c.first_pixel, WIDTH * HEIGHT - c.first_pixel) };
+    // Masked training (mode 2): a random third of image 0's pixels, a
+    // block of image 1 (a passer-by cut out) and none of image 2.
+    let kept: Vec<u32> = if c.mode == 2 {
+        let area = WIDTH * HEIGHT;
+        let in_block = |px: u32| (4..14).contains(&(px % WIDTH)) && (3..11).contains(&(px / WIDTH));
+        (0..area)
+            .filter(|_| rng.random_range(0..3) == 0)
+            .chain((0..area).filter(|&px| !in_block(px)).map(|px| area + px))
+            .collect()
+    } else {
+        vec![0]
+    };
     let p = RayGenParams {
         n_rays,
         mode: c.mode,
@@ -211,7 +231,7 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
         ndc: u32::from(c.ndc),
         near: 0.05,
         far: 12.5,
-        pad: 0,
+        n_kept: if c.mode == 2 { kept.len() as u32 } else { 0 },
     };
     let k = GenerateRays::kernel(device, &Default::default())?;
     let b_cams = TypedBuffer::from_slice(device, &cams)?;
@@ -220,6 +240,7 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
     let b_rays = TypedBuffer::<Ray>::new(device, n)?;
     let b_targets = TypedBuffer::<f32>::new(device, 3 * n)?;
     let b_bg = TypedBuffer::<f32>::new(device, 3 * n)?;
+    let b_kept = TypedBuffer::from_slice(device, &kept)?;
     let mut rec = Recording::new();
     let bindings = GenerateRays {
         gen_cameras: &b_cams,
@@ -227,11 +248,20 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
         gen_rays: &b_rays,
         gen_targets: &b_targets,
         gen_background: &b_bg,
+        gen_kept: &b_kept,
     };
     k.dispatch_items(&mut rec, device, &bindings, &p, u64::from(n_rays));
     rec.submit(device, SubmitOptions::default())?;
     let (rays, targets, bg) = (b_rays.read(device)?, b_targets.read(device)?, b_bg.read(device)?);
-    let want = oracle::generate_rays(&cams, &pix, &p).map_err(oracle_error)?;
+    let want = oracle::generate_rays_kept(&cams, &pix, &kept, &p).map_err(oracle_error)?;
+    // A masked draw may only go through kept pixels (the oracle's choice is
+    // the kernel's: integer hashing is exact, and the targets below show it).
+    if c.mode == 2 {
+        let area = WIDTH * HEIGHT;
+        if let Some((r, &(i, px))) = want.sources.iter().enumerate().find(|(_, &(i, px))| !kept.contains(&(i * area + px))) {
+            return Err(oracle_error(format!("ray {r} drew masked pixel {px} of image {i}")));
+        }
+    }
 
     // Values: the oracle is the exact value rounded once to f32, the device
     // within the running bound of the exact value: err + u |value|. Copies
@@ -247,7 +277,7 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
     };
     let mut worst_err = 0.0f64;
     for r in 0..n {
-        let e = expected_ray(&p, &cams, &pix, r as u32);
+        let e = expected_ray(&p, &cams, &pix, &kept, r as u32);
         let (g, w) = (&rays[r], &want.rays[r]);
         let b = |v: &Running| v.err + U * v.value.abs();
         for a in 0..3 {
@@ -271,6 +301,7 @@ pub fn generate(device: &dyn Device) -> CaseResult {
     let configs = [
         GenConfig { label: "train", mode: 0, distortion: false, ndc: false, random_bg: true, first_pixel: 0 },
         GenConfig { label: "train chunk+dist", mode: 0, distortion: true, ndc: false, random_bg: false, first_pixel: 1000 },
+        GenConfig { label: "train masked+dist", mode: 2, distortion: true, ndc: false, random_bg: true, first_pixel: 300 },
         GenConfig { label: "image+dist+ndc", mode: 1, distortion: true, ndc: true, random_bg: false, first_pixel: 37 },
         GenConfig { label: "image+ndc+rand bg", mode: 1, distortion: false, ndc: true, random_bg: true, first_pixel: 5 },
     ];

@@ -73,6 +73,7 @@ pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         "psnr": e.psnr,
         "ssim": e.ssim,
         "per_view_psnr": e.per_view,
+        "masked_views": e.masked_views,
         "marching": if args.uniform { "uniform (no occupancy grid, no early stop)" } else { "occupancy grid + early stop" },
         "samples_per_ray": e.samples_per_ray,
         "eval_seconds": e.seconds,
@@ -81,11 +82,12 @@ pub fn eval(args: EvalArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
     let mut s = String::new();
     outln!(
         s,
-        "{} PSNR {:.2} dB, SSIM {:.4} on {} views ({} background), {:.1} samples/ray ({}) in {:.1} s; wrote {}",
+        "{} PSNR {:.2} dB, SSIM {:.4} on {} views{} ({} background), {:.1} samples/ray ({}) in {:.1} s; wrote {}",
         args.split.name(),
         e.psnr,
         e.ssim,
         e.per_view.len(),
+        if e.masked_views > 0 { format!(", {} of them masked (PSNR over kept pixels)", e.masked_views) } else { String::new() },
         args.background.name(),
         e.samples_per_ray,
         if args.uniform { "uniform marching" } else { "occupancy grid + early stop" },

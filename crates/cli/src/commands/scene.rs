@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureOptions};
+use yamata_nerf::scene::capture::{add_passers_by, render_capture, write_capture, CaptureFormat, CaptureOptions};
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -39,6 +39,11 @@ pub struct Args {
     /// Render the unbounded capture through OpenCV radial-tangential distortion.
     #[arg(long)]
     pub distorted: bool,
+    /// Paint a passer-by (a block of garbage) into every training view of
+    /// the unbounded capture and, for ngp and nerfstudio, write masks
+    /// (`mask_path`) that exclude it.
+    #[arg(long)]
+    pub passers_by: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
@@ -56,15 +61,23 @@ pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
         }
         Kind::Unbounded => {
             let opts = CaptureOptions { width, height, n_views: args.views, seed: args.seed, distorted: args.distorted, ..CaptureOptions::default() };
-            let capture = render_capture(&opts)?;
+            let mut capture = render_capture(&opts)?;
+            if args.passers_by {
+                add_passers_by(&mut capture, args.seed);
+            }
             write_capture(&args.out, &capture, args.format)?;
             Ok((
                 format!(
-                    "wrote the unbounded capture ({}, {width}x{height}, {} views, {} sparse points{}) to {}\n",
+                    "wrote the unbounded capture ({}, {width}x{height}, {} views, {} sparse points{}{}) to {}\n",
                     args.format.name(),
                     args.views,
                     capture.points.len(),
                     if args.distorted { ", distorted" } else { "" },
+                    match (args.passers_by, args.format) {
+                        (false, _) => "",
+                        (true, CaptureFormat::Ngp | CaptureFormat::Nerfstudio) => ", passers-by masked",
+                        (true, _) => ", passers-by (COLMAP has no masks)",
+                    },
                     args.out.display()
                 ),
                 ExitCode::SUCCESS,

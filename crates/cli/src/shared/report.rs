@@ -100,7 +100,8 @@ pub fn view_progress(what: &'static str) -> impl FnMut(usize, usize) {
 pub fn summary(out: &mut String, m: &Metrics, dir: &std::path::Path) {
     outln!(out, "backend   {} ({})", m.backend, m.device);
     outln!(out, "trained   {} steps in {:.1} s: {:.0} rays/s, {:.0} samples/s, {:.1} samples/ray", m.steps, m.train_seconds, m.rays_per_second, m.samples_per_second, m.samples_per_ray);
-    outln!(out, "{}      PSNR {:.2} dB, SSIM {:.4} on {} views, {} background", m.split, m.psnr, m.ssim, m.eval_views, m.background);
+    let masked = if m.masked_views > 0 { format!(" (PSNR over the kept pixels of {} masked)", m.masked_views) } else { String::new() };
+    outln!(out, "{}      PSNR {:.2} dB, SSIM {:.4} on {} views{masked}, {} background", m.split, m.psnr, m.ssim, m.eval_views, m.background);
     outln!(
         out,
         "curve     {} points in {:.1} s of evaluation ({:.0}% of the training seconds){}",

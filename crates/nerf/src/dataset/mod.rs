@@ -25,10 +25,13 @@
 //! `downscale: N` is an N x N box filter over premultiplied RGBA (so transparent
 //! pixels do not bleed color), stored back as straight alpha; the image is
 //! cropped to `floor(w / N) x floor(h / N)` and the intrinsics are divided by N.
+//! A mask ([`mask`]) is downscaled with its image: a block is kept only if
+//! all its pixels are.
 
 mod blender;
 pub mod colmap;
 mod json;
+pub mod mask;
 pub mod nerfstudio;
 mod ngp;
 pub mod normalise;
@@ -38,6 +41,7 @@ pub mod validate;
 mod tests;
 
 pub use blender::load_blender;
+pub use mask::Mask;
 pub use colmap::load_colmap;
 pub use ngp::{load_ngp, NgpSplit};
 
@@ -151,9 +155,17 @@ pub struct Image {
     pub file_bits: u32,
     /// The file it was decoded from.
     pub path: PathBuf,
+    /// Which pixels to train on and score (nerfstudio's `mask_path`); `None`:
+    /// all of them.
+    pub mask: Option<Mask>,
 }
 
 impl Image {
+    /// Whether pixel `i` may be trained on and scored (no mask: every pixel).
+    pub fn kept(&self, i: usize) -> bool {
+        self.mask.as_ref().is_none_or(|m| m.keep.get(i).copied().unwrap_or(false))
+    }
+
     pub fn pixel_count(&self) -> usize {
         match &self.pixels {
             Pixels::Rgba8(v) => v.len() / 4,
@@ -223,6 +235,12 @@ impl Dataset {
         }
         for img in &self.images {
             h = fnv1a64_continue(h, &img.channel_bytes());
+        }
+        // Masks only where given, so an unmasked dataset keeps the
+        // fingerprint it had before masks existed.
+        for (i, m) in self.images.iter().enumerate().filter_map(|(i, img)| img.mask.as_ref().map(|m| (i, m))) {
+            h = fnv1a64_continue(h, &(i as u64).to_le_bytes());
+            h = fnv1a64_continue(h, &m.keep.iter().map(|&k| u8::from(k)).collect::<Vec<u8>>());
         }
         format!("fnv1a64:{h:016x}")
     }
@@ -376,7 +394,7 @@ pub(crate) fn load_image(file: &Path, field: &str, path: &Path) -> Result<Image>
     let file_bits = u32::from(img.color().bits_per_pixel()) / u32::from(img.color().channel_count());
     let (width, height) = (img.width(), img.height());
     let pixels = if file_bits <= 8 { Pixels::Rgba8(img.to_rgba8().into_raw()) } else { Pixels::Rgba16(img.to_rgba16().into_raw()) };
-    Ok(Image { width, height, pixels, file_bits, path: path.to_path_buf() })
+    Ok(Image { width, height, pixels, file_bits, path: path.to_path_buf(), mask: None })
 }
 
 /// N x N box filter over premultiplied RGBA, stored back as straight alpha;
@@ -420,7 +438,8 @@ pub(crate) fn downscale_image(file: &Path, field: &str, img: Image, n: u32) -> R
             out[o + 3] = q(acc[3] * inv);
         }
     }
-    Ok(Image { width: nw, height: nh, pixels: Pixels::Rgba16(out), file_bits: img.file_bits, path: img.path })
+    let mask = img.mask.as_ref().map(|m| m.downscale(n));
+    Ok(Image { width: nw, height: nh, pixels: Pixels::Rgba16(out), file_bits: img.file_bits, path: img.path, mask })
 }
 
 /// Every image downscaled by `n` ([`downscale_image`]) and each camera's

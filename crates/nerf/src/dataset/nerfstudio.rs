@@ -19,6 +19,11 @@
 //! points by the COLMAP loader's rule (90% of them in the box; 16 without
 //! a `ply_file_path`).
 //!
+//! A frame's `mask_path` (any file, nerfstudio or instant-ngp) is read
+//! as nerfstudio reads it: an image the size of the frame's, first channel
+//! 0 = ignore the pixel ([`super::mask`]); training draws rays only from
+//! kept pixels and evaluation scores only them.
+//!
 //! Exports of such a run (`--frame data`) are in the file's world, where
 //! its `transform_matrix`es and `sparse_pc.ply` are: [`NerfstudioFrame::normalisation`]
 //! maps that world to the trainer's. COLMAP's world is one

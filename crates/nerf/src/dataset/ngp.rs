@@ -4,7 +4,7 @@ use std::path::Path;
 
 use super::json::{self, NgpJson, Num};
 use super::*;
-use super::{nerfstudio, normalise};
+use super::{mask, nerfstudio, normalise};
 
 /// How the single instant-ngp file is split. `Val` and `Test` both return the
 /// held-out frames.
@@ -48,7 +48,10 @@ impl NgpSplit {
 /// frame) override the file's. `camera_model` OPENCV (the default) or
 /// PINHOLE; the fisheye and equirectangular models, and a non-zero `k3` /
 /// `k4`, are refused (the ray kernel has no such undistortion yet).
-/// `mask_path` is not used yet (a warning says so). `aabb_scale` defaults
+/// A frame's `mask_path` (nerfstudio; relative to the JSON's folder like
+/// `file_path`) names a mask the size of its image, first channel 0 = do
+/// not train on or score this pixel ([`super::mask`]); frames without one
+/// use every pixel. `aabb_scale` defaults
 /// to 1, `scale` to 0.33, `offset` to [0.5; 3] (stored, not applied).
 /// `file_path` is used as written (with extension), relative to the JSON's
 /// folder.
@@ -82,9 +85,6 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             }
         }
     }
-    if frames.iter().any(|f| f.mask_path.is_some()) {
-        tracing::warn!("{}: `mask_path` is not used yet: masked pixels are trained on like the others", file.display());
-    }
 
     let total = frames.len();
     let (mut images, mut poses, mut fields, mut kept) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -96,9 +96,18 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
         // Validate every frame's fields, load only the kept images.
         let (fp_field, rel, pose) = (file_path_field(i), frame.file_path.as_str(), frame.transform_matrix);
         let path = validate::image_path(file, &fp_field, dir, rel, opts.allow_outside_paths)?;
+        let mask_field = format!("frames[{i}].mask_path");
+        let mask_path = match &frame.mask_path {
+            Some(m) => Some(validate::image_path(file, &mask_field, dir, m, opts.allow_outside_paths)?),
+            None => None,
+        };
         camera_model(file, &json, frame, i)?;
         if keep {
-            images.push(load_image(file, &fp_field, &path)?);
+            let mut image = load_image(file, &fp_field, &path)?;
+            if let Some(m) = mask_path {
+                image.mask = Some(mask::load_mask(file, &mask_field, &m, image.width, image.height)?);
+            }
+            images.push(image);
             poses.push(match &nerfstudio {
                 Some(ns) => ns.normalisation.pose(pose.1).map(|row| row.map(|v| v as f32)),
                 None => pose.0,
@@ -170,6 +179,12 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
     let n = opts.downscale.max(1);
     let images = downscale_views(file, images, &fields, &mut cameras, n)?;
     let (width, height) = (fw / n, fh / n);
+    // Masks that leave no pixel of the split (after the downscale's
+    // all-or-nothing blocks) leave nothing to train on or score.
+    if images.iter().any(|im| im.mask.is_some()) && images.iter().all(|im| im.mask.as_ref().is_some_and(|m| m.kept() == 0)) {
+        let field = format!("frames[{}].mask_path", kept[0]);
+        return Err(field_err(file, &field, format!("the masks exclude every pixel of split `{}` (downscale {n})", split.name())));
+    }
     let ds = Dataset { width, height, images, cameras, aabb_scale, scale, offset };
     validate::scene(file, &ds, |i| format!("frames[{}].transform_matrix", kept[i]))?;
     Ok(ds)

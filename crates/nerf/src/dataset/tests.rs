@@ -136,6 +136,7 @@ fn background_composite() {
         pixels: Pixels::Rgba16([0.5, 0.25, 1.0, 0.5, 0.25, 0.25, 0.25, 1.0].map(q).to_vec()),
         file_bits: 16,
         path: "x".into(),
+        mask: None,
     };
     let close = |got: Vec<f32>, want: [f32; 6]| {
         assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 2e-5), "{got:?} != {want:?}");

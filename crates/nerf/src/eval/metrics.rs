@@ -38,6 +38,25 @@ pub fn mse(a: &[f32], b: &[f32]) -> Result<f64, MetricsError> {
     Ok(mean_sq_diff(a, b, false))
 }
 
+/// Squared error summed over the kept pixels' floats (`keep` one flag per
+/// RGB pixel, a view's mask), and how many floats that is: a masked view's
+/// share of a pooled MSE. Raw (unclamped) values, like [`mse`].
+pub fn masked_squared_error(a: &[f32], b: &[f32], keep: &[bool]) -> Result<(f64, usize), MetricsError> {
+    check_pair(a, b)?;
+    if keep.len() * 3 != a.len() {
+        return Err(MetricsError::Shape { len: a.len(), width: keep.len(), height: 1, expected: keep.len() * 3 });
+    }
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (i, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
+        for c in 3 * i..3 * i + 3 {
+            let d = f64::from(a[c]) - f64::from(b[c]);
+            sum += d * d;
+        }
+        n += 3;
+    }
+    Ok((sum, n))
+}
+
 /// PSNR in dB of a signal with peak 1: `-10 log10(mse)`. `mse == 0` gives
 /// `f64::INFINITY` (identical images; callers print it as `inf`), a negative
 /// or NaN `mse` gives NaN.

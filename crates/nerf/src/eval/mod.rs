@@ -30,7 +30,7 @@ pub use self::gif::save_gif;
 pub use images::{
     depth_image, opacity_image, save_png, side_by_side, to_rgb8, turbo, GAP_GREY, GAP_PX,
 };
-pub use metrics::{mse, psnr, psnr_from_mse, ssim};
+pub use metrics::{masked_squared_error, mse, psnr, psnr_from_mse, ssim};
 pub use plot::{crossing_seconds, plot_psnr_curve, CurvePoint};
 
 use std::path::{Path, PathBuf};

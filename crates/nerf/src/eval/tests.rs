@@ -512,3 +512,16 @@ fn gif_rejects_bad_frames() {
     );
     assert!(files_in(dir.path()).is_empty());
 }
+
+#[test]
+fn a_masked_error_counts_only_kept_pixels() {
+    let a = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5];
+    let b = [0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.5, 0.5, 0.7];
+    let (se, n) = masked_squared_error(&a, &b, &[true, false, true]).unwrap();
+    assert_eq!(n, 6);
+    assert!((se - (3.0 * 0.01 + 0.04)).abs() < 1e-6, "{se}");
+    // All kept: the plain MSE's sum.
+    let (all, n) = masked_squared_error(&a, &b, &[true; 3]).unwrap();
+    assert!((all / n as f64 - mse(&a, &b).unwrap()).abs() < 1e-12);
+    assert!(masked_squared_error(&a, &b, &[true; 2]).is_err());
+}

@@ -1,5 +1,9 @@
 //! `generate_rays` of `kernels/ray_march.wgsl`: one ray per work item, from
-//! a random (training) or sequential (rendering) packed pixel index.
+//! a random (training) or sequential (rendering) packed pixel index. A
+//! split with masks uploads the list of its kept pixels once, and its
+//! random rays are drawn from that list (the kernel's mode 2), so a masked
+//! pixel is never a training target and the draw stays uniform over the
+//! kept ones; a split without masks draws as it always did (mode 0).
 
 use yamata_compute::{Buffer, Device, Recording, Result, Specialization, TypedBuffer};
 use yamata_kernels::ray_march::GenerateRays;
@@ -16,6 +20,11 @@ pub struct Views {
     pub n_images: u32,
     pub width: u32,
     pub height: u32,
+    /// Kept pixels, `image * width * height + pixel` each, when some image
+    /// has a mask (one unused word otherwise: a binding cannot be empty).
+    pub kept: TypedBuffer<u32>,
+    /// Entries of `kept`; `None` without masks.
+    pub n_kept: Option<u32>,
 }
 
 /// The device layout of a camera.
@@ -35,12 +44,33 @@ impl Views {
         for img in &ds.images {
             pixels.extend((0..img.pixel_count()).map(|i| img.rgba8_word(i)));
         }
+        let (kept, n_kept) = if ds.images.iter().any(|img| img.mask.is_some()) {
+            let area = ds.width as usize * ds.height as usize;
+            let ids: Vec<u32> = ds
+                .images
+                .iter()
+                .enumerate()
+                .flat_map(|(i, img)| (0..img.pixel_count()).filter(|&p| img.kept(p)).map(move |p| (i * area + p) as u32))
+                .collect();
+            if ids.is_empty() {
+                return Err(yamata_compute::Error::InvalidLaunch {
+                    kernel: "generate_rays".into(),
+                    reason: "the masks of this split exclude every pixel: no ray to train on".into(),
+                });
+            }
+            let n = ids.len() as u32;
+            (TypedBuffer::from_slice(device, &ids)?, Some(n))
+        } else {
+            (TypedBuffer::zeroed(device, 1)?, None)
+        };
         Ok(Views {
             cameras: TypedBuffer::from_slice(device, &cameras)?,
             pixels: TypedBuffer::from_slice(device, &pixels)?,
             n_images: ds.images.len() as u32,
             width: ds.width,
             height: ds.height,
+            kept,
+            n_kept,
         })
     }
 
@@ -54,6 +84,8 @@ impl Views {
             n_images: cameras.len() as u32,
             width,
             height,
+            kept: TypedBuffer::zeroed(device, 1)?,
+            n_kept: None,
         })
     }
 
@@ -65,8 +97,9 @@ impl Views {
 /// Which rays to make.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RaySource {
-    /// Random pixels over all images, jittered inside the pixel; a hash of
-    /// `seed` and the ray's index picks them (a new seed each step).
+    /// Random pixels over all images (only kept ones where the views have
+    /// masks), jittered inside the pixel; a hash of `seed` and the ray's
+    /// index picks them (a new seed each step).
     Random { seed: u32 },
     /// The pixels of image `image` in order, through their centers.
     Image { image: u32 },
@@ -115,7 +148,7 @@ impl RayGenerator {
     ) {
         // Rays first..first + n_rays of the source (a batch in chunks).
         let (mode, image, seed) = match source {
-            RaySource::Random { seed } => (0, 0, seed),
+            RaySource::Random { seed } => (if views.n_kept.is_some() { 2 } else { 0 }, 0, seed),
             RaySource::Image { image } => (1, image, 0),
         };
         let (bg_mode, bg) = match background {
@@ -138,7 +171,7 @@ impl RayGenerator {
             ndc: u32::from(ndc),
             near: 0.0,
             far: 1.0e10,
-            pad: 0,
+            n_kept: views.n_kept.unwrap_or(0),
         };
         let bindings = GenerateRays {
             gen_cameras: &views.cameras,
@@ -146,6 +179,7 @@ impl RayGenerator {
             gen_rays: ArrayView::<Ray>::assume(out.rays),
             gen_targets: ArrayView::<f32>::assume(out.targets),
             gen_background: ArrayView::<f32>::assume(out.background),
+            gen_kept: &views.kept,
         };
         self.kernel.dispatch_items(rec, device, &bindings, &params, u64::from(n_rays));
     }

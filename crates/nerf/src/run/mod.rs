@@ -421,6 +421,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         psnr: eval.psnr,
         ssim: eval.ssim,
         eval_views: eval.per_view.len(),
+        masked_views: eval.masked_views,
         width: test.width,
         height: test.height,
         samples_per_ray: samples as f64 / rays.max(1) as f64,
@@ -510,12 +511,18 @@ pub struct Evaluation {
     pub per_view: Vec<f64>,
     pub samples_per_ray: f64,
     pub seconds: f64,
+    /// Views scored through their masks (`mask_path`).
+    pub masked_views: usize,
 }
 
 /// Render `views` of `split` (all, or the first `limit`), write
 /// `OUT/test/NNN.png` (prediction | ground truth), `NNN_depth.png` and
 /// `NNN_opacity.png`; PSNR is over all pixels of all views (mean squared
-/// error pooled, as nerfstudio), SSIM the mean over views.
+/// error pooled, as nerfstudio), SSIM the mean over views. A view with a
+/// mask counts only its kept pixels in the PSNR (a view masked entirely
+/// adds nothing to the pool and its own PSNR is NaN); its SSIM is still
+/// over the whole image (a windowed SSIM over a mask would need each
+/// window's kept pixels reweighted: not done).
 pub fn evaluate(field: &Field, split: &Dataset, limit: Option<usize>, background: [f32; 3], out: &Path) -> Result<Evaluation> {
     evaluate_with(field, split, limit, background, out, true, &mut |_, _| {})
 }
@@ -543,13 +550,20 @@ pub fn evaluate_with(
     let (w, h) = (split.width, split.height);
     let (mut se, mut count, mut ssim_sum, mut rays, mut samples) = (0f64, 0usize, 0f64, 0u64, 0u64);
     let mut per_view = Vec::with_capacity(n);
+    let mut masked_views = 0;
     on_view(0, n);
     for i in 0..n {
         let r = field.render_image(&views, i as u32, background, early_stop)?;
-        let mse = eval::mse(&r.rgb, &r.target)?;
-        se += mse * r.rgb.len() as f64;
-        count += r.rgb.len();
-        per_view.push(eval::psnr_from_mse(mse));
+        let (view_se, view_count) = match &split.images[i].mask {
+            Some(m) => {
+                masked_views += 1;
+                eval::masked_squared_error(&r.rgb, &r.target, &m.keep)?
+            }
+            None => (eval::mse(&r.rgb, &r.target)? * r.rgb.len() as f64, r.rgb.len()),
+        };
+        se += view_se;
+        count += view_count;
+        per_view.push(eval::psnr_from_mse(view_se / view_count as f64));
         ssim_sum += eval::ssim(&r.rgb, &r.target, w as usize, h as usize)?;
         rays += r.rays() as u64;
         samples += r.samples;
@@ -566,6 +580,7 @@ pub fn evaluate_with(
         per_view,
         samples_per_ray: samples as f64 / rays.max(1) as f64,
         seconds: t0.elapsed().as_secs_f64(),
+        masked_views,
     })
 }
 

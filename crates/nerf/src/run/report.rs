@@ -24,6 +24,9 @@ pub struct Metrics {
     pub psnr: f64,
     pub ssim: f64,
     pub eval_views: usize,
+    /// Of the `eval_views`, those scored through their masks (PSNR over
+    /// kept pixels only).
+    pub masked_views: usize,
     pub width: u32,
     pub height: u32,
     /// Mean compacted samples per ray over training.

@@ -31,6 +31,12 @@
 //!   points are surface points seen from the training views, with their
 //!   colour and their tracks (every view that sees them).
 //!
+//! Passers-by ([`add_passers_by`]): a block of garbage painted into each
+//! training view, and a mask per such view excluding it, written as
+//! `masks/view_NNN.png` (8-bit gray, 0 = ignore) and each frame's
+//! `mask_path` in the JSON formats (COLMAP models have no masks: their
+//! images are written corrupted, as they are).
+//!
 //! Images are `images/view_NNN.png`, 8-bit RGB (no alpha), named in
 //! capture order. Splits: COLMAP's loader holds out every 8th image by
 //! sorted name from the first (views 0, 8, 16, ...), instant-ngp's
@@ -271,6 +277,9 @@ pub struct Capture {
     pub points: Vec<Point>,
     /// The box that holds 90% of the points (the COLMAP loader's rule).
     pub aabb_scale: f64,
+    /// Per view, capture order: the mask [`add_passers_by`] wrote (255
+    /// keep, 0 a passer-by), or none. Empty: no view has one.
+    pub masks: Vec<Option<image::GrayImage>>,
 }
 
 /// The formats [`write_capture`] writes.
@@ -347,7 +356,45 @@ pub fn render_capture(opts: &CaptureOptions) -> Result<Capture, SceneError> {
     }
     let points = sparse_points(&scene, &lens, &poses, opts);
     let aabb_scale = aabb_scale_for(&points);
-    Ok(Capture { width: opts.width, height: opts.height, names, poses, lens, images, points, aabb_scale })
+    Ok(Capture { width: opts.width, height: opts.height, names, poses, lens, images, points, aabb_scale, masks: Vec::new() })
+}
+
+/// Paints a "passer-by" into every training view (not the held-out ones,
+/// views `k % 8 == 0`, which stay the clean scene to score against): a
+/// block of noisy magenta, a third to a half of the image on each side,
+/// at a random place, which no other view sees, as a person walking
+/// through a capture is in one photo and gone from the next. Each such
+/// view gets a mask excluding exactly the block (nerfstudio's
+/// `mask_path`), which [`write_capture`] writes beside the images for the
+/// JSON formats. Clear `masks` to write the same corrupted views without.
+pub fn add_passers_by(capture: &mut Capture, seed: u64) {
+    let (w, h) = (capture.width, capture.height);
+    let mut rng = Pcg64::seed_from_u64(seed ^ 0x7061_7373_6572_7362);
+    capture.masks = vec![None; capture.images.len()];
+    for (k, (img, mask)) in capture.images.iter_mut().zip(&mut capture.masks).enumerate() {
+        if k % HOLDOUT_EVERY == 0 {
+            continue;
+        }
+        let (bw, bh) = (rng.random_range(w / 3..=w / 2).max(1), rng.random_range(h / 3..=h / 2).max(1));
+        let (x0, y0) = (rng.random_range(0..=w - bw), rng.random_range(0..=h - bh));
+        let mut m = image::GrayImage::from_pixel(w, h, image::Luma([255]));
+        // One person in a magenta coat (a colour the scene does not have)
+        // with noise on it: what a field fits as floaters if it is shown
+        // them, where random colours alone would mostly average out.
+        for y in y0..y0 + bh {
+            for x in x0..x0 + bw {
+                let noise: [u8; 3] = rng.random();
+                img.put_pixel(x, y, image::Rgb([225 + noise[0] / 8, noise[1] / 8, 225 + noise[2] / 8]));
+                m.put_pixel(x, y, image::Luma([0]));
+            }
+        }
+        *mask = Some(m);
+    }
+}
+
+/// A view's mask file, relative to the capture folder.
+pub fn mask_name(view_name: &str) -> String {
+    format!("masks/{view_name}")
 }
 
 fn render(scene: &Scene, lens: &Lens, c2w: &[[f64; 4]; 4], width: u32, height: u32, seed: u64) -> Result<image::RgbImage, SceneError> {
@@ -447,6 +494,15 @@ pub fn write_capture(dir: &Path, capture: &Capture, format: CaptureFormat) -> Re
         let path = images.join(name);
         img.save_with_format(&path, image::ImageFormat::Png).map_err(|source| SceneError::Image { path: path.clone(), source })?;
     }
+    for (name, mask) in capture.names.iter().zip(&capture.masks) {
+        if let Some(m) = mask {
+            let path = dir.join(mask_name(name));
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent).map_err(io(parent))?;
+            }
+            m.save_with_format(&path, image::ImageFormat::Png).map_err(|source| SceneError::Image { path: path.clone(), source })?;
+        }
+    }
     match format {
         CaptureFormat::Ngp | CaptureFormat::Nerfstudio => {
             let nerfstudio = format == CaptureFormat::Nerfstudio;
@@ -509,6 +565,9 @@ fn transforms_json(c: &Capture, nerfstudio: bool) -> serde_json::Value {
         .map(|k| {
             let pose = if nerfstudio { nerfstudio_world().pose(&c.poses[k]) } else { c.poses[k] };
             let mut f = json!({ "file_path": format!("images/{}", c.names[k]), "transform_matrix": pose });
+            if let (Some(Some(_)), Some(o)) = (c.masks.get(k), f.as_object_mut()) {
+                o.insert("mask_path".into(), json!(mask_name(&c.names[k])));
+            }
             if nerfstudio {
                 // nerfstudio's data parser reads intrinsics per frame when
                 // they are there (nerfstudio/data/dataparsers/nerfstudio_dataparser.py).
