@@ -1,7 +1,8 @@
 //! `yamata scene` through the binary: every format of the unbounded
 //! capture loads with the trainer's loaders (`run::load_split` picks the
 //! loader from the folder, as `yamata train --data` does), the object scene
-//! is NeRF-synthetic, and bad arguments are one-line errors.
+//! is NeRF-synthetic, `--passers-by` writes masks the loader reads, and
+//! bad arguments are one-line errors.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -45,6 +46,26 @@ fn every_format_of_the_unbounded_capture_loads() {
     let o = yamata(&["scene", "--kind", "object", "--out", s(&out), "--size", "16", "16", "--views", "4"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(run::load_split(&out, Split::Train, 1).unwrap().images.len(), 4);
+}
+
+#[test]
+fn passers_by_come_with_masks_in_the_json_formats() {
+    let dir = tempfile::tempdir().unwrap();
+    for format in ["nerfstudio", "ngp"] {
+        let out = dir.path().join(format);
+        let o = yamata(&["scene", "--format", format, "--out", s(&out), "--size", "16", "12", "--views", "8", "--passers-by"]);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success() && stdout.contains("passers-by masked"), "{format}: {stdout} {}", String::from_utf8_lossy(&o.stderr));
+        // Every training view masked, a passer-by's block out of each; the
+        // held-out view clean and unmasked.
+        let train = run::load_split(&out, Split::Train, 1).unwrap();
+        assert!(train.images.iter().all(|im| im.mask.as_ref().is_some_and(|m| m.kept() < m.keep.len())), "{format}");
+        assert!(run::load_split(&out, Split::Test, 1).unwrap().images[0].mask.is_none(), "{format}");
+    }
+    let out = dir.path().join("colmap");
+    let o = yamata(&["scene", "--format", "colmap-binary", "--out", s(&out), "--size", "16", "12", "--views", "8", "--passers-by"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("COLMAP has no masks"));
+    assert!(!out.join("masks").exists() && run::load_split(&out, Split::Train, 1).unwrap().images.iter().all(|im| im.mask.is_none()));
 }
 
 #[test]

@@ -494,7 +494,9 @@ pub fn write_capture(dir: &Path, capture: &Capture, format: CaptureFormat) -> Re
         let path = images.join(name);
         img.save_with_format(&path, image::ImageFormat::Png).map_err(|source| SceneError::Image { path: path.clone(), source })?;
     }
-    for (name, mask) in capture.names.iter().zip(&capture.masks) {
+    // Only the JSON formats name masks (COLMAP models have no field for one).
+    let json_format = matches!(format, CaptureFormat::Ngp | CaptureFormat::Nerfstudio);
+    for (name, mask) in capture.names.iter().zip(&capture.masks).filter(|_| json_format) {
         if let Some(m) = mask {
             let path = dir.join(mask_name(name));
             if let Some(parent) = path.parent() {
