@@ -310,7 +310,7 @@ fn the_kernels_rays_through_the_distorted_views_are_the_rendered_ones() {
                 ndc: 0,
                 near: 0.0,
                 far: 1e4,
-                pad: 0,
+                n_kept: 0,
             };
             let pixels = vec![0u32; (w * h) as usize];
             let rays = yamata_reference::ray_march::generate_rays(&[device_camera(cam)], &pixels, &params).unwrap();
