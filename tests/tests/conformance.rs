@@ -106,6 +106,7 @@ macro_rules! conformance {
             #[test] fn occupancy_sample() { run($kind, "occupancy.sample") }
             #[test] fn occupancy_update() { run($kind, "occupancy.update") }
             #[test] fn occupancy_bitfield() { run($kind, "occupancy.bitfield") }
+            #[test] fn occupancy_pool() { run($kind, "occupancy.pool") }
         }
     )*};
 }
@@ -262,6 +263,7 @@ fn every_case_is_tested_per_backend() {
         "occupancy.sample",
         "occupancy.update",
         "occupancy.bitfield",
+        "occupancy.pool",
     ];
     let registered: Vec<_> = cases::CASES.iter().map(|c| c.name).collect();
     assert_eq!(registered, tested);
