@@ -51,8 +51,9 @@ const SEED: u64 = 0x5eed;
 /// (one of four runs, masked or not, learns little in 800 steps at this
 /// size: 13.1 dB); at 400 steps the gains were 1.03, 2.65, -1.21 and 2.82
 /// dB, too unsettled to assert on. The assertion is on the pinned,
-/// reproducible run (3.13 dB measured, 1.1 dB of slack for another
-/// driver's rounding); it is not a claim about every seed: three of the
+/// reproducible run (3.13 dB measured; the bound leaves 2.1 dB for
+/// another OpenCL driver, whose rounding changes the trajectory); it is
+/// not a claim about every seed: three of the
 /// four gave at least 2.3 dB, the fourth is the run that learnt little.
 const MASK_GAIN_DB: f64 = 1.0;
 
