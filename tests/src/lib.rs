@@ -8,6 +8,7 @@
 //! One library, two drivers: `cargo test` (tests/conformance.rs, one test per
 //! case per backend) and `yamata conformance [--json]` (one table).
 
+pub mod captures;
 pub mod cases;
 pub mod compare;
 pub mod inputs;

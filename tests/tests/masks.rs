@@ -25,23 +25,16 @@ use std::time::Instant;
 
 use yamata::BackendKind;
 use yamata_compute::Device;
-use yamata_conformance::cases::every_backend_required;
+use yamata_conformance::captures::{self, CAPTURE};
 use yamata_nerf::dataset::{Background, Mask, Split};
 use yamata_nerf::march::rays::Views;
-use yamata_nerf::march::{OccupancySettings, RayGenParams};
-use yamata_nerf::model::network::NetworkConfig;
-use yamata_nerf::run::{self, Budget, Metrics, TrainJob};
+use yamata_nerf::march::RayGenParams;
+use yamata_nerf::run::{self, Metrics};
 use yamata_nerf::scene::capture::{add_passers_by, mask_name, render_capture, write_capture, Capture, CaptureFormat, CaptureOptions};
-use yamata_nerf::train::TrainSettings;
 
-/// 48x36 views, 24 of them (21 to train on, 3 held out).
-const CAPTURE: CaptureOptions = CaptureOptions { width: 48, height: 36, n_views: 24, n_points: 3000, seed: 11, distorted: false };
 /// Training steps of each run, 2048 samples each: twice unbounded_capture's
 /// 400, where the runs were too unsettled to compare (see [`MASK_GAIN_DB`]).
 const STEPS: u64 = 800;
-/// As tests/tests/unbounded_capture.rs (its measurements).
-const STEPS_PER_DIAGONAL: f32 = 16.0;
-const SEED: u64 = 0x5eed;
 /// What the masks must win by on the clean held-out views. Measured on
 /// PoCL (2 cores; training there is deterministic, the same bits every
 /// run: tests/tests/train_deterministic.rs), this capture and seeds, 800
@@ -58,15 +51,7 @@ const SEED: u64 = 0x5eed;
 const MASK_GAIN_DB: f64 = 1.0;
 
 fn opencl() -> Option<Arc<dyn Device>> {
-    match yamata::probe(BackendKind::OpenCl) {
-        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
-        other => {
-            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
-            assert!(!every_backend_required(), "opencl is required in CI but unavailable: {why}");
-            eprintln!("skipping the masked capture on opencl: {why}");
-            None
-        }
-    }
+    captures::opencl("the masked capture")
 }
 
 fn cpu() -> Arc<dyn Device> {
@@ -79,53 +64,11 @@ fn corrupted() -> Capture {
     c
 }
 
-/// unbounded_capture's network: 8 levels up to 256 cells per axis, 2^14
-/// entries per level.
-fn network() -> NetworkConfig {
-    let mut c = NetworkConfig::instant_ngp(1.0);
-    c.encoding.n_levels = 8;
-    c.encoding.log2_hashmap_size = 14;
-    c.encoding.max_resolution = Some(256.0);
-    c.density.n_input_dims = c.encoding.n_levels * c.encoding.n_features_per_level;
-    c
-}
-
-/// unbounded_capture's `train`: one occupancy grid, the images' border
-/// colour as background, `steps` steps, evaluated on the test split.
+/// The shared capture run (`captures::train`): one occupancy grid, the
+/// images' border colour as background, `steps` steps, evaluated on the
+/// test split.
 fn train(device: &Arc<dyn Device>, data: &Path, out: &Path, steps: u64) -> Metrics {
-    let ds = run::load_split(data, Split::Train, 1).unwrap();
-    let background = Background::default_for(&ds);
-    let settings = TrainSettings {
-        batch_samples: 2048,
-        max_rays: 2048,
-        occupancy: Some(OccupancySettings { res: 32, cascades: 1, ..OccupancySettings::default() }),
-        steps_per_diagonal: STEPS_PER_DIAGONAL,
-        background,
-        seed: SEED,
-        ..TrainSettings::default()
-    };
-    let job = TrainJob {
-        data: data.to_path_buf(),
-        out: out.to_path_buf(),
-        budget: Budget::Steps(steps),
-        settings,
-        network: Some(network()),
-        downscale: 1,
-        allow_outside_paths: false,
-        ngp_split: run::DEFAULT_NGP_SPLIT,
-        eval_split: Split::Test,
-        eval_background: background,
-        eval_views: None,
-        checkpoint_every: None,
-        checkpoint_seconds: None,
-        stop: None,
-        curve_points: 1,
-        curve_rays: 256,
-        resume: false,
-        backend: "opencl".into(),
-        device: device.info().name.clone(),
-    };
-    run::train(device.clone(), &job, &mut |_| {}).unwrap()
+    captures::train(device, data, out, steps, 1)
 }
 
 #[test]

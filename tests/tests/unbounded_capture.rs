@@ -42,30 +42,15 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use yamata::BackendKind;
 use yamata_compute::Device;
-use yamata_conformance::cases::every_backend_required;
+use yamata_conformance::captures::{self, CAPTURE};
 use yamata_nerf::dataset::{Background, Split};
 use yamata_nerf::eval;
-use yamata_nerf::march::OccupancySettings;
-use yamata_nerf::model::network::NetworkConfig;
-use yamata_nerf::run::{self, Budget, Metrics, TrainJob};
+use yamata_nerf::run::{self, Metrics};
 use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureOptions};
-use yamata_nerf::train::TrainSettings;
 
-/// 48x36 views, 24 of them (21 to train on, 3 held out).
-const CAPTURE: CaptureOptions = CaptureOptions { width: 48, height: 36, n_views: 24, n_points: 3000, seed: 11, distorted: false };
 /// Training steps of every run, 2048 samples each.
 const STEPS: u64 = 400;
-/// Smallest march steps along the box's diagonal per unit of
-/// `aabb_scale` (instant-ngp's 1024 suits 800-pixel views): the capture's
-/// box is 8x (the sky dome has radius 10), so a step is 0.33 units. Measured
-/// on PoCL (exact poses, 400 steps, before the cone default): 256 gave ~90
-/// samples per ray, so 2048 samples a step fed ~23 rays, and the runs
-/// learnt little (13.6 dB, SSIM 0.16); 16 gave ~130 rays a step (13.8-14.2
-/// dB, SSIM 0.39); now ~11 samples per ray.
-const STEPS_PER_DIAGONAL: f32 = 16.0;
-const SEED: u64 = 0x5eed;
 /// A loader's test PSNR against the exact poses' (issue 12).
 const WITHIN_DB: f64 = 1.0;
 /// The exact-pose run must beat the mean colour by this much, or the
@@ -78,31 +63,11 @@ const WITHIN_DB: f64 = 1.0;
 const LEARNT_DB: f64 = 2.0;
 
 fn device() -> Option<Arc<dyn Device>> {
-    match yamata::probe(BackendKind::OpenCl) {
-        Ok(devices) if !devices.is_empty() => Some(devices[0].clone()),
-        other => {
-            let why = other.err().map_or("no device".to_string(), |e| e.to_string());
-            assert!(!every_backend_required(), "opencl is required in CI but unavailable: {why}");
-            eprintln!("skipping the unbounded capture on opencl: {why}");
-            None
-        }
-    }
+    captures::opencl("the unbounded capture")
 }
 
-/// train_tiny's network: 8 levels up to 256 cells per axis, 2^14 entries
-/// per level (the views are 48 pixels across).
-fn network() -> NetworkConfig {
-    let mut c = NetworkConfig::instant_ngp(1.0);
-    c.encoding.n_levels = 8;
-    c.encoding.log2_hashmap_size = 14;
-    c.encoding.max_resolution = Some(256.0);
-    c.density.n_input_dims = c.encoding.n_levels * c.encoding.n_features_per_level;
-    c
-}
-
-/// Trains on `data` (the CLI's default background for it: the images'
-/// border colour, as they are opaque) with one occupancy grid over the box
-/// (the CPU drivers' default) and evaluates on its test split.
+/// Trains on `data` (opaque: the images' border colour as background) with
+/// one occupancy grid over the box (the CPU drivers' default).
 fn train(device: &Arc<dyn Device>, data: &Path, out: &Path) -> Metrics {
     train_with(device, data, out, 1)
 }
@@ -110,40 +75,9 @@ fn train(device: &Arc<dyn Device>, data: &Path, out: &Path) -> Metrics {
 /// [`train`] with `cascades` nested occupancy grids (0: one per doubling
 /// of `aabb_scale`).
 fn train_with(device: &Arc<dyn Device>, data: &Path, out: &Path, cascades: u32) -> Metrics {
-    let train = run::load_split(data, Split::Train, 1).unwrap();
-    let background = Background::default_for(&train);
+    let background = Background::default_for(&run::load_split(data, Split::Train, 1).unwrap());
     assert!(matches!(background, Background::Color(_)), "{}: the capture is opaque", data.display());
-    let settings = TrainSettings {
-        batch_samples: 2048,
-        max_rays: 2048,
-        occupancy: Some(OccupancySettings { res: 32, cascades, ..OccupancySettings::default() }),
-        steps_per_diagonal: STEPS_PER_DIAGONAL,
-        background,
-        seed: SEED,
-        ..TrainSettings::default()
-    };
-    let job = TrainJob {
-        data: data.to_path_buf(),
-        out: out.to_path_buf(),
-        budget: Budget::Steps(STEPS),
-        settings,
-        network: Some(network()),
-        downscale: 1,
-        allow_outside_paths: false,
-        ngp_split: run::DEFAULT_NGP_SPLIT,
-        eval_split: Split::Test,
-        eval_background: background,
-        eval_views: None,
-        checkpoint_every: None,
-        checkpoint_seconds: None,
-        stop: None,
-        curve_points: 1,
-        curve_rays: 256,
-        resume: false,
-        backend: "opencl".into(),
-        device: device.info().name.clone(),
-    };
-    run::train(device.clone(), &job, &mut |_| {}).unwrap()
+    captures::train(device, data, out, STEPS, cascades)
 }
 
 /// PSNR of predicting every test pixel as the training images' mean
