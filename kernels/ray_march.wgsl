@@ -16,9 +16,14 @@
 //   h0 % n_images, pixel = h1 % (width height); offset (h2, h3) in both.
 //   Pinhole (OpenGL camera: looks down -z, +y up; pixel y grows downwards):
 //     x = (px - cx) / fx, y = (py - cy) / fy        (OpenCV normalised, y down)
-//     undistort (x, y) by k1 k2 p1 p2 (fixed-point iteration, as OpenCV's
-//     undistortPoints and instant-ngp's iterative_camera_undistortion)
-//     d_cam = (x, -y, -1), d = normalize(R d_cam), o = c2w translation.
+//     lens 0: undistort (x, y) by k1 k2 p1 p2 (fixed-point iteration, as
+//     OpenCV's undistortPoints and instant-ngp's
+//     iterative_camera_undistortion); d_cam = (x, -y, -1).
+//     lens 1 (fisheye): (x, y) is the distorted point at radius theta_d;
+//     the ray's angle theta off the axis solves theta_d = theta g(theta^2)
+//     (fisheye_direction below); d_cam = (sin(theta) (x, -y) / theta_d,
+//     -cos(theta)), which reaches 90 degrees off the axis and beyond.
+//     d = normalize(R d_cam), o = c2w translation.
 //   NDC (NeRF, Mildenhall et al. 2020, appendix C, near plane n = 1): the
 //   ray is moved to z = -n and mapped to
 //     o' = (-fx/(W/2) o.x/o.z, -fy/(H/2) o.y/o.z, 1 + 2n/o.z)
@@ -56,8 +61,11 @@ struct Camera {
     c2w2: vec4<f32>,
     // fx, fy, cx, cy (pixels).
     intrinsics: vec4<f32>,
-    // k1, k2, p1, p2.
+    // k1, k2, p1, p2 (lens 0), or k1, k2, k3, k4 (lens 1).
     distortion: vec4<f32>,
+    // x: the lens model, 0 a pinhole with OpenCV's radial-tangential
+    // distortion, 1 OpenCV's fisheye (Kannala-Brandt); y, z, w: 0.
+    lens: vec4<u32>,
 }
 
 // vec4s, so the layout is the same in WGSL and OpenCL C.
@@ -143,6 +151,58 @@ fn undistort(d: vec2<f32>, k: vec4<f32>) -> vec2<f32> {
     return u;
 }
 
+// sin(theta) / theta and cos(theta) as polynomials in t = theta^2: the
+// Taylor series to t^9 (its next terms are below 4e-9 for theta <= pi,
+// the widest the loaders accept), evaluated by Horner's rule. Their error
+// is then the arithmetic's, a few u; WGSL lets sin and cos be off by an
+// absolute 2^-11, a tenth of a pixel of a 1000-pixel fisheye.
+fn sinc_of_square(t: f32) -> f32 {
+    var p = 1.0 / 121645100408832000.0;   // 1/19!
+    p = 1.0 / 355687428096000.0 - t * p;  // 1/17!
+    p = 1.0 / 1307674368000.0 - t * p;    // 1/15!
+    p = 1.0 / 6227020800.0 - t * p;       // 1/13!
+    p = 1.0 / 39916800.0 - t * p;         // 1/11!
+    p = 1.0 / 362880.0 - t * p;           // 1/9!
+    p = 1.0 / 5040.0 - t * p;             // 1/7!
+    p = 1.0 / 120.0 - t * p;              // 1/5!
+    p = 1.0 / 6.0 - t * p;                // 1/3!
+    return 1.0 - t * p;
+}
+
+fn cos_of_square(t: f32) -> f32 {
+    var p = 1.0 / 6402373705728000.0;     // 1/18!
+    p = 1.0 / 20922789888000.0 - t * p;   // 1/16!
+    p = 1.0 / 87178291200.0 - t * p;      // 1/14!
+    p = 1.0 / 479001600.0 - t * p;        // 1/12!
+    p = 1.0 / 3628800.0 - t * p;          // 1/10!
+    p = 1.0 / 40320.0 - t * p;            // 1/8!
+    p = 1.0 / 720.0 - t * p;              // 1/6!
+    p = 1.0 / 24.0 - t * p;               // 1/4!
+    p = 1.0 / 2.0 - t * p;                // 1/2!
+    return 1.0 - t * p;
+}
+
+// OpenCV's fisheye model (Kannala & Brandt 2006; COLMAP's OPENCV_FISHEYE):
+// a ray theta off the optical axis is seen at radius
+//   theta_d = theta g(theta^2),  g(t) = 1 + t (k1 + t (k2 + t (k3 + t k4))),
+// along its own direction. For the distorted point d (|d| = theta_d) the
+// ratio s = theta / theta_d is the fixed point of s = 1 / g(theta_d^2 s^2),
+// iterated from s = 1 (the iteration of OpenCV's fisheye::undistortPoints,
+// on theta / theta_d so that the centre, theta_d = 0, needs no case). The
+// ray is then (d s sinc(theta), cos(theta)) = (sin(theta) d / theta_d,
+// cos(theta)) in OpenCV axes (x right, y down, z forward), unit length.
+fn fisheye_direction(d: vec2<f32>, k: vec4<f32>) -> vec3<f32> {
+    let rd2 = d.x * d.x + d.y * d.y;
+    var s = 1.0;
+    for (var i = 0u; i < 10u; i++) {
+        let t = rd2 * s * s;
+        s = 1.0 / (1.0 + t * (k.x + t * (k.y + t * (k.z + t * k.w))));
+    }
+    let t = rd2 * s * s;
+    let radial = s * sinc_of_square(t);
+    return vec3<f32>(d.x * radial, d.y * radial, cos_of_square(t));
+}
+
 @group(0) @binding(0) var<storage, read> gen_cameras: array<Camera>;
 @group(0) @binding(1) var<storage, read> gen_pixels: array<u32>;       // RGBA8 (r low byte), image-major, row-major
 @group(0) @binding(2) var<storage, read_write> gen_rays: array<Ray>;
@@ -184,8 +244,17 @@ fn generate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
         let py = f32(pixel / p.width) + offset.y;
         let cam = gen_cameras[image];
         let k = cam.intrinsics;
-        let xy = undistort(vec2<f32>((px - k.z) / k.x, (py - k.w) / k.y), cam.distortion);
-        let d_cam = vec3<f32>(xy.x, -xy.y, -1.0);
+        let seen = vec2<f32>((px - k.z) / k.x, (py - k.w) / k.y);
+        // OpenCV's normalised coordinates have y down and look down +z;
+        // the OpenGL camera looks down -z with +y up.
+        var d_cam: vec3<f32>;
+        if (cam.lens.x == 1u) {
+            let f = fisheye_direction(seen, cam.distortion);
+            d_cam = vec3<f32>(f.x, -f.y, -f.z);
+        } else {
+            let xy = undistort(seen, cam.distortion);
+            d_cam = vec3<f32>(xy.x, -xy.y, -1.0);
+        }
         let world = vec3<f32>(dot(cam.c2w0.xyz, d_cam), dot(cam.c2w1.xyz, d_cam), dot(cam.c2w2.xyz, d_cam));
         let view = normalize(world);
         var origin = vec3<f32>(cam.c2w0.w, cam.c2w1.w, cam.c2w2.w);

@@ -452,7 +452,7 @@ mod tests {
         let d = crate::device();
         let k = kernel::<GenerateRays>(&d);
         let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
-        let cams = [Camera { c2w: id, intrinsics: [4.0, 4.0, 2.0, 2.0], distortion: [0.05, 0.0, 0.0, 0.0] }; 2];
+        let cams = [Camera { c2w: id, intrinsics: [4.0, 4.0, 2.0, 2.0], distortion: [0.05, 0.0, 0.0, 0.0], lens: [0; 4] }; 2];
         let pixels: Vec<u32> = (0..32).map(pcg).collect();
         let p = RayGenParams { n_rays: 40, n_images: 2, width: 4, height: 4, seed: 1, bg_mode: 1, far: 4.0, ..Default::default() };
         let (rays, targets, bg) = (

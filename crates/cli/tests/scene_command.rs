@@ -39,7 +39,7 @@ fn every_format_of_the_unbounded_capture_loads() {
         let train = run::load_split(&out, Split::Train, 1).unwrap();
         let test = run::load_split(&out, Split::Test, 1).unwrap();
         assert_eq!((train.images.len(), test.images.len(), train.width, train.height), (7, 1, 16, 12), "{format}");
-        assert_eq!(train.cameras[0].distortion.k1 != 0.0, distorted, "{format}");
+        assert_eq!(train.cameras[0].distortion.coefficients()[0] != 0.0, distorted, "{format}");
         assert_eq!(test.images[0].path.file_name().unwrap(), "view_000.png", "{format}");
     }
     let out = dir.path().join("object");

@@ -8,13 +8,23 @@ use crate::entry::kernel_family;
 use crate::layout::wgsl_struct;
 use crate::volume_render::{RayRange, Sample, SampleGrad};
 
+/// `Camera.lens.x`: a pinhole with OpenCV's radial-tangential distortion.
+pub const LENS_RADIAL_TANGENTIAL: u32 = 0;
+/// `Camera.lens.x`: OpenCV's fisheye (Kannala-Brandt) model.
+pub const LENS_FISHEYE: u32 = 1;
+
 wgsl_struct! {
-    /// Camera-to-world rows, (fx, fy, cx, cy), (k1, k2, p1, p2); 80 bytes.
-    /// `c2w` is the WGSL's `c2w0, c2w1, c2w2`.
+    /// Camera-to-world rows, (fx, fy, cx, cy), the lens's four distortion
+    /// coefficients and its model; 96 bytes. `c2w` is the WGSL's `c2w0,
+    /// c2w1, c2w2`.
     pub struct Camera {
         pub c2w: [[f32; 4]; 3],
         pub intrinsics: [f32; 4],
+        /// (k1, k2, p1, p2) for lens model 0, (k1, k2, k3, k4) for 1.
         pub distortion: [f32; 4],
+        /// x: the lens model, [`LENS_RADIAL_TANGENTIAL`] or
+        /// [`LENS_FISHEYE`]; y, z, w: 0.
+        pub lens: [u32; 4],
     }
 
     /// (origin, near), (direction, far), (unit view direction, 0); 48 bytes.

@@ -6,7 +6,9 @@
 use crate::volume_render::{RayRange, Sample};
 
 /// The parameter/element structs, owned by the kernel's typed module.
-pub use yamata_kernels::ray_march::{Camera, Ray, RayGenParams, MarchParams, CountParams, TruncateParams};
+pub use yamata_kernels::ray_march::{
+    Camera, CountParams, MarchParams, Ray, RayGenParams, TruncateParams, LENS_FISHEYE, LENS_RADIAL_TANGENTIAL,
+};
 
 /// The kernels' PCG hash (Jarzynski & Olano 2020).
 pub fn pcg(v: u32) -> u32 {
@@ -76,6 +78,41 @@ pub fn undistort(d: [f64; 2], k: [f64; 4]) -> [f64; 2] {
         u = [(d[0] - tx) / radial, (d[1] - ty) / radial];
     }
     u
+}
+
+/// OpenCV's fisheye model (Kannala & Brandt 2006; COLMAP's
+/// OPENCV_FISHEYE), forward: the normalised distorted point at which the
+/// camera-space direction `v` (OpenCV axes: x right, y down, z forward;
+/// any length, any angle off the axis below pi) is seen. theta is the
+/// angle off the axis, theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3
+/// theta^6 + k4 theta^8), along v's own direction in the image plane.
+pub fn fisheye_distort(v: [f64; 3], k: [f64; 4]) -> [f64; 2] {
+    let r = v[0].hypot(v[1]);
+    if r == 0.0 {
+        return [0.0, 0.0];
+    }
+    let theta = r.atan2(v[2]);
+    let t = theta * theta;
+    let theta_d = theta * (1.0 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))));
+    [theta_d * v[0] / r, theta_d * v[1] / r]
+}
+
+/// The unit camera-space direction (OpenCV axes) of the ray seen at the
+/// normalised distorted point `d`: the kernel's fixed-point iteration for
+/// s = theta / theta_d, s = 1 / g(theta_d^2 s^2) from s = 1 (exactly
+/// [`UNDISTORT_ITERATIONS`] steps, in f64), then (sin(theta) d / theta_d,
+/// cos(theta)) with exact sine and cosine.
+pub fn fisheye_direction(d: [f64; 2], k: [f64; 4]) -> [f64; 3] {
+    let rd2 = d[0] * d[0] + d[1] * d[1];
+    let mut s = 1.0;
+    for _ in 0..UNDISTORT_ITERATIONS {
+        let t = rd2 * s * s;
+        s = 1.0 / (1.0 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))));
+    }
+    let theta = rd2.sqrt() * s;
+    // sin(theta) / theta, with its limit at the centre.
+    let sinc = if theta < 1e-4 { 1.0 - theta * theta / 6.0 } else { theta.sin() / theta };
+    [d[0] * s * sinc, d[1] * s * sinc, theta.cos()]
 }
 
 /// NeRF's NDC ray (Mildenhall et al. 2020, appendix C, near plane n = 1):
@@ -179,10 +216,21 @@ pub fn generate_rays_kept(cameras: &[Camera], pixels: &[u32], kept: &[u32], p: &
         let px = f64::from(pixel % p.width) + f64::from(offset[0]);
         let py = f64::from(pixel / p.width) + f64::from(offset[1]);
         let [fx, fy, cx, cy] = cam.intrinsics.map(f64::from);
-        let xy = undistort([(px - cx) / fx, (py - cy) / fy], cam.distortion.map(f64::from));
-        // OpenCV normalised coordinates have y down; the OpenGL camera looks
-        // down -z with +y up.
-        let d_cam = [xy[0], -xy[1], -1.0];
+        let seen = [(px - cx) / fx, (py - cy) / fy];
+        let k = cam.distortion.map(f64::from);
+        // OpenCV normalised coordinates have y down and look down +z; the
+        // OpenGL camera looks down -z with +y up.
+        let d_cam = match cam.lens[0] {
+            LENS_RADIAL_TANGENTIAL => {
+                let xy = undistort(seen, k);
+                [xy[0], -xy[1], -1.0]
+            }
+            LENS_FISHEYE => {
+                let v = fisheye_direction(seen, k);
+                [v[0], -v[1], -v[2]]
+            }
+            other => return Err(format!("ray {ray}: image {image}'s camera has lens model {other} (0 and 1 exist)")),
+        };
         let world = cam.c2w.map(|row| (0..3).map(|a| f64::from(row[a]) * d_cam[a]).sum::<f64>());
         let norm = world.iter().map(|v| v * v).sum::<f64>().sqrt();
         let view = world.map(|v| v / norm);
@@ -618,7 +666,7 @@ mod tests {
 
     #[test]
     fn sizes_match_the_wgsl() {
-        assert_eq!(size_of::<Camera>(), 80);
+        assert_eq!(size_of::<Camera>(), 96);
         assert_eq!(size_of::<Ray>(), 48);
         assert_eq!(size_of::<RayGenParams>(), 64);
         assert_eq!(size_of::<MarchParams>(), 64);
@@ -628,7 +676,7 @@ mod tests {
 
     fn camera(c2w: [[f32; 4]; 3], distortion: [f32; 4]) -> Camera {
         // 3x3 image, principal point at its center.
-        Camera { c2w, intrinsics: [2.0, 2.0, 1.5, 1.5], distortion }
+        Camera { c2w, intrinsics: [2.0, 2.0, 1.5, 1.5], distortion, lens: [LENS_RADIAL_TANGENTIAL, 0, 0, 0] }
     }
 
     fn image_params(n_rays: u32, first_pixel: u32) -> RayGenParams {
@@ -673,6 +721,41 @@ mod tests {
                 assert!((back[0] - u[0]).abs() < 1e-6 && (back[1] - u[1]).abs() < 1e-6, "{u:?} -> {back:?}");
             }
         }
+    }
+
+    #[test]
+    fn the_fisheye_direction_inverts_the_fisheye_model() {
+        // A strong fisheye (GoPro-like) and the plain equidistant one, out to
+        // 100 degrees off the axis.
+        for k in [[0.05, -0.01, 0.004, -0.0005], [0.0; 4]] {
+            for i in 0..=20 {
+                for j in 0..=20 {
+                    let v = [-1.0 + 0.1 * f64::from(i), -0.8 + 0.08 * f64::from(j), 0.3];
+                    let n = v.iter().map(|a| a * a).sum::<f64>().sqrt();
+                    let back = fisheye_direction(fisheye_distort(v, k), k);
+                    for a in 0..3 {
+                        assert!((back[a] - v[a] / n).abs() < 1e-9, "{k:?} {v:?} -> {back:?}");
+                    }
+                }
+            }
+        }
+        // The equidistant model: theta_d is the angle itself.
+        let d = fisheye_distort([1.0, 0.0, 0.0], [0.0; 4]);
+        assert!((d[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-15 && d[1] == 0.0);
+    }
+
+    #[test]
+    fn a_fisheye_camera_sees_sideways_where_a_pinhole_cannot() {
+        // Pixel 5 of the 3x3 image is x = 0.5: with the equidistant fisheye
+        // it looks 0.5 rad off the axis, not atan(0.5).
+        let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let fisheye = Camera { lens: [LENS_FISHEYE, 0, 0, 0], ..camera(id, [0.0; 4]) };
+        let g = generate_rays(&[fisheye], &[0; 9], &image_params(9, 0)).unwrap();
+        let v = g.rays[5].view.map(f64::from);
+        assert!((v[0] - 0.5f64.sin()).abs() < 1e-7 && v[1] == 0.0 && (v[2] + 0.5f64.cos()).abs() < 1e-7, "{v:?}");
+        let other = Camera { lens: [7, 0, 0, 0], ..fisheye };
+        let e = generate_rays(&[other], &[0; 9], &image_params(1, 0)).unwrap_err();
+        assert!(e.contains("lens model 7"), "{e}");
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Rays and ray marching (`kernels/ray_march.wgsl`) driven directly:
-//! ray generation (training, masked training and image mode, distortion,
-//! NDC, fixed and random background) against the oracle within a running f32 error bound
+//! ray generation (training, masked training and image mode, radial-
+//! tangential and fisheye lenses, NDC, fixed and random background) against the oracle within a running f32 error bound
 //! (`tolerance::Running`); the occupancy-grid march (count and write passes)
 //! against the oracle's march, with the decisions the kernel's rounding can
 //! flip counted and bounded; the sample glue exactly; the early-termination
@@ -12,7 +12,7 @@ use rand_pcg::Pcg64;
 use yamata::kernels::occupancy::GridParams;
 use yamata::kernels::ray_march::{
     Camera, CountParams, GenerateRays, MarchCount, MarchParams, MarchWrite, PackSamples, Ray, RayGenParams,
-    TruncateParams, TruncateRays, UnpackGrads,
+    TruncateParams, TruncateRays, UnpackGrads, LENS_FISHEYE, LENS_RADIAL_TANGENTIAL,
 };
 use yamata::kernels::volume_render::{RayRange, Sample, SampleGrad};
 use yamata::kernels::EntryPoint;
@@ -48,10 +48,22 @@ fn rotation(rng: &mut Pcg64, spread: f32) -> [[f32; 3]; 3] {
     ]
 }
 
+/// The lens of a case's cameras.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum TestLens {
+    Pinhole,
+    /// Radial-tangential, a strong barrel.
+    Distorted,
+    /// OpenCV's fisheye with a GoPro-like polynomial and short focal
+    /// lengths: the corners are up to 2.1 rad (120 degrees) off the axis,
+    /// past where a pinhole's rays end.
+    Fisheye,
+}
+
 /// Cameras: for NDC forward-facing ones (near-identity rotation, centres
 /// around z = 0.3, so the near plane z = -1 is ahead); otherwise anywhere,
 /// looking anywhere. Distinct intrinsics per image.
-fn cameras(rng: &mut Pcg64, distortion: bool, forward_facing: bool) -> Vec<Camera> {
+fn cameras(rng: &mut Pcg64, lens: TestLens, forward_facing: bool) -> Vec<Camera> {
     (0..N_IMAGES)
         .map(|i| {
             let r = rotation(rng, if forward_facing { 0.1 } else { 2.0 });
@@ -60,11 +72,16 @@ fn cameras(rng: &mut Pcg64, distortion: bool, forward_facing: bool) -> Vec<Camer
             } else {
                 [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)]
             };
-            let f = 18.0 + 3.0 * i as f32;
+            let f = if lens == TestLens::Fisheye { 7.0 + 1.5 * i as f32 } else { 18.0 + 3.0 * i as f32 };
             Camera {
                 c2w: [0, 1, 2].map(|row| [r[row][0], r[row][1], r[row][2], c[row]]),
                 intrinsics: [f, f * 1.05, 0.5 * WIDTH as f32 + 0.3, 0.5 * HEIGHT as f32 - 0.2],
-                distortion: if distortion { [-0.12, 0.03, 0.002, -0.0015] } else { [0.0; 4] },
+                distortion: match lens {
+                    TestLens::Pinhole => [0.0; 4],
+                    TestLens::Distorted => [-0.12, 0.03, 0.002, -0.0015],
+                    TestLens::Fisheye => [0.05, -0.01, 0.004, -0.0005],
+                },
+                lens: [if lens == TestLens::Fisheye { LENS_FISHEYE } else { LENS_RADIAL_TANGENTIAL }, 0, 0, 0],
             }
         })
         .collect()
@@ -138,6 +155,42 @@ fn undistort(d: [Running; 2], k: [f32; 4]) -> [Running; 2] {
     u
 }
 
+/// `1/n!` as the kernel's f32 constant holds it: the exact value, off by
+/// the constant's rounding.
+fn inverse_factorial(n: u32) -> Running {
+    let exact = 1.0 / (1..=n).map(f64::from).product::<f64>();
+    Running::with_err(exact, (f64::from(exact as f32) - exact).abs())
+}
+
+/// The kernel's Horner evaluation of sum_j (-t)^j / (first + 2j)!, j =
+/// 0..9 (its sinc, first = 1, and cos, first = 0, of t = theta^2), with
+/// the series' remainder, at most its first omitted term t^10 /
+/// (first + 20)! (an alternating series of falling terms), as error.
+fn taylor_of_square(t: Running, first: u32) -> Running {
+    let mut p = inverse_factorial(first + 18);
+    for j in (0..9).rev() {
+        p = inverse_factorial(first + 2 * j).sub(t.mul(p));
+    }
+    let remainder = t.value.abs().powi(10) * inverse_factorial(first + 20).value;
+    p.add(Running::with_err(0.0, remainder))
+}
+
+/// The kernel's fisheye_direction in f64 with running error bounds: the
+/// fixed-point iteration s = 1 / g(theta_d^2 s^2), then (d s sinc, cos).
+fn fisheye_direction(d: [Running; 2], k: [f32; 4]) -> [Running; 3] {
+    let [k1, k2, k3, k4] = k.map(Running::exact);
+    let one = Running::exact(1.0);
+    let rd2 = d[0].mul(d[0]).add(d[1].mul(d[1]));
+    let mut s = one;
+    for _ in 0..10 {
+        let t = rd2.mul(s).mul(s);
+        s = one.div(one.add(t.mul(k1.add(t.mul(k2.add(t.mul(k3.add(t.mul(k4)))))))));
+    }
+    let t = rd2.mul(s).mul(s);
+    let radial = s.mul(taylor_of_square(t, 1));
+    [d[0].mul(radial), d[1].mul(radial), taylor_of_square(t, 0)]
+}
+
 /// One ray as exact values with error bounds: origin, direction, view
 /// (xyz each), and the target rgb.
 struct ExpectedRay {
@@ -154,8 +207,14 @@ fn expected_ray(p: &RayGenParams, cams: &[Camera], pix: &[u32], kept: &[u32], ra
     // f32(pixel % W) is exact (< 2^24); + offset rounds.
     let px = Running::exact((pixel % p.width) as f32).add(Running::exact(offset[0]));
     let py = Running::exact((pixel / p.width) as f32).add(Running::exact(offset[1]));
-    let xy = undistort([px.sub(cx).div(fx), py.sub(cy).div(fy)], cam.distortion);
-    let d_cam = [xy[0], xy[1].neg(), Running::exact(-1.0)];
+    let seen = [px.sub(cx).div(fx), py.sub(cy).div(fy)];
+    let d_cam = if cam.lens[0] == LENS_FISHEYE {
+        let v = fisheye_direction(seen, cam.distortion);
+        [v[0], v[1].neg(), v[2].neg()]
+    } else {
+        let xy = undistort(seen, cam.distortion);
+        [xy[0], xy[1].neg(), Running::exact(-1.0)]
+    };
     let world: [Running; 3] = [0, 1, 2].map(|row| {
         let r = cam.c2w[row].map(Running::exact);
         r[0].mul(d_cam[0]).add(r[1].mul(d_cam[1])).add(r[2].mul(d_cam[2]))
@@ -191,7 +250,7 @@ fn expected_ray(p: &RayGenParams, cams: &[Camera], pix: &[u32], kept: &[u32], ra
 struct GenConfig {
     label: &'static str,
     mode: u32,
-    distortion: bool,
+    lens: TestLens,
     ndc: bool,
     random_bg: bool,
     /// Training: the chunk's first ray (a batch in chunks); image: the first pixel.
@@ -200,7 +259,7 @@ struct GenConfig {
 
 fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::Error> {
     let mut rng = inputs::rng(&format!("ray_march.generate {}", c.label));
-    let cams = cameras(&mut rng, c.distortion, c.ndc);
+    let cams = cameras(&mut rng, c.lens, c.ndc);
     let pix = pixels(&mut rng);
     let (image, first_pixel, n_rays) = if c.mode != 1 { (0, c.first_pixel, 1500) } else { (1, c.first_pixel, WIDTH * HEIGHT - c.first_pixel) };
     // Masked training (mode 2): a random third of image 0's pixels, a
@@ -299,11 +358,13 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
 
 pub fn generate(device: &dyn Device) -> CaseResult {
     let configs = [
-        GenConfig { label: "train", mode: 0, distortion: false, ndc: false, random_bg: true, first_pixel: 0 },
-        GenConfig { label: "train chunk+dist", mode: 0, distortion: true, ndc: false, random_bg: false, first_pixel: 1000 },
-        GenConfig { label: "train masked+dist", mode: 2, distortion: true, ndc: false, random_bg: true, first_pixel: 300 },
-        GenConfig { label: "image+dist+ndc", mode: 1, distortion: true, ndc: true, random_bg: false, first_pixel: 37 },
-        GenConfig { label: "image+ndc+rand bg", mode: 1, distortion: false, ndc: true, random_bg: true, first_pixel: 5 },
+        GenConfig { label: "train", mode: 0, lens: TestLens::Pinhole, ndc: false, random_bg: true, first_pixel: 0 },
+        GenConfig { label: "train chunk+dist", mode: 0, lens: TestLens::Distorted, ndc: false, random_bg: false, first_pixel: 1000 },
+        GenConfig { label: "train masked+dist", mode: 2, lens: TestLens::Distorted, ndc: false, random_bg: true, first_pixel: 300 },
+        GenConfig { label: "train fisheye", mode: 0, lens: TestLens::Fisheye, ndc: false, random_bg: false, first_pixel: 77 },
+        GenConfig { label: "image fisheye", mode: 1, lens: TestLens::Fisheye, ndc: false, random_bg: true, first_pixel: 0 },
+        GenConfig { label: "image+dist+ndc", mode: 1, lens: TestLens::Distorted, ndc: true, random_bg: false, first_pixel: 37 },
+        GenConfig { label: "image+ndc+rand bg", mode: 1, lens: TestLens::Pinhole, ndc: true, random_bg: true, first_pixel: 5 },
     ];
     configs.iter().map(|c| generate_one(device, c)).collect()
 }

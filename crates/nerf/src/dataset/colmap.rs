@@ -4,9 +4,11 @@
 //! dataset folder itself, with the images in `images/` (or beside the model).
 //!
 //! * Cameras: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL and OPENCV map
-//!   onto the trainer's pinhole + radial-tangential model; FULL_OPENCV with
-//!   k3..k6 zero too. The fisheye and thin-prism models are refused by
-//!   name: the ray kernel has no fisheye undistortion yet.
+//!   onto the trainer's pinhole + radial-tangential model, FULL_OPENCV with
+//!   k3..k6 zero too; OPENCV_FISHEYE, RADIAL_FISHEYE and
+//!   SIMPLE_RADIAL_FISHEYE onto OpenCV's fisheye model (the ray kernel
+//!   undistorts both, [`super::Distortion`]). The thin-prism and FOV
+//!   models are refused by name.
 //! * Poses: COLMAP stores world-to-camera, `x_cam = R(q) x_world + t`,
 //!   with OpenCV axes (x right, y down, z forward). The camera-to-world
 //!   pose is `[R^T | -R^T t]`, and its y and z axes are flipped into the
@@ -132,18 +134,23 @@ fn intrinsics(file: &Path, id: u32, cam: &ColmapCamera) -> Result<([f32; 4], Dis
     let k = match cam.model.as_str() {
         "SIMPLE_PINHOLE" => ([p(0), p(0), p(1), p(2)], Distortion::default()),
         "PINHOLE" => ([p(0), p(1), p(2), p(3)], Distortion::default()),
-        "SIMPLE_RADIAL" => ([p(0), p(0), p(1), p(2)], Distortion { k1: p(3), ..Distortion::default() }),
-        "RADIAL" => ([p(0), p(0), p(1), p(2)], Distortion { k1: p(3), k2: p(4), ..Distortion::default() }),
-        "OPENCV" => ([p(0), p(1), p(2), p(3)], Distortion { k1: p(4), k2: p(5), p1: p(6), p2: p(7) }),
+        "SIMPLE_RADIAL" => ([p(0), p(0), p(1), p(2)], Distortion::radial(p(3), 0.0)),
+        "RADIAL" => ([p(0), p(0), p(1), p(2)], Distortion::radial(p(3), p(4))),
+        "OPENCV" => ([p(0), p(1), p(2), p(3)], Distortion::RadialTangential { k1: p(4), k2: p(5), p1: p(6), p2: p(7) }),
         "FULL_OPENCV" if cam.params[8..].iter().all(|&x| x == 0.0) => {
-            ([p(0), p(1), p(2), p(3)], Distortion { k1: p(4), k2: p(5), p1: p(6), p2: p(7) })
+            ([p(0), p(1), p(2), p(3)], Distortion::RadialTangential { k1: p(4), k2: p(5), p1: p(6), p2: p(7) })
         }
         "FULL_OPENCV" => return Err(field_err(file, &field, "k3..k6 are not zero: the ray kernel models k1 k2 p1 p2 only")),
+        // COLMAP's fisheye models (`sensor/models.h`) are all OpenCV's
+        // fisheye polynomial with fewer terms.
+        "SIMPLE_RADIAL_FISHEYE" => ([p(0), p(0), p(1), p(2)], Distortion::Fisheye { k1: p(3), k2: 0.0, k3: 0.0, k4: 0.0 }),
+        "RADIAL_FISHEYE" => ([p(0), p(0), p(1), p(2)], Distortion::Fisheye { k1: p(3), k2: p(4), k3: 0.0, k4: 0.0 }),
+        "OPENCV_FISHEYE" => ([p(0), p(1), p(2), p(3)], Distortion::Fisheye { k1: p(4), k2: p(5), k3: p(6), k4: p(7) }),
         other => {
             return Err(field_err(
                 file,
                 &field,
-                format!("camera model {other} is not supported yet (the ray kernel has pinhole + radial-tangential undistortion only); undistort the images with `colmap image_undistorter` first"),
+                format!("camera model {other} is not supported yet (the ray kernel has OpenCV's radial-tangential and fisheye models); undistort the images with `colmap image_undistorter` first"),
             ))
         }
     };
@@ -612,15 +619,24 @@ mod tests {
     }
 
     #[test]
-    fn models_the_kernel_cannot_undistort_are_named() {
+    fn camera_models_map_onto_the_kernels_lenses_and_the_rest_are_named() {
         let f = Path::new("cameras.txt");
-        let fisheye = ColmapCamera { model: "OPENCV_FISHEYE".into(), width: 8, height: 8, params: vec![1.0; 8] };
-        let e = intrinsics(f, 3, &fisheye).unwrap_err().to_string();
-        assert!(e.contains("OPENCV_FISHEYE") && e.contains("camera 3") && e.contains("not supported yet"), "{e}");
+        let prism = ColmapCamera { model: "THIN_PRISM_FISHEYE".into(), width: 8, height: 8, params: vec![1.0; 12] };
+        let e = intrinsics(f, 3, &prism).unwrap_err().to_string();
+        assert!(e.contains("THIN_PRISM_FISHEYE") && e.contains("camera 3") && e.contains("not supported yet"), "{e}");
         let radial = ColmapCamera { model: "RADIAL".into(), width: 8, height: 8, params: vec![9.0, 4.0, 4.0, 0.1, 0.01] };
         let (k, d) = intrinsics(f, 1, &radial).unwrap();
         assert_eq!(k, [9.0, 9.0, 4.0, 4.0]);
-        assert_eq!(d, Distortion { k1: 0.1, k2: 0.01, ..Distortion::default() });
+        assert_eq!(d, Distortion::radial(0.1, 0.01));
+        let params = vec![9.0, 8.5, 4.0, 3.5, 0.1, 0.01, -0.002, 0.0003];
+        let fisheye = ColmapCamera { model: "OPENCV_FISHEYE".into(), width: 8, height: 8, params };
+        let (k, d) = intrinsics(f, 2, &fisheye).unwrap();
+        assert_eq!(k, [9.0, 8.5, 4.0, 3.5]);
+        assert_eq!(d, Distortion::Fisheye { k1: 0.1, k2: 0.01, k3: -0.002, k4: 0.0003 });
+        let simple = ColmapCamera { model: "SIMPLE_RADIAL_FISHEYE".into(), width: 8, height: 8, params: vec![9.0, 4.0, 4.0, 0.1] };
+        assert_eq!(intrinsics(f, 4, &simple).unwrap().1, Distortion::Fisheye { k1: 0.1, k2: 0.0, k3: 0.0, k4: 0.0 });
+        let two = ColmapCamera { model: "RADIAL_FISHEYE".into(), width: 8, height: 8, params: vec![9.0, 4.0, 4.0, 0.1, 0.02] };
+        assert_eq!(intrinsics(f, 5, &two).unwrap().1, Distortion::Fisheye { k1: 0.1, k2: 0.02, k3: 0.0, k4: 0.0 });
     }
 
     /// The built-in scene (NeRF-synthetic, exact poses) written as a COLMAP

@@ -174,6 +174,9 @@ pub(crate) struct Frame {
     pub p2: Option<Num>,
     #[serde(default)]
     pub camera_model: Option<String>,
+    /// instant-ngp's `colmap2nerf.py`: the lens is OPENCV_FISHEYE.
+    #[serde(default)]
+    pub is_fisheye: Option<bool>,
     #[serde(default)]
     pub mask_path: Option<String>,
 }
@@ -220,6 +223,9 @@ pub(crate) struct NgpJson {
     pub k4: Option<Num>,
     #[serde(default)]
     pub camera_model: Option<String>,
+    /// instant-ngp's `colmap2nerf.py`: the lens is OPENCV_FISHEYE.
+    #[serde(default)]
+    pub is_fisheye: Option<bool>,
     #[serde(default)]
     pub aabb_scale: Option<Num>,
     #[serde(default)]

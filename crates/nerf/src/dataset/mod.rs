@@ -113,17 +113,75 @@ impl Default for LoadOptions {
     }
 }
 
-/// Lens distortion (instant-ngp / OpenCV radial-tangential); zero for Blender.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Distortion {
-    pub k1: f32,
-    pub k2: f32,
-    pub p1: f32,
-    pub p2: f32,
+/// How a camera's lens bends its rays away from the pinhole's: the lens
+/// models of OpenCV that COLMAP, nerfstudio and instant-ngp write, and the
+/// ray kernel undistorts (`kernels/ray_march.wgsl`). With (x, y) the
+/// normalised pinhole point of a ray (OpenCV axes: x right, y down, z
+/// forward; x = X/Z, y = Y/Z) and r its radius:
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Distortion {
+    /// OpenCV's radial-tangential model (Brown-Conrady; COLMAP's OPENCV,
+    /// RADIAL and SIMPLE_RADIAL, instant-ngp's `k1 k2 p1 p2`): seen at
+    /// x_d = x (1 + k1 r^2 + k2 r^4) + 2 p1 x y + p2 (r^2 + 2 x^2), and y_d
+    /// alike. All zero (the default): a plain pinhole (Blender).
+    RadialTangential { k1: f32, k2: f32, p1: f32, p2: f32 },
+    /// OpenCV's fisheye model (Kannala & Brandt 2006, equidistant with a
+    /// polynomial; COLMAP's OPENCV_FISHEYE, RADIAL_FISHEYE and
+    /// SIMPLE_RADIAL_FISHEYE, nerfstudio's OPENCV_FISHEYE): theta =
+    /// atan(r) the angle off the optical axis, seen at radius
+    /// theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)
+    /// along the same direction. Unlike a pinhole it images rays at 90
+    /// degrees and beyond.
+    Fisheye { k1: f32, k2: f32, k3: f32, k4: f32 },
 }
 
-/// A pinhole camera: camera-to-world rows 0..3 of the 4x4 matrix (OpenGL
-/// convention) and intrinsics in pixels of the (downscaled) image.
+impl Default for Distortion {
+    fn default() -> Self {
+        Distortion::NONE
+    }
+}
+
+impl Distortion {
+    /// A plain pinhole.
+    pub const NONE: Distortion = Distortion::RadialTangential { k1: 0.0, k2: 0.0, p1: 0.0, p2: 0.0 };
+
+    /// Radial terms only (COLMAP's SIMPLE_RADIAL and RADIAL).
+    pub fn radial(k1: f32, k2: f32) -> Distortion {
+        Distortion::RadialTangential { k1, k2, p1: 0.0, p2: 0.0 }
+    }
+
+    /// The four coefficients in the model's own order: `k1 k2 p1 p2`, or
+    /// `k1 k2 k3 k4` for the fisheye.
+    pub fn coefficients(&self) -> [f32; 4] {
+        match *self {
+            Distortion::RadialTangential { k1, k2, p1, p2 } => [k1, k2, p1, p2],
+            Distortion::Fisheye { k1, k2, k3, k4 } => [k1, k2, k3, k4],
+        }
+    }
+
+    /// The coefficients' names, in [`Distortion::coefficients`]' order.
+    pub fn names(&self) -> [&'static str; 4] {
+        match self {
+            Distortion::RadialTangential { .. } => ["k1", "k2", "p1", "p2"],
+            Distortion::Fisheye { .. } => ["k1", "k2", "k3", "k4"],
+        }
+    }
+
+    pub fn is_fisheye(&self) -> bool {
+        matches!(self, Distortion::Fisheye { .. })
+    }
+
+    /// `k1 0.1 k2 -0.02 ...`, for messages.
+    pub fn describe(&self) -> String {
+        let terms: Vec<String> = self.names().iter().zip(self.coefficients()).map(|(n, v)| format!("{n} {v}")).collect();
+        let model = if self.is_fisheye() { "fisheye " } else { "" };
+        format!("{model}{}", terms.join(" "))
+    }
+}
+
+/// A camera: camera-to-world rows 0..3 of the 4x4 matrix (OpenGL
+/// convention), intrinsics in pixels of the (downscaled) image, and its
+/// lens's [`Distortion`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
     pub c2w: [[f32; 4]; 3],
@@ -132,6 +190,25 @@ pub struct Camera {
     pub cx: f32,
     pub cy: f32,
     pub distortion: Distortion,
+}
+
+impl Camera {
+    /// The direction, in the camera's own OpenGL axes (looking down -z, +y
+    /// up), of the ray through the image point `(px, py)` (pixels, y down):
+    /// the ray kernel's camera model in f64 (its undistortion iterations,
+    /// `yamata_reference::ray_march`). Not unit length.
+    pub fn ray_direction(&self, px: f64, py: f64) -> [f64; 3] {
+        use yamata_reference::ray_march::{fisheye_direction, undistort};
+        let seen = [(px - f64::from(self.cx)) / f64::from(self.fx), (py - f64::from(self.cy)) / f64::from(self.fy)];
+        let k = self.distortion.coefficients().map(f64::from);
+        if self.distortion.is_fisheye() {
+            let v = fisheye_direction(seen, k);
+            [v[0], -v[1], -v[2]]
+        } else {
+            let xy = undistort(seen, k);
+            [xy[0], -xy[1], -1.0]
+        }
+    }
 }
 
 /// Straight (non-premultiplied) RGBA, row-major, top row first, 4
@@ -230,8 +307,14 @@ impl Dataset {
         h = floats(h, &self.offset);
         for c in &self.cameras {
             h = floats(h, c.c2w.as_flattened());
-            let d = c.distortion;
-            h = floats(h, &[c.fx, c.fy, c.cx, c.cy, d.k1, d.k2, d.p1, d.p2]);
+            h = floats(h, &[c.fx, c.fy, c.cx, c.cy]);
+            h = floats(h, &c.distortion.coefficients());
+            // A mark for the fisheye, so that it and the radial-tangential
+            // model with the same coefficients differ (none for the latter:
+            // a dataset keeps the fingerprint it had before fisheye lenses).
+            if c.distortion.is_fisheye() {
+                h = fnv1a64_continue(h, b"fisheye");
+            }
         }
         for img in &self.images {
             h = fnv1a64_continue(h, &img.channel_bytes());

@@ -45,9 +45,10 @@ impl NgpSplit {
 /// `fl_y` (default `fl_x`, or `camera_angle_y`), `cx`/`cy` (default the
 /// image center); `w`/`h` if present must match the images; `k1/k2/p1/p2`
 /// default 0. nerfstudio's per-frame intrinsics (any of those fields on a
-/// frame) override the file's. `camera_model` OPENCV (the default) or
-/// PINHOLE; the fisheye and equirectangular models, and a non-zero `k3` /
-/// `k4`, are refused (the ray kernel has no such undistortion yet).
+/// frame) override the file's. `camera_model` OPENCV (the default,
+/// `k1 k2 p1 p2`), OPENCV_FISHEYE (`k1 k2 k3 k4`; also instant-ngp's
+/// `is_fisheye: true`) or PINHOLE; the equirectangular model, and a
+/// coefficient the model lacks, are refused by name.
 /// A frame's `mask_path` (nerfstudio; relative to the JSON's folder like
 /// `file_path`) names a mask the size of its image, first channel 0 = do
 /// not train on or score this pixel ([`super::mask`]); frames without one
@@ -101,7 +102,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             Some(m) => Some(validate::image_path(file, &mask_field, dir, m, opts.allow_outside_paths)?),
             None => None,
         };
-        camera_model(file, &json, frame, i)?;
+        lens_model(file, &json, frame, i)?;
         if keep {
             let mut image = load_image(file, &fp_field, &path)?;
             if let Some(m) = mask_path {
@@ -155,19 +156,26 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             cy_field.as_str(),
         ];
         validate::intrinsics(file, names, [fx, fy, cx, cy], fw, fh)?;
-        let pinhole = frame.camera_model.as_deref().or(json.camera_model.as_deref()) == Some("PINHOLE");
+        let lens = lens_model(file, &json, frame, i)?;
+        let terms = match lens {
+            Lens::Fisheye => [(frame.k1, json.k1, "k1"), (frame.k2, json.k2, "k2"), (frame.k3, json.k3, "k3"), (frame.k4, json.k4, "k4")],
+            Lens::Pinhole | Lens::RadialTangential => [(frame.k1, json.k1, "k1"), (frame.k2, json.k2, "k2"), (frame.p1, json.p1, "p1"), (frame.p2, json.p2, "p2")],
+        };
         let mut first_k = "k1".to_string();
         let mut k = [0.0f32; 4];
-        for (j, (own, global, name)) in [(frame.k1, json.k1, "k1"), (frame.k2, json.k2, "k2"), (frame.p1, json.p1, "p1"), (frame.p2, json.p2, "p2")].into_iter().enumerate() {
+        for (j, (own, global, name)) in terms.into_iter().enumerate() {
             let (v, field) = pick(own, global, name);
-            if let Some(v) = v.filter(|_| !pinhole) {
+            if let Some(v) = v.filter(|_| lens != Lens::Pinhole) {
                 if k == [0.0; 4] {
                     first_k = field;
                 }
                 k[j] = v;
             }
         }
-        let distortion = Distortion { k1: k[0], k2: k[1], p1: k[2], p2: k[3] };
+        let distortion = match lens {
+            Lens::Fisheye => Distortion::Fisheye { k1: k[0], k2: k[1], k3: k[2], k4: k[3] },
+            Lens::Pinhole | Lens::RadialTangential => Distortion::RadialTangential { k1: k[0], k2: k[1], p1: k[2], p2: k[3] },
+        };
         validate::distortion(file, &first_k, distortion, [fx, fy, cx, cy], fw, fh)?;
         cameras.push(Camera { c2w, fx, fy, cx, cy, distortion });
     }
@@ -190,34 +198,65 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
     Ok(ds)
 }
 
-/// The frame's `camera_model` (or the file's) must be one the ray kernel
-/// models, and `k3` / `k4` (nerfstudio's OPENCV radial terms beyond k2)
-/// must be zero.
-fn camera_model(file: &Path, json: &NgpJson, frame: &json::Frame, i: usize) -> Result<()> {
+/// Which of the ray kernel's lenses a frame's coefficients belong to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Lens {
+    /// PINHOLE / SIMPLE_PINHOLE: the coefficients are ignored.
+    Pinhole,
+    /// OPENCV (the default): `k1 k2 p1 p2`.
+    RadialTangential,
+    /// OPENCV_FISHEYE (nerfstudio), or instant-ngp's `is_fisheye`: `k1 k2
+    /// k3 k4`.
+    Fisheye,
+}
+
+/// The frame's lens, from its `camera_model` (or the file's) and
+/// instant-ngp's `is_fisheye` (what its `colmap2nerf.py` writes for an
+/// OPENCV_FISHEYE camera): a model the ray kernel has, and no coefficient
+/// the model lacks (`k3` / `k4` for OPENCV, `p1` / `p2` for the fisheye).
+fn lens_model(file: &Path, json: &NgpJson, frame: &json::Frame, i: usize) -> Result<Lens> {
     let (model, field) = match (&frame.camera_model, &json.camera_model) {
-        (Some(m), _) => (m.as_str(), format!("frames[{i}].camera_model")),
-        (None, Some(m)) => (m.as_str(), "camera_model".to_string()),
-        (None, None) => ("OPENCV", String::new()),
+        (Some(m), _) => (Some(m.as_str()), format!("frames[{i}].camera_model")),
+        (None, Some(m)) => (Some(m.as_str()), "camera_model".to_string()),
+        (None, None) => (None, String::new()),
     };
-    match model {
-        "OPENCV" | "PINHOLE" | "SIMPLE_PINHOLE" => {}
-        other => {
+    let (is_fisheye, fisheye_field) = match (frame.is_fisheye, json.is_fisheye) {
+        (Some(f), _) => (f, format!("frames[{i}].is_fisheye")),
+        (None, Some(f)) => (f, "is_fisheye".to_string()),
+        (None, None) => (false, String::new()),
+    };
+    let lens = match model {
+        Some("OPENCV_FISHEYE") => Lens::Fisheye,
+        Some(m @ ("OPENCV" | "PINHOLE" | "SIMPLE_PINHOLE")) if is_fisheye => {
+            return Err(field_err(file, &fisheye_field, format!("true, but the camera model is {m}")));
+        }
+        Some("OPENCV") => Lens::RadialTangential,
+        Some("PINHOLE" | "SIMPLE_PINHOLE") => Lens::Pinhole,
+        Some(other) => {
             return Err(field_err(
                 file,
                 &field,
-                format!("camera model {other} is not supported yet (the ray kernel has pinhole + radial-tangential undistortion only)"),
+                format!("camera model {other} is not supported yet (the ray kernel has OPENCV, OPENCV_FISHEYE and the pinholes)"),
             ))
         }
-    }
-    for (own, global, name) in [(frame.k3, json.k3, "k3"), (frame.k4, json.k4, "k4")] {
+        None if is_fisheye => Lens::Fisheye,
+        None => Lens::RadialTangential,
+    };
+    let absent: [(Option<Num>, Option<Num>, &str); 2] = match lens {
+        Lens::RadialTangential => [(frame.k3, json.k3, "k3"), (frame.k4, json.k4, "k4")],
+        Lens::Fisheye => [(frame.p1, json.p1, "p1"), (frame.p2, json.p2, "p2")],
+        Lens::Pinhole => return Ok(lens),
+    };
+    for (own, global, name) in absent {
         let (v, field) = match (own, global) {
             (Some(v), _) => (v.0, format!("frames[{i}].{name}")),
             (None, Some(v)) => (v.0, name.to_string()),
             (None, None) => continue,
         };
-        if v != 0.0 && model == "OPENCV" {
-            return Err(field_err(file, &field, format!("{v}: the ray kernel models k1 k2 p1 p2 only")));
+        if v != 0.0 {
+            let has = if lens == Lens::Fisheye { "the fisheye model has k1 k2 k3 k4 only" } else { "the OPENCV model has k1 k2 p1 p2 only" };
+            return Err(field_err(file, &field, format!("{v}: {has}")));
         }
     }
-    Ok(())
+    Ok(lens)
 }

@@ -193,12 +193,7 @@ fn ngp_round_trip_and_splits() {
     assert_eq!((c.fx, c.fy, c.cx, c.cy), (5.0, 5.5, 3.1, 1.9));
     assert_eq!(
         c.distortion,
-        Distortion {
-            k1: 0.01,
-            k2: -0.02,
-            p1: 0.001,
-            p2: -0.002
-        }
+        Distortion::RadialTangential { k1: 0.01, k2: -0.02, p1: 0.001, p2: -0.002 }
     );
     assert_eq!(c.c2w[0][3], 2.0);
     assert_eq!(
@@ -443,8 +438,8 @@ fn nerfstudio_per_frame_intrinsics_override_the_files() {
     let file = tmp.path().join("transforms.json");
     write_json(&file, &v);
     let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
-    assert_eq!((d.cameras[1].fx, d.cameras[1].distortion.k1), (7.5, 0.03));
-    assert_eq!((d.cameras[0].fx, d.cameras[0].distortion.k1), (5.0, 0.01));
+    assert_eq!((d.cameras[1].fx, d.cameras[1].distortion.coefficients()[0]), (7.5, 0.03));
+    assert_eq!((d.cameras[0].fx, d.cameras[0].distortion.coefficients()[0]), (5.0, 0.01));
     // PINHOLE ignores the distortion fields.
     v["camera_model"] = json!("PINHOLE");
     write_json(&file, &v);
@@ -453,9 +448,54 @@ fn nerfstudio_per_frame_intrinsics_override_the_files() {
 }
 
 #[test]
+fn fisheye_frames_read_k1_to_k4_from_camera_model_or_is_fisheye() {
+    let tmp = tempfile::tempdir().unwrap();
+    ngp_fixture(tmp.path());
+    let file = tmp.path().join("transforms.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let fisheye = Distortion::Fisheye { k1: 0.01, k2: -0.02, k3: 0.003, k4: -0.0004 };
+    // nerfstudio's OPENCV_FISHEYE (p1 p2 absent) and instant-ngp's
+    // colmap2nerf `is_fisheye` (p1 p2 written as zeros).
+    for (model, is_fisheye, p) in [(Some("OPENCV_FISHEYE"), None, None), (None, Some(true), Some(0.0))] {
+        let o = v.as_object_mut().unwrap();
+        o.remove("camera_model");
+        o.remove("is_fisheye");
+        if let Some(m) = model {
+            v["camera_model"] = json!(m);
+        }
+        if let Some(f) = is_fisheye {
+            v["is_fisheye"] = json!(f);
+        }
+        (v["k3"], v["k4"], v["p1"], v["p2"]) = (json!(0.003), json!(-0.0004), json!(p), json!(p));
+        write_json(&file, &v);
+        let d = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+        assert_eq!(d.cameras[2].distortion, fisheye, "{model:?} {is_fisheye:?}");
+    }
+    // A fisheye and a radial-tangential lens with the same numbers are not the same data.
+    let seen_as_fisheye = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    v["is_fisheye"] = json!(false);
+    v["p1"] = json!(0.003);
+    v["p2"] = json!(-0.0004);
+    v["k3"] = json!(0.0);
+    v["k4"] = json!(0.0);
+    write_json(&file, &v);
+    let opencv = load_ngp(&file, Split::Train, NgpSplit::All, LoadOptions::default()).unwrap();
+    assert_eq!(opencv.cameras[2].distortion.coefficients(), fisheye.coefficients());
+    assert_ne!(opencv.fingerprint(), seen_as_fisheye.fingerprint());
+}
+
+#[test]
 fn camera_models_the_kernel_cannot_undistort_name_their_field() {
-    assert_err(ngp_err(|v| v["camera_model"] = json!("OPENCV_FISHEYE")), "transforms.json", "camera_model");
+    assert_err(ngp_err(|v| v["camera_model"] = json!("FOV")), "transforms.json", "camera_model");
     assert_err(ngp_err(|v| v["frames"][2]["camera_model"] = json!("EQUIRECTANGULAR")), "transforms.json", "frames[2].camera_model");
+    assert_err(ngp_err(|v| {
+        v["camera_model"] = json!("OPENCV_FISHEYE");
+        v["p1"] = json!(0.01);
+    }), "transforms.json", "p1");
+    assert_err(ngp_err(|v| {
+        v["camera_model"] = json!("PINHOLE");
+        v["frames"][1]["is_fisheye"] = json!(true);
+    }), "transforms.json", "frames[1].is_fisheye");
     assert_err(ngp_err(|v| v["k3"] = json!(0.1)), "transforms.json", "k3");
     assert_err(ngp_err(|v| v["frames"][0]["k4"] = json!(-0.1)), "transforms.json", "frames[0].k4");
     assert_err(ngp_err(|v| v["frames"][3]["w"] = json!(7)), "transforms.json", "frames[3].w");

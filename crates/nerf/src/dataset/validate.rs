@@ -8,10 +8,12 @@
 //!   [`MIN_FOV_DEGREES`] and [`MAX_FOV_DEGREES`], square-ish pixels
 //!   (`fx / fy` within [`MAX_PIXEL_ASPECT`]), the principal point inside
 //!   the image;
-//! * distortion: the radial model is monotonic over the image (so it has
-//!   one inverse) and the kernel's fixed-point undistortion
-//!   (`yamata_reference::ray_march::undistort`, the same iteration count)
-//!   lands within [`UNDISTORT_TOLERANCE_PX`] of every border pixel;
+//! * distortion: the radial (or fisheye) model is monotonic over the
+//!   image (so it has one inverse), a fisheye image stays within
+//!   [`MAX_FISHEYE_THETA`] of its axis, and the kernel's fixed-point
+//!   undistortion (`yamata_reference::ray_march::undistort` and
+//!   `fisheye_direction`, the same iteration count) lands within
+//!   [`UNDISTORT_TOLERANCE_PX`] of every border pixel;
 //! * the scene box: `scale` positive, the box at most [`MAX_BOX_TO_RIG`]
 //!   times the spread of the cameras, and every camera
 //!   sees the box (some ray of a grid over its image hits it), from no
@@ -19,7 +21,7 @@
 
 use std::path::{Component, Path, PathBuf};
 
-use yamata_reference::ray_march::{distort, undistort};
+use yamata_reference::ray_march::{distort, fisheye_direction, fisheye_distort, undistort};
 
 use super::{field_err, Camera, Dataset, DatasetError, Distortion, Result};
 use crate::march::SceneBox;
@@ -27,6 +29,10 @@ use crate::march::SceneBox;
 pub const MIN_FOV_DEGREES: f64 = 0.5;
 pub const MAX_FOV_DEGREES: f64 = 179.0;
 pub const MAX_PIXEL_ASPECT: f64 = 5.0;
+/// The widest angle off the optical axis a fisheye image may reach (a
+/// full sphere; the ray kernel's sine and cosine polynomials are exact to
+/// 4e-9 up to here).
+pub const MAX_FISHEYE_THETA: f64 = std::f64::consts::PI;
 /// Undistortion residual allowed at the image border, in pixels.
 pub const UNDISTORT_TOLERANCE_PX: f64 = 0.1;
 /// Cameras farther than this many box diagonals from the box are a
@@ -101,10 +107,13 @@ pub(crate) fn intrinsics(file: &Path, fields: [&str; 4], [fx, fy, cx, cy]: [f32;
 /// a `width x height` image (see the module docs). `field` names the
 /// first distortion field of the file.
 pub(crate) fn distortion(file: &Path, field: &str, d: Distortion, [fx, fy, cx, cy]: [f32; 4], width: u32, height: u32) -> Result<()> {
-    if d == Distortion::default() {
+    if d == Distortion::NONE {
         return Ok(());
     }
-    let k = [d.k1, d.k2, d.p1, d.p2].map(f64::from);
+    let k = d.coefficients().map(f64::from);
+    if k.iter().any(|v| !v.is_finite()) {
+        return Err(field_err(file, field, format!("{}: a coefficient is not finite", d.describe())));
+    }
     let [fx, fy, cx, cy] = [fx, fy, cx, cy].map(f64::from);
     let (w, h) = (f64::from(width), f64::from(height));
     let normalised = |px: f64, py: f64| [(px - cx) / fx, (py - cy) / fy];
@@ -116,17 +125,23 @@ pub(crate) fn distortion(file: &Path, field: &str, d: Distortion, [fx, fy, cx, c
             (u * u + v * v).sqrt()
         })
         .fold(0.0, f64::max);
-    // d/dr [r (1 + k1 r^2 + k2 r^4)] = 1 + 3 k1 r^2 + 5 k2 r^4 > 0 on [0, r_max]:
-    // the radial map folds over otherwise and two radii image to one.
-    for i in 0..=256 {
-        let r = r_max * f64::from(i) / 256.0;
-        let slope = 1.0 + 3.0 * k[0] * r * r + 5.0 * k[1] * r.powi(4);
-        if slope <= 0.0 {
-            return Err(field_err(
-                file,
-                field,
-                format!("k1 {} k2 {}: the radial distortion folds over at radius {r:.3} (inside the image's {r_max:.3}): it has no single inverse", d.k1, d.k2),
-            ));
+    let fisheye = d.is_fisheye();
+    if fisheye {
+        fisheye_reach(file, field, &d, k, r_max)?;
+    } else {
+        // d/dr [r (1 + k1 r^2 + k2 r^4)] = 1 + 3 k1 r^2 + 5 k2 r^4 > 0 on
+        // [0, r_max]: the radial map folds over otherwise and two radii
+        // image to one.
+        for i in 0..=256 {
+            let r = r_max * f64::from(i) / 256.0;
+            let slope = 1.0 + 3.0 * k[0] * r * r + 5.0 * k[1] * r.powi(4);
+            if slope <= 0.0 {
+                return Err(field_err(
+                    file,
+                    field,
+                    format!("{}: the radial distortion folds over at radius {r:.3} (inside the image's {r_max:.3}): it has no single inverse", d.describe()),
+                ));
+            }
         }
     }
     // The kernel's undistortion at border and interior pixels, distorted
@@ -136,21 +151,54 @@ pub(crate) fn distortion(file: &Path, field: &str, d: Distortion, [fx, fy, cx, c
         for j in 0..=steps {
             let (px, py) = (w * f64::from(i) / f64::from(steps), h * f64::from(j) / f64::from(steps));
             let observed = normalised(px, py);
-            let back = distort(undistort(observed, k), k);
+            let back = if fisheye { fisheye_distort(fisheye_direction(observed, k), k) } else { distort(undistort(observed, k), k) };
             let err_px = ((back[0] - observed[0]) * fx).hypot((back[1] - observed[1]) * fy);
             if !(err_px <= UNDISTORT_TOLERANCE_PX) {
                 return Err(field_err(
                     file,
                     field,
                     format!(
-                        "k1 {} k2 {} p1 {} p2 {}: undistortion does not converge at pixel ({px:.0}, {py:.0}) (off by {err_px:.3} px after the kernel's iterations)",
-                        d.k1, d.k2, d.p1, d.p2
+                        "{}: undistortion does not converge at pixel ({px:.0}, {py:.0}) (off by {err_px:.3} px after the kernel's iterations)",
+                        d.describe()
                     ),
                 ));
             }
         }
     }
     Ok(())
+}
+
+/// The fisheye's theta_d(theta) = theta (1 + k1 theta^2 + ... + k4 theta^8)
+/// must rise from the centre until it reaches the image's farthest
+/// distorted radius `r_max` (else two angles image to one radius), and
+/// reach it before theta = [`MAX_FISHEYE_THETA`].
+fn fisheye_reach(file: &Path, field: &str, d: &Distortion, k: [f64; 4], r_max: f64) -> Result<()> {
+    let steps = 4096;
+    for i in 0..=steps {
+        let theta = MAX_FISHEYE_THETA * f64::from(i) / f64::from(steps);
+        let t = theta * theta;
+        let theta_d = theta * (1.0 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))));
+        if theta_d >= r_max {
+            return Ok(());
+        }
+        let slope = 1.0 + t * (3.0 * k[0] + t * (5.0 * k[1] + t * (7.0 * k[2] + t * 9.0 * k[3])));
+        if slope <= 0.0 {
+            return Err(field_err(
+                file,
+                field,
+                format!(
+                    "{}: the fisheye's radius stops growing {:.1} degrees off the axis (radius {theta_d:.3}, inside the image's {r_max:.3}): it has no single inverse",
+                    d.describe(),
+                    theta.to_degrees()
+                ),
+            ));
+        }
+    }
+    Err(field_err(
+        file,
+        field,
+        format!("{}: the image's corners would lie more than 180 degrees off the optical axis (radius {r_max:.3}): check fl_x / fl_y and the coefficients", d.describe()),
+    ))
 }
 
 /// Whether the ray `o + t d`, t > 0, meets the box.
@@ -175,15 +223,14 @@ fn hits(b: &SceneBox, o: [f64; 3], d: [f64; 3]) -> bool {
 }
 
 /// Whether some ray of a grid over `cam`'s image meets the box (the
-/// camera model of `kernels/ray_march.wgsl`: OpenCV pixel coordinates,
-/// OpenGL camera looking down -z).
+/// camera model of `kernels/ray_march.wgsl`, lens included).
 fn sees(b: &SceneBox, cam: &Camera, width: u32, height: u32) -> bool {
     let o = cam.c2w.map(|row| f64::from(row[3]));
     let n = VISIBILITY_GRID;
     (0..n * n).any(|i| {
         let px = f64::from(width) * (f64::from(i % n) + 0.5) / f64::from(n);
         let py = f64::from(height) * (f64::from(i / n) + 0.5) / f64::from(n);
-        let d_cam = [(px - f64::from(cam.cx)) / f64::from(cam.fx), -(py - f64::from(cam.cy)) / f64::from(cam.fy), -1.0];
+        let d_cam = cam.ray_direction(px, py);
         let d = cam.c2w.map(|row| (0..3).map(|a| f64::from(row[a]) * d_cam[a]).sum::<f64>());
         hits(b, o, d)
     })
@@ -271,14 +318,33 @@ mod tests {
     fn the_kernels_undistortion_is_accepted_where_it_converges_and_refused_where_it_does_not() {
         let file = Path::new("transforms.json");
         let k = [500.0, 500.0, 320.0, 240.0];
-        let mild = Distortion { k1: -0.1, k2: 0.01, p1: 0.001, p2: -0.001 };
+        let mild = Distortion::RadialTangential { k1: -0.1, k2: 0.01, p1: 0.001, p2: -0.001 };
         assert!(distortion(file, "k1", mild, k, 640, 480).is_ok());
-        let folds = Distortion { k1: -2.0, ..Distortion::default() };
+        let folds = Distortion::radial(-2.0, 0.0);
         let e = distortion(file, "k1", folds, k, 640, 480).unwrap_err().to_string();
         assert!(e.contains("folds over") && e.contains("transforms.json") && e.contains("`k1`"), "{e}");
-        let diverges = Distortion { k1: 3.0, k2: 5.0, ..Distortion::default() };
+        let diverges = Distortion::radial(3.0, 5.0);
         let e = distortion(file, "k1", diverges, k, 640, 480).unwrap_err().to_string();
         assert!(e.contains("does not converge"), "{e}");
+    }
+
+    #[test]
+    fn a_fisheye_is_accepted_out_past_90_degrees_and_refused_where_it_folds_or_wraps() {
+        let file = Path::new("cameras.txt");
+        // 640x480 at fx 250: the corners are 1.6 rad (92 degrees) off the axis.
+        let k = [250.0, 250.0, 320.0, 240.0];
+        let gopro = Distortion::Fisheye { k1: 0.05, k2: -0.01, k3: 0.004, k4: -0.0005 };
+        assert!(distortion(file, "camera 1", gopro, k, 640, 480).is_ok());
+        let equidistant = Distortion::Fisheye { k1: 0.0, k2: 0.0, k3: 0.0, k4: 0.0 };
+        assert!(distortion(file, "camera 1", equidistant, k, 640, 480).is_ok(), "an undistorted fisheye is still a fisheye");
+        let folds = Distortion::Fisheye { k1: -0.5, k2: 0.0, k3: 0.0, k4: 0.0 };
+        let e = distortion(file, "camera 1", folds, k, 640, 480).unwrap_err().to_string();
+        assert!(e.contains("stops growing") && e.contains("cameras.txt") && e.contains("`camera 1`"), "{e}");
+        let wraps = distortion(file, "camera 1", equidistant, [100.0, 100.0, 320.0, 240.0], 640, 480).unwrap_err().to_string();
+        assert!(wraps.contains("more than 180 degrees"), "{wraps}");
+        let diverges = Distortion::Fisheye { k1: 0.6, k2: 0.3, k3: 0.0, k4: 0.0 };
+        let e = distortion(file, "camera 1", diverges, k, 640, 480).unwrap_err().to_string();
+        assert!(e.contains("does not converge") && e.contains("fisheye k1 0.6"), "{e}");
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! kept ones; a split without masks draws as it always did (mode 0).
 
 use yamata_compute::{Buffer, Device, Recording, Result, Specialization, TypedBuffer};
-use yamata_kernels::ray_march::GenerateRays;
+use yamata_kernels::ray_march::{GenerateRays, LENS_FISHEYE, LENS_RADIAL_TANGENTIAL};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 use super::{DeviceCamera, Ray, RayGenParams};
@@ -32,7 +32,8 @@ pub fn device_camera(c: &Camera) -> DeviceCamera {
     DeviceCamera {
         c2w: c.c2w,
         intrinsics: [c.fx, c.fy, c.cx, c.cy],
-        distortion: [c.distortion.k1, c.distortion.k2, c.distortion.p1, c.distortion.p2],
+        distortion: c.distortion.coefficients(),
+        lens: [if c.distortion.is_fisheye() { LENS_FISHEYE } else { LENS_RADIAL_TANGENTIAL }, 0, 0, 0],
     }
 }
 

@@ -144,8 +144,7 @@ fn every_format_loads_to_the_exact_cameras_with_the_same_held_out_views() {
                     }
                     let l = &c.lens;
                     assert_eq!([cam.fx, cam.fy, cam.cx, cam.cy], [l.fx, l.fy, l.cx, l.cy].map(|v| v as f32), "{format:?}");
-                    let d = cam.distortion;
-                    assert_eq!([d.k1, d.k2, d.p1, d.p2], l.distortion.map(|v| v as f32), "{format:?}");
+                    assert_eq!(cam.distortion.coefficients(), l.distortion.map(|v| v as f32), "{format:?}");
                 }
                 // The pixels are the rendered ones, opaque.
                 let k = c.names.iter().position(|n| *n == names(ds)[0]).unwrap();
