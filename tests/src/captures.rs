@@ -12,13 +12,13 @@ use yamata_compute::Device;
 use yamata_nerf::dataset::{Background, Split};
 use yamata_nerf::march::OccupancySettings;
 use yamata_nerf::run::{self, Budget, Metrics, TrainJob};
-use yamata_nerf::scene::capture::CaptureOptions;
+use yamata_nerf::scene::capture::{CaptureLens, CaptureOptions};
 use yamata_nerf::train::TrainSettings;
 
 use crate::cases::every_backend_required;
 
 /// 48x36 views, 24 of them (21 to train on, 3 held out).
-pub const CAPTURE: CaptureOptions = CaptureOptions { width: 48, height: 36, n_views: 24, n_points: 3000, seed: 11, distorted: false };
+pub const CAPTURE: CaptureOptions = CaptureOptions { width: 48, height: 36, n_views: 24, n_points: 3000, seed: 11, lens: CaptureLens::Pinhole };
 
 /// Smallest march steps along the box's diagonal per unit of
 /// `aabb_scale` (instant-ngp's 1024 suits 800-pixel views): the unbounded

@@ -3,8 +3,11 @@
 //! checkered ground under a sky dome, every pixel opaque) written as
 //! instant-ngp with the exact poses, as a COLMAP model in text and in
 //! binary (in a world moved by a similarity, so the loader's normalisation
-//! works), as nerfstudio, and rendered through OpenCV radial-tangential
-//! distortion as COLMAP (OPENCV camera) and nerfstudio (k1 k2 p1 p2). Each
+//! works), as nerfstudio, rendered through OpenCV radial-tangential
+//! distortion as COLMAP (OPENCV camera) and nerfstudio (k1 k2 p1 p2), and
+//! through a 120-degree fisheye (OpenCV's fisheye model) as COLMAP
+//! (OPENCV_FISHEYE), nerfstudio (OPENCV_FISHEYE) and instant-ngp
+//! (`is_fisheye`, the exact poses). Each
 //! is trained with the same small settings on OpenCL (PoCL here) through
 //! `run::train` and evaluated on its own held-out views, which are the
 //! same views in every format (views 0, 8 and 16); each loader's test PSNR
@@ -18,7 +21,13 @@
 //! 33 s in all): mean colour 10.62 dB; exact poses, COLMAP binary and
 //! nerfstudio 15.49 dB each (one occupancy grid, the cone stepping's
 //! default of four pixel footprints; 13.96 dB before it, with instant-ngp's
-//! 1/256), the distorted views 15.30 dB for all three loaders. Training on
+//! 1/256), the distorted views 15.30 dB for all three loaders, the fisheye
+//! views 22.12 dB with the exact poses and 21.59 dB through COLMAP and
+//! nerfstudio (the fisheye's rays march more sky and ground per pixel,
+//! which a small run learns sooner). The COLMAP loader's poses differ from
+//! the exact ones by rounding (3e-16 in one entry): that changes no ray of
+//! the pinhole and distorted runs, but shifts the fisheye run's trajectory,
+//! by 0.53 dB. Training on
 //! PoCL is deterministic (tests/tests/train_deterministic.rs), so loaders
 //! that read the same data to the bit land on the same PSNR. The nested
 //! cascades on the exact poses: 16.10 dB, SSIM 0.403, 31.0 samples per ray,
@@ -31,9 +40,9 @@
 //! default). The exact checks (poses within
 //! 1e-5 of the exact ones, intrinsics, distortion, held-out views) are the
 //! unit tests beside the writers (`nerf::scene::capture`), and here the
-//! kernel oracle's rays through the distorted views, which must be the
-//! rendered rays within 1e-3 px (4.9e-6 measured; 1.66 px off without the
-//! distortion).
+//! kernel oracle's rays through the distorted and fisheye views, which
+//! must be the rendered rays within 1e-3 px (4.9e-6 and 1.7e-6 measured;
+//! 1.66 and 6.46 px off when read as a plain pinhole).
 //!
 //! Without an OpenCL driver the test prints why and passes, except in CI
 //! (`CI=true`), where every backend must run.
@@ -47,7 +56,7 @@ use yamata_conformance::captures::{self, CAPTURE};
 use yamata_nerf::dataset::{Background, Split};
 use yamata_nerf::eval;
 use yamata_nerf::run::{self, Metrics};
-use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureOptions};
+use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureLens, CaptureOptions};
 
 /// Training steps of every run, 2048 samples each.
 const STEPS: u64 = 400;
@@ -108,7 +117,8 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
     let t0 = Instant::now();
     let root = tempfile::tempdir().unwrap();
     let plain = render_capture(&CAPTURE).unwrap();
-    let distorted = render_capture(&CaptureOptions { distorted: true, ..CAPTURE }).unwrap();
+    let distorted = render_capture(&CaptureOptions { lens: CaptureLens::Distorted, ..CAPTURE }).unwrap();
+    let fisheye = render_capture(&CaptureOptions { lens: CaptureLens::Fisheye, ..CAPTURE }).unwrap();
     let mut runs: Vec<(&str, PathBuf)> = Vec::new();
     for (name, capture, format) in [
         ("exact poses (instant-ngp)", &plain, CaptureFormat::Ngp),
@@ -118,6 +128,9 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
         ("exact poses, distorted (instant-ngp)", &distorted, CaptureFormat::Ngp),
         ("COLMAP binary, distorted (OPENCV)", &distorted, CaptureFormat::ColmapBinary),
         ("nerfstudio, distorted", &distorted, CaptureFormat::Nerfstudio),
+        ("exact poses, fisheye (instant-ngp)", &fisheye, CaptureFormat::Ngp),
+        ("COLMAP binary, fisheye (OPENCV_FISHEYE)", &fisheye, CaptureFormat::ColmapBinary),
+        ("nerfstudio, fisheye (OPENCV_FISHEYE)", &fisheye, CaptureFormat::Nerfstudio),
     ] {
         let dir = root.path().join(runs.len().to_string());
         write_capture(&dir, capture, format).unwrap();
@@ -156,15 +169,17 @@ fn every_loader_lands_within_a_decibel_of_the_exact_poses() {
     println!("written in {written:.1} s; {:.1} s in all", t0.elapsed().as_secs_f64());
     // Each loader against the exact poses of the same images: the
     // distorted views (a barrel squeezes more of the scene into each
-    // pixel) score lower than the plain ones whatever the loader.
-    let (exact, exact_distorted) = (psnr[0], psnr[3]);
+    // pixel) and the fisheye's (120 degrees in as many pixels as the
+    // pinhole's 40) score lower than the plain ones whatever the loader.
+    let exact = psnr[0];
     assert!(exact >= floor, "the exact poses' test PSNR {exact:.2} dB is below {floor:.2} dB: the run learnt too little to compare loaders");
     for (i, ((name, _), p)) in runs.iter().zip(&psnr).enumerate() {
-        let reference = match i {
-            0 | 3 => continue,
-            1 | 2 => exact,
-            _ => exact_distorted,
-        };
+        // Runs 0, 3 and 6 are the exact poses of the plain, distorted and
+        // fisheye images; each is followed by its loaders.
+        if i % 3 == 0 {
+            continue;
+        }
+        let reference = psnr[i - i % 3];
         assert!(
             (p - reference).abs() <= WITHIN_DB,
             "{name}: test PSNR {p:.2} dB is not within {WITHIN_DB} dB of the exact poses' {reference:.2} dB (same images)"
@@ -205,7 +220,7 @@ fn nested_cascades_train_beside_the_single_grid() {
     assert_eq!(field.grid.as_ref().map(|g| g.n_cells()), Some(4 * 32 * 32 * 32));
 }
 
-/// The rays the trainer marches through the distorted views, from each
+/// The rays the trainer marches through the distorted and fisheye views, from each
 /// loader's cameras through the ray kernel's oracle (`yamata_reference`,
 /// which the conformance suite holds every backend to), are the rays the
 /// images were rendered along: the loaders read the distortion the
@@ -216,61 +231,65 @@ fn nested_cascades_train_beside_the_single_grid() {
 fn the_kernels_rays_through_the_distorted_views_are_the_rendered_ones() {
     use yamata_nerf::march::{rays::device_camera, RayGenParams};
     let root = tempfile::tempdir().unwrap();
-    let capture = render_capture(&CaptureOptions { distorted: true, ..CAPTURE }).unwrap();
     let (w, h) = (CAPTURE.width, CAPTURE.height);
-    for format in [CaptureFormat::ColmapBinary, CaptureFormat::Nerfstudio] {
-        let dir = root.path().join(format.name());
-        write_capture(&dir, &capture, format).unwrap();
-        let ds = run::load_split(&dir, Split::Train, 1).unwrap();
-        let mut worst = 0f64;
-        let mut worst_pinhole = 0f64;
-        for (i, (cam, im)) in ds.cameras.iter().zip(&ds.images).enumerate() {
-            let k = capture.names.iter().position(|n| im.path.ends_with(n)).unwrap();
-            let mut pinhole = device_camera(cam);
-            pinhole.distortion = [0.0; 4];
-            let params = RayGenParams {
-                n_rays: w * h,
-                mode: 1,
-                image: 0,
-                first_pixel: 0,
-                n_images: 1,
-                width: w,
-                height: h,
-                seed: 0,
-                bg_mode: 0,
-                bg_r: 1.0,
-                bg_g: 1.0,
-                bg_b: 1.0,
-                ndc: 0,
-                near: 0.0,
-                far: 1e4,
-                n_kept: 0,
-            };
-            let pixels = vec![0u32; (w * h) as usize];
-            let rays = yamata_reference::ray_march::generate_rays(&[device_camera(cam)], &pixels, &params).unwrap();
-            let plain = yamata_reference::ray_march::generate_rays(&[pinhole], &pixels, &params).unwrap();
-            for (p, (r, q)) in rays.rays.iter().zip(&plain.rays).enumerate() {
-                let (px, py) = (f64::from(p as u32 % w) + 0.5, f64::from(p as u32 / w) + 0.5);
-                let want = capture.lens.ray(&capture.poses[k], px, py).unwrap();
-                let n = want.dir.iter().map(|v| v * v).sum::<f64>().sqrt();
-                // atan2(|a x b|, a . b): acos of the dot product would
-                // turn f32 rounding (1e-7) into 3e-4 rad near 1.
-                let angle = |d: [f32; 4]| {
-                    let a = [0, 1, 2].map(|i| f64::from(d[i]));
-                    let b = want.dir.map(|v| v / n);
-                    let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-                    c.iter().map(|v| v * v).sum::<f64>().sqrt().atan2((0..3).map(|i| a[i] * b[i]).sum::<f64>())
+    for lens in [CaptureLens::Distorted, CaptureLens::Fisheye] {
+        let capture = render_capture(&CaptureOptions { lens, ..CAPTURE }).unwrap();
+        for format in [CaptureFormat::ColmapBinary, CaptureFormat::Nerfstudio, CaptureFormat::Ngp] {
+            let dir = root.path().join(format!("{lens:?} {}", format.name()));
+            write_capture(&dir, &capture, format).unwrap();
+            let ds = run::load_split(&dir, Split::Train, 1).unwrap();
+            let mut worst = 0f64;
+            let mut worst_pinhole = 0f64;
+            for (i, (cam, im)) in ds.cameras.iter().zip(&ds.images).enumerate() {
+                let k = capture.names.iter().position(|n| im.path.ends_with(n)).unwrap();
+                // The same camera read as an undistorted pinhole.
+                let mut pinhole = device_camera(cam);
+                pinhole.distortion = [0.0; 4];
+                pinhole.lens = [0; 4];
+                let params = RayGenParams {
+                    n_rays: w * h,
+                    mode: 1,
+                    image: 0,
+                    first_pixel: 0,
+                    n_images: 1,
+                    width: w,
+                    height: h,
+                    seed: 0,
+                    bg_mode: 0,
+                    bg_r: 1.0,
+                    bg_g: 1.0,
+                    bg_b: 1.0,
+                    ndc: 0,
+                    near: 0.0,
+                    far: 1e4,
+                    n_kept: 0,
                 };
-                worst = worst.max(angle(r.direction));
-                worst_pinhole = worst_pinhole.max(angle(q.direction));
-                let o = [0, 1, 2].map(|a| (f64::from(r.origin[a]) - want.origin[a]).abs());
-                assert!(o.iter().all(|&e| e < 1e-5), "{format:?} view {i}: origin off by {o:?}");
+                let pixels = vec![0u32; (w * h) as usize];
+                let rays = yamata_reference::ray_march::generate_rays(&[device_camera(cam)], &pixels, &params).unwrap();
+                let plain = yamata_reference::ray_march::generate_rays(&[pinhole], &pixels, &params).unwrap();
+                for (p, (r, q)) in rays.rays.iter().zip(&plain.rays).enumerate() {
+                    let (px, py) = (f64::from(p as u32 % w) + 0.5, f64::from(p as u32 / w) + 0.5);
+                    let want = capture.lens.ray(&capture.poses[k], px, py).unwrap();
+                    let n = want.dir.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    // atan2(|a x b|, a . b): acos of the dot product would
+                    // turn f32 rounding (1e-7) into 3e-4 rad near 1.
+                    let angle = |d: [f32; 4]| {
+                        let a = [0, 1, 2].map(|i| f64::from(d[i]));
+                        let b = want.dir.map(|v| v / n);
+                        let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+                        c.iter().map(|v| v * v).sum::<f64>().sqrt().atan2((0..3).map(|i| a[i] * b[i]).sum::<f64>())
+                    };
+                    worst = worst.max(angle(r.direction));
+                    worst_pinhole = worst_pinhole.max(angle(q.direction));
+                    let o = [0, 1, 2].map(|a| (f64::from(r.origin[a]) - want.origin[a]).abs());
+                    assert!(o.iter().all(|&e| e < 1e-5), "{format:?} view {i}: origin off by {o:?}");
+                }
             }
+            let f = capture.lens.fx;
+            println!("{lens:?} {format:?}: the kernel's rays within {:.2e} px of the rendered ones ({:.2} px as a pinhole)", worst * f, worst_pinhole * f);
+            // Measured 4.9e-6 px (f32 rounding); 1.66 px without the distortion.
+            assert!(worst * f < 1e-3, "{lens:?} {format:?}: the kernel's rays are {:.3} px off the rendered ones", worst * f);
+            assert!(worst_pinhole * f > 1.0, "{lens:?} {format:?}: the lens should move rays by pixels, {:.3} px", worst_pinhole * f);
         }
-        let f = capture.lens.fx;
-        println!("{format:?}: the kernel's rays within {:.2e} px of the rendered ones ({:.2} px without the distortion)", worst * f, worst_pinhole * f);
-        // Measured 4.9e-6 px (f32 rounding); 1.66 px without the distortion.
-        assert!(worst * f < 1e-3, "{format:?}: the kernel's rays are {:.3} px off the rendered ones", worst * f);
-        assert!(worst_pinhole * f > 1.0, "{format:?}: the distortion should move rays by pixels, {:.3} px", worst_pinhole * f);
     }
 }

@@ -26,12 +26,11 @@ fn s(p: &Path) -> &str {
 #[test]
 fn every_format_of_the_unbounded_capture_loads() {
     let dir = tempfile::tempdir().unwrap();
-    for (format, distorted) in [("ngp", false), ("nerfstudio", true), ("colmap-text", false), ("colmap-binary", true)] {
-        let out = dir.path().join(format);
+    let formats = [("ngp", None), ("nerfstudio", Some("--distorted")), ("colmap-text", Some("--fisheye")), ("colmap-binary", Some("--distorted")), ("ngp", Some("--fisheye"))];
+    for (n, (format, lens)) in formats.into_iter().enumerate() {
+        let out = dir.path().join(n.to_string());
         let mut args = vec!["scene", "--format", format, "--out", s(&out), "--size", "16", "12", "--views", "8"];
-        if distorted {
-            args.push("--distorted");
-        }
+        args.extend(lens);
         let o = yamata(&args);
         let stdout = String::from_utf8_lossy(&o.stdout);
         assert!(o.status.success(), "{format}: {}", String::from_utf8_lossy(&o.stderr));
@@ -39,7 +38,9 @@ fn every_format_of_the_unbounded_capture_loads() {
         let train = run::load_split(&out, Split::Train, 1).unwrap();
         let test = run::load_split(&out, Split::Test, 1).unwrap();
         assert_eq!((train.images.len(), test.images.len(), train.width, train.height), (7, 1, 16, 12), "{format}");
-        assert_eq!(train.cameras[0].distortion.coefficients()[0] != 0.0, distorted, "{format}");
+        assert_eq!(train.cameras[0].distortion.coefficients()[0] != 0.0, lens.is_some(), "{format} {lens:?}");
+        assert_eq!(train.cameras[0].distortion.is_fisheye(), lens == Some("--fisheye"), "{format} {lens:?}");
+        assert!(stdout.contains(if lens == Some("--fisheye") { ", fisheye" } else { "" }), "{stdout}");
         assert_eq!(test.images[0].path.file_name().unwrap(), "view_000.png", "{format}");
     }
     let out = dir.path().join("object");

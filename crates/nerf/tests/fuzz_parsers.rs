@@ -28,7 +28,7 @@ use serde_json::{json, Value};
 use yamata_nerf::checkpoint::{self, Checkpoint, Tensor};
 use yamata_nerf::dataset::{load_blender, load_ngp, LoadOptions, NgpSplit, Split};
 use yamata_nerf::model::network::{ModelConfig, NetworkConfig};
-use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureOptions};
+use yamata_nerf::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureLens, CaptureOptions};
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
 fn budget() -> (Duration, u64) {
@@ -257,7 +257,7 @@ fn nerfstudio_transforms_and_sparse_points() {
     // The built-in capture as ns-process-data writes it: applied_transform,
     // per-frame intrinsics, sparse_pc.ply, no instant-ngp box.
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let opts = CaptureOptions { width: 8, height: 6, n_views: 8, n_points: 80, seed: 1, distorted: false };
+    let opts = CaptureOptions { width: 8, height: 6, n_views: 8, n_points: 80, seed: 1, lens: CaptureLens::Pinhole };
     let capture = render_capture(&opts).unwrap_or_else(|e| panic!("{e}"));
     write_capture(dir.path(), &capture, CaptureFormat::Nerfstudio).unwrap_or_else(|e| panic!("{e}"));
     let file = dir.path().join("transforms.json");

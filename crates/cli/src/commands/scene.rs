@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use yamata_nerf::scene::capture::{add_passers_by, render_capture, write_capture, CaptureFormat, CaptureOptions};
+use yamata_nerf::scene::capture::{add_passers_by, render_capture, write_capture, CaptureFormat, CaptureLens, CaptureOptions};
 use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -37,8 +37,12 @@ pub struct Args {
     #[arg(long, default_value_t = 32)]
     pub views: usize,
     /// Render the unbounded capture through OpenCV radial-tangential distortion.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "fisheye")]
     pub distorted: bool,
+    /// Render the unbounded capture through a 120 degree fisheye (OpenCV's
+    /// fisheye model: COLMAP's OPENCV_FISHEYE camera).
+    #[arg(long)]
+    pub fisheye: bool,
     /// Paint a passer-by (a block of garbage) into every training view of
     /// the unbounded capture and, for ngp and nerfstudio, write masks
     /// (`mask_path`) that exclude it.
@@ -60,7 +64,12 @@ pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
             Ok((format!("wrote the object scene (NeRF-synthetic, {width}x{height}, {} training views) to {}\n", args.views, args.out.display()), ExitCode::SUCCESS))
         }
         Kind::Unbounded => {
-            let opts = CaptureOptions { width, height, n_views: args.views, seed: args.seed, distorted: args.distorted, ..CaptureOptions::default() };
+            let lens = match (args.distorted, args.fisheye) {
+                (_, true) => CaptureLens::Fisheye,
+                (true, false) => CaptureLens::Distorted,
+                (false, false) => CaptureLens::Pinhole,
+            };
+            let opts = CaptureOptions { width, height, n_views: args.views, seed: args.seed, lens, ..CaptureOptions::default() };
             let mut capture = render_capture(&opts)?;
             if args.passers_by {
                 add_passers_by(&mut capture, args.seed);
@@ -72,7 +81,11 @@ pub fn run(args: Args) -> anyhow::Result<(String, ExitCode)> {
                     args.format.name(),
                     args.views,
                     capture.points.len(),
-                    if args.distorted { ", distorted" } else { "" },
+                    match lens {
+                        CaptureLens::Pinhole => "",
+                        CaptureLens::Distorted => ", distorted",
+                        CaptureLens::Fisheye => ", fisheye",
+                    },
                     match (args.passers_by, args.format) {
                         (false, _) => "",
                         (true, CaptureFormat::Ngp | CaptureFormat::Nerfstudio) => ", passers-by masked",

@@ -7,12 +7,14 @@
 //! [`render_capture`] renders it once; [`write_capture`] writes it as
 //!
 //! * [`CaptureFormat::Ngp`]: instant-ngp's `transforms.json` (the exact
-//!   poses, shared `fl_x fl_y cx cy w h`, `k1 k2 p1 p2`, `aabb_scale`),
-//!   camera-to-world in the OpenGL convention as instant-ngp's
-//!   `scripts/colmap2nerf.py` writes them;
+//!   poses, shared `fl_x fl_y cx cy w h`, `k1 k2 p1 p2` (the fisheye:
+//!   `k1 k2 k3 k4` and `is_fisheye`), `aabb_scale`), camera-to-world in
+//!   the OpenGL convention as instant-ngp's `scripts/colmap2nerf.py`
+//!   writes them;
 //! * [`CaptureFormat::Nerfstudio`]: nerfstudio's `transforms.json` as
 //!   `ns-process-data` writes it (`colmap_utils.py`, `colmap_to_json`):
-//!   `camera_model` OPENCV, per-frame intrinsics and distortion,
+//!   `camera_model` OPENCV (OPENCV_FISHEYE for the fisheye), per-frame
+//!   intrinsics and distortion,
 //!   `colmap_im_id`, the poses in COLMAP's world ([`colmap_world`]) moved
 //!   by [`NERFSTUDIO_APPLIED_TRANSFORM`] ([`nerfstudio_world`]), that
 //!   transform as `applied_transform`, the sparse points moved the same
@@ -27,7 +29,8 @@
 //!   translation and a scale), so the loader's normalisation has work to
 //!   do; the poses are world-to-camera (`x_cam = R(q) x_world + t`) in
 //!   OpenCV axes (x right, y down, z forward), the camera PINHOLE, or
-//!   OPENCV (`fx fy cx cy k1 k2 p1 p2`) for the distorted variant, and the
+//!   OPENCV (`fx fy cx cy k1 k2 p1 p2`) for the distorted variant, or
+//!   OPENCV_FISHEYE (`fx fy cx cy k1 k2 k3 k4`) for the fisheye, and the
 //!   points are surface points seen from the training views, with their
 //!   colour and their tracks (every view that sees them).
 //!
@@ -63,6 +66,15 @@
 //! (Newton's method in f64): pixel -> distorted point -> undistorted
 //! point -> ray, which is what the kernel does with its fixed-point
 //! iteration.
+//!
+//! Fisheye ([`CaptureLens::Fisheye`]): OpenCV's fisheye model, COLMAP's
+//! OPENCV_FISHEYE camera (`fx fy cx cy k1 k2 k3 k4`) and nerfstudio's
+//! `camera_model` OPENCV_FISHEYE: a ray `theta` off the optical axis is
+//! seen at normalised radius [`fisheye_radius`] `theta (1 + k1 theta^2 +
+//! k2 theta^4 + k3 theta^6 + k4 theta^8)` along its own direction, 120
+//! degrees across the image; the renderer inverts the radius by Newton's
+//! method in f64 ([`Lens::fisheye_angle`]), the kernel by its own
+//! fixed-point iteration.
 
 use std::path::Path;
 
@@ -82,6 +94,13 @@ pub const RING_ELEVATIONS: [f64; 2] = [0.22, 0.5];
 /// The distorted variant's `k1 k2 p1 p2`: a strong barrel (the corner of
 /// a 48x36 image moves by about 2 pixels) and a little tangential.
 pub const DISTORTION: [f64; 4] = [-0.3, 0.08, 0.002, -0.0015];
+/// The fisheye variant's `k1 k2 k3 k4` (OpenCV's fisheye model): the
+/// image edge 9% farther out than the equidistant lens puts it, 2 pixels
+/// at 48x36.
+pub const FISHEYE_DISTORTION: [f64; 4] = [0.1, -0.02, 0.004, -0.0005];
+/// The fisheye variant's horizontal half field of view (radians): 60
+/// degrees, 120 across, and 75 degrees off the axis at the corners.
+pub const FISHEYE_HALF_FOV: f64 = std::f64::consts::FRAC_PI_3;
 /// instant-ngp's `scale` (the loaders' default; the box rule uses it).
 const NGP_SCALE: f64 = 0.33;
 /// The share of points the `aabb_scale` box must hold (the COLMAP loader's).
@@ -145,30 +164,50 @@ pub fn nerfstudio_world() -> Similarity {
     Similarity { rotation, translation: [0, 1, 2].map(|i| moved[i] + t[i]), scale: c.scale }
 }
 
-/// A pinhole camera with OpenCV radial-tangential distortion, in pixels.
+/// Which lens [`render_capture`] renders through.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CaptureLens {
+    /// A 40 degree pinhole.
+    #[default]
+    Pinhole,
+    /// The pinhole through [`DISTORTION`] (COLMAP's OPENCV camera).
+    Distorted,
+    /// A 120 degree fisheye, OpenCV's model with [`FISHEYE_DISTORTION`]
+    /// (COLMAP's OPENCV_FISHEYE camera).
+    Fisheye,
+}
+
+/// A camera's lens, in pixels: a pinhole with OpenCV's radial-tangential
+/// distortion, or OpenCV's fisheye.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lens {
     pub fx: f64,
     pub fy: f64,
     pub cx: f64,
     pub cy: f64,
-    /// `k1 k2 p1 p2`.
+    /// `k1 k2 p1 p2`, or `k1 k2 k3 k4` for the fisheye.
     pub distortion: [f64; 4],
+    /// OpenCV's fisheye model (see the module docs).
+    pub fisheye: bool,
 }
 
 impl Lens {
-    /// The capture's lens for a `width x height` image: a 40 degree
-    /// horizontal field of view, square pixels, the principal point a
-    /// little off the centre (so a loader that assumes the centre is
-    /// caught), distorted by [`DISTORTION`] or not.
-    pub fn for_image(width: u32, height: u32, distorted: bool) -> Lens {
-        let f = 0.5 * f64::from(width) / (0.5 * 40f64.to_radians()).tan();
-        Lens {
-            fx: f,
-            fy: f,
-            cx: 0.5 * f64::from(width) + 0.4,
-            cy: 0.5 * f64::from(height) - 0.3,
-            distortion: if distorted { DISTORTION } else { [0.0; 4] },
+    /// The capture's lens for a `width x height` image: square pixels,
+    /// the principal point a little off the centre (so a loader that
+    /// assumes the centre is caught), and a 40 degree horizontal field of
+    /// view, distorted by [`DISTORTION`] or not, or the fisheye's
+    /// [`FISHEYE_HALF_FOV`] with [`FISHEYE_DISTORTION`].
+    pub fn for_image(width: u32, height: u32, kind: CaptureLens) -> Lens {
+        let (cx, cy) = (0.5 * f64::from(width) + 0.4, 0.5 * f64::from(height) - 0.3);
+        let pinhole = 0.5 * f64::from(width) / (0.5 * 40f64.to_radians()).tan();
+        match kind {
+            CaptureLens::Pinhole => Lens { fx: pinhole, fy: pinhole, cx, cy, distortion: [0.0; 4], fisheye: false },
+            CaptureLens::Distorted => Lens { fx: pinhole, fy: pinhole, cx, cy, distortion: DISTORTION, fisheye: false },
+            CaptureLens::Fisheye => {
+                let k = FISHEYE_DISTORTION;
+                let f = 0.5 * f64::from(width) / fisheye_radius(FISHEYE_HALF_FOV, k);
+                Lens { fx: f, fy: f, cx, cy, distortion: k, fisheye: true }
+            }
         }
     }
 
@@ -208,28 +247,90 @@ impl Lens {
         None
     }
 
-    /// The world ray through pixel position (`px`, `py`) (origin at the
-    /// image's top-left corner, as COLMAP and the ray kernel count) of the
-    /// camera `c2w` (OpenGL convention).
+    /// The fisheye's angle off the optical axis seen at distorted radius
+    /// `theta_d`: Newton's method on [`fisheye_radius`] (f64, to 1e-14);
+    /// `None` if it does not converge.
+    pub fn fisheye_angle(&self, theta_d: f64) -> Option<f64> {
+        let k = self.distortion;
+        let mut theta = theta_d;
+        for _ in 0..50 {
+            let e = fisheye_radius(theta, k) - theta_d;
+            if e.abs() < 1e-14 {
+                return Some(theta);
+            }
+            let t = theta * theta;
+            let slope = 1.0 + t * (3.0 * k[0] + t * (5.0 * k[1] + t * (7.0 * k[2] + t * 9.0 * k[3])));
+            if slope.is_nan() || slope <= 1e-12 {
+                return None;
+            }
+            theta -= e / slope;
+        }
+        None
+    }
+
+    /// The direction (camera axes, OpenGL: looking down -z, +y up) of the
+    /// ray through pixel position (`px`, `py`) (origin at the image's
+    /// top-left corner, as COLMAP and the ray kernel count).
+    pub fn camera_direction(&self, px: f64, py: f64) -> Option<V3> {
+        let seen = [(px - self.cx) / self.fx, (py - self.cy) / self.fy];
+        if self.fisheye {
+            // Seen at radius theta_d along the ray's own direction.
+            let theta_d = seen[0].hypot(seen[1]);
+            if theta_d == 0.0 {
+                return Some([0.0, 0.0, -1.0]);
+            }
+            let theta = self.fisheye_angle(theta_d)?;
+            let s = theta.sin() / theta_d;
+            return Some([s * seen[0], -s * seen[1], -theta.cos()]);
+        }
+        let [x, y] = self.undistort(seen)?;
+        Some([x, -y, -1.0])
+    }
+
+    /// The world ray through pixel position (`px`, `py`) of the camera
+    /// `c2w` (OpenGL convention).
     pub fn ray(&self, c2w: &[[f64; 4]; 4], px: f64, py: f64) -> Option<Ray> {
-        let [x, y] = self.undistort([(px - self.cx) / self.fx, (py - self.cy) / self.fy])?;
-        let d = [x, -y, -1.0];
+        let d = self.camera_direction(px, py)?;
         let dir = [0, 1, 2].map(|i| c2w[i][0] * d[0] + c2w[i][1] * d[1] + c2w[i][2] * d[2]);
         Some(Ray { origin: [c2w[0][3], c2w[1][3], c2w[2][3]], dir })
     }
 
     /// The pixel position where world point `p` is seen by `c2w`, `None`
-    /// behind the camera.
+    /// behind a pinhole (a fisheye sees all around but straight back).
     pub fn project(&self, c2w: &[[f64; 4]; 4], p: V3) -> Option<[f64; 2]> {
         let rel = [0, 1, 2].map(|i| p[i] - c2w[i][3]);
         // Camera axes (OpenGL) are the columns of the rotation.
         let cam = [0, 1, 2].map(|j| (0..3).map(|i| c2w[i][j] * rel[i]).sum::<f64>());
-        if cam[2] >= -1e-9 {
-            return None;
-        }
-        let [xd, yd] = self.distort([cam[0] / -cam[2], -cam[1] / -cam[2]]);
+        let [xd, yd] = if self.fisheye {
+            // OpenCV axes: x right, y down, z forward.
+            let (x, y, z) = (cam[0], -cam[1], -cam[2]);
+            let r = x.hypot(y);
+            let theta = r.atan2(z);
+            if r == 0.0 {
+                if z <= 0.0 {
+                    return None;
+                }
+                [0.0, 0.0]
+            } else {
+                let theta_d = fisheye_radius(theta, self.distortion);
+                [theta_d * x / r, theta_d * y / r]
+            }
+        } else {
+            if cam[2] >= -1e-9 {
+                return None;
+            }
+            self.distort([cam[0] / -cam[2], -cam[1] / -cam[2]])
+        };
         Some([self.fx * xd + self.cx, self.fy * yd + self.cy])
     }
+}
+
+/// OpenCV's fisheye model: the distorted radius (normalised) of a ray
+/// `theta` off the axis, theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 +
+/// k4 theta^8).
+pub fn fisheye_radius(theta: f64, k: [f64; 4]) -> f64 {
+    let t = theta * theta;
+    theta * (1.0 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))))
 }
 
 /// What [`render_capture`] renders.
@@ -243,14 +344,14 @@ pub struct CaptureOptions {
     /// than two views are dropped, as COLMAP cannot triangulate them).
     pub n_points: usize,
     pub seed: u64,
-    /// Render through [`DISTORTION`].
-    pub distorted: bool,
+    /// The lens the views are rendered through.
+    pub lens: CaptureLens,
 }
 
 impl Default for CaptureOptions {
-    /// 64x48, 32 views, 4000 points, seed 0, no distortion.
+    /// 64x48, 32 views, 4000 points, seed 0, the pinhole.
     fn default() -> Self {
-        CaptureOptions { width: 64, height: 48, n_views: 32, n_points: 4000, seed: 0, distorted: false }
+        CaptureOptions { width: 64, height: 48, n_views: 32, n_points: 4000, seed: 0, lens: CaptureLens::Pinhole }
     }
 }
 
@@ -346,7 +447,7 @@ fn check(opts: &CaptureOptions) -> Result<(), SceneError> {
 pub fn render_capture(opts: &CaptureOptions) -> Result<Capture, SceneError> {
     check(opts)?;
     let scene = Scene::unbounded();
-    let lens = Lens::for_image(opts.width, opts.height, opts.distorted);
+    let lens = Lens::for_image(opts.width, opts.height, opts.lens);
     let poses = capture_poses(opts.n_views);
     let names: Vec<String> = (0..opts.n_views).map(|k| format!("view_{k:03}.png")).collect();
     let mut images = Vec::with_capacity(poses.len());
@@ -557,11 +658,17 @@ fn sparse_pc_ply(c: &Capture, sim: &Similarity) -> Vec<u8> {
 fn transforms_json(c: &Capture, nerfstudio: bool) -> serde_json::Value {
     use serde_json::json;
     let l = &c.lens;
-    let [k1, k2, p1, p2] = l.distortion;
-    let intrinsics = json!({
-        "fl_x": l.fx, "fl_y": l.fy, "cx": l.cx, "cy": l.cy, "w": c.width, "h": c.height,
-        "k1": k1, "k2": k2, "p1": p1, "p2": p2,
+    let [k1, k2, a, b] = l.distortion;
+    // nerfstudio's OPENCV_FISHEYE has k3 k4 where OPENCV has p1 p2
+    // (`colmap_utils.py`, `parse_colmap_camera_params`).
+    let (model, third, fourth) = if l.fisheye { ("OPENCV_FISHEYE", "k3", "k4") } else { ("OPENCV", "p1", "p2") };
+    let mut intrinsics = json!({
+        "fl_x": l.fx, "fl_y": l.fy, "cx": l.cx, "cy": l.cy, "w": c.width, "h": c.height, "k1": k1, "k2": k2,
     });
+    if let Some(m) = intrinsics.as_object_mut() {
+        m.insert(third.into(), json!(a));
+        m.insert(fourth.into(), json!(b));
+    }
     let frames: Vec<serde_json::Value> = json_order(c.names.len())
         .into_iter()
         .map(|k| {
@@ -585,14 +692,22 @@ fn transforms_json(c: &Capture, nerfstudio: bool) -> serde_json::Value {
         // No shared intrinsics: every frame has its own. No box either:
         // the loader normalises the poses and picks it from the points.
         json!({
-            "camera_model": "OPENCV",
+            "camera_model": model,
             "applied_transform": NERFSTUDIO_APPLIED_TRANSFORM,
             "ply_file_path": SPARSE_PC,
         })
     } else {
         let mut o = intrinsics.clone();
         if let Some(m) = o.as_object_mut() {
-            m.insert("camera_model".into(), json!("OPENCV"));
+            if l.fisheye {
+                // What instant-ngp's colmap2nerf.py writes for an
+                // OPENCV_FISHEYE camera: k1..k4, zero p1 p2, `is_fisheye`.
+                m.insert("p1".into(), json!(0.0));
+                m.insert("p2".into(), json!(0.0));
+                m.insert("is_fisheye".into(), json!(true));
+            } else {
+                m.insert("camera_model".into(), json!(model));
+            }
             m.insert("aabb_scale".into(), json!(c.aabb_scale));
         }
         o
@@ -634,11 +749,15 @@ pub type WrittenPoint = (u64, V3, [u8; 3], Vec<(u32, u32)>);
 pub fn colmap_model(c: &Capture, sim: &Similarity) -> WrittenModel {
     let n = c.names.len();
     let l = &c.lens;
-    let (model, model_id, params) = if l.distortion == [0.0; 4] {
+    // COLMAP's model ids (`sensor/models.h`): PINHOLE 1, OPENCV 4,
+    // OPENCV_FISHEYE 5.
+    let [k1, k2, a, b] = l.distortion;
+    let (model, model_id, params) = if l.fisheye {
+        ("OPENCV_FISHEYE", 5, vec![l.fx, l.fy, l.cx, l.cy, k1, k2, a, b])
+    } else if l.distortion == [0.0; 4] {
         ("PINHOLE", 1, vec![l.fx, l.fy, l.cx, l.cy])
     } else {
-        let [k1, k2, p1, p2] = l.distortion;
-        ("OPENCV", 4, vec![l.fx, l.fy, l.cx, l.cy, k1, k2, p1, p2])
+        ("OPENCV", 4, vec![l.fx, l.fy, l.cx, l.cy, k1, k2, a, b])
     };
     // 2-D points per view, in point order; their index is POINT2D_IDX.
     let mut points2d: Vec<Vec<([f64; 2], i64)>> = vec![Vec::new(); n];

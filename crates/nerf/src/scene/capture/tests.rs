@@ -2,13 +2,15 @@ use super::*;
 use crate::dataset::colmap::{load_colmap, read_model};
 use crate::dataset::{load_ngp, Dataset, LoadOptions, NgpSplit, Split};
 
-fn tiny(distorted: bool) -> CaptureOptions {
-    CaptureOptions { width: 20, height: 15, n_views: 16, n_points: 300, seed: 3, distorted }
+fn tiny(lens: CaptureLens) -> CaptureOptions {
+    CaptureOptions { width: 20, height: 15, n_views: 16, n_points: 300, seed: 3, lens }
 }
+
+const LENSES: [CaptureLens; 3] = [CaptureLens::Pinhole, CaptureLens::Distorted, CaptureLens::Fisheye];
 
 #[test]
 fn the_lens_inverts_its_distortion_and_projects_its_rays_back() {
-    let lens = Lens::for_image(48, 36, true);
+    let lens = Lens::for_image(48, 36, CaptureLens::Distorted);
     for i in 0..=8 {
         for j in 0..=8 {
             let u = [-0.4 + 0.1 * f64::from(i), -0.3 + 0.075 * f64::from(j)];
@@ -28,6 +30,34 @@ fn the_lens_inverts_its_distortion_and_projects_its_rays_back() {
 }
 
 #[test]
+fn the_fisheye_sees_120_degrees_and_projects_its_rays_back() {
+    let lens = Lens::for_image(48, 36, CaptureLens::Fisheye);
+    assert!(lens.fisheye && lens.distortion == FISHEYE_DISTORTION);
+    // The image's right edge is 60 degrees off the axis (through the
+    // principal point's row, 0.4 px right of the centre).
+    let edge = lens.camera_direction(48.0 + 0.4, lens.cy).unwrap();
+    let n = edge.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(((edge[0] / n).asin() - FISHEYE_HALF_FOV).abs() < 1e-12, "{edge:?}");
+    let c2w = capture_poses(8)[5];
+    for (px, py) in [(0.0, 0.0), (48.0, 36.0), (10.3, 30.1), (24.4, 17.7), (lens.cx, lens.cy)] {
+        let ray = lens.ray(&c2w, px, py).unwrap();
+        let xy = lens.project(&c2w, ray.at(2.5)).unwrap();
+        assert!((xy[0] - px).abs() < 1e-9 && (xy[1] - py).abs() < 1e-9, "({px}, {py}) -> {xy:?}");
+    }
+    // The polynomial matters: the equidistant lens puts the corner pixels
+    // elsewhere by more than a pixel.
+    let plain = Lens { distortion: [0.0; 4], ..lens };
+    let d = lens.camera_direction(0.0, 0.0).unwrap();
+    let world = [0, 1, 2].map(|i| c2w[i][3] + (0..3).map(|j| c2w[i][j] * d[j]).sum::<f64>());
+    let xy = plain.project(&c2w, world).unwrap();
+    assert!(xy[0].hypot(xy[1]) > 1.0, "{xy:?}");
+    // A fisheye sees past 90 degrees; only straight back is not imaged.
+    let side = [0.0, 1.0, 0.05];
+    assert!(lens.project(&[[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]], side).is_some());
+    assert!(lens.project(&[[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]], [0.0, 0.0, 1.0]).is_none());
+}
+
+#[test]
 fn the_cameras_are_already_in_the_normalised_frame() {
     // colmap2nerf's normalisation of the exact poses is the identity, so
     // the COLMAP loader gives the exact poses back.
@@ -44,8 +74,8 @@ fn the_cameras_are_already_in_the_normalised_frame() {
 
 #[test]
 fn the_capture_is_opaque_deterministic_and_checked() {
-    let a = render_capture(&tiny(false)).unwrap();
-    let b = render_capture(&tiny(false)).unwrap();
+    let a = render_capture(&tiny(CaptureLens::Pinhole)).unwrap();
+    let b = render_capture(&tiny(CaptureLens::Pinhole)).unwrap();
     assert_eq!(a.images, b.images);
     assert_eq!(a.points, b.points);
     assert_eq!(a.names.len(), 16);
@@ -61,14 +91,14 @@ fn the_capture_is_opaque_deterministic_and_checked() {
     assert!(a.points.iter().any(|p| p.position.iter().map(|v| v * v).sum::<f64>().sqrt() > 9.0), "points on the dome");
     assert!(a.points.iter().any(|p| (p.position[2] + 1.0).abs() < 1e-9), "points on the ground");
     assert_eq!(a.aabb_scale, 8.0, "the dome (radius 10) needs the 8x box (half side 12.1)");
-    let e = render_capture(&CaptureOptions { n_views: 12, ..tiny(false) }).unwrap_err().to_string();
+    let e = render_capture(&CaptureOptions { n_views: 12, ..tiny(CaptureLens::Pinhole) }).unwrap_err().to_string();
     assert!(e.contains("12 views") && e.contains("multiple of 8"), "{e}");
 }
 
 #[test]
 fn written_colmap_models_read_back_as_written() {
-    for distorted in [false, true] {
-        let c = render_capture(&tiny(distorted)).unwrap();
+    for lens in LENSES {
+        let c = render_capture(&tiny(lens)).unwrap();
         let want = colmap_model(&c, &colmap_world());
         let mut read = Vec::new();
         for format in [CaptureFormat::ColmapText, CaptureFormat::ColmapBinary] {
@@ -76,7 +106,12 @@ fn written_colmap_models_read_back_as_written() {
             write_capture(dir.path(), &c, format).unwrap();
             let m = read_model(&dir.path().join("sparse/0")).unwrap();
             let cam = &m.cameras[&1];
-            assert_eq!((cam.model.as_str(), cam.width, cam.height), (if distorted { "OPENCV" } else { "PINHOLE" }, 20, 15));
+            let model = match lens {
+                CaptureLens::Pinhole => "PINHOLE",
+                CaptureLens::Distorted => "OPENCV",
+                CaptureLens::Fisheye => "OPENCV_FISHEYE",
+            };
+            assert_eq!((cam.model.as_str(), cam.width, cam.height), (model, 20, 15));
             assert_eq!(cam.params, want.params, "{format:?}");
             assert_eq!(m.images.len(), 16);
             for (im, w) in m.images.iter().zip(&want.images) {
@@ -113,8 +148,8 @@ fn names(ds: &Dataset) -> Vec<String> {
 
 #[test]
 fn every_format_loads_to_the_exact_cameras_with_the_same_held_out_views() {
-    for distorted in [false, true] {
-        let c = render_capture(&tiny(distorted)).unwrap();
+    for lens in LENSES {
+        let c = render_capture(&tiny(lens)).unwrap();
         let held_out = ["view_000.png", "view_008.png"];
         for format in CaptureFormat::ALL {
             let dir = tempfile::tempdir().unwrap();
@@ -145,6 +180,7 @@ fn every_format_loads_to_the_exact_cameras_with_the_same_held_out_views() {
                     let l = &c.lens;
                     assert_eq!([cam.fx, cam.fy, cam.cx, cam.cy], [l.fx, l.fy, l.cx, l.cy].map(|v| v as f32), "{format:?}");
                     assert_eq!(cam.distortion.coefficients(), l.distortion.map(|v| v as f32), "{format:?}");
+                    assert_eq!(cam.distortion.is_fisheye(), l.fisheye, "{format:?}");
                 }
                 // The pixels are the rendered ones, opaque.
                 let k = c.names.iter().position(|n| *n == names(ds)[0]).unwrap();
@@ -163,8 +199,8 @@ fn every_format_loads_to_the_exact_cameras_with_the_same_held_out_views() {
 #[test]
 fn the_nerfstudio_variant_loads_to_the_colmap_variants_cameras_and_box() {
     use crate::dataset::nerfstudio;
-    for distorted in [false, true] {
-        let c = render_capture(&tiny(distorted)).unwrap();
+    for lens in LENSES {
+        let c = render_capture(&tiny(lens)).unwrap();
         let (ns, colmap) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
         write_capture(ns.path(), &c, CaptureFormat::Nerfstudio).unwrap();
         write_capture(colmap.path(), &c, CaptureFormat::ColmapBinary).unwrap();
@@ -193,7 +229,7 @@ fn the_nerfstudio_variant_loads_to_the_colmap_variants_cameras_and_box() {
                 assert_eq!(na, nb);
                 for i in 0..3 {
                     for j in 0..4 {
-                        assert!((ca.c2w[i][j] - cb.c2w[i][j]).abs() < 1e-5, "{distorted} {na} [{i}][{j}]: {} vs {}", ca.c2w[i][j], cb.c2w[i][j]);
+                        assert!((ca.c2w[i][j] - cb.c2w[i][j]).abs() < 1e-5, "{lens:?} {na} [{i}][{j}]: {} vs {}", ca.c2w[i][j], cb.c2w[i][j]);
                     }
                 }
                 assert_eq!((ca.fx, ca.cx, ca.distortion), (cb.fx, cb.cx, cb.distortion));
@@ -223,7 +259,7 @@ fn the_nerfstudio_variant_loads_to_the_colmap_variants_cameras_and_box() {
 /// What a damaged nerfstudio file says: one line naming it and the field.
 #[test]
 fn bad_nerfstudio_fields_name_the_file_and_the_field() {
-    let c = render_capture(&CaptureOptions { n_views: 8, n_points: 100, ..tiny(false) }).unwrap();
+    let c = render_capture(&CaptureOptions { n_views: 8, n_points: 100, ..tiny(CaptureLens::Pinhole) }).unwrap();
     let dir = tempfile::tempdir().unwrap();
     write_capture(dir.path(), &c, CaptureFormat::Nerfstudio).unwrap();
     let file = dir.path().join("transforms.json");
