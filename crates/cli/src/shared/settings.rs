@@ -59,10 +59,10 @@ impl BackgroundArg {
 #[derive(clap::Args, Clone, Debug)]
 pub struct SettingsArgs {
     /// Compacted samples per step the ray count adapts to [default: 2^18
-    /// on a GPU, 2^14 on a CPU driver].
+    /// on a GPU, 2^13 on a CPU driver].
     #[arg(long)]
     pub batch_samples: Option<u32>,
-    /// Rays per step at most [default: 2^18 on a GPU, 2^13 on a CPU driver].
+    /// Rays per step at most [default: 2^18 on a GPU, 2^12 on a CPU driver].
     #[arg(long)]
     pub max_rays: Option<u32>,
     /// March every step in the box (ablation).
@@ -83,6 +83,10 @@ pub struct SettingsArgs {
     /// backend's speed [default: 2 on a GPU, 2.5 on a CPU driver].
     #[arg(long)]
     pub occupancy_start_samples: Option<f32>,
+    /// Training steps between occupancy-grid updates (each evaluates the
+    /// density at half the cells) [default: 16 on a GPU, 64 on a CPU driver].
+    #[arg(long)]
+    pub occupancy_update_every: Option<u32>,
     /// Nested occupancy grids of --occupancy-res^3 cells each, every one
     /// twice the size of the last (instant-ngp's cascades); 0: one per
     /// doubling of the dataset's aabb_scale (1 for a bounded scene, 4 for
@@ -256,6 +260,7 @@ impl SettingsArgs {
                 first_update: self.occupancy_start.unwrap_or(m.occupancy_start),
                 start_samples_per_cell: self.occupancy_start_samples.unwrap_or(m.occupancy_start_samples),
                 cascades: self.occupancy_cascades.unwrap_or(m.occupancy_cascades),
+                update_every: self.occupancy_update_every.unwrap_or(m.occupancy_update_every),
                 ..m.occupancy()
             }),
             early_stop: !self.no_early_stop,

@@ -95,6 +95,9 @@ pub struct MachineDefaults {
     /// per cell training must have seen first (see [`OccupancyGrid::due`]).
     pub occupancy_start: u32,
     pub occupancy_start_samples: f32,
+    /// Training steps between occupancy-grid updates
+    /// ([`OccupancySettings::update_every`]).
+    pub occupancy_update_every: u32,
     /// [`OccupancySettings::cascades`]: 0, one per doubling of
     /// `aabb_scale` (instant-ngp); 1, one grid over the box.
     pub occupancy_cascades: u32,
@@ -117,6 +120,7 @@ impl MachineDefaults {
         occupancy_res: 128,
         occupancy_start: 16,
         occupancy_start_samples: 2.0,
+        occupancy_update_every: 16,
         occupancy_cascades: 0,
         steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
         log2_hashmap_size: 19,
@@ -137,13 +141,22 @@ impl MachineDefaults {
     /// angle 4 pixels, PoCL) one 64^3 grid beat every cascade rule tried,
     /// 18.92 dB at 600 steps against 16.2-19.0 dB with 1.3-3x the samples
     /// per ray, and 22.85 dB in 60 s against 21.13 at best (the table in
-    /// docs/design.md, "Skipping what a scene does not need").
+    /// docs/design.md, "Skipping what a scene does not need"). The grid is
+    /// updated every 64 steps, not 16: an update evaluates the density at
+    /// half the cells, 2^17 points for the 64^3 grid, as many as 16
+    /// training steps of 2^13 samples, so at 16 steps it cost a third of
+    /// every hash-grid forward. Every 64 steps it is a quarter of the
+    /// training samples, instant-ngp's own ratio (2^20 points per update
+    /// against 16 steps of 2^18). Measured on opencl (bench scene, 60 s,
+    /// one run each): every 16 steps 135k samples/s and 27.93 dB, every 32
+    /// 152k and 27.94 dB, every 64 156k and 28.02 dB.
     pub const CPU: Self = Self {
         batch_samples: 1 << 13,
         max_rays: 1 << 12,
         occupancy_res: 64,
         occupancy_start: 16,
         occupancy_start_samples: 2.5,
+        occupancy_update_every: 64,
         occupancy_cascades: 1,
         steps_per_diagonal: 256.0,
         log2_hashmap_size: 17,
@@ -168,6 +181,7 @@ impl MachineDefaults {
             res: self.occupancy_res,
             first_update: self.occupancy_start,
             start_samples_per_cell: self.occupancy_start_samples,
+            update_every: self.occupancy_update_every,
             cascades: self.occupancy_cascades,
             ..OccupancySettings::default()
         }
