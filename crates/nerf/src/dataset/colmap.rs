@@ -21,7 +21,10 @@
 //!   power of two in [1, 128] whose box holds 90% of the sparse points
 //!   (16 without points), at instant-ngp's `scale` 0.33 and `offset` 0.5.
 //! * Split: images sorted by name; every 8th from the first is held out
-//!   for val/test (the mip-NeRF 360 convention nerfstudio uses).
+//!   for val/test (the mip-NeRF 360 convention nerfstudio uses), unless the
+//!   folder has split files as nerfstudio's COLMAP parser reads them
+//!   ([`SplitRule`]): `train_list.txt`, and `test_list.txt` or
+//!   `val_list.txt`, one image name per line.
 //!
 //! Every malformed input is a one-line [`DatasetError`] naming the file and
 //! the line or record.
@@ -204,6 +207,84 @@ fn sorted_poses(model: &ColmapModel) -> Vec<[[f64; 4]; 3]> {
     images.iter().map(|im| camera_to_world(im.qvec, im.tvec)).collect()
 }
 
+/// How a COLMAP capture is split into training and held-out images.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum SplitRule {
+    /// Every [`HOLDOUT_EVERY`]th image by name, from the first, is held out.
+    EveryEighth,
+    /// The names listed in `train_list.txt` train; those in `held_out`
+    /// (`test_list.txt`, else `val_list.txt`) are the val and test split,
+    /// or, with neither file, every image not listed for training.
+    Lists { train: PathBuf, held_out: Option<PathBuf> },
+}
+
+impl SplitRule {
+    /// The rule for the capture in `root`: its split files if it has them.
+    pub fn of(root: &Path) -> SplitRule {
+        let train = root.join("train_list.txt");
+        if !train.is_file() {
+            return SplitRule::EveryEighth;
+        }
+        let held_out = ["test_list.txt", "val_list.txt"].iter().map(|f| root.join(f)).find(|f| f.is_file());
+        SplitRule::Lists { train, held_out }
+    }
+
+    /// One line for the user.
+    pub fn describe(&self) -> String {
+        let name = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+        match self {
+            SplitRule::EveryEighth => "every 8th image by name is the test split".into(),
+            SplitRule::Lists { train, held_out: Some(h) } => format!("the split files: {} trains, {} is the test split", name(train), name(h)),
+            SplitRule::Lists { train, held_out: None } => format!("the split file {}: the images it lists train, the rest are the test split", name(train)),
+        }
+    }
+
+    /// Whether each of `names` (sorted) is held out, or a one-line error
+    /// naming the list file and line.
+    fn held_out(&self, names: &[&str]) -> Result<Vec<bool>> {
+        let (train, held) = match self {
+            SplitRule::EveryEighth => return Ok((0..names.len()).map(|i| i % HOLDOUT_EVERY == 0 && names.len() > 1).collect()),
+            SplitRule::Lists { train, held_out } => (train, held_out),
+        };
+        let in_train = read_list(train, names)?;
+        let held_out = match held {
+            Some(h) => {
+                let listed = read_list(h, names)?;
+                if let Some(i) = (0..names.len()).find(|&i| listed[i] && in_train[i]) {
+                    return Err(field_err(h, names[i], format!("is listed in {} too: an image trains or is held out, not both", train.display())));
+                }
+                listed
+            }
+            None => in_train.iter().map(|&t| !t).collect(),
+        };
+        Ok(held_out)
+    }
+}
+
+/// Which of `names` a split file lists: one name per line (surrounding
+/// space and empty lines ignored), as the model names the image or by its
+/// file name alone.
+fn read_list(file: &Path, names: &[&str]) -> Result<Vec<bool>> {
+    let text = std::fs::read_to_string(file).map_err(|e| DatasetError::Io { file: file.to_path_buf(), msg: e.to_string() })?;
+    let mut listed = vec![false; names.len()];
+    for (line_no, line) in text.lines().enumerate() {
+        let entry = line.trim();
+        if entry.is_empty() {
+            continue;
+        }
+        let file_name = |n: &str| Path::new(n).file_name().map(|f| f.to_string_lossy().into_owned());
+        let found = names.iter().position(|n| *n == entry).or_else(|| {
+            let matches: Vec<usize> = (0..names.len()).filter(|&i| file_name(names[i]).as_deref() == Some(entry)).collect();
+            (matches.len() == 1).then(|| matches[0])
+        });
+        match found {
+            Some(i) => listed[i] = true,
+            None => return Err(field_err(file, &format!("line {}", line_no + 1), format!("`{entry}` is not an image of the COLMAP model"))),
+        }
+    }
+    Ok(listed)
+}
+
 /// Load one split of the COLMAP capture in `root` (see the module docs).
 pub fn load_colmap(root: &Path, split: Split, opts: LoadOptions) -> Result<Dataset> {
     let dir = find_model(root).ok_or_else(|| DatasetError::Io {
@@ -221,9 +302,12 @@ pub fn load_colmap(root: &Path, split: Split, opts: LoadOptions) -> Result<Datas
     let aabb_scale = aabb_scale_for(&points);
     let image_dir = if root.join("images").is_dir() { root.join("images") } else { dir.clone() };
 
+    let names: Vec<&str> = images_sorted.iter().map(|im| im.name.as_str()).collect();
+    let held_out = SplitRule::of(root).held_out(&names)?;
+
     let (mut images, mut cameras, mut fields, mut kept) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (i, (im, pose)) in images_sorted.iter().zip(&poses).enumerate() {
-        let held_out = i % HOLDOUT_EVERY == 0 && images_sorted.len() > 1;
+        let held_out = held_out[i];
         let keep = match split {
             Split::Train => !held_out,
             Split::Val | Split::Test => held_out,
@@ -637,6 +721,41 @@ mod tests {
         assert_eq!(intrinsics(f, 4, &simple).unwrap().1, Distortion::Fisheye { k1: 0.1, k2: 0.0, k3: 0.0, k4: 0.0 });
         let two = ColmapCamera { model: "RADIAL_FISHEYE".into(), width: 8, height: 8, params: vec![9.0, 4.0, 4.0, 0.1, 0.02] };
         assert_eq!(intrinsics(f, 5, &two).unwrap().1, Distortion::Fisheye { k1: 0.1, k2: 0.02, k3: 0.0, k4: 0.0 });
+    }
+
+    /// nerfstudio's split files replace the every-8th rule: names as the
+    /// model writes them or by file name; a name the model lacks, and an
+    /// image in both lists, are one-line errors naming the file and line.
+    #[test]
+    fn split_files_choose_the_held_out_images() {
+        use crate::scene::capture::{render_capture, write_capture, CaptureFormat, CaptureLens, CaptureOptions};
+        let dir = tempfile::tempdir().unwrap();
+        let opts = CaptureOptions { width: 16, height: 12, n_views: 16, n_points: 200, seed: 2, lens: CaptureLens::Pinhole };
+        write_capture(dir.path(), &render_capture(&opts).unwrap(), CaptureFormat::ColmapText).unwrap();
+        let root = dir.path();
+        let names = |split| -> Vec<String> {
+            let ds = load_colmap(root, split, LoadOptions::default()).unwrap();
+            ds.images.iter().map(|im| im.path.file_name().unwrap().to_string_lossy().into_owned()).collect()
+        };
+        assert_eq!(SplitRule::of(root), SplitRule::EveryEighth);
+        assert_eq!(names(Split::Test), ["view_000.png", "view_008.png"]);
+        let train: String = (1..12).map(|k| format!("view_{k:03}.png\n")).collect();
+        std::fs::write(root.join("train_list.txt"), format!("{train}\n")).unwrap();
+        // Only a training list: the rest is held out.
+        assert!(SplitRule::of(root).describe().contains("train_list.txt"), "{}", SplitRule::of(root).describe());
+        assert_eq!(names(Split::Test), ["view_000.png", "view_012.png", "view_013.png", "view_014.png", "view_015.png"]);
+        assert_eq!(names(Split::Train).len(), 11);
+        // A test list, one name by its model path (the model names them bare).
+        std::fs::write(root.join("test_list.txt"), "  view_013.png\nview_000.png\n").unwrap();
+        assert!(SplitRule::of(root).describe().contains("test_list.txt"));
+        assert_eq!(names(Split::Test), ["view_000.png", "view_013.png"]);
+        assert_eq!(names(Split::Val), ["view_000.png", "view_013.png"]);
+        std::fs::write(root.join("test_list.txt"), "view_013.png\nview_003.png\n").unwrap();
+        let e = load_colmap(root, Split::Train, LoadOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("test_list.txt") && e.contains("view_003.png") && e.contains("not both"), "{e}");
+        std::fs::write(root.join("train_list.txt"), "view_001.png\nview_002.png\nphoto.jpg\n").unwrap();
+        let e = load_colmap(root, Split::Train, LoadOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("train_list.txt") && e.contains("line 3") && e.contains("photo.jpg") && !e.contains('\n'), "{e}");
     }
 
     /// The built-in scene (NeRF-synthetic, exact poses) written as a COLMAP

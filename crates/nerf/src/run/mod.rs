@@ -104,7 +104,7 @@ pub fn normalisation(data: &Path) -> Result<Option<(dataset::colmap::Normalisati
         return Ok(None);
     }
     let n = dataset::colmap::normalisation(data)?;
-    let line = format!("COLMAP normalisation (colmap2nerf's): {}; every 8th image by name is the test split", n.describe());
+    let line = format!("COLMAP normalisation (colmap2nerf's): {}; {}", n.describe(), dataset::colmap::SplitRule::of(data).describe());
     Ok(Some((n, line)))
 }
 
