@@ -91,10 +91,15 @@ pub fn fisheye_distort(v: [f64; 3], k: [f64; 4]) -> [f64; 2] {
     if r == 0.0 {
         return [0.0, 0.0];
     }
-    let theta = r.atan2(v[2]);
-    let t = theta * theta;
-    let theta_d = theta * (1.0 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))));
+    let theta_d = fisheye_radius(r.atan2(v[2]), k);
     [theta_d * v[0] / r, theta_d * v[1] / r]
+}
+
+/// The fisheye's distorted radius of a ray `theta` off the axis:
+/// theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8).
+pub fn fisheye_radius(theta: f64, k: [f64; 4]) -> f64 {
+    let t = theta * theta;
+    theta * (1.0 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))))
 }
 
 /// The unit camera-space direction (OpenCV axes) of the ray seen at the
@@ -113,6 +118,25 @@ pub fn fisheye_direction(d: [f64; 2], k: [f64; 4]) -> [f64; 3] {
     // sin(theta) / theta, with its limit at the centre.
     let sinc = if theta < 1e-4 { 1.0 - theta * theta / 6.0 } else { theta.sin() / theta };
     [d[0] * s * sinc, d[1] * s * sinc, theta.cos()]
+}
+
+/// The kernel's camera model: the direction, in the camera's OpenGL axes
+/// (looking down -z, +y up), of the ray seen at the normalised point
+/// `seen` (OpenCV's: y down) through lens `lens` with coefficients `k`
+/// ([`undistort`] or [`fisheye_direction`]); `None` for a lens id the
+/// kernel does not have. Not unit length.
+pub fn lens_direction(seen: [f64; 2], k: [f64; 4], lens: u32) -> Option<[f64; 3]> {
+    match lens {
+        LENS_RADIAL_TANGENTIAL => {
+            let xy = undistort(seen, k);
+            Some([xy[0], -xy[1], -1.0])
+        }
+        LENS_FISHEYE => {
+            let v = fisheye_direction(seen, k);
+            Some([v[0], -v[1], -v[2]])
+        }
+        _ => None,
+    }
 }
 
 /// NeRF's NDC ray (Mildenhall et al. 2020, appendix C, near plane n = 1):
@@ -217,20 +241,8 @@ pub fn generate_rays_kept(cameras: &[Camera], pixels: &[u32], kept: &[u32], p: &
         let py = f64::from(pixel / p.width) + f64::from(offset[1]);
         let [fx, fy, cx, cy] = cam.intrinsics.map(f64::from);
         let seen = [(px - cx) / fx, (py - cy) / fy];
-        let k = cam.distortion.map(f64::from);
-        // OpenCV normalised coordinates have y down and look down +z; the
-        // OpenGL camera looks down -z with +y up.
-        let d_cam = match cam.lens[0] {
-            LENS_RADIAL_TANGENTIAL => {
-                let xy = undistort(seen, k);
-                [xy[0], -xy[1], -1.0]
-            }
-            LENS_FISHEYE => {
-                let v = fisheye_direction(seen, k);
-                [v[0], -v[1], -v[2]]
-            }
-            other => return Err(format!("ray {ray}: image {image}'s camera has lens model {other} (0 and 1 exist)")),
-        };
+        let d_cam = lens_direction(seen, cam.distortion.map(f64::from), cam.lens[0])
+            .ok_or_else(|| format!("ray {ray}: image {image}'s camera has lens model {} (0 and 1 exist)", cam.lens[0]))?;
         let world = cam.c2w.map(|row| (0..3).map(|a| f64::from(row[a]) * d_cam[a]).sum::<f64>());
         let norm = world.iter().map(|v| v * v).sum::<f64>().sqrt();
         let view = world.map(|v| v / norm);

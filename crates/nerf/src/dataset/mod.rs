@@ -198,16 +198,11 @@ impl Camera {
     /// the ray kernel's camera model in f64 (its undistortion iterations,
     /// `yamata_reference::ray_march`). Not unit length.
     pub fn ray_direction(&self, px: f64, py: f64) -> [f64; 3] {
-        use yamata_reference::ray_march::{fisheye_direction, undistort};
+        use yamata_reference::ray_march::lens_direction;
         let seen = [(px - f64::from(self.cx)) / f64::from(self.fx), (py - f64::from(self.cy)) / f64::from(self.fy)];
         let k = self.distortion.coefficients().map(f64::from);
-        if self.distortion.is_fisheye() {
-            let v = fisheye_direction(seen, k);
-            [v[0], -v[1], -v[2]]
-        } else {
-            let xy = undistort(seen, k);
-            [xy[0], -xy[1], -1.0]
-        }
+        // Every `Distortion` has a kernel lens id.
+        lens_direction(seen, k, crate::march::rays::lens_id(&self.distortion)).unwrap_or([0.0, 0.0, -1.0])
     }
 }
 

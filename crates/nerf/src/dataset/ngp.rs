@@ -88,7 +88,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
     }
 
     let total = frames.len();
-    let (mut images, mut poses, mut fields, mut kept) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut images, mut poses, mut fields, mut kept, mut lenses) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (i, frame) in frames.iter().enumerate() {
         let keep = match split {
             Split::Train => matches!(how, NgpSplit::All) || !how.held_out(i, total),
@@ -102,7 +102,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             Some(m) => Some(validate::image_path(file, &mask_field, dir, m, opts.allow_outside_paths)?),
             None => None,
         };
-        lens_model(file, &json, frame, i)?;
+        let lens = lens_model(file, &json, frame, i)?;
         if keep {
             let mut image = load_image(file, &fp_field, &path)?;
             if let Some(m) = mask_path {
@@ -115,6 +115,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             });
             fields.push(fp_field);
             kept.push(i);
+            lenses.push(lens);
         }
     }
     if images.is_empty() {
@@ -124,7 +125,7 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
     warn_if_deep(file, &images);
     let (fwf, fhf) = (fw as f32, fh as f32);
     let mut cameras = Vec::with_capacity(kept.len());
-    for (&i, c2w) in kept.iter().zip(poses) {
+    for ((&i, c2w), lens) in kept.iter().zip(poses).zip(lenses) {
         let frame = &frames[i];
         // A frame's own value, else the file's; the field it came from.
         let pick = |own: Option<Num>, global: Option<Num>, name: &'static str| match (own, global) {
@@ -156,7 +157,6 @@ pub fn load_ngp(file: &Path, split: Split, how: NgpSplit, opts: LoadOptions) -> 
             cy_field.as_str(),
         ];
         validate::intrinsics(file, names, [fx, fy, cx, cy], fw, fh)?;
-        let lens = lens_model(file, &json, frame, i)?;
         let terms = match lens {
             Lens::Fisheye => [(frame.k1, json.k1, "k1"), (frame.k2, json.k2, "k2"), (frame.k3, json.k3, "k3"), (frame.k4, json.k4, "k4")],
             Lens::Pinhole | Lens::RadialTangential => [(frame.k1, json.k1, "k1"), (frame.k2, json.k2, "k2"), (frame.p1, json.p1, "p1"), (frame.p2, json.p2, "p2")],

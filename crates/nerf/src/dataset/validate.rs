@@ -21,7 +21,7 @@
 
 use std::path::{Component, Path, PathBuf};
 
-use yamata_reference::ray_march::{distort, fisheye_direction, fisheye_distort, undistort};
+use yamata_reference::ray_march::{distort, fisheye_direction, fisheye_distort, fisheye_radius, undistort};
 
 use super::{field_err, Camera, Dataset, DatasetError, Distortion, Result};
 use crate::march::SceneBox;
@@ -176,11 +176,11 @@ fn fisheye_reach(file: &Path, field: &str, d: &Distortion, k: [f64; 4], r_max: f
     let steps = 4096;
     for i in 0..=steps {
         let theta = MAX_FISHEYE_THETA * f64::from(i) / f64::from(steps);
-        let t = theta * theta;
-        let theta_d = theta * (1.0 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))));
+        let theta_d = fisheye_radius(theta, k);
         if theta_d >= r_max {
             return Ok(());
         }
+        let t = theta * theta;
         let slope = 1.0 + t * (3.0 * k[0] + t * (5.0 * k[1] + t * (7.0 * k[2] + t * 9.0 * k[3])));
         if slope <= 0.0 {
             return Err(field_err(

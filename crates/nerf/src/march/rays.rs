@@ -10,7 +10,7 @@ use yamata_kernels::ray_march::{GenerateRays, LENS_FISHEYE, LENS_RADIAL_TANGENTI
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 use super::{DeviceCamera, Ray, RayGenParams};
-use crate::dataset::{Camera, Dataset};
+use crate::dataset::{Camera, Dataset, Distortion};
 
 /// One split's cameras and pixels on the device.
 pub struct Views {
@@ -33,7 +33,16 @@ pub fn device_camera(c: &Camera) -> DeviceCamera {
         c2w: c.c2w,
         intrinsics: [c.fx, c.fy, c.cx, c.cy],
         distortion: c.distortion.coefficients(),
-        lens: [if c.distortion.is_fisheye() { LENS_FISHEYE } else { LENS_RADIAL_TANGENTIAL }, 0, 0, 0],
+        lens: [lens_id(&c.distortion), 0, 0, 0],
+    }
+}
+
+/// The ray kernel's id of a lens model (`Camera.lens.x`).
+pub fn lens_id(d: &Distortion) -> u32 {
+    if d.is_fisheye() {
+        LENS_FISHEYE
+    } else {
+        LENS_RADIAL_TANGENTIAL
     }
 }
 
