@@ -147,6 +147,63 @@ fn forward(@builtin(local_invocation_index) lid: u32,
     }
 }
 
+// The same encoding from the table stored in half precision (the
+// `table_precision: f16` setting; tiny-cuda-nn's f16 parameters with f32
+// arithmetic): table float i is half i % 2 of fh_table[i / 2], as
+// primitives.wgsl's pack_half writes it, widened to f32 exactly, and the
+// interpolation is forward's. The error this adds to forward's is the
+// storage's: each |h(t) - t| < 2^-10 |t| (2^-24 below f16's normal
+// range), weighted by w_v. N_FEATURES is 1 or even, so for F >= 2 an
+// entry's features start on a whole u32.
+@group(0) @binding(0) var<storage, read> fh_positions: array<f32>;
+@group(0) @binding(1) var<storage, read> fh_levels: array<LevelInfo>;
+@group(0) @binding(2) var<storage, read> fh_table: array<u32>;
+@group(0) @binding(3) var<storage, read_write> fh_out: array<f32>;
+@group(0) @binding(4) var<uniform> fh_params: EncodeParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn forward_half(@builtin(local_invocation_index) lid: u32,
+                @builtin(workgroup_id) wid: vec3<u32>,
+                @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fh_params.n_points;
+    let tiles_per_level = (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let n_tiles = tiles_per_level * fh_params.n_levels;
+    let width = fh_params.n_levels * N_FEATURES;
+    var acc: array<f32, MAX_FEATURES>;
+    for (var t = wid.x; t < n_tiles; t += groups.x) {
+        let l = t / tiles_per_level;
+        let p = (t - l * tiles_per_level) * WORKGROUP_SIZE + lid;
+        if (p >= n) {
+            continue;
+        }
+        let level = fh_levels[l];
+        let ax = locate(fh_positions[3u * p], level);
+        let ay = locate(fh_positions[3u * p + 1u], level);
+        let az = locate(fh_positions[3u * p + 2u], level);
+        for (var f = 0u; f < N_FEATURES; f++) {
+            acc[f] = 0.0;
+        }
+        for (var c = 0u; c < 8u; c++) {
+            let w = corner_weight(c, ax, ay, az);
+            let base = corner_base(c, level, ax, ay, az);
+            if (N_FEATURES == 1u) {
+                let pair = unpack2x16float(fh_table[base >> 1u]);
+                acc[0] += w * select(pair.x, pair.y, (base & 1u) != 0u);
+            } else {
+                for (var f = 0u; f < N_FEATURES; f += 2u) {
+                    let pair = unpack2x16float(fh_table[(base + f) >> 1u]);
+                    acc[f] += w * pair.x;
+                    acc[f + 1u] += w * pair.y;
+                }
+            }
+        }
+        let out = p * width + l * N_FEATURES;
+        for (var f = 0u; f < N_FEATURES; f++) {
+            fh_out[out + f] = acc[f];
+        }
+    }
+}
+
 @group(0) @binding(0) var<storage, read> bw_positions: array<f32>;
 @group(0) @binding(1) var<storage, read> bw_levels: array<LevelInfo>;
 @group(0) @binding(2) var<storage, read> bw_d_out: array<f32>;

@@ -282,6 +282,36 @@ pub fn hash_scatter(terms: u32, abs_sum: f64, position: f64) -> f64 {
     gamma(k + 2) * (abs_sum + position) + position + 2.0 * k as f64 * UNDERFLOW
 }
 
+// f16 storage (kernels/primitives.wgsl `pack_half`, kernels/hash_grid.wgsl
+// `forward_half`). A stored half h(t) is within one f16 ulp of t, whichever
+// neighbour the device rounds to: |h - t| <= H |t| with H = 2^-10, or
+// <= 2^-24 (HALF_SUB) below the normal range 2^-14
+// (`yamata_reference::primitives::half_storage_bound`). The encoding from
+// such a table is sum_v w'_v h_v with the device's weights w'; against the
+// exact sum_v w_v t_v its error is
+//   sum_v (w'_v - w_v) h_v + sum_v w_v (h_v - t_v) + (rounding),
+// the first and last forward's model on values |h| <= (1 + H) |t|, the
+// middle term the storage's, <= H (magnitude + 6 slack vmax) + HALF_SUB
+// (the weights sum to 1; the device's cell may be the neighbour one, whose
+// weights differ from the oracle's by at most 6 slack in all).
+
+/// f16's relative rounding bound (one ulp: 2^-10).
+pub const HALF_ULP: f64 = 1.0 / 1024.0;
+/// f16's subnormal spacing, the absolute bound below 2^-14.
+pub const HALF_SUB: f64 = 1.0 / 16_777_216.0;
+
+/// A stored half against the f32 value it stores.
+pub fn half_storage(v: f32) -> f64 {
+    yamata_reference::primitives::half_storage_bound(v)
+}
+
+/// One encoding float read from an f16 table (arguments as [`hash_encode`]'s,
+/// from the f32 table).
+pub fn hash_encode_half(magnitude: f64, slack: f64, vmax: f64) -> f64 {
+    let grown = 1.0 + HALF_ULP;
+    hash_encode(magnitude * grown, slack, vmax * grown) + HALF_ULP * (magnitude + 6.0 * slack * vmax) + HALF_SUB
+}
+
 // ---------------------------------------------------------------------------
 // Spherical harmonics, losses and Adam (kernels/spherical_harmonics.wgsl,
 // kernels/loss.wgsl, kernels/adam.wgsl).

@@ -72,6 +72,7 @@ macro_rules! conformance {
             use super::*;
             #[test] fn primitives_fill() { run($kind, "primitives.fill") }
             #[test] fn primitives_axpy() { run($kind, "primitives.axpy") }
+            #[test] fn primitives_pack_half() { run($kind, "primitives.pack_half") }
             #[test] fn reduce_sum() { run($kind, "reduce.sum") }
             #[test] fn scan_exclusive() { run($kind, "scan.exclusive") }
             #[test] fn volume_render_forward() { run($kind, "volume_render.forward") }
@@ -89,6 +90,7 @@ macro_rules! conformance {
             #[test] fn adam_stress() { run($kind, "adam.stress") }
             #[test] fn hash_grid_levels() { run($kind, "hash_grid.levels") }
             #[test] fn hash_grid_forward() { run($kind, "hash_grid.forward") }
+            #[test] fn hash_grid_forward_half() { run($kind, "hash_grid.forward_half") }
             #[test] fn hash_grid_backward() { run($kind, "hash_grid.backward") }
             #[test] fn hash_grid_finite_difference() { run($kind, "hash_grid.finite_difference") }
             #[test] fn hash_grid_stress() { run($kind, "hash_grid.stress") }
@@ -128,6 +130,7 @@ macro_rules! lowered {
             #[test] fn loss_gradient_fd() { run_lowered($kind, "loss.gradient_fd") }
             #[test] fn loss_stress() { run_lowered($kind, "loss.stress") }
             #[test] fn hash_grid_forward() { run_lowered($kind, "hash_grid.forward") }
+            #[test] fn hash_grid_forward_half() { run_lowered($kind, "hash_grid.forward_half") }
             #[test] fn hash_grid_backward() { run_lowered($kind, "hash_grid.backward") }
             #[test] fn hash_grid_finite_difference() { run_lowered($kind, "hash_grid.finite_difference") }
             #[test] fn hash_grid_stress() { run_lowered($kind, "hash_grid.stress") }
@@ -210,6 +213,7 @@ fn every_float_atomic_case_is_tested_lowered() {
         "loss.gradient_fd",
         "loss.stress",
         "hash_grid.forward",
+        "hash_grid.forward_half",
         "hash_grid.backward",
         "hash_grid.finite_difference",
         "hash_grid.stress",
@@ -229,6 +233,7 @@ fn every_case_is_tested_per_backend() {
     let tested = [
         "primitives.fill",
         "primitives.axpy",
+        "primitives.pack_half",
         "reduce.sum",
         "scan.exclusive",
         "volume_render.forward",
@@ -246,6 +251,7 @@ fn every_case_is_tested_per_backend() {
         "adam.stress",
         "hash_grid.levels",
         "hash_grid.forward",
+        "hash_grid.forward_half",
         "hash_grid.backward",
         "hash_grid.finite_difference",
         "hash_grid.stress",

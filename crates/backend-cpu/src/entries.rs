@@ -67,6 +67,7 @@ macro_rules! implementations {
 implementations! {
     Fill => primitives::Fill,
     Axpy => primitives::Axpy,
+    PackHalf => primitives::PackHalf,
     Sum => reduce::Sum,
     ScanBlocks => scan::ScanBlocks,
     AddBlockOffsets => scan::AddBlockOffsets,
@@ -83,6 +84,7 @@ implementations! {
     MlpBackwardBlocked => mlp::BackwardBlocked,
     MlpReduceSlices => mlp::ReduceSlices,
     HashForward => hash_grid::Forward,
+    HashForwardHalf => hash_grid::ForwardHalf,
     HashBackward => hash_grid::Backward,
     HashBackwardAtomic => hash_grid::BackwardAtomic,
     HashBackwardLevel => hash_grid::BackwardLevel,
@@ -148,6 +150,10 @@ pub(crate) enum Plan {
     Axpy {
         n: usize,
         a: f32,
+    },
+    /// `n` f32 values into `ceil(n / 2)` binary16 pairs.
+    PackHalf {
+        n: usize,
     },
     Sum {
         n: usize,
@@ -273,7 +279,7 @@ pub(crate) fn plan(
             let p = params_of::<declared::network::Forward>(params, &bad)?;
             Plan::Glue(network_entries::plan(entry, &p, spec, &fits)?)
         }
-        Entry::HashForward | Entry::HashBackward | Entry::HashBackwardAtomic | Entry::HashBackwardLevel => {
+        Entry::HashForward | Entry::HashForwardHalf | Entry::HashBackward | Entry::HashBackwardAtomic | Entry::HashBackwardLevel => {
             one_dimensional()?;
             let p = params_of::<declared::hash_grid::Forward>(params, &bad)?;
             Plan::HashGrid(hash_grid_entries::plan(entry, &p, spec, &fits, &bad)?)
@@ -296,6 +302,14 @@ pub(crate) fn plan(
                 n: p.n as usize,
                 a: p.a,
             }
+        }
+        Entry::PackHalf => {
+            one_dimensional()?;
+            let p = params_of::<declared::primitives::PackHalf>(params, &bad)?;
+            let n = u64::from(p.n);
+            fits(0, n, "n")?;
+            fits(1, n.div_ceil(2), "ceil(n / 2) pairs")?;
+            Plan::PackHalf { n: p.n as usize }
         }
         Entry::Sum => {
             one_dimensional()?;
@@ -406,6 +420,10 @@ impl Plan {
                 for (y, v) in y.iter_mut().zip(updated) {
                     *y = v as f32;
                 }
+            }
+            Plan::PackHalf { n } => {
+                let packed = primitives::pack_half(prefix(b.read::<f32>(0)?, n, kernel)?);
+                prefix_mut(b.write::<u32>(1)?, packed.len(), kernel)?.copy_from_slice(&packed);
             }
             Plan::Sum { n } => {
                 // The kernel atomically adds each workgroup's sum into a

@@ -2,6 +2,9 @@
 //! computed by the f64 oracle [`yamata_reference::hash_grid`] and stored in the
 //! kernels' f32 layouts.
 //!
+//! `forward_half` reads the table stored as binary16 pairs: it is widened
+//! (exactly) and encoded as `forward` encodes an f32 table.
+//!
 //! `backward` (workgroup-merged), `backward_atomic` and `backward_level`
 //! (one invocation per level) have one contract:
 //! the gradient table gets every point's contributions *added* (the caller
@@ -36,6 +39,8 @@ use yamata_reference::hash_grid::{self, GridError};
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct HashGridPlan {
     forward: bool,
+    /// The table is binary16 pairs (`forward_half`).
+    half_table: bool,
     n_points: usize,
     n_levels: usize,
     features: usize,
@@ -60,9 +65,10 @@ pub(crate) fn plan(
     }
     fits(0, 3 * n, "3 position floats per point")?;
     fits(1, levels, "n_levels level descriptions")?;
-    let forward = entry == Entry::HashForward;
+    let half_table = entry == Entry::HashForwardHalf;
+    let forward = entry == Entry::HashForward || half_table;
     fits(if forward { 3 } else { 2 }, outputs, "n_points x n_levels x N_FEATURES encodings")?;
-    Ok(HashGridPlan { forward, n_points: n as usize, n_levels: levels as usize, features })
+    Ok(HashGridPlan { forward, half_table, n_points: n as usize, n_levels: levels as usize, features })
 }
 
 impl HashGridPlan {
@@ -73,7 +79,14 @@ impl HashGridPlan {
         let levels = b.read::<LevelInfo>(1)?.get(..self.n_levels).ok_or_else(|| short("levels"))?;
         let outputs = self.n_points * self.n_levels * self.features;
         if self.forward {
-            let table = b.read::<f32>(2)?;
+            let widened;
+            let table = if self.half_table {
+                let packed = b.read::<u32>(2)?;
+                widened = yamata_reference::primitives::unpack_half(packed, 2 * packed.len());
+                &widened[..]
+            } else {
+                b.read::<f32>(2)?
+            };
             // Checked once for the whole dispatch (also when it has no points).
             hash_grid::check_levels(levels, self.features, table.len()).map_err(grid)?;
             let chunks = parallel::map_chunks(self.n_points, ROWS_PER_TASK, |points| {

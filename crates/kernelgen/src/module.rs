@@ -95,7 +95,8 @@ impl CompiledFamily {
             message: format!("{stage}: {message}"),
         };
         // Without SHADER_FLOAT32_ATOMIC: a float atomic left behind is an error here.
-        let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
+        let caps = crate::front::capabilities() - naga::valid::Capabilities::SHADER_FLOAT32_ATOMIC;
+        let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
             .validate(&module)
             .map_err(|e| fail("the lowered module does not validate", format!("{:?}", e.into_inner())))?;
         let wgsl = naga::back::wgsl::write_string(&module, &info, naga::back::wgsl::WriterFlags::empty())

@@ -15,7 +15,9 @@ use yamata_kernelgen::{compile, families, Error, KernelSource, SpirvOptions};
 /// validates the text again with naga; its capability check is this one).
 fn validate_without_float_atomics(wgsl: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(wgsl).map_err(|e| e.emit_to_string(wgsl))?;
-    Validator::new(ValidationFlags::all(), Capabilities::empty())
+    // Everything kernelgen allows but float atomics (binary16 packing is
+    // core on every API, see kernelgen's front end).
+    Validator::new(ValidationFlags::all(), Capabilities::SHADER_FLOAT16_IN_FLOAT32)
         .validate(&module)
         .map_err(|e| format!("{:?}", e.into_inner()))?;
     Ok(module)

@@ -1,6 +1,7 @@
 //! `kernels/hash_grid.wgsl`: the multiresolution hash encoding (instant-ngp,
-//! Mueller et al. 2022), forward and the three backwards (merged runs, one
-//! float atomic per contribution, or one invocation per level).
+//! Mueller et al. 2022), forward (from an f32 table, or from one stored in
+//! f16) and the three backwards (merged runs, one float atomic per
+//! contribution, or one invocation per level).
 
 use crate::entry::kernel_family;
 use crate::layout::wgsl_struct;
@@ -36,6 +37,16 @@ kernel_family! {
         fw_levels: read LevelInfo,
         fw_table: read f32,
         fw_out: read_write f32,
+    }
+
+    /// The same encoding from the table stored as f16 pairs (table float
+    /// `i` is half `i % 2` of `fh_table[i / 2]`, as `primitives::PackHalf`
+    /// writes it).
+    ForwardHalf = "forward_half"; params EncodeParams; {
+        fh_positions: read f32,
+        fh_levels: read LevelInfo,
+        fh_table: read u32,
+        fh_out: read_write f32,
     }
 
     /// `bw_grad[entry F + f] += w dL/dout` (`array<atomic<f32>>`, zeroed by

@@ -4,13 +4,15 @@
 //! bounds of `tolerance::hash_*`, the device's gradient against central
 //! differences on a small colliding table, the stress grid (cell
 //! boundaries, box faces, outside the box, table sizes 2^10..2^22, a 4-entry
-//! table) and NaN coordinates.
+//! table) and NaN coordinates; the f16 storage's forward, before and after
+//! an optimizer step.
 
 use rand::Rng;
 use rand_pcg::Pcg64;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata::kernels::hash_grid::LevelInfo;
-use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig};
+use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
+use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig, TablePrecision};
 use yamata_nerf::model::ModelError;
 use yamata_reference::hash_grid::{self as oracle, finite_difference, GridSpec};
 
@@ -132,6 +134,19 @@ pub(crate) fn compare_forward(
     positions: &[f32],
     got: &[f32],
 ) -> Result<Comparison, yamata::Error> {
+    compare_forward_as(levels, nf, table, positions, got, TablePrecision::F32)
+}
+
+/// Encodings vs the oracle on the f32 `table`, read from it (`F32`) or
+/// from its f16 copy (`F16`: `tolerance::hash_encode_half`).
+pub(crate) fn compare_forward_as(
+    levels: &[LevelInfo],
+    nf: usize,
+    table: &[f32],
+    positions: &[f32],
+    got: &[f32],
+    precision: TablePrecision,
+) -> Result<Comparison, yamata::Error> {
     let (want, magnitude) = oracle::forward_with_magnitude(levels, nf, table, positions).map_err(oracle_error)?;
     let slack = slacks(levels);
     let vmax: Vec<f64> = levels
@@ -145,7 +160,10 @@ pub(crate) fn compare_forward(
     let bound: Vec<f64> = (0..want.len())
         .map(|i| {
             let l = (i % width) / nf;
-            tolerance::hash_encode(magnitude[i], slack[l], vmax[l])
+            match precision {
+                TablePrecision::F32 => tolerance::hash_encode(magnitude[i], slack[l], vmax[l]),
+                TablePrecision::F16 => tolerance::hash_encode_half(magnitude[i], slack[l], vmax[l]),
+            }
         })
         .collect();
     let got: Vec<f64> = got.iter().map(|&v| f64::from(v)).collect();
@@ -257,6 +275,71 @@ pub fn forward(device: &dyn Device) -> CaseResult {
         widths = widths.merge(compare_forward(&oracle_levels(&c)?, f as usize, &table, &pos, &run.encoding)?);
     }
     out.push(Outcome::new("hash_grid.forward F=1,4,8", widths).with_note("L=4 T=2^10 4..64"));
+    Ok(out)
+}
+
+/// The f16 storage (`table_precision: f16`, `forward_half`): the encoding
+/// from the table's binary16 copy against the f64 oracle on the f32 table,
+/// within forward's bound plus the storage's rounding; it must also lie
+/// outside the f32 bound somewhere (else the kernel did not read the
+/// copy). Then one backward and Adam step: the forward after it reads the
+/// updated table (the optimizer refreshed the copy).
+pub fn forward_half(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("hash_grid.forward_half");
+    let half = |c: HashGridConfig| HashGridConfig { table_precision: TablePrecision::F16, ..c };
+    let c = half(main_config());
+    let pos = positions(&mut rng, 2048, 16, 64, 1.0 / 512.0);
+    let (table, d_out) = inputs_for(&mut rng, &c, &pos);
+    let levels = oracle_levels(&c)?;
+    let run = run_device(device, &c, &table, &pos, None, BackwardMode::Merged)?;
+    let cmp = compare_forward_as(&levels, 2, &table, &pos, &run.encoding, TablePrecision::F16)?;
+    let as_f32 = compare_forward(&levels, 2, &table, &pos, &run.encoding)?;
+    if as_f32.failures == 0 {
+        return Err(yamata::Error::BufferRange(
+            "the f16 table's encoding is within the f32 forward's bound everywhere: the kernel did not read the f16 copy".into(),
+        ));
+    }
+    let mut out = vec![Outcome::new("hash_grid.forward f16 table", cmp).with_note(format!(
+        "{} points, L=8 F=2 T=2^14; {} of {} encodings outside the f32 bound (the storage shows)",
+        pos.len() / 3,
+        as_f32.failures,
+        as_f32.elements
+    ))];
+    let mut widths = Comparison::default();
+    for f in [1, 4, 8] {
+        let c = half(config(4, f, 10, 4.0, Some(64.0), 0.0));
+        let pos = positions(&mut rng, 256, 4, 64, 1.0 / 256.0);
+        let (table, _) = inputs_for(&mut rng, &c, &pos);
+        let run = run_device(device, &c, &table, &pos, None, BackwardMode::Merged)?;
+        widths = widths.merge(compare_forward_as(&oracle_levels(&c)?, f as usize, &table, &pos, &run.encoding, TablePrecision::F16)?);
+    }
+    out.push(Outcome::new("hash_grid.forward f16 table F=1,4,8", widths).with_note("L=4 T=2^10 4..64"));
+
+    // backward -> Adam step -> forward, in one submission.
+    let grid = HashGrid::new(device, c.clone()).map_err(device_error)?;
+    grid.write_params(device, &table).map_err(device_error)?;
+    let group = ParamGroup::hash_table("table", grid.params().clone(), grid.grads().clone(), grid.n_params() as u32)
+        .with_half_copy(grid.half_table().cloned());
+    let adam = Adam::new(device, AdamConfig::default(), vec![group]).map_err(device_error)?;
+    let n = (pos.len() / 3) as u32;
+    let pos_b = TypedBuffer::from_slice(device, &pos)?;
+    let d = TypedBuffer::from_slice(device, &d_out)?;
+    let enc = TypedBuffer::from_slice(device, &vec![f32::NAN; run.encoding.len()])?;
+    let mut rec = Recording::new();
+    grid.record_backward(&mut rec, device, pos_b.buffer(), n, d.buffer()).map_err(device_error)?;
+    adam.record_step(&mut rec, device);
+    grid.record_forward(&mut rec, device, pos_b.buffer(), n, enc.buffer()).map_err(device_error)?;
+    rec.submit(device, SubmitOptions::default())?;
+    let updated = grid.read_params(device).map_err(device_error)?;
+    let moved = updated.iter().zip(&table).filter(|(a, b)| a != b).count();
+    if moved == 0 {
+        return Err(yamata::Error::BufferRange("the Adam step changed no table value".into()));
+    }
+    let after = compare_forward_as(&levels, 2, &updated, &pos, &enc.read(device)?, TablePrecision::F16)?;
+    out.push(
+        Outcome::new("hash_grid.forward f16 table after an Adam step", after)
+            .with_note(format!("against the updated f32 table ({moved} values moved by ~lr = 1e-2)")),
+    );
     Ok(out)
 }
 

@@ -51,6 +51,7 @@ pub struct Case {
 pub const CASES: &[Case] = &[
     Case { name: "primitives.fill", run: primitives::fill },
     Case { name: "primitives.axpy", run: primitives::axpy },
+    Case { name: "primitives.pack_half", run: primitives::pack_half },
     Case { name: "reduce.sum", run: reduce::sum },
     Case { name: "scan.exclusive", run: scan::exclusive },
     Case { name: "volume_render.forward", run: volume_render::forward },
@@ -68,6 +69,7 @@ pub const CASES: &[Case] = &[
     Case { name: "adam.stress", run: adam::stress },
     Case { name: "hash_grid.levels", run: hash_grid::levels },
     Case { name: "hash_grid.forward", run: hash_grid::forward },
+    Case { name: "hash_grid.forward_half", run: hash_grid::forward_half },
     Case { name: "hash_grid.backward", run: hash_grid::backward },
     Case { name: "hash_grid.finite_difference", run: hash_grid::finite_differences },
     Case { name: "hash_grid.stress", run: hash_grid::stress },
@@ -105,6 +107,7 @@ pub const FLOAT_ATOMIC_CASES: &[&str] = &[
     "loss.gradient_fd",
     "loss.stress",
     "hash_grid.forward",
+    "hash_grid.forward_half",
     "hash_grid.backward",
     "hash_grid.finite_difference",
     "hash_grid.stress",

@@ -57,7 +57,7 @@ pub fn run(args: DemoArgs, backend: Option<yamata::BackendChoice>) -> anyhow::Re
     let machine = MachineDefaults::for_device(&info);
     let scene = args.out.join("scene");
     let opts = SceneOptions { width: args.size, height: args.size, n_train: args.views, ..SceneOptions::default() };
-    let network = network(None, 1.0, args.settings.log2_hashmap_size, &machine)?;
+    let network = network(None, 1.0, &args.settings, &machine)?;
     let mut job = args.settings.job(&scene, &args.out, Budget::Seconds(args.max_seconds), None, network, &info)?;
     job.validate()?;
     job.stop = Some(stop_on_signals()?);

@@ -63,7 +63,7 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
     let machine = MachineDefaults::for_device(&info);
     let config = read_config(args.config.as_ref())?;
     let train = run::load_split_opts(&args.data, Split::Train, args.settings.holdout.load_options(args.settings.downscale), args.settings.holdout.split()?)?;
-    let network = network(config.as_ref(), f64::from(train.aabb_scale), args.settings.log2_hashmap_size, &machine)?;
+    let network = network(config.as_ref(), f64::from(train.aabb_scale), &args.settings, &machine)?;
     let mut job = args.settings.job(&args.data, &args.out, budget, config.as_ref(), network, &info)?;
     job.resume = args.resume;
     if !args.resume {

@@ -10,6 +10,7 @@ use yamata_nerf::march::OccupancySettings;
 use yamata_nerf::model::adam::AdamConfig;
 use yamata_nerf::model::loss::{LossConfig, DEFAULT_HUBER_DELTA};
 use yamata_nerf::model::network::{ModelConfig, NetworkConfig};
+use yamata_nerf::model::hash_grid::TablePrecision;
 use yamata_nerf::run::{Budget, TrainJob};
 use yamata_nerf::train::{MachineDefaults, TrainSettings};
 
@@ -151,6 +152,16 @@ pub struct SettingsArgs {
     /// a GPU, 17 on a CPU driver; a --config's value wins over the default].
     #[arg(long)]
     pub log2_hashmap_size: Option<u32>,
+    /// How the hash table the forward reads is stored: f32, or f16 (half
+    /// the bytes, each value rounded to within 2^-10 of itself; the
+    /// optimizer keeps an f32 master copy) [default: f32; a --config's
+    /// `table_precision` wins over the default].
+    #[arg(long, value_parser = parse_table_precision)]
+    pub table_precision: Option<TablePrecision>,
+}
+
+pub fn parse_table_precision(s: &str) -> Result<TablePrecision, String> {
+    s.parse()
 }
 
 impl SettingsArgs {
@@ -279,19 +290,23 @@ impl SettingsArgs {
 }
 
 /// The network: `--config`, else instant-ngp's for the scene with the
-/// machine's table size; `--log2-hashmap-size` wins over both.
+/// machine's table size; `--log2-hashmap-size` and `--table-precision` win
+/// over both.
 pub fn network(
     config: Option<&ModelConfig>,
     aabb_scale: f64,
-    log2_t: Option<u32>,
+    settings: &SettingsArgs,
     m: &MachineDefaults,
 ) -> anyhow::Result<NetworkConfig> {
     let mut n = match config {
         Some(c) => c.network.clone(),
         None => m.network(aabb_scale),
     };
-    if let Some(t) = log2_t {
+    if let Some(t) = settings.log2_hashmap_size {
         n.encoding.log2_hashmap_size = t;
+    }
+    if let Some(p) = settings.table_precision {
+        n.encoding.table_precision = p;
     }
     n.encoding.validate().context("--log2-hashmap-size")?;
     Ok(n)

@@ -24,9 +24,14 @@ use crate::{Error, Result};
 
 /// Capabilities kernels may use. Float atomics are the only extension: the
 /// backends check the device has them before building a kernel that uses them
-/// (OpenCL emulates them, see [`crate::opencl`]).
+/// (OpenCL emulates them, see [`crate::opencl`]). `pack2x16float` /
+/// `unpack2x16float` (binary16 held in a u32, for the f16 storage) need no
+/// extension on any API yamata targets: GLSL.std.450's PackHalf2x16 in
+/// SPIR-V, core in Metal and DX12 (wgpu's `SHADER_F16_IN_F32` downlevel
+/// flag, missing only on GLES 2 / WebGL, which wgpu is not built for here),
+/// `vload_half` / `vstore_half` in OpenCL 1.2.
 pub(crate) fn capabilities() -> Capabilities {
-    Capabilities::SHADER_FLOAT32_ATOMIC
+    Capabilities::SHADER_FLOAT32_ATOMIC | Capabilities::SHADER_FLOAT16_IN_FLOAT32
 }
 
 /// Parse and validate the expanded text of family `family`.

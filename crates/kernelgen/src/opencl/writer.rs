@@ -189,6 +189,7 @@ impl<'a> Writer<'a> {
         self.write_constants()?;
         let spaces = self.float_atomic_spaces();
         self.write_float_atomic_helpers(&spaces);
+        self.write_half_helpers();
 
         // Prototypes first, so helper order never matters.
         let mut bodies = Vec::new();
@@ -276,6 +277,41 @@ impl<'a> Writer<'a> {
                  \x20   }}\n\
                  \x20   return as_float(seen);\n\
                  }}\n\n"
+            );
+        }
+    }
+
+    /// Whether any function or entry point calls `fun`.
+    fn uses_math(&self, fun: MathFunction) -> bool {
+        let calls = |f: &Function| f.expressions.iter().any(|(_, e)| matches!(e, Expression::Math { fun: g, .. } if *g == fun));
+        self.module.functions.iter().any(|(_, f)| calls(f)) || self.module.entry_points.iter().any(|ep| calls(&ep.function))
+    }
+
+    /// WGSL's `pack2x16float` / `unpack2x16float` (written only where
+    /// used): two IEEE binary16 values in a `uint`, the first in the low 16
+    /// bits. `vstore_half_rte` / `vload_half` are core OpenCL 1.2 (no
+    /// `cl_khr_fp16`) and convert as IEEE does, to nearest even.
+    fn write_half_helpers(&mut self) {
+        if self.uses_math(MathFunction::Pack2x16float) {
+            self.out.push_str(
+                "// pack2x16float: v.x to the low 16 bits, v.y to the high, as binary16.\n\
+                 uint yamata_pack2x16float(float2 v) {\n\
+                 \x20   ushort h[2];\n\
+                 \x20   vstore_half_rte(v.x, 0, (__private half*)h);\n\
+                 \x20   vstore_half_rte(v.y, 1, (__private half*)h);\n\
+                 \x20   return (uint)h[0] | ((uint)h[1] << 16);\n\
+                 }\n\n",
+            );
+        }
+        if self.uses_math(MathFunction::Unpack2x16float) {
+            self.out.push_str(
+                "// unpack2x16float: the low 16 bits to .x, the high to .y, widened exactly.\n\
+                 float2 yamata_unpack2x16float(uint v) {\n\
+                 \x20   ushort h[2];\n\
+                 \x20   h[0] = (ushort)(v & 0xffffu);\n\
+                 \x20   h[1] = (ushort)(v >> 16);\n\
+                 \x20   return (float2)(vload_half(0, (const __private half*)h), vload_half(1, (const __private half*)h));\n\
+                 }\n\n",
             );
         }
     }
@@ -1456,6 +1492,8 @@ impl<'a> Writer<'a> {
             M::InverseSqrt => "rsqrt",
             M::CountOneBits => "popcount",
             M::CountLeadingZeros => "clz",
+            M::Pack2x16float => "yamata_pack2x16float",
+            M::Unpack2x16float => "yamata_unpack2x16float",
             other => {
                 return Err(self.unsupported(&ctx.display_name, span, format!("math function {other:?}")))
             }

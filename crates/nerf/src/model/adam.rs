@@ -39,6 +39,7 @@ use super::config::{self, config_names, ConfigError};
 use super::error::{Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
 use yamata_kernels::adam::Update;
+use yamata_kernels::ops::primitives::HalfPacker;
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -207,17 +208,26 @@ pub struct ParamGroup {
     pub l2_reg: bool,
     /// Lazy update: skip elements whose gradient is exactly 0 (the hash table).
     pub sparse: bool,
+    /// A binary16 copy of the parameters (`ceil(len / 2)` u32, the f16
+    /// storage's layout) that the step refreshes after updating them.
+    pub half_copy: Option<Buffer>,
 }
 
 impl ParamGroup {
     /// MLP weights: dense, with weight decay.
     pub fn mlp(name: impl Into<String>, params: Buffer, grads: Buffer, len: u32) -> Self {
-        Self { name: name.into(), params, grads, len, l2_reg: true, sparse: false }
+        Self { name: name.into(), params, grads, len, l2_reg: true, sparse: false, half_copy: None }
     }
 
     /// A hash table: sparse, no weight decay.
     pub fn hash_table(name: impl Into<String>, params: Buffer, grads: Buffer, len: u32) -> Self {
-        Self { name: name.into(), params, grads, len, l2_reg: false, sparse: true }
+        Self { name: name.into(), params, grads, len, l2_reg: false, sparse: true, half_copy: None }
+    }
+
+    /// Keep `copy` (binary16 pairs) in step with the parameters.
+    pub fn with_half_copy(mut self, copy: Option<Buffer>) -> Self {
+        self.half_copy = copy;
+        self
     }
 }
 
@@ -236,6 +246,8 @@ struct Group {
 /// recorded into one submission.
 pub struct Adam {
     kernel: TypedKernel<Update<'static>>,
+    /// Built when a group has a half copy.
+    packer: Option<HalfPacker>,
     config: AdamConfig,
     /// f32 bits of the current learning rate.
     learning_rate: AtomicU32,
@@ -260,12 +272,21 @@ impl Adam {
             if spec.params.same(&spec.grads) {
                 return Err(ModelError::GroupAliased { group: spec.name.clone() });
             }
+            if let Some(copy) = &spec.half_copy {
+                let need = u64::from(spec.len).div_ceil(2) * 4;
+                if copy.size() < need {
+                    let group = spec.name.clone();
+                    return Err(ModelError::GroupTooSmall { group, buffer: "half_copy", len: spec.len, need, have: copy.size() });
+                }
+            }
             let m = TypedBuffer::zeroed(device, spec.len as usize)?;
             let r = TypedBuffer::zeroed(device, spec.len as usize)?;
             out.push(Group { spec, m, r });
         }
+        let packer = if out.iter().any(|g| g.spec.half_copy.is_some()) { Some(HalfPacker::new(device)?) } else { None };
         Ok(Self {
             kernel: Update::kernel(device, &Specialization::new())?,
+            packer,
             learning_rate: AtomicU32::new(config.learning_rate.to_bits()),
             steps: AtomicU64::new(0),
             config,
@@ -345,6 +366,9 @@ impl Adam {
                 };
                 let blocks = u64::from(g.spec.len).div_ceil(u64::from(self.kernel.workgroup_size()[0]));
                 self.kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
+            }
+            if let (Some(copy), Some(packer)) = (&g.spec.half_copy, &self.packer) {
+                packer.record(rec, device, ArrayView::assume(&g.spec.params), ArrayView::assume(copy), g.spec.len);
             }
         }
         t

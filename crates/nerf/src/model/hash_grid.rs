@@ -10,7 +10,9 @@
 //!
 //! (`per_level_scale` instead of `max_resolution`; every field optional, the
 //! defaults are instant-ngp's NeRF grid for `aabb_scale = 1`;
-//! `"interpolation": "Linear"` is the only interpolation.)
+//! `"interpolation": "Linear"` is the only interpolation;
+//! `"table_precision": "f16"` stores the table the forward reads in half
+//! precision, see [`TablePrecision`].)
 //!
 //! Layouts (what composing code needs):
 //! - positions: `f32 x 3` per point in the unit cube (normalise by the
@@ -20,6 +22,12 @@
 //! - parameters ([`HashGrid::params`]): one `f32` table, level-major: level
 //!   `l` holds `size_l` entries from entry `offset_l`, entry `e`'s feature
 //!   `f` at `(offset_l + e) * F + f` ([`HashGrid::levels`]);
+//! - with `table_precision: f16`, a second copy of the table as binary16
+//!   pairs ([`HashGrid::half_table`], `ceil(n_params / 2)` u32: float `i`
+//!   is half `i % 2` of word `i / 2`), which the forward reads; the f32
+//!   table stays the master copy the optimizer updates and checkpoints
+//!   save, and the copy is refreshed from it after every change
+//!   ([`HashGrid::record_refresh_half`], which the optimizer records);
 //! - gradients ([`HashGrid::grads`]): the same layout; every backward *adds*
 //!   into it, so clear it between steps ([`HashGrid::record_zero_grads`] or
 //!   the optimizer's fused clear).
@@ -41,7 +49,8 @@ use serde_json::Value;
 use super::config::{self, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward};
+use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf};
+use yamata_kernels::ops::primitives::HalfPacker;
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block(s): one Rust type per WGSL struct, shared
@@ -87,6 +96,50 @@ pub struct HashGridConfig {
     pub per_level_scale: Option<f64>,
     #[serde(default = "defaults::interpolation")]
     pub interpolation: String,
+    #[serde(default, skip_serializing_if = "TablePrecision::is_f32")]
+    pub table_precision: TablePrecision,
+}
+
+/// How the table the forward reads is stored.
+///
+/// `f16` is tiny-cuda-nn's half-precision parameters (its default on
+/// GPUs): the forward reads each table value as an IEEE binary16 and
+/// interpolates in f32; the gradients, the optimizer and the master copy
+/// stay f32 (mixed precision: Micikevicius et al. 2018), so the only new
+/// error is the storage's rounding, below 2^-10 of each value (2^-24 under
+/// 2^-14), and half the table's bytes cross memory. `f32` (the default)
+/// reads the master copy itself.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TablePrecision {
+    #[default]
+    F32,
+    F16,
+}
+
+impl TablePrecision {
+    pub fn is_f32(&self) -> bool {
+        *self == TablePrecision::F32
+    }
+
+    /// The config's spelling (`"f32"`, `"f16"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            TablePrecision::F32 => "f32",
+            TablePrecision::F16 => "f16",
+        }
+    }
+}
+
+impl std::str::FromStr for TablePrecision {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "f32" => Ok(TablePrecision::F32),
+            "f16" => Ok(TablePrecision::F16),
+            other => Err(format!("`{other}`: expected f32 or f16")),
+        }
+    }
 }
 
 /// The fields' defaults: instant-ngp's NeRF grid.
@@ -151,6 +204,7 @@ impl HashGridConfig {
             max_resolution: Some(MAX_RESOLUTION_PER_AABB_SCALE * aabb_scale),
             per_level_scale: None,
             interpolation: "Linear".into(),
+            table_precision: TablePrecision::F32,
         }
     }
 
@@ -354,6 +408,14 @@ fn tune_inputs(device: &dyn Device, width: u32) -> Result<(TypedBuffer<f32>, Typ
     Ok((TypedBuffer::from_slice(device, &positions)?, TypedBuffer::from_slice(device, &d_out)?))
 }
 
+/// The f16 storage: the table as binary16 pairs and the kernels that read
+/// and write it.
+struct HalfTable {
+    forward: TypedKernel<ForwardHalf<'static>>,
+    packer: HalfPacker,
+    pairs: TypedBuffer<u32>,
+}
+
 /// The hash grid on one device: its kernels, the level table, the parameter
 /// table and its gradient.
 pub struct HashGrid {
@@ -367,6 +429,8 @@ pub struct HashGrid {
     level_buffer: TypedBuffer<LevelInfo>,
     params: TypedBuffer<f32>,
     grads: TypedBuffer<f32>,
+    /// With `table_precision: f16` (its kernels are built only then).
+    half: Option<HalfTable>,
 }
 
 impl HashGrid {
@@ -383,6 +447,14 @@ impl HashGrid {
         .into();
         let levels = config.levels();
         let n = config.n_params();
+        let half = match config.table_precision {
+            TablePrecision::F32 => None,
+            TablePrecision::F16 => Some(HalfTable {
+                forward: ForwardHalf::kernel(device, &spec)?,
+                packer: HalfPacker::new(device)?,
+                pairs: TypedBuffer::zeroed(device, n.div_ceil(2))?,
+            }),
+        };
         let grid = Self {
             forward: Forward::kernel(device, &spec)?,
             backward: Backward::kernel(device, &spec)?,
@@ -392,6 +464,7 @@ impl HashGrid {
             level_buffer: TypedBuffer::from_slice(device, &levels)?,
             params: TypedBuffer::new(device, n)?,
             grads: TypedBuffer::zeroed(device, n)?,
+            half,
             levels,
             config,
         };
@@ -473,6 +546,30 @@ impl HashGrid {
     pub fn grads(&self) -> &Buffer {
         self.grads.buffer()
     }
+    /// The table as binary16 pairs (`ceil(n_params / 2)` u32), which the
+    /// forward reads, with `table_precision: f16`; `None` with f32.
+    pub fn half_table(&self) -> Option<&Buffer> {
+        self.half.as_ref().map(|h| h.pairs.buffer())
+    }
+
+    /// Record refreshing the f16 copy from the f32 table (nothing with
+    /// f32): after anything that writes [`Self::params`] on the device.
+    pub fn record_refresh_half<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) {
+        if let Some(h) = &self.half {
+            h.packer.record(rec, device, &self.params, &h.pairs, self.params.len() as u32);
+        }
+    }
+
+    /// Refresh the f16 copy now (after a host upload).
+    fn refresh_half(&self, device: &dyn Device) -> Result<()> {
+        if self.half.is_some() {
+            let mut rec = Recording::new();
+            self.record_refresh_half(&mut rec, device);
+            rec.submit(device, Default::default())?;
+        }
+        Ok(())
+    }
+
     pub fn backward_mode(&self) -> BackwardMode {
         self.mode
     }
@@ -484,12 +581,13 @@ impl HashGrid {
     pub fn init(&self, device: &dyn Device, seed: u64) -> Result<()> {
         let mut rng = Pcg64::seed_from_u64(seed);
         let table: Vec<f32> = (0..self.n_params()).map(|_| rng.random_range(-INIT_RANGE..INIT_RANGE)).collect();
-        Ok(self.params.write(device, &table)?)
+        self.write_params(device, &table)
     }
 
-    /// Upload a whole parameter table.
+    /// Upload a whole parameter table (and refresh the f16 copy from it).
     pub fn write_params(&self, device: &dyn Device, table: &[f32]) -> Result<()> {
-        Ok(self.params.write(device, table)?)
+        self.params.write(device, table)?;
+        self.refresh_half(device)
     }
     pub fn read_params(&self, device: &dyn Device) -> Result<Vec<f32>> {
         Ok(self.params.read(device)?)
@@ -523,7 +621,8 @@ impl HashGrid {
     }
 
     /// Record the encoding of `n` points: `out` gets `output_width` floats
-    /// per point (point-major). Nothing is recorded for `n = 0`.
+    /// per point (point-major), read from the f16 copy with
+    /// `table_precision: f16`. Nothing is recorded for `n = 0`.
     pub fn record_forward<'a>(
         &'a self,
         rec: &mut Recording<'a>,
@@ -533,14 +632,28 @@ impl HashGrid {
         out: &'a Buffer,
     ) -> Result<()> {
         let params = self.check_call(positions, n, out, "out")?;
-        if n > 0 {
-            let bindings = Forward {
-                fw_positions: ArrayView::assume(positions),
-                fw_levels: &self.level_buffer,
-                fw_table: &self.params,
-                fw_out: ArrayView::assume(out),
-            };
-            self.forward.dispatch_items(rec, device, &bindings, &params, self.items(n));
+        if n == 0 {
+            return Ok(());
+        }
+        match &self.half {
+            None => {
+                let bindings = Forward {
+                    fw_positions: ArrayView::assume(positions),
+                    fw_levels: &self.level_buffer,
+                    fw_table: &self.params,
+                    fw_out: ArrayView::assume(out),
+                };
+                self.forward.dispatch_items(rec, device, &bindings, &params, self.items(n));
+            }
+            Some(h) => {
+                let bindings = ForwardHalf {
+                    fh_positions: ArrayView::assume(positions),
+                    fh_levels: &self.level_buffer,
+                    fh_table: &h.pairs,
+                    fh_out: ArrayView::assume(out),
+                };
+                h.forward.dispatch_items(rec, device, &bindings, &params, self.items(n));
+            }
         }
         Ok(())
     }
@@ -651,6 +764,20 @@ mod tests {
         // Through serde (a composed config): the message still names the field.
         let e = serde_json::from_str::<HashGridConfig>(r#"{"n_levels":99}"#).unwrap_err().to_string();
         assert!(e.contains("n_levels"), "{e}");
+    }
+
+    #[test]
+    fn table_precision_is_read_named_and_left_out_when_f32() {
+        let c = HashGridConfig::from_json(r#"{"table_precision":"f16"}"#).unwrap();
+        assert_eq!(c.table_precision, TablePrecision::F16);
+        assert_eq!(c.config_json_roundtrip(), c);
+        assert_eq!(field_of(r#"{"table_precision":"bf16"}"#), "table_precision");
+        // The default's JSON is what it was before the field existed (old
+        // checkpoints and fingerprints stay the same).
+        let json = serde_json::to_string(&HashGridConfig::default()).unwrap();
+        assert!(!json.contains("table_precision"), "{json}");
+        assert_eq!("f16".parse::<TablePrecision>(), Ok(TablePrecision::F16));
+        assert!("half".parse::<TablePrecision>().unwrap_err().contains("f32 or f16"));
     }
 
     #[test]

@@ -258,7 +258,8 @@ impl NerfNetwork {
     /// decay, the MLP weights dense with it (instant-ngp).
     pub fn param_groups(&self) -> Vec<ParamGroup> {
         vec![
-            ParamGroup::hash_table("hash grid", self.hash.params().clone(), self.hash.grads().clone(), self.hash.n_params() as u32),
+            ParamGroup::hash_table("hash grid", self.hash.params().clone(), self.hash.grads().clone(), self.hash.n_params() as u32)
+                .with_half_copy(self.hash.half_table().cloned()),
             ParamGroup::mlp(
                 "density MLP",
                 self.density.params_buffer().clone(),
