@@ -35,8 +35,9 @@
 // decay) makes that element's parameter and r NaN, and m NaN or infinite.
 // The moments must be finite with r >= 0 on input (they start at 0).
 //
-// Grid: one element per invocation, workgroups numbered x + y * groups.x
-// (a 2-D grid past 65535 workgroups; the host covers n). No grid-stride
+// Grid: one element per invocation (update_half: one pair), workgroups
+// numbered x + y * groups.x (a 2-D grid past 65535 workgroups; the host
+// covers n). No grid-stride
 // loop: CPU drivers (PoCL) vectorise a workgroup across its invocations
 // only when the body has no loop of unknown trip count, and with the loop
 // PoCL ran this kernel scalar, 2-3x slower.
@@ -60,22 +61,60 @@ struct AdamParams {
 @group(0) @binding(3) var<storage, read_write> adam_r: array<f32>;
 @group(0) @binding(4) var<uniform> adam_params: AdamParams;
 
+// One element's step (the math above) from its gradient g0, parameter p
+// and moments m, r, under the group's parameters c: (m', r', p').
+struct Stepped {
+    m: f32,
+    r: f32,
+    p: f32,
+}
+
+fn adam_element(c: AdamParams, g0: f32, p: f32, m_old: f32, r: f32) -> Stepped {
+    var g = g0;
+    if (c.weight_decay != 0.0) {
+        g += c.weight_decay * p;
+    }
+    let m = c.beta1 * m_old + (1.0 - c.beta1) * g;
+    let a = abs(g);
+    let b = max(r, a);
+    var r_new = 0.0;
+    if (b > 0.0) {
+        let q = min(r, a) / b;
+        let q2 = q * q;
+        var inner = c.beta2 + (1.0 - c.beta2) * q2;
+        if (r < a) {
+            inner = c.beta2 * q2 + (1.0 - c.beta2);
+        }
+        r_new = b * sqrt(inner);
+    }
+    // max()/min() may drop a NaN operand and comparisons with NaN differ
+    // between APIs: `+ 0.0 * g` makes r' NaN for any non-finite g and
+    // adds nothing (+-0) otherwise.
+    r_new += 0.0 * g;
+    return Stepped(m, r_new, p - c.lr_t * (m / (r_new + c.epsilon)));
+}
+
+// The invocation's element (or pair, for update_half) of a group of n, or
+// n when the invocation is spare. Workgroups are numbered x + y * groups.x
+// (a 2-D grid for more than 65535 workgroups); compared as offsets so that
+// no index wraps for n near 2^32.
+fn element_of(n: u32, lid: u32, wid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    let block = wid.x + wid.y * groups.x;
+    if (n == 0u || block > (n - 1u) / WORKGROUP_SIZE || lid >= n - block * WORKGROUP_SIZE) {
+        return n;
+    }
+    return block * WORKGROUP_SIZE + lid;
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn update(@builtin(local_invocation_index) lid: u32,
         @builtin(workgroup_id) wid: vec3<u32>,
         @builtin(num_workgroups) groups: vec3<u32>) {
-    let beta1 = adam_params.beta1;
-    let beta2 = adam_params.beta2;
-    let wd = adam_params.weight_decay;
-    let n = adam_params.n;
-    // One element per invocation, workgroups numbered x + y * groups.x
-    // (a 2-D grid for more than 65535 workgroups; spare ones return).
-    // Compared as offsets so that no index wraps for n near 2^32.
-    let block = wid.x + wid.y * groups.x;
-    if (n == 0u || block > (n - 1u) / WORKGROUP_SIZE || lid >= n - block * WORKGROUP_SIZE) {
+    // One element per invocation; spare invocations return.
+    let i = element_of(adam_params.n, lid, wid, groups);
+    if (i == adam_params.n) {
         return;
     }
-    let i = block * WORKGROUP_SIZE + lid;
     let g0 = adam_grad[i];
     if (g0 == 0.0) {
         if (adam_params.sparse != 0u) {
@@ -84,30 +123,62 @@ fn update(@builtin(local_invocation_index) lid: u32,
     } else {
         adam_grad[i] = 0.0;
     }
-    let p = adam_param[i];
-    var g = g0;
-    if (wd != 0.0) {
-        g += wd * p;
-    }
-    let m = beta1 * adam_m[i] + (1.0 - beta1) * g;
-    let r = adam_r[i];
-    let a = abs(g);
-    let b = max(r, a);
-    var r_new = 0.0;
-    if (b > 0.0) {
-        let q = min(r, a) / b;
-        let q2 = q * q;
-        var inner = beta2 + (1.0 - beta2) * q2;
-        if (r < a) {
-            inner = beta2 * q2 + (1.0 - beta2);
+    let s = adam_element(adam_params, g0, adam_param[i], adam_m[i], adam_r[i]);
+    adam_m[i] = s.m;
+    adam_r[i] = s.r;
+    adam_param[i] = s.p;
+}
+
+// The same step keeping a binary16 copy of the parameters in step (the f16
+// storage, common/half's layout): one invocation per pair of elements
+// (2k, 2k + 1; the second absent past n), each updated exactly as `update`
+// does, then word k of the copy rewritten from the updated pair when
+// either element changed (an element a sparse group skips keeps its half,
+// which the copy already holds). Saves the separate pack_half pass over
+// the whole table after every step.
+// #import common/half
+
+@group(0) @binding(0) var<storage, read_write> ah_param: array<f32>;
+@group(0) @binding(1) var<storage, read_write> ah_grad: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ah_m: array<f32>;
+@group(0) @binding(3) var<storage, read_write> ah_r: array<f32>;
+@group(0) @binding(4) var<storage, read_write> ah_half: array<u32>;
+@group(0) @binding(5) var<uniform> ah_params: AdamParams;
+
+// Element i of update_half's group, stepped in place: its parameter after
+// the step, and whether the step changed it (x = 1) or skipped it (x = 0).
+fn step_half_element(i: u32) -> vec2<f32> {
+    let g0 = ah_grad[i];
+    if (g0 == 0.0) {
+        if (ah_params.sparse != 0u) {
+            return vec2<f32>(0.0, ah_param[i]);
         }
-        r_new = b * sqrt(inner);
+    } else {
+        ah_grad[i] = 0.0;
     }
-    // max()/min() may drop a NaN operand and comparisons with NaN differ
-    // between APIs: `+ 0.0 * g` makes r' NaN for any non-finite g and
-    // adds nothing (+-0) otherwise.
-    r_new += 0.0 * g;
-    adam_m[i] = m;
-    adam_r[i] = r_new;
-    adam_param[i] = p - adam_params.lr_t * (m / (r_new + adam_params.epsilon));
+    let s = adam_element(ah_params, g0, ah_param[i], ah_m[i], ah_r[i]);
+    ah_m[i] = s.m;
+    ah_r[i] = s.r;
+    ah_param[i] = s.p;
+    return vec2<f32>(1.0, s.p);
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn update_half(@builtin(local_invocation_index) lid: u32,
+               @builtin(workgroup_id) wid: vec3<u32>,
+               @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = ah_params.n;
+    let pairs = n / 2u + (n & 1u);
+    let k = element_of(pairs, lid, wid, groups);
+    if (k == pairs) {
+        return;
+    }
+    let lo = step_half_element(2u * k);
+    var hi = vec2<f32>(0.0, 0.0);
+    if (2u * k + 1u < n) {
+        hi = step_half_element(2u * k + 1u);
+    }
+    if (lo.x != 0.0 || hi.x != 0.0) {
+        ah_half[k] = half_pair(lo.y, hi.y);
+    }
 }

@@ -86,6 +86,7 @@ macro_rules! conformance {
             #[test] fn loss_gradient_fd() { run($kind, "loss.gradient_fd") }
             #[test] fn loss_stress() { run($kind, "loss.stress") }
             #[test] fn adam_step() { run($kind, "adam.step") }
+            #[test] fn adam_step_half() { run($kind, "adam.step_half") }
             #[test] fn adam_multi_step() { run($kind, "adam.multi_step") }
             #[test] fn adam_stress() { run($kind, "adam.stress") }
             #[test] fn hash_grid_levels() { run($kind, "hash_grid.levels") }
@@ -247,6 +248,7 @@ fn every_case_is_tested_per_backend() {
         "loss.gradient_fd",
         "loss.stress",
         "adam.step",
+        "adam.step_half",
         "adam.multi_step",
         "adam.stress",
         "hash_grid.levels",

@@ -76,6 +76,7 @@ implementations! {
     ShEncode => spherical_harmonics::Encode,
     Loss => loss::Loss,
     AdamStep => adam::Update,
+    AdamStepHalf => adam::UpdateHalf,
     MlpForward => mlp::Forward,
     MlpForwardNaive => mlp::ForwardNaive,
     MlpForwardBlocked => mlp::ForwardBlocked,
@@ -261,7 +262,10 @@ pub(crate) fn plan(
             Plan::ShLossAdam(sh_loss_adam_entries::plan(entry, params, block, &fits, &bad)?)
         }
         // One element per invocation over a 2-D grid (its own check).
-        Entry::AdamStep => Plan::ShLossAdam(sh_loss_adam_entries::plan_adam(params, block, groups, &fits, &bad)?),
+        Entry::AdamStep | Entry::AdamStepHalf => {
+            let half = entry == Entry::AdamStepHalf;
+            Plan::ShLossAdam(sh_loss_adam_entries::plan_adam(params, block, groups, half, &fits, &bad)?)
+        }
         Entry::MlpForward
         | Entry::MlpForwardNaive
         | Entry::MlpForwardBlocked

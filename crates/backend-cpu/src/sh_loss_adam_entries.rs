@@ -33,7 +33,9 @@ use yamata_reference::spherical_harmonics as sh;
 pub(crate) enum ShLossAdamPlan {
     Sh(ShParams),
     Loss { params: LossParams, kind: Kind },
-    Adam(AdamParams),
+    /// `half`: `update_half`, which also rewrites the binary16 copy's
+    /// words of the pairs it changed.
+    Adam { params: AdamParams, half: bool },
 }
 
 /// Decode and check one dispatch: every index the kernel touches must lie
@@ -112,11 +114,13 @@ pub(crate) fn plan(
 /// element per invocation, workgroups numbered `x + y * groups.x` (z must
 /// be 1); a grid of fewer than `n / block` workgroups updates only the
 /// elements it covers, and so does this plan (which elements are updated
-/// is observable).
+/// is observable). `update_half` (`half`) is the same with one pair of
+/// elements per invocation.
 pub(crate) fn plan_adam(
     params: &[u8],
     block: usize,
     groups: [u32; 3],
+    half: bool,
     fits: &dyn Fn(usize, u64, &str) -> Result<()>,
     bad: &dyn Fn(String) -> Error,
 ) -> Result<ShLossAdamPlan> {
@@ -129,9 +133,13 @@ pub(crate) fn plan_adam(
     for slot in 0..4 {
         fits(slot, u64::from(p.n), "n elements of params, grads and both moments")?;
     }
-    let covered = u64::from(groups[0]) * u64::from(groups[1]) * block as u64;
+    if half {
+        fits(4, u64::from(p.n).div_ceil(2), "ceil(n / 2) words of the binary16 copy")?;
+    }
+    let per_invocation = if half { 2 } else { 1 };
+    let covered = u64::from(groups[0]) * u64::from(groups[1]) * block as u64 * per_invocation;
     p.n = u64::from(p.n).min(covered) as u32;
-    Ok(ShLossAdamPlan::Adam(p))
+    Ok(ShLossAdamPlan::Adam { params: p, half })
 }
 
 fn short(kernel: &str, what: &str) -> Error {
@@ -201,7 +209,7 @@ impl ShLossAdamPlan {
                 // Added to, as the kernel's atomics do.
                 *first = (f64::from(*first) + eval.map_or(0.0, |e| e.loss)) as f32;
             }
-            ShLossAdamPlan::Adam(p) => {
+            ShLossAdamPlan::Adam { params: p, half } => {
                 let n = p.n as usize;
                 let param = b.write::<f32>(0)?;
                 let grad = b.write::<f32>(1)?;
@@ -210,12 +218,15 @@ impl ShLossAdamPlan {
                 if [param.len(), grad.len(), m.len(), r.len()].iter().any(|&l| l < n) {
                     return Err(short(kernel, "params, grads or moments"));
                 }
+                // The elements the step changes (a sparse group skips exact
+                // zeros; NaN is not zero), before the gradients are cleared.
+                let changed: Vec<bool> = if half { grad[..n].iter().map(|&g| p.sparse == 0 || g != 0.0).collect() } else { Vec::new() };
                 // Element by element (no per-element record kept: groups
                 // have millions of parameters), in chunks over the cores.
                 const E: usize = ELEMENTS_PER_TASK;
-                let (param, grad) = (param[..n].par_chunks_mut(E), grad[..n].par_chunks_mut(E));
-                let (m, r) = (m[..n].par_chunks_mut(E), r[..n].par_chunks_mut(E));
-                param.zip(grad).zip(m).zip(r).for_each(|(((param, grad), m), r)| {
+                let (params, grads) = (param[..n].par_chunks_mut(E), grad[..n].par_chunks_mut(E));
+                let (ms, rs) = (m[..n].par_chunks_mut(E), r[..n].par_chunks_mut(E));
+                params.zip(grads).zip(ms).zip(rs).for_each(|(((param, grad), m), r)| {
                     for i in 0..param.len() {
                         let u = adam::step(&p, adam::Element { param: param[i], grad: grad[i], m: m[i], r: r[i] });
                         if u.skipped {
@@ -229,6 +240,16 @@ impl ShLossAdamPlan {
                         }
                     }
                 });
+                if half {
+                    let words = b.write::<u32>(4)?;
+                    let words = words.get_mut(..n.div_ceil(2)).ok_or_else(|| short(kernel, "the binary16 copy"))?;
+                    for (k, word) in words.iter_mut().enumerate() {
+                        if changed[2 * k] || changed.get(2 * k + 1).copied().unwrap_or(false) {
+                            let pair = &param[2 * k..(2 * k + 2).min(n)];
+                            *word = yamata_reference::primitives::pack_half(pair)[0];
+                        }
+                    }
+                }
             }
         }
         Ok(())

@@ -188,8 +188,7 @@ impl Report {
             out.push("trade-offs: no backend trained end to end".into());
         }
         for r in &self.training_tradeoffs {
-            // A setting this build cannot run (f16) says so and is not missing.
-            if r.run.is_none() && !r.setting.starts_with("f16") {
+            if r.run.is_none() {
                 out.push(format!("trade-offs: training `{}`: {}", r.setting, r.error.as_deref().unwrap_or_default()));
             }
         }

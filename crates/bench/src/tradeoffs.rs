@@ -10,6 +10,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use yamata::Device;
 use yamata_nerf::eval::CurvePoint;
+use yamata_nerf::model::hash_grid::TablePrecision;
 use yamata_nerf::model::network::NetworkConfig;
 use yamata_nerf::train::TrainSettings;
 
@@ -79,10 +80,7 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> V
             s.occupancy = None;
             s.early_stop = false;
         }),
-        Setting {
-            label: "f16 storage".into(),
-            change: Err("not measured: yamata has no f16 storage path yet (every kernel stores f32)".into()),
-        },
+        setting("f16 hash table".into(), |_, n| n.encoding.table_precision = TablePrecision::F16),
     ];
     if quick {
         let dearer = [format!("march steps per diagonal {}", spd * 2.0), format!("samples per step {}", batch * 2), format!("hash table 2^{}", t + 2)];

@@ -45,9 +45,11 @@ common!(RANDOM, "random");
 common!(SAMPLE, "sample");
 // trunc_exp's clamped gradient: mlp (the Exponential output), network (sigma).
 common!(TRUNC_EXP, "trunc_exp");
+// binary16 pairs in a u32 (the f16 storage): primitives, adam.
+common!(HALF, "half");
 
 /// Every module under `kernels/common/`: what `// #import` lines resolve against.
-pub const COMMON: &[CommonModule] = &[RANDOM, SAMPLE, TRUNC_EXP];
+pub const COMMON: &[CommonModule] = &[RANDOM, SAMPLE, TRUNC_EXP, HALF];
 
 family!(PRIMITIVES, "primitives");
 family!(REDUCE, "reduce");

@@ -1,5 +1,6 @@
 //! `kernels/adam.wgsl`: the fused Adam step (Kingma & Ba, as tiny-cuda-nn's
-//! adam_step), which also clears the gradient for the next step.
+//! adam_step), which also clears the gradient for the next step; with the
+//! f16 storage, the same step keeping the parameters' binary16 copy.
 
 use crate::entry::kernel_family;
 use crate::layout::wgsl_struct;
@@ -32,5 +33,16 @@ kernel_family! {
         adam_grad: read_write f32,
         adam_m: read_write f32,
         adam_r: read_write f32,
+    }
+
+    /// The same step, one invocation per pair of elements, rewriting word
+    /// `k` of the binary16 copy `ah_half` (the f16 storage's layout) from
+    /// the updated pair `2k, 2k + 1` when either changed.
+    UpdateHalf = "update_half"; params AdamParams; {
+        ah_param: read_write f32,
+        ah_grad: read_write f32,
+        ah_m: read_write f32,
+        ah_r: read_write f32,
+        ah_half: read_write u32,
     }
 }

@@ -3,7 +3,9 @@
 //! (each compared from the device's own previous state, captured by copies
 //! after every step); and the stress set: 10^4 steps of zero gradients
 //! (parameters and moments bit-exactly unchanged), gradients from 1e-38 to
-//! 3e38 (finite parameters and moments, steps as the oracle's).
+//! 3e38 (finite parameters and moments, steps as the oracle's); and the
+//! step that keeps a binary16 copy of the parameters (`update_half`, the
+//! f16 storage).
 
 use rand::Rng;
 use yamata::kernels::adam::{AdamParams, Update};
@@ -13,7 +15,7 @@ use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
 use yamata_reference::adam::{self as oracle, Element};
 
 use super::{CaseResult, Outcome};
-use crate::compare::{u32_to_f64, Comparison};
+use crate::compare::{to_f64, u32_to_f64, Comparison};
 use crate::{inputs, tolerance};
 
 /// One group's four buffers as host vectors.
@@ -152,6 +154,63 @@ pub fn step(device: &dyn Device) -> CaseResult {
         cleared = cleared.merge(grads);
     }
     rows.push(Outcome::new("adam.step gradients cleared", cleared).with_note("exact"));
+    Ok(rows)
+}
+
+/// `update_half` (a group with a `half_copy`, the f16 hash table's): the
+/// same step as `update` within the same bounds, and the copy's every word
+/// the halves of the updated parameters (within one f16 ulp,
+/// `tolerance::half_storage`); the words of pairs the sparse group skips
+/// entirely keep their bits.
+pub fn step_half(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("adam.step_half");
+    let states = [random_state(&mut rng, 4099), random_state(&mut rng, 5003)];
+    let bufs = [upload(device, &states[0])?, upload(device, &states[1])?];
+    let initial: Vec<Vec<u32>> = states.iter().map(|s| yamata_reference::primitives::pack_half(&s.param)).collect();
+    let copies = [TypedBuffer::from_slice(device, &initial[0])?, TypedBuffer::from_slice(device, &initial[1])?];
+    let len = |i: usize| states[i].param.len() as u32;
+    let groups = vec![
+        ParamGroup::mlp("mlp", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), len(0))
+            .with_half_copy(Some(copies[0].buffer().clone())),
+        ParamGroup::hash_table("hash", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), len(1))
+            .with_half_copy(Some(copies[1].buffer().clone())),
+    ];
+    let adam = optimizer(device, groups)?;
+    for (i, s) in states.iter().enumerate() {
+        set_moments(device, &adam, i, s)?;
+    }
+    adam.set_step(2);
+    let mut rec = Recording::new();
+    let t = adam.record_step(&mut rec, device);
+    rec.submit(device, SubmitOptions::default())?;
+    let mut rows = Vec::new();
+    let (mut cleared, mut copy, mut kept) = (Comparison::default(), Comparison::default(), Comparison::default());
+    let mut skipped_pairs = 0;
+    for (i, name) in GROUPS.iter().enumerate() {
+        let after = read_state(device, &adam, i, &bufs[i])?;
+        let p = params_at(&adam, i, t, adam.learning_rate())?;
+        let (values, grads) = compare_step(&p, &states[i], &after);
+        rows.push(
+            Outcome::new(format!("adam.step_half {name}: params, m, sqrt(v)"), values)
+                .with_note(format!("{} elements, t = {t}, a third zero gradients", p.n)),
+        );
+        cleared = cleared.merge(grads);
+        let words = copies[i].read(device)?;
+        let halves = yamata_reference::primitives::unpack_half(&words, after.param.len());
+        let bound: Vec<f64> = after.param.iter().map(|&v| tolerance::half_storage(v)).collect();
+        copy = copy.merge(Comparison::new(&to_f64(&halves), &to_f64(&after.param), &bound));
+        // A pair the sparse group skips whole: its word is not rewritten.
+        let skipped: Vec<usize> = (0..words.len())
+            .filter(|&k| p.sparse != 0 && states[i].grad[2 * k] == 0.0 && states[i].grad.get(2 * k + 1).is_none_or(|&g| g == 0.0))
+            .collect();
+        skipped_pairs += skipped.len();
+        let got: Vec<f64> = skipped.iter().map(|&k| f64::from(words[k])).collect();
+        let want: Vec<f64> = skipped.iter().map(|&k| f64::from(initial[i][k])).collect();
+        kept = kept.merge(Comparison::uniform(&got, &want, tolerance::EXACT));
+    }
+    rows.push(Outcome::new("adam.step_half gradients cleared", cleared).with_note("exact"));
+    rows.push(Outcome::new("adam.step_half binary16 copy", copy).with_note("every word = the halves of the updated parameters"));
+    rows.push(Outcome::new("adam.step_half skipped pairs kept", kept).with_note(format!("{skipped_pairs} pairs; bit-exact")));
     Ok(rows)
 }
 

@@ -65,6 +65,7 @@ pub const CASES: &[Case] = &[
     Case { name: "loss.gradient_fd", run: loss::gradient_fd },
     Case { name: "loss.stress", run: loss::stress },
     Case { name: "adam.step", run: adam::step },
+    Case { name: "adam.step_half", run: adam::step_half },
     Case { name: "adam.multi_step", run: adam::multi_step },
     Case { name: "adam.stress", run: adam::stress },
     Case { name: "hash_grid.levels", run: hash_grid::levels },

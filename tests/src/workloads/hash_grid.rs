@@ -2,23 +2,29 @@
 //! T=2^15 at the quick size) on a NeRF batch's points: runs of 256 samples
 //! 1/512 apart along random rays (at coarse levels a workgroup's tile
 //! shares a few cells, which the merged backward sums in workgroup memory).
-//! 2^17 points (2^14 quick). Forward, and the backward in each scatter mode (zeroing the gradient
+//! 2^17 points (2^14 quick). Forward (from the f32 table, and from its f16
+//! copy), and the backward in each scatter mode (zeroing the gradient
 //! table first, as a training step does).
 
 use yamata::{Device, Recording, TypedBuffer};
-use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig};
+use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig, TablePrecision};
 use yamata_reference::hash_grid::LevelInfo;
 
 use super::{Instance, Limit, Size, Work, Workload};
-use crate::cases::hash_grid::{compare_forward, device_error, inputs_for, oracle_backward, oracle_levels, positions};
+use crate::cases::hash_grid::{compare_forward_as, device_error, inputs_for, oracle_backward, oracle_levels, positions};
 use crate::compare::Comparison;
 
 pub fn workloads() -> Vec<Workload> {
     vec![
-        Workload { family: "hash_grid", variant: "forward", prepare: |d, s| prepare(d, s, None) },
-        Workload { family: "hash_grid", variant: "backward merged", prepare: |d, s| prepare(d, s, Some(BackwardMode::Merged)) },
-        Workload { family: "hash_grid", variant: "backward atomic", prepare: |d, s| prepare(d, s, Some(BackwardMode::Atomic)) },
-        Workload { family: "hash_grid", variant: "backward per-level", prepare: |d, s| prepare(d, s, Some(BackwardMode::PerLevel)) },
+        Workload { family: "hash_grid", variant: "forward", prepare: |d, s| prepare(d, s, None, TablePrecision::F32) },
+        Workload { family: "hash_grid", variant: "forward f16 table", prepare: |d, s| prepare(d, s, None, TablePrecision::F16) },
+        Workload { family: "hash_grid", variant: "backward merged", prepare: |d, s| prepare(d, s, Some(BackwardMode::Merged), TablePrecision::F32) },
+        Workload { family: "hash_grid", variant: "backward atomic", prepare: |d, s| prepare(d, s, Some(BackwardMode::Atomic), TablePrecision::F32) },
+        Workload {
+            family: "hash_grid",
+            variant: "backward per-level",
+            prepare: |d, s| prepare(d, s, Some(BackwardMode::PerLevel), TablePrecision::F32),
+        },
     ]
 }
 
@@ -38,8 +44,8 @@ struct GridRun {
     d: TypedBuffer<f32>,
 }
 
-fn prepare(device: &dyn Device, size: Size, backward: Option<BackwardMode>) -> yamata::Result<Box<dyn Instance>> {
-    let config = HashGridConfig { log2_hashmap_size: size.pick(15, 19), ..HashGridConfig::default() };
+fn prepare(device: &dyn Device, size: Size, backward: Option<BackwardMode>, table_precision: TablePrecision) -> yamata::Result<Box<dyn Instance>> {
+    let config = HashGridConfig { log2_hashmap_size: size.pick(15, 19), table_precision, ..HashGridConfig::default() };
     let mut rng = super::rng("hash_grid");
     let rays = size.pick(1 << 6, 1 << 9);
     let positions = positions(&mut rng, 0, rays, PER_RAY, 1.0 / 512.0);
@@ -76,9 +82,14 @@ impl Instance for GridRun {
         let (levels, features) = (f64::from(self.config.n_levels), f64::from(self.config.n_features_per_level));
         // Per point and level: 8 corners, each a trilinear weight (3
         // multiplies) and F multiply-adds; the corner reads are gathers
-        // from a table far larger than any cache at T = 2^19.
+        // from a table far larger than any cache at T = 2^19, of 2 bytes
+        // a value in f16.
         let flops = n * levels * 8.0 * (3.0 + 2.0 * features);
-        let bytes = n * (12.0 + levels * 8.0 * features * 4.0 + levels * features * 4.0);
+        let value = match self.config.table_precision {
+            TablePrecision::F32 => 4.0,
+            TablePrecision::F16 => 2.0,
+        };
+        let bytes = n * (12.0 + levels * 8.0 * features * value + levels * features * 4.0);
         Work { items: n as u64, unit: "points", flops: Some(flops), bytes, limit: Limit::Memory }
     }
 
@@ -99,7 +110,10 @@ impl Instance for GridRun {
         self.run(device)?;
         let nf = self.config.n_features_per_level as usize;
         match self.backward {
-            None => compare_forward(&self.levels, nf, &self.table, &self.positions, &self.out.read(device)?),
+            None => {
+                let out = self.out.read(device)?;
+                compare_forward_as(&self.levels, nf, &self.table, &self.positions, &out, self.config.table_precision)
+            }
             Some(_) => {
                 let grads = self.grid.read_grads(device).map_err(device_error)?;
                 let (want, bound, _) = oracle_backward(&self.levels, nf, grads.len(), &self.positions, &self.d_out)?;

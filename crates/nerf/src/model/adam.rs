@@ -38,8 +38,7 @@ use serde_json::Value;
 use super::config::{self, config_names, ConfigError};
 use super::error::{Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::adam::Update;
-use yamata_kernels::ops::primitives::HalfPacker;
+use yamata_kernels::adam::{Update, UpdateHalf};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -209,7 +208,8 @@ pub struct ParamGroup {
     /// Lazy update: skip elements whose gradient is exactly 0 (the hash table).
     pub sparse: bool,
     /// A binary16 copy of the parameters (`ceil(len / 2)` u32, the f16
-    /// storage's layout) that the step refreshes after updating them.
+    /// storage's layout) that the step keeps in step with them
+    /// (`update_half`: the pairs it changes are rewritten in the same pass).
     pub half_copy: Option<Buffer>,
 }
 
@@ -247,7 +247,7 @@ struct Group {
 pub struct Adam {
     kernel: TypedKernel<Update<'static>>,
     /// Built when a group has a half copy.
-    packer: Option<HalfPacker>,
+    kernel_half: Option<TypedKernel<UpdateHalf<'static>>>,
     config: AdamConfig,
     /// f32 bits of the current learning rate.
     learning_rate: AtomicU32,
@@ -283,10 +283,14 @@ impl Adam {
             let r = TypedBuffer::zeroed(device, spec.len as usize)?;
             out.push(Group { spec, m, r });
         }
-        let packer = if out.iter().any(|g| g.spec.half_copy.is_some()) { Some(HalfPacker::new(device)?) } else { None };
+        let kernel_half = if out.iter().any(|g| g.spec.half_copy.is_some()) {
+            Some(UpdateHalf::kernel(device, &Specialization::new())?)
+        } else {
+            None
+        };
         Ok(Self {
             kernel: Update::kernel(device, &Specialization::new())?,
-            packer,
+            kernel_half,
             learning_rate: AtomicU32::new(config.learning_rate.to_bits()),
             steps: AtomicU64::new(0),
             config,
@@ -357,18 +361,30 @@ impl Adam {
             if g.spec.len == 0 {
                 continue;
             }
-            if let Some(params) = self.params_for(i, t, lr) {
-                let bindings = Update {
-                    adam_param: ArrayView::assume(&g.spec.params),
-                    adam_grad: ArrayView::assume(&g.spec.grads),
-                    adam_m: &g.m,
-                    adam_r: &g.r,
-                };
-                let blocks = u64::from(g.spec.len).div_ceil(u64::from(self.kernel.workgroup_size()[0]));
-                self.kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
-            }
-            if let (Some(copy), Some(packer)) = (&g.spec.half_copy, &self.packer) {
-                packer.record(rec, device, ArrayView::assume(&g.spec.params), ArrayView::assume(copy), g.spec.len);
+            let Some(params) = self.params_for(i, t, lr) else { continue };
+            let bindings = Update {
+                adam_param: ArrayView::assume(&g.spec.params),
+                adam_grad: ArrayView::assume(&g.spec.grads),
+                adam_m: &g.m,
+                adam_r: &g.r,
+            };
+            match (&g.spec.half_copy, &self.kernel_half) {
+                (Some(copy), Some(kernel)) => {
+                    let bindings = UpdateHalf {
+                        ah_param: bindings.adam_param,
+                        ah_grad: bindings.adam_grad,
+                        ah_m: bindings.adam_m,
+                        ah_r: bindings.adam_r,
+                        ah_half: ArrayView::assume(copy),
+                    };
+                    let pairs = u64::from(g.spec.len).div_ceil(2);
+                    let blocks = pairs.div_ceil(u64::from(kernel.workgroup_size()[0]));
+                    kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
+                }
+                _ => {
+                    let blocks = u64::from(g.spec.len).div_ceil(u64::from(self.kernel.workgroup_size()[0]));
+                    self.kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
+                }
             }
         }
         t

@@ -26,8 +26,10 @@
 //!   pairs ([`HashGrid::half_table`], `ceil(n_params / 2)` u32: float `i`
 //!   is half `i % 2` of word `i / 2`), which the forward reads; the f32
 //!   table stays the master copy the optimizer updates and checkpoints
-//!   save, and the copy is refreshed from it after every change
-//!   ([`HashGrid::record_refresh_half`], which the optimizer records);
+//!   save, and the copy follows it: the optimizer's step rewrites the
+//!   pairs it changes (`adam::update_half`, through the group's
+//!   `half_copy`), and an upload repacks the whole table
+//!   ([`HashGrid::record_refresh_half`]);
 //! - gradients ([`HashGrid::grads`]): the same layout; every backward *adds*
 //!   into it, so clear it between steps ([`HashGrid::record_zero_grads`] or
 //!   the optimizer's fused clear).
@@ -553,7 +555,8 @@ impl HashGrid {
     }
 
     /// Record refreshing the f16 copy from the f32 table (nothing with
-    /// f32): after anything that writes [`Self::params`] on the device.
+    /// f32): after anything but the optimizer that writes [`Self::params`]
+    /// on the device.
     pub fn record_refresh_half<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) {
         if let Some(h) = &self.half {
             h.packer.record(rec, device, &self.params, &h.pairs, self.params.len() as u32);
