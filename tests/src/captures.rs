@@ -65,26 +65,11 @@ pub fn train(device: &Arc<dyn Device>, data: &Path, out: &Path, steps: u64, casc
         ..TrainSettings::default()
     };
     let job = TrainJob {
-        data: data.to_path_buf(),
-        out: out.to_path_buf(),
-        budget: Budget::Steps(steps),
-        settings,
-        // The tiny scene's network: these views are 48 pixels across.
-        network: Some(crate::tiny::network()),
-        downscale: 1,
-        allow_outside_paths: false,
-        ngp_split: run::DEFAULT_NGP_SPLIT,
-        eval_split: Split::Test,
         eval_background: background,
-        eval_views: None,
-        checkpoint_every: None,
-        checkpoint_seconds: None,
-        stop: None,
         curve_points: 1,
         curve_rays: 256,
-        resume: false,
-        backend: "opencl".into(),
-        device: device.info().name.clone(),
+        // The tiny scene's network: these views are 48 pixels across.
+        ..TrainJob::new(data, out, Budget::Steps(steps), settings, Some(crate::tiny::network()), device.info())
     };
     run::train(device.clone(), &job, &mut |_| {}).unwrap()
 }

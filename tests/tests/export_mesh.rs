@@ -16,7 +16,7 @@
 
 use yamata::BackendKind;
 use yamata_conformance::cases::device_or_skip;
-use yamata_nerf::dataset::{Background, Split};
+use yamata_nerf::dataset::Split;
 use yamata_nerf::export::{self, MeshOptions, PointOptions};
 use yamata_nerf::run::{self, Budget, TrainJob};
 use yamata_nerf::scene::tracer::Scene;
@@ -42,25 +42,16 @@ fn a_trained_field_exports_its_surfaces() {
     let m = MachineDefaults::for_device(device.info());
     let train = run::load_split(data.path(), Split::Train, 1).unwrap();
     let job = TrainJob {
-        data: data.path().to_path_buf(),
-        out: out.path().to_path_buf(),
-        budget: Budget::Steps(STEPS),
-        settings: m.settings(),
-        network: Some(m.network(f64::from(train.aabb_scale))),
-        downscale: 1,
-        allow_outside_paths: false,
-        ngp_split: run::DEFAULT_NGP_SPLIT,
-        eval_split: Split::Test,
-        eval_background: Background::White,
-        eval_views: None,
-        checkpoint_every: None,
-        checkpoint_seconds: None,
-        stop: None,
         curve_points: 2,
         curve_rays: 256,
-        resume: false,
-        backend: "opencl".into(),
-        device: device.info().name.clone(),
+        ..TrainJob::new(
+            data.path(),
+            out.path(),
+            Budget::Steps(STEPS),
+            m.settings(),
+            Some(m.network(f64::from(train.aabb_scale))),
+            device.info(),
+        )
     };
     let metrics = run::train(device.clone(), &job, &mut |_| {}).unwrap();
     let (field, _) = run::load_field(device, out.path()).unwrap();

@@ -46,25 +46,9 @@ fn train(device: &std::sync::Arc<dyn yamata_compute::Device>, precision: TablePr
     let mut network = tiny::network();
     network.encoding.table_precision = precision;
     let job = TrainJob {
-        data: scene().to_path_buf(),
-        out: out.to_path_buf(),
-        budget: Budget::Steps(STEPS),
-        settings: tiny::settings(),
-        network: Some(network),
-        downscale: 1,
-        allow_outside_paths: false,
-        ngp_split: run::DEFAULT_NGP_SPLIT,
-        eval_split: Split::Test,
-        eval_background: Background::White,
-        eval_views: None,
-        checkpoint_every: None,
-        checkpoint_seconds: None,
-        stop: None,
         curve_points: 2,
         curve_rays: 512,
-        resume: false,
-        backend: device.info().backend.to_string(),
-        device: device.info().name.clone(),
+        ..TrainJob::new(scene(), out, Budget::Steps(STEPS), tiny::settings(), Some(network), device.info())
     };
     run::train(device.clone(), &job, &mut |_| {}).unwrap()
 }

@@ -77,25 +77,9 @@ fn train_tiny(backend: BackendKind) {
     drop(untrained);
 
     let run = TrainJob {
-        data: scene().to_path_buf(),
-        out: out.path().to_path_buf(),
-        budget: Budget::Steps(STEPS),
-        settings: tiny::settings(),
-        network: Some(tiny::network()),
-        downscale: 1,
-        allow_outside_paths: false,
-        ngp_split: run::DEFAULT_NGP_SPLIT,
-        eval_split: Split::Test,
-        eval_background: Background::White,
-        eval_views: None,
-        checkpoint_every: None,
-        checkpoint_seconds: None,
-        stop: None,
         curve_points: 2,
         curve_rays: 512,
-        resume: false,
-        backend: backend.to_string(),
-        device: device.info().name.clone(),
+        ..TrainJob::new(scene(), out.path(), Budget::Steps(STEPS), tiny::settings(), Some(tiny::network()), device.info())
     };
     let t0 = Instant::now();
     let m = run::train(device.clone(), &run, &mut |_| {}).unwrap();

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use yamata::Device;
-use yamata_nerf::dataset::{Background, Dataset, Split};
+use yamata_nerf::dataset::{Dataset, Split};
 use yamata_nerf::eval;
 use yamata_nerf::field::Field;
 use yamata_nerf::march::Views;
@@ -98,25 +98,10 @@ pub fn train(
 ) -> Result<Metrics, BenchError> {
     let info = device.info();
     let job = TrainJob {
-        data: spec.data.to_path_buf(),
-        out: spec.out.clone(),
-        budget: Budget::Seconds(spec.seconds),
-        settings,
-        network: Some(network),
-        downscale: 1,
-        allow_outside_paths: false,
-        ngp_split: run::DEFAULT_NGP_SPLIT,
-        eval_split: Split::Test,
-        eval_background: Background::White,
         eval_views: Some(spec.eval_views),
-        checkpoint_every: None,
-        checkpoint_seconds: None,
-        stop: None,
         curve_points: spec.curve_points,
         curve_rays: spec.curve_rays,
-        resume: false,
-        backend: info.backend.to_string(),
-        device: info.name.clone(),
+        ..TrainJob::new(spec.data, &spec.out, Budget::Seconds(spec.seconds), settings, Some(network), info)
     };
     run::reset_peak_memory();
     Ok(run::train(device.clone(), &job, &mut |_| {})?)

@@ -177,6 +177,42 @@ pub struct TrainJob {
 }
 
 impl TrainJob {
+    /// A job on `device` with the plain choices a library caller or a test
+    /// wants (change any with struct-update syntax): full resolution, the
+    /// default instant-ngp hold-out, the test split evaluated whole on
+    /// white, checkpoints only before the first step and at the end, the
+    /// CLI's curve (30 points of 2048 rays), not resuming.
+    pub fn new(
+        data: &Path,
+        out: &Path,
+        budget: Budget,
+        settings: TrainSettings,
+        network: Option<NetworkConfig>,
+        device: &yamata_compute::DeviceInfo,
+    ) -> Self {
+        Self {
+            data: data.to_path_buf(),
+            out: out.to_path_buf(),
+            budget,
+            settings,
+            network,
+            downscale: 1,
+            allow_outside_paths: false,
+            ngp_split: DEFAULT_NGP_SPLIT,
+            eval_split: Split::Test,
+            eval_background: Background::White,
+            eval_views: None,
+            checkpoint_every: None,
+            checkpoint_seconds: None,
+            stop: None,
+            curve_points: 30,
+            curve_rays: 2048,
+            resume: false,
+            backend: device.backend.to_string(),
+            device: device.name.clone(),
+        }
+    }
+
     /// Everything that can be checked before the data is read: the
     /// budget, the evaluation and curve sizes and the checkpoint cadence.
     pub fn validate(&self) -> Result<()> {
