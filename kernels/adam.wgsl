@@ -94,8 +94,8 @@ fn adam_element(c: AdamParams, g0: f32, p: f32, m_old: f32, r: f32) -> Stepped {
     return Stepped(m, r_new, p - c.lr_t * (m / (r_new + c.epsilon)));
 }
 
-// The invocation's element (or pair, for update_half) of a group of n, or
-// n when the invocation is spare. Workgroups are numbered x + y * groups.x
+// The invocation's element (update_half: pair) of a group of n, or n when
+// the invocation is spare. Workgroups are numbered x + y * groups.x
 // (a 2-D grid for more than 65535 workgroups); compared as offsets so that
 // no index wraps for n near 2^32.
 fn element_of(n: u32, lid: u32, wid: vec3<u32>, groups: vec3<u32>) -> u32 {
@@ -131,11 +131,13 @@ fn update(@builtin(local_invocation_index) lid: u32,
 
 // The same step keeping a binary16 copy of the parameters in step (the f16
 // storage, common/half's layout): one invocation per pair of elements
-// (2k, 2k + 1; the second absent past n), each updated exactly as `update`
-// does, then word k of the copy rewritten from the updated pair when
-// either element changed (an element a sparse group skips keeps its half,
-// which the copy already holds). Saves the separate pack_half pass over
-// the whole table after every step.
+// (2k, 2k + 1; the second absent past n), each stepped as `update` steps
+// it, then word k of the copy rewritten from the updated pair when either
+// element changed (an element a sparse group skips keeps its half, which
+// the copy already holds). Straight-line: both elements are computed and
+// a skipped one stores back what it read (the same bits), so PoCL can
+// vectorise across invocations. Saves a separate pack_half pass over the
+// whole table after every step.
 // #import common/half
 
 @group(0) @binding(0) var<storage, read_write> ah_param: array<f32>;
@@ -145,22 +147,21 @@ fn update(@builtin(local_invocation_index) lid: u32,
 @group(0) @binding(4) var<storage, read_write> ah_half: array<u32>;
 @group(0) @binding(5) var<uniform> ah_params: AdamParams;
 
-// Element i of update_half's group, stepped in place: its parameter after
-// the step, and whether the step changed it (x = 1) or skipped it (x = 0).
+// Element i stepped in place; returns (1 if changed else 0, its parameter).
 fn step_half_element(i: u32) -> vec2<f32> {
     let g0 = ah_grad[i];
-    if (g0 == 0.0) {
-        if (ah_params.sparse != 0u) {
-            return vec2<f32>(0.0, ah_param[i]);
-        }
-    } else {
-        ah_grad[i] = 0.0;
-    }
-    let s = adam_element(ah_params, g0, ah_param[i], ah_m[i], ah_r[i]);
-    ah_m[i] = s.m;
-    ah_r[i] = s.r;
-    ah_param[i] = s.p;
-    return vec2<f32>(1.0, s.p);
+    let p = ah_param[i];
+    let m = ah_m[i];
+    let r = ah_r[i];
+    let skip = g0 == 0.0 && ah_params.sparse != 0u;
+    let s = adam_element(ah_params, g0, p, m, r);
+    // A zero (+-0) gradient keeps its bits; any other is cleared.
+    ah_grad[i] = select(0.0, g0, g0 == 0.0);
+    ah_m[i] = select(s.m, m, skip);
+    ah_r[i] = select(s.r, r, skip);
+    let p_new = select(s.p, p, skip);
+    ah_param[i] = p_new;
+    return vec2<f32>(select(1.0, 0.0, skip), p_new);
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)

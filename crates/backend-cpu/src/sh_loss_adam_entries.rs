@@ -114,8 +114,9 @@ pub(crate) fn plan(
 /// element per invocation, workgroups numbered `x + y * groups.x` (z must
 /// be 1); a grid of fewer than `n / block` workgroups updates only the
 /// elements it covers, and so does this plan (which elements are updated
-/// is observable). `update_half` (`half`) is the same with one pair of
-/// elements per invocation.
+/// is observable). `update_half` (`half`) is the same with a pair of
+/// elements per invocation, and rewrites the binary16 copy's word of each
+/// pair with a changed element.
 pub(crate) fn plan_adam(
     params: &[u8],
     block: usize,

@@ -119,10 +119,22 @@ pub(crate) fn params_at(adam: &Adam, index: usize, t: u64, lr: f32) -> Result<Ad
 /// The two groups every case uses: MLP weights (dense, weight decay) and a
 /// hash table (sparse, none).
 pub(crate) fn two_groups(device: &dyn Device, states: &[State; 2]) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
+    two_groups_with(device, states, [None, None])
+}
+
+/// The same, a group with `Some(copy)` keeping that binary16 copy of its
+/// parameters (`update_half`).
+pub(crate) fn two_groups_with(
+    device: &dyn Device,
+    states: &[State; 2],
+    copies: [Option<&TypedBuffer<u32>>; 2],
+) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
     let bufs = [upload(device, &states[0])?, upload(device, &states[1])?];
+    let len = |i: usize| states[i].param.len() as u32;
+    let copy = |i: usize| copies[i].map(|c| c.buffer().clone());
     let groups = vec![
-        ParamGroup::mlp("mlp", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), states[0].param.len() as u32),
-        ParamGroup::hash_table("hash", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), states[1].param.len() as u32),
+        ParamGroup::mlp("mlp", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), len(0)).with_half_copy(copy(0)),
+        ParamGroup::hash_table("hash", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), len(1)).with_half_copy(copy(1)),
     ];
     let adam = optimizer(device, groups)?;
     for (i, s) in states.iter().enumerate() {
@@ -165,20 +177,9 @@ pub fn step(device: &dyn Device) -> CaseResult {
 pub fn step_half(device: &dyn Device) -> CaseResult {
     let mut rng = inputs::rng("adam.step_half");
     let states = [random_state(&mut rng, 4099), random_state(&mut rng, 5003)];
-    let bufs = [upload(device, &states[0])?, upload(device, &states[1])?];
     let initial: Vec<Vec<u32>> = states.iter().map(|s| yamata_reference::primitives::pack_half(&s.param)).collect();
     let copies = [TypedBuffer::from_slice(device, &initial[0])?, TypedBuffer::from_slice(device, &initial[1])?];
-    let len = |i: usize| states[i].param.len() as u32;
-    let groups = vec![
-        ParamGroup::mlp("mlp", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), len(0))
-            .with_half_copy(Some(copies[0].buffer().clone())),
-        ParamGroup::hash_table("hash", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), len(1))
-            .with_half_copy(Some(copies[1].buffer().clone())),
-    ];
-    let adam = optimizer(device, groups)?;
-    for (i, s) in states.iter().enumerate() {
-        set_moments(device, &adam, i, s)?;
-    }
+    let (adam, bufs) = two_groups_with(device, &states, [Some(&copies[0]), Some(&copies[1])])?;
     adam.set_step(2);
     let mut rec = Recording::new();
     let t = adam.record_step(&mut rec, device);

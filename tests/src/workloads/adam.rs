@@ -1,16 +1,21 @@
 //! `adam.update`: one step of the two groups a NeRF trains, the MLP weights
 //! (dense, weight decay) and the hash table (sparse: a third of the
-//! gradients zero, those entries skipped), from random state.
+//! gradients zero, those entries skipped), from random state; and the same
+//! with the hash table's binary16 copy kept (`update_half`, the f16
+//! storage).
 
 use yamata::{Device, Recording, TypedBuffer};
 use yamata_nerf::model::adam::Adam;
 
 use super::{Instance, Limit, Size, Work, Workload};
-use crate::cases::adam::{compare_step, params_at, random_state, read_state, set_moments, two_groups, Buffers, State};
+use crate::cases::adam::{compare_step, params_at, random_state, read_state, set_moments, two_groups_with, Buffers, State};
 use crate::compare::Comparison;
 
 pub fn workloads() -> Vec<Workload> {
-    vec![Workload { family: "adam", variant: "step dense+sparse", prepare }]
+    vec![
+        Workload { family: "adam", variant: "step dense+sparse", prepare: |d, s| prepare(d, s, false) },
+        Workload { family: "adam", variant: "step dense+sparse, f16 table copy", prepare: |d, s| prepare(d, s, true) },
+    ]
 }
 
 /// The step count `check` compares at (any t > 1 exercises the bias correction).
@@ -25,14 +30,17 @@ struct StepRun {
     /// (otherwise every step after the first would skip the whole sparse
     /// group and measure only its reads of zeros).
     pristine: [TypedBuffer<f32>; 2],
+    /// The sparse group's binary16 copy, when kept.
+    copy: Option<TypedBuffer<u32>>,
 }
 
-fn prepare(device: &dyn Device, size: Size) -> yamata::Result<Box<dyn Instance>> {
+fn prepare(device: &dyn Device, size: Size, half: bool) -> yamata::Result<Box<dyn Instance>> {
     let mut rng = super::rng("adam.step");
     let states = [random_state(&mut rng, size.pick(1 << 12, 1 << 14)), random_state(&mut rng, size.pick(1 << 16, 1 << 22))];
-    let (adam, buffers) = two_groups(device, &states)?;
+    let copy = if half { Some(TypedBuffer::from_slice(device, &yamata_reference::primitives::pack_half(&states[1].param))?) } else { None };
+    let (adam, buffers) = two_groups_with(device, &states, [None, copy.as_ref()])?;
     let pristine = [TypedBuffer::from_slice(device, &states[0].grad)?, TypedBuffer::from_slice(device, &states[1].grad)?];
-    Ok(Box::new(StepRun { adam, states, buffers, pristine }))
+    Ok(Box::new(StepRun { adam, states, buffers, pristine, copy }))
 }
 
 impl Instance for StepRun {
@@ -44,7 +52,10 @@ impl Instance for StepRun {
         // group skips an element whose gradient is 0 after reading it.
         let skipped = self.states[1].grad.iter().filter(|g| **g == 0.0).count();
         let updated = n - skipped;
-        let bytes = 8.0 * n as f64 + 32.0 * updated as f64 + 4.0 * skipped as f64;
+        // With the copy: 4 bytes written per pair with a changed element
+        // (about every pair at a third zeros: counted for every pair).
+        let copy = self.copy.as_ref().map_or(0.0, |c| 4.0 * c.len() as f64);
+        let bytes = 8.0 * n as f64 + 32.0 * updated as f64 + 4.0 * skipped as f64 + copy;
         Work { items: n as u64, unit: "params", flops: Some(12.0 * updated as f64), bytes, limit: Limit::Memory }
     }
 

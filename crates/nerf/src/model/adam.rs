@@ -209,7 +209,8 @@ pub struct ParamGroup {
     pub sparse: bool,
     /// A binary16 copy of the parameters (`ceil(len / 2)` u32, the f16
     /// storage's layout) that the step keeps in step with them
-    /// (`update_half`: the pairs it changes are rewritten in the same pass).
+    /// (`update_half`: the words of the pairs it changes are rewritten in
+    /// the same pass).
     pub half_copy: Option<Buffer>,
 }
 
