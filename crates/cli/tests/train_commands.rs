@@ -67,6 +67,11 @@ fn missing_inputs_are_one_line_errors() {
     let p = dir.path().to_str().unwrap_or_default();
     one_line_error(&yamata(&["train", "--data", p, "--steps", "1"]), &["transforms_train.json", "transforms.json"]);
     one_line_error(&yamata(&["eval", "--checkpoint", p]), &["checkpoint.json", "not found"]);
+    // clap's own message (its first line names the flag and the choices).
+    let bad = yamata(&["train", "--data", p, "--steps", "1", "--table-precision", "bf16"]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && !stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.lines().next().is_some_and(|l| l.contains("--table-precision") && l.contains("expected f32 or f16")), "{stderr}");
 }
 
 #[test]

@@ -84,6 +84,9 @@ pub fn run(args: TrainArgs, backend: Option<yamata::BackendChoice>) -> anyhow::R
         eprintln!("{line}");
     }
     eprintln!("{}", job.settings.march_plan(&train).describe());
+    if let (false, Some(n)) = (args.resume, &job.network) {
+        eprintln!("hash grid: {}", n.encoding.describe());
+    }
     drop(train);
     eprintln!("training on {} ({}) into {}", info.backend, info.name, args.out.display());
     let mut reporter = Reporter::new();

@@ -334,6 +334,21 @@ impl HashGridConfig {
     pub fn output_width(&self) -> u32 {
         self.n_levels * self.n_features_per_level
     }
+
+    /// One line for the CLI: `16 levels x 2 features, T = 2^17, resolution
+    /// 16..2048, f32 table`.
+    pub fn describe(&self) -> String {
+        let finest = self.base_resolution * self.growth().powf(f64::from(self.n_levels.saturating_sub(1)));
+        format!(
+            "{} levels x {} features, T = 2^{}, resolution {}..{:.0}, {} table",
+            self.n_levels,
+            self.n_features_per_level,
+            self.log2_hashmap_size,
+            self.base_resolution,
+            finest,
+            self.table_precision.name()
+        )
+    }
 }
 
 /// How the backward scatters into the gradient table. All give the same
@@ -767,6 +782,12 @@ mod tests {
         // Through serde (a composed config): the message still names the field.
         let e = serde_json::from_str::<HashGridConfig>(r#"{"n_levels":99}"#).unwrap_err().to_string();
         assert!(e.contains("n_levels"), "{e}");
+    }
+
+    #[test]
+    fn describe_names_the_grid_and_its_precision() {
+        let c = HashGridConfig { log2_hashmap_size: 17, table_precision: TablePrecision::F16, ..HashGridConfig::default() };
+        assert_eq!(c.describe(), "16 levels x 2 features, T = 2^17, resolution 16..2048, f16 table");
     }
 
     #[test]
