@@ -150,7 +150,8 @@ fn forward(@builtin(local_invocation_index) lid: u32,
 // The same encoding from the table stored in half precision (the
 // `table_precision: f16` setting; tiny-cuda-nn's f16 parameters with f32
 // arithmetic): table float i is half i % 2 of fh_table[i / 2], as
-// primitives.wgsl's pack_half writes it, widened to f32 exactly, and the
+// common/half lays it out (primitives.wgsl's pack_half on upload, adam.wgsl's
+// update_half after each step), widened to f32 exactly, and the
 // interpolation is forward's. The error this adds to forward's is the
 // storage's: each |h(t) - t| < 2^-10 |t| (2^-24 below f16's normal
 // range), weighted by w_v. N_FEATURES is 1 or even, so for F >= 2 an

@@ -295,10 +295,9 @@ pub fn hash_scatter(terms: u32, abs_sum: f64, position: f64) -> f64 {
 // (the weights sum to 1; the device's cell may be the neighbour one, whose
 // weights differ from the oracle's by at most 6 slack in all).
 
-/// f16's relative rounding bound (one ulp: 2^-10).
-pub const HALF_ULP: f64 = 1.0 / 1024.0;
-/// f16's subnormal spacing, the absolute bound below 2^-14.
-pub const HALF_SUB: f64 = 1.0 / 16_777_216.0;
+/// f16's relative rounding bound (one ulp: 2^-10) and subnormal spacing
+/// (the absolute bound below 2^-14), the reference's.
+pub use yamata_reference::primitives::{HALF_SUBNORMAL_SPACING as HALF_SUB, HALF_ULP};
 
 /// A stored half against the f32 value it stores.
 pub fn half_storage(v: f32) -> f64 {

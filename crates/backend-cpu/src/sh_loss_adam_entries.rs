@@ -246,8 +246,8 @@ impl ShLossAdamPlan {
                     let words = words.get_mut(..n.div_ceil(2)).ok_or_else(|| short(kernel, "the binary16 copy"))?;
                     for (k, word) in words.iter_mut().enumerate() {
                         if changed[2 * k] || changed.get(2 * k + 1).copied().unwrap_or(false) {
-                            let pair = &param[2 * k..(2 * k + 2).min(n)];
-                            *word = yamata_reference::primitives::pack_half(pair)[0];
+                            let hi = if 2 * k + 1 < n { param[2 * k + 1] } else { 0.0 };
+                            *word = yamata_reference::primitives::half_word(param[2 * k], hi);
                         }
                     }
                 }

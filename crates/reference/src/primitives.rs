@@ -13,13 +13,13 @@ pub use yamata_kernels::primitives::{AxpyParams, FillParams, PackHalfParams};
 /// round a finite value to the other neighbouring half; see
 /// [`half_storage_bound`].)
 pub fn pack_half(src: &[f32]) -> Vec<u32> {
-    src.chunks(2)
-        .map(|pair| {
-            let lo = u32::from(half::f16::from_f32(pair[0]).to_bits());
-            let hi = pair.get(1).map_or(0, |&v| u32::from(half::f16::from_f32(v).to_bits()));
-            lo | (hi << 16)
-        })
-        .collect()
+    src.chunks(2).map(|pair| half_word(pair[0], pair.get(1).copied().unwrap_or(0.0))).collect()
+}
+
+/// One word of the packed layout: `lo` in the low 16 bits, `hi` in the high.
+pub fn half_word(lo: f32, hi: f32) -> u32 {
+    let bits = |v: f32| u32::from(half::f16::from_f32(v).to_bits());
+    bits(lo) | (bits(hi) << 16)
 }
 
 /// The first `n` floats of a packed table, widened exactly (f16 -> f32
@@ -40,8 +40,13 @@ pub fn unpack_half(packed: &[u32], n: usize) -> Vec<f32> {
 /// range (|v| < 2^-14, f16's subnormals). (Between 65504 and 65520 the only
 /// neighbour is 65504, at most 16 away: within the same 2^-10 |v|.)
 pub fn half_storage_bound(v: f32) -> f64 {
-    (f64::from(v).abs() * 2f64.powi(-10)).max(2f64.powi(-24))
+    (f64::from(v).abs() * HALF_ULP).max(HALF_SUBNORMAL_SPACING)
 }
+
+/// One f16 ulp relative to the value (10 fraction bits): 2^-10.
+pub const HALF_ULP: f64 = 1.0 / 1024.0;
+/// The spacing of f16's subnormals (and the absolute bound below 2^-14): 2^-24.
+pub const HALF_SUBNORMAL_SPACING: f64 = 1.0 / 16_777_216.0;
 
 /// `out[i] = value` for every element of `out` (the kernel's `out[0..n]`).
 pub fn fill(out: &mut [f32], value: f32) {

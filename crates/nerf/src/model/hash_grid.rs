@@ -136,11 +136,10 @@ impl TablePrecision {
 impl std::str::FromStr for TablePrecision {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "f32" => Ok(TablePrecision::F32),
-            "f16" => Ok(TablePrecision::F16),
-            other => Err(format!("`{other}`: expected f32 or f16")),
-        }
+        [TablePrecision::F32, TablePrecision::F16]
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("`{s}`: expected f32 or f16"))
     }
 }
 
