@@ -84,6 +84,7 @@ implementations! {
     MlpBackwardNaive => mlp::BackwardNaive,
     MlpBackwardBlocked => mlp::BackwardBlocked,
     MlpReduceSlices => mlp::ReduceSlices,
+    MlpWeightGrad => mlp::WeightGrad,
     HashForward => hash_grid::Forward,
     HashForwardHalf => hash_grid::ForwardHalf,
     HashBackward => hash_grid::Backward,
@@ -275,6 +276,11 @@ pub(crate) fn plan(
         | Entry::MlpReduceSlices => {
             one_dimensional()?;
             // Every mlp entry takes the forward's `MlpParams`.
+            let p = params_of::<declared::mlp::Forward>(params, &bad)?;
+            Plan::Mlp(mlp_entries::plan(entry, &p, spec, groups, block, &fits, &bad)?)
+        }
+        // Blocks of weights over x, row slices over y (its own check).
+        Entry::MlpWeightGrad => {
             let p = params_of::<declared::mlp::Forward>(params, &bad)?;
             Plan::Mlp(mlp_entries::plan(entry, &p, spec, groups, block, &fits, &bad)?)
         }

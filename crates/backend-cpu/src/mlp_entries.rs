@@ -27,8 +27,9 @@ use yamata_reference::mlp::{self, MlpShape, ROWS};
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum MlpPlan {
     Forward { shape: MlpShape, n: usize, store: bool },
-    Backward { shape: MlpShape, n: usize, want_d_input: bool },
+    Backward { shape: MlpShape, n: usize, want_d_input: bool, store_deltas: bool },
     ReduceSlices { n_params: usize, n_slices: usize },
+    WeightGrad { shape: MlpShape, n: usize, n_slices: usize },
 }
 
 /// Decode and check one dispatch. `fits(slot, need, what)` checks that
@@ -92,7 +93,32 @@ pub(crate) fn plan(
             if want_d_input {
                 fits(5, per_row(shape.input), "n_rows x IN_DIM input gradients")?;
             }
-            MlpPlan::Backward { shape, n, want_d_input }
+            // The split shape (backward and backward_blocked only): the
+            // delta record instead of weight gradients.
+            let store_deltas = entry != Entry::MlpBackwardNaive && spec.get("STORE_DELTAS").is_some_and(|&v| v != 0.0);
+            if store_deltas {
+                fits(6, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) delta-record floats")?;
+            }
+            MlpPlan::Backward { shape, n, want_d_input, store_deltas }
+        }
+        Entry::MlpWeightGrad => {
+            let n_slices = p.n_slices.max(1);
+            if groups[1] != n_slices || groups[2] != 1 {
+                return Err(bad(format!(
+                    "grid {groups:?}: weight_grad runs one row of workgroups per slice, [_, n_slices = {n_slices}, 1]"
+                )));
+            }
+            let blocks: u64 = (0..shape.n_layers())
+                .map(|l| (shape.layer_out(l).div_ceil(4) * shape.layer_in(l).div_ceil(8)) as u64)
+                .sum();
+            if u64::from(groups[0]) * block as u64 <= blocks.saturating_sub(1) {
+                return Err(bad(format!("{} invocations over x for {blocks} weight blocks", u64::from(groups[0]) * block as u64)));
+            }
+            fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
+            fits(1, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
+            fits(2, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) delta-record floats")?;
+            fits(3, u64::from(n_slices) * n_params, "n_slices x N_PARAMS slices")?;
+            MlpPlan::WeightGrad { shape, n, n_slices: n_slices as usize }
         }
         Entry::MlpReduceSlices => {
             fits(0, u64::from(p.n_slices) * n_params, "n_slices x N_PARAMS slices")?;
@@ -141,7 +167,7 @@ impl MlpPlan {
                     }
                 }
             }
-            MlpPlan::Backward { shape, n, want_d_input } => {
+            MlpPlan::Backward { shape, n, want_d_input, store_deltas } => {
                 let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
                 let w = prefix(b.read::<f32>(1)?, shape.n_params(), kernel)?;
                 let rec = prefix(b.read::<f32>(2)?, n * shape.record(), kernel)?;
@@ -150,7 +176,17 @@ impl MlpPlan {
                     let rows = |width: usize| r.start * width..r.end * width;
                     mlp::backward(&shape, w, &x[rows(shape.input)], &rec[rows(shape.record())], &dy[rows(shape.output)], r.len())
                 });
-                if n > 0 {
+                if store_deltas {
+                    // deltas[s][l WIDTH + j] = d_{l+1}[j], the record's layout.
+                    let deltas = prefix_mut(b.write::<f32>(6)?, n * shape.record(), kernel)?;
+                    for (dst, s) in deltas.chunks_exact_mut(shape.record()).zip(chunks.iter().flat_map(|c| &c.samples)) {
+                        for (l, d) in s.deltas.iter().enumerate() {
+                            for (o, &g) in dst[l * shape.width..].iter_mut().zip(d) {
+                                *o = g as f32;
+                            }
+                        }
+                    }
+                } else if n > 0 {
                     // Slice 0 holds the whole batch (module docs).
                     let d_weights =
                         parallel::sum_in_order(chunks.iter().map(|c| c.d_weights.as_slice()), shape.n_params());
@@ -165,6 +201,41 @@ impl MlpPlan {
                         for (d, &g) in dst.iter_mut().zip(&s.d_input) {
                             *d = g as f32;
                         }
+                    }
+                }
+            }
+            MlpPlan::WeightGrad { shape, n, n_slices } => {
+                let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
+                let rec = prefix(b.read::<f32>(1)?, n * shape.record(), kernel)?;
+                let deltas = prefix(b.read::<f32>(2)?, n * shape.record(), kernel)?;
+                let n_params = shape.n_params();
+                // Slice s sums rows [s c, s c + c), c = ceil(n / n_slices),
+                // in f64; every slice is written.
+                let chunk = n.div_ceil(n_slices).max(1);
+                let sums = parallel::map_items(n_slices, 1, |s| {
+                    let mut g = vec![0.0f64; n_params];
+                    for r in (s * chunk).min(n)..((s + 1) * chunk).min(n) {
+                        for l in 0..shape.n_layers() {
+                            let (n_in, off) = (shape.layer_in(l), shape.layer_offset(l));
+                            let a: &[f32] = if l == 0 {
+                                &x[r * shape.input..(r + 1) * shape.input]
+                            } else {
+                                &rec[r * shape.record() + (l - 1) * shape.width..][..shape.width]
+                            };
+                            let d = &deltas[r * shape.record() + l * shape.width..][..shape.layer_out(l)];
+                            for (j, &dj) in d.iter().enumerate() {
+                                for (k, &ak) in a.iter().enumerate() {
+                                    g[off + j * n_in + k] += f64::from(dj) * f64::from(ak);
+                                }
+                            }
+                        }
+                    }
+                    g
+                });
+                let out = prefix_mut(b.write::<f32>(3)?, n_slices * n_params, kernel)?;
+                for (dst, g) in out.chunks_exact_mut(n_params).zip(&sums) {
+                    for (o, &v) in dst.iter_mut().zip(g) {
+                        *o = v as f32;
                     }
                 }
             }

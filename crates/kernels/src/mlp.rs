@@ -1,6 +1,7 @@
 //! `kernels/mlp.wgsl`: the fully fused MLP (tiny-cuda-nn's FullyFusedMLP),
 //! forward and backward, their naive one-sample-per-invocation baselines
-//! with the same contract, the blocked forward and backward for SIMD CPU drivers, and the
+//! with the same contract, the blocked forward and backward for SIMD CPU drivers, the
+//! split shape's weight-gradient pass, and the
 //! reduction of per-workgroup gradient slices.
 
 use crate::entry::kernel_family;
@@ -35,16 +36,39 @@ kernel_family! {
     }
 
     /// Weight gradients added into slice `workgroup % n_slices` of
-    /// `bw_d_weights` (`array<atomic<f32>>`), and dL/dx when asked.
-    /// `backward_blocked`: the same on WIDTH / 4 invocations of four inputs
-    /// each (the shape for SIMD CPU drivers).
-    Backward = "backward", BackwardNaive = "backward_naive", BackwardBlocked = "backward_blocked"; params MlpParams; {
+    /// `bw_d_weights` (`array<atomic<f32>>`), and dL/dx when asked; with
+    /// STORE_DELTAS = 1 no weight gradient, the delta record into
+    /// `bw_deltas` instead (for `weight_grad`). `backward_blocked`: the same
+    /// on WIDTH / 4 invocations of four inputs each (the shape for SIMD CPU
+    /// drivers).
+    Backward = "backward", BackwardBlocked = "backward_blocked"; params MlpParams; {
         bw_input: read f32,
         bw_weights: read f32,
         bw_record: read f32,
         bw_d_output: read f32,
         bw_d_weights: read_write f32,
         bw_d_input: read_write f32,
+        bw_deltas: read_write f32,
+    }
+
+    /// The baseline backward: `backward`'s contract without the split shape.
+    BackwardNaive = "backward_naive"; params MlpParams; {
+        bw_input: read f32,
+        bw_weights: read f32,
+        bw_record: read f32,
+        bw_d_output: read f32,
+        bw_d_weights: read_write f32,
+        bw_d_input: read_write f32,
+    }
+
+    /// The split shape's weight gradients: slice `workgroup_id.y` of
+    /// `wg_slices` holds every weight's sum over that slice of rows, from
+    /// the inputs, the record and the delta record.
+    WeightGrad = "weight_grad"; params MlpParams; {
+        wg_input: read f32,
+        wg_record: read f32,
+        wg_deltas: read f32,
+        wg_slices: read_write f32,
     }
 
     /// `rd_d_weights[p] += sum_i rd_slices[i N_PARAMS + p]`.

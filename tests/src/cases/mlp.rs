@@ -128,6 +128,7 @@ impl Variant {
         match self.reduction {
             WeightGradReduction::Slices(k) => s += &format!(", {k} slices"),
             WeightGradReduction::Workgroup(k) => s += &format!(", dW in workgroup memory, {k} groups"),
+            WeightGradReduction::Split(k) => s += &format!(", split dW pass, {k} slices"),
             WeightGradReduction::Atomic => {}
         }
         if let Some(g) = self.max_groups {
@@ -143,7 +144,7 @@ impl Variant {
     fn slices(&self, n: usize) -> usize {
         match self.reduction {
             WeightGradReduction::Atomic => 1,
-            WeightGradReduction::Slices(k) | WeightGradReduction::Workgroup(k) => {
+            WeightGradReduction::Slices(k) | WeightGradReduction::Workgroup(k) | WeightGradReduction::Split(k) => {
                 (k as usize).min(n.div_ceil(TILE_ROWS as usize)).max(1)
             }
         }
@@ -422,6 +423,16 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     if backward_shared_bytes(&config(&SHAPES[0], MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
         runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Blocked, ..accumulate }));
     }
+    // The split shape (the data-gradient backward writes the delta record,
+    // weight_grad sums it in row slices): every shape, both tile shapes, 3
+    // slices over 200 rows (and 1 slice over the whole batch), one without
+    // dL/dx.
+    let split = Variant { reduction: WeightGradReduction::Split(3), ..Variant::TILED };
+    for (i, shape) in SHAPES.into_iter().enumerate() {
+        runs.push((shape, 200, Variant { want_d_input: i != 1, ..split }));
+    }
+    runs.push((SHAPES[2], BATCH, Variant { tile_shape: TileShape::Blocked, ..split }));
+    runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Blocked, reduction: WeightGradReduction::Split(1), ..split }));
     for (shape, need) in too_large {
         let lanes = MlpVariant::uniform(TileShape::Lanes, WeightGradReduction::Atomic);
         let mut mlp = Mlp::with_variant(device, &config(&shape, MlpKind::FullyFusedMLP), 16, lanes).map_err(device_error)?;

@@ -28,8 +28,11 @@ use std::sync::{Mutex, MutexGuard, PoisonError};
 use serde::{Deserialize, Serialize};
 use yamata_compute::DeviceInfo;
 
-/// The cache format's version (another version is tuned afresh).
-pub const FORMAT: u32 = 1;
+/// The cache format's version (another version is tuned afresh). 2: the
+/// MLP backward's candidates gained the split shape (`lanes/split`,
+/// `blocked/split`), which a version-1 cache's choices were never timed
+/// against.
+pub const FORMAT: u32 = 2;
 
 static ENABLED: AtomicBool = AtomicBool::new(false);
 

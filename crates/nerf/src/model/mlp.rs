@@ -40,7 +40,9 @@ use super::config::{self, config_names, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
 use super::autotune;
-use yamata_kernels::mlp::{Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices};
+use yamata_kernels::mlp::{
+    Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices, WeightGrad,
+};
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -298,6 +300,14 @@ pub enum WeightGradReduction {
     /// are a compare-exchange loop and whose workgroups each run on one
     /// core; needs N_PARAMS vec4s of workgroup memory).
     Workgroup(u32),
+    /// The split shape: the backward computes only the data gradients and
+    /// writes every layer's deltas to a delta record (`max_batch` x
+    /// `record_len` floats); `weight_grad` then sums each weight over a
+    /// slice of the batch's rows in registers, at most this many slices,
+    /// which `reduce_slices` adds in slice order (deterministic). As
+    /// tiny-cuda-nn, whose fused kernel computes the data gradients and
+    /// whose weight gradients are separate GEMMs.
+    Split(u32),
 }
 
 /// How the tiled kernels map a tile onto a workgroup's invocations.
@@ -339,6 +349,12 @@ impl TileShape {
 /// (one CAS-loop atomic per weight per tile) the same run took 61-63 ms.
 pub const CPU_WORKGROUPS: u32 = 16;
 
+/// Row slices of [`WeightGradReduction::Split`] (at most; a batch gets one
+/// per 16 rows below that): at the CPU defaults' 2^13 samples, 256 rows a
+/// slice, whose activations and deltas (~300 KB) stay in a core's L2 while
+/// the slice's blocks stream them.
+pub const SPLIT_SLICES: u32 = 32;
+
 impl WeightGradReduction {
     /// The reduction a device gets by default: [`WeightGradReduction::Workgroup`]
     /// on CPU devices whose float atomics are emulated (PoCL) when the
@@ -361,9 +377,12 @@ impl WeightGradReduction {
 fn backward_candidates(device: &dyn Device, config: &MlpConfig) -> Vec<(&'static str, TileShape, WeightGradReduction)> {
     let workgroup = WeightGradReduction::Workgroup(CPU_WORKGROUPS);
     let fits = backward_shared_bytes(config, workgroup) <= device.info().caps.shared_memory_bytes;
+    let split = WeightGradReduction::Split(SPLIT_SLICES);
     let mut out = vec![
         ("lanes/atomic", TileShape::Lanes, DEFAULT_REDUCTION),
         ("blocked/atomic", TileShape::Blocked, DEFAULT_REDUCTION),
+        ("lanes/split", TileShape::Lanes, split),
+        ("blocked/split", TileShape::Blocked, split),
     ];
     if fits {
         out.push(("lanes/workgroup", TileShape::Lanes, workgroup));
@@ -523,7 +542,9 @@ impl MlpVariant {
 fn backward_spec(config: &MlpConfig, reduction: WeightGradReduction) -> Specialization {
     let mut spec = config.specialization();
     let workgroup = matches!(reduction, WeightGradReduction::Workgroup(_));
+    let split = matches!(reduction, WeightGradReduction::Split(_));
     spec.insert("DW_IN_WORKGROUP".to_string(), f64::from(u32::from(workgroup)));
+    spec.insert("STORE_DELTAS".to_string(), f64::from(u32::from(split)));
     spec
 }
 
@@ -592,7 +613,17 @@ impl Passes {
         match self {
             Passes::Fused { backward_blocked: Some(b), .. } => b.dispatch(rec, &BackwardBlocked::from(bindings), params, [groups, 1, 1]),
             Passes::Fused { backward, .. } => backward.dispatch(rec, &bindings, params, [groups, 1, 1]),
-            Passes::Naive { backward, .. } => backward.dispatch(rec, &BackwardNaive::from(bindings), params, [groups, 1, 1]),
+            Passes::Naive { backward, .. } => {
+                let naive = BackwardNaive {
+                    bw_input: bindings.bw_input,
+                    bw_weights: bindings.bw_weights,
+                    bw_record: bindings.bw_record,
+                    bw_d_output: bindings.bw_d_output,
+                    bw_d_weights: bindings.bw_d_weights,
+                    bw_d_input: bindings.bw_d_input,
+                };
+                backward.dispatch(rec, &naive, params, [groups, 1, 1])
+            }
         }
     }
 }
@@ -609,8 +640,12 @@ pub struct Mlp {
     record: TypedBuffer<f32>,
     /// Bound as dL/dx when none is asked for (never written).
     unused_d_input: TypedBuffer<f32>,
+    /// Bound as the delta record outside the split shape (never written).
+    unused_deltas: TypedBuffer<f32>,
     reduction: WeightGradReduction,
     slices: Option<TypedBuffer<f32>>,
+    /// [`WeightGradReduction::Split`]: the delta record and its pass.
+    split: Option<(TypedBuffer<f32>, TypedKernel<WeightGrad<'static>>)>,
     max_groups: Option<u32>,
 }
 
@@ -652,8 +687,10 @@ impl Mlp {
             grads: TypedBuffer::zeroed(device, n_params)?,
             record: TypedBuffer::new(device, max_batch as usize * config.record_len())?,
             unused_d_input: TypedBuffer::new(device, 1)?,
+            unused_deltas: TypedBuffer::new(device, 1)?,
             reduction: WeightGradReduction::Atomic,
             slices: None,
+            split: None,
             max_groups: None,
         }
         .with(device, variant)
@@ -718,16 +755,28 @@ impl Mlp {
     pub fn set_weight_grad_reduction(&mut self, device: &dyn Device, mode: WeightGradReduction) -> Result<()> {
         self.slices = match mode {
             WeightGradReduction::Atomic => None,
-            WeightGradReduction::Slices(0) | WeightGradReduction::Workgroup(0) => return Err(ModelError::NoSlices),
-            WeightGradReduction::Slices(s) => Some(TypedBuffer::new(device, s as usize * self.n_params())?),
+            WeightGradReduction::Slices(0) | WeightGradReduction::Workgroup(0) | WeightGradReduction::Split(0) => {
+                return Err(ModelError::NoSlices)
+            }
+            WeightGradReduction::Slices(s) | WeightGradReduction::Split(s) => {
+                Some(TypedBuffer::new(device, s as usize * self.n_params())?)
+            }
             // Each group's sums into its own slice, added in slice order by
             // the second pass: the gradients do not depend on which group
             // finishes first, so a step is the same bits on every run.
             WeightGradReduction::Workgroup(g) => Some(TypedBuffer::new(device, g as usize * self.n_params())?),
         };
+        self.split = match mode {
+            WeightGradReduction::Split(_) if self.config.otype == MlpKind::FullyFusedMLP => {
+                let deltas = TypedBuffer::new(device, self.max_batch as usize * self.record_len())?;
+                Some((deltas, WeightGrad::kernel(device, &self.config.specialization())?))
+            }
+            _ => None,
+        };
         // The backward's shape follows the reduction (a kernel build; cached).
         let workgroup = matches!(mode, WeightGradReduction::Workgroup(_));
-        if workgroup || matches!(self.reduction, WeightGradReduction::Workgroup(_)) {
+        let respecialised = |m: WeightGradReduction| matches!(m, WeightGradReduction::Workgroup(_) | WeightGradReduction::Split(_));
+        if respecialised(mode) || respecialised(self.reduction) {
             let need = backward_shared_bytes(&self.config, mode);
             let have = device.info().caps.shared_memory_bytes;
             if workgroup && need > have {
@@ -868,26 +917,40 @@ impl Mlp {
             None => &self.unused_d_input,
         };
         let mut params = MlpParams { n_rows: n, want_d_input: u32::from(d_input.is_some()), n_slices: 1, ..Default::default() };
-        let bindings = |d_weights: &'a dyn ArrayOf<f32>| Backward {
+        let bindings = |d_weights: &'a dyn ArrayOf<f32>, deltas: &'a dyn ArrayOf<f32>| Backward {
             bw_input: ArrayView::assume(input),
             bw_weights: &self.params,
             bw_record: &self.record,
             bw_d_output: ArrayView::assume(d_output),
             bw_d_weights: d_weights,
             bw_d_input: d_in,
+            bw_deltas: deltas,
         };
-        match (&self.reduction, &self.slices) {
-            (WeightGradReduction::Slices(s) | WeightGradReduction::Workgroup(s), Some(slices)) => {
+        let no_deltas = &self.unused_deltas;
+        match (&self.reduction, &self.slices, &self.split) {
+            (WeightGradReduction::Split(s), Some(slices), Some((deltas, weight_grad))) => {
+                let groups = self.groups(device, n, None);
+                self.passes.backward(rec, bindings(&self.grads, deltas), &params, groups);
+                // At least 16 rows a slice; every slice entry is written.
+                params.n_slices = (*s).min(n.div_ceil(TILE_ROWS)).max(1);
+                let blocks: u32 = self.config.layer_shapes().iter().map(|&(o, i)| (o.div_ceil(4) * i.div_ceil(8)) as u32).sum();
+                let wg = WeightGrad { wg_input: ArrayView::assume(input), wg_record: &self.record, wg_deltas: deltas, wg_slices: slices };
+                let x_groups = blocks.div_ceil(weight_grad.workgroup_size()[0]);
+                weight_grad.dispatch(rec, &wg, &params, [x_groups, params.n_slices, 1]);
+                let reduce = ReduceSlices { rd_slices: slices, rd_d_weights: &self.grads };
+                self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
+            }
+            (WeightGradReduction::Slices(s) | WeightGradReduction::Workgroup(s), Some(slices), _) => {
                 let groups = self.groups(device, n, Some(*s));
                 params.n_slices = groups;
                 rec.fill(slices.buffer(), 0);
-                self.passes.backward(rec, bindings(slices), &params, groups);
+                self.passes.backward(rec, bindings(slices, no_deltas), &params, groups);
                 let reduce = ReduceSlices { rd_slices: slices, rd_d_weights: &self.grads };
                 self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
             }
             _ => {
                 let groups = self.groups(device, n, None);
-                self.passes.backward(rec, bindings(&self.grads), &params, groups);
+                self.passes.backward(rec, bindings(&self.grads, no_deltas), &params, groups);
             }
         }
         Ok(())
