@@ -100,6 +100,10 @@ override MAX_DIM: u32 = max(max(IN_DIM, WIDTH), OUT_DIM);
 // and not a per-access index computation.
 alias Quads = array<vec4<f32>, 4>;
 override RECORD: u32 = HIDDEN_LAYERS * WIDTH + OUT_DIM;
+// The split shape's row strides in vec4s (see bw_deltas).
+override IN4: u32 = (IN_DIM + 3u) / 4u * 4u;
+override ACT4: u32 = (IN4 + HIDDEN_LAYERS * WIDTH) / 4u;
+override DELTA4: u32 = (HIDDEN_LAYERS * WIDTH + (OUT_DIM + 3u) / 4u * 4u) / 4u;
 override N_PARAMS: u32 = WIDTH * IN_DIM + (HIDDEN_LAYERS - 1u) * WIDTH * WIDTH + OUT_DIM * WIDTH;
 
 struct MlpParams {
@@ -393,9 +397,15 @@ fn forward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
 @group(0) @binding(4) var<storage, read_write> bw_d_weights: array<atomic<f32>>;
 @group(0) @binding(5) var<storage, read_write> bw_d_input: array<f32>;
 @group(0) @binding(6) var<uniform> bw_params: MlpParams;
-// STORE_DELTAS: d_{l+1}[r][j] at deltas[r * RECORD + l * WIDTH + j] (the
-// record's layout: layer l's output column); not bound by backward_naive.
-@group(0) @binding(7) var<storage, read_write> bw_deltas: array<f32>;
+// STORE_DELTAS: the split shape's records, row-major in vec4s of four
+// columns (rows past the batch up to its last tile are 0): bw_acts holds
+// per row x (IN_DIM columns, padded to IN4) then a_1..a_H (WIDTH each),
+// ACT4 vec4s; bw_deltas holds d_1..d_{H+1} (layer l's output gradients at
+// column l WIDTH), the last padded to a multiple of 4, DELTA4 vec4s.
+// Padding columns are never written and never used. Not bound by
+// backward_naive.
+@group(0) @binding(7) var<storage, read_write> bw_deltas: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> bw_acts: array<vec4<f32>>;
 
 // Two tiles of d (a layer reads d_{l+1} and writes d_l), one of a_l; the
 // forward's feature-major vec4 layout.
@@ -517,21 +527,58 @@ fn bw_flush_dw(slice: u32, lid: u32, lanes: u32) {
     }
 }
 
-// STORE_DELTAS: the tile of d_{l+1} (tile `cur`, layer l's n_out output
-// gradients) into the delta record; consecutive lanes take consecutive
-// columns of a row.
-fn bw_store_deltas(l: u32, row0: u32, rows: u32, cur: u32, n_out: u32, lid: u32, lanes: u32) {
+// Columns c..c+3 (c = 4 g; those past n, clamped to n - 1) of rows 4q..4q+3
+// of feature-major tile `t0`, as four row vectors: a 4x4 transpose.
+struct Rows4 {
+    r0: vec4<f32>, r1: vec4<f32>, r2: vec4<f32>, r3: vec4<f32>,
+}
+
+fn bw_rows_of_delta(t0: u32, g: u32, n: u32, q: u32) -> Rows4 {
+    let a = bw_delta[t0 + min(4u * g, n - 1u)][q];
+    let b = bw_delta[t0 + min(4u * g + 1u, n - 1u)][q];
+    let c = bw_delta[t0 + min(4u * g + 2u, n - 1u)][q];
+    let d = bw_delta[t0 + min(4u * g + 3u, n - 1u)][q];
+    return Rows4(vec4<f32>(a.x, b.x, c.x, d.x), vec4<f32>(a.y, b.y, c.y, d.y),
+                 vec4<f32>(a.z, b.z, c.z, d.z), vec4<f32>(a.w, b.w, c.w, d.w));
+}
+
+fn bw_rows_of_act(g: u32, n: u32, q: u32) -> Rows4 {
+    let a = bw_act[min(4u * g, n - 1u)][q];
+    let b = bw_act[min(4u * g + 1u, n - 1u)][q];
+    let c = bw_act[min(4u * g + 2u, n - 1u)][q];
+    let d = bw_act[min(4u * g + 3u, n - 1u)][q];
+    return Rows4(vec4<f32>(a.x, b.x, c.x, d.x), vec4<f32>(a.y, b.y, c.y, d.y),
+                 vec4<f32>(a.z, b.z, c.z, d.z), vec4<f32>(a.w, b.w, c.w, d.w));
+}
+
+// STORE_DELTAS: the tile's d_{l+1} (tile `cur`, layer l's n_out output
+// gradients) and a_l (bw_act) into the split shape's records, all 16 rows
+// (the buffers hold the batch rounded up to tiles).
+fn bw_store_split(l: u32, row0: u32, cur: u32, n_in: u32, n_out: u32, lid: u32, lanes: u32) {
     if (STORE_DELTAS != 0u) {
-        for (var e = lid; e < n_out * QUADS; e += lanes) {
-            let j = e % n_out;
-            let q = e / n_out;
-            let v = bw_delta[cur + j][q];
-            let col = l * WIDTH + j;
-            let r = 4u * q;
-            if (r < rows) { bw_deltas[(row0 + r) * RECORD + col] = v.x; }
-            if (r + 1u < rows) { bw_deltas[(row0 + r + 1u) * RECORD + col] = v.y; }
-            if (r + 2u < rows) { bw_deltas[(row0 + r + 2u) * RECORD + col] = v.z; }
-            if (r + 3u < rows) { bw_deltas[(row0 + r + 3u) * RECORD + col] = v.w; }
+        let groups_out = (n_out + 3u) / 4u;
+        let d0 = l * WIDTH / 4u;
+        for (var e = lid; e < groups_out * QUADS; e += lanes) {
+            let g = e / QUADS;
+            let q = e % QUADS;
+            let v = bw_rows_of_delta(cur, g, n_out, q);
+            let at = (row0 + 4u * q) * DELTA4 + d0 + g;
+            bw_deltas[at] = v.r0;
+            bw_deltas[at + DELTA4] = v.r1;
+            bw_deltas[at + 2u * DELTA4] = v.r2;
+            bw_deltas[at + 3u * DELTA4] = v.r3;
+        }
+        let groups_in = (n_in + 3u) / 4u;
+        let a0 = select((IN4 + (l - 1u) * WIDTH) / 4u, 0u, l == 0u);
+        for (var e = lid; e < groups_in * QUADS; e += lanes) {
+            let g = e / QUADS;
+            let q = e % QUADS;
+            let v = bw_rows_of_act(g, n_in, q);
+            let at = (row0 + 4u * q) * ACT4 + a0 + g;
+            bw_acts[at] = v.r0;
+            bw_acts[at + ACT4] = v.r1;
+            bw_acts[at + 2u * ACT4] = v.r2;
+            bw_acts[at + 3u * ACT4] = v.r3;
         }
     }
 }
@@ -555,12 +602,9 @@ fn backward(@builtin(local_invocation_index) lid: u32,
             let n_in = layer_in(l);
             let n_out = layer_out(l);
             let w0 = layer_offset(l);
-            // The split shape reads a_0 only in weight_grad.
-            if (STORE_DELTAS == 0u || l > 0u) {
-                bw_load_act_tile(l, row0, rows, n_in, lid, WIDTH);
-            }
+            bw_load_act_tile(l, row0, rows, n_in, lid, WIDTH);
             workgroupBarrier();
-            bw_store_deltas(l, row0, rows, cur, n_out, lid, WIDTH);
+            bw_store_split(l, row0, cur, n_in, n_out, lid, WIDTH);
             // dL/dW_l[j][k] += sum_r d[r][j] a[r][k]. Lanes take inputs k (and,
             // when the layer has fewer inputs than lanes, every j_lanes-th
             // output j too), so each lane loads its a[.][k] once and every
@@ -633,11 +677,9 @@ fn backward_blocked(@builtin(local_invocation_index) lid: u32,
             let n_in = layer_in(l);
             let n_out = layer_out(l);
             let w0 = layer_offset(l);
-            if (STORE_DELTAS == 0u || l > 0u) {
-                bw_load_act_tile(l, row0, rows, n_in, lid, L);
-            }
+            bw_load_act_tile(l, row0, rows, n_in, lid, L);
             workgroupBarrier();
-            bw_store_deltas(l, row0, rows, cur, n_out, lid, L);
+            bw_store_split(l, row0, cur, n_in, n_out, lid, L);
             let nxt = MAX_DIM - cur;
             let want_delta = l > 0u || want_d_input;
             for (var k0 = 0u; k0 < n_in; k0 += 4u * L) {
@@ -758,39 +800,31 @@ fn backward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
 // ------------------------------------------------ weight gradients (split)
 
 // The split shape (STORE_DELTAS = 1): the backward computes only the data
-// gradients and writes every layer's d_{l+1} to the delta record; this pass
-// then forms dL/dW_l = sum_r d_{l+1}[r] a_l[r]^T over the batch, as
-// tiny-cuda-nn computes its weight gradients with separate GEMMs. Each
-// invocation owns a block of 4 outputs j x 8 inputs k of one layer (blocks
-// numbered layer by layer, row-major in a layer) and one slice of rows
-// (s = workgroup_id.y of n_slices: rows [s c, s c + c), c = ceil(n /
-// n_slices)), keeps the block's 32 sums in registers over its rows (per
-// row 8 activations and 4 deltas loaded for 32 multiply-adds, where the
-// fused backward re-reads and re-writes each weight's sum every 16 rows),
-// and writes them into its slice, which reduce_slices adds in slice order.
-// Every entry of every slice is written (0 for an empty slice), so the
-// slices need no zeroing. Depth of a weight's sum: c + n_slices + 1.
+// gradients and writes every layer's d_{l+1} and a_l (bw_deltas, bw_acts:
+// rows of vec4s of four columns); this pass then forms dL/dW_l = sum_r
+// d_{l+1}[r] a_l[r]^T over the batch, as tiny-cuda-nn computes its weight
+// gradients with separate GEMMs. Each invocation owns a block of 4
+// outputs j x 8 inputs k of one layer (blocks numbered layer by layer,
+// row-major in a layer) and one slice of rows (s = workgroup_id.y of
+// n_slices: rows [s c, s c + c) of the batch rounded up to tiles, c =
+// ceil(rows / n_slices)); it keeps the block's 32 sums in registers (per
+// row three vec4 loads for 32 multiply-adds; the fused backward instead
+// re-reads and re-writes each weight's sum every 16 rows) and writes them
+// into its slice, which reduce_slices adds in slice order. Every entry of
+// every slice is written (0 for an empty slice), so the slices need no
+// zeroing. Depth of a weight's sum: c + n_slices + 1.
 
-@group(0) @binding(0) var<storage, read> wg_input: array<f32>;
-@group(0) @binding(1) var<storage, read> wg_record: array<f32>;
-@group(0) @binding(2) var<storage, read> wg_deltas: array<f32>;
-@group(0) @binding(3) var<storage, read_write> wg_slices: array<f32>;
-@group(0) @binding(4) var<uniform> wg_params: MlpParams;
+@group(0) @binding(0) var<storage, read> wg_acts: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> wg_deltas: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> wg_slices: array<f32>;
+@group(0) @binding(3) var<uniform> wg_params: MlpParams;
 
 // Blocks of layer l's [n_out x n_in] matrix.
 fn wg_blocks(l: u32) -> u32 {
     return ((layer_out(l) + 3u) / 4u) * ((layer_in(l) + 7u) / 8u);
 }
 
-// a_l[r][k]: the input (l = 0) or the stored hidden activation.
-fn wg_a(l: u32, r: u32, k: u32) -> f32 {
-    if (l == 0u) {
-        return wg_input[r * IN_DIM + k];
-    }
-    return wg_record[r * RECORD + (l - 1u) * WIDTH + k];
-}
-
-// Store sums g (inputs k0..k0+3) of output j, those inside the layer.
+// Sums g (inputs k0..k0+3) of output j into the slice, those inside the layer.
 fn wg_store(base: u32, j: u32, n_out: u32, k0: u32, n_in: u32, g: vec4<f32>) {
     if (j < n_out) {
         let at = base + j * n_in + k0;
@@ -798,91 +832,6 @@ fn wg_store(base: u32, j: u32, n_out: u32, k0: u32, n_in: u32, g: vec4<f32>) {
         if (k0 + 1u < n_in) { wg_slices[at + 1u] = g.y; }
         if (k0 + 2u < n_in) { wg_slices[at + 2u] = g.z; }
         if (k0 + 3u < n_in) { wg_slices[at + 3u] = g.w; }
-    }
-}
-
-// A block's 32 sums: inputs k0..k0+3 of output j0 + i in g[i], k0+4..k0+7 in h[i].
-struct WgSums {
-    g0: vec4<f32>, g1: vec4<f32>, g2: vec4<f32>, g3: vec4<f32>,
-    h0: vec4<f32>, h1: vec4<f32>, h2: vec4<f32>, h3: vec4<f32>,
-}
-
-// Rows [r0, r1) of a block whose inputs ka..ka+7 and outputs ja..ja+3 all
-// lie inside the layer: every row's loads at constant offsets from two
-// row bases.
-fn wg_block_inside(l: u32, ka: u32, ja: u32, r0: u32, r1: u32) -> WgSums {
-    var g0 = vec4<f32>(0.0); var h0 = vec4<f32>(0.0);
-    var g1 = vec4<f32>(0.0); var h1 = vec4<f32>(0.0);
-    var g2 = vec4<f32>(0.0); var h2 = vec4<f32>(0.0);
-    var g3 = vec4<f32>(0.0); var h3 = vec4<f32>(0.0);
-    for (var r = r0; r < r1; r++) {
-        var lo: vec4<f32>;
-        var hi: vec4<f32>;
-        if (l == 0u) {
-            let a = r * IN_DIM + ka;
-            lo = vec4<f32>(wg_input[a], wg_input[a + 1u], wg_input[a + 2u], wg_input[a + 3u]);
-            hi = vec4<f32>(wg_input[a + 4u], wg_input[a + 5u], wg_input[a + 6u], wg_input[a + 7u]);
-        } else {
-            let a = r * RECORD + (l - 1u) * WIDTH + ka;
-            lo = vec4<f32>(wg_record[a], wg_record[a + 1u], wg_record[a + 2u], wg_record[a + 3u]);
-            hi = vec4<f32>(wg_record[a + 4u], wg_record[a + 5u], wg_record[a + 6u], wg_record[a + 7u]);
-        }
-        let d = r * RECORD + l * WIDTH + ja;
-        let d0 = wg_deltas[d];
-        let d1 = wg_deltas[d + 1u];
-        let d2 = wg_deltas[d + 2u];
-        let d3 = wg_deltas[d + 3u];
-        g0 += d0 * lo; h0 += d0 * hi;
-        g1 += d1 * lo; h1 += d1 * hi;
-        g2 += d2 * lo; h2 += d2 * hi;
-        g3 += d3 * lo; h3 += d3 * hi;
-    }
-    return WgSums(g0, g1, g2, g3, h0, h1, h2, h3);
-}
-
-// The same for a layer narrower than a block (n_in < 8 or n_out < 4):
-// inputs and outputs past the layer read the last one (in bounds) and are
-// never stored.
-fn wg_block_clamped(l: u32, k0: u32, j0: u32, r0: u32, r1: u32) -> WgSums {
-    let n_in = layer_in(l);
-    let n_out = layer_out(l);
-    var k: array<u32, 8>;
-    for (var i = 0u; i < 8u; i++) {
-        k[i] = min(k0 + i, n_in - 1u);
-    }
-    var j: array<u32, 4>;
-    for (var i = 0u; i < 4u; i++) {
-        j[i] = l * WIDTH + min(j0 + i, n_out - 1u);
-    }
-    var s = WgSums();
-    for (var r = r0; r < r1; r++) {
-        let lo = vec4<f32>(wg_a(l, r, k[0]), wg_a(l, r, k[1]), wg_a(l, r, k[2]), wg_a(l, r, k[3]));
-        let hi = vec4<f32>(wg_a(l, r, k[4]), wg_a(l, r, k[5]), wg_a(l, r, k[6]), wg_a(l, r, k[7]));
-        let d0 = wg_deltas[r * RECORD + j[0]];
-        let d1 = wg_deltas[r * RECORD + j[1]];
-        let d2 = wg_deltas[r * RECORD + j[2]];
-        let d3 = wg_deltas[r * RECORD + j[3]];
-        s.g0 += d0 * lo; s.h0 += d0 * hi;
-        s.g1 += d1 * lo; s.h1 += d1 * hi;
-        s.g2 += d2 * lo; s.h2 += d2 * hi;
-        s.g3 += d3 * lo; s.h3 += d3 * hi;
-    }
-    return s;
-}
-
-// A moved-back block's row jj (inputs ka..ka+7): only its own entries, jj
-// >= j0 and k >= k0.
-fn wg_store_inside(base: u32, jj: u32, j0: u32, ka: u32, k0: u32, n_in: u32, g: vec4<f32>, h: vec4<f32>) {
-    if (jj >= j0) {
-        let at = base + jj * n_in + ka;
-        if (ka >= k0) { wg_slices[at] = g.x; }
-        if (ka + 1u >= k0) { wg_slices[at + 1u] = g.y; }
-        if (ka + 2u >= k0) { wg_slices[at + 2u] = g.z; }
-        if (ka + 3u >= k0) { wg_slices[at + 3u] = g.w; }
-        if (ka + 4u >= k0) { wg_slices[at + 4u] = h.x; }
-        if (ka + 5u >= k0) { wg_slices[at + 5u] = h.y; }
-        if (ka + 6u >= k0) { wg_slices[at + 6u] = h.z; }
-        wg_slices[at + 7u] = h.w;
     }
 }
 
@@ -907,29 +856,37 @@ fn weight_grad(@builtin(global_invocation_id) gid: vec3<u32>,
     let k_blocks = (n_in + 7u) / 8u;
     let j0 = (b / k_blocks) * 4u;
     let k0 = (b % k_blocks) * 8u;
-    let n = wg_params.n_rows;
+    let rows = ROWS * ((wg_params.n_rows + ROWS - 1u) / ROWS);
     let n_slices = max(wg_params.n_slices, 1u);
-    let chunk = (n + n_slices - 1u) / n_slices;
-    let r0 = min(wid.y * chunk, n);
-    let r1 = min(r0 + chunk, n);
-    let base = wid.y * N_PARAMS + layer_offset(l);
-    if (n_in >= 8u && n_out >= 4u) {
-        // A last block past the layer's edge is moved back inside it (ka <=
-        // k0, ja <= j0) and stores only its own entries, k >= k0, j >= j0.
-        let ka = min(k0, n_in - 8u);
-        let ja = min(j0, n_out - 4u);
-        let s = wg_block_inside(l, ka, ja, r0, r1);
-        wg_store_inside(base, ja, j0, ka, k0, n_in, s.g0, s.h0);
-        wg_store_inside(base, ja + 1u, j0, ka, k0, n_in, s.g1, s.h1);
-        wg_store_inside(base, ja + 2u, j0, ka, k0, n_in, s.g2, s.h2);
-        wg_store_inside(base, ja + 3u, j0, ka, k0, n_in, s.g3, s.h3);
-    } else {
-        let s = wg_block_clamped(l, k0, j0, r0, r1);
-        wg_store(base, j0, n_out, k0, n_in, s.g0); wg_store(base, j0, n_out, k0 + 4u, n_in, s.h0);
-        wg_store(base, j0 + 1u, n_out, k0, n_in, s.g1); wg_store(base, j0 + 1u, n_out, k0 + 4u, n_in, s.h1);
-        wg_store(base, j0 + 2u, n_out, k0, n_in, s.g2); wg_store(base, j0 + 2u, n_out, k0 + 4u, n_in, s.h2);
-        wg_store(base, j0 + 3u, n_out, k0, n_in, s.g3); wg_store(base, j0 + 3u, n_out, k0 + 4u, n_in, s.h3);
+    let chunk = (rows + n_slices - 1u) / n_slices;
+    let r0 = min(wid.y * chunk, rows);
+    let r1 = min(r0 + chunk, rows);
+    // The block's vec4 columns: inputs k0..k0+3 and k0+4..k0+7 (the second
+    // clamped to the layer's last group: its sums are never stored past
+    // the layer), outputs j0..j0+3.
+    let a0 = select((IN4 + (l - 1u) * WIDTH) / 4u, 0u, l == 0u);
+    let lo = a0 + k0 / 4u;
+    let hi = a0 + min(k0 / 4u + 1u, (n_in + 3u) / 4u - 1u);
+    let dg = (l * WIDTH + j0) / 4u;
+    var g0 = vec4<f32>(0.0); var h0 = vec4<f32>(0.0);
+    var g1 = vec4<f32>(0.0); var h1 = vec4<f32>(0.0);
+    var g2 = vec4<f32>(0.0); var h2 = vec4<f32>(0.0);
+    var g3 = vec4<f32>(0.0); var h3 = vec4<f32>(0.0);
+    for (var r = r0; r < r1; r++) {
+        // dL/dW[j][k] += d[r][j] a[r][k].
+        let xa = wg_acts[r * ACT4 + lo];
+        let xb = wg_acts[r * ACT4 + hi];
+        let d = wg_deltas[r * DELTA4 + dg];
+        g0 += d.x * xa; h0 += d.x * xb;
+        g1 += d.y * xa; h1 += d.y * xb;
+        g2 += d.z * xa; h2 += d.z * xb;
+        g3 += d.w * xa; h3 += d.w * xb;
     }
+    let base = wid.y * N_PARAMS + layer_offset(l);
+    wg_store(base, j0, n_out, k0, n_in, g0); wg_store(base, j0, n_out, k0 + 4u, n_in, h0);
+    wg_store(base, j0 + 1u, n_out, k0, n_in, g1); wg_store(base, j0 + 1u, n_out, k0 + 4u, n_in, h1);
+    wg_store(base, j0 + 2u, n_out, k0, n_in, g2); wg_store(base, j0 + 2u, n_out, k0 + 4u, n_in, h2);
+    wg_store(base, j0 + 3u, n_out, k0, n_in, g3); wg_store(base, j0 + 3u, n_out, k0 + 4u, n_in, h3);
 }
 
 // ------------------------------------------------------ slice reduction

@@ -97,7 +97,10 @@ pub(crate) fn plan(
             // delta record instead of weight gradients.
             let store_deltas = entry != Entry::MlpBackwardNaive && spec.get("STORE_DELTAS").is_some_and(|&v| v != 0.0);
             if store_deltas {
-                fits(6, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) delta-record floats")?;
+                let (act, delta) = split_strides(&shape);
+                let rows = split_rows(n) as u64;
+                fits(6, rows * delta as u64 / 4, "the delta record: n_rows rounded up to 16, DELTA4 vec4s each")?;
+                fits(7, rows * act as u64 / 4, "the activation record: n_rows rounded up to 16, ACT4 vec4s each")?;
             }
             MlpPlan::Backward { shape, n, want_d_input, store_deltas }
         }
@@ -114,10 +117,11 @@ pub(crate) fn plan(
             if u64::from(groups[0]) * block as u64 <= blocks.saturating_sub(1) {
                 return Err(bad(format!("{} invocations over x for {blocks} weight blocks", u64::from(groups[0]) * block as u64)));
             }
-            fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
-            fits(1, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
-            fits(2, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) delta-record floats")?;
-            fits(3, u64::from(n_slices) * n_params, "n_slices x N_PARAMS slices")?;
+            let (act, delta) = split_strides(&shape);
+            let rows = split_rows(n) as u64;
+            fits(0, rows * act as u64 / 4, "the activation record: n_rows rounded up to 16, ACT4 vec4s each")?;
+            fits(1, rows * delta as u64 / 4, "the delta record: n_rows rounded up to 16, DELTA4 vec4s each")?;
+            fits(2, u64::from(n_slices) * n_params, "n_slices x N_PARAMS slices")?;
             MlpPlan::WeightGrad { shape, n, n_slices: n_slices as usize }
         }
         Entry::MlpReduceSlices => {
@@ -127,6 +131,24 @@ pub(crate) fn plan(
         }
         other => return Err(bad(format!("{other:?} is not an mlp entry"))),
     })
+}
+
+/// Rows of the split shape's records: the batch rounded up to 16-row tiles.
+fn split_rows(n: usize) -> usize {
+    n.div_ceil(ROWS) * ROWS
+}
+
+/// Floats per row of the split shape's records (`kernels/mlp.wgsl`,
+/// `bw_deltas`): activations x (padded to 4 columns) then a_1..a_H; deltas
+/// d_1..d_{H+1} (the last padded to 4).
+fn split_strides(shape: &MlpShape) -> (usize, usize) {
+    let hidden = shape.hidden_layers * shape.width;
+    (4 * shape.input.div_ceil(4) + hidden, hidden + 4 * shape.output.div_ceil(4))
+}
+
+/// Column of a_l's input k in the activation record (l = 0: x).
+fn act_column(shape: &MlpShape, l: usize, k: usize) -> usize {
+    if l == 0 { k } else { 4 * shape.input.div_ceil(4) + (l - 1) * shape.width + k }
 }
 
 fn short(kernel: &str, n: usize, len: usize) -> Error {
@@ -177,12 +199,28 @@ impl MlpPlan {
                     mlp::backward(&shape, w, &x[rows(shape.input)], &rec[rows(shape.record())], &dy[rows(shape.output)], r.len())
                 });
                 if store_deltas {
-                    // deltas[s][l WIDTH + j] = d_{l+1}[j], the record's layout.
-                    let deltas = prefix_mut(b.write::<f32>(6)?, n * shape.record(), kernel)?;
-                    for (dst, s) in deltas.chunks_exact_mut(shape.record()).zip(chunks.iter().flat_map(|c| &c.samples)) {
+                    // Row-major records (split_strides); rows past the
+                    // batch up to its last tile are 0.
+                    let (act, delta) = split_strides(&shape);
+                    let rows = split_rows(n);
+                    let deltas = prefix_mut(b.write::<f32>(6)?, rows * delta, kernel)?;
+                    deltas.fill(0.0);
+                    for (r, s) in chunks.iter().flat_map(|c| &c.samples).enumerate() {
                         for (l, d) in s.deltas.iter().enumerate() {
-                            for (o, &g) in dst[l * shape.width..].iter_mut().zip(d) {
-                                *o = g as f32;
+                            for (j, &g) in d.iter().enumerate() {
+                                deltas[r * delta + l * shape.width + j] = g as f32;
+                            }
+                        }
+                    }
+                    let acts = prefix_mut(b.write::<f32>(7)?, rows * act, kernel)?;
+                    acts.fill(0.0);
+                    for r in 0..n {
+                        for k in 0..shape.input {
+                            acts[r * act + k] = x[r * shape.input + k];
+                        }
+                        for l in 1..=shape.hidden_layers {
+                            for k in 0..shape.width {
+                                acts[r * act + act_column(&shape, l, k)] = rec[r * shape.record() + (l - 1) * shape.width + k];
                             }
                         }
                     }
@@ -205,34 +243,34 @@ impl MlpPlan {
                 }
             }
             MlpPlan::WeightGrad { shape, n, n_slices } => {
-                let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
-                let rec = prefix(b.read::<f32>(1)?, n * shape.record(), kernel)?;
-                let deltas = prefix(b.read::<f32>(2)?, n * shape.record(), kernel)?;
+                let (act, delta) = split_strides(&shape);
+                let rows = split_rows(n);
+                let acts = prefix(b.read::<f32>(0)?, rows * act, kernel)?;
+                let deltas = prefix(b.read::<f32>(1)?, rows * delta, kernel)?;
                 let n_params = shape.n_params();
-                // Slice s sums rows [s c, s c + c), c = ceil(n / n_slices),
-                // in f64; every slice is written.
-                let chunk = n.div_ceil(n_slices).max(1);
+                // Slice s sums rows [s c, s c + c), c = ceil(rows /
+                // n_slices), in f64; every slice is written.
+                let chunk = rows.div_ceil(n_slices).max(1);
                 let sums = parallel::map_items(n_slices, 1, |s| {
                     let mut g = vec![0.0f64; n_params];
-                    for r in (s * chunk).min(n)..((s + 1) * chunk).min(n) {
-                        for l in 0..shape.n_layers() {
-                            let (n_in, off) = (shape.layer_in(l), shape.layer_offset(l));
-                            let a: &[f32] = if l == 0 {
-                                &x[r * shape.input..(r + 1) * shape.input]
-                            } else {
-                                &rec[r * shape.record() + (l - 1) * shape.width..][..shape.width]
-                            };
-                            let d = &deltas[r * shape.record() + l * shape.width..][..shape.layer_out(l)];
-                            for (j, &dj) in d.iter().enumerate() {
-                                for (k, &ak) in a.iter().enumerate() {
-                                    g[off + j * n_in + k] += f64::from(dj) * f64::from(ak);
-                                }
+                    let slice = (s * chunk).min(rows)..((s + 1) * chunk).min(rows);
+                    for l in 0..shape.n_layers() {
+                        let (n_in, off) = (shape.layer_in(l), shape.layer_offset(l));
+                        for j in 0..shape.layer_out(l) {
+                            for k in 0..n_in {
+                                g[off + j * n_in + k] = slice
+                                    .clone()
+                                    .map(|r| {
+                                        f64::from(deltas[r * delta + l * shape.width + j])
+                                            * f64::from(acts[r * act + act_column(&shape, l, k)])
+                                    })
+                                    .sum();
                             }
                         }
                     }
                     g
                 });
-                let out = prefix_mut(b.write::<f32>(3)?, n_slices * n_params, kernel)?;
+                let out = prefix_mut(b.write::<f32>(2)?, n_slices * n_params, kernel)?;
                 for (dst, g) in out.chunks_exact_mut(n_params).zip(&sums) {
                     for (o, &v) in dst.iter_mut().zip(g) {
                         *o = v as f32;

@@ -19,6 +19,15 @@ wgsl_struct! {
         /// Backward: gradient slices (>= 1); `reduce_slices`: slices summed.
         pub n_slices: u32,
     }
+
+    /// Four consecutive columns of one row (WGSL `vec4<f32>`): an element
+    /// of the split shape's activation and delta records.
+    pub struct ColumnQuad {
+        pub c0: f32,
+        pub c1: f32,
+        pub c2: f32,
+        pub c3: f32,
+    }
 }
 
 kernel_family! {
@@ -37,8 +46,9 @@ kernel_family! {
 
     /// Weight gradients added into slice `workgroup % n_slices` of
     /// `bw_d_weights` (`array<atomic<f32>>`), and dL/dx when asked; with
-    /// STORE_DELTAS = 1 no weight gradient, the delta record into
-    /// `bw_deltas` instead (for `weight_grad`). `backward_blocked`: the same
+    /// STORE_DELTAS = 1 no weight gradient, the deltas and activations
+    /// into `bw_deltas` and `bw_acts` instead (for
+    /// `weight_grad`). `backward_blocked`: the same
     /// on WIDTH / 4 invocations of four inputs each (the shape for SIMD CPU
     /// drivers).
     Backward = "backward", BackwardBlocked = "backward_blocked"; params MlpParams; {
@@ -48,7 +58,8 @@ kernel_family! {
         bw_d_output: read f32,
         bw_d_weights: read_write f32,
         bw_d_input: read_write f32,
-        bw_deltas: read_write f32,
+        bw_deltas: read_write ColumnQuad,
+        bw_acts: read_write ColumnQuad,
     }
 
     /// The baseline backward: `backward`'s contract without the split shape.
@@ -63,11 +74,10 @@ kernel_family! {
 
     /// The split shape's weight gradients: slice `workgroup_id.y` of
     /// `wg_slices` holds every weight's sum over that slice of rows, from
-    /// the inputs, the record and the delta record.
+    /// the backward's activation and delta records.
     WeightGrad = "weight_grad"; params MlpParams; {
-        wg_input: read f32,
-        wg_record: read f32,
-        wg_deltas: read f32,
+        wg_acts: read ColumnQuad,
+        wg_deltas: read ColumnQuad,
         wg_slices: read_write f32,
     }
 

@@ -41,7 +41,7 @@ use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
 use super::autotune;
 use yamata_kernels::mlp::{
-    Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices, WeightGrad,
+    Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices, ColumnQuad, WeightGrad,
 };
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
@@ -301,9 +301,10 @@ pub enum WeightGradReduction {
     /// core; needs N_PARAMS vec4s of workgroup memory).
     Workgroup(u32),
     /// The split shape: the backward computes only the data gradients and
-    /// writes every layer's deltas to a delta record (`max_batch` x
-    /// `record_len` floats); `weight_grad` then sums each weight over a
-    /// slice of the batch's rows in registers, at most this many slices,
+    /// writes every layer's deltas and inputs (rows of vec4s of four
+    /// columns, `max_batch` rounded up to a tile); `weight_grad` then
+    /// sums each weight over a slice of the batch's rows in registers, at
+    /// most this many slices,
     /// which `reduce_slices` adds in slice order (deterministic). As
     /// tiny-cuda-nn, whose fused kernel computes the data gradients and
     /// whose weight gradients are separate GEMMs.
@@ -640,13 +641,28 @@ pub struct Mlp {
     record: TypedBuffer<f32>,
     /// Bound as dL/dx when none is asked for (never written).
     unused_d_input: TypedBuffer<f32>,
-    /// Bound as the delta record outside the split shape (never written).
-    unused_deltas: TypedBuffer<f32>,
+    /// Bound as the split records outside the split shape (never written).
+    unused_quads: [TypedBuffer<ColumnQuad>; 2],
     reduction: WeightGradReduction,
     slices: Option<TypedBuffer<f32>>,
-    /// [`WeightGradReduction::Split`]: the delta record and its pass.
-    split: Option<(TypedBuffer<f32>, TypedKernel<WeightGrad<'static>>)>,
+    /// [`WeightGradReduction::Split`]: the delta and activation records,
+    /// and their pass.
+    split: Option<Split>,
     max_groups: Option<u32>,
+}
+
+/// vec4s per row of the split shape's activation and delta records: x
+/// (padded to 4 columns) then a_1..a_H; d_1..d_{H+1} (the last padded to 4).
+fn split_row_quads(c: &MlpConfig) -> (usize, usize) {
+    let hidden = (c.n_hidden_layers * c.n_neurons) as usize;
+    ((c.n_input_dims as usize).div_ceil(4) + hidden / 4, hidden / 4 + (c.n_output_dims as usize).div_ceil(4))
+}
+
+/// The split shape's records and its weight-gradient pass.
+struct Split {
+    deltas: TypedBuffer<ColumnQuad>,
+    acts: TypedBuffer<ColumnQuad>,
+    weight_grad: TypedKernel<WeightGrad<'static>>,
 }
 
 /// `buffer` must hold `n` rows of `width` floats.
@@ -687,7 +703,7 @@ impl Mlp {
             grads: TypedBuffer::zeroed(device, n_params)?,
             record: TypedBuffer::new(device, max_batch as usize * config.record_len())?,
             unused_d_input: TypedBuffer::new(device, 1)?,
-            unused_deltas: TypedBuffer::new(device, 1)?,
+            unused_quads: [TypedBuffer::new(device, 1)?, TypedBuffer::new(device, 1)?],
             reduction: WeightGradReduction::Atomic,
             slices: None,
             split: None,
@@ -768,8 +784,15 @@ impl Mlp {
         };
         self.split = match mode {
             WeightGradReduction::Split(_) if self.config.otype == MlpKind::FullyFusedMLP => {
-                let deltas = TypedBuffer::new(device, self.max_batch as usize * self.record_len())?;
-                Some((deltas, WeightGrad::kernel(device, &self.config.specialization())?))
+                // Rows of vec4s (kernels/mlp.wgsl, `bw_deltas`), the batch
+                // rounded up to tiles.
+                let rows = (self.max_batch.div_ceil(TILE_ROWS) * TILE_ROWS).max(1) as usize;
+                let (act4, delta4) = split_row_quads(&self.config);
+                Some(Split {
+                    deltas: TypedBuffer::new(device, rows * delta4)?,
+                    acts: TypedBuffer::new(device, rows * act4)?,
+                    weight_grad: WeightGrad::kernel(device, &self.config.specialization())?,
+                })
             }
             _ => None,
         };
@@ -917,7 +940,7 @@ impl Mlp {
             None => &self.unused_d_input,
         };
         let mut params = MlpParams { n_rows: n, want_d_input: u32::from(d_input.is_some()), n_slices: 1, ..Default::default() };
-        let bindings = |d_weights: &'a dyn ArrayOf<f32>, deltas: &'a dyn ArrayOf<f32>| Backward {
+        let bindings = |d_weights: &'a dyn ArrayOf<f32>, [deltas, acts]: [&'a dyn ArrayOf<ColumnQuad>; 2]| Backward {
             bw_input: ArrayView::assume(input),
             bw_weights: &self.params,
             bw_record: &self.record,
@@ -925,18 +948,21 @@ impl Mlp {
             bw_d_weights: d_weights,
             bw_d_input: d_in,
             bw_deltas: deltas,
+            bw_acts: acts,
         };
-        let no_deltas = &self.unused_deltas;
+        let [u0, u1] = &self.unused_quads;
+        let no_deltas: [&'a dyn ArrayOf<ColumnQuad>; 2] = [u0, u1];
         match (&self.reduction, &self.slices, &self.split) {
-            (WeightGradReduction::Split(s), Some(slices), Some((deltas, weight_grad))) => {
+            (WeightGradReduction::Split(s), Some(slices), Some(split)) => {
                 let groups = self.groups(device, n, None);
-                self.passes.backward(rec, bindings(&self.grads, deltas), &params, groups);
+                self.passes.backward(rec, bindings(&self.grads, [&split.deltas, &split.acts]), &params, groups);
                 // At least 16 rows a slice; every slice entry is written.
                 params.n_slices = (*s).min(n.div_ceil(TILE_ROWS)).max(1);
+                // Blocks of 4 outputs x 8 inputs (kernels/mlp.wgsl).
                 let blocks: u32 = self.config.layer_shapes().iter().map(|&(o, i)| (o.div_ceil(4) * i.div_ceil(8)) as u32).sum();
-                let wg = WeightGrad { wg_input: ArrayView::assume(input), wg_record: &self.record, wg_deltas: deltas, wg_slices: slices };
-                let x_groups = blocks.div_ceil(weight_grad.workgroup_size()[0]);
-                weight_grad.dispatch(rec, &wg, &params, [x_groups, params.n_slices, 1]);
+                let wg = WeightGrad { wg_acts: &split.acts, wg_deltas: &split.deltas, wg_slices: slices };
+                let x_groups = blocks.div_ceil(split.weight_grad.workgroup_size()[0]);
+                split.weight_grad.dispatch(rec, &wg, &params, [x_groups, params.n_slices, 1]);
                 let reduce = ReduceSlices { rd_slices: slices, rd_d_weights: &self.grads };
                 self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
             }
