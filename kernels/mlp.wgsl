@@ -256,20 +256,42 @@ fn forward(@builtin(local_invocation_index) lid: u32,
             let n_out = layer_out(l);
             let w0 = layer_offset(l);
             for (var j = lid; j < n_out; j += WIDTH) {
-                // z[r][j] = sum_k W[j][k] a[r][k] for the tile's 16 rows.
+                // z[r][j] = sum_k W[j][k] a[r][k] for the tile's 16 rows:
+                // even k into z, odd k into y, added at the end (two
+                // independent chains of multiply-adds: one chain waits on
+                // the FMA latency, ~4 cycles, on CPUs).
                 var z0 = vec4<f32>(0.0);
                 var z1 = vec4<f32>(0.0);
                 var z2 = vec4<f32>(0.0);
                 var z3 = vec4<f32>(0.0);
-                for (var k = 0u; k < n_in; k++) {
-                    let w = fw_weights[w0 + j * n_in + k];
+                var y0 = vec4<f32>(0.0);
+                var y1 = vec4<f32>(0.0);
+                var y2 = vec4<f32>(0.0);
+                var y3 = vec4<f32>(0.0);
+                let wj = w0 + j * n_in;
+                var k = 0u;
+                for (; k + 1u < n_in; k += 2u) {
+                    let w = fw_weights[wj + k];
+                    let v = fw_weights[wj + k + 1u];
+                    let t = src + k;
+                    z0 += w * fw_tile[t][0];
+                    z1 += w * fw_tile[t][1];
+                    z2 += w * fw_tile[t][2];
+                    z3 += w * fw_tile[t][3];
+                    y0 += v * fw_tile[t + 1u][0];
+                    y1 += v * fw_tile[t + 1u][1];
+                    y2 += v * fw_tile[t + 1u][2];
+                    y3 += v * fw_tile[t + 1u][3];
+                }
+                if (k < n_in) {
+                    let w = fw_weights[wj + k];
                     let t = src + k;
                     z0 += w * fw_tile[t][0];
                     z1 += w * fw_tile[t][1];
                     z2 += w * fw_tile[t][2];
                     z3 += w * fw_tile[t][3];
                 }
-                fw_finish(l, row0, rows, dst, j, z0, z1, z2, z3, store);
+                fw_finish(l, row0, rows, dst, j, z0 + y0, z1 + y1, z2 + y2, z3 + y3, store);
             }
             // The layer's output is complete, and its input no longer read.
             workgroupBarrier();
@@ -283,7 +305,8 @@ fn forward(@builtin(local_invocation_index) lid: u32,
 // of the invocations, each owning four outputs j, j + L, j + 2L, j + 3L
 // (L = BLOCKED_LANES), so each k loads 4 weights and the 16 rows' four
 // vec4s once for 64 multiply-adds (against 17 loads for 16 in `forward`).
-// Same sums in the same order per output as `forward`.
+// The same products as `forward`, summed in one chain (forward uses two:
+// even and odd k).
 
 @compute @workgroup_size(BLOCKED_LANES)
 fn forward_blocked(@builtin(local_invocation_index) lid: u32,
@@ -628,11 +651,30 @@ fn backward(@builtin(local_invocation_index) lid: u32,
             let nxt = MAX_DIM - cur;
             if (l > 0u || want_d_input) {
                 for (var k = lid; k < n_in; k += WIDTH) {
+                    // Even j into p, odd j into o (two chains, as forward).
                     var p0 = vec4<f32>(0.0);
                     var p1 = vec4<f32>(0.0);
                     var p2 = vec4<f32>(0.0);
                     var p3 = vec4<f32>(0.0);
-                    for (var j = 0u; j < n_out; j++) {
+                    var o0 = vec4<f32>(0.0);
+                    var o1 = vec4<f32>(0.0);
+                    var o2 = vec4<f32>(0.0);
+                    var o3 = vec4<f32>(0.0);
+                    var j = 0u;
+                    for (; j + 1u < n_out; j += 2u) {
+                        let w = bw_weights[w0 + j * n_in + k];
+                        let v = bw_weights[w0 + (j + 1u) * n_in + k];
+                        let t = cur + j;
+                        p0 += w * bw_delta[t][0];
+                        p1 += w * bw_delta[t][1];
+                        p2 += w * bw_delta[t][2];
+                        p3 += w * bw_delta[t][3];
+                        o0 += v * bw_delta[t + 1u][0];
+                        o1 += v * bw_delta[t + 1u][1];
+                        o2 += v * bw_delta[t + 1u][2];
+                        o3 += v * bw_delta[t + 1u][3];
+                    }
+                    if (j < n_out) {
                         let w = bw_weights[w0 + j * n_in + k];
                         let t = cur + j;
                         p0 += w * bw_delta[t][0];
@@ -640,7 +682,7 @@ fn backward(@builtin(local_invocation_index) lid: u32,
                         p2 += w * bw_delta[t][2];
                         p3 += w * bw_delta[t][3];
                     }
-                    bw_finish_delta(l, row0, rows, nxt, k, p0, p1, p2, p3);
+                    bw_finish_delta(l, row0, rows, nxt, k, p0 + o0, p1 + o1, p2 + o2, p3 + o3);
                 }
             }
             // d_l is complete; a_l and d_{l+1} are no longer read.
@@ -656,7 +698,8 @@ fn backward(@builtin(local_invocation_index) lid: u32,
 // a layer, with their a_l quads in registers. One pass over the outputs j
 // loads d[.][j] once and uses it for the four weights' gradients and for
 // the four d_l sums: 16 floats and 4 weights loaded per 128 multiply-adds.
-// The same sums in the same order per weight and per d_l as `backward`.
+// The same sums as `backward` per weight; d_l's in one chain (backward
+// uses two: even and odd j).
 @compute @workgroup_size(BLOCKED_LANES)
 fn backward_blocked(@builtin(local_invocation_index) lid: u32,
                     @builtin(workgroup_id) wid: vec3<u32>,
