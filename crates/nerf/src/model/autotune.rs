@@ -30,8 +30,8 @@ use yamata_compute::DeviceInfo;
 
 /// The cache format's version (another version is tuned afresh). 2: the
 /// MLP backward's candidates gained the split shape (`lanes/split`,
-/// `blocked/split`), which a version-1 cache's choices were never timed
-/// against.
+/// `blocked/split`, on GPUs), and the lanes kernels changed (two chains of
+/// multiply-adds), so a version-1 cache's timings are stale.
 pub const FORMAT: u32 = 2;
 
 static ENABLED: AtomicBool = AtomicBool::new(false);

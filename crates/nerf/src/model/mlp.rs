@@ -378,13 +378,20 @@ impl WeightGradReduction {
 fn backward_candidates(device: &dyn Device, config: &MlpConfig) -> Vec<(&'static str, TileShape, WeightGradReduction)> {
     let workgroup = WeightGradReduction::Workgroup(CPU_WORKGROUPS);
     let fits = backward_shared_bytes(config, workgroup) <= device.info().caps.shared_memory_bytes;
-    let split = WeightGradReduction::Split(SPLIT_SLICES);
     let mut out = vec![
         ("lanes/atomic", TileShape::Lanes, DEFAULT_REDUCTION),
         ("blocked/atomic", TileShape::Blocked, DEFAULT_REDUCTION),
-        ("lanes/split", TileShape::Lanes, split),
-        ("blocked/split", TileShape::Blocked, split),
     ];
+    // The split shape lost on both CPU drivers in alternating A/B runs
+    // (docs/design.md, "The split backward"), and the autotune's best of 3
+    // on a busy 2-core machine picked it anyway once (colour net: 3.2 ms
+    // timed, slower than the fused shape in training), so it is a
+    // candidate only where it was not measured: GPUs.
+    if device.info().device_type != yamata_compute::DeviceType::Cpu {
+        let split = WeightGradReduction::Split(SPLIT_SLICES);
+        out.push(("lanes/split", TileShape::Lanes, split));
+        out.push(("blocked/split", TileShape::Blocked, split));
+    }
     if fits {
         out.push(("lanes/workgroup", TileShape::Lanes, workgroup));
         out.push(("blocked/workgroup", TileShape::Blocked, workgroup));
