@@ -56,8 +56,8 @@ pub enum ModelError {
     /// Parameters given that do not match the component's count.
     #[error("{component} parameters: {got} values given, it has {want}")]
     ParamCount { component: Component, got: usize, want: usize },
-    /// `WeightGradReduction::Slices(0)`.
-    #[error("MLP: WeightGradReduction::Slices and ::Workgroup need at least one slice or workgroup")]
+    /// `WeightGradReduction::Slices(0)`, `::Workgroup(0)` or `::Split(0)`.
+    #[error("MLP: WeightGradReduction::Slices, ::Workgroup and ::Split need at least one slice or workgroup")]
     NoSlices,
     /// An optimizer parameter group whose `params` or `grads` buffer is too
     /// small for its `len`.

@@ -302,12 +302,11 @@ pub enum WeightGradReduction {
     Workgroup(u32),
     /// The split shape: the backward computes only the data gradients and
     /// writes every layer's deltas and inputs (rows of vec4s of four
-    /// columns, `max_batch` rounded up to a tile); `weight_grad` then
-    /// sums each weight over a slice of the batch's rows in registers, at
-    /// most this many slices,
-    /// which `reduce_slices` adds in slice order (deterministic). As
-    /// tiny-cuda-nn, whose fused kernel computes the data gradients and
-    /// whose weight gradients are separate GEMMs.
+    /// columns, `max_batch` rounded up to a tile); `weight_grad` then sums
+    /// each weight over a slice of the batch's rows in registers, at most
+    /// this many slices, which `reduce_slices` adds in slice order
+    /// (deterministic). As tiny-cuda-nn, whose fused kernel computes the
+    /// data gradients and whose weight gradients are separate GEMMs.
     Split(u32),
 }
 
@@ -351,9 +350,9 @@ impl TileShape {
 pub const CPU_WORKGROUPS: u32 = 16;
 
 /// Row slices of [`WeightGradReduction::Split`] (at most; a batch gets one
-/// per 16 rows below that): at the CPU defaults' 2^13 samples, 256 rows a
-/// slice, whose activations and deltas (~300 KB) stay in a core's L2 while
-/// the slice's blocks stream them.
+/// per 16 rows below that), for invocations enough to fill a GPU: the
+/// density MLP (I=32 W=64 H=1 O=16) has 96 weight blocks, so 3072. On PoCL (`cpu_time`, `mlp train w64 tiled`,
+/// 2^14 rows) 32 and 64 slices ran the same (69-71 ms CPU).
 pub const SPLIT_SLICES: u32 = 32;
 
 impl WeightGradReduction {
