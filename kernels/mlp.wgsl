@@ -63,8 +63,8 @@
 //
 // Split shape (STORE_DELTAS = 1, with weight_grad; tiny-cuda-nn's layout of
 // the work): the backward computes only d_l and dL/dx and writes every
-// layer's deltas to a delta record; weight_grad forms the weight gradients
-// from it in registers over row slices (see weight_grad).
+// layer's deltas and inputs to two records; weight_grad forms the weight
+// gradients from them in registers over row slices (see weight_grad).
 //
 // Grid: tiles (tiled) or samples (naive) are grid-strided over groups.x.
 
@@ -80,8 +80,8 @@ override REDUCE_WORKGROUP_SIZE: u32 = 256u;
 override BLOCKED_LANES: u32 = WIDTH / 4u;
 // 1: the backward accumulates weight gradients in workgroup memory (above).
 override DW_IN_WORKGROUP: u32 = 0u;
-// 1: the backward computes no weight gradient and writes the delta record
-// for `weight_grad` instead (the split shape, below).
+// 1: the backward computes no weight gradient and writes the records
+// `weight_grad` reads instead (the split shape, below).
 override STORE_DELTAS: u32 = 0u;
 override WG_WORKGROUP_SIZE: u32 = 64u;
 
@@ -425,8 +425,8 @@ fn forward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
 // per row x (IN_DIM columns, padded to IN4) then a_1..a_H (WIDTH each),
 // ACT4 vec4s; bw_deltas holds d_1..d_{H+1} (layer l's output gradients at
 // column l WIDTH), the last padded to a multiple of 4, DELTA4 vec4s.
-// Padding columns are never written and never used. Not bound by
-// backward_naive.
+// Padding columns hold a copy of the last real column and are never used.
+// Not bound by backward_naive.
 @group(0) @binding(7) var<storage, read_write> bw_deltas: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read_write> bw_acts: array<vec4<f32>>;
 
@@ -550,26 +550,13 @@ fn bw_flush_dw(slice: u32, lid: u32, lanes: u32) {
     }
 }
 
-// Columns c..c+3 (c = 4 g; those past n, clamped to n - 1) of rows 4q..4q+3
-// of feature-major tile `t0`, as four row vectors: a 4x4 transpose.
+// Rows 4q..4q+3 of four columns of a feature-major tile (a, b, c, d: each
+// column's quad q), as four row vectors: a 4x4 transpose.
 struct Rows4 {
     r0: vec4<f32>, r1: vec4<f32>, r2: vec4<f32>, r3: vec4<f32>,
 }
 
-fn bw_rows_of_delta(t0: u32, g: u32, n: u32, q: u32) -> Rows4 {
-    let a = bw_delta[t0 + min(4u * g, n - 1u)][q];
-    let b = bw_delta[t0 + min(4u * g + 1u, n - 1u)][q];
-    let c = bw_delta[t0 + min(4u * g + 2u, n - 1u)][q];
-    let d = bw_delta[t0 + min(4u * g + 3u, n - 1u)][q];
-    return Rows4(vec4<f32>(a.x, b.x, c.x, d.x), vec4<f32>(a.y, b.y, c.y, d.y),
-                 vec4<f32>(a.z, b.z, c.z, d.z), vec4<f32>(a.w, b.w, c.w, d.w));
-}
-
-fn bw_rows_of_act(g: u32, n: u32, q: u32) -> Rows4 {
-    let a = bw_act[min(4u * g, n - 1u)][q];
-    let b = bw_act[min(4u * g + 1u, n - 1u)][q];
-    let c = bw_act[min(4u * g + 2u, n - 1u)][q];
-    let d = bw_act[min(4u * g + 3u, n - 1u)][q];
+fn transpose_quads(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>) -> Rows4 {
     return Rows4(vec4<f32>(a.x, b.x, c.x, d.x), vec4<f32>(a.y, b.y, c.y, d.y),
                  vec4<f32>(a.z, b.z, c.z, d.z), vec4<f32>(a.w, b.w, c.w, d.w));
 }
@@ -584,7 +571,11 @@ fn bw_store_split(l: u32, row0: u32, cur: u32, n_in: u32, n_out: u32, lid: u32, 
         for (var e = lid; e < groups_out * QUADS; e += lanes) {
             let g = e / QUADS;
             let q = e % QUADS;
-            let v = bw_rows_of_delta(cur, g, n_out, q);
+            // Columns 4g..4g+3; those past the layer repeat its last.
+            let t = cur + 4u * g;
+            let last = cur + n_out - 1u;
+            let v = transpose_quads(bw_delta[t][q], bw_delta[min(t + 1u, last)][q], bw_delta[min(t + 2u, last)][q],
+                                    bw_delta[min(t + 3u, last)][q]);
             let at = (row0 + 4u * q) * DELTA4 + d0 + g;
             bw_deltas[at] = v.r0;
             bw_deltas[at + DELTA4] = v.r1;
@@ -596,7 +587,10 @@ fn bw_store_split(l: u32, row0: u32, cur: u32, n_in: u32, n_out: u32, lid: u32, 
         for (var e = lid; e < groups_in * QUADS; e += lanes) {
             let g = e / QUADS;
             let q = e % QUADS;
-            let v = bw_rows_of_act(g, n_in, q);
+            let k = 4u * g;
+            let last = n_in - 1u;
+            let v = transpose_quads(bw_act[k][q], bw_act[min(k + 1u, last)][q], bw_act[min(k + 2u, last)][q],
+                                    bw_act[min(k + 3u, last)][q]);
             let at = (row0 + 4u * q) * ACT4 + a0 + g;
             bw_acts[at] = v.r0;
             bw_acts[at + ACT4] = v.r1;
@@ -753,10 +747,10 @@ fn backward_blocked(@builtin(local_invocation_index) lid: u32,
                     // dL/dW_l[j][k] += sum_r d[r][j] a[r][k].
                     let row = w0 + j * n_in;
                     if (STORE_DELTAS == 0u) {
-                    if (ka < n_in) { bw_add_weight_grad(slice, row + ka, d0 * xa0 + d1 * xa1 + d2 * xa2 + d3 * xa3); }
-                    if (kb < n_in) { bw_add_weight_grad(slice, row + kb, d0 * xb0 + d1 * xb1 + d2 * xb2 + d3 * xb3); }
-                    if (kc < n_in) { bw_add_weight_grad(slice, row + kc, d0 * xc0 + d1 * xc1 + d2 * xc2 + d3 * xc3); }
-                    if (kd < n_in) { bw_add_weight_grad(slice, row + kd, d0 * xd0 + d1 * xd1 + d2 * xd2 + d3 * xd3); }
+                        if (ka < n_in) { bw_add_weight_grad(slice, row + ka, d0 * xa0 + d1 * xa1 + d2 * xa2 + d3 * xa3); }
+                        if (kb < n_in) { bw_add_weight_grad(slice, row + kb, d0 * xb0 + d1 * xb1 + d2 * xb2 + d3 * xb3); }
+                        if (kc < n_in) { bw_add_weight_grad(slice, row + kc, d0 * xc0 + d1 * xc1 + d2 * xc2 + d3 * xc3); }
+                        if (kd < n_in) { bw_add_weight_grad(slice, row + kd, d0 * xd0 + d1 * xd1 + d2 * xd2 + d3 * xd3); }
                     }
                     // p[r][k] += W[j][k] d[r][j].
                     if (want_delta) {
