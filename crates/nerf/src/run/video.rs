@@ -190,6 +190,17 @@ mod tests {
         let p = dir.join("ffmpeg");
         std::fs::write(&p, format!("#!/bin/sh\n{body}\n")).unwrap();
         std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+        // A process another test thread forks while the script is open for
+        // writing holds that descriptor until its own exec, and running the
+        // script meanwhile fails with ETXTBSY ("Text file busy", seen once in
+        // CI). Run it until that window has passed; without arguments the
+        // scripts write nothing.
+        for _ in 0..500 {
+            match std::process::Command::new(&p).output() {
+                Err(e) if e.raw_os_error() == Some(26) => std::thread::sleep(std::time::Duration::from_millis(2)),
+                _ => break,
+            }
+        }
         p
     }
 
