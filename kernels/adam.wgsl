@@ -36,11 +36,21 @@
 // The moments must be finite with r >= 0 on input (they start at 0).
 //
 // Grid: one element per invocation (update_half: one pair), workgroups
-// numbered x + y * groups.x (a 2-D grid past 65535 workgroups; the host
-// covers n). No grid-stride
-// loop: CPU drivers (PoCL) vectorise a workgroup across its invocations
-// only when the body has no loop of unknown trip count, and with the loop
-// PoCL ran this kernel scalar, 2-3x slower.
+// numbered x + y * groups.x (a 2-D grid past 65535 workgroups), invocation
+// k of the grid on element first + k (update_half: pair first / 2 + k).
+// No grid-stride loop: CPU drivers (PoCL) vectorise a workgroup across its
+// invocations only when the body has no loop of unknown trip count, and
+// with the loop PoCL ran this kernel scalar, 2-3x slower.
+//
+// Two shapes of the same step. `update` guards: spare invocations past n
+// return and a skipped element is not written. `update_blocks` is
+// straight-line: the host gives it only whole workgroups inside n (and the
+// rest, fewer than a grid row, to `update` with `first` past them), so no
+// invocation is spare, and a skipped element stores back the bits it read.
+// On a CPU driver the guard is the cost: PoCL predicates the whole
+// vectorised body on it, every load and store becomes a masked vmaskmovps
+// (slow stores on AMD and Intel alike), and `update` ran at ~5 GB/s of the
+// machine's ~40 (docs/design.md, "Adam in whole blocks").
 
 override WORKGROUP_SIZE: u32 = 256u;
 
@@ -52,7 +62,7 @@ struct AdamParams {
     beta2: f32,
     epsilon: f32,
     weight_decay: f32, // L2 regularisation strength (0 for the hash table)
-    pad: u32,
+    first: u32,        // the dispatch's first element (update_half: even)
 }
 
 @group(0) @binding(0) var<storage, read_write> adam_param: array<f32>;
@@ -111,10 +121,12 @@ fn update(@builtin(local_invocation_index) lid: u32,
         @builtin(workgroup_id) wid: vec3<u32>,
         @builtin(num_workgroups) groups: vec3<u32>) {
     // One element per invocation; spare invocations return.
-    let i = element_of(adam_params.n, lid, wid, groups);
-    if (i == adam_params.n) {
+    let count = adam_params.n - min(adam_params.first, adam_params.n);
+    let k = element_of(count, lid, wid, groups);
+    if (k == count) {
         return;
     }
+    let i = adam_params.first + k;
     let g0 = adam_grad[i];
     if (g0 == 0.0) {
         if (adam_params.sparse != 0u) {
@@ -127,6 +139,28 @@ fn update(@builtin(local_invocation_index) lid: u32,
     adam_m[i] = s.m;
     adam_r[i] = s.r;
     adam_param[i] = s.p;
+}
+
+// The straight-line shape: every invocation of the grid has its element
+// first + (x + y * groups.x) * WORKGROUP_SIZE + lid below n (the host's
+// promise), so nothing is guarded. All four values are stored: a skipped
+// element (sparse, zero gradient) gets back the bits it had, and a +-0
+// gradient keeps its bits, so the buffers end as `update` leaves them.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn update_blocks(@builtin(local_invocation_index) lid: u32,
+                 @builtin(workgroup_id) wid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = adam_params.first + (wid.x + wid.y * groups.x) * WORKGROUP_SIZE + lid;
+    let g0 = adam_grad[i];
+    let p = adam_param[i];
+    let m = adam_m[i];
+    let r = adam_r[i];
+    let skip = g0 == 0.0 && adam_params.sparse != 0u;
+    let s = adam_element(adam_params, g0, p, m, r);
+    adam_grad[i] = select(0.0, g0, g0 == 0.0);
+    adam_m[i] = select(s.m, m, skip);
+    adam_r[i] = select(s.r, r, skip);
+    adam_param[i] = select(s.p, p, skip);
 }
 
 // The same step keeping a binary16 copy of the parameters in step (the f16
@@ -170,10 +204,12 @@ fn update_half(@builtin(local_invocation_index) lid: u32,
                @builtin(num_workgroups) groups: vec3<u32>) {
     let n = ah_params.n;
     let pairs = n / 2u + (n & 1u);
-    let k = element_of(pairs, lid, wid, groups);
-    if (k == pairs) {
+    let count = pairs - min(ah_params.first / 2u, pairs);
+    let j = element_of(count, lid, wid, groups);
+    if (j == count) {
         return;
     }
+    let k = ah_params.first / 2u + j;
     let lo = step_half_element(2u * k);
     var hi = vec2<f32>(0.0, 0.0);
     if (2u * k + 1u < n) {
@@ -182,4 +218,18 @@ fn update_half(@builtin(local_invocation_index) lid: u32,
     if (lo.x != 0.0 || hi.x != 0.0) {
         ah_half[k] = half_pair(lo.y, hi.y);
     }
+}
+
+// The straight-line shape of update_half (as update_blocks is of update):
+// the host gives it whole workgroups of complete pairs only (2k + 1 < n for
+// every invocation), so nothing is guarded; the word is stored back
+// unchanged when the sparse group skipped both elements.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn update_half_blocks(@builtin(local_invocation_index) lid: u32,
+                      @builtin(workgroup_id) wid: vec3<u32>,
+                      @builtin(num_workgroups) groups: vec3<u32>) {
+    let k = ah_params.first / 2u + (wid.x + wid.y * groups.x) * WORKGROUP_SIZE + lid;
+    let lo = step_half_element(2u * k);
+    let hi = step_half_element(2u * k + 1u);
+    ah_half[k] = select(ah_half[k], half_pair(lo.y, hi.y), lo.x != 0.0 || hi.x != 0.0);
 }

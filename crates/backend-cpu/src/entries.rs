@@ -76,7 +76,9 @@ implementations! {
     ShEncode => spherical_harmonics::Encode,
     Loss => loss::Loss,
     AdamStep => adam::Update,
+    AdamStepBlocks => adam::UpdateBlocks,
     AdamStepHalf => adam::UpdateHalf,
+    AdamStepHalfBlocks => adam::UpdateHalfBlocks,
     MlpForward => mlp::Forward,
     MlpForwardNaive => mlp::ForwardNaive,
     MlpForwardBlocked => mlp::ForwardBlocked,
@@ -263,9 +265,11 @@ pub(crate) fn plan(
             Plan::ShLossAdam(sh_loss_adam_entries::plan(entry, params, block, &fits, &bad)?)
         }
         // One element per invocation over a 2-D grid (its own check).
-        Entry::AdamStep | Entry::AdamStepHalf => {
-            let half = entry == Entry::AdamStepHalf;
-            Plan::ShLossAdam(sh_loss_adam_entries::plan_adam(params, block, groups, half, &fits, &bad)?)
+        Entry::AdamStep | Entry::AdamStepBlocks | Entry::AdamStepHalf | Entry::AdamStepHalfBlocks => {
+            let half = matches!(entry, Entry::AdamStepHalf | Entry::AdamStepHalfBlocks);
+            let whole_blocks = matches!(entry, Entry::AdamStepBlocks | Entry::AdamStepHalfBlocks);
+            let shape = sh_loss_adam_entries::AdamShape { half, whole_blocks };
+            Plan::ShLossAdam(sh_loss_adam_entries::plan_adam(params, block, groups, shape, &fits, &bad)?)
         }
         Entry::MlpForward
         | Entry::MlpForwardNaive

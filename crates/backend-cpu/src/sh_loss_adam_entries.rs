@@ -6,7 +6,9 @@
 //!   float atomic into a result the caller zeroed);
 //! - `adam::update` ([`yamata_reference::adam`]): skipped elements are not written, a
 //!   gradient is cleared only where it was non-zero (exactly the kernel's
-//!   writes).
+//!   writes); `update_blocks` stores back what a skipped element holds,
+//!   the same bits, so both are this one plan over the elements the
+//!   dispatch covers (`update_half(_blocks)` also keep the binary16 copy).
 //!
 //! On the cores: the encoding in fixed chunks of directions, Adam in fixed
 //! chunks of parameters (both element-wise: the oracle's values exactly);
@@ -33,9 +35,18 @@ use yamata_reference::spherical_harmonics as sh;
 pub(crate) enum ShLossAdamPlan {
     Sh(ShParams),
     Loss { params: LossParams, kind: Kind },
-    /// `half`: `update_half`, which also rewrites the binary16 copy's
-    /// words of the pairs it changed.
-    Adam { params: AdamParams, half: bool },
+    /// The elements `range` of the group stepped; `half`: `update_half`,
+    /// which also rewrites the binary16 copy's words of the pairs it changed.
+    Adam { params: AdamParams, half: bool, range: (usize, usize) },
+}
+
+/// Which of Adam's four entries a dispatch is.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct AdamShape {
+    /// `update_half(_blocks)`: an invocation per pair, the binary16 copy kept.
+    pub(crate) half: bool,
+    /// `update(_half)_blocks`: no invocation may be spare.
+    pub(crate) whole_blocks: bool,
 }
 
 /// Decode and check one dispatch: every index the kernel touches must lie
@@ -110,18 +121,18 @@ pub(crate) fn plan(
     }
 }
 
-/// Decode and check an `adam::update` dispatch. Grid semantics: one
-/// element per invocation, workgroups numbered `x + y * groups.x` (z must
-/// be 1); a grid of fewer than `n / block` workgroups updates only the
-/// elements it covers, and so does this plan (which elements are updated
-/// is observable). `update_half` (`half`) is the same with a pair of
-/// elements per invocation, and rewrites the binary16 copy's word of each
-/// pair with a changed element.
+/// Decode and check an Adam dispatch. Grid semantics: one element (`half`:
+/// pair) per invocation, workgroups numbered `x + y * groups.x` (z must be
+/// 1), invocation k on element `first + k` (pair `first / 2 + k`, `first`
+/// even); a grid too small for the group updates only the elements it
+/// covers, and so does this plan (which elements are updated is
+/// observable). The straight-line entries have no guard, so a grid that
+/// reaches past the group (past its complete pairs) is refused.
 pub(crate) fn plan_adam(
     params: &[u8],
     block: usize,
     groups: [u32; 3],
-    half: bool,
+    shape: AdamShape,
     fits: &dyn Fn(usize, u64, &str) -> Result<()>,
     bad: &dyn Fn(String) -> Error,
 ) -> Result<ShLossAdamPlan> {
@@ -130,17 +141,36 @@ pub(crate) fn plan_adam(
             "grid {groups:?}: workgroups are numbered x + y * groups.x; workgroups along z would redo the work"
         )));
     }
-    let mut p = params_of::<declared::adam::Update>(params, bad)?;
+    let p = params_of::<declared::adam::Update>(params, bad)?;
+    let n = u64::from(p.n);
     for slot in 0..4 {
-        fits(slot, u64::from(p.n), "n elements of params, grads and both moments")?;
+        fits(slot, n, "n elements of params, grads and both moments")?;
     }
-    if half {
-        fits(4, u64::from(p.n).div_ceil(2), "ceil(n / 2) words of the binary16 copy")?;
+    if shape.half {
+        fits(4, n.div_ceil(2), "ceil(n / 2) words of the binary16 copy")?;
+        if p.first % 2 != 0 {
+            return Err(bad(format!("first = {}: update_half steps pairs, so the first element is even", p.first)));
+        }
     }
-    let per_invocation = if half { 2 } else { 1 };
-    let covered = u64::from(groups[0]) * u64::from(groups[1]) * block as u64 * per_invocation;
-    p.n = u64::from(p.n).min(covered) as u32;
-    Ok(ShLossAdamPlan::Adam { params: p, half })
+    let per_unit = if shape.half { 2 } else { 1 };
+    let units = if shape.half { n.div_ceil(2) } else { n };
+    let first = u64::from(p.first) / per_unit;
+    let covered = u64::from(groups[0]) * u64::from(groups[1]) * block as u64;
+    if shape.whole_blocks {
+        // Every invocation has its unit: complete pairs only for the half copy.
+        let whole = if shape.half { n / 2 } else { n };
+        if first + covered > whole {
+            return Err(bad(format!(
+                "grid {groups:?} from first = {} covers {} {} past the group's {whole}: the straight-line entries take whole workgroups inside the group only",
+                p.first,
+                first + covered - whole,
+                if shape.half { "pairs" } else { "elements" },
+            )));
+        }
+    }
+    let end = (first + covered).min(units);
+    let range = ((first * per_unit).min(n) as usize, (end * per_unit).min(n) as usize);
+    Ok(ShLossAdamPlan::Adam { params: p, half: shape.half, range })
 }
 
 fn short(kernel: &str, what: &str) -> Error {
@@ -210,7 +240,7 @@ impl ShLossAdamPlan {
                 // Added to, as the kernel's atomics do.
                 *first = (f64::from(*first) + eval.map_or(0.0, |e| e.loss)) as f32;
             }
-            ShLossAdamPlan::Adam { params: p, half } => {
+            ShLossAdamPlan::Adam { params: p, half, range: (lo, hi) } => {
                 let n = p.n as usize;
                 let param = b.write::<f32>(0)?;
                 let grad = b.write::<f32>(1)?;
@@ -221,12 +251,12 @@ impl ShLossAdamPlan {
                 }
                 // The elements the step changes (a sparse group skips exact
                 // zeros; NaN is not zero), before the gradients are cleared.
-                let changed: Vec<bool> = if half { grad[..n].iter().map(|&g| p.sparse == 0 || g != 0.0).collect() } else { Vec::new() };
+                let changed: Vec<bool> = if half { grad[lo..hi].iter().map(|&g| p.sparse == 0 || g != 0.0).collect() } else { Vec::new() };
                 // Element by element (no per-element record kept: groups
                 // have millions of parameters), in chunks over the cores.
                 const E: usize = ELEMENTS_PER_TASK;
-                let (params, grads) = (param[..n].par_chunks_mut(E), grad[..n].par_chunks_mut(E));
-                let (ms, rs) = (m[..n].par_chunks_mut(E), r[..n].par_chunks_mut(E));
+                let (params, grads) = (param[lo..hi].par_chunks_mut(E), grad[lo..hi].par_chunks_mut(E));
+                let (ms, rs) = (m[lo..hi].par_chunks_mut(E), r[lo..hi].par_chunks_mut(E));
                 params.zip(grads).zip(ms).zip(rs).for_each(|(((param, grad), m), r)| {
                     for i in 0..param.len() {
                         let u = adam::step(&p, adam::Element { param: param[i], grad: grad[i], m: m[i], r: r[i] });
@@ -242,12 +272,14 @@ impl ShLossAdamPlan {
                     }
                 });
                 if half {
+                    // The pairs of [lo, hi): lo is even (checked when planned).
                     let words = b.write::<u32>(4)?;
-                    let words = words.get_mut(..n.div_ceil(2)).ok_or_else(|| short(kernel, "the binary16 copy"))?;
-                    for (k, word) in words.iter_mut().enumerate() {
-                        if changed[2 * k] || changed.get(2 * k + 1).copied().unwrap_or(false) {
-                            let hi = if 2 * k + 1 < n { param[2 * k + 1] } else { 0.0 };
-                            *word = yamata_reference::primitives::half_word(param[2 * k], hi);
+                    let words = words.get_mut(lo / 2..hi.div_ceil(2)).ok_or_else(|| short(kernel, "the binary16 copy"))?;
+                    for (j, word) in words.iter_mut().enumerate() {
+                        let (e, k) = (2 * j, lo + 2 * j);
+                        if changed[e] || changed.get(e + 1).copied().unwrap_or(false) {
+                            let hi_value = if k + 1 < n { param[k + 1] } else { 0.0 };
+                            *word = yamata_reference::primitives::half_word(param[k], hi_value);
                         }
                     }
                 }

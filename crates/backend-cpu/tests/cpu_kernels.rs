@@ -29,7 +29,7 @@ fn every_entry_point_has_an_implementation() {
         }
         count += 1;
     }
-    assert_eq!(count, 38);
+    assert_eq!(count, 40);
 }
 
 #[test]
@@ -411,4 +411,35 @@ fn backward_with_one_buffer_bound_twice_read_only() {
         bg,
         [1.0, -0.5, 0.25].map(|g: f32| (f64::from(g) * f64::from(0.7f32)) as f32)
     );
+}
+
+/// Adam's two shapes on the cpu device: the guarded entry steps the
+/// elements from `first` on (those before it untouched), and the
+/// straight-line entry, which has no guard, is refused a grid reaching
+/// past the group.
+#[test]
+fn adam_steps_from_first_and_refuses_straight_line_grids_past_the_group() {
+    use yamata_kernels::adam::{AdamParams, Update, UpdateBlocks};
+    let d = device();
+    let n = 600usize;
+    let param = upload(&d, &vec![1.0f32; n]);
+    let grad = upload(&d, &vec![0.5f32; n]);
+    let (m, r) = (upload(&d, &vec![0.0f32; n]), upload(&d, &vec![0.0f32; n]));
+    let p = AdamParams { n: n as u32, sparse: 0, lr_t: 0.1, beta1: 0.9, beta2: 0.99, epsilon: 1e-15, weight_decay: 0.0, first: 512 };
+    let guarded = kernel::<Update>(&d);
+    let b = Update { adam_param: &param, adam_grad: &grad, adam_m: &m, adam_r: &r };
+    dispatch(&d, &guarded, &b, &p, [1, 1, 1]).unwrap();
+    let (got, g) = (param.read(&d).unwrap(), grad.read(&d).unwrap());
+    assert!(got[..512].iter().all(|&v| v == 1.0) && g[..512].iter().all(|&v| v == 0.5), "before first: untouched");
+    // The first step moves a parameter by lr_t against its gradient's sign.
+    assert!(got[512..].iter().all(|&v| (v - 0.9).abs() < 1e-6) && g[512..].iter().all(|&v| v == 0.0), "from first on: stepped");
+    let straight = kernel::<UpdateBlocks>(&d);
+    let b = UpdateBlocks { adam_param: &param, adam_grad: &grad, adam_m: &m, adam_r: &r };
+    let whole = AdamParams { first: 0, ..p };
+    let err = dispatch(&d, &straight, &b, &whole, [3, 1, 1]).unwrap_err().to_string();
+    assert!(err.contains("whole workgroups inside the group"), "{err}");
+    // Two whole workgroups fit (512 of 600).
+    dispatch(&d, &straight, &b, &whole, [2, 1, 1]).unwrap();
+    let got = param.read(&d).unwrap();
+    assert!(got[..512].iter().all(|&v| (v - 0.9).abs() < 1e-6), "whole blocks stepped");
 }

@@ -19,7 +19,10 @@ wgsl_struct! {
         pub epsilon: f32,
         /// L2 regularisation strength.
         pub weight_decay: f32,
-        pub pad: u32,
+        /// The dispatch's first element: invocation k of the grid steps
+        /// element `first + k` (`update_half`: pair `first / 2 + k`, so
+        /// `first` is even there).
+        pub first: u32,
     }
 }
 
@@ -35,10 +38,30 @@ kernel_family! {
         adam_r: read_write f32,
     }
 
+    /// The same step, straight-line: every invocation of the grid has an
+    /// element below `n` (the caller dispatches whole workgroups inside the
+    /// group only), and a skipped element stores back its own bits.
+    UpdateBlocks = "update_blocks"; params AdamParams; {
+        adam_param: read_write f32,
+        adam_grad: read_write f32,
+        adam_m: read_write f32,
+        adam_r: read_write f32,
+    }
+
     /// The same step, one invocation per pair of elements, rewriting word
     /// `k` of the binary16 copy `ah_half` (the f16 storage's layout) from
     /// the updated pair `2k, 2k + 1` when either changed.
     UpdateHalf = "update_half"; params AdamParams; {
+        ah_param: read_write f32,
+        ah_grad: read_write f32,
+        ah_m: read_write f32,
+        ah_r: read_write f32,
+        ah_half: read_write u32,
+    }
+
+    /// `update_half` straight-line, as `update_blocks` is `update`: whole
+    /// workgroups of complete pairs (`2k + 1 < n` everywhere) only.
+    UpdateHalfBlocks = "update_half_blocks"; params AdamParams; {
         ah_param: read_write f32,
         ah_grad: read_write f32,
         ah_m: read_write f32,

@@ -120,7 +120,7 @@ mod tests {
             beta2: 0.99,
             epsilon: 1e-15,
             weight_decay: wd,
-            pad: 0,
+            first: 0,
         }
     }
 

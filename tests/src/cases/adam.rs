@@ -5,13 +5,16 @@
 //! (parameters and moments bit-exactly unchanged), gradients from 1e-38 to
 //! 3e38 (finite parameters and moments, steps as the oracle's); and the
 //! step that keeps a binary16 copy of the parameters (`update_half`, the
-//! f16 storage).
+//! f16 storage). Every case runs in both of the step's shapes
+//! ([`UpdateShape`]): guarded (rows `adam.step ...`) and in whole blocks,
+//! straight-line with a guarded rest (rows `adam.step_blocks ...`, the
+//! group sizes leave a rest).
 
 use rand::Rng;
 use yamata::kernels::adam::{AdamParams, Update};
 use yamata::kernels::EntryPoint;
 use yamata::{Buffer, Device, Recording, SubmitOptions, TypedBuffer};
-use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
+use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup, UpdateShape};
 use yamata_reference::adam::{self as oracle, Element};
 
 use super::{CaseResult, Outcome};
@@ -86,8 +89,28 @@ fn upload(device: &dyn Device, s: &State) -> Result<Buffers, yamata::Error> {
     Ok(Buffers { param: TypedBuffer::from_slice(device, &s.param)?, grad: TypedBuffer::from_slice(device, &s.grad)? })
 }
 
-fn optimizer(device: &dyn Device, groups: Vec<ParamGroup>) -> Result<Adam, yamata::Error> {
-    Adam::new(device, AdamConfig::default(), groups).map_err(|e| invalid(e.to_string()))
+fn optimizer(device: &dyn Device, groups: Vec<ParamGroup>, shape: UpdateShape) -> Result<Adam, yamata::Error> {
+    Adam::with_shape(device, AdamConfig::default(), groups, shape).map_err(|e| invalid(e.to_string()))
+}
+
+/// Both shapes, each case's rows once per shape.
+const SHAPES: [UpdateShape; 2] = [UpdateShape::Guarded, UpdateShape::WholeBlocks];
+
+/// The rows' kernel name of case `case` (`adam.step`) in `shape`.
+fn kernel_name(case: &str, shape: UpdateShape) -> String {
+    match shape {
+        UpdateShape::Guarded => case.to_string(),
+        UpdateShape::WholeBlocks => format!("{case}_blocks"),
+    }
+}
+
+/// A case run once per shape, rows concatenated.
+fn per_shape(device: &dyn Device, case: fn(&dyn Device, UpdateShape) -> CaseResult) -> CaseResult {
+    let mut rows = Vec::new();
+    for shape in SHAPES {
+        rows.extend(case(device, shape)?);
+    }
+    Ok(rows)
 }
 
 /// A failure of the case itself, reported as one of the kernel's launches.
@@ -118,8 +141,8 @@ pub(crate) fn params_at(adam: &Adam, index: usize, t: u64, lr: f32) -> Result<Ad
 
 /// The two groups every case uses: MLP weights (dense, weight decay) and a
 /// hash table (sparse, none).
-pub(crate) fn two_groups(device: &dyn Device, states: &[State; 2]) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
-    two_groups_with(device, states, [None, None])
+pub(crate) fn two_groups(device: &dyn Device, states: &[State; 2], shape: UpdateShape) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
+    two_groups_with(device, states, [None, None], shape)
 }
 
 /// The same, a group with `Some(copy)` keeping that binary16 copy of its
@@ -128,6 +151,7 @@ pub(crate) fn two_groups_with(
     device: &dyn Device,
     states: &[State; 2],
     copies: [Option<&TypedBuffer<u32>>; 2],
+    shape: UpdateShape,
 ) -> Result<(Adam, [Buffers; 2]), yamata::Error> {
     let bufs = [upload(device, &states[0])?, upload(device, &states[1])?];
     let len = |i: usize| states[i].param.len() as u32;
@@ -136,7 +160,7 @@ pub(crate) fn two_groups_with(
         ParamGroup::mlp("mlp", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), len(0)).with_half_copy(copy(0)),
         ParamGroup::hash_table("hash", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), len(1)).with_half_copy(copy(1)),
     ];
-    let adam = optimizer(device, groups)?;
+    let adam = optimizer(device, groups, shape)?;
     for (i, s) in states.iter().enumerate() {
         set_moments(device, &adam, i, s)?;
     }
@@ -146,9 +170,14 @@ pub(crate) fn two_groups_with(
 const GROUPS: [&str; 2] = ["dense+decay", "sparse"];
 
 pub fn step(device: &dyn Device) -> CaseResult {
+    per_shape(device, step_as)
+}
+
+fn step_as(device: &dyn Device, shape: UpdateShape) -> CaseResult {
+    let k = kernel_name("adam.step", shape);
     let mut rng = inputs::rng("adam.step");
     let states = [random_state(&mut rng, 4099), random_state(&mut rng, 5003)];
-    let (adam, bufs) = two_groups(device, &states)?;
+    let (adam, bufs) = two_groups(device, &states, shape)?;
     adam.set_step(2);
     let mut rec = Recording::new();
     let t = adam.record_step(&mut rec, device);
@@ -160,12 +189,12 @@ pub fn step(device: &dyn Device) -> CaseResult {
         let p = params_at(&adam, i, t, adam.learning_rate())?;
         let (values, grads) = compare_step(&p, &states[i], &after);
         rows.push(
-            Outcome::new(format!("adam.step {name}: params, m, sqrt(v)"), values)
+            Outcome::new(format!("{k} {name}: params, m, sqrt(v)"), values)
                 .with_note(format!("{} elements, t = {t}, a third zero gradients", p.n)),
         );
         cleared = cleared.merge(grads);
     }
-    rows.push(Outcome::new("adam.step gradients cleared", cleared).with_note("exact"));
+    rows.push(Outcome::new(format!("{k} gradients cleared"), cleared).with_note("exact"));
     Ok(rows)
 }
 
@@ -175,11 +204,16 @@ pub fn step(device: &dyn Device) -> CaseResult {
 /// `tolerance::half_storage`); the words of pairs the sparse group skips
 /// entirely keep their bits.
 pub fn step_half(device: &dyn Device) -> CaseResult {
+    per_shape(device, step_half_as)
+}
+
+fn step_half_as(device: &dyn Device, shape: UpdateShape) -> CaseResult {
+    let k = kernel_name("adam.step_half", shape);
     let mut rng = inputs::rng("adam.step_half");
     let states = [random_state(&mut rng, 4099), random_state(&mut rng, 5003)];
     let initial: Vec<Vec<u32>> = states.iter().map(|s| yamata_reference::primitives::pack_half(&s.param)).collect();
     let copies = [TypedBuffer::from_slice(device, &initial[0])?, TypedBuffer::from_slice(device, &initial[1])?];
-    let (adam, bufs) = two_groups_with(device, &states, [Some(&copies[0]), Some(&copies[1])])?;
+    let (adam, bufs) = two_groups_with(device, &states, [Some(&copies[0]), Some(&copies[1])], shape)?;
     adam.set_step(2);
     let mut rec = Recording::new();
     let t = adam.record_step(&mut rec, device);
@@ -192,7 +226,7 @@ pub fn step_half(device: &dyn Device) -> CaseResult {
         let p = params_at(&adam, i, t, adam.learning_rate())?;
         let (values, grads) = compare_step(&p, &states[i], &after);
         rows.push(
-            Outcome::new(format!("adam.step_half {name}: params, m, sqrt(v)"), values)
+            Outcome::new(format!("{k} {name}: params, m, sqrt(v)"), values)
                 .with_note(format!("{} elements, t = {t}, a third zero gradients", p.n)),
         );
         cleared = cleared.merge(grads);
@@ -209,9 +243,9 @@ pub fn step_half(device: &dyn Device) -> CaseResult {
         let want: Vec<f64> = skipped.iter().map(|&k| f64::from(initial[i][k])).collect();
         kept = kept.merge(Comparison::uniform(&got, &want, tolerance::EXACT));
     }
-    rows.push(Outcome::new("adam.step_half gradients cleared", cleared).with_note("exact"));
-    rows.push(Outcome::new("adam.step_half binary16 copy", copy).with_note("every word = the halves of the updated parameters"));
-    rows.push(Outcome::new("adam.step_half skipped pairs kept", kept).with_note(format!("{skipped_pairs} pairs; bit-exact")));
+    rows.push(Outcome::new(format!("{k} gradients cleared"), cleared).with_note("exact"));
+    rows.push(Outcome::new(format!("{k} binary16 copy"), copy).with_note("every word = the halves of the updated parameters"));
+    rows.push(Outcome::new(format!("{k} skipped pairs kept"), kept).with_note(format!("{skipped_pairs} pairs; bit-exact")));
     Ok(rows)
 }
 
@@ -313,10 +347,15 @@ fn compare_history(
 }
 
 pub fn multi_step(device: &dyn Device) -> CaseResult {
+    per_shape(device, multi_step_as)
+}
+
+fn multi_step_as(device: &dyn Device, shape: UpdateShape) -> CaseResult {
     const STEPS: usize = 8;
+    let k = kernel_name("adam.multi_step", shape);
     let mut rng = inputs::rng("adam.multi_step");
     let states = [random_state(&mut rng, 1031), random_state(&mut rng, 2053)];
-    let (adam, bufs) = two_groups(device, &states)?;
+    let (adam, bufs) = two_groups(device, &states, shape)?;
     let grads: Vec<[Vec<f32>; 2]> =
         (0..STEPS).map(|_| [random_state(&mut rng, 1031).grad, random_state(&mut rng, 2053).grad]).collect();
     let grad_bufs: Vec<[TypedBuffer<f32>; 2]> = grads
@@ -329,10 +368,10 @@ pub fn multi_step(device: &dyn Device) -> CaseResult {
     let (values, _, cleared) = compare_history(&states, &grads, &history, &params);
     let [dense, sparse] = values;
     Ok(vec![
-        Outcome::new(format!("adam.multi_step {}", GROUPS[0]), dense)
+        Outcome::new(format!("{k} {}", GROUPS[0]), dense)
             .with_note(format!("{STEPS} steps in one submission, lr decayed per step")),
-        Outcome::new(format!("adam.multi_step {}", GROUPS[1]), sparse).with_note("each step vs the oracle from the device's state"),
-        Outcome::new("adam.multi_step gradients cleared", cleared).with_note("exact"),
+        Outcome::new(format!("{k} {}", GROUPS[1]), sparse).with_note("each step vs the oracle from the device's state"),
+        Outcome::new(format!("{k} gradients cleared"), cleared).with_note("exact"),
     ])
 }
 
@@ -343,7 +382,12 @@ fn bits(s: &State) -> Vec<f64> {
 }
 
 pub fn stress(device: &dyn Device) -> CaseResult {
+    per_shape(device, stress_as)
+}
+
+fn stress_as(device: &dyn Device, shape: UpdateShape) -> CaseResult {
     const N: usize = 1000;
+    let k = kernel_name("adam.stress", shape);
     const SUBMISSIONS: usize = 10;
     const STEPS_PER_SUBMISSION: usize = 1000;
     let mut rng = inputs::rng("adam.stress");
@@ -361,7 +405,7 @@ pub fn stress(device: &dyn Device) -> CaseResult {
         ParamGroup { l2_reg: false, ..ParamGroup::mlp("dense", bufs[0].param.buffer().clone(), bufs[0].grad.buffer().clone(), N as u32) },
         ParamGroup { l2_reg: true, ..ParamGroup::hash_table("sparse", bufs[1].param.buffer().clone(), bufs[1].grad.buffer().clone(), N as u32) },
     ];
-    let adam = optimizer(device, groups)?;
+    let adam = optimizer(device, groups, shape)?;
     set_moments(device, &adam, 1, &busy)?;
     for _ in 0..SUBMISSIONS {
         let mut rec = Recording::new();
@@ -373,7 +417,7 @@ pub fn stress(device: &dyn Device) -> CaseResult {
     for (i, (name, before)) in [("dense, fresh moments", &fresh), ("sparse, weight decay on", &busy)].into_iter().enumerate() {
         let after = read_state(device, &adam, i, &bufs[i])?;
         rows.push(
-            Outcome::new(format!("adam.stress zero gradients x 10^4: {name}"), Comparison::uniform(&bits(&after), &bits(before), tolerance::EXACT))
+            Outcome::new(format!("{k} zero gradients x 10^4: {name}"), Comparison::uniform(&bits(&after), &bits(before), tolerance::EXACT))
                 .with_note(format!("{} steps in {SUBMISSIONS} submissions; bit-exact", adam.step())),
         );
     }
@@ -391,7 +435,7 @@ pub fn stress(device: &dyn Device) -> CaseResult {
         s
     };
     let states = [extreme(&mut rng, 999), extreme(&mut rng, 1001)];
-    let (adam, bufs) = two_groups(device, &states)?;
+    let (adam, bufs) = two_groups(device, &states, shape)?;
     let grads: Vec<[Vec<f32>; 2]> = (0..STEPS).map(|_| [states[0].grad.clone(), states[1].grad.clone()]).collect();
     let grad_bufs: Vec<[TypedBuffer<f32>; 2]> = grads
         .iter()
@@ -401,11 +445,11 @@ pub fn stress(device: &dyn Device) -> CaseResult {
     let (values, finite, cleared) = compare_history(&states, &grads, &history, &params);
     for i in 0..2 {
         rows.push(
-            Outcome::new(format!("adam.stress |g| 1e-38..3e38 {}", GROUPS[i]), values[i].clone())
+            Outcome::new(format!("{k} |g| 1e-38..3e38 {}", GROUPS[i]), values[i].clone())
                 .with_note(format!("{STEPS} steps, each vs the oracle")),
         );
-        rows.push(Outcome::new(format!("adam.stress |g| 1e-38..3e38 {} finite", GROUPS[i]), finite[i].clone()).with_note("no NaN/Inf"));
+        rows.push(Outcome::new(format!("{k} |g| 1e-38..3e38 {} finite", GROUPS[i]), finite[i].clone()).with_note("no NaN/Inf"));
     }
-    rows.push(Outcome::new("adam.stress gradients cleared", cleared).with_note("exact"));
+    rows.push(Outcome::new(format!("{k} gradients cleared"), cleared).with_note("exact"));
     Ok(rows)
 }

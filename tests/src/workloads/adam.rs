@@ -2,10 +2,11 @@
 //! (dense, weight decay) and the hash table (sparse: a third of the
 //! gradients zero, those entries skipped), from random state; and the same
 //! with the hash table's binary16 copy kept (`update_half`, the f16
-//! storage).
+//! storage). Each in the device's shape ([`UpdateShape::for_device`]:
+//! whole blocks on CPU drivers), the first also guarded, to compare.
 
 use yamata::{Device, Recording, TypedBuffer};
-use yamata_nerf::model::adam::Adam;
+use yamata_nerf::model::adam::{Adam, UpdateShape};
 
 use super::{Instance, Limit, Size, Work, Workload};
 use crate::cases::adam::{compare_step, params_at, random_state, read_state, set_moments, two_groups_with, Buffers, State};
@@ -13,8 +14,13 @@ use crate::compare::Comparison;
 
 pub fn workloads() -> Vec<Workload> {
     vec![
-        Workload { family: "adam", variant: "step dense+sparse", prepare: |d, s| prepare(d, s, false) },
-        Workload { family: "adam", variant: "step dense+sparse, f16 table copy", prepare: |d, s| prepare(d, s, true) },
+        Workload { family: "adam", variant: "step dense+sparse", prepare: |d, s| prepare(d, s, false, None) },
+        Workload {
+            family: "adam",
+            variant: "step dense+sparse, guarded",
+            prepare: |d, s| prepare(d, s, false, Some(UpdateShape::Guarded)),
+        },
+        Workload { family: "adam", variant: "step dense+sparse, f16 table copy", prepare: |d, s| prepare(d, s, true, None) },
     ]
 }
 
@@ -34,11 +40,11 @@ struct StepRun {
     copy: Option<TypedBuffer<u32>>,
 }
 
-fn prepare(device: &dyn Device, size: Size, half: bool) -> yamata::Result<Box<dyn Instance>> {
+fn prepare(device: &dyn Device, size: Size, half: bool, shape: Option<UpdateShape>) -> yamata::Result<Box<dyn Instance>> {
     let mut rng = super::rng("adam.step");
     let states = [random_state(&mut rng, size.pick(1 << 12, 1 << 14)), random_state(&mut rng, size.pick(1 << 16, 1 << 22))];
     let copy = if half { Some(TypedBuffer::from_slice(device, &yamata_reference::primitives::pack_half(&states[1].param))?) } else { None };
-    let (adam, buffers) = two_groups_with(device, &states, [None, copy.as_ref()])?;
+    let (adam, buffers) = two_groups_with(device, &states, [None, copy.as_ref()], shape.unwrap_or(UpdateShape::for_device(device.info())))?;
     let pristine = [TypedBuffer::from_slice(device, &states[0].grad)?, TypedBuffer::from_slice(device, &states[1].grad)?];
     Ok(Box::new(StepRun { adam, states, buffers, pristine, copy }))
 }

@@ -38,7 +38,7 @@ use serde_json::Value;
 use super::config::{self, config_names, ConfigError};
 use super::error::{Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::adam::{Update, UpdateHalf};
+use yamata_kernels::adam::{Update, UpdateBlocks, UpdateHalf, UpdateHalfBlocks};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -60,6 +60,47 @@ pub(crate) fn block_grid(device: &dyn Device, blocks: u64) -> [u32; 3] {
     let max_x = u64::from(device.info().caps.max_workgroups[0].max(1));
     let x = blocks.clamp(1, max_x);
     [x as u32, u32::try_from(blocks.div_ceil(x)).unwrap_or(u32::MAX), 1]
+}
+
+/// How a step covers a group: the two shapes of `kernels/adam.wgsl`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UpdateShape {
+    /// One guarded dispatch per group (`update`, `update_half`): spare
+    /// invocations return and skipped elements are not written. GPUs.
+    Guarded,
+    /// The group's whole workgroups straight-line (`update_blocks`,
+    /// `update_half_blocks`: nothing guarded, every value stored), the few
+    /// left over guarded. CPU drivers, where the guard turns every load
+    /// and store of the vectorised body into a masked one (measured:
+    /// docs/design.md, "Adam in whole blocks").
+    WholeBlocks,
+}
+
+impl UpdateShape {
+    /// The shape for a device class.
+    pub fn for_device(info: &yamata_compute::DeviceInfo) -> Self {
+        match info.device_type {
+            yamata_compute::DeviceType::Cpu => Self::WholeBlocks,
+            _ => Self::Guarded,
+        }
+    }
+}
+
+/// The straight-line part of a group of `units` work units (elements, or
+/// complete pairs) in workgroups of `block`: the grid of whole workgroups
+/// (`[x, y, 1]`, every one of its `x * y` workgroups inside the group,
+/// within `max_workgroups` on both axes) and the units it covers, or None
+/// when there is no whole workgroup. The units past it go to the guarded
+/// kernel.
+pub(crate) fn whole_block_grid(max_workgroups: [u32; 3], units: u64, block: u64) -> Option<([u32; 3], u64)> {
+    let whole = units / block.max(1);
+    let max_x = u64::from(max_workgroups[0].max(1));
+    let x = whole.min(max_x);
+    if x == 0 {
+        return None;
+    }
+    let y = (whole / x).min(u64::from(max_workgroups[1].max(1)));
+    Some(([x as u32, y as u32, 1], x * y * block))
 }
 
 /// Adam's hyperparameters (instant-ngp's defaults), read from
@@ -249,6 +290,11 @@ pub struct Adam {
     kernel: TypedKernel<Update<'static>>,
     /// Built when a group has a half copy.
     kernel_half: Option<TypedKernel<UpdateHalf<'static>>>,
+    /// The straight-line kernels, built for [`UpdateShape::WholeBlocks`]
+    /// (the half one when a group has a half copy).
+    kernel_blocks: Option<TypedKernel<UpdateBlocks<'static>>>,
+    kernel_half_blocks: Option<TypedKernel<UpdateHalfBlocks<'static>>>,
+    shape: UpdateShape,
     config: AdamConfig,
     /// f32 bits of the current learning rate.
     learning_rate: AtomicU32,
@@ -259,7 +305,19 @@ pub struct Adam {
 
 impl Adam {
     /// Moments start at 0, the counter at 0 (the first recorded step is t = 1).
+    /// The step's shape is the device's ([`UpdateShape::for_device`]).
     pub fn new(device: &dyn Device, config: AdamConfig, groups: Vec<ParamGroup>) -> std::result::Result<Self, ModelError> {
+        Self::with_shape(device, config, groups, UpdateShape::for_device(device.info()))
+    }
+
+    /// The same with the step's shape chosen (conformance runs both on
+    /// every device).
+    pub fn with_shape(
+        device: &dyn Device,
+        config: AdamConfig,
+        groups: Vec<ParamGroup>,
+        shape: UpdateShape,
+    ) -> std::result::Result<Self, ModelError> {
         config.validate().map_err(ModelError::config(Component::Adam))?;
         let mut out = Vec::with_capacity(groups.len());
         for spec in groups {
@@ -284,14 +342,15 @@ impl Adam {
             let r = TypedBuffer::zeroed(device, spec.len as usize)?;
             out.push(Group { spec, m, r });
         }
-        let kernel_half = if out.iter().any(|g| g.spec.half_copy.is_some()) {
-            Some(UpdateHalf::kernel(device, &Specialization::new())?)
-        } else {
-            None
-        };
+        let any_half = out.iter().any(|g| g.spec.half_copy.is_some());
+        let blocks = shape == UpdateShape::WholeBlocks;
+        let spec = Specialization::new();
         Ok(Self {
-            kernel: Update::kernel(device, &Specialization::new())?,
-            kernel_half,
+            kernel: Update::kernel(device, &spec)?,
+            kernel_half: if any_half { Some(UpdateHalf::kernel(device, &spec)?) } else { None },
+            kernel_blocks: if blocks { Some(UpdateBlocks::kernel(device, &spec)?) } else { None },
+            kernel_half_blocks: if blocks && any_half { Some(UpdateHalfBlocks::kernel(device, &spec)?) } else { None },
+            shape,
             learning_rate: AtomicU32::new(config.learning_rate.to_bits()),
             steps: AtomicU64::new(0),
             config,
@@ -347,27 +406,43 @@ impl Adam {
             beta2: c.beta2,
             epsilon: c.epsilon,
             weight_decay: if g.spec.l2_reg { c.l2_reg } else { 0.0 },
-            pad: 0,
+            first: 0,
         })
     }
 
-    /// Record one step of every group (one dispatch each, an invocation per
-    /// element: [`block_grid`]) at the current
-    /// learning rate, and advance the counter: submit what you record.
-    /// Returns the step's t.
+    /// The step's shape.
+    pub fn shape(&self) -> UpdateShape {
+        self.shape
+    }
+
+    /// Record one step of every group at the current learning rate, and
+    /// advance the counter: submit what you record. Returns the step's t.
+    /// Per group, an invocation per element (per pair with a half copy):
+    /// [`UpdateShape::Guarded`] one dispatch ([`block_grid`]);
+    /// [`UpdateShape::WholeBlocks`] the whole workgroups straight-line
+    /// ([`whole_block_grid`]) and a guarded dispatch for the rest.
     pub fn record_step<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) -> u64 {
         let t = self.steps.fetch_add(1, Ordering::Relaxed) + 1;
         let lr = self.learning_rate();
+        let max_workgroups = device.info().caps.max_workgroups;
         for (i, g) in self.groups.iter().enumerate() {
             if g.spec.len == 0 {
                 continue;
             }
             let Some(params) = self.params_for(i, t, lr) else { continue };
+            let n = u64::from(g.spec.len);
             let bindings = Update {
                 adam_param: ArrayView::assume(&g.spec.params),
                 adam_grad: ArrayView::assume(&g.spec.grads),
                 adam_m: &g.m,
                 adam_r: &g.r,
+            };
+            // The guarded dispatch of units [first, units) of the group
+            // (elements, or pairs), `first` in elements as the kernel takes it.
+            let rest = |units: u64, first_unit: u64, per_unit: u64, block: u64| {
+                let blocks = (units - first_unit).div_ceil(block);
+                let params = AdamParams { first: (first_unit * per_unit) as u32, ..params };
+                (blocks > 0).then(|| (params, block_grid(device, blocks)))
             };
             match (&g.spec.half_copy, &self.kernel_half) {
                 (Some(copy), Some(kernel)) => {
@@ -378,13 +453,44 @@ impl Adam {
                         ah_r: bindings.adam_r,
                         ah_half: ArrayView::assume(copy),
                     };
-                    let pairs = u64::from(g.spec.len).div_ceil(2);
-                    let blocks = pairs.div_ceil(u64::from(kernel.workgroup_size()[0]));
-                    kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
+                    let block = u64::from(kernel.workgroup_size()[0]);
+                    let mut done = 0;
+                    if let Some(straight) = &self.kernel_half_blocks {
+                        // Complete pairs only: n / 2 of them.
+                        if let Some((grid, covered)) = whole_block_grid(max_workgroups, n / 2, block) {
+                            let b = UpdateHalfBlocks {
+                                ah_param: bindings.ah_param,
+                                ah_grad: bindings.ah_grad,
+                                ah_m: bindings.ah_m,
+                                ah_r: bindings.ah_r,
+                                ah_half: bindings.ah_half,
+                            };
+                            straight.dispatch(rec, &b, &params, grid);
+                            done = covered;
+                        }
+                    }
+                    if let Some((params, grid)) = rest(n.div_ceil(2), done, 2, block) {
+                        kernel.dispatch(rec, &bindings, &params, grid);
+                    }
                 }
                 _ => {
-                    let blocks = u64::from(g.spec.len).div_ceil(u64::from(self.kernel.workgroup_size()[0]));
-                    self.kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
+                    let block = u64::from(self.kernel.workgroup_size()[0]);
+                    let mut done = 0;
+                    if let Some(straight) = &self.kernel_blocks {
+                        if let Some((grid, covered)) = whole_block_grid(max_workgroups, n, block) {
+                            let b = UpdateBlocks {
+                                adam_param: bindings.adam_param,
+                                adam_grad: bindings.adam_grad,
+                                adam_m: bindings.adam_m,
+                                adam_r: bindings.adam_r,
+                            };
+                            straight.dispatch(rec, &b, &params, grid);
+                            done = covered;
+                        }
+                    }
+                    if let Some((params, grid)) = rest(n, done, 1, block) {
+                        self.kernel.dispatch(rec, &bindings, &params, grid);
+                    }
                 }
             }
         }
@@ -423,6 +529,23 @@ mod tests {
         assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Unknown, "lr"), "{e}");
         let e = AdamConfig::from_json(r#"{"beta1":0.9}"#).unwrap_err();
         assert_eq!((e.kind, e.path.as_str()), (ConfigErrorKind::Missing, "otype"), "{e}");
+    }
+
+    #[test]
+    fn whole_blocks_stay_inside_the_group_and_leave_the_rest_guarded() {
+        // Fewer units than a workgroup: no straight-line part.
+        assert_eq!(whole_block_grid([65535, 65535, 65535], 255, 256), None);
+        // One row: every whole workgroup, the 3 left over for the guard.
+        assert_eq!(whole_block_grid([65535, 65535, 65535], 4099, 256), Some(([16, 1, 1], 4096)));
+        // Past the x limit: a 2-D grid of whole rows only (7 x 2 of the 16).
+        assert_eq!(whole_block_grid([7, 65535, 65535], 4099, 256), Some(([7, 2, 1], 14 * 256)));
+        // The y limit caps it too.
+        assert_eq!(whole_block_grid([7, 1, 1], 4099, 256), Some(([7, 1, 1], 7 * 256)));
+        for (max, units) in [([3u32, 2, 1], 10_000u64), ([65535, 65535, 1], 1 << 22), ([1, 1, 1], 257)] {
+            let (grid, covered) = whole_block_grid(max, units, 256).unwrap_or(([0, 0, 1], 0));
+            assert!(covered <= units && covered == u64::from(grid[0]) * u64::from(grid[1]) * 256, "{max:?} {units}");
+            assert!(grid[0] <= max[0] && grid[1] <= max[1], "{max:?} {units}");
+        }
     }
 
     #[test]
