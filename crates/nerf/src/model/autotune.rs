@@ -19,6 +19,12 @@
 //!   correct one.
 //! - Tuned now: the MLP's forward shape, its backward shape and reduction
 //!   (`model::mlp`), the hash grid's backward mode (`model::hash_grid`).
+//! - Timing ([`tune`]): one untimed warm-up run per candidate, then
+//!   [`ROUNDS`] rounds that run every candidate once, in an order rotated
+//!   each round, keeping each candidate's fastest run. Interleaved, a burst
+//!   of load from another process slows every candidate alike instead of
+//!   the one being timed (timed one after another, best of 3 each, one
+//!   PoCL tuning run put a candidate at half its real time and chose it).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -31,8 +37,13 @@ use yamata_compute::DeviceInfo;
 /// The cache format's version (another version is tuned afresh). 2: the
 /// MLP backward's candidates gained the split shape (`lanes/split`,
 /// `blocked/split`, on GPUs), and the lanes kernels changed (two chains of
-/// multiply-adds), so a version-1 cache's timings are stale.
-pub const FORMAT: u32 = 2;
+/// multiply-adds), so a version-1 cache's timings are stale. 3: timed
+/// interleaved ([`ROUNDS`] rounds), so version-2 choices may be a noisy
+/// machine's.
+pub const FORMAT: u32 = 3;
+
+/// Timed runs per candidate, one per round (after a warm-up).
+pub const ROUNDS: usize = 5;
 
 static ENABLED: AtomicBool = AtomicBool::new(false);
 
@@ -67,7 +78,7 @@ pub fn enabled() -> bool {
 #[serde(deny_unknown_fields)]
 pub struct Choice {
     pub chosen: String,
-    /// (candidate, milliseconds: the best of the timed runs).
+    /// (candidate, milliseconds: its fastest of the interleaved runs).
     pub candidates: Vec<(String, f64)>,
     /// What was timed (e.g. "4096 rows, forward + backward").
     pub workload: String,
@@ -174,28 +185,53 @@ pub fn store(info: &DeviceInfo, key: &str, choice: Choice) {
 }
 
 /// The cached choice `key` of the device among `candidates`, or the fastest
-/// of them by `time` (milliseconds; a candidate whose timing fails is left
-/// out), stored with every candidate's time. `None` when none could be
-/// timed. The caller checks [`enabled`].
+/// of them as [`interleaved_times`] measures them with `run`, stored with
+/// every candidate's time. `None` when none could be timed. The caller
+/// checks [`enabled`].
 pub fn tune<T: Copy, E>(
     info: &DeviceInfo,
     key: &str,
     candidates: &[(&str, T)],
     workload: &str,
-    mut time: impl FnMut(&T) -> Result<f64, E>,
+    run: impl FnMut(usize, &T) -> Result<f64, E>,
 ) -> Option<T> {
     let names: Vec<&str> = candidates.iter().map(|c| c.0).collect();
     let pick = |name: &str| candidates.iter().find(|c| c.0 == name).map(|c| c.1);
     if let Some(hit) = cached(info, key, &names).and_then(|n| pick(&n)) {
         return Some(hit);
     }
+    let values: Vec<T> = candidates.iter().map(|c| c.1).collect();
     let times: Vec<(String, f64)> =
-        candidates.iter().map(|(name, t)| (name.to_string(), time(t).unwrap_or(f64::INFINITY))).collect();
+        names.iter().zip(interleaved_times(&values, ROUNDS, run)).map(|(n, ms)| (n.to_string(), ms)).collect();
     let best = fastest(&times)?.to_string();
     tracing::info!("autotune {key} on {}: {best} ({times:?})", info.name);
     let chosen = pick(&best);
     store(info, key, Choice { chosen: best, candidates: times, workload: workload.to_string() });
     chosen
+}
+
+/// Each candidate's fastest of `rounds` runs (milliseconds), after one
+/// untimed warm-up run each. `run(i, &candidates[i])` runs candidate i
+/// once and returns its milliseconds (it prepares the candidate on its
+/// first call and keeps it). Each round runs every candidate once, the
+/// order rotated by one per round; a candidate whose run fails is left out
+/// of the later rounds and timed as infinite.
+pub fn interleaved_times<T, E>(candidates: &[T], rounds: usize, mut run: impl FnMut(usize, &T) -> Result<f64, E>) -> Vec<f64> {
+    let n = candidates.len();
+    let mut best: Vec<f64> = candidates.iter().enumerate().map(|(i, c)| if run(i, c).is_ok() { f64::INFINITY } else { f64::NAN }).collect();
+    for round in 0..rounds {
+        for k in 0..n {
+            let i = (round + k) % n;
+            if best[i].is_nan() {
+                continue;
+            }
+            match run(i, &candidates[i]) {
+                Ok(ms) => best[i] = best[i].min(ms),
+                Err(_) => best[i] = f64::NAN,
+            }
+        }
+    }
+    best.into_iter().map(|ms| if ms.is_nan() { f64::INFINITY } else { ms }).collect()
 }
 
 /// The fastest of `times` (name, best milliseconds); ties go to the first.
@@ -217,5 +253,29 @@ mod tests {
         assert_eq!(fastest(&t(&[("a", 3.0), ("b", 1.0), ("c", f64::INFINITY)])), Some("b"));
         assert_eq!(fastest(&t(&[("a", 2.0), ("b", 2.0)])), Some("a"));
         assert_eq!(fastest(&t(&[("a", f64::NAN)])), None);
+    }
+
+    #[test]
+    fn interleaved_rounds_rotate_the_order_and_drop_a_failing_candidate() {
+        let mut order = Vec::new();
+        // Candidate 2 fails on its third call (its second timed run).
+        let mut calls = [0; 3];
+        let times = interleaved_times(&[10.0, 20.0, 30.0], 3, |i, &ms| {
+            calls[i] += 1;
+            order.push(i);
+            if i == 2 && calls[i] == 3 {
+                return Err(());
+            }
+            // Later runs are faster: the best is the last one timed.
+            Ok(ms - calls[i] as f64)
+        });
+        // Warm-ups 0, 1, 2; then rounds starting at 0, 1 and 2; 2 left out after failing.
+        assert_eq!(order, [0, 1, 2, 0, 1, 2, 1, 2, 0, 0, 1]);
+        assert_eq!(times[0], 10.0 - 4.0);
+        assert_eq!(times[1], 20.0 - 4.0);
+        assert_eq!(times[2], f64::INFINITY);
+        // A candidate failing its warm-up is never timed.
+        let times = interleaved_times(&[1.0, 2.0], 2, |i, &ms| if i == 0 { Err(()) } else { Ok(ms) });
+        assert_eq!(times, [f64::INFINITY, 2.0]);
     }
 }

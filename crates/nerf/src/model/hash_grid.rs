@@ -504,7 +504,7 @@ impl HashGrid {
         let workload = format!("{TUNE_POINTS} points, {TUNE_RAY_SAMPLES} per ray");
         // Made on the first timing only: a cached choice uploads nothing.
         let mut inputs: Option<(TypedBuffer<f32>, TypedBuffer<f32>)> = None;
-        if let Some(mode) = super::autotune::tune(info, &key, &candidates, &workload, |&mode| {
+        if let Some(mode) = super::autotune::tune(info, &key, &candidates, &workload, |_, &mode| {
             if inputs.is_none() {
                 inputs = Some(tune_inputs(device, self.output_width())?);
             }
@@ -519,21 +519,15 @@ impl HashGrid {
         Ok(self)
     }
 
-    /// Best wall milliseconds of three backwards (zeroed gradients), after
-    /// one warm-up.
+    /// Wall milliseconds of one backward (on zeroed gradients, zeroed in
+    /// the same submission).
     fn time_backward(&self, device: &dyn Device, positions: &Buffer, d_out: &Buffer) -> Result<f64> {
-        let mut best = f64::INFINITY;
-        for run in 0..4 {
-            let mut rec = Recording::new();
-            rec.fill(self.grads.buffer(), 0);
-            self.record_backward(&mut rec, device, positions, TUNE_POINTS, d_out)?;
-            let start = std::time::Instant::now();
-            rec.submit(device, Default::default())?;
-            if run > 0 {
-                best = best.min(start.elapsed().as_secs_f64() * 1e3);
-            }
-        }
-        Ok(best)
+        let mut rec = Recording::new();
+        rec.fill(self.grads.buffer(), 0);
+        self.record_backward(&mut rec, device, positions, TUNE_POINTS, d_out)?;
+        let start = std::time::Instant::now();
+        rec.submit(device, Default::default())?;
+        Ok(start.elapsed().as_secs_f64() * 1e3)
     }
 
     pub fn config(&self) -> &HashGridConfig {

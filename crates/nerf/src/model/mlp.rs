@@ -382,9 +382,10 @@ fn backward_candidates(device: &dyn Device, config: &MlpConfig) -> Vec<(&'static
         ("blocked/atomic", TileShape::Blocked, DEFAULT_REDUCTION),
     ];
     // The split shape lost on both CPU drivers in alternating A/B runs
-    // (docs/design.md, "The split backward"), and the autotune's best of 3
-    // on a busy 2-core machine picked it anyway once (colour net: 3.2 ms
-    // timed, slower than the fused shape in training), so it is a
+    // (docs/design.md, "The split backward"), and the autotune (then a best
+    // of 3 per candidate, not interleaved) on a busy 2-core machine picked
+    // it anyway once (colour net: 3.2 ms timed, slower than the fused shape
+    // in training), so it is a
     // candidate only where it was not measured: GPUs.
     if device.info().device_type != yamata_compute::DeviceType::Cpu {
         let split = WeightGradReduction::Split(SPLIT_SLICES);
@@ -428,20 +429,23 @@ fn tuned_variant(device: &dyn Device, config: &MlpConfig, max_batch: u32) -> Res
     }
     let rows = TUNE_ROWS.min(max_batch.max(1));
     let workload = format!("{rows} rows");
-    let forward = autotune::tune(info, &tune_key("forward", config), &FORWARD_CANDIDATES, &workload, |&f| {
-        time_pass(device, config, rows, MlpVariant { forward: f, ..defaults }, Pass::Forward)
+    let mut timers: Vec<Option<PassTimer>> = (0..FORWARD_CANDIDATES.len()).map(|_| None).collect();
+    let forward = autotune::tune(info, &tune_key("forward", config), &FORWARD_CANDIDATES, &workload, |i, &f| {
+        PassTimer::run(&mut timers[i], device, config, rows, MlpVariant { forward: f, ..defaults }, Pass::Forward)
     })
     .unwrap_or(defaults.forward);
     let backward = backward_candidates(device, config);
     let named: Vec<(&str, (TileShape, WeightGradReduction))> = backward.iter().map(|&(n, b, r)| (n, (b, r))).collect();
-    let (b, reduction) = autotune::tune(info, &tune_key("backward", config), &named, &workload, |&(b, r)| {
-        time_pass(device, config, rows, MlpVariant { forward, backward: b, reduction: r }, Pass::Backward)
+    let mut timers: Vec<Option<PassTimer>> = (0..named.len()).map(|_| None).collect();
+    let (b, reduction) = autotune::tune(info, &tune_key("backward", config), &named, &workload, |i, &(b, r)| {
+        let variant = MlpVariant { forward, backward: b, reduction: r };
+        PassTimer::run(&mut timers[i], device, config, rows, variant, Pass::Backward)
     })
     .unwrap_or((defaults.backward, defaults.reduction));
     Ok(MlpVariant { forward, backward: b, reduction })
 }
 
-/// What [`time_pass`] times.
+/// What a [`PassTimer`] times.
 #[derive(Clone, Copy)]
 enum Pass {
     /// The training forward (with the record).
@@ -450,38 +454,59 @@ enum Pass {
     Backward,
 }
 
-/// Best wall milliseconds of three runs of `pass` on `rows` rows, after one
-/// warm-up.
-fn time_pass(device: &dyn Device, config: &MlpConfig, rows: u32, variant: MlpVariant, pass: Pass) -> Result<f64> {
-    let mlp = Mlp::with_variant(device, config, rows, variant)?;
-    mlp.init(device, 1)?;
-    let n = rows as usize;
-    // Inputs and output gradients in [-1, 1], a fixed pattern.
-    let pattern = |len: usize, phase: f32| (0..len).map(|i| (i as f32 * 0.618 + phase).sin()).collect::<Vec<f32>>();
-    let x = TypedBuffer::from_slice(device, &pattern(n * config.n_input_dims as usize, 0.0))?;
-    let dy = TypedBuffer::from_slice(device, &pattern(n * config.n_output_dims as usize, 1.0))?;
-    let y = TypedBuffer::<f32>::new(device, n * config.n_output_dims as usize)?;
-    let dx = TypedBuffer::<f32>::new(device, n * config.n_input_dims as usize)?;
-    let mut forward = Recording::new();
-    mlp.record_forward(&mut forward, device, x.buffer(), rows, y.buffer())?;
-    forward.submit(device, Default::default())?;
-    let mut best = f64::INFINITY;
-    for run in 0..4 {
+/// One candidate of the autotune, set up once: an MLP of the variant on
+/// `rows` rows with its inputs and output gradients (a fixed pattern in
+/// [-1, 1]), after one training forward (the backward's record).
+struct PassTimer {
+    mlp: Mlp,
+    pass: Pass,
+    rows: u32,
+    x: TypedBuffer<f32>,
+    dy: TypedBuffer<f32>,
+    y: TypedBuffer<f32>,
+    dx: TypedBuffer<f32>,
+}
+
+impl PassTimer {
+    fn new(device: &dyn Device, config: &MlpConfig, rows: u32, variant: MlpVariant, pass: Pass) -> Result<Self> {
+        let mlp = Mlp::with_variant(device, config, rows, variant)?;
+        mlp.init(device, 1)?;
+        let n = rows as usize;
+        let pattern = |len: usize, phase: f32| (0..len).map(|i| (i as f32 * 0.618 + phase).sin()).collect::<Vec<f32>>();
+        let t = Self {
+            x: TypedBuffer::from_slice(device, &pattern(n * config.n_input_dims as usize, 0.0))?,
+            dy: TypedBuffer::from_slice(device, &pattern(n * config.n_output_dims as usize, 1.0))?,
+            y: TypedBuffer::<f32>::new(device, n * config.n_output_dims as usize)?,
+            dx: TypedBuffer::<f32>::new(device, n * config.n_input_dims as usize)?,
+            mlp,
+            pass,
+            rows,
+        };
+        let mut forward = Recording::new();
+        t.mlp.record_forward(&mut forward, device, t.x.buffer(), rows, t.y.buffer())?;
+        forward.submit(device, Default::default())?;
+        Ok(t)
+    }
+
+    /// Wall milliseconds of one run of the pass (the submission), the timer
+    /// in `slot` made on the first call.
+    fn run(slot: &mut Option<Self>, device: &dyn Device, config: &MlpConfig, rows: u32, variant: MlpVariant, pass: Pass) -> Result<f64> {
+        if slot.is_none() {
+            *slot = Some(Self::new(device, config, rows, variant, pass)?);
+        }
+        let Some(t) = slot.as_ref() else { return Ok(f64::INFINITY) };
         let mut rec = Recording::new();
-        match pass {
-            Pass::Forward => mlp.record_forward(&mut rec, device, x.buffer(), rows, y.buffer())?,
+        match t.pass {
+            Pass::Forward => t.mlp.record_forward(&mut rec, device, t.x.buffer(), t.rows, t.y.buffer())?,
             Pass::Backward => {
-                mlp.record_zero_grads(&mut rec);
-                mlp.record_backward(&mut rec, device, x.buffer(), rows, dy.buffer(), Some(dx.buffer()))?
+                t.mlp.record_zero_grads(&mut rec);
+                t.mlp.record_backward(&mut rec, device, t.x.buffer(), t.rows, t.dy.buffer(), Some(t.dx.buffer()))?
             }
         }
         let start = std::time::Instant::now();
         rec.submit(device, Default::default())?;
-        if run > 0 {
-            best = best.min(start.elapsed().as_secs_f64() * 1e3);
-        }
+        Ok(start.elapsed().as_secs_f64() * 1e3)
     }
-    Ok(best)
 }
 
 /// Workgroup memory the tiled backward uses, in bytes: three tiles of
