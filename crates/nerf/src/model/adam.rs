@@ -39,7 +39,7 @@ use super::config::{self, config_names, ConfigError};
 use super::error::{Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
 use yamata_kernels::adam::{Update, UpdateBlocks, UpdateHalf, UpdateHalfBlocks};
-use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
+use yamata_kernels::{ArrayView, Bindings, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
 /// the cpu device that decodes it.
@@ -101,6 +101,44 @@ pub(crate) fn whole_block_grid(max_workgroups: [u32; 3], units: u64, block: u64)
     }
     let y = (whole / x).min(u64::from(max_workgroups[1].max(1)));
     Some(([x as u32, y as u32, 1], x * y * block))
+}
+
+/// A group's work units (elements, or pairs with a half copy).
+struct Units {
+    /// Units the straight-line kernel may take (complete pairs only).
+    whole: u64,
+    all: u64,
+    /// Elements per unit (`AdamParams.first` counts elements).
+    elements_each: u64,
+}
+
+/// Record one group's step in units of a workgroup each invocation: the
+/// whole workgroups to `straight` when given ([`whole_block_grid`]), the
+/// units after them to `guarded` (from `first`, [`block_grid`]).
+fn record_shaped<'a, S: Bindings<'a>, G: Bindings<'a>>(
+    rec: &mut Recording<'a>,
+    device: &dyn Device,
+    straight: Option<(&'a TypedKernel<S::Entry>, S)>,
+    guarded: (&'a TypedKernel<G::Entry>, G),
+    params: AdamParams,
+    units: Units,
+) where
+    S::Entry: EntryPoint<Params = AdamParams>,
+    G::Entry: EntryPoint<Params = AdamParams>,
+{
+    let block = u64::from(guarded.0.workgroup_size()[0]);
+    let mut done = 0;
+    if let Some((kernel, bindings)) = straight {
+        if let Some((grid, covered)) = whole_block_grid(device.info().caps.max_workgroups, units.whole, block) {
+            kernel.dispatch(rec, &bindings, &params, grid);
+            done = covered;
+        }
+    }
+    let blocks = (units.all - done).div_ceil(block);
+    if blocks > 0 {
+        let params = AdamParams { first: (done * units.elements_each) as u32, ..params };
+        guarded.0.dispatch(rec, &guarded.1, &params, block_grid(device, blocks));
+    }
 }
 
 /// Adam's hyperparameters (instant-ngp's defaults), read from
@@ -424,7 +462,6 @@ impl Adam {
     pub fn record_step<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) -> u64 {
         let t = self.steps.fetch_add(1, Ordering::Relaxed) + 1;
         let lr = self.learning_rate();
-        let max_workgroups = device.info().caps.max_workgroups;
         for (i, g) in self.groups.iter().enumerate() {
             if g.spec.len == 0 {
                 continue;
@@ -437,60 +474,35 @@ impl Adam {
                 adam_m: &g.m,
                 adam_r: &g.r,
             };
-            // The guarded dispatch of units [first, units) of the group
-            // (elements, or pairs), `first` in elements as the kernel takes it.
-            let rest = |units: u64, first_unit: u64, per_unit: u64, block: u64| {
-                let blocks = (units - first_unit).div_ceil(block);
-                let params = AdamParams { first: (first_unit * per_unit) as u32, ..params };
-                (blocks > 0).then(|| (params, block_grid(device, blocks)))
-            };
             match (&g.spec.half_copy, &self.kernel_half) {
                 (Some(copy), Some(kernel)) => {
-                    let bindings = UpdateHalf {
+                    let b = UpdateHalf {
                         ah_param: bindings.adam_param,
                         ah_grad: bindings.adam_grad,
                         ah_m: bindings.adam_m,
                         ah_r: bindings.adam_r,
                         ah_half: ArrayView::assume(copy),
                     };
-                    let block = u64::from(kernel.workgroup_size()[0]);
-                    let mut done = 0;
-                    if let Some(straight) = &self.kernel_half_blocks {
-                        // Complete pairs only: n / 2 of them.
-                        if let Some((grid, covered)) = whole_block_grid(max_workgroups, n / 2, block) {
-                            let b = UpdateHalfBlocks {
-                                ah_param: bindings.ah_param,
-                                ah_grad: bindings.ah_grad,
-                                ah_m: bindings.ah_m,
-                                ah_r: bindings.ah_r,
-                                ah_half: bindings.ah_half,
-                            };
-                            straight.dispatch(rec, &b, &params, grid);
-                            done = covered;
-                        }
-                    }
-                    if let Some((params, grid)) = rest(n.div_ceil(2), done, 2, block) {
-                        kernel.dispatch(rec, &bindings, &params, grid);
-                    }
+                    let straight = self.kernel_half_blocks.as_ref().map(|k| {
+                        let sb = UpdateHalfBlocks { ah_param: b.ah_param, ah_grad: b.ah_grad, ah_m: b.ah_m, ah_r: b.ah_r, ah_half: b.ah_half };
+                        (k, sb)
+                    });
+                    // Pairs; the straight-line part takes complete ones only.
+                    let units = Units { whole: n / 2, all: n.div_ceil(2), elements_each: 2 };
+                    record_shaped(rec, device, straight, (kernel, b), params, units);
                 }
                 _ => {
-                    let block = u64::from(self.kernel.workgroup_size()[0]);
-                    let mut done = 0;
-                    if let Some(straight) = &self.kernel_blocks {
-                        if let Some((grid, covered)) = whole_block_grid(max_workgroups, n, block) {
-                            let b = UpdateBlocks {
-                                adam_param: bindings.adam_param,
-                                adam_grad: bindings.adam_grad,
-                                adam_m: bindings.adam_m,
-                                adam_r: bindings.adam_r,
-                            };
-                            straight.dispatch(rec, &b, &params, grid);
-                            done = covered;
-                        }
-                    }
-                    if let Some((params, grid)) = rest(n, done, 1, block) {
-                        self.kernel.dispatch(rec, &bindings, &params, grid);
-                    }
+                    let straight = self.kernel_blocks.as_ref().map(|k| {
+                        let sb = UpdateBlocks {
+                            adam_param: bindings.adam_param,
+                            adam_grad: bindings.adam_grad,
+                            adam_m: bindings.adam_m,
+                            adam_r: bindings.adam_r,
+                        };
+                        (k, sb)
+                    });
+                    let units = Units { whole: n, all: n, elements_each: 1 };
+                    record_shaped(rec, device, straight, (&self.kernel, bindings), params, units);
                 }
             }
         }
