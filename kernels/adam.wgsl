@@ -141,26 +141,29 @@ fn update(@builtin(local_invocation_index) lid: u32,
     adam_param[i] = s.p;
 }
 
+// What the straight-line shapes store for one element, as
+// (grad, param, m, r): the step, or for an element a sparse group skips
+// (zero gradient) the bits it had; a +-0 gradient keeps its bits, any
+// other is cleared. So the buffers end as `update` leaves them.
+fn adam_stored(c: AdamParams, g0: f32, p: f32, m: f32, r: f32) -> vec4<f32> {
+    let skip = g0 == 0.0 && c.sparse != 0u;
+    let s = adam_element(c, g0, p, m, r);
+    return vec4<f32>(select(0.0, g0, g0 == 0.0), select(s.p, p, skip), select(s.m, m, skip), select(s.r, r, skip));
+}
+
 // The straight-line shape: every invocation of the grid has its element
 // first + (x + y * groups.x) * WORKGROUP_SIZE + lid below n (the host's
-// promise), so nothing is guarded. All four values are stored: a skipped
-// element (sparse, zero gradient) gets back the bits it had, and a +-0
-// gradient keeps its bits, so the buffers end as `update` leaves them.
+// promise), so nothing is guarded and all four values are stored.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn update_blocks(@builtin(local_invocation_index) lid: u32,
                  @builtin(workgroup_id) wid: vec3<u32>,
                  @builtin(num_workgroups) groups: vec3<u32>) {
     let i = adam_params.first + (wid.x + wid.y * groups.x) * WORKGROUP_SIZE + lid;
-    let g0 = adam_grad[i];
-    let p = adam_param[i];
-    let m = adam_m[i];
-    let r = adam_r[i];
-    let skip = g0 == 0.0 && adam_params.sparse != 0u;
-    let s = adam_element(adam_params, g0, p, m, r);
-    adam_grad[i] = select(0.0, g0, g0 == 0.0);
-    adam_m[i] = select(s.m, m, skip);
-    adam_r[i] = select(s.r, r, skip);
-    adam_param[i] = select(s.p, p, skip);
+    let e = adam_stored(adam_params, adam_grad[i], adam_param[i], adam_m[i], adam_r[i]);
+    adam_grad[i] = e.x;
+    adam_param[i] = e.y;
+    adam_m[i] = e.z;
+    adam_r[i] = e.w;
 }
 
 // The same step keeping a binary16 copy of the parameters in step (the f16
@@ -184,18 +187,13 @@ fn update_blocks(@builtin(local_invocation_index) lid: u32,
 // Element i stepped in place; returns (1 if changed else 0, its parameter).
 fn step_half_element(i: u32) -> vec2<f32> {
     let g0 = ah_grad[i];
-    let p = ah_param[i];
-    let m = ah_m[i];
-    let r = ah_r[i];
+    let e = adam_stored(ah_params, g0, ah_param[i], ah_m[i], ah_r[i]);
+    ah_grad[i] = e.x;
+    ah_param[i] = e.y;
+    ah_m[i] = e.z;
+    ah_r[i] = e.w;
     let skip = g0 == 0.0 && ah_params.sparse != 0u;
-    let s = adam_element(ah_params, g0, p, m, r);
-    // A zero (+-0) gradient keeps its bits; any other is cleared.
-    ah_grad[i] = select(0.0, g0, g0 == 0.0);
-    ah_m[i] = select(s.m, m, skip);
-    ah_r[i] = select(s.r, r, skip);
-    let p_new = select(s.p, p, skip);
-    ah_param[i] = p_new;
-    return vec2<f32>(select(1.0, 0.0, skip), p_new);
+    return vec2<f32>(select(1.0, 0.0, skip), e.y);
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
