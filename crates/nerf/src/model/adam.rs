@@ -112,9 +112,9 @@ struct Units {
     elements_each: u64,
 }
 
-/// Record one group's step in units of a workgroup each invocation: the
-/// whole workgroups to `straight` when given ([`whole_block_grid`]), the
-/// units after them to `guarded` (from `first`, [`block_grid`]).
+/// Record one group's step, a unit per invocation: the whole workgroups
+/// of units to `straight` when given ([`whole_block_grid`]), the units
+/// after them to `guarded` (from `first`, [`block_grid`]).
 fn record_shaped<'a, S: Bindings<'a>, G: Bindings<'a>>(
     rec: &mut Recording<'a>,
     device: &dyn Device,
@@ -126,15 +126,15 @@ fn record_shaped<'a, S: Bindings<'a>, G: Bindings<'a>>(
     S::Entry: EntryPoint<Params = AdamParams>,
     G::Entry: EntryPoint<Params = AdamParams>,
 {
-    let block = u64::from(guarded.0.workgroup_size()[0]);
     let mut done = 0;
     if let Some((kernel, bindings)) = straight {
+        let block = u64::from(kernel.workgroup_size()[0]);
         if let Some((grid, covered)) = whole_block_grid(device.info().caps.max_workgroups, units.whole, block) {
             kernel.dispatch(rec, &bindings, &params, grid);
             done = covered;
         }
     }
-    let blocks = (units.all - done).div_ceil(block);
+    let blocks = (units.all - done).div_ceil(u64::from(guarded.0.workgroup_size()[0]));
     if blocks > 0 {
         let params = AdamParams { first: (done * units.elements_each) as u32, ..params };
         guarded.0.dispatch(rec, &guarded.1, &params, block_grid(device, blocks));

@@ -218,20 +218,17 @@ pub fn tune<T: Copy, E>(
 /// of the later rounds and timed as infinite.
 pub fn interleaved_times<T, E>(candidates: &[T], rounds: usize, mut run: impl FnMut(usize, &T) -> Result<f64, E>) -> Vec<f64> {
     let n = candidates.len();
-    let mut best: Vec<f64> = candidates.iter().enumerate().map(|(i, c)| if run(i, c).is_ok() { f64::INFINITY } else { f64::NAN }).collect();
+    // None: the candidate failed (its warm-up or a timed run).
+    let mut best: Vec<Option<f64>> = candidates.iter().enumerate().map(|(i, c)| run(i, c).ok().map(|_| f64::INFINITY)).collect();
     for round in 0..rounds {
         for k in 0..n {
             let i = (round + k) % n;
-            if best[i].is_nan() {
-                continue;
-            }
-            match run(i, &candidates[i]) {
-                Ok(ms) => best[i] = best[i].min(ms),
-                Err(_) => best[i] = f64::NAN,
+            if let Some(fastest) = best[i] {
+                best[i] = run(i, &candidates[i]).ok().map(|ms| fastest.min(ms));
             }
         }
     }
-    best.into_iter().map(|ms| if ms.is_nan() { f64::INFINITY } else { ms }).collect()
+    best.into_iter().map(|ms| ms.unwrap_or(f64::INFINITY)).collect()
 }
 
 /// The fastest of `times` (name, best milliseconds); ties go to the first.

@@ -491,10 +491,10 @@ impl PassTimer {
     /// Wall milliseconds of one run of the pass (the submission), the timer
     /// in `slot` made on the first call.
     fn run(slot: &mut Option<Self>, device: &dyn Device, config: &MlpConfig, rows: u32, variant: MlpVariant, pass: Pass) -> Result<f64> {
-        if slot.is_none() {
-            *slot = Some(Self::new(device, config, rows, variant, pass)?);
-        }
-        let Some(t) = slot.as_ref() else { return Ok(f64::INFINITY) };
+        let t = match slot {
+            Some(t) => t,
+            None => slot.insert(Self::new(device, config, rows, variant, pass)?),
+        };
         let mut rec = Recording::new();
         match t.pass {
             Pass::Forward => t.mlp.record_forward(&mut rec, device, t.x.buffer(), t.rows, t.y.buffer())?,
