@@ -147,6 +147,114 @@ fn forward(@builtin(local_invocation_index) lid: u32,
     }
 }
 
+// The CPU shape of the forward (`forward_quads`): an invocation encodes four
+// consecutive points p0..p0+3 at one level, lane i of every vec4 being point
+// p0 + i. A CPU driver that runs a workgroup's invocations one after another
+// in a loop then still computes four points per instruction: PoCL does not
+// vectorise `forward` across work-items (its SLP pass pairs the two
+// features first; docs/design.md, "What PoCL's work-item vectoriser
+// refuses"), and here the source says what to put side by side. Per lane
+// the arithmetic is forward's, operation for operation. A workgroup covers
+// 4 WORKGROUP_SIZE points at one level (tiles level-major, grid-stride over
+// tiles); lanes past the last point read point n - 1 and store nothing.
+
+// The four points' cells and fractions along one axis.
+struct Axis4 {
+    cell: vec4<u32>,
+    frac: vec4<f32>,
+}
+
+// `locate` for four coordinates. Without a NaN it is `locate`'s arithmetic
+// on each lane (clamp, then p = c scale + 0.5, cell = floor(p), the dense
+// clamp); a NaN lane -- rare -- sends all four through `locate` itself, so
+// NaN keeps its meaning without vectors of bool.
+fn locate4(x: vec4<f32>, level: LevelInfo) -> Axis4 {
+    if (x.x == x.x && x.y == x.y && x.z == x.z && x.w == x.w) {
+        let p = clamp(x, vec4<f32>(0.0), vec4<f32>(1.0)) * level.scale + 0.5;
+        let fl = floor(p);
+        var cell = vec4<u32>(fl);
+        if (level.dense_side != 0u) {
+            cell = min(cell, vec4<u32>(level.dense_side - 2u));
+        }
+        return Axis4(cell, p - fl);
+    }
+    let a = locate(x.x, level);
+    let b = locate(x.y, level);
+    let c = locate(x.z, level);
+    let d = locate(x.w, level);
+    return Axis4(vec4<u32>(a.cell, b.cell, c.cell, d.cell), vec4<f32>(a.frac, b.frac, c.frac, d.frac));
+}
+
+// `corner_weight` for four points (the same products in the same order).
+fn corner_weight4(c: u32, ax: Axis4, ay: Axis4, az: Axis4) -> vec4<f32> {
+    let wx = select(1.0 - ax.frac, ax.frac, (c & 1u) != 0u);
+    let wy = select(1.0 - ay.frac, ay.frac, (c & 2u) != 0u);
+    let wz = select(1.0 - az.frac, az.frac, (c & 4u) != 0u);
+    return wx * wy * wz;
+}
+
+// `corner_base` for four points: `entry_index` on vec4<u32> lanes.
+fn corner_base4(c: u32, level: LevelInfo, ax: Axis4, ay: Axis4, az: Axis4) -> vec4<u32> {
+    let x = ax.cell + (c & 1u);
+    let y = ay.cell + ((c >> 1u) & 1u);
+    let z = az.cell + (c >> 2u);
+    var e: vec4<u32>;
+    if (level.dense_side != 0u) {
+        e = x + level.dense_side * (y + level.dense_side * z);
+    } else {
+        e = (x ^ (y * PRIME_Y) ^ (z * PRIME_Z)) & vec4<u32>(level.size - 1u);
+    }
+    return (level.offset + e) * N_FEATURES;
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn forward_quads(@builtin(local_invocation_index) lid: u32,
+                 @builtin(workgroup_id) wid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_points;
+    let per_tile = 4u * WORKGROUP_SIZE;
+    let tiles_per_level = (n + per_tile - 1u) / per_tile;
+    let n_tiles = tiles_per_level * fw_params.n_levels;
+    let width = fw_params.n_levels * N_FEATURES;
+    var acc: array<vec4<f32>, MAX_FEATURES>;
+    for (var t = wid.x; t < n_tiles; t += groups.x) {
+        let l = t / tiles_per_level;
+        let p0 = (t - l * tiles_per_level) * per_tile + 4u * lid;
+        if (p0 >= n) {
+            continue;
+        }
+        let level = fw_levels[l];
+        // Lanes past the last point repeat it (their results are dropped).
+        let q = 3u * min(vec4<u32>(p0) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(n - 1u));
+        let ax = locate4(vec4<f32>(fw_positions[q.x], fw_positions[q.y], fw_positions[q.z], fw_positions[q.w]), level);
+        let ay = locate4(vec4<f32>(fw_positions[q.x + 1u], fw_positions[q.y + 1u], fw_positions[q.z + 1u], fw_positions[q.w + 1u]), level);
+        let az = locate4(vec4<f32>(fw_positions[q.x + 2u], fw_positions[q.y + 2u], fw_positions[q.z + 2u], fw_positions[q.w + 2u]), level);
+        for (var f = 0u; f < N_FEATURES; f++) {
+            acc[f] = vec4<f32>(0.0);
+        }
+        for (var c = 0u; c < 8u; c++) {
+            let w = corner_weight4(c, ax, ay, az);
+            let b = corner_base4(c, level, ax, ay, az);
+            for (var f = 0u; f < N_FEATURES; f++) {
+                acc[f] += w * vec4<f32>(fw_table[b.x + f], fw_table[b.y + f], fw_table[b.z + f], fw_table[b.w + f]);
+            }
+        }
+        let out = p0 * width + l * N_FEATURES;
+        for (var f = 0u; f < N_FEATURES; f++) {
+            fw_out[out + f] = acc[f].x;
+            if (p0 + 1u < n) {
+                fw_out[out + width + f] = acc[f].y;
+            }
+            if (p0 + 2u < n) {
+                fw_out[out + 2u * width + f] = acc[f].z;
+            }
+            if (p0 + 3u < n) {
+                fw_out[out + 3u * width + f] = acc[f].w;
+            }
+        }
+    }
+}
+
 // The same encoding from the table stored in half precision (the
 // `table_precision: f16` setting; tiny-cuda-nn's f16 parameters with f32
 // arithmetic): table float i is half i % 2 of fh_table[i / 2], as

@@ -71,6 +71,11 @@ fn first_use_times_the_candidates_and_later_uses_read_the_cache() {
         }
     };
     assert_eq!(grid.backward_mode(), want);
+    // ...and its forward's shape, from the same grid.
+    let (_, shape) = choices.iter().find(|(k, _)| k.starts_with("hash_grid forward")).expect("a hash grid forward choice");
+    assert_eq!(shape.candidates.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["points", "quads"]);
+    assert!(shape.candidates.iter().all(|(_, ms)| ms.is_finite() && *ms > 0.0), "{shape:?}");
+    assert_eq!(grid.forward_shape().name(), shape.chosen);
 
     // A corrupt cache: tuned afresh and rewritten, not an error.
     std::fs::write(&cache, "{ not json").unwrap();

@@ -88,6 +88,7 @@ implementations! {
     MlpReduceSlices => mlp::ReduceSlices,
     MlpWeightGrad => mlp::WeightGrad,
     HashForward => hash_grid::Forward,
+    HashForwardQuads => hash_grid::ForwardQuads,
     HashForwardHalf => hash_grid::ForwardHalf,
     HashBackward => hash_grid::Backward,
     HashBackwardAtomic => hash_grid::BackwardAtomic,
@@ -293,7 +294,7 @@ pub(crate) fn plan(
             let p = params_of::<declared::network::Forward>(params, &bad)?;
             Plan::Glue(network_entries::plan(entry, &p, spec, &fits)?)
         }
-        Entry::HashForward | Entry::HashForwardHalf | Entry::HashBackward | Entry::HashBackwardAtomic | Entry::HashBackwardLevel => {
+        Entry::HashForward | Entry::HashForwardQuads | Entry::HashForwardHalf | Entry::HashBackward | Entry::HashBackwardAtomic | Entry::HashBackwardLevel => {
             one_dimensional()?;
             let p = params_of::<declared::hash_grid::Forward>(params, &bad)?;
             Plan::HashGrid(hash_grid_entries::plan(entry, &p, spec, &fits, &bad)?)

@@ -2,6 +2,7 @@
 //! computed by the f64 oracle [`yamata_reference::hash_grid`] and stored in the
 //! kernels' f32 layouts.
 //!
+//! `forward_quads` (four points per invocation) has `forward`'s contract.
 //! `forward_half` reads the table stored as binary16 pairs: it is widened
 //! (exactly) and encoded as `forward` encodes an f32 table.
 //!
@@ -66,7 +67,7 @@ pub(crate) fn plan(
     fits(0, 3 * n, "3 position floats per point")?;
     fits(1, levels, "n_levels level descriptions")?;
     let half_table = entry == Entry::HashForwardHalf;
-    let forward = entry == Entry::HashForward || half_table;
+    let forward = matches!(entry, Entry::HashForward | Entry::HashForwardQuads) || half_table;
     fits(if forward { 3 } else { 2 }, outputs, "n_points x n_levels x N_FEATURES encodings")?;
     Ok(HashGridPlan { forward, half_table, n_points: n as usize, n_levels: levels as usize, features })
 }

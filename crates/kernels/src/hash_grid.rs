@@ -32,7 +32,9 @@ kernel_family! {
 
     /// `fw_out[p (L F) + l F + f]`: trilinear interpolation of the level's
     /// table entries at position p (3 floats per point, unit cube).
-    Forward = "forward"; params EncodeParams; {
+    /// `forward` takes a point per invocation, `forward_quads` (the CPU
+    /// shape) four, with vec4 arithmetic across them.
+    Forward = "forward", ForwardQuads = "forward_quads"; params EncodeParams; {
         fw_positions: read f32,
         fw_levels: read LevelInfo,
         fw_table: read f32,

@@ -4,15 +4,16 @@
 //! bounds of `tolerance::hash_*`, the device's gradient against central
 //! differences on a small colliding table, the stress grid (cell
 //! boundaries, box faces, outside the box, table sizes 2^10..2^22, a 4-entry
-//! table) and NaN coordinates; the f16 storage's forward, before and after
-//! an optimizer step.
+//! table) and NaN coordinates, every forward in both shapes (a point or
+//! four per invocation); the f16 storage's forward, before and after an
+//! optimizer step.
 
 use rand::Rng;
 use rand_pcg::Pcg64;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata::kernels::hash_grid::LevelInfo;
 use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
-use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig, TablePrecision};
+use yamata_nerf::model::hash_grid::{BackwardMode, ForwardShape, HashGrid, HashGridConfig, TablePrecision};
 use yamata_nerf::model::ModelError;
 use yamata_reference::hash_grid::{self as oracle, finite_difference, GridSpec};
 
@@ -85,17 +86,20 @@ struct DeviceRun {
     grads: Vec<f32>,
 }
 
-/// Forward (and with `d_out` the backward, in `mode`) of `table` at
-/// `positions`, in one submission.
+/// Forward in `shape` (and with `d_out` the backward, in `mode`) of
+/// `table` at `positions`, in one submission.
+#[allow(clippy::too_many_arguments)]
 fn run_device(
     device: &dyn Device,
     c: &HashGridConfig,
     table: &[f32],
     positions: &[f32],
     d_out: Option<&[f32]>,
+    shape: ForwardShape,
     mode: BackwardMode,
 ) -> Result<DeviceRun, yamata::Error> {
     let mut grid = HashGrid::new(device, c.clone()).map_err(device_error)?;
+    grid.set_forward_shape(shape);
     grid.set_backward_mode(mode);
     grid.write_params(device, table).map_err(device_error)?;
     let n = (positions.len() / 3) as u32;
@@ -185,8 +189,10 @@ pub(crate) fn oracle_backward(
     Ok((want, bound, m.terms.iter().copied().max().unwrap_or(0)))
 }
 
-/// One config, forward and (in each mode) backward, against the oracle.
+/// One config, forward (in both shapes) and (in each mode) backward,
+/// against the oracle.
 struct Checked {
+    /// Both forward shapes' encodings.
     forward: Comparison,
     merged: Comparison,
     atomic: Comparison,
@@ -199,10 +205,12 @@ struct Checked {
 fn check(device: &dyn Device, c: &HashGridConfig, table: &[f32], positions: &[f32], d_out: &[f32]) -> Result<Checked, yamata::Error> {
     let levels = oracle_levels(c)?;
     let nf = c.n_features_per_level as usize;
-    let merged = run_device(device, c, table, positions, Some(d_out), BackwardMode::Merged)?;
-    let atomic = run_device(device, c, table, positions, Some(d_out), BackwardMode::Atomic)?;
-    let level = run_device(device, c, table, positions, Some(d_out), BackwardMode::PerLevel)?;
-    let forward = compare_forward(&levels, nf, table, positions, &merged.encoding)?;
+    let merged = run_device(device, c, table, positions, Some(d_out), ForwardShape::Points, BackwardMode::Merged)?;
+    let atomic = run_device(device, c, table, positions, Some(d_out), ForwardShape::Points, BackwardMode::Atomic)?;
+    // The CPU shapes together, as a CPU device trains.
+    let level = run_device(device, c, table, positions, Some(d_out), ForwardShape::Quads, BackwardMode::PerLevel)?;
+    let forward = compare_forward(&levels, nf, table, positions, &merged.encoding)?
+        .merge(compare_forward(&levels, nf, table, positions, &level.encoding)?);
     let (want, bound, deepest) = oracle_backward(&levels, nf, merged.grads.len(), positions, d_out)?;
     let cmp = |got: &[f32]| {
         let got: Vec<f64> = got.iter().map(|&v| f64::from(v)).collect();
@@ -259,22 +267,34 @@ pub fn forward(device: &dyn Device) -> CaseResult {
     let c = main_config();
     let pos = positions(&mut rng, 2048, 16, 64, 1.0 / 512.0);
     let (table, _) = inputs_for(&mut rng, &c, &pos);
-    let run = run_device(device, &c, &table, &pos, None, BackwardMode::Merged)?;
+    let run = run_device(device, &c, &table, &pos, None, ForwardShape::Points, BackwardMode::Merged)?;
     let cmp = compare_forward(&oracle_levels(&c)?, 2, &table, &pos, &run.encoding)?;
     out.push(Outcome::new("hash_grid.forward", cmp).with_note(format!(
         "{} points, L=8 F=2 T=2^14 16..256 (2 dense levels)",
         pos.len() / 3
     )));
-    // The other widths on a smaller grid.
+    // Four points per invocation: a count that leaves a partial quad and a
+    // partial tile (2053 = 8 tiles of 256 + 5), on poisoned outputs.
+    let quad_pos = positions(&mut rng, 1029, 16, 64, 1.0 / 512.0);
+    let (quad_table, _) = inputs_for(&mut rng, &c, &quad_pos);
+    let run = run_device(device, &c, &quad_table, &quad_pos, None, ForwardShape::Quads, BackwardMode::Merged)?;
+    let cmp = compare_forward(&oracle_levels(&c)?, 2, &quad_table, &quad_pos, &run.encoding)?;
+    out.push(Outcome::new("hash_grid.forward quads", cmp).with_note(format!(
+        "{} points (a partial quad and tile), L=8 F=2 T=2^14 16..256",
+        quad_pos.len() / 3
+    )));
+    // The other widths on a smaller grid, in both shapes.
     let mut widths = Comparison::default();
     for f in [1, 4, 8] {
         let c = config(4, f, 10, 4.0, Some(64.0), 0.0);
         let pos = positions(&mut rng, 256, 4, 64, 1.0 / 256.0);
         let (table, _) = inputs_for(&mut rng, &c, &pos);
-        let run = run_device(device, &c, &table, &pos, None, BackwardMode::Merged)?;
-        widths = widths.merge(compare_forward(&oracle_levels(&c)?, f as usize, &table, &pos, &run.encoding)?);
+        for shape in [ForwardShape::Points, ForwardShape::Quads] {
+            let run = run_device(device, &c, &table, &pos, None, shape, BackwardMode::Merged)?;
+            widths = widths.merge(compare_forward(&oracle_levels(&c)?, f as usize, &table, &pos, &run.encoding)?);
+        }
     }
-    out.push(Outcome::new("hash_grid.forward F=1,4,8", widths).with_note("L=4 T=2^10 4..64"));
+    out.push(Outcome::new("hash_grid.forward F=1,4,8", widths).with_note("L=4 T=2^10 4..64, points and quads"));
     Ok(out)
 }
 
@@ -291,7 +311,7 @@ pub fn forward_half(device: &dyn Device) -> CaseResult {
     let pos = positions(&mut rng, 2048, 16, 64, 1.0 / 512.0);
     let (table, d_out) = inputs_for(&mut rng, &c, &pos);
     let levels = oracle_levels(&c)?;
-    let run = run_device(device, &c, &table, &pos, None, BackwardMode::Merged)?;
+    let run = run_device(device, &c, &table, &pos, None, ForwardShape::Points, BackwardMode::Merged)?;
     let cmp = compare_forward_as(&levels, 2, &table, &pos, &run.encoding, TablePrecision::F16)?;
     let as_f32 = compare_forward(&levels, 2, &table, &pos, &run.encoding)?;
     if as_f32.failures == 0 {
@@ -310,7 +330,7 @@ pub fn forward_half(device: &dyn Device) -> CaseResult {
         let c = half(config(4, f, 10, 4.0, Some(64.0), 0.0));
         let pos = positions(&mut rng, 256, 4, 64, 1.0 / 256.0);
         let (table, _) = inputs_for(&mut rng, &c, &pos);
-        let run = run_device(device, &c, &table, &pos, None, BackwardMode::Merged)?;
+        let run = run_device(device, &c, &table, &pos, None, ForwardShape::Points, BackwardMode::Merged)?;
         widths = widths.merge(compare_forward_as(&oracle_levels(&c)?, f as usize, &table, &pos, &run.encoding, TablePrecision::F16)?);
     }
     out.push(Outcome::new("hash_grid.forward f16 table F=1,4,8", widths).with_note("L=4 T=2^10 4..64"));
@@ -388,7 +408,7 @@ pub fn finite_differences(device: &dyn Device) -> CaseResult {
     let (_, bound, _) = oracle_backward(&levels, 2, table.len(), &pos, &d_out)?;
     let mut out = Vec::new();
     for mode in [BackwardMode::Merged, BackwardMode::Atomic, BackwardMode::PerLevel] {
-        let run = run_device(device, &c, &table, &pos, Some(&d_out), mode)?;
+        let run = run_device(device, &c, &table, &pos, Some(&d_out), ForwardShape::Points, mode)?;
         let got: Vec<f64> = run.grads.iter().map(|&v| f64::from(v)).collect();
         // The device's f32 error (its model) plus the difference quotient's.
         let b: Vec<f64> = bound.iter().zip(&numeric).map(|(b, n)| b + tolerance::finite_difference(*n)).collect();

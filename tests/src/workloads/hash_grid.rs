@@ -2,12 +2,12 @@
 //! T=2^15 at the quick size) on a NeRF batch's points: runs of 256 samples
 //! 1/512 apart along random rays (at coarse levels a workgroup's tile
 //! shares a few cells, which the merged backward sums in workgroup memory).
-//! 2^17 points (2^14 quick). Forward (from the f32 table, and from its f16
-//! copy), and the backward in each scatter mode (zeroing the gradient
+//! 2^17 points (2^14 quick). Forward (from the f32 table in both shapes,
+//! and from its f16 copy), and the backward in each scatter mode (zeroing the gradient
 //! table first, as a training step does).
 
 use yamata::{Device, Recording, TypedBuffer};
-use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig, TablePrecision};
+use yamata_nerf::model::hash_grid::{BackwardMode, ForwardShape, HashGrid, HashGridConfig, TablePrecision};
 use yamata_reference::hash_grid::LevelInfo;
 
 use super::{Instance, Limit, Size, Work, Workload};
@@ -15,18 +15,26 @@ use crate::cases::hash_grid::{compare_forward_as, device_error, inputs_for, orac
 use crate::compare::Comparison;
 
 pub fn workloads() -> Vec<Workload> {
+    use ForwardShape::{Points, Quads};
+    use TablePrecision::{F16, F32};
     vec![
-        Workload { family: "hash_grid", variant: "forward", prepare: |d, s| prepare(d, s, None, TablePrecision::F32) },
-        Workload { family: "hash_grid", variant: "forward f16 table", prepare: |d, s| prepare(d, s, None, TablePrecision::F16) },
-        Workload { family: "hash_grid", variant: "backward merged", prepare: |d, s| prepare(d, s, Some(BackwardMode::Merged), TablePrecision::F32) },
-        Workload { family: "hash_grid", variant: "backward atomic", prepare: |d, s| prepare(d, s, Some(BackwardMode::Atomic), TablePrecision::F32) },
-        Workload {
-            family: "hash_grid",
-            variant: "backward per-level",
-            prepare: |d, s| prepare(d, s, Some(BackwardMode::PerLevel), TablePrecision::F32),
-        },
+        Workload { family: "hash_grid", variant: "forward", prepare: |d, s| prepare(d, s, Forward(Points, F32)) },
+        Workload { family: "hash_grid", variant: "forward quads", prepare: |d, s| prepare(d, s, Forward(Quads, F32)) },
+        Workload { family: "hash_grid", variant: "forward f16 table", prepare: |d, s| prepare(d, s, Forward(Points, F16)) },
+        Workload { family: "hash_grid", variant: "backward merged", prepare: |d, s| prepare(d, s, Backward(BackwardMode::Merged)) },
+        Workload { family: "hash_grid", variant: "backward atomic", prepare: |d, s| prepare(d, s, Backward(BackwardMode::Atomic)) },
+        Workload { family: "hash_grid", variant: "backward per-level", prepare: |d, s| prepare(d, s, Backward(BackwardMode::PerLevel)) },
     ]
 }
+
+/// What a workload times: the forward in a shape from a table precision,
+/// or the backward (f32 table) in a scatter mode.
+#[derive(Clone, Copy)]
+enum Pass {
+    Forward(ForwardShape, TablePrecision),
+    Backward(BackwardMode),
+}
+use Pass::{Backward, Forward};
 
 const PER_RAY: usize = 256;
 
@@ -44,15 +52,20 @@ struct GridRun {
     d: TypedBuffer<f32>,
 }
 
-fn prepare(device: &dyn Device, size: Size, backward: Option<BackwardMode>, table_precision: TablePrecision) -> yamata::Result<Box<dyn Instance>> {
+fn prepare(device: &dyn Device, size: Size, pass: Pass) -> yamata::Result<Box<dyn Instance>> {
+    let (backward, table_precision) = match pass {
+        Forward(_, precision) => (None, precision),
+        Backward(mode) => (Some(mode), TablePrecision::F32),
+    };
     let config = HashGridConfig { log2_hashmap_size: size.pick(15, 19), table_precision, ..HashGridConfig::default() };
     let mut rng = super::rng("hash_grid");
     let rays = size.pick(1 << 6, 1 << 9);
     let positions = positions(&mut rng, 0, rays, PER_RAY, 1.0 / 512.0);
     let (table, d_out) = inputs_for(&mut rng, &config, &positions);
     let mut grid = HashGrid::new(device, config.clone()).map_err(device_error)?;
-    if let Some(mode) = backward {
-        grid.set_backward_mode(mode);
+    match pass {
+        Forward(shape, _) => grid.set_forward_shape(shape),
+        Backward(mode) => grid.set_backward_mode(mode),
     }
     grid.write_params(device, &table).map_err(device_error)?;
     let n = positions.len() / 3;

@@ -51,7 +51,7 @@ use serde_json::Value;
 use super::config::{self, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf};
+use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf, ForwardQuads};
 use yamata_kernels::ops::primitives::HalfPacker;
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
@@ -401,6 +401,38 @@ impl BackwardMode {
     }
 }
 
+/// How the forward (from the f32 table) lays points on invocations. Both
+/// compute every point's encoding with the same operations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ForwardShape {
+    /// One point per invocation (`forward`): the GPU shape.
+    Points,
+    /// Four consecutive points per invocation with vec4 arithmetic across
+    /// them (`forward_quads`): the CPU shape, for drivers that run a
+    /// workgroup's invocations in a loop and do not vectorise `forward`
+    /// across them (PoCL).
+    Quads,
+}
+
+impl ForwardShape {
+    /// [`ForwardShape::Quads`] on a CPU device, [`ForwardShape::Points`]
+    /// elsewhere (measured: docs/design.md, "The hash-grid forward in quads").
+    pub fn for_device(device: &dyn Device) -> Self {
+        if device.info().device_type == yamata_compute::DeviceType::Cpu {
+            ForwardShape::Quads
+        } else {
+            ForwardShape::Points
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ForwardShape::Points => "points",
+            ForwardShape::Quads => "quads",
+        }
+    }
+}
+
 /// Points the autotune times a backward mode on, in runs of
 /// `TUNE_RAY_SAMPLES` along straight rays (the order a training batch has:
 /// merging gains from it).
@@ -438,6 +470,8 @@ pub struct HashGrid {
     config: HashGridConfig,
     levels: Vec<LevelInfo>,
     forward: TypedKernel<Forward<'static>>,
+    forward_quads: TypedKernel<ForwardQuads<'static>>,
+    shape: ForwardShape,
     backward: TypedKernel<Backward<'static>>,
     backward_atomic: TypedKernel<BackwardAtomic<'static>>,
     backward_level: TypedKernel<BackwardLevel<'static>>,
@@ -452,8 +486,8 @@ pub struct HashGrid {
 impl HashGrid {
     /// Validate the config, build the kernels and allocate the tables (the
     /// parameters uninitialised: call [`Self::init`]; the gradient zeroed).
-    /// The backward mode is the autotune's (when on), else
-    /// [`BackwardMode::for_device`].
+    /// The backward mode and the forward shape are the autotune's (when
+    /// on), else [`BackwardMode::for_device`] and [`ForwardShape::for_device`].
     pub fn new(device: &dyn Device, config: HashGridConfig) -> Result<Self> {
         config.validate().map_err(ModelError::config(Component::HashGrid))?;
         let spec: Specialization = [
@@ -473,6 +507,8 @@ impl HashGrid {
         };
         let grid = Self {
             forward: Forward::kernel(device, &spec)?,
+            forward_quads: ForwardQuads::kernel(device, &spec)?,
+            shape: ForwardShape::for_device(device),
             backward: Backward::kernel(device, &spec)?,
             backward_atomic: BackwardAtomic::kernel(device, &spec)?,
             backward_level: BackwardLevel::kernel(device, &spec)?,
@@ -487,19 +523,18 @@ impl HashGrid {
         grid.tuned(device)
     }
 
-    /// The backward mode from the autotune (when on, and the device is not
-    /// the reference cpu backend, whose modes are one implementation):
-    /// every mode timed on first use per device, driver and grid.
+    /// The backward mode and the forward shape from the autotune (when on,
+    /// and the device is not the reference cpu backend, whose variants are
+    /// one implementation): every candidate timed on first use per device,
+    /// driver and grid.
     fn tuned(mut self, device: &dyn Device) -> Result<Self> {
         let info = device.info();
         if !super::autotune::enabled() || info.backend == yamata_compute::BackendKind::Cpu {
             return Ok(self);
         }
         let c = &self.config;
-        let key = format!(
-            "hash_grid backward L={} F={} T=2^{} base {}",
-            c.n_levels, c.n_features_per_level, c.log2_hashmap_size, c.base_resolution
-        );
+        let grid = format!("L={} F={} T=2^{} base {}", c.n_levels, c.n_features_per_level, c.log2_hashmap_size, c.base_resolution);
+        let key = format!("hash_grid backward {grid}");
         let candidates = [("merged", BackwardMode::Merged), ("atomic", BackwardMode::Atomic), ("per-level", BackwardMode::PerLevel)];
         let workload = format!("{TUNE_POINTS} points, {TUNE_RAY_SAMPLES} per ray");
         // Made on the first timing only: a cached choice uploads nothing.
@@ -516,7 +551,34 @@ impl HashGrid {
         } else {
             self.mode = BackwardMode::for_device(device);
         }
+        // The forward's shape, from the f32 table (the f16 one has one).
+        if self.half.is_none() {
+            let key = format!("hash_grid forward {grid}");
+            let shapes = [("points", ForwardShape::Points), ("quads", ForwardShape::Quads)];
+            let mut out: Option<TypedBuffer<f32>> = None;
+            let tuned = super::autotune::tune(info, &key, &shapes, &workload, |_, &shape| {
+                if inputs.is_none() {
+                    inputs = Some(tune_inputs(device, self.output_width())?);
+                }
+                if out.is_none() {
+                    out = Some(TypedBuffer::new(device, TUNE_POINTS as usize * self.output_width() as usize)?);
+                }
+                let (Some((positions, _)), Some(out)) = (&inputs, &out) else { return Ok(f64::INFINITY) };
+                self.shape = shape;
+                self.time_forward(device, positions.buffer(), out.buffer())
+            });
+            self.shape = tuned.unwrap_or_else(|| ForwardShape::for_device(device));
+        }
         Ok(self)
+    }
+
+    /// Wall milliseconds of one forward of the tuning points.
+    fn time_forward(&self, device: &dyn Device, positions: &Buffer, out: &Buffer) -> Result<f64> {
+        let mut rec = Recording::new();
+        self.record_forward(&mut rec, device, positions, TUNE_POINTS, out)?;
+        let start = std::time::Instant::now();
+        rec.submit(device, Default::default())?;
+        Ok(start.elapsed().as_secs_f64() * 1e3)
     }
 
     /// Wall milliseconds of one backward (on zeroed gradients, zeroed in
@@ -581,6 +643,14 @@ impl HashGrid {
         Ok(())
     }
 
+    pub fn forward_shape(&self) -> ForwardShape {
+        self.shape
+    }
+    /// The f16 table's forward (`forward_half`) has one shape, points.
+    pub fn set_forward_shape(&mut self, shape: ForwardShape) {
+        self.shape = shape;
+    }
+
     pub fn backward_mode(&self) -> BackwardMode {
         self.mode
     }
@@ -615,7 +685,7 @@ impl HashGrid {
     fn check_call(&self, positions: &Buffer, n: u32, per_point: &Buffer, what: &'static str) -> Result<EncodeParams> {
         let width = u64::from(self.output_width());
         let outputs = u64::from(n) * width;
-        if outputs > u64::from(u32::MAX) || u64::from(n) > u64::from(u32::MAX - WORKGROUP_SIZE) {
+        if outputs > u64::from(u32::MAX) || u64::from(n) > u64::from(u32::MAX - 4 * WORKGROUP_SIZE) {
             let what = format!("{n} points x {width} floats");
             return Err(ModelError::IndexOverflow { component: Component::HashGrid, what });
         }
@@ -654,7 +724,15 @@ impl HashGrid {
                     fw_table: &self.params,
                     fw_out: ArrayView::assume(out),
                 };
-                self.forward.dispatch_items(rec, device, &bindings, &params, self.items(n));
+                match self.shape {
+                    ForwardShape::Points => self.forward.dispatch_items(rec, device, &bindings, &params, self.items(n)),
+                    ForwardShape::Quads => {
+                        let items = u64::from(n).div_ceil(4 * u64::from(WORKGROUP_SIZE))
+                            * u64::from(self.config.n_levels)
+                            * u64::from(WORKGROUP_SIZE);
+                        self.forward_quads.dispatch_items(rec, device, &ForwardQuads::from(bindings), &params, items)
+                    }
+                }
             }
             Some(h) => {
                 let bindings = ForwardHalf {
