@@ -451,26 +451,37 @@ fn backward(@builtin(local_invocation_index) lid: u32,
 // atomics (PoCL) each atomic is a compare-exchange loop that also stops
 // the core from overlapping its cache misses. Each float's sum is then
 // formed sequentially in point order. Only for devices with few cores (a
-// GPU would run 16 invocations).
+// GPU would run 16 invocations). The points go four at a time through
+// forward_quads' vec4 helpers (cells, weights and entries), then their
+// contributions are added point by point: the same sums in the same order.
 @compute @workgroup_size(1)
 fn backward_level(@builtin(workgroup_id) wid: vec3<u32>,
                   @builtin(num_workgroups) groups: vec3<u32>) {
     let n = bl_params.n_points;
     let width = bl_params.n_levels * N_FEATURES;
+    // Corner c's weights and first table floats for the quad's points.
+    var weight: array<vec4<f32>, 8>;
+    var base: array<vec4<u32>, 8>;
     for (var l = wid.x; l < bl_params.n_levels; l += groups.x) {
         let level = bl_levels[l];
-        for (var p = 0u; p < n; p++) {
-            let ax = locate(bl_positions[3u * p], level);
-            let ay = locate(bl_positions[3u * p + 1u], level);
-            let az = locate(bl_positions[3u * p + 2u], level);
-            let g_base = p * width + l * N_FEATURES;
+        for (var p0 = 0u; p0 < n; p0 += 4u) {
+            // Lanes past the last point repeat it and add nothing.
+            let q = 3u * min(vec4<u32>(p0) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(n - 1u));
+            let ax = locate4(vec4<f32>(bl_positions[q.x], bl_positions[q.y], bl_positions[q.z], bl_positions[q.w]), level);
+            let ay = locate4(vec4<f32>(bl_positions[q.x + 1u], bl_positions[q.y + 1u], bl_positions[q.z + 1u], bl_positions[q.w + 1u]), level);
+            let az = locate4(vec4<f32>(bl_positions[q.x + 2u], bl_positions[q.y + 2u], bl_positions[q.z + 2u], bl_positions[q.w + 2u]), level);
             for (var c = 0u; c < 8u; c++) {
-                let w = corner_weight(c, ax, ay, az);
-                let base = corner_base(c, level, ax, ay, az);
-                for (var f = 0u; f < N_FEATURES; f++) {
-                    let v = w * bl_d_out[g_base + f];
-                    if (!(v == 0.0)) {
-                        bl_grad[base + f] += v;
+                weight[c] = corner_weight4(c, ax, ay, az);
+                base[c] = corner_base4(c, level, ax, ay, az);
+            }
+            for (var i = 0u; i < min(n - p0, 4u); i++) {
+                let g_base = (p0 + i) * width + l * N_FEATURES;
+                for (var c = 0u; c < 8u; c++) {
+                    for (var f = 0u; f < N_FEATURES; f++) {
+                        let v = weight[c][i] * bl_d_out[g_base + f];
+                        if (!(v == 0.0)) {
+                            bl_grad[base[c][i] + f] += v;
+                        }
                     }
                 }
             }
