@@ -106,6 +106,19 @@ pub struct DeviceInfo {
     pub caps: Capabilities,
 }
 
+impl DeviceInfo {
+    /// The most loop iterations one invocation may run, where the driver
+    /// caps them: llvmpipe (lavapipe, under Vulkan and wgpu) ends every loop
+    /// of an invocation once all its loops together have run 65535
+    /// iterations (Mesa's `LP_MAX_TGSI_LOOP_ITERATIONS`, a guard against
+    /// hangs), silently, so a kernel that loops longer computes a prefix of
+    /// its work. `None`: no cap is known.
+    pub fn max_loop_iterations(&self) -> Option<u64> {
+        let lavapipe = matches!(self.backend, BackendKind::Vulkan | BackendKind::Wgpu) && self.name.contains("llvmpipe");
+        lavapipe.then_some(65535)
+    }
+}
+
 /// A backend's raw kernel behind a [`Kernel`], as the core wraps it. Private
 /// to this crate: only [`crate::core::CoreDevice`] builds kernels (stamped
 /// with its id) and unwraps them.

@@ -53,6 +53,10 @@ pub enum ModelError {
     /// A training batch larger than the scratch the component was built with.
     #[error("{component} batch of {n} rows exceeds the max_batch of {max} it was created with")]
     BatchTooLarge { component: Component, n: u32, max: u32 },
+    /// A kernel variant whose per-invocation loop would run past the
+    /// driver's loop limit ([`yamata_compute::DeviceInfo::max_loop_iterations`]).
+    #[error("{component} {variant}: {n} points need {need} loop iterations in one invocation; {driver} ends loops after {limit}")]
+    LoopLimit { component: Component, variant: &'static str, n: u32, need: u64, limit: u64, driver: String },
     /// Parameters given that do not match the component's count.
     #[error("{component} parameters: {got} values given, it has {want}")]
     ParamCount { component: Component, got: usize, want: usize },

@@ -390,10 +390,13 @@ impl BackwardMode {
     /// at T=2^17 (the table CPU training uses: 85-106 ms against 151-162),
     /// about 1.05-1.2x at T=2^19, where the table's cache misses dominate.
     /// lavapipe (native atomics) was not measured with it and keeps Atomic.
+    /// Never PerLevel where the driver caps loops (llvmpipe with emulated
+    /// atomics gets Merged): its invocations loop over the whole batch.
     pub fn for_device(device: &dyn Device) -> Self {
+        let info = device.info();
         if device.float_atomics() == yamata_compute::FloatAtomics::Native {
             BackwardMode::Atomic
-        } else if device.info().device_type == yamata_compute::DeviceType::Cpu {
+        } else if info.device_type == yamata_compute::DeviceType::Cpu && info.max_loop_iterations().is_none() {
             BackwardMode::PerLevel
         } else {
             BackwardMode::Merged
@@ -535,11 +538,14 @@ impl HashGrid {
         let c = &self.config;
         let grid = format!("L={} F={} T=2^{} base {}", c.n_levels, c.n_features_per_level, c.log2_hashmap_size, c.base_resolution);
         let key = format!("hash_grid backward {grid}");
-        let candidates = [("merged", BackwardMode::Merged), ("atomic", BackwardMode::Atomic), ("per-level", BackwardMode::PerLevel)];
+        // Per-level only where loops are not capped: its invocations loop
+        // over the whole batch, which a capped driver would cut short.
+        let all = [("merged", BackwardMode::Merged), ("atomic", BackwardMode::Atomic), ("per-level", BackwardMode::PerLevel)];
+        let candidates = if info.max_loop_iterations().is_some() { &all[..2] } else { &all[..] };
         let workload = format!("{TUNE_POINTS} points, {TUNE_RAY_SAMPLES} per ray");
         // Made on the first timing only: a cached choice uploads nothing.
         let mut inputs: Option<(TypedBuffer<f32>, TypedBuffer<f32>)> = None;
-        if let Some(mode) = super::autotune::tune(info, &key, &candidates, &workload, |_, &mode| {
+        if let Some(mode) = super::autotune::tune(info, &key, candidates, &workload, |_, &mode| {
             if inputs.is_none() {
                 inputs = Some(tune_inputs(device, self.output_width())?);
             }
@@ -747,6 +753,26 @@ impl HashGrid {
         Ok(())
     }
 
+    /// `backward_level` loops over all `n` points in each invocation (a
+    /// quad loop and a point loop: n / 4 + n iterations, plus the level
+    /// loop's); refused where that passes the driver's loop limit, which
+    /// would end it early without a word.
+    fn check_per_level_loop(&self, device: &dyn Device, n: u32) -> Result<()> {
+        let info = device.info();
+        let need = u64::from(n).div_ceil(4) + u64::from(n) + u64::from(self.config.n_levels);
+        match info.max_loop_iterations() {
+            Some(limit) if need > limit => Err(ModelError::LoopLimit {
+                component: Component::HashGrid,
+                variant: "per-level backward",
+                n,
+                need,
+                limit,
+                driver: info.name.clone(),
+            }),
+            _ => Ok(()),
+        }
+    }
+
     /// Record the backward for `dL/dencoding = d_out` (the encoding's
     /// layout): the table gradient is *added* into [`Self::grads`].
     pub fn record_backward<'a>(
@@ -772,6 +798,7 @@ impl HashGrid {
                     self.backward_atomic.dispatch_items(rec, device, &BackwardAtomic::from(bindings), &params, items)
                 }
                 BackwardMode::PerLevel => {
+                    self.check_per_level_loop(device, n)?;
                     let bindings = BackwardLevel {
                         bl_positions: bindings.bw_positions,
                         bl_levels: bindings.bw_levels,
