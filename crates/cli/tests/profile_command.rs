@@ -10,8 +10,9 @@ fn profile_prints_every_kernel_of_a_step_and_writes_json() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("prof");
     let stdout = ok(&yamata(&["profile", "--warmup-seconds", "0", "--steps", "2", "--out", s(&out)]));
-    // The step's kernels, each named family::entry, with launches and time.
-    for kernel in ["mlp::forward", "mlp::backward", "hash_grid::forward", "adam::update", "loss::loss", "volume_render::backward"] {
+    // The step's kernels, each named family::entry, with launches and time
+    // (the cpu device is a CPU device: the hash grid's forward in quads).
+    for kernel in ["mlp::forward", "mlp::backward", "hash_grid::forward_quads", "adam::update", "loss::loss", "volume_render::backward"] {
         assert!(stdout.contains(&format!("| {kernel} |")), "{kernel} missing:\n{stdout}");
     }
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("profile.json")).unwrap()).unwrap();
