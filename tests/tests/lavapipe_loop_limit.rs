@@ -6,11 +6,15 @@
 //! points). The device says so (`DeviceInfo::max_loop_iterations`), the
 //! per-level backward refuses a batch past it with an error naming the
 //! driver, and neither the device default nor the autotune picks it there.
+//! The MLP's grid-strided kernels loop over tiles / groups tiles: a capped
+//! grid (the reductions' slices, `set_max_workgroups`) gets at least as
+//! many groups as keep each invocation under the limit.
 //! Without a Vulkan driver the test prints why and passes, except in CI.
 
 use yamata::{BackendKind, Recording, TypedBuffer};
 use yamata_conformance::cases::device_or_skip;
 use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig};
+use yamata_nerf::model::mlp::{Mlp, MlpConfig, MlpVariant, OutputActivation, WeightGradReduction};
 use yamata_nerf::model::ModelError;
 
 fn per_level_backward(device: &dyn yamata::Device, n: usize) -> Result<(), ModelError> {
@@ -25,14 +29,67 @@ fn per_level_backward(device: &dyn yamata::Device, n: usize) -> Result<(), Model
     Ok(())
 }
 
+fn llvmpipe() -> Option<std::sync::Arc<dyn yamata::Device>> {
+    let device = device_or_skip(BackendKind::Vulkan, "the lavapipe loop limit")?;
+    if !device.info().name.contains("llvmpipe") {
+        eprintln!("skipping: {} is not llvmpipe", device.info().name);
+        return None;
+    }
+    Some(device)
+}
+
+/// The density MLP's output and weight gradients on `n` rows of a fixed
+/// pattern, its grid capped at `max_groups`.
+fn mlp_train_step(
+    device: &dyn yamata::Device,
+    n: usize,
+    reduction: WeightGradReduction,
+    max_groups: Option<u32>,
+) -> (Vec<f32>, Vec<f32>) {
+    let config = MlpConfig::new(32, 16, 64, 1, OutputActivation::None);
+    let variant = MlpVariant { reduction, ..MlpVariant::for_device(device, &config) };
+    let mut mlp = Mlp::with_variant(device, &config, n as u32, variant).unwrap();
+    mlp.set_max_workgroups(max_groups);
+    mlp.init(device, 7).unwrap();
+    let x: Vec<f32> = (0..n * 32).map(|i| (i * 37 % 101) as f32 / 50.0 - 1.0).collect();
+    let dy: Vec<f32> = (0..n * 16).map(|i| (i * 13 % 29) as f32 / 14.0 - 1.0).collect();
+    let x = TypedBuffer::from_slice(device, &x).unwrap();
+    let dy = TypedBuffer::from_slice(device, &dy).unwrap();
+    let y = TypedBuffer::<f32>::new(device, n * 16).unwrap();
+    let mut rec = Recording::new();
+    mlp.record_zero_grads(&mut rec);
+    mlp.record_forward(&mut rec, device, x.buffer(), n as u32, y.buffer()).unwrap();
+    mlp.record_backward(&mut rec, device, x.buffer(), n as u32, dy.buffer(), None).unwrap();
+    rec.submit(device, Default::default()).unwrap();
+    (y.read(device).unwrap(), mlp.grads(device).unwrap())
+}
+
+#[test]
+fn the_mlps_capped_grids_stay_under_llvmpipes_loop_limit() {
+    let Some(device) = llvmpipe() else { return };
+    let d = device.as_ref();
+    // 2^14 rows in one workgroup is 1024 tiles in one invocation's loop:
+    // without the floor on the groups the forward wrote only a prefix of
+    // the rows (the rest stayed unwritten) and the backward summed a
+    // prefix (first seen with Slices(16) at 2^18 rows, 2^17 right).
+    let n = 1 << 14;
+    let (y, grads) = mlp_train_step(d, n, WeightGradReduction::Atomic, None);
+    let scale = grads.iter().fold(0.0f32, |m, g| m.max(g.abs()));
+    for (reduction, cap) in [(WeightGradReduction::Atomic, Some(1)), (WeightGradReduction::Slices(2), Some(1))] {
+        let (y_capped, grads_capped) = mlp_train_step(d, n, reduction, cap);
+        // Each row's forward is the same arithmetic whatever the grid.
+        assert!(y == y_capped, "{reduction:?}, {cap:?} groups: the forward differs");
+        // Other summation orders: 1e-5 of the largest gradient (the sums of
+        // 2^14 rows; orders differed by ~2e-6 of it at this size).
+        let worst = grads.iter().zip(&grads_capped).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-5 * scale, "{reduction:?}, {cap:?} groups: gradients off by {worst:e} of {scale:e}");
+    }
+}
+
 #[test]
 fn the_per_level_backward_refuses_batches_past_llvmpipes_loop_limit() {
-    let Some(device) = device_or_skip(BackendKind::Vulkan, "the lavapipe loop limit") else { return };
+    let Some(device) = llvmpipe() else { return };
     let d = device.as_ref();
-    if !d.info().name.contains("llvmpipe") {
-        eprintln!("skipping: {} is not llvmpipe", d.info().name);
-        return;
-    }
     assert_eq!(d.info().max_loop_iterations(), Some(65535));
     per_level_backward(d, 1 << 15).unwrap_or_else(|e| panic!("2^15 points fit under the limit: {e}"));
     let e = per_level_backward(d, 1 << 16).expect_err("2^16 points pass the limit");

@@ -59,18 +59,18 @@ fn prepare(device: &dyn Device, size: Size, pass: Pass) -> yamata::Result<Box<dy
     };
     let config = HashGridConfig { log2_hashmap_size: size.pick(15, 19), table_precision, ..HashGridConfig::default() };
     let mut rng = super::rng("hash_grid");
+    let mut grid = HashGrid::new(device, config.clone()).map_err(device_error)?;
     let mut rays = size.pick(1 << 6, 1 << 9);
     // The per-level backward loops over the whole batch in each invocation:
     // where the driver caps loops (llvmpipe, 65535 iterations) the row
     // times the largest power-of-two batch that fits under the cap.
     if let (Backward(BackwardMode::PerLevel), Some(limit)) = (pass, device.info().max_loop_iterations()) {
-        while rays > 1 && (rays * PER_RAY) as u64 * 5 / 4 + u64::from(HashGridConfig::default().n_levels) > limit {
+        while rays > 1 && grid.per_level_loop_iterations((rays * PER_RAY) as u32) > limit {
             rays /= 2;
         }
     }
     let positions = positions(&mut rng, 0, rays, PER_RAY, 1.0 / 512.0);
     let (table, d_out) = inputs_for(&mut rng, &config, &positions);
-    let mut grid = HashGrid::new(device, config.clone()).map_err(device_error)?;
     match pass {
         Forward(shape, _) => grid.set_forward_shape(shape),
         Backward(mode) => grid.set_backward_mode(mode),

@@ -55,7 +55,7 @@ pub enum ModelError {
     BatchTooLarge { component: Component, n: u32, max: u32 },
     /// A kernel variant whose per-invocation loop would run past the
     /// driver's loop limit ([`yamata_compute::DeviceInfo::max_loop_iterations`]).
-    #[error("{component} {variant}: {n} points need {need} loop iterations in one invocation; {driver} ends loops after {limit}")]
+    #[error("{component} {variant}: a batch of {n} needs {need} loop iterations in one invocation; {driver} ends loops after {limit}")]
     LoopLimit { component: Component, variant: &'static str, n: u32, need: u64, limit: u64, driver: String },
     /// Parameters given that do not match the component's count.
     #[error("{component} parameters: {got} values given, it has {want}")]

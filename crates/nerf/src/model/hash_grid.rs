@@ -753,13 +753,19 @@ impl HashGrid {
         Ok(())
     }
 
-    /// `backward_level` loops over all `n` points in each invocation (a
-    /// quad loop and a point loop: n / 4 + n iterations, plus the level
-    /// loop's); refused where that passes the driver's loop limit, which
-    /// would end it early without a word.
+    /// The loop iterations one invocation of `backward_level` runs on a
+    /// batch of `n` points: it loops over all of them (a quad loop and a
+    /// point loop: n / 4 + n iterations) inside the level loop. A lower
+    /// bound where the driver does not unroll the corner and feature loops.
+    pub fn per_level_loop_iterations(&self, n: u32) -> u64 {
+        u64::from(n).div_ceil(4) + u64::from(n) + u64::from(self.config.n_levels)
+    }
+
+    /// The per-level backward, refused where [`Self::per_level_loop_iterations`]
+    /// passes the driver's loop limit, which would end it early without a word.
     fn check_per_level_loop(&self, device: &dyn Device, n: u32) -> Result<()> {
         let info = device.info();
-        let need = u64::from(n).div_ceil(4) + u64::from(n) + u64::from(self.config.n_levels);
+        let need = self.per_level_loop_iterations(n);
         match info.max_loop_iterations() {
             Some(limit) if need > limit => Err(ModelError::LoopLimit {
                 component: Component::HashGrid,

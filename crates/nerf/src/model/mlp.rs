@@ -877,15 +877,72 @@ impl Mlp {
         rec.fill(self.grads.buffer(), 0);
     }
 
-    /// Workgroups for `n` samples, at most `cap` (before the device limit).
+    /// Workgroups for `n` samples, at most `cap` (before the device limit),
+    /// and at least as many as keep every invocation's loops under the
+    /// driver's loop limit ([`yamata_compute::DeviceInfo::max_loop_iterations`]):
+    /// the kernels grid-stride, so a capped grid (the reductions' 16
+    /// groups, [`Self::set_max_workgroups`]) loops over more tiles per
+    /// invocation, and llvmpipe ends those loops early without a word
+    /// (measured: `Slices(16)` at 2^18 rows, 1024 tiles a group, summed a
+    /// prefix; 2^17 was right). Past the cap only there.
     fn groups(&self, device: &dyn Device, n: u32, cap: Option<u32>) -> u32 {
-        let per_group = match self.config.otype {
-            MlpKind::FullyFusedMLP => TILE_ROWS,
-            MlpKind::NaiveMLP => NAIVE_WORKGROUP_SIZE,
+        // Samples a workgroup covers at a time; what one invocation loops
+        // over (tiles, or samples) and how many of those a workgroup takes
+        // at a time; its loop iterations per unit and once per launch.
+        let (per_group, units, per_step, (per_unit, fixed)) = match self.config.otype {
+            MlpKind::FullyFusedMLP => (TILE_ROWS, n.div_ceil(TILE_ROWS), 1, self.tile_loop_iterations()),
+            MlpKind::NaiveMLP => (NAIVE_WORKGROUP_SIZE, n, NAIVE_WORKGROUP_SIZE, (self.sample_loop_iterations(), 0)),
         };
-        let limit = device.info().caps.max_workgroups[0];
+        let info = device.info();
+        let limit = info.caps.max_workgroups[0];
         let cap = [cap, self.max_groups].into_iter().flatten().fold(limit, u32::min);
-        groups_for(u64::from(n), per_group, cap)
+        let groups = groups_for(u64::from(n), per_group, cap);
+        match info.max_loop_iterations() {
+            Some(max_loops) => {
+                let per_invocation = (max_loops.saturating_sub(fixed) / per_unit).max(1);
+                let need = u64::from(units).div_ceil(per_invocation * u64::from(per_step));
+                groups.max(u32::try_from(need).unwrap_or(u32::MAX)).min(limit)
+            }
+            None => groups,
+        }
+    }
+
+    /// Loop iterations one invocation of the tiled kernels runs per tile,
+    /// and once per launch (the `Workgroup` reduction's zeroing and flush
+    /// of its gradients): an upper bound over both shapes and both passes,
+    /// counted from the loops of kernels/mlp.wgsl with at least WIDTH / 4
+    /// lanes (the blocked shape's), none of them unrolled: per tile the
+    /// tile and layer loops, the tile loads (dim x 4 quads over the lanes),
+    /// the forward's outputs x inputs (ceil(n_out / W) (n_in + 1)) and the
+    /// backward's inputs x outputs, twice (weight gradients and deltas:
+    /// 2 ceil(n_in / W) (n_out + 1)).
+    fn tile_loop_iterations(&self) -> (u64, u64) {
+        let width = u64::from(self.config.n_neurons).max(1);
+        let loads = |dims: usize| dims as u64 * 16 / width + 1;
+        let (i, o) = (self.config.n_input_dims as usize, self.config.n_output_dims as usize);
+        let per_tile = 2 + loads(i) + loads(o)
+            + self
+                .config
+                .layer_shapes()
+                .iter()
+                .map(|&(n_out, n_in)| {
+                    let (n_in, n_out) = (n_in as u64, n_out as u64);
+                    // The layer loop, the activation load, the split records.
+                    1 + loads(n_in as usize) + loads(n_in as usize + n_out as usize + 8) + 1
+                        + n_out.div_ceil(width) * (n_in + 1)
+                        + 2 * n_in.div_ceil(width) * (n_out + 1)
+                })
+                .sum::<u64>();
+        let fixed = 2 * (self.n_params() as u64 * 4 / width + 1);
+        (per_tile, fixed)
+    }
+
+    /// Loop iterations of the naive kernels per sample: forward and
+    /// backward, every weight at most three times (kernels/mlp.wgsl).
+    fn sample_loop_iterations(&self) -> u64 {
+        let (i, o) = (self.config.n_input_dims as u64, self.config.n_output_dims as u64);
+        let layers = self.config.layer_shapes().into_iter().map(|(n_out, n_in)| 3 * (n_in as u64 + 1) * (n_out as u64 + 1) + 2);
+        2 + i + o + layers.sum::<u64>()
     }
 
     fn check_io(&self, input: &Buffer, n: u32, output: &Buffer, output_what: &'static str) -> Result<()> {
@@ -989,6 +1046,21 @@ impl Mlp {
                 self.passes.backward(rec, bindings(&self.grads, [&split.deltas, &split.acts]), &params, groups);
                 // At least 16 rows a slice; every slice entry is written.
                 params.n_slices = (*s).min(n.div_ceil(TILE_ROWS)).max(1);
+                // weight_grad loops over a slice's rows in one invocation.
+                let rows_per_slice = u64::from(n.div_ceil(TILE_ROWS) * TILE_ROWS).div_ceil(u64::from(params.n_slices));
+                if let Some(limit) = device.info().max_loop_iterations() {
+                    let need = rows_per_slice + u64::from(self.config.n_hidden_layers) + 2;
+                    if need > limit {
+                        return Err(ModelError::LoopLimit {
+                            component: Component::Mlp,
+                            variant: "split weight gradients",
+                            n,
+                            need,
+                            limit,
+                            driver: device.info().name.clone(),
+                        });
+                    }
+                }
                 // Blocks of 4 outputs x 8 inputs (kernels/mlp.wgsl).
                 let blocks: u32 = self.config.layer_shapes().iter().map(|&(o, i)| (o.div_ceil(4) * i.div_ceil(8)) as u32).sum();
                 let wg = WeightGrad { wg_acts: &split.acts, wg_deltas: &split.deltas, wg_slices: slices };
@@ -999,7 +1071,10 @@ impl Mlp {
             }
             (WeightGradReduction::Slices(s) | WeightGradReduction::Workgroup(s), Some(slices), _) => {
                 let groups = self.groups(device, n, Some(*s));
-                params.n_slices = groups;
+                // More groups than slices only under a loop limit: groups
+                // then share slices (their adds are atomic), and the order
+                // of a slice's adds, so its bits, follow the groups' timing.
+                params.n_slices = groups.min(*s);
                 rec.fill(slices.buffer(), 0);
                 self.passes.backward(rec, bindings(slices, no_deltas), &params, groups);
                 let reduce = ReduceSlices { rd_slices: slices, rd_d_weights: &self.grads };
