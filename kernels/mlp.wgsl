@@ -14,6 +14,11 @@
 // - weights: layers consecutive, layer l a row-major [out_l x in_l] matrix
 //   (y = W x): [W x I] at 0, then H - 1 of [W x W], then [O x W];
 //   N_PARAMS = W I + (H - 1) W W + O W floats. Weight gradients alike.
+//   The kernels read the weights as 32-bit words: the f32s' bits, or
+//   (HALF_WEIGHTS = 1, the f16 storage) IEEE binary16 pairs in
+//   common/half's layout, weight i being half i % 2 of word i / 2, widened
+//   to f32 exactly; the arithmetic is f32 either way (tiny-cuda-nn keeps
+//   its weights in f16 and accumulates in f32). Gradients stay f32.
 // - training record, RECORD = H W + O floats per sample s:
 //   act[s * RECORD + (l - 1) * W + k] = a_l[k] (post-ReLU, l = 1..H),
 //   act[s * RECORD + H * W + j] = z[j] (the output's pre-activation).
@@ -84,6 +89,8 @@ override DW_IN_WORKGROUP: u32 = 0u;
 // `weight_grad` reads instead (the split shape, below).
 override STORE_DELTAS: u32 = 0u;
 override WG_WORKGROUP_SIZE: u32 = 64u;
+// 1: the weights are f16 pairs (see Layouts).
+override HALF_WEIGHTS: u32 = 0u;
 
 // Samples per tile: the register block of every invocation, four vec4s
 // (the tiled kernels are written for exactly 4 quads).
@@ -160,10 +167,18 @@ fn output_derivative(z: f32) -> f32 {
 // ---------------------------------------------------------------- forward
 
 @group(0) @binding(0) var<storage, read> fw_input: array<f32>;
-@group(0) @binding(1) var<storage, read> fw_weights: array<f32>;
+@group(0) @binding(1) var<storage, read> fw_weights: array<u32>;
 @group(0) @binding(2) var<storage, read_write> fw_output: array<f32>;
 @group(0) @binding(3) var<storage, read_write> fw_record: array<f32>;
 @group(0) @binding(4) var<uniform> fw_params: MlpParams;
+
+// Weight i (see Layouts).
+fn fw_w(i: u32) -> f32 {
+    if (HALF_WEIGHTS != 0u) {
+        return unpack2x16float(fw_weights[i / 2u])[i % 2u];
+    }
+    return bitcast<f32>(fw_weights[i]);
+}
 
 // Two tiles: a layer reads one and writes the other.
 var<workgroup> fw_tile: array<Quads, 2u * MAX_DIM>;
@@ -271,8 +286,8 @@ fn forward(@builtin(local_invocation_index) lid: u32,
                 let wj = w0 + j * n_in;
                 var k = 0u;
                 for (; k + 1u < n_in; k += 2u) {
-                    let w = fw_weights[wj + k];
-                    let v = fw_weights[wj + k + 1u];
+                    let w = fw_w(wj + k);
+                    let v = fw_w(wj + k + 1u);
                     let t = src + k;
                     z0 += w * fw_tile[t][0];
                     z1 += w * fw_tile[t][1];
@@ -284,7 +299,7 @@ fn forward(@builtin(local_invocation_index) lid: u32,
                     y3 += v * fw_tile[t + 1u][3];
                 }
                 if (k < n_in) {
-                    let w = fw_weights[wj + k];
+                    let w = fw_w(wj + k);
                     let t = src + k;
                     z0 += w * fw_tile[t][0];
                     z1 += w * fw_tile[t][1];
@@ -347,10 +362,10 @@ fn forward_blocked(@builtin(local_invocation_index) lid: u32,
                     let x1 = fw_tile[t][1];
                     let x2 = fw_tile[t][2];
                     let x3 = fw_tile[t][3];
-                    let w_a = fw_weights[wa + k];
-                    let w_b = fw_weights[wb + k];
-                    let w_c = fw_weights[wc + k];
-                    let w_d = fw_weights[wd + k];
+                    let w_a = fw_w(wa + k);
+                    let w_b = fw_w(wb + k);
+                    let w_c = fw_w(wc + k);
+                    let w_d = fw_w(wd + k);
                     a0 += w_a * x0; a1 += w_a * x1; a2 += w_a * x2; a3 += w_a * x3;
                     b0 += w_b * x0; b1 += w_b * x1; b2 += w_b * x2; b3 += w_b * x3;
                     c0 += w_c * x0; c1 += w_c * x1; c2 += w_c * x2; c3 += w_c * x3;
@@ -389,7 +404,7 @@ fn forward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
             for (var j = 0u; j < n_out; j++) {
                 var acc = 0.0;
                 for (var k = 0u; k < n_in; k++) {
-                    acc += fw_weights[w0 + j * n_in + k] * h[k];
+                    acc += fw_w(w0 + j * n_in + k) * h[k];
                 }
                 if (l < HIDDEN_LAYERS) {
                     let a = max(acc, 0.0);
@@ -414,7 +429,7 @@ fn forward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
 // --------------------------------------------------------------- backward
 
 @group(0) @binding(0) var<storage, read> bw_input: array<f32>;
-@group(0) @binding(1) var<storage, read> bw_weights: array<f32>;
+@group(0) @binding(1) var<storage, read> bw_weights: array<u32>;
 @group(0) @binding(2) var<storage, read> bw_record: array<f32>;
 @group(0) @binding(3) var<storage, read> bw_d_output: array<f32>;
 @group(0) @binding(4) var<storage, read_write> bw_d_weights: array<atomic<f32>>;
@@ -436,6 +451,14 @@ var<workgroup> bw_delta: array<Quads, 2u * MAX_DIM>;
 var<workgroup> bw_act: array<Quads, MAX_DIM>;
 // The workgroup's weight gradients (DW_IN_WORKGROUP = 1; one float otherwise).
 var<workgroup> bw_dw: array<vec4<f32>, max(1u, DW_IN_WORKGROUP * N_PARAMS)>;
+
+// Weight i (see Layouts).
+fn bw_w(i: u32) -> f32 {
+    if (HALF_WEIGHTS != 0u) {
+        return unpack2x16float(bw_weights[i / 2u])[i % 2u];
+    }
+    return bitcast<f32>(bw_weights[i]);
+}
 
 // d_{H+1}[r][j] = dL/dy * act'(z), 0 past the batch.
 fn bw_output_grad(row0: u32, rows: u32, r: u32, j: u32) -> f32 {
@@ -656,8 +679,8 @@ fn backward(@builtin(local_invocation_index) lid: u32,
                     var o3 = vec4<f32>(0.0);
                     var j = 0u;
                     for (; j + 1u < n_out; j += 2u) {
-                        let w = bw_weights[w0 + j * n_in + k];
-                        let v = bw_weights[w0 + (j + 1u) * n_in + k];
+                        let w = bw_w(w0 + j * n_in + k);
+                        let v = bw_w(w0 + (j + 1u) * n_in + k);
                         let t = cur + j;
                         p0 += w * bw_delta[t][0];
                         p1 += w * bw_delta[t][1];
@@ -669,7 +692,7 @@ fn backward(@builtin(local_invocation_index) lid: u32,
                         o3 += v * bw_delta[t + 1u][3];
                     }
                     if (j < n_out) {
-                        let w = bw_weights[w0 + j * n_in + k];
+                        let w = bw_w(w0 + j * n_in + k);
                         let t = cur + j;
                         p0 += w * bw_delta[t][0];
                         p1 += w * bw_delta[t][1];
@@ -754,10 +777,10 @@ fn backward_blocked(@builtin(local_invocation_index) lid: u32,
                     }
                     // p[r][k] += W[j][k] d[r][j].
                     if (want_delta) {
-                        let wa = bw_weights[row + ca];
-                        let wb = bw_weights[row + cb];
-                        let wc = bw_weights[row + cc];
-                        let wd = bw_weights[row + cdd];
+                        let wa = bw_w(row + ca);
+                        let wb = bw_w(row + cb);
+                        let wc = bw_w(row + cc);
+                        let wd = bw_w(row + cdd);
                         pa0 += wa * d0; pa1 += wa * d1; pa2 += wa * d2; pa3 += wa * d3;
                         pb0 += wb * d0; pb1 += wb * d1; pb2 += wb * d2; pb3 += wb * d3;
                         pc0 += wc * d0; pc1 += wc * d1; pc2 += wc * d2; pc3 += wc * d3;
@@ -818,7 +841,7 @@ fn backward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
                 if (l > 0u || want_d_input) {
                     var acc = 0.0;
                     for (var j = 0u; j < n_out; j++) {
-                        acc += bw_weights[w0 + j * n_in + k] * d[j];
+                        acc += bw_w(w0 + j * n_in + k) * d[j];
                     }
                     if (l > 0u) {
                         prev[k] = select(0.0, acc, a > 0.0);

@@ -132,6 +132,14 @@ pub fn finite_difference(analytic: f64) -> f64 {
 // evaluation error (exp: 3 + 2|x| ulp, module docs) and transmits e_z by its
 // largest slope over [z - e_z, z + e_z].
 //
+// With the f16 weights (weight_precision: f16) the kernels multiply by
+// w~ = w + d, |d| <= e_w = HALF_ULP |w| + HALF_SUB (the storage's rounding,
+// either direction; |w| < 65504), against the oracle's exact w:
+//   |fl(sum w~ a^) - sum w a| <= gamma_k sum |w~| |a^| + sum |w~ a^ - w a|
+//   <= sum (|w| + e_w) ((1 + gamma_k) e_a + gamma_k |a|) + sum e_w |a|,
+// the f32 bound on |w| + e_w plus the storage's own term (the same for
+// W^T d in the backward).
+//
 // The backward is compared with the oracle evaluated on the device's own
 // training record (so both use the same ReLU masks and the same z): its
 // error is that of the backward's own f32 operations. The output gradient
@@ -152,14 +160,32 @@ pub fn exp_rel(x: f64) -> f64 {
     2.0 * (3.0 + 2.0 * x.abs()) * U
 }
 
-/// One forward layer `z = W a` (`W` row-major `n_out x n_in`, as |W|): the
-/// error bound of each z_j, from |a| and the input's error bound `e_a`.
-pub fn mlp_layer(abs_w: &[f64], n_out: usize, n_in: usize, abs_a: &[f64], e_a: &[f64]) -> Vec<f64> {
+/// The error of a weight as the kernels read it: none from the f32
+/// storage, the rounding of the f16 one (`half`; see the section's docs).
+pub fn mlp_weight_storage(abs_w: f64, half: bool) -> f64 {
+    if half {
+        HALF_ULP * abs_w + HALF_SUB
+    } else {
+        0.0
+    }
+}
+
+/// One term of a layer's dot product: weight |w| (stored as `half` says)
+/// times an input |a| with error bound e, in a product of length k (gamma g).
+fn mlp_term(w: f64, half: bool, g: f64, a: f64, e: f64) -> f64 {
+    let e_w = mlp_weight_storage(w, half);
+    (w + e_w) * ((1.0 + g) * e + g * a) + e_w * a
+}
+
+/// One forward layer `z = W a` (`W` row-major `n_out x n_in`, as |W|, read
+/// from the f16 storage when `half`): the error bound of each z_j, from |a|
+/// and the input's error bound `e_a`.
+pub fn mlp_layer(abs_w: &[f64], half: bool, n_out: usize, n_in: usize, abs_a: &[f64], e_a: &[f64]) -> Vec<f64> {
     let g = gamma(n_in);
     (0..n_out)
         .map(|j| {
             let row = &abs_w[j * n_in..(j + 1) * n_in];
-            let s: f64 = row.iter().zip(abs_a.iter().zip(e_a)).map(|(w, (a, e))| w * ((1.0 + g) * e + g * a)).sum();
+            let s: f64 = row.iter().zip(abs_a.iter().zip(e_a)).map(|(&w, (&a, &e))| mlp_term(w, half, g, a, e)).sum();
             s + n_in as f64 * UNDERFLOW
         })
         .collect()
@@ -168,11 +194,11 @@ pub fn mlp_layer(abs_w: &[f64], n_out: usize, n_in: usize, abs_a: &[f64], e_a: &
 /// One backward layer `p = W^T d` (before the exact ReLU mask): the error
 /// bound of each p_k from |d| and d's error bound `e_d` (dot products of
 /// length n_out).
-pub fn mlp_layer_transposed(abs_w: &[f64], n_out: usize, n_in: usize, abs_d: &[f64], e_d: &[f64]) -> Vec<f64> {
+pub fn mlp_layer_transposed(abs_w: &[f64], half: bool, n_out: usize, n_in: usize, abs_d: &[f64], e_d: &[f64]) -> Vec<f64> {
     let g = gamma(n_out);
     (0..n_in)
         .map(|k| {
-            let s: f64 = (0..n_out).map(|j| abs_w[j * n_in + k] * ((1.0 + g) * e_d[j] + g * abs_d[j])).sum();
+            let s: f64 = (0..n_out).map(|j| mlp_term(abs_w[j * n_in + k], half, g, abs_d[j], e_d[j])).sum();
             s + n_out as f64 * UNDERFLOW
         })
         .collect()

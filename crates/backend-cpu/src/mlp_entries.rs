@@ -3,7 +3,8 @@
 //!
 //! The tiled and the naive kernels have one contract, so they share one
 //! implementation here. The network's shape comes from the kernel build's
-//! override values (all five shape overrides must be given explicitly).
+//! override values (all five shape overrides must be given explicitly);
+//! HALF_WEIGHTS = 1 reads the weights as binary16 pairs, widened exactly.
 //!
 //! Weight gradients: the GPU kernels add each workgroup's contribution into
 //! slice `workgroup_id % n_slices` of the gradient buffer; only the sum over
@@ -26,8 +27,8 @@ use yamata_reference::mlp::{self, MlpShape, ROWS};
 /// A decoded, checked dispatch of an `mlp` entry.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum MlpPlan {
-    Forward { shape: MlpShape, n: usize, store: bool },
-    Backward { shape: MlpShape, n: usize, want_d_input: bool, store_deltas: bool },
+    Forward { shape: MlpShape, half: bool, n: usize, store: bool },
+    Backward { shape: MlpShape, half: bool, n: usize, want_d_input: bool, store_deltas: bool },
     ReduceSlices { n_params: usize, n_slices: usize },
     WeightGrad { shape: MlpShape, n: usize, n_slices: usize },
 }
@@ -48,6 +49,9 @@ pub(crate) fn plan(
     let n64 = u64::from(p.n_rows);
     let per_row = |width: usize| n64 * width as u64;
     let n_params = shape.n_params() as u64;
+    // The weights' 32-bit words: one per f32, or one per pair of halves.
+    let half = spec.get("HALF_WEIGHTS").is_some_and(|&v| v != 0.0);
+    let weight_words = if half { n_params.div_ceil(2) } else { n_params };
     // Workgroups that get work: a tile (tiled) or a sample (naive) each.
     let per_group = match entry {
         Entry::MlpForward | Entry::MlpBackward => {
@@ -74,17 +78,17 @@ pub(crate) fn plan(
     Ok(match entry {
         Entry::MlpForward | Entry::MlpForwardNaive | Entry::MlpForwardBlocked => {
             fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
-            fits(1, n_params, "the network's parameters")?;
+            fits(1, weight_words, "the network's parameters")?;
             fits(2, per_row(shape.output), "n_rows x OUT_DIM outputs")?;
             let store = p.store_activations != 0;
             if store {
                 fits(3, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
             }
-            MlpPlan::Forward { shape, n, store }
+            MlpPlan::Forward { shape, half, n, store }
         }
         Entry::MlpBackward | Entry::MlpBackwardNaive | Entry::MlpBackwardBlocked => {
             fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
-            fits(1, n_params, "the network's parameters")?;
+            fits(1, weight_words, "the network's parameters")?;
             fits(2, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
             fits(3, per_row(shape.output), "n_rows x OUT_DIM output gradients")?;
             let slices = u64::from(p.n_slices.max(1)).min(busy_groups);
@@ -102,7 +106,7 @@ pub(crate) fn plan(
                 fits(6, rows * delta as u64 / 4, "the delta record: n_rows rounded up to 16, DELTA4 vec4s each")?;
                 fits(7, rows * act as u64 / 4, "the activation record: n_rows rounded up to 16, ACT4 vec4s each")?;
             }
-            MlpPlan::Backward { shape, n, want_d_input, store_deltas }
+            MlpPlan::Backward { shape, half, n, want_d_input, store_deltas }
         }
         Entry::MlpWeightGrad => {
             let n_slices = p.n_slices.max(1);
@@ -155,7 +159,18 @@ fn short(kernel: &str, n: usize, len: usize) -> Error {
     Error::InvalidLaunch { kernel: kernel.into(), reason: format!("{n} elements needed, the buffer has {len}") }
 }
 
-fn prefix<'s>(slice: &'s [f32], n: usize, kernel: &str) -> Result<&'s [f32]> {
+/// The network's weights: binding `slot`'s f32s, or its binary16 pairs widened.
+fn weights(b: &Bindings<'_>, slot: usize, shape: &MlpShape, half: bool, kernel: &str) -> Result<Vec<f32>> {
+    let n = shape.n_params();
+    if half {
+        let packed = prefix(b.read::<u32>(slot)?, n.div_ceil(2), kernel)?;
+        Ok(yamata_reference::primitives::unpack_half(packed, n))
+    } else {
+        Ok(prefix(b.read::<f32>(slot)?, n, kernel)?.to_vec())
+    }
+}
+
+fn prefix<'s, T>(slice: &'s [T], n: usize, kernel: &str) -> Result<&'s [T]> {
     slice.get(..n).ok_or_else(|| short(kernel, n, slice.len()))
 }
 
@@ -167,9 +182,9 @@ fn prefix_mut<'s>(slice: &'s mut [f32], n: usize, kernel: &str) -> Result<&'s mu
 impl MlpPlan {
     pub(crate) fn run(self, kernel: &str, mut b: Bindings<'_>) -> Result<()> {
         match self {
-            MlpPlan::Forward { shape, n, store } => {
+            MlpPlan::Forward { shape, half, n, store } => {
                 let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
-                let w = prefix(b.read::<f32>(1)?, shape.n_params(), kernel)?;
+                let w = &weights(&b, 1, &shape, half, kernel)?;
                 let chunks = parallel::map_chunks(n, ROWS_PER_TASK, |rows| {
                     mlp::forward(&shape, w, &x[rows.start * shape.input..rows.end * shape.input], rows.len())
                 });
@@ -189,9 +204,9 @@ impl MlpPlan {
                     }
                 }
             }
-            MlpPlan::Backward { shape, n, want_d_input, store_deltas } => {
+            MlpPlan::Backward { shape, half, n, want_d_input, store_deltas } => {
                 let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
-                let w = prefix(b.read::<f32>(1)?, shape.n_params(), kernel)?;
+                let w = &weights(&b, 1, &shape, half, kernel)?;
                 let rec = prefix(b.read::<f32>(2)?, n * shape.record(), kernel)?;
                 let dy = prefix(b.read::<f32>(3)?, n * shape.output, kernel)?;
                 let chunks = parallel::map_chunks(n, ROWS_PER_TASK, |r| {

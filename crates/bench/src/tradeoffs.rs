@@ -81,6 +81,10 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> V
             s.early_stop = false;
         }),
         setting("f16 hash table".into(), |_, n| n.encoding.table_precision = TablePrecision::F16),
+        setting("f16 MLP weights".into(), |_, n| {
+            n.density.weight_precision = TablePrecision::F16;
+            n.color.weight_precision = TablePrecision::F16;
+        }),
     ];
     if quick {
         let dearer = [format!("march steps per diagonal {}", spd * 2.0), format!("samples per step {}", batch * 2), format!("hash table 2^{}", t + 2)];

@@ -378,7 +378,7 @@ mod tests {
         let d = device();
         let buffers: Vec<_> = (0..4).map(|_| d.alloc(64).unwrap_or_else(|e| panic!("{e}"))).collect();
         let view = |i: usize| ArrayView::<f32>::assume(&buffers[i]);
-        let fused = Forward { fw_input: view(0), fw_weights: view(1), fw_output: view(2), fw_record: view(3) };
+        let fused = Forward { fw_input: view(0), fw_weights: ArrayView::<u32>::assume(&buffers[1]), fw_output: view(2), fw_record: view(3) };
         let naive = ForwardNaive::from(fused);
         let same = naive.buffers().iter().zip(&buffers).all(|(a, b)| a.same(b));
         assert!(same && <ForwardNaive as EntryPoint>::NAME == "forward_naive");

@@ -34,12 +34,14 @@ kernel_family! {
     family: MLP;
 
     /// `fw_output = act(W_H relu(... relu(W_0 fw_input)))`, and the training
-    /// record (hidden activations, output pre-activations) when asked.
+    /// record (hidden activations, output pre-activations) when asked. The
+    /// weights are 32-bit words: the f32s' bits, or f16 pairs with
+    /// HALF_WEIGHTS = 1 (`bw_weights` alike).
     /// `forward_blocked`: the same on WIDTH / 4 invocations of four outputs
     /// each (the shape for SIMD CPU drivers).
     Forward = "forward", ForwardNaive = "forward_naive", ForwardBlocked = "forward_blocked"; params MlpParams; {
         fw_input: read f32,
-        fw_weights: read f32,
+        fw_weights: read u32,
         fw_output: read_write f32,
         fw_record: read_write f32,
     }
@@ -53,7 +55,7 @@ kernel_family! {
     /// drivers).
     Backward = "backward", BackwardBlocked = "backward_blocked"; params MlpParams; {
         bw_input: read f32,
-        bw_weights: read f32,
+        bw_weights: read u32,
         bw_record: read f32,
         bw_d_output: read f32,
         bw_d_weights: read_write f32,
@@ -65,7 +67,7 @@ kernel_family! {
     /// The baseline backward: `backward`'s contract without the split shape.
     BackwardNaive = "backward_naive"; params MlpParams; {
         bw_input: read f32,
-        bw_weights: read f32,
+        bw_weights: read u32,
         bw_record: read f32,
         bw_d_output: read f32,
         bw_d_weights: read_write f32,

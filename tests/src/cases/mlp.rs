@@ -8,8 +8,9 @@ use rand::Rng;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_nerf::model::mlp::{
     backward_shared_bytes, xavier_uniform, Activation, Mlp, MlpVariant, TileShape, MlpConfig, MlpKind, OutputActivation as HostActivation,
-    WeightGradReduction, TILE_ROWS,
+    StoragePrecision, WeightGradReduction, TILE_ROWS,
 };
+use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
 use yamata_nerf::model::ModelError;
 use yamata_reference::mlp::{self as oracle, finite_difference, MlpShape, OutputActivation};
 
@@ -65,6 +66,7 @@ pub fn config(shape: &MlpShape, otype: MlpKind) -> MlpConfig {
             OutputActivation::Sigmoid => HostActivation::Sigmoid,
             OutputActivation::Exp => HostActivation::Exponential,
         },
+        weight_precision: StoragePrecision::F32,
     }
 }
 
@@ -104,6 +106,8 @@ struct Variant {
     reduction: WeightGradReduction,
     max_groups: Option<u32>,
     want_d_input: bool,
+    /// How the kernels read the weights.
+    weights: StoragePrecision,
 }
 
 impl Variant {
@@ -114,6 +118,7 @@ impl Variant {
             reduction: WeightGradReduction::Atomic,
             max_groups: None,
             want_d_input: true,
+            weights: StoragePrecision::F32,
         };
     const NAIVE: Variant = Variant { otype: MlpKind::NaiveMLP, ..Variant::TILED };
 
@@ -137,6 +142,9 @@ impl Variant {
         if !self.want_d_input {
             s += ", no dL/dx";
         }
+        if !self.weights.is_f32() {
+            s += ", f16 weights";
+        }
         s
     }
 
@@ -159,12 +167,15 @@ pub(crate) struct Run {
     pub(crate) record: Vec<f32>,
     pub(crate) grads: Vec<f32>,
     pub(crate) d_input: Vec<f32>,
+    /// The kernels read the weights' f16 copy (the bounds add its rounding).
+    pub(crate) half_weights: bool,
 }
 
 fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamata::Error> {
     let n = p.n as u32;
     let variant = MlpVariant::uniform(v.tile_shape, v.reduction);
-    let mut mlp = Mlp::with_variant(device, &config(&p.shape, v.otype), n, variant).map_err(device_error)?;
+    let config = MlpConfig { weight_precision: v.weights, ..config(&p.shape, v.otype) };
+    let mut mlp = Mlp::with_variant(device, &config, n, variant).map_err(device_error)?;
     mlp.set_params(device, &p.weights).map_err(device_error)?;
     mlp.set_max_workgroups(v.max_groups);
     let x = TypedBuffer::from_slice(device, &p.x)?;
@@ -190,6 +201,7 @@ fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamat
         record: bytemuck::cast_slice(&full_record).to_vec(),
         grads: mlp.grads(device).map_err(device_error)?,
         d_input: if v.want_d_input { d_x.read(device)? } else { Vec::new() },
+        half_weights: !v.weights.is_f32(),
     })
 }
 
@@ -239,7 +251,7 @@ pub(crate) fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison
         let rec = &run.record[s * shape.record()..(s + 1) * shape.record()];
         for l in 0..shape.n_layers() {
             let (n_out, n_in) = (shape.layer_out(l), shape.layer_in(l));
-            let e_z = tolerance::mlp_layer(shape.layer(&abs_w, l), n_out, n_in, &abs_a, &e);
+            let e_z = tolerance::mlp_layer(shape.layer(&abs_w, l), run.half_weights, n_out, n_in, &abs_a, &e);
             if l < shape.hidden_layers {
                 for j in 0..n_out {
                     recs.push(rec[l * shape.width + j], f.hidden[l][j], e_z[j]);
@@ -304,6 +316,7 @@ pub(crate) fn compare_backward(p: &Problem, run: &Run, slices: usize) -> Backwar
         for l in (0..shape.n_layers()).rev() {
             let pe = tolerance::mlp_layer_transposed(
                 shape.layer(&abs_w, l),
+                run.half_weights,
                 shape.layer_out(l),
                 shape.layer_in(l),
                 &abs(&sb.deltas[l]),
@@ -457,6 +470,92 @@ pub fn backward(device: &dyn Device) -> CaseResult {
                 .with_note(format!("n={n}; {what}; oracle on the device's record")),
         );
     }
+    Ok(out)
+}
+
+/// The f16 weights (`weight_precision: f16`): forward and backward of every
+/// kernel shape reading the weights' binary16 copy, against the f64 oracle
+/// on the f32 weights, within the f32 bounds plus the storage's rounding
+/// (tolerance.rs, "MLP"); the outputs or the record must also lie outside the f32 bound
+/// somewhere (else the kernels did not read the copy). Then a backward, an
+/// Adam step and a forward in one submission: the forward reads the
+/// updated weights (the optimizer refreshed the copy).
+pub fn f16_weights(device: &dyn Device) -> CaseResult {
+    let half = |v: Variant| Variant { weights: StoragePrecision::F16, ..v };
+    let blocked = Variant { tile_shape: TileShape::Blocked, ..Variant::TILED };
+    let mut runs: Vec<(MlpShape, usize, Variant)> = SHAPES.into_iter().map(|s| (s, BATCH, half(Variant::TILED))).collect();
+    runs.push((SHAPES[2], BATCH, half(blocked)));
+    runs.push((SHAPES[0], BATCH, half(Variant::NAIVE)));
+    runs.push((SHAPES[0], 200, half(Variant { reduction: WeightGradReduction::Slices(3), ..blocked })));
+    let mut out = Vec::new();
+    for (shape, n, v) in runs {
+        let p = Problem::random("mlp.f16_weights", shape, n, 1.0);
+        let mut run = run_device(device, &p, v)?;
+        let (y, rec, _) = compare_forward(&p, &run);
+        let BackwardCheck { dw, dx, .. } = compare_backward(&p, &run, v.slices(n));
+        run.half_weights = false;
+        let (y32, rec32, _) = compare_forward(&p, &run);
+        let as_f32 = y32.merge(rec32);
+        if as_f32.failures == 0 {
+            return Err(yamata::Error::BufferRange(format!(
+                "mlp {} {}: outputs and record are within the f32 weights' bound everywhere: the kernels did not read the f16 copy",
+                label(&shape),
+                v.name()
+            )));
+        }
+        out.push(Outcome::new(format!("mlp.forward {} {}", label(&shape), v.name()), y.merge(rec)).with_note(format!(
+            "n={n}; outputs and record; {} of {} values outside the f32 bound (the storage shows)",
+            as_f32.failures, as_f32.elements
+        )));
+        out.push(
+            Outcome::new(format!("mlp.backward {} {}", label(&shape), v.name()), dw.merge(dx))
+                .with_note(format!("n={n}; dL/dW, dL/dx; oracle on the device's record")),
+        );
+    }
+
+    // backward -> Adam step -> forward, in one submission.
+    let shape = SHAPES[2];
+    let p = Problem::random("mlp.f16_weights adam", shape, BATCH, 1.0);
+    let config = MlpConfig { weight_precision: StoragePrecision::F16, ..config(&shape, MlpKind::FullyFusedMLP) };
+    let lanes = MlpVariant::uniform(TileShape::Lanes, WeightGradReduction::Atomic);
+    let mlp = Mlp::with_variant(device, &config, p.n as u32, lanes).map_err(device_error)?;
+    mlp.set_params(device, &p.weights).map_err(device_error)?;
+    let group = ParamGroup::mlp("weights", mlp.params_buffer().clone(), mlp.grads_buffer().clone(), mlp.n_params() as u32)
+        .with_half_copy(mlp.half_params().cloned());
+    let adam = Adam::new(device, AdamConfig::default(), vec![group]).map_err(device_error)?;
+    let x = TypedBuffer::from_slice(device, &p.x)?;
+    let dy = TypedBuffer::from_slice(device, &p.dy)?;
+    let y = TypedBuffer::from_slice(device, &vec![f32::NAN; p.n * shape.output])?;
+    let y_train = TypedBuffer::from_slice(device, &vec![f32::NAN; p.n * shape.output])?;
+    let n = p.n as u32;
+    let mut rec = Recording::new();
+    mlp.record_zero_grads(&mut rec);
+    mlp.record_forward(&mut rec, device, x.buffer(), n, y_train.buffer()).map_err(device_error)?;
+    mlp.record_backward(&mut rec, device, x.buffer(), n, dy.buffer(), None).map_err(device_error)?;
+    adam.record_step(&mut rec, device);
+    mlp.record_forward(&mut rec, device, x.buffer(), n, y.buffer()).map_err(device_error)?;
+    rec.submit(device, SubmitOptions::default())?;
+    let updated = mlp.params(device).map_err(device_error)?;
+    let moved = updated.iter().zip(&p.weights).filter(|(a, b)| a != b).count();
+    if moved == 0 {
+        return Err(yamata::Error::BufferRange("the Adam step changed no weight".into()));
+    }
+    let mut record = vec![0u8; 4 * p.n * shape.record()];
+    device.read(mlp.record_buffer(), 0, &mut record)?;
+    let y = y.read(device)?;
+    let after = Run {
+        y_inference: y.clone(),
+        y_train: y,
+        record: bytemuck::cast_slice(&record).to_vec(),
+        grads: Vec::new(),
+        d_input: Vec::new(),
+        half_weights: true,
+    };
+    let (ys, recs, _) = compare_forward(&Problem { weights: updated, ..p }, &after);
+    out.push(
+        Outcome::new(format!("mlp.forward {} f16 weights after an Adam step", label(&shape)), ys.merge(recs))
+            .with_note(format!("against the updated f32 weights ({moved} of them moved by ~lr = 1e-2)")),
+    );
     Ok(out)
 }
 

@@ -79,6 +79,7 @@ pub const CASES: &[Case] = &[
     Case { name: "mlp.backward", run: mlp::backward },
     Case { name: "mlp.finite_difference", run: mlp::finite_differences },
     Case { name: "mlp.stress", run: mlp::stress },
+    Case { name: "mlp.f16_weights", run: mlp::f16_weights },
     Case { name: "network.glue", run: network::glue },
     Case { name: "network.fit_batch", run: network::fit_batch },
     Case { name: "ray_march.generate", run: ray_march::generate },

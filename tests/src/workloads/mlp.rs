@@ -10,7 +10,7 @@
 //! 2^16 rows and width 128.
 
 use yamata::{Device, Recording, TypedBuffer};
-use yamata_nerf::model::mlp::{Mlp, MlpKind};
+use yamata_nerf::model::mlp::{Mlp, MlpConfig, MlpKind, StoragePrecision};
 use yamata_reference::mlp::{MlpShape, OutputActivation};
 
 use super::{Instance, Limit, Size, Work, Workload};
@@ -21,29 +21,32 @@ use crate::compare::Comparison;
 pub const CHECK_ROWS: usize = 1024;
 
 macro_rules! mlp_workloads {
-    ($($variant:literal => $width:literal, $kind:ident, $train:literal;)*) => {
+    ($($variant:literal => $width:literal, $kind:ident, $train:literal, $weights:ident;)*) => {
         vec![$(Workload {
             family: "mlp",
             variant: $variant,
-            prepare: |d, s| prepare(d, s, $width, MlpKind::$kind, $train),
+            prepare: |d, s| prepare(d, s, $width, MlpKind::$kind, $train, StoragePrecision::$weights),
         }),*]
     };
 }
 
 pub fn workloads() -> Vec<Workload> {
     mlp_workloads! {
-        "forward w32 tiled" => 32, FullyFusedMLP, false;
-        "forward w32 naive" => 32, NaiveMLP, false;
-        "forward w64 tiled" => 64, FullyFusedMLP, false;
-        "forward w64 naive" => 64, NaiveMLP, false;
-        "forward w128 tiled" => 128, FullyFusedMLP, false;
-        "forward w128 naive" => 128, NaiveMLP, false;
-        "train w32 tiled" => 32, FullyFusedMLP, true;
-        "train w32 naive" => 32, NaiveMLP, true;
-        "train w64 tiled" => 64, FullyFusedMLP, true;
-        "train w64 naive" => 64, NaiveMLP, true;
-        "train w128 tiled" => 128, FullyFusedMLP, true;
-        "train w128 naive" => 128, NaiveMLP, true;
+        "forward w32 tiled" => 32, FullyFusedMLP, false, F32;
+        "forward w32 naive" => 32, NaiveMLP, false, F32;
+        "forward w64 tiled" => 64, FullyFusedMLP, false, F32;
+        "forward w64 naive" => 64, NaiveMLP, false, F32;
+        "forward w128 tiled" => 128, FullyFusedMLP, false, F32;
+        "forward w128 naive" => 128, NaiveMLP, false, F32;
+        "train w32 tiled" => 32, FullyFusedMLP, true, F32;
+        "train w32 naive" => 32, NaiveMLP, true, F32;
+        "train w64 tiled" => 64, FullyFusedMLP, true, F32;
+        "train w64 naive" => 64, NaiveMLP, true, F32;
+        "train w128 tiled" => 128, FullyFusedMLP, true, F32;
+        "train w128 naive" => 128, NaiveMLP, true, F32;
+        // The f16 weights (weight_precision: f16), the training shape.
+        "forward w64 tiled f16" => 64, FullyFusedMLP, false, F16;
+        "train w64 tiled f16" => 64, FullyFusedMLP, true, F16;
     }
 }
 
@@ -58,7 +61,14 @@ struct MlpRun {
     dx: TypedBuffer<f32>,
 }
 
-fn prepare(device: &dyn Device, size: Size, width: usize, kind: MlpKind, train: bool) -> yamata::Result<Box<dyn Instance>> {
+fn prepare(
+    device: &dyn Device,
+    size: Size,
+    width: usize,
+    kind: MlpKind,
+    train: bool,
+    weights: StoragePrecision,
+) -> yamata::Result<Box<dyn Instance>> {
     let shape = MlpShape { input: 32, width, hidden_layers: 2, output: 16, activation: OutputActivation::None };
     // 2^14 rows fill any CPU device's cores many times over (a training
     // pass at width 128 is ~30 s of lavapipe); the naive backward does one
@@ -69,7 +79,7 @@ fn prepare(device: &dyn Device, size: Size, width: usize, kind: MlpKind, train: 
         (Size::Full, ..) => 1 << 14,
     };
     let problem = Problem::random("bench.mlp", shape, rows, 1.0);
-    let cfg = config(&problem.shape, kind);
+    let cfg = MlpConfig { weight_precision: weights, ..config(&problem.shape, kind) };
     let mlp = Mlp::new(device, &cfg, rows as u32).map_err(device_error)?;
     mlp.set_params(device, &problem.weights).map_err(device_error)?;
     Ok(Box::new(MlpRun {
@@ -145,6 +155,7 @@ impl Instance for MlpRun {
             record: bytemuck::cast_slice(&record).to_vec(),
             grads: self.mlp.grads(device).map_err(device_error)?,
             d_input: self.dx.read(device)?[..n * s.input].to_vec(),
+            half_weights: !self.mlp.config().weight_precision.is_f32(),
         };
         let (outputs, records, _) = compare_forward(&prefix, &run);
         if !self.train {

@@ -156,11 +156,17 @@ pub struct SettingsArgs {
     /// the bytes, each value rounded to within 2^-10 of itself; the
     /// optimizer keeps an f32 master copy) [default: f32; a --config's
     /// `table_precision` wins over the default].
-    #[arg(long, value_parser = parse_table_precision)]
+    #[arg(long, value_parser = parse_precision)]
     pub table_precision: Option<TablePrecision>,
+    /// How both MLPs' weights are stored for the kernels: f32, or f16 (each
+    /// weight rounded to within 2^-10 of itself, the arithmetic f32; the
+    /// optimizer keeps an f32 master copy) [default: f32; a --config's
+    /// `weight_precision` wins over the default].
+    #[arg(long, value_parser = parse_precision)]
+    pub weight_precision: Option<TablePrecision>,
 }
 
-pub fn parse_table_precision(s: &str) -> Result<TablePrecision, String> {
+pub fn parse_precision(s: &str) -> Result<TablePrecision, String> {
     s.parse()
 }
 
@@ -307,6 +313,10 @@ pub fn network(
     }
     if let Some(p) = settings.table_precision {
         n.encoding.table_precision = p;
+    }
+    if let Some(p) = settings.weight_precision {
+        n.density.weight_precision = p;
+        n.color.weight_precision = p;
     }
     n.encoding.validate().context("--log2-hashmap-size")?;
     Ok(n)

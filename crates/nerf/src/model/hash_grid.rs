@@ -102,46 +102,9 @@ pub struct HashGridConfig {
     pub table_precision: TablePrecision,
 }
 
-/// How the table the forward reads is stored.
-///
-/// `f16` is tiny-cuda-nn's half-precision parameters (its default on
-/// GPUs): the forward reads each table value as an IEEE binary16 and
-/// interpolates in f32; the gradients, the optimizer and the master copy
-/// stay f32 (mixed precision: Micikevicius et al. 2018), so the only new
-/// error is the storage's rounding, below 2^-10 of each value (2^-24 under
-/// 2^-14), and half the table's bytes cross memory. `f32` (the default)
-/// reads the master copy itself.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum TablePrecision {
-    #[default]
-    F32,
-    F16,
-}
-
-impl TablePrecision {
-    pub fn is_f32(&self) -> bool {
-        *self == TablePrecision::F32
-    }
-
-    /// The config's spelling (`"f32"`, `"f16"`).
-    pub fn name(self) -> &'static str {
-        match self {
-            TablePrecision::F32 => "f32",
-            TablePrecision::F16 => "f16",
-        }
-    }
-}
-
-impl std::str::FromStr for TablePrecision {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        [TablePrecision::F32, TablePrecision::F16]
-            .into_iter()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| format!("`{s}`: expected f32 or f16"))
-    }
-}
+/// How the table the forward reads is stored: [`StoragePrecision`] (f32 or
+/// f16, `table_precision` in the config).
+pub use super::precision::StoragePrecision as TablePrecision;
 
 /// The fields' defaults: instant-ngp's NeRF grid.
 mod defaults {

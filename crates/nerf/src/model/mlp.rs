@@ -24,6 +24,11 @@
 //! `exp(clamp(z, -15, 15))` as nerfacc / redpill do, so logits of +-100 give
 //! finite gradients (it is the true derivative for |z| <= 15 only).
 //!
+//! `weight_precision: f16` ([`StoragePrecision`]) stores a binary16 copy
+//! of the weights beside the f32 master ([`Mlp::half_params`], which the
+//! optimizer keeps in step): every kernel reads the copy and computes in
+//! f32 (tiny-cuda-nn's half-precision weights); gradients stay f32.
+//!
 //! The backward *adds* dL/dW to the gradient buffer (clear it with
 //! [`Mlp::record_zero_grads`] or the optimizer's pass) and writes dL/dx when
 //! asked for. How the per-tile weight gradients are combined is
@@ -38,11 +43,13 @@ use serde_json::Value;
 
 use super::config::{self, config_names, ConfigError};
 use super::error::{check_floats, Component, ModelError};
+pub use super::precision::StoragePrecision;
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
 use super::autotune;
 use yamata_kernels::mlp::{
     Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices, ColumnQuad, WeightGrad,
 };
+use yamata_kernels::ops::primitives::HalfPacker;
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -115,8 +122,11 @@ impl OutputActivation {
 /// `otype`: `FullyFusedMLP` or `NaiveMLP`; `n_neurons`: 16, 32, 64 or 128;
 /// `n_hidden_layers`: 1..=64; `n_input_dims`, `n_output_dims`: 1..=128;
 /// `activation`: `ReLU` (the default); `output_activation`: `None` (the
-/// default), `Sigmoid` or `Exponential`. Names are matched
-/// case-insensitively, as tiny-cuda-nn does. Unknown fields are errors.
+/// default), `Sigmoid` or `Exponential`; `weight_precision`: `f32` (the
+/// default) or `f16` (how the kernels read the weights, see the module
+/// docs; not tiny-cuda-nn's, which picks it at compile time). Names are
+/// matched case-insensitively, as tiny-cuda-nn does. Unknown fields are
+/// errors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, into = "Value")]
 pub struct MlpConfig {
@@ -133,6 +143,8 @@ pub struct MlpConfig {
     pub activation: Activation,
     #[serde(default = "checks::no_activation")]
     pub output_activation: OutputActivation,
+    #[serde(default)]
+    pub weight_precision: StoragePrecision,
 }
 
 /// The ranges of [`MlpConfig::validate`], one per field.
@@ -184,6 +196,7 @@ impl MlpConfig {
             n_hidden_layers,
             activation: Activation::ReLU,
             output_activation,
+            weight_precision: StoragePrecision::F32,
         }
     }
 
@@ -207,7 +220,7 @@ impl MlpConfig {
 
     /// The JSON form (what [`MlpConfig::from_value`] reads back).
     pub fn to_value(&self) -> Value {
-        serde_json::json!({
+        let mut v = serde_json::json!({
             "otype": self.otype.name(),
             "n_input_dims": self.n_input_dims,
             "n_output_dims": self.n_output_dims,
@@ -215,7 +228,12 @@ impl MlpConfig {
             "n_hidden_layers": self.n_hidden_layers,
             "activation": "ReLU",
             "output_activation": self.output_activation.name(),
-        })
+        });
+        // f32's JSON is what it was before the field existed.
+        if !self.weight_precision.is_f32() {
+            v["weight_precision"] = self.weight_precision.name().into();
+        }
+        v
     }
 
     /// Floats of parameters: `W I + (H - 1) W W + O W`.
@@ -259,6 +277,7 @@ impl MlpConfig {
         s.insert("HIDDEN_LAYERS".to_string(), f64::from(self.n_hidden_layers));
         s.insert("OUT_DIM".to_string(), f64::from(self.n_output_dims));
         s.insert("OUTPUT_ACTIVATION".to_string(), f64::from(self.output_activation.id()));
+        s.insert("HALF_WEIGHTS".to_string(), f64::from(u32::from(!self.weight_precision.is_f32())));
         s
     }
 }
@@ -406,8 +425,9 @@ pub const TUNE_ROWS: u32 = 4096;
 
 /// The cache key of a network's choice for `pass`: the pass and the shape.
 pub fn tune_key(pass: &str, config: &MlpConfig) -> String {
+    let half = if config.weight_precision.is_f32() { "" } else { " f16" };
     format!(
-        "mlp {pass} I={} W={} H={} O={} {}",
+        "mlp {pass} I={} W={} H={} O={} {}{half}",
         config.n_input_dims,
         config.n_neurons,
         config.n_hidden_layers,
@@ -680,6 +700,14 @@ pub struct Mlp {
     /// and their pass.
     split: Option<Split>,
     max_groups: Option<u32>,
+    /// `weight_precision: f16`: the weights as binary16 pairs.
+    half: Option<HalfWeights>,
+}
+
+/// The f16 copy of the weights (`ceil(n_params / 2)` u32) and its packer.
+struct HalfWeights {
+    pairs: TypedBuffer<u32>,
+    packer: HalfPacker,
 }
 
 /// vec4s per row of the split shape's activation and delta records: x
@@ -739,6 +767,12 @@ impl Mlp {
             slices: None,
             split: None,
             max_groups: None,
+            half: match config.weight_precision {
+                StoragePrecision::F32 => None,
+                StoragePrecision::F16 => {
+                    Some(HalfWeights { pairs: TypedBuffer::zeroed(device, n_params.div_ceil(2))?, packer: HalfPacker::new(device)? })
+                }
+            },
         }
         .with(device, variant)
     }
@@ -861,7 +895,36 @@ impl Mlp {
         if params.len() != self.n_params() {
             return Err(ModelError::ParamCount { component: Component::Mlp, got: params.len(), want: self.n_params() });
         }
-        Ok(self.params.write(device, params)?)
+        self.params.write(device, params)?;
+        if self.half.is_some() {
+            let mut rec = Recording::new();
+            self.record_refresh_half(&mut rec, device);
+            rec.submit(device, Default::default())?;
+        }
+        Ok(())
+    }
+
+    /// The weights as binary16 pairs (`ceil(n_params / 2)` u32), which the
+    /// kernels read, with `weight_precision: f16`; `None` with f32.
+    pub fn half_params(&self) -> Option<&Buffer> {
+        self.half.as_ref().map(|h| h.pairs.buffer())
+    }
+
+    /// Record refreshing the f16 copy from the f32 weights (nothing with
+    /// f32): after anything but the optimizer that writes
+    /// [`Self::params_buffer`] on the device.
+    pub fn record_refresh_half<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) {
+        if let Some(h) = &self.half {
+            h.packer.record(rec, device, &self.params, &h.pairs, self.params.len() as u32);
+        }
+    }
+
+    /// What the kernels read as the weights: the f16 pairs, or the f32s' bits.
+    fn weight_words(&self) -> &dyn ArrayOf<u32> {
+        match &self.half {
+            Some(h) => &h.pairs,
+            None => ArrayView::assume(self.params.buffer()),
+        }
     }
 
     pub fn params(&self, device: &dyn Device) -> Result<Vec<f32>> {
@@ -971,7 +1034,7 @@ impl Mlp {
         let groups = self.groups(device, n, None);
         let bindings = Forward {
             fw_input: ArrayView::assume(input),
-            fw_weights: &self.params,
+            fw_weights: self.weight_words(),
             fw_output: ArrayView::assume(output),
             fw_record: &self.record,
         };
@@ -1030,7 +1093,7 @@ impl Mlp {
         let mut params = MlpParams { n_rows: n, want_d_input: u32::from(d_input.is_some()), n_slices: 1, ..Default::default() };
         let bindings = |d_weights: &'a dyn ArrayOf<f32>, [deltas, acts]: [&'a dyn ArrayOf<ColumnQuad>; 2]| Backward {
             bw_input: ArrayView::assume(input),
-            bw_weights: &self.params,
+            bw_weights: self.weight_words(),
             bw_record: &self.record,
             bw_d_output: ArrayView::assume(d_output),
             bw_d_weights: d_weights,
@@ -1134,6 +1197,17 @@ mod tests {
         assert_eq!(field_of(&base("otype", "")), "otype");
         assert_eq!(field_of(&base("n_neurons", "")), "n_neurons");
         assert_eq!(field_of(&base("n_neuron", "64")), "n_neuron");
+        assert_eq!(field_of(&base("weight_precision", "\"bf16\"")), "weight_precision");
+        // The f16 weights: read, written back, and f32's JSON as before the field.
+        let half = MlpConfig::from_json(&base("weight_precision", "\"f16\"")).unwrap();
+        assert_eq!(half.weight_precision, StoragePrecision::F16);
+        assert_eq!(MlpConfig::from_value(&half.to_value()).unwrap(), half);
+        assert_eq!(half.to_value()["weight_precision"], "f16");
+        let plain = MlpConfig::from_json(&base("weight_precision", "")).unwrap();
+        assert!(plain.weight_precision.is_f32() && plain.to_value().get("weight_precision").is_none());
+        assert_eq!(half.specialization()["HALF_WEIGHTS"], 1.0);
+        assert_eq!(plain.specialization()["HALF_WEIGHTS"], 0.0);
+        assert_ne!(tune_key("forward", &half), tune_key("forward", &plain));
         let e = MlpConfig::from_json(&base("n_neurons", "48")).unwrap_err().to_string();
         assert!(e.contains("n_neurons") && e.contains("48"), "{e}");
         assert!(serde_json::from_str::<MlpConfig>(&base("n_neurons", "48")).unwrap_err().to_string().contains("n_neurons"));

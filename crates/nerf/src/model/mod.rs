@@ -12,6 +12,9 @@
 //! [`error`]: what a component's build or call can get wrong
 //! ([`ModelError`], naming the component and the field or buffer).
 //!
+//! [`precision`]: how a component stores the parameters its kernels read
+//! (f32, or f16 beside an f32 master copy).
+//!
 //! The kernels are the typed entry points of `yamata_kernels` (one binding
 //! struct per entry point, buffers bound by name), and the parameter
 //! blocks are that crate's `#[repr(C)]` twins of the WGSL structs.
@@ -24,6 +27,7 @@ pub mod hash_grid;
 pub mod loss;
 pub mod mlp;
 pub mod network;
+pub mod precision;
 pub mod spherical_harmonics;
 
 pub use error::{Component, ModelError};

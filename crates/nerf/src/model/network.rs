@@ -255,7 +255,8 @@ impl NerfNetwork {
     }
 
     /// The optimizer's groups: the hash table sparse and without weight
-    /// decay, the MLP weights dense with it (instant-ngp).
+    /// decay, the MLP weights dense with it (instant-ngp); each with its f16
+    /// copy where the component stores one, which the step keeps in step.
     pub fn param_groups(&self) -> Vec<ParamGroup> {
         vec![
             ParamGroup::hash_table("hash grid", self.hash.params().clone(), self.hash.grads().clone(), self.hash.n_params() as u32)
@@ -265,13 +266,15 @@ impl NerfNetwork {
                 self.density.params_buffer().clone(),
                 self.density.grads_buffer().clone(),
                 self.density.n_params() as u32,
-            ),
+            )
+            .with_half_copy(self.density.half_params().cloned()),
             ParamGroup::mlp(
                 "color MLP",
                 self.color.params_buffer().clone(),
                 self.color.grads_buffer().clone(),
                 self.color.n_params() as u32,
-            ),
+            )
+            .with_half_copy(self.color.half_params().cloned()),
         ]
     }
 
