@@ -100,6 +100,7 @@ macro_rules! conformance {
             #[test] fn mlp_backward() { run($kind, "mlp.backward") }
             #[test] fn mlp_finite_difference() { run($kind, "mlp.finite_difference") }
             #[test] fn mlp_stress() { run($kind, "mlp.stress") }
+            #[test] fn mlp_f16_weights() { run($kind, "mlp.f16_weights") }
             #[test] fn network_glue() { run($kind, "network.glue") }
             #[test] fn network_fit_batch() { run($kind, "network.fit_batch") }
             #[test] fn ray_march_generate() { run($kind, "ray_march.generate") }
@@ -140,6 +141,7 @@ macro_rules! lowered {
             #[test] fn mlp_backward() { run_lowered($kind, "mlp.backward") }
             #[test] fn mlp_finite_difference() { run_lowered($kind, "mlp.finite_difference") }
             #[test] fn mlp_stress() { run_lowered($kind, "mlp.stress") }
+            #[test] fn mlp_f16_weights() { run_lowered($kind, "mlp.f16_weights") }
             #[test] fn network_fit_batch() { run_lowered($kind, "network.fit_batch") }
         }
     )*};
@@ -223,6 +225,7 @@ fn every_float_atomic_case_is_tested_lowered() {
         "mlp.backward",
         "mlp.finite_difference",
         "mlp.stress",
+        "mlp.f16_weights",
         "network.fit_batch",
     ];
     assert_eq!(cases::FLOAT_ATOMIC_CASES, tested);
@@ -262,6 +265,7 @@ fn every_case_is_tested_per_backend() {
         "mlp.backward",
         "mlp.finite_difference",
         "mlp.stress",
+        "mlp.f16_weights",
         "network.glue",
         "network.fit_batch",
         "ray_march.generate",

@@ -118,6 +118,7 @@ pub const FLOAT_ATOMIC_CASES: &[&str] = &[
     "mlp.backward",
     "mlp.finite_difference",
     "mlp.stress",
+    "mlp.f16_weights",
     "network.fit_batch",
 ];
 
