@@ -124,9 +124,12 @@ impl OccupancySettings {
 
     /// [`OccupancyGrid::due`] for a grid updated `updates` times so far.
     pub fn due(&self, updates: u64, step: u64, samples_seen: u64) -> bool {
+        if updates > 0 {
+            return step.is_multiple_of(u64::from(self.update_every.max(1)));
+        }
         let cells = f64::from(self.res).powi(3);
-        let seen = updates > 0 || samples_seen as f64 >= f64::from(self.start_samples_per_cell) * cells;
-        seen && step >= u64::from(self.first_update) && step.is_multiple_of(u64::from(self.update_every.max(1)))
+        let seen = samples_seen as f64 >= f64::from(self.start_samples_per_cell) * cells;
+        seen && step >= u64::from(self.first_update)
     }
 }
 
@@ -202,15 +205,19 @@ impl OccupancyGrid {
     }
 
     /// Whether step `step` updates the grid: every `update_every` steps,
-    /// but not at step 0. The untrained network's density is noise around
+    /// but not before `first_update`. The untrained network's density is noise around
     /// one value, and `min(threshold, mean)` would then cull about half the
     /// cells at random; a culled cell gets no training signal, so a small
     /// object there could never come back (measured: the demo scene's
     /// floating sphere was lost). After `update_every` steps empty space has
     /// been pushed down and the objects up.
-    /// Before the first update, it also waits for `samples_seen` (samples
-    /// trained on so far) to reach `start_samples_per_cell` per cell; once
-    /// the grid has been updated, only the step decides.
+    /// The first update is the first step at or after `first_update` by
+    /// which `samples_seen` (samples trained on so far) has reached
+    /// `start_samples_per_cell` per cell, whatever its remainder by
+    /// `update_every` (waiting for the next multiple held the CPU drivers'
+    /// first update at step 128 where the samples were there at step 80);
+    /// once the grid has been updated, only the step decides (every
+    /// multiple of `update_every`).
     pub fn due(&self, step: u64, samples_seen: u64) -> bool {
         self.settings.due(self.updates.get(), step, samples_seen)
     }
@@ -348,12 +355,12 @@ mod tests {
         let needed = 5 * 64u64.pow(3);
         assert!(!s.due(0, 16, needed - 1), "not before the samples");
         assert!(s.due(0, 16, needed), "at the samples, on an update step");
-        assert!(!s.due(0, 17, needed), "only every update_every steps");
-        assert!(!s.due(0, 0, u64::MAX), "never before first_update");
+        assert!(s.due(0, 17, needed) && s.due(0, 81, needed), "the first update comes as soon as the samples do");
+        assert!(!s.due(0, 0, u64::MAX) && !s.due(0, 15, u64::MAX), "never before first_update");
         // Whatever the batch: the same samples at step 160 or step 320.
         assert!(s.due(0, 160, needed) && s.due(0, 320, needed));
         // Once the grid has been updated (or restored), the step decides.
-        assert!(s.due(1, 32, 0));
+        assert!(s.due(1, 32, 0) && !s.due(1, 33, u64::MAX));
         // 0 samples per cell: the step alone, as before.
         let steps_only = OccupancySettings { start_samples_per_cell: 0.0, ..s };
         assert!(steps_only.due(0, 16, 0));

@@ -136,7 +136,11 @@ impl MachineDefaults {
     /// 2.5 samples per cell, whatever the batch: measured on opencl, 500
     /// steps of the bench scene, 21.88 dB at 2.5 against 21.45 at 5 (and
     /// 21.43 for step 160); with 4096-sample steps, 18.57 dB at 2.5 against
-    /// 16.33 at 5. One occupancy grid even for an unbounded box: on the
+    /// 16.33 at 5. (Those runs held the first update to the next multiple
+    /// of `occupancy_update_every`, step 128; it now comes at step 80, where
+    /// the samples are: on the demo scene, 60 s on opencl, two runs each,
+    /// 0.6-1.1 dB ahead at the same step between steps 400 and 750, and the
+    /// same final PSNR within noise, 25.63 / 25.78 against 25.45 / 26.10.) One occupancy grid even for an unbounded box: on the
     /// built-in unbounded capture (96x72, 40 views, aabb_scale 8, cone
     /// angle 4 pixels, PoCL) one 64^3 grid beat every cascade rule tried,
     /// 18.92 dB at 600 steps against 16.2-19.0 dB with 1.3-3x the samples
