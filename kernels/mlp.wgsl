@@ -46,7 +46,8 @@
 // atomic per weight per tile into "slice" (workgroup_id % n_slices) of the
 // gradient buffer: n_slices = 1 adds straight into the gradients; n_slices
 // = groups gives every workgroup its own (zeroed) slice, summed by
-// `reduce_slices` in a second pass.
+// `reduce_slices` in a second pass (the host launches more groups than
+// slices only under a driver's loop limit; they then share slices).
 //
 // Device shape (DW_IN_WORKGROUP = 1, for CPU drivers): a float atomic is a
 // compare-exchange loop there (OpenCL has no float atomics) and every
@@ -57,8 +58,8 @@
 // invocation, so no atomic and no barrier), and adds it with one atomic per
 // weight per *workgroup* at the end. Launched on a few workgroups, that is
 // tiles / groups times fewer atomics; with a slice per group (as the host
-// launches it) the sums do not depend on the groups' timing, so a training
-// step is the same bits every run. Same sums, other order: the depth of
+// launches it, but under a driver's loop limit) the sums do not depend on
+// the groups' timing, so a training step is the same bits every run. Same sums, other order: the depth of
 // each weight's sum stays <= n_rows + ROWS + groups + 1.
 //
 // Blocked shape (forward_blocked, backward_blocked; for llvmpipe, where

@@ -25,12 +25,15 @@ use yamata_nerf::scene::{write_nerf_synthetic, SceneOptions};
 use yamata_nerf::train::state::RunInfo;
 use yamata_nerf::train::{StepStats, TrainSettings, Trainer};
 
-/// Steps before the interruption: past the occupancy update at step 16, so
-/// the saved grid and its update counter matter.
-const N: u64 = 18;
-/// Steps after it: through the update at step 32, whose draws are seeded by
-/// the restored update counter.
-const M: u64 = 16;
+/// Steps before the interruption: past the occupancy grid's first update,
+/// which waits for 0.55 samples per cell (~9 steps of 2048; not a multiple
+/// of `update_every`), so the saved grid, its update counter and the step
+/// of its last update matter.
+const N: u64 = 12;
+/// Steps after it: through the next update, 16 steps after the first
+/// (resumed as multiples of 16 it would come at 16 instead), whose draws
+/// are seeded by the restored update counter.
+const M: u64 = 22;
 /// The learning-rate schedule runs over this many steps and decays from the
 /// middle on, so the resumed run also continues the schedule.
 const RUN: u64 = N + M;
@@ -65,7 +68,12 @@ fn settings() -> TrainSettings {
     TrainSettings {
         batch_samples: 2048,
         max_rays: 2048,
-        occupancy: Some(OccupancySettings { res: 32, ..OccupancySettings::default() }),
+        occupancy: Some(OccupancySettings {
+            res: 32,
+            first_update: 4,
+            start_samples_per_cell: 0.55,
+            ..OccupancySettings::default()
+        }),
         steps_per_diagonal: 256.0,
         seed: 0xc4ec,
         lr_decay_start: 0.5,
@@ -91,6 +99,9 @@ fn interrupted_and_straight(device: Arc<dyn Device>, train: &Dataset, dir: &Path
 
     let mut first = Trainer::new(device.clone(), train, network(), settings()).unwrap();
     let mut interrupted = steps(&mut first, N);
+    let grid = first.field.grid.as_ref().unwrap();
+    let last = grid.last_update().unwrap_or_else(|| panic!("no occupancy update in the first {N} steps"));
+    assert!(grid.updates() == 1 && !last.is_multiple_of(16), "updates {}, the last at step {last}", grid.updates());
     first.save(dir, RunInfo::default()).unwrap();
     let saved = first.checkpoint(RunInfo::default()).unwrap();
     drop(first);

@@ -87,6 +87,25 @@ fn the_mlps_capped_grids_stay_under_llvmpipes_loop_limit() {
 }
 
 #[test]
+fn an_mlp_whose_one_sample_passes_llvmpipes_loop_limit_is_refused() {
+    let Some(device) = llvmpipe() else { return };
+    let d = device.as_ref();
+    // The naive backward of W = 128, H = 3 loops ~80k times for one sample.
+    let config = MlpConfig { otype: yamata_nerf::model::mlp::MlpKind::NaiveMLP, ..MlpConfig::new(32, 16, 128, 3, OutputActivation::None) };
+    let mlp = Mlp::with_variant(d, &config, 16, MlpVariant::for_device(d, &config)).unwrap();
+    let x = TypedBuffer::from_slice(d, &[0.5f32; 16 * 32]).unwrap();
+    let y = TypedBuffer::<f32>::new(d, 16 * 16).unwrap();
+    let mut rec = Recording::new();
+    let e = mlp.record_forward(&mut rec, d, x.buffer(), 16, y.buffer()).expect_err("refused, never truncated");
+    assert!(matches!(e, ModelError::LoopLimit { .. }), "{e}");
+    assert!(e.to_string().contains("naive kernels") && e.to_string().contains("65535"), "{e}");
+    // H = 2 fits.
+    let config = MlpConfig { n_hidden_layers: 2, ..config };
+    let mlp = Mlp::with_variant(d, &config, 16, MlpVariant::for_device(d, &config)).unwrap();
+    mlp.record_forward(&mut rec, d, x.buffer(), 16, y.buffer()).unwrap();
+}
+
+#[test]
 fn the_per_level_backward_refuses_batches_past_llvmpipes_loop_limit() {
     let Some(device) = llvmpipe() else { return };
     let d = device.as_ref();

@@ -122,10 +122,16 @@ impl OccupancySettings {
         None
     }
 
-    /// [`OccupancyGrid::due`] for a grid updated `updates` times so far.
-    pub fn due(&self, updates: u64, step: u64, samples_seen: u64) -> bool {
-        if updates > 0 {
-            return step.is_multiple_of(u64::from(self.update_every.max(1)));
+    /// [`OccupancyGrid::due`] for a grid updated `updates` times so far,
+    /// the last time at step `last_update` (`None` with updates: restored
+    /// from a checkpoint that predates the field, whose updates came at
+    /// multiples of `update_every`).
+    pub fn due(&self, updates: u64, last_update: Option<u64>, step: u64, samples_seen: u64) -> bool {
+        let every = u64::from(self.update_every.max(1));
+        match (updates, last_update) {
+            (0, _) => {}
+            (_, Some(last)) => return step >= last.saturating_add(every),
+            (_, None) => return step.is_multiple_of(every),
         }
         let cells = f64::from(self.res).powi(3);
         let seen = samples_seen as f64 >= f64::from(self.start_samples_per_cell) * cells;
@@ -154,6 +160,8 @@ pub struct OccupancyGrid {
     total: TypedBuffer<f32>,
     /// Updates so far (seeds each update's draws).
     updates: std::cell::Cell<u64>,
+    /// The step of the last update (schedules the next).
+    last_update: std::cell::Cell<Option<u64>>,
 }
 
 impl OccupancyGrid {
@@ -184,6 +192,7 @@ impl OccupancyGrid {
             sigma: TypedBuffer::zeroed(device, c)?,
             total: TypedBuffer::zeroed(device, 1)?,
             updates: std::cell::Cell::new(0),
+            last_update: std::cell::Cell::new(None),
         })
     }
 
@@ -204,8 +213,8 @@ impl OccupancyGrid {
         GridView { bits: self.bits.buffer(), res: self.settings.res, cascades: self.settings.n_cascades() }
     }
 
-    /// Whether step `step` updates the grid: every `update_every` steps,
-    /// but not before `first_update`. The untrained network's density is noise around
+    /// Whether step `step` updates the grid: `update_every` steps after the
+    /// last update, and the first not before `first_update`. The untrained network's density is noise around
     /// one value, and `min(threshold, mean)` would then cull about half the
     /// cells at random; a culled cell gets no training signal, so a small
     /// object there could never come back (measured: the demo scene's
@@ -216,10 +225,10 @@ impl OccupancyGrid {
     /// `start_samples_per_cell` per cell, whatever its remainder by
     /// `update_every` (waiting for the next multiple held the CPU drivers'
     /// first update at step 128 where the samples were there at step 80);
-    /// once the grid has been updated, only the step decides (every
-    /// multiple of `update_every`).
+    /// once the grid has been updated, only the step decides: every
+    /// `update_every` steps from the last update.
     pub fn due(&self, step: u64, samples_seen: u64) -> bool {
-        self.settings.due(self.updates.get(), step, samples_seen)
+        self.settings.due(self.updates.get(), self.last_update.get(), step, samples_seen)
     }
 
     /// Record one update at training step `step`, evaluating the density
@@ -242,6 +251,7 @@ impl OccupancyGrid {
         let n_total = if warmup { n_cells } else { (n_cells / 2).max(2) };
         let n_uniform_total = if warmup { n_cells } else { n_total / 2 };
         self.updates.set(self.updates.get() + 1);
+        self.last_update.set(Some(step));
         let update_seed = seed ^ (self.updates.get() as u32).wrapping_mul(0x9e37_79b9);
         let this = self;
         let mut done = 0u32;
@@ -311,16 +321,30 @@ impl OccupancyGrid {
             .collect())
     }
 
-    /// Restore a saved grid (checkpoint).
-    pub fn restore(&self, device: &dyn Device, density: &[f32], bits: &[u32], updates: u64) -> Result<()> {
+    /// Restore a saved grid (checkpoint): its cells, its update count and
+    /// the step of its last update.
+    pub fn restore(
+        &self,
+        device: &dyn Device,
+        density: &[f32],
+        bits: &[u32],
+        updates: u64,
+        last_update: Option<u64>,
+    ) -> Result<()> {
         self.density.write(device, density)?;
         self.bits.write(device, bits)?;
         self.updates.set(updates);
+        self.last_update.set(last_update);
         Ok(())
     }
 
     pub fn updates(&self) -> u64 {
         self.updates.get()
+    }
+
+    /// The step of the last update (`None` before the first).
+    pub fn last_update(&self) -> Option<u64> {
+        self.last_update.get()
     }
 }
 
@@ -353,16 +377,19 @@ mod tests {
         // A 64^3 grid (262144 cells) that needs 5 samples per cell.
         let s = OccupancySettings { res: 64, first_update: 16, start_samples_per_cell: 5.0, ..OccupancySettings::default() };
         let needed = 5 * 64u64.pow(3);
-        assert!(!s.due(0, 16, needed - 1), "not before the samples");
-        assert!(s.due(0, 16, needed), "at the samples, on an update step");
-        assert!(s.due(0, 17, needed) && s.due(0, 81, needed), "the first update comes as soon as the samples do");
-        assert!(!s.due(0, 0, u64::MAX) && !s.due(0, 15, u64::MAX), "never before first_update");
+        assert!(!s.due(0, None, 16, needed - 1), "not before the samples");
+        assert!(s.due(0, None, 16, needed), "at the samples, on an update step");
+        assert!(s.due(0, None, 17, needed) && s.due(0, None, 81, needed), "the first update comes as soon as the samples do");
+        assert!(!s.due(0, None, 0, u64::MAX) && !s.due(0, None, 15, u64::MAX), "never before first_update");
         // Whatever the batch: the same samples at step 160 or step 320.
-        assert!(s.due(0, 160, needed) && s.due(0, 320, needed));
-        // Once the grid has been updated (or restored), the step decides.
-        assert!(s.due(1, 32, 0) && !s.due(1, 33, u64::MAX));
+        assert!(s.due(0, None, 160, needed) && s.due(0, None, 320, needed));
+        // Once the grid has been updated (or restored), the step decides:
+        // update_every steps after the last update (81 -> 97, never 96).
+        assert!(!s.due(1, Some(81), 96, u64::MAX) && s.due(1, Some(81), 97, 0) && s.due(1, Some(81), 100, 0));
+        // Restored from a checkpoint without the last step: the multiples.
+        assert!(s.due(1, None, 32, 0) && !s.due(1, None, 33, u64::MAX));
         // 0 samples per cell: the step alone, as before.
         let steps_only = OccupancySettings { start_samples_per_cell: 0.0, ..s };
-        assert!(steps_only.due(0, 16, 0));
+        assert!(steps_only.due(0, None, 16, 0));
     }
 }

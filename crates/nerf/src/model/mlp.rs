@@ -124,9 +124,10 @@ impl OutputActivation {
 /// `activation`: `ReLU` (the default); `output_activation`: `None` (the
 /// default), `Sigmoid` or `Exponential`; `weight_precision`: `f32` (the
 /// default) or `f16` (how the kernels read the weights, see the module
-/// docs; not tiny-cuda-nn's, which picks it at compile time). Names are
-/// matched case-insensitively, as tiny-cuda-nn does. Unknown fields are
-/// errors.
+/// docs; not tiny-cuda-nn's, which picks it at compile time). The kinds'
+/// names are matched case-insensitively, as tiny-cuda-nn does; the
+/// precision is lowercase, as the hash grid's `table_precision`. Unknown
+/// fields are errors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, into = "Value")]
 pub struct MlpConfig {
@@ -315,7 +316,8 @@ pub enum WeightGradReduction {
     /// At most this many workgroups, each accumulating its tiles' weight
     /// gradients in workgroup memory and writing them at its end into its
     /// own slice, which `reduce_slices` adds in slice order: deterministic
-    /// (the kernel's DW_IN_WORKGROUP shape: for devices whose float atomics
+    /// (except past a driver's loop limit, where more groups share the
+    /// slices: see `Mlp::groups`) (the kernel's DW_IN_WORKGROUP shape: for devices whose float atomics
     /// are a compare-exchange loop and whose workgroups each run on one
     /// core; needs N_PARAMS vec4s of workgroup memory).
     Workgroup(u32),
@@ -844,7 +846,8 @@ impl Mlp {
             }
             // Each group's sums into its own slice, added in slice order by
             // the second pass: the gradients do not depend on which group
-            // finishes first, so a step is the same bits on every run.
+            // finishes first, so a step is the same bits on every run
+            // (unless a loop limit makes groups share slices).
             WeightGradReduction::Workgroup(g) => Some(TypedBuffer::new(device, g as usize * self.n_params())?),
         };
         self.split = match mode {
@@ -882,6 +885,8 @@ impl Mlp {
     /// Cap the workgroups of every dispatch (`None`: as many as cover the
     /// batch, up to the device's limit). The kernels loop over the grid, so
     /// results do not depend on it; tests use it to exercise that loop.
+    /// Under a driver's loop limit a dispatch still gets the groups that
+    /// keep its loops under it (see `groups`), past the cap.
     pub fn set_max_workgroups(&mut self, cap: Option<u32>) {
         self.max_groups = cap.map(|c| c.max(1));
     }
@@ -948,7 +953,7 @@ impl Mlp {
     /// invocation, and llvmpipe ends those loops early without a word
     /// (measured: `Slices(16)` at 2^18 rows, 1024 tiles a group, summed a
     /// prefix; 2^17 was right). Past the cap only there.
-    fn groups(&self, device: &dyn Device, n: u32, cap: Option<u32>) -> u32 {
+    fn groups(&self, device: &dyn Device, n: u32, cap: Option<u32>) -> Result<u32> {
         // Samples a workgroup covers at a time; what one invocation loops
         // over (tiles, or samples) and how many of those a workgroup takes
         // at a time; its loop iterations per unit and once per launch.
@@ -960,13 +965,27 @@ impl Mlp {
         let limit = info.caps.max_workgroups[0];
         let cap = [cap, self.max_groups].into_iter().flatten().fold(limit, u32::min);
         let groups = groups_for(u64::from(n), per_group, cap);
-        match info.max_loop_iterations() {
-            Some(max_loops) => {
-                let per_invocation = (max_loops.saturating_sub(fixed) / per_unit).max(1);
-                let need = u64::from(units).div_ceil(per_invocation * u64::from(per_step));
-                groups.max(u32::try_from(need).unwrap_or(u32::MAX)).min(limit)
-            }
-            None => groups,
+        let Some(max_loops) = info.max_loop_iterations().filter(|_| units > 0) else { return Ok(groups) };
+        let per_invocation = max_loops.saturating_sub(fixed) / per_unit.max(1);
+        let need = match per_invocation {
+            0 => None,
+            p => Some(u64::from(units).div_ceil(p * u64::from(per_step))),
+        };
+        match need {
+            Some(need) if need <= u64::from(limit) => Ok(groups.max(need as u32)),
+            // One tile or sample alone passes the limit, or the grid cannot
+            // be wide enough: refused, never truncated.
+            _ => Err(ModelError::LoopLimit {
+                component: Component::Mlp,
+                variant: match self.config.otype {
+                    MlpKind::FullyFusedMLP => "tiled kernels",
+                    MlpKind::NaiveMLP => "naive kernels",
+                },
+                n,
+                need: per_unit.saturating_mul(u64::from(units).div_ceil(u64::from(limit) * u64::from(per_step))) + fixed,
+                limit: max_loops,
+                driver: info.name.clone(),
+            }),
         }
     }
 
@@ -1000,11 +1019,17 @@ impl Mlp {
         (per_tile, fixed)
     }
 
-    /// Loop iterations of the naive kernels per sample: forward and
-    /// backward, every weight at most three times (kernels/mlp.wgsl).
+    /// Loop iterations of the naive kernels per sample, the larger pass's:
+    /// the forward visits every weight once, the backward twice (weight
+    /// gradient and W^T d), plus each layer's input and output loops
+    /// (kernels/mlp.wgsl). W = 128 with H = 2 is ~47k; H = 3 passes
+    /// llvmpipe's 65535 and is refused there.
     fn sample_loop_iterations(&self) -> u64 {
         let (i, o) = (self.config.n_input_dims as u64, self.config.n_output_dims as u64);
-        let layers = self.config.layer_shapes().into_iter().map(|(n_out, n_in)| 3 * (n_in as u64 + 1) * (n_out as u64 + 1) + 2);
+        let layers = self.config.layer_shapes().into_iter().map(|(n_out, n_in)| {
+            let (n_out, n_in) = (n_out as u64, n_in as u64);
+            2 * (n_in + 1) * (n_out + 1) + n_in + n_out + 2
+        });
         2 + i + o + layers.sum::<u64>()
     }
 
@@ -1031,7 +1056,7 @@ impl Mlp {
     ) -> Result<()> {
         self.check_io(input, n, output, "output")?;
         let params = MlpParams { n_rows: n, store_activations: u32::from(store), ..Default::default() };
-        let groups = self.groups(device, n, None);
+        let groups = self.groups(device, n, None)?;
         let bindings = Forward {
             fw_input: ArrayView::assume(input),
             fw_weights: self.weight_words(),
@@ -1105,12 +1130,12 @@ impl Mlp {
         let no_deltas: [&'a dyn ArrayOf<ColumnQuad>; 2] = [u0, u1];
         match (&self.reduction, &self.slices, &self.split) {
             (WeightGradReduction::Split(s), Some(slices), Some(split)) => {
-                let groups = self.groups(device, n, None);
-                self.passes.backward(rec, bindings(&self.grads, [&split.deltas, &split.acts]), &params, groups);
+                let groups = self.groups(device, n, None)?;
                 // At least 16 rows a slice; every slice entry is written.
-                params.n_slices = (*s).min(n.div_ceil(TILE_ROWS)).max(1);
-                // weight_grad loops over a slice's rows in one invocation.
-                let rows_per_slice = u64::from(n.div_ceil(TILE_ROWS) * TILE_ROWS).div_ceil(u64::from(params.n_slices));
+                let n_slices = (*s).min(n.div_ceil(TILE_ROWS)).max(1);
+                // weight_grad loops over a slice's rows in one invocation
+                // (checked before anything is recorded).
+                let rows_per_slice = u64::from(n.div_ceil(TILE_ROWS) * TILE_ROWS).div_ceil(u64::from(n_slices));
                 if let Some(limit) = device.info().max_loop_iterations() {
                     let need = rows_per_slice + u64::from(self.config.n_hidden_layers) + 2;
                     if need > limit {
@@ -1124,6 +1149,8 @@ impl Mlp {
                         });
                     }
                 }
+                self.passes.backward(rec, bindings(&self.grads, [&split.deltas, &split.acts]), &params, groups);
+                params.n_slices = n_slices;
                 // Blocks of 4 outputs x 8 inputs (kernels/mlp.wgsl).
                 let blocks: u32 = self.config.layer_shapes().iter().map(|&(o, i)| (o.div_ceil(4) * i.div_ceil(8)) as u32).sum();
                 let wg = WeightGrad { wg_acts: &split.acts, wg_deltas: &split.deltas, wg_slices: slices };
@@ -1133,7 +1160,7 @@ impl Mlp {
                 self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
             }
             (WeightGradReduction::Slices(s) | WeightGradReduction::Workgroup(s), Some(slices), _) => {
-                let groups = self.groups(device, n, Some(*s));
+                let groups = self.groups(device, n, Some(*s))?;
                 // More groups than slices only under a loop limit: groups
                 // then share slices (their adds are atomic), and the order
                 // of a slice's adds, so its bits, follow the groups' timing.
@@ -1144,7 +1171,7 @@ impl Mlp {
                 self.reduce.dispatch_items(rec, device, &reduce, &params, self.n_params() as u64);
             }
             _ => {
-                let groups = self.groups(device, n, None);
+                let groups = self.groups(device, n, None)?;
                 self.passes.backward(rec, bindings(&self.grads, no_deltas), &params, groups);
             }
         }

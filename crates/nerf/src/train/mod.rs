@@ -557,9 +557,15 @@ impl Trainer {
     }
 
     /// Restore the step counter and the next ray count (resume).
-    pub(crate) fn restore_progress(&mut self, step: u64, n_rays: u32) {
+    pub(crate) fn restore_progress(&mut self, step: u64, n_rays: u32, samples_seen: u64) {
         self.step = step;
         self.n_rays = n_rays.clamp(1, self.field.max_rays());
+        self.samples_seen = samples_seen;
+    }
+
+    /// Samples trained on so far.
+    pub fn samples_seen(&self) -> u64 {
+        self.samples_seen
     }
 
     pub(crate) fn next_rays(&self) -> u32 {

@@ -28,6 +28,14 @@ pub struct RunMeta {
     pub ndc: bool,
     pub occupancy: Option<OccupancySettings>,
     pub occupancy_updates: u64,
+    /// The step of the grid's last update (absent before it was saved:
+    /// the updates came at multiples of `update_every`).
+    #[serde(default)]
+    pub occupancy_last_update: Option<u64>,
+    /// Samples trained on so far, which the grid's first update waits for
+    /// (absent before it was saved: 0).
+    #[serde(default)]
+    pub samples_seen: u64,
     pub train: TrainMeta,
     pub step: u64,
     pub adam_step: u64,
@@ -162,7 +170,7 @@ impl Field {
         Ok(())
     }
 
-    fn load_tensors(&self, ckpt: &Checkpoint, occupancy_updates: u64) -> Result<()> {
+    fn load_tensors(&self, ckpt: &Checkpoint, meta: &RunMeta) -> Result<()> {
         let d = self.device.as_ref();
         let net = &self.network;
         let hash = ckpt.f32(HASH, net.hash_grid().n_params())?;
@@ -171,7 +179,8 @@ impl Field {
         net.color_mlp().set_params(d, ckpt.f32(COLOR, net.color_mlp().n_params())?)?;
         if let Some(g) = &self.grid {
             let n = g.n_cells() as usize;
-            g.restore(d, ckpt.f32(GRID_DENSITY, n)?, ckpt.u32(GRID_BITS, n.div_ceil(32))?, occupancy_updates)?;
+            let (density, bits) = (ckpt.f32(GRID_DENSITY, n)?, ckpt.u32(GRID_BITS, n.div_ceil(32))?);
+            g.restore(d, density, bits, meta.occupancy_updates, meta.occupancy_last_update)?;
         }
         Ok(())
     }
@@ -193,7 +202,7 @@ impl Field {
             max_samples,
             meta.train.seed,
         )?;
-        field.load_tensors(ckpt, meta.occupancy_updates)?;
+        field.load_tensors(ckpt, &meta)?;
         Ok((field, meta))
     }
 }
@@ -216,6 +225,8 @@ impl Trainer {
             ndc: f.ndc,
             occupancy: s.occupancy,
             occupancy_updates: f.grid.as_ref().map_or(0, |g| g.updates()),
+            occupancy_last_update: f.grid.as_ref().and_then(|g| g.last_update()),
+            samples_seen: self.samples_seen(),
             train: TrainMeta {
                 batch_samples: s.batch_samples,
                 max_rays: s.max_rays,
@@ -274,7 +285,7 @@ impl Trainer {
                 format!("the box of this dataset ({:?}); the data differs from the run's", trainer.field.scene),
             ));
         }
-        trainer.field.load_tensors(ckpt, meta.occupancy_updates)?;
+        trainer.field.load_tensors(ckpt, &meta)?;
         let d = trainer.field.device.clone();
         for i in 0..trainer.adam().groups().count() {
             if let Some((m, r)) = trainer.adam().moments(i) {
@@ -287,7 +298,7 @@ impl Trainer {
             .adam()
             .set_learning_rate(meta.learning_rate)
             .map_err(|e| bad("learning_rate", e.to_string()))?;
-        trainer.restore_progress(meta.step, meta.next_rays);
+        trainer.restore_progress(meta.step, meta.next_rays, meta.samples_seen);
         trainer.set_lr_scale(meta.lr_scale);
         Ok((trainer, meta))
     }
