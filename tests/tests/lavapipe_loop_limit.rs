@@ -103,6 +103,11 @@ fn an_mlp_whose_one_sample_passes_llvmpipes_loop_limit_is_refused() {
     let config = MlpConfig { n_hidden_layers: 2, ..config };
     let mlp = Mlp::with_variant(d, &config, 16, MlpVariant::for_device(d, &config)).unwrap();
     mlp.record_forward(&mut rec, d, x.buffer(), 16, y.buffer()).unwrap();
+    // The tiled kernels loop per tile, not per weight: W = 128 with the
+    // most hidden layers (64; ~29k iterations a tile) fits.
+    let deep = MlpConfig::new(32, 16, 128, 64, OutputActivation::None);
+    let mlp = Mlp::with_variant(d, &deep, 16, MlpVariant::for_device(d, &deep)).unwrap();
+    mlp.record_forward(&mut rec, d, x.buffer(), 16, y.buffer()).unwrap();
 }
 
 #[test]

@@ -991,7 +991,7 @@ impl Mlp {
 
     /// Loop iterations one invocation of the tiled kernels runs per tile,
     /// and once per launch (the `Workgroup` reduction's zeroing and flush
-    /// of its gradients): an upper bound over both shapes and both passes,
+    /// of its gradients, 0 with another reduction): an upper bound over both shapes and both passes,
     /// counted from the loops of kernels/mlp.wgsl with at least WIDTH / 4
     /// lanes (the blocked shape's), none of them unrolled: per tile the
     /// tile and layer loops, the tile loads (dim x 4 quads over the lanes),
@@ -1015,7 +1015,11 @@ impl Mlp {
                         + 2 * n_in.div_ceil(width) * (n_out + 1)
                 })
                 .sum::<u64>();
-        let fixed = 2 * (self.n_params() as u64 * 4 / width + 1);
+        // Only the Workgroup reduction zeroes and flushes its gradients.
+        let fixed = match self.reduction {
+            WeightGradReduction::Workgroup(_) => 2 * (self.n_params() as u64 * 4 / width + 1),
+            _ => 0,
+        };
         (per_tile, fixed)
     }
 
