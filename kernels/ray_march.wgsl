@@ -13,7 +13,10 @@
 //   over the kept pixels of all images (up to the modulo's bias, n_kept /
 //   2^32), so a masked pixel is never drawn and the draw stays one hash.
 //   h0 h1 h2 h3 = pcg chain from pcg(seed ^ pcg(index)); mode 0: image =
-//   h0 % n_images, pixel = h1 % (width height); offset (h2, h3) in both.
+//   h0 % n_images, pixel = h1 % (width height); offset (h2, h3) in both,
+//   or the center with pixel_centers = 1 (the PSNR curve's random test
+//   pixels: a jittered ray compared with its pixel's colour carries the
+//   pixel's own variation as an error no field can remove).
 //   Pinhole (OpenGL camera: looks down -z, +y up; pixel y grows downwards):
 //     x = (px - cx) / fx, y = (py - cy) / fy        (OpenCV normalised, y down)
 //     lens 0: undistort (x, y) by k1 k2 p1 p2 (fixed-point iteration, as
@@ -101,6 +104,10 @@ struct RayGenParams {
     far: f32,
     // Mode 2: entries of gen_kept (> 0).
     n_kept: u32,
+    // Modes 0 and 2: 1 shoots each ray through its pixel's center (an
+    // evaluation's random pixels, whose target is the colour of exactly the
+    // point the ray sees), 0 through a random point in it (training).
+    pixel_centers: u32,
 }
 
 struct MarchParams {
@@ -211,6 +218,15 @@ fn fisheye_direction(d: vec2<f32>, k: vec4<f32>) -> vec3<f32> {
 @group(0) @binding(5) var<storage, read> gen_kept: array<u32>;         // mode 2: image * width * height + pixel per kept pixel
 @group(0) @binding(6) var<uniform> gen_params: RayGenParams;
 
+// A random pixel's sub-pixel point: uniform in it (training: the field
+// learns the pixel's footprint), or its center (pixel_centers = 1).
+fn random_offset(h2: u32, h3: u32, pixel_centers: u32) -> vec2<f32> {
+    if (pixel_centers == 1u) {
+        return vec2<f32>(0.5, 0.5);
+    }
+    return vec2<f32>(unit_float(h2), unit_float(h3));
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn generate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
                  @builtin(num_workgroups) groups: vec3<u32>) {
@@ -230,7 +246,7 @@ fn generate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
             let h3 = pcg(h2);
             image = h0 % p.n_images;
             pixel = h1 % (p.width * p.height);
-            offset = vec2<f32>(unit_float(h2), unit_float(h3));
+            offset = random_offset(h2, h3, p.pixel_centers);
         } else if (p.mode == 2u) {
             let h1 = pcg(h0);
             let h2 = pcg(h1);
@@ -238,7 +254,7 @@ fn generate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
             let id = gen_kept[h1 % p.n_kept];
             image = id / (p.width * p.height);
             pixel = id % (p.width * p.height);
-            offset = vec2<f32>(unit_float(h2), unit_float(h3));
+            offset = random_offset(h2, h3, p.pixel_centers);
         }
         let px = f32(pixel % p.width) + offset.x;
         let py = f32(pixel / p.width) + offset.y;

@@ -76,9 +76,10 @@ fn train_tiny(backend: BackendKind) {
     let before = run::evaluate(&untrained.field, &test, None, white, &out.path().join("untrained")).unwrap();
     drop(untrained);
 
+    // 3 views of 32x32: a curve point renders them whole.
     let run = TrainJob {
         curve_points: 2,
-        curve_rays: 512,
+        curve_rays: 4096,
         ..TrainJob::new(scene(), out.path(), Budget::Steps(STEPS), tiny::settings(), Some(tiny::network()), device.info())
     };
     let t0 = Instant::now();
@@ -103,6 +104,10 @@ fn train_tiny(backend: BackendKind) {
     );
     assert_eq!(m.steps, STEPS, "{backend}: the step budget");
     assert_eq!(m.eval_views, tiny::SCENE.n_test, "{backend}: every test view evaluated");
+    // The curve ends on the final PSNR: its last point rendered the same
+    // views whole from the same field.
+    let end = m.curve.last().map_or(f64::NAN, |p| p.psnr);
+    assert!((end - m.psnr).abs() < 1e-9, "{backend}: the curve ends at {end:.6} dB, the evaluation gives {:.6} dB", m.psnr);
     let floor = (before.psnr + PSNR_GAIN_DB).max(white_psnr + PSNR_OVER_WHITE_DB);
     assert!(
         m.psnr >= floor,

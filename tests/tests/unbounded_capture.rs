@@ -263,6 +263,7 @@ fn the_kernels_rays_through_the_distorted_views_are_the_rendered_ones() {
                     near: 0.0,
                     far: 1e4,
                     n_kept: 0,
+                    pixel_centers: 0,
                 };
                 let pixels = vec![0u32; (w * h) as usize];
                 let rays = yamata_reference::ray_march::generate_rays(&[device_camera(cam)], &pixels, &params).unwrap();

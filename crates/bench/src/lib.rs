@@ -87,7 +87,8 @@ impl Plan {
                 sweep_seconds: (o.seconds / 2.0).max(1.0),
                 eval_views: 1,
                 curve_points: 3,
-                curve_rays: 128,
+                // Every pixel of the one 24x24 evaluated view.
+                curve_rays: 1024,
                 render_repeats: 1,
                 scene_size: 24,
                 scene_views: 8,
@@ -101,11 +102,14 @@ impl Plan {
                 // Evaluation is most of a lavapipe run's wall time: a
                 // 200x200 test view of a field trained 120 s took over 7
                 // minutes there (5.6M samples at ~12k samples/s). The
-                // built-in scene at 100x100, two views, 12 curve points of
-                // 1024 rays.
+                // built-in scene at 100x100, two views, 12 curve points.
+                // A point renders both views whole (20000 pixels), so the
+                // curve ends on the final PSNR; 1024 random jittered
+                // pixels stalled near 25 dB where the views scored 29.8.
+                // Larger --data views get 32768 random pixel centers.
                 eval_views: 2,
                 curve_points: 12,
-                curve_rays: 1024,
+                curve_rays: 32768,
                 render_repeats: 1,
                 scene_size: 100,
                 scene_views: 40,

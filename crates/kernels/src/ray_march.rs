@@ -34,7 +34,7 @@ wgsl_struct! {
         pub view: [f32; 4],
     }
 
-    /// 64 bytes.
+    /// 68 bytes.
     pub struct RayGenParams {
         pub n_rays: u32,
         /// 0: random training pixels over all images; 1: pixels of one
@@ -56,6 +56,9 @@ wgsl_struct! {
         pub far: f32,
         /// Mode 2: entries of `gen_kept` drawn from (> 0).
         pub n_kept: u32,
+        /// Modes 0 and 2: 1 shoots each ray through its pixel's center
+        /// (evaluation), 0 through a uniform random point in it (training).
+        pub pixel_centers: u32,
     }
 
     /// 64 bytes.

@@ -155,6 +155,16 @@ pub fn to_ndc(origin: [f64; 3], direction: [f64; 3], focal: [f64; 2], size: [f64
     )
 }
 
+/// A random pixel's sub-pixel point: uniform in it (training), or its
+/// center with `pixel_centers` 1 (evaluation).
+fn random_offset(h2: u32, h3: u32, pixel_centers: u32) -> [f32; 2] {
+    if pixel_centers == 1 {
+        [0.5, 0.5]
+    } else {
+        [unit_float(h2), unit_float(h3)]
+    }
+}
+
 /// One color channel of a straight RGBA8 pixel (r in the low byte).
 fn channel(rgba: u32, shift: u32) -> f64 {
     f64::from((rgba >> shift) & 255) / 255.0
@@ -205,7 +215,7 @@ pub fn generate_rays_kept(cameras: &[Camera], pixels: &[u32], kept: &[u32], p: &
             let h1 = pcg(h0);
             let h2 = pcg(h1);
             let h3 = pcg(h2);
-            (h0 % p.n_images, h1 % area, [unit_float(h2), unit_float(h3)])
+            (h0 % p.n_images, h1 % area, random_offset(h2, h3, p.pixel_centers))
         } else if p.mode == 2 {
             if p.n_kept == 0 || p.n_kept as usize > kept.len() || area == 0 {
                 return Err(format!(
@@ -218,7 +228,7 @@ pub fn generate_rays_kept(cameras: &[Camera], pixels: &[u32], kept: &[u32], p: &
             let h2 = pcg(h1);
             let h3 = pcg(h2);
             let id = kept[(h1 % p.n_kept) as usize];
-            (id / area, id % area, [unit_float(h2), unit_float(h3)])
+            (id / area, id % area, random_offset(h2, h3, p.pixel_centers))
         } else {
             (p.image, index, [0.5, 0.5])
         };
@@ -680,7 +690,7 @@ mod tests {
     fn sizes_match_the_wgsl() {
         assert_eq!(size_of::<Camera>(), 96);
         assert_eq!(size_of::<Ray>(), 48);
-        assert_eq!(size_of::<RayGenParams>(), 64);
+        assert_eq!(size_of::<RayGenParams>(), 68);
         assert_eq!(size_of::<MarchParams>(), 64);
         assert_eq!(size_of::<CountParams>(), 4);
         assert_eq!(size_of::<TruncateParams>(), 8);
@@ -850,6 +860,26 @@ mod tests {
         // A kept id past the images is named like any other bad pixel.
         let bad = [0, 4, 8, 9 + 2, 18];
         assert!(generate_rays_kept(&cams, &pixels, &bad, &p).is_err());
+    }
+
+    #[test]
+    fn centered_random_rays_draw_the_same_pixels_through_their_centers() {
+        let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+        let cams = [camera(id, [0.0; 4]); 2];
+        let pixels: Vec<u32> = (0..18).map(|i| 0xff00_0000 | i).collect();
+        let jittered = RayGenParams { n_rays: 64, mode: 0, n_images: 2, width: 3, height: 3, seed: 7, far: 5.0, ..Default::default() };
+        let centered = RayGenParams { pixel_centers: 1, ..jittered };
+        let (j, c) = (generate_rays(&cams, &pixels, &jittered).unwrap(), generate_rays(&cams, &pixels, &centered).unwrap());
+        // Same draw, same targets; only the ray through the pixel moves.
+        assert_eq!((&j.sources, &j.targets), (&c.sources, &c.targets));
+        let mut moved = 0;
+        for (r, &(image, pixel)) in c.sources.iter().enumerate() {
+            // The centered ray is image mode's ray for that pixel.
+            let one = RayGenParams { n_rays: 1, mode: 1, image, first_pixel: pixel, ..jittered };
+            assert_eq!(generate_rays(&cams, &pixels, &one).unwrap().rays[0], c.rays[r], "ray {r}");
+            moved += usize::from(j.rays[r] != c.rays[r]);
+        }
+        assert_eq!(moved, 64);
     }
 
     /// A unit box, uniform steps of 1/64, no jitter.

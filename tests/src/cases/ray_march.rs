@@ -103,6 +103,15 @@ fn pixels(rng: &mut Pcg64) -> Vec<u32> {
         .collect()
 }
 
+/// A random pixel's sub-pixel point: the center with `pixel_centers`.
+fn jittered(p: &RayGenParams, h2: u32, h3: u32) -> [f32; 2] {
+    if p.pixel_centers == 1 {
+        [0.5, 0.5]
+    } else {
+        [oracle::unit_float(h2), oracle::unit_float(h3)]
+    }
+}
+
 /// What the kernel's hash picks for `ray`: (image, pixel, sub-pixel offset,
 /// background). Integer hashing and unit_float are exact, so this is the
 /// kernel's own choice.
@@ -118,7 +127,7 @@ fn pick(p: &RayGenParams, kept: &[u32], ray: u32) -> (u32, u32, [f32; 2], [f32; 
         let h3 = oracle::pcg(h2);
         image = h0 % p.n_images;
         pixel = h1 % (p.width * p.height);
-        offset = [oracle::unit_float(h2), oracle::unit_float(h3)];
+        offset = jittered(p, h2, h3);
     } else if p.mode == 2 {
         let h1 = oracle::pcg(h0);
         let h2 = oracle::pcg(h1);
@@ -126,7 +135,7 @@ fn pick(p: &RayGenParams, kept: &[u32], ray: u32) -> (u32, u32, [f32; 2], [f32; 
         let id = kept[(h1 % p.n_kept) as usize];
         image = id / (p.width * p.height);
         pixel = id % (p.width * p.height);
-        offset = [oracle::unit_float(h2), oracle::unit_float(h3)];
+        offset = jittered(p, h2, h3);
     }
     let bg = if p.bg_mode == 1 {
         let b1 = oracle::pcg(h0 ^ 0x9e37_79b9);
@@ -255,6 +264,8 @@ struct GenConfig {
     random_bg: bool,
     /// Training: the chunk's first ray (a batch in chunks); image: the first pixel.
     first_pixel: u32,
+    /// Random modes through the pixels' centers (the PSNR curve's pixels).
+    centers: bool,
 }
 
 fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::Error> {
@@ -291,6 +302,7 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
         near: 0.05,
         far: 12.5,
         n_kept: if c.mode == 2 { kept.len() as u32 } else { 0 },
+        pixel_centers: u32::from(c.centers),
     };
     let k = GenerateRays::kernel(device, &Default::default())?;
     let b_cams = TypedBuffer::from_slice(device, &cams)?;
@@ -358,13 +370,15 @@ fn generate_one(device: &dyn Device, c: &GenConfig) -> Result<Outcome, yamata::E
 
 pub fn generate(device: &dyn Device) -> CaseResult {
     let configs = [
-        GenConfig { label: "train", mode: 0, lens: TestLens::Pinhole, ndc: false, random_bg: true, first_pixel: 0 },
-        GenConfig { label: "train chunk+dist", mode: 0, lens: TestLens::Distorted, ndc: false, random_bg: false, first_pixel: 1000 },
-        GenConfig { label: "train masked+dist", mode: 2, lens: TestLens::Distorted, ndc: false, random_bg: true, first_pixel: 300 },
-        GenConfig { label: "train fisheye", mode: 0, lens: TestLens::Fisheye, ndc: false, random_bg: false, first_pixel: 77 },
-        GenConfig { label: "image fisheye", mode: 1, lens: TestLens::Fisheye, ndc: false, random_bg: true, first_pixel: 0 },
-        GenConfig { label: "image+dist+ndc", mode: 1, lens: TestLens::Distorted, ndc: true, random_bg: false, first_pixel: 37 },
-        GenConfig { label: "image+ndc+rand bg", mode: 1, lens: TestLens::Pinhole, ndc: true, random_bg: true, first_pixel: 5 },
+        GenConfig { label: "train", mode: 0, lens: TestLens::Pinhole, ndc: false, random_bg: true, first_pixel: 0, centers: false },
+        GenConfig { label: "train chunk+dist", mode: 0, lens: TestLens::Distorted, ndc: false, random_bg: false, first_pixel: 1000, centers: false },
+        GenConfig { label: "train masked+dist", mode: 2, lens: TestLens::Distorted, ndc: false, random_bg: true, first_pixel: 300, centers: false },
+        GenConfig { label: "train fisheye", mode: 0, lens: TestLens::Fisheye, ndc: false, random_bg: false, first_pixel: 77, centers: false },
+        GenConfig { label: "eval centers", mode: 0, lens: TestLens::Distorted, ndc: false, random_bg: false, first_pixel: 0, centers: true },
+        GenConfig { label: "eval centers masked", mode: 2, lens: TestLens::Pinhole, ndc: false, random_bg: false, first_pixel: 0, centers: true },
+        GenConfig { label: "image fisheye", mode: 1, lens: TestLens::Fisheye, ndc: false, random_bg: true, first_pixel: 0, centers: false },
+        GenConfig { label: "image+dist+ndc", mode: 1, lens: TestLens::Distorted, ndc: true, random_bg: false, first_pixel: 37, centers: false },
+        GenConfig { label: "image+ndc+rand bg", mode: 1, lens: TestLens::Pinhole, ndc: true, random_bg: true, first_pixel: 5, centers: false },
     ];
     configs.iter().map(|c| generate_one(device, c)).collect()
 }

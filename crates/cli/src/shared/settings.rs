@@ -136,8 +136,11 @@ pub struct SettingsArgs {
     /// Points on the PSNR-vs-seconds curve.
     #[arg(long, default_value_t = 30)]
     pub curve_points: u32,
-    /// Test rays per curve point.
-    #[arg(long, default_value_t = 2048)]
+    /// Test rays per curve point, from the evaluated views: every pixel of
+    /// them when they have no more, else this many fixed random pixels
+    /// through their centers (2048 scattered the estimate by +-1.6 dB on
+    /// the demo; 16384 by about +-0.5).
+    #[arg(long, default_value_t = 16384)]
     pub curve_rays: u32,
     /// Smallest march steps along the scene box's diagonal [default:
     /// instant-ngp's 1024 on a GPU, 256 on a CPU driver].

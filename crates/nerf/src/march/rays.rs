@@ -111,6 +111,13 @@ pub enum RaySource {
     /// masks), jittered inside the pixel; a hash of `seed` and the ray's
     /// index picks them (a new seed each step).
     Random { seed: u32 },
+    /// The same random pixels as `Random` with this seed, each through its
+    /// center: an evaluation's held-out pixels (the PSNR curve), whose
+    /// target is then the colour of the very point the ray sees. A jittered
+    /// ray against its pixel's colour adds the pixel's own variation to the
+    /// error, a floor no field can train away (on the bench's 100x100 scene
+    /// the curve stalled near 25 dB while whole test views scored 29.8).
+    RandomCenters { seed: u32 },
     /// The pixels of image `image` in order, through their centers.
     Image { image: u32 },
 }
@@ -157,9 +164,11 @@ impl RayGenerator {
         out: RayBuffers<'a>,
     ) {
         // Rays first..first + n_rays of the source (a batch in chunks).
-        let (mode, image, seed) = match source {
-            RaySource::Random { seed } => (if views.n_kept.is_some() { 2 } else { 0 }, 0, seed),
-            RaySource::Image { image } => (1, image, 0),
+        let random_mode = if views.n_kept.is_some() { 2 } else { 0 };
+        let (mode, image, seed, pixel_centers) = match source {
+            RaySource::Random { seed } => (random_mode, 0, seed, 0),
+            RaySource::RandomCenters { seed } => (random_mode, 0, seed, 1),
+            RaySource::Image { image } => (1, image, 0, 0),
         };
         let (bg_mode, bg) = match background {
             RayBackground::Fixed(c) => (0, c),
@@ -182,6 +191,7 @@ impl RayGenerator {
             near: 0.0,
             far: 1.0e10,
             n_kept: views.n_kept.unwrap_or(0),
+            pixel_centers,
         };
         let bindings = GenerateRays {
             gen_cameras: &views.cameras,

@@ -4,9 +4,11 @@
 //! The CLI adds the progress bar; tests call this directly.
 //!
 //! [`cameras`]: orbits, scaled cameras and rendering a camera path;
+//! `curve`: the test pixels a curve point renders;
 //! [`report`]: `metrics.json`, peak memory and the curve's plot.
 
 pub mod cameras;
+mod curve;
 pub mod report;
 pub mod video;
 
@@ -23,7 +25,7 @@ use yamata_compute::Device;
 use crate::checkpoint::{self, Checkpoint};
 use crate::dataset::{self, Background, Dataset, LoadOptions, Split};
 use crate::eval::{self, CurvePoint};
-use crate::march::{RaySource, Views};
+use crate::march::Views;
 use crate::model::network::NetworkConfig;
 use crate::train::state::{RunInfo, RunMeta};
 use crate::field::Field;
@@ -169,7 +171,9 @@ pub struct TrainJob {
     pub stop: Option<Arc<AtomicBool>>,
     /// Curve points in the budget (about; at least every 10 steps apart).
     pub curve_points: u32,
-    /// Test rays per curve point.
+    /// Test rays per curve point, from the views the run evaluates: every
+    /// pixel of them when they have no more, else this many random pixel
+    /// centers (see `curve`).
     pub curve_rays: u32,
     pub resume: bool,
     pub backend: String,
@@ -181,7 +185,7 @@ impl TrainJob {
     /// wants (change any with struct-update syntax): full resolution, the
     /// default instant-ngp hold-out, the test split evaluated whole on
     /// white, checkpoints only before the first step and at the end, the
-    /// CLI's curve (30 points of 2048 rays), not resuming.
+    /// CLI's curve (30 points of 16384 rays), not resuming.
     pub fn new(
         data: &Path,
         out: &Path,
@@ -206,7 +210,7 @@ impl TrainJob {
             checkpoint_seconds: None,
             stop: None,
             curve_points: 30,
-            curve_rays: 2048,
+            curve_rays: 16384,
             resume: false,
             backend: device.backend.to_string(),
             device: device.name.clone(),
@@ -265,12 +269,6 @@ pub struct Progress {
 /// the report says how many.
 pub const CURVE_MAX_SHARE: f64 = 0.25;
 
-/// The curve's fixed test pixels: one seed for the whole run.
-const CURVE_SEED: u32 = 0x00c0_ffee;
-fn curve_psnr(field: &Field, test: &Views, rays: u32, background: [f32; 3]) -> Result<f64> {
-    let r = field.render(test, RaySource::Random { seed: CURVE_SEED }, background, rays, true)?;
-    Ok(eval::psnr(&r.rgb, &r.target)?)
-}
 
 fn background_color(b: Background) -> Result<[f32; 3]> {
     b.color().ok_or_else(|| RunError::Invalid("evaluation needs a fixed background (white or black), not random".into()))
@@ -322,8 +320,8 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         checkpoint::remove(&job.out)?;
         (t, info)
     };
-    let test_views = Views::upload(device.as_ref(), &test)?;
-    let curve_rays = job.curve_rays.max(1);
+    let curve_pixels = curve::CurvePixels::new(device.as_ref(), &test, job.eval_views, job.curve_rays)?;
+    tracing::info!("PSNR curve: {}", curve_pixels.describe());
 
     // Curve spacing: by time for a time budget, by steps for a step budget.
     let every_seconds = match job.budget {
@@ -341,7 +339,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     let (mut curve_seconds, mut curve_skipped) = (0.0f64, 0u32);
     if info.curve.is_empty() {
         let t0 = Instant::now();
-        let p = curve_psnr(&trainer.field, &test_views, curve_rays, eval_bg)?;
+        let p = curve_pixels.psnr(&trainer.field, eval_bg)?;
         curve_seconds += t0.elapsed().as_secs_f64();
         info.curve.push(CurvePoint { seconds, step: trainer.step(), loss: f64::NAN, psnr: p });
     }
@@ -389,7 +387,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         } else if due && step - last_curve.1 >= 1 {
             // Not in `seconds`: the curve's seconds are training seconds only.
             let t0 = Instant::now();
-            let p = curve_psnr(&trainer.field, &test_views, curve_rays, eval_bg)?;
+            let p = curve_pixels.psnr(&trainer.field, eval_bg)?;
             curve_seconds += t0.elapsed().as_secs_f64();
             info.curve.push(CurvePoint { seconds, step, loss: f64::from(stats.loss), psnr: p });
             psnr_now = Some(p);
@@ -590,13 +588,8 @@ pub fn evaluate_with(
     on_view(0, n);
     for i in 0..n {
         let r = field.render_image(&views, i as u32, background, early_stop)?;
-        let (view_se, view_count) = match &split.images[i].mask {
-            Some(m) => {
-                masked_views += 1;
-                eval::masked_squared_error(&r.rgb, &r.target, &m.keep)?
-            }
-            None => (eval::mse(&r.rgb, &r.target)? * r.rgb.len() as f64, r.rgb.len()),
-        };
+        masked_views += usize::from(split.images[i].mask.is_some());
+        let (view_se, view_count) = curve::view_squared_error(&split.images[i], &r)?;
         se += view_se;
         count += view_count;
         per_view.push(eval::psnr_from_mse(view_se / view_count as f64));
