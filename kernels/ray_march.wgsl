@@ -85,8 +85,8 @@ struct Ray {
 
 struct RayGenParams {
     n_rays: u32,
-    // 0: random training pixels; 1: pixels of one image in order; 2:
-    // random kept pixels (gen_kept).
+    // 0: random pixels (training, or an evaluation's with pixel_centers);
+    // 1: pixels of one image in order; 2: random kept pixels (gen_kept).
     mode: u32,
     image: u32,
     first_pixel: u32,

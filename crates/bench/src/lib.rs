@@ -104,9 +104,10 @@ impl Plan {
                 // minutes there (5.6M samples at ~12k samples/s). The
                 // built-in scene at 100x100, two views, 12 curve points.
                 // A point renders both views whole (20000 pixels), so the
-                // curve ends on the final PSNR; 1024 random jittered
-                // pixels stalled near 25 dB where the views scored 29.8.
-                // Larger --data views get 32768 random pixel centers.
+                // curve ends on the final PSNR (1024 jittered pixels of the
+                // whole split ended 4.3 dB under it on opencl:
+                // crates/nerf/src/run/curve.rs). Larger --data views get
+                // 32768 random pixel centers.
                 eval_views: 2,
                 curve_points: 12,
                 curve_rays: 32768,

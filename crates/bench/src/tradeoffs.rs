@@ -66,12 +66,15 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> V
     let spd = defaults.steps_per_diagonal;
     let batch = defaults.batch_samples;
     let t = network.encoding.log2_hashmap_size;
+    let lr = defaults.adam.learning_rate;
     let mut all = vec![
         setting(DEFAULT.into(), |_, _| {}),
         setting(format!("march steps per diagonal {}", spd / 2.0), move |s, _| s.steps_per_diagonal = spd / 2.0),
         setting(format!("march steps per diagonal {}", spd * 2.0), move |s, _| s.steps_per_diagonal = spd * 2.0),
         setting(format!("samples per step {}", batch / 2), move |s, _| s.batch_samples = batch / 2),
         setting(format!("samples per step {}", batch * 2), move |s, _| s.batch_samples = batch * 2),
+        setting(format!("learning rate {}", lr / 2.0), move |s, _| s.adam.learning_rate = lr / 2.0),
+        setting(format!("learning rate {}", lr * 2.0), move |s, _| s.adam.learning_rate = lr * 2.0),
         setting(format!("hash table 2^{}", t - 2), move |_, n| n.encoding.log2_hashmap_size = t - 2),
         setting(format!("hash table 2^{}", t + 2), move |_, n| n.encoding.log2_hashmap_size = t + 2),
         setting(NO_OCCUPANCY.into(), |s, _| s.occupancy = None),
@@ -87,7 +90,13 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> V
         }),
     ];
     if quick {
-        let dearer = [format!("march steps per diagonal {}", spd * 2.0), format!("samples per step {}", batch * 2), format!("hash table 2^{}", t + 2)];
+        let dearer = [
+            format!("march steps per diagonal {}", spd * 2.0),
+            format!("samples per step {}", batch * 2),
+            format!("hash table 2^{}", t + 2),
+            // Not dearer, but one of the pair is enough for a smoke run.
+            format!("learning rate {}", lr * 2.0),
+        ];
         all.retain(|s| !dearer.contains(&s.label));
     }
     all

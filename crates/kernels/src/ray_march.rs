@@ -37,8 +37,9 @@ wgsl_struct! {
     /// 68 bytes.
     pub struct RayGenParams {
         pub n_rays: u32,
-        /// 0: random training pixels over all images; 1: pixels of one
-        /// image in order; 2: random pixels of `gen_kept` (masked training).
+        /// 0: random pixels over all images (training, or with
+        /// `pixel_centers` an evaluation's); 1: pixels of one image in
+        /// order; 2: random pixels of `gen_kept` (masked views).
         pub mode: u32,
         pub image: u32,
         pub first_pixel: u32,

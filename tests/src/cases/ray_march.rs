@@ -104,7 +104,7 @@ fn pixels(rng: &mut Pcg64) -> Vec<u32> {
 }
 
 /// A random pixel's sub-pixel point: the center with `pixel_centers`.
-fn jittered(p: &RayGenParams, h2: u32, h3: u32) -> [f32; 2] {
+fn random_offset(p: &RayGenParams, h2: u32, h3: u32) -> [f32; 2] {
     if p.pixel_centers == 1 {
         [0.5, 0.5]
     } else {
@@ -127,7 +127,7 @@ fn pick(p: &RayGenParams, kept: &[u32], ray: u32) -> (u32, u32, [f32; 2], [f32; 
         let h3 = oracle::pcg(h2);
         image = h0 % p.n_images;
         pixel = h1 % (p.width * p.height);
-        offset = jittered(p, h2, h3);
+        offset = random_offset(p, h2, h3);
     } else if p.mode == 2 {
         let h1 = oracle::pcg(h0);
         let h2 = oracle::pcg(h1);
@@ -135,7 +135,7 @@ fn pick(p: &RayGenParams, kept: &[u32], ray: u32) -> (u32, u32, [f32; 2], [f32; 
         let id = kept[(h1 % p.n_kept) as usize];
         image = id / (p.width * p.height);
         pixel = id % (p.width * p.height);
-        offset = jittered(p, h2, h3);
+        offset = random_offset(p, h2, h3);
     }
     let bg = if p.bg_mode == 1 {
         let b1 = oracle::pcg(h0 ^ 0x9e37_79b9);

@@ -112,9 +112,10 @@ pub struct SettingsArgs {
     /// huber or l2.
     #[arg(long, default_value = "huber")]
     pub loss: String,
-    /// Adam's learning rate.
-    #[arg(long, default_value_t = 1e-2)]
-    pub lr: f32,
+    /// Adam's learning rate [default: instant-ngp's 1e-2 on a GPU, 2e-2 on
+    /// a CPU driver].
+    #[arg(long)]
+    pub lr: Option<f32>,
     #[arg(long, default_value_t = 1337)]
     pub seed: u64,
     /// Forward-facing scene: march in normalised device coordinates.
@@ -138,8 +139,9 @@ pub struct SettingsArgs {
     pub curve_points: u32,
     /// Test rays per curve point, from the evaluated views: every pixel of
     /// them when they have no more, else this many fixed random pixels
-    /// through their centers (2048 scattered the estimate by +-1.6 dB on
-    /// the demo; 16384 by about +-0.5).
+    /// through their centers (on a demo run the estimate's 10th to 90th
+    /// percentiles spanned 3.2 dB at 2048 pixels, 1.5 at 8192, 0.9 at
+    /// 32768).
     #[arg(long, default_value_t = 16384)]
     pub curve_rays: u32,
     /// Smallest march steps along the scene box's diagonal [default:
@@ -262,7 +264,8 @@ impl SettingsArgs {
             "l2" => LossConfig::L2,
             other => anyhow::bail!("--loss `{other}`: expected huber or l2"),
         };
-        let mut adam = AdamConfig { learning_rate: self.lr, ..AdamConfig::default() };
+        let machine = m.settings();
+        let mut adam = AdamConfig { learning_rate: self.lr.unwrap_or(machine.adam.learning_rate), ..machine.adam };
         if let Some(c) = config {
             if let Some(l) = c.loss {
                 loss = l;
@@ -271,7 +274,6 @@ impl SettingsArgs {
                 adam = o;
             }
         }
-        let machine = m.settings();
         let s = TrainSettings {
             batch_samples: self.batch_samples.unwrap_or(machine.batch_samples),
             max_rays: self.max_rays.unwrap_or(machine.max_rays),

@@ -112,11 +112,11 @@ pub enum RaySource {
     /// index picks them (a new seed each step).
     Random { seed: u32 },
     /// The same random pixels as `Random` with this seed, each through its
-    /// center: an evaluation's held-out pixels (the PSNR curve), whose
-    /// target is then the colour of the very point the ray sees. A jittered
-    /// ray against its pixel's colour adds the pixel's own variation to the
-    /// error, a floor no field can train away (on the bench's 100x100 scene
-    /// the curve stalled near 25 dB while whole test views scored 29.8).
+    /// center: an evaluation's random pixels (the PSNR curve's), whose
+    /// target is then the colour of the very point the ray sees, as in a
+    /// whole-view evaluation. A jittered ray against its pixel's colour
+    /// adds the pixel's own variation to the error, which no field can
+    /// train away (crates/nerf/src/run/curve.rs).
     RandomCenters { seed: u32 },
     /// The pixels of image `image` in order, through their centers.
     Image { image: u32 },

@@ -50,9 +50,9 @@ use serde_json::Value;
 
 use super::config::{self, ConfigError};
 use super::error::{check_floats, Component, ModelError};
+use super::precision::HalfCopy;
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
 use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf, ForwardQuads};
-use yamata_kernels::ops::primitives::HalfPacker;
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block(s): one Rust type per WGSL struct, shared
@@ -422,12 +422,10 @@ fn tune_inputs(device: &dyn Device, width: u32) -> Result<(TypedBuffer<f32>, Typ
     Ok((TypedBuffer::from_slice(device, &positions)?, TypedBuffer::from_slice(device, &d_out)?))
 }
 
-/// The f16 storage: the table as binary16 pairs and the kernels that read
-/// and write it.
+/// The f16 storage: the table's binary16 copy and the forward that reads it.
 struct HalfTable {
     forward: TypedKernel<ForwardHalf<'static>>,
-    packer: HalfPacker,
-    pairs: TypedBuffer<u32>,
+    copy: HalfCopy,
 }
 
 /// The hash grid on one device: its kernels, the level table, the parameter
@@ -463,13 +461,9 @@ impl HashGrid {
         .into();
         let levels = config.levels();
         let n = config.n_params();
-        let half = match config.table_precision {
-            TablePrecision::F32 => None,
-            TablePrecision::F16 => Some(HalfTable {
-                forward: ForwardHalf::kernel(device, &spec)?,
-                packer: HalfPacker::new(device)?,
-                pairs: TypedBuffer::zeroed(device, n.div_ceil(2))?,
-            }),
+        let half = match HalfCopy::for_precision(device, Component::HashGrid, config.table_precision, n)? {
+            Some(copy) => Some(HalfTable { forward: ForwardHalf::kernel(device, &spec)?, copy }),
+            None => None,
         };
         let grid = Self {
             forward: Forward::kernel(device, &spec)?,
@@ -590,7 +584,7 @@ impl HashGrid {
     /// The table as binary16 pairs (`ceil(n_params / 2)` u32), which the
     /// forward reads, with `table_precision: f16`; `None` with f32.
     pub fn half_table(&self) -> Option<&Buffer> {
-        self.half.as_ref().map(|h| h.pairs.buffer())
+        self.half.as_ref().map(|h| h.copy.pairs().buffer())
     }
 
     /// Record refreshing the f16 copy from the f32 table (nothing with
@@ -598,18 +592,16 @@ impl HashGrid {
     /// on the device.
     pub fn record_refresh_half<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) {
         if let Some(h) = &self.half {
-            h.packer.record(rec, device, &self.params, &h.pairs, self.params.len() as u32);
+            h.copy.record_refresh(rec, device, &self.params);
         }
     }
 
     /// Refresh the f16 copy now (after a host upload).
     fn refresh_half(&self, device: &dyn Device) -> Result<()> {
-        if self.half.is_some() {
-            let mut rec = Recording::new();
-            self.record_refresh_half(&mut rec, device);
-            rec.submit(device, Default::default())?;
+        match &self.half {
+            Some(h) => h.copy.refresh(device, &self.params),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     pub fn forward_shape(&self) -> ForwardShape {
@@ -707,7 +699,7 @@ impl HashGrid {
                 let bindings = ForwardHalf {
                     fh_positions: ArrayView::assume(positions),
                     fh_levels: &self.level_buffer,
-                    fh_table: &h.pairs,
+                    fh_table: h.copy.pairs(),
                     fh_out: ArrayView::assume(out),
                 };
                 h.forward.dispatch_items(rec, device, &bindings, &params, self.items(n));

@@ -44,12 +44,12 @@ use serde_json::Value;
 use super::config::{self, config_names, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 pub use super::precision::StoragePrecision;
+use super::precision::HalfCopy;
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
 use super::autotune;
 use yamata_kernels::mlp::{
     Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices, ColumnQuad, WeightGrad,
 };
-use yamata_kernels::ops::primitives::HalfPacker;
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -703,13 +703,7 @@ pub struct Mlp {
     split: Option<Split>,
     max_groups: Option<u32>,
     /// `weight_precision: f16`: the weights as binary16 pairs.
-    half: Option<HalfWeights>,
-}
-
-/// The f16 copy of the weights (`ceil(n_params / 2)` u32) and its packer.
-struct HalfWeights {
-    pairs: TypedBuffer<u32>,
-    packer: HalfPacker,
+    half: Option<HalfCopy>,
 }
 
 /// vec4s per row of the split shape's activation and delta records: x
@@ -769,12 +763,7 @@ impl Mlp {
             slices: None,
             split: None,
             max_groups: None,
-            half: match config.weight_precision {
-                StoragePrecision::F32 => None,
-                StoragePrecision::F16 => {
-                    Some(HalfWeights { pairs: TypedBuffer::zeroed(device, n_params.div_ceil(2))?, packer: HalfPacker::new(device)? })
-                }
-            },
+            half: HalfCopy::for_precision(device, Component::Mlp, config.weight_precision, n_params)?,
         }
         .with(device, variant)
     }
@@ -901,18 +890,16 @@ impl Mlp {
             return Err(ModelError::ParamCount { component: Component::Mlp, got: params.len(), want: self.n_params() });
         }
         self.params.write(device, params)?;
-        if self.half.is_some() {
-            let mut rec = Recording::new();
-            self.record_refresh_half(&mut rec, device);
-            rec.submit(device, Default::default())?;
+        match &self.half {
+            Some(h) => h.refresh(device, &self.params),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// The weights as binary16 pairs (`ceil(n_params / 2)` u32), which the
     /// kernels read, with `weight_precision: f16`; `None` with f32.
     pub fn half_params(&self) -> Option<&Buffer> {
-        self.half.as_ref().map(|h| h.pairs.buffer())
+        self.half.as_ref().map(|h| h.pairs().buffer())
     }
 
     /// Record refreshing the f16 copy from the f32 weights (nothing with
@@ -920,14 +907,14 @@ impl Mlp {
     /// [`Self::params_buffer`] on the device.
     pub fn record_refresh_half<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) {
         if let Some(h) = &self.half {
-            h.packer.record(rec, device, &self.params, &h.pairs, self.params.len() as u32);
+            h.record_refresh(rec, device, &self.params);
         }
     }
 
     /// What the kernels read as the weights: the f16 pairs, or the f32s' bits.
     fn weight_words(&self) -> &dyn ArrayOf<u32> {
         match &self.half {
-            Some(h) => &h.pairs,
+            Some(h) => h.pairs(),
             None => ArrayView::assume(self.params.buffer()),
         }
     }
@@ -966,27 +953,29 @@ impl Mlp {
         let cap = [cap, self.max_groups].into_iter().flatten().fold(limit, u32::min);
         let groups = groups_for(u64::from(n), per_group, cap);
         let Some(max_loops) = info.max_loop_iterations().filter(|_| units > 0) else { return Ok(groups) };
-        let per_invocation = max_loops.saturating_sub(fixed) / per_unit.max(1);
-        let need = match per_invocation {
-            0 => None,
-            p => Some(u64::from(units).div_ceil(p * u64::from(per_step))),
+        let refused = |need: u64| ModelError::LoopLimit {
+            component: Component::Mlp,
+            variant: match self.config.otype {
+                MlpKind::FullyFusedMLP => "tiled kernels",
+                MlpKind::NaiveMLP => "naive kernels",
+            },
+            n,
+            need,
+            limit: max_loops,
+            driver: info.name.clone(),
         };
-        match need {
-            Some(need) if need <= u64::from(limit) => Ok(groups.max(need as u32)),
-            // One tile or sample alone passes the limit, or the grid cannot
-            // be wide enough: refused, never truncated.
-            _ => Err(ModelError::LoopLimit {
-                component: Component::Mlp,
-                variant: match self.config.otype {
-                    MlpKind::FullyFusedMLP => "tiled kernels",
-                    MlpKind::NaiveMLP => "naive kernels",
-                },
-                n,
-                need: per_unit.saturating_mul(u64::from(units).div_ceil(u64::from(limit) * u64::from(per_step))) + fixed,
-                limit: max_loops,
-                driver: info.name.clone(),
-            }),
+        // Refused, never truncated: one tile or sample alone passes the limit,
+        let per_invocation = max_loops.saturating_sub(fixed) / per_unit.max(1);
+        if per_invocation == 0 {
+            return Err(refused(per_unit.saturating_add(fixed)));
         }
+        // or even the widest grid leaves an invocation too many of them.
+        let need = u64::from(units).div_ceil(per_invocation * u64::from(per_step));
+        if need > u64::from(limit) {
+            let widest = u64::from(units).div_ceil(u64::from(limit) * u64::from(per_step));
+            return Err(refused(per_unit.saturating_mul(widest).saturating_add(fixed)));
+        }
+        Ok(groups.max(need as u32))
     }
 
     /// Loop iterations one invocation of the tiled kernels runs per tile,

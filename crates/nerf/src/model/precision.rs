@@ -2,6 +2,10 @@
 //! table (`table_precision`) and the MLPs' weights (`weight_precision`).
 
 use serde::{Deserialize, Serialize};
+use yamata_compute::{Device, Recording, TypedBuffer};
+use yamata_kernels::ops::primitives::HalfPacker;
+
+use super::error::{Component, ModelError};
 
 /// `f16` is tiny-cuda-nn's half-precision parameters (its default on
 /// GPUs): the kernels read each value as an IEEE binary16 (common/half's
@@ -40,5 +44,46 @@ impl std::str::FromStr for StoragePrecision {
             .into_iter()
             .find(|p| p.name() == s)
             .ok_or_else(|| format!("`{s}`: expected f32 or f16"))
+    }
+}
+
+/// The f16 storage's copy of a component's f32 master array: `ceil(n / 2)`
+/// u32 words of binary16 pairs (common/half's layout: value i is half
+/// i % 2 of word i / 2), which the component's kernels read instead of the
+/// master. The copy must follow every write of the master: the optimizer's
+/// `update_half` keeps it in step itself; anything else that writes the
+/// master (init, a checkpoint's load, a host upload) refreshes it here.
+pub(crate) struct HalfCopy {
+    pairs: TypedBuffer<u32>,
+    packer: HalfPacker,
+    n: u32,
+}
+
+impl HalfCopy {
+    /// `component`'s copy of `n` values with `precision` f16; none with f32.
+    pub(crate) fn for_precision(device: &dyn Device, component: Component, precision: StoragePrecision, n: usize) -> Result<Option<Self>, ModelError> {
+        if precision.is_f32() {
+            return Ok(None);
+        }
+        let n_values = u32::try_from(n).map_err(|_| ModelError::IndexOverflow { component, what: format!("{n} f16 parameters") })?;
+        Ok(Some(Self { pairs: TypedBuffer::zeroed(device, n.div_ceil(2))?, packer: HalfPacker::new(device)?, n: n_values }))
+    }
+
+    /// The pairs the kernels read.
+    pub(crate) fn pairs(&self) -> &TypedBuffer<u32> {
+        &self.pairs
+    }
+
+    /// Record repacking the copy from `master` (its first `n` values).
+    pub(crate) fn record_refresh<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, master: &'a TypedBuffer<f32>) {
+        self.packer.record(rec, device, master, &self.pairs, self.n);
+    }
+
+    /// Repack the copy from `master` now (after a host upload).
+    pub(crate) fn refresh(&self, device: &dyn Device, master: &TypedBuffer<f32>) -> Result<(), ModelError> {
+        let mut rec = Recording::new();
+        self.record_refresh(&mut rec, device, master);
+        rec.submit(device, Default::default())?;
+        Ok(())
     }
 }

@@ -2,24 +2,27 @@
 //! curve renders, so that the curve estimates the figure the run ends with.
 //!
 //! The final evaluation ([`super::evaluate_with`]) pools the squared error
-//! of every pixel of the first `eval_views` test views. A curve point
-//! renders from those same views:
+//! (unclamped) of every pixel of the first `eval_views` test views. A curve
+//! point renders from those same views and pools the same error:
 //! - every pixel of them, when they have no more than `curve_rays` pixels:
-//!   the last point is then the final PSNR itself (the bench's 2 views of
-//!   100x100);
+//!   the last point is then the final PSNR itself (the bench's two 100x100
+//!   views);
 //! - else `curve_rays` random pixels of them, one fixed draw for the whole
 //!   run, each ray through its pixel's center as the evaluation shoots it.
 //!
-//! Why centers: a ray through a random point of its pixel, compared with
-//! the pixel's colour, carries the pixel's own variation as an error no
-//! field can train away. On the bench's 100x100 scene the jittered curve
-//! stalled near 25 dB while the whole views scored 29.8 (the 12-24 bench).
-//! Why so many pixels: the per-pixel errors are heavy-tailed (edges), so a
-//! pooled MSE of few pixels scatters. Resampling the whole-view errors of a
-//! 60 s demo run (20 views of 200x200, 27.58 dB pooled), the 10th to 90th
-//! percentiles of the estimate were 26.3 to 29.5 dB at 2048 pixels, 26.9 to
-//! 28.4 at 8192 and 27.1 to 28.0 at 32768; a fixed draw keeps its luck for
-//! the whole run (that run's 2048-pixel curve ended at 29.6).
+//! Before, a point was 1024 (bench) or 2048 (CLI) random pixels of the
+//! whole test split, each ray through a random point of its pixel (the
+//! training rays' jitter) and compared with the pixel's colour. On the
+//! bench scene that curve ended 4.3 dB under the final PSNR of its two
+//! views (25.5 against 29.8 on opencl, bench of 2026-12-24). Jitter makes a
+//! ray see another point than the one its target is the colour of: an error
+//! no field can train away. And few pixels scatter: the per-pixel errors
+//! are heavy-tailed (edges), so a pooled MSE of few of them is noisy, and a
+//! fixed draw keeps its luck for the whole run. Resampling the whole-view
+//! errors of a 60 s demo run (20 views of 200x200, 27.58 dB pooled), the
+//! 10th to 90th percentiles of the estimate were 26.3 to 29.5 dB at 2048
+//! pixel centers, 26.9 to 28.4 at 8192 and 27.1 to 28.0 at 32768; that
+//! run's 2048-center curve ended at 29.6.
 
 use yamata_compute::Device;
 
@@ -35,9 +38,9 @@ const CURVE_SEED: u32 = 0x00c0_ffee;
 
 /// The views a curve point renders from, and how.
 pub(crate) struct CurvePixels {
-    /// The evaluated views (the split's first `eval_views`), for their masks.
-    split: Dataset,
+    /// The split's first `n_views` views, uploaded.
     views: Views,
+    n_views: usize,
     /// `None`: every pixel of every view; `Some(n)`: n random pixel centers.
     sample: Option<u32>,
 }
@@ -47,31 +50,49 @@ impl CurvePixels {
     /// `test` (all of them when `None`), with at most `curve_rays` rays per
     /// point.
     pub(crate) fn new(device: &dyn Device, test: &Dataset, eval_views: Option<usize>, curve_rays: u32) -> Result<Self> {
-        let n = eval_views.unwrap_or(test.images.len()).min(test.images.len());
-        if n == 0 {
+        let n_views = eval_views.unwrap_or(test.images.len()).min(test.images.len());
+        let evaluated = &test.images[..n_views];
+        if evaluated.is_empty() {
             return Err(RunError::Invalid("the evaluation split has no images".into()));
         }
-        let mut split = test.clone();
-        split.images.truncate(n);
-        split.cameras.truncate(n);
-        let pixels: u64 = split.images.iter().map(|im| im.pixel_count() as u64).sum();
+        if evaluated.iter().all(|im| (0..im.pixel_count()).all(|p| !im.kept(p))) {
+            return Err(RunError::Invalid(format!(
+                "the masks of the first {n_views} evaluation view(s) exclude every pixel: no pixel to score the PSNR on (evaluate more views with --eval-views)"
+            )));
+        }
+        let pixels: u64 = evaluated.iter().map(|im| im.pixel_count() as u64).sum();
         let sample = (pixels > u64::from(curve_rays)).then_some(curve_rays.max(1));
-        let views = Views::upload(device, &split)?;
-        Ok(Self { split, views, sample })
+        // Only a part of the split: upload a copy of that part alone.
+        let views = if n_views < test.images.len() {
+            let part = Dataset {
+                width: test.width,
+                height: test.height,
+                images: evaluated.to_vec(),
+                cameras: test.cameras[..n_views].to_vec(),
+                aabb_scale: test.aabb_scale,
+                scale: test.scale,
+                offset: test.offset,
+            };
+            Views::upload(device, &part)?
+        } else {
+            Views::upload(device, test)?
+        };
+        Ok(Self { views, n_views, sample })
     }
 
-    /// One line for the log: what a point renders.
+    /// What a point renders, for the log and the run's record (a resumed
+    /// run whose curve was measured otherwise says so).
     pub(crate) fn describe(&self) -> String {
-        let views = self.split.images.len();
+        let views = self.n_views;
         match self.sample {
-            None => format!("every pixel of the {views} evaluated view(s)"),
-            Some(n) => format!("{n} random pixel centers of the {views} evaluated view(s)"),
+            None => format!("every pixel of the first {views} test view(s)"),
+            Some(n) => format!("{n} fixed random pixel centers of the first {views} test view(s)"),
         }
     }
 
-    /// The field's PSNR on these pixels (pooled squared error, as the final
-    /// evaluation's).
-    pub(crate) fn psnr(&self, field: &Field, background: [f32; 3]) -> Result<f64> {
+    /// The field's PSNR on these pixels of `test` (the split given to
+    /// [`Self::new`]): the pooled squared error, as the final evaluation's.
+    pub(crate) fn psnr(&self, field: &Field, test: &Dataset, background: [f32; 3]) -> Result<f64> {
         let (mut se, mut count) = (0.0f64, 0usize);
         match self.sample {
             Some(n) => {
@@ -80,7 +101,7 @@ impl CurvePixels {
                 count += r.rgb.len();
             }
             None => {
-                for (i, image) in self.split.images.iter().enumerate() {
+                for (i, image) in test.images[..self.n_views].iter().enumerate() {
                     let r = field.render_image(&self.views, i as u32, background, true)?;
                     let (view_se, view_count) = view_squared_error(image, &r)?;
                     se += view_se;

@@ -263,12 +263,12 @@ pub struct Progress {
 
 /// The most the PSNR curve's evaluations may cost, as a share of the
 /// training seconds so far. Their time is not training time, but it is
-/// wall time: on lavapipe a 1024-ray curve point costs seconds and a
-/// 120 s run took over 600 s of wall clock (issue 10). A scheduled point
+/// wall time: on lavapipe a curve point of 1024 rays cost seconds, and a
+/// 120 s run took over 600 s of wall clock (issue 10); a point of the
+/// bench's two whole 100x100 views costs about 15 s there. A scheduled point
 /// that would go over is left out (the first and the last never are), and
 /// the report says how many.
 pub const CURVE_MAX_SHARE: f64 = 0.25;
-
 
 fn background_color(b: Background) -> Result<[f32; 3]> {
     b.color().ok_or_else(|| RunError::Invalid("evaluation needs a fixed background (white or black), not random".into()))
@@ -314,6 +314,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
             curve: Vec::new(),
             rollbacks: 0,
             dataset_fingerprint: Some(train.fingerprint()),
+            curve_pixels: None,
         };
         // A fresh run: nothing of an earlier run in this folder may be
         // resumed or fallen back to.
@@ -321,7 +322,13 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         (t, info)
     };
     let curve_pixels = curve::CurvePixels::new(device.as_ref(), &test, job.eval_views, job.curve_rays)?;
-    tracing::info!("PSNR curve: {}", curve_pixels.describe());
+    let measured = curve_pixels.describe();
+    tracing::info!("PSNR curve: {measured}");
+    if !info.curve.is_empty() && info.curve_pixels.as_deref() != Some(measured.as_str()) {
+        let before = info.curve_pixels.as_deref().unwrap_or("random jittered pixels of the whole test split (before 2026-12-24)");
+        tracing::warn!("the resumed run's curve so far was measured on {before}; its new points on {measured}");
+    }
+    info.curve_pixels = Some(measured);
 
     // Curve spacing: by time for a time budget, by steps for a step budget.
     let every_seconds = match job.budget {
@@ -339,7 +346,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     let (mut curve_seconds, mut curve_skipped) = (0.0f64, 0u32);
     if info.curve.is_empty() {
         let t0 = Instant::now();
-        let p = curve_pixels.psnr(&trainer.field, eval_bg)?;
+        let p = curve_pixels.psnr(&trainer.field, &test, eval_bg)?;
         curve_seconds += t0.elapsed().as_secs_f64();
         info.curve.push(CurvePoint { seconds, step: trainer.step(), loss: f64::NAN, psnr: p });
     }
@@ -387,7 +394,7 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         } else if due && step - last_curve.1 >= 1 {
             // Not in `seconds`: the curve's seconds are training seconds only.
             let t0 = Instant::now();
-            let p = curve_pixels.psnr(&trainer.field, eval_bg)?;
+            let p = curve_pixels.psnr(&trainer.field, &test, eval_bg)?;
             curve_seconds += t0.elapsed().as_secs_f64();
             info.curve.push(CurvePoint { seconds, step, loss: f64::from(stats.loss), psnr: p });
             psnr_now = Some(p);
@@ -443,6 +450,8 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
             progress(&Progress { evaluated: Some((done, total)), ..p });
         }
     };
+    // The curve's views leave the device before the evaluation uploads its own.
+    drop(curve_pixels);
     let eval = evaluate_with(&trainer.field, &test, job.eval_views, eval_bg, &job.out, true, &mut on_view)?;
     let metrics = Metrics {
         backend: info.backend.clone(),

@@ -103,6 +103,8 @@ pub struct MachineDefaults {
     pub occupancy_cascades: u32,
     pub steps_per_diagonal: f32,
     pub log2_hashmap_size: u32,
+    /// Adam's learning rate (before the schedule's late decay).
+    pub learning_rate: f32,
 }
 
 impl MachineDefaults {
@@ -124,6 +126,7 @@ impl MachineDefaults {
         occupancy_cascades: 0,
         steps_per_diagonal: crate::march::marcher::STEPS_PER_DIAGONAL,
         log2_hashmap_size: 19,
+        learning_rate: 1e-2,
     };
 
     /// Measured on the 2-core CI machine (the issue-4 note): small steps
@@ -153,7 +156,14 @@ impl MachineDefaults {
     /// training samples, instant-ngp's own ratio (2^20 points per update
     /// against 16 steps of 2^18). Measured on opencl (bench scene, 60 s,
     /// one run each): every 16 steps 135k samples/s and 27.93 dB, every 32
-    /// 152k and 27.94 dB, every 64 156k and 28.02 dB.
+    /// 152k and 27.94 dB, every 64 156k and 28.02 dB. Twice instant-ngp's
+    /// learning rate: on the demo scene, 60 s on opencl, whole-view test
+    /// PSNR over 20 views, three runs each, 2e-2 gave 28.24 / 28.95 / 29.17
+    /// dB in 967 / 1122 / 1204 steps against 26.23 / 27.78 / 28.03 in
+    /// 869 / 1087 / 1166 at 1e-2, and 27.45 / 27.94 (1021 / 1127 steps) at
+    /// 3e-2; 4096-sample steps at 1e-2 gave 25.82 / 26.00 in 1438 / 1488.
+    /// At 300 s, one run each: 32.93 dB in 5321 steps at 2e-2, 33.10 in
+    /// 5518 at 1e-2 (27.84 against 27.17 on their curves at 60 s).
     pub const CPU: Self = Self {
         batch_samples: 1 << 13,
         max_rays: 1 << 12,
@@ -164,6 +174,7 @@ impl MachineDefaults {
         occupancy_cascades: 1,
         steps_per_diagonal: 256.0,
         log2_hashmap_size: 17,
+        learning_rate: 2e-2,
     };
 }
 
@@ -175,6 +186,7 @@ impl MachineDefaults {
             max_rays: self.max_rays,
             occupancy: Some(self.occupancy()),
             steps_per_diagonal: self.steps_per_diagonal,
+            adam: AdamConfig { learning_rate: self.learning_rate, ..AdamConfig::default() },
             ..TrainSettings::default()
         }
     }

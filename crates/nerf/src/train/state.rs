@@ -95,6 +95,10 @@ pub struct RunInfo {
     /// saved before it existed: not checked).
     #[serde(default)]
     pub dataset_fingerprint: Option<String>,
+    /// What the curve's points render (`curve::CurvePixels::describe`;
+    /// absent in runs saved before it was recorded).
+    #[serde(default)]
+    pub curve_pixels: Option<String>,
 }
 
 fn bad(field: &str, expected: String) -> RunError {
