@@ -104,10 +104,14 @@ fn train_tiny(backend: BackendKind) {
     );
     assert_eq!(m.steps, STEPS, "{backend}: the step budget");
     assert_eq!(m.eval_views, tiny::SCENE.n_test, "{backend}: every test view evaluated");
-    // The curve ends on the final PSNR: its last point rendered the same
-    // views whole from the same field.
-    let end = m.curve.last().map_or(f64::NAN, |p| p.psnr);
-    assert!((end - m.psnr).abs() < 1e-9, "{backend}: the curve ends at {end:.6} dB, the evaluation gives {:.6} dB", m.psnr);
+    // A curve point measures what the evaluation does: the first one (the
+    // untrained field, the same seed) is the untrained evaluation's PSNR,
+    // and the last one, which the run takes from its final evaluation
+    // instead of rendering the same views twice, is at the last step.
+    let start = m.curve.first().map_or(f64::NAN, |p| p.psnr);
+    assert!((start - before.psnr).abs() < 1e-9, "{backend}: the curve starts at {start:.6} dB, the untrained field evaluates to {:.6} dB", before.psnr);
+    let end = m.curve.last().map_or((f64::NAN, 0), |p| (p.psnr, p.step));
+    assert_eq!(end, (m.psnr, STEPS), "{backend}: the curve's last point is the final evaluation at the last step");
     let floor = (before.psnr + PSNR_GAIN_DB).max(white_psnr + PSNR_OVER_WHITE_DB);
     assert!(
         m.psnr >= floor,

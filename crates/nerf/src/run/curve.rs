@@ -80,6 +80,13 @@ impl CurvePixels {
         Ok(Self { views, n_views, sample })
     }
 
+    /// Whether a point measures what the final evaluation does (every
+    /// pixel of the evaluated views): the last point is then the final
+    /// evaluation's PSNR and need not be rendered twice.
+    pub(crate) fn is_final_measure(&self) -> bool {
+        self.sample.is_none()
+    }
+
     /// What a point renders, for the log and the run's record (a resumed
     /// run whose curve was measured otherwise says so).
     pub(crate) fn describe(&self) -> String {

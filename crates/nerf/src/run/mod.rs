@@ -266,8 +266,11 @@ pub struct Progress {
 /// wall time: on lavapipe a curve point of 1024 rays cost seconds, and a
 /// 120 s run took over 600 s of wall clock (issue 10); a point of the
 /// bench's two whole 100x100 views costs about 15 s there. A scheduled point
-/// that would go over is left out (the first and the last never are), and
-/// the report says how many.
+/// whose cost (the last point's, the best guess of the next) would take the
+/// curve's seconds over the share is left out, and the report says how
+/// many. The first point is always taken; so is the last, which costs
+/// nothing when the curve renders the evaluated views whole: it is then
+/// the final evaluation's PSNR (the same pixels, rays and pooled error).
 pub const CURVE_MAX_SHARE: f64 = 0.25;
 
 fn background_color(b: Background) -> Result<[f32; 3]> {
@@ -344,12 +347,17 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     let mut last: Option<StepStats> = None;
     let mut psnr_now = info.curve.last().map(|c| c.psnr);
     let (mut curve_seconds, mut curve_skipped) = (0.0f64, 0u32);
+    // What the last point cost: the guess of the next one's.
+    let mut point_seconds = 0.0f64;
     if info.curve.is_empty() {
         let t0 = Instant::now();
         let p = curve_pixels.psnr(&trainer.field, &test, eval_bg)?;
-        curve_seconds += t0.elapsed().as_secs_f64();
+        point_seconds = t0.elapsed().as_secs_f64();
+        curve_seconds += point_seconds;
         info.curve.push(CurvePoint { seconds, step: trainer.step(), loss: f64::NAN, psnr: p });
     }
+    // The last point, when the final evaluation is it: (seconds, step, loss).
+    let mut point_from_evaluation: Option<(f64, u64, f64)> = None;
     // The state before the first step is a checkpoint too: it proves the
     // output folder writable before any work, and a divergence has a good
     // state to go back to.
@@ -387,15 +395,19 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         let step = trainer.step();
         let due = seconds - last_curve.0 >= every_seconds || step - last_curve.1 >= every_steps || job.budget.done(step, seconds);
         let last_point = job.budget.done(step, seconds);
-        let over = curve_seconds > CURVE_MAX_SHARE * (seconds - start_seconds);
-        if due && step - last_curve.1 >= 1 && over && !last_point {
+        let over = curve_seconds + point_seconds > CURVE_MAX_SHARE * (seconds - start_seconds);
+        if due && step - last_curve.1 >= 1 && last_point && curve_pixels.is_final_measure() {
+            point_from_evaluation = Some((seconds, step, f64::from(stats.loss)));
+            last_curve = (seconds, step);
+        } else if due && step - last_curve.1 >= 1 && over && !last_point {
             curve_skipped += 1;
             last_curve = (seconds, step);
         } else if due && step - last_curve.1 >= 1 {
             // Not in `seconds`: the curve's seconds are training seconds only.
             let t0 = Instant::now();
             let p = curve_pixels.psnr(&trainer.field, &test, eval_bg)?;
-            curve_seconds += t0.elapsed().as_secs_f64();
+            point_seconds = t0.elapsed().as_secs_f64();
+            curve_seconds += point_seconds;
             info.curve.push(CurvePoint { seconds, step, loss: f64::from(stats.loss), psnr: p });
             psnr_now = Some(p);
             last_curve = (seconds, step);
@@ -453,6 +465,14 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     // The curve's views leave the device before the evaluation uploads its own.
     drop(curve_pixels);
     let eval = evaluate_with(&trainer.field, &test, job.eval_views, eval_bg, &job.out, true, &mut on_view)?;
+    // Not in the checkpoint saved above (a resumed run's curve goes on from
+    // its last rendered point), but in the metrics. A rollback of the last
+    // state (above) put the trainer at an earlier step: the point is then
+    // that step's.
+    if let Some((at, step, loss)) = point_from_evaluation {
+        let (at, loss) = if step == trainer.step() { (at, loss) } else { (info.train_seconds, f64::NAN) };
+        info.curve.push(CurvePoint { seconds: at, step: trainer.step(), loss, psnr: eval.psnr });
+    }
     let metrics = Metrics {
         backend: info.backend.clone(),
         device: info.device.clone(),
