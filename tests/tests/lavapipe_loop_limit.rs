@@ -2,14 +2,16 @@
 //! once they have run 65535 iterations together (Mesa's
 //! `LP_MAX_TGSI_LOOP_ITERATIONS`), without an error: the hash grid's
 //! per-level backward, whose invocations loop over the whole batch, summed
-//! only the first ~52k points there (found by the full-size bench, 2^17
-//! points). The device says so (`DeviceInfo::max_loop_iterations`), the
+//! only a prefix of the points there (found by the full-size bench, 2^17
+//! points under ash; 2^15 under wgpu, whose loops count more). The device says so (`DeviceInfo::max_loop_iterations`), the
 //! per-level backward refuses a batch past it with an error naming the
 //! driver, and neither the device default nor the autotune picks it there.
 //! The MLP's grid-strided kernels loop over tiles / groups tiles: a capped
 //! grid (the reductions' slices, `set_max_workgroups`) gets at least as
 //! many groups as keep each invocation under the limit.
-//! Without a Vulkan driver the test prints why and passes, except in CI.
+//! Each test runs under ash and under wgpu, whose loops llvmpipe counts
+//! differently (see `HashGrid::per_level_loop_iterations`). Without a
+//! Vulkan driver the test prints why and passes, except in CI.
 
 use yamata::{BackendKind, Recording, TypedBuffer};
 use yamata_conformance::cases::device_or_skip;
@@ -17,20 +19,26 @@ use yamata_nerf::model::hash_grid::{BackwardMode, HashGrid, HashGridConfig};
 use yamata_nerf::model::mlp::{Mlp, MlpConfig, MlpVariant, OutputActivation, WeightGradReduction};
 use yamata_nerf::model::ModelError;
 
-fn per_level_backward(device: &dyn yamata::Device, n: usize) -> Result<(), ModelError> {
+/// The per-level backward of `n` points with dL/dencoding = 1: the sum of
+/// the table gradient (1 per point, level and feature: 4 n). The points
+/// lie at the origin, half a cell from every level's vertices, so every
+/// corner weight is 1/8 and the sums are exact.
+fn per_level_backward(device: &dyn yamata::Device, n: usize) -> Result<f64, ModelError> {
     let config = HashGridConfig { log2_hashmap_size: 12, n_levels: 2, ..HashGridConfig::default() };
     let mut grid = HashGrid::new(device, config)?;
     grid.set_backward_mode(BackwardMode::PerLevel);
-    let positions = TypedBuffer::from_slice(device, &vec![0.5f32; 3 * n])?;
+    let positions = TypedBuffer::from_slice(device, &vec![0.0f32; 3 * n])?;
     let d_out = TypedBuffer::from_slice(device, &vec![1.0f32; n * grid.output_width() as usize])?;
     let mut rec = Recording::new();
+    grid.record_zero_grads(&mut rec);
     grid.record_backward(&mut rec, device, positions.buffer(), n as u32, d_out.buffer())?;
     rec.submit(device, Default::default())?;
-    Ok(())
+    Ok(grid.read_grads(device)?.iter().map(|&g| f64::from(g)).sum())
 }
 
-fn llvmpipe() -> Option<std::sync::Arc<dyn yamata::Device>> {
-    let device = device_or_skip(BackendKind::Vulkan, "the lavapipe loop limit")?;
+/// llvmpipe through `kind` (Vulkan: ash; wgpu: its Vulkan backend).
+fn llvmpipe(kind: BackendKind) -> Option<std::sync::Arc<dyn yamata::Device>> {
+    let device = device_or_skip(kind, "the lavapipe loop limit")?;
     if !device.info().name.contains("llvmpipe") {
         eprintln!("skipping: {} is not llvmpipe", device.info().name);
         return None;
@@ -66,8 +74,13 @@ fn mlp_train_step(
 
 #[test]
 fn the_mlps_capped_grids_stay_under_llvmpipes_loop_limit() {
-    let Some(device) = llvmpipe() else { return };
-    let d = device.as_ref();
+    for kind in [BackendKind::Vulkan, BackendKind::Wgpu] {
+        let Some(device) = llvmpipe(kind) else { continue };
+        mlp_capped_grids(device.as_ref());
+    }
+}
+
+fn mlp_capped_grids(d: &dyn yamata::Device) {
     // 2^14 rows in one workgroup is 1024 tiles in one invocation's loop:
     // without the floor on the groups the forward wrote only a prefix of
     // the rows (the rest stayed unwritten) and the backward summed a
@@ -88,8 +101,13 @@ fn the_mlps_capped_grids_stay_under_llvmpipes_loop_limit() {
 
 #[test]
 fn an_mlp_whose_one_sample_passes_llvmpipes_loop_limit_is_refused() {
-    let Some(device) = llvmpipe() else { return };
-    let d = device.as_ref();
+    for kind in [BackendKind::Vulkan, BackendKind::Wgpu] {
+        let Some(device) = llvmpipe(kind) else { continue };
+        mlp_refused(device.as_ref());
+    }
+}
+
+fn mlp_refused(d: &dyn yamata::Device) {
     // The naive backward of W = 128, H = 3 loops ~80k times for one sample.
     let config = MlpConfig { otype: yamata_nerf::model::mlp::MlpKind::NaiveMLP, ..MlpConfig::new(32, 16, 128, 3, OutputActivation::None) };
     let mlp = Mlp::with_variant(d, &config, 16, MlpVariant::for_device(d, &config)).unwrap();
@@ -112,13 +130,21 @@ fn an_mlp_whose_one_sample_passes_llvmpipes_loop_limit_is_refused() {
 
 #[test]
 fn the_per_level_backward_refuses_batches_past_llvmpipes_loop_limit() {
-    let Some(device) = llvmpipe() else { return };
-    let d = device.as_ref();
-    assert_eq!(d.info().max_loop_iterations(), Some(65535));
-    per_level_backward(d, 1 << 15).unwrap_or_else(|e| panic!("2^15 points fit under the limit: {e}"));
-    let e = per_level_backward(d, 1 << 16).expect_err("2^16 points pass the limit");
-    assert!(matches!(e, ModelError::LoopLimit { .. }), "{e}");
-    let text = e.to_string();
-    assert!(text.contains("llvmpipe") && text.contains("65535") && text.contains("per-level"), "{text}");
-    assert_ne!(BackwardMode::for_device(d), BackwardMode::PerLevel);
+    // The largest batch the check lets through: 43688 points under ash and
+    // 17472 under wgpu (its loop bounding keeps the corner loops from being
+    // unrolled), a few under the 43691 and 17476 an invocation was measured
+    // to sum before the cap ended it. It sums all of its points, and one
+    // quad more is refused.
+    for (kind, fits) in [(BackendKind::Vulkan, 43_688usize), (BackendKind::Wgpu, 17_472)] {
+        let Some(device) = llvmpipe(kind) else { continue };
+        let d = device.as_ref();
+        assert_eq!(d.info().max_loop_iterations(), Some(65535));
+        let sum = per_level_backward(d, fits).unwrap_or_else(|e| panic!("{kind:?}: {fits} points fit under the limit: {e}"));
+        assert_eq!(sum, 4.0 * fits as f64, "{kind:?}: {fits} points summed whole");
+        let e = per_level_backward(d, fits + 4).expect_err("one quad more passes the limit");
+        assert!(matches!(e, ModelError::LoopLimit { .. }), "{e}");
+        let text = e.to_string();
+        assert!(text.contains("llvmpipe") && text.contains("65535") && text.contains("per-level"), "{text}");
+        assert_ne!(BackwardMode::for_device(d), BackwardMode::PerLevel);
+    }
 }

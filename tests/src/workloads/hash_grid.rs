@@ -65,7 +65,7 @@ fn prepare(device: &dyn Device, size: Size, pass: Pass) -> yamata::Result<Box<dy
     // where the driver caps loops (llvmpipe, 65535 iterations) the row
     // times the largest power-of-two batch that fits under the cap.
     if let (Backward(BackwardMode::PerLevel), Some(limit)) = (pass, device.info().max_loop_iterations()) {
-        while rays > 1 && grid.per_level_loop_iterations((rays * PER_RAY) as u32) > limit {
+        while rays > 1 && grid.per_level_loop_iterations(&device.info(), (rays * PER_RAY) as u32) > limit {
             rays /= 2;
         }
     }

@@ -51,7 +51,7 @@ use serde_json::Value;
 use super::config::{self, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use super::precision::HalfCopy;
-use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
+use yamata_compute::{BackendKind, Buffer, Device, DeviceInfo, Recording, Specialization, TypedBuffer};
 use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf, ForwardQuads};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
@@ -709,18 +709,29 @@ impl HashGrid {
     }
 
     /// The loop iterations one invocation of `backward_level` runs on a
-    /// batch of `n` points: it loops over all of them (a quad loop and a
-    /// point loop: n / 4 + n iterations) inside the level loop. A lower
-    /// bound where the driver does not unroll the corner and feature loops.
-    pub fn per_level_loop_iterations(&self, n: u32) -> u64 {
-        u64::from(n).div_ceil(4) + u64::from(n) + u64::from(self.config.n_levels)
+    /// batch of `n` points as `device`'s driver counts them: it walks all
+    /// of them inside its level loop, a quad of four points at a time.
+    /// Measured as the points an invocation sums before llvmpipe's
+    /// 65535-iteration cap ends it (points at the origin, every corner
+    /// weight nonzero): 43691 under ash, 6 iterations a quad (the quad
+    /// loop, the point loop's four and its exit; the constant corner and
+    /// feature loops are unrolled), and 17476 under wgpu, 15 a quad (naga
+    /// bounds every loop with a counter, wgpu's `force_loop_bounding`, and
+    /// the corner loop stays a loop: its 8 and its exit more). Plus the
+    /// level loop's 2. Elsewhere the ash count, a lower bound.
+    pub fn per_level_loop_iterations(&self, device: &DeviceInfo, n: u32) -> u64 {
+        let per_quad = match device.backend {
+            BackendKind::Wgpu => 15,
+            _ => 6,
+        };
+        u64::from(n).div_ceil(4) * per_quad + 2
     }
 
     /// The per-level backward, refused where [`Self::per_level_loop_iterations`]
     /// passes the driver's loop limit, which would end it early without a word.
     fn check_per_level_loop(&self, device: &dyn Device, n: u32) -> Result<()> {
         let info = device.info();
-        let need = self.per_level_loop_iterations(n);
+        let need = self.per_level_loop_iterations(&info, n);
         match info.max_loop_iterations() {
             Some(limit) if need > limit => Err(ModelError::LoopLimit {
                 component: Component::HashGrid,
