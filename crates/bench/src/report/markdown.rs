@@ -155,7 +155,7 @@ fn end_to_end(s: &mut String, r: &Report) {
     md!(s);
     md!(
         s,
-        "`{}`, {} s of training per backend with that device's defaults, test split on white, PSNR over the first {} test views. The curve (and its \"s to\" crossings) renders from the same views, whole when they have at most {} pixels, else that many random pixel centers. \"curve s\": wall seconds of the PSNR curve's evaluations, outside the training seconds (at most {:.0}% of them).",
+        "`{}`, {} s of training per backend with that device's defaults, test split on white, PSNR over the first {} test views. The curve (and its \"s to\" crossings) renders from the same views, whole when they have at most {} pixels, else that many random pixel centers. \"curve s\": wall seconds of the PSNR curve's evaluations, outside the training seconds (a point is left out when it would take them over {:.0}% of those; the first is always taken, and with whole views the last is the final evaluation).",
         r.data,
         r.plan.train_seconds,
         r.plan.eval_views,
