@@ -20,6 +20,7 @@ use yamata_conformance::cases::device_or_skip;
 use yamata_conformance::tiny;
 use yamata_nerf::dataset::{Background, Dataset, Split};
 use yamata_nerf::eval;
+use yamata_nerf::run::curve::CurvePixels;
 use yamata_nerf::run::{self, Budget, TrainJob};
 use yamata_nerf::scene::write_nerf_synthetic;
 use yamata_nerf::train::{StepStats, Trainer};
@@ -74,7 +75,13 @@ fn train_tiny(backend: BackendKind) {
     // The untrained model, same seed, evaluated the same way.
     let untrained = Trainer::new(device.clone(), &load(Split::Train), tiny::network(), tiny::settings()).unwrap();
     let before = run::evaluate(&untrained.field, &test, None, white, &out.path().join("untrained")).unwrap();
-    drop(untrained);
+    // A curve point measures what the evaluation does: on the untrained
+    // field, the same PSNR (3 views of 32x32: a point renders them whole).
+    let curve = CurvePixels::new(device.as_ref(), &test, None, 4096).unwrap();
+    assert!(curve.is_final_measure(), "{backend}: whole views");
+    let point = curve.psnr(&untrained.field, &test, white).unwrap();
+    assert!((point - before.psnr).abs() < 1e-9, "{backend}: a curve point gives {point:.6} dB, the evaluation {:.6} dB", before.psnr);
+    drop((curve, untrained));
 
     // 3 views of 32x32: a curve point renders them whole.
     let run = TrainJob {
@@ -104,12 +111,10 @@ fn train_tiny(backend: BackendKind) {
     );
     assert_eq!(m.steps, STEPS, "{backend}: the step budget");
     assert_eq!(m.eval_views, tiny::SCENE.n_test, "{backend}: every test view evaluated");
-    // A curve point measures what the evaluation does: the first one (the
-    // untrained field, the same seed) is the untrained evaluation's PSNR,
-    // and the last one, which the run takes from its final evaluation
-    // instead of rendering the same views twice, is at the last step.
-    let start = m.curve.first().map_or(f64::NAN, |p| p.psnr);
-    assert!((start - before.psnr).abs() < 1e-9, "{backend}: the curve starts at {start:.6} dB, the untrained field evaluates to {:.6} dB", before.psnr);
+    // The curve's last point, which the run takes from its final
+    // evaluation instead of rendering the same views twice, is at the last
+    // step (that a point measures what the evaluation does is checked on
+    // the untrained field above).
     let end = m.curve.last().map_or((f64::NAN, 0), |p| (p.psnr, p.step));
     assert_eq!(end, (m.psnr, STEPS), "{backend}: the curve's last point is the final evaluation at the last step");
     let floor = (before.psnr + PSNR_GAIN_DB).max(white_psnr + PSNR_OVER_WHITE_DB);

@@ -37,19 +37,21 @@ use super::{Result, RunError};
 const CURVE_SEED: u32 = 0x00c0_ffee;
 
 /// The views a curve point renders from, and how.
-pub(crate) struct CurvePixels {
+pub struct CurvePixels {
     /// The split's first `n_views` views, uploaded.
     views: Views,
     n_views: usize,
     /// `None`: every pixel of every view; `Some(n)`: n random pixel centers.
     sample: Option<u32>,
+    /// Pixels of the views.
+    pixels: u64,
 }
 
 impl CurvePixels {
     /// The curve of a run evaluated on the first `eval_views` views of
     /// `test` (all of them when `None`), with at most `curve_rays` rays per
     /// point.
-    pub(crate) fn new(device: &dyn Device, test: &Dataset, eval_views: Option<usize>, curve_rays: u32) -> Result<Self> {
+    pub fn new(device: &dyn Device, test: &Dataset, eval_views: Option<usize>, curve_rays: u32) -> Result<Self> {
         let n_views = eval_views.unwrap_or(test.images.len()).min(test.images.len());
         let evaluated = &test.images[..n_views];
         if evaluated.is_empty() {
@@ -77,19 +79,24 @@ impl CurvePixels {
         } else {
             Views::upload(device, test)?
         };
-        Ok(Self { views, n_views, sample })
+        Ok(Self { views, n_views, sample, pixels })
     }
 
     /// Whether a point measures what the final evaluation does (every
     /// pixel of the evaluated views): the last point is then the final
     /// evaluation's PSNR and need not be rendered twice.
-    pub(crate) fn is_final_measure(&self) -> bool {
+    pub fn is_final_measure(&self) -> bool {
         self.sample.is_none()
+    }
+
+    /// The rays a point renders.
+    pub fn rays(&self) -> u64 {
+        self.sample.map_or(self.pixels, u64::from)
     }
 
     /// What a point renders, for the log and the run's record (a resumed
     /// run whose curve was measured otherwise says so).
-    pub(crate) fn describe(&self) -> String {
+    pub fn describe(&self) -> String {
         let views = self.n_views;
         match self.sample {
             None => format!("every pixel of the first {views} test view(s)"),
@@ -99,7 +106,7 @@ impl CurvePixels {
 
     /// The field's PSNR on these pixels of `test` (the split given to
     /// [`Self::new`]): the pooled squared error, as the final evaluation's.
-    pub(crate) fn psnr(&self, field: &Field, test: &Dataset, background: [f32; 3]) -> Result<f64> {
+    pub fn psnr(&self, field: &Field, test: &Dataset, background: [f32; 3]) -> Result<f64> {
         let (mut se, mut count) = (0.0f64, 0usize);
         match self.sample {
             Some(n) => {

@@ -8,7 +8,7 @@
 //! [`report`]: `metrics.json`, peak memory and the curve's plot.
 
 pub mod cameras;
-mod curve;
+pub mod curve;
 pub mod report;
 pub mod video;
 
@@ -263,14 +263,19 @@ pub struct Progress {
 
 /// The most the PSNR curve's evaluations may cost, as a share of the
 /// training seconds so far. Their time is not training time, but it is
-/// wall time: on lavapipe a curve point of 1024 rays cost seconds, and a
-/// 120 s run took over 600 s of wall clock (issue 10); a point of the
-/// bench's two whole 100x100 views costs about 15 s there. A scheduled point
-/// whose cost (the last point's, the best guess of the next) would take the
-/// curve's seconds over the share is left out, and the report says how
-/// many. The first point is always taken; so is the last, which costs
-/// nothing when the curve renders the evaluated views whole: it is then
-/// the final evaluation's PSNR (the same pixels, rays and pooled error).
+/// wall time: on lavapipe a 120 s run of the bench scene spent 105 s on
+/// its step-0 point alone (the untrained field marches ~140 samples a ray
+/// through a grid that culls nothing yet), and a 120 s run once took over
+/// 600 s of wall clock (issue 10). A scheduled point is left out when its
+/// expected cost would take the curve's seconds over the share, and the
+/// report says how many: the last point's cost scaled by the samples per
+/// ray since, or before any point the last training step's seconds per
+/// sample, halved (a point runs the forward alone), times the point's rays
+/// and samples per ray. So there is no point before the first step, and
+/// the first one comes once the training seconds can pay for it. The last
+/// point is always taken; when the curve renders the evaluated views
+/// whole it is the final evaluation's PSNR (the same pixels, rays and
+/// pooled error) and costs nothing more.
 pub const CURVE_MAX_SHARE: f64 = 0.25;
 
 fn background_color(b: Background) -> Result<[f32; 3]> {
@@ -347,15 +352,8 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
     let mut last: Option<StepStats> = None;
     let mut psnr_now = info.curve.last().map(|c| c.psnr);
     let (mut curve_seconds, mut curve_skipped) = (0.0f64, 0u32);
-    // What the last point cost: the guess of the next one's.
-    let mut point_seconds = 0.0f64;
-    if info.curve.is_empty() {
-        let t0 = Instant::now();
-        let p = curve_pixels.psnr(&trainer.field, &test, eval_bg)?;
-        point_seconds = t0.elapsed().as_secs_f64();
-        curve_seconds += point_seconds;
-        info.curve.push(CurvePoint { seconds, step: trainer.step(), loss: f64::NAN, psnr: p });
-    }
+    // The last rendered point's cost and the training samples per ray then.
+    let mut last_cost: Option<(f64, f64)> = None;
     // The last point, when the final evaluation is it: (seconds, step, loss).
     let mut point_from_evaluation: Option<(f64, u64, f64)> = None;
     // The state before the first step is a checkpoint too: it proves the
@@ -377,7 +375,8 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         let t0 = Instant::now();
         let before = device.traffic();
         let stepped = trainer.train_step();
-        seconds += t0.elapsed().as_secs_f64();
+        let step_seconds = t0.elapsed().as_secs_f64();
+        seconds += step_seconds;
         step_traffic = step_traffic.plus(&device.traffic().since(&before));
         steps_run += 1;
         let stats = match stepped {
@@ -395,7 +394,11 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
         let step = trainer.step();
         let due = seconds - last_curve.0 >= every_seconds || step - last_curve.1 >= every_steps || job.budget.done(step, seconds);
         let last_point = job.budget.done(step, seconds);
-        let over = curve_seconds + point_seconds > CURVE_MAX_SHARE * (seconds - start_seconds);
+        let expected = match last_cost {
+            Some((cost, per_ray)) => cost * stats.samples_per_ray() / per_ray.max(1e-9),
+            None => 0.5 * step_seconds / f64::from(stats.samples.max(1)) * curve_pixels.rays() as f64 * stats.samples_per_ray(),
+        };
+        let over = curve_seconds + expected > CURVE_MAX_SHARE * (seconds - start_seconds);
         if due && step - last_curve.1 >= 1 && last_point && curve_pixels.is_final_measure() {
             point_from_evaluation = Some((seconds, step, f64::from(stats.loss)));
             last_curve = (seconds, step);
@@ -406,8 +409,9 @@ pub fn train(device: Arc<dyn Device>, job: &TrainJob, progress: &mut dyn FnMut(&
             // Not in `seconds`: the curve's seconds are training seconds only.
             let t0 = Instant::now();
             let p = curve_pixels.psnr(&trainer.field, &test, eval_bg)?;
-            point_seconds = t0.elapsed().as_secs_f64();
-            curve_seconds += point_seconds;
+            let cost = t0.elapsed().as_secs_f64();
+            curve_seconds += cost;
+            last_cost = Some((cost, stats.samples_per_ray()));
             info.curve.push(CurvePoint { seconds, step, loss: f64::from(stats.loss), psnr: p });
             psnr_now = Some(p);
             last_curve = (seconds, step);
