@@ -114,8 +114,16 @@ impl DeviceInfo {
     /// hangs), silently, so a kernel that loops longer computes a prefix of
     /// its work. `None`: no cap is known.
     pub fn max_loop_iterations(&self) -> Option<u64> {
-        let lavapipe = matches!(self.backend, BackendKind::Vulkan | BackendKind::Wgpu) && self.name.contains("llvmpipe");
-        lavapipe.then_some(65535)
+        self.is_llvmpipe().then_some(65535)
+    }
+
+    /// Mesa's llvmpipe (lavapipe), under Vulkan or wgpu: a CPU driver that
+    /// runs a workgroup's invocations 8 lanes at a time, where every buffer
+    /// access is a per-lane gather or scatter, unlike PoCL's vectorised
+    /// loads. Known by the device's name (lavapipe reports "llvmpipe
+    /// (LLVM ...)"); the shapes chosen from it are measured on Mesa 22.3.
+    pub fn is_llvmpipe(&self) -> bool {
+        matches!(self.backend, BackendKind::Vulkan | BackendKind::Wgpu) && self.name.contains("llvmpipe")
     }
 }
 

@@ -70,17 +70,22 @@ pub enum UpdateShape {
     Guarded,
     /// The group's whole workgroups straight-line (`update_blocks`,
     /// `update_half_blocks`: nothing guarded, every value stored), the few
-    /// left over guarded. CPU drivers, where the guard turns every load
-    /// and store of the vectorised body into a masked one (measured:
-    /// docs/design.md, "Adam in whole blocks").
+    /// left over guarded. CPU drivers that vectorise a workgroup (PoCL),
+    /// where the guard turns every load and store of the vectorised body
+    /// into a masked one (measured: docs/design.md, "Adam in whole blocks").
     WholeBlocks,
 }
 
 impl UpdateShape {
-    /// The shape for a device class.
+    /// The shape for a device: `WholeBlocks` on CPU drivers but llvmpipe,
+    /// `Guarded` on GPUs and llvmpipe, which skips the work of 8 lanes
+    /// whose sparse gradients are all zero and pays for every value the
+    /// straight-line shape stores back (a training step's Adam: 49.8 ms
+    /// guarded against 66.7 whole-block on lavapipe; on PoCL 7.7 against
+    /// 2.3).
     pub fn for_device(info: &yamata_compute::DeviceInfo) -> Self {
         match info.device_type {
-            yamata_compute::DeviceType::Cpu => Self::WholeBlocks,
+            yamata_compute::DeviceType::Cpu if !info.is_llvmpipe() => Self::WholeBlocks,
             _ => Self::Guarded,
         }
     }
@@ -514,6 +519,36 @@ impl Adam {
 mod tests {
     use super::*;
     use crate::model::config::ConfigErrorKind;
+    use yamata_compute::{BackendKind, Capabilities, DeviceInfo, DeviceType};
+
+    fn info(backend: BackendKind, name: &str, device_type: DeviceType) -> DeviceInfo {
+        let caps = Capabilities {
+            subgroup_size: None,
+            max_workgroup_invocations: 256,
+            max_workgroup_size: [256, 256, 64],
+            max_workgroups: [65535; 3],
+            shared_memory_bytes: 32768,
+            max_buffer_bytes: 1 << 30,
+            float_atomics: false,
+            f16: false,
+            cooperative_matrix: false,
+            timestamps: false,
+        };
+        DeviceInfo { backend, name: name.into(), device_type, driver: String::new(), caps }
+    }
+
+    #[test]
+    fn whole_blocks_on_cpu_drivers_but_llvmpipe() {
+        let pocl = info(BackendKind::OpenCl, "pthread-haswell-AMD EPYC", DeviceType::Cpu);
+        assert_eq!(UpdateShape::for_device(&pocl), UpdateShape::WholeBlocks);
+        for backend in [BackendKind::Vulkan, BackendKind::Wgpu] {
+            let lavapipe = info(backend, "llvmpipe (LLVM 15.0.6, 256 bits)", DeviceType::Cpu);
+            assert!(lavapipe.is_llvmpipe());
+            assert_eq!(UpdateShape::for_device(&lavapipe), UpdateShape::Guarded, "{backend:?}");
+        }
+        let gpu = info(BackendKind::Vulkan, "NVIDIA H100", DeviceType::DiscreteGpu);
+        assert_eq!(UpdateShape::for_device(&gpu), UpdateShape::Guarded);
+    }
 
     #[test]
     fn config_reads_tcnn_json_and_names_bad_fields() {
