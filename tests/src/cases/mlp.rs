@@ -235,7 +235,8 @@ impl Rows {
 
 /// The forward against the f64 oracle: (outputs of both passes, training
 /// record), and how many outputs sat on exp's overflow threshold within
-/// their error bound (either inf or the finite value is right there).
+/// their error bound (either inf or the finite value is right there). An
+/// empty `y_train` or `record` is not compared (a pass that did not run).
 pub(crate) fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison, usize) {
     let shape = &p.shape;
     let w = oracle::to_f64(&p.weights);
@@ -248,22 +249,24 @@ pub(crate) fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison
         let f = oracle::forward_sample(shape, &w, &xs);
         let mut abs_a = abs(&xs);
         let mut e = vec![0.0; shape.input];
-        let rec = &run.record[s * shape.record()..(s + 1) * shape.record()];
+        let rec = run.record.get(s * shape.record()..(s + 1) * shape.record());
         for l in 0..shape.n_layers() {
             let (n_out, n_in) = (shape.layer_out(l), shape.layer_in(l));
             let e_z = tolerance::mlp_layer(shape.layer(&abs_w, l), run.half_weights, n_out, n_in, &abs_a, &e);
             if l < shape.hidden_layers {
-                for j in 0..n_out {
-                    recs.push(rec[l * shape.width + j], f.hidden[l][j], e_z[j]);
+                for j in (0..n_out).filter(|_| rec.is_some()) {
+                    recs.push(rec.map_or(0.0, |r| r[l * shape.width + j]), f.hidden[l][j], e_z[j]);
                 }
                 abs_a = abs(&f.hidden[l]);
                 e = e_z;
             } else {
                 let z = f.z();
                 for j in 0..n_out {
-                    recs.push(rec[shape.hidden_layers * shape.width + j], z[j], e_z[j]);
+                    if let Some(r) = rec {
+                        recs.push(r[shape.hidden_layers * shape.width + j], z[j], e_z[j]);
+                    }
                     let bound = tolerance::mlp_output(act, z[j], e_z[j]);
-                    for y in [&run.y_inference, &run.y_train] {
+                    for y in [&run.y_inference, &run.y_train].into_iter().filter(|y| !y.is_empty()) {
                         let got = y[s * shape.output + j];
                         let mut want = f.y[j];
                         if shape.activation == OutputActivation::Exp {

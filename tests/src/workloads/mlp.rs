@@ -5,9 +5,11 @@
 //! forward; the backward adds twice that (dL/dW and dL/dx), so a training
 //! pass counts 3x.
 //!
-//! Accuracy is checked on the first [`CHECK_ROWS`] rows of the same batch:
-//! the weight-gradient bounds cost O(rows x weights) in f64, minutes at
-//! 2^16 rows and width 128.
+//! Accuracy: the timed launch's outputs, every row of the batch (a grid or
+//! a driver's loop limit that leaves rows out shows there); and the first
+//! [`CHECK_ROWS`] rows of the same batch through every pass (inference,
+//! training forward and record, backward): the weight-gradient bounds cost
+//! O(rows x weights) in f64, minutes at 2^16 rows and width 128.
 
 use yamata::{Device, Recording, TypedBuffer};
 use yamata_nerf::model::mlp::{Mlp, MlpConfig, MlpKind, StoragePrecision};
@@ -124,6 +126,17 @@ impl Instance for MlpRun {
     }
 
     fn check(&mut self, device: &dyn Device) -> yamata::Result<Comparison> {
+        // The last timed launch's outputs, every row (the training
+        // forward's, or the inference's).
+        let whole = Run {
+            y_inference: self.y.read(device)?[..self.problem.n * self.problem.shape.output].to_vec(),
+            y_train: Vec::new(),
+            record: Vec::new(),
+            grads: Vec::new(),
+            d_input: Vec::new(),
+            half_weights: !self.mlp.config().weight_precision.is_f32(),
+        };
+        let (whole_outputs, _, _) = compare_forward(&self.problem, &whole);
         // The first CHECK_ROWS rows of the same batch, through every pass
         // the comparisons read (inference, training forward and record,
         // backward).
@@ -158,6 +171,7 @@ impl Instance for MlpRun {
             half_weights: !self.mlp.config().weight_precision.is_f32(),
         };
         let (outputs, records, _) = compare_forward(&prefix, &run);
+        let outputs = whole_outputs.merge(outputs);
         if !self.train {
             return Ok(outputs);
         }
