@@ -289,6 +289,17 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// The same data with only its first `n` views (all of them when it has
+    /// no more): the size, box and normalisation unchanged.
+    pub fn first_views(&self, n: usize) -> Dataset {
+        let n = n.min(self.images.len());
+        Dataset {
+            images: self.images[..n].to_vec(),
+            cameras: self.cameras[..n.min(self.cameras.len())].to_vec(),
+            ..*self
+        }
+    }
+
     /// What identifies the data a run trained on: FNV-1a 64 over the image
     /// size, every camera (pose, intrinsics, distortion), the box
     /// parameters and every pixel. Stored in the checkpoint; a resume on

@@ -90,6 +90,13 @@ fn blender_round_trip() {
     assert_eq!(d.images[1].rgba(0)[3], 0.0);
     // 8-bit files stay 8 bits on the host.
     assert!(matches!(d.images[0].pixels, Pixels::Rgba8(_)));
+    // The first views alone: their images and cameras, the rest unchanged.
+    let first = d.first_views(1);
+    assert_eq!((first.images.len(), first.cameras.len(), first.width, first.height), (1, 1, 4, 2));
+    assert_eq!(first.cameras[0], d.cameras[0]);
+    assert_eq!(first.images[0].rgba(5), d.images[0].rgba(5));
+    assert_eq!((first.aabb_scale, first.scale, first.offset), (d.aabb_scale, d.scale, d.offset));
+    assert_eq!(d.first_views(9).images.len(), 2);
 }
 
 #[test]

@@ -66,16 +66,7 @@ impl CurvePixels {
         let sample = (pixels > u64::from(curve_rays)).then_some(curve_rays.max(1));
         // Only a part of the split: upload a copy of that part alone.
         let views = if n_views < test.images.len() {
-            let part = Dataset {
-                width: test.width,
-                height: test.height,
-                images: evaluated.to_vec(),
-                cameras: test.cameras[..n_views].to_vec(),
-                aabb_scale: test.aabb_scale,
-                scale: test.scale,
-                offset: test.offset,
-            };
-            Views::upload(device, &part)?
+            Views::upload(device, &test.first_views(n_views))?
         } else {
             Views::upload(device, test)?
         };
