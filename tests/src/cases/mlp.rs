@@ -254,8 +254,10 @@ pub(crate) fn compare_forward(p: &Problem, run: &Run) -> (Comparison, Comparison
             let (n_out, n_in) = (shape.layer_out(l), shape.layer_in(l));
             let e_z = tolerance::mlp_layer(shape.layer(&abs_w, l), run.half_weights, n_out, n_in, &abs_a, &e);
             if l < shape.hidden_layers {
-                for j in (0..n_out).filter(|_| rec.is_some()) {
-                    recs.push(rec.map_or(0.0, |r| r[l * shape.width + j]), f.hidden[l][j], e_z[j]);
+                if let Some(r) = rec {
+                    for j in 0..n_out {
+                        recs.push(r[l * shape.width + j], f.hidden[l][j], e_z[j]);
+                    }
                 }
                 abs_a = abs(&f.hidden[l]);
                 e = e_z;
