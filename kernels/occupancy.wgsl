@@ -44,6 +44,11 @@
 //     any of the 8 cells of cascade k-1 it covers is (instant-ngp's
 //     bitfield_max_pool), so a coarse cell is empty only if everything
 //     finer inside it is: the march may test a coarser cascade.
+//   bitfield_mip, for m = 1 .. mips in turn: mip level m of every cascade
+//     (common/bitfield), each cell the max pool of the 8 of level m - 1
+//     it covers, so a mip cell is empty only if all its 2^m per axis cells
+//     are: the march leaves an empty block of them in one step instead of
+//     one cell at a time.
 
 override WORKGROUP_SIZE: u32 = 64u;
 
@@ -220,5 +225,45 @@ fn bitfield_pool(@builtin(global_invocation_id) gid: vec3<u32>,
         }
         let out = p.level * (per_cascade / 32u) + w;
         bp_bits[out] |= word;
+    }
+}
+
+// #import common/bitfield
+
+@group(0) @binding(0) var<storage, read_write> bm_bits: array<u32>;
+@group(0) @binding(1) var<uniform> bm_params: GridParams;
+
+// One word of mip level m = bm_params.level per work item: reads only
+// level m - 1's words, writes only its own (levels start on whole words).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn bitfield_mip(@builtin(global_invocation_id) gid: vec3<u32>,
+                @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    let p = bm_params;
+    let side = p.res >> p.level;
+    let per_cascade = side * side * side;
+    let cells = per_cascade * n_cascades(p);
+    let fine_side = 2u * side;
+    let fine_per_cascade = fine_side * fine_side * fine_side;
+    let fine = mip_first_word(p.level - 1u, p.res, p.cascades);
+    let out = mip_first_word(p.level, p.res, p.cascades);
+    for (var w = gid.x; w < p.n; w += stride) {
+        var word = 0u;
+        for (var b = 0u; b < 32u; b++) {
+            let local = 32u * w + b;
+            if (local < cells) {
+                let k = local / per_cascade;
+                let i = local - k * per_cascade;
+                let c = 2u * vec3<u32>(i % side, (i / side) % side, i / (side * side));
+                var any = 0u;
+                for (var j = 0u; j < 8u; j++) {
+                    let q = c + vec3<u32>(j & 1u, (j >> 1u) & 1u, j >> 2u);
+                    let child = k * fine_per_cascade + q.x + fine_side * (q.y + fine_side * q.z);
+                    any |= (bm_bits[fine + (child >> 5u)] >> (child & 31u)) & 1u;
+                }
+                word |= any << b;
+            }
+        }
+        bm_bits[out + w] = word;
     }
 }

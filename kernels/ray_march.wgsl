@@ -48,9 +48,14 @@
 //   least dt wide (instant-ngp's mip_from_pos and mip_from_dt: a step that
 //   spans several cells asks the coarser cell, which max-pools them). If
 //   that cell is occupied, emit a sample (t, delta = dt) and step by dt;
-//   else climb to the coarsest cascade whose cell around x is still empty
-//   and jump to where the ray leaves that cell (DDA), rounded up to whole
-//   steps. grid_res 0 disables the grid (every step is a sample).
+//   else climb to the coarsest cascade whose cell around x is still empty,
+//   then to the coarsest of its first `mips` mip levels (common/bitfield:
+//   blocks of 2^m cells per axis, max-pooled) whose block around x is
+//   empty, and jump to where the ray leaves that cell or block (DDA),
+//   rounded up to whole steps. Every step skipped lies in the empty block,
+//   so the samples are the ones a cell-by-cell march emits; through empty
+//   space the march takes a step per block instead of per cell. grid_res 0
+//   disables the grid (every step is a sample).
 //
 // pack_samples / unpack_grads: network (sigma, rgb) -> Sample, and the
 // compositor's per-sample gradient (dsigma, dr, dg, db) -> network layout.
@@ -131,6 +136,9 @@ struct MarchParams {
     seed: u32,
     // Occupancy cascades K (0 counts as 1); the bitfield holds K grid_res^3 bits.
     cascades: u32,
+    // Mip levels after the cells (common/bitfield) the march may skip by;
+    // 0: cell by cell.
+    mips: u32,
 }
 
 struct CountParams {
@@ -138,6 +146,7 @@ struct CountParams {
 }
 
 // #import common/random
+// #import common/bitfield
 
 fn channel(rgba: u32, shift: u32) -> f32 {
     return f32((rgba >> shift) & 255u) * (1.0 / 255.0);
@@ -403,19 +412,44 @@ fn occupied(x: vec3<f32>, k: u32, p: MarchParams) -> bool {
     return ((march_bits[cell >> 5u] >> (cell & 31u)) & 1u) == 1u;
 }
 
-// Distance along the ray to where it leaves cascade k's cell containing x.
-fn cell_exit(x: vec3<f32>, d: vec3<f32>, k: u32, p: MarchParams) -> f32 {
+// Whether the block of mip level m >= 1 of cascade k around x (its 2^m
+// cells per axis; level m starts at word `first`) holds an occupied cell.
+fn block_occupied(x: vec3<f32>, k: u32, m: u32, first: u32, p: MarchParams) -> bool {
+    let c = vec3<u32>(floor(grid_coord(x, k, p))) >> vec3<u32>(m);
+    let side = p.grid_res >> m;
+    let bit = k * side * side * side + c.x + side * (c.y + side * c.z);
+    return ((march_bits[first + (bit >> 5u)] >> (bit & 31u)) & 1u) == 1u;
+}
+
+// The coarsest mip level (0: the cell itself, up to p.mips) whose block of
+// cascade k around x is empty, for a cell x that is.
+fn empty_mip(x: vec3<f32>, k: u32, p: MarchParams) -> u32 {
+    var m = 0u;
+    var first = mip_first_word(1u, p.grid_res, p.cascades);
+    while (m < p.mips && !block_occupied(x, k, m + 1u, first, p)) {
+        m += 1u;
+        first += mip_words(m, p.grid_res, p.cascades);
+    }
+    return m;
+}
+
+// Distance along the ray to where it leaves the block of 2^m cells per
+// axis of cascade k around x (m = 0: x's cell).
+fn cell_exit(x: vec3<f32>, d: vec3<f32>, k: u32, m: u32, p: MarchParams) -> f32 {
     let g = grid_coord(x, k, p);
     let scale = f32(p.grid_res) / (cascade_max(k, p) - cascade_min(k, p));
     let dg = d * scale;
-    let cell = floor(g);
+    // The block's lower corner and side in cells (exact: small integers
+    // times powers of two); m = 0 gives floor(g) and 1.
+    let size = f32(1u << m);
+    let cell = floor(floor(g) / size) * size;
     // Per axis: the boundary ahead; an axis the ray does not move along
     // (dg = 0) is never the exit.
     let far = 3.0e38;
     var exit = far;
     for (var a = 0u; a < 3u; a++) {
         if (dg[a] > 0.0) {
-            exit = min(exit, (cell[a] + 1.0 - g[a]) / dg[a]);
+            exit = min(exit, (cell[a] + size - g[a]) / dg[a]);
         } else if (dg[a] < 0.0) {
             exit = min(exit, (cell[a] - g[a]) / dg[a]);
         }
@@ -425,7 +459,8 @@ fn cell_exit(x: vec3<f32>, d: vec3<f32>, k: u32, p: MarchParams) -> f32 {
 
 // The next t: one step in an occupied cell, else past the empty cell in
 // whole steps (instant-ngp's advance_to_next_voxel), from the coarsest
-// cascade whose cell around x is empty (pooled: all finer cells in it are).
+// cascade whose cell around x is empty (pooled: all finer cells in it are)
+// and the coarsest empty block of that cascade's mip levels.
 fn advance(t: f32, x: vec3<f32>, ray: Ray, p: MarchParams, sample: bool, k: u32) -> f32 {
     let dt = step_size(t, p);
     if (sample) {
@@ -435,7 +470,7 @@ fn advance(t: f32, x: vec3<f32>, ray: Ray, p: MarchParams, sample: bool, k: u32)
     while (level + 1u < n_cascades(p) && !occupied(x, level + 1u, p)) {
         level += 1u;
     }
-    let exit = cell_exit(x, ray.direction.xyz, level, p);
+    let exit = cell_exit(x, ray.direction.xyz, level, empty_mip(x, level, p), p);
     return t + max(dt, ceil(exit / dt) * dt);
 }
 

@@ -111,6 +111,7 @@ macro_rules! conformance {
             #[test] fn occupancy_update() { run($kind, "occupancy.update") }
             #[test] fn occupancy_bitfield() { run($kind, "occupancy.bitfield") }
             #[test] fn occupancy_pool() { run($kind, "occupancy.pool") }
+            #[test] fn occupancy_mip() { run($kind, "occupancy.mip") }
         }
     )*};
 }
@@ -276,6 +277,7 @@ fn every_case_is_tested_per_backend() {
         "occupancy.update",
         "occupancy.bitfield",
         "occupancy.pool",
+        "occupancy.mip",
     ];
     let registered: Vec<_> = cases::CASES.iter().map(|c| c.name).collect();
     assert_eq!(registered, tested);

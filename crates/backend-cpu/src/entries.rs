@@ -106,6 +106,7 @@ implementations! {
     Decay => occupancy::Decay,
     Bitfield => occupancy::Bitfield,
     BitfieldPool => occupancy::BitfieldPool,
+    BitfieldMip => occupancy::BitfieldMip,
 }
 
 impl Entry {
@@ -257,7 +258,8 @@ pub(crate) fn plan(
         | Entry::SplatMax
         | Entry::Decay
         | Entry::Bitfield
-        | Entry::BitfieldPool => {
+        | Entry::BitfieldPool
+        | Entry::BitfieldMip => {
             one_dimensional()?;
             Plan::March(march_entries::plan(entry, params, &fits, &bad)?)
         }

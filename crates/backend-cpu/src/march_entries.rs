@@ -50,6 +50,7 @@ pub(crate) enum MarchPlan {
     Decay(GridParams),
     Bitfield(GridParams),
     BitfieldPool(GridParams),
+    BitfieldMip(GridParams),
 }
 
 /// Cascades a march or grid may have (`2^-(K-1)` stays a normal f32 far
@@ -142,6 +143,17 @@ pub(crate) fn plan(
                     ))
                 })?;
                 fits(1, words as u64, "one bit per occupancy cell (cascades x grid_res^3)")?;
+                if p.mips > ray_march::mips_for(p.grid_res) {
+                    return Err(bad(format!(
+                        "MarchParams.mips {}: a {}^3 grid has at most {} mip levels",
+                        p.mips,
+                        p.grid_res,
+                        ray_march::mips_for(p.grid_res)
+                    )));
+                }
+                if let Some(words) = ray_march::bitfield_words(p.grid_res, p.cascades, p.mips) {
+                    fits(1, words as u64, "the occupancy cells and their mip levels")?;
+                }
             }
             if entry == Entry::MarchCount {
                 fits(2, n, "n_rays")?;
@@ -181,7 +193,7 @@ pub(crate) fn plan(
             // when running, before any ray is written.
             Ok(MarchPlan::TruncateRays(p))
         }
-        Entry::SampleCells | Entry::SplatMax | Entry::Decay | Entry::Bitfield | Entry::BitfieldPool => {
+        Entry::SampleCells | Entry::SplatMax | Entry::Decay | Entry::Bitfield | Entry::BitfieldPool | Entry::BitfieldMip => {
             let p = params_of::<declared::occupancy::SampleCells>(params, bad)?;
             let n = u64::from(p.n);
             if p.cascades > MAX_CASCADES {
@@ -222,6 +234,15 @@ pub(crate) fn plan(
                     occupancy::check_pool(usize::MAX, &p).map_err(bad)?;
                     fits(0, words, "the bits of cascades 0 ..= level")?;
                     MarchPlan::BitfieldPool(p)
+                }
+                Entry::BitfieldMip => {
+                    cells()?;
+                    // The level, res and n: the oracle's own check.
+                    occupancy::check_mip(usize::MAX, &p).map_err(bad)?;
+                    let words = ray_march::bitfield_words(p.res, p.cascades, p.level)
+                        .ok_or_else(|| bad(format!("GridParams.res {}: the cells overflow the kernel's u32", p.res)))?;
+                    fits(0, words as u64, "the bits of the cells and mip levels 1 ..= level")?;
+                    MarchPlan::BitfieldMip(p)
                 }
                 _ => {
                     let cells = cells()?;
@@ -319,6 +340,9 @@ impl MarchPlan {
             }
             MarchPlan::BitfieldPool(p) => {
                 occupancy::bitfield_pool(b.write::<u32>(0)?, &p).map_err(invalid)?;
+            }
+            MarchPlan::BitfieldMip(p) => {
+                occupancy::bitfield_mip(b.write::<u32>(0)?, &p).map_err(invalid)?;
             }
         }
         Ok(())

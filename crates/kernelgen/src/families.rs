@@ -47,9 +47,11 @@ common!(SAMPLE, "sample");
 common!(TRUNC_EXP, "trunc_exp");
 // binary16 pairs in a u32 (the f16 storage): primitives, adam.
 common!(HALF, "half");
+// The occupancy bitfield's cells and mip levels: occupancy, ray_march.
+common!(BITFIELD, "bitfield");
 
 /// Every module under `kernels/common/`: what `// #import` lines resolve against.
-pub const COMMON: &[CommonModule] = &[RANDOM, SAMPLE, TRUNC_EXP, HALF];
+pub const COMMON: &[CommonModule] = &[RANDOM, SAMPLE, TRUNC_EXP, HALF, BITFIELD];
 
 family!(PRIMITIVES, "primitives");
 family!(REDUCE, "reduce");

@@ -135,6 +135,7 @@ fn shared_helpers_are_written_once_in_kernels_common() {
         (families::SAMPLE, &["struct Sample {"][..]),
         (families::TRUNC_EXP, &["fn trunc_exp_grad(", "const TRUNC_EXP_CLAMP"][..]),
         (families::HALF, &["fn half_bits(", "fn half_pair(", "const HALF_MAX"][..]),
+        (families::BITFIELD, &["fn mip_words(", "fn mip_first_word("][..]),
     ];
     for (module, definitions) in helpers {
         let mut importers = Vec::new();
@@ -155,7 +156,7 @@ fn shared_helpers_are_written_once_in_kernels_common() {
         }
         assert!(importers.len() >= 2, "{} is imported by {importers:?} only", module.name);
     }
-    assert_eq!(families::COMMON, &[families::RANDOM, families::SAMPLE, families::TRUNC_EXP, families::HALF]);
+    assert_eq!(families::COMMON, &[families::RANDOM, families::SAMPLE, families::TRUNC_EXP, families::HALF, families::BITFIELD]);
 }
 
 #[test]

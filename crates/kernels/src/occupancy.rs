@@ -22,7 +22,8 @@ wgsl_struct! {
         pub step_size: f32,
         /// Nested grids (instant-ngp's cascades), each `res`^3; 0 counts as 1.
         pub cascades: u32,
-        /// The cascade `bitfield_pool` writes (1 .. cascades - 1).
+        /// The cascade `bitfield_pool` writes (1 .. cascades - 1), or the
+        /// mip level `bitfield_mip` writes (1 ..).
         pub level: u32,
         pub pad: u32,
     }
@@ -66,5 +67,11 @@ kernel_family! {
     /// any of the 8 finer cells they cover is (max pooling).
     BitfieldPool = "bitfield_pool"; params GridParams; {
         bp_bits: read_write u32,
+    }
+
+    /// Mip level `level` of the bitfield (`kernels/common/bitfield.wgsl`):
+    /// each cell set where any of the 8 of level `level - 1` it covers is.
+    BitfieldMip = "bitfield_mip"; params GridParams; {
+        bm_bits: read_write u32,
     }
 }

@@ -62,7 +62,7 @@ wgsl_struct! {
         pub pixel_centers: u32,
     }
 
-    /// 64 bytes.
+    /// 68 bytes.
     pub struct MarchParams {
         pub n_rays: u32,
         pub max_samples: u32,
@@ -86,6 +86,9 @@ wgsl_struct! {
         /// `cascades grid_res^3` bits, cascade k covering the box shrunk by
         /// 2^(k - cascades + 1) around its centre.
         pub cascades: u32,
+        /// Max-pooled mip levels after the cells (`kernels/common/bitfield.wgsl`)
+        /// the march leaves empty blocks by; 0: cell by cell.
+        pub mips: u32,
     }
 
     /// Parameter block of `pack_samples` and `unpack_grads`.

@@ -229,6 +229,60 @@ pub fn bitfield_pool(bits: &mut [u32], p: &GridParams) -> Result<(), String> {
     Ok(())
 }
 
+/// What `bitfield_mip` needs: a level `1 <= level <= mips_for(res)`, `n`
+/// the level's words, and a bitfield that holds levels 0 to `level`.
+pub fn check_mip(bits_len: usize, p: &GridParams) -> Result<(), String> {
+    use crate::ray_march::{mip_first_word, mip_words, mips_for};
+    let most = mips_for(p.res);
+    if !(1..=most).contains(&p.level) {
+        return Err(format!("GridParams.level {}: a {}^3 grid has mip levels 1..={most}", p.level, p.res));
+    }
+    let (Some(words), Some(first)) = (mip_words(p.res, p.cascades, p.level), mip_first_word(p.res, p.cascades, p.level)) else {
+        return Err(format!("GridParams.res {} x {} cascades: the cells overflow the kernel's u32", p.res, p.cascades));
+    };
+    if p.n as usize != words {
+        return Err(format!("GridParams.n {}: mip level {} is {words} words", p.n, p.level));
+    }
+    if bits_len < first + words {
+        return Err(format!("GridParams.level {} needs {} bitfield words, {bits_len} given", p.level, first + words));
+    }
+    Ok(())
+}
+
+/// `bitfield_mip`: mip level `p.level` of every cascade
+/// (`kernels/common/bitfield.wgsl`), cell `c` at side `S = res >> level`
+/// set iff any of the cells `2c + {0,1}^3` of level `level - 1` is; its
+/// words are overwritten, the other levels kept.
+pub fn bitfield_mip(bits: &mut [u32], p: &GridParams) -> Result<(), String> {
+    use crate::ray_march::mip_first_word;
+    check_mip(bits.len(), p)?;
+    let side = p.res >> p.level;
+    let fine_side = 2 * side;
+    let (fine, out) = match (mip_first_word(p.res, p.cascades, p.level - 1), mip_first_word(p.res, p.cascades, p.level)) {
+        (Some(f), Some(o)) => (f, o),
+        _ => return Err(format!("GridParams.res {}: the cells overflow the kernel's u32", p.res)),
+    };
+    let bit = |bits: &[u32], c: u32| (bits[fine + (c >> 5) as usize] >> (c & 31)) & 1;
+    bits[out..out + p.n as usize].fill(0);
+    for k in 0..n_cascades(p) {
+        for z in 0..side {
+            for y in 0..side {
+                for x in 0..side {
+                    let any = (0..8u32).any(|j| {
+                        let q = [2 * x + (j & 1), 2 * y + ((j >> 1) & 1), 2 * z + (j >> 2)];
+                        bit(bits, k * fine_side.pow(3) + q[0] + fine_side * (q[1] + fine_side * q[2])) == 1
+                    });
+                    if any {
+                        let c = k * side.pow(3) + x + side * (y + side * z);
+                        bits[out + (c >> 5) as usize] |= 1 << (c & 31);
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

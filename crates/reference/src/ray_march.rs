@@ -331,6 +331,38 @@ pub fn grid_words(res: u32, cascades: u32) -> Option<usize> {
     (cells <= u64::from(u32::MAX)).then(|| cells.div_ceil(32) as usize)
 }
 
+/// The most mip levels a bitfield carries ([`mips_for`]).
+pub const MAX_MIPS: u32 = 6;
+
+/// The mip levels a `res` grid pools (`kernels/common/bitfield.wgsl`): one
+/// per halving while the side stays even and at least 2, at most
+/// [`MAX_MIPS`] (128: blocks of 2 to 64 cells per axis).
+pub fn mips_for(res: u32) -> u32 {
+    let mut m = 0;
+    while m < MAX_MIPS && res.is_multiple_of(2 << m) && res >> (m + 1) >= 2 {
+        m += 1;
+    }
+    m
+}
+
+/// Words of mip level `m` (0: the cells): `cascades (res >> m)^3` bits in
+/// whole words, if the kernel's u32 arithmetic (bits + 31) holds them.
+pub fn mip_words(res: u32, cascades: u32, m: u32) -> Option<usize> {
+    let side = u64::from(res.checked_shr(m).unwrap_or(0));
+    let bits = side.pow(3) * u64::from(cascades.max(1));
+    (bits + 31 <= u64::from(u32::MAX)).then(|| bits.div_ceil(32) as usize)
+}
+
+/// First word of mip level `m` (level 0, the cells, starts at word 0).
+pub fn mip_first_word(res: u32, cascades: u32, m: u32) -> Option<usize> {
+    (0..m).map(|j| mip_words(res, cascades, j)).sum()
+}
+
+/// Words of a bitfield holding the cells and mip levels 1..=`mips`.
+pub fn bitfield_words(res: u32, cascades: u32, mips: u32) -> Option<usize> {
+    mip_first_word(res, cascades, mips + 1)
+}
+
 // The kernel's f32 helpers, operation for operation. WGSL `clamp(e, lo, hi)`
 // is `min(max(e, lo), hi)` (Rust's `f32::clamp` would panic on lo > hi).
 
@@ -405,17 +437,43 @@ fn occupied(x: [f32; 3], k: u32, bits: &[u32], p: &MarchParams) -> bool {
     bits.get((cell >> 5) as usize).is_some_and(|w| (w >> (cell & 31)) & 1 == 1)
 }
 
-/// Distance along the ray to where it leaves cascade `k`'s cell containing `x`.
-fn cell_exit(x: [f32; 3], d: [f32; 3], k: u32, p: &MarchParams) -> f32 {
+/// Whether the block of mip level `m >= 1` of cascade `k` around `x` (its
+/// `2^m` cells per axis; the level's words from `first`) holds an occupied
+/// cell. A word beyond `bits` counts as occupied ([`check_march`] refuses
+/// such bitfields).
+fn block_occupied(x: [f32; 3], k: u32, m: u32, first: usize, bits: &[u32], p: &MarchParams) -> bool {
+    let c = grid_coord(x, k, p).map(|g| (g.floor() as u32) >> m);
+    let side = p.grid_res >> m;
+    let bit = k.wrapping_mul(side.wrapping_mul(side).wrapping_mul(side)).wrapping_add(c[0].wrapping_add(side.wrapping_mul(c[1].wrapping_add(side.wrapping_mul(c[2])))));
+    bits.get(first + (bit >> 5) as usize).is_none_or(|w| (w >> (bit & 31)) & 1 == 1)
+}
+
+/// The coarsest mip level (0: the cell, up to `p.mips`) whose block of
+/// cascade `k` around the empty cell of `x` is empty.
+fn empty_mip(x: [f32; 3], k: u32, bits: &[u32], p: &MarchParams) -> u32 {
+    let mut m = 0;
+    let mut first = mip_first_word(p.grid_res, p.cascades, 1).unwrap_or(usize::MAX);
+    while m < p.mips && !block_occupied(x, k, m + 1, first, bits, p) {
+        m += 1;
+        first = first.saturating_add(mip_words(p.grid_res, p.cascades, m).unwrap_or(usize::MAX));
+    }
+    m
+}
+
+/// Distance along the ray to where it leaves the block of `2^m` cells per
+/// axis of cascade `k` around `x` (`m` = 0: the cell containing `x`).
+fn cell_exit(x: [f32; 3], d: [f32; 3], k: u32, m: u32, p: &MarchParams) -> f32 {
     let g = grid_coord(x, k, p);
     let (lo, hi) = cascade_box(k, p);
     let res = p.grid_res as f32;
+    // The block's lower corner and side in cells: exact in f32.
+    let size = (1u32 << m) as f32;
     let mut exit = 3.0e38f32;
     for a in 0..3 {
         let dg = d[a] * (res / (hi[a] - lo[a]));
-        let cell = g[a].floor();
+        let cell = (g[a].floor() / size).floor() * size;
         if dg > 0.0 {
-            exit = exit.min((cell + 1.0 - g[a]) / dg);
+            exit = exit.min((cell + size - g[a]) / dg);
         } else if dg < 0.0 {
             exit = exit.min((cell - g[a]) / dg);
         }
@@ -487,7 +545,8 @@ fn march(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u32, mut e
             }
             t + dt
         } else {
-            let exit = cell_exit(x, d, empty_cascade(x, k, bits, p), p);
+            let level = empty_cascade(x, k, bits, p);
+            let exit = cell_exit(x, d, level, empty_mip(x, level, bits, p), p);
             let next = t + dt.max((exit / dt).ceil() * dt);
             if next == t {
                 return (n, Some(t));
@@ -523,6 +582,19 @@ pub fn check_march(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<(), St
             return Err(format!(
                 "MarchParams.grid_res {} x {} cascades needs {words} bitfield words, {} given",
                 p.grid_res, p.cascades, bits.len()
+            ));
+        }
+        if p.mips > mips_for(p.grid_res) {
+            return Err(format!("MarchParams.mips {}: a {}^3 grid has at most {} mip levels", p.mips, p.grid_res, mips_for(p.grid_res)));
+        }
+        let words = bitfield_words(p.grid_res, p.cascades, p.mips).ok_or_else(|| {
+            format!("MarchParams.grid_res {} x {} cascades: the cells overflow the kernel's u32 word count", p.grid_res, p.cascades)
+        })?;
+        if bits.len() < words {
+            return Err(format!(
+                "MarchParams.mips {}: the cells and their mip levels need {words} bitfield words, {} given",
+                p.mips,
+                bits.len()
             ));
         }
     }
@@ -691,7 +763,7 @@ mod tests {
         assert_eq!(size_of::<Camera>(), 96);
         assert_eq!(size_of::<Ray>(), 48);
         assert_eq!(size_of::<RayGenParams>(), 68);
-        assert_eq!(size_of::<MarchParams>(), 64);
+        assert_eq!(size_of::<MarchParams>(), 68);
         assert_eq!(size_of::<CountParams>(), 4);
         assert_eq!(size_of::<TruncateParams>(), 8);
     }
@@ -999,6 +1071,90 @@ mod tests {
         assert!(march_write(&rays, &bits, &zeros, &MarchParams { n_rays: 20, ..march_params(8) }).unwrap_err().contains("race"));
     }
 
+    /// `bits` (the cells of `cascades` res^3 grids) followed by their
+    /// `mips` levels, built as the grid's update builds them.
+    fn with_mips(mut bits: Vec<u32>, res: u32, cascades: u32, mips: u32) -> Vec<u32> {
+        bits.resize(bitfield_words(res, cascades, mips).unwrap(), 0);
+        for level in 1..=mips {
+            let n = mip_words(res, cascades, level).unwrap() as u32;
+            let g = crate::occupancy::GridParams { n, res, cascades, level, ..Default::default() };
+            crate::occupancy::bitfield_mip(&mut bits, &g).unwrap();
+        }
+        bits
+    }
+
+    #[test]
+    fn mip_levels_follow_the_cells_on_whole_words() {
+        assert_eq!(mips_for(128), 6);
+        assert_eq!(mips_for(8), 2, "blocks of 2 and 4 cells; a side of 1 is no block");
+        assert_eq!(mips_for(12), 2);
+        assert_eq!(mips_for(5), 0);
+        assert_eq!(mips_for(0), 0);
+        // 8^3 x 2 cascades: 32 words of cells, 4^3 x 2 bits = 4 words, 2^3 x 2 bits = 1 word.
+        assert_eq!(mip_first_word(8, 2, 1), Some(32));
+        assert_eq!(mip_first_word(8, 2, 2), Some(36));
+        assert_eq!(bitfield_words(8, 2, 2), Some(37));
+        assert_eq!(bitfield_words(8, 2, 0), grid_words(8, 2));
+        // One occupied cell sets exactly its block at every level.
+        let mut bits = vec![0u32; grid_words(8, 2).unwrap()];
+        let cell = 512 + 5 + 8 * (2 + 8 * 7); // cascade 1, (5, 2, 7)
+        bits[cell / 32] |= 1 << (cell % 32);
+        let bits = with_mips(bits, 8, 2, 2);
+        let level1: Vec<u32> = bits[32..36].to_vec();
+        let b1 = 64 + 2 + 4 * (1 + 4 * 3); // cascade 1, (2, 1, 3) at side 4
+        let mut want = vec![0u32; 4];
+        want[b1 / 32] |= 1 << (b1 % 32);
+        assert_eq!(level1, want);
+        let b2 = 8 + 1 + 2 * 2; // cascade 1, (x, y, z) = (1, 0, 1) at side 2: 8 + x + 2 (y + 2 z)
+        assert_eq!(bits[36], 1 << b2);
+    }
+
+    #[test]
+    fn skipping_empty_blocks_emits_the_cell_by_cell_samples() {
+        // A sparse 32^3 grid (a small ball and 0.5% noise): the march by
+        // mip blocks must emit the samples of the march cell by cell; only
+        // t's rounding may differ (larger jumps add fewer terms).
+        let res = 32;
+        let mut bits = vec![0u32; grid_words(res, 1).unwrap()];
+        for c in 0..res.pow(3) {
+            let q = [c % res, (c / res) % res, c / (res * res)].map(|v| (v as f64 + 0.5) / res as f64 - 0.5);
+            let ball = q.iter().map(|v| (v - 0.1) * (v - 0.1)).sum::<f64>() < 0.15 * 0.15;
+            if ball || pcg(c ^ 0x1234).is_multiple_of(200) {
+                bits[(c / 32) as usize] |= 1 << (c % 32);
+            }
+        }
+        let mips = mips_for(res);
+        let bits = with_mips(bits, res, 1, mips);
+        // From a sphere around the box towards points inside it.
+        let rays: Vec<Ray> = (0..200u32)
+            .map(|i| {
+                let u = [0, 1, 2, 3, 4, 5].map(|j| unit_float(pcg(i * 6 + j)));
+                let o = [0.5 + 2.0 * (u[0] - 0.5), 0.5 + 2.0 * (u[1] - 0.5), 2.0 * u[2] - 0.5];
+                let d = [0, 1, 2].map(|a| u[3 + a] - o[a]);
+                let l = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+                let d = d.map(|v| v / l);
+                Ray { origin: [o[0], o[1], o[2], 0.0], direction: [d[0], d[1], d[2], 100.0], view: [d[0], d[1], d[2], 0.0] }
+            })
+            .collect();
+        let base = MarchParams { n_rays: rays.len() as u32, jitter: 1, seed: 9, ..march_params(res) };
+        let mut total = 0;
+        for (r, ray) in rays.iter().enumerate() {
+            let cells = march_ray(ray, r as u32, &bits, &base, base.max_samples);
+            let blocks = march_ray(ray, r as u32, &bits, &MarchParams { mips, ..base }, base.max_samples);
+            assert_eq!(cells.len(), blocks.len(), "ray {r}");
+            for (a, b) in cells.iter().zip(&blocks) {
+                assert!((a.t - b.t).abs() <= 1e-5 * a.t.abs().max(1.0), "ray {r}: t {} vs {}", a.t, b.t);
+                assert_eq!(a.delta, b.delta);
+            }
+            total += cells.len();
+        }
+        assert!(total > 200, "{total} samples");
+        // A bitfield without the levels is refused, not read past.
+        let short = &bits[..grid_words(res, 1).unwrap()];
+        assert!(march_count(&rays, short, &MarchParams { mips, ..base }).unwrap_err().contains("mips"));
+        assert!(march_count(&rays, &bits, &MarchParams { mips: mips + 1, ..base }).unwrap_err().contains("mip levels"));
+    }
+
     /// A unit box with `cascades` nested 8^3 grids (cascade 0 is the
     /// central 1/2^(K-1) of the box).
     fn cascaded(cascades: u32) -> MarchParams {
@@ -1098,7 +1254,7 @@ mod tests {
             let dt = step_size(t, &p);
             let k = empty_cascade(x, cascade_at(x, dt, &p), &empty, &p);
             assert_eq!(k, 3);
-            t += dt.max((cell_exit(x, [ray.direction[0], ray.direction[1], ray.direction[2]], k, &p) / dt).ceil() * dt);
+            t += dt.max((cell_exit(x, [ray.direction[0], ray.direction[1], ray.direction[2]], k, 0, &p) / dt).ceil() * dt);
             steps += 1;
         }
         assert!(steps <= 24, "{steps} skips");

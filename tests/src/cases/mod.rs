@@ -90,6 +90,7 @@ pub const CASES: &[Case] = &[
     Case { name: "occupancy.update", run: occupancy::update },
     Case { name: "occupancy.bitfield", run: occupancy::bitfield },
     Case { name: "occupancy.pool", run: occupancy::pool },
+    Case { name: "occupancy.mip", run: occupancy::mip },
 ];
 
 /// The cases that build kernels with float atomics (`atomic<f32>` adds):

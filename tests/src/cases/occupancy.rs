@@ -8,7 +8,7 @@
 
 use rand::Rng;
 use rand_pcg::Pcg64;
-use yamata::kernels::occupancy::{Bitfield, BitfieldPool, Decay, GridParams, SampleCells, SplatMax};
+use yamata::kernels::occupancy::{Bitfield, BitfieldMip, BitfieldPool, Decay, GridParams, SampleCells, SplatMax};
 use yamata::kernels::EntryPoint;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata_reference::occupancy as oracle;
@@ -315,4 +315,48 @@ pub fn pool(device: &dyn Device) -> CaseResult {
     sparse.push(0xdead_beef);
     let dense = random_bits(&mut rng, 2 * 32 * 32 * 32, 0.5);
     Ok(vec![pool_one(device, "sparse res16", 16, 4, &sparse)?, pool_one(device, "dense res32", 32, 2, &dense)?])
+}
+
+/// `bitfield_mip` of every level in turn after the cells, as the grid's
+/// update runs it; the words past the last level must stay.
+fn mip_one(device: &dyn Device, label: &str, res: u32, cascades: u32, cells: &[u32]) -> Result<Outcome, yamata::Error> {
+    use yamata_reference::ray_march::{bitfield_words, mip_words, mips_for};
+    let k = BitfieldMip::kernel(device, &Default::default())?;
+    let mips = mips_for(res);
+    let total = bitfield_words(res, cascades, mips).unwrap_or(0);
+    let mut bits = cells.to_vec();
+    // Poison in the levels (every word is overwritten) and one word past them.
+    bits.resize(total, 0x5a5a_5a5a);
+    bits.push(0xdead_beef);
+    let b_bits = TypedBuffer::from_slice(device, &bits)?;
+    let mut want = bits.clone();
+    let mut rec = Recording::new();
+    for level in 1..=mips {
+        let words = mip_words(res, cascades, level).unwrap_or(0);
+        let p = GridParams { level, cascades, ..params(words as u32, res) };
+        k.dispatch_items(&mut rec, device, &BitfieldMip { bm_bits: &b_bits }, &p, words as u64);
+        oracle::bitfield_mip(&mut want, &p).map_err(oracle_error)?;
+    }
+    rec.submit(device, SubmitOptions::default())?;
+    let got = b_bits.read(device)?;
+    let set: u32 = want[cells.len()..total].iter().map(|w| w.count_ones()).sum();
+    let as_bits = |v: &[u32]| -> Vec<f64> { v.iter().flat_map(|w| (0..32).map(move |b| f64::from((w >> b) & 1))).collect() };
+    let cmp = Comparison::uniform(&as_bits(&got), &as_bits(&want), tolerance::EXACT);
+    Ok(Outcome::new(format!("occupancy.mip {label}"), cmp)
+        .with_note(format!("{cascades} cascades of {res}^3, {mips} levels, {set} block bits set; exact")))
+}
+
+pub fn mip(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("occupancy.mip");
+    // Sparse (most blocks empty at the first levels) and dense (most set),
+    // one and several cascades; 12^3 has levels of 6^3 and 3^3 (not whole
+    // words).
+    let sparse = random_bits(&mut rng, 32 * 32 * 32, 0.002);
+    let cascaded = random_bits(&mut rng, 3 * 16 * 16 * 16, 0.01);
+    let dense = random_bits(&mut rng, 2 * 12 * 12 * 12, 0.3);
+    Ok(vec![
+        mip_one(device, "sparse res32", 32, 1, &sparse)?,
+        mip_one(device, "sparse res16 3 cascades", 16, 3, &cascaded)?,
+        mip_one(device, "dense res12 2 cascades", 12, 2, &dense)?,
+    ])
 }

@@ -409,6 +409,7 @@ fn march_params(grid_res: u32, cone_angle: f32, n_rays: u32, capacity: u32, seed
         jitter: 1,
         seed,
         cascades: 1,
+        mips: 0,
     }
 }
 
@@ -442,13 +443,14 @@ fn march_rays(rng: &mut Pcg64, n: usize) -> Vec<Ray> {
 }
 
 /// Bitfield of `cascades` res^3 grids: in each a ball of occupied cells
-/// plus 15% noise (5% in the outer cascades, which then are max-pooled as
-/// the grid's update leaves them).
-fn bitfield(rng: &mut Pcg64, res: u32, cascades: u32) -> Vec<u32> {
+/// plus `noise` (a third of it in the outer cascades, which then are
+/// max-pooled as the grid's update leaves them), followed by `mips` mip
+/// levels pooled by the oracle.
+fn bitfield(rng: &mut Pcg64, res: u32, cascades: u32, mips: u32, noise: f64) -> Vec<u32> {
     let per = (res as usize).pow(3);
     let mut bits = vec![0u32; (per * cascades as usize).div_ceil(32).max(1)];
     for k in 0..cascades as usize {
-        let noise = if k == 0 { 0.15 } else { 0.05 };
+        let noise = if k == 0 { noise } else { noise / 3.0 };
         for c in 0..per {
             let r = res as usize;
             let p = [c % r, (c / r) % r, c / (r * r)].map(|v| (v as f64 + 0.5) / r as f64 - 0.5);
@@ -463,6 +465,16 @@ fn bitfield(rng: &mut Pcg64, res: u32, cascades: u32) -> Vec<u32> {
     for level in 1..cascades {
         if let Err(e) = yamata_reference::occupancy::bitfield_pool(&mut bits, &pool(level)) {
             panic!("the test's own pooling: {e}");
+        }
+    }
+    if mips > 0 {
+        use yamata_reference::ray_march::{bitfield_words, mip_words};
+        bits.resize(bitfield_words(res, cascades, mips).unwrap_or(0), 0);
+        for level in 1..=mips {
+            let n = mip_words(res, cascades, level).unwrap_or(0) as u32;
+            if let Err(e) = yamata_reference::occupancy::bitfield_mip(&mut bits, &GridParams { n, level, ..pool(0) }) {
+                panic!("the test's own mip levels: {e}");
+            }
         }
     }
     bits
@@ -538,18 +550,32 @@ pub(crate) struct MarchInputs {
     pub(crate) total: usize,
 }
 
-/// `n_rays` rays through a `grid_res`^3 grid (0: no grid); with `overflow`
-/// the capacity holds half the samples.
-pub(crate) fn march_inputs(label: &str, grid_res: u32, cone: f32, n_rays: usize, overflow: bool) -> MarchInputs {
-    march_inputs_cascaded(label, grid_res, 1, cone, n_rays, overflow)
+/// The occupancy grid of a march problem: `cascades` res^3 grids of a
+/// ball and `noise` (a fraction of random cells), and `mips` levels.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct TestGrid {
+    pub(crate) res: u32,
+    pub(crate) cascades: u32,
+    pub(crate) mips: u32,
+    pub(crate) noise: f64,
 }
 
-/// [`march_inputs`] through `cascades` nested grids.
-pub(crate) fn march_inputs_cascaded(label: &str, grid_res: u32, cascades: u32, cone: f32, n_rays: usize, overflow: bool) -> MarchInputs {
+impl TestGrid {
+    /// A trained grid's sparsity (a ball and 1% noise) with every mip
+    /// level the resolution allows: the march leaves empty blocks.
+    pub(crate) fn sparse(res: u32, cascades: u32) -> TestGrid {
+        TestGrid { res, cascades, mips: yamata_reference::ray_march::mips_for(res), noise: 0.01 }
+    }
+}
+
+/// `n_rays` rays through the grid `g` (res 0: no grid); with `overflow`
+/// the capacity holds half the samples.
+pub(crate) fn march_inputs_grid(label: &str, g: TestGrid, cone: f32, n_rays: usize, overflow: bool) -> MarchInputs {
+    let (grid_res, cascades) = (g.res, g.cascades);
     let mut rng = inputs::rng(&format!("ray_march.march {label}"));
     let rays = march_rays(&mut rng, n_rays);
-    let bits = bitfield(&mut rng, grid_res, cascades);
-    let mut p = MarchParams { cascades, ..march_params(grid_res, cone, n_rays as u32, u32::MAX, rng.random()) };
+    let bits = bitfield(&mut rng, grid_res, cascades, g.mips, g.noise);
+    let mut p = MarchParams { cascades, mips: g.mips, ..march_params(grid_res, cone, n_rays as u32, u32::MAX, rng.random()) };
     let want: Vec<Vec<oracle::MarchedSample>> =
         rays.iter().enumerate().map(|(i, r)| oracle::march_ray(r, i as u32, &bits, &p, p.max_samples)).collect();
     let total: usize = want.iter().map(Vec::len).sum();
@@ -576,7 +602,11 @@ fn march_one_cascaded(
     n_rays: usize,
     overflow: bool,
 ) -> Result<Vec<Outcome>, yamata::Error> {
-    let m = march_inputs_cascaded(label, grid_res, cascades, cone, n_rays, overflow);
+    march_one_grid(device, label, TestGrid { res: grid_res, cascades, mips: 0, noise: 0.15 }, cone, n_rays, overflow)
+}
+
+fn march_one_grid(device: &dyn Device, label: &str, g: TestGrid, cone: f32, n_rays: usize, overflow: bool) -> Result<Vec<Outcome>, yamata::Error> {
+    let m = march_inputs_grid(label, g, cone, n_rays, overflow);
     let c = check_march(device, &m)?;
     let name = format!("ray_march.march {label}");
     Ok(vec![
@@ -695,6 +725,11 @@ pub fn march(device: &dyn Device) -> CaseResult {
     // empty cells are skipped from the coarsest empty cascade.
     out.extend(march_one_cascaded(device, "res16 4 cascades cone1/64", 16, 4, 1.0 / 64.0, 400, false)?);
     out.extend(march_one_cascaded(device, "res32 2 cascades cone0", 32, 2, 0.0, 300, false)?);
+    // Empty space left by mip blocks (a sparse grid, every level the
+    // resolution has): the samples of the cell-by-cell march.
+    out.extend(march_one_grid(device, "res32 mips cone0", TestGrid::sparse(32, 1), 0.0, 300, false)?);
+    out.extend(march_one_grid(device, "res16 3 cascades mips cone1/64", TestGrid::sparse(16, 3), 1.0 / 64.0, 300, false)?);
+    out.extend(march_one_grid(device, "res32 mips overflow", TestGrid::sparse(32, 1), 1.0 / 256.0, 300, true)?);
     Ok(out)
 }
 

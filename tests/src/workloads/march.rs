@@ -1,6 +1,8 @@
 //! The occupancy-grid march (`ray_march.march_count` / `.march_write`): rays
 //! from all around a box through a 128^3 grid (a ball of occupied cells
-//! plus 15% noise), the count pass and the write pass timed alone; checked
+//! plus 15% noise; "sparse": 1% noise, as a trained grid, cell by cell or
+//! leaving empty blocks by the bitfield's mip levels), the count pass and
+//! the write pass timed alone; checked
 //! as the conformance case checks both passes (counts within one flipped
 //! sample, ranges exact, samples within the march's rounding bound).
 
@@ -10,14 +12,35 @@ use yamata::kernels::{EntryPoint, TypedKernel};
 use yamata::{Device, Recording, TypedBuffer};
 
 use super::{Instance, Limit, Size, Work, Workload};
-use crate::cases::ray_march::{check_march, march_inputs, MarchInputs};
+use crate::cases::ray_march::{check_march, march_inputs_grid, MarchInputs, TestGrid};
 use crate::compare::Comparison;
 
 pub fn workloads() -> Vec<Workload> {
     vec![
-        Workload { family: "ray_march", variant: "march_count", prepare: |d, s| prepare(d, s, false) },
-        Workload { family: "ray_march", variant: "march_write", prepare: |d, s| prepare(d, s, true) },
+        Workload { family: "ray_march", variant: "march_count", prepare: |d, s| prepare(d, s, Grid::Dense, false) },
+        Workload { family: "ray_march", variant: "march_write", prepare: |d, s| prepare(d, s, Grid::Dense, true) },
+        Workload { family: "ray_march", variant: "march_count sparse", prepare: |d, s| prepare(d, s, Grid::Sparse, false) },
+        Workload { family: "ray_march", variant: "march_write sparse", prepare: |d, s| prepare(d, s, Grid::Sparse, true) },
+        Workload { family: "ray_march", variant: "march_count sparse mips", prepare: |d, s| prepare(d, s, Grid::SparseMips, false) },
+        Workload { family: "ray_march", variant: "march_write sparse mips", prepare: |d, s| prepare(d, s, Grid::SparseMips, true) },
     ]
+}
+
+#[derive(Clone, Copy)]
+enum Grid {
+    Dense,
+    Sparse,
+    SparseMips,
+}
+
+impl Grid {
+    fn test_grid(self) -> TestGrid {
+        match self {
+            Grid::Dense => TestGrid { res: 128, cascades: 1, mips: 0, noise: 0.15 },
+            Grid::Sparse => TestGrid { mips: 0, ..TestGrid::sparse(128, 1) },
+            Grid::SparseMips => TestGrid::sparse(128, 1),
+        }
+    }
 }
 
 struct MarchRun {
@@ -35,8 +58,10 @@ struct MarchRun {
     samples: TypedBuffer<Sample>,
 }
 
-fn prepare(device: &dyn Device, size: Size, write: bool) -> yamata::Result<Box<dyn Instance>> {
-    let inputs = march_inputs("bench", 128, 0.0, size.pick(1 << 10, 1 << 14), false);
+fn prepare(device: &dyn Device, size: Size, grid: Grid, write: bool) -> yamata::Result<Box<dyn Instance>> {
+    // The sparse grids share their rays and cells: only the march differs.
+    let label = if matches!(grid, Grid::Dense) { "bench" } else { "bench sparse" };
+    let inputs = march_inputs_grid(label, grid.test_grid(), 0.0, size.pick(1 << 10, 1 << 14), false);
     // The write pass's offsets: the exclusive scan of the oracle's counts
     // (the device's may differ by a flipped sample; the capacity has room).
     let mut offsets = Vec::with_capacity(inputs.rays.len());

@@ -72,6 +72,11 @@ pub struct SettingsArgs {
     /// Composite every sample (no early termination at T < 1e-4; ablation).
     #[arg(long)]
     pub no_early_stop: bool,
+    /// March empty space cell by cell instead of leaving empty blocks of
+    /// the occupancy grid's mip levels in one step (ablation: the same
+    /// samples, more steps).
+    #[arg(long)]
+    pub no_mip_skip: bool,
     /// Occupancy grid cells per axis [default: 128 on a GPU, 64 on a CPU driver].
     #[arg(long)]
     pub occupancy_res: Option<u32>,
@@ -283,6 +288,7 @@ impl SettingsArgs {
                 start_samples_per_cell: self.occupancy_start_samples.unwrap_or(m.occupancy_start_samples),
                 cascades: self.occupancy_cascades.unwrap_or(m.occupancy_cascades),
                 update_every: self.occupancy_update_every.unwrap_or(m.occupancy_update_every),
+                mip_skip: !self.no_mip_skip,
                 ..m.occupancy()
             }),
             early_stop: !self.no_early_stop,

@@ -103,7 +103,7 @@ impl Field {
     pub fn grid_view(&self) -> GridView<'_> {
         match &self.grid {
             Some(g) => g.view(),
-            None => GridView { bits: self.no_grid.buffer(), res: 0, cascades: 1 },
+            None => GridView { bits: self.no_grid.buffer(), res: 0, cascades: 1, mips: 0 },
         }
     }
 

@@ -73,6 +73,7 @@ impl MarchSettings {
             jitter: u32::from(jitter.is_some()),
             seed: jitter.unwrap_or(0),
             cascades: grid.cascades,
+            mips: grid.mips,
         }
     }
 }
@@ -87,6 +88,8 @@ pub struct GridView<'a> {
     pub res: u32,
     /// Nested grids of `res`^3 cells (at least 1).
     pub cascades: u32,
+    /// Mip levels after the cells in `bits` the march skips by (0: none).
+    pub mips: u32,
 }
 
 /// The march's scratch and outputs for up to `max_rays` rays and

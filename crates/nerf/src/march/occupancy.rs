@@ -8,7 +8,8 @@
 //! which the cone-stepped march crosses in large steps, gets coarse ones.
 
 use yamata_compute::{Device, Recording, Result, Specialization, TypedBuffer};
-use yamata_kernels::occupancy::{Bitfield, BitfieldPool, Decay, SampleCells, SplatMax};
+use yamata_kernels::occupancy::{Bitfield, BitfieldMip, BitfieldPool, Decay, SampleCells, SplatMax};
+use yamata_reference::ray_march::{bitfield_words, mip_words, mips_for};
 use yamata_kernels::ops::reduce::Sum;
 use yamata_kernels::{EntryPoint, TypedKernel};
 
@@ -52,6 +53,16 @@ pub struct OccupancySettings {
     /// had one grid.
     #[serde(default = "one_cascade")]
     pub cascades: u32,
+    /// Max-pooled mip levels of the bitfield (blocks of 2, 4, ... cells
+    /// per axis, [`mips_for`] the resolution) that the march leaves empty
+    /// space by, a block per step instead of a cell; false: cell by cell.
+    /// The samples are the same either way (only t's rounding differs).
+    #[serde(default = "yes")]
+    pub mip_skip: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_first_update() -> u32 {
@@ -88,6 +99,7 @@ impl Default for OccupancySettings {
             first_update: default_first_update(),
             start_samples_per_cell: 0.0,
             cascades: 0,
+            mip_skip: true,
         }
     }
 }
@@ -103,6 +115,15 @@ impl OccupancySettings {
     /// Cascades of a resolved grid (0 counts as 1).
     pub fn n_cascades(&self) -> u32 {
         self.cascades.max(1)
+    }
+
+    /// The bitfield's mip levels (0 without `mip_skip`).
+    pub fn mips(&self) -> u32 {
+        if self.mip_skip {
+            mips_for(self.res)
+        } else {
+            0
+        }
     }
 
     /// Why these settings cannot make a grid, if they cannot.
@@ -146,10 +167,12 @@ pub struct OccupancyGrid {
     decay: TypedKernel<Decay<'static>>,
     bitfield: TypedKernel<Bitfield<'static>>,
     pool: TypedKernel<BitfieldPool<'static>>,
+    mip: TypedKernel<BitfieldMip<'static>>,
     sum: Sum,
     /// Cells evaluated per network batch.
     chunk: u32,
-    /// One bit per cell, cell = k res^3 + x + res (y + res z) in cascade k.
+    /// One bit per cell, cell = k res^3 + x + res (y + res z) in cascade k,
+    /// then the mip levels (`kernels/common/bitfield.wgsl`).
     pub bits: TypedBuffer<u32>,
     /// Optical thickness of a minimal step per cell (decayed maximum).
     pub density: TypedBuffer<f32>,
@@ -172,7 +195,8 @@ impl OccupancyGrid {
     pub fn new(device: &dyn Device, settings: OccupancySettings, chunk: u32) -> Result<Self> {
         let spec = Specialization::new();
         let n_cells = (settings.res as usize).pow(3) * settings.n_cascades() as usize;
-        let words = n_cells.div_ceil(32);
+        let words = bitfield_words(settings.res, settings.n_cascades(), settings.mips())
+            .ok_or_else(|| yamata_compute::Error::BufferRange(format!("--occupancy-res {}: too many cells", settings.res)))?;
         let chunk = chunk.max(32);
         let c = chunk as usize;
         Ok(Self {
@@ -182,6 +206,7 @@ impl OccupancyGrid {
             decay: Decay::kernel(device, &spec)?,
             bitfield: Bitfield::kernel(device, &spec)?,
             pool: BitfieldPool::kernel(device, &spec)?,
+            mip: BitfieldMip::kernel(device, &spec)?,
             sum: Sum::new(device)?,
             chunk,
             bits: TypedBuffer::from_slice(device, &vec![u32::MAX; words])?,
@@ -210,7 +235,7 @@ impl OccupancyGrid {
     }
 
     pub fn view(&self) -> GridView<'_> {
-        GridView { bits: self.bits.buffer(), res: self.settings.res, cascades: self.settings.n_cascades() }
+        GridView { bits: self.bits.buffer(), res: self.settings.res, cascades: self.settings.n_cascades(), mips: self.settings.mips() }
     }
 
     /// Whether step `step` updates the grid: `update_every` steps after the
@@ -300,6 +325,11 @@ impl OccupancyGrid {
             let p = GridParams { n: words_per_cascade, level, ..p };
             this.pool.dispatch_items(rec, device, &BitfieldPool { bp_bits: &this.bits }, &p, u64::from(words_per_cascade));
         }
+        for level in 1..=s.mips() {
+            let words = mip_words(s.res, s.n_cascades(), level).unwrap_or(0) as u32;
+            let p = GridParams { n: words, level, ..p };
+            this.mip.dispatch_items(rec, device, &BitfieldMip { bm_bits: &this.bits }, &p, u64::from(words));
+        }
         Ok(())
     }
 
@@ -321,18 +351,32 @@ impl OccupancyGrid {
             .collect())
     }
 
-    /// Restore a saved grid (checkpoint): its cells, its update count and
-    /// the step of its last update.
+    /// The words of the bitfield that hold the cells (the mip levels follow).
+    pub fn cell_words(&self) -> usize {
+        (self.n_cells() as usize).div_ceil(32)
+    }
+
+    /// Restore a saved grid (checkpoint): its cells (the bitfield's first
+    /// [`Self::cell_words`] words; the mip levels are pooled from them
+    /// here), its update count and the step of its last update.
     pub fn restore(
         &self,
         device: &dyn Device,
         density: &[f32],
-        bits: &[u32],
+        cells: &[u32],
         updates: u64,
         last_update: Option<u64>,
     ) -> Result<()> {
+        let s = self.settings;
+        let mut bits = cells.to_vec();
+        bits.resize(self.bits.len(), 0);
+        for level in 1..=s.mips() {
+            let n = mip_words(s.res, s.n_cascades(), level).unwrap_or(0) as u32;
+            let p = GridParams { n, res: s.res, cascades: s.n_cascades(), level, ..GridParams::default() };
+            yamata_reference::occupancy::bitfield_mip(&mut bits, &p).map_err(yamata_compute::Error::BufferRange)?;
+        }
         self.density.write(device, density)?;
-        self.bits.write(device, bits)?;
+        self.bits.write(device, &bits)?;
         self.updates.set(updates);
         self.last_update.set(last_update);
         Ok(())

@@ -168,7 +168,9 @@ impl Field {
         if let Some(g) = &self.grid {
             let dens = g.density.read(d)?;
             ckpt.insert(GRID_DENSITY, Tensor::f32(vec![dens.len()], dens));
-            let bits = g.bits.read(d)?;
+            // The cells alone: the mip levels are pooled from them on restore.
+            let mut bits = g.bits.read(d)?;
+            bits.truncate(g.cell_words());
             ckpt.insert(GRID_BITS, Tensor::u32(vec![bits.len()], bits));
         }
         Ok(())
