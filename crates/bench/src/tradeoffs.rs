@@ -83,6 +83,13 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> V
             s.occupancy = None;
             s.early_stop = false;
         }),
+        // The same samples as the default, marched cell by cell: what the
+        // occupancy grid's mip levels save.
+        setting("march cell by cell (no mip skip)".into(), |s, _| {
+            if let Some(o) = s.occupancy.as_mut() {
+                o.mip_skip = false;
+            }
+        }),
         setting("f16 hash table".into(), |_, n| n.encoding.table_precision = TablePrecision::F16),
         setting("f16 MLP weights".into(), |_, n| {
             n.density.weight_precision = TablePrecision::F16;

@@ -561,10 +561,11 @@ pub(crate) struct TestGrid {
 }
 
 impl TestGrid {
-    /// A trained grid's sparsity (a ball and 1% noise) with every mip
+    /// A trained grid's sparsity (a ball and 0.1% stray cells, so most
+    /// blocks of up to 8^3 cells around the ball are empty) with every mip
     /// level the resolution allows: the march leaves empty blocks.
     pub(crate) fn sparse(res: u32, cascades: u32) -> TestGrid {
-        TestGrid { res, cascades, mips: yamata_reference::ray_march::mips_for(res), noise: 0.01 }
+        TestGrid { res, cascades, mips: yamata_reference::ray_march::mips_for(res), noise: 0.001 }
     }
 }
 

@@ -1,6 +1,6 @@
 //! The occupancy-grid march (`ray_march.march_count` / `.march_write`): rays
 //! from all around a box through a 128^3 grid (a ball of occupied cells
-//! plus 15% noise; "sparse": 1% noise, as a trained grid, cell by cell or
+//! plus 15% noise; "sparse": 0.1% noise, as a trained grid, cell by cell or
 //! leaving empty blocks by the bitfield's mip levels), the count pass and
 //! the write pass timed alone; checked
 //! as the conformance case checks both passes (counts within one flipped
