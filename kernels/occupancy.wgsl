@@ -83,6 +83,7 @@ fn cascade_scale(k: u32, p: GridParams) -> f32 {
 }
 
 // #import common/random
+// #import common/bitfield
 
 @group(0) @binding(0) var<storage, read> sc_bits: array<u32>;
 @group(0) @binding(1) var<storage, read_write> sc_cells: array<u32>;
@@ -227,8 +228,6 @@ fn bitfield_pool(@builtin(global_invocation_id) gid: vec3<u32>,
         bp_bits[out] |= word;
     }
 }
-
-// #import common/bitfield
 
 @group(0) @binding(0) var<storage, read_write> bm_bits: array<u32>;
 @group(0) @binding(1) var<uniform> bm_params: GridParams;

@@ -52,10 +52,14 @@
 //   then to the coarsest of its first `mips` mip levels (common/bitfield:
 //   blocks of 2^m cells per axis, max-pooled) whose block around x is
 //   empty, and jump to where the ray leaves that cell or block (DDA),
-//   rounded up to whole steps. Every step skipped lies in the empty block,
-//   so the samples are the ones a cell-by-cell march emits; through empty
-//   space the march takes a step per block instead of per cell. grid_res 0
-//   disables the grid (every step is a sample).
+//   rounded up to whole steps. With uniform steps every step skipped lies
+//   in the empty block, so the samples are the ones a cell-by-cell march
+//   emits; through empty space the march takes a step per block instead of
+//   per cell. (A cone step that grows inside the block could, cell by cell,
+//   have asked a coarser cascade whose cell is occupied elsewhere; the
+//   block's finer cells say empty, and the skip follows them, as the
+//   cascade skip does within a cell.) grid_res 0 disables the grid (every
+//   step is a sample).
 //
 // pack_samples / unpack_grads: network (sigma, rgb) -> Sample, and the
 // compositor's per-sample gradient (dsigma, dr, dg, db) -> network layout.

@@ -83,8 +83,8 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> V
             s.occupancy = None;
             s.early_stop = false;
         }),
-        // The same samples as the default, marched cell by cell: what the
-        // occupancy grid's mip levels save.
+        // The default's samples (uniform steps on a bounded scene), marched
+        // cell by cell: what the occupancy grid's mip levels save.
         setting("march cell by cell (no mip skip)".into(), |s, _| {
             if let Some(o) = s.occupancy.as_mut() {
                 o.mip_skip = false;

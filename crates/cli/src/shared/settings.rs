@@ -73,8 +73,8 @@ pub struct SettingsArgs {
     #[arg(long)]
     pub no_early_stop: bool,
     /// March empty space cell by cell instead of leaving empty blocks of
-    /// the occupancy grid's mip levels in one step (ablation: the same
-    /// samples, more steps).
+    /// the occupancy grid's mip levels in one step (ablation: with uniform
+    /// steps the same samples, more steps).
     #[arg(long)]
     pub no_mip_skip: bool,
     /// Occupancy grid cells per axis [default: 128 on a GPU, 64 on a CPU driver].

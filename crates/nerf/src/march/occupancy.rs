@@ -56,7 +56,8 @@ pub struct OccupancySettings {
     /// Max-pooled mip levels of the bitfield (blocks of 2, 4, ... cells
     /// per axis, [`mips_for`] the resolution) that the march leaves empty
     /// space by, a block per step instead of a cell; false: cell by cell.
-    /// The samples are the same either way (only t's rounding differs).
+    /// With uniform steps the samples are the same either way (only t's
+    /// rounding differs; kernels/ray_march.wgsl says what cone steps change).
     #[serde(default = "yes")]
     pub mip_skip: bool,
 }
