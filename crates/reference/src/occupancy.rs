@@ -283,6 +283,18 @@ pub fn bitfield_mip(bits: &mut [u32], p: &GridParams) -> Result<(), String> {
     Ok(())
 }
 
+/// Mip levels 1..=`mips` of `bits` in turn, as the grid's update runs
+/// `bitfield_mip`: after the cells of `cascades` res^3 grids, `bits` must
+/// hold the levels (`ray_march::bitfield_words`).
+pub fn bitfield_mips(bits: &mut [u32], res: u32, cascades: u32, mips: u32) -> Result<(), String> {
+    for level in 1..=mips {
+        let n = crate::ray_march::mip_words(res, cascades, level)
+            .ok_or_else(|| format!("GridParams.res {res} x {cascades} cascades: the cells overflow the kernel's u32"))?;
+        bitfield_mip(bits, &GridParams { n: n as u32, res, cascades, level, ..GridParams::default() })?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

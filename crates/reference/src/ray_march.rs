@@ -1075,11 +1075,7 @@ mod tests {
     /// `mips` levels, built as the grid's update builds them.
     fn with_mips(mut bits: Vec<u32>, res: u32, cascades: u32, mips: u32) -> Vec<u32> {
         bits.resize(bitfield_words(res, cascades, mips).unwrap(), 0);
-        for level in 1..=mips {
-            let n = mip_words(res, cascades, level).unwrap() as u32;
-            let g = crate::occupancy::GridParams { n, res, cascades, level, ..Default::default() };
-            crate::occupancy::bitfield_mip(&mut bits, &g).unwrap();
-        }
+        crate::occupancy::bitfield_mips(&mut bits, res, cascades, mips).unwrap();
         bits
     }
 

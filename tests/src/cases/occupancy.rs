@@ -335,8 +335,8 @@ fn mip_one(device: &dyn Device, label: &str, res: u32, cascades: u32, cells: &[u
         let words = mip_words(res, cascades, level).unwrap_or(0);
         let p = GridParams { level, cascades, ..params(words as u32, res) };
         k.dispatch_items(&mut rec, device, &BitfieldMip { bm_bits: &b_bits }, &p, words as u64);
-        oracle::bitfield_mip(&mut want, &p).map_err(oracle_error)?;
     }
+    oracle::bitfield_mips(&mut want, res, cascades, mips).map_err(oracle_error)?;
     rec.submit(device, SubmitOptions::default())?;
     let got = b_bits.read(device)?;
     let set: u32 = want[cells.len()..total].iter().map(|w| w.count_ones()).sum();

@@ -468,13 +468,9 @@ fn bitfield(rng: &mut Pcg64, res: u32, cascades: u32, mips: u32, noise: f64) -> 
         }
     }
     if mips > 0 {
-        use yamata_reference::ray_march::{bitfield_words, mip_words};
-        bits.resize(bitfield_words(res, cascades, mips).unwrap_or(0), 0);
-        for level in 1..=mips {
-            let n = mip_words(res, cascades, level).unwrap_or(0) as u32;
-            if let Err(e) = yamata_reference::occupancy::bitfield_mip(&mut bits, &GridParams { n, level, ..pool(0) }) {
-                panic!("the test's own mip levels: {e}");
-            }
+        bits.resize(yamata_reference::ray_march::bitfield_words(res, cascades, mips).unwrap_or(0), 0);
+        if let Err(e) = yamata_reference::occupancy::bitfield_mips(&mut bits, res, cascades, mips) {
+            panic!("the test's own mip levels: {e}");
         }
     }
     bits

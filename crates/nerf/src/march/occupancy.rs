@@ -371,11 +371,8 @@ impl OccupancyGrid {
         let s = self.settings;
         let mut bits = cells.to_vec();
         bits.resize(self.bits.len(), 0);
-        for level in 1..=s.mips() {
-            let n = mip_words(s.res, s.n_cascades(), level).unwrap_or(0) as u32;
-            let p = GridParams { n, res: s.res, cascades: s.n_cascades(), level, ..GridParams::default() };
-            yamata_reference::occupancy::bitfield_mip(&mut bits, &p).map_err(yamata_compute::Error::BufferRange)?;
-        }
+        yamata_reference::occupancy::bitfield_mips(&mut bits, s.res, s.n_cascades(), s.mips())
+            .map_err(yamata_compute::Error::BufferRange)?;
         self.density.write(device, density)?;
         self.bits.write(device, &bits)?;
         self.updates.set(updates);
