@@ -111,6 +111,29 @@ fn corner_base(c: u32, level: LevelInfo, ax: Axis, ay: Axis, az: Axis) -> u32 {
 @group(0) @binding(3) var<storage, read_write> fw_out: array<f32>;
 @group(0) @binding(4) var<uniform> fw_params: EncodeParams;
 
+// Point p's encoding at level l (forward's work for one invocation).
+fn encode_point_level(p: u32, l: u32, width: u32) {
+    let level = fw_levels[l];
+    let ax = locate(fw_positions[3u * p], level);
+    let ay = locate(fw_positions[3u * p + 1u], level);
+    let az = locate(fw_positions[3u * p + 2u], level);
+    var acc: array<f32, MAX_FEATURES>;
+    for (var f = 0u; f < N_FEATURES; f++) {
+        acc[f] = 0.0;
+    }
+    for (var c = 0u; c < 8u; c++) {
+        let w = corner_weight(c, ax, ay, az);
+        let base = corner_base(c, level, ax, ay, az);
+        for (var f = 0u; f < N_FEATURES; f++) {
+            acc[f] += w * fw_table[base + f];
+        }
+    }
+    let out = p * width + l * N_FEATURES;
+    for (var f = 0u; f < N_FEATURES; f++) {
+        fw_out[out + f] = acc[f];
+    }
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn forward(@builtin(local_invocation_index) lid: u32,
            @builtin(workgroup_id) wid: vec3<u32>,
@@ -119,31 +142,13 @@ fn forward(@builtin(local_invocation_index) lid: u32,
     let tiles_per_level = (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
     let n_tiles = tiles_per_level * fw_params.n_levels;
     let width = fw_params.n_levels * N_FEATURES;
-    var acc: array<f32, MAX_FEATURES>;
     for (var t = wid.x; t < n_tiles; t += groups.x) {
         let l = t / tiles_per_level;
         let p = (t - l * tiles_per_level) * WORKGROUP_SIZE + lid;
         if (p >= n) {
             continue;
         }
-        let level = fw_levels[l];
-        let ax = locate(fw_positions[3u * p], level);
-        let ay = locate(fw_positions[3u * p + 1u], level);
-        let az = locate(fw_positions[3u * p + 2u], level);
-        for (var f = 0u; f < N_FEATURES; f++) {
-            acc[f] = 0.0;
-        }
-        for (var c = 0u; c < 8u; c++) {
-            let w = corner_weight(c, ax, ay, az);
-            let base = corner_base(c, level, ax, ay, az);
-            for (var f = 0u; f < N_FEATURES; f++) {
-                acc[f] += w * fw_table[base + f];
-            }
-        }
-        let out = p * width + l * N_FEATURES;
-        for (var f = 0u; f < N_FEATURES; f++) {
-            fw_out[out + f] = acc[f];
-        }
+        encode_point_level(p, l, width);
     }
 }
 
@@ -207,6 +212,41 @@ fn corner_base4(c: u32, level: LevelInfo, ax: Axis4, ay: Axis4, az: Axis4) -> ve
     return (level.offset + e) * N_FEATURES;
 }
 
+// Points p0..p0+3's encodings at level l, lane i of every vec4 being point
+// p0 + i (forward_quads' work for one invocation). Lanes past the last
+// point repeat it (their results are dropped).
+fn encode_quad_level(p0: u32, n: u32, l: u32, width: u32) {
+    let level = fw_levels[l];
+    let q = 3u * min(vec4<u32>(p0) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(n - 1u));
+    let ax = locate4(vec4<f32>(fw_positions[q.x], fw_positions[q.y], fw_positions[q.z], fw_positions[q.w]), level);
+    let ay = locate4(vec4<f32>(fw_positions[q.x + 1u], fw_positions[q.y + 1u], fw_positions[q.z + 1u], fw_positions[q.w + 1u]), level);
+    let az = locate4(vec4<f32>(fw_positions[q.x + 2u], fw_positions[q.y + 2u], fw_positions[q.z + 2u], fw_positions[q.w + 2u]), level);
+    var acc: array<vec4<f32>, MAX_FEATURES>;
+    for (var f = 0u; f < N_FEATURES; f++) {
+        acc[f] = vec4<f32>(0.0);
+    }
+    for (var c = 0u; c < 8u; c++) {
+        let w = corner_weight4(c, ax, ay, az);
+        let b = corner_base4(c, level, ax, ay, az);
+        for (var f = 0u; f < N_FEATURES; f++) {
+            acc[f] += w * vec4<f32>(fw_table[b.x + f], fw_table[b.y + f], fw_table[b.z + f], fw_table[b.w + f]);
+        }
+    }
+    let out = p0 * width + l * N_FEATURES;
+    for (var f = 0u; f < N_FEATURES; f++) {
+        fw_out[out + f] = acc[f].x;
+        if (p0 + 1u < n) {
+            fw_out[out + width + f] = acc[f].y;
+        }
+        if (p0 + 2u < n) {
+            fw_out[out + 2u * width + f] = acc[f].z;
+        }
+        if (p0 + 3u < n) {
+            fw_out[out + 3u * width + f] = acc[f].w;
+        }
+    }
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn forward_quads(@builtin(local_invocation_index) lid: u32,
                  @builtin(workgroup_id) wid: vec3<u32>,
@@ -216,40 +256,90 @@ fn forward_quads(@builtin(local_invocation_index) lid: u32,
     let tiles_per_level = (n + per_tile - 1u) / per_tile;
     let n_tiles = tiles_per_level * fw_params.n_levels;
     let width = fw_params.n_levels * N_FEATURES;
-    var acc: array<vec4<f32>, MAX_FEATURES>;
     for (var t = wid.x; t < n_tiles; t += groups.x) {
         let l = t / tiles_per_level;
         let p0 = (t - l * tiles_per_level) * per_tile + 4u * lid;
         if (p0 >= n) {
             continue;
         }
-        let level = fw_levels[l];
+        encode_quad_level(p0, n, l, width);
+    }
+}
+
+// Reusing an earlier pass's encodings (`forward_reuse`, `forward_quads_reuse`;
+// the occlusion pass, crates/nerf/src/field/mod.rs): the second march of a
+// truncated ray emits a prefix of the first march's samples at the same
+// positions, bit for bit (truncate_rays only pulls the ray's far end in),
+// and the density-only pass has already encoded them. fr_sources[p] is
+// point p's row in fr_previous (the earlier encodings, the same table),
+// or NO_SOURCE for a point the earlier pass did not encode (a ray that
+// did not stop within the first march's cap keeps samples past it). A
+// point with a source copies that row's level; the rest are encoded as
+// `forward` (points) or `forward_quads` (quads) encode them. A quad with
+// a point without a source encodes all four and then copies over the rows
+// of those with one (a ray's points without a source are the tail of its
+// range, so quads seldom mix): in either shape a point with a source gets
+// its source row exactly.
+const NO_SOURCE: u32 = 0xffffffffu;
+
+@group(0) @binding(5) var<storage, read> fr_sources: array<u32>;
+@group(0) @binding(6) var<storage, read> fr_previous: array<f32>;
+
+// Point p's level l, copied from its source row.
+fn copy_level(p: u32, src: u32, l: u32, width: u32) {
+    for (var f = 0u; f < N_FEATURES; f++) {
+        fw_out[p * width + l * N_FEATURES + f] = fr_previous[src * width + l * N_FEATURES + f];
+    }
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn forward_reuse(@builtin(local_invocation_index) lid: u32,
+                 @builtin(workgroup_id) wid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_points;
+    let tiles_per_level = (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let n_tiles = tiles_per_level * fw_params.n_levels;
+    let width = fw_params.n_levels * N_FEATURES;
+    for (var t = wid.x; t < n_tiles; t += groups.x) {
+        let l = t / tiles_per_level;
+        let p = (t - l * tiles_per_level) * WORKGROUP_SIZE + lid;
+        if (p >= n) {
+            continue;
+        }
+        let src = fr_sources[p];
+        if (src != NO_SOURCE) {
+            copy_level(p, src, l, width);
+            continue;
+        }
+        encode_point_level(p, l, width);
+    }
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn forward_quads_reuse(@builtin(local_invocation_index) lid: u32,
+                       @builtin(workgroup_id) wid: vec3<u32>,
+                       @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_points;
+    let per_tile = 4u * WORKGROUP_SIZE;
+    let tiles_per_level = (n + per_tile - 1u) / per_tile;
+    let n_tiles = tiles_per_level * fw_params.n_levels;
+    let width = fw_params.n_levels * N_FEATURES;
+    for (var t = wid.x; t < n_tiles; t += groups.x) {
+        let l = t / tiles_per_level;
+        let p0 = (t - l * tiles_per_level) * per_tile + 4u * lid;
+        if (p0 >= n) {
+            continue;
+        }
         // Lanes past the last point repeat it (their results are dropped).
-        let q = 3u * min(vec4<u32>(p0) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(n - 1u));
-        let ax = locate4(vec4<f32>(fw_positions[q.x], fw_positions[q.y], fw_positions[q.z], fw_positions[q.w]), level);
-        let ay = locate4(vec4<f32>(fw_positions[q.x + 1u], fw_positions[q.y + 1u], fw_positions[q.z + 1u], fw_positions[q.w + 1u]), level);
-        let az = locate4(vec4<f32>(fw_positions[q.x + 2u], fw_positions[q.y + 2u], fw_positions[q.z + 2u], fw_positions[q.w + 2u]), level);
-        for (var f = 0u; f < N_FEATURES; f++) {
-            acc[f] = vec4<f32>(0.0);
+        let pts = min(vec4<u32>(p0) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(n - 1u));
+        let src = vec4<u32>(fr_sources[pts.x], fr_sources[pts.y], fr_sources[pts.z], fr_sources[pts.w]);
+        // NO_SOURCE is the largest u32: all four have a source iff their max is not it.
+        if (max(max(src.x, src.y), max(src.z, src.w)) == NO_SOURCE) {
+            encode_quad_level(p0, n, l, width);
         }
-        for (var c = 0u; c < 8u; c++) {
-            let w = corner_weight4(c, ax, ay, az);
-            let b = corner_base4(c, level, ax, ay, az);
-            for (var f = 0u; f < N_FEATURES; f++) {
-                acc[f] += w * vec4<f32>(fw_table[b.x + f], fw_table[b.y + f], fw_table[b.z + f], fw_table[b.w + f]);
-            }
-        }
-        let out = p0 * width + l * N_FEATURES;
-        for (var f = 0u; f < N_FEATURES; f++) {
-            fw_out[out + f] = acc[f].x;
-            if (p0 + 1u < n) {
-                fw_out[out + width + f] = acc[f].y;
-            }
-            if (p0 + 2u < n) {
-                fw_out[out + 2u * width + f] = acc[f].z;
-            }
-            if (p0 + 3u < n) {
-                fw_out[out + 3u * width + f] = acc[f].w;
+        for (var i = 0u; i < 4u; i++) {
+            if (p0 + i < n && src[i] != NO_SOURCE) {
+                copy_level(p0 + i, src[i], l, width);
             }
         }
     }

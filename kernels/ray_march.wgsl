@@ -627,3 +627,30 @@ fn truncate_rays(@builtin(global_invocation_id) gid: vec3<u32>,
         }
     }
 }
+
+struct ReuseParams {
+    n_rays: u32,
+}
+
+@group(0) @binding(0) var<storage, read> rs_ranges: array<vec2<u32>>;    // (first, count) per ray, the second march
+@group(0) @binding(1) var<storage, read> rs_previous: array<vec2<u32>>;  // (first, count) per ray, the first march
+@group(0) @binding(2) var<storage, read_write> rs_sources: array<u32>;   // per sample of the second march
+@group(0) @binding(3) var<uniform> rs_params: ReuseParams;
+
+// Where the occlusion pass's density-only evaluation already has a sample
+// of the second march (hash_grid.wgsl's forward_reuse): the k-th sample of
+// a ray is the same point in both marches (truncate_rays above), so sample
+// first + k of the second march is row previous.first + k of the first
+// for k < previous.count, and NO_SOURCE (0xffffffff) past it.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn reuse_sources(@builtin(global_invocation_id) gid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    for (var r = gid.x; r < rs_params.n_rays; r += stride) {
+        let now = rs_ranges[r];
+        let before = rs_previous[r];
+        for (var k = 0u; k < now.y; k++) {
+            rs_sources[now.x + k] = select(0xffffffffu, before.x + k, k < before.y);
+        }
+    }
+}

@@ -57,7 +57,7 @@ fn bench(c: &mut Criterion) {
                 continue;
             }
         };
-        let batch = NetworkBatch { positions: p.buffer(), directions: dr.buffer(), n: N as u32, sigma: sigma.buffer(), rgb: rgb.buffer() };
+        let batch = NetworkBatch { positions: p.buffer(), directions: dr.buffer(), n: N as u32, sigma: sigma.buffer(), rgb: rgb.buffer(), reuse: None };
         group.bench_function(&label, |b| {
             b.iter(|| {
                 let mut rec = Recording::new();

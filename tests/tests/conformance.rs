@@ -92,6 +92,7 @@ macro_rules! conformance {
             #[test] fn hash_grid_levels() { run($kind, "hash_grid.levels") }
             #[test] fn hash_grid_forward() { run($kind, "hash_grid.forward") }
             #[test] fn hash_grid_forward_half() { run($kind, "hash_grid.forward_half") }
+            #[test] fn hash_grid_forward_reuse() { run($kind, "hash_grid.forward_reuse") }
             #[test] fn hash_grid_backward() { run($kind, "hash_grid.backward") }
             #[test] fn hash_grid_finite_difference() { run($kind, "hash_grid.finite_difference") }
             #[test] fn hash_grid_stress() { run($kind, "hash_grid.stress") }
@@ -107,6 +108,7 @@ macro_rules! conformance {
             #[test] fn ray_march_march() { run($kind, "ray_march.march") }
             #[test] fn ray_march_glue() { run($kind, "ray_march.glue") }
             #[test] fn ray_march_truncate() { run($kind, "ray_march.truncate") }
+            #[test] fn ray_march_reuse_sources() { run($kind, "ray_march.reuse_sources") }
             #[test] fn occupancy_sample() { run($kind, "occupancy.sample") }
             #[test] fn occupancy_update() { run($kind, "occupancy.update") }
             #[test] fn occupancy_bitfield() { run($kind, "occupancy.bitfield") }
@@ -134,6 +136,7 @@ macro_rules! lowered {
             #[test] fn loss_stress() { run_lowered($kind, "loss.stress") }
             #[test] fn hash_grid_forward() { run_lowered($kind, "hash_grid.forward") }
             #[test] fn hash_grid_forward_half() { run_lowered($kind, "hash_grid.forward_half") }
+            #[test] fn hash_grid_forward_reuse() { run_lowered($kind, "hash_grid.forward_reuse") }
             #[test] fn hash_grid_backward() { run_lowered($kind, "hash_grid.backward") }
             #[test] fn hash_grid_finite_difference() { run_lowered($kind, "hash_grid.finite_difference") }
             #[test] fn hash_grid_stress() { run_lowered($kind, "hash_grid.stress") }
@@ -218,6 +221,7 @@ fn every_float_atomic_case_is_tested_lowered() {
         "loss.stress",
         "hash_grid.forward",
         "hash_grid.forward_half",
+        "hash_grid.forward_reuse",
         "hash_grid.backward",
         "hash_grid.finite_difference",
         "hash_grid.stress",
@@ -258,6 +262,7 @@ fn every_case_is_tested_per_backend() {
         "hash_grid.levels",
         "hash_grid.forward",
         "hash_grid.forward_half",
+        "hash_grid.forward_reuse",
         "hash_grid.backward",
         "hash_grid.finite_difference",
         "hash_grid.stress",
@@ -273,6 +278,7 @@ fn every_case_is_tested_per_backend() {
         "ray_march.march",
         "ray_march.glue",
         "ray_march.truncate",
+        "ray_march.reuse_sources",
         "occupancy.sample",
         "occupancy.update",
         "occupancy.bitfield",

@@ -6,8 +6,10 @@
 //! trainers of the tiny scene (tests/tests/train_tiny.rs) with one seed, 48
 //! steps each with the occupancy grid's first updates between them, must
 //! agree to the bit in every loss, ray and sample count, and in every
-//! parameter at the end. Without a driver the test prints why and passes,
-//! except in CI (`CI=true`).
+//! parameter at the end. The occlusion pass's copied encodings
+//! (`reuse_encodings`) must leave the same bits as encoding every sample
+//! again. Without a driver the test prints why and passes, except in CI
+//! (`CI=true`).
 
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
@@ -19,7 +21,7 @@ use yamata_conformance::tiny;
 use yamata_nerf::dataset::Split;
 use yamata_nerf::run;
 use yamata_nerf::scene::write_nerf_synthetic;
-use yamata_nerf::train::Trainer;
+use yamata_nerf::train::{TrainSettings, Trainer};
 
 const STEPS: usize = 48;
 
@@ -33,10 +35,12 @@ fn scene() -> &'static Path {
     .path()
 }
 
-/// Every step's (loss bits, rays, samples) and the parameters at the end.
-fn run_steps(device: Arc<dyn Device>) -> (Vec<(u32, u32, u32)>, Vec<Vec<u32>>) {
+/// Every step's (loss bits, rays, samples) and the parameters' bits at the end.
+type Run = (Vec<(u32, u32, u32)>, Vec<Vec<u32>>);
+
+fn run_steps(device: Arc<dyn Device>, settings: TrainSettings) -> Run {
     let train = run::load_split(scene(), Split::Train, 1).unwrap();
-    let mut t = Trainer::new(device.clone(), &train, tiny::network(), tiny::settings()).unwrap();
+    let mut t = Trainer::new(device.clone(), &train, tiny::network(), settings).unwrap();
     let steps = (0..STEPS).map(|_| t.train_step().unwrap()).map(|s| (s.loss.to_bits(), s.rays, s.samples)).collect();
     let params = t
         .adam()
@@ -53,13 +57,27 @@ fn run_steps(device: Arc<dyn Device>) -> (Vec<(u32, u32, u32)>, Vec<Vec<u32>>) {
 #[test]
 fn opencl_training_is_the_same_bits_on_every_run() {
     let Some(device) = device_or_skip(BackendKind::OpenCl, "train_deterministic") else { return };
-    let (a, pa) = run_steps(device.clone());
-    let (b, pb) = run_steps(device);
-    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+    let a = run_steps(device.clone(), tiny::settings());
+    let b = run_steps(device, tiny::settings());
+    assert_same_bits(&a, &b);
+}
+
+#[test]
+fn copying_the_occlusion_pass_encodings_changes_no_bit() {
+    let Some(device) = device_or_skip(BackendKind::OpenCl, "train_deterministic") else { return };
+    let settings = tiny::settings();
+    assert!(settings.reuse_encodings && settings.early_stop, "the tiny settings train with the occlusion pass and its reuse");
+    let reused = run_steps(device.clone(), settings.clone());
+    let encoded = run_steps(device, TrainSettings { reuse_encodings: false, ..settings });
+    assert_same_bits(&reused, &encoded);
+}
+
+fn assert_same_bits((a, pa): &Run, (b, pb): &Run) {
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
         assert_eq!(x, y, "step {i}: (loss bits, rays, samples)");
     }
     assert_eq!(pa.len(), pb.len());
-    for (g, (x, y)) in pa.iter().zip(&pb).enumerate() {
+    for (g, (x, y)) in pa.iter().zip(pb).enumerate() {
         let differing = x.iter().zip(y).filter(|(p, q)| p != q).count();
         assert_eq!(differing, 0, "parameter group {g}: {differing} of {} parameters differ", x.len());
     }

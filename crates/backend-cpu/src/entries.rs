@@ -90,6 +90,8 @@ implementations! {
     HashForward => hash_grid::Forward,
     HashForwardQuads => hash_grid::ForwardQuads,
     HashForwardHalf => hash_grid::ForwardHalf,
+    HashForwardReuse => hash_grid::ForwardReuse,
+    HashForwardQuadsReuse => hash_grid::ForwardQuadsReuse,
     HashBackward => hash_grid::Backward,
     HashBackwardAtomic => hash_grid::BackwardAtomic,
     HashBackwardLevel => hash_grid::BackwardLevel,
@@ -101,6 +103,7 @@ implementations! {
     PackSamples => ray_march::PackSamples,
     UnpackGrads => ray_march::UnpackGrads,
     TruncateRays => ray_march::TruncateRays,
+    ReuseSources => ray_march::ReuseSources,
     SampleCells => occupancy::SampleCells,
     SplatMax => occupancy::SplatMax,
     Decay => occupancy::Decay,
@@ -254,6 +257,7 @@ pub(crate) fn plan(
         | Entry::PackSamples
         | Entry::UnpackGrads
         | Entry::TruncateRays
+        | Entry::ReuseSources
         | Entry::SampleCells
         | Entry::SplatMax
         | Entry::Decay
@@ -296,7 +300,7 @@ pub(crate) fn plan(
             let p = params_of::<declared::network::Forward>(params, &bad)?;
             Plan::Glue(network_entries::plan(entry, &p, spec, &fits)?)
         }
-        Entry::HashForward | Entry::HashForwardQuads | Entry::HashForwardHalf | Entry::HashBackward | Entry::HashBackwardAtomic | Entry::HashBackwardLevel => {
+        Entry::HashForward | Entry::HashForwardQuads | Entry::HashForwardHalf | Entry::HashForwardReuse | Entry::HashForwardQuadsReuse | Entry::HashBackward | Entry::HashBackwardAtomic | Entry::HashBackwardLevel => {
             one_dimensional()?;
             let p = params_of::<declared::hash_grid::Forward>(params, &bad)?;
             Plan::HashGrid(hash_grid_entries::plan(entry, &p, spec, &fits, &bad)?)

@@ -3,6 +3,8 @@
 //! kernels' f32 layouts.
 //!
 //! `forward_quads` (four points per invocation) has `forward`'s contract.
+//! `forward_reuse` and `forward_quads_reuse` copy point p's row of the
+//! previous encodings where `sources[p]` names one, and encode the rest.
 //! `forward_half` reads the table stored as binary16 pairs: it is widened
 //! (exactly) and encoded as `forward` encodes an f32 table.
 //!
@@ -42,6 +44,8 @@ pub(crate) struct HashGridPlan {
     forward: bool,
     /// The table is binary16 pairs (`forward_half`).
     half_table: bool,
+    /// Rows come from an earlier pass's encodings where a source names one.
+    reuse: bool,
     n_points: usize,
     n_levels: usize,
     features: usize,
@@ -67,9 +71,15 @@ pub(crate) fn plan(
     fits(0, 3 * n, "3 position floats per point")?;
     fits(1, levels, "n_levels level descriptions")?;
     let half_table = entry == Entry::HashForwardHalf;
-    let forward = matches!(entry, Entry::HashForward | Entry::HashForwardQuads) || half_table;
+    let reuse = matches!(entry, Entry::HashForwardReuse | Entry::HashForwardQuadsReuse);
+    let forward = matches!(entry, Entry::HashForward | Entry::HashForwardQuads) || half_table || reuse;
     fits(if forward { 3 } else { 2 }, outputs, "n_points x n_levels x N_FEATURES encodings")?;
-    Ok(HashGridPlan { forward, half_table, n_points: n as usize, n_levels: levels as usize, features })
+    if reuse {
+        fits(4, n, "a source per point")?;
+        // The source rows are buffer contents: checked by the oracle when
+        // running, before anything is written.
+    }
+    Ok(HashGridPlan { forward, half_table, reuse, n_points: n as usize, n_levels: levels as usize, features })
 }
 
 impl HashGridPlan {
@@ -90,8 +100,18 @@ impl HashGridPlan {
             };
             // Checked once for the whole dispatch (also when it has no points).
             hash_grid::check_levels(levels, self.features, table.len()).map_err(grid)?;
+            let (sources, previous) = if self.reuse {
+                (b.read::<u32>(4)?.get(..self.n_points).ok_or_else(|| short("sources"))?, b.read::<f32>(5)?)
+            } else {
+                (&[][..], &[][..])
+            };
             let chunks = parallel::map_chunks(self.n_points, ROWS_PER_TASK, |points| {
-                hash_grid::forward(levels, self.features, table, &positions[3 * points.start..3 * points.end])
+                let at = &positions[3 * points.start..3 * points.end];
+                if self.reuse {
+                    hash_grid::forward_reuse(levels, self.features, table, at, &sources[points.clone()], previous)
+                } else {
+                    hash_grid::forward(levels, self.features, table, at)
+                }
             });
             let enc = parallel::first_error(chunks).map_err(grid)?;
             let out = b.write::<f32>(3)?.get_mut(..outputs).ok_or_else(|| short("encodings"))?;

@@ -31,7 +31,7 @@ use crate::memory::Bindings;
 use crate::parallel::{self, ROWS_PER_TASK};
 use yamata_kernels as declared;
 use yamata_kernels::occupancy::GridParams;
-use yamata_kernels::ray_march::{Camera, MarchParams, Ray, RayGenParams, TruncateParams};
+use yamata_kernels::ray_march::{Camera, MarchParams, Ray, RayGenParams, ReuseParams, TruncateParams};
 use yamata_kernels::volume_render::{RayRange, Sample};
 use yamata_reference::occupancy;
 use yamata_reference::ray_march::{self, MarchWritten};
@@ -45,6 +45,7 @@ pub(crate) enum MarchPlan {
     PackSamples(usize),
     UnpackGrads(usize),
     TruncateRays(TruncateParams),
+    ReuseSources(ReuseParams),
     SampleCells(GridParams),
     SplatMax(GridParams),
     Decay(GridParams),
@@ -193,6 +194,15 @@ pub(crate) fn plan(
             // when running, before any ray is written.
             Ok(MarchPlan::TruncateRays(p))
         }
+        Entry::ReuseSources => {
+            let p = params_of::<declared::ray_march::ReuseSources>(params, bad)?;
+            let n = u64::from(p.n_rays);
+            fits(0, n, "n_rays ranges")?;
+            fits(1, n, "n_rays previous ranges")?;
+            // The ranges are buffer contents: checked by the oracle when
+            // running, before any source is written.
+            Ok(MarchPlan::ReuseSources(p))
+        }
         Entry::SampleCells | Entry::SplatMax | Entry::Decay | Entry::Bitfield | Entry::BitfieldPool | Entry::BitfieldMip => {
             let p = params_of::<declared::occupancy::SampleCells>(params, bad)?;
             let n = u64::from(p.n);
@@ -319,6 +329,10 @@ impl MarchPlan {
             MarchPlan::TruncateRays(p) => {
                 let (ranges, samples, sigma) = (b.read::<RayRange>(0)?, b.read::<Sample>(1)?, b.read::<f32>(2)?);
                 ray_march::truncate_rays(ranges, samples, sigma, b.write::<Ray>(3)?, &p).map_err(invalid)?;
+            }
+            MarchPlan::ReuseSources(p) => {
+                let (ranges, previous) = (b.read::<RayRange>(0)?, b.read::<RayRange>(1)?);
+                ray_march::reuse_sources(ranges, previous, b.write::<u32>(2)?, p.n_rays).map_err(invalid)?;
             }
             MarchPlan::SampleCells(p) => {
                 let n = p.n as usize;

@@ -90,6 +90,10 @@ fn settings(defaults: &TrainSettings, network: &NetworkConfig, quick: bool) -> V
                 o.mip_skip = false;
             }
         }),
+        // The same bits (tests/tests/train_deterministic.rs), the second
+        // march's samples encoded again instead of copied from the
+        // occlusion pass: what the reuse saves.
+        setting("occlusion pass encodes again (no encoding reuse)".into(), |s, _| s.reuse_encodings = false),
         setting("f16 hash table".into(), |_, n| n.encoding.table_precision = TablePrecision::F16),
         setting("f16 MLP weights".into(), |_, n| {
             n.density.weight_precision = TablePrecision::F16;

@@ -1,6 +1,6 @@
 //! `kernels/hash_grid.wgsl`: the multiresolution hash encoding (instant-ngp,
 //! Mueller et al. 2022), forward (from an f32 table, or from one stored in
-//! f16) and the three backwards (merged runs, one float atomic per
+//! f16, or reusing an earlier pass's rows) and the three backwards (merged runs, one float atomic per
 //! contribution, or one invocation per level).
 
 use crate::entry::kernel_family;
@@ -27,6 +27,9 @@ wgsl_struct! {
     }
 }
 
+/// `fr_sources[p]` of a point the earlier pass did not encode.
+pub const NO_SOURCE: u32 = u32::MAX;
+
 kernel_family! {
     family: HASH_GRID;
 
@@ -39,6 +42,18 @@ kernel_family! {
         fw_levels: read LevelInfo,
         fw_table: read f32,
         fw_out: read_write f32,
+    }
+
+    /// `forward` and `forward_quads`, copying point p's row of an earlier
+    /// pass's encodings `fr_previous` (the same table) where `fr_sources[p]`
+    /// names one, encoding the points whose source is `NO_SOURCE`.
+    ForwardReuse = "forward_reuse", ForwardQuadsReuse = "forward_quads_reuse"; params EncodeParams; {
+        fw_positions: read f32,
+        fw_levels: read LevelInfo,
+        fw_table: read f32,
+        fw_out: read_write f32,
+        fr_sources: read u32,
+        fr_previous: read f32,
     }
 
     /// The same encoding from the table stored as f16 pairs (table float

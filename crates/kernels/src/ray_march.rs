@@ -102,6 +102,12 @@ wgsl_struct! {
         /// The compositor's early-termination threshold on the transmittance.
         pub min_transmittance: f32,
     }
+
+    /// Parameter block of `reuse_sources` (4 bytes).
+    #[derive(Eq)]
+    pub struct ReuseParams {
+        pub n_rays: u32,
+    }
 }
 
 kernel_family! {
@@ -160,5 +166,14 @@ kernel_family! {
         tr_samples: read Sample,
         tr_sigma: read f32,
         tr_rays: read_write Ray,
+    }
+
+    /// Per sample of the second march, its row in the first march's
+    /// samples, or `0xffffffff` past the first march's count of its ray
+    /// (`hash_grid::ForwardReuse` copies the rows that have one).
+    ReuseSources = "reuse_sources"; params ReuseParams; {
+        rs_ranges: read RayRange,
+        rs_previous: read RayRange,
+        rs_sources: read_write u32,
     }
 }

@@ -282,6 +282,38 @@ pub fn forward<T: Copy + Into<f64>>(
     Ok(forward_with_magnitude(levels, n_features, table, positions)?.0)
 }
 
+/// `forward_reuse`: point p's encoding is row `sources[p]` of `previous`
+/// (an earlier pass's encodings, `levels.len() * n_features` floats a row)
+/// where `sources[p]` is not `u32::MAX`, else [`forward`]'s. `Err` if a
+/// source row is past `previous` or fewer sources than points are given.
+pub fn forward_reuse<T: Copy + Into<f64>>(
+    levels: &[LevelInfo],
+    n_features: usize,
+    table: &[T],
+    positions: &[f32],
+    sources: &[u32],
+    previous: &[f32],
+) -> Result<Vec<f64>, GridError> {
+    let width = levels.len() * n_features;
+    let n = positions.len() / 3;
+    if sources.len() < n {
+        return Err(GridError(format!("{} sources for {n} points", sources.len())));
+    }
+    let mut out = forward(levels, n_features, table, positions)?;
+    for (p, &src) in sources[..n].iter().enumerate() {
+        if src == u32::MAX {
+            continue;
+        }
+        let row = previous
+            .get(src as usize * width..(src as usize + 1) * width)
+            .ok_or_else(|| GridError(format!("point {p}: source row {src} past the {} previous rows", previous.len() / width.max(1))))?;
+        for (o, &v) in out[p * width..(p + 1) * width].iter_mut().zip(row) {
+            *o = f64::from(v);
+        }
+    }
+    Ok(out)
+}
+
 /// [`forward`] and, per output, `sum_v w_v |table value|` (the magnitude an
 /// f32 evaluation's rounding error scales with).
 pub fn forward_with_magnitude<T: Copy + Into<f64>>(
@@ -691,5 +723,23 @@ mod tests {
         let dense = LevelInfo { offset: 0, size: 7, scale: 1.0, dense_side: 2 };
         assert!(check_levels(&[dense], 1, 8).is_err(), "dense side^3 > size");
         assert!(points(&[0.0; 4]).is_err());
+    }
+
+    #[test]
+    fn forward_reuse_copies_the_named_rows_and_encodes_the_rest() {
+        let levels = small().levels().unwrap();
+        let mut rng = Pcg64::seed_from_u64(11);
+        let table = random_table(&mut rng, 2 * n_entries(&levels) as usize);
+        let positions = [0.1, 0.2, 0.3, 0.9, 0.5, 0.05, 0.4, 0.4, 0.6];
+        let width = 3 * 2;
+        let previous: Vec<f32> = (0..2 * width).map(|i| i as f32).collect();
+        let got = forward_reuse(&levels, 2, &table, &positions, &[1, u32::MAX, 0], &previous).unwrap();
+        let encoded = forward(&levels, 2, &table, &positions).unwrap();
+        let row = |r: usize| previous[r * width..(r + 1) * width].iter().map(|&v| f64::from(v)).collect::<Vec<_>>();
+        assert_eq!(got[..width], row(1)[..]);
+        assert_eq!(got[width..2 * width], encoded[width..2 * width]);
+        assert_eq!(got[2 * width..], row(0)[..]);
+        assert!(forward_reuse(&levels, 2, &table, &positions, &[2, u32::MAX, 0], &previous).is_err(), "row past previous");
+        assert!(forward_reuse(&levels, 2, &table, &positions, &[0, 0], &previous).is_err(), "too few sources");
     }
 }

@@ -703,6 +703,32 @@ pub fn unpack_grads(grads: &[[f32; 4]]) -> (Vec<f32>, Vec<f32>) {
     (grads.iter().map(|g| g[0]).collect(), grads.iter().flat_map(|g| [g[1], g[2], g[3]]).collect())
 }
 
+/// `reuse_sources`: for each ray `r < n_rays` and each `k <
+/// ranges[r].count`, `sources[ranges[r].first + k]` = `previous[r].first +
+/// k` if `k < previous[r].count` (the first march's row of that sample:
+/// the k-th sample of a ray is the same point in both marches of the
+/// occlusion pass), else `u32::MAX` (no row). Nothing else is written.
+/// `Err` (nothing written) if fewer than `n_rays` ranges are given or a
+/// ray's range is not inside `sources`.
+pub fn reuse_sources(ranges: &[RayRange], previous: &[RayRange], sources: &mut [u32], n_rays: u32) -> Result<(), String> {
+    let n = n_rays as usize;
+    if ranges.len() < n || previous.len() < n {
+        return Err(format!("ReuseParams.n_rays {n} but {} ranges and {} previous ranges given", ranges.len(), previous.len()));
+    }
+    for (r, g) in ranges[..n].iter().enumerate() {
+        let end = u64::from(g.first) + u64::from(g.count);
+        if end > sources.len() as u64 {
+            return Err(format!("ray {r}: samples {}..{end} outside the {} sources", g.first, sources.len()));
+        }
+    }
+    for (g, before) in ranges[..n].iter().zip(&previous[..n]) {
+        for k in 0..g.count {
+            sources[(g.first + k) as usize] = if k < before.count { before.first.wrapping_add(k) } else { u32::MAX };
+        }
+    }
+    Ok(())
+}
+
 // Truncation is computed in f32 like the march, for the same reason: the
 // decision "T < min_transmittance after sample k" is discontinuous in T, so
 // an f64 transmittance would disagree with every f32 kernel (and with the
@@ -1359,5 +1385,23 @@ mod tests {
         assert!(err.contains("ray 1"), "{err}");
         assert_eq!(fresh, before);
         assert!(truncate_rays(&bad, &samples, &sigma, &mut fresh, &TruncateParams { n_rays: 3, min_transmittance: 0.05 }).is_err());
+    }
+
+    #[test]
+    fn reuse_sources_name_the_first_march_rows_of_each_prefix() {
+        // Ray 0 truncated (3 of 5), ray 1 past the first march's cap (4 of
+        // 2), ray 2 empty in the first march, ray 3 empty in the second.
+        let previous = [RayRange { first: 0, count: 5 }, RayRange { first: 5, count: 2 }, RayRange { first: 7, count: 0 }, RayRange { first: 7, count: 3 }];
+        let ranges = [RayRange { first: 0, count: 3 }, RayRange { first: 3, count: 4 }, RayRange { first: 7, count: 2 }, RayRange { first: 9, count: 0 }];
+        let mut sources = [7u32; 10];
+        reuse_sources(&ranges, &previous, &mut sources, 4).unwrap();
+        let m = u32::MAX;
+        assert_eq!(sources, [0, 1, 2, 5, 6, m, m, m, m, 7]);
+        // A range past the sources: refused, nothing written.
+        let mut short = [7u32; 8];
+        let err = reuse_sources(&ranges, &previous, &mut short, 4).unwrap_err();
+        assert!(err.contains("ray 2"), "{err}");
+        assert_eq!(short, [7; 8]);
+        assert!(reuse_sources(&ranges[..2], &previous, &mut sources, 3).is_err());
     }
 }

@@ -6,14 +6,14 @@
 //! boundaries, box faces, outside the box, table sizes 2^10..2^22, a 4-entry
 //! table) and NaN coordinates, every forward in both shapes (a point or
 //! four per invocation); the f16 storage's forward, before and after an
-//! optimizer step.
+//! optimizer step; the forward that copies an earlier pass's rows.
 
 use rand::Rng;
 use rand_pcg::Pcg64;
 use yamata::{Device, Recording, SubmitOptions, TypedBuffer};
 use yamata::kernels::hash_grid::LevelInfo;
 use yamata_nerf::model::adam::{Adam, AdamConfig, ParamGroup};
-use yamata_nerf::model::hash_grid::{BackwardMode, ForwardShape, HashGrid, HashGridConfig, TablePrecision};
+use yamata_nerf::model::hash_grid::{BackwardMode, EncodingReuse, ForwardShape, HashGrid, HashGridConfig, TablePrecision, NO_SOURCE};
 use yamata_nerf::model::ModelError;
 use yamata_reference::hash_grid::{self as oracle, finite_difference, GridSpec};
 
@@ -151,6 +151,19 @@ pub(crate) fn compare_forward_as(
     got: &[f32],
     precision: TablePrecision,
 ) -> Result<Comparison, yamata::Error> {
+    let (want, bound) = forward_bounds(levels, nf, table, positions, precision)?;
+    let got: Vec<f64> = got.iter().map(|&v| f64::from(v)).collect();
+    Ok(Comparison::new(&got, &want, &bound))
+}
+
+/// The oracle's encodings and their per-float bounds.
+fn forward_bounds(
+    levels: &[LevelInfo],
+    nf: usize,
+    table: &[f32],
+    positions: &[f32],
+    precision: TablePrecision,
+) -> Result<(Vec<f64>, Vec<f64>), yamata::Error> {
     let (want, magnitude) = oracle::forward_with_magnitude(levels, nf, table, positions).map_err(oracle_error)?;
     let slack = slacks(levels);
     let vmax: Vec<f64> = levels
@@ -170,8 +183,7 @@ pub(crate) fn compare_forward_as(
             }
         })
         .collect();
-    let got: Vec<f64> = got.iter().map(|&v| f64::from(v)).collect();
-    Ok(Comparison::new(&got, &want, &bound))
+    Ok((want, bound))
 }
 
 /// The oracle's gradient table, its per-float bounds and the largest
@@ -360,6 +372,67 @@ pub fn forward_half(device: &dyn Device) -> CaseResult {
         Outcome::new("hash_grid.forward f16 table after an Adam step", after)
             .with_note(format!("against the updated f32 table ({moved} values moved by ~lr = 1e-2)")),
     );
+    Ok(out)
+}
+
+/// The occlusion pass's forward (`forward_reuse`, `forward_quads_reuse`):
+/// point p gets row `sources[p]` of the earlier encodings exactly, and a
+/// point without a source (`NO_SOURCE`) the encoding, within forward's
+/// bound. As in the second march, each "ray" of 16 points has a source for
+/// a prefix of random length (0 to 16, so quads mix) pointing at
+/// consecutive rows of an earlier batch; those rows hold random values, not
+/// encodings, so a point encoded instead of copied fails, and the rows no
+/// source names are NaN. 2053 points: a partial quad and tile.
+pub fn forward_reuse(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("hash_grid.forward_reuse");
+    let c = main_config();
+    let levels = oracle_levels(&c)?;
+    let width = c.output_width() as usize;
+    let pos = positions(&mut rng, 1029, 16, 64, 1.0 / 512.0);
+    let n = pos.len() / 3;
+    let (table, _) = inputs_for(&mut rng, &c, &pos);
+    let previous_rows = n + 64;
+    let mut previous = vec![f32::NAN; previous_rows * width];
+    let mut sources = vec![NO_SOURCE; n];
+    let mut next_row = 7usize;
+    for ray in (0..n).step_by(16) {
+        let len = (n - ray).min(16);
+        let prefix = rng.random_range(0..=len);
+        for k in 0..prefix {
+            sources[ray + k] = (next_row + k) as u32;
+            for v in &mut previous[(next_row + k) * width..(next_row + k + 1) * width] {
+                *v = rng.random_range(-1.0..1.0);
+            }
+        }
+        next_row += prefix + rng.random_range(0..3usize);
+    }
+    let hits = sources.iter().filter(|&&s| s != NO_SOURCE).count();
+    let want = oracle::forward_reuse(&levels, 2, &table, &pos, &sources, &previous).map_err(oracle_error)?;
+    // Copied rows exactly, encoded ones within forward's bound.
+    let (_, mut bound) = forward_bounds(&levels, 2, &table, &pos, TablePrecision::F32)?;
+    for (i, b) in bound.iter_mut().enumerate() {
+        if sources[i / width] != NO_SOURCE {
+            *b = tolerance::EXACT;
+        }
+    }
+    let mut out = Vec::new();
+    for shape in [ForwardShape::Points, ForwardShape::Quads] {
+        let mut grid = HashGrid::new(device, c.clone()).map_err(device_error)?;
+        grid.set_forward_shape(shape);
+        grid.write_params(device, &table).map_err(device_error)?;
+        let b_pos = TypedBuffer::from_slice(device, &pos)?;
+        let b_sources = TypedBuffer::from_slice(device, &sources)?;
+        let b_previous = TypedBuffer::from_slice(device, &previous)?;
+        let b_out = TypedBuffer::from_slice(device, &vec![f32::NAN; n * width])?;
+        let mut rec = Recording::new();
+        let reuse = EncodingReuse { sources: b_sources.buffer(), previous: b_previous.buffer() };
+        grid.record_forward_reusing(&mut rec, device, b_pos.buffer(), n as u32, reuse, b_out.buffer()).map_err(device_error)?;
+        rec.submit(device, SubmitOptions::default())?;
+        let got: Vec<f64> = b_out.read(device)?.iter().map(|&v| f64::from(v)).collect();
+        out.push(Outcome::new(format!("hash_grid.forward_reuse {}", shape.name()), Comparison::new(&got, &want, &bound)).with_note(format!(
+            "{n} points, {hits} copied (exact), the rest encoded; L=8 F=2 T=2^14"
+        )));
+    }
     Ok(out)
 }
 

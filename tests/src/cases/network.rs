@@ -142,7 +142,7 @@ pub fn fit_batch_curve(device: &dyn Device, steps: usize) -> Result<Vec<f64>, St
     let new = |len: usize| TypedBuffer::<f32>::new(device, len).map_err(|x| e(&x));
     let (sigma, rgb, d_sigma, d_rgb) = (new(FIT_ROWS)?, new(3 * FIT_ROWS)?, new(FIT_ROWS)?, new(3 * FIT_ROWS)?);
     let (loss_sigma, loss_rgb) = (new(1)?, new(1)?);
-    let batch = NetworkBatch { positions: b_pos.buffer(), directions: b_dir.buffer(), n, sigma: sigma.buffer(), rgb: rgb.buffer() };
+    let batch = NetworkBatch { positions: b_pos.buffer(), directions: b_dir.buffer(), n, sigma: sigma.buffer(), rgb: rgb.buffer(), reuse: None };
     let mut curve = Vec::with_capacity(steps);
     for _ in 0..steps {
         let mut rec = Recording::new();

@@ -5,14 +5,15 @@
 //! against the oracle's march, with the decisions the kernel's rounding can
 //! flip counted and bounded; the sample glue exactly; the early-termination
 //! truncation of far against the oracle, flips allowed only where exp's
-//! rounding puts the transmittance within reach of the threshold.
+//! rounding puts the transmittance within reach of the threshold; the
+//! second march's sources among the first march's samples, exactly.
 
 use rand::Rng;
 use rand_pcg::Pcg64;
 use yamata::kernels::occupancy::GridParams;
 use yamata::kernels::ray_march::{
     Camera, CountParams, GenerateRays, MarchCount, MarchParams, MarchWrite, PackSamples, Ray, RayGenParams,
-    TruncateParams, TruncateRays, UnpackGrads, LENS_FISHEYE, LENS_RADIAL_TANGENTIAL,
+    ReuseParams, ReuseSources, TruncateParams, TruncateRays, UnpackGrads, LENS_FISHEYE, LENS_RADIAL_TANGENTIAL,
 };
 use yamata::kernels::volume_render::{RayRange, Sample, SampleGrad};
 use yamata::kernels::EntryPoint;
@@ -920,3 +921,43 @@ pub fn truncate(device: &dyn Device) -> CaseResult {
     [1e-4, 0.3, 0.0].into_iter().map(|m| truncate_one(device, m)).collect()
 }
 
+
+/// `reuse_sources`: 300 rays whose first march wrote 0 to 15 samples each
+/// and whose second march wrote fewer (truncated), as many, or more (past
+/// the first march's cap), as the occlusion pass does; some rays empty in
+/// one march or both. Every source exactly; the sources after the last
+/// written sample (poisoned) untouched.
+pub fn reuse_sources(device: &dyn Device) -> CaseResult {
+    let mut rng = inputs::rng("ray_march.reuse_sources");
+    let n = 300usize;
+    let (mut previous, mut ranges) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let (mut first1, mut first2) = (0u32, 0u32);
+    for _ in 0..n {
+        let c1 = rng.random_range(0..16u32);
+        let c2 = match rng.random_range(0..3) {
+            0 => rng.random_range(0..=c1),
+            1 => c1,
+            _ => c1 + rng.random_range(1..20u32),
+        };
+        previous.push(RayRange { first: first1, count: c1 });
+        ranges.push(RayRange { first: first2, count: c2 });
+        first1 += c1;
+        first2 += c2;
+    }
+    let poison = 0xdead_beefu32;
+    let total = first2 as usize;
+    let mut want = vec![poison; total + 64];
+    oracle::reuse_sources(&ranges, &previous, &mut want, n as u32).map_err(oracle_error)?;
+    let k = ReuseSources::kernel(device, &Default::default())?;
+    let b_ranges = TypedBuffer::from_slice(device, &ranges)?;
+    let b_previous = TypedBuffer::from_slice(device, &previous)?;
+    let b_sources = TypedBuffer::from_slice(device, &vec![poison; total + 64])?;
+    let mut rec = Recording::new();
+    let bindings = ReuseSources { rs_ranges: &b_ranges, rs_previous: &b_previous, rs_sources: &b_sources };
+    k.dispatch_items(&mut rec, device, &bindings, &ReuseParams { n_rays: n as u32 }, n as u64);
+    rec.submit(device, SubmitOptions::default())?;
+    let got = b_sources.read(device)?;
+    let copied = want[..total].iter().filter(|&&s| s != u32::MAX).count();
+    Ok(vec![Outcome::new("ray_march.reuse_sources", Comparison::uniform(&u32_to_f64(&got), &u32_to_f64(&want), tolerance::EXACT))
+        .with_note(format!("{n} rays, {total} samples of the second march, {copied} with a source in the first ({first1} samples); exact"))])
+}

@@ -77,6 +77,11 @@ pub struct SettingsArgs {
     /// steps the same samples, more steps).
     #[arg(long)]
     pub no_mip_skip: bool,
+    /// Encode again the samples the occlusion pass's density-only
+    /// evaluation already encoded, instead of copying their encodings
+    /// (ablation: the same bits, more hash-grid work).
+    #[arg(long)]
+    pub no_encoding_reuse: bool,
     /// Occupancy grid cells per axis [default: 128 on a GPU, 64 on a CPU driver].
     #[arg(long)]
     pub occupancy_res: Option<u32>,
@@ -292,6 +297,7 @@ impl SettingsArgs {
                 ..m.occupancy()
             }),
             early_stop: !self.no_early_stop,
+            reuse_encodings: !self.no_encoding_reuse,
             background: self.background.fixed().unwrap_or(Background::Random),
             loss,
             adam,

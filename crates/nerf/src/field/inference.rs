@@ -86,7 +86,7 @@ impl Field {
                 self.batch.ray_buffers(),
             );
             let min_t = if early_stop { DEFAULT_MIN_TRANSMITTANCE } else { 0.0 };
-            let (marched, mut rec) = self.march_batch(rec, rays, None, early_stop.then_some(min_t))?;
+            let (marched, mut rec, reuse) = self.march_batch(rec, rays, None, early_stop.then_some(min_t))?;
             if marched.wanted > marched.samples && rays > 1 {
                 // Too many samples for the buffers: fewer rays per chunk.
                 chunk = rays / 2;
@@ -102,6 +102,7 @@ impl Field {
                     n: n_samples,
                     sigma: self.batch.sigma.buffer(),
                     rgb: self.batch.rgb.buffer(),
+                    reuse,
                 },
             )?;
             self.marcher.record_pack(&mut rec, dev, self.batch.sigma.buffer(), self.batch.rgb.buffer(), n_samples);

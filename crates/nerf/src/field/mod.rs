@@ -62,6 +62,9 @@ pub struct Field {
     pub(crate) batch: BatchBuffers,
     /// Bound as the bitfield when there is no grid (never read).
     pub(crate) no_grid: TypedBuffer<u32>,
+    /// The occlusion pass's second march copies the encodings the first
+    /// one computed (the same bits; `true` unless set for an A/B run).
+    pub reuse_encodings: bool,
 }
 
 impl Field {
@@ -91,6 +94,7 @@ impl Field {
             compositor: Compositor::new(d)?,
             batch: BatchBuffers::new(d, max_rays, max_samples)?,
             no_grid: TypedBuffer::zeroed(d, 1)?,
+            reuse_encodings: true,
             device,
             network,
             scene,
@@ -115,16 +119,20 @@ impl Field {
     /// below the threshold -- where the compositor would stop -- and the
     /// second march emits only the samples before that. A ray that does not
     /// reach the threshold within the first march keeps its full length.
-    /// Returns the count and a recording holding the second march's write
-    /// pass, for the caller to extend with the network and submit: the
-    /// written samples exist once that recording has run.
+    /// Returns the count, a recording holding the second march's write
+    /// pass, for the caller to extend with the network and submit (the
+    /// written samples exist once that recording has run), and, after a
+    /// first march with [`Field::reuse_encodings`], the samples' rows among
+    /// the first march's ([`NetworkBatch::reuse`](crate::model::network::NetworkBatch::reuse)):
+    /// the k-th sample of a ray is the same point in both marches, so its
+    /// encoding is copied, not computed again.
     pub(crate) fn march_batch<'a>(
         &'a self,
         mut rec: Recording<'a>,
         n_rays: u32,
         jitter: Option<u32>,
         truncate: Option<f32>,
-    ) -> Result<(crate::march::Marched, Recording<'a>)> {
+    ) -> Result<(crate::march::Marched, Recording<'a>, Option<&'a yamata_compute::Buffer>)> {
         let dev = self.device.as_ref();
         let rays = self.batch.rays.buffer();
         if let Some(min_t) = truncate {
@@ -137,15 +145,25 @@ impl Field {
             let pass1 = self.marcher.read_total(dev, n_rays)?;
             rec = Recording::new();
             self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter)?;
-            self.network.record_density(&mut rec, dev, self.marcher.positions.buffer(), pass1.samples, self.batch.sigma.buffer())?;
+            let positions = self.marcher.positions.buffer();
+            if self.reuse_encodings {
+                self.network.record_occlusion_density(&mut rec, dev, positions, pass1.samples, self.batch.sigma.buffer())?;
+                self.marcher.record_keep_ranges(&mut rec, n_rays);
+            } else {
+                self.network.record_density(&mut rec, dev, positions, pass1.samples, self.batch.sigma.buffer())?;
+            }
             self.marcher.record_truncate(&mut rec, dev, rays, self.batch.sigma.buffer(), n_rays, min_t);
         }
+        let reuse = truncate.is_some() && self.reuse_encodings;
         self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
         rec.submit(dev, Default::default())?;
         let marched = self.marcher.read_total(dev, n_rays)?;
         let mut rec = Recording::new();
         self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
-        Ok((marched, rec))
+        if reuse {
+            self.marcher.record_reuse_sources(&mut rec, dev, n_rays)?;
+        }
+        Ok((marched, rec, reuse.then(|| self.marcher.sources.buffer())))
     }
 
     /// The marched, packed samples of the batch's first `n_rays` rays.

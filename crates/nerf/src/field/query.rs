@@ -60,6 +60,7 @@ impl Field {
                 n: s_out.len() as u32,
                 sigma: self.batch.sigma.buffer(),
                 rgb: self.batch.rgb.buffer(),
+                reuse: None,
             };
             self.network.record_inference(&mut rec, dev, batch)?;
             rec.submit(dev, Default::default())?;

@@ -7,7 +7,7 @@
 
 use yamata_compute::{Buffer, Device, Error, Recording, Result, Specialization, TypedBuffer};
 use yamata_kernels::ops::scan::ExclusiveScan;
-use yamata_kernels::ray_march::{MarchCount, MarchWrite, PackSamples, TruncateRays, UnpackGrads};
+use yamata_kernels::ray_march::{MarchCount, MarchWrite, PackSamples, ReuseParams, ReuseSources, TruncateRays, UnpackGrads};
 use yamata_kernels::volume_render::{RayRange, SampleGrad};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
@@ -100,6 +100,7 @@ pub struct Marcher {
     pack: TypedKernel<PackSamples<'static>>,
     unpack: TypedKernel<UnpackGrads<'static>>,
     truncate: TypedKernel<TruncateRays<'static>>,
+    reuse: TypedKernel<ReuseSources<'static>>,
     scan: ExclusiveScan,
     max_rays: u32,
     max_samples: u32,
@@ -112,6 +113,12 @@ pub struct Marcher {
     /// Unit view direction per sample (the SH encoding's input).
     pub directions: TypedBuffer<f32>,
     pub samples: TypedBuffer<Sample>,
+    /// The first march's `ranges` in the occlusion pass
+    /// ([`Self::record_keep_ranges`]).
+    pub previous_ranges: TypedBuffer<RayRange>,
+    /// Per sample of the last write, its row in the first march's samples
+    /// or `NO_SOURCE` ([`Self::record_reuse_sources`]).
+    pub sources: TypedBuffer<u32>,
 }
 
 /// What the count pass found.
@@ -134,6 +141,7 @@ impl Marcher {
             pack: PackSamples::kernel(device, &spec)?,
             unpack: UnpackGrads::kernel(device, &spec)?,
             truncate: TruncateRays::kernel(device, &spec)?,
+            reuse: ReuseSources::kernel(device, &spec)?,
             scan: ExclusiveScan::new(device, max_rays + 1)?,
             max_rays,
             max_samples,
@@ -143,6 +151,8 @@ impl Marcher {
             positions: TypedBuffer::zeroed(device, 3 * s)?,
             directions: TypedBuffer::zeroed(device, 3 * s)?,
             samples: TypedBuffer::zeroed(device, s)?,
+            previous_ranges: TypedBuffer::zeroed(device, r)?,
+            sources: TypedBuffer::zeroed(device, s)?,
         })
     }
 
@@ -256,6 +266,24 @@ impl Marcher {
             tr_rays: ArrayView::<Ray>::assume(rays),
         };
         self.truncate.dispatch_items(rec, device, &bindings, &TruncateParams { n_rays, min_transmittance }, u64::from(n_rays));
+    }
+
+    /// Keep the last write's ranges as the first march's
+    /// (`previous_ranges`), before a second march overwrites them.
+    pub fn record_keep_ranges<'a>(&'a self, rec: &mut Recording<'a>, n_rays: u32) {
+        if n_rays > 0 {
+            rec.copy(self.ranges.buffer(), self.previous_ranges.buffer(), 8 * u64::from(n_rays.min(self.max_rays)));
+        }
+    }
+
+    /// `sources` of the last write's samples (`reuse_sources`): where the
+    /// first march, whose ranges [`Self::record_keep_ranges`] kept, wrote
+    /// the same sample. Record after the second march's write.
+    pub fn record_reuse_sources<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device, n_rays: u32) -> Result<()> {
+        self.check(n_rays)?;
+        let bindings = ReuseSources { rs_ranges: &self.ranges, rs_previous: &self.previous_ranges, rs_sources: &self.sources };
+        self.reuse.dispatch_items(rec, device, &bindings, &ReuseParams { n_rays }, u64::from(n_rays));
+        Ok(())
     }
 
     /// The compositor's (dsigma, drgb) per sample -> the network's layout.

@@ -52,7 +52,7 @@ use super::config::{self, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use super::precision::HalfCopy;
 use yamata_compute::{BackendKind, Buffer, Device, DeviceInfo, Recording, Specialization, TypedBuffer};
-use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf, ForwardQuads};
+use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf, ForwardQuads, ForwardQuadsReuse, ForwardReuse};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block(s): one Rust type per WGSL struct, shared
@@ -422,6 +422,18 @@ fn tune_inputs(device: &dyn Device, width: u32) -> Result<(TypedBuffer<f32>, Typ
     Ok((TypedBuffer::from_slice(device, &positions)?, TypedBuffer::from_slice(device, &d_out)?))
 }
 
+/// An earlier forward's encodings to copy from
+/// ([`HashGrid::record_forward_reusing`]).
+#[derive(Clone, Copy)]
+pub struct EncodingReuse<'a> {
+    /// u32 per point: its row in `previous`, or [`NO_SOURCE`].
+    pub sources: &'a Buffer,
+    /// `output_width` floats per row.
+    pub previous: &'a Buffer,
+}
+
+pub use yamata_kernels::hash_grid::NO_SOURCE;
+
 /// The f16 storage: the table's binary16 copy and the forward that reads it.
 struct HalfTable {
     forward: TypedKernel<ForwardHalf<'static>>,
@@ -435,6 +447,8 @@ pub struct HashGrid {
     levels: Vec<LevelInfo>,
     forward: TypedKernel<Forward<'static>>,
     forward_quads: TypedKernel<ForwardQuads<'static>>,
+    forward_reuse: TypedKernel<ForwardReuse<'static>>,
+    forward_quads_reuse: TypedKernel<ForwardQuadsReuse<'static>>,
     shape: ForwardShape,
     backward: TypedKernel<Backward<'static>>,
     backward_atomic: TypedKernel<BackwardAtomic<'static>>,
@@ -468,6 +482,8 @@ impl HashGrid {
         let grid = Self {
             forward: Forward::kernel(device, &spec)?,
             forward_quads: ForwardQuads::kernel(device, &spec)?,
+            forward_reuse: ForwardReuse::kernel(device, &spec)?,
+            forward_quads_reuse: ForwardQuadsReuse::kernel(device, &spec)?,
             shape: ForwardShape::for_device(device),
             backward: Backward::kernel(device, &spec)?,
             backward_atomic: BackwardAtomic::kernel(device, &spec)?,
@@ -688,10 +704,7 @@ impl HashGrid {
                 match self.shape {
                     ForwardShape::Points => self.forward.dispatch_items(rec, device, &bindings, &params, self.items(n)),
                     ForwardShape::Quads => {
-                        let items = u64::from(n).div_ceil(4 * u64::from(WORKGROUP_SIZE))
-                            * u64::from(self.config.n_levels)
-                            * u64::from(WORKGROUP_SIZE);
-                        self.forward_quads.dispatch_items(rec, device, &ForwardQuads::from(bindings), &params, items)
+                        self.forward_quads.dispatch_items(rec, device, &ForwardQuads::from(bindings), &params, self.quad_items(n))
                     }
                 }
             }
@@ -706,6 +719,55 @@ impl HashGrid {
             }
         }
         Ok(())
+    }
+
+    /// Record the encoding of `n` points as [`Self::record_forward`] does,
+    /// copying point p's row of `reuse.previous` (encodings of this table
+    /// by an earlier forward) where `reuse.sources[p]` names one
+    /// ([`NO_SOURCE`]: encode it). The output is `record_forward`'s; with
+    /// the f16 table every point is encoded (`record_forward`).
+    pub fn record_forward_reusing<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        reuse: EncodingReuse<'a>,
+        out: &'a Buffer,
+    ) -> Result<()> {
+        if self.half.is_some() {
+            return self.record_forward(rec, device, positions, n, out);
+        }
+        let params = self.check_call(positions, n, out, "out")?;
+        // u32 sources: as many bytes as f32s. The rows they name are
+        // buffer contents (the kernel reads past `previous` as robust
+        // access allows; the cpu device refuses the launch).
+        check_floats(Component::HashGrid, "sources", reuse.sources.size(), u64::from(n), || format!("{n} points x 1 u32"))?;
+        let width = u64::from(self.output_width());
+        check_floats(Component::HashGrid, "previous encodings", reuse.previous.size(), width, || format!("a row of {width} floats"))?;
+        if n == 0 {
+            return Ok(());
+        }
+        let bindings = ForwardReuse {
+            fw_positions: ArrayView::assume(positions),
+            fw_levels: &self.level_buffer,
+            fw_table: &self.params,
+            fw_out: ArrayView::assume(out),
+            fr_sources: ArrayView::assume(reuse.sources),
+            fr_previous: ArrayView::assume(reuse.previous),
+        };
+        match self.shape {
+            ForwardShape::Points => self.forward_reuse.dispatch_items(rec, device, &bindings, &params, self.items(n)),
+            ForwardShape::Quads => {
+                self.forward_quads_reuse.dispatch_items(rec, device, &ForwardQuadsReuse::from(bindings), &params, self.quad_items(n))
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Self::items`] for the quads shape (four points an invocation).
+    fn quad_items(&self, n: u32) -> u64 {
+        u64::from(n).div_ceil(4 * u64::from(WORKGROUP_SIZE)) * u64::from(self.config.n_levels) * u64::from(WORKGROUP_SIZE)
     }
 
     /// The loop iterations one invocation of `backward_level` runs on a

@@ -27,7 +27,7 @@ use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 use super::adam::{AdamConfig, ParamGroup};
 use super::config::{self, ConfigError};
 use super::error::{Component, ModelError};
-use super::hash_grid::{HashGrid, HashGridConfig};
+use super::hash_grid::{EncodingReuse, HashGrid, HashGridConfig};
 use super::loss::LossConfig;
 use super::mlp::{Mlp, MlpConfig, OutputActivation};
 use super::spherical_harmonics::{ShConfig, SphericalHarmonics};
@@ -183,6 +183,9 @@ pub struct NerfNetwork {
     glue_forward: TypedKernel<GlueForward<'static>>,
     glue_backward: TypedKernel<GlueBackward<'static>>,
     encoded: TypedBuffer<f32>,
+    /// The occlusion pass's encodings ([`NerfNetwork::record_occlusion_density`]),
+    /// which a [`NetworkBatch::reuse`] forward copies from.
+    occlusion_encoded: TypedBuffer<f32>,
     density_out: TypedBuffer<f32>,
     sh_out: TypedBuffer<f32>,
     color_in: TypedBuffer<f32>,
@@ -214,6 +217,7 @@ impl NerfNetwork {
             glue_forward: GlueForward::kernel(device, &spec)?,
             glue_backward: GlueBackward::kernel(device, &spec)?,
             encoded: TypedBuffer::new(device, rows * hash.output_width() as usize)?,
+            occlusion_encoded: TypedBuffer::new(device, rows * hash.output_width() as usize)?,
             density_out: TypedBuffer::new(device, rows * DENSITY_OUTPUT_WIDTH as usize)?,
             sh_out: TypedBuffer::new(device, rows * sh.output_width() as usize)?,
             color_in: TypedBuffer::new(device, rows * color_width)?,
@@ -293,6 +297,9 @@ impl NerfNetwork {
 
     /// Hash grid -> density MLP -> glue (sigma and the color MLP's input
     /// from `sh_out`): the part the density-only pass shares.
+    /// `encoded` gets the encodings: `self.encoded` for the training
+    /// forward's backward, or the occlusion pass's own buffer.
+    #[allow(clippy::too_many_arguments)]
     fn record_density_part<'a>(
         &'a self,
         rec: &mut Recording<'a>,
@@ -301,12 +308,20 @@ impl NerfNetwork {
         n: u32,
         sigma: &'a Buffer,
         training: bool,
+        reuse: Option<&'a Buffer>,
+        encoded: &'a Buffer,
     ) -> Result<()> {
-        self.hash.record_forward(rec, device, positions, n, self.encoded.buffer())?;
+        match reuse {
+            Some(sources) => {
+                let reuse = EncodingReuse { sources, previous: self.occlusion_encoded.buffer() };
+                self.hash.record_forward_reusing(rec, device, positions, n, reuse, encoded)?
+            }
+            None => self.hash.record_forward(rec, device, positions, n, encoded)?,
+        }
         if training {
-            self.density.record_forward(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
+            self.density.record_forward(rec, device, encoded, n, self.density_out.buffer())?;
         } else {
-            self.density.record_inference(rec, device, self.encoded.buffer(), n, self.density_out.buffer())?;
+            self.density.record_inference(rec, device, encoded, n, self.density_out.buffer())?;
         }
         let glue = GlueForward {
             fw_density_out: &self.density_out,
@@ -332,7 +347,7 @@ impl NerfNetwork {
         }
         // SH first: the glue copies it into the color MLP's input.
         self.sh.record(rec, device, batch.directions, self.sh_out.buffer(), n)?;
-        self.record_density_part(rec, device, batch.positions, n, batch.sigma, training)?;
+        self.record_density_part(rec, device, batch.positions, n, batch.sigma, training, batch.reuse, self.encoded.buffer())?;
         if training {
             self.color.record_forward(rec, device, self.color_in.buffer(), n, batch.rgb)?;
         } else {
@@ -357,11 +372,37 @@ impl NerfNetwork {
         n: u32,
         sigma: &'a Buffer,
     ) -> Result<()> {
+        self.record_density_into(rec, device, positions, n, sigma, self.encoded.buffer())
+    }
+
+    /// [`Self::record_density`] for the occlusion pass's first march: the
+    /// encodings are kept apart, for the second march's forward to copy
+    /// the rows it shares ([`NetworkBatch::reuse`]) until the next call.
+    pub fn record_occlusion_density<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        sigma: &'a Buffer,
+    ) -> Result<()> {
+        self.record_density_into(rec, device, positions, n, sigma, self.occlusion_encoded.buffer())
+    }
+
+    fn record_density_into<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        positions: &'a Buffer,
+        n: u32,
+        sigma: &'a Buffer,
+        encoded: &'a Buffer,
+    ) -> Result<()> {
         self.check(n)?;
         if n == 0 {
             return Ok(());
         }
-        self.record_density_part(rec, device, positions, n, sigma, false)
+        self.record_density_part(rec, device, positions, n, sigma, false, None, encoded)
     }
 
     /// Training forward: as inference, keeping what the backward needs.
@@ -418,6 +459,11 @@ pub struct NetworkBatch<'a> {
     pub sigma: &'a Buffer,
     /// Output: f32 x 3 per point.
     pub rgb: &'a Buffer,
+    /// u32 per point: its row among the last
+    /// [`NerfNetwork::record_occlusion_density`]'s points (the same
+    /// position, so the same encoding), or `hash_grid::NO_SOURCE`. `None`:
+    /// every point is encoded.
+    pub reuse: Option<&'a Buffer>,
 }
 
 #[cfg(test)]

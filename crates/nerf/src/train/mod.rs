@@ -3,16 +3,20 @@
 //!
 //! ```text
 //! generate_rays (random pixels over all images, random background)
-//!   -> march_count -> exclusive scan            | submit, read the total (4 bytes)
-//! march_write -> network forward -> pack_samples -> volume_render forward
+//!   -> march_count (capped per ray) -> exclusive scan     | submit, read the total (4 bytes)
+//! march_write -> density-only network -> truncate_rays (the occlusion pass)
+//!   -> march_count -> exclusive scan                      | submit, read the total (4 bytes)
+//! march_write -> reuse_sources -> network forward (the occlusion pass's
+//!   encodings copied) -> pack_samples -> volume_render forward
 //!   -> loss (Huber / L2) -> volume_render backward -> unpack_grads
-//!   -> network backward -> Adam                 | submit, read the loss (4 bytes)
-//! every 16 steps: the occupancy grid update
+//!   -> network backward -> Adam                           | submit, read the loss (4 bytes)
+//! every 64 steps on a CPU driver, 16 on a GPU: the occupancy grid update
 //! ```
 //!
 //! The ray count adapts so the compacted sample count hits
 //! `batch_samples` (instant-ngp's "rays per batch" from the measured
-//! samples per ray). The host only schedules: it reads two numbers a step.
+//! samples per ray). The host only schedules: it reads three numbers a
+//! step (without early termination, one march: two).
 
 pub mod state;
 
@@ -42,6 +46,11 @@ pub struct TrainSettings {
     pub occupancy: Option<OccupancySettings>,
     /// Stop compositing a ray at T < 1e-4 (`--no-early-stop` turns it off).
     pub early_stop: bool,
+    /// The occlusion pass's second march copies the encodings of the
+    /// samples the first one evaluated ([`Field::reuse_encodings`]; the
+    /// same bits either way: `--no-encoding-reuse` is an A/B switch, and a
+    /// checkpoint does not record it).
+    pub reuse_encodings: bool,
     pub background: Background,
     pub loss: LossConfig,
     pub adam: AdamConfig,
@@ -70,6 +79,7 @@ impl Default for TrainSettings {
             max_rays: 1 << 16,
             occupancy: Some(OccupancySettings::default()),
             early_stop: true,
+            reuse_encodings: true,
             background: Background::Random,
             loss: LossConfig::Huber { delta: crate::model::loss::DEFAULT_HUBER_DELTA },
             adam: AdamConfig::default(),
@@ -386,7 +396,7 @@ impl Trainer {
         // target (before the ray count adapts) loses nothing.
         let max_samples = settings.batch_samples.saturating_mul(2);
         let max_rays = settings.max_rays;
-        let field = Field::new(
+        let mut field = Field::new(
             device.clone(),
             config,
             scene,
@@ -397,6 +407,7 @@ impl Trainer {
             max_samples,
             settings.seed,
         )?;
+        field.reuse_encodings = settings.reuse_encodings;
         let adam = Adam::new(d, settings.adam, field.network.param_groups())?;
         let loss = Loss::new(d, settings.loss)?;
         let (r, s) = (max_rays as usize, max_samples as usize);
@@ -508,7 +519,7 @@ impl Trainer {
             f.batch.ray_buffers(),
         );
         let min_t = if self.settings.early_stop { DEFAULT_MIN_TRANSMITTANCE } else { 0.0 };
-        let (marched, mut rec) = f.march_batch(rec, n_rays, jitter, self.settings.early_stop.then_some(min_t))?;
+        let (marched, mut rec, reuse) = f.march_batch(rec, n_rays, jitter, self.settings.early_stop.then_some(min_t))?;
         let n = marched.samples;
         f.network.record_forward(
             &mut rec,
@@ -519,6 +530,7 @@ impl Trainer {
                 n,
                 sigma: f.batch.sigma.buffer(),
                 rgb: f.batch.rgb.buffer(),
+                reuse,
             },
         )?;
         f.marcher.record_pack(&mut rec, dev, f.batch.sigma.buffer(), f.batch.rgb.buffer(), n);

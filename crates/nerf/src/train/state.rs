@@ -136,6 +136,7 @@ impl RunMeta {
             max_rays: t.max_rays,
             occupancy: self.occupancy,
             early_stop: t.early_stop,
+            reuse_encodings: true,
             background: t.background.parse::<Background>().map_err(|e| bad("train.background", e))?,
             loss: LossConfig::from_value(&t.loss).map_err(|e| bad("train.loss", e.to_string()))?,
             adam: AdamConfig::from_value(&t.adam).map_err(|e| bad("train.adam", e.to_string()))?,
