@@ -146,12 +146,8 @@ impl Field {
             rec = Recording::new();
             self.marcher.record_write(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter)?;
             let positions = self.marcher.positions.buffer();
-            if self.reuse_encodings {
-                self.network.record_occlusion_density(&mut rec, dev, positions, pass1.samples, self.batch.sigma.buffer())?;
-                self.marcher.record_keep_ranges(&mut rec, n_rays);
-            } else {
-                self.network.record_density(&mut rec, dev, positions, pass1.samples, self.batch.sigma.buffer())?;
-            }
+            self.network.record_occlusion_density(&mut rec, dev, positions, pass1.samples, self.batch.sigma.buffer())?;
+            self.marcher.record_keep_ranges(&mut rec, n_rays);
             self.marcher.record_truncate(&mut rec, dev, rays, self.batch.sigma.buffer(), n_rays, min_t);
         }
         let reuse = truncate.is_some() && self.reuse_encodings;

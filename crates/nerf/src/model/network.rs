@@ -295,29 +295,19 @@ impl NerfNetwork {
         Ok(())
     }
 
-    /// Hash grid -> density MLP -> glue (sigma and the color MLP's input
-    /// from `sh_out`): the part the density-only pass shares.
-    /// `encoded` gets the encodings: `self.encoded` for the training
-    /// forward's backward, or the occlusion pass's own buffer.
-    #[allow(clippy::too_many_arguments)]
+    /// Density MLP -> glue (sigma and the color MLP's input from
+    /// `sh_out`): the part the density-only pass shares, after the hash
+    /// grid. The encodings are already in `encoded` (`self.encoded` for the
+    /// training forward's backward, or the occlusion pass's own buffer).
     fn record_density_part<'a>(
         &'a self,
         rec: &mut Recording<'a>,
         device: &dyn Device,
-        positions: &'a Buffer,
+        encoded: &'a Buffer,
         n: u32,
         sigma: &'a Buffer,
         training: bool,
-        reuse: Option<&'a Buffer>,
-        encoded: &'a Buffer,
     ) -> Result<()> {
-        match reuse {
-            Some(sources) => {
-                let reuse = EncodingReuse { sources, previous: self.occlusion_encoded.buffer() };
-                self.hash.record_forward_reusing(rec, device, positions, n, reuse, encoded)?
-            }
-            None => self.hash.record_forward(rec, device, positions, n, encoded)?,
-        }
         if training {
             self.density.record_forward(rec, device, encoded, n, self.density_out.buffer())?;
         } else {
@@ -347,7 +337,15 @@ impl NerfNetwork {
         }
         // SH first: the glue copies it into the color MLP's input.
         self.sh.record(rec, device, batch.directions, self.sh_out.buffer(), n)?;
-        self.record_density_part(rec, device, batch.positions, n, batch.sigma, training, batch.reuse, self.encoded.buffer())?;
+        let encoded = self.encoded.buffer();
+        match batch.reuse {
+            Some(sources) => {
+                let reuse = EncodingReuse { sources, previous: self.occlusion_encoded.buffer() };
+                self.hash.record_forward_reusing(rec, device, batch.positions, n, reuse, encoded)?
+            }
+            None => self.hash.record_forward(rec, device, batch.positions, n, encoded)?,
+        }
+        self.record_density_part(rec, device, encoded, n, batch.sigma, training)?;
         if training {
             self.color.record_forward(rec, device, self.color_in.buffer(), n, batch.rgb)?;
         } else {
@@ -402,7 +400,8 @@ impl NerfNetwork {
         if n == 0 {
             return Ok(());
         }
-        self.record_density_part(rec, device, positions, n, sigma, false, None, encoded)
+        self.hash.record_forward(rec, device, positions, n, encoded)?;
+        self.record_density_part(rec, device, encoded, n, sigma, false)
     }
 
     /// Training forward: as inference, keeping what the backward needs.
