@@ -67,6 +67,9 @@
 // invocations, each owning four neurons, so a tile's quads are loaded once
 // for four weights.
 //
+// Wide shape (forward_wide, for PoCL): the blocked shape's work on tiles
+// of 16 scalar rows, which LLVM vectorises 8 or 16 wide (see forward_wide).
+//
 // Split shape (STORE_DELTAS = 1, with weight_grad; tiny-cuda-nn's layout of
 // the work): the backward computes only d_l and dL/dx and writes every
 // layer's deltas and inputs to two records; weight_grad forms the weight
@@ -376,6 +379,184 @@ fn forward_blocked(@builtin(local_invocation_index) lid: u32,
                 if (jb < n_out) { fw_finish(l, row0, rows, dst, jb, b0, b1, b2, b3, store); }
                 if (jc < n_out) { fw_finish(l, row0, rows, dst, jc, c0, c1, c2, c3, store); }
                 if (jd < n_out) { fw_finish(l, row0, rows, dst, jd, d0, d1, d2, d3, store); }
+            }
+            workgroupBarrier();
+            src = dst;
+        }
+    }
+}
+
+// The wide shape (forward_wide; for PoCL): `forward_blocked`'s work (WIDTH
+// / 4 invocations, four outputs each, every tile row of an input loaded
+// once for four weights) on tiles whose 16 rows are scalars, not four
+// vec4s. PoCL does not vectorise these kernels across work-items (see the
+// header), so what runs is each invocation's own code, and LLVM's SLP
+// vectoriser (LLVM 15) merges 16 scalar multiply-adds on consecutive
+// floats into one 16-wide or two 8-wide instructions but never merges
+// vec4 operations into wider ones: the inner loop becomes, per input k,
+// two 8-wide loads of the tile row, four broadcast weights and eight
+// independent 8-wide FMAs (where `forward` issues 4-wide ones). A whole
+// feature is one struct (not an array indexed by the row) so that every
+// access has a constant offset: naga's OpenCL indices are u32 sums that
+// may wrap, across which LLVM merges no loads.
+struct Rows16 {
+    r0: f32,
+    r1: f32,
+    r2: f32,
+    r3: f32,
+    r4: f32,
+    r5: f32,
+    r6: f32,
+    r7: f32,
+    r8: f32,
+    r9: f32,
+    r10: f32,
+    r11: f32,
+    r12: f32,
+    r13: f32,
+    r14: f32,
+    r15: f32,
+}
+
+// acc + w x, row by row.
+fn mad16(acc: Rows16, w: f32, x: Rows16) -> Rows16 {
+    return Rows16(acc.r0 + w * x.r0, acc.r1 + w * x.r1,
+        acc.r2 + w * x.r2, acc.r3 + w * x.r3,
+        acc.r4 + w * x.r4, acc.r5 + w * x.r5,
+        acc.r6 + w * x.r6, acc.r7 + w * x.r7,
+        acc.r8 + w * x.r8, acc.r9 + w * x.r9,
+        acc.r10 + w * x.r10, acc.r11 + w * x.r11,
+        acc.r12 + w * x.r12, acc.r13 + w * x.r13,
+        acc.r14 + w * x.r14, acc.r15 + w * x.r15);
+}
+
+fn relu16(z: Rows16) -> Rows16 {
+    return Rows16(max(z.r0, 0.0), max(z.r1, 0.0), max(z.r2, 0.0), max(z.r3, 0.0),
+        max(z.r4, 0.0), max(z.r5, 0.0), max(z.r6, 0.0), max(z.r7, 0.0),
+        max(z.r8, 0.0), max(z.r9, 0.0), max(z.r10, 0.0), max(z.r11, 0.0),
+        max(z.r12, 0.0), max(z.r13, 0.0), max(z.r14, 0.0), max(z.r15, 0.0));
+}
+
+// Two tiles: a layer reads one and writes the other.
+var<workgroup> wd_tile: array<Rows16, 2u * MAX_DIM>;
+
+// Feature k of the tile's rows, 0 past the batch.
+fn wd_input(row0: u32, rows: u32, k: u32) -> Rows16 {
+    return Rows16(fw_x(row0, rows, 0u, k), fw_x(row0, rows, 1u, k),
+        fw_x(row0, rows, 2u, k), fw_x(row0, rows, 3u, k),
+        fw_x(row0, rows, 4u, k), fw_x(row0, rows, 5u, k),
+        fw_x(row0, rows, 6u, k), fw_x(row0, rows, 7u, k),
+        fw_x(row0, rows, 8u, k), fw_x(row0, rows, 9u, k),
+        fw_x(row0, rows, 10u, k), fw_x(row0, rows, 11u, k),
+        fw_x(row0, rows, 12u, k), fw_x(row0, rows, 13u, k),
+        fw_x(row0, rows, 14u, k), fw_x(row0, rows, 15u, k));
+}
+
+fn wd_record(row0: u32, rows: u32, r: u32, col: u32, v: f32) {
+    if (r < rows) {
+        fw_record[(row0 + r) * RECORD + col] = v;
+    }
+}
+
+fn wd_output(row0: u32, rows: u32, r: u32, j: u32, z: f32, store: bool) {
+    if (r < rows) {
+        fw_output[(row0 + r) * OUT_DIM + j] = output_activation(z);
+        if (store) {
+            fw_record[(row0 + r) * RECORD + HIDDEN_LAYERS * WIDTH + j] = z;
+        }
+    }
+}
+
+// Output j of layer l for the tile's rows (z, pre-activation): a hidden
+// layer's ReLU into tile `dst` (and the record), or the network's output.
+fn wd_finish(l: u32, row0: u32, rows: u32, dst: u32, j: u32, z: Rows16, store: bool) {
+    if (l < HIDDEN_LAYERS) {
+        let a = relu16(z);
+        wd_tile[dst + j] = a;
+        if (store) {
+            let col = l * WIDTH + j;
+            wd_record(row0, rows, 0u, col, a.r0);
+            wd_record(row0, rows, 1u, col, a.r1);
+            wd_record(row0, rows, 2u, col, a.r2);
+            wd_record(row0, rows, 3u, col, a.r3);
+            wd_record(row0, rows, 4u, col, a.r4);
+            wd_record(row0, rows, 5u, col, a.r5);
+            wd_record(row0, rows, 6u, col, a.r6);
+            wd_record(row0, rows, 7u, col, a.r7);
+            wd_record(row0, rows, 8u, col, a.r8);
+            wd_record(row0, rows, 9u, col, a.r9);
+            wd_record(row0, rows, 10u, col, a.r10);
+            wd_record(row0, rows, 11u, col, a.r11);
+            wd_record(row0, rows, 12u, col, a.r12);
+            wd_record(row0, rows, 13u, col, a.r13);
+            wd_record(row0, rows, 14u, col, a.r14);
+            wd_record(row0, rows, 15u, col, a.r15);
+        }
+    } else {
+        wd_output(row0, rows, 0u, j, z.r0, store);
+        wd_output(row0, rows, 1u, j, z.r1, store);
+        wd_output(row0, rows, 2u, j, z.r2, store);
+        wd_output(row0, rows, 3u, j, z.r3, store);
+        wd_output(row0, rows, 4u, j, z.r4, store);
+        wd_output(row0, rows, 5u, j, z.r5, store);
+        wd_output(row0, rows, 6u, j, z.r6, store);
+        wd_output(row0, rows, 7u, j, z.r7, store);
+        wd_output(row0, rows, 8u, j, z.r8, store);
+        wd_output(row0, rows, 9u, j, z.r9, store);
+        wd_output(row0, rows, 10u, j, z.r10, store);
+        wd_output(row0, rows, 11u, j, z.r11, store);
+        wd_output(row0, rows, 12u, j, z.r12, store);
+        wd_output(row0, rows, 13u, j, z.r13, store);
+        wd_output(row0, rows, 14u, j, z.r14, store);
+        wd_output(row0, rows, 15u, j, z.r15, store);
+    }
+}
+
+@compute @workgroup_size(BLOCKED_LANES)
+fn forward_wide(@builtin(local_invocation_index) lid: u32,
+                @builtin(workgroup_id) wid: vec3<u32>,
+                @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = fw_params.n_rows;
+    let store = fw_params.store_activations != 0u;
+    let n_tiles = (n + ROWS - 1u) / ROWS;
+    let L = BLOCKED_LANES;
+    for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
+        let row0 = tile * ROWS;
+        let rows = min(ROWS, n - row0);
+        for (var k = lid; k < IN_DIM; k += L) {
+            wd_tile[k] = wd_input(row0, rows, k);
+        }
+        workgroupBarrier();
+        var src = 0u;
+        for (var l = 0u; l <= HIDDEN_LAYERS; l++) {
+            let dst = MAX_DIM - src;
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            // Outputs j..j+3: consecutive, so a layer narrower than the
+            // group leaves whole invocations idle (free on a CPU driver)
+            // instead of computing outputs past the layer. Those past it
+            // read row n_out - 1 (in bounds) and are never stored.
+            for (var j = 4u * lid; j < n_out; j += 4u * L) {
+                let wa = w0 + j * n_in;
+                let wb = w0 + min(j + 1u, n_out - 1u) * n_in;
+                let wc = w0 + min(j + 2u, n_out - 1u) * n_in;
+                let wd = w0 + min(j + 3u, n_out - 1u) * n_in;
+                var a = Rows16();
+                var b = Rows16();
+                var c = Rows16();
+                var d = Rows16();
+                for (var k = 0u; k < n_in; k++) {
+                    let x = wd_tile[src + k];
+                    a = mad16(a, fw_w(wa + k), x);
+                    b = mad16(b, fw_w(wb + k), x);
+                    c = mad16(c, fw_w(wc + k), x);
+                    d = mad16(d, fw_w(wd + k), x);
+                }
+                wd_finish(l, row0, rows, dst, j, a, store);
+                if (j + 1u < n_out) { wd_finish(l, row0, rows, dst, j + 1u, b, store); }
+                if (j + 2u < n_out) { wd_finish(l, row0, rows, dst, j + 2u, c, store); }
+                if (j + 3u < n_out) { wd_finish(l, row0, rows, dst, j + 3u, d, store); }
             }
             workgroupBarrier();
             src = dst;

@@ -82,6 +82,7 @@ implementations! {
     MlpForward => mlp::Forward,
     MlpForwardNaive => mlp::ForwardNaive,
     MlpForwardBlocked => mlp::ForwardBlocked,
+    MlpForwardWide => mlp::ForwardWide,
     MlpBackward => mlp::Backward,
     MlpBackwardNaive => mlp::BackwardNaive,
     MlpBackwardBlocked => mlp::BackwardBlocked,
@@ -281,6 +282,7 @@ pub(crate) fn plan(
         Entry::MlpForward
         | Entry::MlpForwardNaive
         | Entry::MlpForwardBlocked
+        | Entry::MlpForwardWide
         | Entry::MlpBackward
         | Entry::MlpBackwardNaive
         | Entry::MlpBackwardBlocked

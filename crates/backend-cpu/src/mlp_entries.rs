@@ -63,10 +63,10 @@ pub(crate) fn plan(
             }
             ROWS
         }
-        Entry::MlpForwardBlocked | Entry::MlpBackwardBlocked => {
+        Entry::MlpForwardBlocked | Entry::MlpBackwardBlocked | Entry::MlpForwardWide => {
             if block != (shape.width / 4).max(1) {
                 return Err(bad(format!(
-                    "workgroup size {block}: the blocked kernels run WIDTH / 4 = {} invocations",
+                    "workgroup size {block}: the blocked and wide kernels run WIDTH / 4 = {} invocations",
                     (shape.width / 4).max(1)
                 )));
             }
@@ -76,7 +76,7 @@ pub(crate) fn plan(
     };
     let busy_groups = n64.div_ceil(per_group as u64).min(u64::from(groups[0]));
     Ok(match entry {
-        Entry::MlpForward | Entry::MlpForwardNaive | Entry::MlpForwardBlocked => {
+        Entry::MlpForward | Entry::MlpForwardNaive | Entry::MlpForwardBlocked | Entry::MlpForwardWide => {
             fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
             fits(1, weight_words, "the network's parameters")?;
             fits(2, per_row(shape.output), "n_rows x OUT_DIM outputs")?;

@@ -1,8 +1,8 @@
 //! `kernels/mlp.wgsl`: the fully fused MLP (tiny-cuda-nn's FullyFusedMLP),
 //! forward and backward, their naive one-sample-per-invocation baselines
-//! with the same contract, the blocked forward and backward for SIMD CPU drivers, the
-//! split shape's weight-gradient pass, and the
-//! reduction of per-workgroup gradient slices.
+//! with the same contract, the blocked forward and backward for SIMD CPU
+//! drivers, the wide forward (PoCL), the split shape's weight-gradient
+//! pass, and the reduction of per-workgroup gradient slices.
 
 use crate::entry::kernel_family;
 use crate::layout::wgsl_struct;
@@ -38,8 +38,10 @@ kernel_family! {
     /// weights are 32-bit words: the f32s' bits, or f16 pairs with
     /// HALF_WEIGHTS = 1 (`bw_weights` alike).
     /// `forward_blocked`: the same on WIDTH / 4 invocations of four outputs
-    /// each (the shape for SIMD CPU drivers).
-    Forward = "forward", ForwardNaive = "forward_naive", ForwardBlocked = "forward_blocked"; params MlpParams; {
+    /// each (the shape for SIMD CPU drivers). `forward_wide`: `forward_blocked`'s
+    /// work on tiles of 16 scalar rows (the shape LLVM vectorises 8 or 16
+    /// wide on PoCL).
+    Forward = "forward", ForwardNaive = "forward_naive", ForwardBlocked = "forward_blocked", ForwardWide = "forward_wide"; params MlpParams; {
         fw_input: read f32,
         fw_weights: read u32,
         fw_output: read_write f32,

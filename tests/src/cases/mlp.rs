@@ -103,6 +103,9 @@ struct Variant {
     otype: MlpKind,
     /// Set explicitly: the device's default differs per driver.
     tile_shape: TileShape,
+    /// The forward's shape where it differs from `tile_shape`
+    /// ([`TileShape::Wide`] has a forward only).
+    forward_shape: Option<TileShape>,
     reduction: WeightGradReduction,
     max_groups: Option<u32>,
     want_d_input: bool,
@@ -115,12 +118,15 @@ impl Variant {
         Variant {
             otype: MlpKind::FullyFusedMLP,
             tile_shape: TileShape::Lanes,
+            forward_shape: None,
             reduction: WeightGradReduction::Atomic,
             max_groups: None,
             want_d_input: true,
             weights: StoragePrecision::F32,
         };
     const NAIVE: Variant = Variant { otype: MlpKind::NaiveMLP, ..Variant::TILED };
+    /// The wide forward before the lanes backward.
+    const WIDE: Variant = Variant { forward_shape: Some(TileShape::Wide), ..Variant::TILED };
 
     fn name(&self) -> String {
         let mut s = match self.otype {
@@ -129,6 +135,9 @@ impl Variant {
         };
         if self.tile_shape == TileShape::Blocked {
             s += ", blocked";
+        }
+        if self.forward_shape == Some(TileShape::Wide) {
+            s += ", wide forward";
         }
         match self.reduction {
             WeightGradReduction::Slices(k) => s += &format!(", {k} slices"),
@@ -173,7 +182,7 @@ pub(crate) struct Run {
 
 fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamata::Error> {
     let n = p.n as u32;
-    let variant = MlpVariant::uniform(v.tile_shape, v.reduction);
+    let variant = MlpVariant { forward: v.forward_shape.unwrap_or(v.tile_shape), backward: v.tile_shape, reduction: v.reduction };
     let config = MlpConfig { weight_precision: v.weights, ..config(&p.shape, v.otype) };
     let mut mlp = Mlp::with_variant(device, &config, n, variant).map_err(device_error)?;
     mlp.set_params(device, &p.weights).map_err(device_error)?;
@@ -390,6 +399,11 @@ pub fn forward(device: &dyn Device) -> CaseResult {
         runs.push((shape, BATCH, blocked));
     }
     runs.push((SHAPES[2], 200, Variant { max_groups: Some(2), ..blocked }));
+    // The wide forward (PoCL's), the same.
+    for shape in SHAPES {
+        runs.push((shape, BATCH, Variant::WIDE));
+    }
+    runs.push((SHAPES[2], 200, Variant { max_groups: Some(2), ..Variant::WIDE }));
     for (shape, n, v) in runs {
         let p = Problem::random("mlp.forward", shape, n, 1.0);
         let run = run_device(device, &p, v)?;
@@ -440,7 +454,10 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     }
     if backward_shared_bytes(&config(&SHAPES[0], MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
         runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Blocked, ..accumulate }));
+        // PoCL's pairing: the wide forward's record into this backward.
+        runs.push((SHAPES[0], 200, Variant { forward_shape: Some(TileShape::Wide), ..accumulate }));
     }
+    runs.push((SHAPES[2], BATCH, Variant::WIDE));
     // The split shape (the data-gradient backward writes the delta record,
     // weight_grad sums it in row slices): every shape, both tile shapes, 3
     // slices over 200 rows (and 1 slice over the whole batch), one without
@@ -490,6 +507,7 @@ pub fn f16_weights(device: &dyn Device) -> CaseResult {
     let blocked = Variant { tile_shape: TileShape::Blocked, ..Variant::TILED };
     let mut runs: Vec<(MlpShape, usize, Variant)> = SHAPES.into_iter().map(|s| (s, BATCH, half(Variant::TILED))).collect();
     runs.push((SHAPES[2], BATCH, half(blocked)));
+    runs.push((SHAPES[2], BATCH, half(Variant::WIDE)));
     runs.push((SHAPES[0], BATCH, half(Variant::NAIVE)));
     runs.push((SHAPES[0], 200, half(Variant { reduction: WeightGradReduction::Slices(3), ..blocked })));
     let mut out = Vec::new();

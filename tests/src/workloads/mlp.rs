@@ -12,7 +12,7 @@
 //! O(rows x weights) in f64, minutes at 2^16 rows and width 128.
 
 use yamata::{Device, Recording, TypedBuffer};
-use yamata_nerf::model::mlp::{Mlp, MlpConfig, MlpKind, StoragePrecision};
+use yamata_nerf::model::mlp::{Mlp, MlpConfig, MlpKind, StoragePrecision, TileShape};
 use yamata_reference::mlp::{MlpShape, OutputActivation};
 
 use super::{Instance, Limit, Size, Work, Workload};
@@ -23,11 +23,14 @@ use crate::compare::Comparison;
 pub const CHECK_ROWS: usize = 1024;
 
 macro_rules! mlp_workloads {
-    ($($variant:literal => $width:literal, $kind:ident, $train:literal, $weights:ident;)*) => {
+    ($($variant:literal => $width:literal, $kind:ident, $train:literal, $weights:ident $(, $forward:ident)?;)*) => {
         vec![$(Workload {
             family: "mlp",
             variant: $variant,
-            prepare: |d, s| prepare(d, s, $width, MlpKind::$kind, $train, StoragePrecision::$weights),
+            prepare: |d, s| {
+                let forward: Option<TileShape> = None $(.or(Some(TileShape::$forward)))?;
+                prepare(d, s, $width, MlpKind::$kind, $train, StoragePrecision::$weights, forward)
+            },
         }),*]
     };
 }
@@ -49,6 +52,10 @@ pub fn workloads() -> Vec<Workload> {
         // The f16 weights (weight_precision: f16), the training shape.
         "forward w64 tiled f16" => 64, FullyFusedMLP, false, F16;
         "train w64 tiled f16" => 64, FullyFusedMLP, true, F16;
+        // The forward in the wide shape (forward_wide), whatever the device's choice.
+        "forward w32 wide" => 32, FullyFusedMLP, false, F32, Wide;
+        "forward w64 wide" => 64, FullyFusedMLP, false, F32, Wide;
+        "forward w128 wide" => 128, FullyFusedMLP, false, F32, Wide;
     }
 }
 
@@ -70,6 +77,7 @@ fn prepare(
     kind: MlpKind,
     train: bool,
     weights: StoragePrecision,
+    forward: Option<TileShape>,
 ) -> yamata::Result<Box<dyn Instance>> {
     let shape = MlpShape { input: 32, width, hidden_layers: 2, output: 16, activation: OutputActivation::None };
     // 2^14 rows fill any CPU device's cores many times over (a training
@@ -82,7 +90,11 @@ fn prepare(
     };
     let problem = Problem::random("bench.mlp", shape, rows, 1.0);
     let cfg = MlpConfig { weight_precision: weights, ..config(&problem.shape, kind) };
-    let mlp = Mlp::new(device, &cfg, rows as u32).map_err(device_error)?;
+    let mut mlp = Mlp::new(device, &cfg, rows as u32).map_err(device_error)?;
+    if let Some(shape) = forward {
+        let backward = mlp.variant().backward;
+        mlp.set_shapes(device, shape, backward).map_err(device_error)?;
+    }
     mlp.set_params(device, &problem.weights).map_err(device_error)?;
     Ok(Box::new(MlpRun {
         forward_flops_per_row: cfg.forward_flops_per_row() as f64,

@@ -39,8 +39,8 @@ use yamata_compute::DeviceInfo;
 /// `blocked/split`, on GPUs), and the lanes kernels changed (two chains of
 /// multiply-adds), so a version-1 cache's timings are stale. 3: timed
 /// interleaved ([`ROUNDS`] rounds), so version-2 choices may be a noisy
-/// machine's.
-pub const FORMAT: u32 = 3;
+/// machine's. 4: the MLP forward's candidates gained the wide shape.
+pub const FORMAT: u32 = 4;
 
 /// Timed runs per candidate, one per round (after a warm-up).
 pub const ROUNDS: usize = 5;

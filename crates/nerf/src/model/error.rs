@@ -63,6 +63,10 @@ pub enum ModelError {
     /// `WeightGradReduction::Slices(0)`, `::Workgroup(0)` or `::Split(0)`.
     #[error("MLP: WeightGradReduction::Slices, ::Workgroup and ::Split need at least one slice or workgroup")]
     NoSlices,
+    /// A tile shape asked of a pass that has no kernel in it
+    /// ([`crate::model::mlp::TileShape::Rows`] has a forward only).
+    #[error("MLP: the {shape} tile shape has no {pass} kernel")]
+    NoShapeKernel { shape: &'static str, pass: &'static str },
     /// An optimizer parameter group whose `params` or `grads` buffer is too
     /// small for its `len`.
     #[error("Adam parameter group `{group}`: {len} parameters need {need} bytes; {buffer} has {have}")]

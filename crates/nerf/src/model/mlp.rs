@@ -48,7 +48,7 @@ use super::precision::HalfCopy;
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
 use super::autotune;
 use yamata_kernels::mlp::{
-    Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ReduceSlices, ColumnQuad, WeightGrad,
+    Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ForwardWide, ReduceSlices, ColumnQuad, WeightGrad,
 };
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
@@ -342,6 +342,11 @@ pub enum TileShape {
     /// for drivers where every load is a per-lane access dearer than the
     /// arithmetic (llvmpipe).
     Blocked,
+    /// The blocked shape's work on tiles of 16 scalar rows
+    /// (`forward_wide`), which LLVM's SLP vectoriser turns into 8- or
+    /// 16-wide multiply-adds where the other shapes run 4-wide ones (PoCL).
+    /// The forward only.
+    Wide,
 }
 
 impl TileShape {
@@ -358,6 +363,20 @@ impl TileShape {
             TileShape::Blocked
         } else {
             TileShape::Lanes
+        }
+    }
+
+    /// The forward's shape: [`TileShape::Wide`] on OpenCL CPU devices
+    /// (PoCL), else [`TileShape::for_device`]. Measured (the `cpu_time`
+    /// bench, 2^14 rows, I=32 H=2 O=16, wall ms per run, the same run):
+    /// PoCL, `mlp forward w64` 3.92 lanes / 2.18 wide, w32 1.39 / 1.00,
+    /// w128 11.9 / 6.7.
+    pub fn forward_for_device(device: &dyn Device) -> Self {
+        let info = device.info();
+        if info.device_type == yamata_compute::DeviceType::Cpu && info.backend == yamata_compute::BackendKind::OpenCl {
+            TileShape::Wide
+        } else {
+            Self::for_device(device)
         }
     }
 }
@@ -420,7 +439,8 @@ fn backward_candidates(device: &dyn Device, config: &MlpConfig) -> Vec<(&'static
     out
 }
 
-const FORWARD_CANDIDATES: [(&str, TileShape); 2] = [("lanes", TileShape::Lanes), ("blocked", TileShape::Blocked)];
+const FORWARD_CANDIDATES: [(&str, TileShape); 3] =
+    [("lanes", TileShape::Lanes), ("blocked", TileShape::Blocked), ("wide", TileShape::Wide)];
 
 /// Rows the autotune times a candidate on (at most the network's batch).
 pub const TUNE_ROWS: u32 = 4096;
@@ -568,6 +588,8 @@ enum Passes {
         forward_blocked: Option<TypedKernel<ForwardBlocked<'static>>>,
         /// Built when [`MlpVariant::backward`] is [`TileShape::Blocked`].
         backward_blocked: Option<TypedKernel<BackwardBlocked<'static>>>,
+        /// Built when [`MlpVariant::forward`] is [`TileShape::Wide`].
+        forward_wide: Option<TypedKernel<ForwardWide<'static>>>,
     },
     Naive { forward: TypedKernel<ForwardNaive<'static>>, backward: TypedKernel<BackwardNaive<'static>> },
 }
@@ -588,7 +610,11 @@ impl MlpVariant {
     }
     /// The device's defaults without tuning.
     pub fn for_device(device: &dyn Device, config: &MlpConfig) -> Self {
-        Self::uniform(TileShape::for_device(device), WeightGradReduction::for_device(device, config))
+        Self {
+            forward: TileShape::forward_for_device(device),
+            backward: TileShape::for_device(device),
+            reduction: WeightGradReduction::for_device(device, config),
+        }
     }
 }
 
@@ -611,6 +637,7 @@ impl Passes {
                     backward: Backward::kernel(device, spec)?,
                     forward_blocked: None,
                     backward_blocked: None,
+                    forward_wide: None,
                 }
             }
             MlpKind::NaiveMLP => {
@@ -642,14 +669,19 @@ impl Passes {
         spec: &Specialization,
         backward_spec: &Specialization,
     ) -> Result<()> {
-        if let Passes::Fused { forward_blocked, backward_blocked, .. } = self {
+        if let Passes::Fused { forward_blocked, backward_blocked, forward_wide, .. } = self {
             *forward_blocked = match forward {
                 TileShape::Blocked => Some(ForwardBlocked::kernel(device, spec)?),
-                TileShape::Lanes => None,
+                TileShape::Lanes | TileShape::Wide => None,
+            };
+            *forward_wide = match forward {
+                TileShape::Wide => Some(ForwardWide::kernel(device, spec)?),
+                TileShape::Lanes | TileShape::Blocked => None,
             };
             *backward_blocked = match backward {
                 TileShape::Blocked => Some(BackwardBlocked::kernel(device, backward_spec)?),
                 TileShape::Lanes => None,
+                TileShape::Wide => return Err(ModelError::NoShapeKernel { shape: "wide", pass: "backward" }),
             };
         }
         Ok(())
@@ -658,6 +690,7 @@ impl Passes {
     fn forward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Forward<'a>, params: &MlpParams, groups: u32) {
         match self {
             Passes::Fused { forward_blocked: Some(b), .. } => b.dispatch(rec, &ForwardBlocked::from(bindings), params, [groups, 1, 1]),
+            Passes::Fused { forward_wide: Some(w), .. } => w.dispatch(rec, &ForwardWide::from(bindings), params, [groups, 1, 1]),
             Passes::Fused { forward, .. } => forward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { forward, .. } => forward.dispatch(rec, &ForwardNaive::from(bindings), params, [groups, 1, 1]),
         }
@@ -777,8 +810,14 @@ impl Mlp {
     /// The variant the network runs.
     pub fn variant(&self) -> MlpVariant {
         let (forward, backward) = match &self.passes {
-            Passes::Fused { forward_blocked, backward_blocked, .. } => (
-                if forward_blocked.is_some() { TileShape::Blocked } else { TileShape::Lanes },
+            Passes::Fused { forward_blocked, backward_blocked, forward_wide, .. } => (
+                if forward_blocked.is_some() {
+                    TileShape::Blocked
+                } else if forward_wide.is_some() {
+                    TileShape::Wide
+                } else {
+                    TileShape::Lanes
+                },
                 if backward_blocked.is_some() { TileShape::Blocked } else { TileShape::Lanes },
             ),
             Passes::Naive { .. } => (TileShape::Lanes, TileShape::Lanes),
