@@ -984,6 +984,166 @@ fn backward_blocked(@builtin(local_invocation_index) lid: u32,
     bw_flush_dw(slice, lid, L);
 }
 
+// The wide shape of the backward (see forward_wide): backward_blocked's
+// work (four consecutive inputs k of a layer an invocation, their a_l rows
+// in registers, one pass over the outputs j using d[.][j] for the four
+// weights' gradients and the four d_l sums) on tiles of 16 scalar rows,
+// which LLVM vectorises 8 or 16 wide. A weight's 16 products are summed
+// per quad, as `backward` sums them (bw_add_weight_grad takes a vec4).
+// The split shape (STORE_DELTAS) has no wide kernel.
+var<workgroup> wb_delta: array<Rows16, 2u * MAX_DIM>;
+var<workgroup> wb_act: array<Rows16, MAX_DIM>;
+
+// d_{H+1} = dL/dz for output j of the tile's rows, 0 past the batch.
+fn wb_output_grad(row0: u32, rows: u32, j: u32) -> Rows16 {
+    return Rows16(bw_output_grad(row0, rows, 0u, j), bw_output_grad(row0, rows, 1u, j),
+        bw_output_grad(row0, rows, 2u, j), bw_output_grad(row0, rows, 3u, j),
+        bw_output_grad(row0, rows, 4u, j), bw_output_grad(row0, rows, 5u, j),
+        bw_output_grad(row0, rows, 6u, j), bw_output_grad(row0, rows, 7u, j),
+        bw_output_grad(row0, rows, 8u, j), bw_output_grad(row0, rows, 9u, j),
+        bw_output_grad(row0, rows, 10u, j), bw_output_grad(row0, rows, 11u, j),
+        bw_output_grad(row0, rows, 12u, j), bw_output_grad(row0, rows, 13u, j),
+        bw_output_grad(row0, rows, 14u, j), bw_output_grad(row0, rows, 15u, j));
+}
+
+// a_l for input k of the tile's rows, 0 past the batch.
+fn wb_layer_input(l: u32, row0: u32, rows: u32, k: u32) -> Rows16 {
+    return Rows16(bw_layer_input(l, row0, rows, 0u, k), bw_layer_input(l, row0, rows, 1u, k),
+        bw_layer_input(l, row0, rows, 2u, k), bw_layer_input(l, row0, rows, 3u, k),
+        bw_layer_input(l, row0, rows, 4u, k), bw_layer_input(l, row0, rows, 5u, k),
+        bw_layer_input(l, row0, rows, 6u, k), bw_layer_input(l, row0, rows, 7u, k),
+        bw_layer_input(l, row0, rows, 8u, k), bw_layer_input(l, row0, rows, 9u, k),
+        bw_layer_input(l, row0, rows, 10u, k), bw_layer_input(l, row0, rows, 11u, k),
+        bw_layer_input(l, row0, rows, 12u, k), bw_layer_input(l, row0, rows, 13u, k),
+        bw_layer_input(l, row0, rows, 14u, k), bw_layer_input(l, row0, rows, 15u, k));
+}
+
+// g where a > 0, else 0 (relu'(z) = [a > 0]), row by row.
+fn relu_mask16(g: Rows16, a: Rows16) -> Rows16 {
+    return Rows16(select(0.0, g.r0, a.r0 > 0.0), select(0.0, g.r1, a.r1 > 0.0),
+        select(0.0, g.r2, a.r2 > 0.0), select(0.0, g.r3, a.r3 > 0.0),
+        select(0.0, g.r4, a.r4 > 0.0), select(0.0, g.r5, a.r5 > 0.0),
+        select(0.0, g.r6, a.r6 > 0.0), select(0.0, g.r7, a.r7 > 0.0),
+        select(0.0, g.r8, a.r8 > 0.0), select(0.0, g.r9, a.r9 > 0.0),
+        select(0.0, g.r10, a.r10 > 0.0), select(0.0, g.r11, a.r11 > 0.0),
+        select(0.0, g.r12, a.r12 > 0.0), select(0.0, g.r13, a.r13 > 0.0),
+        select(0.0, g.r14, a.r14 > 0.0), select(0.0, g.r15, a.r15 > 0.0));
+}
+
+// sum_r d[r] a[r], summed per quad: component i holds rows i, i + 4,
+// i + 8, i + 12 (the lanes backward's order).
+fn dot_quads(d: Rows16, a: Rows16) -> vec4<f32> {
+    return vec4<f32>(
+        ((d.r0 * a.r0 + d.r4 * a.r4) + d.r8 * a.r8) + d.r12 * a.r12,
+        ((d.r1 * a.r1 + d.r5 * a.r5) + d.r9 * a.r9) + d.r13 * a.r13,
+        ((d.r2 * a.r2 + d.r6 * a.r6) + d.r10 * a.r10) + d.r14 * a.r14,
+        ((d.r3 * a.r3 + d.r7 * a.r7) + d.r11 * a.r11) + d.r15 * a.r15);
+}
+
+fn wb_store_d_input(row0: u32, rows: u32, r: u32, k: u32, v: f32) {
+    if (r < rows) {
+        bw_d_input[(row0 + r) * IN_DIM + k] = v;
+    }
+}
+
+// d_l for input k from p = sum_j W[j][k] d[.][j]: masked by relu' into
+// tile `nxt`, or (l = 0) stored as dL/dx.
+fn wb_finish_delta(l: u32, row0: u32, rows: u32, nxt: u32, k: u32, p: Rows16) {
+    if (l > 0u) {
+        wb_delta[nxt + k] = relu_mask16(p, wb_act[k]);
+    } else {
+        wb_store_d_input(row0, rows, 0u, k, p.r0);
+        wb_store_d_input(row0, rows, 1u, k, p.r1);
+        wb_store_d_input(row0, rows, 2u, k, p.r2);
+        wb_store_d_input(row0, rows, 3u, k, p.r3);
+        wb_store_d_input(row0, rows, 4u, k, p.r4);
+        wb_store_d_input(row0, rows, 5u, k, p.r5);
+        wb_store_d_input(row0, rows, 6u, k, p.r6);
+        wb_store_d_input(row0, rows, 7u, k, p.r7);
+        wb_store_d_input(row0, rows, 8u, k, p.r8);
+        wb_store_d_input(row0, rows, 9u, k, p.r9);
+        wb_store_d_input(row0, rows, 10u, k, p.r10);
+        wb_store_d_input(row0, rows, 11u, k, p.r11);
+        wb_store_d_input(row0, rows, 12u, k, p.r12);
+        wb_store_d_input(row0, rows, 13u, k, p.r13);
+        wb_store_d_input(row0, rows, 14u, k, p.r14);
+        wb_store_d_input(row0, rows, 15u, k, p.r15);
+    }
+}
+
+@compute @workgroup_size(BLOCKED_LANES)
+fn backward_wide(@builtin(local_invocation_index) lid: u32,
+                 @builtin(workgroup_id) wid: vec3<u32>,
+                 @builtin(num_workgroups) groups: vec3<u32>) {
+    let n = bw_params.n_rows;
+    let want_d_input = bw_params.want_d_input != 0u;
+    let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
+    let L = BLOCKED_LANES;
+    bw_zero_dw(lid, L);
+    let n_tiles = (n + ROWS - 1u) / ROWS;
+    for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
+        let row0 = tile * ROWS;
+        let rows = min(ROWS, n - row0);
+        for (var j = lid; j < OUT_DIM; j += L) {
+            wb_delta[j] = wb_output_grad(row0, rows, j);
+        }
+        var cur = 0u;
+        for (var step = 0u; step <= HIDDEN_LAYERS; step++) {
+            let l = HIDDEN_LAYERS - step;
+            let n_in = layer_in(l);
+            let n_out = layer_out(l);
+            let w0 = layer_offset(l);
+            for (var k = lid; k < n_in; k += L) {
+                wb_act[k] = wb_layer_input(l, row0, rows, k);
+            }
+            workgroupBarrier();
+            let nxt = MAX_DIM - cur;
+            let want_delta = l > 0u || want_d_input;
+            for (var k = 4u * lid; k < n_in; k += 4u * L) {
+                // Inputs past the layer read input n_in - 1 (in bounds)
+                // and are never stored.
+                let kb = min(k + 1u, n_in - 1u);
+                let kc = min(k + 2u, n_in - 1u);
+                let kd = min(k + 3u, n_in - 1u);
+                let xa = wb_act[k];
+                let xb = wb_act[kb];
+                let xc = wb_act[kc];
+                let xd = wb_act[kd];
+                var pa = Rows16();
+                var pb = Rows16();
+                var pc = Rows16();
+                var pd = Rows16();
+                for (var j = 0u; j < n_out; j++) {
+                    let d = wb_delta[cur + j];
+                    // dL/dW_l[j][k] += sum_r d[r][j] a[r][k].
+                    let row = w0 + j * n_in;
+                    bw_add_weight_grad(slice, row + k, dot_quads(d, xa));
+                    if (k + 1u < n_in) { bw_add_weight_grad(slice, row + k + 1u, dot_quads(d, xb)); }
+                    if (k + 2u < n_in) { bw_add_weight_grad(slice, row + k + 2u, dot_quads(d, xc)); }
+                    if (k + 3u < n_in) { bw_add_weight_grad(slice, row + k + 3u, dot_quads(d, xd)); }
+                    // p[r][k] += W[j][k] d[r][j].
+                    if (want_delta) {
+                        pa = mad16(pa, bw_w(row + k), d);
+                        pb = mad16(pb, bw_w(row + kb), d);
+                        pc = mad16(pc, bw_w(row + kc), d);
+                        pd = mad16(pd, bw_w(row + kd), d);
+                    }
+                }
+                if (want_delta) {
+                    wb_finish_delta(l, row0, rows, nxt, k, pa);
+                    if (k + 1u < n_in) { wb_finish_delta(l, row0, rows, nxt, k + 1u, pb); }
+                    if (k + 2u < n_in) { wb_finish_delta(l, row0, rows, nxt, k + 2u, pc); }
+                    if (k + 3u < n_in) { wb_finish_delta(l, row0, rows, nxt, k + 3u, pd); }
+                }
+            }
+            // d_l is complete; a_l and d_{l+1} are no longer read.
+            workgroupBarrier();
+            cur = nxt;
+        }
+    }
+    bw_flush_dw(slice, lid, L);
+}
+
 // The baseline backward: one invocation per sample, one atomic per weight
 // per sample.
 @compute @workgroup_size(NAIVE_WORKGROUP_SIZE)

@@ -86,6 +86,7 @@ implementations! {
     MlpBackward => mlp::Backward,
     MlpBackwardNaive => mlp::BackwardNaive,
     MlpBackwardBlocked => mlp::BackwardBlocked,
+    MlpBackwardWide => mlp::BackwardWide,
     MlpReduceSlices => mlp::ReduceSlices,
     MlpWeightGrad => mlp::WeightGrad,
     HashForward => hash_grid::Forward,
@@ -286,6 +287,7 @@ pub(crate) fn plan(
         | Entry::MlpBackward
         | Entry::MlpBackwardNaive
         | Entry::MlpBackwardBlocked
+        | Entry::MlpBackwardWide
         | Entry::MlpReduceSlices => {
             one_dimensional()?;
             // Every mlp entry takes the forward's `MlpParams`.

@@ -63,7 +63,7 @@ pub(crate) fn plan(
             }
             ROWS
         }
-        Entry::MlpForwardBlocked | Entry::MlpBackwardBlocked | Entry::MlpForwardWide => {
+        Entry::MlpForwardBlocked | Entry::MlpBackwardBlocked | Entry::MlpForwardWide | Entry::MlpBackwardWide => {
             if block != (shape.width / 4).max(1) {
                 return Err(bad(format!(
                     "workgroup size {block}: the blocked and wide kernels run WIDTH / 4 = {} invocations",
@@ -86,7 +86,7 @@ pub(crate) fn plan(
             }
             MlpPlan::Forward { shape, half, n, store }
         }
-        Entry::MlpBackward | Entry::MlpBackwardNaive | Entry::MlpBackwardBlocked => {
+        Entry::MlpBackward | Entry::MlpBackwardNaive | Entry::MlpBackwardBlocked | Entry::MlpBackwardWide => {
             fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
             fits(1, weight_words, "the network's parameters")?;
             fits(2, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
@@ -97,9 +97,10 @@ pub(crate) fn plan(
             if want_d_input {
                 fits(5, per_row(shape.input), "n_rows x IN_DIM input gradients")?;
             }
-            // The split shape (backward and backward_blocked only): the
-            // delta record instead of weight gradients.
-            let store_deltas = entry != Entry::MlpBackwardNaive && spec.get("STORE_DELTAS").is_some_and(|&v| v != 0.0);
+            // The split shape (backward and backward_blocked only: the wide
+            // backward has none and adds weight gradients whatever the
+            // override says): the delta record instead of weight gradients.
+            let store_deltas = !matches!(entry, Entry::MlpBackwardNaive | Entry::MlpBackwardWide) && spec.get("STORE_DELTAS").is_some_and(|&v| v != 0.0);
             if store_deltas {
                 let (act, delta) = split_strides(&shape);
                 let rows = split_rows(n) as u64;

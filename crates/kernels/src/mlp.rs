@@ -67,7 +67,9 @@ kernel_family! {
     }
 
     /// The baseline backward: `backward`'s contract without the split shape.
-    BackwardNaive = "backward_naive"; params MlpParams; {
+    /// `backward_wide`: backward_blocked's work on tiles of 16 scalar rows
+    /// (the shape LLVM vectorises 8 or 16 wide on PoCL), no split shape either.
+    BackwardNaive = "backward_naive", BackwardWide = "backward_wide"; params MlpParams; {
         bw_input: read f32,
         bw_weights: read u32,
         bw_record: read f32,

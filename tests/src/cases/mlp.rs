@@ -133,8 +133,10 @@ impl Variant {
             MlpKind::FullyFusedMLP => "tiled".to_string(),
             MlpKind::NaiveMLP => "naive".to_string(),
         };
-        if self.tile_shape == TileShape::Blocked {
-            s += ", blocked";
+        match self.tile_shape {
+            TileShape::Blocked => s += ", blocked",
+            TileShape::Wide => s += ", wide",
+            TileShape::Lanes => {}
         }
         if self.forward_shape == Some(TileShape::Wide) {
             s += ", wide forward";
@@ -437,6 +439,12 @@ pub fn backward(device: &dyn Device) -> CaseResult {
         runs.push((shape, BATCH, blocked));
     }
     runs.push((SHAPES[0], 200, Variant { reduction: WeightGradReduction::Slices(3), want_d_input: false, ..blocked }));
+    // The wide shape (PoCL) alike.
+    let wide = Variant { tile_shape: TileShape::Wide, ..Variant::TILED };
+    for shape in SHAPES {
+        runs.push((shape, BATCH, wide));
+    }
+    runs.push((SHAPES[0], 200, Variant { reduction: WeightGradReduction::Slices(3), want_d_input: false, ..wide }));
     // The CPU-driver shape: weight gradients accumulated over each group's
     // tiles in workgroup memory, every shape the device's workgroup memory
     // holds (3 groups over 13 tiles; one without dL/dx). A shape that does
@@ -454,8 +462,12 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     }
     if backward_shared_bytes(&config(&SHAPES[0], MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
         runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Blocked, ..accumulate }));
-        // PoCL's pairing: the wide forward's record into this backward.
+        // The wide shape, and the wide forward's record into the lanes backward.
+        runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Wide, ..accumulate }));
         runs.push((SHAPES[0], 200, Variant { forward_shape: Some(TileShape::Wide), ..accumulate }));
+    }
+    if backward_shared_bytes(&config(&SHAPES[2], MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
+        runs.push((SHAPES[2], 200, Variant { tile_shape: TileShape::Wide, want_d_input: false, ..accumulate }));
     }
     runs.push((SHAPES[2], BATCH, Variant::WIDE));
     // The split shape (the data-gradient backward writes the delta record,
@@ -468,6 +480,20 @@ pub fn backward(device: &dyn Device) -> CaseResult {
     }
     runs.push((SHAPES[2], BATCH, Variant { tile_shape: TileShape::Blocked, ..split }));
     runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Blocked, reduction: WeightGradReduction::Split(1), ..split }));
+    // The wide shape has no split backward: asked for one, refused.
+    {
+        let asked = MlpVariant { forward: TileShape::Wide, backward: TileShape::Wide, reduction: WeightGradReduction::Split(3) };
+        let refused = match Mlp::with_variant(device, &config(&SHAPES[0], MlpKind::FullyFusedMLP), 16, asked) {
+            Err(e) => e.to_string().contains("no split backward kernel"),
+            Ok(_) => false,
+        };
+        let mut rows = Rows::default();
+        rows.push(f32::from(u8::from(refused)), 1.0, 0.0);
+        out.push(
+            Outcome::new(format!("mlp.backward {} wide, split dW pass", label(&SHAPES[0])), rows.comparison())
+                .with_note("refused: the wide shape has no split backward".to_string()),
+        );
+    }
     for (shape, need) in too_large {
         let lanes = MlpVariant::uniform(TileShape::Lanes, WeightGradReduction::Atomic);
         let mut mlp = Mlp::with_variant(device, &config(&shape, MlpKind::FullyFusedMLP), 16, lanes).map_err(device_error)?;
@@ -508,6 +534,7 @@ pub fn f16_weights(device: &dyn Device) -> CaseResult {
     let mut runs: Vec<(MlpShape, usize, Variant)> = SHAPES.into_iter().map(|s| (s, BATCH, half(Variant::TILED))).collect();
     runs.push((SHAPES[2], BATCH, half(blocked)));
     runs.push((SHAPES[2], BATCH, half(Variant::WIDE)));
+    runs.push((SHAPES[2], BATCH, half(Variant { tile_shape: TileShape::Wide, ..Variant::TILED })));
     runs.push((SHAPES[0], BATCH, half(Variant::NAIVE)));
     runs.push((SHAPES[0], 200, half(Variant { reduction: WeightGradReduction::Slices(3), ..blocked })));
     let mut out = Vec::new();

@@ -23,13 +23,13 @@ use crate::compare::Comparison;
 pub const CHECK_ROWS: usize = 1024;
 
 macro_rules! mlp_workloads {
-    ($($variant:literal => $width:literal, $kind:ident, $train:literal, $weights:ident $(, $forward:ident)?;)*) => {
+    ($($variant:literal => $width:literal, $kind:ident, $train:literal, $weights:ident $(, $shape:ident)?;)*) => {
         vec![$(Workload {
             family: "mlp",
             variant: $variant,
             prepare: |d, s| {
-                let forward: Option<TileShape> = None $(.or(Some(TileShape::$forward)))?;
-                prepare(d, s, $width, MlpKind::$kind, $train, StoragePrecision::$weights, forward)
+                let shape: Option<TileShape> = None $(.or(Some(TileShape::$shape)))?;
+                prepare(d, s, $width, MlpKind::$kind, $train, StoragePrecision::$weights, shape)
             },
         }),*]
     };
@@ -52,10 +52,14 @@ pub fn workloads() -> Vec<Workload> {
         // The f16 weights (weight_precision: f16), the training shape.
         "forward w64 tiled f16" => 64, FullyFusedMLP, false, F16;
         "train w64 tiled f16" => 64, FullyFusedMLP, true, F16;
-        // The forward in the wide shape (forward_wide), whatever the device's choice.
+        // The wide shape (forward_wide, backward_wide), whatever the
+        // device's choice (the reduction stays the device's).
         "forward w32 wide" => 32, FullyFusedMLP, false, F32, Wide;
         "forward w64 wide" => 64, FullyFusedMLP, false, F32, Wide;
         "forward w128 wide" => 128, FullyFusedMLP, false, F32, Wide;
+        "train w32 wide" => 32, FullyFusedMLP, true, F32, Wide;
+        "train w64 wide" => 64, FullyFusedMLP, true, F32, Wide;
+        "train w128 wide" => 128, FullyFusedMLP, true, F32, Wide;
     }
 }
 
@@ -77,7 +81,7 @@ fn prepare(
     kind: MlpKind,
     train: bool,
     weights: StoragePrecision,
-    forward: Option<TileShape>,
+    tile_shape: Option<TileShape>,
 ) -> yamata::Result<Box<dyn Instance>> {
     let shape = MlpShape { input: 32, width, hidden_layers: 2, output: 16, activation: OutputActivation::None };
     // 2^14 rows fill any CPU device's cores many times over (a training
@@ -91,9 +95,9 @@ fn prepare(
     let problem = Problem::random("bench.mlp", shape, rows, 1.0);
     let cfg = MlpConfig { weight_precision: weights, ..config(&problem.shape, kind) };
     let mut mlp = Mlp::new(device, &cfg, rows as u32).map_err(device_error)?;
-    if let Some(shape) = forward {
-        let backward = mlp.variant().backward;
-        mlp.set_shapes(device, shape, backward).map_err(device_error)?;
+    if let Some(tile) = tile_shape {
+        let backward = if train { tile } else { mlp.variant().backward };
+        mlp.set_shapes(device, tile, backward).map_err(device_error)?;
     }
     mlp.set_params(device, &problem.weights).map_err(device_error)?;
     Ok(Box::new(MlpRun {

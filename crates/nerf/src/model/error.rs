@@ -64,7 +64,7 @@ pub enum ModelError {
     #[error("MLP: WeightGradReduction::Slices, ::Workgroup and ::Split need at least one slice or workgroup")]
     NoSlices,
     /// A tile shape asked of a pass that has no kernel in it
-    /// ([`crate::model::mlp::TileShape::Rows`] has a forward only).
+    /// ([`crate::model::mlp::TileShape::Wide`] has no split backward).
     #[error("MLP: the {shape} tile shape has no {pass} kernel")]
     NoShapeKernel { shape: &'static str, pass: &'static str },
     /// An optimizer parameter group whose `params` or `grads` buffer is too

@@ -48,7 +48,7 @@ use super::precision::HalfCopy;
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
 use super::autotune;
 use yamata_kernels::mlp::{
-    Backward, BackwardBlocked, BackwardNaive, Forward, ForwardBlocked, ForwardNaive, ForwardWide, ReduceSlices, ColumnQuad, WeightGrad,
+    Backward, BackwardBlocked, BackwardNaive, BackwardWide, Forward, ForwardBlocked, ForwardNaive, ForwardWide, ReduceSlices, ColumnQuad, WeightGrad,
 };
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
@@ -343,9 +343,9 @@ pub enum TileShape {
     /// arithmetic (llvmpipe).
     Blocked,
     /// The blocked shape's work on tiles of 16 scalar rows
-    /// (`forward_wide`), which LLVM's SLP vectoriser turns into 8- or
-    /// 16-wide multiply-adds where the other shapes run 4-wide ones (PoCL).
-    /// The forward only.
+    /// (`forward_wide`, `backward_wide`), which LLVM's SLP vectoriser turns
+    /// into 8- or 16-wide multiply-adds where the other shapes run 4-wide
+    /// ones (PoCL). No split backward ([`WeightGradReduction::Split`]).
     Wide,
 }
 
@@ -353,30 +353,19 @@ impl TileShape {
     /// Measured (the `cpu_time` bench, 2^14 rows, CPU milliseconds per run):
     /// llvmpipe under Vulkan, `mlp forward w64 tiled` 1050 lanes / 525
     /// blocked, `mlp train w64 tiled` 3060 / 1090; PoCL, forward 9.5 / 12.5,
-    /// train 35 / 38. So `Blocked` on Vulkan and wgpu CPU devices (llvmpipe),
-    /// `Lanes` everywhere else, GPUs included (not measured on one).
+    /// train 35 / 38. So `Blocked` on Vulkan and wgpu CPU devices (llvmpipe).
+    /// On PoCL `Wide` (wall ms per run, I=32 H=2 O=16, the same runs):
+    /// `mlp forward w64` 3.92 lanes / 2.18 wide, w32 1.39 / 1.00, w128
+    /// 11.9 / 6.7; `mlp train w64` 16.8 / 13.1 and 21.9 / 18.4 (the machine
+    /// slower), w128 87.7 / 37.8. `Lanes` everywhere else, GPUs included
+    /// (not measured on one).
     pub fn for_device(device: &dyn Device) -> Self {
         let info = device.info();
-        let simd_cpu_driver = info.device_type == yamata_compute::DeviceType::Cpu
-            && matches!(info.backend, yamata_compute::BackendKind::Vulkan | yamata_compute::BackendKind::Wgpu);
-        if simd_cpu_driver {
-            TileShape::Blocked
-        } else {
-            TileShape::Lanes
-        }
-    }
-
-    /// The forward's shape: [`TileShape::Wide`] on OpenCL CPU devices
-    /// (PoCL), else [`TileShape::for_device`]. Measured (the `cpu_time`
-    /// bench, 2^14 rows, I=32 H=2 O=16, wall ms per run, the same run):
-    /// PoCL, `mlp forward w64` 3.92 lanes / 2.18 wide, w32 1.39 / 1.00,
-    /// w128 11.9 / 6.7.
-    pub fn forward_for_device(device: &dyn Device) -> Self {
-        let info = device.info();
-        if info.device_type == yamata_compute::DeviceType::Cpu && info.backend == yamata_compute::BackendKind::OpenCl {
-            TileShape::Wide
-        } else {
-            Self::for_device(device)
+        let cpu = info.device_type == yamata_compute::DeviceType::Cpu;
+        match info.backend {
+            yamata_compute::BackendKind::Vulkan | yamata_compute::BackendKind::Wgpu if cpu => TileShape::Blocked,
+            yamata_compute::BackendKind::OpenCl if cpu => TileShape::Wide,
+            _ => TileShape::Lanes,
         }
     }
 }
@@ -420,6 +409,7 @@ fn backward_candidates(device: &dyn Device, config: &MlpConfig) -> Vec<(&'static
     let mut out = vec![
         ("lanes/atomic", TileShape::Lanes, DEFAULT_REDUCTION),
         ("blocked/atomic", TileShape::Blocked, DEFAULT_REDUCTION),
+        ("wide/atomic", TileShape::Wide, DEFAULT_REDUCTION),
     ];
     // The split shape lost on both CPU drivers in alternating A/B runs
     // (docs/design.md, "The split backward"), and the autotune (then a best
@@ -435,6 +425,7 @@ fn backward_candidates(device: &dyn Device, config: &MlpConfig) -> Vec<(&'static
     if fits {
         out.push(("lanes/workgroup", TileShape::Lanes, workgroup));
         out.push(("blocked/workgroup", TileShape::Blocked, workgroup));
+        out.push(("wide/workgroup", TileShape::Wide, workgroup));
     }
     out
 }
@@ -590,6 +581,8 @@ enum Passes {
         backward_blocked: Option<TypedKernel<BackwardBlocked<'static>>>,
         /// Built when [`MlpVariant::forward`] is [`TileShape::Wide`].
         forward_wide: Option<TypedKernel<ForwardWide<'static>>>,
+        /// Built when [`MlpVariant::backward`] is [`TileShape::Wide`].
+        backward_wide: Option<TypedKernel<BackwardWide<'static>>>,
     },
     Naive { forward: TypedKernel<ForwardNaive<'static>>, backward: TypedKernel<BackwardNaive<'static>> },
 }
@@ -610,11 +603,20 @@ impl MlpVariant {
     }
     /// The device's defaults without tuning.
     pub fn for_device(device: &dyn Device, config: &MlpConfig) -> Self {
-        Self {
-            forward: TileShape::forward_for_device(device),
-            backward: TileShape::for_device(device),
-            reduction: WeightGradReduction::for_device(device, config),
-        }
+        Self::uniform(TileShape::for_device(device), WeightGradReduction::for_device(device, config))
+    }
+}
+
+/// The backward's bindings without the split shape's records (the naive
+/// and wide backward bind none).
+fn without_split(b: Backward<'_>) -> BackwardNaive<'_> {
+    BackwardNaive {
+        bw_input: b.bw_input,
+        bw_weights: b.bw_weights,
+        bw_record: b.bw_record,
+        bw_d_output: b.bw_d_output,
+        bw_d_weights: b.bw_d_weights,
+        bw_d_input: b.bw_d_input,
     }
 }
 
@@ -638,6 +640,7 @@ impl Passes {
                     forward_blocked: None,
                     backward_blocked: None,
                     forward_wide: None,
+                    backward_wide: None,
                 }
             }
             MlpKind::NaiveMLP => {
@@ -649,10 +652,13 @@ impl Passes {
     /// The backward built again with `spec` (another reduction).
     fn rebuild_backward(&mut self, device: &dyn Device, spec: &Specialization) -> Result<()> {
         match self {
-            Passes::Fused { backward, backward_blocked, .. } => {
+            Passes::Fused { backward, backward_blocked, backward_wide, .. } => {
                 *backward = Backward::kernel(device, spec)?;
                 if let Some(b) = backward_blocked {
                     *b = BackwardBlocked::kernel(device, spec)?;
+                }
+                if let Some(w) = backward_wide {
+                    *w = BackwardWide::kernel(device, spec)?;
                 }
             }
             Passes::Naive { backward, .. } => *backward = BackwardNaive::kernel(device, spec)?,
@@ -669,7 +675,7 @@ impl Passes {
         spec: &Specialization,
         backward_spec: &Specialization,
     ) -> Result<()> {
-        if let Passes::Fused { forward_blocked, backward_blocked, forward_wide, .. } = self {
+        if let Passes::Fused { forward_blocked, backward_blocked, forward_wide, backward_wide, .. } = self {
             *forward_blocked = match forward {
                 TileShape::Blocked => Some(ForwardBlocked::kernel(device, spec)?),
                 TileShape::Lanes | TileShape::Wide => None,
@@ -680,8 +686,11 @@ impl Passes {
             };
             *backward_blocked = match backward {
                 TileShape::Blocked => Some(BackwardBlocked::kernel(device, backward_spec)?),
-                TileShape::Lanes => None,
-                TileShape::Wide => return Err(ModelError::NoShapeKernel { shape: "wide", pass: "backward" }),
+                TileShape::Lanes | TileShape::Wide => None,
+            };
+            *backward_wide = match backward {
+                TileShape::Wide => Some(BackwardWide::kernel(device, backward_spec)?),
+                TileShape::Lanes | TileShape::Blocked => None,
             };
         }
         Ok(())
@@ -699,18 +708,9 @@ impl Passes {
     fn backward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Backward<'a>, params: &MlpParams, groups: u32) {
         match self {
             Passes::Fused { backward_blocked: Some(b), .. } => b.dispatch(rec, &BackwardBlocked::from(bindings), params, [groups, 1, 1]),
+            Passes::Fused { backward_wide: Some(w), .. } => w.dispatch(rec, &BackwardWide::from(without_split(bindings)), params, [groups, 1, 1]),
             Passes::Fused { backward, .. } => backward.dispatch(rec, &bindings, params, [groups, 1, 1]),
-            Passes::Naive { backward, .. } => {
-                let naive = BackwardNaive {
-                    bw_input: bindings.bw_input,
-                    bw_weights: bindings.bw_weights,
-                    bw_record: bindings.bw_record,
-                    bw_d_output: bindings.bw_d_output,
-                    bw_d_weights: bindings.bw_d_weights,
-                    bw_d_input: bindings.bw_d_input,
-                };
-                backward.dispatch(rec, &naive, params, [groups, 1, 1])
-            }
+            Passes::Naive { backward, .. } => backward.dispatch(rec, &without_split(bindings), params, [groups, 1, 1]),
         }
     }
 }
@@ -810,7 +810,7 @@ impl Mlp {
     /// The variant the network runs.
     pub fn variant(&self) -> MlpVariant {
         let (forward, backward) = match &self.passes {
-            Passes::Fused { forward_blocked, backward_blocked, forward_wide, .. } => (
+            Passes::Fused { forward_blocked, backward_blocked, forward_wide, backward_wide, .. } => (
                 if forward_blocked.is_some() {
                     TileShape::Blocked
                 } else if forward_wide.is_some() {
@@ -818,7 +818,13 @@ impl Mlp {
                 } else {
                     TileShape::Lanes
                 },
-                if backward_blocked.is_some() { TileShape::Blocked } else { TileShape::Lanes },
+                if backward_blocked.is_some() {
+                    TileShape::Blocked
+                } else if backward_wide.is_some() {
+                    TileShape::Wide
+                } else {
+                    TileShape::Lanes
+                },
             ),
             Passes::Naive { .. } => (TileShape::Lanes, TileShape::Lanes),
         };
@@ -828,6 +834,9 @@ impl Mlp {
     /// Choose the tiled kernels' shapes (builds the blocked ones when asked;
     /// the naive kernels ignore them).
     pub fn set_shapes(&mut self, device: &dyn Device, forward: TileShape, backward: TileShape) -> Result<()> {
+        if backward == TileShape::Wide && matches!(self.reduction, WeightGradReduction::Split(_)) {
+            return Err(ModelError::NoShapeKernel { shape: "wide", pass: "split backward" });
+        }
         let spec = self.config.specialization();
         self.passes.set_shapes(device, forward, backward, &spec, &backward_spec(&self.config, self.reduction))
     }
@@ -864,6 +873,9 @@ impl Mlp {
     /// Choose how the backward combines weight gradients (allocates the
     /// slices for [`WeightGradReduction::Slices`]).
     pub fn set_weight_grad_reduction(&mut self, device: &dyn Device, mode: WeightGradReduction) -> Result<()> {
+        if matches!(mode, WeightGradReduction::Split(_)) && self.variant().backward == TileShape::Wide {
+            return Err(ModelError::NoShapeKernel { shape: "wide", pass: "split backward" });
+        }
         self.slices = match mode {
             WeightGradReduction::Atomic => None,
             WeightGradReduction::Slices(0) | WeightGradReduction::Workgroup(0) | WeightGradReduction::Split(0) => {
@@ -1019,7 +1031,7 @@ impl Mlp {
 
     /// Loop iterations one invocation of the tiled kernels runs per tile,
     /// and once per launch (the `Workgroup` reduction's zeroing and flush
-    /// of its gradients, 0 with another reduction): an upper bound over both shapes and both passes,
+    /// of its gradients, 0 with another reduction): an upper bound over the three shapes and both passes,
     /// counted from the loops of kernels/mlp.wgsl with at least WIDTH / 4
     /// lanes (the blocked shape's), none of them unrolled: per tile the
     /// tile and layer loops, the tile loads (dim x 4 quads over the lanes),
