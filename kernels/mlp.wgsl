@@ -67,8 +67,9 @@
 // invocations, each owning four neurons, so a tile's quads are loaded once
 // for four weights.
 //
-// Wide shape (forward_wide, for PoCL): the blocked shape's work on tiles
-// of 16 scalar rows, which LLVM vectorises 8 or 16 wide (see forward_wide).
+// Wide shape (forward_wide, backward_wide; for PoCL): the blocked shape's
+// work on tiles of 16 scalar rows, which LLVM vectorises 8 or 16 wide (see
+// forward_wide).
 //
 // Split shape (STORE_DELTAS = 1, with weight_grad; tiny-cuda-nn's layout of
 // the work): the backward computes only d_l and dL/dx and writes every
@@ -400,22 +401,10 @@ fn forward_blocked(@builtin(local_invocation_index) lid: u32,
 // access has a constant offset: naga's OpenCL indices are u32 sums that
 // may wrap, across which LLVM merges no loads.
 struct Rows16 {
-    r0: f32,
-    r1: f32,
-    r2: f32,
-    r3: f32,
-    r4: f32,
-    r5: f32,
-    r6: f32,
-    r7: f32,
-    r8: f32,
-    r9: f32,
-    r10: f32,
-    r11: f32,
-    r12: f32,
-    r13: f32,
-    r14: f32,
-    r15: f32,
+    r0: f32, r1: f32, r2: f32, r3: f32,
+    r4: f32, r5: f32, r6: f32, r7: f32,
+    r8: f32, r9: f32, r10: f32, r11: f32,
+    r12: f32, r13: f32, r14: f32, r15: f32,
 }
 
 // acc + w x, row by row.
@@ -542,6 +531,8 @@ fn forward_wide(@builtin(local_invocation_index) lid: u32,
                 let wb = w0 + min(j + 1u, n_out - 1u) * n_in;
                 let wc = w0 + min(j + 2u, n_out - 1u) * n_in;
                 let wd = w0 + min(j + 3u, n_out - 1u) * n_in;
+                // z[r][j'] = sum_k W[j'][k] a[r][k] for j' = j..j+3, the
+                // tile's 16 rows at once.
                 var a = Rows16();
                 var b = Rows16();
                 var c = Rows16();

@@ -103,8 +103,8 @@ struct Variant {
     otype: MlpKind,
     /// Set explicitly: the device's default differs per driver.
     tile_shape: TileShape,
-    /// The forward's shape where it differs from `tile_shape`
-    /// ([`TileShape::Wide`] has a forward only).
+    /// The forward's shape where it differs from `tile_shape` (a wide
+    /// forward's record into the lanes backward).
     forward_shape: Option<TileShape>,
     reduction: WeightGradReduction,
     max_groups: Option<u32>,

@@ -350,6 +350,16 @@ pub enum TileShape {
 }
 
 impl TileShape {
+    /// A pass's shape from which of its optional kernels is built (none:
+    /// the lanes kernel).
+    fn built(blocked: bool, wide: bool) -> Self {
+        match (blocked, wide) {
+            (true, _) => TileShape::Blocked,
+            (false, true) => TileShape::Wide,
+            (false, false) => TileShape::Lanes,
+        }
+    }
+
     /// Measured (the `cpu_time` bench, 2^14 rows, CPU milliseconds per run):
     /// llvmpipe under Vulkan, `mlp forward w64 tiled` 1050 lanes / 525
     /// blocked, `mlp train w64 tiled` 3060 / 1090; PoCL, forward 9.5 / 12.5,
@@ -811,27 +821,15 @@ impl Mlp {
     pub fn variant(&self) -> MlpVariant {
         let (forward, backward) = match &self.passes {
             Passes::Fused { forward_blocked, backward_blocked, forward_wide, backward_wide, .. } => (
-                if forward_blocked.is_some() {
-                    TileShape::Blocked
-                } else if forward_wide.is_some() {
-                    TileShape::Wide
-                } else {
-                    TileShape::Lanes
-                },
-                if backward_blocked.is_some() {
-                    TileShape::Blocked
-                } else if backward_wide.is_some() {
-                    TileShape::Wide
-                } else {
-                    TileShape::Lanes
-                },
+                TileShape::built(forward_blocked.is_some(), forward_wide.is_some()),
+                TileShape::built(backward_blocked.is_some(), backward_wide.is_some()),
             ),
             Passes::Naive { .. } => (TileShape::Lanes, TileShape::Lanes),
         };
         MlpVariant { forward, backward, reduction: self.reduction }
     }
 
-    /// Choose the tiled kernels' shapes (builds the blocked ones when asked;
+    /// Choose the tiled kernels' shapes (builds the blocked or wide ones when asked;
     /// the naive kernels ignore them).
     pub fn set_shapes(&mut self, device: &dyn Device, forward: TileShape, backward: TileShape) -> Result<()> {
         if backward == TileShape::Wide && matches!(self.reduction, WeightGradReduction::Split(_)) {
