@@ -38,8 +38,8 @@ fn first_use_times_the_candidates_and_later_uses_read_the_cache() {
     let names: Vec<&str> = choices.iter().map(|(k, _)| k.as_str()).collect();
     assert_eq!(names, [tune_key("backward", &config), tune_key("forward", &config)], "{text}");
     for (key, c) in &choices {
-        // PoCL has both shapes and (512 KiB of workgroup memory) both reductions.
-        let want = if key.contains("forward") { 2 } else { 4 };
+        // PoCL has the three shapes and (512 KiB of workgroup memory) both reductions.
+        let want = if key.contains("forward") { 3 } else { 6 };
         assert_eq!(c.candidates.len(), want, "{key}: {c:?}");
         assert!(c.candidates.iter().all(|(_, ms)| ms.is_finite() && *ms > 0.0), "{key}: {c:?}");
         let best = c.candidates.iter().map(|(_, ms)| *ms).fold(f64::INFINITY, f64::min);
