@@ -22,6 +22,10 @@
 //   Levels are stored one after another: level l's entry e is table entry
 //   offset_l + e, its feature f is table[(offset_l + e) F + f].
 // Output, point-major: out[p (L F) + l F + f] = sum_v w_v table[(offset_l + entry(v)) F + f].
+// The forwards read the f32 table two floats at a time (`TablePair`, one
+// 8-byte load: an entry's two features at F = 2, tiny-cuda-nn's vector load
+// of an entry's features), as forward_half reads its f16 pairs; at F = 1 a
+// pair is two entries, so the host pads an odd-length table by one float.
 //
 // Backward: d table[(offset_l + entry(v)) F + f] += w_v dL/dout[p (L F) + l F + f]
 // into a gradient table of the table's layout that the caller zeroed
@@ -56,6 +60,12 @@ struct LevelInfo {
     scale: f32,
     // V (vertices per axis) for a dense level, 0 for a hashed one.
     dense_side: u32,
+}
+
+// Table floats 2i and 2i + 1.
+struct TablePair {
+    first: f32,
+    second: f32,
 }
 
 struct EncodeParams {
@@ -107,9 +117,14 @@ fn corner_base(c: u32, level: LevelInfo, ax: Axis, ay: Axis, az: Axis) -> u32 {
 
 @group(0) @binding(0) var<storage, read> fw_positions: array<f32>;
 @group(0) @binding(1) var<storage, read> fw_levels: array<LevelInfo>;
-@group(0) @binding(2) var<storage, read> fw_table: array<f32>;
+@group(0) @binding(2) var<storage, read> fw_table: array<TablePair>;
 @group(0) @binding(3) var<storage, read_write> fw_out: array<f32>;
 @group(0) @binding(4) var<uniform> fw_params: EncodeParams;
+
+// Table float i from its pair (F = 1: entry i is half i % 2 of pair i / 2).
+fn pair_half(pair: TablePair, i: u32) -> f32 {
+    return select(pair.first, pair.second, (i & 1u) != 0u);
+}
 
 // Point p's encoding at level l (forward's work for one invocation).
 fn encode_point_level(p: u32, l: u32, width: u32) {
@@ -124,8 +139,14 @@ fn encode_point_level(p: u32, l: u32, width: u32) {
     for (var c = 0u; c < 8u; c++) {
         let w = corner_weight(c, ax, ay, az);
         let base = corner_base(c, level, ax, ay, az);
-        for (var f = 0u; f < N_FEATURES; f++) {
-            acc[f] += w * fw_table[base + f];
+        if (N_FEATURES == 1u) {
+            acc[0] += w * pair_half(fw_table[base >> 1u], base);
+        } else {
+            for (var f = 0u; f < N_FEATURES; f += 2u) {
+                let pair = fw_table[(base + f) >> 1u];
+                acc[f] += w * pair.first;
+                acc[f + 1u] += w * pair.second;
+            }
         }
     }
     let out = p * width + l * N_FEATURES;
@@ -228,8 +249,23 @@ fn encode_quad_level(p0: u32, n: u32, l: u32, width: u32) {
     for (var c = 0u; c < 8u; c++) {
         let w = corner_weight4(c, ax, ay, az);
         let b = corner_base4(c, level, ax, ay, az);
-        for (var f = 0u; f < N_FEATURES; f++) {
-            acc[f] += w * vec4<f32>(fw_table[b.x + f], fw_table[b.y + f], fw_table[b.z + f], fw_table[b.w + f]);
+        if (N_FEATURES == 1u) {
+            let t = vec4<f32>(pair_half(fw_table[b.x >> 1u], b.x), pair_half(fw_table[b.y >> 1u], b.y),
+                              pair_half(fw_table[b.z >> 1u], b.z), pair_half(fw_table[b.w >> 1u], b.w));
+            acc[0] += w * t;
+        } else {
+            // One 8-byte load per point and pair: the four points' pairs
+            // are four loads, not two gathers of four floats (measured on
+            // PoCL: 1.6x the points a second, docs/design.md).
+            for (var f = 0u; f < N_FEATURES; f += 2u) {
+                let h = (b + f) >> vec4<u32>(1u);
+                let t0 = fw_table[h.x];
+                let t1 = fw_table[h.y];
+                let t2 = fw_table[h.z];
+                let t3 = fw_table[h.w];
+                acc[f] += w * vec4<f32>(t0.first, t1.first, t2.first, t3.first);
+                acc[f + 1u] += w * vec4<f32>(t0.second, t1.second, t2.second, t3.second);
+            }
         }
     }
     let out = p0 * width + l * N_FEATURES;
@@ -530,7 +566,7 @@ fn backward(@builtin(local_invocation_index) lid: u32,
 @group(0) @binding(0) var<storage, read> bl_positions: array<f32>;
 @group(0) @binding(1) var<storage, read> bl_levels: array<LevelInfo>;
 @group(0) @binding(2) var<storage, read> bl_d_out: array<f32>;
-@group(0) @binding(3) var<storage, read_write> bl_grad: array<f32>;
+@group(0) @binding(3) var<storage, read_write> bl_grad: array<TablePair>;
 @group(0) @binding(4) var<uniform> bl_params: EncodeParams;
 
 // The CPU shape: one invocation per level (workgroups of one, grid-stride
@@ -544,6 +580,13 @@ fn backward(@builtin(local_invocation_index) lid: u32,
 // GPU would run 16 invocations). The points go four at a time through
 // forward_quads' vec4 helpers (cells, weights and entries), then their
 // contributions are added point by point: the same sums in the same order.
+// The gradient table is read and written two floats at a time (`TablePair`).
+// sum + v, except that a contribution of exactly zero leaves the sum's bits
+// as they are (-0 + +0 would be +0): the other backwards skip those.
+fn add_nonzero(sum: f32, v: f32) -> f32 {
+    return select(sum + v, sum, v == 0.0);
+}
+
 @compute @workgroup_size(1)
 fn backward_level(@builtin(workgroup_id) wid: vec3<u32>,
                   @builtin(num_workgroups) groups: vec3<u32>) {
@@ -567,10 +610,21 @@ fn backward_level(@builtin(workgroup_id) wid: vec3<u32>,
             for (var i = 0u; i < min(n - p0, 4u); i++) {
                 let g_base = (p0 + i) * width + l * N_FEATURES;
                 for (var c = 0u; c < 8u; c++) {
-                    for (var f = 0u; f < N_FEATURES; f++) {
-                        let v = weight[c][i] * bl_d_out[g_base + f];
-                        if (!(v == 0.0)) {
-                            bl_grad[base[c][i] + f] += v;
+                    let b = base[c][i];
+                    if (N_FEATURES == 1u) {
+                        let v = weight[c][i] * bl_d_out[g_base];
+                        if ((b & 1u) == 0u) {
+                            bl_grad[b >> 1u].first = add_nonzero(bl_grad[b >> 1u].first, v);
+                        } else {
+                            bl_grad[b >> 1u].second = add_nonzero(bl_grad[b >> 1u].second, v);
+                        }
+                    } else {
+                        // A pair of features, one 8-byte read-modify-write.
+                        for (var f = 0u; f < N_FEATURES; f += 2u) {
+                            let v0 = weight[c][i] * bl_d_out[g_base + f];
+                            let v1 = weight[c][i] * bl_d_out[g_base + f + 1u];
+                            let old = bl_grad[(b + f) >> 1u];
+                            bl_grad[(b + f) >> 1u] = TablePair(add_nonzero(old.first, v0), add_nonzero(old.second, v1));
                         }
                     }
                 }

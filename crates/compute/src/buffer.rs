@@ -91,6 +91,14 @@ impl<T: bytemuck::Pod> TypedBuffer<T> {
         Ok(Self { buffer, len, _t: PhantomData })
     }
 
+    /// Allocate `len` elements followed by `spare` more that reads, writes
+    /// and [`Self::len`] leave out (contents unspecified): room for a kernel
+    /// that reads the buffer in wider units than `T`.
+    pub fn with_spare(device: &dyn Device, len: usize, spare: usize) -> Result<Self> {
+        let buffer = device.alloc(Self::bytes_for(len + spare)?)?;
+        Ok(Self { buffer, len, _t: PhantomData })
+    }
+
     /// Allocate and upload.
     pub fn from_slice(device: &dyn Device, data: &[T]) -> Result<Self> {
         let b = Self::new(device, data.len())?;
@@ -102,7 +110,12 @@ impl<T: bytemuck::Pod> TypedBuffer<T> {
 
     /// Allocate `len` zeroed elements.
     pub fn zeroed(device: &dyn Device, len: usize) -> Result<Self> {
-        let b = Self::new(device, len)?;
+        Self::zeroed_with_spare(device, len, 0)
+    }
+
+    /// [`Self::with_spare`], every byte zeroed (the spare elements too).
+    pub fn zeroed_with_spare(device: &dyn Device, len: usize, spare: usize) -> Result<Self> {
+        let b = Self::with_spare(device, len, spare)?;
         device.submit(
             &[crate::Command::Fill { buffer: &b.buffer, offset: 0, size: b.buffer.size(), value: 0 }],
             crate::SubmitOptions::default(),

@@ -19,6 +19,14 @@ wgsl_struct! {
         pub dense_side: u32,
     }
 
+    /// Table floats `2i` and `2i + 1`, as the forwards read the f32 table:
+    /// one 8-byte load (an entry's two features at `F = 2`; two entries at
+    /// `F = 1`, for which the table is padded to an even length).
+    pub struct TablePair {
+        pub first: f32,
+        pub second: f32,
+    }
+
     /// The kernels' parameter block (8 bytes).
     #[derive(Eq)]
     pub struct EncodeParams {
@@ -40,7 +48,7 @@ kernel_family! {
     Forward = "forward", ForwardQuads = "forward_quads"; params EncodeParams; {
         fw_positions: read f32,
         fw_levels: read LevelInfo,
-        fw_table: read f32,
+        fw_table: read TablePair,
         fw_out: read_write f32,
     }
 
@@ -50,7 +58,7 @@ kernel_family! {
     ForwardReuse = "forward_reuse", ForwardQuadsReuse = "forward_quads_reuse"; params EncodeParams; {
         fw_positions: read f32,
         fw_levels: read LevelInfo,
-        fw_table: read f32,
+        fw_table: read TablePair,
         fw_out: read_write f32,
         fr_sources: read u32,
         fr_previous: read f32,
@@ -82,6 +90,6 @@ kernel_family! {
         bl_positions: read f32,
         bl_levels: read LevelInfo,
         bl_d_out: read f32,
-        bl_grad: read_write f32,
+        bl_grad: read_write TablePair,
     }
 }

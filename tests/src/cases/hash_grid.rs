@@ -574,6 +574,29 @@ pub fn stress(device: &dyn Device) -> CaseResult {
         Outcome::new("hash_grid.stress collisions", r.forward.merge(r.merged).merge(r.atomic).merge(r.level))
             .with_note(format!("T=2^2, 512 points, up to {} terms per float", r.deepest)),
     );
+
+    // An odd-length table at F = 1 (one dense level of 5^3 entries): the
+    // forwards and the per-level backward read it in pairs of floats, and
+    // the corner (1, 1, 1) reaches its last entry, whose pair ends in the
+    // buffer's padding float.
+    let c = config(1, 1, 16, 4.0, None, 2.0);
+    let mut pos = positions(&mut rng, 64, 2, 32, 1.0 / 64.0);
+    for &x in &faces {
+        for &y in &faces {
+            for &z in &faces {
+                pos.extend([x, y, z]);
+            }
+        }
+    }
+    let (table, d_out) = inputs_for(&mut rng, &c, &pos);
+    if c.n_params() % 2 == 0 {
+        return Err(yamata::Error::BufferRange(format!("the odd-table row's table has {} floats", c.n_params())));
+    }
+    let r = check(device, &c, &table, &pos, &d_out)?;
+    out.push(
+        Outcome::new("hash_grid.stress F=1 odd table", r.forward.merge(r.merged).merge(r.atomic).merge(r.level))
+            .with_note(format!("{} floats, {} points with the box's corners, fwd + every bwd", c.n_params(), pos.len() / 3)),
+    );
     Ok(out)
 }
 

@@ -52,7 +52,7 @@ use super::config::{self, ConfigError};
 use super::error::{check_floats, Component, ModelError};
 use super::precision::HalfCopy;
 use yamata_compute::{BackendKind, Buffer, Device, DeviceInfo, Recording, Specialization, TypedBuffer};
-use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf, ForwardQuads, ForwardQuadsReuse, ForwardReuse};
+use yamata_kernels::hash_grid::{Backward, BackwardAtomic, BackwardLevel, Forward, ForwardHalf, ForwardQuads, ForwardQuadsReuse, ForwardReuse, TablePair};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block(s): one Rust type per WGSL struct, shared
@@ -490,8 +490,9 @@ impl HashGrid {
             backward_level: BackwardLevel::kernel(device, &spec)?,
             mode: BackwardMode::for_device(device),
             level_buffer: TypedBuffer::from_slice(device, &levels)?,
-            params: TypedBuffer::new(device, n)?,
-            grads: TypedBuffer::zeroed(device, n)?,
+            // Even-length buffers: the forwards read the table in pairs.
+            params: TypedBuffer::with_spare(device, n, n % 2)?,
+            grads: TypedBuffer::zeroed_with_spare(device, n, n % 2)?,
             half,
             levels,
             config,
@@ -584,6 +585,12 @@ impl HashGrid {
     /// Parameter floats (the table's length).
     pub fn n_params(&self) -> usize {
         self.params.len()
+    }
+    /// The f32 table as the forwards read it, two floats at a time (the
+    /// buffer has a float of padding past an odd-length table, as the
+    /// gradient table has for `backward_level`).
+    fn table_pairs(&self) -> &ArrayView<TablePair> {
+        ArrayView::assume(self.params.buffer())
     }
     /// Encoding floats per point.
     pub fn output_width(&self) -> u32 {
@@ -698,7 +705,7 @@ impl HashGrid {
                 let bindings = Forward {
                     fw_positions: ArrayView::assume(positions),
                     fw_levels: &self.level_buffer,
-                    fw_table: &self.params,
+                    fw_table: self.table_pairs(),
                     fw_out: ArrayView::assume(out),
                 };
                 match self.shape {
@@ -751,7 +758,7 @@ impl HashGrid {
         let bindings = ForwardReuse {
             fw_positions: ArrayView::assume(positions),
             fw_levels: &self.level_buffer,
-            fw_table: &self.params,
+            fw_table: self.table_pairs(),
             fw_out: ArrayView::assume(out),
             fr_sources: ArrayView::assume(reuse.sources),
             fr_previous: ArrayView::assume(reuse.previous),
@@ -837,7 +844,7 @@ impl HashGrid {
                         bl_positions: bindings.bw_positions,
                         bl_levels: bindings.bw_levels,
                         bl_d_out: bindings.bw_d_out,
-                        bl_grad: bindings.bw_grad,
+                        bl_grad: ArrayView::assume(self.grads.buffer()),
                     };
                     let levels = u64::from(self.config.n_levels);
                     self.backward_level.dispatch_items(rec, device, &bindings, &params, levels)
