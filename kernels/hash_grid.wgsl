@@ -22,10 +22,11 @@
 //   Levels are stored one after another: level l's entry e is table entry
 //   offset_l + e, its feature f is table[(offset_l + e) F + f].
 // Output, point-major: out[p (L F) + l F + f] = sum_v w_v table[(offset_l + entry(v)) F + f].
-// The forwards read the f32 table two floats at a time (`TablePair`, one
-// 8-byte load: an entry's two features at F = 2, tiny-cuda-nn's vector load
-// of an entry's features), as forward_half reads its f16 pairs; at F = 1 a
-// pair is two entries, so the host pads an odd-length table by one float.
+// The f32 forwards (and backward_level, its gradient table) access the table
+// two floats at a time (`TablePair`, one 8-byte element: an entry's two
+// features at F = 2, as tiny-cuda-nn loads an entry's features as one
+// vector; forward_half reads its f16 pairs alike); at F = 1 a pair is two
+// entries, so the host pads an odd-length table by one float.
 //
 // Backward: d table[(offset_l + entry(v)) F + f] += w_v dL/dout[p (L F) + l F + f]
 // into a gradient table of the table's layout that the caller zeroed
@@ -254,9 +255,9 @@ fn encode_quad_level(p0: u32, n: u32, l: u32, width: u32) {
                               pair_half(fw_table[b.z >> 1u], b.z), pair_half(fw_table[b.w >> 1u], b.w));
             acc[0] += w * t;
         } else {
-            // One 8-byte load per point and pair: the four points' pairs
-            // are four loads, not two gathers of four floats (measured on
-            // PoCL: 1.6x the points a second, docs/design.md).
+            // One 8-byte element per point and pair: on PoCL four plain
+            // loads instead of two gathers of four floats (docs/design.md,
+            // "The table read in pairs of floats").
             for (var f = 0u; f < N_FEATURES; f += 2u) {
                 let h = (b + f) >> vec4<u32>(1u);
                 let t0 = fw_table[h.x];
@@ -563,6 +564,12 @@ fn backward(@builtin(local_invocation_index) lid: u32,
     }
 }
 
+// sum + v, except that a contribution of exactly zero leaves the sum's bits
+// as they are (-0 + +0 would be +0): the other backwards skip those.
+fn add_nonzero(sum: f32, v: f32) -> f32 {
+    return select(sum + v, sum, v == 0.0);
+}
+
 @group(0) @binding(0) var<storage, read> bl_positions: array<f32>;
 @group(0) @binding(1) var<storage, read> bl_levels: array<LevelInfo>;
 @group(0) @binding(2) var<storage, read> bl_d_out: array<f32>;
@@ -581,12 +588,6 @@ fn backward(@builtin(local_invocation_index) lid: u32,
 // forward_quads' vec4 helpers (cells, weights and entries), then their
 // contributions are added point by point: the same sums in the same order.
 // The gradient table is read and written two floats at a time (`TablePair`).
-// sum + v, except that a contribution of exactly zero leaves the sum's bits
-// as they are (-0 + +0 would be +0): the other backwards skip those.
-fn add_nonzero(sum: f32, v: f32) -> f32 {
-    return select(sum + v, sum, v == 0.0);
-}
-
 @compute @workgroup_size(1)
 fn backward_level(@builtin(workgroup_id) wid: vec3<u32>,
                   @builtin(num_workgroups) groups: vec3<u32>) {
