@@ -19,9 +19,10 @@ wgsl_struct! {
         pub dense_side: u32,
     }
 
-    /// Table floats `2i` and `2i + 1`, as the forwards read the f32 table:
-    /// one 8-byte load (an entry's two features at `F = 2`; two entries at
-    /// `F = 1`, for which the table is padded to an even length).
+    /// Table floats `2i` and `2i + 1`, as the f32 forwards read the table
+    /// and `backward_level` its gradient: one 8-byte element (an entry's
+    /// two features at `F = 2`; two entries at `F = 1`, for which both
+    /// tables are padded to an even length).
     pub struct TablePair {
         pub first: f32,
         pub second: f32,
