@@ -718,7 +718,17 @@ impl<'a> Writer<'a> {
             params.extend(self.global_parameter(g)?);
         }
         let params = if params.is_empty() { "void".to_string() } else { params.join(", ") };
-        Ok(format!("{ret} {fname}({params})"))
+        // A struct passed or returned by value goes through the stack in
+        // the CPU ABI, and the callee's wide loads of the caller's narrow
+        // stores stall on store forwarding (perf on PoCL: half of the
+        // MLP forward's record stores' time on one load); inlined, the
+        // struct stays in registers. Only those: inlining every helper
+        // makes PoCL's compile ~1.5x slower for no more speed.
+        let by_value_struct = |ty: Handle<naga::Type>| matches!(self.module.types[ty].inner, TypeInner::Struct { .. });
+        let inline = function.result.as_ref().is_some_and(|r| by_value_struct(r.ty))
+            || function.arguments.iter().any(|a| by_value_struct(a.ty));
+        let attr = if inline { "__attribute__((always_inline)) " } else { "" };
+        Ok(format!("{attr}{ret} {fname}({params})"))
     }
 
     fn local_name(&self, ctx: &FnCtx, local: Handle<naga::LocalVariable>) -> String {
