@@ -117,6 +117,11 @@ override IN4: u32 = (IN_DIM + 3u) / 4u * 4u;
 override ACT4: u32 = (IN4 + HIDDEN_LAYERS * WIDTH) / 4u;
 override DELTA4: u32 = (HIDDEN_LAYERS * WIDTH + (OUT_DIM + 3u) / 4u * 4u) / 4u;
 override N_PARAMS: u32 = WIDTH * IN_DIM + (HIDDEN_LAYERS - 1u) * WIDTH * WIDTH + OUT_DIM * WIDTH;
+// 1: backward_wide's workgroup gradients hold one float per weight, four
+// consecutive inputs' weights a vec4 (see backward_wide); needs every
+// layer's input width a multiple of 4, so that each weight row is whole
+// vec4s and an invocation's four inputs are always in the layer.
+override WB_DW_BY_INPUT: u32 = select(0u, DW_IN_WORKGROUP, IN_DIM % 4u == 0u && WIDTH % 4u == 0u);
 
 struct MlpParams {
     n_rows: u32,
@@ -1062,6 +1067,61 @@ fn wb_finish_delta(l: u32, row0: u32, rows: u32, nxt: u32, k: u32, p: Rows16) {
     }
 }
 
+// 16 vec4s: row r of four columns of a tile (WB_DW_BY_INPUT).
+struct Quads16 {
+    q0: vec4<f32>, q1: vec4<f32>, q2: vec4<f32>, q3: vec4<f32>,
+    q4: vec4<f32>, q5: vec4<f32>, q6: vec4<f32>, q7: vec4<f32>,
+    q8: vec4<f32>, q9: vec4<f32>, q10: vec4<f32>, q11: vec4<f32>,
+    q12: vec4<f32>, q13: vec4<f32>, q14: vec4<f32>, q15: vec4<f32>,
+}
+
+// Columns a, b, c, d of the tile's 16 rows as rows of four: a 16x4 transpose.
+fn rows_of_four(a: Rows16, b: Rows16, c: Rows16, d: Rows16) -> Quads16 {
+    return Quads16(vec4<f32>(a.r0, b.r0, c.r0, d.r0), vec4<f32>(a.r1, b.r1, c.r1, d.r1),
+        vec4<f32>(a.r2, b.r2, c.r2, d.r2), vec4<f32>(a.r3, b.r3, c.r3, d.r3),
+        vec4<f32>(a.r4, b.r4, c.r4, d.r4), vec4<f32>(a.r5, b.r5, c.r5, d.r5),
+        vec4<f32>(a.r6, b.r6, c.r6, d.r6), vec4<f32>(a.r7, b.r7, c.r7, d.r7),
+        vec4<f32>(a.r8, b.r8, c.r8, d.r8), vec4<f32>(a.r9, b.r9, c.r9, d.r9),
+        vec4<f32>(a.r10, b.r10, c.r10, d.r10), vec4<f32>(a.r11, b.r11, c.r11, d.r11),
+        vec4<f32>(a.r12, b.r12, c.r12, d.r12), vec4<f32>(a.r13, b.r13, c.r13, d.r13),
+        vec4<f32>(a.r14, b.r14, c.r14, d.r14), vec4<f32>(a.r15, b.r15, c.r15, d.r15));
+}
+
+// sum_r d[r] x[r] over the tile's rows, x[r] four inputs' a_l[r]: four
+// weights' gradients at once, in two chains (even and odd rows) so that
+// each multiply-add waits on the one two back.
+fn dw_by_input(d: Rows16, x: Quads16) -> vec4<f32> {
+    var even = d.r0 * x.q0;
+    var odd = d.r1 * x.q1;
+    even += d.r2 * x.q2; odd += d.r3 * x.q3;
+    even += d.r4 * x.q4; odd += d.r5 * x.q5;
+    even += d.r6 * x.q6; odd += d.r7 * x.q7;
+    even += d.r8 * x.q8; odd += d.r9 * x.q9;
+    even += d.r10 * x.q10; odd += d.r11 * x.q11;
+    even += d.r12 * x.q12; odd += d.r13 * x.q13;
+    even += d.r14 * x.q14; odd += d.r15 * x.q15;
+    return even + odd;
+}
+
+// WB_DW_BY_INPUT: after every tile's adds, one atomic per weight per
+// workgroup (weight p is component p % 4 of bw_dw[p / 4]).
+fn wb_flush_dw_by_input(slice: u32, lid: u32, lanes: u32) {
+    for (var p = lid; p < N_PARAMS; p += lanes) {
+        let g = bw_dw[p / 4u][p % 4u];
+        if (g != 0.0) {
+            atomicAdd(&bw_d_weights[slice + p], g);
+        }
+    }
+}
+
+// Workgroup gradients in backward_wide (DW_IN_WORKGROUP): by default each
+// weight's vec4 of row-quad partial sums, as the other backwards, which
+// costs four vec4 read-modify-writes of workgroup memory per output j for
+// an invocation's four weights and N_PARAMS vec4s (101 KB for the colour
+// net: more than a CPU core's L1). With WB_DW_BY_INPUT the invocation
+// keeps its four inputs' rows transposed (row r of the four columns a
+// vec4) and adds sum_r d[r][j] a_l[r][k..k+3] into one vec4 holding the
+// four weights: one read-modify-write per j and a quarter of the memory.
 @compute @workgroup_size(BLOCKED_LANES)
 fn backward_wide(@builtin(local_invocation_index) lid: u32,
                  @builtin(workgroup_id) wid: vec3<u32>,
@@ -1100,6 +1160,7 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
                 let xb = wb_act[kb];
                 let xc = wb_act[kc];
                 let xd = wb_act[kd];
+                let x4 = rows_of_four(xa, xb, xc, xd);
                 var pa = Rows16();
                 var pb = Rows16();
                 var pc = Rows16();
@@ -1108,10 +1169,14 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
                     let d = wb_delta[cur + j];
                     // dL/dW_l[j][k] += sum_r d[r][j] a[r][k].
                     let row = w0 + j * n_in;
-                    bw_add_weight_grad(slice, row + k, dot_quads(d, xa));
-                    if (k + 1u < n_in) { bw_add_weight_grad(slice, row + k + 1u, dot_quads(d, xb)); }
-                    if (k + 2u < n_in) { bw_add_weight_grad(slice, row + k + 2u, dot_quads(d, xc)); }
-                    if (k + 3u < n_in) { bw_add_weight_grad(slice, row + k + 3u, dot_quads(d, xd)); }
+                    if (WB_DW_BY_INPUT != 0u) {
+                        bw_dw[(row + k) / 4u] += dw_by_input(d, x4);
+                    } else {
+                        bw_add_weight_grad(slice, row + k, dot_quads(d, xa));
+                        if (k + 1u < n_in) { bw_add_weight_grad(slice, row + k + 1u, dot_quads(d, xb)); }
+                        if (k + 2u < n_in) { bw_add_weight_grad(slice, row + k + 2u, dot_quads(d, xc)); }
+                        if (k + 3u < n_in) { bw_add_weight_grad(slice, row + k + 3u, dot_quads(d, xd)); }
+                    }
                     // p[r][k] += W[j][k] d[r][j].
                     if (want_delta) {
                         pa = mad16(pa, bw_w(row + k), d);
@@ -1132,7 +1197,11 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
             cur = nxt;
         }
     }
-    bw_flush_dw(slice, lid, L);
+    if (WB_DW_BY_INPUT != 0u) {
+        wb_flush_dw_by_input(slice, lid, L);
+    } else {
+        bw_flush_dw(slice, lid, L);
+    }
 }
 
 // The baseline backward: one invocation per sample, one atomic per weight
