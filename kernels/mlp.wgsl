@@ -19,9 +19,15 @@
 //   common/half's layout, weight i being half i % 2 of word i / 2, widened
 //   to f32 exactly; the arithmetic is f32 either way (tiny-cuda-nn keeps
 //   its weights in f16 and accumulates in f32). Gradients stay f32.
-// - training record, RECORD = H W + O floats per sample s:
-//   act[s * RECORD + (l - 1) * W + k] = a_l[k] (post-ReLU, l = 1..H),
-//   act[s * RECORD + H * W + j] = z[j] (the output's pre-activation).
+// - training record, RECORD = H W + O columns per sample s: column
+//   (l - 1) W + k holds a_l[k] (post-ReLU, l = 1..H), column H W + j holds
+//   z[j] (the output's pre-activation). Stored in tiles of ROWS = 16
+//   samples, each tile column-major: column c of sample s at
+//   record_at(s, c) = (s / 16) 16 RECORD + 16 c + s % 16, so a tile's
+//   feature is 16 consecutive floats (one struct load or store for the
+//   wide kernels, where a row-major record took 16 scalar accesses to 16
+//   cache lines). The buffer holds the batch rounded up to whole tiles;
+//   rows past the batch may hold anything and are never read as data.
 //
 // Backward (from dL/dy and the stored record, nothing recomputed):
 //   d_{H+1} = dL/dz = dL/dy * act'(z), with act' = 1 (none),
@@ -193,6 +199,16 @@ fn fw_w(i: u32) -> f32 {
 // Two tiles: a layer reads one and writes the other.
 var<workgroup> fw_tile: array<Quads, 2u * MAX_DIM>;
 
+// Where column `col` of sample s is in the record (see Layouts).
+fn record_at(s: u32, col: u32) -> u32 {
+    return (s / ROWS) * (ROWS * RECORD) + col * ROWS + s % ROWS;
+}
+
+// record_at(row0 + r, col) for a tile's first row row0 (a multiple of ROWS).
+fn tile_record_at(row0: u32, r: u32, col: u32) -> u32 {
+    return row0 * RECORD + col * ROWS + r;
+}
+
 // x[row0 + r][k], 0 past the batch.
 fn fw_x(row0: u32, rows: u32, r: u32, k: u32) -> f32 {
     if (r < rows) {
@@ -204,10 +220,11 @@ fn fw_x(row0: u32, rows: u32, r: u32, k: u32) -> f32 {
 // Store rows 4q..4q+3 (those in the batch) of record column `col`.
 fn fw_store_record(row0: u32, rows: u32, q: u32, col: u32, v: vec4<f32>) {
     let r = 4u * q;
-    if (r < rows) { fw_record[(row0 + r) * RECORD + col] = v.x; }
-    if (r + 1u < rows) { fw_record[(row0 + r + 1u) * RECORD + col] = v.y; }
-    if (r + 2u < rows) { fw_record[(row0 + r + 2u) * RECORD + col] = v.z; }
-    if (r + 3u < rows) { fw_record[(row0 + r + 3u) * RECORD + col] = v.w; }
+    let at = tile_record_at(row0, r, col);
+    if (r < rows) { fw_record[at] = v.x; }
+    if (r + 1u < rows) { fw_record[at + 1u] = v.y; }
+    if (r + 2u < rows) { fw_record[at + 2u] = v.z; }
+    if (r + 3u < rows) { fw_record[at + 3u] = v.w; }
 }
 
 // Store rows 4q..4q+3 of output j: y = act(z), and z in the record.
@@ -446,18 +463,14 @@ fn wd_input(row0: u32, rows: u32, k: u32) -> Rows16 {
         fw_x(row0, rows, 14u, k), fw_x(row0, rows, 15u, k));
 }
 
-fn wd_record(row0: u32, rows: u32, r: u32, col: u32, v: f32) {
-    if (r < rows) {
-        fw_record[(row0 + r) * RECORD + col] = v;
-    }
-}
+// forward_wide's view of the record (fw_record's binding): a tile's
+// column is one Rows16, all 16 rows stored (those past the batch hold the
+// forward of zero inputs; the buffer is whole tiles).
+@group(0) @binding(3) var<storage, read_write> fw_record_rows: array<Rows16>;
 
-fn wd_output(row0: u32, rows: u32, r: u32, j: u32, z: f32, store: bool) {
+fn wd_output(row0: u32, rows: u32, r: u32, j: u32, z: f32) {
     if (r < rows) {
         fw_output[(row0 + r) * OUT_DIM + j] = output_activation(z);
-        if (store) {
-            fw_record[(row0 + r) * RECORD + HIDDEN_LAYERS * WIDTH + j] = z;
-        }
     }
 }
 
@@ -468,41 +481,28 @@ fn wd_finish(l: u32, row0: u32, rows: u32, dst: u32, j: u32, z: Rows16, store: b
         let a = relu16(z);
         wd_tile[dst + j] = a;
         if (store) {
-            let col = l * WIDTH + j;
-            wd_record(row0, rows, 0u, col, a.r0);
-            wd_record(row0, rows, 1u, col, a.r1);
-            wd_record(row0, rows, 2u, col, a.r2);
-            wd_record(row0, rows, 3u, col, a.r3);
-            wd_record(row0, rows, 4u, col, a.r4);
-            wd_record(row0, rows, 5u, col, a.r5);
-            wd_record(row0, rows, 6u, col, a.r6);
-            wd_record(row0, rows, 7u, col, a.r7);
-            wd_record(row0, rows, 8u, col, a.r8);
-            wd_record(row0, rows, 9u, col, a.r9);
-            wd_record(row0, rows, 10u, col, a.r10);
-            wd_record(row0, rows, 11u, col, a.r11);
-            wd_record(row0, rows, 12u, col, a.r12);
-            wd_record(row0, rows, 13u, col, a.r13);
-            wd_record(row0, rows, 14u, col, a.r14);
-            wd_record(row0, rows, 15u, col, a.r15);
+            fw_record_rows[row0 / ROWS * RECORD + l * WIDTH + j] = a;
         }
     } else {
-        wd_output(row0, rows, 0u, j, z.r0, store);
-        wd_output(row0, rows, 1u, j, z.r1, store);
-        wd_output(row0, rows, 2u, j, z.r2, store);
-        wd_output(row0, rows, 3u, j, z.r3, store);
-        wd_output(row0, rows, 4u, j, z.r4, store);
-        wd_output(row0, rows, 5u, j, z.r5, store);
-        wd_output(row0, rows, 6u, j, z.r6, store);
-        wd_output(row0, rows, 7u, j, z.r7, store);
-        wd_output(row0, rows, 8u, j, z.r8, store);
-        wd_output(row0, rows, 9u, j, z.r9, store);
-        wd_output(row0, rows, 10u, j, z.r10, store);
-        wd_output(row0, rows, 11u, j, z.r11, store);
-        wd_output(row0, rows, 12u, j, z.r12, store);
-        wd_output(row0, rows, 13u, j, z.r13, store);
-        wd_output(row0, rows, 14u, j, z.r14, store);
-        wd_output(row0, rows, 15u, j, z.r15, store);
+        if (store) {
+            fw_record_rows[row0 / ROWS * RECORD + HIDDEN_LAYERS * WIDTH + j] = z;
+        }
+        wd_output(row0, rows, 0u, j, z.r0);
+        wd_output(row0, rows, 1u, j, z.r1);
+        wd_output(row0, rows, 2u, j, z.r2);
+        wd_output(row0, rows, 3u, j, z.r3);
+        wd_output(row0, rows, 4u, j, z.r4);
+        wd_output(row0, rows, 5u, j, z.r5);
+        wd_output(row0, rows, 6u, j, z.r6);
+        wd_output(row0, rows, 7u, j, z.r7);
+        wd_output(row0, rows, 8u, j, z.r8);
+        wd_output(row0, rows, 9u, j, z.r9);
+        wd_output(row0, rows, 10u, j, z.r10);
+        wd_output(row0, rows, 11u, j, z.r11);
+        wd_output(row0, rows, 12u, j, z.r12);
+        wd_output(row0, rows, 13u, j, z.r13);
+        wd_output(row0, rows, 14u, j, z.r14);
+        wd_output(row0, rows, 15u, j, z.r15);
     }
 }
 
@@ -588,12 +588,12 @@ fn forward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
                     let a = max(acc, 0.0);
                     next[j] = a;
                     if (store) {
-                        fw_record[s * RECORD + l * WIDTH + j] = a;
+                        fw_record[record_at(s, l * WIDTH + j)] = a;
                     }
                 } else {
                     fw_output[s * OUT_DIM + j] = output_activation(acc);
                     if (store) {
-                        fw_record[s * RECORD + HIDDEN_LAYERS * WIDTH + j] = acc;
+                        fw_record[record_at(s, HIDDEN_LAYERS * WIDTH + j)] = acc;
                     }
                 }
             }
@@ -641,7 +641,7 @@ fn bw_w(i: u32) -> f32 {
 // d_{H+1}[r][j] = dL/dy * act'(z), 0 past the batch.
 fn bw_output_grad(row0: u32, rows: u32, r: u32, j: u32) -> f32 {
     if (r < rows) {
-        let z = bw_record[(row0 + r) * RECORD + HIDDEN_LAYERS * WIDTH + j];
+        let z = bw_record[tile_record_at(row0, r, HIDDEN_LAYERS * WIDTH + j)];
         return bw_d_output[(row0 + r) * OUT_DIM + j] * output_derivative(z);
     }
     return 0.0;
@@ -653,7 +653,7 @@ fn bw_layer_input(l: u32, row0: u32, rows: u32, r: u32, k: u32) -> f32 {
         if (l == 0u) {
             return bw_input[(row0 + r) * IN_DIM + k];
         }
-        return bw_record[(row0 + r) * RECORD + (l - 1u) * WIDTH + k];
+        return bw_record[tile_record_at(row0, r, (l - 1u) * WIDTH + k)];
     }
     return 0.0;
 }
@@ -990,28 +990,75 @@ fn backward_blocked(@builtin(local_invocation_index) lid: u32,
 var<workgroup> wb_delta: array<Rows16, 2u * MAX_DIM>;
 var<workgroup> wb_act: array<Rows16, MAX_DIM>;
 
-// d_{H+1} = dL/dz for output j of the tile's rows, 0 past the batch.
-fn wb_output_grad(row0: u32, rows: u32, j: u32) -> Rows16 {
-    return Rows16(bw_output_grad(row0, rows, 0u, j), bw_output_grad(row0, rows, 1u, j),
-        bw_output_grad(row0, rows, 2u, j), bw_output_grad(row0, rows, 3u, j),
-        bw_output_grad(row0, rows, 4u, j), bw_output_grad(row0, rows, 5u, j),
-        bw_output_grad(row0, rows, 6u, j), bw_output_grad(row0, rows, 7u, j),
-        bw_output_grad(row0, rows, 8u, j), bw_output_grad(row0, rows, 9u, j),
-        bw_output_grad(row0, rows, 10u, j), bw_output_grad(row0, rows, 11u, j),
-        bw_output_grad(row0, rows, 12u, j), bw_output_grad(row0, rows, 13u, j),
-        bw_output_grad(row0, rows, 14u, j), bw_output_grad(row0, rows, 15u, j));
+// backward_wide's view of the record (bw_record's binding): a tile's
+// column is one Rows16.
+@group(0) @binding(2) var<storage, read> bw_record_rows: array<Rows16>;
+
+// v where row r is in the batch, else 0.
+fn in_batch(rows: u32, r: u32, v: f32) -> f32 {
+    return select(0.0, v, r < rows);
 }
 
-// a_l for input k of the tile's rows, 0 past the batch.
+// The tile's rows of a column, 0 past the batch (where the record may
+// hold anything: a forward's partial tile need not write them).
+fn wb_record(row0: u32, rows: u32, col: u32) -> Rows16 {
+    let a = bw_record_rows[row0 / ROWS * RECORD + col];
+    if (rows == ROWS) {
+        return a;
+    }
+    return Rows16(in_batch(rows, 0u, a.r0), in_batch(rows, 1u, a.r1),
+        in_batch(rows, 2u, a.r2), in_batch(rows, 3u, a.r3),
+        in_batch(rows, 4u, a.r4), in_batch(rows, 5u, a.r5),
+        in_batch(rows, 6u, a.r6), in_batch(rows, 7u, a.r7),
+        in_batch(rows, 8u, a.r8), in_batch(rows, 9u, a.r9),
+        in_batch(rows, 10u, a.r10), in_batch(rows, 11u, a.r11),
+        in_batch(rows, 12u, a.r12), in_batch(rows, 13u, a.r13),
+        in_batch(rows, 14u, a.r14), in_batch(rows, 15u, a.r15));
+}
+
+// dL/dy[row0 + r][j] act'(z), 0 past the batch.
+fn wb_dz(row0: u32, rows: u32, r: u32, j: u32, z: f32) -> f32 {
+    if (r < rows) {
+        return bw_d_output[(row0 + r) * OUT_DIM + j] * output_derivative(z);
+    }
+    return 0.0;
+}
+
+// d_{H+1} = dL/dz for output j of the tile's rows, 0 past the batch.
+fn wb_output_grad(row0: u32, rows: u32, j: u32) -> Rows16 {
+    let z = wb_record(row0, rows, HIDDEN_LAYERS * WIDTH + j);
+    return Rows16(wb_dz(row0, rows, 0u, j, z.r0), wb_dz(row0, rows, 1u, j, z.r1),
+        wb_dz(row0, rows, 2u, j, z.r2), wb_dz(row0, rows, 3u, j, z.r3),
+        wb_dz(row0, rows, 4u, j, z.r4), wb_dz(row0, rows, 5u, j, z.r5),
+        wb_dz(row0, rows, 6u, j, z.r6), wb_dz(row0, rows, 7u, j, z.r7),
+        wb_dz(row0, rows, 8u, j, z.r8), wb_dz(row0, rows, 9u, j, z.r9),
+        wb_dz(row0, rows, 10u, j, z.r10), wb_dz(row0, rows, 11u, j, z.r11),
+        wb_dz(row0, rows, 12u, j, z.r12), wb_dz(row0, rows, 13u, j, z.r13),
+        wb_dz(row0, rows, 14u, j, z.r14), wb_dz(row0, rows, 15u, j, z.r15));
+}
+
+// x[row0 + r][k], 0 past the batch.
+fn wb_x(row0: u32, rows: u32, r: u32, k: u32) -> f32 {
+    if (r < rows) {
+        return bw_input[(row0 + r) * IN_DIM + k];
+    }
+    return 0.0;
+}
+
+// a_l for input k of the tile's rows: the input (l = 0) or the record, 0
+// past the batch.
 fn wb_layer_input(l: u32, row0: u32, rows: u32, k: u32) -> Rows16 {
-    return Rows16(bw_layer_input(l, row0, rows, 0u, k), bw_layer_input(l, row0, rows, 1u, k),
-        bw_layer_input(l, row0, rows, 2u, k), bw_layer_input(l, row0, rows, 3u, k),
-        bw_layer_input(l, row0, rows, 4u, k), bw_layer_input(l, row0, rows, 5u, k),
-        bw_layer_input(l, row0, rows, 6u, k), bw_layer_input(l, row0, rows, 7u, k),
-        bw_layer_input(l, row0, rows, 8u, k), bw_layer_input(l, row0, rows, 9u, k),
-        bw_layer_input(l, row0, rows, 10u, k), bw_layer_input(l, row0, rows, 11u, k),
-        bw_layer_input(l, row0, rows, 12u, k), bw_layer_input(l, row0, rows, 13u, k),
-        bw_layer_input(l, row0, rows, 14u, k), bw_layer_input(l, row0, rows, 15u, k));
+    if (l > 0u) {
+        return wb_record(row0, rows, (l - 1u) * WIDTH + k);
+    }
+    return Rows16(wb_x(row0, rows, 0u, k), wb_x(row0, rows, 1u, k),
+        wb_x(row0, rows, 2u, k), wb_x(row0, rows, 3u, k),
+        wb_x(row0, rows, 4u, k), wb_x(row0, rows, 5u, k),
+        wb_x(row0, rows, 6u, k), wb_x(row0, rows, 7u, k),
+        wb_x(row0, rows, 8u, k), wb_x(row0, rows, 9u, k),
+        wb_x(row0, rows, 10u, k), wb_x(row0, rows, 11u, k),
+        wb_x(row0, rows, 12u, k), wb_x(row0, rows, 13u, k),
+        wb_x(row0, rows, 14u, k), wb_x(row0, rows, 15u, k));
 }
 
 // g where a > 0, else 0 (relu'(z) = [a > 0]), row by row.
@@ -1219,7 +1266,7 @@ fn backward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
     var prev: array<f32, NAIVE_MAX_DIM>;
     for (var s = gid.x; s < n; s += stride) {
         for (var j = 0u; j < OUT_DIM; j++) {
-            let z = bw_record[s * RECORD + HIDDEN_LAYERS * WIDTH + j];
+            let z = bw_record[record_at(s, HIDDEN_LAYERS * WIDTH + j)];
             d[j] = bw_d_output[s * OUT_DIM + j] * output_derivative(z);
         }
         for (var step = 0u; step <= HIDDEN_LAYERS; step++) {
@@ -1232,7 +1279,7 @@ fn backward_naive(@builtin(global_invocation_id) gid: vec3<u32>,
                 if (l == 0u) {
                     a = bw_input[s * IN_DIM + k];
                 } else {
-                    a = bw_record[s * RECORD + (l - 1u) * WIDTH + k];
+                    a = bw_record[record_at(s, (l - 1u) * WIDTH + k)];
                 }
                 for (var j = 0u; j < n_out; j++) {
                     let g = d[j] * a;

@@ -82,14 +82,14 @@ pub(crate) fn plan(
             fits(2, per_row(shape.output), "n_rows x OUT_DIM outputs")?;
             let store = p.store_activations != 0;
             if store {
-                fits(3, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
+                fits(3, record_elements(entry, &shape, n), "the record: n_rows rounded up to 16, HIDDEN_LAYERS WIDTH + OUT_DIM floats each")?;
             }
             MlpPlan::Forward { shape, half, n, store }
         }
         Entry::MlpBackward | Entry::MlpBackwardNaive | Entry::MlpBackwardBlocked | Entry::MlpBackwardWide => {
             fits(0, per_row(shape.input), "n_rows x IN_DIM inputs")?;
             fits(1, weight_words, "the network's parameters")?;
-            fits(2, per_row(shape.record()), "n_rows x (HIDDEN_LAYERS WIDTH + OUT_DIM) record floats")?;
+            fits(2, record_elements(entry, &shape, n), "the record: n_rows rounded up to 16, HIDDEN_LAYERS WIDTH + OUT_DIM floats each")?;
             fits(3, per_row(shape.output), "n_rows x OUT_DIM output gradients")?;
             let slices = u64::from(p.n_slices.max(1)).min(busy_groups);
             fits(4, slices * n_params, "one gradient slice per busy workgroup, up to n_slices")?;
@@ -141,6 +141,23 @@ pub(crate) fn plan(
 /// Rows of the split shape's records: the batch rounded up to 16-row tiles.
 fn split_rows(n: usize) -> usize {
     n.div_ceil(ROWS) * ROWS
+}
+
+/// Elements of the training record for n rows (whole tiles of 16 rows):
+/// floats, or for the wide kernels, which see it as its tiles' columns,
+/// `Rows16`s of 16 floats.
+fn record_elements(entry: Entry, shape: &MlpShape, n: usize) -> u64 {
+    let floats = (split_rows(n) * shape.record()) as u64;
+    match entry {
+        Entry::MlpForwardWide | Entry::MlpBackwardWide => floats / ROWS as u64,
+        _ => floats,
+    }
+}
+
+/// Where column c of row s is in the training record (`kernels/mlp.wgsl`,
+/// `record_at`): tiles of 16 rows, each column-major.
+fn record_at(shape: &MlpShape, s: usize, c: usize) -> usize {
+    s / ROWS * ROWS * shape.record() + c * ROWS + s % ROWS
 }
 
 /// Floats per row of the split shape's records (`kernels/mlp.wgsl`,
@@ -197,10 +214,10 @@ impl MlpPlan {
                     }
                 }
                 if store {
-                    let rec = prefix_mut(b.write::<f32>(3)?, n * shape.record(), kernel)?;
-                    for (dst, f) in rec.chunks_exact_mut(shape.record()).zip(fwd()) {
-                        for (d, v) in dst.iter_mut().zip(f.record()) {
-                            *d = v as f32;
+                    let rec = prefix_mut(b.write::<f32>(3)?, split_rows(n) * shape.record(), kernel)?;
+                    for (s, f) in fwd().enumerate() {
+                        for (c, v) in f.record().into_iter().enumerate() {
+                            rec[record_at(&shape, s, c)] = v as f32;
                         }
                     }
                 }
@@ -208,7 +225,10 @@ impl MlpPlan {
             MlpPlan::Backward { shape, half, n, want_d_input, store_deltas } => {
                 let x = prefix(b.read::<f32>(0)?, n * shape.input, kernel)?;
                 let w = &weights(&b, 1, &shape, half, kernel)?;
-                let rec = prefix(b.read::<f32>(2)?, n * shape.record(), kernel)?;
+                let tiled = prefix(b.read::<f32>(2)?, split_rows(n) * shape.record(), kernel)?;
+                // Row-major, as the reference takes it.
+                let width = shape.record();
+                let rec: Vec<f32> = (0..n * width).map(|i| tiled[record_at(&shape, i / width, i % width)]).collect();
                 let dy = prefix(b.read::<f32>(3)?, n * shape.output, kernel)?;
                 let chunks = parallel::map_chunks(n, ROWS_PER_TASK, |r| {
                     let rows = |width: usize| r.start * width..r.end * width;

@@ -20,6 +20,27 @@ wgsl_struct! {
         pub n_slices: u32,
     }
 
+    /// A tile's 16 rows of one column: an element of the wide kernels'
+    /// view of the training record (tiles of 16 samples, column-major).
+    pub struct Rows16 {
+        pub r0: f32,
+        pub r1: f32,
+        pub r2: f32,
+        pub r3: f32,
+        pub r4: f32,
+        pub r5: f32,
+        pub r6: f32,
+        pub r7: f32,
+        pub r8: f32,
+        pub r9: f32,
+        pub r10: f32,
+        pub r11: f32,
+        pub r12: f32,
+        pub r13: f32,
+        pub r14: f32,
+        pub r15: f32,
+    }
+
     /// Four consecutive columns of one row (WGSL `vec4<f32>`): an element
     /// of the split shape's activation and delta records.
     pub struct ColumnQuad {
@@ -38,14 +59,23 @@ kernel_family! {
     /// weights are 32-bit words: the f32s' bits, or f16 pairs with
     /// HALF_WEIGHTS = 1 (`bw_weights` alike).
     /// `forward_blocked`: the same on WIDTH / 4 invocations of four outputs
-    /// each (the shape for SIMD CPU drivers). `forward_wide`: `forward_blocked`'s
-    /// work on tiles of 16 scalar rows (the shape LLVM vectorises 8 or 16
-    /// wide on PoCL).
-    Forward = "forward", ForwardNaive = "forward_naive", ForwardBlocked = "forward_blocked", ForwardWide = "forward_wide"; params MlpParams; {
+    /// each (the shape for SIMD CPU drivers). The record is tiles of 16
+    /// samples, column-major (see `kernels/mlp.wgsl`).
+    Forward = "forward", ForwardNaive = "forward_naive", ForwardBlocked = "forward_blocked"; params MlpParams; {
         fw_input: read f32,
         fw_weights: read u32,
         fw_output: read_write f32,
         fw_record: read_write f32,
+    }
+
+    /// `forward_blocked`'s work on tiles of 16 scalar rows (the shape LLVM
+    /// vectorises 8 or 16 wide on PoCL), the record seen as its tiles'
+    /// columns.
+    ForwardWide = "forward_wide"; params MlpParams; {
+        fw_input: read f32,
+        fw_weights: read u32,
+        fw_output: read_write f32,
+        fw_record_rows: read_write Rows16,
     }
 
     /// Weight gradients added into slice `workgroup % n_slices` of
@@ -67,12 +97,22 @@ kernel_family! {
     }
 
     /// The baseline backward: `backward`'s contract without the split shape.
-    /// `backward_wide`: backward_blocked's work on tiles of 16 scalar rows
-    /// (the shape LLVM vectorises 8 or 16 wide on PoCL), no split shape either.
-    BackwardNaive = "backward_naive", BackwardWide = "backward_wide"; params MlpParams; {
+    BackwardNaive = "backward_naive"; params MlpParams; {
         bw_input: read f32,
         bw_weights: read u32,
         bw_record: read f32,
+        bw_d_output: read f32,
+        bw_d_weights: read_write f32,
+        bw_d_input: read_write f32,
+    }
+
+    /// backward_blocked's work on tiles of 16 scalar rows (the shape LLVM
+    /// vectorises 8 or 16 wide on PoCL), the record seen as its tiles'
+    /// columns; no split shape.
+    BackwardWide = "backward_wide"; params MlpParams; {
+        bw_input: read f32,
+        bw_weights: read u32,
+        bw_record_rows: read Rows16,
         bw_d_output: read f32,
         bw_d_weights: read_write f32,
         bw_d_input: read_write f32,

@@ -202,14 +202,11 @@ fn run_device(device: &dyn Device, p: &Problem, v: Variant) -> Result<Run, yamat
     let d_x_arg = if v.want_d_input { Some(d_x.buffer()) } else { None };
     mlp.record_backward(&mut rec, device, x.buffer(), n, dy.buffer(), d_x_arg).map_err(device_error)?;
     rec.submit(device, SubmitOptions::default())?;
-    let mut full_record = vec![0u8; 4 * p.n * p.shape.record()];
-    if !full_record.is_empty() {
-        device.read(mlp.record_buffer(), 0, &mut full_record)?;
-    }
+    let record = mlp.read_record(device, p.n).map_err(device_error)?;
     Ok(Run {
         y_inference: y_inf.read(device)?,
         y_train: y_train.read(device)?,
-        record: bytemuck::cast_slice(&full_record).to_vec(),
+        record,
         grads: mlp.grads(device).map_err(device_error)?,
         d_input: if v.want_d_input { d_x.read(device)? } else { Vec::new() },
         half_weights: !v.weights.is_f32(),
@@ -590,13 +587,12 @@ pub fn f16_weights(device: &dyn Device) -> CaseResult {
     if moved == 0 {
         return Err(yamata::Error::BufferRange("the Adam step changed no weight".into()));
     }
-    let mut record = vec![0u8; 4 * p.n * shape.record()];
-    device.read(mlp.record_buffer(), 0, &mut record)?;
+    let record = mlp.read_record(device, p.n).map_err(device_error)?;
     let y = y.read(device)?;
     let after = Run {
         y_inference: y.clone(),
         y_train: y,
-        record: bytemuck::cast_slice(&record).to_vec(),
+        record,
         grads: Vec::new(),
         d_input: Vec::new(),
         half_weights: true,

@@ -174,14 +174,11 @@ impl Instance for MlpRun {
             .record_backward(&mut rec, device, self.x.buffer(), n as u32, self.dy.buffer(), Some(self.dx.buffer()))
             .map_err(device_error)?;
         super::submit(device, &rec)?;
-        let mut record = vec![0u8; 4 * n * s.record()];
-        if !record.is_empty() {
-            device.read(self.mlp.record_buffer(), 0, &mut record)?;
-        }
+        let record = self.mlp.read_record(device, n).map_err(device_error)?;
         let run = Run {
             y_inference: y_inference.read(device)?,
             y_train: self.y.read(device)?[..n * s.output].to_vec(),
-            record: bytemuck::cast_slice(&record).to_vec(),
+            record,
             grads: self.mlp.grads(device).map_err(device_error)?,
             d_input: self.dx.read(device)?[..n * s.input].to_vec(),
             half_weights: !self.mlp.config().weight_precision.is_f32(),

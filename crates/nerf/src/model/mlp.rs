@@ -15,8 +15,11 @@
 //!   padding); [`Mlp::n_params`] floats;
 //! - the training record ([`Mlp::record_buffer`], written by
 //!   [`Mlp::record_forward`], read by [`Mlp::record_backward`]):
-//!   [`Mlp::record_len`] = `H W + O` floats per sample: the post-ReLU
-//!   activations of each hidden layer, then the output's pre-activation.
+//!   [`Mlp::record_len`] = `H W + O` columns per sample: the post-ReLU
+//!   activations of each hidden layer, then the output's pre-activation;
+//!   stored in tiles of [`TILE_ROWS`] samples, each column-major, so that
+//!   the wide kernels move a tile's column as one 16-float struct
+//!   ([`Mlp::read_record`] gives it row-major).
 //!
 //! Output activations: `None`, `Sigmoid`, `Exponential` (tiny-cuda-nn's
 //! names). `Exponential` is instant-ngp's `trunc_exp`: the forward is the
@@ -48,7 +51,8 @@ use super::precision::HalfCopy;
 use yamata_compute::{groups_for, Buffer, Device, Recording, Specialization, TypedBuffer};
 use super::autotune;
 use yamata_kernels::mlp::{
-    Backward, BackwardBlocked, BackwardNaive, BackwardWide, Forward, ForwardBlocked, ForwardNaive, ForwardWide, ReduceSlices, ColumnQuad, WeightGrad,
+    Backward, BackwardBlocked, BackwardNaive, BackwardWide, Forward, ForwardBlocked, ForwardNaive, ForwardWide, ReduceSlices, ColumnQuad, Rows16,
+    WeightGrad,
 };
 use yamata_kernels::{ArrayOf, ArrayView, EntryPoint, TypedKernel};
 
@@ -63,7 +67,8 @@ pub const WIDTHS: [u32; 4] = [16, 32, 64, 128];
 pub const MAX_IO_DIMS: u32 = 128;
 /// Largest number of hidden layers accepted (a sanity bound, not a kernel limit).
 pub const MAX_HIDDEN_LAYERS: u32 = 64;
-/// Samples per tile of the tiled kernels (`ROWS` in the WGSL).
+/// Samples per tile of the tiled kernels (`ROWS` in the WGSL), and of the
+/// training record's layout (tiles of this many samples, column-major).
 pub const TILE_ROWS: u32 = 16;
 /// Invocations per workgroup of the naive kernels.
 pub const NAIVE_WORKGROUP_SIZE: u32 = 64;
@@ -618,7 +623,7 @@ impl MlpVariant {
 }
 
 /// The backward's bindings without the split shape's records (the naive
-/// and wide backward bind none).
+/// backward binds none).
 fn without_split(b: Backward<'_>) -> BackwardNaive<'_> {
     BackwardNaive {
         bw_input: b.bw_input,
@@ -709,7 +714,15 @@ impl Passes {
     fn forward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Forward<'a>, params: &MlpParams, groups: u32) {
         match self {
             Passes::Fused { forward_blocked: Some(b), .. } => b.dispatch(rec, &ForwardBlocked::from(bindings), params, [groups, 1, 1]),
-            Passes::Fused { forward_wide: Some(w), .. } => w.dispatch(rec, &ForwardWide::from(bindings), params, [groups, 1, 1]),
+            Passes::Fused { forward_wide: Some(w), .. } => {
+                let b = ForwardWide {
+                    fw_input: bindings.fw_input,
+                    fw_weights: bindings.fw_weights,
+                    fw_output: bindings.fw_output,
+                    fw_record_rows: ArrayView::<Rows16>::assume(bindings.fw_record.buffer()),
+                };
+                w.dispatch(rec, &b, params, [groups, 1, 1])
+            }
             Passes::Fused { forward, .. } => forward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { forward, .. } => forward.dispatch(rec, &ForwardNaive::from(bindings), params, [groups, 1, 1]),
         }
@@ -718,7 +731,17 @@ impl Passes {
     fn backward<'a>(&'a self, rec: &mut Recording<'a>, bindings: Backward<'a>, params: &MlpParams, groups: u32) {
         match self {
             Passes::Fused { backward_blocked: Some(b), .. } => b.dispatch(rec, &BackwardBlocked::from(bindings), params, [groups, 1, 1]),
-            Passes::Fused { backward_wide: Some(w), .. } => w.dispatch(rec, &BackwardWide::from(without_split(bindings)), params, [groups, 1, 1]),
+            Passes::Fused { backward_wide: Some(w), .. } => {
+                let b = BackwardWide {
+                    bw_input: bindings.bw_input,
+                    bw_weights: bindings.bw_weights,
+                    bw_record_rows: ArrayView::<Rows16>::assume(bindings.bw_record.buffer()),
+                    bw_d_output: bindings.bw_d_output,
+                    bw_d_weights: bindings.bw_d_weights,
+                    bw_d_input: bindings.bw_d_input,
+                };
+                w.dispatch(rec, &b, params, [groups, 1, 1])
+            }
             Passes::Fused { backward, .. } => backward.dispatch(rec, &bindings, params, [groups, 1, 1]),
             Passes::Naive { backward, .. } => backward.dispatch(rec, &without_split(bindings), params, [groups, 1, 1]),
         }
@@ -799,7 +822,7 @@ impl Mlp {
             reduce: ReduceSlices::kernel(device, &spec)?,
             params: TypedBuffer::zeroed(device, n_params)?,
             grads: TypedBuffer::zeroed(device, n_params)?,
-            record: TypedBuffer::new(device, max_batch as usize * config.record_len())?,
+            record: TypedBuffer::new(device, max_batch.div_ceil(TILE_ROWS) as usize * TILE_ROWS as usize * config.record_len())?,
             unused_d_input: TypedBuffer::new(device, 1)?,
             unused_quads: [TypedBuffer::new(device, 1)?, TypedBuffer::new(device, 1)?],
             reduction: WeightGradReduction::Atomic,
@@ -860,9 +883,34 @@ impl Mlp {
     pub fn grads_buffer(&self) -> &Buffer {
         self.grads.buffer()
     }
-    /// The training record of the last [`Mlp::record_forward`].
+    /// The training record of the last [`Mlp::record_forward`], in tiles of
+    /// [`TILE_ROWS`] samples, each column-major: column c of sample s at
+    /// `(s / 16) 16 R + 16 c + s % 16` (R = [`Mlp::record_len`]);
+    /// [`Mlp::read_record`] gives it row-major.
     pub fn record_buffer(&self) -> &Buffer {
         self.record.buffer()
+    }
+    /// The first `n` samples' training record, row-major (`n` x
+    /// [`Mlp::record_len`]), read back from the device.
+    pub fn read_record(&self, device: &dyn Device, n: usize) -> Result<Vec<f32>> {
+        self.check_batch(u32::try_from(n).unwrap_or(u32::MAX))?;
+        let width = self.record_len();
+        let tile = TILE_ROWS as usize;
+        let floats = n.div_ceil(tile) * tile * width;
+        if floats == 0 {
+            return Ok(Vec::new());
+        }
+        let mut bytes = vec![0u8; 4 * floats];
+        device.read(self.record.buffer(), 0, &mut bytes)?;
+        let tiled: &[f32] = bytemuck::cast_slice(&bytes);
+        let mut out = vec![0.0; n * width];
+        for (s, row) in out.chunks_mut(width).enumerate() {
+            let block = &tiled[s / tile * tile * width..];
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = block[c * tile + s % tile];
+            }
+        }
+        Ok(out)
     }
     pub fn weight_grad_reduction(&self) -> WeightGradReduction {
         self.reduction
