@@ -737,16 +737,34 @@ fn bw_zero_dw(lid: u32, lanes: u32) {
     }
 }
 
+// Whether this workgroup's gradient slice is its own: the host zeroed
+// n_slices > 1 scratch slices and launched no more groups than slices
+// (slice 0 of a single slice is the gradients themselves, which the
+// backward adds to).
+fn own_slice(groups: u32) -> bool {
+    return bw_params.n_slices > 1u && groups <= bw_params.n_slices;
+}
+
+// A workgroup's sum g for gradient i of its slice: stored where the slice
+// is the group's own (zeroed: a zero is left alone), else added (a
+// compare-exchange loop where float atomics are emulated).
+fn bw_slice_add(i: u32, g: f32, own: bool) {
+    if (g != 0.0) {
+        if (own) {
+            atomicStore(&bw_d_weights[i], g);
+        } else {
+            atomicAdd(&bw_d_weights[i], g);
+        }
+    }
+}
+
 // DW_IN_WORKGROUP: after every tile's adds (the last layer's barrier), one
-// atomic per weight per workgroup.
-fn bw_flush_dw(slice: u32, lid: u32, lanes: u32) {
+// store or atomic per weight per workgroup.
+fn bw_flush_dw(slice: u32, lid: u32, lanes: u32, own: bool) {
     if (DW_IN_WORKGROUP != 0u) {
         for (var p = lid; p < N_PARAMS; p += lanes) {
             let q = bw_dw[p];
-            let g = (q.x + q.y) + (q.z + q.w);
-            if (g != 0.0) {
-                atomicAdd(&bw_d_weights[slice + p], g);
-            }
+            bw_slice_add(slice + p, (q.x + q.y) + (q.z + q.w), own);
         }
     }
 }
@@ -885,7 +903,7 @@ fn backward(@builtin(local_invocation_index) lid: u32,
             cur = nxt;
         }
     }
-    bw_flush_dw(slice, lid, WIDTH);
+    bw_flush_dw(slice, lid, WIDTH, own_slice(groups.x));
 }
 
 // The blocked shape of the backward (see forward_blocked): BLOCKED_LANES
@@ -977,7 +995,7 @@ fn backward_blocked(@builtin(local_invocation_index) lid: u32,
             cur = nxt;
         }
     }
-    bw_flush_dw(slice, lid, L);
+    bw_flush_dw(slice, lid, L, own_slice(groups.x));
 }
 
 // The wide shape of the backward (see forward_wide): backward_blocked's
@@ -1150,14 +1168,24 @@ fn dw_by_input(d: Rows16, x: Quads16) -> vec4<f32> {
     return even + odd;
 }
 
-// WB_DW_BY_INPUT: after every tile's adds, one atomic per weight per
-// workgroup (weight p is component p % 4 of bw_dw[p / 4]).
-fn wb_flush_dw_by_input(slice: u32, lid: u32, lanes: u32) {
-    for (var p = lid; p < N_PARAMS; p += lanes) {
-        let g = bw_dw[p / 4u][p % 4u];
-        if (g != 0.0) {
-            atomicAdd(&bw_d_weights[slice + p], g);
-        }
+// WB_DW_BY_INPUT: zero the N_PARAMS / 4 vec4s used.
+fn wb_zero_dw_by_input(lid: u32, lanes: u32) {
+    for (var q = lid; q < N_PARAMS / 4u; q += lanes) {
+        bw_dw[q] = vec4<f32>(0.0);
+    }
+    workgroupBarrier();
+}
+
+// WB_DW_BY_INPUT: after every tile's adds, one store or atomic per weight
+// per workgroup (weights 4q..4q+3 are bw_dw[q]).
+fn wb_flush_dw_by_input(slice: u32, lid: u32, lanes: u32, own: bool) {
+    for (var q = lid; q < N_PARAMS / 4u; q += lanes) {
+        let g = bw_dw[q];
+        let p = slice + 4u * q;
+        bw_slice_add(p, g.x, own);
+        bw_slice_add(p + 1u, g.y, own);
+        bw_slice_add(p + 2u, g.z, own);
+        bw_slice_add(p + 3u, g.w, own);
     }
 }
 
@@ -1177,7 +1205,11 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
     let want_d_input = bw_params.want_d_input != 0u;
     let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
     let L = BLOCKED_LANES;
-    bw_zero_dw(lid, L);
+    if (WB_DW_BY_INPUT != 0u) {
+        wb_zero_dw_by_input(lid, L);
+    } else {
+        bw_zero_dw(lid, L);
+    }
     let n_tiles = (n + ROWS - 1u) / ROWS;
     for (var tile = wid.x; tile < n_tiles; tile += groups.x) {
         let row0 = tile * ROWS;
@@ -1244,10 +1276,11 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
             cur = nxt;
         }
     }
+    let own = own_slice(groups.x);
     if (WB_DW_BY_INPUT != 0u) {
-        wb_flush_dw_by_input(slice, lid, L);
+        wb_flush_dw_by_input(slice, lid, L, own);
     } else {
-        bw_flush_dw(slice, lid, L);
+        bw_flush_dw(slice, lid, L, own);
     }
 }
 
