@@ -62,7 +62,8 @@
 // workgroup memory (dw[p], N_PARAMS vec4s: the four row quads' partial sums,
 // added across components once at the end; every weight is owned by one
 // invocation, so no atomic and no barrier), and adds it with one atomic per
-// weight per *workgroup* at the end. Launched on a few workgroups, that is
+// weight per *workgroup* at the end, or stores it where the group's slice
+// is its own (own_slice). Launched on a few workgroups, that is
 // tiles / groups times fewer atomics; with a slice per group (as the host
 // launches it, but under a driver's loop limit) the sums do not depend on
 // the groups' timing, so a training step is the same bits every run. Same sums, other order: the depth of
