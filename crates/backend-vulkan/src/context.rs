@@ -42,7 +42,8 @@ impl DeviceContext {
         let mut storage16 = vk::PhysicalDevice16BitStorageFeatures::default()
             .storage_buffer16_bit_access(f.storage_buffer_16bit);
         let mut atomic_float = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default()
-            .shader_buffer_float32_atomic_add(f.buffer_float32_atomic_add);
+            .shader_buffer_float32_atomics(f.buffer_float32_atomics)
+            .shader_buffer_float32_atomic_add(f.buffer_float32_atomics);
         let mut features2 = vk::PhysicalDeviceFeatures2::default();
         if f.shader_float16 {
             features2 = features2.push_next(&mut float16);
@@ -50,7 +51,7 @@ impl DeviceContext {
         if f.storage_buffer_16bit {
             features2 = features2.push_next(&mut storage16);
         }
-        if f.buffer_float32_atomic_add {
+        if f.buffer_float32_atomics {
             features2 = features2.push_next(&mut atomic_float);
         }
         let create = vk::DeviceCreateInfo::default()

@@ -16,8 +16,12 @@ pub(crate) struct OptionalFeatures {
     pub shader_float16: bool,
     /// 16-bit storage buffer access, so f16 arrays can live in storage buffers.
     pub storage_buffer_16bit: bool,
-    /// VK_EXT_shader_atomic_float `shaderBufferFloat32AtomicAdd`.
-    pub buffer_float32_atomic_add: bool,
+    /// VK_EXT_shader_atomic_float's `shaderBufferFloat32Atomics` (load,
+    /// store, exchange) and `shaderBufferFloat32AtomicAdd`, both: the
+    /// kernels add to `atomic<f32>` and store to it (the MLP's own
+    /// gradient slices). Without them the kernels' float atomics are
+    /// lowered to compare-exchange loops on the bits.
+    pub buffer_float32_atomics: bool,
 }
 
 /// A usable physical device and everything the logical device needs.
@@ -103,11 +107,12 @@ impl PhysicalDevice {
         let features = OptionalFeatures {
             shader_float16: has_float16_struct && float16.shader_float16 == vk::TRUE,
             storage_buffer_16bit: storage16.storage_buffer16_bit_access == vk::TRUE,
-            buffer_float32_atomic_add: has_atomic_float
+            buffer_float32_atomics: has_atomic_float
+                && atomic_float.shader_buffer_float32_atomics == vk::TRUE
                 && atomic_float.shader_buffer_float32_atomic_add == vk::TRUE,
         };
         let mut enable: Vec<&'static CStr> = Vec::new();
-        if features.buffer_float32_atomic_add {
+        if features.buffer_float32_atomics {
             enable.push(ash::ext::shader_atomic_float::NAME);
         }
         if features.shader_float16 && !core_1_2 {
@@ -160,7 +165,7 @@ impl PhysicalDevice {
                 max_workgroups: limits.max_compute_work_group_count,
                 shared_memory_bytes: u64::from(limits.max_compute_shared_memory_size),
                 max_buffer_bytes,
-                float_atomics: features.buffer_float32_atomic_add,
+                float_atomics: features.buffer_float32_atomics,
                 f16: features.shader_float16,
                 cooperative_matrix,
                 timestamps,
