@@ -47,9 +47,17 @@ const RUN: u64 = N + M;
 /// the tensors). 1e-4 is 70x above that.
 const OPENCL_REL: f64 = 1e-4;
 
+/// The scene's seed 3 stopped working with the MLP's by-input weight
+/// gradients (a63bd66), which sum in another order: on that trajectory
+/// the occupancy update at step 25 has a cell at its threshold, PoCL's
+/// rounding-level differences flip it in about half the runs (1808 or
+/// 1809 samples, a 2.4e-4 loss difference), whether resumed or not.
+/// Seed 4 has no cell that close (checked: 6 of 6 runs pass). A flip is
+/// legitimate behaviour, not lost state, so a later kernel change may
+/// need another seed; making PoCL's training deterministic would end it.
 fn scene() -> (tempfile::TempDir, Dataset) {
     let dir = tempfile::tempdir().unwrap();
-    let opts = SceneOptions { width: 24, height: 24, n_train: 8, n_val: 1, n_test: 1, seed: 3 };
+    let opts = SceneOptions { width: 24, height: 24, n_train: 8, n_val: 1, n_test: 1, seed: 4 };
     write_nerf_synthetic(dir.path(), opts).unwrap();
     let train = run::load_split(dir.path(), Split::Train, 1).unwrap();
     (dir, train)
