@@ -166,6 +166,53 @@ fn update_blocks(@builtin(local_invocation_index) lid: u32,
     adam_r[i] = e.w;
 }
 
+// The quads shape: an invocation per four consecutive elements 4k..4k+3
+// (k counted from first / 4; the host passes a multiple of 4 and gives
+// the n % 4 elements past the last whole quad to `update`), each buffer
+// read and written as one vec4. For llvmpipe (Mesa 22.3), whose JIT
+// turns every storage-buffer access whose address varies across
+// invocations into a loop over the 8 lanes, one lane at a time, with a
+// bounds check per lane: a vec4 access is one such loop for four floats,
+// a scalar access one for each (docs/design.md, "What lavapipe's JIT
+// does with a memory access"). A quad whose four gradients are all
+// exactly 0 in a sparse group returns without a store, as `update` skips
+// such elements (the JIT branches over a whole SIMD group whose lanes
+// all return); in a stored quad a skipped element stores back its own
+// bits (adam_stored), so the buffers end as `update` leaves them.
+@group(0) @binding(0) var<storage, read_write> aq_param: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read_write> aq_grad: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> aq_m: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> aq_r: array<vec4<f32>>;
+@group(0) @binding(4) var<uniform> aq_params: AdamParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn update_quads(@builtin(local_invocation_index) lid: u32,
+                @builtin(workgroup_id) wid: vec3<u32>,
+                @builtin(num_workgroups) groups: vec3<u32>) {
+    let c = aq_params;
+    let quads = (c.n - min(c.first, c.n)) / 4u;
+    let k = element_of(quads, lid, wid, groups);
+    if (k == quads) {
+        return;
+    }
+    let q = c.first / 4u + k;
+    let g = aq_grad[q];
+    if (c.sparse != 0u && g.x == 0.0 && g.y == 0.0 && g.z == 0.0 && g.w == 0.0) {
+        return;
+    }
+    let p = aq_param[q];
+    let m = aq_m[q];
+    let r = aq_r[q];
+    let e0 = adam_stored(c, g.x, p.x, m.x, r.x);
+    let e1 = adam_stored(c, g.y, p.y, m.y, r.y);
+    let e2 = adam_stored(c, g.z, p.z, m.z, r.z);
+    let e3 = adam_stored(c, g.w, p.w, m.w, r.w);
+    aq_grad[q] = vec4<f32>(e0.x, e1.x, e2.x, e3.x);
+    aq_param[q] = vec4<f32>(e0.y, e1.y, e2.y, e3.y);
+    aq_m[q] = vec4<f32>(e0.z, e1.z, e2.z, e3.z);
+    aq_r[q] = vec4<f32>(e0.w, e1.w, e2.w, e3.w);
+}
+
 // The same step keeping a binary16 copy of the parameters in step (the f16
 // storage, common/half's layout): one invocation per pair of elements
 // (2k, 2k + 1; the second absent past n), each stepped as `update` steps

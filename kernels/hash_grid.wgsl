@@ -26,7 +26,7 @@
 // two floats at a time (`TablePair`, one 8-byte element: an entry's two
 // features at F = 2, as tiny-cuda-nn loads an entry's features as one
 // vector; forward_half reads its f16 pairs alike); at F = 1 a pair is two
-// entries, so the host pads an odd-length table by one float.
+// entries, so the host pads an odd-length table (to whole quads of floats).
 //
 // Backward: d table[(offset_l + entry(v)) F + f] += w_v dL/dout[p (L F) + l F + f]
 // into a gradient table of the table's layout that the caller zeroed

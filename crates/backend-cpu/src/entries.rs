@@ -77,6 +77,7 @@ implementations! {
     Loss => loss::Loss,
     AdamStep => adam::Update,
     AdamStepBlocks => adam::UpdateBlocks,
+    AdamStepQuads => adam::UpdateQuads,
     AdamStepHalf => adam::UpdateHalf,
     AdamStepHalfBlocks => adam::UpdateHalfBlocks,
     MlpForward => mlp::Forward,
@@ -274,10 +275,11 @@ pub(crate) fn plan(
             Plan::ShLossAdam(sh_loss_adam_entries::plan(entry, params, block, &fits, &bad)?)
         }
         // One element per invocation over a 2-D grid (its own check).
-        Entry::AdamStep | Entry::AdamStepBlocks | Entry::AdamStepHalf | Entry::AdamStepHalfBlocks => {
+        Entry::AdamStep | Entry::AdamStepBlocks | Entry::AdamStepQuads | Entry::AdamStepHalf | Entry::AdamStepHalfBlocks => {
             let half = matches!(entry, Entry::AdamStepHalf | Entry::AdamStepHalfBlocks);
             let whole_blocks = matches!(entry, Entry::AdamStepBlocks | Entry::AdamStepHalfBlocks);
-            let shape = sh_loss_adam_entries::AdamShape { half, whole_blocks };
+            let quads = matches!(entry, Entry::AdamStepQuads);
+            let shape = sh_loss_adam_entries::AdamShape { half, whole_blocks, quads };
             Plan::ShLossAdam(sh_loss_adam_entries::plan_adam(params, block, groups, shape, &fits, &bad)?)
         }
         Entry::MlpForward

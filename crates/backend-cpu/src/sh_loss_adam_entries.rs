@@ -8,7 +8,8 @@
 //!   gradient is cleared only where it was non-zero (exactly the kernel's
 //!   writes); `update_blocks` stores back what a skipped element holds,
 //!   the same bits, so both are this one plan over the elements the
-//!   dispatch covers (`update_half(_blocks)` also keep the binary16 copy).
+//!   dispatch covers (`update_half(_blocks)` also keep the binary16 copy;
+//!   `update_quads` covers four elements an invocation, whole quads only).
 //!
 //! On the cores: the encoding in fixed chunks of directions, Adam in fixed
 //! chunks of parameters (both element-wise: the oracle's values exactly);
@@ -47,6 +48,8 @@ pub(crate) struct AdamShape {
     pub(crate) half: bool,
     /// `update(_half)_blocks`: no invocation may be spare.
     pub(crate) whole_blocks: bool,
+    /// `update_quads`: an invocation per four elements, whole quads only.
+    pub(crate) quads: bool,
 }
 
 /// Decode and check one dispatch: every index the kernel touches must lie
@@ -128,6 +131,9 @@ pub(crate) fn plan(
 /// covers, and so does this plan (which elements are updated is
 /// observable). The straight-line entries have no guard, so a grid that
 /// reaches past the group (past its complete pairs) is refused.
+/// `update_quads`: quad `first / 4 + k` per invocation (`first` a multiple
+/// of 4), only the group's whole quads (its last n % 4 elements are
+/// `update`'s).
 pub(crate) fn plan_adam(
     params: &[u8],
     block: usize,
@@ -144,7 +150,14 @@ pub(crate) fn plan_adam(
     let p = params_of::<declared::adam::Update>(params, bad)?;
     let n = u64::from(p.n);
     for slot in 0..4 {
-        fits(slot, n, "n elements of params, grads and both moments")?;
+        if shape.quads {
+            fits(slot, n / 4, "the n / 4 whole quads of params, grads and both moments")?;
+        } else {
+            fits(slot, n, "n elements of params, grads and both moments")?;
+        }
+    }
+    if shape.quads && p.first % 4 != 0 {
+        return Err(bad(format!("first = {}: update_quads steps whole quads, so the first element is a multiple of 4", p.first)));
     }
     if shape.half {
         fits(4, n.div_ceil(2), "ceil(n / 2) words of the binary16 copy")?;
@@ -152,8 +165,8 @@ pub(crate) fn plan_adam(
             return Err(bad(format!("first = {}: update_half steps pairs, so the first element is even", p.first)));
         }
     }
-    let per_unit = if shape.half { 2 } else { 1 };
-    let units = if shape.half { n.div_ceil(2) } else { n };
+    let per_unit = if shape.half { 2 } else if shape.quads { 4 } else { 1 };
+    let units = if shape.half { n.div_ceil(2) } else if shape.quads { n / 4 } else { n };
     let first = u64::from(p.first) / per_unit;
     let covered = u64::from(groups[0]) * u64::from(groups[1]) * block as u64;
     if shape.whole_blocks {
@@ -246,7 +259,9 @@ impl ShLossAdamPlan {
                 let grad = b.write::<f32>(1)?;
                 let m = b.write::<f32>(2)?;
                 let r = b.write::<f32>(3)?;
-                if [param.len(), grad.len(), m.len(), r.len()].iter().any(|&l| l < n) {
+                // The elements the dispatch steps (all n but for update_quads,
+                // which leaves the last n % 4 to `update`).
+                if [param.len(), grad.len(), m.len(), r.len()].iter().any(|&l| l < hi) {
                     return Err(short(kernel, "params, grads or moments"));
                 }
                 // The elements the step changes (a sparse group skips exact

@@ -29,7 +29,7 @@ fn every_entry_point_has_an_implementation() {
         }
         count += 1;
     }
-    assert_eq!(count, 47);
+    assert_eq!(count, 48);
 }
 
 #[test]
@@ -442,4 +442,28 @@ fn adam_steps_from_first_and_refuses_straight_line_grids_past_the_group() {
     dispatch(&d, &straight, &b, &whole, [2, 1, 1]).unwrap();
     let got = param.read(&d).unwrap();
     assert!(got[..512].iter().all(|&v| (v - 0.9).abs() < 1e-6), "whole blocks stepped");
+}
+
+/// Adam's quads entry on the cpu device: whole quads only (the group's
+/// last n % 4 elements are the guarded entry's), from a `first` that is a
+/// multiple of 4 (another is refused).
+#[test]
+fn adam_quads_step_whole_quads_only() {
+    use yamata_kernels::adam::{AdamParams, ElementQuad, UpdateQuads};
+    let d = device();
+    let n = 603usize;
+    // Whole quads of floats, as the kernel's vec4 view binds them.
+    let buf = |v: f32| upload(&d, &vec![v; 604]);
+    let (param, grad, m, r) = (buf(1.0), buf(0.5), buf(0.0), buf(0.0));
+    let view = |b| ArrayView::<ElementQuad>::assume(b);
+    let k = kernel::<UpdateQuads>(&d);
+    let b = UpdateQuads { aq_param: view(param.buffer()), aq_grad: view(grad.buffer()), aq_m: view(m.buffer()), aq_r: view(r.buffer()) };
+    let p = AdamParams { n: n as u32, sparse: 0, lr_t: 0.1, beta1: 0.9, beta2: 0.99, epsilon: 1e-15, weight_decay: 0.0, first: 2 };
+    let err = dispatch(&d, &k, &b, &p, [1, 1, 1]).unwrap_err().to_string();
+    assert!(err.contains("multiple of 4"), "{err}");
+    // One workgroup of 256 covers the 150 whole quads.
+    dispatch(&d, &k, &b, &AdamParams { first: 0, ..p }, [1, 1, 1]).unwrap();
+    let (got, g) = (param.read(&d).unwrap(), grad.read(&d).unwrap());
+    assert!(got[..600].iter().all(|&v| (v - 0.9).abs() < 1e-6) && g[..600].iter().all(|&v| v == 0.0), "whole quads stepped");
+    assert!(got[600..].iter().all(|&v| v == 1.0) && g[600..].iter().all(|&v| v == 0.5), "the last n % 4 untouched");
 }

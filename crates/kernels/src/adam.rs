@@ -24,6 +24,15 @@ wgsl_struct! {
         /// `first` is even there).
         pub first: u32,
     }
+
+    /// Four consecutive elements of a group's buffer (WGSL `vec4<f32>`):
+    /// an element of `update_quads`' views of them.
+    pub struct ElementQuad {
+        pub e0: f32,
+        pub e1: f32,
+        pub e2: f32,
+        pub e3: f32,
+    }
 }
 
 kernel_family! {
@@ -46,6 +55,16 @@ kernel_family! {
         adam_grad: read_write f32,
         adam_m: read_write f32,
         adam_r: read_write f32,
+    }
+
+    /// The same step, one invocation per four consecutive elements, each
+    /// buffer read and written as one `vec4<f32>` (`first` a multiple of 4;
+    /// the elements past the last whole quad are left to `update`).
+    UpdateQuads = "update_quads"; params AdamParams; {
+        aq_param: read_write ElementQuad,
+        aq_grad: read_write ElementQuad,
+        aq_m: read_write ElementQuad,
+        aq_r: read_write ElementQuad,
     }
 
     /// The same step, one invocation per pair of elements, rewriting word

@@ -5,10 +5,13 @@
 //! (parameters and moments bit-exactly unchanged), gradients from 1e-38 to
 //! 3e38 (finite parameters and moments, steps as the oracle's); and the
 //! step that keeps a binary16 copy of the parameters (`update_half`, the
-//! f16 storage). Every case runs in both of the step's shapes
-//! ([`UpdateShape`]): guarded (rows `adam.step ...`) and in whole blocks,
+//! f16 storage). Every case runs in the step's three shapes
+//! ([`UpdateShape`]): guarded (rows `adam.step ...`), in whole blocks,
 //! straight-line with a guarded rest (rows `adam.step_blocks ...`, the
-//! group sizes leave a rest).
+//! group sizes leave a rest), and in quads with a guarded rest (rows
+//! `adam.step_quads ...`; the buffers are whole quads, as the optimizer's
+//! moments are, with group sizes not a multiple of 4). The half-copy case
+//! has no quads kernel: its quads rows run the guarded one.
 
 use rand::Rng;
 use yamata::kernels::adam::{AdamParams, Update};
@@ -85,22 +88,30 @@ pub(crate) struct Buffers {
     pub(crate) grad: TypedBuffer<f32>,
 }
 
+/// The group's values in buffers of whole 16-byte quads (the quads
+/// shape's view binds whole buffers; the spare floats are never touched).
 fn upload(device: &dyn Device, s: &State) -> Result<Buffers, yamata::Error> {
-    Ok(Buffers { param: TypedBuffer::from_slice(device, &s.param)?, grad: TypedBuffer::from_slice(device, &s.grad)? })
+    let padded = |v: &[f32]| -> Result<TypedBuffer<f32>, yamata::Error> {
+        let b = TypedBuffer::with_spare(device, v.len(), v.len().next_multiple_of(4) - v.len())?;
+        b.write(device, v)?;
+        Ok(b)
+    };
+    Ok(Buffers { param: padded(&s.param)?, grad: padded(&s.grad)? })
 }
 
 fn optimizer(device: &dyn Device, groups: Vec<ParamGroup>, shape: UpdateShape) -> Result<Adam, yamata::Error> {
     Adam::with_shape(device, AdamConfig::default(), groups, shape).map_err(|e| invalid(e.to_string()))
 }
 
-/// Both shapes, each case's rows once per shape.
-const SHAPES: [UpdateShape; 2] = [UpdateShape::Guarded, UpdateShape::WholeBlocks];
+/// The three shapes, each case's rows once per shape.
+const SHAPES: [UpdateShape; 3] = [UpdateShape::Guarded, UpdateShape::WholeBlocks, UpdateShape::Quads];
 
 /// The rows' kernel name of case `case` (`adam.step`) in `shape`.
 fn kernel_name(case: &str, shape: UpdateShape) -> String {
     match shape {
         UpdateShape::Guarded => case.to_string(),
         UpdateShape::WholeBlocks => format!("{case}_blocks"),
+        UpdateShape::Quads => format!("{case}_quads"),
     }
 }
 
@@ -280,7 +291,8 @@ fn run_history(
     let mut rec = Recording::new();
     for k in 0..steps {
         for i in 0..2 {
-            rec.copy(grads[k][i].buffer(), bufs[i].grad.buffer(), bufs[i].grad.buffer().size());
+            // The elements (the buffers may hold spare floats past them).
+            rec.copy(grads[k][i].buffer(), bufs[i].grad.buffer(), 4 * len(i) as u64);
         }
         adam.set_learning_rate(lrs[k]).map_err(|e| invalid(e.to_string()))?;
         let t = adam.record_step(&mut rec, device);
@@ -288,7 +300,7 @@ fn run_history(
         for i in 0..2 {
             let sources: [&Buffer; 3] = [bufs[i].param.buffer(), moment_bufs[i].0.buffer(), moment_bufs[i].1.buffer()];
             for (src, dst) in sources.iter().zip(&history[k][i]) {
-                rec.copy(src, dst.buffer(), src.size());
+                rec.copy(src, dst.buffer(), 4 * len(i) as u64);
             }
         }
     }

@@ -3,7 +3,8 @@
 //! gradients zero, those entries skipped), from random state; and the same
 //! with the hash table's binary16 copy kept (`update_half`, the f16
 //! storage). Each in the device's shape ([`UpdateShape::for_device`]:
-//! whole blocks on CPU drivers), the first also guarded, to compare.
+//! whole blocks on PoCL, quads on llvmpipe), the first also guarded and in
+//! quads, to compare.
 
 use yamata::{Device, Recording, TypedBuffer};
 use yamata_nerf::model::adam::{Adam, UpdateShape};
@@ -19,6 +20,11 @@ pub fn workloads() -> Vec<Workload> {
             family: "adam",
             variant: "step dense+sparse, guarded",
             prepare: |d, s| prepare(d, s, false, Some(UpdateShape::Guarded)),
+        },
+        Workload {
+            family: "adam",
+            variant: "step dense+sparse, quads",
+            prepare: |d, s| prepare(d, s, false, Some(UpdateShape::Quads)),
         },
         Workload { family: "adam", variant: "step dense+sparse, f16 table copy", prepare: |d, s| prepare(d, s, true, None) },
     ]

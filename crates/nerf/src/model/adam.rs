@@ -38,7 +38,7 @@ use serde_json::Value;
 use super::config::{self, config_names, ConfigError};
 use super::error::{Component, ModelError};
 use yamata_compute::{Buffer, Device, Recording, Specialization, TypedBuffer};
-use yamata_kernels::adam::{Update, UpdateBlocks, UpdateHalf, UpdateHalfBlocks};
+use yamata_kernels::adam::{Update, UpdateBlocks, UpdateHalf, UpdateHalfBlocks, UpdateQuads};
 use yamata_kernels::{ArrayView, Bindings, EntryPoint, TypedKernel};
 
 /// The kernel's parameter block: one Rust type per WGSL struct, shared with
@@ -62,7 +62,7 @@ pub(crate) fn block_grid(device: &dyn Device, blocks: u64) -> [u32; 3] {
     [x as u32, u32::try_from(blocks.div_ceil(x)).unwrap_or(u32::MAX), 1]
 }
 
-/// How a step covers a group: the two shapes of `kernels/adam.wgsl`.
+/// How a step covers a group: the three shapes of `kernels/adam.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum UpdateShape {
     /// One guarded dispatch per group (`update`, `update_half`): spare
@@ -74,18 +74,26 @@ pub enum UpdateShape {
     /// where the guard turns every load and store of the vectorised body
     /// into a masked one (measured: docs/design.md, "Adam in whole blocks").
     WholeBlocks,
+    /// Four elements an invocation, each buffer accessed as `vec4<f32>`
+    /// (`update_quads`), guarded; the group's last n % 4 elements (and
+    /// groups with a half copy) as `Guarded`. llvmpipe, whose JIT accesses
+    /// memory one lane at a time in a loop over the 8 lanes, once per
+    /// access: a vec4 is one loop for four floats.
+    Quads,
 }
 
 impl UpdateShape {
     /// The shape for a device: `WholeBlocks` on CPU drivers but llvmpipe,
-    /// `Guarded` on GPUs and llvmpipe, which skips the work of 8 lanes
-    /// whose sparse gradients are all zero and pays for every value the
-    /// straight-line shape stores back (a training step's Adam: 49.8 ms
-    /// guarded against 66.7 whole-block on lavapipe; on PoCL 7.7 against
-    /// 2.3).
+    /// `Quads` on llvmpipe (`adam step dense+sparse` on lavapipe: 45.1 ms
+    /// guarded against 16.1 in quads; the whole-block shape was slower
+    /// than the guarded one there, 66.7 against 49.8 ms a training step's
+    /// Adam, as it stores every value back: docs/design.md, "Adam in
+    /// quads on llvmpipe"), `Guarded` on GPUs (on PoCL whole blocks
+    /// against guarded: 2.3 against 7.7 ms).
     pub fn for_device(info: &yamata_compute::DeviceInfo) -> Self {
         match info.device_type {
-            yamata_compute::DeviceType::Cpu if !info.is_llvmpipe() => Self::WholeBlocks,
+            yamata_compute::DeviceType::Cpu if info.is_llvmpipe() => Self::Quads,
+            yamata_compute::DeviceType::Cpu => Self::WholeBlocks,
             _ => Self::Guarded,
         }
     }
@@ -337,6 +345,8 @@ pub struct Adam {
     /// (the half one when a group has a half copy).
     kernel_blocks: Option<TypedKernel<UpdateBlocks<'static>>>,
     kernel_half_blocks: Option<TypedKernel<UpdateHalfBlocks<'static>>>,
+    /// Built for [`UpdateShape::Quads`].
+    kernel_quads: Option<TypedKernel<UpdateQuads<'static>>>,
     shape: UpdateShape,
     config: AdamConfig,
     /// f32 bits of the current learning rate.
@@ -381,8 +391,11 @@ impl Adam {
                     return Err(ModelError::GroupTooSmall { group, buffer: "half_copy", len: spec.len, need, have: copy.size() });
                 }
             }
-            let m = TypedBuffer::zeroed(device, spec.len as usize)?;
-            let r = TypedBuffer::zeroed(device, spec.len as usize)?;
+            // Whole 16-byte quads (update_quads' view of them binds whole
+            // buffers); the spare floats are never read or saved.
+            let spare = (spec.len as usize).next_multiple_of(4) - spec.len as usize;
+            let m = TypedBuffer::zeroed_with_spare(device, spec.len as usize, spare)?;
+            let r = TypedBuffer::zeroed_with_spare(device, spec.len as usize, spare)?;
             out.push(Group { spec, m, r });
         }
         let any_half = out.iter().any(|g| g.spec.half_copy.is_some());
@@ -393,6 +406,7 @@ impl Adam {
             kernel_half: if any_half { Some(UpdateHalf::kernel(device, &spec)?) } else { None },
             kernel_blocks: if blocks { Some(UpdateBlocks::kernel(device, &spec)?) } else { None },
             kernel_half_blocks: if blocks && any_half { Some(UpdateHalfBlocks::kernel(device, &spec)?) } else { None },
+            kernel_quads: if shape == UpdateShape::Quads { Some(UpdateQuads::kernel(device, &spec)?) } else { None },
             shape,
             learning_rate: AtomicU32::new(config.learning_rate.to_bits()),
             steps: AtomicU64::new(0),
@@ -463,7 +477,9 @@ impl Adam {
     /// Per group, an invocation per element (per pair with a half copy):
     /// [`UpdateShape::Guarded`] one dispatch ([`block_grid`]);
     /// [`UpdateShape::WholeBlocks`] the whole workgroups straight-line
-    /// ([`whole_block_grid`]) and a guarded dispatch for the rest.
+    /// ([`whole_block_grid`]) and a guarded dispatch for the rest;
+    /// [`UpdateShape::Quads`] the whole quads four elements an invocation
+    /// and a guarded dispatch for the last n % 4.
     pub fn record_step<'a>(&'a self, rec: &mut Recording<'a>, device: &dyn Device) -> u64 {
         let t = self.steps.fetch_add(1, Ordering::Relaxed) + 1;
         let lr = self.learning_rate();
@@ -495,6 +511,27 @@ impl Adam {
                     // Pairs; the straight-line part takes complete ones only.
                     let units = Units { whole: n / 2, all: n.div_ceil(2), elements_each: 2 };
                     record_shaped(rec, device, straight, (kernel, b), params, units);
+                }
+                // Quads where the caller's buffers are whole quads (a view
+                // of vec4s binds a whole buffer), else guarded.
+                _ if self.kernel_quads.is_some() && [&g.spec.params, &g.spec.grads].iter().all(|b| b.size() % 16 == 0) => {
+                    let quads = n / 4;
+                    if let Some(kernel) = self.kernel_quads.as_ref().filter(|_| quads > 0) {
+                        let b = UpdateQuads {
+                            aq_param: ArrayView::assume(&g.spec.params),
+                            aq_grad: ArrayView::assume(&g.spec.grads),
+                            aq_m: ArrayView::assume(g.m.buffer()),
+                            aq_r: ArrayView::assume(g.r.buffer()),
+                        };
+                        let blocks = quads.div_ceil(u64::from(kernel.workgroup_size()[0]));
+                        kernel.dispatch(rec, &b, &params, block_grid(device, blocks));
+                    }
+                    let rest = n - 4 * quads;
+                    if rest > 0 {
+                        let blocks = rest.div_ceil(u64::from(self.kernel.workgroup_size()[0]));
+                        let params = AdamParams { first: (4 * quads) as u32, ..params };
+                        self.kernel.dispatch(rec, &bindings, &params, block_grid(device, blocks));
+                    }
                 }
                 _ => {
                     let straight = self.kernel_blocks.as_ref().map(|k| {
@@ -538,13 +575,13 @@ mod tests {
     }
 
     #[test]
-    fn whole_blocks_on_cpu_drivers_but_llvmpipe() {
+    fn whole_blocks_on_cpu_drivers_quads_on_llvmpipe() {
         let pocl = info(BackendKind::OpenCl, "pthread-haswell-AMD EPYC", DeviceType::Cpu);
         assert_eq!(UpdateShape::for_device(&pocl), UpdateShape::WholeBlocks);
         for backend in [BackendKind::Vulkan, BackendKind::Wgpu] {
             let lavapipe = info(backend, "llvmpipe (LLVM 15.0.6, 256 bits)", DeviceType::Cpu);
             assert!(lavapipe.is_llvmpipe());
-            assert_eq!(UpdateShape::for_device(&lavapipe), UpdateShape::Guarded, "{backend:?}");
+            assert_eq!(UpdateShape::for_device(&lavapipe), UpdateShape::Quads, "{backend:?}");
         }
         let gpu = info(BackendKind::Vulkan, "NVIDIA H100", DeviceType::DiscreteGpu);
         assert_eq!(UpdateShape::for_device(&gpu), UpdateShape::Guarded);

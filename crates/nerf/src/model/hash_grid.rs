@@ -490,9 +490,10 @@ impl HashGrid {
             backward_level: BackwardLevel::kernel(device, &spec)?,
             mode: BackwardMode::for_device(device),
             level_buffer: TypedBuffer::from_slice(device, &levels)?,
-            // Even-length buffers: the forwards read the table in pairs.
-            params: TypedBuffer::with_spare(device, n, n % 2)?,
-            grads: TypedBuffer::zeroed_with_spare(device, n, n % 2)?,
+            // Whole 16-byte quads: the forwards read the table in pairs,
+            // the optimizer's quads shape (llvmpipe) in vec4s.
+            params: TypedBuffer::with_spare(device, n, n.next_multiple_of(4) - n)?,
+            grads: TypedBuffer::zeroed_with_spare(device, n, n.next_multiple_of(4) - n)?,
             half,
             levels,
             config,
@@ -587,8 +588,8 @@ impl HashGrid {
         self.params.len()
     }
     /// The f32 table as the forwards read it, two floats at a time (the
-    /// buffer has a float of padding past an odd-length table, as the
-    /// gradient table has for `backward_level`).
+    /// buffer is padded to whole quads of floats past the table, as the
+    /// gradient table is for `backward_level`'s pairs).
     fn table_pairs(&self) -> &ArrayView<TablePair> {
         ArrayView::assume(self.params.buffer())
     }
