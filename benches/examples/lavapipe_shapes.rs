@@ -133,6 +133,23 @@ fn stream(ty: &str, per: u32, guarded: bool) -> String {
     )
 }
 
+/// The vec4 stream's work in f32 elements: four consecutive scalar
+/// accesses an invocation (whether the compiler merges them into one).
+fn stream_scalar_quads() -> String {
+    "struct P { n: u32, pad: u32, pad1: u32, pad2: u32 }\n\
+     @group(0) @binding(1) var<storage, read> x: array<f32>;\n\
+     @group(0) @binding(2) var<storage, read_write> y: array<f32>;\n\
+     @group(0) @binding(3) var<uniform> p: P;\n\
+     @compute @workgroup_size(64)\n\
+     fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) g: vec3<u32>) {\n\
+     let i = 4u * min(gid.x + gid.y * g.x * 64u, p.n / 4u - 1u);\n\
+     y[i] = y[i] + 2.0 * x[i];\n\
+     y[i + 1u] = y[i + 1u] + 2.0 * x[i + 1u];\n\
+     y[i + 2u] = y[i + 2u] + 2.0 * x[i + 2u];\n\
+     y[i + 3u] = y[i + 3u] + 2.0 * x[i + 3u];\n}\n"
+        .to_string()
+}
+
 struct Shape {
     name: &'static str,
     wgsl: String,
@@ -158,6 +175,7 @@ fn shapes() -> Vec<Shape> {
         stream_shape("stream, f32, guarded", "f32", true, 1),
         stream_shape("stream, vec4", "vec4<f32>", false, 4),
         stream_shape("stream, vec4, guarded", "vec4<f32>", true, 4),
+        Shape { name: "stream, four consecutive f32 an invocation", wgsl: stream_scalar_quads(), layer: false, weights: Weights::Storage, per: 4 },
     ]
 }
 
