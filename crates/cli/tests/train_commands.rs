@@ -99,14 +99,16 @@ fn budgets_and_sizes_that_cannot_run_are_one_line_errors_before_any_work() {
 }
 
 /// The PSNR curve's evaluations stay under `CURVE_MAX_SHARE` (25%) of the
-/// training seconds: asked for a point every few milliseconds of a 3 s run
-/// (each costs ~0.25 s here), the run leaves points out and says so.
+/// training seconds: asked for a point every few milliseconds of a 6 s run
+/// (each costs ~0.25 s here, twice that on a machine busy with other
+/// tests: a 3 s run then had room for the first and the last point only),
+/// the run leaves points out and says so.
 #[test]
 fn the_curve_costs_at_most_a_quarter_of_the_training_time() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let out = dir.path().join("run");
     let out_s = out.to_str().unwrap_or_else(|| panic!("utf-8 temp path"));
-    let mut args = vec!["demo", "--out", out_s, "--size", "16", "--views", "4", "--max-seconds", "3", "--orbit", "1"];
+    let mut args = vec!["demo", "--out", out_s, "--size", "16", "--views", "4", "--max-seconds", "6", "--orbit", "1"];
     args.extend(["--eval-views", "1", "--curve-points", "500", "--curve-rays", "64"]);
     args.extend(SMALL);
     let stdout = ok(&yamata(&args));
