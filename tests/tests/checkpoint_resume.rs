@@ -6,9 +6,10 @@
 //! The cpu device is deterministic (two fresh runs from one seed agree bit
 //! for bit; the check below includes that), so there the resumed losses
 //! must equal the uninterrupted run's bit for bit: any difference is state
-//! the checkpoint lost. PoCL (when available) accumulates the gradients
-//! with float atomics in an order that can vary between launches, so two
-//! runs from the same state may differ by rounding; see [`OPENCL_REL`].
+//! the checkpoint lost. PoCL's training is deterministic too (every sum
+//! that feeds the state has a fixed order), so there the steps' rays and
+//! samples and the final state must agree exactly; only the reported loss
+//! is summed with float atomics across workgroups (see [`OPENCL_LOSS_REL`]).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -38,23 +39,18 @@ const M: u64 = 22;
 /// middle on, so the resumed run also continues the schedule.
 const RUN: u64 = N + M;
 
-/// The PoCL resume check: relative loss difference allowed between the
-/// interrupted and the uninterrupted run, step by step. Both start from the
-/// same seed, but float atomics reorder the gradient sums, so two PoCL
-/// runs differ by rounding from the first steps on (measured, fresh run vs
-/// fresh run or vs resumed run over 34 steps: at most 1.4e-6 relative,
-/// often 0); the resume itself restores the state bit for bit (checked on
-/// the tensors). 1e-4 is 70x above that.
-const OPENCL_REL: f64 = 1e-4;
+/// The PoCL resume check's loss tolerance: the loss is summed with one
+/// float atomic per workgroup, in an order that follows their timing, so
+/// two PoCL runs of the same state may report losses a few ulps apart
+/// (the state itself, and every step's rays and samples, agree exactly).
+const OPENCL_LOSS_REL: f64 = 1e-6;
 
-/// The scene's seed 3 stopped working with the MLP's by-input weight
-/// gradients (a63bd66), which sum in another order: on that trajectory
-/// the occupancy update at step 25 has a cell at its threshold, PoCL's
-/// rounding-level differences flip it in about half the runs (1808 or
-/// 1809 samples, a 2.4e-4 loss difference), whether resumed or not.
-/// Seed 4 has no cell that close (checked: 6 of 6 runs pass). A flip is
-/// legitimate behaviour, not lost state, so a later kernel change may
-/// need another seed; making PoCL's training deterministic would end it.
+/// The scene's seed. Seed 3 split the straight and the resumed PoCL runs
+/// at an occupancy update in about half the runs (stop 31), seed 4 once
+/// in CI at step 13: the grid's threshold took the mean density from a
+/// sum with one float atomic per workgroup, whose last bit followed their
+/// timing and flipped a cell at the threshold. The sum now runs in one
+/// workgroup (`Sum::record_in_order`); seed 3 passed 5 of 5 runs after.
 fn scene() -> (tempfile::TempDir, Dataset) {
     let dir = tempfile::tempdir().unwrap();
     let opts = SceneOptions { width: 24, height: 24, n_train: 8, n_val: 1, n_test: 1, seed: 4 };
@@ -101,9 +97,20 @@ fn steps(t: &mut Trainer, until: u64) -> Vec<StepStats> {
 
 /// The uninterrupted run's `N + M` steps, and the interrupted run's: its
 /// first `N`, then the `M` after the resume.
-fn interrupted_and_straight(device: Arc<dyn Device>, train: &Dataset, dir: &Path) -> (Vec<StepStats>, Vec<StepStats>) {
+/// The straight run's and the interrupted-and-resumed run's steps, and
+/// each one's final state.
+struct Runs {
+    straight: Vec<StepStats>,
+    resumed: Vec<StepStats>,
+    straight_end: Checkpoint,
+    resumed_end: Checkpoint,
+}
+
+fn interrupted_and_straight(device: Arc<dyn Device>, train: &Dataset, dir: &Path) -> Runs {
     let mut straight = Trainer::new(device.clone(), train, network(), settings()).unwrap();
     let whole = steps(&mut straight, RUN);
+    let straight_end = straight.checkpoint(RunInfo::default()).unwrap();
+    drop(straight);
 
     let mut first = Trainer::new(device.clone(), train, network(), settings()).unwrap();
     let mut interrupted = steps(&mut first, N);
@@ -121,7 +128,8 @@ fn interrupted_and_straight(device: Arc<dyn Device>, train: &Dataset, dir: &Path
     // Every tensor (weights, Adam moments, grid) comes back bit for bit.
     assert_eq!(resumed.checkpoint(RunInfo::default()).unwrap(), saved, "the resumed state differs from the saved one");
     interrupted.extend(steps(&mut resumed, RUN));
-    (whole, interrupted)
+    let resumed_end = resumed.checkpoint(RunInfo::default()).unwrap();
+    Runs { straight: whole, resumed: interrupted, straight_end, resumed_end }
 }
 
 fn print(backend: BackendKind, straight: &[StepStats], resumed: &[StepStats]) {
@@ -139,34 +147,44 @@ fn cpu_resume_continues_bit_for_bit() {
     let (_scene, train) = scene();
     let dir = tempfile::tempdir().unwrap();
     let device = device_or_skip(BackendKind::Cpu, "the resume check").expect("the cpu reference is always available");
-    let (straight, resumed) = interrupted_and_straight(device, &train, dir.path());
-    print(BackendKind::Cpu, &straight, &resumed);
-    assert_eq!(resumed.len(), RUN as usize);
-    assert_eq!(resumed, straight, "cpu: the interrupted run differs from the uninterrupted one");
+    let runs = interrupted_and_straight(device, &train, dir.path());
+    print(BackendKind::Cpu, &runs.straight, &runs.resumed);
+    assert_eq!(runs.resumed.len(), RUN as usize);
+    assert_eq!(runs.resumed, runs.straight, "cpu: the interrupted run differs from the uninterrupted one");
+    same_tensors(BackendKind::Cpu, &runs);
+}
+
+/// The two runs end with every tensor equal (weights, moments, occupancy),
+/// compared one by one so that the first that differs is named.
+fn same_tensors(backend: BackendKind, runs: &Runs) {
+    assert_eq!(runs.straight_end.tensors.len(), runs.resumed_end.tensors.len());
+    for (name, t) in &runs.straight_end.tensors {
+        assert!(runs.resumed_end.tensors.get(name) == Some(t), "{backend}: the interrupted run ends with another `{name}`");
+    }
 }
 
 #[test]
-fn opencl_resume_continues_within_rounding() {
+fn opencl_resume_continues_exactly() {
     let Some(device) = device_or_skip(BackendKind::OpenCl, "the resume check") else { return };
     let (_scene, train) = scene();
     let dir = tempfile::tempdir().unwrap();
-    let (straight, resumed) = interrupted_and_straight(device, &train, dir.path());
-    print(BackendKind::OpenCl, &straight, &resumed);
-    assert_eq!(resumed.len(), RUN as usize);
-    for (a, b) in straight.iter().zip(&resumed) {
-        assert_eq!(a.step, b.step);
+    let runs = interrupted_and_straight(device, &train, dir.path());
+    print(BackendKind::OpenCl, &runs.straight, &runs.resumed);
+    assert_eq!(runs.resumed.len(), RUN as usize);
+    for (a, b) in runs.straight.iter().zip(&runs.resumed) {
+        assert_eq!((a.step, a.rays, a.samples), (b.step, b.rays, b.samples), "opencl step {}: rays or samples differ", a.step);
         let rel = (f64::from(a.loss) - f64::from(b.loss)).abs() / f64::from(a.loss).abs();
         assert!(
-            rel <= OPENCL_REL,
-            "opencl step {}: resumed loss {:e} vs {:e} (rel {rel:.2e} > {OPENCL_REL:e})",
+            rel <= OPENCL_LOSS_REL,
+            "opencl step {}: resumed loss {:e} vs {:e} (rel {rel:.2e} > {OPENCL_LOSS_REL:e})",
             a.step,
             b.loss,
             a.loss
         );
     }
+    same_tensors(BackendKind::OpenCl, &runs);
 }
 
-/// A saved tiny run on the cpu device, in `dir`.
 fn saved_run(train: &Dataset, dir: &Path) -> Arc<dyn Device> {
     let device = device_or_skip(BackendKind::Cpu, "the resume check").expect("the cpu reference is always available");
     let mut t = Trainer::new(device.clone(), train, network(), settings()).unwrap();

@@ -2,7 +2,8 @@
 //! atomics are compare-exchange loops, so every gradient a step sums on the
 //! device is summed in a fixed order instead (the MLP's weight gradients
 //! per workgroup into their own slice, added in slice order; the hash
-//! grid's per level, one invocation walking the points in order). Two
+//! grid's per level, one invocation walking the points in order; the
+//! occupancy grid's mean density, its threshold, in one workgroup). Two
 //! trainers of the tiny scene (tests/tests/train_tiny.rs) with one seed, 48
 //! steps each with the occupancy grid's first updates between them, must
 //! agree to the bit in every loss, ray and sample count, and in every

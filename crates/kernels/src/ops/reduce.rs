@@ -26,6 +26,18 @@ impl Sum {
         self.kernel.dispatch(rec, &SumEntry { sum_in: input, sum_out: out }, &SumParams { n }, [self.groups(n), 1, 1]);
     }
 
+    /// [`Self::record`] in one workgroup, so with one float atomic: the
+    /// same bits on every run. With several groups the order of their
+    /// atomics follows their timing, and so do the sum's last bits; a sum
+    /// whose last bit decides something (the occupancy grid's threshold,
+    /// a mean a cell's density is compared with) takes this one. One
+    /// group walks all `n` (the kernel's grid-stride loop): for sums of
+    /// grid size, run now and then.
+    pub fn record_in_order<'a>(&'a self, rec: &mut Recording<'a>, input: &'a dyn ArrayOf<f32>, out: &'a dyn ArrayOf<f32>, n: u32) {
+        rec.fill(out.buffer(), 0);
+        self.kernel.dispatch(rec, &SumEntry { sum_in: input, sum_out: out }, &SumParams { n }, [1, 1, 1]);
+    }
+
     /// Number of workgroups (and so of float atomics) a sum of `n` uses:
     /// the tolerance model needs it.
     pub fn groups(&self, n: u32) -> u32 {

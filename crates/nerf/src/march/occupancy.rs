@@ -314,9 +314,11 @@ impl OccupancyGrid {
         };
         this.decay.dispatch_items(rec, device, &Decay { dc_tmp: &this.tmp, dc_grid: &this.density }, &p, u64::from(n_cells));
         // The threshold's mean is over all cascades (not instant-ngp's
-        // cascade 0 alone: see kernels/occupancy.wgsl).
-        rec.fill(this.total.buffer(), 0);
-        this.sum.record(rec, &this.density, &this.total, n_cells);
+        // cascade 0 alone: see kernels/occupancy.wgsl), summed in one
+        // workgroup: with several, the order of their float atomics (so
+        // the mean's last bit, so a cell at the threshold) followed their
+        // timing, and two runs from one seed could march different samples.
+        this.sum.record_in_order(rec, &this.density, &this.total, n_cells);
         let words = n_cells.div_ceil(32);
         let p = GridParams { n: words, ..p };
         let bitfield = Bitfield { bf_grid: &this.density, bf_sum: &this.total, bf_bits: &this.bits };
