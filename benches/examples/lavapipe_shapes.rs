@@ -4,7 +4,9 @@
 //! WGSL kernel built on the first device of a backend and timed over
 //! repeated dispatches (wall time; run it on an idle machine).
 //!
-//! `cargo run --release --example lavapipe_shapes -- [BACKEND] [FILTER] [REPS]`
+//! `cargo build --release --workspace --examples` (the whole workspace, so
+//! that no shared dependency's features change), then
+//! `target/release/examples/lavapipe_shapes [BACKEND] [FILTER] [REPS]`
 //! (BACKEND: vulkan by default; FILTER: shapes whose name contains it).
 //!
 //! The layer: y_r = relu(W x_r) for 2^16 rows r, one invocation per row
