@@ -50,7 +50,7 @@ const OPENCL_LOSS_REL: f64 = 1e-6;
 /// in CI at step 13: the grid's threshold took the mean density from a
 /// sum with one float atomic per workgroup, whose last bit followed their
 /// timing and flipped a cell at the threshold. The sum now runs in one
-/// workgroup (`Sum::record_in_order`); seed 3 passed 5 of 5 runs after.
+/// workgroup (`Sum::record_in_order`); seed 3 passed 8 of 8 runs since.
 fn scene() -> (tempfile::TempDir, Dataset) {
     let dir = tempfile::tempdir().unwrap();
     let opts = SceneOptions { width: 24, height: 24, n_train: 8, n_val: 1, n_test: 1, seed: 4 };
@@ -95,8 +95,6 @@ fn steps(t: &mut Trainer, until: u64) -> Vec<StepStats> {
     out
 }
 
-/// The uninterrupted run's `N + M` steps, and the interrupted run's: its
-/// first `N`, then the `M` after the resume.
 /// The straight run's and the interrupted-and-resumed run's steps, and
 /// each one's final state.
 struct Runs {
@@ -106,6 +104,8 @@ struct Runs {
     resumed_end: Checkpoint,
 }
 
+/// The uninterrupted run's `N + M` steps, and the interrupted run's: its
+/// first `N`, then the `M` after the resume.
 fn interrupted_and_straight(device: Arc<dyn Device>, train: &Dataset, dir: &Path) -> Runs {
     let mut straight = Trainer::new(device.clone(), train, network(), settings()).unwrap();
     let whole = steps(&mut straight, RUN);
@@ -185,6 +185,7 @@ fn opencl_resume_continues_exactly() {
     same_tensors(BackendKind::OpenCl, &runs);
 }
 
+/// A saved tiny run on the cpu device, in `dir`.
 fn saved_run(train: &Dataset, dir: &Path) -> Arc<dyn Device> {
     let device = device_or_skip(BackendKind::Cpu, "the resume check").expect("the cpu reference is always available");
     let mut t = Trainer::new(device.clone(), train, network(), settings()).unwrap();
