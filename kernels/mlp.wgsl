@@ -129,6 +129,13 @@ override N_PARAMS: u32 = WIDTH * IN_DIM + (HIDDEN_LAYERS - 1u) * WIDTH * WIDTH +
 // layer's input width a multiple of 4, so that each weight row is whole
 // vec4s and an invocation's four inputs are always in the layer.
 override WB_DW_BY_INPUT: u32 = select(0u, DW_IN_WORKGROUP, IN_DIM % 4u == 0u && WIDTH % 4u == 0u);
+// 1: backward_wide forms the workgroup gradients in blocks of 16
+// consecutive weights of a row (see wb_dw_blocks16), the same one float
+// per weight; needs every layer's input width a multiple of 16, so that
+// each weight row is whole blocks (every layer offset is then one too).
+override WB_DW_BLOCKS16: u32 = select(0u, WB_DW_BY_INPUT, IN_DIM % 16u == 0u && WIDTH % 16u == 0u);
+// Blocks of 16 inputs of the widest layer.
+override WB_BLOCKS: u32 = (MAX_DIM + 15u) / 16u;
 
 struct MlpParams {
     n_rows: u32,
@@ -1133,6 +1140,144 @@ fn wb_finish_delta(l: u32, row0: u32, rows: u32, nxt: u32, k: u32, p: Rows16) {
     }
 }
 
+// x * v, row by row.
+fn scale16(x: f32, v: Rows16) -> Rows16 {
+    return Rows16(x * v.r0, x * v.r1, x * v.r2, x * v.r3,
+        x * v.r4, x * v.r5, x * v.r6, x * v.r7,
+        x * v.r8, x * v.r9, x * v.r10, x * v.r11,
+        x * v.r12, x * v.r13, x * v.r14, x * v.r15);
+}
+
+fn add16(a: Rows16, b: Rows16) -> Rows16 {
+    return Rows16(a.r0 + b.r0, a.r1 + b.r1, a.r2 + b.r2, a.r3 + b.r3,
+        a.r4 + b.r4, a.r5 + b.r5, a.r6 + b.r6, a.r7 + b.r7,
+        a.r8 + b.r8, a.r9 + b.r9, a.r10 + b.r10, a.r11 + b.r11,
+        a.r12 + b.r12, a.r13 + b.r13, a.r14 + b.r14, a.r15 + b.r15);
+}
+
+// WB_DW_BLOCKS16: the layer's input tile row-major, row r's inputs
+// 16 b .. 16 b + 15 at wb_act_by_row[r WB_BLOCKS + b] (wb_act holds it
+// feature-major, as the deltas want it).
+var<workgroup> wb_act_by_row: array<array<f32, 16>, max(1u, WB_DW_BLOCKS16 * ROWS * WB_BLOCKS)>;
+// WB_DW_BLOCKS16: the workgroup's weight gradients, weights 16 q .. 16 q +
+// 15 a Rows16 (bw_dw unused). One struct per block, so that its
+// read-modify-write is one 16-float access LLVM vectorises whole (bw_dw's
+// vec4s at q, q + 1, ... are u32 index sums it cannot prove adjacent, and
+// four vec4 accesses made it vectorise the whole block 4 wide).
+var<workgroup> wb_dw16: array<Rows16, max(1u, WB_DW_BLOCKS16 * N_PARAMS / 16u)>;
+
+// Input k's rows a into the row-major tile: 16 scalar stores, once per
+// layer and tile.
+fn wb_store_by_row(k: u32, a: Rows16) {
+    let b = k / 16u;
+    let c = k % 16u;
+    wb_act_by_row[b][c] = a.r0;
+    wb_act_by_row[WB_BLOCKS + b][c] = a.r1;
+    wb_act_by_row[2u * WB_BLOCKS + b][c] = a.r2;
+    wb_act_by_row[3u * WB_BLOCKS + b][c] = a.r3;
+    wb_act_by_row[4u * WB_BLOCKS + b][c] = a.r4;
+    wb_act_by_row[5u * WB_BLOCKS + b][c] = a.r5;
+    wb_act_by_row[6u * WB_BLOCKS + b][c] = a.r6;
+    wb_act_by_row[7u * WB_BLOCKS + b][c] = a.r7;
+    wb_act_by_row[8u * WB_BLOCKS + b][c] = a.r8;
+    wb_act_by_row[9u * WB_BLOCKS + b][c] = a.r9;
+    wb_act_by_row[10u * WB_BLOCKS + b][c] = a.r10;
+    wb_act_by_row[11u * WB_BLOCKS + b][c] = a.r11;
+    wb_act_by_row[12u * WB_BLOCKS + b][c] = a.r12;
+    wb_act_by_row[13u * WB_BLOCKS + b][c] = a.r13;
+    wb_act_by_row[14u * WB_BLOCKS + b][c] = a.r14;
+    wb_act_by_row[15u * WB_BLOCKS + b][c] = a.r15;
+}
+
+// a_l[r][16 b .. 16 b + 15]: 16 consecutive floats (one 16-wide load on
+// AVX-512).
+fn wb_row_block(r: u32, b: u32) -> Rows16 {
+    let i = r * WB_BLOCKS + b;
+    return Rows16(wb_act_by_row[i][0], wb_act_by_row[i][1], wb_act_by_row[i][2], wb_act_by_row[i][3],
+        wb_act_by_row[i][4], wb_act_by_row[i][5], wb_act_by_row[i][6], wb_act_by_row[i][7],
+        wb_act_by_row[i][8], wb_act_by_row[i][9], wb_act_by_row[i][10], wb_act_by_row[i][11],
+        wb_act_by_row[i][12], wb_act_by_row[i][13], wb_act_by_row[i][14], wb_act_by_row[i][15]);
+}
+
+// WB_DW_BLOCKS16: dL/dW_l[j][16 b + c] += sum_r d[r][j] a_l[r][16 b + c]
+// (c = 0..15) for every block (j, b) of the layer, a block per invocation
+// at a time: the outer products of d's column j with the tile's rows,
+// each a broadcast d[r][j] times 16 consecutive a_l (one 16-wide FMA on
+// AVX-512), in four chains of four rows so that an FMA waits on the one
+// four back. The by-input shape issues a 4-wide FMA per row for four
+// weights, four times the instructions per weight.
+fn wb_dw_blocks16(w0: u32, cur: u32, n_in: u32, n_out: u32, lid: u32, lanes: u32) {
+    // Items t = lid, lid + lanes, ...: block b = t % blocks of row j =
+    // t / blocks, stepped without a division per item.
+    let blocks = n_in / 16u;
+    let dj = lanes / blocks;
+    let db = lanes % blocks;
+    var j = lid / blocks;
+    var b = lid % blocks;
+    while (j < n_out) {
+        let d = wb_delta[cur + j];
+        var c0 = scale16(d.r0, wb_row_block(0u, b));
+        var c1 = scale16(d.r1, wb_row_block(1u, b));
+        var c2 = scale16(d.r2, wb_row_block(2u, b));
+        var c3 = scale16(d.r3, wb_row_block(3u, b));
+        c0 = mad16(c0, d.r4, wb_row_block(4u, b));
+        c1 = mad16(c1, d.r5, wb_row_block(5u, b));
+        c2 = mad16(c2, d.r6, wb_row_block(6u, b));
+        c3 = mad16(c3, d.r7, wb_row_block(7u, b));
+        c0 = mad16(c0, d.r8, wb_row_block(8u, b));
+        c1 = mad16(c1, d.r9, wb_row_block(9u, b));
+        c2 = mad16(c2, d.r10, wb_row_block(10u, b));
+        c3 = mad16(c3, d.r11, wb_row_block(11u, b));
+        c0 = mad16(c0, d.r12, wb_row_block(12u, b));
+        c1 = mad16(c1, d.r13, wb_row_block(13u, b));
+        c2 = mad16(c2, d.r14, wb_row_block(14u, b));
+        c3 = mad16(c3, d.r15, wb_row_block(15u, b));
+        // Weights 16 b .. 16 b + 15 of row j (the row starts on a whole
+        // block, as every layer does).
+        let q = (w0 + j * n_in) / 16u + b;
+        wb_dw16[q] = add16(wb_dw16[q], add16(add16(c0, c1), add16(c2, c3)));
+        b += db;
+        j += dj;
+        if (b >= blocks) {
+            b -= blocks;
+            j += 1u;
+        }
+    }
+}
+
+// WB_DW_BLOCKS16: zero the N_PARAMS / 16 blocks.
+fn wb_zero_dw16(lid: u32, lanes: u32) {
+    for (var q = lid; q < N_PARAMS / 16u; q += lanes) {
+        wb_dw16[q] = Rows16();
+    }
+    workgroupBarrier();
+}
+
+// WB_DW_BLOCKS16: after every tile's adds, one store or atomic per weight
+// per workgroup (weights 16 q .. 16 q + 15 are wb_dw16[q]).
+fn wb_flush_dw16(slice: u32, lid: u32, lanes: u32, own: bool) {
+    for (var q = lid; q < N_PARAMS / 16u; q += lanes) {
+        let g = wb_dw16[q];
+        let p = slice + 16u * q;
+        bw_slice_add(p, g.r0, own);
+        bw_slice_add(p + 1u, g.r1, own);
+        bw_slice_add(p + 2u, g.r2, own);
+        bw_slice_add(p + 3u, g.r3, own);
+        bw_slice_add(p + 4u, g.r4, own);
+        bw_slice_add(p + 5u, g.r5, own);
+        bw_slice_add(p + 6u, g.r6, own);
+        bw_slice_add(p + 7u, g.r7, own);
+        bw_slice_add(p + 8u, g.r8, own);
+        bw_slice_add(p + 9u, g.r9, own);
+        bw_slice_add(p + 10u, g.r10, own);
+        bw_slice_add(p + 11u, g.r11, own);
+        bw_slice_add(p + 12u, g.r12, own);
+        bw_slice_add(p + 13u, g.r13, own);
+        bw_slice_add(p + 14u, g.r14, own);
+        bw_slice_add(p + 15u, g.r15, own);
+    }
+}
+
 // 16 vec4s: row r of four columns of a tile (WB_DW_BY_INPUT).
 struct Quads16 {
     q0: vec4<f32>, q1: vec4<f32>, q2: vec4<f32>, q3: vec4<f32>,
@@ -1198,6 +1343,9 @@ fn wb_flush_dw_by_input(slice: u32, lid: u32, lanes: u32, own: bool) {
 // keeps its four inputs' rows transposed (row r of the four columns a
 // vec4) and adds sum_r d[r][j] a_l[r][k..k+3] into one vec4 holding the
 // four weights: one read-modify-write per j and a quarter of the memory.
+// With WB_DW_BLOCKS16 (the same memory) the weight gradients leave the
+// pass over j for a pass of their own over 16-weight blocks
+// (wb_dw_blocks16), and the pass over j forms the deltas only.
 @compute @workgroup_size(BLOCKED_LANES)
 fn backward_wide(@builtin(local_invocation_index) lid: u32,
                  @builtin(workgroup_id) wid: vec3<u32>,
@@ -1206,7 +1354,9 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
     let want_d_input = bw_params.want_d_input != 0u;
     let slice = (wid.x % max(bw_params.n_slices, 1u)) * N_PARAMS;
     let L = BLOCKED_LANES;
-    if (WB_DW_BY_INPUT != 0u) {
+    if (WB_DW_BLOCKS16 != 0u) {
+        wb_zero_dw16(lid, L);
+    } else if (WB_DW_BY_INPUT != 0u) {
         wb_zero_dw_by_input(lid, L);
     } else {
         bw_zero_dw(lid, L);
@@ -1225,12 +1375,22 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
             let n_out = layer_out(l);
             let w0 = layer_offset(l);
             for (var k = lid; k < n_in; k += L) {
-                wb_act[k] = wb_layer_input(l, row0, rows, k);
+                let a = wb_layer_input(l, row0, rows, k);
+                wb_act[k] = a;
+                if (WB_DW_BLOCKS16 != 0u) {
+                    wb_store_by_row(k, a);
+                }
             }
             workgroupBarrier();
             let nxt = MAX_DIM - cur;
             let want_delta = l > 0u || want_d_input;
-            for (var k = 4u * lid; k < n_in; k += 4u * L) {
+            // The weight gradients in their own pass (WB_DW_BLOCKS16) or
+            // in the deltas' pass over j.
+            let dw_by_j = WB_DW_BLOCKS16 == 0u;
+            if (WB_DW_BLOCKS16 != 0u) {
+                wb_dw_blocks16(w0, cur, n_in, n_out, lid, L);
+            }
+            for (var k = 4u * lid; k < n_in && (want_delta || dw_by_j); k += 4u * L) {
                 // Inputs past the layer read input n_in - 1 (in bounds)
                 // and are never stored.
                 let kb = min(k + 1u, n_in - 1u);
@@ -1249,9 +1409,9 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
                     let d = wb_delta[cur + j];
                     // dL/dW_l[j][k] += sum_r d[r][j] a[r][k].
                     let row = w0 + j * n_in;
-                    if (WB_DW_BY_INPUT != 0u) {
+                    if (dw_by_j && WB_DW_BY_INPUT != 0u) {
                         bw_dw[(row + k) / 4u] += dw_by_input(d, x4);
-                    } else {
+                    } else if (dw_by_j) {
                         bw_add_weight_grad(slice, row + k, dot_quads(d, xa));
                         if (k + 1u < n_in) { bw_add_weight_grad(slice, row + k + 1u, dot_quads(d, xb)); }
                         if (k + 2u < n_in) { bw_add_weight_grad(slice, row + k + 2u, dot_quads(d, xc)); }
@@ -1278,7 +1438,9 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
         }
     }
     let own = own_slice(groups.x);
-    if (WB_DW_BY_INPUT != 0u) {
+    if (WB_DW_BLOCKS16 != 0u) {
+        wb_flush_dw16(slice, lid, L, own);
+    } else if (WB_DW_BY_INPUT != 0u) {
         wb_flush_dw_by_input(slice, lid, L, own);
     } else {
         bw_flush_dw(slice, lid, L, own);

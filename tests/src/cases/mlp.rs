@@ -463,8 +463,15 @@ pub fn backward(device: &dyn Device) -> CaseResult {
         runs.push((SHAPES[0], 200, Variant { tile_shape: TileShape::Wide, ..accumulate }));
         runs.push((SHAPES[0], 200, Variant { forward_shape: Some(TileShape::Wide), ..accumulate }));
     }
-    if backward_shared_bytes(&config(&SHAPES[2], MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
-        runs.push((SHAPES[2], 200, Variant { tile_shape: TileShape::Wide, want_d_input: false, ..accumulate }));
+    // The wide shape forms its workgroup gradients by input on SHAPES[0]
+    // (I = 20) and in 16-weight blocks where every width is a multiple of
+    // 16 (WB_DW_BLOCKS16 in kernels/mlp.wgsl): EXP16 (small enough for
+    // lavapipe's workgroup memory), SHAPES[2] and [3], with and without
+    // dL/dx (without it, layer 0 has no pass over j at all).
+    for (shape, want_d_input) in [(EXP16, true), (SHAPES[2], false), (SHAPES[2], true), (SHAPES[3], true)] {
+        if backward_shared_bytes(&config(&shape, MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
+            runs.push((shape, 200, Variant { tile_shape: TileShape::Wide, want_d_input, ..accumulate }));
+        }
     }
     runs.push((SHAPES[2], BATCH, Variant::WIDE));
     // The split shape (the data-gradient backward writes the delta record,
