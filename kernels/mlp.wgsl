@@ -133,7 +133,12 @@ override WB_DW_BY_INPUT: u32 = select(0u, DW_IN_WORKGROUP, IN_DIM % 4u == 0u && 
 // consecutive weights of a row (see wb_dw_blocks16), the same one float
 // per weight; needs every layer's input width a multiple of 16, so that
 // each weight row is whole blocks (every layer offset is then one too).
-override WB_DW_BLOCKS16: u32 = select(0u, WB_DW_BY_INPUT, IN_DIM % 16u == 0u && WIDTH % 16u == 0u);
+// Its row-major copy of each layer's input costs per input, its saving
+// grows with the outputs: measured on PoCL (`cpu_time`, `mlp train wide`,
+// I = 32, H = 2, O = 16, CPU ms medians of alternating runs against by
+// input) W = 32 13.0 against 11.0, W = 64 24.5 / 26.5, W = 128 56.5 /
+// 64.5; so from W = 64 on.
+override WB_DW_BLOCKS16: u32 = select(0u, WB_DW_BY_INPUT, IN_DIM % 16u == 0u && WIDTH % 16u == 0u && WIDTH >= 64u);
 // Blocks of 16 inputs of the widest layer.
 override WB_BLOCKS: u32 = (MAX_DIM + 15u) / 16u;
 
@@ -1156,9 +1161,9 @@ fn add16(a: Rows16, b: Rows16) -> Rows16 {
 }
 
 // WB_DW_BLOCKS16: the layer's input tile row-major, row r's inputs
-// 16 b .. 16 b + 15 at wb_act_by_row[r WB_BLOCKS + b] (wb_act holds it
-// feature-major, as the deltas want it).
-var<workgroup> wb_act_by_row: array<array<f32, 16>, max(1u, WB_DW_BLOCKS16 * ROWS * WB_BLOCKS)>;
+// 16 b .. 16 b + 15 at wb_act_by_row[r WB_BLOCKS + b], four vec4s (wb_act
+// holds it feature-major, as the deltas want it).
+var<workgroup> wb_act_by_row: array<array<vec4<f32>, 4>, max(1u, WB_DW_BLOCKS16 * ROWS * WB_BLOCKS)>;
 // WB_DW_BLOCKS16: the workgroup's weight gradients, weights 16 q .. 16 q +
 // 15 a Rows16 (bw_dw unused). One struct per block, so that its
 // read-modify-write is one 16-float access LLVM vectorises whole (bw_dw's
@@ -1166,37 +1171,40 @@ var<workgroup> wb_act_by_row: array<array<f32, 16>, max(1u, WB_DW_BLOCKS16 * ROW
 // four vec4 accesses made it vectorise the whole block 4 wide).
 var<workgroup> wb_dw16: array<Rows16, max(1u, WB_DW_BLOCKS16 * N_PARAMS / 16u)>;
 
-// Input k's rows a into the row-major tile: 16 scalar stores, once per
-// layer and tile.
-fn wb_store_by_row(k: u32, a: Rows16) {
+// Inputs k .. k + 3 (k a multiple of 4; x their rows as rows_of_four
+// gives them) into the row-major tile: 16 vec4 stores, once per layer and
+// tile (16 scalar stores per input cost ~8% of a training pass: the
+// store queue filled).
+fn wb_store_by_row(k: u32, x: Quads16) {
     let b = k / 16u;
-    let c = k % 16u;
-    wb_act_by_row[b][c] = a.r0;
-    wb_act_by_row[WB_BLOCKS + b][c] = a.r1;
-    wb_act_by_row[2u * WB_BLOCKS + b][c] = a.r2;
-    wb_act_by_row[3u * WB_BLOCKS + b][c] = a.r3;
-    wb_act_by_row[4u * WB_BLOCKS + b][c] = a.r4;
-    wb_act_by_row[5u * WB_BLOCKS + b][c] = a.r5;
-    wb_act_by_row[6u * WB_BLOCKS + b][c] = a.r6;
-    wb_act_by_row[7u * WB_BLOCKS + b][c] = a.r7;
-    wb_act_by_row[8u * WB_BLOCKS + b][c] = a.r8;
-    wb_act_by_row[9u * WB_BLOCKS + b][c] = a.r9;
-    wb_act_by_row[10u * WB_BLOCKS + b][c] = a.r10;
-    wb_act_by_row[11u * WB_BLOCKS + b][c] = a.r11;
-    wb_act_by_row[12u * WB_BLOCKS + b][c] = a.r12;
-    wb_act_by_row[13u * WB_BLOCKS + b][c] = a.r13;
-    wb_act_by_row[14u * WB_BLOCKS + b][c] = a.r14;
-    wb_act_by_row[15u * WB_BLOCKS + b][c] = a.r15;
+    let q = k % 16u / 4u;
+    wb_act_by_row[b][q] = x.q0;
+    wb_act_by_row[WB_BLOCKS + b][q] = x.q1;
+    wb_act_by_row[2u * WB_BLOCKS + b][q] = x.q2;
+    wb_act_by_row[3u * WB_BLOCKS + b][q] = x.q3;
+    wb_act_by_row[4u * WB_BLOCKS + b][q] = x.q4;
+    wb_act_by_row[5u * WB_BLOCKS + b][q] = x.q5;
+    wb_act_by_row[6u * WB_BLOCKS + b][q] = x.q6;
+    wb_act_by_row[7u * WB_BLOCKS + b][q] = x.q7;
+    wb_act_by_row[8u * WB_BLOCKS + b][q] = x.q8;
+    wb_act_by_row[9u * WB_BLOCKS + b][q] = x.q9;
+    wb_act_by_row[10u * WB_BLOCKS + b][q] = x.q10;
+    wb_act_by_row[11u * WB_BLOCKS + b][q] = x.q11;
+    wb_act_by_row[12u * WB_BLOCKS + b][q] = x.q12;
+    wb_act_by_row[13u * WB_BLOCKS + b][q] = x.q13;
+    wb_act_by_row[14u * WB_BLOCKS + b][q] = x.q14;
+    wb_act_by_row[15u * WB_BLOCKS + b][q] = x.q15;
 }
 
-// a_l[r][16 b .. 16 b + 15]: 16 consecutive floats (one 16-wide load on
-// AVX-512).
+// a_l[r][16 b .. 16 b + 15]: 16 consecutive floats.
 fn wb_row_block(r: u32, b: u32) -> Rows16 {
     let i = r * WB_BLOCKS + b;
-    return Rows16(wb_act_by_row[i][0], wb_act_by_row[i][1], wb_act_by_row[i][2], wb_act_by_row[i][3],
-        wb_act_by_row[i][4], wb_act_by_row[i][5], wb_act_by_row[i][6], wb_act_by_row[i][7],
-        wb_act_by_row[i][8], wb_act_by_row[i][9], wb_act_by_row[i][10], wb_act_by_row[i][11],
-        wb_act_by_row[i][12], wb_act_by_row[i][13], wb_act_by_row[i][14], wb_act_by_row[i][15]);
+    let v0 = wb_act_by_row[i][0];
+    let v1 = wb_act_by_row[i][1];
+    let v2 = wb_act_by_row[i][2];
+    let v3 = wb_act_by_row[i][3];
+    return Rows16(v0.x, v0.y, v0.z, v0.w, v1.x, v1.y, v1.z, v1.w,
+        v2.x, v2.y, v2.z, v2.w, v3.x, v3.y, v3.z, v3.w);
 }
 
 // WB_DW_BLOCKS16: dL/dW_l[j][16 b + c] += sum_r d[r][j] a_l[r][16 b + c]
@@ -1374,11 +1382,24 @@ fn backward_wide(@builtin(local_invocation_index) lid: u32,
             let n_in = layer_in(l);
             let n_out = layer_out(l);
             let w0 = layer_offset(l);
-            for (var k = lid; k < n_in; k += L) {
-                let a = wb_layer_input(l, row0, rows, k);
-                wb_act[k] = a;
-                if (WB_DW_BLOCKS16 != 0u) {
-                    wb_store_by_row(k, a);
+            if (WB_DW_BLOCKS16 != 0u) {
+                // Four consecutive inputs an invocation (n_in is whole
+                // blocks of 16), transposed to rows of four for the
+                // row-major tile.
+                for (var k = 4u * lid; k < n_in; k += 4u * L) {
+                    let xa = wb_layer_input(l, row0, rows, k);
+                    let xb = wb_layer_input(l, row0, rows, k + 1u);
+                    let xc = wb_layer_input(l, row0, rows, k + 2u);
+                    let xd = wb_layer_input(l, row0, rows, k + 3u);
+                    wb_act[k] = xa;
+                    wb_act[k + 1u] = xb;
+                    wb_act[k + 2u] = xc;
+                    wb_act[k + 3u] = xd;
+                    wb_store_by_row(k, rows_of_four(xa, xb, xc, xd));
+                }
+            } else {
+                for (var k = lid; k < n_in; k += L) {
+                    wb_act[k] = wb_layer_input(l, row0, rows, k);
                 }
             }
             workgroupBarrier();

@@ -35,6 +35,15 @@ const SHAPES: [MlpShape; 4] = [
 const EXP16: MlpShape =
     MlpShape { input: 16, width: 16, hidden_layers: 1, output: 16, activation: OutputActivation::Exp };
 
+/// The smallest shape whose wide backward forms its workgroup gradients
+/// in 16-weight blocks (W >= 64, widths multiples of 16): one input block,
+/// an output layer narrower than a block. Its 40 KB of workgroup memory
+/// is more than lavapipe's 32 KiB, as any such shape's: these rows run on
+/// PoCL and the cpu device, and lavapipe never gets this reduction for
+/// them.
+const BLOCKS16: MlpShape =
+    MlpShape { input: 16, width: 64, hidden_layers: 1, output: 3, activation: OutputActivation::Sigmoid };
+
 /// The naive kernel runs the narrowest and the widest shape (it holds a
 /// layer in private memory, up to 128).
 const NAIVE_SHAPES: [usize; 2] = [0, 3];
@@ -464,11 +473,12 @@ pub fn backward(device: &dyn Device) -> CaseResult {
         runs.push((SHAPES[0], 200, Variant { forward_shape: Some(TileShape::Wide), ..accumulate }));
     }
     // The wide shape forms its workgroup gradients by input on SHAPES[0]
-    // (I = 20) and in 16-weight blocks where every width is a multiple of
-    // 16 (WB_DW_BLOCKS16 in kernels/mlp.wgsl): EXP16 (small enough for
-    // lavapipe's workgroup memory), SHAPES[2] and [3], with and without
+    // (I = 20) and EXP16 (W = 16), in 16-weight blocks where every width
+    // is a multiple of 16 and W >= 64 (WB_DW_BLOCKS16 in
+    // kernels/mlp.wgsl): BLOCKS16, SHAPES[2] and [3], with and without
     // dL/dx (without it, layer 0 has no pass over j at all).
-    for (shape, want_d_input) in [(EXP16, true), (SHAPES[2], false), (SHAPES[2], true), (SHAPES[3], true)] {
+    let wide_dw = [(EXP16, true), (BLOCKS16, true), (SHAPES[2], false), (SHAPES[2], true), (SHAPES[3], true)];
+    for (shape, want_d_input) in wide_dw {
         if backward_shared_bytes(&config(&shape, MlpKind::FullyFusedMLP), accumulate.reduction) <= have {
             runs.push((shape, 200, Variant { tile_shape: TileShape::Wide, want_d_input, ..accumulate }));
         }

@@ -560,8 +560,8 @@ impl PassTimer {
 /// Workgroup memory the tiled backward uses, in bytes (its widest shape's):
 /// three tiles of activations (`4 MAX_DIM` vec4s each) and, for
 /// [`WeightGradReduction::Workgroup`], every weight's gradient (a vec4 each)
-/// and, where every layer's input width is a multiple of 16, the wide
-/// shape's row-major copy of the input tile and its float per weight
+/// and, where every layer's input width is a multiple of 16 and the
+/// hidden width at least 64, the wide shape's row-major copy of the input tile and its float per weight
 /// (`WB_DW_BLOCKS16` in kernels/mlp.wgsl: 16 rows of `MAX_DIM` rounded up
 /// to 16 floats, `n_params` floats).
 pub fn backward_shared_bytes(config: &MlpConfig, reduction: WeightGradReduction) -> u64 {
@@ -570,7 +570,7 @@ pub fn backward_shared_bytes(config: &MlpConfig, reduction: WeightGradReduction)
     let workgroup = matches!(reduction, WeightGradReduction::Workgroup(_));
     // A vec4 per weight (the four row quads' partial sums).
     let dw = if workgroup { config.n_params() as u64 } else { 1 };
-    let blocks16 = workgroup && config.n_input_dims % 16 == 0 && config.n_neurons % 16 == 0;
+    let blocks16 = workgroup && config.n_input_dims % 16 == 0 && config.n_neurons % 16 == 0 && config.n_neurons >= 64;
     // Each one 16-float block when unused.
     let (by_row, dw16) = if blocks16 { (16 * max_dim.next_multiple_of(16), dw) } else { (16, 16) };
     tiles + 16 * dw + 4 * (by_row + dw16)
