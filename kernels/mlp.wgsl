@@ -1173,8 +1173,8 @@ var<workgroup> wb_dw16: array<Rows16, max(1u, WB_DW_BLOCKS16 * N_PARAMS / 16u)>;
 
 // Inputs k .. k + 3 (k a multiple of 4; x their rows as rows_of_four
 // gives them) into the row-major tile: 16 vec4 stores, once per layer and
-// tile (16 scalar stores per input cost ~8% of a training pass: the
-// store queue filled).
+// tile (16 scalar stores per input cost ~8% of the `mlp train w64 wide`
+// workload on PoCL: the store queue filled).
 fn wb_store_by_row(k: u32, x: Quads16) {
     let b = k / 16u;
     let q = k % 16u / 4u;
@@ -1210,10 +1210,11 @@ fn wb_row_block(r: u32, b: u32) -> Rows16 {
 // WB_DW_BLOCKS16: dL/dW_l[j][16 b + c] += sum_r d[r][j] a_l[r][16 b + c]
 // (c = 0..15) for every block (j, b) of the layer, a block per invocation
 // at a time: the outer products of d's column j with the tile's rows,
-// each a broadcast d[r][j] times 16 consecutive a_l (one 16-wide FMA on
-// AVX-512), in four chains of four rows so that an FMA waits on the one
-// four back. The by-input shape issues a 4-wide FMA per row for four
-// weights, four times the instructions per weight.
+// each a broadcast d[r][j] times 16 consecutive a_l (two 8-wide FMAs on
+// PoCL, whose LLVM prefers 256-bit vectors on AVX-512 CPUs), in four
+// chains of four rows so that an FMA waits on the one four back. The
+// by-input shape issues a 4-wide FMA per row for four weights, twice the
+// FMA instructions per weight.
 fn wb_dw_blocks16(w0: u32, cur: u32, n_in: u32, n_out: u32, lid: u32, lanes: u32) {
     // Items t = lid, lid + lanes, ...: block b = t % blocks of row j =
     // t / blocks, stepped without a division per item.
