@@ -560,10 +560,11 @@ impl PassTimer {
 /// Workgroup memory the tiled backward uses, in bytes (its widest shape's):
 /// three tiles of activations (`4 MAX_DIM` vec4s each) and, for
 /// [`WeightGradReduction::Workgroup`], every weight's gradient (a vec4 each)
-/// and, where every layer's input width is a multiple of 16 and the
-/// hidden width at least 64, the wide shape's row-major copy of the input tile and its float per weight
-/// (`WB_DW_BLOCKS16` in kernels/mlp.wgsl: 16 rows of `MAX_DIM` rounded up
-/// to 16 floats, `n_params` floats).
+/// and, where the wide backward forms them in 16-weight blocks, its
+/// row-major copy of the input tile (16 rows of `MAX_DIM` rounded up to 16
+/// floats) and its float per weight. `blocks16` below restates the gate of
+/// `WB_DW_BLOCKS16` in kernels/mlp.wgsl (the host cannot read an override's
+/// value): keep the two alike.
 pub fn backward_shared_bytes(config: &MlpConfig, reduction: WeightGradReduction) -> u64 {
     let max_dim = config.n_input_dims.max(config.n_neurons).max(config.n_output_dims) as u64;
     let tiles = 3 * 4 * max_dim * 16;
@@ -571,7 +572,7 @@ pub fn backward_shared_bytes(config: &MlpConfig, reduction: WeightGradReduction)
     // A vec4 per weight (the four row quads' partial sums).
     let dw = if workgroup { config.n_params() as u64 } else { 1 };
     let blocks16 = workgroup && config.n_input_dims % 16 == 0 && config.n_neurons % 16 == 0 && config.n_neurons >= 64;
-    // Each one 16-float block when unused.
+    // Unused, each is the WGSL's `max(1u, ...)`: one 16-float element.
     let (by_row, dw16) = if blocks16 { (16 * max_dim.next_multiple_of(16), dw) } else { (16, 16) };
     tiles + 16 * dw + 4 * (by_row + dw16)
 }
