@@ -381,6 +381,12 @@ fn cascade_max(k: u32, p: MarchParams) -> vec3<f32> {
 // x (|u - 1/2| <= s_k / 2 per axis, u = x in the box's unit cube) and whose
 // cells are at least dt wide; the last one if none.
 fn cascade_at(x: vec3<f32>, dt: f32, p: MarchParams) -> u32 {
+    // One cascade (every bounded scene): the loop below would not start.
+    // Returning first spares the march's every step the three divisions
+    // and the reductions that only choose among cascades.
+    if (n_cascades(p) == 1u) {
+        return 0u;
+    }
     let lo = box_min(p);
     let extent = box_max(p) - lo;
     let u = 2.0 * abs((x - lo) / extent - 0.5);
