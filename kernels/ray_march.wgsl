@@ -494,18 +494,71 @@ fn march_count(@builtin(global_invocation_id) gid: vec3<u32>,
     let p = mc_params;
     for (var r = gid.x; r < p.n_rays; r += stride) {
         let ray = march_rays[r];
-        var m = march_start(ray, p, r);
+        let m = march_start(ray, p, r);
         var n = 0u;
         if (m.ok) {
+            n = count_on(ray, p, m.t, m.t1, 0u);
+        }
+        mc_counts[r] = n;
+    }
+}
+
+// The march's loop from t on, n samples already counted: the count at the end.
+fn count_on(ray: Ray, p: MarchParams, t_from: f32, t1: f32, n_from: u32) -> u32 {
+    var t = t_from;
+    var n = n_from;
+    while (t < t1 && n < p.max_samples) {
+        let x = ray.origin.xyz + t * ray.direction.xyz;
+        let k = cascade_at(x, step_size(t, p), p);
+        let hit = occupied(x, k, p);
+        if (hit) {
+            n += 1u;
+        }
+        t = advance(t, x, ray, p, hit, k);
+    }
+    return n;
+}
+
+// The second march's count from the first (the occlusion pass,
+// crates/nerf/src/field/mod.rs), without walking again what the first
+// march walked. The second march of a truncated ray repeats the first
+// march's steps bit for bit (same start, same t sequence; only the far end
+// t1 moved in), so march_count's loop, run on the truncated ray, reaches
+// the first march's samples in order and counts those with t < t1; if it
+// counts all of them it goes on exactly from where the first march's loop
+// stopped, t_last + delta_last (the step after its last sample; delta is
+// the step at t, so this is the sum `advance` forms), or from the start
+// when the first march emitted none. What it counts equals march_count's
+// count of the truncated ray (the conformance row checks it against the
+// oracle of a full march), and it skips the empty space before the first
+// sample and, for a ray truncated within the first march, the whole walk.
+@group(0) @binding(4) var<storage, read> mr_previous: array<vec2<u32>>;   // the first march's (first, count) per ray
+@group(0) @binding(5) var<storage, read> mr_samples: array<Sample>;       // the first march's samples (delta, t)
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn march_count_resume(@builtin(global_invocation_id) gid: vec3<u32>,
+                      @builtin(num_workgroups) groups: vec3<u32>) {
+    let stride = groups.x * WORKGROUP_SIZE;
+    let p = mc_params;
+    for (var r = gid.x; r < p.n_rays; r += stride) {
+        let ray = march_rays[r];
+        let m = march_start(ray, p, r);
+        var n = 0u;
+        if (m.ok) {
+            let before = mr_previous[r];
             var t = m.t;
-            while (t < m.t1 && n < p.max_samples) {
-                let x = ray.origin.xyz + t * ray.direction.xyz;
-                let k = cascade_at(x, step_size(t, p), p);
-                let hit = occupied(x, k, p);
-                if (hit) {
-                    n += 1u;
+            // The first march's samples, while the loop would still emit them.
+            while (n < before.y && n < p.max_samples) {
+                let s = mr_samples[before.x + n];
+                if (!(s.t < m.t1)) {
+                    break;
                 }
-                t = advance(t, x, ray, p, hit, k);
+                n += 1u;
+                t = s.t + s.delta;
+            }
+            if (n == before.y) {
+                // march_count's loop from there on.
+                n = count_on(ray, p, t, m.t1, n);
             }
         }
         mc_counts[r] = n;

@@ -109,6 +109,7 @@ macro_rules! conformance {
             #[test] fn ray_march_glue() { run($kind, "ray_march.glue") }
             #[test] fn ray_march_truncate() { run($kind, "ray_march.truncate") }
             #[test] fn ray_march_reuse_sources() { run($kind, "ray_march.reuse_sources") }
+            #[test] fn ray_march_march_resume() { run($kind, "ray_march.march_resume") }
             #[test] fn occupancy_sample() { run($kind, "occupancy.sample") }
             #[test] fn occupancy_update() { run($kind, "occupancy.update") }
             #[test] fn occupancy_bitfield() { run($kind, "occupancy.bitfield") }
@@ -279,6 +280,7 @@ fn every_case_is_tested_per_backend() {
         "ray_march.glue",
         "ray_march.truncate",
         "ray_march.reuse_sources",
+        "ray_march.march_resume",
         "occupancy.sample",
         "occupancy.update",
         "occupancy.bitfield",

@@ -102,6 +102,7 @@ implementations! {
     GlueBackward => network::Backward,
     GenerateRays => ray_march::GenerateRays,
     MarchCount => ray_march::MarchCount,
+    MarchCountResume => ray_march::MarchCountResume,
     MarchWrite => ray_march::MarchWrite,
     PackSamples => ray_march::PackSamples,
     UnpackGrads => ray_march::UnpackGrads,
@@ -256,6 +257,7 @@ pub(crate) fn plan(
     Ok(match entry {
         Entry::GenerateRays
         | Entry::MarchCount
+        | Entry::MarchCountResume
         | Entry::MarchWrite
         | Entry::PackSamples
         | Entry::UnpackGrads

@@ -3,7 +3,7 @@
 //! oracles [`yamata_reference::ray_march`] and [`yamata_reference::occupancy`] and stored in the
 //! kernels' layouts.
 //!
-//! All eleven are 1-D grid-stride loops (checked by the caller): their results
+//! All of them are 1-D grid-stride loops (checked by the caller): their results
 //! do not depend on `groups.x` nor on `WORKGROUP_SIZE`. `splat_max`'s atomic
 //! max makes its result independent of the order of the samples.
 //!
@@ -18,11 +18,13 @@
 //! the images; `splat_max`'s cells; `march_write`'s offsets, which
 //! must not make two rays write one slot; a march that stalls in f32;
 //! `truncate_rays`' sample ranges, which must lie inside the samples and
-//! densities).
+//! densities, and `march_count_resume`'s first-march ranges, inside its
+//! samples).
 //!
-//! On the cores: `march_count` and `march_write`, one ray per item in fixed
-//! chunks (each ray's march is its own; the oracle's results exactly). The
-//! other entries are cheap next to the network and stay sequential.
+//! On the cores: `march_count`, `march_count_resume` and `march_write`,
+//! one ray per item in fixed chunks (each ray's march is its own; the
+//! oracle's results exactly). The other entries are cheap next to the
+//! network and stay sequential.
 
 use yamata_compute::{Error, Result};
 
@@ -41,6 +43,7 @@ use yamata_reference::ray_march::{self, MarchWritten};
 pub(crate) enum MarchPlan {
     GenerateRays(RayGenParams),
     MarchCount(MarchParams),
+    MarchCountResume(MarchParams),
     MarchWrite(MarchParams),
     PackSamples(usize),
     UnpackGrads(usize),
@@ -119,7 +122,7 @@ pub(crate) fn plan(
             }
             Ok(MarchPlan::GenerateRays(p))
         }
-        Entry::MarchCount | Entry::MarchWrite => {
+        Entry::MarchCount | Entry::MarchCountResume | Entry::MarchWrite => {
             let p = params_of::<declared::ray_march::MarchCount>(params, bad)?;
             // A non-positive or non-finite step can keep a GPU in the loop forever.
             if !(p.min_step > 0.0 && p.min_step.is_finite() && p.max_step >= p.min_step && p.max_step.is_finite()) {
@@ -159,6 +162,13 @@ pub(crate) fn plan(
             if entry == Entry::MarchCount {
                 fits(2, n, "n_rays")?;
                 return Ok(MarchPlan::MarchCount(p));
+            }
+            if entry == Entry::MarchCountResume {
+                fits(2, n, "n_rays")?;
+                fits(3, n, "n_rays previous ranges")?;
+                // The previous ranges are buffer contents: checked by the
+                // oracle when running, before any count is written.
+                return Ok(MarchPlan::MarchCountResume(p));
             }
             fits(2, n, "n_rays")?;
             fits(3, n, "n_rays")?;
@@ -295,6 +305,16 @@ impl MarchPlan {
                 ray_march::check_march(rays, bits, &p).map_err(invalid)?;
                 let counts = parallel::first_error(parallel::map_items(p.n_rays as usize, ROWS_PER_TASK, |r| {
                     ray_march::count_ray(&rays[r], r as u32, bits, &p)
+                }))
+                .map_err(invalid)?;
+                b.write::<u32>(2)?.get_mut(..counts.len()).ok_or_else(|| short("counts"))?.copy_from_slice(&counts);
+            }
+            MarchPlan::MarchCountResume(p) => {
+                let (rays, bits) = (b.read::<Ray>(0)?, b.read::<u32>(1)?);
+                let (previous, samples) = (b.read::<RayRange>(3)?, b.read::<Sample>(4)?);
+                ray_march::check_resume(rays, bits, previous, samples, &p).map_err(invalid)?;
+                let counts = parallel::first_error(parallel::map_items(p.n_rays as usize, ROWS_PER_TASK, |r| {
+                    ray_march::count_ray_resume(&rays[r], r as u32, bits, previous[r], samples, &p)
                 }))
                 .map_err(invalid)?;
                 b.write::<u32>(2)?.get_mut(..counts.len()).ok_or_else(|| short("counts"))?.copy_from_slice(&counts);

@@ -29,7 +29,7 @@ fn every_entry_point_has_an_implementation() {
         }
         count += 1;
     }
-    assert_eq!(count, 48);
+    assert_eq!(count, 49);
 }
 
 #[test]

@@ -134,6 +134,17 @@ kernel_family! {
         mc_counts: read_write u32,
     }
 
+    /// `march_count` of truncated rays from their first march's samples
+    /// (the occlusion pass): the same counts, without walking again what
+    /// the first march walked. Shares bindings 0-3 with `march_count`.
+    MarchCountResume = "march_count_resume"; params MarchParams; {
+        march_rays: read Ray,
+        march_bits: read u32,
+        mc_counts: read_write u32,
+        mr_previous: read RayRange,
+        mr_samples: read Sample,
+    }
+
     /// The same march, writing each ray's samples at its scanned offset.
     /// Shares `march_rays` and `march_bits` (bindings 0 and 1) with `march_count`.
     MarchWrite = "march_write"; params MarchParams; {

@@ -238,8 +238,8 @@ fn every_entry_point_matches_its_declaration_under_every_specialisation() {
     problems.dedup();
     assert!(problems.is_empty(), "{} problems:\n{}", problems.len(), problems.join("\n"));
     let declared: usize = FAMILIES.iter().map(|f| f.entries.len()).sum();
-    // 48 entry points in 12 families (the cpu device implements the same 48).
-    assert_eq!(declared, 48);
+    // 49 entry points in 12 families (the cpu device implements the same 49).
+    assert_eq!(declared, 49);
     assert!(checked > 3 * declared, "{checked} checks");
 }
 

@@ -513,18 +513,33 @@ fn march_start(ray: &Ray, p: &MarchParams, index: u32) -> (f32, f32, bool) {
 /// The march of one ray, `emit` called per sample (at most `limit`).
 /// Returns the number of samples and, if the kernel would never finish, the
 /// `t` where a step past an empty cell no longer advances in f32.
-fn march(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u32, mut emit: impl FnMut(MarchedSample)) -> (u32, Option<f32>) {
+fn march(ray: &Ray, index: u32, bits: &[u32], p: &MarchParams, limit: u32, emit: impl FnMut(MarchedSample)) -> (u32, Option<f32>) {
     let (start, t1, ok) = march_start(ray, p, index);
     if !ok {
         return (0, None);
     }
+    march_on(ray, bits, p, Resume { t: start, t1, n: 0 }, limit, emit)
+}
+
+/// Where a march's loop stands: at `t`, `n` samples emitted, ending at `t1`.
+#[derive(Clone, Copy)]
+struct Resume {
+    t: f32,
+    t1: f32,
+    n: u32,
+}
+
+/// [`march`]'s loop from `at` on (its state is `t` and `n` alone, so a loop
+/// resumed there emits what the whole march would have emitted from there).
+fn march_on(ray: &Ray, bits: &[u32], p: &MarchParams, at: Resume, limit: u32, mut emit: impl FnMut(MarchedSample)) -> (u32, Option<f32>) {
+    let Resume { t: start, t1, n: first_n } = at;
     let lo = box_min(p);
     let hi = box_max(p);
     let extent = [0, 1, 2].map(|a| hi[a] - lo[a]);
     let o = [ray.origin[0], ray.origin[1], ray.origin[2]];
     let d = [ray.direction[0], ray.direction[1], ray.direction[2]];
     let view = [ray.view[0], ray.view[1], ray.view[2]];
-    let mut n = 0u32;
+    let mut n = first_n;
     let mut t = start;
     while t < t1 && n < limit {
         let x = [0, 1, 2].map(|a| o[a] + t * d[a]);
@@ -614,6 +629,61 @@ pub fn march_count(rays: &[Ray], bits: &[u32], p: &MarchParams) -> Result<Vec<u3
 /// [`march_count`] of ray number `r` alone (inputs checked by [`check_march`]).
 pub fn count_ray(ray: &Ray, r: u32, bits: &[u32], p: &MarchParams) -> Result<u32, String> {
     match march(ray, r, bits, p, p.max_samples, |_| ()) {
+        (n, None) => Ok(n),
+        (_, Some(t)) => Err(stalled(r, t)),
+    }
+}
+
+/// `march_count_resume`: [`march_count`]'s counts of rays whose far ends
+/// `truncate_rays` may have pulled in, from their first march's samples
+/// (`previous[r]` their range in `samples`, marched with the same
+/// parameters but for `max_samples`, before the truncation). A ray's march
+/// repeats its first march's steps, so ray `r` counts the first march's
+/// samples with `t < t1` (at most `max_samples`); if that is all of them,
+/// it marches on from `t_last + delta_last` (from its start if there are
+/// none). The counts are [`march_count`]'s of the same rays. `Err` if fewer
+/// than `n_rays` previous ranges are given or one is not inside `samples`.
+pub fn march_count_resume(rays: &[Ray], bits: &[u32], previous: &[RayRange], samples: &[Sample], p: &MarchParams) -> Result<Vec<u32>, String> {
+    check_resume(rays, bits, previous, samples, p)?;
+    (0..p.n_rays).zip(rays).zip(previous).map(|((r, ray), &before)| count_ray_resume(ray, r, bits, before, samples, p)).collect()
+}
+
+/// What [`march_count_resume`] checks before counting: [`check_march`],
+/// a previous range per ray and every one inside `samples` (the kernel
+/// indexes `first + k` in u32).
+pub fn check_resume(rays: &[Ray], bits: &[u32], previous: &[RayRange], samples: &[Sample], p: &MarchParams) -> Result<(), String> {
+    check_march(rays, bits, p)?;
+    if previous.len() < p.n_rays as usize {
+        return Err(format!("MarchParams.n_rays {} but {} previous ranges given", p.n_rays, previous.len()));
+    }
+    for (r, g) in previous[..p.n_rays as usize].iter().enumerate() {
+        let end = u64::from(g.first) + u64::from(g.count);
+        if end > u64::from(u32::MAX) + 1 || end > samples.len() as u64 {
+            return Err(format!("ray {r}: first-march samples {}..{end} outside the {} samples given", g.first, samples.len()));
+        }
+    }
+    Ok(())
+}
+
+/// [`march_count_resume`] of ray number `r` alone (inputs checked by
+/// [`check_resume`]).
+pub fn count_ray_resume(ray: &Ray, r: u32, bits: &[u32], before: RayRange, samples: &[Sample], p: &MarchParams) -> Result<u32, String> {
+    let (start, t1, ok) = march_start(ray, p, r);
+    if !ok {
+        return Ok(0);
+    }
+    let mut at = Resume { t: start, t1, n: 0 };
+    while at.n < before.count && at.n < p.max_samples {
+        let s = samples[(before.first + at.n) as usize];
+        if !(s.t < t1) {
+            break;
+        }
+        at = Resume { t: s.t + s.delta, n: at.n + 1, ..at };
+    }
+    if at.n < before.count {
+        return Ok(at.n);
+    }
+    match march_on(ray, bits, p, at, p.max_samples, |_| ()) {
         (n, None) => Ok(n),
         (_, Some(t)) => Err(stalled(r, t)),
     }
@@ -1131,12 +1201,8 @@ mod tests {
         assert_eq!(bits[36], 1 << b2);
     }
 
-    #[test]
-    fn skipping_empty_blocks_emits_the_cell_by_cell_samples() {
-        // A sparse 32^3 grid (a small ball and 0.5% noise): the march by
-        // mip blocks must emit the samples of the march cell by cell; only
-        // t's rounding may differ (larger jumps add fewer terms).
-        let res = 32;
+    /// A sparse `res`^3 grid: a small ball and 0.5% noise.
+    fn sparse_ball(res: u32) -> Vec<u32> {
         let mut bits = vec![0u32; grid_words(res, 1).unwrap()];
         for c in 0..res.pow(3) {
             let q = [c % res, (c / res) % res, c / (res * res)].map(|v| (v as f64 + 0.5) / res as f64 - 0.5);
@@ -1145,10 +1211,12 @@ mod tests {
                 bits[(c / 32) as usize] |= 1 << (c % 32);
             }
         }
-        let mips = mips_for(res);
-        let bits = with_mips(bits, res, 1, mips);
-        // From a sphere around the box towards points inside it.
-        let rays: Vec<Ray> = (0..200u32)
+        bits
+    }
+
+    /// `n` rays from a sphere around the unit box towards points inside it.
+    fn rays_into_the_box(n: u32) -> Vec<Ray> {
+        (0..n)
             .map(|i| {
                 let u = [0, 1, 2, 3, 4, 5].map(|j| unit_float(pcg(i * 6 + j)));
                 let o = [0.5 + 2.0 * (u[0] - 0.5), 0.5 + 2.0 * (u[1] - 0.5), 2.0 * u[2] - 0.5];
@@ -1157,7 +1225,70 @@ mod tests {
                 let d = d.map(|v| v / l);
                 Ray { origin: [o[0], o[1], o[2], 0.0], direction: [d[0], d[1], d[2], 100.0], view: [d[0], d[1], d[2], 0.0] }
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn the_resumed_count_is_the_count_of_a_whole_march() {
+        // The occlusion pass: a first march of at most `cap` samples a
+        // ray, some rays' far ends pulled in to one of their samples (or
+        // before the first), then the second march's count.
+        let res = 32;
+        let bits = with_mips(sparse_ball(res), res, 1, mips_for(res));
+        let mut rays = rays_into_the_box(300);
+        let n_rays = rays.len() as u32;
+        let second = MarchParams { n_rays, jitter: 1, seed: 5, mips: mips_for(res), ..march_params(res) };
+        let mut checked = [0usize; 3];
+        for cap in [1, 3, 6, 40] {
+            let first = MarchParams { max_samples: cap, ..second };
+            let counts = march_count(&rays, &bits, &first).unwrap();
+            let offsets: Vec<u32> = counts.iter().scan(0, |acc, &c| Some(std::mem::replace(acc, *acc + c))).collect();
+            let written = march_write(&rays, &bits, &offsets, &first).unwrap();
+            let mut samples = vec![Sample::default(); offsets.last().map_or(0, |&o| o as usize) + 64];
+            for (slot, s) in written.slots() {
+                samples[slot] = MarchWritten::sample(s);
+            }
+            let mut truncated = rays.clone();
+            for (r, (ray, g)) in truncated.iter_mut().zip(&written.ranges).enumerate() {
+                match (pcg(r as u32 ^ cap) % 4, g.count) {
+                    (0, c) if c > 0 => {
+                        let s = samples[(g.first + pcg(r as u32) % c) as usize];
+                        ray.direction[3] = s.t + 0.5 * s.delta;
+                    }
+                    (1, _) => ray.direction[3] = ray.origin[3] - 1.0,
+                    _ => {}
+                }
+            }
+            for max_samples in [2, 7, 1024] {
+                let p = MarchParams { max_samples, ..second };
+                let whole = march_count(&truncated, &bits, &p).unwrap();
+                let resumed = march_count_resume(&truncated, &bits, &written.ranges, &samples, &p).unwrap();
+                assert_eq!(resumed, whole, "cap {cap}, max_samples {max_samples}");
+                for (w, g) in whole.iter().zip(&written.ranges) {
+                    checked[w.cmp(&g.count) as usize + 1] += 1;
+                }
+            }
+        }
+        // Rays cut within the first march, rays marching on past it, and
+        // rays kept whole: every branch was taken.
+        assert!(checked.iter().all(|&c| c > 50), "{checked:?}");
+        // A previous range outside the samples is refused.
+        let short = [RayRange { first: 0, count: 1 }];
+        let one = MarchParams { n_rays: 1, ..second };
+        assert!(march_count_resume(&rays[..1], &bits, &short, &[], &one).unwrap_err().contains("outside"));
+        rays.truncate(1);
+        assert!(march_count_resume(&rays, &bits, &[], &[], &one).unwrap_err().contains("previous ranges"));
+    }
+
+    #[test]
+    fn skipping_empty_blocks_emits_the_cell_by_cell_samples() {
+        // A sparse 32^3 grid (a small ball and 0.5% noise): the march by
+        // mip blocks must emit the samples of the march cell by cell; only
+        // t's rounding may differ (larger jumps add fewer terms).
+        let res = 32;
+        let mips = mips_for(res);
+        let bits = with_mips(sparse_ball(res), res, 1, mips);
+        let rays = rays_into_the_box(200);
         let base = MarchParams { n_rays: rays.len() as u32, jitter: 1, seed: 9, ..march_params(res) };
         let mut total = 0;
         for (r, ray) in rays.iter().enumerate() {

@@ -88,6 +88,7 @@ pub const CASES: &[Case] = &[
     Case { name: "ray_march.glue", run: ray_march::glue },
     Case { name: "ray_march.truncate", run: ray_march::truncate },
     Case { name: "ray_march.reuse_sources", run: ray_march::reuse_sources },
+    Case { name: "ray_march.march_resume", run: ray_march::resume },
     Case { name: "occupancy.sample", run: occupancy::sample },
     Case { name: "occupancy.update", run: occupancy::update },
     Case { name: "occupancy.bitfield", run: occupancy::bitfield },

@@ -6,13 +6,15 @@
 //! flip counted and bounded; the sample glue exactly; the early-termination
 //! truncation of far against the oracle, flips allowed only where exp's
 //! rounding puts the transmittance within reach of the threshold; the
-//! second march's sources among the first march's samples, exactly.
+//! second march's sources among the first march's samples, exactly; the
+//! second march's count resumed from the first march's samples, against
+//! the oracle's whole march and exactly against the device's own.
 
 use rand::Rng;
 use rand_pcg::Pcg64;
 use yamata::kernels::occupancy::GridParams;
 use yamata::kernels::ray_march::{
-    Camera, CountParams, GenerateRays, MarchCount, MarchParams, MarchWrite, PackSamples, Ray, RayGenParams,
+    Camera, CountParams, GenerateRays, MarchCount, MarchCountResume, MarchParams, MarchWrite, PackSamples, Ray, RayGenParams,
     ReuseParams, ReuseSources, TruncateParams, TruncateRays, UnpackGrads, LENS_FISHEYE, LENS_RADIAL_TANGENTIAL,
 };
 use yamata::kernels::volume_render::{RayRange, Sample, SampleGrad};
@@ -960,4 +962,76 @@ pub fn reuse_sources(device: &dyn Device) -> CaseResult {
     let copied = want[..total].iter().filter(|&&s| s != u32::MAX).count();
     Ok(vec![Outcome::new("ray_march.reuse_sources", Comparison::uniform(&u32_to_f64(&got), &u32_to_f64(&want), tolerance::EXACT))
         .with_note(format!("{n} rays, {total} samples of the second march, {copied} with a source in the first ({first1} samples); exact"))])
+}
+
+// ---------------------------------------------------------------------------
+// march_count_resume
+
+/// `march_count_resume`, the occlusion pass's second count: a first march
+/// on the device at most `cap` samples a ray, the far ends of a third of
+/// the rays pulled in to one of their samples (t + delta / 2, as
+/// `truncate_rays` does) and of a sixth to before their start, then the
+/// resumed count of the truncated rays. Against the oracle's count of a
+/// whole march (within one sample, as the march's counts), and exactly
+/// against the device's own `march_count` of the same rays: the write pass
+/// that follows marches the rays whole and must find as many samples.
+fn resume_one(device: &dyn Device, label: &str, g: TestGrid, cone: f32, cap: u32) -> Result<Vec<Outcome>, yamata::Error> {
+    let m = march_inputs_grid(&format!("resume {label}"), g, cone, 300, false);
+    let mut rng = inputs::rng(&format!("ray_march.march resume {label}, truncation"));
+    let first = MarchParams { max_samples: cap, ..m.p };
+    let pass1 = run_march(device, &m.rays, &m.bits, &first)?;
+    let mut rays = m.rays.clone();
+    for (ray, [start, count]) in rays.iter_mut().zip(&pass1.ranges) {
+        match rng.random_range(0..6) {
+            0 | 1 if *count > 0 => {
+                let s = pass1.samples[(start + rng.random_range(0..*count)) as usize];
+                ray.direction[3] = ray.direction[3].min(s.t + 0.5 * s.delta);
+            }
+            2 => ray.direction[3] = ray.origin[3] - 1.0,
+            _ => {}
+        }
+    }
+    let previous: Vec<RayRange> = pass1.ranges.iter().map(|&[first, count]| RayRange { first, count }).collect();
+    let want = oracle::march_count(&rays, &m.bits, &m.p).map_err(oracle_error)?;
+    let n = rays.len();
+    let b_rays = TypedBuffer::from_slice(device, &rays)?;
+    let b_bits = TypedBuffer::from_slice(device, &m.bits)?;
+    let b_previous = TypedBuffer::from_slice(device, &previous)?;
+    let b_samples = TypedBuffer::from_slice(device, &pass1.samples)?;
+    let b_resumed = TypedBuffer::from_slice(device, &vec![u32::MAX; n])?;
+    let b_whole = TypedBuffer::from_slice(device, &vec![u32::MAX; n])?;
+    let resume = MarchCountResume::kernel(device, &Default::default())?;
+    let count = MarchCount::kernel(device, &Default::default())?;
+    let mut rec = Recording::new();
+    let bindings = MarchCountResume { march_rays: &b_rays, march_bits: &b_bits, mc_counts: &b_resumed, mr_previous: &b_previous, mr_samples: &b_samples };
+    resume.dispatch_items(&mut rec, device, &bindings, &m.p, n as u64);
+    count.dispatch_items(&mut rec, device, &MarchCount { march_rays: &b_rays, march_bits: &b_bits, mc_counts: &b_whole }, &m.p, n as u64);
+    rec.submit(device, SubmitOptions::default())?;
+    let (resumed, whole) = (b_resumed.read(device)?, b_whole.read(device)?);
+    let mut vs_oracle = Comparison::uniform(&u32_to_f64(&resumed), &u32_to_f64(&want), 1.0);
+    let n_flipped = resumed.iter().zip(&want).filter(|(a, b)| a != b).count();
+    if n_flipped as f64 > MAX_FLIPPED * n as f64 {
+        vs_oracle.failures += 1;
+        vs_oracle.first_failure.get_or_insert(format!("{n_flipped} of {n} rays differ in count (> {MAX_FLIPPED})"));
+    }
+    let (mut cut, mut on) = (0, 0);
+    for (w, g) in whole.iter().zip(&previous) {
+        cut += usize::from(*w < g.count);
+        on += usize::from(*w > g.count);
+    }
+    let name = format!("ray_march.march resume {label}");
+    Ok(vec![
+        Outcome::new(format!("{name} counts"), vs_oracle).with_note(format!(
+            "{n} rays, first march at most {cap} a ray: {cut} cut within it, {on} marching on past it; {n_flipped} rays flipped against the oracle"
+        )),
+        Outcome::new(format!("{name} = march_count"), Comparison::uniform(&u32_to_f64(&resumed), &u32_to_f64(&whole), tolerance::EXACT))
+            .with_note("the device's own whole march of the truncated rays; exact"),
+    ])
+}
+
+pub fn resume(device: &dyn Device) -> CaseResult {
+    let mut out = resume_one(device, "res32 mips cap6", TestGrid::sparse(32, 1), 0.0, 6)?;
+    out.extend(resume_one(device, "res16 cone1/256 cap2", TestGrid { res: 16, cascades: 1, mips: 0, noise: 0.15 }, 1.0 / 256.0, 2)?);
+    out.extend(resume_one(device, "res16 3 cascades mips cap24", TestGrid::sparse(16, 3), 1.0 / 64.0, 24)?);
+    Ok(out)
 }

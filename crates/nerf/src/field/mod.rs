@@ -119,6 +119,8 @@ impl Field {
     /// below the threshold -- where the compositor would stop -- and the
     /// second march emits only the samples before that. A ray that does not
     /// reach the threshold within the first march keeps its full length.
+    /// The second march's count resumes from the first march's samples
+    /// (`march_count_resume`): the same counts, less walking.
     /// Returns the count, a recording holding the second march's write
     /// pass, for the caller to extend with the network and submit (the
     /// written samples exist once that recording has run), and, after a
@@ -151,7 +153,11 @@ impl Field {
             self.marcher.record_truncate(&mut rec, dev, rays, self.batch.sigma.buffer(), n_rays, min_t);
         }
         let reuse = truncate.is_some() && self.reuse_encodings;
-        self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
+        if truncate.is_some() {
+            self.marcher.record_count_resume(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
+        } else {
+            self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
+        }
         rec.submit(dev, Default::default())?;
         let marched = self.marcher.read_total(dev, n_rays)?;
         let mut rec = Recording::new();

@@ -7,7 +7,7 @@
 
 use yamata_compute::{Buffer, Device, Error, Recording, Result, Specialization, TypedBuffer};
 use yamata_kernels::ops::scan::ExclusiveScan;
-use yamata_kernels::ray_march::{MarchCount, MarchWrite, PackSamples, ReuseParams, ReuseSources, TruncateRays, UnpackGrads};
+use yamata_kernels::ray_march::{MarchCount, MarchCountResume, MarchWrite, PackSamples, ReuseParams, ReuseSources, TruncateRays, UnpackGrads};
 use yamata_kernels::volume_render::{RayRange, SampleGrad};
 use yamata_kernels::{ArrayView, EntryPoint, TypedKernel};
 
@@ -96,6 +96,7 @@ pub struct GridView<'a> {
 /// `max_samples` compacted samples.
 pub struct Marcher {
     count: TypedKernel<MarchCount<'static>>,
+    count_resume: TypedKernel<MarchCountResume<'static>>,
     write: TypedKernel<MarchWrite<'static>>,
     pack: TypedKernel<PackSamples<'static>>,
     unpack: TypedKernel<UnpackGrads<'static>>,
@@ -137,6 +138,7 @@ impl Marcher {
         let (r, s) = (max_rays.max(1) as usize, max_samples.max(1) as usize);
         Ok(Self {
             count: MarchCount::kernel(device, &spec)?,
+            count_resume: MarchCountResume::kernel(device, &spec)?,
             write: MarchWrite::kernel(device, &spec)?,
             pack: PackSamples::kernel(device, &spec)?,
             unpack: UnpackGrads::kernel(device, &spec)?,
@@ -186,16 +188,61 @@ impl Marcher {
         n_rays: u32,
         jitter: Option<u32>,
     ) -> Result<()> {
+        self.record_counting(rec, device, rays, grid, settings, n_rays, jitter, false)
+    }
+
+    /// [`Self::record_count`] for the occlusion pass's second march, from
+    /// the first march's samples (still in `samples`, their ranges kept in
+    /// `previous_ranges` by [`Self::record_keep_ranges`]) with the rays as
+    /// `truncate_rays` left them (`march_count_resume`): the same counts,
+    /// without walking again the empty space before each ray's first
+    /// sample, nor any of a ray cut within the first march. Record it
+    /// before the second march's write, with the first march's grid and
+    /// jitter.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_count_resume<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        rays: &'a Buffer,
+        grid: GridView<'a>,
+        settings: &MarchSettings,
+        n_rays: u32,
+        jitter: Option<u32>,
+    ) -> Result<()> {
+        self.record_counting(rec, device, rays, grid, settings, n_rays, jitter, true)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn record_counting<'a>(
+        &'a self,
+        rec: &mut Recording<'a>,
+        device: &dyn Device,
+        rays: &'a Buffer,
+        grid: GridView<'a>,
+        settings: &MarchSettings,
+        n_rays: u32,
+        jitter: Option<u32>,
+        resume: bool,
+    ) -> Result<()> {
         self.check(n_rays)?;
         let p = settings.params(n_rays, self.max_samples, &grid, jitter);
         // counts[n_rays] stays 0, so the scan's last element is the total.
         rec.fill(self.counts.buffer(), 0);
-        let bindings = MarchCount {
-            march_rays: ArrayView::<Ray>::assume(rays),
-            march_bits: ArrayView::<u32>::assume(grid.bits),
-            mc_counts: &self.counts,
-        };
-        self.count.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
+        let (march_rays, march_bits) = (ArrayView::<Ray>::assume(rays), ArrayView::<u32>::assume(grid.bits));
+        if resume {
+            let bindings = MarchCountResume {
+                march_rays,
+                march_bits,
+                mc_counts: &self.counts,
+                mr_previous: &self.previous_ranges,
+                mr_samples: &self.samples,
+            };
+            self.count_resume.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
+        } else {
+            let bindings = MarchCount { march_rays, march_bits, mc_counts: &self.counts };
+            self.count.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
+        }
         self.scan.record(rec, &self.counts, &self.offsets, n_rays + 1)
     }
 

@@ -5,7 +5,7 @@
 //! generate_rays (random pixels over all images, random background)
 //!   -> march_count (capped per ray) -> exclusive scan     | submit, read the total (4 bytes)
 //! march_write -> density-only network -> truncate_rays (the occlusion pass)
-//!   -> march_count -> exclusive scan                      | submit, read the total (4 bytes)
+//!   -> march_count_resume -> exclusive scan               | submit, read the total (4 bytes)
 //! march_write -> reuse_sources -> network forward (the occlusion pass's
 //!   encodings copied) -> pack_samples -> volume_render forward
 //!   -> loss (Huber / L2) -> volume_render backward -> unpack_grads
