@@ -316,7 +316,9 @@ fn forward_quads(@builtin(local_invocation_index) lid: u32,
 // a point without a source encodes all four and then copies over the rows
 // of those with one (a ray's points without a source are the tail of its
 // range, so quads seldom mix): in either shape a point with a source gets
-// its source row exactly.
+// its source row exactly. A quad whose four points all have a source (the
+// common case) is copied row by row, every level at once, by its level-0
+// tile: one contiguous row a point, not a pair of floats at each level's.
 const NO_SOURCE: u32 = 0xffffffffu;
 
 @group(0) @binding(5) var<storage, read> fr_sources: array<u32>;
@@ -326,6 +328,13 @@ const NO_SOURCE: u32 = 0xffffffffu;
 fn copy_level(p: u32, src: u32, l: u32, width: u32) {
     for (var f = 0u; f < N_FEATURES; f++) {
         fw_out[p * width + l * N_FEATURES + f] = fr_previous[src * width + l * N_FEATURES + f];
+    }
+}
+
+// Point p's whole row (every level), copied from its source row.
+fn copy_row(p: u32, src: u32, width: u32) {
+    for (var c = 0u; c < width; c++) {
+        fw_out[p * width + c] = fr_previous[src * width + c];
     }
 }
 
@@ -371,9 +380,20 @@ fn forward_quads_reuse(@builtin(local_invocation_index) lid: u32,
         let pts = min(vec4<u32>(p0) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(n - 1u));
         let src = vec4<u32>(fr_sources[pts.x], fr_sources[pts.y], fr_sources[pts.z], fr_sources[pts.w]);
         // NO_SOURCE is the largest u32: all four have a source iff their max is not it.
-        if (max(max(src.x, src.y), max(src.z, src.w)) == NO_SOURCE) {
-            encode_quad_level(p0, n, l, width);
+        if (max(max(src.x, src.y), max(src.z, src.w)) != NO_SOURCE) {
+            // A quad copied whole (the common case) is copied row by row,
+            // every level at once, by its level-0 tile: one contiguous row
+            // per point instead of a pair of floats at each level's tile.
+            if (l == 0u) {
+                for (var i = 0u; i < 4u; i++) {
+                    if (p0 + i < n) {
+                        copy_row(p0 + i, src[i], width);
+                    }
+                }
+            }
+            continue;
         }
+        encode_quad_level(p0, n, l, width);
         for (var i = 0u; i < 4u; i++) {
             if (p0 + i < n && src[i] != NO_SOURCE) {
                 copy_level(p0 + i, src[i], l, width);
