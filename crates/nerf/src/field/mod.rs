@@ -11,7 +11,7 @@ use std::sync::Arc;
 use yamata_compute::{Device, Recording, TypedBuffer};
 
 use crate::march::{
-    GridView, MarchSettings, Marcher, OccupancyGrid, OccupancySettings, RayBuffers, RayGenerator, SceneBox,
+    Counting, GridView, MarchSettings, Marcher, OccupancyGrid, OccupancySettings, RayBuffers, RayGenerator, SceneBox,
 };
 use crate::model::network::{NerfNetwork, NetworkConfig};
 use crate::render::{Compositor, PackedRays, RayResult};
@@ -142,7 +142,7 @@ impl Field {
                 max_samples: (self.max_samples() / n_rays.max(1)).clamp(1, self.march.max_samples),
                 ..self.march
             };
-            self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter)?;
+            self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &first, n_rays, jitter, Counting::Whole)?;
             rec.submit(dev, Default::default())?;
             let pass1 = self.marcher.read_total(dev, n_rays)?;
             rec = Recording::new();
@@ -153,11 +153,8 @@ impl Field {
             self.marcher.record_truncate(&mut rec, dev, rays, self.batch.sigma.buffer(), n_rays, min_t);
         }
         let reuse = truncate.is_some() && self.reuse_encodings;
-        if truncate.is_some() {
-            self.marcher.record_count_resume(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
-        } else {
-            self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter)?;
-        }
+        let counting = if truncate.is_some() { Counting::FromFirstMarch } else { Counting::Whole };
+        self.marcher.record_count(&mut rec, dev, rays, self.grid_view(), &self.march, n_rays, jitter, counting)?;
         rec.submit(dev, Default::default())?;
         let marched = self.marcher.read_total(dev, n_rays)?;
         let mut rec = Recording::new();

@@ -122,6 +122,21 @@ pub struct Marcher {
     pub sources: TypedBuffer<u32>,
 }
 
+/// How [`Marcher::record_count`] counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Counting {
+    /// Each ray marched from its start (`march_count`).
+    Whole,
+    /// The occlusion pass's second march, from the first march's samples
+    /// (still in `samples`, their ranges kept in `previous_ranges` by
+    /// [`Marcher::record_keep_ranges`]) with the rays as `truncate_rays`
+    /// left them (`march_count_resume`): the same counts, without walking
+    /// again the empty space before each ray's first sample, nor any of a
+    /// ray cut within the first march. Recorded before the second
+    /// march's write, with the first march's grid and jitter.
+    FromFirstMarch,
+}
+
 /// What the count pass found.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Marched {
@@ -177,6 +192,8 @@ impl Marcher {
 
     /// Count pass and scan: afterwards `offsets[n_rays]` is the total.
     /// `jitter`: the per-step seed of the first sample's offset (training).
+    /// [`Counting::FromFirstMarch`] counts the occlusion pass's second
+    /// march from the first march's samples (`march_count_resume`).
     #[allow(clippy::too_many_arguments)]
     pub fn record_count<'a>(
         &'a self,
@@ -187,67 +204,34 @@ impl Marcher {
         settings: &MarchSettings,
         n_rays: u32,
         jitter: Option<u32>,
-    ) -> Result<()> {
-        self.record_counting(rec, device, rays, grid, settings, n_rays, jitter, false)
-    }
-
-    /// [`Self::record_count`] for the occlusion pass's second march, from
-    /// the first march's samples (still in `samples`, their ranges kept in
-    /// `previous_ranges` by [`Self::record_keep_ranges`]) with the rays as
-    /// `truncate_rays` left them (`march_count_resume`): the same counts,
-    /// without walking again the empty space before each ray's first
-    /// sample, nor any of a ray cut within the first march. Record it
-    /// before the second march's write, with the first march's grid and
-    /// jitter.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record_count_resume<'a>(
-        &'a self,
-        rec: &mut Recording<'a>,
-        device: &dyn Device,
-        rays: &'a Buffer,
-        grid: GridView<'a>,
-        settings: &MarchSettings,
-        n_rays: u32,
-        jitter: Option<u32>,
-    ) -> Result<()> {
-        self.record_counting(rec, device, rays, grid, settings, n_rays, jitter, true)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn record_counting<'a>(
-        &'a self,
-        rec: &mut Recording<'a>,
-        device: &dyn Device,
-        rays: &'a Buffer,
-        grid: GridView<'a>,
-        settings: &MarchSettings,
-        n_rays: u32,
-        jitter: Option<u32>,
-        resume: bool,
+        counting: Counting,
     ) -> Result<()> {
         self.check(n_rays)?;
         let p = settings.params(n_rays, self.max_samples, &grid, jitter);
         // counts[n_rays] stays 0, so the scan's last element is the total.
         rec.fill(self.counts.buffer(), 0);
         let (march_rays, march_bits) = (ArrayView::<Ray>::assume(rays), ArrayView::<u32>::assume(grid.bits));
-        if resume {
-            let bindings = MarchCountResume {
-                march_rays,
-                march_bits,
-                mc_counts: &self.counts,
-                mr_previous: &self.previous_ranges,
-                mr_samples: &self.samples,
-            };
-            self.count_resume.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
-        } else {
-            let bindings = MarchCount { march_rays, march_bits, mc_counts: &self.counts };
-            self.count.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
+        match counting {
+            Counting::Whole => {
+                let bindings = MarchCount { march_rays, march_bits, mc_counts: &self.counts };
+                self.count.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
+            }
+            Counting::FromFirstMarch => {
+                let bindings = MarchCountResume {
+                    march_rays,
+                    march_bits,
+                    mc_counts: &self.counts,
+                    mr_previous: &self.previous_ranges,
+                    mr_samples: &self.samples,
+                };
+                self.count_resume.dispatch_items(rec, device, &bindings, &p, u64::from(n_rays));
+            }
         }
         self.scan.record(rec, &self.counts, &self.offsets, n_rays + 1)
     }
 
-    /// Reads the count pass's total (one u32: the only read of a step
-    /// besides the loss).
+    /// Reads the count pass's total (one u32 a march: with the loss, a
+    /// step's only reads).
     pub fn read_total(&self, device: &dyn Device, n_rays: u32) -> Result<Marched> {
         let mut bytes = [0u8; 4];
         device.read(self.offsets.buffer(), 4 * u64::from(n_rays), &mut bytes)?;

@@ -8,7 +8,7 @@ pub mod marcher;
 pub mod occupancy;
 pub mod rays;
 
-pub use marcher::{GridView, MarchSettings, Marched, Marcher};
+pub use marcher::{Counting, GridView, MarchSettings, Marched, Marcher};
 pub use occupancy::{OccupancyGrid, OccupancySettings};
 pub use rays::{RayBackground, RayBuffers, RayGenerator, RaySource, Views};
 pub use yamata_kernels::ray_march::{Camera as DeviceCamera, CountParams, MarchParams, Ray, RayGenParams, TruncateParams};
