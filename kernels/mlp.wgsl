@@ -426,12 +426,13 @@ fn forward_blocked(@builtin(local_invocation_index) lid: u32,
 // / 4 invocations, four outputs each, every tile row of an input loaded
 // once for four weights) on tiles whose 16 rows are scalars, not four
 // vec4s. PoCL does not vectorise these kernels across work-items (see the
-// header), so what runs is each invocation's own code, and LLVM's SLP
-// vectoriser (LLVM 15) merges 16 scalar multiply-adds on consecutive
-// floats into one 16-wide or two 8-wide instructions but never merges
-// vec4 operations into wider ones: the inner loop becomes, per input k,
-// two 8-wide loads of the tile row, four broadcast weights and eight
-// independent 8-wide FMAs (where `forward` issues 4-wide ones). A whole
+// header), so what runs is each invocation's own code. The OpenCL writer
+// makes a Rows16 one `float16` and mad16 one 16-wide multiply-add (its
+// lane structs), so the inner loop is, per input k, one 16-wide load of
+// the tile row and four multiply-adds with broadcast weights, 512-bit on
+// an AVX-512 CPU. Left to LLVM's SLP vectoriser (LLVM 15), the 16 scalar
+// operations became two 8-wide ones (the CPU tuning's preferred width),
+// and vec4 operations are never merged into wider ones. A whole
 // feature is one struct (not an array indexed by the row) so that every
 // access has a constant offset: naga's OpenCL indices are u32 sums that
 // may wrap, across which LLVM merges no loads.

@@ -33,6 +33,10 @@
 //! - **Numerics.** WGSL `round` is round-half-to-even (`rint`), `fract(x)` is
 //!   `x - floor(x)`, float -> int conversion saturates (`convert_T_sat_rtz`),
 //!   `inverseSqrt` is `rsqrt`.
+//! - **Lane structs.** A struct of 8 or 16 `f32`s (the wide MLP's `Rows16`)
+//!   is a `float8` / `float16`, and a value built lane by lane from one
+//!   expression is that expression on whole vectors, so that a CPU driver
+//!   runs it in its widest vector registers ([`lanes`]).
 //!
 //! Anything else is refused with [`Error::OpenClUnsupported`] naming the
 //! construct and its source line.
@@ -47,6 +51,8 @@ use naga::{
     AddressSpace, ArraySize, Expression, Function, GlobalVariable, Handle, Literal, MathFunction,
     Module, ScalarKind, Statement, StorageAccess, Type, TypeInner,
 };
+
+mod lanes;
 
 use super::{OpenClKernel, OpenClProgram};
 use crate::interface::OpenClArg;
@@ -101,7 +107,8 @@ pub(super) fn write(family: &CompiledFamily) -> Result<OpenClProgram> {
         RESERVED_PREFIXES,
         &mut names,
     );
-    let mut w = Writer { family, module, names, namer, out: String::new() };
+    let lane_structs = lanes::lane_structs(module);
+    let mut w = Writer { family, module, names, namer, lane_structs, out: String::new() };
     w.write_module()
 }
 
@@ -128,6 +135,9 @@ struct Writer<'a> {
     module: &'a Module,
     names: naga::FastHashMap<NameKey, String>,
     namer: Namer,
+    /// Structs written as `float8` / `float16`, with their lane counts
+    /// ([`lanes`]).
+    lane_structs: HashMap<Handle<Type>, u32>,
     out: String,
 }
 
@@ -422,6 +432,15 @@ impl<'a> Writer<'a> {
         let module = self.module;
         for (handle, ty) in module.types.iter() {
             match ty.inner {
+                TypeInner::Struct { .. } if self.lanes_of(handle).is_some() => {
+                    let name = &self.names[&NameKey::Type(handle)];
+                    let n = self.lanes_of(handle).unwrap_or_default();
+                    let _ = writeln!(
+                        self.out,
+                        "// {n} f32 lanes as one vector (member i is component s{{i}}), 4-byte aligned like the struct.\n\
+                         typedef float{n} __attribute__((aligned(4))) {name};\n"
+                    );
+                }
                 TypeInner::Struct { ref members, span } => {
                     let name = self.names[&NameKey::Type(handle)].clone();
                     let mut body = String::new();
@@ -535,6 +554,9 @@ impl<'a> Writer<'a> {
                     .join(", ");
                 match self.module.types[ty].inner {
                     TypeInner::Vector { .. } => format!("({})({parts})", self.type_name(ty)?),
+                    TypeInner::Struct { .. } if self.lanes_of(ty).is_some() => {
+                        format!("(({})({parts}))", self.type_name(ty)?)
+                    }
                     TypeInner::Array { .. } if braces => format!("{{{parts}}}"),
                     TypeInner::Struct { .. } if braces => format!("{{{parts}}}"),
                     TypeInner::Struct { .. } => format!("(({}){{{parts}}})", self.type_name(ty)?),
@@ -603,6 +625,7 @@ impl<'a> Writer<'a> {
                 _ => return Err(self.unsupported("", naga::Span::UNDEFINED, "abstract zero value")),
             },
             TypeInner::Vector { .. } => format!("({})(0)", self.type_name(ty)?),
+            TypeInner::Struct { .. } if self.lanes_of(ty).is_some() => format!("(({})(0.0f))", self.type_name(ty)?),
             TypeInner::Array { .. } | TypeInner::Struct { .. } if braces => "{0}".into(),
             TypeInner::Struct { .. } => format!("(({}){{0}})", self.type_name(ty)?),
             _ => return Err(self.unsupported("", naga::Span::UNDEFINED, "zero value of an array outside an initialiser")),
@@ -1237,6 +1260,9 @@ impl<'a> Writer<'a> {
             Expression::Constant(c) => self.names[&NameKey::Constant(c)].clone(),
             Expression::ZeroValue(ty) => self.zero_value(ty, false)?,
             Expression::Compose { ty, ref components } => {
+                if let Some(vector) = self.lane_compose(ctx, ty, components)? {
+                    return Ok(vector);
+                }
                 let parts = components
                     .iter()
                     .map(|&c| self.value(ctx, c).map(|s| strip_parens(&s).to_string()))
@@ -1244,6 +1270,9 @@ impl<'a> Writer<'a> {
                     .join(", ");
                 match self.module.types[ty].inner {
                     TypeInner::Vector { .. } => format!("({})({parts})", self.type_name(ty)?),
+                    TypeInner::Struct { .. } if self.lanes_of(ty).is_some() => {
+                        format!("(({})({parts}))", self.type_name(ty)?)
+                    }
                     TypeInner::Struct { .. } => format!("(({}){{{parts}}})", self.type_name(ty)?),
                     _ => return Err(bad("an array value (arrays are only supported as variables)".into())),
                 }
@@ -1340,6 +1369,9 @@ impl<'a> Writer<'a> {
                 let Some(t) = ty_handle else {
                     return Err(self.unsupported(&ctx.display_name, ctx.function.expressions.get_span(base), "anonymous struct"));
                 };
+                if self.lanes_of(t).is_some() {
+                    return Ok(format!("{b}.{}", lanes::component(index)));
+                }
                 format!("{b}.{}", self.names[&NameKey::StructMember(t, index)])
             }
             TypeInner::Vector { .. } => format!("{b}.{}", "xyzw".as_bytes()[index as usize] as char),
