@@ -39,8 +39,10 @@ use yamata_compute::DeviceInfo;
 /// `blocked/split`, on GPUs), and the lanes kernels changed (two chains of
 /// multiply-adds), so a version-1 cache's timings are stale. 3: timed
 /// interleaved ([`ROUNDS`] rounds), so version-2 choices may be a noisy
-/// machine's. 4: the MLP forward's candidates gained the wide shape.
-pub const FORMAT: u32 = 4;
+/// machine's. 4: the MLP forward's candidates gained the wide shape. 5: the
+/// OpenCL writer's lane structs made the wide kernels' arithmetic 16 wide
+/// (512-bit on PoCL), so version-4 choices between the shapes are stale.
+pub const FORMAT: u32 = 5;
 
 /// Timed runs per candidate, one per round (after a warm-up).
 pub const ROUNDS: usize = 5;
