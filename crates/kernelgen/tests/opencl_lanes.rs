@@ -5,6 +5,13 @@
 
 use yamata_kernelgen::{compile, KernelSource, Specialization};
 
+/// The lane struct the tests share, for `concat!`.
+macro_rules! rows8 {
+    () => {
+        "struct Rows8 { r0: f32, r1: f32, r2: f32, r3: f32, r4: f32, r5: f32, r6: f32, r7: f32 }\n"
+    };
+}
+
 fn opencl(wgsl: &'static str) -> String {
     let src = KernelSource { family: "probe", wgsl };
     let fam = compile(&src, &Specialization::new()).unwrap_or_else(|e| panic!("{e}"));
@@ -29,7 +36,7 @@ fn body(c: &str, name: &str) -> String {
 #[test]
 fn a_struct_of_eight_floats_is_a_float8_and_a_lane_wise_compose_one_expression() {
     let wgsl = concat!(
-        "struct Rows8 { r0: f32, r1: f32, r2: f32, r3: f32, r4: f32, r5: f32, r6: f32, r7: f32 }\n",
+        rows8!(),
         "@group(0) @binding(0) var<storage, read_write> out: array<Rows8>;\n",
         "fn mad8(a: Rows8, w: f32, x: Rows8) -> Rows8 {\n",
         "    return Rows8(a.r0 + w * x.r0, a.r1 + w * x.r1, a.r2 + w * x.r2, a.r3 + w * x.r3,\n",
@@ -77,7 +84,7 @@ fn a_struct_of_eight_floats_is_a_float8_and_a_lane_wise_compose_one_expression()
 #[test]
 fn a_compose_that_is_not_lane_wise_stays_lane_by_lane() {
     let wgsl = concat!(
-        "struct Rows8 { r0: f32, r1: f32, r2: f32, r3: f32, r4: f32, r5: f32, r6: f32, r7: f32 }\n",
+        rows8!(),
         "@group(0) @binding(0) var<storage, read_write> out: array<Rows8>;\n",
         "@group(0) @binding(1) var<storage, read_write> s: array<f32>;\n",
         // Lanes 0 and 1 swapped: lane 0 reads member 1.
@@ -101,7 +108,7 @@ fn a_compose_that_is_not_lane_wise_stays_lane_by_lane() {
 #[test]
 fn only_free_standing_structs_of_8_or_16_floats_are_vectors() {
     let wgsl = concat!(
-        "struct Rows8 { r0: f32, r1: f32, r2: f32, r3: f32, r4: f32, r5: f32, r6: f32, r7: f32 }\n",
+        rows8!(),
         // Inside another struct: its C alignment would move `tail`.
         "struct Holder { head: u32, rows: array<Rows8, 2>, tail: u32 }\n",
         // Not all f32.

@@ -151,8 +151,8 @@ impl Writer<'_> {
             return Ok(None);
         }
         // Different expressions in different lanes: the same operation on
-        // lane-wise operands.
-        let all = |f: &dyn Fn(&Expression) -> bool| hs.iter().all(|&h| f(&exprs[h]));
+        // lane-wise operands (`operands` is None where a lane's operation
+        // differs from lane 0's).
         Ok(match exprs[first] {
             Expression::AccessIndex { base, .. } => {
                 let own_lane = hs.iter().enumerate().all(|(i, &h)| {
@@ -175,11 +175,11 @@ impl Writer<'_> {
                 }
             }
             Expression::Binary { op, left, .. } => {
-                if !all(&|e| matches!(*e, Expression::Binary { op: o, .. } if o == op)) || !is_f32(left) {
+                if !is_f32(left) {
                     return Ok(None);
                 }
                 let Some(operands) = operands(hs, exprs, |e| match *e {
-                    Expression::Binary { left, right, .. } => Some(vec![left, right]),
+                    Expression::Binary { op: o, left, right } if o == op => Some(vec![left, right]),
                     _ => None,
                 }) else {
                     return Ok(None);
@@ -189,7 +189,7 @@ impl Writer<'_> {
                 else {
                     return Ok(None);
                 };
-                self.lane_binary(op, l, r)
+                lane_binary(op, l, r)
             }
             Expression::Math { fun, .. } => {
                 let name = match fun {
@@ -199,11 +199,8 @@ impl Writer<'_> {
                     MathFunction::Fma => "fma",
                     _ => return Ok(None),
                 };
-                if !all(&|e| matches!(*e, Expression::Math { fun: f, .. } if f == fun)) {
-                    return Ok(None);
-                }
                 let Some(operands) = operands(hs, exprs, |e| match *e {
-                    Expression::Math { arg, arg1, arg2, arg3, .. } => {
+                    Expression::Math { fun: f, arg, arg1, arg2, arg3 } if f == fun => {
                         Some([Some(arg), arg1, arg2, arg3].into_iter().flatten().collect())
                     }
                     _ => None,
@@ -255,36 +252,6 @@ impl Writer<'_> {
         })
     }
 
-    fn lane_binary(&self, op: BinaryOperator, l: LaneValue, r: LaneValue) -> Option<LaneValue> {
-        use BinaryOperator as B;
-        if matches!(l, LaneValue::Mask(_)) || matches!(r, LaneValue::Mask(_)) {
-            return None;
-        }
-        let common = matches!(l, LaneValue::Common(_)) && matches!(r, LaneValue::Common(_));
-        let (symbol, comparison) = match op {
-            B::Add => ("+", false),
-            B::Subtract => ("-", false),
-            B::Multiply => ("*", false),
-            B::Divide => ("/", false),
-            B::Less => ("<", true),
-            B::LessEqual => ("<=", true),
-            B::Greater => (">", true),
-            B::GreaterEqual => (">=", true),
-            B::Equal => ("==", true),
-            B::NotEqual => ("!=", true),
-            _ => return None,
-        };
-        let e = format!("({} {symbol} {})", l.text(), r.text());
-        Some(match (comparison, common) {
-            // A lane-invariant condition would be a scalar bool, which
-            // OpenCL's vector select does not take.
-            (true, true) => return None,
-            (true, false) => LaneValue::Mask(e),
-            (false, true) => LaneValue::Common(e),
-            (false, false) => LaneValue::Vector(e),
-        })
-    }
-
     /// A value as a vector of the lane type (a common value splatted).
     fn lane_vector_text(&self, ty: Handle<Type>, v: &LaneValue) -> Result<String> {
         Ok(match v {
@@ -292,6 +259,38 @@ impl Writer<'_> {
             LaneValue::Vector(s) | LaneValue::Mask(s) => s.clone(),
         })
     }
+}
+
+/// `l op r` lane-wise: arithmetic stays common or a vector, a comparison
+/// with a vector side is a mask.
+fn lane_binary(op: BinaryOperator, l: LaneValue, r: LaneValue) -> Option<LaneValue> {
+    use BinaryOperator as B;
+    if matches!(l, LaneValue::Mask(_)) || matches!(r, LaneValue::Mask(_)) {
+        return None;
+    }
+    let common = matches!(l, LaneValue::Common(_)) && matches!(r, LaneValue::Common(_));
+    let (symbol, comparison) = match op {
+        B::Add => ("+", false),
+        B::Subtract => ("-", false),
+        B::Multiply => ("*", false),
+        B::Divide => ("/", false),
+        B::Less => ("<", true),
+        B::LessEqual => ("<=", true),
+        B::Greater => (">", true),
+        B::GreaterEqual => (">=", true),
+        B::Equal => ("==", true),
+        B::NotEqual => ("!=", true),
+        _ => return None,
+    };
+    let e = format!("({} {symbol} {})", l.text(), r.text());
+    Some(match (comparison, common) {
+        // A lane-invariant condition would be a scalar bool, which
+        // OpenCL's vector select does not take.
+        (true, true) => return None,
+        (true, false) => LaneValue::Mask(e),
+        (false, true) => LaneValue::Common(e),
+        (false, false) => LaneValue::Vector(e),
+    })
 }
 
 /// The operands of each lane's expression, grouped by operand: `out[k][i]`
